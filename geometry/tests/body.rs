@@ -1,0 +1,118 @@
+//! The kinematic body model on the real MakeHuman body and CMU 01_01, against an independent
+//! numpy implementation of the same retargeting (`data/pose-01_01.json`, mm) and analytic facts.
+
+mod common;
+
+use common::{asset, body, bvh};
+use geometry::lbs::{inverse_lbs, lbs, pose_vertices, skinning_transforms, unpose_vertices_batch, pose_vertices_batch};
+use geometry::retarget::{JointMap, Retarget};
+use geometry::skeleton::{Pose, forward_kinematics};
+use geometry::Vec3;
+use serde_json::Value;
+
+fn reference() -> Value {
+    let p = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/pose-01_01.json");
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+fn vec3(v: &Value) -> Vec3 {
+    Vec3::new(v[0].as_f64().unwrap() as f32, v[1].as_f64().unwrap() as f32, v[2].as_f64().unwrap() as f32)
+}
+
+#[test]
+fn body_model_has_the_makehuman_sizes_in_millimetres() {
+    let b = body();
+    assert_eq!(b.mesh.num_vertices(), 13_380);
+    assert_eq!(b.mesh.faces.len(), 2 * 13_378);
+    assert_eq!(b.vertex_to_source, (0..13_380).collect::<Vec<u32>>(), "body is a contiguous prefix");
+    assert_eq!(b.rig.len(), 31);
+    assert_eq!(b.rig.names[0], "Hips");
+    assert_eq!(b.pose_dim(), 90);
+    let h = b.height_mm();
+    // The default MakeHuman body is about 1.7 m tall once decimetres are converted.
+    assert!((1500.0..1900.0).contains(&h), "height {h} mm");
+    for v in 0..b.weights.num_vertices() {
+        let s: f32 = b.weights.of(v).map(|(_, w)| w).sum();
+        assert!((s - 1.0).abs() < 1e-5 && b.weights.of(v).count() <= 8);
+    }
+}
+
+#[test]
+fn rest_pose_lbs_reproduces_the_template_exactly() {
+    let b = body();
+    let out = pose_vertices(&b.rig, &b.weights, &b.mesh.positions, &Pose::rest(b.rig.len()));
+    let worst = out.iter().zip(&b.mesh.positions).map(|(a, c)| (*a - *c).abs().max_element()).fold(0.0f32, f32::max);
+    assert!(worst == 0.0, "rest-pose LBS moved a vertex by {worst} mm");
+}
+
+#[test]
+fn joints_and_posed_body_match_the_independent_reference() {
+    let (b, m, r) = (body(), bvh(), reference());
+    let rt = Retarget::new(&b.rig, &m, &JointMap::cmu_mb(), &asset("cmu/01_01.bvh")).unwrap();
+    // Leg-length scale ≈ 0.548 dm (54.8 mm) per BVH unit, as the notes measured.
+    assert!((rt.scale - 54.8).abs() < 0.5, "scale {}", rt.scale);
+    let names: Vec<&str> = r["joint_names"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    let mut worst_joint = 0.0f32;
+    for (k, f) in r["frames"].as_array().unwrap().iter().enumerate() {
+        let f = f.as_u64().unwrap() as usize;
+        let fk = forward_kinematics(&b.rig, &rt.pose(&b.rig, &m, f));
+        for (i, name) in names.iter().enumerate() {
+            let j = b.rig.index(name).unwrap();
+            worst_joint = worst_joint.max((fk.positions[j] - vec3(&r["joints"][k][i])).length());
+        }
+    }
+    println!("max joint distance to reference: {worst_joint:.4} mm");
+    assert!(worst_joint < 0.5, "joints differ from the reference by {worst_joint} mm");
+    let f = r["posed_frame"].as_u64().unwrap() as usize;
+    let posed = pose_vertices(&b.rig, &b.weights, &b.mesh.positions, &rt.pose(&b.rig, &m, f));
+    let refv = r["posed_body_vertices"].as_array().unwrap();
+    assert_eq!(refv.len(), posed.len());
+    let errs: Vec<f32> = posed.iter().zip(refv).map(|(p, q)| (*p - vec3(q)).length()).collect();
+    let (max, mean) = (errs.iter().cloned().fold(0.0, f32::max), errs.iter().sum::<f32>() / errs.len() as f32);
+    println!("frame {f} body vertices vs reference: mean {mean:.4} mm, max {max:.4} mm");
+    assert!(max < 1.0 && mean < 0.1, "mean {mean} max {max}");
+}
+
+#[test]
+fn posed_limb_directions_agree_with_the_bvh_own_kinematics() {
+    let (b, m) = (body(), bvh());
+    let rt = Retarget::new(&b.rig, &m, &JointMap::cmu_mb(), &asset("cmu/01_01.bvh")).unwrap();
+    let limbs = [("LeftUpLeg", "LeftLeg"), ("LeftLeg", "LeftFoot"), ("RightUpLeg", "RightLeg"), ("RightLeg", "RightFoot"),
+        ("LeftArm", "LeftForeArm"), ("LeftForeArm", "LeftHand"), ("RightArm", "RightForeArm"), ("RightForeArm", "RightHand")];
+    let mut worst = 0.0f32;
+    for f in (0..m.num_frames()).step_by(97) {
+        let fk = forward_kinematics(&b.rig, &rt.pose(&b.rig, &m, f));
+        let bp = m.joint_positions(f);
+        for (a, c) in limbs {
+            let (ra, rc) = (b.rig.index(a).unwrap(), b.rig.index(c).unwrap());
+            let (ba, bc) = (m.joint_index(a).unwrap(), m.joint_index(c).unwrap());
+            let d_rig = (fk.positions[rc] - fk.positions[ra]).normalize();
+            let d_bvh = (bp[bc] - bp[ba]).normalize();
+            worst = worst.max(d_rig.dot(d_bvh).clamp(-1.0, 1.0).acos().to_degrees());
+        }
+    }
+    println!("worst limb direction error: {worst:.4}°");
+    assert!(worst < 0.1, "limb direction error {worst}°");
+}
+
+#[test]
+fn inverse_lbs_undoes_lbs_on_real_frames() {
+    let (b, m) = (body(), bvh());
+    let rt = Retarget::new(&b.rig, &m, &JointMap::cmu_mb(), &asset("cmu/01_01.bvh")).unwrap();
+    let poses = rt.poses(&b.rig, &m, &[0, 700, 1400, 2100, 2751]);
+    let posed = pose_vertices_batch(&b.rig, &b.weights, &b.mesh.positions, &poses);
+    let back = unpose_vertices_batch(&b.rig, &b.weights, &posed, &poses);
+    let mut worst = 0.0f32;
+    for frame in &back {
+        for (p, q) in frame.iter().zip(&b.mesh.positions) {
+            worst = worst.max((*p - *q).length());
+        }
+    }
+    println!("inverse LBS ∘ LBS max error: {worst:.5} mm");
+    assert!(worst < 0.01, "{worst} mm");
+    // The single-frame functions agree with the batch.
+    let fk = forward_kinematics(&b.rig, &poses[2]);
+    let t = skinning_transforms(&b.rig, &fk);
+    assert_eq!(lbs(&b.mesh.positions, &b.weights, &t), posed[2]);
+    assert_eq!(inverse_lbs(&posed[2], &b.weights, &t), back[2]);
+}

@@ -1,0 +1,28 @@
+pub mod info;
+pub mod pose;
+
+use std::path::PathBuf;
+
+/// Body asset overrides shared by the commands (defaults: the committed MakeHuman assets).
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct BodyArgs {
+    /// MakeHuman-format OBJ (decimetres; converted to mm at load).
+    #[arg(long)]
+    pub mesh: Option<PathBuf>,
+    /// MakeHuman rig JSON.
+    #[arg(long)]
+    pub rig: Option<PathBuf>,
+    /// MakeHuman weights JSON.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+}
+
+impl BodyArgs {
+    pub fn load(&self) -> anyhow::Result<geometry::body::BodyModel> {
+        let d = data::AssetPaths::default();
+        let mesh = self.mesh.clone().unwrap_or(d.base_obj);
+        let rig = self.rig.clone().unwrap_or(d.rig);
+        let weights = self.weights.clone().unwrap_or(d.weights);
+        Ok(geometry::body::BodyModel::load(&mesh, &rig, &weights)?)
+    }
+}

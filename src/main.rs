@@ -1,0 +1,36 @@
+//! `twolayer`: the command line. Each subcommand is a thin wrapper over the library crates.
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "twolayer", version, about = "Two-layer (body + clothing) codec avatars. Units: millimetres.")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Pose the body with a BVH clip: one OBJ per frame (mm) and the joint positions as JSON.
+    Pose(cmd::pose::PoseArgs),
+    /// Print the body model: vertices, faces, joints, pose dimension, height.
+    Info(cmd::info::InfoArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Pose(a) => cmd::pose::run(a),
+        Command::Info(a) => cmd::info::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
