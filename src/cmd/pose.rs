@@ -68,13 +68,15 @@ pub fn run(a: PoseArgs) -> anyhow::Result<()> {
     let poses = retarget.poses(&body.rig, &bvh, &frames);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let uv = Some((body.uv.uvs.as_slice(), body.uv.face_uvs.as_slice()));
-    let joints: Vec<Vec<[f32; 3]>> = frames
+    let joints: Vec<Vec<[f64; 3]>> = frames
         .par_iter()
         .zip(&poses)
-        .map(|(f, pose)| -> anyhow::Result<Vec<[f32; 3]>> {
+        .map(|(f, pose)| -> anyhow::Result<Vec<[f64; 3]>> {
             let v = pose_vertices(&body.rig, &body.weights, &body.mesh.positions, pose);
             write_obj(&a.out.join(format!("frame_{f:05}.obj")), &v, &body.mesh.faces, uv)?;
-            Ok(forward_kinematics(&body.rig, pose).positions.iter().map(|p| p.to_array()).collect())
+            // Joint positions to the micrometre (mm with 3 decimals).
+            let round = |x: f32| (x as f64 * 1000.0).round() / 1000.0;
+            Ok(forward_kinematics(&body.rig, pose).positions.iter().map(|p| p.to_array().map(round)).collect())
         })
         .collect::<anyhow::Result<_>>()?;
     let json = serde_json::json!({

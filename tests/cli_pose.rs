@@ -1,0 +1,66 @@
+//! `twolayer pose` and `twolayer info` as a user runs them: real files on disk, the committed
+//! assets, and the independent reference (`geometry/tests/data/pose-01_01.json`, mm).
+
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command;
+
+fn twolayer(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_twolayer")).args(args).output().expect("binary runs")
+}
+
+fn json(p: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+#[test]
+fn pose_writes_meshes_and_joints_that_match_the_reference() {
+    let out = tempfile::tempdir().unwrap();
+    let o = twolayer(&["pose", "--frames", "0..751:250", "--out", out.path().to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in [0, 250, 500, 750] {
+        let obj = std::fs::read_to_string(out.path().join(format!("frame_{f:05}.obj"))).unwrap();
+        assert_eq!(obj.lines().filter(|l| l.starts_with("v ")).count(), 13_380);
+        assert_eq!(obj.lines().filter(|l| l.starts_with("f ")).count(), 26_756);
+    }
+    let ours = json(&out.path().join("joints.json"));
+    let reference = json(&Path::new(env!("CARGO_MANIFEST_DIR")).join("geometry/tests/data/pose-01_01.json"));
+    let names: Vec<&str> = ours["names"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    assert_eq!(names.len(), 31);
+    let mut worst = 0.0f64;
+    for k in 0..4 {
+        for (ri, rname) in reference["joint_names"].as_array().unwrap().iter().enumerate() {
+            let oi = names.iter().position(|n| n == &rname.as_str().unwrap()).unwrap();
+            for d in 0..3 {
+                let a = ours["frames"][k][oi][d].as_f64().unwrap();
+                let b = reference["joints"][k][ri][d].as_f64().unwrap();
+                worst = worst.max((a - b).abs());
+            }
+        }
+    }
+    assert!(worst < 0.5, "joints differ from the reference by {worst} mm");
+}
+
+#[test]
+fn info_prints_the_body_model() {
+    let o = twolayer(&["info"]);
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success());
+    assert!(s.contains("13380") && s.contains("31 (root Hips)") && s.contains("pose dimension  90"), "{s}");
+}
+
+#[test]
+fn bad_input_exits_non_zero_with_the_file_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let bvh = dir.path().join("cut.bvh");
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("data/assets/cmu/01_01.bvh")).unwrap();
+    std::fs::write(&bvh, &text[..text.len() / 2]).unwrap();
+    let o = twolayer(&["pose", "--bvh", bvh.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(err.contains("cut.bvh") && err.contains("frame"), "{err}");
+    assert!(!err.contains("panicked"));
+    let o = twolayer(&["info", "--mesh", "/no/such/body.obj"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/no/such/body.obj"));
+}
