@@ -218,3 +218,21 @@ mod tests {
         assert!(e.contains("t.obj:1") && e.contains("bad number"), "{e}");
     }
 }
+
+#[cfg(test)]
+mod write_tests {
+    use super::*;
+
+    #[test]
+    fn written_obj_reads_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.obj");
+        let pos = [Vec3::new(1.5, -2.0, 3.25), Vec3::X, Vec3::Y];
+        let uvs = [Vec2::new(0.25, 0.5), Vec2::ONE, Vec2::ZERO];
+        write_obj(&p, &pos, &[[0, 1, 2]], Some((&uvs, &[[2, 1, 0]]))).unwrap();
+        let m = ObjMesh::read(&p).unwrap();
+        assert_eq!(m.positions, pos);
+        assert_eq!(m.uvs, uvs);
+        assert_eq!((m.faces[0], m.face_uvs[0]), ([0, 1, 2], [2, 1, 0]));
+    }
+}

@@ -37,3 +37,24 @@ pub fn write_ply(path: &Path, positions: &[Vec3], normals: Option<&[Vec3]>, face
     }
     write_atomic(path, &b)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn binary_ply_has_the_declared_size() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.ply");
+        let v = [Vec3::ZERO, Vec3::X, Vec3::Y];
+        write_ply(&p, &v, Some(&[Vec3::Z; 3]), &[[0, 1, 2]]).unwrap();
+        let b = std::fs::read(&p).unwrap();
+        let end = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        let header = std::str::from_utf8(&b[..end]).unwrap();
+        assert!(header.contains("element vertex 3") && header.contains("property float nz") && header.contains("element face 1"));
+        // 3 vertices × 6 floats × 4 bytes + 1 face × (1 + 3 × 4) bytes.
+        assert_eq!(b.len() - end, 3 * 6 * 4 + 13);
+        assert_eq!(f32::from_le_bytes(b[end + 12..end + 16].try_into().unwrap()), 0.0);
+        assert_eq!(f32::from_le_bytes(b[end + 24..end + 28].try_into().unwrap()), 1.0);
+    }
+}
