@@ -4,14 +4,17 @@
 
 pub mod body;
 pub mod bvh;
+pub mod camera;
 pub mod error;
 pub mod lbs;
 pub mod mesh;
 pub mod obj;
 pub mod ply;
+pub mod raster;
 pub mod retarget;
 pub mod rig;
 pub mod skeleton;
+pub mod spatial;
 pub mod sparse;
 pub mod units;
 pub mod uv;
