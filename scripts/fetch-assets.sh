@@ -53,12 +53,13 @@ cp "$m/3dobjs/base.obj"                     "$dest.new/makehuman/base.obj"
 cp "$m/rigs/standard/rig.cmu_mb.json"       "$dest.new/makehuman/rigs/"
 cp "$m/rigs/standard/weights.cmu_mb.json"   "$dest.new/makehuman/rigs/"
 # A few body-shape targets (gzip text "index dx dy dz", decimetres).
-for t in macrodetails/universal-female-young-averagemuscle-averageweight \
-         macrodetails/universal-male-young-averagemuscle-averageweight \
-         macrodetails/universal-male-young-averagemuscle-maxweight \
+for t in macrodetails/universal-male-young-averagemuscle-maxweight \
          macrodetails/universal-male-young-maxmuscle-averageweight \
+         macrodetails/universal-male-young-averagemuscle-minweight \
          macrodetails/height/male-young-averagemuscle-averageweight-maxheight \
-         macrodetails/height/male-young-averagemuscle-averageweight-minheight; do
+         macrodetails/height/male-young-averagemuscle-averageweight-minheight \
+         stomach/stomach-pregnant-incr \
+         torso/measure-shoulder-dist-incr; do
   cp "$m/targets/$t.target.gz" "$dest.new/makehuman/targets/"
 done
 cp "$m/LICENSE.md"                          "$dest.new/faceunits/LICENSE.md"
