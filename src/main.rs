@@ -18,6 +18,8 @@ enum Command {
     Pose(cmd::pose::PoseArgs),
     /// Print the body model: vertices, faces, joints, pose dimension, height.
     Info(cmd::info::InfoArgs),
+    /// Make a synthetic multi-view capture (with ground truth) from the real assets.
+    Synth(cmd::synth::SynthArgs),
 }
 
 fn main() -> ExitCode {
@@ -25,6 +27,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Pose(a) => cmd::pose::run(a),
         Command::Info(a) => cmd::info::run(a),
+        Command::Synth(a) => cmd::synth::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

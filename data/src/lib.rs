@@ -1,5 +1,12 @@
-//! `data`: files on disk — the committed assets, captures and UV datasets. Knows no networks.
+//! `data`: files on disk — the committed assets, captures (real or synthetic) and the UV
+//! datasets built from them. Knows no networks. Lengths in millimetres.
 
 pub mod assets;
+pub mod capture;
+pub mod error;
+pub mod frames;
+pub mod image;
+pub mod synth;
 
 pub use assets::AssetPaths;
+pub use error::{DataError, Result};

@@ -32,10 +32,21 @@ impl BodyModel {
     /// Loads a MakeHuman-format mesh (decimetres), rig and weights. The body is the `body` group
     /// when the OBJ has one, otherwise every face.
     pub fn load(obj: &Path, rig: &Path, weights: &Path) -> Result<BodyModel> {
+        Self::from_source(Self::read_source(obj)?, obj, rig, weights)
+    }
+
+    /// Reads a MakeHuman-format OBJ and converts it from decimetres to millimetres.
+    pub fn read_source(obj: &Path) -> Result<ObjMesh> {
         let mut source = ObjMesh::read(obj)?;
         for p in &mut source.positions {
             *p *= MM_PER_DM;
         }
+        Ok(source)
+    }
+
+    /// Builds the model from an already loaded (mm) and possibly reshaped source mesh — joint
+    /// positions follow the reshaped joint cubes. `obj` only names the source in errors.
+    pub fn from_source(source: ObjMesh, obj: &Path, rig: &Path, weights: &Path) -> Result<BodyModel> {
         let rig = Rig::load(rig, &source, 1.0)?;
         let all_weights = SkinWeights::load(weights, &rig, source.positions.len())?;
         let faces: Vec<usize> = match source.group(BODY_GROUP) {

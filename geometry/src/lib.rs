@@ -15,6 +15,7 @@ pub mod retarget;
 pub mod rig;
 pub mod skeleton;
 pub mod spatial;
+pub mod targets;
 pub mod sparse;
 pub mod units;
 pub mod uv;

@@ -1,5 +1,6 @@
 use super::BodyArgs;
-use anyhow::{Context, bail};
+use anyhow::Context;
+use data::frames::FrameRange;
 use geometry::bvh::Bvh;
 use geometry::lbs::pose_vertices;
 use geometry::obj::write_obj;
@@ -22,48 +23,11 @@ pub struct PoseArgs {
     pub body: BodyArgs,
 }
 
-/// `A..B[:STEP]`, half-open.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FrameRange {
-    pub start: usize,
-    pub end: Option<usize>,
-    pub step: usize,
-}
-
-impl std::str::FromStr for FrameRange {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("frames must look like A..B or A..B:STEP, got '{s}'");
-        let (range, step) = match s.split_once(':') {
-            Some((r, st)) => (r, st.parse::<usize>().map_err(|_| bad())?),
-            None => (s, 1),
-        };
-        let (a, b) = range.split_once("..").ok_or_else(bad)?;
-        let start = if a.is_empty() { 0 } else { a.parse().map_err(|_| bad())? };
-        let end = if b.is_empty() { None } else { Some(b.parse().map_err(|_| bad())?) };
-        if step == 0 || end.is_some_and(|e| e <= start) {
-            return Err(bad());
-        }
-        Ok(FrameRange { start, end, step })
-    }
-}
-
-impl FrameRange {
-    /// The frames of a clip of `n` frames, or an error if the range lies outside it.
-    pub fn frames(&self, n: usize) -> anyhow::Result<Vec<usize>> {
-        let end = self.end.unwrap_or(n);
-        if end > n {
-            bail!("frames {}..{end} run past the clip's {n} frames", self.start);
-        }
-        Ok((self.start..end).step_by(self.step).collect())
-    }
-}
-
 pub fn run(a: PoseArgs) -> anyhow::Result<()> {
     let body = a.body.load()?;
     let bvh_path = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
     let bvh = Bvh::read(&bvh_path)?;
-    let frames = a.frames.frames(bvh.num_frames()).with_context(|| format!("{}", bvh_path.display()))?;
+    let frames = a.frames.frames(bvh.num_frames()).map_err(anyhow::Error::msg).with_context(|| format!("{}", bvh_path.display()))?;
     let retarget = Retarget::new(&body.rig, &bvh, &JointMap::cmu_mb(), &bvh_path)?;
     let poses = retarget.poses(&body.rig, &bvh, &frames);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;

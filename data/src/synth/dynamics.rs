@@ -1,0 +1,70 @@
+//! Garment dynamics (synthetic, documented as such): every garment vertex follows its skinned
+//! target through a damped second-order system integrated at the capture rate,
+//! `ẍ = k (y − x) − c (ẋ − ẏ)`, then is pushed out to keep a minimum clearance from the body.
+//! The garment therefore lags and overshoots with the motion's history: its offset from the
+//! skinned target answers to recent acceleration (≈ −ÿ / k for slow motion).
+
+use super::config::DynamicsConfig;
+use geometry::mesh::TriMesh;
+use geometry::spatial::TriangleBvh;
+use geometry::Vec3;
+use rayon::prelude::*;
+
+#[derive(Clone, Debug)]
+pub struct GarmentDynamics {
+    pub positions: Vec<Vec3>,
+    pub velocities: Vec<Vec3>,
+    prev_target: Vec<Vec3>,
+    cfg: DynamicsConfig,
+}
+
+impl GarmentDynamics {
+    /// Starts at rest on the first frame's skinned target.
+    pub fn new(target: &[Vec3], cfg: &DynamicsConfig) -> Self {
+        GarmentDynamics {
+            positions: target.to_vec(),
+            velocities: vec![Vec3::ZERO; target.len()],
+            prev_target: target.to_vec(),
+            cfg: cfg.clone(),
+        }
+    }
+
+    /// Advances one captured frame of `dt` seconds towards the new skinned `target`, then keeps
+    /// every vertex at least `min_clearance_mm` outside `body` (the posed body at this frame).
+    pub fn step(&mut self, target: &[Vec3], dt: f32, body: &TriMesh, body_bvh: &TriangleBvh) {
+        let (k, c, n) = (self.cfg.stiffness, self.cfg.damping, self.cfg.substeps);
+        let h = dt / n as f32;
+        let body_normals = body.face_normals();
+        let clearance = self.cfg.min_clearance_mm;
+        let prev = &self.prev_target;
+        let out: Vec<(Vec3, Vec3)> = (0..target.len())
+            .into_par_iter()
+            .map(|i| {
+                let (mut x, mut v) = (self.positions[i], self.velocities[i]);
+                let target_velocity = (target[i] - prev[i]) / dt;
+                for s in 1..=n {
+                    // The target moves linearly within the frame.
+                    let a = s as f32 / n as f32;
+                    let y = prev[i].lerp(target[i], a);
+                    let acc = k * (y - x) - c * (v - target_velocity);
+                    v += acc * h; // semi-implicit Euler
+                    x += v * h;
+                }
+                // Push-out: at least `clearance` outside the body along the closest face's normal.
+                if let Some((sd, hit)) = body_bvh.signed_distance(x) {
+                    if sd < clearance {
+                        let nrm = body_normals[hit.face as usize].normalize_or_zero();
+                        let pushed = hit.point + nrm * clearance;
+                        // Drop the velocity component into the body.
+                        let into = v.dot(nrm).min(0.0);
+                        v -= nrm * into;
+                        x = pushed;
+                    }
+                }
+                (x, v)
+            })
+            .collect();
+        (self.positions, self.velocities) = out.into_iter().unzip();
+        self.prev_target = target.to_vec();
+    }
+}
