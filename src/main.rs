@@ -20,6 +20,10 @@ enum Command {
     Info(cmd::info::InfoArgs),
     /// Make a synthetic multi-view capture (with ground truth) from the real assets.
     Synth(cmd::synth::SynthArgs),
+    /// Build the two-layer UV dataset from a capture and its registered (or ground-truth) meshes.
+    Dataset(cmd::dataset::DatasetArgs),
+    /// Write PNGs of every map of one dataset frame.
+    Show(cmd::show::ShowArgs),
 }
 
 fn main() -> ExitCode {
@@ -28,6 +32,8 @@ fn main() -> ExitCode {
         Command::Pose(a) => cmd::pose::run(a),
         Command::Info(a) => cmd::info::run(a),
         Command::Synth(a) => cmd::synth::run(a),
+        Command::Dataset(a) => cmd::dataset::run(a),
+        Command::Show(a) => cmd::show::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

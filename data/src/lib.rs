@@ -3,10 +3,13 @@
 
 pub mod assets;
 pub mod capture;
+pub mod dataset;
 pub mod error;
 pub mod frames;
 pub mod image;
+pub mod registered;
 pub mod synth;
+pub mod tensors;
 
 pub use assets::AssetPaths;
 pub use error::{DataError, Result};

@@ -1,5 +1,7 @@
+pub mod dataset;
 pub mod info;
 pub mod pose;
+pub mod show;
 pub mod synth;
 
 /// A progress bar in the project's style.

@@ -16,13 +16,13 @@ use crate::assets::AssetPaths;
 use crate::capture::{CaptureMeta, FORMAT, frame_name, write_json};
 use crate::error::{DataError, Result};
 use crate::frames::FrameRange;
+use crate::registered::{RegisteredSequence, Template};
 use config::SynthConfig;
 use dynamics::GarmentDynamics;
 use geometry::bvh::Bvh;
 use geometry::camera::{Camera, camera_rings};
 use geometry::lbs::pose_vertices;
 use geometry::mesh::TriMesh;
-use geometry::obj::write_obj;
 use geometry::ply::write_ply;
 use geometry::retarget::{JointMap, Retarget, resample_frames};
 use geometry::skeleton::{Pose, forward_kinematics};
@@ -155,10 +155,18 @@ pub fn synthesize(cfg: &SynthConfig, assets: &AssetPaths, out: &Path, progress: 
     )?;
     body_tex.to_image().write(&gt.join("textures/body.png"))?;
     garment_tex.to_image().write(&gt.join("textures/garment.png"))?;
-    let body_uv = Some((body.uv.uvs.as_slice(), body.uv.face_uvs.as_slice()));
-    let garment_uv = Some((garment.uv.uvs.as_slice(), garment.uv.face_uvs.as_slice()));
-    write_obj(&gt.join("body_rest.obj"), &body.mesh.positions, &body.mesh.faces, body_uv)?;
-    write_obj(&gt.join("garment_rest.obj"), &garment.mesh.positions, &garment.mesh.faces, garment_uv)?;
+    // Ground truth in the registered-sequence layout, so the dataset builder reads it like a registration.
+    RegisteredSequence {
+        root: gt.clone(),
+        rig: body.rig.clone(),
+        body: Template { mesh: body.mesh.clone(), uv: body.uv.clone() },
+        body_weights: body.weights.clone(),
+        garment: Template { mesh: garment.mesh.clone(), uv: garment.uv.clone() },
+        garment_weights: garment.weights.clone(),
+        garment_to_body: garment.to_body.clone(),
+        poses: poses.clone(),
+    }
+    .write_header(&gt)?;
 
     let dt = 1.0 / cfg.motion.fps;
     let mut dynamics: Option<GarmentDynamics> = None;
@@ -216,20 +224,13 @@ pub fn synthesize(cfg: &SynthConfig, assets: &AssetPaths, out: &Path, progress: 
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ ((f as u64) << 20) ^ 0x3D);
         let k3: Vec<[f32; 3]> = kp.iter().map(|p| (*p + Vec3::new(noise3.sample(&mut rng), noise3.sample(&mut rng), noise3.sample(&mut rng))).to_array()).collect();
         write_json(&out.join("keypoints3d").join(format!("{name}.json")), &k3)?;
-        write_ply(&gt.join("body").join(format!("{name}.ply")), &posed_body.positions, None, &posed_body.faces)?;
-        write_ply(&gt.join("garment").join(format!("{name}.ply")), &posed_garment.positions, None, &posed_garment.faces)?;
+        RegisteredSequence::write_frame(&gt, f, &posed_body, &posed_garment)?;
         expressions.push(weights);
         progress(f + 1, poses.len());
     }
     write_json(
-        &gt.join("poses.json"),
-        &serde_json::json!({
-            "units": "mm",
-            "joint_names": body.rig.names,
-            "source_frames": source_frames,
-            "poses": poses,
-            "expression_weights": expressions,
-        }),
+        &gt.join("motion.json"),
+        &serde_json::json!({ "source_frames": source_frames, "expression_units": cfg.subject.expression_units, "expression_weights": expressions }),
     )?;
     let summary = SynthSummary {
         frames: poses.len(),

@@ -1,0 +1,308 @@
+//! Burn `Dataset` and `Batcher` over a UV dataset: (frame, camera) samples for the two-layer
+//! networks, and windows of the L most recent pose vectors for the temporal CNN.
+//!
+//! Textures are normalised per channel with the manifest's statistics, `(x − mean) / std`;
+//! geometry stays in millimetres (the networks scale it), visibility is 0/1.
+
+use super::{LAYERS, UvDataset};
+use crate::error::DataError;
+use crate::tensors::TensorMap;
+use burn::data::dataloader::batcher::Batcher;
+use burn::data::dataset::{Dataset, DatasetError};
+use burn::tensor::{Device, Tensor, TensorData};
+use std::sync::{Arc, Mutex};
+
+/// Which frames of the manifest's split.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Split {
+    Train,
+    Validation,
+    All,
+}
+
+/// One layer of one (frame, camera) sample, on the host.
+#[derive(Clone, Debug)]
+pub struct LayerItem {
+    pub geometry: Vec<f32>,
+    pub vertices: Vec<f32>,
+    pub texture_mean: Vec<f32>,
+    pub texture: Vec<f32>,
+    pub visibility: Vec<f32>,
+    pub view_dir: Vec<f32>,
+    pub ao: Vec<f32>,
+}
+
+#[derive(Clone, Debug)]
+pub struct TwoLayerItem {
+    pub frame: usize,
+    /// Index into the manifest's cameras.
+    pub camera: usize,
+    pub layers: [LayerItem; 2],
+    pub pose: Vec<f32>,
+    pub face: Vec<f32>,
+    pub joint_transforms: Vec<f32>,
+}
+
+/// Sizes the batcher needs to shape tensors.
+#[derive(Clone, Debug)]
+pub struct Shapes {
+    pub geometry: usize,
+    pub texture: usize,
+    pub ao: usize,
+    pub vertices: [usize; 2],
+    pub pose: usize,
+    pub face: usize,
+    pub joints: usize,
+}
+
+/// (frame, camera) samples of one split; the last frame read is cached (samples of a frame are
+/// consecutive in the item order).
+pub struct TwoLayerDataset {
+    ds: Arc<UvDataset>,
+    items: Vec<(usize, usize)>,
+    cache: Mutex<Option<(usize, Arc<TensorMap>)>>,
+}
+
+impl TwoLayerDataset {
+    pub fn new(ds: Arc<UvDataset>, split: Split) -> Self {
+        let m = &ds.manifest;
+        let frames = match split {
+            Split::Train => &m.train_frames,
+            Split::Validation => &m.validation_frames,
+            Split::All => &m.frames,
+        };
+        let items = frames.iter().flat_map(|&f| (0..m.cameras.len()).map(move |c| (f, c))).collect();
+        TwoLayerDataset { ds, items, cache: Mutex::new(None) }
+    }
+
+    pub fn shapes(&self) -> Shapes {
+        let m = &self.ds.manifest;
+        Shapes {
+            geometry: m.geometry_size,
+            texture: m.texture_size,
+            ao: m.ao_size,
+            vertices: LAYERS.map(|l| m.layers[l].vertices),
+            pose: m.pose_dim,
+            face: m.face_dim,
+            joints: m.num_joints,
+        }
+    }
+
+    /// The (frame, camera) of each item.
+    pub fn items(&self) -> &[(usize, usize)] {
+        &self.items
+    }
+
+    fn frame(&self, f: usize) -> Result<Arc<TensorMap>, DataError> {
+        let mut c = self.cache.lock().expect("cache lock");
+        if let Some((cf, t)) = c.as_ref() {
+            if *cf == f {
+                return Ok(t.clone());
+            }
+        }
+        let t = Arc::new(self.ds.read_frame(f)?);
+        *c = Some((f, t.clone()));
+        Ok(t)
+    }
+
+    fn item(&self, index: usize) -> Result<TwoLayerItem, DataError> {
+        let (frame, camera) = self.items[index];
+        let t = self.frame(frame)?;
+        let m = &self.ds.manifest;
+        let path = self.ds.frame_path(frame);
+        let get = |name: &str| t.get(name).ok_or_else(|| DataError::invalid(&path, format!("tensor '{name}' is missing")));
+        let per = m.texture_size * m.texture_size;
+        let layers = LAYERS.map(|l| -> Result<LayerItem, DataError> {
+            let info = &m.layers[l];
+            let norm = |v: Vec<f32>| -> Vec<f32> {
+                v.iter().enumerate().map(|(i, &x)| (x - info.texture_mean[i / per]) / info.texture_std[i / per].max(1e-3)).collect()
+            };
+            let cam = |name: &str, ch: usize| -> Result<Vec<f32>, DataError> {
+                Ok(get(&format!("{l}.{name}"))?.to_f32()[camera * ch * per..(camera + 1) * ch * per].to_vec())
+            };
+            Ok(LayerItem {
+                geometry: get(&format!("{l}.geometry"))?.to_f32(),
+                vertices: get(&format!("{l}.vertices"))?.to_f32(),
+                texture_mean: norm(get(&format!("{l}.texture_mean"))?.to_f32()),
+                texture: norm(cam("texture", 3)?),
+                visibility: cam("visibility", 1)?,
+                view_dir: cam("view_dir", 3)?,
+                ao: get(&format!("{l}.ao"))?.to_f32(),
+            })
+        });
+        let [b, c] = layers;
+        Ok(TwoLayerItem {
+            frame,
+            camera,
+            layers: [b?, c?],
+            pose: get("pose")?.to_f32(),
+            face: get("face")?.to_f32(),
+            joint_transforms: get("joint_transforms")?.to_f32(),
+        })
+    }
+}
+
+impl Dataset<TwoLayerItem> for TwoLayerDataset {
+    fn get(&self, index: usize) -> Result<TwoLayerItem, DatasetError> {
+        self.item(index).map_err(DatasetError::new)
+    }
+    fn len(&self) -> usize {
+        self.items.len()
+    }
+}
+
+/// One layer of a batch.
+#[derive(Clone, Debug)]
+pub struct LayerBatch {
+    /// [B, 3, G, G] mm.
+    pub geometry: Tensor<4>,
+    /// [B, V, 3] mm (unposed, mean subtracted).
+    pub vertices: Tensor<3>,
+    /// [B, 3, T, T] normalised.
+    pub texture_mean: Tensor<4>,
+    /// [B, 3, T, T] normalised: the sample camera's unwrapped texture.
+    pub texture: Tensor<4>,
+    /// [B, 1, T, T] 0/1.
+    pub visibility: Tensor<4>,
+    /// [B, 3, T, T] unit rays in the root frame.
+    pub view_dir: Tensor<4>,
+    /// [B, 1, A, A] in [0, 1].
+    pub ao: Tensor<4>,
+}
+
+#[derive(Clone, Debug)]
+pub struct TwoLayerBatch {
+    pub frames: Vec<usize>,
+    pub cameras: Vec<usize>,
+    pub body: LayerBatch,
+    pub clothing: LayerBatch,
+    /// [B, P].
+    pub pose: Tensor<2>,
+    /// [B, F].
+    pub face: Tensor<2>,
+    /// [B, J, 3, 4].
+    pub joint_transforms: Tensor<4>,
+}
+
+#[derive(Clone, Debug)]
+pub struct TwoLayerBatcher {
+    pub shapes: Shapes,
+}
+
+fn stack<const D: usize>(items: impl Iterator<Item = Vec<f32>>, shape: [usize; D], device: &Device) -> Tensor<D> {
+    let data: Vec<f32> = items.flatten().collect();
+    Tensor::from_data(TensorData::new(data, shape), device)
+}
+
+impl Batcher<TwoLayerItem, TwoLayerBatch> for TwoLayerBatcher {
+    fn batch(&self, items: Vec<TwoLayerItem>, device: &Device) -> TwoLayerBatch {
+        let s = &self.shapes;
+        let b = items.len();
+        let (g, t, a) = (s.geometry, s.texture, s.ao);
+        let layer = |li: usize| {
+            let pick = |f: fn(&LayerItem) -> &Vec<f32>| items.iter().map(move |it| f(&it.layers[li]).clone());
+            LayerBatch {
+                geometry: stack(pick(|l| &l.geometry), [b, 3, g, g], device),
+                vertices: stack(pick(|l| &l.vertices), [b, s.vertices[li], 3], device),
+                texture_mean: stack(pick(|l| &l.texture_mean), [b, 3, t, t], device),
+                texture: stack(pick(|l| &l.texture), [b, 3, t, t], device),
+                visibility: stack(pick(|l| &l.visibility), [b, 1, t, t], device),
+                view_dir: stack(pick(|l| &l.view_dir), [b, 3, t, t], device),
+                ao: stack(pick(|l| &l.ao), [b, 1, a, a], device),
+            }
+        };
+        TwoLayerBatch {
+            frames: items.iter().map(|i| i.frame).collect(),
+            cameras: items.iter().map(|i| i.camera).collect(),
+            body: layer(0),
+            clothing: layer(1),
+            pose: stack(items.iter().map(|i| i.pose.clone()), [b, s.pose], device),
+            face: stack(items.iter().map(|i| i.face.clone()), [b, s.face], device),
+            joint_transforms: stack(items.iter().map(|i| i.joint_transforms.clone()), [b, s.joints, 3, 4], device),
+        }
+    }
+}
+
+/// The window of the `window` most recent pose vectors ending at position `t` of `poses`
+/// (oldest first); before the first frame, the first pose repeats. `[window × P]`.
+pub fn pose_window(poses: &[Vec<f32>], t: usize, window: usize) -> Vec<f32> {
+    (0..window).flat_map(|k| poses[(t + k + 1).saturating_sub(window)].clone()).collect()
+}
+
+/// Pose windows of length L ending at each frame of a split, for the temporal CNN: item =
+/// (frame, `[L × P]` window). Windows reach back into earlier frames of any split (the motion
+/// history exists whatever the split), never forward.
+pub struct PoseWindowDataset {
+    poses: Vec<Vec<f32>>,
+    frames: Vec<usize>,
+    window: usize,
+}
+
+impl PoseWindowDataset {
+    /// `poses[f]` is frame f's pose vector, over all frames of the dataset.
+    pub fn new(poses: Vec<Vec<f32>>, frames: Vec<usize>, window: usize) -> Self {
+        assert!(window >= 1);
+        PoseWindowDataset { poses, frames, window }
+    }
+
+    /// Reads every frame's pose vector from the dataset.
+    pub fn from_dataset(ds: &UvDataset, split: Split, window: usize) -> Result<Self, DataError> {
+        let poses = ds.manifest.frames.iter().map(|&f| Ok(ds.read_frame(f)?["pose"].to_f32())).collect::<Result<Vec<_>, DataError>>()?;
+        let m = &ds.manifest;
+        let frames = match split {
+            Split::Train => m.train_frames.clone(),
+            Split::Validation => m.validation_frames.clone(),
+            Split::All => m.frames.clone(),
+        };
+        Ok(Self::new(poses, frames, window))
+    }
+}
+
+impl Dataset<(usize, Vec<f32>)> for PoseWindowDataset {
+    fn get(&self, index: usize) -> Result<(usize, Vec<f32>), DatasetError> {
+        let f = self.frames[index];
+        Ok((f, pose_window(&self.poses, f, self.window)))
+    }
+    fn len(&self) -> usize {
+        self.frames.len()
+    }
+}
+
+/// Batches pose windows into `[B, P, L]` (channels = pose parameters, length = time).
+#[derive(Clone, Debug)]
+pub struct PoseWindowBatcher {
+    pub pose_dim: usize,
+    pub window: usize,
+}
+
+impl Batcher<(usize, Vec<f32>), (Vec<usize>, Tensor<3>)> for PoseWindowBatcher {
+    fn batch(&self, items: Vec<(usize, Vec<f32>)>, device: &Device) -> (Vec<usize>, Tensor<3>) {
+        let b = items.len();
+        let frames = items.iter().map(|i| i.0).collect();
+        // [B, L, P] → [B, P, L].
+        let t: Tensor<3> = stack(items.into_iter().map(|i| i.1), [b, self.window, self.pose_dim], device);
+        (frames, t.swap_dims(1, 2))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pose_windows_look_back_and_repeat_the_first_frame() {
+        let poses: Vec<Vec<f32>> = (0..5).map(|f| vec![f as f32, 10.0 + f as f32]).collect();
+        assert_eq!(pose_window(&poses, 3, 3), vec![1.0, 11.0, 2.0, 12.0, 3.0, 13.0]);
+        assert_eq!(pose_window(&poses, 0, 3), vec![0.0, 10.0, 0.0, 10.0, 0.0, 10.0]);
+        assert_eq!(pose_window(&poses, 4, 1), vec![4.0, 14.0]);
+        let ds = PoseWindowDataset::new(poses, vec![2, 4], 2);
+        let (f, w) = ds.get(1).unwrap();
+        assert_eq!((f, w), (4, vec![3.0, 13.0, 4.0, 14.0]));
+        let device = Device::flex();
+        let (_, t) = PoseWindowBatcher { pose_dim: 2, window: 2 }.batch(vec![ds.get(0).unwrap()], &device);
+        assert_eq!(t.dims(), [1, 2, 2]);
+        // Channel 1 (second pose parameter) over time: frames 1 and 2.
+        let v: Vec<f32> = t.into_data().try_to_vec::<f32>().unwrap();
+        assert_eq!(v, vec![1.0, 2.0, 11.0, 12.0]);
+    }
+}

@@ -1,0 +1,390 @@
+//! Building the UV dataset from a capture and its registered two-layer meshes.
+
+use super::manifest::{FORMAT, LAYERS, LayerInfo, Manifest, tensor_docs};
+use crate::capture::{Capture, frame_name};
+use crate::error::{DataError, Result};
+use crate::image::Image8;
+use crate::registered::RegisteredSequence;
+use crate::tensors::{HostTensor, TensorMap, write_tensors};
+use geometry::camera::Camera;
+use geometry::lbs::{inverse_lbs, skinning_transforms};
+use geometry::mesh::TriMesh;
+use geometry::raster::{Fragments, rasterize};
+use geometry::skeleton::forward_kinematics;
+use geometry::spatial::{TriangleBvh, ambient_occlusion};
+use geometry::uv::{UvMapping, to_uv, to_uv_vec3};
+use geometry::{Mat3, Vec2, Vec3};
+use rayon::prelude::*;
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+#[derive(Clone, Debug)]
+pub struct DatasetOptions {
+    /// Geometry UV map size (square, power of two).
+    pub geometry_size: usize,
+    pub texture_size: usize,
+    pub ao_size: usize,
+    /// Cameras whose textures are stored (None: every camera of the capture).
+    pub cameras: Option<Vec<String>>,
+    pub ao_rays: usize,
+    pub ao_distance_mm: f32,
+    /// A texel is visible in a camera when its surface point is within this of the depth buffer.
+    pub visibility_tolerance_mm: f32,
+    /// The last fraction of the frames is held out for validation.
+    pub validation_fraction: f32,
+}
+
+impl Default for DatasetOptions {
+    fn default() -> Self {
+        DatasetOptions {
+            geometry_size: 64,
+            texture_size: 64,
+            ao_size: 32,
+            cameras: None,
+            ao_rays: 24,
+            ao_distance_mm: 300.0,
+            visibility_tolerance_mm: 8.0,
+            validation_fraction: 0.2,
+        }
+    }
+}
+
+/// One layer's constant data.
+struct LayerData<'a> {
+    faces: &'a [[u32; 3]],
+    geo: UvMapping,
+    tex: UvMapping,
+    ao: UvMapping,
+}
+
+fn sha256_file(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// Bilinear sample of an RGB image at a pixel position (pixel centres at +0.5).
+fn sample_rgb(im: &Image8, px: Vec2) -> [f32; 3] {
+    let x = (px.x - 0.5).clamp(0.0, (im.width - 1) as f32);
+    let y = (px.y - 0.5).clamp(0.0, (im.height - 1) as f32);
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(im.width - 1), (y0 + 1).min(im.height - 1));
+    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+    let mut out = [0.0; 3];
+    for (k, o) in out.iter_mut().enumerate() {
+        let p = |x: usize, y: usize| im.data[(y * im.width + x) * 3 + k] as f32;
+        let top = p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx;
+        let bot = p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx;
+        *o = top * (1.0 - fy) + bot * fy;
+    }
+    out
+}
+
+/// Statistics a training frame contributes, per layer and channel: (count, Σx, Σx²).
+#[derive(Default, Clone)]
+struct Sums {
+    geo: [[[f64; 3]; 3]; 2],
+    tex: [[[f64; 3]; 3]; 2],
+}
+
+impl Sums {
+    fn add(acc: &mut [[f64; 3]; 3], channel: usize, v: f64) {
+        acc[channel][0] += 1.0;
+        acc[channel][1] += v;
+        acc[channel][2] += v * v;
+    }
+    fn merge(&mut self, o: &Sums) {
+        for l in 0..2 {
+            for k in 0..3 {
+                for m in 0..3 {
+                    self.geo[l][k][m] += o.geo[l][k][m];
+                    self.tex[l][k][m] += o.tex[l][k][m];
+                }
+            }
+        }
+    }
+    /// (mean, standard deviation) per channel.
+    fn stats(acc: &[[f64; 3]; 3]) -> ([f32; 3], [f32; 3]) {
+        let mut mean = [0.0; 3];
+        let mut std = [0.0; 3];
+        for k in 0..3 {
+            let n = acc[k][0].max(1.0);
+            let m = acc[k][1] / n;
+            mean[k] = m as f32;
+            std[k] = (acc[k][2] / n - m * m).max(0.0).sqrt() as f32;
+        }
+        (mean, std)
+    }
+}
+
+/// Builds `out` from the capture's images and the registered meshes; `progress(done, total)`.
+pub fn build_dataset(
+    capture: &Capture,
+    seq: &RegisteredSequence,
+    registered_label: &str,
+    opts: &DatasetOptions,
+    out: &Path,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Manifest> {
+    let n = capture.meta.num_frames;
+    if seq.num_frames() != n {
+        return Err(DataError::invalid(
+            &seq.root,
+            format!("{} registered frames, but the capture {} has {n}", seq.num_frames(), capture.root.display()),
+        ));
+    }
+    for (k, s) in [("geometry", opts.geometry_size), ("texture", opts.texture_size), ("ao", opts.ao_size)] {
+        if !s.is_power_of_two() || s < 8 {
+            return Err(DataError::invalid(out, format!("{k} size {s} must be a power of two ≥ 8")));
+        }
+    }
+    let cams: Vec<usize> = match &opts.cameras {
+        None => (0..capture.cameras.len()).collect(),
+        Some(names) => names
+            .iter()
+            .map(|c| capture.meta.cameras.iter().position(|n| n == c).ok_or_else(|| DataError::invalid(&capture.root, format!("no camera '{c}'"))))
+            .collect::<Result<_>>()?,
+    };
+    let layer = |faces: &'static str| -> Result<LayerData> {
+        let t = if faces == "body" { &seq.body } else { &seq.garment };
+        let nv = t.mesh.num_vertices();
+        let m = |s| UvMapping::new(&t.mesh.faces, nv, &t.uv, s, s).map_err(DataError::from);
+        Ok(LayerData { faces: &t.mesh.faces, geo: m(opts.geometry_size)?, tex: m(opts.texture_size)?, ao: m(opts.ao_size)? })
+    };
+    let layers = [layer("body")?, layer("clothing")?];
+
+    // Pass 1: unposed vertices of every frame (inverse LBS with the frame's pose) and their mean.
+    let head = seq.rig.index("Head");
+    let face_kp: Vec<usize> = (0..capture.meta.keypoint_names.len()).filter(|&k| capture.meta.keypoint_on_surface[k]).collect();
+    let pass1: Vec<Result<([Vec<Vec3>; 2], Vec<Vec3>)>> = (0..n)
+        .into_par_iter()
+        .map(|f| {
+            let fk = forward_kinematics(&seq.rig, &seq.poses[f]);
+            let t = skinning_transforms(&seq.rig, &fk);
+            let b = inverse_lbs(&seq.body_vertices(f)?, &seq.body_weights, &t);
+            let g = inverse_lbs(&seq.garment_vertices(f)?, &seq.garment_weights, &t);
+            // Face keypoints in the head joint's frame.
+            let face = match head {
+                Some(h) if !face_kp.is_empty() => {
+                    let k3 = capture.read_keypoints3d(f)?;
+                    face_kp.iter().map(|&k| fk.rotations[h].transpose() * (k3[k] - fk.positions[h])).collect()
+                }
+                _ => Vec::new(),
+            };
+            Ok(([b, g], face))
+        })
+        .collect();
+    let pass1: Vec<([Vec<Vec3>; 2], Vec<Vec3>)> = pass1.into_iter().collect::<Result<_>>()?;
+    let means: [Vec<Vec3>; 2] = [0, 1].map(|l| {
+        let nv = pass1[0].0[l].len();
+        let mut m = vec![Vec3::ZERO; nv];
+        for (v, _) in &pass1 {
+            m.iter_mut().zip(&v[l]).for_each(|(a, b)| *a += *b);
+        }
+        m.iter().map(|s| *s / n as f32).collect()
+    });
+    let face_mean: Vec<Vec3> = (0..face_kp.len()).map(|k| pass1.iter().map(|(_, f)| f[k]).sum::<Vec3>() / n as f32).collect();
+
+    let frames_dir = out.join("frames");
+    std::fs::create_dir_all(&frames_dir).map_err(|e| DataError::io(&frames_dir, e))?;
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let n_val = ((n as f32 * opts.validation_fraction).round() as usize).min(n.saturating_sub(1));
+    let train_frames: Vec<usize> = (0..n - n_val).collect();
+    let cameras: Vec<&Camera> = cams.iter().map(|&c| &capture.cameras[c]).collect();
+    let (tsz, asz, gsz) = (opts.texture_size, opts.ao_size, opts.geometry_size);
+    let sums: Vec<Result<Sums>> = (0..n)
+        .into_par_iter()
+        .map(|f| {
+            let pose = &seq.poses[f];
+            let fk = forward_kinematics(&seq.rig, pose);
+            let transforms = skinning_transforms(&seq.rig, &fk);
+            let posed = [
+                TriMesh::new(seq.body_vertices(f)?, seq.body.mesh.faces.clone()),
+                TriMesh::new(seq.garment_vertices(f)?, seq.garment.mesh.faces.clone()),
+            ];
+            let normals = [posed[0].vertex_normals(), posed[1].vertex_normals()];
+            let meshes: Vec<&TriMesh> = posed.iter().collect();
+            let views: Vec<(Image8, Fragments)> = cams
+                .iter()
+                .map(|&c| Ok((capture.read_image(c, f)?, rasterize(&capture.cameras[c], &meshes, false))))
+                .collect::<Result<_>>()?;
+            let bvhs = [TriangleBvh::new(&posed[0]), TriangleBvh::new(&posed[1])];
+            let occluders = [&bvhs[0], &bvhs[1]];
+            let root_t = fk.rotations[0].transpose();
+            let mut t = TensorMap::new();
+            let mut sums = Sums::default();
+            let is_train = f < n - n_val;
+            for (li, (ld, name)) in layers.iter().zip(LAYERS).enumerate() {
+                // Geometry: unposed, mean subtracted.
+                let unposed: Vec<Vec3> = pass1[f].0[li].iter().zip(&means[li]).map(|(a, b)| *a - *b).collect();
+                let geo = to_uv_vec3(&ld.geo, &unposed);
+                let geo_chw = hwc_to_chw(&geo.data, gsz, 3);
+                if is_train {
+                    for i in (0..gsz * gsz).filter(|&i| geo.mask[i]) {
+                        (0..3).for_each(|k| Sums::add(&mut sums.geo[li], k, geo.data[3 * i + k] as f64));
+                    }
+                }
+                t.insert(format!("{name}.geometry"), HostTensor::f32(&[3, gsz, gsz], &geo_chw));
+                t.insert(format!("{name}.vertices"), HostTensor::f32(&[unposed.len(), 3], &flat(&unposed)));
+                // Textures: unwrap each camera's image onto the texels it sees.
+                let raster = &ld.tex.raster;
+                let nc = cameras.len();
+                let mut tex = vec![0u8; nc * 3 * tsz * tsz];
+                let mut vis = vec![0u8; nc * tsz * tsz];
+                let mut dirs = vec![0f32; nc * 3 * tsz * tsz];
+                let mut mean = vec![0f32; 3 * tsz * tsz];
+                let mut mean_w = vec![0f32; tsz * tsz];
+                let pos = &posed[li].positions;
+                for i in 0..tsz * tsz {
+                    let face = raster.texel_face[i];
+                    if face == geometry::uv::NO_FACE {
+                        continue;
+                    }
+                    let fv = ld.faces[face as usize];
+                    let b = raster.texel_bary[i];
+                    let p: Vec3 = (0..3).map(|k| pos[fv[k] as usize] * b[k]).sum();
+                    let nrm: Vec3 = (0..3).map(|k| normals[li][fv[k] as usize] * b[k]).sum::<Vec3>().normalize_or_zero();
+                    for (ci, cam) in cameras.iter().enumerate() {
+                        let eye = cam.centre();
+                        let d = root_t * (p - eye).normalize();
+                        for k in 0..3 {
+                            dirs[(ci * 3 + k) * tsz * tsz + i] = d[k];
+                        }
+                        let Some((px, z)) = cam.project(p) else { continue };
+                        let (im, frags) = &views[ci];
+                        if px.x < 0.0 || px.y < 0.0 || px.x >= im.width as f32 || px.y >= im.height as f32 || nrm.dot(eye - p) <= 0.0 {
+                            continue;
+                        }
+                        let pi = px.y as usize * im.width + px.x as usize;
+                        if frags.mesh[pi] != li as u32 || (frags.depth[pi] - z).abs() > opts.visibility_tolerance_mm {
+                            continue;
+                        }
+                        let c = sample_rgb(im, px);
+                        vis[ci * tsz * tsz + i] = 1;
+                        for k in 0..3 {
+                            tex[(ci * 3 + k) * tsz * tsz + i] = c[k].round() as u8;
+                            mean[k * tsz * tsz + i] += c[k];
+                        }
+                        mean_w[i] += 1.0;
+                    }
+                }
+                let mean_u8: Vec<u8> = (0..3 * tsz * tsz)
+                    .map(|j| {
+                        let w = mean_w[j % (tsz * tsz)];
+                        if w > 0.0 { (mean[j] / w).round() as u8 } else { 0 }
+                    })
+                    .collect();
+                if is_train {
+                    for i in (0..tsz * tsz).filter(|&i| mean_w[i] > 0.0) {
+                        (0..3).for_each(|k| Sums::add(&mut sums.tex[li], k, mean_u8[k * tsz * tsz + i] as f64));
+                    }
+                }
+                t.insert(format!("{name}.texture_mean"), HostTensor::u8(&[3, tsz, tsz], mean_u8));
+                t.insert(format!("{name}.texture"), HostTensor::u8(&[nc, 3, tsz, tsz], tex));
+                t.insert(format!("{name}.visibility"), HostTensor::u8(&[nc, tsz, tsz], vis));
+                t.insert(format!("{name}.view_dir"), HostTensor::f16(&[nc, 3, tsz, tsz], &dirs));
+                // Ambient occlusion from both layers, per vertex, into UV space.
+                let ao = ambient_occlusion(&occluders, pos, &normals[li], opts.ao_rays, opts.ao_distance_mm, 0.5);
+                let ao_map = to_uv(&ld.ao, &ao, 1);
+                t.insert(format!("{name}.ao"), HostTensor::f32(&[1, asz, asz], &ao_map.data));
+            }
+            t.insert("pose".into(), HostTensor::f32(&[pose.pose_vector().len()], &pose.pose_vector()));
+            let face: Vec<Vec3> = pass1[f].1.iter().zip(&face_mean).map(|(a, b)| *a - *b).collect();
+            t.insert("face".into(), HostTensor::f32(&[face.len() * 3], &flat(&face)));
+            t.insert("root_rotation".into(), HostTensor::f32(&[3, 3], &mat_rows(fk.rotations[0])));
+            let jt: Vec<f32> = transforms
+                .iter()
+                .flat_map(|a| {
+                    let m = Mat3::from(a.matrix3);
+                    let tr = a.translation;
+                    (0..3).flat_map(move |r| [m.row(r).x, m.row(r).y, m.row(r).z, tr[r]])
+                })
+                .collect();
+            t.insert("joint_transforms".into(), HostTensor::f32(&[seq.rig.len(), 3, 4], &jt));
+            write_tensors(&frames_dir.join(format!("{}.safetensors", frame_name(f))), &t)?;
+            progress(done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1, n);
+            Ok(if is_train { sums } else { Sums::default() })
+        })
+        .collect();
+    let mut total = Sums::default();
+    for s in sums {
+        total.merge(&s?);
+    }
+    let mut layer_info = BTreeMap::new();
+    for (li, name) in LAYERS.iter().enumerate() {
+        let t = if li == 0 { &seq.body } else { &seq.garment };
+        let (_, geometry_std) = Sums::stats(&total.geo[li]);
+        let (texture_mean, texture_std) = Sums::stats(&total.tex[li]);
+        let info = LayerInfo { vertices: t.mesh.num_vertices(), faces: t.mesh.faces.len(), geometry_std, texture_mean, texture_std };
+        layer_info.insert(name.to_string(), info);
+    }
+    // Constants: per-layer mean shapes and UV coverage masks.
+    let mut constants = TensorMap::new();
+    for (li, name) in LAYERS.iter().enumerate() {
+        constants.insert(format!("{name}.mean"), HostTensor::f32(&[means[li].len(), 3], &flat(&means[li])));
+        for (kind, m) in [("geometry", &layers[li].geo), ("texture", &layers[li].tex), ("ao", &layers[li].ao)] {
+            let mask: Vec<u8> = m.coverage().iter().map(|&c| u8::from(c)).collect();
+            let s = m.raster.width;
+            constants.insert(format!("{name}.{kind}_mask"), HostTensor::u8(&[s, s], mask));
+        }
+    }
+    write_tensors(&out.join("constants.safetensors"), &constants)?;
+    seq.write_header(&out.join("registration"))?;
+    let mut hashes = BTreeMap::new();
+    for (k, p) in [
+        ("capture.json", capture.root.join("capture.json")),
+        ("cameras.json", capture.root.join("cameras.json")),
+        ("registration.json", seq.root.join("registration.json")),
+        ("body_rest.obj", seq.root.join("body_rest.obj")),
+        ("garment_rest.obj", seq.root.join("garment_rest.obj")),
+        ("poses.json", seq.root.join("poses.json")),
+    ] {
+        hashes.insert(k.to_string(), sha256_file(&p)?);
+    }
+    let mut tensors: BTreeMap<String, String> = LAYERS.iter().flat_map(|l| tensor_docs(l)).collect();
+    tensors.insert("pose".into(), "[P] f32: local joint rotations (axis-angle, rad) of the non-root joints".into());
+    tensors.insert("face".into(), "[F] f32: face keypoints in the head joint's frame minus their mean over frames, mm".into());
+    tensors.insert("root_rotation".into(), "[3, 3] f32: world rotation of the root joint (row-major)".into());
+    tensors.insert("joint_transforms".into(), "[J, 3, 4] f32: LBS transforms v ↦ R_j (v − p_j) + x_j as [R | t], mm".into());
+    let manifest = Manifest {
+        format: FORMAT.into(),
+        version: 1,
+        units: "mm".into(),
+        capture: capture.root.display().to_string(),
+        registered: registered_label.to_string(),
+        frames: (0..n).collect(),
+        train_frames,
+        validation_frames: (n - n_val..n).collect(),
+        cameras: cams.iter().map(|&c| capture.meta.cameras[c].clone()).collect(),
+        geometry_size: gsz,
+        texture_size: tsz,
+        ao_size: asz,
+        pose_dim: seq.poses[0].pose_vector().len(),
+        face_dim: face_kp.len() * 3,
+        num_joints: seq.rig.len(),
+        layers: layer_info,
+        hashes,
+        tensors,
+    };
+    crate::capture::write_json(&out.join("manifest.json"), &manifest)?;
+    Ok(manifest)
+}
+
+fn flat(v: &[Vec3]) -> Vec<f32> {
+    v.iter().flat_map(|p| p.to_array()).collect()
+}
+
+fn mat_rows(m: Mat3) -> Vec<f32> {
+    (0..3).flat_map(|r| m.row(r).to_array()).collect()
+}
+
+/// Interleaved `[H·W, C]` → planar `[C, H, W]`.
+fn hwc_to_chw(data: &[f32], size: usize, c: usize) -> Vec<f32> {
+    let mut out = vec![0.0; data.len()];
+    for i in 0..size * size {
+        for k in 0..c {
+            out[k * size * size + i] = data[i * c + k];
+        }
+    }
+    out
+}

@@ -1,0 +1,60 @@
+//! `DATASET/manifest.json`: what a UV dataset holds and how it was made.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+pub const FORMAT: &str = "twolayer-uv-dataset";
+
+/// The two layers, in the order every per-layer list uses.
+pub const LAYERS: [&str; 2] = ["body", "clothing"];
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct LayerInfo {
+    pub vertices: usize,
+    pub faces: usize,
+    /// Per-channel standard deviation of the mean-subtracted geometry UV maps (mm).
+    pub geometry_std: [f32; 3],
+    /// Per-channel mean and standard deviation of the mean-view textures (0…255).
+    pub texture_mean: [f32; 3],
+    pub texture_std: [f32; 3],
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Manifest {
+    pub format: String,
+    pub version: u32,
+    pub units: String,
+    /// Source capture and where the two-layer meshes came from ("ground truth" or a registration).
+    pub capture: String,
+    pub registered: String,
+    /// Capture frames in the dataset (file `frames/<frame>.safetensors`).
+    pub frames: Vec<usize>,
+    pub train_frames: Vec<usize>,
+    pub validation_frames: Vec<usize>,
+    /// Capture cameras whose unwrapped textures are stored, in tensor order.
+    pub cameras: Vec<String>,
+    pub geometry_size: usize,
+    pub texture_size: usize,
+    pub ao_size: usize,
+    pub pose_dim: usize,
+    pub face_dim: usize,
+    pub num_joints: usize,
+    pub layers: BTreeMap<String, LayerInfo>,
+    /// sha256 of the inputs the dataset depends on (templates, registration, capture metadata).
+    pub hashes: BTreeMap<String, String>,
+    /// How each per-frame tensor is laid out (name → description).
+    pub tensors: BTreeMap<String, String>,
+}
+
+/// Descriptions of the per-frame tensors, written into the manifest for readers.
+pub fn tensor_docs(l: &str) -> Vec<(String, String)> {
+    vec![
+        (format!("{l}.geometry"), "[3, G, G] f32: unposed (inverse LBS), mean-subtracted vertex positions in UV space, mm".into()),
+        (format!("{l}.vertices"), "[V, 3] f32: unposed, mean-subtracted vertices (the geometry target), mm".into()),
+        (format!("{l}.texture_mean"), "[3, T, T] u8: visibility-weighted mean over cameras of the unwrapped textures (encoder input)".into()),
+        (format!("{l}.texture"), "[C, 3, T, T] u8: texture unwrapped from each camera's image".into()),
+        (format!("{l}.visibility"), "[C, T, T] u8: 1 where the texel is seen by that camera".into()),
+        (format!("{l}.view_dir"), "[C, 3, T, T] f16: unit ray from the camera centre to the texel's surface point, in the root joint's frame".into()),
+        (format!("{l}.ao"), "[1, A, A] f32: ambient occlusion in [0, 1] from both layers (ray cast), 1 = open".into()),
+    ]
+}

@@ -1,0 +1,98 @@
+//! Named tensors in safetensors files (readable from Python: `safetensors.numpy.load_file`).
+
+use crate::error::{DataError, Result};
+use half::f16;
+use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// A host tensor: element type, shape, little-endian bytes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostTensor {
+    pub dtype: Dtype,
+    pub shape: Vec<usize>,
+    pub bytes: Vec<u8>,
+}
+
+impl HostTensor {
+    pub fn f32(shape: &[usize], v: &[f32]) -> Self {
+        assert_eq!(shape.iter().product::<usize>(), v.len());
+        HostTensor { dtype: Dtype::F32, shape: shape.to_vec(), bytes: v.iter().flat_map(|x| x.to_le_bytes()).collect() }
+    }
+    pub fn f16(shape: &[usize], v: &[f32]) -> Self {
+        assert_eq!(shape.iter().product::<usize>(), v.len());
+        HostTensor { dtype: Dtype::F16, shape: shape.to_vec(), bytes: v.iter().flat_map(|x| f16::from_f32(*x).to_le_bytes()).collect() }
+    }
+    pub fn u8(shape: &[usize], v: Vec<u8>) -> Self {
+        assert_eq!(shape.iter().product::<usize>(), v.len());
+        HostTensor { dtype: Dtype::U8, shape: shape.to_vec(), bytes: v }
+    }
+
+    /// Values as f32 (u8 as 0…255, f16 widened).
+    pub fn to_f32(&self) -> Vec<f32> {
+        match self.dtype {
+            Dtype::F32 => self.bytes.chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect(),
+            Dtype::F16 => self.bytes.chunks_exact(2).map(|b| f16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
+            Dtype::U8 => self.bytes.iter().map(|&b| b as f32).collect(),
+            d => panic!("unsupported dtype {d:?}"),
+        }
+    }
+
+    pub fn numel(&self) -> usize {
+        self.shape.iter().product()
+    }
+}
+
+pub type TensorMap = BTreeMap<String, HostTensor>;
+
+pub fn write_tensors(path: &Path, tensors: &TensorMap) -> Result<()> {
+    let views: Vec<(&str, TensorView)> = tensors
+        .iter()
+        .map(|(k, t)| (k.as_str(), TensorView::new(t.dtype, t.shape.clone(), &t.bytes).expect("consistent host tensor")))
+        .collect();
+    let bytes = safetensors::serialize(views, None).map_err(|e| DataError::invalid(path, format!("safetensors: {e}")))?;
+    Ok(geometry::error::write_atomic(path, &bytes)?)
+}
+
+pub fn read_tensors(path: &Path) -> Result<TensorMap> {
+    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| DataError::invalid(path, format!("not a safetensors file: {e}")))?;
+    let mut out = TensorMap::new();
+    for name in st.names() {
+        let t = st.tensor(name).map_err(|e| DataError::invalid(path, format!("tensor '{name}': {e}")))?;
+        if !matches!(t.dtype(), Dtype::F32 | Dtype::F16 | Dtype::U8) {
+            return Err(DataError::invalid(path, format!("tensor '{name}' has unsupported dtype {:?}", t.dtype())));
+        }
+        out.insert(name.to_string(), HostTensor { dtype: t.dtype(), shape: t.shape().to_vec(), bytes: t.data().to_vec() });
+    }
+    Ok(out)
+}
+
+/// A tensor that must be present with the given shape.
+pub fn expect<'a>(map: &'a TensorMap, name: &str, shape: &[usize], path: &Path) -> Result<&'a HostTensor> {
+    let t = map.get(name).ok_or_else(|| DataError::invalid(path, format!("tensor '{name}' is missing")))?;
+    if t.shape != shape {
+        return Err(DataError::invalid(path, format!("tensor '{name}' has shape {:?}, expected {shape:?}", t.shape)));
+    }
+    Ok(t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tensors_round_trip_in_every_dtype() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.safetensors");
+        let mut m = TensorMap::new();
+        m.insert("a".into(), HostTensor::f32(&[2, 2], &[1.0, -2.5, 3.0, 4.0]));
+        m.insert("b".into(), HostTensor::f16(&[3], &[0.5, -1.0, 1024.0]));
+        m.insert("c".into(), HostTensor::u8(&[2], vec![0, 255]));
+        write_tensors(&p, &m).unwrap();
+        let back = read_tensors(&p).unwrap();
+        assert_eq!(back, m);
+        assert_eq!(back["b"].to_f32(), vec![0.5, -1.0, 1024.0]);
+        assert!(expect(&back, "a", &[4], &p).unwrap_err().to_string().contains("shape [2, 2]"));
+    }
+}

@@ -1,0 +1,80 @@
+use super::progress_bar;
+use anyhow::bail;
+use data::capture::Capture;
+use data::dataset::{DatasetOptions, build_dataset};
+use data::registered::RegisteredSequence;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct DatasetArgs {
+    #[arg(long)]
+    pub capture: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Use the synthetic capture's ground-truth two-layer meshes (CAPTURE/gt).
+    #[arg(long, conflicts_with = "registered")]
+    pub from_gt: bool,
+    /// Registered two-layer meshes (the output of `twolayer register`).
+    #[arg(long)]
+    pub registered: Option<PathBuf>,
+    #[arg(long, default_value_t = 64)]
+    pub geometry_size: usize,
+    #[arg(long, default_value_t = 64)]
+    pub texture_size: usize,
+    #[arg(long, default_value_t = 32)]
+    pub ao_size: usize,
+    /// Cameras whose textures are stored, comma separated (default: all).
+    #[arg(long, value_delimiter = ',')]
+    pub cameras: Option<Vec<String>>,
+    /// Keep every n-th camera (applied after --cameras).
+    #[arg(long, default_value_t = 1)]
+    pub camera_stride: usize,
+    /// Fraction of frames (the last ones) held out for validation.
+    #[arg(long, default_value_t = 0.2)]
+    pub validation_fraction: f32,
+}
+
+pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
+    let capture = Capture::open(&a.capture)?;
+    let (reg_dir, label) = match (&a.registered, a.from_gt) {
+        (Some(r), _) => (r.clone(), format!("registration {}", r.display())),
+        (None, true) => (a.capture.join("gt"), "ground truth".to_string()),
+        (None, false) => bail!("say where the two-layer meshes come from: --registered DIR or --from-gt"),
+    };
+    let seq = RegisteredSequence::open(&reg_dir)?;
+    if a.camera_stride == 0 {
+        bail!("--camera-stride must be ≥ 1");
+    }
+    let names = a.cameras.clone().unwrap_or_else(|| capture.meta.cameras.clone());
+    let cameras: Vec<String> = names.into_iter().step_by(a.camera_stride).collect();
+    let opts = DatasetOptions {
+        geometry_size: a.geometry_size,
+        texture_size: a.texture_size,
+        ao_size: a.ao_size,
+        cameras: Some(cameras),
+        validation_fraction: a.validation_fraction,
+        ..DatasetOptions::default()
+    };
+    let start = std::time::Instant::now();
+    let bar = progress_bar(capture.meta.num_frames as u64, "dataset");
+    let m = build_dataset(&capture, &seq, &label, &opts, &a.out, &|done, _| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "dataset: {} frames ({} train / {} validation) × {} cameras, geometry {}², texture {}², AO {}², pose {} / face {} values, {:.1} MB, {:.1} s ({:.2} s/frame) → {}",
+        m.frames.len(),
+        m.train_frames.len(),
+        m.validation_frames.len(),
+        m.cameras.len(),
+        m.geometry_size,
+        m.texture_size,
+        m.ao_size,
+        m.pose_dim,
+        m.face_dim,
+        data::synth::dir_size(&a.out) as f64 / 1e6,
+        secs,
+        secs / m.frames.len().max(1) as f64,
+        a.out.display()
+    );
+    Ok(())
+}
