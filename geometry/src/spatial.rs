@@ -2,8 +2,14 @@
 //! signed distances, ray casts), a k-d tree over points (nearest neighbour, radius queries) and
 //! ambient occlusion by ray casting. All lengths are millimetres.
 //!
-//! Both trees are built once and then only read, so every query takes `&self` and the batch
-//! queries run on rayon. Queries are iterative over an explicit fixed-size stack.
+//! Both trees are built once (the BVH can also be refitted to moved vertices) and then only read,
+//! so every query takes `&self` and the batch queries run on rayon. Queries are iterative over an
+//! explicit fixed-size stack, with no allocation.
+//!
+//! Speed: a closest-point query costs a few microseconds when the point is near the surface (the
+//! registration case). It degrades toward the middle of a nearly spherical mesh, where every face
+//! lies within the chord error of the nearest and no box bound can prune (about 2 ms near the
+//! centre of an 82k-face icosphere).
 //!
 //! Precision: positions are stored in `f32`; the closest point on a triangle (and so distances and
 //! the signed-distance sign) is computed in `f64` from those `f32` positions, and ray–triangle
@@ -41,8 +47,8 @@ const KD_LEAF_SIZE: usize = 8;
 /// The nearest point of a mesh to a query point.
 #[derive(Clone, Copy, Debug)]
 pub struct ClosestHit {
-    /// Face index into the mesh the tree was built from ([`NONE`] in the placeholder that the
-    /// batch queries return for a tree without triangles).
+    /// Face index into the mesh the tree was built from ([`NONE`] in the placeholder that
+    /// [`TriangleBvh::closest_points`] returns where there is no answer).
     pub face: u32,
     pub point: Vec3,
     /// Barycentric coordinates of `point` over the face's three corners, in corner order.
@@ -61,6 +67,26 @@ pub struct RayHit {
     pub bary: [f32; 3],
 }
 
+// Plain compare-and-select min/max (one instruction each): the hot loops never see NaN from valid
+// input, and where a NaN does come in (a refit to non-finite positions) any answer is acceptable
+// as long as nothing panics.
+#[inline(always)]
+fn fmin(a: f32, b: f32) -> f32 {
+    if a < b { a } else { b }
+}
+#[inline(always)]
+fn fmax(a: f32, b: f32) -> f32 {
+    if a > b { a } else { b }
+}
+#[inline(always)]
+fn vmin(a: Vec3, b: Vec3) -> Vec3 {
+    Vec3::new(fmin(a.x, b.x), fmin(a.y, b.y), fmin(a.z, b.z))
+}
+#[inline(always)]
+fn vmax(a: Vec3, b: Vec3) -> Vec3 {
+    Vec3::new(fmax(a.x, b.x), fmax(a.y, b.y), fmax(a.z, b.z))
+}
+
 #[derive(Clone, Copy, Debug)]
 struct Aabb {
     lo: Vec3,
@@ -71,12 +97,12 @@ impl Aabb {
     const EMPTY: Aabb = Aabb { lo: Vec3::splat(f32::INFINITY), hi: Vec3::splat(f32::NEG_INFINITY) };
 
     fn union(self, o: Aabb) -> Aabb {
-        Aabb { lo: self.lo.min(o.lo), hi: self.hi.max(o.hi) }
+        Aabb { lo: vmin(self.lo, o.lo), hi: vmax(self.hi, o.hi) }
     }
 
     fn grow(&mut self, p: Vec3) {
-        self.lo = self.lo.min(p);
-        self.hi = self.hi.max(p);
+        self.lo = vmin(self.lo, p);
+        self.hi = vmax(self.hi, p);
     }
 
     /// Half the surface area (the SAH only compares ratios); zero for an empty box.
@@ -102,8 +128,7 @@ impl Node {
     /// Squared distance from `p` to the box (zero inside).
     #[inline]
     fn dist2(&self, p: Vec3) -> f32 {
-        let d = (self.lo - p).max(p - self.hi).max(Vec3::ZERO);
-        d.length_squared()
+        vmax(vmax(self.lo - p, p - self.hi), Vec3::ZERO).length_squared()
     }
 }
 
@@ -202,17 +227,16 @@ impl TriangleBvh {
 
         // Tree over the usable faces.
         let tri_of = |fi: u32| faces[fi as usize].map(|i| positions[i as usize]);
-        let prim_box: Vec<Aabb> = usable
+        let mut prims: Vec<Prim> = usable
             .iter()
             .map(|&fi| {
                 let [a, b, c] = tri_of(fi);
-                Aabb { lo: a.min(b).min(c), hi: a.max(b).max(c) }
+                let bx = Aabb { lo: a.min(b).min(c), hi: a.max(b).max(c) };
+                Prim { bx, centroid: (bx.lo + bx.hi) * 0.5, face: fi }
             })
             .collect();
-        let centroid: Vec<Vec3> = prim_box.iter().map(|b| (b.lo + b.hi) * 0.5).collect();
-        let mut order: Vec<u32> = (0..usable.len() as u32).collect();
-        let nodes = build_bvh(&prim_box, &centroid, &mut order);
-        let tri_face: Vec<u32> = order.iter().map(|&k| usable[k as usize]).collect();
+        let nodes = build_bvh(&mut prims);
+        let tri_face: Vec<u32> = prims.iter().map(|p| p.face).collect();
         let tris = tri_face.iter().map(|&fi| tri_of(fi)).collect();
 
         let mut bvh = Self {
@@ -236,7 +260,8 @@ impl TriangleBvh {
     /// Meant for the small per-iteration deformations of registration; after large ones the tree
     /// is looser (queries slower, never wrong) and a rebuild pays. Faces skipped at build stay
     /// out; faces that have since collapsed stay in, are never hit by rays, and their closest
-    /// points are still found (on their edges).
+    /// points are still found (on their edges), but with no normal of their own they sign a
+    /// point nearest to their interior as outside.
     pub fn refit(&mut self, positions: &[Vec3]) {
         assert_eq!(positions.len(), self.num_vertices, "refit with the vertex count of the build");
         for (t, &fi) in self.tris.iter_mut().zip(&self.tri_face) {
@@ -469,8 +494,8 @@ impl TriangleBvh {
                 for k in s..s + node.count as usize {
                     let tri = &self.tris[k];
                     // The triangle's own box bounds its distance from below: a cheap f32 reject.
-                    let (lo, hi) = (tri[0].min(tri[1]).min(tri[2]), tri[0].max(tri[1]).max(tri[2]));
-                    if (lo - p).max(p - hi).max(Vec3::ZERO).length_squared() > limit {
+                    let (lo, hi) = (vmin(vmin(tri[0], tri[1]), tri[2]), vmax(vmax(tri[0], tri[1]), tri[2]));
+                    if vmax(vmax(lo - p, p - hi), Vec3::ZERO).length_squared() > limit {
                         continue;
                     }
                     let [a, b, c] = tri.map(|v| v.as_dvec3());
@@ -519,31 +544,40 @@ impl TriangleBvh {
     }
 }
 
-/// Builds the node array; reorders `order` (indices into `prim_box`) into leaf order.
-fn build_bvh(prim_box: &[Aabb], centroid: &[Vec3], order: &mut [u32]) -> Vec<Node> {
-    if order.is_empty() {
+/// A triangle during the build: its box, the box's centre and its mesh face. The build permutes
+/// these in place (no indirection, so the passes over a node's range read memory in order).
+#[derive(Clone, Copy)]
+struct Prim {
+    bx: Aabb,
+    centroid: Vec3,
+    face: u32,
+}
+
+/// Builds the node array; reorders `prims` into leaf order.
+fn build_bvh(prims: &mut [Prim]) -> Vec<Node> {
+    if prims.is_empty() {
         return Vec::new();
     }
-    let mut nodes = Vec::with_capacity(2 * order.len() / LEAF_SIZE + 1);
+    let mut nodes = Vec::with_capacity(2 * prims.len() / LEAF_SIZE + 1);
     nodes.push(Node::PLACEHOLDER);
     // (node, start, end, depth)
-    let mut work = vec![(0usize, 0usize, order.len(), 0usize)];
+    let mut work = vec![(0usize, 0usize, prims.len(), 0usize)];
     while let Some((ni, start, end, depth)) = work.pop() {
         assert!(depth + 1 < STACK, "BVH depth {depth} exceeds the traversal stack");
+        let slice = &mut prims[start..end];
         let mut bb = Aabb::EMPTY;
         let mut cb = Aabb::EMPTY;
-        for &k in &order[start..end] {
-            bb = bb.union(prim_box[k as usize]);
-            cb.grow(centroid[k as usize]);
+        for p in slice.iter() {
+            bb = bb.union(p.bx);
+            cb.grow(p.centroid);
         }
         let n = end - start;
         if n <= LEAF_SIZE {
             nodes[ni] = Node { lo: bb.lo, count: n as u32, hi: bb.hi, index: start as u32 };
             continue;
         }
-        let slice = &mut order[start..end];
-        let split = if depth < SAH_MAX_DEPTH { sah_split(slice, prim_box, centroid, &cb) } else { None };
-        let mid = start + split.unwrap_or_else(|| median_split(slice, centroid, &cb));
+        let split = if depth < SAH_MAX_DEPTH { sah_split(slice, &cb) } else { None };
+        let mid = start + split.unwrap_or_else(|| median_split(slice, &cb));
         let left = nodes.len();
         nodes.push(Node::PLACEHOLDER);
         nodes.push(Node::PLACEHOLDER);
@@ -562,21 +596,24 @@ fn bin_of(c: f32, lo: f32, scale: f32) -> usize {
 
 /// Binned SAH over the three axes. Partitions `slice` and returns the size of the left part, or
 /// `None` when no bin boundary separates the centroids.
-fn sah_split(slice: &mut [u32], prim_box: &[Aabb], centroid: &[Vec3], cb: &Aabb) -> Option<usize> {
+fn sah_split(slice: &mut [Prim], cb: &Aabb) -> Option<usize> {
     let ext = cb.hi - cb.lo;
+    let usable = [0, 1, 2].map(|a| ext[a] > 0.0);
+    // Axes of zero (or NaN) extent get scale 0: everything in bin 0, and no split is considered.
+    let scale = Vec3::from_array([0, 1, 2].map(|a| if usable[a] { SAH_BINS as f32 / ext[a] } else { 0.0 }));
+    // One pass bins the primitives along all three axes.
+    let mut count = [[0usize; SAH_BINS]; 3];
+    let mut bins = [[Aabb::EMPTY; SAH_BINS]; 3];
+    for p in slice.iter() {
+        for axis in 0..3 {
+            let b = bin_of(p.centroid[axis], cb.lo[axis], scale[axis]);
+            count[axis][b] += 1;
+            bins[axis][b] = bins[axis][b].union(p.bx);
+        }
+    }
     let mut best: Option<(f32, usize, usize)> = None; // (cost, axis, last left bin)
-    for axis in 0..3 {
-        if ext[axis].is_nan() || ext[axis] <= 0.0 {
-            continue;
-        }
-        let scale = SAH_BINS as f32 / ext[axis];
-        let mut count = [0usize; SAH_BINS];
-        let mut bins = [Aabb::EMPTY; SAH_BINS];
-        for &k in slice.iter() {
-            let b = bin_of(centroid[k as usize][axis], cb.lo[axis], scale);
-            count[b] += 1;
-            bins[b] = bins[b].union(prim_box[k as usize]);
-        }
+    for axis in (0..3).filter(|&a| usable[a]) {
+        let (count, bins) = (&count[axis], &bins[axis]);
         let mut right_area = [0f32; SAH_BINS];
         let mut right_count = [0usize; SAH_BINS];
         let (mut acc, mut c) = (Aabb::EMPTY, 0);
@@ -600,10 +637,9 @@ fn sah_split(slice: &mut [u32], prim_box: &[Aabb], centroid: &[Vec3], cb: &Aabb)
         }
     }
     let (_, axis, last) = best?;
-    let scale = SAH_BINS as f32 / ext[axis];
     let (mut i, mut j) = (0, slice.len());
     while i < j {
-        if bin_of(centroid[slice[i] as usize][axis], cb.lo[axis], scale) <= last {
+        if bin_of(slice[i].centroid[axis], cb.lo[axis], scale[axis]) <= last {
             i += 1;
         } else {
             j -= 1;
@@ -614,7 +650,7 @@ fn sah_split(slice: &mut [u32], prim_box: &[Aabb], centroid: &[Vec3], cb: &Aabb)
 }
 
 /// Object-median split along the widest centroid axis; returns the size of the left half.
-fn median_split(slice: &mut [u32], centroid: &[Vec3], cb: &Aabb) -> usize {
+fn median_split(slice: &mut [Prim], cb: &Aabb) -> usize {
     let ext = (cb.hi - cb.lo).max(Vec3::ZERO);
     let axis = if ext.x >= ext.y && ext.x >= ext.z {
         0
@@ -624,7 +660,7 @@ fn median_split(slice: &mut [u32], centroid: &[Vec3], cb: &Aabb) -> usize {
         2
     };
     let mid = slice.len() / 2;
-    slice.select_nth_unstable_by(mid, |&a, &b| centroid[a as usize][axis].total_cmp(&centroid[b as usize][axis]));
+    slice.select_nth_unstable_by(mid, |a, b| a.centroid[axis].total_cmp(&b.centroid[axis]));
     mid
 }
 
@@ -749,8 +785,9 @@ impl Ray {
     fn enter(&self, node: &Node, t_min: f32, t_max: f32) -> Option<f32> {
         let t0 = (node.lo - self.org) * self.inv;
         let t1 = (node.hi - self.org) * self.inv;
-        let near = t0.min(t1).max_element().max(t_min);
-        let far = (t0.max(t1).min_element() * SLAB_ROBUST).min(t_max);
+        let (lo, hi) = (vmin(t0, t1), vmax(t0, t1));
+        let near = fmax(fmax(fmax(lo.x, lo.y), lo.z), t_min);
+        let far = fmin(fmin(fmin(hi.x, hi.y), hi.z) * SLAB_ROBUST, t_max);
         if near <= far { Some(near) } else { None }
     }
 

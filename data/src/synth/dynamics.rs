@@ -10,6 +10,9 @@ use geometry::spatial::TriangleBvh;
 use geometry::Vec3;
 use rayon::prelude::*;
 
+/// Push-out projections per frame and vertex (creases need more than one).
+const PUSH_ITERATIONS: usize = 32;
+
 #[derive(Clone, Debug)]
 pub struct GarmentDynamics {
     pub positions: Vec<Vec3>,
@@ -50,16 +53,27 @@ impl GarmentDynamics {
                     v += acc * h; // semi-implicit Euler
                     x += v * h;
                 }
-                // Push-out: at least `clearance` outside the body along the closest face's normal.
-                if let Some((sd, hit)) = body_bvh.signed_distance(x) {
-                    if sd < clearance {
-                        let nrm = body_normals[hit.face as usize].normalize_or_zero();
-                        let pushed = hit.point + nrm * clearance;
-                        // Drop the velocity component into the body.
-                        let into = v.dot(nrm).min(0.0);
-                        v -= nrm * into;
-                        x = pushed;
+                // Push-out: at least `clearance` outside the body. Where the body folds (armpits,
+                // arms against the torso) one push can land too close to the other side, so
+                // project repeatedly until the vertex is clear of every part.
+                let mut previous: Option<Vec3> = None;
+                for _ in 0..PUSH_ITERATIONS {
+                    let Some((sd, hit)) = body_bvh.signed_distance(x) else { break };
+                    if sd >= clearance - 1e-3 {
+                        break;
                     }
+                    // The direction of increasing distance: away from the closest point (towards it
+                    // when inside); the face normal when the vertex lies on the surface.
+                    let away = (x - hit.point) * sd.signum();
+                    let nrm = if away.length() > 1e-3 { away.normalize() } else { body_normals[hit.face as usize].normalize_or_zero() };
+                    match previous {
+                        // Bounced between two sides of a fold: leave it along their bisector.
+                        Some(p) if p.dot(nrm) < 0.5 => x += (p + nrm).normalize_or(nrm) * (clearance - sd).max(1.0),
+                        _ => x = hit.point + nrm * (clearance + 0.5),
+                    }
+                    // Drop the velocity component into the body.
+                    v -= nrm * v.dot(nrm).min(0.0);
+                    previous = Some(nrm);
                 }
                 (x, v)
             })

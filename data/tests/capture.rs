@@ -1,0 +1,407 @@
+//! The synthetic capture and the UV dataset against ground truth and independent references.
+//! One small capture is synthesised once (6 frames, 8 cameras, 160²) and shared by the tests.
+
+use data::capture::Capture;
+use data::dataset::{DatasetOptions, UvDataset, build_dataset};
+use data::registered::RegisteredSequence;
+use data::synth::config::SynthConfig;
+use data::synth::dynamics::GarmentDynamics;
+use data::synth::subject::Subject;
+use data::synth::{clip_poses, synthesize};
+use data::AssetPaths;
+use geometry::camera::Camera;
+use geometry::lbs::{pose_vertices, skinning_transforms, lbs};
+use geometry::mesh::TriMesh;
+use geometry::raster::vertex_visibility;
+use geometry::skeleton::forward_kinematics;
+use geometry::spatial::TriangleBvh;
+use geometry::uv::{UvMap, UvMapping, from_uv};
+use geometry::{Vec2, Vec3};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+fn config() -> SynthConfig {
+    let mut c = SynthConfig::default();
+    c.motion.frames = "30..36".into();
+    c.cameras.per_ring = 3; // 3 rings × 3 = 9 cameras
+    c.cameras.width = 160;
+    c.cameras.height = 160;
+    c.render.texture_size = 256;
+    c
+}
+
+struct Shared {
+    _dir: tempfile::TempDir,
+    capture: PathBuf,
+    clean: PathBuf,
+    dataset: PathBuf,
+}
+
+/// A capture with the default detector corruption, the same without it, and a dataset.
+fn shared() -> &'static Shared {
+    static S: OnceLock<Shared> = OnceLock::new();
+    S.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let assets = AssetPaths::default();
+        let capture = dir.path().join("capture");
+        synthesize(&config(), &assets, &capture, &|_, _| {}).unwrap();
+        let mut clean_cfg = config();
+        clean_cfg.detector.label_flip_probability = 0.0;
+        clean_cfg.detector.keypoint_dropout = 0.0;
+        let clean = dir.path().join("clean");
+        synthesize(&clean_cfg, &assets, &clean, &|_, _| {}).unwrap();
+        let dataset = dir.path().join("dataset");
+        let cap = Capture::open(&capture).unwrap();
+        let seq = RegisteredSequence::open(&capture.join("gt")).unwrap();
+        let opts = DatasetOptions { geometry_size: 256, texture_size: 128, ao_size: 64, ..DatasetOptions::default() };
+        build_dataset(&cap, &seq, "ground truth", &opts, &dataset, &|_, _| {}).unwrap();
+        Shared { _dir: dir, capture, clean, dataset }
+    })
+}
+
+fn percentile(mut v: Vec<f32>, p: f32) -> f32 {
+    v.sort_by(f32::total_cmp);
+    v[((v.len() - 1) as f32 * p).round() as usize]
+}
+
+/// Point-in-triangle by brute force (independent of the rasteriser): is the pixel centre inside?
+fn covered_by_projection(cam: &Camera, meshes: &[&TriMesh]) -> Vec<bool> {
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let mut mask = vec![false; w * h];
+    for m in meshes {
+        for f in &m.faces {
+            let Some(p) = f.iter().map(|&i| cam.project(m.positions[i as usize]).map(|x| x.0)).collect::<Option<Vec<Vec2>>>() else { continue };
+            let (lo, hi) = (p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]));
+            let area = (p[1] - p[0]).perp_dot(p[2] - p[0]);
+            if area.abs() < 1e-9 {
+                continue;
+            }
+            for y in (lo.y.floor().max(0.0) as usize)..(hi.y.ceil().min(h as f32) as usize) {
+                for x in (lo.x.floor().max(0.0) as usize)..(hi.x.ceil().min(w as f32) as usize) {
+                    let c = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
+                    let e = [(p[1] - p[0]).perp_dot(c - p[0]), (p[2] - p[1]).perp_dot(c - p[1]), (p[0] - p[2]).perp_dot(c - p[2])];
+                    if e.iter().all(|v| v * area.signum() >= 0.0) {
+                        mask[y * w + x] = true;
+                    }
+                }
+            }
+        }
+    }
+    mask
+}
+
+fn gt_meshes(seq: &RegisteredSequence, f: usize) -> (TriMesh, TriMesh) {
+    (
+        TriMesh::new(seq.body_vertices(f).unwrap(), seq.body.mesh.faces.clone()),
+        TriMesh::new(seq.garment_vertices(f).unwrap(), seq.garment.mesh.faces.clone()),
+    )
+}
+
+#[test]
+fn rendered_subject_mask_matches_the_projected_ground_truth() {
+    let s = shared();
+    let cap = Capture::open(&s.clean).unwrap();
+    let seq = RegisteredSequence::open(&s.clean.join("gt")).unwrap();
+    let (mut inter, mut union) = (0usize, 0usize);
+    for f in [0, 5] {
+        let (b, g) = gt_meshes(&seq, f);
+        for (ci, cam) in cap.cameras.iter().enumerate() {
+            let labels = cap.read_segmentation(ci, f).unwrap();
+            let reference = covered_by_projection(cam, &[&b, &g]);
+            for (l, r) in labels.data.iter().zip(&reference) {
+                let ours = *l != 0;
+                inter += (ours && *r) as usize;
+                union += (ours || *r) as usize;
+            }
+        }
+    }
+    let iou = inter as f64 / union as f64;
+    println!("subject mask IoU vs projected ground truth: {iou:.5} ({union} pixels)");
+    assert!(iou > 0.995, "IoU {iou}");
+}
+
+#[test]
+fn scan_points_lie_within_noise_of_the_ground_truth_surface() {
+    let s = shared();
+    let cap = Capture::open(&s.capture).unwrap();
+    let seq = RegisteredSequence::open(&s.capture.join("gt")).unwrap();
+    let mut d = Vec::new();
+    for f in [0, 3] {
+        let (b, g) = gt_meshes(&seq, f);
+        let (bb, gb) = (TriangleBvh::new(&b), TriangleBvh::new(&g));
+        let scan = cap.read_scan(f).unwrap();
+        assert!(scan.positions.len() > 10_000 && scan.normals.is_some());
+        for p in &scan.positions {
+            let db = bb.closest_point(*p).unwrap().distance;
+            let dg = gb.closest_point(*p).unwrap().distance;
+            d.push(db.min(dg));
+        }
+    }
+    let mean = d.iter().sum::<f32>() / d.len() as f32;
+    let p99 = percentile(d.clone(), 0.99);
+    println!("scan → ground-truth surface: mean {mean:.3} mm, p99 {p99:.3} mm over {} points", d.len());
+    // σ = 1 mm along the rays, averaged per 8 mm voxel.
+    assert!(mean < 1.0 && p99 < 4.0, "mean {mean} p99 {p99}");
+}
+
+#[test]
+fn segmentation_labels_agree_with_ground_truth_visibility() {
+    let s = shared();
+    for (path, min_acc) in [(&s.clean, 0.96), (&s.capture, 0.93)] {
+        let cap = Capture::open(path).unwrap();
+        let seq = RegisteredSequence::open(&path.join("gt")).unwrap();
+        let (mut right, mut total) = (0usize, 0usize);
+        for f in [0, 5] {
+            let (b, g) = gt_meshes(&seq, f);
+            let (bn, gn) = (b.vertex_normals(), g.vertex_normals());
+            let under: Vec<bool> = {
+                let mut u = vec![false; b.num_vertices()];
+                seq.garment_to_body.iter().for_each(|&v| u[v as usize] = true);
+                u
+            };
+            for (ci, cam) in cap.cameras.iter().enumerate() {
+                let labels = cap.read_segmentation(ci, f).unwrap();
+                let frags = geometry::raster::rasterize(cam, &[&b, &g], false);
+                // Interior pixels only: the vertex's 3×3 neighbourhood inside the projected subject
+                // (at silhouettes a visible vertex can fall on a background pixel centre).
+                let inside = covered_by_projection(cam, &[&b, &g]);
+                let w = cam.width as usize;
+                let interior = |px: Vec2| {
+                    let (x, y) = (px.x as usize, px.y as usize);
+                    x >= 1 && y >= 1 && x + 1 < w && y + 1 < cam.height as usize
+                        && (0..9).all(|k| inside[(y + k / 3 - 1) * w + x + k % 3 - 1])
+                };
+                for (mesh, n, want_cloth) in [(&g, &gn, true), (&b, &bn, false)] {
+                    let vis = vertex_visibility(cam, &frags, &mesh.positions, n, 2.0);
+                    for (v, p) in mesh.positions.iter().enumerate() {
+                        if !vis[v] || (!want_cloth && under[v]) {
+                            continue;
+                        }
+                        let (px, _) = cam.project(*p).unwrap();
+                        if !interior(px) {
+                            continue;
+                        }
+                        let l = labels.data[px.y as usize * labels.width + px.x as usize];
+                        total += 1;
+                        right += ((l == 1) == want_cloth && l != 0) as usize;
+                    }
+                }
+            }
+        }
+        let acc = right as f64 / total as f64;
+        println!("{}: label accuracy at visible vertices {acc:.4} ({total})", path.file_name().unwrap().to_string_lossy());
+        assert!(acc > min_acc, "accuracy {acc}");
+    }
+}
+
+#[test]
+fn garment_keeps_clearance_and_its_lag_follows_acceleration() {
+    // Dynamics alone over 4 s of the default clip (no rendering).
+    let mut cfg = SynthConfig::default();
+    cfg.motion.frames = "0..120".into();
+    let assets = AssetPaths::default();
+    let subject = Subject::build(&cfg, &assets).unwrap();
+    let (_, poses) = clip_poses(&cfg, &subject, &assets).unwrap();
+    let (body, garment) = (&subject.body, &subject.garment);
+    let dt = 1.0 / cfg.motion.fps;
+    let mut dynamics: Option<GarmentDynamics> = None;
+    let mut targets = Vec::new();
+    let mut positions = Vec::new();
+    let mut min_clear = f32::INFINITY;
+    for pose in &poses {
+        let b = TriMesh::new(pose_vertices(&body.rig, &body.weights, &body.mesh.positions, pose), body.mesh.faces.clone());
+        let target = pose_vertices(&body.rig, &garment.weights, &garment.mesh.positions, pose);
+        let bvh = TriangleBvh::new(&b);
+        let d = dynamics.get_or_insert_with(|| GarmentDynamics::new(&target, &cfg.dynamics));
+        d.step(&target, dt, &b, &bvh);
+        for sd in bvh.signed_distances(&d.positions) {
+            min_clear = min_clear.min(sd);
+        }
+        targets.push(target);
+        positions.push(d.positions.clone());
+    }
+    println!("minimum garment clearance over {} frames: {min_clear:.3} mm", poses.len());
+    assert!(min_clear >= cfg.dynamics.min_clearance_mm - 0.05, "clearance {min_clear} mm");
+    // Offset from the skinned target vs the target's recent acceleration — the change of its
+    // velocity over the last 4 frames (≈ 0.13 s, a third of the spring's period): o ≈ −ÿ / k.
+    let (mut sxy, mut sxx, mut syy) = (0f64, 0f64, 0f64);
+    let n = 4;
+    for t in n + 1..poses.len() {
+        for v in 0..targets[t].len() {
+            let vel = |t: usize| (targets[t][v] - targets[t - 1][v]) / dt;
+            let acc = (vel(t) - vel(t - n)) / (n as f32 * dt);
+            let o = positions[t][v] - targets[t][v];
+            for k in 0..3 {
+                let (x, y) = ((-acc[k]) as f64, o[k] as f64);
+                sxy += x * y;
+                sxx += x * x;
+                syy += y * y;
+            }
+        }
+    }
+    let r = sxy / (sxx * syy).sqrt();
+    println!("correlation of garment offset with −(recent target acceleration): {r:.3}");
+    assert!(r > 0.6, "correlation {r}");
+}
+
+/// Reads a [C, S, S] tensor as a UV map for from_uv.
+fn planar_map(values: &[f32], channels: usize, size: usize) -> UvMap {
+    let mut data = vec![0.0; values.len()];
+    for i in 0..size * size {
+        for k in 0..channels {
+            data[i * channels + k] = values[k * size * size + i];
+        }
+    }
+    UvMap { width: size, height: size, channels, data, mask: vec![true; size * size] }
+}
+
+#[test]
+fn geometry_maps_decode_back_to_the_posed_ground_truth() {
+    let s = shared();
+    let ds = UvDataset::open(&s.dataset).unwrap();
+    let seq = RegisteredSequence::open(&s.capture.join("gt")).unwrap();
+    let g = ds.manifest.geometry_size;
+    for (li, layer) in ["body", "clothing"].iter().enumerate() {
+        let t = if li == 0 { &seq.body } else { &seq.garment };
+        let w = if li == 0 { &seq.body_weights } else { &seq.garment_weights };
+        let mapping = UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, g, g).unwrap();
+        let mean = ds.constants[&format!("{layer}.mean")].to_f32();
+        let mut errs = Vec::new();
+        for f in [0, 4] {
+            let frame = ds.read_frame(f).unwrap();
+            let map = planar_map(&frame[&format!("{layer}.geometry")].to_f32(), 3, g);
+            let off = from_uv(&mapping, &map);
+            let rest: Vec<Vec3> = (0..t.mesh.num_vertices())
+                .map(|v| Vec3::new(off[3 * v] + mean[3 * v], off[3 * v + 1] + mean[3 * v + 1], off[3 * v + 2] + mean[3 * v + 2]))
+                .collect();
+            let fk = forward_kinematics(&seq.rig, &seq.poses[f]);
+            let posed = lbs(&rest, w, &skinning_transforms(&seq.rig, &fk));
+            let truth = if li == 0 { seq.body_vertices(f).unwrap() } else { seq.garment_vertices(f).unwrap() };
+            errs.extend(posed.iter().zip(&truth).map(|(a, b)| (*a - *b).length()));
+        }
+        let mean_e = errs.iter().sum::<f32>() / errs.len() as f32;
+        let max_e = errs.iter().cloned().fold(0.0, f32::max);
+        println!("{layer}: from_uv + mean + LBS vs ground truth at {g}²: mean {mean_e:.3} mm, max {max_e:.3} mm");
+        assert!(mean_e < 1.0 && max_e < 10.0, "{layer}: mean {mean_e} max {max_e}");
+    }
+}
+
+#[test]
+fn unwrapped_texels_equal_the_rendered_colour_and_ao_is_plausible() {
+    let s = shared();
+    let ds = UvDataset::open(&s.dataset).unwrap();
+    let cap = Capture::open(&s.capture).unwrap();
+    let seq = RegisteredSequence::open(&s.capture.join("gt")).unwrap();
+    let tsz = ds.manifest.texture_size;
+    let f = 2;
+    let frame = ds.read_frame(f).unwrap();
+    // Each visible texel's colour must be the image's colour where the texel's surface point projects.
+    let (b, g) = gt_meshes(&seq, f);
+    let mut diffs = Vec::new();
+    for (li, mesh) in [&b, &g].iter().enumerate() {
+        let layer = ["body", "clothing"][li];
+        let t = if li == 0 { &seq.body } else { &seq.garment };
+        let raster = geometry::uv::rasterize(&t.uv, tsz, tsz);
+        let tex = frame[&format!("{layer}.texture")].to_f32();
+        let vis = frame[&format!("{layer}.visibility")].to_f32();
+        for ci in 0..ds.manifest.cameras.len() {
+            let im = cap.read_image(ci, f).unwrap();
+            for i in 0..tsz * tsz {
+                if vis[ci * tsz * tsz + i] == 0.0 {
+                    continue;
+                }
+                let fv = t.mesh.faces[raster.texel_face[i] as usize];
+                let bc = raster.texel_bary[i];
+                let p: Vec3 = (0..3).map(|k| mesh.positions[fv[k] as usize] * bc[k]).sum();
+                let (px, _) = cap.cameras[ci].project(p).unwrap();
+                let pix = im.pixel(px.x as usize, px.y as usize);
+                for k in 0..3 {
+                    diffs.push((tex[(ci * 3 + k) * tsz * tsz + i] - pix[k] as f32).abs());
+                }
+            }
+        }
+    }
+    let med = percentile(diffs.clone(), 0.5);
+    let p90 = percentile(diffs.clone(), 0.9);
+    println!("unwrapped texel vs image pixel at its projection: median {med:.1}, p90 {p90:.1} (0..255) over {} values", diffs.len());
+    assert!(diffs.len() > 10_000 && med <= 3.0 && p90 <= 30.0, "median {med} p90 {p90}");
+    // AO: in [0, 1], and darker in the armpits than on the chest (clothing layer, rest-pose regions).
+    let asz = ds.manifest.ao_size;
+    let ao = frame["clothing.ao"].to_f32();
+    assert!(ao.iter().all(|a| (0.0..=1.0).contains(a)));
+    let mapping = UvMapping::new(&seq.garment.mesh.faces, seq.garment.mesh.num_vertices(), &seq.garment.uv, asz, asz).unwrap();
+    let per_vertex = from_uv(&mapping, &planar_map(&ao, 1, asz));
+    let rest = &seq.garment.mesh.positions;
+    let joint = |n: &str| seq.rig.rest[seq.rig.index(n).unwrap()];
+    let region_mean = |centre: Vec3, r: f32| {
+        let vals: Vec<f32> = (0..rest.len()).filter(|&v| (rest[v] - centre).length() < r).map(|v| per_vertex[v]).collect();
+        assert!(!vals.is_empty());
+        vals.iter().sum::<f32>() / vals.len() as f32
+    };
+    let armpit = |side: &str| {
+        let a = joint(&format!("{side}Arm"));
+        region_mean(Vec3::new(a.x * 0.75, a.y - 90.0, a.z), 50.0)
+    };
+    let spine = joint("Spine1");
+    let chest = region_mean(Vec3::new(spine.x, spine.y, rest.iter().map(|p| p.z).fold(f32::MIN, f32::max)), 70.0);
+    let (left, right) = (armpit("Left"), armpit("Right"));
+    println!("clothing AO: chest {chest:.3}, left armpit {left:.3}, right armpit {right:.3}");
+    assert!(left < chest - 0.1 && right < chest - 0.1);
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let t = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &t);
+        } else {
+            std::fs::copy(e.path(), t).unwrap();
+        }
+    }
+}
+
+#[test]
+fn broken_capture_folders_give_clear_errors() {
+    let s = shared();
+    let dir = tempfile::tempdir().unwrap();
+    let fresh = |name: &str| {
+        let p = dir.path().join(name);
+        copy_dir(&s.clean, &p);
+        p
+    };
+    let err = |p: &Path| Capture::open(p).unwrap_err().to_string();
+    assert!(Capture::open(&s.clean).is_ok());
+    // A missing camera folder.
+    let p = fresh("missing_camera");
+    std::fs::remove_dir_all(p.join("images/cam04")).unwrap();
+    let e = err(&p);
+    assert!(e.contains("images/cam04") && e.contains("missing"), "{e}");
+    // An image of the wrong size.
+    let p = fresh("wrong_size");
+    data::image::Image8::new(100, 80, 3).write(&p.join("images/cam02/000003.png")).unwrap();
+    let e = err(&p);
+    assert!(e.contains("cam02/000003.png") && e.contains("100×80"), "{e}");
+    // A frame gap.
+    let p = fresh("gap");
+    std::fs::remove_file(p.join("segmentation/cam01/000002.png")).unwrap();
+    let e = err(&p);
+    assert!(e.contains("segmentation/cam01") && e.contains("frame gap") && e.contains("000002"), "{e}");
+    // A scan missing, a corrupt cameras.json, a camera not in cameras.json.
+    let p = fresh("scan");
+    std::fs::remove_file(p.join("scans/000005.ply")).unwrap();
+    assert!(err(&p).contains("000005.ply is missing"));
+    let p = fresh("cams");
+    std::fs::write(p.join("cameras.json"), "[{\"name\": 1}").unwrap();
+    let e = err(&p);
+    assert!(e.contains("cameras.json") && e.contains("invalid JSON"), "{e}");
+    // The registered meshes and the capture must agree on the frame count.
+    let p = fresh("frames");
+    let poses = p.join("gt/poses.json");
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&poses).unwrap()).unwrap();
+    v["poses"].as_array_mut().unwrap().pop();
+    std::fs::write(&poses, v.to_string()).unwrap();
+    let e = RegisteredSequence::open(&p.join("gt")).unwrap_err().to_string();
+    assert!(e.contains("poses.json") && e.contains("5 poses for 6 frames"), "{e}");
+}
