@@ -6,6 +6,7 @@ pub mod capture;
 pub mod dataset;
 pub mod error;
 pub mod frames;
+pub mod hash;
 pub mod image;
 pub mod registered;
 pub mod synth;

@@ -15,7 +15,7 @@ use geometry::spatial::{TriangleBvh, ambient_occlusion};
 use geometry::uv::{UvMapping, to_uv, to_uv_vec3};
 use geometry::{Mat3, Vec2, Vec3};
 use rayon::prelude::*;
-use sha2::{Digest, Sha256};
+use crate::hash::sha256_file;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -56,11 +56,6 @@ struct LayerData<'a> {
     geo: UvMapping,
     tex: UvMapping,
     ao: UvMapping,
-}
-
-fn sha256_file(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
-    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
 }
 
 /// Bilinear sample of an RGB image at a pixel position (pixel centres at +0.5).
@@ -340,6 +335,13 @@ pub fn build_dataset(
         ("poses.json", seq.root.join("poses.json")),
     ] {
         hashes.insert(k.to_string(), sha256_file(&p)?);
+    }
+    // A synthetic capture records the hashes of the real assets it was made from.
+    let assets = capture.root.join("gt/assets.json");
+    if assets.is_file() {
+        let text = std::fs::read_to_string(&assets).map_err(|e| DataError::io(&assets, e))?;
+        let a: BTreeMap<String, String> = serde_json::from_str(&text).map_err(|e| DataError::invalid(&assets, e.to_string()))?;
+        hashes.extend(a.into_iter().map(|(k, v)| (format!("asset:{k}"), v)));
     }
     let mut tensors: BTreeMap<String, String> = LAYERS.iter().flat_map(|l| tensor_docs(l)).collect();
     tensors.insert("pose".into(), "[P] f32: local joint rotations (axis-angle, rad) of the non-root joints".into());

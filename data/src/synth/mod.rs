@@ -153,6 +153,15 @@ pub fn synthesize(cfg: &SynthConfig, assets: &AssetPaths, out: &Path, progress: 
             "body_clothing_labels": garment.body_labels(),
         }),
     )?;
+    let bvh_path = cfg.motion.bvh.clone().unwrap_or_else(|| assets.bvh.clone());
+    let mut inputs = vec![assets.base_obj.clone(), assets.rig.clone(), assets.weights.clone(), bvh_path, assets.segmentation_png.clone()];
+    inputs.extend(cfg.subject.shape.keys().map(|n| assets.targets_dir.join(format!("{n}.target.gz"))));
+    inputs.extend(cfg.subject.expression_units.iter().map(|n| assets.faceunits_dir.join(format!("{n}.target"))));
+    let hashes: BTreeMap<String, String> = inputs
+        .iter()
+        .map(|p| Ok((p.file_name().unwrap_or_default().to_string_lossy().into_owned(), crate::hash::sha256_file(p)?)))
+        .collect::<Result<_>>()?;
+    write_json(&gt.join("assets.json"), &hashes)?;
     body_tex.to_image().write(&gt.join("textures/body.png"))?;
     garment_tex.to_image().write(&gt.join("textures/garment.png"))?;
     // Ground truth in the registered-sequence layout, so the dataset builder reads it like a registration.
