@@ -24,6 +24,10 @@ enum Command {
     Dataset(cmd::dataset::DatasetArgs),
     /// Write PNGs of every map of one dataset frame.
     Show(cmd::show::ShowArgs),
+    /// Train the body network and clothing VAE together (checkpoints, exact resume).
+    Train(cmd::train::TrainArgs),
+    /// Write the loss curves of a run as PNG.
+    Plot(cmd::train::PlotArgs),
 }
 
 fn main() -> ExitCode {
@@ -34,6 +38,8 @@ fn main() -> ExitCode {
         Command::Synth(a) => cmd::synth::run(a),
         Command::Dataset(a) => cmd::dataset::run(a),
         Command::Show(a) => cmd::show::run(a),
+        Command::Train(a) => cmd::train::run(a),
+        Command::Plot(a) => cmd::train::plot(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

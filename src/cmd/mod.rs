@@ -3,6 +3,7 @@ pub mod info;
 pub mod pose;
 pub mod show;
 pub mod synth;
+pub mod train;
 
 /// A progress bar in the project's style.
 pub fn progress_bar(total: u64, what: &str) -> indicatif::ProgressBar {

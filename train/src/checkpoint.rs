@@ -1,0 +1,156 @@
+//! Checkpoints: `RUN/checkpoints/<iteration>/` holding the model and optimizer records
+//! (burnpack), the training state and the config. A checkpoint is written into a hidden
+//! temporary folder and renamed into place only when complete, so a run killed at any moment
+//! leaves only complete checkpoints; the last `keep` are kept.
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("{}: {msg}", path.display())]
+    Invalid { path: PathBuf, msg: String },
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io { path: path.to_path_buf(), source }
+}
+
+/// What, besides the records, a run needs to continue exactly.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct TrainState {
+    /// Iterations completed.
+    pub iteration: usize,
+    /// Seed of the data order and noise; the order at iteration i is a function of (seed, i).
+    pub seed: u64,
+    /// Samples per epoch (the data order's permutation length).
+    pub epoch_len: usize,
+    /// Losses of the last iterations (the explosion detector's window).
+    pub recent_losses: Vec<f64>,
+    /// sha256 of the resolved config JSON, so that a checkpoint of another config is refused.
+    pub config_hash: String,
+}
+
+pub fn checkpoints_dir(run: &Path) -> PathBuf {
+    run.join("checkpoints")
+}
+
+fn name(iteration: usize) -> String {
+    format!("{iteration:08}")
+}
+
+/// Complete checkpoints, oldest first.
+pub fn list(run: &Path) -> Vec<(usize, PathBuf)> {
+    let dir = checkpoints_dir(run);
+    let mut out: Vec<(usize, PathBuf)> = std::fs::read_dir(&dir)
+        .map(|rd| {
+            rd.flatten()
+                .filter_map(|e| {
+                    let n = e.file_name().to_string_lossy().into_owned();
+                    let it = n.parse::<usize>().ok()?;
+                    e.path().join("state.json").is_file().then(|| (it, e.path()))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    out.sort();
+    out
+}
+
+pub fn latest(run: &Path) -> Option<(usize, PathBuf)> {
+    list(run).pop()
+}
+
+/// Writes a checkpoint atomically: `write_records(tmp_dir)` saves the model and optimizer into a
+/// temporary folder; then the state and config are added, and the folder is renamed into place.
+pub fn save(
+    run: &Path,
+    state: &TrainState,
+    config_json: &str,
+    keep: usize,
+    write_records: impl FnOnce(&Path) -> Result<(), String>,
+) -> Result<PathBuf, CheckpointError> {
+    let dir = checkpoints_dir(run);
+    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    let tmp = dir.join(format!(".tmp-{}-{}", name(state.iteration), std::process::id()));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    write_records(&tmp).map_err(|msg| CheckpointError::Invalid { path: tmp.clone(), msg })?;
+    let state_json = serde_json::to_string_pretty(state).expect("state serialises");
+    std::fs::write(tmp.join("state.json"), state_json).map_err(io(&tmp))?;
+    std::fs::write(tmp.join("config.json"), config_json).map_err(io(&tmp))?;
+    // Flush the files before the rename makes the checkpoint visible.
+    for e in std::fs::read_dir(&tmp).map_err(io(&tmp))?.flatten() {
+        if let Ok(f) = std::fs::File::open(e.path()) {
+            let _ = f.sync_all();
+        }
+    }
+    let final_dir = dir.join(name(state.iteration));
+    if final_dir.exists() {
+        std::fs::remove_dir_all(&final_dir).map_err(io(&final_dir))?;
+    }
+    std::fs::rename(&tmp, &final_dir).map_err(io(&final_dir))?;
+    let all = list(run);
+    for (_, old) in all.iter().take(all.len().saturating_sub(keep)) {
+        let _ = std::fs::remove_dir_all(old);
+    }
+    Ok(final_dir)
+}
+
+/// Removes half-written temporary folders left by a killed run.
+pub fn clean_partial(run: &Path) {
+    if let Ok(rd) = std::fs::read_dir(checkpoints_dir(run)) {
+        for e in rd.flatten() {
+            if e.file_name().to_string_lossy().starts_with(".tmp-") {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
+}
+
+/// Reads a checkpoint's state, refusing one written under another config.
+pub fn read_state(dir: &Path, config_hash: &str) -> Result<TrainState, CheckpointError> {
+    let p = dir.join("state.json");
+    let text = std::fs::read_to_string(&p).map_err(io(&p))?;
+    let state: TrainState =
+        serde_json::from_str(&text).map_err(|e| CheckpointError::Invalid { path: p.clone(), msg: format!("corrupt checkpoint state: {e}") })?;
+    if state.config_hash != config_hash {
+        return Err(CheckpointError::Invalid {
+            path: dir.to_path_buf(),
+            msg: "this checkpoint was written with another config (config hash differs); start a new run or use that config".into(),
+        });
+    }
+    Ok(state)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(i: usize) -> TrainState {
+        TrainState { iteration: i, seed: 1, epoch_len: 10, recent_losses: vec![1.0], config_hash: "h".into() }
+    }
+
+    #[test]
+    fn checkpoints_are_atomic_and_pruned() {
+        let run = tempfile::tempdir().unwrap();
+        for i in [10, 20, 30, 40] {
+            save(run.path(), &state(i), "{}", 2, |d| std::fs::write(d.join("model.bpk"), b"x").map_err(|e| e.to_string())).unwrap();
+        }
+        let l = list(run.path());
+        assert_eq!(l.iter().map(|x| x.0).collect::<Vec<_>>(), vec![30, 40]);
+        // A failing writer leaves no visible checkpoint.
+        assert!(save(run.path(), &state(50), "{}", 2, |_| Err("disk full".into())).is_err());
+        assert_eq!(latest(run.path()).unwrap().0, 40);
+        clean_partial(run.path());
+        assert_eq!(std::fs::read_dir(checkpoints_dir(run.path())).unwrap().count(), 2);
+        let e = read_state(&l[1].1, "other").unwrap_err().to_string();
+        assert!(e.contains("another config"), "{e}");
+        std::fs::write(l[1].1.join("state.json"), "{").unwrap();
+        assert!(read_state(&l[1].1, "h").unwrap_err().to_string().contains("corrupt"));
+    }
+}

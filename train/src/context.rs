@@ -1,0 +1,121 @@
+//! What the networks need from a UV dataset, built once per run: the per-layer geometry
+//! constants (UV → vertices, mean shape, LBS weights, Laplacian) and the conditioning masks, plus
+//! the mapping from a data batch to the networks' inputs and targets.
+
+use crate::config::TrainingConfig;
+use burn::tensor::{Device, Tensor, TensorData};
+use data::dataset::batcher::{Shapes, TwoLayerBatch};
+use data::dataset::{LAYERS, UvDataset};
+use geometry::Vec3;
+use geometry::uv::UvMapping;
+use models::avatar::{AvatarInput, LayerInput, LayerTargets};
+use models::layer_geometry::LayerGeometry;
+use models::masks::ConditioningMasks;
+
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct ContextError(pub String);
+
+pub struct AvatarContext {
+    /// Body, clothing.
+    pub geometry: [LayerGeometry; 2],
+    pub masks: ConditioningMasks,
+    pub shapes: Shapes,
+    /// Per layer: mean unposed vertices (mm), host copy.
+    pub means: [Vec<Vec3>; 2],
+}
+
+impl AvatarContext {
+    /// Checks that the dataset fits the config and builds the constants on `device`.
+    pub fn new(cfg: &TrainingConfig, ds: &UvDataset, device: &Device) -> Result<AvatarContext, ContextError> {
+        let m = &ds.manifest;
+        let c = &cfg.model;
+        let root = ds.root.display();
+        let bad = |msg: String| ContextError(format!("dataset {root} does not fit the config: {msg}"));
+        for (layer, uv) in [("body", c.body.uv_size), ("clothing", c.clothing.uv_size)] {
+            if m.geometry_size != uv || m.texture_size != uv {
+                return Err(bad(format!(
+                    "model.{layer}.uv_size is {uv}, the dataset's geometry / texture maps are {}² / {}² (rebuild it with --geometry-size {uv} --texture-size {uv})",
+                    m.geometry_size, m.texture_size
+                )));
+            }
+        }
+        if m.ao_size != c.shadow.ao_size {
+            return Err(bad(format!("model.shadow.ao_size is {}, the dataset's AO maps are {}²", c.shadow.ao_size, m.ao_size)));
+        }
+        if m.pose_dim != c.pose_dim || m.face_dim != c.face_dim {
+            return Err(bad(format!(
+                "model pose_dim / face_dim are {} / {}, the dataset's are {} / {}",
+                c.pose_dim, c.face_dim, m.pose_dim, m.face_dim
+            )));
+        }
+        let reg = &ds.registration;
+        let templates = [(&reg.body, &reg.body_weights), (&reg.garment, &reg.garment_weights)];
+        let mut geometry = Vec::new();
+        let mut means = Vec::new();
+        let mut body_mapping = None;
+        for (li, (t, w)) in templates.into_iter().enumerate() {
+            let mapping = UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, m.geometry_size, m.geometry_size)
+                .map_err(|e| ContextError(e.to_string()))?;
+            let mean: Vec<Vec3> =
+                ds.constants[&format!("{}.mean", LAYERS[li])].to_f32().chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect();
+            geometry.push(LayerGeometry::new(&t.mesh, &mapping, &mean, w, reg.rig.len(), device));
+            means.push(mean);
+            if li == 0 {
+                body_mapping = Some(mapping);
+            }
+        }
+        let masks = ConditioningMasks::from_skinning(
+            body_mapping.as_ref().expect("body mapping"),
+            &reg.body_weights,
+            &reg.rig,
+            c.pose_dim,
+            c.face_dim,
+            c.grid_size,
+            &c.masks,
+        )
+        .map_err(|e| ContextError(format!("conditioning masks: {e}")))?;
+        let shapes = Shapes {
+            geometry: m.geometry_size,
+            texture: m.texture_size,
+            ao: m.ao_size,
+            vertices: LAYERS.map(|l| m.layers[l].vertices),
+            pose: m.pose_dim,
+            face: m.face_dim,
+            joints: m.num_joints,
+        };
+        let [b, g]: [LayerGeometry; 2] = geometry.try_into().ok().expect("two layers");
+        let [mb, mg]: [Vec<Vec3>; 2] = means.try_into().ok().expect("two layers");
+        Ok(AvatarContext { geometry: [b, g], masks, shapes, means: [mb, mg] })
+    }
+
+    /// The networks' inputs for a batch: pose, face, and per layer the encoder's geometry and
+    /// mean-view texture, the sample camera's view rays and the AO map.
+    pub fn input(batch: &TwoLayerBatch) -> AvatarInput {
+        let layer = |l: &data::dataset::batcher::LayerBatch| LayerInput {
+            geometry: l.geometry.clone(),
+            texture: l.texture_mean.clone(),
+            rays: l.view_dir.clone(),
+            ao: l.ao.clone(),
+        };
+        AvatarInput { pose: batch.pose.clone(), face: batch.face.clone(), body: layer(&batch.body), clothing: layer(&batch.clothing) }
+    }
+
+    /// Targets: unposed vertices (the dataset stores them mean-subtracted; the mean is added back
+    /// because [`LayerGeometry::unposed`] predicts absolute unposed positions), and the sample
+    /// camera's unwrapped texture and visibility.
+    pub fn targets(&self, batch: &TwoLayerBatch) -> [LayerTargets; 2] {
+        let layer = |l: &data::dataset::batcher::LayerBatch, g: &LayerGeometry| LayerTargets {
+            vertices: l.vertices.clone() + g.mean.clone().unsqueeze_dim(0),
+            texture: l.texture.clone(),
+            visible: l.visibility.clone(),
+        };
+        [layer(&batch.body, &self.geometry[0]), layer(&batch.clothing, &self.geometry[1])]
+    }
+}
+
+/// A host `[n]` vector as a tensor.
+pub fn vector(v: Vec<f32>, device: &Device) -> Tensor<1> {
+    let n = v.len();
+    Tensor::from_data(TensorData::new(v, [n]), device)
+}
