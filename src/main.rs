@@ -28,6 +28,16 @@ enum Command {
     Train(cmd::train::TrainArgs),
     /// Write the loss curves of a run as PNG.
     Plot(cmd::train::PlotArgs),
+    /// Evaluate a trained run on the held-out frames.
+    Eval(cmd::avatar::EvalArgs),
+    /// Train the temporal CNN (pose window → clothing latent) of a trained run.
+    TrainTcn(cmd::avatar::TrainTcnArgs),
+    /// The temporal-window ablation: one temporal CNN per window, scored on held-out frames.
+    AblateWindow(cmd::avatar::AblateArgs),
+    /// Drive the avatar by pose only and write both layers per frame.
+    Animate(cmd::avatar::AnimateArgs),
+    /// The whole pipeline on the embedded defaults: synth → dataset → train → eval → train-tcn → animate.
+    Demo(cmd::demo::DemoArgs),
 }
 
 fn main() -> ExitCode {
@@ -40,6 +50,11 @@ fn main() -> ExitCode {
         Command::Show(a) => cmd::show::run(a),
         Command::Train(a) => cmd::train::run(a),
         Command::Plot(a) => cmd::train::plot(a),
+        Command::Eval(a) => cmd::avatar::eval(a),
+        Command::TrainTcn(a) => cmd::avatar::train_tcn(a),
+        Command::AblateWindow(a) => cmd::avatar::ablate(a),
+        Command::Animate(a) => cmd::avatar::animate(a),
+        Command::Demo(a) => cmd::demo::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,4 +1,6 @@
+pub mod avatar;
 pub mod dataset;
+pub mod demo;
 pub mod info;
 pub mod pose;
 pub mod show;

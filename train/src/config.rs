@@ -38,7 +38,7 @@ pub struct TcnTrainConfig {
     pub batch_size: usize,
     /// Default window length L (15 or 30 in the paper).
     pub window: usize,
-    /// `"latent"`: MSE to the encoder's μ (the baseline); `"geometry"`: decoded clothing vertex MSE (mm²).
+    /// `"latent"`: MSE to the clothing encoder's μ (the baseline; the only loss implemented).
     pub loss: String,
     pub optimizer: OptimizerConfig,
 }
@@ -122,8 +122,8 @@ impl TrainingConfig {
         if !(t.explode_factor > 1.0) {
             return Err(format!("train.explode_factor must be > 1, got {}", t.explode_factor));
         }
-        if !["latent", "geometry"].contains(&t.tcn.loss.as_str()) {
-            return Err(format!("train.tcn.loss must be \"latent\" or \"geometry\", got \"{}\"", t.tcn.loss));
+        if t.tcn.loss != "latent" {
+            return Err(format!("train.tcn.loss must be \"latent\" (MSE to the encoder's μ), got \"{}\"", t.tcn.loss));
         }
         if t.tcn.window > self.model.max_window() {
             return Err(format!("train.tcn.window {} exceeds the temporal CNN's maximum window {}", t.tcn.window, self.model.max_window()));

@@ -2,6 +2,7 @@
 //! resume, evaluation, the temporal CNN and its window ablation (seed §2.2.2, §3), and
 //! pose-driven animation. Builds on `data` and `models`.
 
+pub mod animate;
 pub mod backend;
 pub mod checkpoint;
 pub mod config;
@@ -9,3 +10,11 @@ pub mod context;
 pub mod metrics;
 pub mod plot;
 pub mod trainer;
+pub mod eval;
+pub mod tcn;
+
+/// Writes JSON atomically, mapping errors into the trainer's.
+pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<(), trainer::TrainError> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| trainer::TrainError::Other(e.to_string()))?;
+    geometry::error::write_atomic(path, text.as_bytes()).map_err(|e| trainer::TrainError::Other(e.to_string()))
+}

@@ -69,3 +69,25 @@ pub fn plot_run(run: &Path) -> data::Result<usize> {
     }
     Ok(n)
 }
+
+/// Paired bars per entry (e.g. per window L: clothing error in blue, jitter in red), each
+/// series scaled to its own maximum.
+pub fn plot_bars(values: &[(f64, f64)], path: &Path) -> data::Result<()> {
+    let mut im = Image8::new(W, H, 3);
+    im.data.fill(255);
+    let (x0, y0, y1) = (MARGIN as f32, (H - MARGIN) as f32, MARGIN as f32);
+    line(&mut im, (x0, y0), ((W - MARGIN) as f32, y0), [0, 0, 0]);
+    let max_a = values.iter().map(|v| v.0).fold(1e-12, f64::max);
+    let max_b = values.iter().map(|v| v.1).fold(1e-12, f64::max);
+    let slot = (W - 2 * MARGIN) as f32 / values.len().max(1) as f32;
+    for (i, (a, b)) in values.iter().enumerate() {
+        for (k, (v, max, c)) in [(a, max_a, [60, 110, 200]), (b, max_b, [200, 60, 60])].into_iter().enumerate() {
+            let h = if v.is_finite() { (*v / max) as f32 * (y0 - y1) } else { 0.0 };
+            let left = x0 + slot * i as f32 + slot * (0.15 + 0.35 * k as f32);
+            for x in left as usize..(left + slot * 0.3) as usize {
+                line(&mut im, (x as f32, y0 - 1.0), (x as f32, y0 - h), c);
+            }
+        }
+    }
+    im.write(path)
+}

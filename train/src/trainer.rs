@@ -30,6 +30,8 @@ pub enum TrainError {
     Data(#[from] data::DataError),
     #[error(transparent)]
     Checkpoint(#[from] checkpoint::CheckpointError),
+    #[error(transparent)]
+    Geometry(#[from] geometry::GeometryError),
     #[error("{0}")]
     Other(String),
 }

@@ -1,0 +1,124 @@
+//! eval, train-tcn, ablate-window and animate: thin wrappers over `train`.
+
+use super::progress_bar;
+use data::frames::FrameRange;
+use std::path::PathBuf;
+use train::backend::Backend;
+
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    #[arg(long)]
+    pub run: PathBuf,
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+}
+
+pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
+    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let r = train::eval::evaluate(&a.run, &device)?;
+    for (l, x) in &r.layers {
+        println!(
+            "{l:>9}: geometry error mean {:.2} mm, p95 {:.2} mm; texture L1 {:.2} (0–255) on visible texels",
+            x.geometry_error_mm.mean, x.geometry_error_mm.p95, x.texture_error
+        );
+    }
+    println!("held-out frames {:?} → {}", r.frames, a.run.join("eval").display());
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct TrainTcnArgs {
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Window length L (default: the run config's train.tcn.window).
+    #[arg(long)]
+    pub window: Option<usize>,
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+}
+
+fn run_config(run: &std::path::Path) -> anyhow::Result<train::config::TrainingConfig> {
+    let p = run.join("config.json");
+    let text = std::fs::read_to_string(&p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    Ok(serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?)
+}
+
+pub fn train_tcn(a: TrainTcnArgs) -> anyhow::Result<()> {
+    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let window = match a.window {
+        Some(w) => w,
+        None => run_config(&a.run)?.train.tcn.window,
+    };
+    let s = train::tcn::train_tcn(&a.run, window, a.iterations, &device)?;
+    println!(
+        "temporal CNN L = {}: {} iterations in {:.1} s, latent MSE {:.4}; held-out clothing error {:.2} mm (p95 {:.2}), jitter {:.3} mm (ground truth {:.3}) → {}",
+        s.window,
+        s.iterations,
+        s.seconds,
+        s.final_loss,
+        s.clothing_error_mm.mean,
+        s.clothing_error_mm.p95,
+        s.jitter_mm,
+        s.ground_truth_jitter_mm,
+        train::tcn::tcn_dir(&a.run, s.window).display()
+    );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct AblateArgs {
+    #[arg(long)]
+    pub run: PathBuf,
+    #[arg(long, value_delimiter = ',', default_value = "1,3,8,15,30,60")]
+    pub windows: Vec<usize>,
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+}
+
+pub fn ablate(a: AblateArgs) -> anyhow::Result<()> {
+    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let bar = progress_bar(a.windows.len() as u64, "ablate");
+    let done = std::cell::Cell::new(0u64);
+    let rows = train::tcn::ablate(&a.run, &a.windows, a.iterations, &device, &|l| {
+        done.set(done.get() + 1);
+        bar.set_position(done.get());
+        bar.set_message(format!("L = {l} done"));
+    })?;
+    bar.finish_and_clear();
+    println!("{}", std::fs::read_to_string(a.run.join("ablation.md"))?);
+    println!("{} windows → {} (ablation.md, ablation.csv, ablation.png)", rows.len(), a.run.display());
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct AnimateArgs {
+    #[arg(long)]
+    pub run: PathBuf,
+    /// BVH clip (default: the committed CMU 01_01).
+    #[arg(long)]
+    pub bvh: Option<PathBuf>,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Frames of the clip resampled to --fps (default: the first 60).
+    #[arg(long)]
+    pub frames: Option<FrameRange>,
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f32,
+    /// Temporal CNN window (default: the run config's).
+    #[arg(long)]
+    pub window: Option<usize>,
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+}
+
+pub fn animate(a: AnimateArgs) -> anyhow::Result<()> {
+    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let bvh = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
+    let s = train::animate::animate(&a.run, &bvh, &a.out, a.frames, a.fps, a.window, &device)?;
+    println!("animated {} frames (window {}) in {:.1} s → {} (body_*.obj, clothing_*.obj, frame_*.png)", s.frames, s.window, s.seconds, a.out.display());
+    Ok(())
+}

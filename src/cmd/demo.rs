@@ -1,0 +1,85 @@
+//! `twolayer demo`: the main job on the embedded defaults, with small settings.
+
+use super::{dataset, synth, train};
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct DemoArgs {
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Frames of the 30 fps clip to capture.
+    #[arg(long, default_value = "0..150")]
+    pub frames: String,
+    /// Training iterations (default: configs/small.toml's).
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Temporal CNN iterations (default: configs/small.toml's).
+    #[arg(long)]
+    pub tcn_iterations: Option<usize>,
+}
+
+pub fn run(a: DemoArgs) -> anyhow::Result<()> {
+    let start = std::time::Instant::now();
+    let (capture, ds, run, anim) = (a.out.join("capture"), a.out.join("dataset"), a.out.join("run"), a.out.join("animation"));
+    let step = |name: &str| println!("[{:6.1} s] {name}", start.elapsed().as_secs_f64());
+    step("synth: synthetic multi-view capture");
+    synth::run(synth::SynthArgs {
+        config: "configs/synth.toml".into(),
+        out: capture.clone(),
+        bvh: None,
+        frames: Some(a.frames.parse().map_err(anyhow::Error::msg)?),
+        cameras: None,
+        resolution: None,
+    })?;
+    step("dataset: two-layer UV dataset from the ground truth");
+    dataset::run(dataset::DatasetArgs {
+        capture: capture.clone(),
+        out: ds.clone(),
+        from_gt: true,
+        registered: None,
+        geometry_size: 64,
+        texture_size: 64,
+        ao_size: 32,
+        cameras: None,
+        camera_stride: 3,
+        validation_fraction: 0.2,
+    })?;
+    step("train: body network + clothing VAE (configs/small.toml)");
+    if run.exists() {
+        std::fs::remove_dir_all(&run)?;
+    }
+    train::run(train::TrainArgs {
+        config: "configs/small.toml".into(),
+        data: ds.clone(),
+        run: run.clone(),
+        device: ::train::backend::Backend::Flex,
+        iterations: a.iterations,
+        checkpoint_every: None,
+        resume: false,
+    })?;
+    step("eval: held-out frames");
+    super::avatar::eval(super::avatar::EvalArgs { run: run.clone(), device: ::train::backend::Backend::Flex })?;
+    step("train-tcn: temporal CNN");
+    super::avatar::train_tcn(super::avatar::TrainTcnArgs { run: run.clone(), window: None, iterations: a.tcn_iterations, device: ::train::backend::Backend::Flex })?;
+    step("animate: pose-driven avatar on CMU 01_01");
+    super::avatar::animate(super::avatar::AnimateArgs {
+        run: run.clone(),
+        bvh: None,
+        out: anim.clone(),
+        frames: Some("300..360".parse().map_err(anyhow::Error::msg)?),
+        fps: 30.0,
+        window: None,
+        device: ::train::backend::Backend::Flex,
+    })?;
+    step("done");
+    println!("\noutputs:");
+    for (what, p) in [
+        ("capture (images, segmentation, keypoints, scans, gt/)", &capture),
+        ("UV dataset (manifest.json, frames/*.safetensors)", &ds),
+        ("run (config.json, metrics.csv, plots/, checkpoints/, eval/, tcn/)", &run),
+        ("animation (body_*.obj, clothing_*.obj, frame_*.png)", &anim),
+    ] {
+        println!("  {what}: {}", p.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,178 @@
+//! The temporal CNN for clothing animation (seed §2.2.2) and the temporal-window ablation (§3).
+//! Every frame is encoded by the trained clothing encoder (its μ); the TCN learns the window of
+//! the L most recent pose vectors → that latent, with latent MSE (the baseline loss) and AdamW.
+//! Held-out frames are scored by decoding the predicted latent: clothing vertex error (mm,
+//! posed) and temporal jitter, mean ‖x_{t+1} − 2x_t + x_{t−1}‖, next to the ground truth's.
+
+use crate::context::AvatarContext;
+use crate::eval::{Stat, stat, vertex_errors};
+use crate::trainer::{TrainError, adamw, batch_indices, load_module, load_trained};
+use burn::data::dataloader::batcher::Batcher;
+use burn::data::dataset::Dataset;
+use burn::module::Module;
+use burn::optim::GradientsParams;
+use burn::tensor::{Device, Tensor, TensorData};
+use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
+use models::avatar::TwoLayerAvatar;
+use models::tcn::TemporalCnn;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct TcnSummary {
+    pub window: usize,
+    pub iterations: usize,
+    pub final_loss: f64,
+    pub seconds: f64,
+    /// Decoded clothing vertices on held-out frames vs ground truth (mm).
+    pub clothing_error_mm: Stat,
+    /// Mean second difference of predicted / ground-truth clothing vertices over consecutive held-out frames (mm).
+    pub jitter_mm: f64,
+    pub ground_truth_jitter_mm: f64,
+}
+
+pub fn tcn_dir(run: &Path, window: usize) -> PathBuf {
+    run.join("tcn").join(format!("L{window:02}"))
+}
+
+/// Per dataset frame: pose vector, clothing μ (flattened), and the camera-0 sample (for decoding).
+struct FrameData {
+    poses: Vec<Vec<f32>>,
+    latents: Vec<Vec<f32>>,
+}
+
+fn encode_frames(model: &TwoLayerAvatar, set: &TwoLayerDataset, ctx: &AvatarContext, device: &Device) -> Result<FrameData, TrainError> {
+    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
+    let mut poses = Vec::new();
+    let mut latents = Vec::new();
+    for i in (0..set.len()).filter(|&i| set.items()[i].1 == 0) {
+        let item = set.get(i).map_err(|e| TrainError::Other(e.to_string()))?;
+        poses.push(item.pose.clone());
+        let b = batcher.batch(vec![item], device);
+        let code = model.clothing_encoder.forward(b.clothing.geometry.clone(), b.clothing.texture_mean.clone());
+        latents.push(code.mu.into_data().try_to_vec::<f32>().expect("f32"));
+    }
+    Ok(FrameData { poses, latents })
+}
+
+fn windows(poses: &[Vec<f32>], frames: &[usize], window: usize, p: usize, device: &Device) -> Tensor<3> {
+    let data: Vec<f32> = frames.iter().flat_map(|&f| pose_window(poses, f, window)).collect();
+    Tensor::from_data(TensorData::new(data, [frames.len(), window, p]), device)
+}
+
+/// Trains the TCN for window `window`, saves it under `RUN/tcn/L<window>/`, scores it.
+pub fn train_tcn(run: &Path, window: usize, iterations: Option<usize>, device: &Device) -> Result<TcnSummary, TrainError> {
+    let (cfg, model, ds, ctx) = load_trained(run, device)?;
+    let t = &cfg.train.tcn;
+    if window == 0 || window > cfg.model.max_window() {
+        return Err(TrainError::Other(format!("window {window} must be in 1..={}", cfg.model.max_window())));
+    }
+    let ds = Arc::new(ds);
+    let all = TwoLayerDataset::new(ds.clone(), Split::All);
+    let frames = encode_frames(&model, &all, &ctx, device)?;
+    let m = ds.manifest.clone();
+    let (p, lc, ls) = (m.pose_dim, cfg.model.latent.channels, cfg.model.latent.size);
+    let ad = device.clone().autodiff();
+    let mut tcn: TemporalCnn = cfg.model.tcn().init(&ad);
+    let mut optim = adamw(&t.optimizer).init();
+    let iterations = iterations.unwrap_or(t.iterations);
+    let timer = std::time::Instant::now();
+    let dir = tcn_dir(run, window);
+    std::fs::create_dir_all(&dir).map_err(|e| TrainError::Other(format!("{}: {e}", dir.display())))?;
+    let mut csv = String::from("iteration,latent_mse\n");
+    let mut last = f64::NAN;
+    for it in 0..iterations {
+        let pick: Vec<usize> = batch_indices(cfg.train.seed, m.train_frames.len(), t.batch_size, it).into_iter().map(|i| m.train_frames[i]).collect();
+        let x = windows(&frames.poses, &pick, window, p, &ad);
+        let target: Vec<f32> = pick.iter().flat_map(|&f| frames.latents[f].clone()).collect();
+        let target = Tensor::<4>::from_data(TensorData::new(target, [pick.len(), lc, ls, ls]), &ad);
+        let loss = (tcn.forward(x) - target).square().mean();
+        last = loss.clone().into_scalar::<f32>() as f64;
+        if !last.is_finite() {
+            return Err(TrainError::Other(format!("temporal CNN loss is {last} at iteration {it}; lower train.tcn.optimizer.learning_rate")));
+        }
+        csv.push_str(&format!("{},{last:.6e}\n", it + 1));
+        let grads = GradientsParams::from_grads(loss.backward(), &tcn);
+        tcn = optim.step(t.optimizer.learning_rate, tcn, grads);
+    }
+    let seconds = timer.elapsed().as_secs_f64();
+    geometry::error::write_atomic(&dir.join("metrics.csv"), csv.as_bytes()).map_err(|e| TrainError::Other(e.to_string()))?;
+    let tcn = tcn.valid();
+    tcn.clone().save_file(dir.join("model.bpk")).map_err(|e| TrainError::Other(format!("{}: {e}", dir.display())))?;
+    // Held-out frames, decoded in order.
+    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
+    let g = &ctx.geometry[1];
+    let mut pred_seq = Vec::new();
+    let mut gt_seq = Vec::new();
+    let mut errs = Vec::new();
+    for &f in &m.validation_frames {
+        let i = (0..all.len()).find(|&i| all.items()[i] == (f, 0)).expect("camera 0 sample");
+        let b = batcher.batch(vec![all.get(i).map_err(|e| TrainError::Other(e.to_string()))?], device);
+        let z = tcn.forward(windows(&frames.poses, &[f], window, p, device));
+        let out = model.decoder.forward(b.pose.clone(), b.face.clone(), None, z, b.body.view_dir.clone(), b.clothing.view_dir.clone());
+        let pred = g.lbs.forward(g.unposed(out.clothing.geometry), b.joint_transforms.clone());
+        let truth = g.lbs.forward(ctx.targets(&b)[1].vertices.clone(), b.joint_transforms.clone());
+        errs.extend(vertex_errors(pred.clone(), truth.clone()));
+        pred_seq.push(pred.into_data().try_to_vec::<f32>().expect("f32"));
+        gt_seq.push(truth.into_data().try_to_vec::<f32>().expect("f32"));
+    }
+    let summary = TcnSummary {
+        window,
+        iterations,
+        final_loss: last,
+        seconds,
+        clothing_error_mm: stat(errs),
+        jitter_mm: jitter(&pred_seq),
+        ground_truth_jitter_mm: jitter(&gt_seq),
+    };
+    crate::write_json(&dir.join("summary.json"), &summary)?;
+    Ok(summary)
+}
+
+/// Mean ‖x_{t+1} − 2x_t + x_{t−1}‖ over vertices and consecutive frames (flattened xyz per frame).
+pub fn jitter(seq: &[Vec<f32>]) -> f64 {
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for w in seq.windows(3) {
+        for v in 0..w[0].len() / 3 {
+            let d: f64 = (0..3).map(|k| (w[2][3 * v + k] - 2.0 * w[1][3 * v + k] + w[0][3 * v + k]) as f64).map(|x| x * x).sum();
+            sum += d.sqrt();
+            n += 1;
+        }
+    }
+    if n == 0 { f64::NAN } else { sum / n as f64 }
+}
+
+/// Loads a trained TCN of a run.
+pub fn load_tcn(run: &Path, window: usize, cfg: &crate::config::TrainingConfig, device: &Device) -> Result<TemporalCnn, TrainError> {
+    load_module(cfg.model.tcn().init(device), &tcn_dir(run, window).join("model.bpk"))
+}
+
+/// `twolayer ablate-window`: the same seed and iteration budget for every window; writes
+/// `RUN/ablation.{md,csv}` and `RUN/ablation.png`.
+pub fn ablate(run: &Path, windows: &[usize], iterations: Option<usize>, device: &Device, progress: &dyn Fn(usize)) -> Result<Vec<TcnSummary>, TrainError> {
+    let mut out = Vec::new();
+    for &l in windows {
+        out.push(train_tcn(run, l, iterations, device)?);
+        progress(l);
+    }
+    let mut md = String::from("# Temporal window ablation (seed §3)\n\nSame seed and iteration budget per window; held-out frames.\n\n| L | clothing error mean (mm) | p95 (mm) | jitter (mm) | ground-truth jitter (mm) | final latent MSE |\n|---|---|---|---|---|---|\n");
+    let mut csv = String::from("window,error_mean_mm,error_p95_mm,jitter_mm,gt_jitter_mm,final_loss\n");
+    for s in &out {
+        md.push_str(&format!(
+            "| {} | {:.2} | {:.2} | {:.3} | {:.3} | {:.4} |\n",
+            s.window, s.clothing_error_mm.mean, s.clothing_error_mm.p95, s.jitter_mm, s.ground_truth_jitter_mm, s.final_loss
+        ));
+        csv.push_str(&format!(
+            "{},{},{},{},{},{}\n",
+            s.window, s.clothing_error_mm.mean, s.clothing_error_mm.p95, s.jitter_mm, s.ground_truth_jitter_mm, s.final_loss
+        ));
+    }
+    let w = |p: &Path, t: &str| geometry::error::write_atomic(p, t.as_bytes()).map_err(|e| TrainError::Other(e.to_string()));
+    w(&run.join("ablation.md"), &md)?;
+    w(&run.join("ablation.csv"), &csv)?;
+    let bars: Vec<(f64, f64)> = out.iter().map(|s| (s.clothing_error_mm.mean, s.jitter_mm)).collect();
+    crate::plot::plot_bars(&bars, &run.join("ablation.png")).map_err(|e| TrainError::Other(e.to_string()))?;
+    Ok(out)
+}
