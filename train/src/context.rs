@@ -16,6 +16,9 @@ use models::masks::ConditioningMasks;
 #[error("{0}")]
 pub struct ContextError(pub String);
 
+/// UV raster size the conditioning masks are computed at.
+pub const MASK_RASTER: usize = 128;
+
 pub struct AvatarContext {
     /// Body, clothing.
     pub geometry: [LayerGeometry; 2],
@@ -53,7 +56,6 @@ impl AvatarContext {
         let templates = [(&reg.body, &reg.body_weights), (&reg.garment, &reg.garment_weights)];
         let mut geometry = Vec::new();
         let mut means = Vec::new();
-        let mut body_mapping = None;
         for (li, (t, w)) in templates.into_iter().enumerate() {
             let mapping = UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, m.geometry_size, m.geometry_size)
                 .map_err(|e| ContextError(e.to_string()))?;
@@ -61,12 +63,15 @@ impl AvatarContext {
                 ds.constants[&format!("{}.mean", LAYERS[li])].to_f32().chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect();
             geometry.push(LayerGeometry::new(&t.mesh, &mapping, &mean, w, reg.rig.len(), device));
             means.push(mean);
-            if li == 0 {
-                body_mapping = Some(mapping);
-            }
         }
+        // Masks are computed on a finer UV raster than small decoders use, so that small parts
+        // (hands) cover texels; it is a multiple of every power-of-two grid up to its size.
+        let raster = MASK_RASTER.max(m.geometry_size);
+        let body = &reg.body;
+        let mask_mapping = UvMapping::new(&body.mesh.faces, body.mesh.num_vertices(), &body.uv, raster, raster)
+            .map_err(|e| ContextError(e.to_string()))?;
         let masks = ConditioningMasks::from_skinning(
-            body_mapping.as_ref().expect("body mapping"),
+            &mask_mapping,
             &reg.body_weights,
             &reg.rig,
             c.pose_dim,
@@ -74,7 +79,7 @@ impl AvatarContext {
             c.grid_size,
             &c.masks,
         )
-        .map_err(|e| ContextError(format!("conditioning masks: {e}")))?;
+        .map_err(|e| ContextError(e.to_string()))?;
         let shapes = Shapes {
             geometry: m.geometry_size,
             texture: m.texture_size,

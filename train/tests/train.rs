@@ -1,0 +1,190 @@
+//! The trainer on a real (tiny) synthetic capture: exact resume, roll-back of bad losses, clear
+//! errors for foreign or corrupt checkpoints, and the whole tiny pipeline end to end.
+
+use burn::data::dataloader::batcher::Batcher;
+use burn::data::dataset::Dataset;
+use burn::optim::GradientsParams;
+use burn::tensor::Device;
+use data::capture::Capture;
+use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use data::dataset::{DatasetOptions, UvDataset, build_dataset};
+use data::registered::RegisteredSequence;
+use data::synth::config::SynthConfig;
+use data::synth::synthesize;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
+use train::config::TrainingConfig;
+use train::context::AvatarContext;
+use train::trainer::{TrainOptions, adamw, train};
+
+fn tiny_config() -> TrainingConfig {
+    TrainingConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tiny.toml")).unwrap()
+}
+
+struct Shared {
+    _dir: tempfile::TempDir,
+    dataset: PathBuf,
+}
+
+/// 10 frames, 3 cameras at 64², the dataset at the tiny config's sizes (16² maps), 4 held out.
+fn shared() -> &'static Shared {
+    static S: OnceLock<Shared> = OnceLock::new();
+    S.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = SynthConfig::default();
+        c.motion.frames = "20..30".into();
+        c.cameras.per_ring = 1;
+        c.cameras.width = 64;
+        c.cameras.height = 64;
+        c.render.texture_size = 128;
+        c.render.ao_rays = 8;
+        let cap = dir.path().join("capture");
+        synthesize(&c, &data::AssetPaths::default(), &cap, &|_, _| {}).unwrap();
+        let capture = Capture::open(&cap).unwrap();
+        let seq = RegisteredSequence::open(&cap.join("gt")).unwrap();
+        let opts = DatasetOptions { geometry_size: 16, texture_size: 16, ao_size: 16, ao_rays: 8, validation_fraction: 0.4, ..DatasetOptions::default() };
+        let dataset = dir.path().join("dataset");
+        build_dataset(&capture, &seq, "ground truth", &opts, &dataset, &|_, _| {}).unwrap();
+        Shared { _dir: dir, dataset }
+    })
+}
+
+fn rows_without_time(run: &Path) -> Vec<String> {
+    std::fs::read_to_string(run.join("metrics.csv")).unwrap().lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect()
+}
+
+/// The run's final weights, observed through the decoder's outputs on a fixed validation batch
+/// (burnpack files also hold random parameter ids, so the bytes differ between runs).
+fn final_outputs(run: &Path) -> Vec<f32> {
+    let device = Device::flex();
+    let (_, model, ds, ctx) = train::trainer::load_trained(run, &device).unwrap();
+    let set = TwoLayerDataset::new(Arc::new(ds), Split::Validation);
+    let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(vec![set.get(0).unwrap()], &device);
+    let out = model.forward(AvatarContext::input(&batch), None);
+    let mut v: Vec<f32> = out.body.decoded.geometry.into_data().try_to_vec().unwrap();
+    v.extend(out.clothing.final_texture.into_data().try_to_vec::<f32>().unwrap());
+    v
+}
+
+fn opts(iterations: usize, resume: bool) -> TrainOptions {
+    TrainOptions { iterations: Some(iterations), checkpoint_every: Some(2), resume, ..TrainOptions::default() }
+}
+
+#[test]
+fn resume_reproduces_an_uninterrupted_run_bit_for_bit() {
+    let s = shared();
+    let cfg = tiny_config();
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    train(&cfg, &s.dataset, &a, &opts(6, false), &|_, _, _, _| {}).unwrap();
+    train(&cfg, &s.dataset, &b, &opts(3, false), &|_, _, _, _| {}).unwrap();
+    let r = train(&cfg, &s.dataset, &b, &opts(6, true), &|_, _, _, _| {}).unwrap();
+    assert_eq!(r.resumed_from, Some(3));
+    let (ra, rb) = (rows_without_time(&a), rows_without_time(&b));
+    assert_eq!(ra.len(), 7, "header + 6 rows");
+    assert_eq!(ra, rb, "losses differ after resume");
+    let (oa, ob) = (final_outputs(&a), final_outputs(&b));
+    assert!(oa.iter().zip(&ob).all(|(x, y)| x.to_bits() == y.to_bits()), "weights differ after resume");
+    // Not resuming into a run with checkpoints is refused.
+    let e = train(&cfg, &s.dataset, &a, &opts(6, false), &|_, _, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("--resume"), "{e}");
+}
+
+#[test]
+fn a_bad_loss_rolls_back_and_too_many_give_up() {
+    let s = shared();
+    let cfg = tiny_config();
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("nan");
+    let mut o = opts(6, false);
+    o.inject_nan_at = vec![3];
+    let r = train(&cfg, &s.dataset, &run, &o, &|_, _, _, _| {}).unwrap();
+    assert_eq!(r.rolled_back, 1);
+    let rows = rows_without_time(&run);
+    // Row of iteration 4 (batch index 3) skipped; every other row present and finite.
+    let its: Vec<usize> = rows[1..].iter().map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert_eq!(its, vec![1, 2, 3, 5, 6]);
+    assert!(rows[1..].iter().all(|l| l.split(',').skip(1).all(|v| v.parse::<f64>().unwrap().is_finite())));
+    let mut o = opts(12, false);
+    // Every batch from the third on is bad: each is skipped after a roll-back, none succeeds.
+    o.inject_nan_at = (2..12).collect();
+    let e = train(&cfg, &s.dataset, &dir.path().join("bad"), &o, &|_, _, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("giving up") && e.contains("bad losses in a row"), "{e}");
+}
+
+#[test]
+fn foreign_or_corrupt_checkpoints_give_clear_errors() {
+    let s = shared();
+    let cfg = tiny_config();
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("r");
+    train(&cfg, &s.dataset, &run, &opts(2, false), &|_, _, _, _| {}).unwrap();
+    let mut other = cfg.clone();
+    other.train.optimizer.learning_rate = 5e-4;
+    let e = train(&other, &s.dataset, &run, &opts(4, true), &|_, _, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("another config"), "{e}");
+    let (_, ck) = train::checkpoint::latest(&run).unwrap();
+    std::fs::write(ck.join("model.bpk"), b"not a burnpack").unwrap();
+    let e = train(&cfg, &s.dataset, &run, &opts(4, true), &|_, _, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("model.bpk") && e.contains("cannot load"), "{e}");
+}
+
+#[test]
+fn one_step_lowers_the_loss_on_a_fixed_batch() {
+    let s = shared();
+    let cfg = tiny_config();
+    let ad = Device::flex().autodiff();
+    let ds = Arc::new(UvDataset::open(&s.dataset).unwrap());
+    let ctx = AvatarContext::new(&cfg, &ds, &ad).unwrap();
+    let set = TwoLayerDataset::new(ds.clone(), Split::Train);
+    let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch((0..4).map(|i| set.get(i).unwrap()).collect(), &ad);
+    let mut model = cfg.model.avatar().init(&ctx.masks, &ad).unwrap();
+    let mut optim = adamw(&cfg.train.optimizer).init();
+    let loss_of = |m: &models::avatar::TwoLayerAvatar| {
+        let out = m.forward(AvatarContext::input(&batch), None);
+        let t = ctx.targets(&batch);
+        m.loss(&out, [&ctx.geometry[0], &ctx.geometry[1]], None, [&t[0], &t[1]], &cfg.model.loss).total
+    };
+    let before = loss_of(&model);
+    let b: f32 = before.clone().into_scalar();
+    let grads = GradientsParams::from_grads(before.backward(), &model);
+    model = optim.step(1e-3, model, grads);
+    let a: f32 = loss_of(&model).into_scalar();
+    println!("fixed batch: loss {b:.4} → {a:.4} after one AdamW step");
+    assert!(a < b, "loss rose from {b} to {a}");
+}
+
+#[test]
+fn the_tiny_pipeline_runs_end_to_end() {
+    let s = shared();
+    let cfg = tiny_config();
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    train(&cfg, &s.dataset, &run, &opts(4, false), &|_, _, _, _| {}).unwrap();
+    assert!(run.join("config.json").is_file() && run.join("metrics.csv").is_file());
+    assert!(train::plot::plot_run(&run).unwrap() >= 7);
+    let device = Device::flex();
+    let report = train::eval::evaluate(&run, &device).unwrap();
+    assert_eq!(report.frames, vec![6, 7, 8, 9]);
+    for l in ["body", "clothing"] {
+        let r = &report.layers[l];
+        assert!(r.geometry_error_mm.mean.is_finite() && r.geometry_error_mm.p95 >= r.geometry_error_mm.mean * 0.5);
+        assert!(r.texture_error.is_finite());
+    }
+    assert!(run.join("eval/report.md").is_file() && run.join("eval/clothing_pred.obj").is_file());
+    let t = train::tcn::train_tcn(&run, 3, Some(3), &device).unwrap();
+    assert!(t.final_loss.is_finite() && t.jitter_mm.is_finite() && t.ground_truth_jitter_mm > 0.0);
+    let out = dir.path().join("anim");
+    let bvh = data::AssetPaths::default().bvh;
+    let a = train::animate::animate(&run, &bvh, &out, Some("100..103".parse().unwrap()), 30.0, Some(3), &device).unwrap();
+    assert_eq!(a.frames, 3);
+    let obj = std::fs::read_to_string(out.join("clothing_00002.obj")).unwrap();
+    let garment_vertices = UvDataset::open(&s.dataset).unwrap().manifest.layers["clothing"].vertices;
+    assert_eq!(obj.lines().filter(|l| l.starts_with("v ")).count(), garment_vertices);
+    assert!(out.join("frame_00000.png").is_file());
+    let rows = train::tcn::ablate(&run, &[1, 3], Some(2), &device, &|_| {}).unwrap();
+    assert_eq!(rows.len(), 2);
+    let md = std::fs::read_to_string(run.join("ablation.md")).unwrap();
+    assert!(md.contains("| 1 |") && md.contains("| 3 |"), "{md}");
+    assert!(run.join("ablation.csv").is_file() && run.join("ablation.png").is_file());
+}
