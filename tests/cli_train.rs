@@ -1,0 +1,66 @@
+//! The trainer as a user runs it: a training process killed with SIGKILL mid-run resumes from
+//! its last complete checkpoint and ends where an uninterrupted run ends.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_twolayer"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+fn ok(c: &mut Command) {
+    let o = c.output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+fn rows(run: &Path) -> Vec<String> {
+    std::fs::read_to_string(run.join("metrics.csv")).unwrap().lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect()
+}
+
+#[test]
+fn a_killed_run_resumes_and_matches_an_uninterrupted_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let synth = d.join("synth.toml");
+    std::fs::write(&synth, "[motion]\nframes = \"20..30\"\n[cameras]\nper_ring = 1\nwidth = 64\nheight = 64\n[render]\ntexture_size = 128\nao_rays = 8\n").unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    ok(bin().args(["synth", "--config", &s(&synth), "--out", &s(&d.join("cap"))]));
+    ok(bin().args(["dataset", "--capture", &s(&d.join("cap")), "--from-gt", "--out", &s(&d.join("ds"))])
+        .args(["--geometry-size", "16", "--texture-size", "16", "--ao-size", "16"]));
+    let train_for = |run: &str, iterations: &str, extra: &[&str]| {
+        let mut c = bin();
+        c.args(["train", "--config", "configs/tiny.toml", "--data", &s(&d.join("ds")), "--run", &s(&d.join(run))])
+            .args(["--iterations", iterations, "--checkpoint-every", "1"])
+            .args(extra);
+        c
+    };
+    let train = |run: &str, extra: &[&str]| train_for(run, "30", extra);
+    ok(&mut train("whole", &[]));
+    // Start, wait for a few checkpoints, kill -9.
+    let mut child = train("killed", &[]).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let ck = d.join("killed/checkpoints");
+    let t = Instant::now();
+    while train::checkpoint::list(&d.join("killed")).last().is_none_or(|c| c.0 < 5) {
+        assert!(t.elapsed() < Duration::from_secs(120), "no checkpoints appeared in {}", ck.display());
+        if let Ok(Some(status)) = child.try_wait() {
+            panic!("training ended before it could be killed: {status}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let at_kill = train::checkpoint::latest(&d.join("killed")).unwrap().0;
+    assert!(at_kill < 30, "the run finished before the kill");
+    ok(&mut train("killed", &["--resume"]));
+    assert_eq!(rows(&d.join("whole")), rows(&d.join("killed")), "killed at {at_kill}: losses differ after resume");
+    // Resuming a finished run with a corrupt optimizer state is a clear error, not a panic.
+    let (_, last) = train::checkpoint::latest(&d.join("killed")).unwrap();
+    std::fs::write(last.join("optim.bpk"), b"garbage").unwrap();
+    let o = train_for("killed", "31", &["--resume"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("optimizer") && !err.contains("panicked"), "{err}");
+}
