@@ -268,7 +268,7 @@ impl Dataset<(usize, Vec<f32>)> for PoseWindowDataset {
     }
 }
 
-/// Batches pose windows into `[B, P, L]` (channels = pose parameters, length = time).
+/// Batches pose windows into `[B, L, P]` (oldest first), the temporal CNN's input.
 #[derive(Clone, Debug)]
 pub struct PoseWindowBatcher {
     pub pose_dim: usize,
@@ -279,9 +279,7 @@ impl Batcher<(usize, Vec<f32>), (Vec<usize>, Tensor<3>)> for PoseWindowBatcher {
     fn batch(&self, items: Vec<(usize, Vec<f32>)>, device: &Device) -> (Vec<usize>, Tensor<3>) {
         let b = items.len();
         let frames = items.iter().map(|i| i.0).collect();
-        // [B, L, P] → [B, P, L].
-        let t: Tensor<3> = stack(items.into_iter().map(|i| i.1), [b, self.window, self.pose_dim], device);
-        (frames, t.swap_dims(1, 2))
+        (frames, stack(items.into_iter().map(|i| i.1), [b, self.window, self.pose_dim], device))
     }
 }
 
@@ -301,8 +299,8 @@ mod tests {
         let device = Device::flex();
         let (_, t) = PoseWindowBatcher { pose_dim: 2, window: 2 }.batch(vec![ds.get(0).unwrap()], &device);
         assert_eq!(t.dims(), [1, 2, 2]);
-        // Channel 1 (second pose parameter) over time: frames 1 and 2.
+        // Frames 1 and 2, oldest first.
         let v: Vec<f32> = t.into_data().try_to_vec::<f32>().unwrap();
-        assert_eq!(v, vec![1.0, 2.0, 11.0, 12.0]);
+        assert_eq!(v, vec![1.0, 11.0, 2.0, 12.0]);
     }
 }
