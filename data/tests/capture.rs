@@ -246,13 +246,7 @@ fn garment_keeps_clearance_and_its_lag_follows_acceleration() {
 
 /// Reads a [C, S, S] tensor as a UV map for from_uv.
 fn planar_map(values: &[f32], channels: usize, size: usize) -> UvMap {
-    let mut data = vec![0.0; values.len()];
-    for i in 0..size * size {
-        for k in 0..channels {
-            data[i * channels + k] = values[k * size * size + i];
-        }
-    }
-    UvMap { width: size, height: size, channels, data, mask: vec![true; size * size] }
+    UvMap::from_planar(values, channels, size, vec![true; size * size])
 }
 
 #[test]

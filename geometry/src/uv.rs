@@ -374,6 +374,32 @@ pub struct UvMap {
     pub mask: Vec<bool>,
 }
 
+impl UvMap {
+    /// A square map from planar `[C, S, S]` values (the tensor layout of the networks and datasets).
+    pub fn from_planar(values: &[f32], channels: usize, size: usize, mask: Vec<bool>) -> UvMap {
+        assert_eq!(values.len(), channels * size * size, "planar map of {channels} × {size}²");
+        let mut data = vec![0.0; values.len()];
+        for i in 0..size * size {
+            for k in 0..channels {
+                data[i * channels + k] = values[k * size * size + i];
+            }
+        }
+        UvMap { width: size, height: size, channels, data, mask }
+    }
+
+    /// The values as planar `[C, H, W]`.
+    pub fn to_planar(&self) -> Vec<f32> {
+        let n = self.width * self.height;
+        let mut out = vec![0.0; self.data.len()];
+        for i in 0..n {
+            for k in 0..self.channels {
+                out[k * n + i] = self.data[i * self.channels + k];
+            }
+        }
+        out
+    }
+}
+
 /// Vertex attributes (num_vertices × channels, row-major) → UV map: barycentric interpolation of
 /// the triangle's three vertex values at each covered texel; mask = coverage; uncovered texels 0.
 ///

@@ -12,15 +12,9 @@ pub struct ShowArgs {
     pub out: Option<PathBuf>,
 }
 
-/// A `[C, H, W]` slice of a tensor as a UV map with the given coverage.
+/// A `[C, S, S]` slice of a tensor as a UV map with the given coverage.
 fn planar(values: &[f32], channels: usize, size: usize, mask: Vec<bool>) -> UvMap {
-    let mut data = vec![0.0; channels * size * size];
-    for i in 0..size * size {
-        for k in 0..channels {
-            data[i * channels + k] = values[k * size * size + i];
-        }
-    }
-    UvMap { width: size, height: size, channels, data, mask }
+    UvMap::from_planar(values, channels, size, mask)
 }
 
 pub fn run(a: ShowArgs) -> anyhow::Result<()> {

@@ -52,13 +52,7 @@ pub fn vertex_errors(a: Tensor<3>, b: Tensor<3>) -> Vec<f64> {
 fn planar_png(t: Tensor<4>, index: usize, mask: &[u8], path: &Path) -> Result<(), TrainError> {
     let [_, c, s, _] = t.dims();
     let v: Vec<f32> = t.slice([index..index + 1, 0..c, 0..s, 0..s]).into_data().try_to_vec().expect("f32");
-    let mut data = vec![0.0; c * s * s];
-    for i in 0..s * s {
-        for k in 0..c {
-            data[i * c + k] = v[k * s * s + i];
-        }
-    }
-    let map = UvMap { width: s, height: s, channels: c, data, mask: mask.iter().map(|&m| m != 0).collect() };
+    let map = UvMap::from_planar(&v, c, s, mask.iter().map(|&m| m != 0).collect());
     write_png(&map, path).map_err(|e| TrainError::Other(e.to_string()))
 }
 

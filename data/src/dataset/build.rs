@@ -213,7 +213,7 @@ pub fn build_dataset(
                 // Geometry: unposed, mean subtracted.
                 let unposed: Vec<Vec3> = pass1[f].0[li].iter().zip(&means[li]).map(|(a, b)| *a - *b).collect();
                 let geo = to_uv_vec3(&ld.geo, &unposed);
-                let geo_chw = hwc_to_chw(&geo.data, gsz, 3);
+                let geo_chw = geo.to_planar();
                 if is_train {
                     for i in (0..gsz * gsz).filter(|&i| geo.mask[i]) {
                         (0..3).for_each(|k| Sums::add(&mut sums.geo[li], k, geo.data[3 * i + k] as f64));
@@ -378,15 +378,4 @@ fn flat(v: &[Vec3]) -> Vec<f32> {
 
 fn mat_rows(m: Mat3) -> Vec<f32> {
     (0..3).flat_map(|r| m.row(r).to_array()).collect()
-}
-
-/// Interleaved `[H·W, C]` → planar `[C, H, W]`.
-fn hwc_to_chw(data: &[f32], size: usize, c: usize) -> Vec<f32> {
-    let mut out = vec![0.0; data.len()];
-    for i in 0..size * size {
-        for k in 0..c {
-            out[k * size * size + i] = data[i * c + k];
-        }
-    }
-    out
 }
