@@ -1,0 +1,69 @@
+//! ClothingDecoder (seed §2.2.1, Fig. 3–4, clothing branch): conditioned on the clothing latent
+//! code and the view only. The spatial latent `[B, C, s, s]` is "directly up-sampled" (bilinear,
+//! half-pixel) to the `G × G` grid, passed through a 3×3 [`ConvBlock`] to the trunk's first width,
+//! then the shared [`DecoderTrunk`].
+
+use crate::conv_block::{ConvBlock, ConvBlockConfig};
+use crate::decoder_trunk::{DecoderOutput, DecoderTrunk, DecoderTrunkConfig};
+use crate::resize::bilinear;
+use crate::rng::derive_seed;
+use burn::config::Config;
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+
+#[derive(Config, Debug, PartialEq)]
+pub struct ClothingDecoderConfig {
+    pub latent_channels: usize,
+    pub trunk: DecoderTrunkConfig,
+    #[config(default = 0)]
+    pub seed: u64,
+}
+
+#[derive(Module, Debug)]
+pub struct ClothingConditioning {
+    pub input: ConvBlock,
+    pub grid: usize,
+}
+
+#[derive(Module, Debug)]
+pub struct ClothingDecoder {
+    pub conditioning: ClothingConditioning,
+    pub trunk: DecoderTrunk,
+}
+
+impl ClothingDecoderConfig {
+    fn input(&self) -> ConvBlockConfig {
+        ConvBlockConfig::new(self.latent_channels, self.trunk.channels[0], self.trunk.grid_size)
+            .with_seed(derive_seed(self.seed, 0))
+    }
+
+    pub fn conditioning_params(&self) -> usize {
+        self.input().num_params()
+    }
+
+    pub fn num_params(&self) -> usize {
+        self.conditioning_params() + self.trunk.num_params()
+    }
+
+    pub fn init_conditioning(&self, device: &Device) -> ClothingConditioning {
+        ClothingConditioning { input: self.input().init(device), grid: self.trunk.grid_size }
+    }
+
+    pub fn init(&self, device: &Device) -> ClothingDecoder {
+        ClothingDecoder { conditioning: self.init_conditioning(device), trunk: self.trunk.init(device) }
+    }
+}
+
+impl ClothingConditioning {
+    /// `[B, C, s, s] → [B, c₀, G, G]`.
+    pub fn forward(&self, latent: Tensor<4>) -> Tensor<4> {
+        self.input.forward(bilinear(latent, self.grid))
+    }
+}
+
+impl ClothingDecoder {
+    /// `latent: [B, C, s, s]`, `rays: [B, 3, S, S]`.
+    pub fn forward(&self, latent: Tensor<4>, rays: Tensor<4>) -> DecoderOutput {
+        self.trunk.forward(self.conditioning.forward(latent), rays)
+    }
+}

@@ -1,0 +1,500 @@
+//! The `[model]` table of `configs/*.toml`: every network's hyper-parameters, parsed from a TOML
+//! string (callers read the file) and validated, with errors naming the offending key. Other
+//! top-level tables (`[train]`, ...) belong to other crates and are ignored. Every key of
+//! `[model]` must be present (no silent defaults) and unknown keys are errors (typos).
+//!
+//! ```toml
+//! [model]            # pose_dim, face_dim, grid_size, grouped, seed
+//! [model.latent]     # channels, size: the spatial latent (clothing; body with use_latent)
+//! [model.masks]      # weight_threshold, dilation, cell_threshold, face_joints
+//! [model.body]       # uv_size, use_latent, pose_channels, face_channels, encoder_channels,
+//!                    # noise_std, channels, view_size, view_features, view_channels,
+//!                    # geometry_unit_mm, texture_unit, residual_scale
+//! [model.clothing]   # the same minus use_latent / pose_channels / face_channels
+//! [model.shadow]     # ao_size, channels
+//! [model.tcn]        # widths, kernel_size
+//! [model.loss]       # lambda_geometry, lambda_laplacian, lambda_texture, lambda_kl
+//! ```
+//!
+//! The structs derive Burn's `Config` (serde), so a resolved config can be saved as JSON in a
+//! run directory; [`ModelConfig`]'s builder methods give each network's component config.
+
+use crate::avatar::TwoLayerAvatarConfig;
+use crate::body_decoder::BodyDecoderConfig;
+use crate::body_network::BodyNetworkConfig;
+use crate::clothing_decoder::ClothingDecoderConfig;
+use crate::clothing_vae::ClothingVaeConfig;
+use crate::decoder_trunk::DecoderTrunkConfig;
+use crate::encoder::EncoderConfig;
+use crate::error::ConfigError;
+use crate::loss::LossConfig;
+use crate::masks::MaskConfig;
+use crate::rng::derive_seed;
+use crate::shadow::ShadowUNetConfig;
+use crate::tcn::TemporalCnnConfig;
+use crate::two_layer::TwoLayerDecoderConfig;
+use burn::config::Config;
+
+#[derive(Config, Debug, PartialEq)]
+pub struct LatentConfig {
+    /// Channels `C` of the spatial latent.
+    pub channels: usize,
+    /// Spatial size `s` (the latent is `C × s × s`).
+    pub size: usize,
+}
+
+#[derive(Config, Debug, PartialEq)]
+pub struct BodySection {
+    pub uv_size: usize,
+    pub use_latent: bool,
+    pub pose_channels: usize,
+    pub face_channels: usize,
+    /// Used only with `use_latent`.
+    pub encoder_channels: Vec<usize>,
+    pub noise_std: f64,
+    pub channels: Vec<usize>,
+    pub view_size: usize,
+    pub view_features: usize,
+    pub view_channels: Vec<usize>,
+    pub geometry_unit_mm: f64,
+    pub texture_unit: f64,
+    pub residual_scale: f64,
+}
+
+#[derive(Config, Debug, PartialEq)]
+pub struct ClothingSection {
+    pub uv_size: usize,
+    pub encoder_channels: Vec<usize>,
+    pub noise_std: f64,
+    pub channels: Vec<usize>,
+    pub view_size: usize,
+    pub view_features: usize,
+    pub view_channels: Vec<usize>,
+    pub geometry_unit_mm: f64,
+    pub texture_unit: f64,
+    pub residual_scale: f64,
+}
+
+#[derive(Config, Debug, PartialEq)]
+pub struct ShadowSection {
+    pub ao_size: usize,
+    pub channels: Vec<usize>,
+}
+
+#[derive(Config, Debug, PartialEq)]
+pub struct TcnSection {
+    pub widths: Vec<usize>,
+    pub kernel_size: usize,
+}
+
+#[derive(Config, Debug, PartialEq)]
+pub struct ModelConfig {
+    /// Pose vector length (3 × non-root joints: 90 for the 31-joint rig; 94 in the paper).
+    pub pose_dim: usize,
+    /// Face keypoint vector length.
+    pub face_dim: usize,
+    /// Conditioning grid `G` (32 in the seed).
+    pub grid_size: usize,
+    /// Body and clothing decoder trunks in group convolution (seed §2.1).
+    pub grouped: bool,
+    pub seed: u64,
+    pub latent: LatentConfig,
+    pub masks: MaskConfig,
+    pub body: BodySection,
+    pub clothing: ClothingSection,
+    pub shadow: ShadowSection,
+    pub tcn: TcnSection,
+    pub loss: LossConfig,
+}
+
+/// Which layer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layer {
+    Body,
+    Clothing,
+}
+
+/// A layer's decoder / encoder fields, for building and validating both layers alike.
+struct LayerSpec<'a> {
+    name: &'static str,
+    uv_size: usize,
+    encoder_channels: &'a [usize],
+    noise_std: f64,
+    channels: &'a [usize],
+    view_size: usize,
+    view_features: usize,
+    view_channels: &'a [usize],
+    geometry_unit_mm: f64,
+    texture_unit: f64,
+    residual_scale: f64,
+}
+
+fn pow2(n: usize) -> bool {
+    n.is_power_of_two()
+}
+
+fn log2(n: usize) -> usize {
+    n.trailing_zeros() as usize
+}
+
+impl ModelConfig {
+    /// Parses the `[model]` table of a TOML document (other tables are ignored) and validates it.
+    pub fn from_toml_str(text: &str) -> Result<ModelConfig, ConfigError> {
+        let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string()))?;
+        let model = doc.get("model").ok_or_else(|| ConfigError::invalid("model", "missing table [model]"))?;
+        let model = model.as_table().ok_or_else(|| ConfigError::invalid("model", "is not a table"))?;
+        let config = Self::from_table(model)?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    fn from_table(model: &toml::Table) -> Result<ModelConfig, ConfigError> {
+        fn section<T: serde::de::DeserializeOwned>(t: &toml::Table, name: &str) -> Result<T, ConfigError> {
+            let key = format!("model.{name}");
+            let v = t.get(name).ok_or_else(|| ConfigError::invalid(&key, "missing table"))?;
+            let table = v.as_table().ok_or_else(|| ConfigError::invalid(&key, "is not a table"))?;
+            // Re-read from text so that a type error carries the span of the offending value.
+            let text = toml::to_string(table).map_err(|e| ConfigError::Parse(e.to_string()))?;
+            toml::from_str(&text).map_err(|e: toml::de::Error| {
+                let message = e.message().to_string();
+                let field = e
+                    .span()
+                    .filter(|s| s.start < text.len())
+                    .and_then(|s| text[..s.start].rsplit('\n').next().and_then(|line| line.split('=').next()))
+                    .map(|k| k.trim().to_string())
+                    .filter(|k| !k.is_empty())
+                    .or_else(|| message.split('`').nth(1).map(String::from));
+                match field {
+                    Some(f) => ConfigError::invalid(format!("{key}.{f}"), message),
+                    None => ConfigError::invalid(&key, message),
+                }
+            })
+        }
+        fn scalar<T: serde::de::DeserializeOwned>(t: &toml::Table, name: &str) -> Result<T, ConfigError> {
+            let key = format!("model.{name}");
+            let v = t.get(name).ok_or_else(|| ConfigError::invalid(&key, "missing key"))?;
+            v.clone().try_into().map_err(|e: toml::de::Error| ConfigError::invalid(&key, e.message().to_string()))
+        }
+        let config = ModelConfig {
+            pose_dim: scalar(model, "pose_dim")?,
+            face_dim: scalar(model, "face_dim")?,
+            grid_size: scalar(model, "grid_size")?,
+            grouped: scalar(model, "grouped")?,
+            seed: scalar(model, "seed")?,
+            latent: section(model, "latent")?,
+            masks: section(model, "masks")?,
+            body: section(model, "body")?,
+            clothing: section(model, "clothing")?,
+            shadow: section(model, "shadow")?,
+            tcn: section(model, "tcn")?,
+            loss: section(model, "loss")?,
+        };
+        // Unknown keys: everything in the input that the parsed config does not write back.
+        let known = toml::Table::try_from(&config).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        unknown_keys(model, &known, "model")?;
+        Ok(config)
+    }
+
+    fn layer(&self, layer: Layer) -> LayerSpec<'_> {
+        match layer {
+            Layer::Body => {
+                let b = &self.body;
+                LayerSpec {
+                    name: "body",
+                    uv_size: b.uv_size,
+                    encoder_channels: &b.encoder_channels,
+                    noise_std: b.noise_std,
+                    channels: &b.channels,
+                    view_size: b.view_size,
+                    view_features: b.view_features,
+                    view_channels: &b.view_channels,
+                    geometry_unit_mm: b.geometry_unit_mm,
+                    texture_unit: b.texture_unit,
+                    residual_scale: b.residual_scale,
+                }
+            }
+            Layer::Clothing => {
+                let c = &self.clothing;
+                LayerSpec {
+                    name: "clothing",
+                    uv_size: c.uv_size,
+                    encoder_channels: &c.encoder_channels,
+                    noise_std: c.noise_std,
+                    channels: &c.channels,
+                    view_size: c.view_size,
+                    view_features: c.view_features,
+                    view_channels: &c.view_channels,
+                    geometry_unit_mm: c.geometry_unit_mm,
+                    texture_unit: c.texture_unit,
+                    residual_scale: c.residual_scale,
+                }
+            }
+        }
+    }
+
+    /// Checks every value; the error names the first offending key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |key: &str, msg: String| Err(ConfigError::invalid(format!("model.{key}"), msg));
+        let positive = |key: &str, x: usize| if x == 0 { bad(key, "must be positive".into()) } else { Ok(()) };
+        let positive_f = |key: &str, x: f64| {
+            if !(x.is_finite() && x > 0.0) { bad(key, format!("must be a positive number, is {x}")) } else { Ok(()) }
+        };
+        let widths = |key: &str, w: &[usize], n: usize, why: String| {
+            if w.len() != n {
+                return bad(key, format!("needs {n} entries ({why}), has {}", w.len()));
+            }
+            if let Some(i) = w.iter().position(|&c| c == 0) {
+                return bad(key, format!("entry {i} is 0"));
+            }
+            Ok(())
+        };
+        positive("pose_dim", self.pose_dim)?;
+        positive("face_dim", self.face_dim)?;
+        let g = self.grid_size;
+        if !pow2(g) {
+            return bad("grid_size", format!("{g} is not a power of two"));
+        }
+        let l = &self.latent;
+        positive("latent.channels", l.channels)?;
+        if !pow2(l.size) {
+            return bad("latent.size", format!("{} is not a power of two", l.size));
+        }
+        if l.size > g {
+            return bad(
+                "latent.size",
+                format!("{} is larger than grid_size {g} (the latent is up-sampled to the grid)", l.size),
+            );
+        }
+        let m = &self.masks;
+        if !(0.0..1.0).contains(&m.weight_threshold) {
+            return bad("masks.weight_threshold", format!("{} is not in [0, 1)", m.weight_threshold));
+        }
+        if !(0.0..=0.5).contains(&m.dilation) {
+            return bad("masks.dilation", format!("{} is not a fraction of the UV square in [0, 0.5]", m.dilation));
+        }
+        if !(0.0..1.0).contains(&m.cell_threshold) {
+            return bad("masks.cell_threshold", format!("{} is not in [0, 1)", m.cell_threshold));
+        }
+        if m.face_joints.is_empty() || m.face_joints.iter().any(|n| n.is_empty()) {
+            return bad("masks.face_joints", "must name at least one joint".into());
+        }
+        positive("body.pose_channels", self.body.pose_channels)?;
+        positive("body.face_channels", self.body.face_channels)?;
+        for layer in [Layer::Body, Layer::Clothing] {
+            let s = self.layer(layer);
+            let key = |k: &str| format!("{}.{k}", s.name);
+            let uv = s.uv_size;
+            if !pow2(uv) {
+                return bad(&key("uv_size"), format!("{uv} is not a power of two"));
+            }
+            if uv < g || uv % g != 0 {
+                return bad(&key("uv_size"), format!("{uv} is not a multiple of grid_size {g}"));
+            }
+            let encoder_used = layer == Layer::Clothing || self.body.use_latent;
+            if encoder_used || !s.encoder_channels.is_empty() {
+                widths(
+                    &key("encoder_channels"),
+                    s.encoder_channels,
+                    log2(uv / l.size),
+                    format!("log2(uv_size {uv} / latent.size {})", l.size),
+                )?;
+            }
+            if !(s.noise_std.is_finite() && s.noise_std >= 0.0) {
+                return bad(&key("noise_std"), format!("must be a non-negative number, is {}", s.noise_std));
+            }
+            widths(&key("channels"), s.channels, log2(uv / g) + 1, format!("log2(uv_size {uv} / grid_size {g}) + 1"))?;
+            let v = s.view_size;
+            if !pow2(v) || v < g || v > uv {
+                return bad(
+                    &key("view_size"),
+                    format!("{v} is not a power of two between grid_size {g} and uv_size {uv}"),
+                );
+            }
+            positive(&key("view_features"), s.view_features)?;
+            widths(
+                &key("view_channels"),
+                s.view_channels,
+                log2(uv / v) + 1,
+                format!("log2(uv_size {uv} / view_size {v}) + 1"),
+            )?;
+            positive_f(&key("geometry_unit_mm"), s.geometry_unit_mm)?;
+            positive_f(&key("texture_unit"), s.texture_unit)?;
+            positive_f(&key("residual_scale"), s.residual_scale)?;
+        }
+        if self.grouped {
+            let (b, c) = (self.layer(Layer::Body), self.layer(Layer::Clothing));
+            let differ = [
+                ("uv_size", b.uv_size != c.uv_size),
+                ("channels", b.channels != c.channels),
+                ("view_size", b.view_size != c.view_size),
+                ("view_features", b.view_features != c.view_features),
+                ("view_channels", b.view_channels != c.view_channels),
+                ("geometry_unit_mm", b.geometry_unit_mm != c.geometry_unit_mm),
+                ("texture_unit", b.texture_unit != c.texture_unit),
+                ("residual_scale", b.residual_scale != c.residual_scale),
+            ];
+            if let Some((k, _)) = differ.iter().find(|d| d.1) {
+                return bad(
+                    &format!("clothing.{k}"),
+                    format!("differs from model.body.{k}; grouped = true needs equal decoder trunks"),
+                );
+            }
+        }
+        let sh = &self.shadow;
+        if !pow2(sh.ao_size) {
+            return bad("shadow.ao_size", format!("{} is not a power of two", sh.ao_size));
+        }
+        if sh.channels.is_empty() {
+            return bad("shadow.channels", "is empty".into());
+        }
+        if let Some(i) = sh.channels.iter().position(|&c| c == 0) {
+            return bad("shadow.channels", format!("entry {i} is 0"));
+        }
+        if sh.ao_size < 1 << (sh.channels.len() - 1) {
+            return bad(
+                "shadow.ao_size",
+                format!("{} is too small for {} U-Net levels", sh.ao_size, sh.channels.len()),
+            );
+        }
+        let t = &self.tcn;
+        if t.widths.is_empty() {
+            return bad("tcn.widths", "is empty".into());
+        }
+        if let Some(i) = t.widths.iter().position(|&c| c == 0) {
+            return bad("tcn.widths", format!("entry {i} is 0"));
+        }
+        if t.widths.len() > 16 {
+            return bad("tcn.widths", format!("{} blocks: the internal window 2^blocks is too long", t.widths.len()));
+        }
+        let latent = l.channels * l.size * l.size;
+        if *t.widths.last().unwrap() != latent {
+            return bad(
+                "tcn.widths",
+                format!(
+                    "the last width {} must equal the clothing latent's size latent.channels × size² = {} × {}² = {latent}",
+                    t.widths.last().unwrap(),
+                    l.channels,
+                    l.size
+                ),
+            );
+        }
+        if t.kernel_size % 2 == 0 {
+            return bad("tcn.kernel_size", format!("{} must be odd", t.kernel_size));
+        }
+        let w = &self.loss;
+        positive_f("loss.lambda_geometry", w.lambda_geometry)?;
+        positive_f("loss.lambda_laplacian", w.lambda_laplacian)?;
+        positive_f("loss.lambda_texture", w.lambda_texture)?;
+        positive_f("loss.lambda_kl", w.lambda_kl)?;
+        Ok(())
+    }
+
+    /// Component seeds, derived from `seed`.
+    fn seed_of(&self, component: u64) -> u64 {
+        derive_seed(self.seed, component)
+    }
+
+    pub fn uv_size(&self, layer: Layer) -> usize {
+        self.layer(layer).uv_size
+    }
+
+    /// The longest pose window the temporal CNN accepts (`2^blocks`).
+    pub fn max_window(&self) -> usize {
+        1 << self.tcn.widths.len()
+    }
+
+    pub fn trunk(&self, layer: Layer) -> DecoderTrunkConfig {
+        let s = self.layer(layer);
+        DecoderTrunkConfig::new(
+            self.grid_size,
+            s.uv_size,
+            s.channels.to_vec(),
+            s.view_size,
+            s.view_channels.to_vec(),
+            s.geometry_unit_mm,
+            s.texture_unit,
+            s.residual_scale,
+        )
+        .with_view_features(s.view_features)
+        .with_seed(self.seed_of(if layer == Layer::Body { 10 } else { 20 }))
+    }
+
+    pub fn encoder(&self, layer: Layer) -> EncoderConfig {
+        let s = self.layer(layer);
+        EncoderConfig::new(
+            s.uv_size,
+            s.encoder_channels.to_vec(),
+            self.latent.channels,
+            self.latent.size,
+            s.geometry_unit_mm,
+            s.texture_unit,
+        )
+        .with_seed(self.seed_of(if layer == Layer::Body { 11 } else { 21 }))
+    }
+
+    pub fn body_decoder(&self) -> BodyDecoderConfig {
+        let b = &self.body;
+        BodyDecoderConfig::new(self.pose_dim, self.face_dim, b.pose_channels, b.face_channels, self.trunk(Layer::Body))
+            .with_latent_channels(if b.use_latent { self.latent.channels } else { 0 })
+            .with_seed(self.seed_of(12))
+    }
+
+    pub fn clothing_decoder(&self) -> ClothingDecoderConfig {
+        ClothingDecoderConfig::new(self.latent.channels, self.trunk(Layer::Clothing)).with_seed(self.seed_of(22))
+    }
+
+    pub fn body_network(&self) -> BodyNetworkConfig {
+        BodyNetworkConfig::new(self.body_decoder())
+            .with_encoder(self.body.use_latent.then(|| self.encoder(Layer::Body)))
+            .with_noise_std(self.body.noise_std)
+    }
+
+    pub fn clothing_vae(&self) -> ClothingVaeConfig {
+        ClothingVaeConfig::new(self.encoder(Layer::Clothing), self.clothing_decoder())
+            .with_noise_std(self.clothing.noise_std)
+    }
+
+    pub fn shadow(&self, layer: Layer) -> ShadowUNetConfig {
+        ShadowUNetConfig::new(self.shadow.ao_size, self.layer(layer).uv_size, self.shadow.channels.clone())
+            .with_seed(self.seed_of(if layer == Layer::Body { 13 } else { 23 }))
+    }
+
+    pub fn tcn(&self) -> TemporalCnnConfig {
+        TemporalCnnConfig::new(self.pose_dim, self.tcn.widths.clone(), self.latent.channels, self.latent.size)
+            .with_kernel_size(self.tcn.kernel_size)
+            .with_seed(self.seed_of(30))
+    }
+
+    /// Both decoders; grouped as the config says.
+    pub fn two_layer_decoder(&self) -> TwoLayerDecoderConfig {
+        TwoLayerDecoderConfig::new(self.body_decoder(), self.clothing_decoder()).with_grouped(self.grouped)
+    }
+
+    pub fn avatar(&self) -> TwoLayerAvatarConfig {
+        TwoLayerAvatarConfig::new(
+            self.encoder(Layer::Clothing),
+            self.two_layer_decoder(),
+            self.shadow(Layer::Body),
+            self.shadow(Layer::Clothing),
+        )
+        .with_body_encoder(self.body.use_latent.then(|| self.encoder(Layer::Body)))
+        .with_body_noise_std(self.body.noise_std)
+        .with_clothing_noise_std(self.clothing.noise_std)
+    }
+}
+
+fn unknown_keys(input: &toml::Table, known: &toml::Table, path: &str) -> Result<(), ConfigError> {
+    for (k, v) in input {
+        let key = format!("{path}.{k}");
+        match known.get(k) {
+            None => return Err(ConfigError::invalid(key, "unknown key")),
+            Some(toml::Value::Table(kt)) => {
+                if let toml::Value::Table(it) = v {
+                    unknown_keys(it, kt, &key)?;
+                }
+            }
+            Some(_) => {}
+        }
+    }
+    Ok(())
+}

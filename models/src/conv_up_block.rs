@@ -1,0 +1,65 @@
+//! ConvUpBlock (seed Fig. 2, up-sampling residual block; the lineage's "UpConvBlockDeep"):
+//! bilinear ×2 up-sampling (half-pixel, see [`resize`](crate::resize)) to `size`, then the
+//! [`ConvBlock`] pattern at `size`; `groups` runs several branches side by side.
+
+use crate::conv_block::{ConvBlock, ConvBlockConfig};
+use crate::resize::bilinear;
+use burn::config::Config;
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+
+#[derive(Config, Debug)]
+pub struct ConvUpBlockConfig {
+    pub in_channels: usize,
+    pub out_channels: usize,
+    /// Output size (square); the input is `size / 2`.
+    pub size: usize,
+    #[config(default = 3)]
+    pub kernel_size: usize,
+    #[config(default = 1)]
+    pub groups: usize,
+    #[config(default = 0)]
+    pub seed: u64,
+}
+
+#[derive(Module, Debug)]
+pub struct ConvUpBlock {
+    pub block: ConvBlock,
+}
+
+impl ConvUpBlockConfig {
+    fn block(&self) -> ConvBlockConfig {
+        ConvBlockConfig::new(self.in_channels, self.out_channels, self.size)
+            .with_kernel_size(self.kernel_size)
+            .with_groups(self.groups)
+            .with_seed(self.seed)
+    }
+
+    pub fn num_params(&self) -> usize {
+        self.block().num_params()
+    }
+
+    pub fn init(&self, device: &Device) -> ConvUpBlock {
+        ConvUpBlock { block: self.block().init(device) }
+    }
+}
+
+impl ConvUpBlock {
+    /// `[B, in, size/2, size/2] → [B, out, size, size]`.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let size = 2 * x.dims()[2];
+        self.block.forward(bilinear(x, size))
+    }
+
+    pub fn out_channels(&self) -> usize {
+        self.block.out_channels()
+    }
+
+    pub fn concat(parts: &[&ConvUpBlock]) -> ConvUpBlock {
+        ConvUpBlock { block: ConvBlock::concat(&parts.iter().map(|b| &b.block).collect::<Vec<_>>()) }
+    }
+
+    pub fn split(&self, n: usize) -> Vec<ConvUpBlock> {
+        self.block.split(n).into_iter().map(|block| ConvUpBlock { block }).collect()
+    }
+}

@@ -1,0 +1,90 @@
+//! Encoder (seed §2.2.1, Fig. 3): the mean-view texture and the unposed, mean-subtracted
+//! geometry UV maps → a spatial latent code (μ, log σ²). Inputs are divided by
+//! `geometry_unit_mm` and `texture_unit` (the decoder's output units), concatenated to 6
+//! channels and reduced by ConvDownBlocks from `S` to the latent grid `s` (`log2(S / s)` blocks,
+//! widths `channels`); two 3×3 heads (gain 1) give μ and log σ² with `latent_channels` each.
+
+use crate::conv_down_block::{ConvDownBlock, ConvDownBlockConfig};
+use crate::init::LINEAR_GAIN;
+use crate::rng::derive_seed;
+use crate::wn_conv2d::{WnConv2d, WnConv2dConfig};
+use burn::config::Config;
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+
+#[derive(Config, Debug, PartialEq)]
+pub struct EncoderConfig {
+    pub uv_size: usize,
+    /// Output widths of the down blocks; `log2(uv_size / latent_size)` entries.
+    pub channels: Vec<usize>,
+    pub latent_channels: usize,
+    pub latent_size: usize,
+    pub geometry_unit_mm: f64,
+    pub texture_unit: f64,
+    #[config(default = 0)]
+    pub seed: u64,
+}
+
+#[derive(Module, Debug)]
+pub struct Encoder {
+    pub blocks: Vec<ConvDownBlock>,
+    pub mu: WnConv2d,
+    pub logvar: WnConv2d,
+    pub geometry_unit_mm: f64,
+    pub texture_unit: f64,
+}
+
+/// The encoder's two outputs, `[B, C, s, s]` each.
+#[derive(Clone, Debug)]
+pub struct LatentCode {
+    pub mu: Tensor<4>,
+    pub logvar: Tensor<4>,
+}
+
+impl EncoderConfig {
+    fn parts(&self) -> (Vec<ConvDownBlockConfig>, WnConv2dConfig, WnConv2dConfig) {
+        let (s, l) = (self.uv_size, self.latent_size);
+        assert!(s % l == 0 && (s / l).is_power_of_two(), "Encoder: uv_size {s} is not latent_size {l} · 2^k");
+        let n = (s / l).trailing_zeros() as usize;
+        assert_eq!(self.channels.len(), n, "Encoder: channels needs log2({s}/{l}) = {n} entries");
+        let mut blocks = Vec::new();
+        let mut c_in = 6;
+        for (k, &c) in self.channels.iter().enumerate() {
+            blocks.push(ConvDownBlockConfig::new(c_in, c, s >> k).with_seed(derive_seed(self.seed, k as u64)));
+            c_in = c;
+        }
+        let head = |i| {
+            WnConv2dConfig::new([c_in, self.latent_channels], 3, l)
+                .with_gain(LINEAR_GAIN)
+                .with_seed(derive_seed(self.seed, i))
+        };
+        (blocks, head(100), head(101))
+    }
+
+    pub fn num_params(&self) -> usize {
+        let (b, m, v) = self.parts();
+        b.iter().map(|b| b.num_params()).sum::<usize>() + m.num_params() + v.num_params()
+    }
+
+    pub fn init(&self, device: &Device) -> Encoder {
+        let (b, m, v) = self.parts();
+        Encoder {
+            blocks: b.iter().map(|b| b.init(device)).collect(),
+            mu: m.init(device),
+            logvar: v.init(device),
+            geometry_unit_mm: self.geometry_unit_mm,
+            texture_unit: self.texture_unit,
+        }
+    }
+}
+
+impl Encoder {
+    /// `geometry: [B, 3, S, S]` (mm), `texture: [B, 3, S, S]` → μ, log σ² `[B, C, s, s]`.
+    pub fn forward(&self, geometry: Tensor<4>, texture: Tensor<4>) -> LatentCode {
+        let mut h = Tensor::cat(vec![geometry / self.geometry_unit_mm, texture / self.texture_unit], 1);
+        for b in &self.blocks {
+            h = b.forward(h);
+        }
+        LatentCode { mu: self.mu.forward(h.clone()), logvar: self.logvar.forward(h) }
+    }
+}

@@ -1,0 +1,58 @@
+//! Initialisation of the lineage (codec-avatar notes, "Building blocks"): Glorot-style uniform
+//! weights with gain `sqrt(2 / (1 + 0.2²))` in front of a LeakyReLU(0.2) and gain 1 for output
+//! heads and linear skips; untied biases start at zero.
+
+use crate::rng::Rng;
+use burn::tensor::Tensor;
+use burn::tensor::activation::leaky_relu;
+
+/// LeakyReLU negative slope used everywhere (seed Fig. 2).
+pub const LRELU_SLOPE: f64 = 0.2;
+
+/// Gain for weights followed by LeakyReLU(0.2): `sqrt(2 / (1 + 0.2²))`.
+pub const LRELU_GAIN: f64 = 1.386_750_490_563_072_8;
+
+/// Gain of output heads and 1×1 skips (linear).
+pub const LINEAR_GAIN: f64 = 1.0;
+
+/// LeakyReLU(0.2).
+pub fn lrelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    leaky_relu(x, LRELU_SLOPE)
+}
+
+/// Glorot-uniform values: `U(−a, a)`, `a = gain · sqrt(6 / (fan_in + fan_out))`.
+pub fn glorot_uniform(n: usize, fan_in: usize, fan_out: usize, gain: f64, seed: u64) -> Vec<f32> {
+    let bound = gain * (6.0 / (fan_in + fan_out) as f64).sqrt();
+    Rng::new(seed).uniform_vec(n, bound)
+}
+
+/// Frobenius norm of each of `groups` equal consecutive slices of `v` (f64 accumulation).
+pub fn group_norms(v: &[f32], groups: usize) -> Vec<f32> {
+    let per = v.len() / groups;
+    v.chunks(per).map(|c| c.iter().map(|&x| (x as f64) * (x as f64)).sum::<f64>().sqrt() as f32).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lrelu_gain_is_the_formula() {
+        assert!((LRELU_GAIN - (2.0f64 / (1.0 + 0.04)).sqrt()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn glorot_bound_and_variance() {
+        // fan_in 30, fan_out 70: a = sqrt(6/100) = 0.2449; variance of U(−a, a) is a²/3 = 0.02.
+        let v = glorot_uniform(100_000, 30, 70, 1.0, 3);
+        let a = (0.06f64).sqrt() as f32;
+        assert!(v.iter().all(|&x| x.abs() <= a));
+        let var = v.iter().map(|&x| (x as f64).powi(2)).sum::<f64>() / v.len() as f64;
+        assert!((var - 0.02).abs() < 0.0005, "variance {var}");
+    }
+
+    #[test]
+    fn group_norms_of_known_slices() {
+        assert_eq!(group_norms(&[3.0, 4.0, 0.0, 5.0, 12.0, 0.0], 2), vec![5.0, 13.0]);
+    }
+}

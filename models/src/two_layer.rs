@@ -1,0 +1,128 @@
+//! The two decoders together in group convolution (seed §2.1: the body and clothing networks are
+//! "implemented together in group convolution for computation efficiency").
+//!
+//! The parts that differ in input conditioning cannot share convolutions and run separately: the
+//! body's pose/face/latent conditioning and the clothing's latent up-sampling, each with its
+//! input ConvBlock at the grid. Everything after that — the trunk's ConvUpBlocks, the three heads,
+//! the view conditioning and the whole view-dependent branch — runs as `groups = 2` convolutions
+//! over the channel-concatenated features `[body | clothing]` (per-group weight norms make a
+//! grouped layer exactly two independent layers). This needs both decoders to have the same trunk
+//! architecture (UV size, widths, view branch, output scales); [`TwoLayerDecoder::from_decoders`]
+//! checks it. With `grouped = false` the same module keeps two separate trunks (the benchmark's
+//! baseline, and the fallback for layers of different architectures).
+
+use crate::body_decoder::{BodyConditioning, BodyDecoder, BodyDecoderConfig};
+use crate::clothing_decoder::{ClothingConditioning, ClothingDecoder, ClothingDecoderConfig};
+use crate::decoder_trunk::{DecoderOutput, DecoderTrunk};
+use crate::error::GroupError;
+use crate::masks::ConditioningMasks;
+use burn::config::Config;
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+
+#[derive(Config, Debug, PartialEq)]
+pub struct TwoLayerDecoderConfig {
+    pub body: BodyDecoderConfig,
+    pub clothing: ClothingDecoderConfig,
+    #[config(default = true)]
+    pub grouped: bool,
+}
+
+#[derive(Module, Debug)]
+pub struct TwoLayerDecoder {
+    pub body: BodyConditioning,
+    pub clothing: ClothingConditioning,
+    /// One grouped trunk (`groups = 2`, body first) or two separate ones `[body, clothing]`.
+    pub trunks: Vec<DecoderTrunk>,
+}
+
+/// Both layers' decoded maps.
+#[derive(Clone, Debug)]
+pub struct TwoLayerOutput {
+    pub body: DecoderOutput,
+    pub clothing: DecoderOutput,
+}
+
+impl TwoLayerDecoderConfig {
+    pub fn num_params(&self) -> usize {
+        self.body.num_params() + self.clothing.num_params()
+    }
+
+    /// Initialises the two decoders (as [`BodyDecoderConfig::init`] and
+    /// [`ClothingDecoderConfig::init`] would) and groups them. Errors when `grouped` and the
+    /// architectures differ.
+    pub fn init(&self, masks: &ConditioningMasks, device: &Device) -> Result<TwoLayerDecoder, GroupError> {
+        TwoLayerDecoder::from_decoders(self.body.init(masks, device), self.clothing.init(device), self.grouped)
+    }
+}
+
+fn split_channels(x: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
+    let c = x.dims()[1] / 2;
+    (x.clone().narrow(1, 0, c), x.narrow(1, c, c))
+}
+
+impl TwoLayerDecoder {
+    /// Builds the module from two separate decoders, copying their trunk weights into the grouped
+    /// layout when `grouped` (outputs are then equal to the separate decoders' up to float
+    /// summation order).
+    pub fn from_decoders(
+        body: BodyDecoder,
+        clothing: ClothingDecoder,
+        grouped: bool,
+    ) -> Result<TwoLayerDecoder, GroupError> {
+        let trunks = if grouped {
+            if body.trunk.groups != 1 || clothing.trunk.groups != 1 {
+                return Err(GroupError("the decoders are already grouped".into()));
+            }
+            vec![DecoderTrunk::concat(&[&body.trunk, &clothing.trunk])?]
+        } else {
+            vec![body.trunk, clothing.trunk]
+        };
+        Ok(TwoLayerDecoder { body: body.conditioning, clothing: clothing.conditioning, trunks })
+    }
+
+    pub fn is_grouped(&self) -> bool {
+        self.trunks.len() == 1
+    }
+
+    /// Back to two separate decoders (weights copied out of the grouped layout).
+    pub fn into_decoders(self) -> (BodyDecoder, ClothingDecoder) {
+        let mut trunks = if self.trunks.len() == 1 { self.trunks[0].split(2) } else { self.trunks };
+        let clothing_trunk = trunks.pop().unwrap();
+        let body_trunk = trunks.pop().unwrap();
+        (
+            BodyDecoder { conditioning: self.body, trunk: body_trunk },
+            ClothingDecoder { conditioning: self.clothing, trunk: clothing_trunk },
+        )
+    }
+
+    /// `pose: [B, P]`, `face: [B, F]`, `body_latent: [B, C, s, s]` (iff the body uses one),
+    /// `clothing_latent: [B, C, s, s]`, `*_rays: [B, 3, S, S]`.
+    pub fn forward(
+        &self,
+        pose: Tensor<2>,
+        face: Tensor<2>,
+        body_latent: Option<Tensor<4>>,
+        clothing_latent: Tensor<4>,
+        body_rays: Tensor<4>,
+        clothing_rays: Tensor<4>,
+    ) -> TwoLayerOutput {
+        let xb = self.body.forward(pose, face, body_latent);
+        let xc = self.clothing.forward(clothing_latent);
+        if let [trunk] = self.trunks.as_slice() {
+            let out = trunk.forward(Tensor::cat(vec![xb, xc], 1), Tensor::cat(vec![body_rays, clothing_rays], 1));
+            let (gb, gc) = split_channels(out.geometry);
+            let (tb, tc) = split_channels(out.texture);
+            let (rb, rc) = split_channels(out.residual);
+            TwoLayerOutput {
+                body: DecoderOutput { geometry: gb, texture: tb, residual: rb },
+                clothing: DecoderOutput { geometry: gc, texture: tc, residual: rc },
+            }
+        } else {
+            TwoLayerOutput {
+                body: self.trunks[0].forward(xb, body_rays),
+                clothing: self.trunks[1].forward(xc, clothing_rays),
+            }
+        }
+    }
+}

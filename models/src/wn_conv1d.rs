@@ -1,0 +1,82 @@
+//! Weight-normalised 1-D convolution with an untied bias `[C_out, L]` (seed §2.2.2: the temporal
+//! CNN's ConvDownBlocks with "Conv2D replaced by Conv1D along the temporal dimension"). Same
+//! parameterisation as [`WnConv2d`](crate::wn_conv2d::WnConv2d): `W = g · V / ‖V‖_F` per group,
+//! `g = ‖V‖_F` at init, padding `(k − 1) / 2`.
+
+use crate::init::{glorot_uniform, group_norms};
+use crate::wn_conv2d::normalise;
+use burn::config::Config;
+use burn::module::{Module, Param};
+use burn::tensor::module::conv1d;
+use burn::tensor::ops::ConvOptions;
+use burn::tensor::{Device, Tensor, TensorData};
+
+#[derive(Config, Debug)]
+pub struct WnConv1dConfig {
+    /// `[in, out]` channels.
+    pub channels: [usize; 2],
+    pub kernel_size: usize,
+    /// Output length: the untied bias is `[out, length]`.
+    pub length: usize,
+    #[config(default = 1)]
+    pub stride: usize,
+    #[config(default = 1)]
+    pub groups: usize,
+    #[config(default = "crate::init::LRELU_GAIN")]
+    pub gain: f64,
+    #[config(default = 0)]
+    pub seed: u64,
+}
+
+#[derive(Module, Debug)]
+pub struct WnConv1d {
+    /// `[out, in / groups, k]`.
+    pub v: Param<Tensor<3>>,
+    /// `[out]`.
+    pub g: Param<Tensor<1>>,
+    /// `[out, length]`.
+    pub bias: Param<Tensor<2>>,
+    pub stride: usize,
+    pub groups: usize,
+    pub padding: usize,
+}
+
+impl WnConv1dConfig {
+    pub fn num_params(&self) -> usize {
+        let [ci, co] = self.channels;
+        co * (ci / self.groups) * self.kernel_size + co + co * self.length
+    }
+
+    pub fn init(&self, device: &Device) -> WnConv1d {
+        let [ci, co] = self.channels;
+        let (g, k) = (self.groups, self.kernel_size);
+        assert!(g > 0 && ci % g == 0 && co % g == 0, "WnConv1d: channels {ci}→{co} not divisible by groups {g}");
+        assert!(k % 2 == 1, "WnConv1d: kernel size {k} must be odd");
+        let (fan_in, fan_out) = (ci / g * k, co / g * k);
+        let v = glorot_uniform(co * fan_in, fan_in, fan_out, self.gain, self.seed);
+        let norms = group_norms(&v, g);
+        let gains: Vec<f32> = (0..co).map(|c| norms[c / (co / g)]).collect();
+        WnConv1d {
+            v: Param::from_data(TensorData::new(v, [co, ci / g, k]), device),
+            g: Param::from_data(TensorData::new(gains, [co]), device),
+            bias: Param::from_data(TensorData::new(vec![0.0f32; co * self.length], [co, self.length]), device),
+            stride: self.stride,
+            groups: g,
+            padding: (k - 1) / 2,
+        }
+    }
+}
+
+impl WnConv1d {
+    pub fn weight(&self) -> Tensor<3> {
+        let [co, ci, k] = self.v.dims();
+        let w = normalise(self.v.val().reshape([co, ci, k, 1]), self.g.val(), self.groups, [co, 1, 1, 1]);
+        w.reshape([co, ci, k])
+    }
+
+    /// `[B, in, L_in] → [B, out, length]`.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let y = conv1d(x, self.weight(), None, ConvOptions::new([self.stride], [self.padding], [1], self.groups));
+        y + self.bias.val().unsqueeze_dim(0)
+    }
+}

@@ -1,0 +1,229 @@
+//! Weight-normalised 2-D convolution with an untied bias (seed Fig. 2, "Conv2D"; lineage notes):
+//! `W = g[c_out] · V / ‖V‖_F`, one Frobenius norm over the weight of each group (the whole
+//! tensor when `groups = 1`, as in the lineage), one gain per output channel, `g` initialised to
+//! `‖V‖_F` so that `W = V` at init; the bias is a learned `[C_out, H, W]` map added after a
+//! bias-free convolution, so the layer is tied to one output size.
+//!
+//! With `groups > 1` the norm is taken per group: a grouped layer is then exactly `groups`
+//! independent layers side by side, which is what the two-layer module's group convolution needs
+//! ([`WnConv2d::concat`] / [`WnConv2d::split`]). Padding is `(k − 1) / 2` on every side ("same"
+//! for odd kernels; stride 2 halves an even size). Maps are square.
+//!
+//! # How the convolution is computed
+//! Burn's generic conv2d backward (which Flex uses) computes the weight gradient as a convolution
+//! whose kernel is the whole `H × W` output gradient, several times slower than the forward at
+//! 64×64 (measured, see BENCHMARKS.md), and for `groups > 1` it loops over the groups with slice
+//! copies. So on an autodiff Flex device [`ConvMethod::Auto`] computes the layer as an explicit
+//! im2col (`k²` shifted, strided slices of the zero-padded input) followed by one matmul batched
+//! over the groups, whose backward is two matmuls; plain (inference) devices and other backends
+//! use Burn's native `conv2d`. Both give the same values up to float summation order (a test
+//! bounds the difference); a grouped layer and its separate halves take the same path, so they
+//! agree to the last bit or nearly.
+
+use crate::init::{glorot_uniform, group_norms};
+use crate::param_from;
+use burn::config::Config;
+use burn::module::{Module, Param};
+use burn::tensor::module::conv2d;
+use burn::tensor::ops::ConvOptions;
+use burn::tensor::ops::PadMode;
+use burn::tensor::{Device, Slice, Tensor, TensorData};
+
+/// Which implementation computes a [`WnConv2d`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConvMethod {
+    /// Im2col on autodiff Flex devices, native otherwise (see the module doc).
+    Auto,
+    /// Burn's `conv2d`.
+    Native,
+    /// Im2col + batched matmul.
+    Im2col,
+}
+
+/// The method [`ConvMethod::Auto`] picks on `device`.
+pub fn auto_method(device: &Device) -> ConvMethod {
+    if device.is_autodiff() && device.clone().without_autodiff() == Device::flex() {
+        ConvMethod::Im2col
+    } else {
+        ConvMethod::Native
+    }
+}
+
+/// Strided slice `start, start + s, …` of `n` elements.
+fn strided(start: usize, n: usize, s: usize) -> Slice {
+    Slice::new(start as isize, Some((start + s * (n - 1) + 1) as isize), s as isize)
+}
+
+/// Convolution of `x: [B, C, H, W]` with `w: [Co, C / groups, k, k]` as im2col + matmul.
+pub fn conv2d_im2col(x: Tensor<4>, w: Tensor<4>, stride: usize, padding: usize, groups: usize) -> Tensor<4> {
+    let [b, c, h, wd] = x.dims();
+    let [co, cig, k, _] = w.dims();
+    let (s, p, g) = (stride, padding, groups);
+    let (ho, wo) = ((h + 2 * p - k) / s + 1, (wd + 2 * p - k) / s + 1);
+    let xp = if p > 0 { x.pad([(p, p), (p, p)], PadMode::Constant(0.0)) } else { x };
+    let cols = if k == 1 {
+        if s == 1 { xp } else { xp.slice([Slice::from(0..b), Slice::from(0..c), strided(0, ho, s), strided(0, wo, s)]) }
+            .reshape([b, g, cig, ho * wo])
+    } else {
+        let mut taps = Vec::with_capacity(k * k);
+        for dy in 0..k {
+            for dx in 0..k {
+                taps.push(xp.clone().slice([
+                    Slice::from(0..b),
+                    Slice::from(0..c),
+                    strided(dy, ho, s),
+                    strided(dx, wo, s),
+                ]));
+            }
+        }
+        // [B, C, k², Ho, Wo]: per group the rows are (c_in, dy, dx), the layout of w's rows.
+        Tensor::stack::<5>(taps, 2).reshape([b, g, cig * k * k, ho * wo])
+    };
+    let wm = w.reshape([1, g, co / g, cig * k * k]);
+    wm.matmul(cols).reshape([b, co, ho, wo])
+}
+
+#[derive(Config, Debug)]
+pub struct WnConv2dConfig {
+    /// `[in, out]` channels (totals over all groups).
+    pub channels: [usize; 2],
+    pub kernel_size: usize,
+    /// Output spatial size (square): the untied bias is `[out, size, size]`.
+    pub size: usize,
+    #[config(default = 1)]
+    pub stride: usize,
+    #[config(default = 1)]
+    pub groups: usize,
+    /// Glorot gain (LeakyReLU gain by default; 1 for heads and skips).
+    #[config(default = "crate::init::LRELU_GAIN")]
+    pub gain: f64,
+    #[config(default = 0)]
+    pub seed: u64,
+}
+
+#[derive(Module, Debug)]
+pub struct WnConv2d {
+    /// Direction `V`: `[out, in / groups, k, k]`.
+    pub v: Param<Tensor<4>>,
+    /// Gain per output channel: `[out]`.
+    pub g: Param<Tensor<1>>,
+    /// Untied bias `[out, size, size]`.
+    pub bias: Param<Tensor<3>>,
+    pub stride: usize,
+    pub groups: usize,
+    pub padding: usize,
+}
+
+impl WnConv2dConfig {
+    /// Parameters: `V`, `g` and the untied bias.
+    pub fn num_params(&self) -> usize {
+        let [ci, co] = self.channels;
+        co * (ci / self.groups) * self.kernel_size * self.kernel_size + co + co * self.size * self.size
+    }
+
+    pub fn init(&self, device: &Device) -> WnConv2d {
+        let [ci, co] = self.channels;
+        let (g, k) = (self.groups, self.kernel_size);
+        assert!(g > 0 && ci % g == 0 && co % g == 0, "WnConv2d: channels {ci}→{co} not divisible by groups {g}");
+        assert!(k % 2 == 1, "WnConv2d: kernel size {k} must be odd");
+        let fan_in = ci / g * k * k;
+        let fan_out = co / g * k * k;
+        let v = glorot_uniform(co * fan_in, fan_in, fan_out, self.gain, self.seed);
+        let norms = group_norms(&v, g);
+        let gains: Vec<f32> = (0..co).map(|c| norms[c / (co / g)]).collect();
+        WnConv2d {
+            v: Param::from_data(TensorData::new(v, [co, ci / g, k, k]), device),
+            g: Param::from_data(TensorData::new(gains, [co]), device),
+            bias: Param::from_data(
+                TensorData::new(vec![0.0f32; co * self.size * self.size], [co, self.size, self.size]),
+                device,
+            ),
+            stride: self.stride,
+            groups: g,
+            padding: (k - 1) / 2,
+        }
+    }
+}
+
+/// `g · V / ‖V‖` with one norm per group of output channels (dim 0 of `v`).
+pub(crate) fn normalise(v: Tensor<4>, g: Tensor<1>, groups: usize, gain_dims: [usize; 4]) -> Tensor<4> {
+    let [a, b, c, d] = v.dims();
+    let per = a * b * c * d / groups;
+    let norm = v.clone().reshape([groups, per]).square().sum_dim(1).sqrt(); // [groups, 1]
+    let n = gain_dims.iter().product::<usize>();
+    let scale = g.reshape([groups, n / groups]) / norm;
+    v * scale.reshape(gain_dims)
+}
+
+impl WnConv2d {
+    /// The effective weight `W = g · V / ‖V‖_F` (per group).
+    pub fn weight(&self) -> Tensor<4> {
+        let co = self.v.dims()[0];
+        normalise(self.v.val(), self.g.val(), self.groups, [co, 1, 1, 1])
+    }
+
+    pub fn out_channels(&self) -> usize {
+        self.v.dims()[0]
+    }
+
+    pub fn in_channels(&self) -> usize {
+        self.v.dims()[1] * self.groups
+    }
+
+    /// Output size of the untied bias.
+    pub fn size(&self) -> usize {
+        self.bias.dims()[1]
+    }
+
+    /// `[B, in, H, W] → [B, out, size, size]`.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.forward_with(x, ConvMethod::Auto)
+    }
+
+    /// [`forward`](Self::forward) with a chosen implementation.
+    pub fn forward_with(&self, x: Tensor<4>, method: ConvMethod) -> Tensor<4> {
+        let (s, p) = (self.stride, self.padding);
+        let method = if method == ConvMethod::Auto { auto_method(&x.device()) } else { method };
+        let y = match method {
+            ConvMethod::Im2col => conv2d_im2col(x, self.weight(), s, p, self.groups),
+            _ => conv2d(x, self.weight(), None, ConvOptions::new([s, s], [p, p], [1, 1], self.groups)),
+        };
+        y + self.bias.val().unsqueeze_dim(0)
+    }
+
+    /// Stacks layers of identical per-group shape into one grouped layer (groups add up; output
+    /// channels and biases are concatenated in order). Inputs must then be concatenated along
+    /// channels in the same order.
+    pub fn concat(parts: &[&WnConv2d]) -> WnConv2d {
+        let first = parts[0];
+        let per_group = |c: &WnConv2d| (c.out_channels() / c.groups, c.v.dims()[1..].to_vec(), c.size());
+        for c in parts {
+            assert_eq!(per_group(c), per_group(first), "WnConv2d::concat: per-group shapes differ");
+            assert_eq!((c.stride, c.padding), (first.stride, first.padding), "WnConv2d::concat: strides differ");
+        }
+        WnConv2d {
+            v: param_from(Tensor::cat(parts.iter().map(|c| c.v.val()).collect(), 0)),
+            g: param_from(Tensor::cat(parts.iter().map(|c| c.g.val()).collect(), 0)),
+            bias: param_from(Tensor::cat(parts.iter().map(|c| c.bias.val()).collect(), 0)),
+            stride: first.stride,
+            groups: parts.iter().map(|c| c.groups).sum(),
+            padding: first.padding,
+        }
+    }
+
+    /// Inverse of [`concat`](Self::concat): `n` layers of `groups / n` groups each.
+    pub fn split(&self, n: usize) -> Vec<WnConv2d> {
+        assert!(self.groups % n == 0, "WnConv2d::split: {} groups into {n}", self.groups);
+        let co = self.out_channels() / n;
+        (0..n)
+            .map(|i| WnConv2d {
+                v: param_from(self.v.val().narrow(0, i * co, co)),
+                g: param_from(self.g.val().narrow(0, i * co, co)),
+                bias: param_from(self.bias.val().narrow(0, i * co, co)),
+                stride: self.stride,
+                groups: self.groups / n,
+                padding: self.padding,
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,101 @@
+//! Weight-normalised transposed 2-D convolution with an untied bias (the transposed form of
+//! [`WnConv2d`](crate::wn_conv2d::WnConv2d), lineage notes: "one gain per output channel (dim 1
+//! for transposed convs)"). Weight `V: [in, out / groups, k, k]`, `W = g · V / ‖V‖_F` with one
+//! norm per group and the gain of output channel `o` applied to `V[:, o]`; `g = ‖V‖_F` at init.
+//!
+//! Geometry: stride `s`, kernel `k`, padding `p` and output padding `s − 1` give
+//! `out = (in − 1)·s − 2p + k + s − 1`; with `k = 2p + 1` that is `in · s` (an exact up-sampling).
+//! The networks of the seed use bilinear up-sampling instead (ConvUpBlock); this layer is provided
+//! as the lineage's alternative.
+
+use crate::init::{glorot_uniform, group_norms};
+use burn::config::Config;
+use burn::module::{Module, Param};
+use burn::tensor::module::conv_transpose2d;
+use burn::tensor::ops::ConvTransposeOptions;
+use burn::tensor::{Device, Tensor, TensorData};
+
+#[derive(Config, Debug)]
+pub struct WnConvTranspose2dConfig {
+    /// `[in, out]` channels.
+    pub channels: [usize; 2],
+    pub kernel_size: usize,
+    /// Output size (square): the untied bias is `[out, size, size]`.
+    pub size: usize,
+    #[config(default = 2)]
+    pub stride: usize,
+    #[config(default = 1)]
+    pub groups: usize,
+    #[config(default = "crate::init::LRELU_GAIN")]
+    pub gain: f64,
+    #[config(default = 0)]
+    pub seed: u64,
+}
+
+#[derive(Module, Debug)]
+pub struct WnConvTranspose2d {
+    /// `[in, out / groups, k, k]`.
+    pub v: Param<Tensor<4>>,
+    /// `[out]`.
+    pub g: Param<Tensor<1>>,
+    /// `[out, size, size]`.
+    pub bias: Param<Tensor<3>>,
+    pub stride: usize,
+    pub groups: usize,
+    pub padding: usize,
+}
+
+impl WnConvTranspose2dConfig {
+    pub fn num_params(&self) -> usize {
+        let [ci, co] = self.channels;
+        ci * (co / self.groups) * self.kernel_size * self.kernel_size + co + co * self.size * self.size
+    }
+
+    pub fn init(&self, device: &Device) -> WnConvTranspose2d {
+        let [ci, co] = self.channels;
+        let (g, k) = (self.groups, self.kernel_size);
+        assert!(
+            g > 0 && ci % g == 0 && co % g == 0,
+            "WnConvTranspose2d: channels {ci}→{co} not divisible by groups {g}"
+        );
+        assert!(k % 2 == 1, "WnConvTranspose2d: kernel size {k} must be odd");
+        // Each output texel sees (k/s)² taps of each input channel: Glorot fans as for the
+        // equivalent forward convolution.
+        let (fan_in, fan_out) = (ci / g * k * k, co / g * k * k);
+        let v = glorot_uniform(ci * (co / g) * k * k, fan_in, fan_out, self.gain, self.seed);
+        let norms = group_norms(&v, g);
+        let gains: Vec<f32> = (0..co).map(|c| norms[c / (co / g)]).collect();
+        WnConvTranspose2d {
+            v: Param::from_data(TensorData::new(v, [ci, co / g, k, k]), device),
+            g: Param::from_data(TensorData::new(gains, [co]), device),
+            bias: Param::from_data(
+                TensorData::new(vec![0.0f32; co * self.size * self.size], [co, self.size, self.size]),
+                device,
+            ),
+            stride: self.stride,
+            groups: g,
+            padding: (k - 1) / 2,
+        }
+    }
+}
+
+impl WnConvTranspose2d {
+    /// `W[i, o] = g[group(i) · out_per_group + o] · V[i, o] / ‖V_group(i)‖_F`.
+    pub fn weight(&self) -> Tensor<4> {
+        let v = self.v.val();
+        let [ci, cog, k, _] = v.dims();
+        let groups = self.groups;
+        let cig = ci / groups;
+        let norm = v.clone().reshape([groups, cig * cog * k * k]).square().sum_dim(1).sqrt(); // [groups, 1]
+        let scale = self.g.val().reshape([groups, cog]) / norm; // [groups, out/groups]
+        let scale = scale.reshape([groups, 1, cog]).expand([groups, cig, cog]).reshape([ci, cog, 1, 1]);
+        v * scale
+    }
+
+    /// `[B, in, H, W] → [B, out, H·s, W·s]`.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let (s, p) = (self.stride, self.padding);
+        let options = ConvTransposeOptions::new([s, s], [p, p], [s - 1, s - 1], [1, 1], self.groups);
+        conv_transpose2d(x, self.weight(), None, options) + self.bias.val().unsqueeze_dim(0)
+    }
+}
