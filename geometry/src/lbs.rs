@@ -18,6 +18,19 @@ pub fn skinning_transforms(rig: &Rig, fk: &JointTransforms) -> Vec<Affine3A> {
         .collect()
 }
 
+/// Skinning transforms as `[J, 3, 4]` row-major `[R | t]` (the layout of the datasets' and the
+/// networks' `joint_transforms`).
+pub fn transforms_3x4(transforms: &[Affine3A]) -> Vec<f32> {
+    transforms
+        .iter()
+        .flat_map(|a| {
+            let m = Mat3::from(a.matrix3);
+            let t = a.translation;
+            (0..3).flat_map(move |r| [m.row(r).x, m.row(r).y, m.row(r).z, t[r]])
+        })
+        .collect()
+}
+
 /// The blended transform of one vertex, accumulated as `I + Σ w_j (A_j − I)` (equal to
 /// `Σ w_j A_j` since the weights sum to one) so that the rest pose is reproduced bit for bit.
 #[inline]

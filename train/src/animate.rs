@@ -11,12 +11,12 @@ use data::frames::FrameRange;
 use data::image::Image8;
 use geometry::bvh::Bvh;
 use geometry::camera::Camera;
-use geometry::lbs::skinning_transforms;
+use geometry::lbs::{skinning_transforms, transforms_3x4};
 use geometry::mesh::TriMesh;
 use geometry::raster::{NO_HIT, rasterize};
 use geometry::retarget::{JointMap, Retarget, resample_frames};
 use geometry::skeleton::forward_kinematics;
-use geometry::{Mat3, Vec3};
+use geometry::Vec3;
 use std::path::Path;
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -32,15 +32,7 @@ fn err(e: impl std::fmt::Display) -> TrainError {
 
 /// `[1, J, 3, 4]` LBS transforms of a pose.
 fn transforms(rig: &geometry::rig::Rig, pose: &geometry::skeleton::Pose, device: &Device) -> Tensor<4> {
-    let t = skinning_transforms(rig, &forward_kinematics(rig, pose));
-    let v: Vec<f32> = t
-        .iter()
-        .flat_map(|a| {
-            let m = Mat3::from(a.matrix3);
-            let tr = a.translation;
-            (0..3).flat_map(move |r| [m.row(r).x, m.row(r).y, m.row(r).z, tr[r]])
-        })
-        .collect();
+    let v = transforms_3x4(&skinning_transforms(rig, &forward_kinematics(rig, pose)));
     Tensor::from_data(TensorData::new(v, [1, rig.len(), 3, 4]), device)
 }
 

@@ -80,15 +80,7 @@ impl AvatarContext {
             &c.masks,
         )
         .map_err(|e| ContextError(e.to_string()))?;
-        let shapes = Shapes {
-            geometry: m.geometry_size,
-            texture: m.texture_size,
-            ao: m.ao_size,
-            vertices: LAYERS.map(|l| m.layers[l].vertices),
-            pose: m.pose_dim,
-            face: m.face_dim,
-            joints: m.num_joints,
-        };
+        let shapes = Shapes::of(m);
         let [b, g]: [LayerGeometry; 2] = geometry.try_into().ok().expect("two layers");
         let [mb, mg]: [Vec<Vec3>; 2] = means.try_into().ok().expect("two layers");
         Ok(AvatarContext { geometry: [b, g], masks, shapes, means: [mb, mg] })

@@ -55,6 +55,20 @@ pub struct Shapes {
     pub joints: usize,
 }
 
+impl Shapes {
+    pub fn of(m: &super::Manifest) -> Shapes {
+        Shapes {
+            geometry: m.geometry_size,
+            texture: m.texture_size,
+            ao: m.ao_size,
+            vertices: LAYERS.map(|l| m.layers[l].vertices),
+            pose: m.pose_dim,
+            face: m.face_dim,
+            joints: m.num_joints,
+        }
+    }
+}
+
 /// (frame, camera) samples of one split; the last frame read is cached (samples of a frame are
 /// consecutive in the item order).
 pub struct TwoLayerDataset {
@@ -76,16 +90,7 @@ impl TwoLayerDataset {
     }
 
     pub fn shapes(&self) -> Shapes {
-        let m = &self.ds.manifest;
-        Shapes {
-            geometry: m.geometry_size,
-            texture: m.texture_size,
-            ao: m.ao_size,
-            vertices: LAYERS.map(|l| m.layers[l].vertices),
-            pose: m.pose_dim,
-            face: m.face_dim,
-            joints: m.num_joints,
-        }
+        Shapes::of(&self.ds.manifest)
     }
 
     /// The (frame, camera) of each item.

@@ -7,7 +7,7 @@ use crate::image::Image8;
 use crate::registered::RegisteredSequence;
 use crate::tensors::{HostTensor, TensorMap, write_tensors};
 use geometry::camera::Camera;
-use geometry::lbs::{inverse_lbs, skinning_transforms};
+use geometry::lbs::{inverse_lbs, skinning_transforms, transforms_3x4};
 use geometry::mesh::TriMesh;
 use geometry::raster::{Fragments, rasterize};
 use geometry::skeleton::forward_kinematics;
@@ -287,14 +287,7 @@ pub fn build_dataset(
             let face: Vec<Vec3> = pass1[f].1.iter().zip(&face_mean).map(|(a, b)| *a - *b).collect();
             t.insert("face".into(), HostTensor::f32(&[face.len() * 3], &flat(&face)));
             t.insert("root_rotation".into(), HostTensor::f32(&[3, 3], &mat_rows(fk.rotations[0])));
-            let jt: Vec<f32> = transforms
-                .iter()
-                .flat_map(|a| {
-                    let m = Mat3::from(a.matrix3);
-                    let tr = a.translation;
-                    (0..3).flat_map(move |r| [m.row(r).x, m.row(r).y, m.row(r).z, tr[r]])
-                })
-                .collect();
+            let jt = transforms_3x4(&transforms);
             t.insert("joint_transforms".into(), HostTensor::f32(&[seq.rig.len(), 3, 4], &jt));
             write_tensors(&frames_dir.join(format!("{}.safetensors", frame_name(f))), &t)?;
             progress(done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1, n);
