@@ -6,7 +6,9 @@
 //! `--case NAME`), so that the child's peak resident set (`VmHWM` of `/proc/self/status`) is that
 //! case's peak memory; the parent prints a Markdown table. Options: `--iters N` (default 10,
 //! after 2 warm-up iterations), `--batch B` (default 4), `--config FILE` (default
-//! `configs/small.toml`), `--case NAME` (one case, in-process).
+//! `configs/small.toml`), `--case NAME` (one case, in-process). Every case runs twice: with
+//! glibc malloc as is, and with `MALLOC_MMAP_THRESHOLD_` / `MALLOC_TRIM_THRESHOLD_` /
+//! `MALLOC_TOP_PAD_` raised so that large tensors are not mapped and unmapped on every allocation.
 
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -398,42 +400,58 @@ fn main() {
         a.iters,
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
-    let mut rows = Vec::new();
-    for case in CASES {
-        let out = Command::new(&exe)
-            .args(["--case", case, "--iters", &a.iters.to_string(), "--batch", &a.batch.to_string()])
-            .arg("--config")
-            .arg(&a.config)
-            .output()
-            .expect("child");
-        let text = String::from_utf8_lossy(&out.stdout);
-        let line = text.lines().find(|l| l.starts_with("RESULT")).unwrap_or_else(|| {
-            panic!("case {case} failed: {}", String::from_utf8_lossy(&out.stderr));
-        });
-        let f: Vec<String> = line.split_whitespace().map(String::from).collect();
-        eprintln!("{line}");
-        rows.push(f);
-    }
-    println!("\nms per iteration: wall-clock mean / min, and process CPU time (both cores)\n");
-    println!("| case | forward: mean / min / CPU | forward + backward: mean / min / CPU | peak RSS MB |");
-    println!("|---|---|---|---|");
-    for f in &rows {
-        println!("| {} | {} / {} / {} | {} / {} / {} | {} |", f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8]);
-    }
-    let get = |name: &str, col: usize| rows.iter().find(|f| f[1] == name).map(|f| f[col].parse::<f64>().unwrap());
-    println!();
-    for (what, sep, grp) in
-        [("decoders", "decoders-separate", "decoders-grouped"), ("whole step", "avatar-separate", "avatar-grouped")]
-    {
-        for (pass, min_col, cpu_col) in [("forward", 3, 4), ("forward + backward", 6, 7)] {
-            if let (Some(s), Some(g), Some(sc), Some(gc)) =
-                (get(sep, min_col), get(grp, min_col), get(sep, cpu_col), get(grp, cpu_col))
-            {
-                println!(
-                    "grouped vs separate {what}, {pass}: {:.2}× by min wall ({s:.1} → {g:.1} ms), {:.2}× by CPU ({sc:.1} → {gc:.1} ms)",
-                    s / g,
-                    sc / gc
-                );
+    // Each case twice: glibc malloc as is, and tuned so that large tensors are not mmap'ed and
+    // unmapped on every allocation (the page faults of fresh mappings are a large share of a
+    // Flex training step).
+    let tuned: [(&str, &str); 3] = [
+        ("MALLOC_MMAP_THRESHOLD_", "1073741824"),
+        ("MALLOC_TRIM_THRESHOLD_", "4294967296"),
+        ("MALLOC_TOP_PAD_", "268435456"),
+    ];
+    for (label, env) in [
+        ("glibc malloc defaults", &[][..]),
+        (
+            "glibc malloc tuned (MALLOC_MMAP_THRESHOLD_=1 GiB, MALLOC_TRIM_THRESHOLD_=4 GiB, MALLOC_TOP_PAD_=256 MiB)",
+            &tuned[..],
+        ),
+    ] {
+        let mut rows = Vec::new();
+        for case in CASES {
+            let out = Command::new(&exe)
+                .args(["--case", case, "--iters", &a.iters.to_string(), "--batch", &a.batch.to_string()])
+                .arg("--config")
+                .arg(&a.config)
+                .envs(env.iter().copied())
+                .output()
+                .expect("child");
+            let text = String::from_utf8_lossy(&out.stdout);
+            let line = text.lines().find(|l| l.starts_with("RESULT")).unwrap_or_else(|| {
+                panic!("case {case} failed: {}", String::from_utf8_lossy(&out.stderr));
+            });
+            eprintln!("{line}");
+            rows.push(line.split_whitespace().map(String::from).collect::<Vec<_>>());
+        }
+        println!("\n### {label}\n\nms per iteration: wall-clock mean / min, and process CPU time (both cores)\n");
+        println!("| case | forward: mean / min / CPU | forward + backward: mean / min / CPU | peak RSS MB |");
+        println!("|---|---|---|---|");
+        for f in &rows {
+            println!("| {} | {} / {} / {} | {} / {} / {} | {} |", f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8]);
+        }
+        let get = |name: &str, col: usize| rows.iter().find(|f| f[1] == name).map(|f| f[col].parse::<f64>().unwrap());
+        println!();
+        for (what, sep, grp) in
+            [("decoders", "decoders-separate", "decoders-grouped"), ("whole step", "avatar-separate", "avatar-grouped")]
+        {
+            for (pass, min_col, cpu_col) in [("forward", 3, 4), ("forward + backward", 6, 7)] {
+                if let (Some(s), Some(g), Some(sc), Some(gc)) =
+                    (get(sep, min_col), get(grp, min_col), get(sep, cpu_col), get(grp, cpu_col))
+                {
+                    println!(
+                        "- grouped vs separate {what}, {pass}: {:.2}× by min wall ({s:.1} → {g:.1} ms), {:.2}× by CPU ({sc:.1} → {gc:.1} ms)",
+                        s / g,
+                        sc / gc
+                    );
+                }
             }
         }
     }
