@@ -53,7 +53,8 @@ fn info_prints_the_body_model() {
 fn bad_input_exits_non_zero_with_the_file_named() {
     let dir = tempfile::tempdir().unwrap();
     let bvh = dir.path().join("cut.bvh");
-    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("data/assets/cmu/01_01.bvh")).unwrap();
+    let text =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("data/assets/cmu/01_01.bvh")).unwrap();
     std::fs::write(&bvh, &text[..text.len() / 2]).unwrap();
     let o = twolayer(&["pose", "--bvh", bvh.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
     let err = String::from_utf8_lossy(&o.stderr);

@@ -17,7 +17,11 @@ fn ok(c: &mut Command) {
 }
 
 fn rows(run: &Path) -> Vec<String> {
-    std::fs::read_to_string(run.join("metrics.csv")).unwrap().lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect()
+    std::fs::read_to_string(run.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect()
 }
 
 #[test]
@@ -28,8 +32,14 @@ fn a_killed_run_resumes_and_matches_an_uninterrupted_one() {
     std::fs::write(&synth, "[motion]\nframes = \"20..30\"\n[cameras]\nper_ring = 1\nwidth = 64\nheight = 64\n[render]\ntexture_size = 128\nao_rays = 8\n").unwrap();
     let s = |p: &Path| p.to_str().unwrap().to_string();
     ok(bin().args(["synth", "--config", &s(&synth), "--out", &s(&d.join("cap"))]));
-    ok(bin().args(["dataset", "--capture", &s(&d.join("cap")), "--from-gt", "--out", &s(&d.join("ds"))])
-        .args(["--geometry-size", "16", "--texture-size", "16", "--ao-size", "16"]));
+    ok(bin().args(["dataset", "--capture", &s(&d.join("cap")), "--from-gt", "--out", &s(&d.join("ds"))]).args([
+        "--geometry-size",
+        "16",
+        "--texture-size",
+        "16",
+        "--ao-size",
+        "16",
+    ]));
     let train_for = |run: &str, iterations: &str, extra: &[&str]| {
         let mut c = bin();
         c.args(["train", "--config", "configs/tiny.toml", "--data", &s(&d.join("ds")), "--run", &s(&d.join(run))])
@@ -40,7 +50,8 @@ fn a_killed_run_resumes_and_matches_an_uninterrupted_one() {
     let train = |run: &str, extra: &[&str]| train_for(run, "30", extra);
     ok(&mut train("whole", &[]));
     // Start, wait for a few checkpoints, kill -9.
-    let mut child = train("killed", &[]).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let mut child =
+        train("killed", &[]).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
     let ck = d.join("killed/checkpoints");
     let t = Instant::now();
     while train::checkpoint::list(&d.join("killed")).last().is_none_or(|c| c.0 < 5) {

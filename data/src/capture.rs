@@ -16,9 +16,9 @@
 
 use crate::error::{DataError, Result};
 use crate::image::Image8;
+use geometry::Vec3;
 use geometry::camera::Camera;
 use geometry::ply::{PlyData, read_ply};
-use geometry::Vec3;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -95,7 +95,10 @@ impl Capture {
             return Err(DataError::invalid(&meta_path, format!("format is '{}', expected '{FORMAT}'", meta.format)));
         }
         if meta.units != "mm" {
-            return Err(DataError::invalid(&meta_path, format!("units are '{}'; twolayer captures are in mm", meta.units)));
+            return Err(DataError::invalid(
+                &meta_path,
+                format!("units are '{}'; twolayer captures are in mm", meta.units),
+            ));
         }
         if meta.num_frames == 0 || meta.cameras.is_empty() {
             return Err(DataError::invalid(&meta_path, "a capture needs at least one frame and one camera"));
@@ -111,13 +114,17 @@ impl Capture {
             }
         }
         // Cameras in capture.json's order.
-        let cameras: Vec<Camera> = meta.cameras.iter().map(|n| cameras.iter().find(|c| &c.name == n).unwrap().clone()).collect();
+        let cameras: Vec<Camera> =
+            meta.cameras.iter().map(|n| cameras.iter().find(|c| &c.name == n).unwrap().clone()).collect();
         for c in &cameras {
             c.validate().map_err(|m| DataError::invalid(&cam_path, format!("camera '{}': {m}", c.name)))?;
             if (c.width, c.height) != (meta.image_width, meta.image_height) {
                 return Err(DataError::invalid(
                     &cam_path,
-                    format!("camera '{}' is {}×{}, capture.json says {}×{}", c.name, c.width, c.height, meta.image_width, meta.image_height),
+                    format!(
+                        "camera '{}' is {}×{}, capture.json says {}×{}",
+                        c.name, c.width, c.height, meta.image_width, meta.image_height
+                    ),
                 ));
             }
         }
@@ -135,7 +142,10 @@ impl Capture {
                     if (w as u32, h as u32) != (cap.meta.image_width, cap.meta.image_height) {
                         return Err(DataError::invalid(
                             &p,
-                            format!("image is {w}×{h}, the capture's cameras are {}×{}", cap.meta.image_width, cap.meta.image_height),
+                            format!(
+                                "image is {w}×{h}, the capture's cameras are {}×{}",
+                                cap.meta.image_width, cap.meta.image_height
+                            ),
                         ));
                     }
                 }
@@ -165,7 +175,10 @@ impl Capture {
         let p = self.keypoints3d_path(frame);
         let k: Vec<[f32; 3]> = read_json(&p)?;
         if k.len() != self.meta.keypoint_names.len() {
-            return Err(DataError::invalid(&p, format!("{} keypoints, capture.json names {}", k.len(), self.meta.keypoint_names.len())));
+            return Err(DataError::invalid(
+                &p,
+                format!("{} keypoints, capture.json names {}", k.len(), self.meta.keypoint_names.len()),
+            ));
         }
         Ok(k.into_iter().map(Vec3::from_array).collect())
     }

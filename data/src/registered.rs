@@ -15,13 +15,13 @@
 
 use crate::capture::{frame_name, write_json};
 use crate::error::{DataError, Result};
+use geometry::Vec3;
 use geometry::mesh::TriMesh;
 use geometry::obj::{ObjMesh, write_obj};
 use geometry::ply::{read_ply, write_ply};
 use geometry::rig::{Rig, SkinWeights};
 use geometry::skeleton::Pose;
 use geometry::uv::UvLayout;
-use geometry::Vec3;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -138,7 +138,10 @@ impl RegisteredSequence {
         for f in 0..seq.num_frames() {
             for p in [Self::body_path(root, f), Self::garment_path(root, f)] {
                 if !p.is_file() {
-                    return Err(DataError::invalid(&p, format!("frame gap: frame {} of {} is missing", frame_name(f), seq.num_frames())));
+                    return Err(DataError::invalid(
+                        &p,
+                        format!("frame gap: frame {} of {} is missing", frame_name(f), seq.num_frames()),
+                    ));
                 }
             }
         }
@@ -159,7 +162,11 @@ impl RegisteredSequence {
         if s.parents.iter().enumerate().any(|(j, p)| p.is_some_and(|p| p >= j)) {
             return Err(DataError::invalid(&reg_path, "skeleton joints must list parents before children"));
         }
-        let rig = Rig { names: s.names.clone(), parents: s.parents.clone(), rest: s.rest.iter().map(|p| Vec3::from_array(*p)).collect() };
+        let rig = Rig {
+            names: s.names.clone(),
+            parents: s.parents.clone(),
+            rest: s.rest.iter().map(|p| Vec3::from_array(*p)).collect(),
+        };
         let w = reg.body_weights;
         let body_weights = SkinWeights { offsets: w.offsets, joints: w.joints, weights: w.weights };
         let body = read_template(&root.join("body_rest.obj"))?;
@@ -170,18 +177,32 @@ impl RegisteredSequence {
             || body_weights.joints.len() != body_weights.weights.len()
             || body_weights.joints.iter().any(|&j| j as usize >= rig.len())
         {
-            return Err(DataError::invalid(&reg_path, format!("body_weights do not fit a {nb}-vertex body and {} joints", rig.len())));
+            return Err(DataError::invalid(
+                &reg_path,
+                format!("body_weights do not fit a {nb}-vertex body and {} joints", rig.len()),
+            ));
         }
-        if reg.garment_to_body.len() != garment.mesh.num_vertices() || reg.garment_to_body.iter().any(|&b| b as usize >= nb) {
-            return Err(DataError::invalid(&reg_path, "garment_to_body does not map the garment template onto the body"));
+        if reg.garment_to_body.len() != garment.mesh.num_vertices()
+            || reg.garment_to_body.iter().any(|&b| b as usize >= nb)
+        {
+            return Err(DataError::invalid(
+                &reg_path,
+                "garment_to_body does not map the garment template onto the body",
+            ));
         }
         let poses_path = root.join("poses.json");
         let poses: PosesJson = read_json(&poses_path)?;
         if poses.poses.len() != reg.num_frames {
-            return Err(DataError::invalid(&poses_path, format!("{} poses for {} frames", poses.poses.len(), reg.num_frames)));
+            return Err(DataError::invalid(
+                &poses_path,
+                format!("{} poses for {} frames", poses.poses.len(), reg.num_frames),
+            ));
         }
         if let Some(i) = poses.poses.iter().position(|p| p.rotations.len() != rig.len()) {
-            return Err(DataError::invalid(&poses_path, format!("pose {i} has {} joints, the skeleton {}", poses.poses[i].rotations.len(), rig.len())));
+            return Err(DataError::invalid(
+                &poses_path,
+                format!("pose {i} has {} joints, the skeleton {}", poses.poses[i].rotations.len(), rig.len()),
+            ));
         }
         let garment_weights = body_weights.subset(&reg.garment_to_body);
         Ok(RegisteredSequence {

@@ -21,7 +21,11 @@ impl HostTensor {
     }
     pub fn f16(shape: &[usize], v: &[f32]) -> Self {
         assert_eq!(shape.iter().product::<usize>(), v.len());
-        HostTensor { dtype: Dtype::F16, shape: shape.to_vec(), bytes: v.iter().flat_map(|x| f16::from_f32(*x).to_le_bytes()).collect() }
+        HostTensor {
+            dtype: Dtype::F16,
+            shape: shape.to_vec(),
+            bytes: v.iter().flat_map(|x| f16::from_f32(*x).to_le_bytes()).collect(),
+        }
     }
     pub fn u8(shape: &[usize], v: Vec<u8>) -> Self {
         assert_eq!(shape.iter().product::<usize>(), v.len());
@@ -48,22 +52,29 @@ pub type TensorMap = BTreeMap<String, HostTensor>;
 pub fn write_tensors(path: &Path, tensors: &TensorMap) -> Result<()> {
     let views: Vec<(&str, TensorView)> = tensors
         .iter()
-        .map(|(k, t)| (k.as_str(), TensorView::new(t.dtype, t.shape.clone(), &t.bytes).expect("consistent host tensor")))
+        .map(|(k, t)| {
+            (k.as_str(), TensorView::new(t.dtype, t.shape.clone(), &t.bytes).expect("consistent host tensor"))
+        })
         .collect();
-    let bytes = safetensors::serialize(views, None).map_err(|e| DataError::invalid(path, format!("safetensors: {e}")))?;
+    let bytes =
+        safetensors::serialize(views, None).map_err(|e| DataError::invalid(path, format!("safetensors: {e}")))?;
     Ok(geometry::error::write_atomic(path, &bytes)?)
 }
 
 pub fn read_tensors(path: &Path) -> Result<TensorMap> {
     let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| DataError::invalid(path, format!("not a safetensors file: {e}")))?;
+    let st = SafeTensors::deserialize(&bytes)
+        .map_err(|e| DataError::invalid(path, format!("not a safetensors file: {e}")))?;
     let mut out = TensorMap::new();
     for name in st.names() {
         let t = st.tensor(name).map_err(|e| DataError::invalid(path, format!("tensor '{name}': {e}")))?;
         if !matches!(t.dtype(), Dtype::F32 | Dtype::F16 | Dtype::U8) {
             return Err(DataError::invalid(path, format!("tensor '{name}' has unsupported dtype {:?}", t.dtype())));
         }
-        out.insert(name.to_string(), HostTensor { dtype: t.dtype(), shape: t.shape().to_vec(), bytes: t.data().to_vec() });
+        out.insert(
+            name.to_string(),
+            HostTensor { dtype: t.dtype(), shape: t.shape().to_vec(), bytes: t.data().to_vec() },
+        );
     }
     Ok(out)
 }

@@ -1,6 +1,7 @@
 //! The synthetic capture and the UV dataset against ground truth and independent references.
 //! One small capture is synthesised once (6 frames, 8 cameras, 160²) and shared by the tests.
 
+use data::AssetPaths;
 use data::capture::Capture;
 use data::dataset::{DatasetOptions, UvDataset, build_dataset};
 use data::registered::RegisteredSequence;
@@ -8,9 +9,8 @@ use data::synth::config::SynthConfig;
 use data::synth::dynamics::GarmentDynamics;
 use data::synth::subject::Subject;
 use data::synth::{clip_poses, synthesize};
-use data::AssetPaths;
 use geometry::camera::Camera;
-use geometry::lbs::{pose_vertices, skinning_transforms, lbs};
+use geometry::lbs::{lbs, pose_vertices, skinning_transforms};
 use geometry::mesh::TriMesh;
 use geometry::raster::vertex_visibility;
 use geometry::skeleton::forward_kinematics;
@@ -70,7 +70,11 @@ fn covered_by_projection(cam: &Camera, meshes: &[&TriMesh]) -> Vec<bool> {
     let mut mask = vec![false; w * h];
     for m in meshes {
         for f in &m.faces {
-            let Some(p) = f.iter().map(|&i| cam.project(m.positions[i as usize]).map(|x| x.0)).collect::<Option<Vec<Vec2>>>() else { continue };
+            let Some(p) =
+                f.iter().map(|&i| cam.project(m.positions[i as usize]).map(|x| x.0)).collect::<Option<Vec<Vec2>>>()
+            else {
+                continue;
+            };
             let (lo, hi) = (p[0].min(p[1]).min(p[2]), p[0].max(p[1]).max(p[2]));
             let area = (p[1] - p[0]).perp_dot(p[2] - p[0]);
             if area.abs() < 1e-9 {
@@ -79,7 +83,11 @@ fn covered_by_projection(cam: &Camera, meshes: &[&TriMesh]) -> Vec<bool> {
             for y in (lo.y.floor().max(0.0) as usize)..(hi.y.ceil().min(h as f32) as usize) {
                 for x in (lo.x.floor().max(0.0) as usize)..(hi.x.ceil().min(w as f32) as usize) {
                     let c = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
-                    let e = [(p[1] - p[0]).perp_dot(c - p[0]), (p[2] - p[1]).perp_dot(c - p[1]), (p[0] - p[2]).perp_dot(c - p[2])];
+                    let e = [
+                        (p[1] - p[0]).perp_dot(c - p[0]),
+                        (p[2] - p[1]).perp_dot(c - p[1]),
+                        (p[0] - p[2]).perp_dot(c - p[2]),
+                    ];
                     if e.iter().all(|v| v * area.signum() >= 0.0) {
                         mask[y * w + x] = true;
                     }
@@ -168,7 +176,10 @@ fn segmentation_labels_agree_with_ground_truth_visibility() {
                 let w = cam.width as usize;
                 let interior = |px: Vec2| {
                     let (x, y) = (px.x as usize, px.y as usize);
-                    x >= 1 && y >= 1 && x + 1 < w && y + 1 < cam.height as usize
+                    x >= 1
+                        && y >= 1
+                        && x + 1 < w
+                        && y + 1 < cam.height as usize
                         && (0..9).all(|k| inside[(y + k / 3 - 1) * w + x + k % 3 - 1])
                 };
                 for (mesh, n, want_cloth) in [(&g, &gn, true), (&b, &bn, false)] {
@@ -189,7 +200,10 @@ fn segmentation_labels_agree_with_ground_truth_visibility() {
             }
         }
         let acc = right as f64 / total as f64;
-        println!("{}: label accuracy at visible vertices {acc:.4} ({total})", path.file_name().unwrap().to_string_lossy());
+        println!(
+            "{}: label accuracy at visible vertices {acc:.4} ({total})",
+            path.file_name().unwrap().to_string_lossy()
+        );
         assert!(acc > min_acc, "accuracy {acc}");
     }
 }
@@ -209,7 +223,8 @@ fn garment_keeps_clearance_and_its_lag_follows_acceleration() {
     let mut positions = Vec::new();
     let mut min_clear = f32::INFINITY;
     for pose in &poses {
-        let b = TriMesh::new(pose_vertices(&body.rig, &body.weights, &body.mesh.positions, pose), body.mesh.faces.clone());
+        let b =
+            TriMesh::new(pose_vertices(&body.rig, &body.weights, &body.mesh.positions, pose), body.mesh.faces.clone());
         let target = pose_vertices(&body.rig, &garment.weights, &garment.mesh.positions, pose);
         let bvh = TriangleBvh::new(&b);
         let d = dynamics.get_or_insert_with(|| GarmentDynamics::new(&target, &cfg.dynamics));
@@ -266,7 +281,13 @@ fn geometry_maps_decode_back_to_the_posed_ground_truth() {
             let map = planar_map(&frame[&format!("{layer}.geometry")].to_f32(), 3, g);
             let off = from_uv(&mapping, &map);
             let rest: Vec<Vec3> = (0..t.mesh.num_vertices())
-                .map(|v| Vec3::new(off[3 * v] + mean[3 * v], off[3 * v + 1] + mean[3 * v + 1], off[3 * v + 2] + mean[3 * v + 2]))
+                .map(|v| {
+                    Vec3::new(
+                        off[3 * v] + mean[3 * v],
+                        off[3 * v + 1] + mean[3 * v + 1],
+                        off[3 * v + 2] + mean[3 * v + 2],
+                    )
+                })
                 .collect();
             let fk = forward_kinematics(&seq.rig, &seq.poses[f]);
             let posed = lbs(&rest, w, &skinning_transforms(&seq.rig, &fk));
@@ -317,18 +338,23 @@ fn unwrapped_texels_equal_the_rendered_colour_and_ao_is_plausible() {
     }
     let med = percentile(diffs.clone(), 0.5);
     let p90 = percentile(diffs.clone(), 0.9);
-    println!("unwrapped texel vs image pixel at its projection: median {med:.1}, p90 {p90:.1} (0..255) over {} values", diffs.len());
+    println!(
+        "unwrapped texel vs image pixel at its projection: median {med:.1}, p90 {p90:.1} (0..255) over {} values",
+        diffs.len()
+    );
     assert!(diffs.len() > 10_000 && med <= 3.0 && p90 <= 30.0, "median {med} p90 {p90}");
     // AO: in [0, 1], and darker in the armpits than on the chest (clothing layer, rest-pose regions).
     let asz = ds.manifest.ao_size;
     let ao = frame["clothing.ao"].to_f32();
     assert!(ao.iter().all(|a| (0.0..=1.0).contains(a)));
-    let mapping = UvMapping::new(&seq.garment.mesh.faces, seq.garment.mesh.num_vertices(), &seq.garment.uv, asz, asz).unwrap();
+    let mapping =
+        UvMapping::new(&seq.garment.mesh.faces, seq.garment.mesh.num_vertices(), &seq.garment.uv, asz, asz).unwrap();
     let per_vertex = from_uv(&mapping, &planar_map(&ao, 1, asz));
     let rest = &seq.garment.mesh.positions;
     let joint = |n: &str| seq.rig.rest[seq.rig.index(n).unwrap()];
     let region_mean = |centre: Vec3, r: f32| {
-        let vals: Vec<f32> = (0..rest.len()).filter(|&v| (rest[v] - centre).length() < r).map(|v| per_vertex[v]).collect();
+        let vals: Vec<f32> =
+            (0..rest.len()).filter(|&v| (rest[v] - centre).length() < r).map(|v| per_vertex[v]).collect();
         assert!(!vals.is_empty());
         vals.iter().sum::<f32>() / vals.len() as f32
     };
@@ -428,7 +454,10 @@ fn batches_have_the_manifest_shapes_and_face_keypoints_move() {
     let v: Vec<f32> = b.clothing.view_dir.clone().slice([0..1, 0..3, 0..t, 0..t]).into_data().try_to_vec().unwrap();
     let n = t * t;
     let covered = &ds.constants["clothing.texture_mask"].bytes;
-    let worst = (0..n).filter(|&i| covered[i] != 0).map(|i| ((v[i] * v[i] + v[n + i] * v[n + i] + v[2 * n + i] * v[2 * n + i]).sqrt() - 1.0).abs()).fold(0.0, f32::max);
+    let worst = (0..n)
+        .filter(|&i| covered[i] != 0)
+        .map(|i| ((v[i] * v[i] + v[n + i] * v[n + i] + v[2 * n + i] * v[2 * n + i]).sqrt() - 1.0).abs())
+        .fold(0.0, f32::max);
     assert!(worst < 2e-3, "view direction norm off by {worst}");
     // Face keypoints (head frame, mean removed) move with the expressions: std over frames.
     let faces: Vec<Vec<f32>> = m.frames.iter().map(|&f| ds.read_frame(f).unwrap()["face"].to_f32()).collect();

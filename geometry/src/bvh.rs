@@ -47,10 +47,7 @@ impl Channel {
     }
 
     pub fn is_rotation(self) -> bool {
-        matches!(
-            self,
-            Channel::Xrotation | Channel::Yrotation | Channel::Zrotation
-        )
+        matches!(self, Channel::Xrotation | Channel::Yrotation | Channel::Zrotation)
     }
 
     pub fn is_position(self) -> bool {
@@ -103,26 +100,14 @@ impl Bvh {
     /// Parses BVH text; `path` only names the source in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Bvh> {
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-        let mut p = Parser {
-            path,
-            tokens: Tokens::new(text),
-            joint_lines: Vec::new(),
-        };
+        let mut p = Parser { path, tokens: Tokens::new(text), joint_lines: Vec::new() };
         let (joints, num_channels) = p.hierarchy()?;
         let (frame_time, frames) = p.motion(num_channels)?;
-        Ok(Bvh {
-            joints,
-            frame_time,
-            num_channels,
-            frames,
-        })
+        Ok(Bvh { joints, frame_time, num_channels, frames })
     }
 
     pub fn num_frames(&self) -> usize {
-        self.frames
-            .len()
-            .checked_div(self.num_channels)
-            .unwrap_or(0)
+        self.frames.len().checked_div(self.num_channels).unwrap_or(0)
     }
 
     /// Frames per second, `1 / frame_time`.
@@ -143,11 +128,7 @@ impl Bvh {
 
     /// The root's X/Y/Zposition channels at frame `f` (0 for any that are absent).
     pub fn root_translation(&self, f: usize) -> Vec3 {
-        if self.joints.is_empty() {
-            Vec3::ZERO
-        } else {
-            self.local_translation(f, 0)
-        }
+        if self.joints.is_empty() { Vec3::ZERO } else { self.local_translation(f, 0) }
     }
 
     /// A joint's X/Y/Zposition channels at frame `f` (0 for any that are absent). BVH adds them
@@ -165,10 +146,7 @@ impl Bvh {
 
     /// Global rotations G_j = G_parent · local_j for every joint.
     pub fn global_rotations(&self, f: usize) -> Vec<Mat3> {
-        self.global_rotations_f64(f)
-            .iter()
-            .map(DMat3::as_mat3)
-            .collect()
+        self.global_rotations_f64(f).iter().map(DMat3::as_mat3).collect()
     }
 
     /// BVH's own forward kinematics: joint positions in file units,
@@ -192,10 +170,7 @@ impl Bvh {
     fn joint_values(&self, f: usize, joint: usize) -> impl Iterator<Item = (Channel, f64)> + '_ {
         let j = &self.joints[joint];
         let values = &self.frame(f)[j.channel_start..j.channel_start + j.channels.len()];
-        j.channels
-            .iter()
-            .copied()
-            .zip(values.iter().map(|&v| f64::from(v)))
+        j.channels.iter().copied().zip(values.iter().map(|&v| f64::from(v)))
     }
 
     fn local_translation_f64(&self, f: usize, joint: usize) -> DVec3 {
@@ -212,16 +187,15 @@ impl Bvh {
     }
 
     fn local_rotation_f64(&self, f: usize, joint: usize) -> DMat3 {
-        self.joint_values(f, joint)
-            .fold(DMat3::IDENTITY, |r, (c, degrees)| {
-                let a = degrees.to_radians();
-                match c {
-                    Channel::Xrotation => r * DMat3::from_rotation_x(a),
-                    Channel::Yrotation => r * DMat3::from_rotation_y(a),
-                    Channel::Zrotation => r * DMat3::from_rotation_z(a),
-                    _ => r,
-                }
-            })
+        self.joint_values(f, joint).fold(DMat3::IDENTITY, |r, (c, degrees)| {
+            let a = degrees.to_radians();
+            match c {
+                Channel::Xrotation => r * DMat3::from_rotation_x(a),
+                Channel::Yrotation => r * DMat3::from_rotation_y(a),
+                Channel::Zrotation => r * DMat3::from_rotation_z(a),
+                _ => r,
+            }
+        })
     }
 
     fn global_rotations_f64(&self, f: usize) -> Vec<DMat3> {
@@ -249,12 +223,7 @@ struct Tokens<'a> {
 
 impl<'a> Tokens<'a> {
     fn new(text: &'a str) -> Self {
-        Tokens {
-            lines: text.lines().enumerate(),
-            words: "".split_whitespace(),
-            line: 1,
-            peeked: None,
-        }
+        Tokens { lines: text.lines().enumerate(), words: "".split_whitespace(), line: 1, peeked: None }
     }
 
     fn next(&mut self) -> Option<(usize, &'a str)> {
@@ -280,16 +249,12 @@ impl<'a> Tokens<'a> {
 
     /// A token left on the current line, if any.
     fn rest_of_line(&mut self) -> Option<(usize, &'a str)> {
-        self.peeked
-            .take()
-            .or_else(|| self.words.next().map(|w| (self.line, w)))
+        self.peeked.take().or_else(|| self.words.next().map(|w| (self.line, w)))
     }
 }
 
 /// Words that may follow a `CHANNELS` list: seeing one early means the count was too high.
-const KEYWORDS: [&str; 8] = [
-    "ROOT", "JOINT", "End", "OFFSET", "CHANNELS", "MOTION", "{", "}",
-];
+const KEYWORDS: [&str; 8] = ["ROOT", "JOINT", "End", "OFFSET", "CHANNELS", "MOTION", "{", "}"];
 
 /// A joint whose `{` has been read but not its `}`.
 struct Open {
@@ -315,20 +280,13 @@ impl<'a> Parser<'a> {
     fn next(&mut self, what: &str) -> Result<(usize, &'a str)> {
         match self.tokens.next() {
             Some(t) => Ok(t),
-            None => Err(self.err(
-                self.tokens.line,
-                format!("unexpected end of file: expected {what}"),
-            )),
+            None => Err(self.err(self.tokens.line, format!("unexpected end of file: expected {what}"))),
         }
     }
 
     fn expect(&mut self, keyword: &str) -> Result<usize> {
         let (line, t) = self.next(&format!("'{keyword}'"))?;
-        if t == keyword {
-            Ok(line)
-        } else {
-            Err(self.err(line, format!("expected '{keyword}', found '{t}'")))
-        }
+        if t == keyword { Ok(line) } else { Err(self.err(line, format!("expected '{keyword}', found '{t}'"))) }
     }
 
     /// A finite number.
@@ -376,20 +334,14 @@ impl<'a> Parser<'a> {
             match tok {
                 "OFFSET" => {
                     if top.has_offset {
-                        return Err(self.err(
-                            line,
-                            format!("joint '{}' has a second OFFSET", joints[j].name),
-                        ));
+                        return Err(self.err(line, format!("joint '{}' has a second OFFSET", joints[j].name)));
                     }
                     top.has_offset = true;
                     joints[j].offset = self.offset()?;
                 }
                 "CHANNELS" => {
                     if top.has_channels {
-                        return Err(self.err(
-                            line,
-                            format!("joint '{}' has a second CHANNELS", joints[j].name),
-                        ));
+                        return Err(self.err(line, format!("joint '{}' has a second CHANNELS", joints[j].name)));
                     }
                     top.has_channels = true;
                     let channels = self.channels(line)?;
@@ -400,10 +352,7 @@ impl<'a> Parser<'a> {
                 "JOINT" => self.open_joint(&mut joints, &mut open, Some(j), line, num_channels)?,
                 "End" => {
                     if joints[j].end_site.is_some() {
-                        return Err(self.err(
-                            line,
-                            format!("joint '{}' has a second End Site", joints[j].name),
-                        ));
+                        return Err(self.err(line, format!("joint '{}' has a second End Site", joints[j].name)));
                     }
                     self.expect("Site")?;
                     self.expect("{")?;
@@ -413,9 +362,7 @@ impl<'a> Parser<'a> {
                 }
                 "}" => {
                     if !top.has_offset {
-                        return Err(
-                            self.err(line, format!("joint '{}' has no OFFSET", joints[j].name))
-                        );
+                        return Err(self.err(line, format!("joint '{}' has no OFFSET", joints[j].name)));
                     }
                     open.pop();
                 }
@@ -452,10 +399,7 @@ impl<'a> Parser<'a> {
             return Err(self.err(name_line, format!("expected a joint name, found '{name}'")));
         }
         if let Some(first) = joints.iter().position(|j: &BvhJoint| j.name == name) {
-            let msg = format!(
-                "duplicate joint name '{name}' (first at line {})",
-                self.joint_lines[first]
-            );
+            let msg = format!("duplicate joint name '{name}' (first at line {})", self.joint_lines[first]);
             return Err(self.err(name_line, msg));
         }
         self.expect("{")?;
@@ -473,12 +417,7 @@ impl<'a> Parser<'a> {
             children: Vec::new(),
             end_site: None,
         });
-        open.push(Open {
-            joint: index,
-            line,
-            has_offset: false,
-            has_channels: false,
-        });
+        open.push(Open { joint: index, line, has_offset: false, has_channels: false });
         Ok(())
     }
 
@@ -490,10 +429,7 @@ impl<'a> Parser<'a> {
             let (l, t) = self.next("a channel name")?;
             let Some(c) = Channel::from_name(t) else {
                 if KEYWORDS.contains(&t) {
-                    let msg = format!(
-                        "CHANNELS declares {n} channels but lists {}",
-                        channels.len()
-                    );
+                    let msg = format!("CHANNELS declares {n} channels but lists {}", channels.len());
                     return Err(self.err(line, msg));
                 }
                 return Err(self.err(l, format!("unknown channel name '{t}'")));
@@ -513,10 +449,7 @@ impl<'a> Parser<'a> {
             listed += 1;
         }
         if listed != n {
-            return Err(self.err(
-                line,
-                format!("CHANNELS declares {n} channels but lists {listed}"),
-            ));
+            return Err(self.err(line, format!("CHANNELS declares {n} channels but lists {listed}")));
         }
         Ok(channels)
     }
@@ -528,16 +461,10 @@ impl<'a> Parser<'a> {
             Some((l, "}")) => return Err(self.err(l, "unbalanced braces: '}' with no joint open")),
             Some((l, "ROOT")) => return Err(self.err(l, "a second ROOT (only one is supported)")),
             Some((l, t)) => {
-                return Err(self.err(
-                    l,
-                    format!("expected MOTION after the hierarchy, found '{t}'"),
-                ));
+                return Err(self.err(l, format!("expected MOTION after the hierarchy, found '{t}'")));
             }
             None => {
-                return Err(self.err(
-                    self.tokens.line,
-                    "missing MOTION section: the file ends after the hierarchy",
-                ));
+                return Err(self.err(self.tokens.line, "missing MOTION section: the file ends after the hierarchy"));
             }
         }
         let frames_line = self.expect("Frames:")?;
@@ -546,10 +473,7 @@ impl<'a> Parser<'a> {
         self.expect("Time:")?;
         let (time_line, frame_time) = self.number("frame time")?;
         if frame_time <= 0.0 {
-            return Err(self.err(
-                time_line,
-                format!("frame time must be positive, got {frame_time}"),
-            ));
+            return Err(self.err(time_line, format!("frame time must be positive, got {frame_time}")));
         }
         if let Some((l, t)) = self.tokens.rest_of_line() {
             return Err(self.err(l, format!("unexpected '{t}' after the frame time")));
@@ -567,28 +491,18 @@ impl<'a> Parser<'a> {
                 continue;
             }
             if found == declared {
-                let msg = format!(
-                    "more frame lines than the {declared} declared by 'Frames:' at line {frames_line}"
-                );
+                let msg = format!("more frame lines than the {declared} declared by 'Frames:' at line {frames_line}");
                 return Err(GeometryError::parse(self.path, line, msg));
             }
             if row.len() != num_channels {
-                let msg = format!(
-                    "frame {}: expected {num_channels} values, got {}",
-                    found + 1,
-                    row.len()
-                );
+                let msg = format!("frame {}: expected {num_channels} values, got {}", found + 1, row.len());
                 return Err(GeometryError::parse(self.path, line, msg));
             }
             for (k, word) in row.iter().enumerate() {
                 match word.parse::<f32>() {
                     Ok(v) if v.is_finite() => frames.push(v),
                     _ => {
-                        let msg = format!(
-                            "frame {}: value {} '{word}' is not a finite number",
-                            found + 1,
-                            k + 1
-                        );
+                        let msg = format!("frame {}: value {} '{word}' is not a finite number", found + 1, k + 1);
                         return Err(GeometryError::parse(self.path, line, msg));
                     }
                 }
@@ -596,9 +510,7 @@ impl<'a> Parser<'a> {
             found += 1;
         }
         if found < declared {
-            let msg = format!(
-                "'Frames:' declares {declared} frames but only {found} frame lines were found"
-            );
+            let msg = format!("'Frames:' declares {declared} frames but only {found} frame lines were found");
             return Err(self.err(frames_line, msg));
         }
         Ok((frame_time, frames))

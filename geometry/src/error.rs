@@ -34,9 +34,7 @@ pub fn read_text(path: &Path) -> Result<String> {
     if path.extension().is_some_and(|e| e == "gz") {
         use std::io::Read;
         let mut s = String::new();
-        flate2::read::GzDecoder::new(&bytes[..])
-            .read_to_string(&mut s)
-            .map_err(|e| GeometryError::io(path, e))?;
+        flate2::read::GzDecoder::new(&bytes[..]).read_to_string(&mut s).map_err(|e| GeometryError::io(path, e))?;
         Ok(s)
     } else {
         String::from_utf8(bytes).map_err(|e| GeometryError::invalid(path, format!("not UTF-8 text: {e}")))

@@ -60,11 +60,8 @@ pub fn inverse_lbs(posed: &[Vec3], weights: &SkinWeights, transforms: &[Affine3A
         .enumerate()
         .map(|(v, p)| {
             let a = blend(weights, v, transforms);
-            let m = DMat3::from_cols(
-                a.matrix3.x_axis.as_dvec3(),
-                a.matrix3.y_axis.as_dvec3(),
-                a.matrix3.z_axis.as_dvec3(),
-            );
+            let m =
+                DMat3::from_cols(a.matrix3.x_axis.as_dvec3(), a.matrix3.y_axis.as_dvec3(), a.matrix3.z_axis.as_dvec3());
             (m.inverse() * (p.as_dvec3() - DVec3::from(a.translation.as_dvec3()))).as_vec3()
         })
         .collect()
@@ -108,7 +105,10 @@ mod tests {
     #[test]
     fn blended_vertices_match_hand_computation() {
         let (rig, w, rest) = chain();
-        let pose = Pose { translation: Vec3::new(0.0, 0.0, 0.0), rotations: vec![Vec3::ZERO, Vec3::new(0.0, 0.0, std::f32::consts::FRAC_PI_2)] };
+        let pose = Pose {
+            translation: Vec3::new(0.0, 0.0, 0.0),
+            rotations: vec![Vec3::ZERO, Vec3::new(0.0, 0.0, std::f32::consts::FRAC_PI_2)],
+        };
         let out = pose_vertices(&rig, &w, &rest, &pose);
         assert!((out[0] - rest[0]).length() < 1e-4);
         // b turns 90° about z around (100, 0, 0): (200, 0, 0) → (100, 100, 0).

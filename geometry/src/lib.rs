@@ -15,9 +15,9 @@ pub mod register;
 pub mod retarget;
 pub mod rig;
 pub mod skeleton;
+pub mod sparse;
 pub mod spatial;
 pub mod targets;
-pub mod sparse;
 pub mod units;
 pub mod uv;
 

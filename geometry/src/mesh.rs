@@ -304,17 +304,43 @@ impl TriMesh {
     pub fn icosphere(centre: Vec3, radius: f32, subdivisions: usize) -> Self {
         let t = (1.0 + 5f32.sqrt()) / 2.0;
         let mut p: Vec<Vec3> = [
-            [-1.0, t, 0.0], [1.0, t, 0.0], [-1.0, -t, 0.0], [1.0, -t, 0.0],
-            [0.0, -1.0, t], [0.0, 1.0, t], [0.0, -1.0, -t], [0.0, 1.0, -t],
-            [t, 0.0, -1.0], [t, 0.0, 1.0], [-t, 0.0, -1.0], [-t, 0.0, 1.0],
+            [-1.0, t, 0.0],
+            [1.0, t, 0.0],
+            [-1.0, -t, 0.0],
+            [1.0, -t, 0.0],
+            [0.0, -1.0, t],
+            [0.0, 1.0, t],
+            [0.0, -1.0, -t],
+            [0.0, 1.0, -t],
+            [t, 0.0, -1.0],
+            [t, 0.0, 1.0],
+            [-t, 0.0, -1.0],
+            [-t, 0.0, 1.0],
         ]
         .iter()
         .map(|v| Vec3::from_array(*v).normalize())
         .collect();
         let mut f: Vec<[u32; 3]> = vec![
-            [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
-            [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
-            [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+            [0, 11, 5],
+            [0, 5, 1],
+            [0, 1, 7],
+            [0, 7, 10],
+            [0, 10, 11],
+            [1, 5, 9],
+            [5, 11, 4],
+            [11, 10, 2],
+            [10, 7, 6],
+            [7, 1, 8],
+            [3, 9, 4],
+            [3, 4, 2],
+            [3, 2, 6],
+            [3, 6, 8],
+            [3, 8, 9],
+            [4, 9, 5],
+            [2, 4, 11],
+            [6, 2, 10],
+            [8, 6, 7],
+            [9, 8, 1],
         ];
         for _ in 0..subdivisions {
             let mut mid: HashMap<[u32; 2], u32> = HashMap::new();
@@ -346,12 +372,8 @@ mod sphere_tests {
         let s = TriMesh::icosphere(c, 50.0, 3);
         assert_eq!(s.num_vertices(), 642);
         assert!(s.boundary_loops().is_empty());
-        let worst = s
-            .positions
-            .iter()
-            .zip(s.vertex_normals())
-            .map(|(p, n)| n.dot((*p - c).normalize()))
-            .fold(1.0f32, f32::min);
+        let worst =
+            s.positions.iter().zip(s.vertex_normals()).map(|(p, n)| n.dot((*p - c).normalize())).fold(1.0f32, f32::min);
         // Every normal within ~1.5° of the radial direction.
         assert!(worst > 0.9996, "min cos {worst}");
         let area: f32 = s.face_normals().iter().map(|n| n.length() * 0.5).sum();

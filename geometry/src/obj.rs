@@ -48,7 +48,9 @@ impl ObjMesh {
             let floats = |it: std::str::SplitWhitespace, n: usize| -> Result<Vec<f32>> {
                 let vals: Vec<f32> = it
                     .take(n)
-                    .map(|s| s.parse::<f32>().map_err(|_| GeometryError::parse(path, line_no, format!("bad number '{s}'"))))
+                    .map(|s| {
+                        s.parse::<f32>().map_err(|_| GeometryError::parse(path, line_no, format!("bad number '{s}'")))
+                    })
                     .collect::<Result<_>>()?;
                 if vals.len() < n {
                     return Err(GeometryError::parse(path, line_no, format!("'{tag}' needs {n} numbers")));
@@ -90,8 +92,9 @@ impl ObjMesh {
                                 }),
                             }
                         };
-                        let v = parse_idx(parts.next())?
-                            .ok_or_else(|| GeometryError::parse(path, line_no, format!("face corner '{tok}' has no vertex")))?;
+                        let v = parse_idx(parts.next())?.ok_or_else(|| {
+                            GeometryError::parse(path, line_no, format!("face corner '{tok}' has no vertex"))
+                        })?;
                         let vt = parse_idx(parts.next())?;
                         corners.push((v, vt));
                     }
@@ -127,11 +130,19 @@ impl ObjMesh {
             first_tri.push(m.faces.len());
             for &(v, vt) in poly {
                 if v < 0 || v >= nv {
-                    return Err(GeometryError::parse(path, *line_no, format!("vertex index {} out of range (file has {nv} vertices)", v + 1)));
+                    return Err(GeometryError::parse(
+                        path,
+                        *line_no,
+                        format!("vertex index {} out of range (file has {nv} vertices)", v + 1),
+                    ));
                 }
                 if let Some(t) = vt {
                     if t < 0 || t >= nt {
-                        return Err(GeometryError::parse(path, *line_no, format!("texture index {} out of range (file has {nt} texture coordinates)", t + 1)));
+                        return Err(GeometryError::parse(
+                            path,
+                            *line_no,
+                            format!("texture index {} out of range (file has {nt} texture coordinates)", t + 1),
+                        ));
                     }
                 }
             }
@@ -168,7 +179,12 @@ impl ObjMesh {
 }
 
 /// Writes a triangle mesh as OBJ (positions as given, e.g. millimetres), with UVs when given.
-pub fn write_obj(path: &Path, positions: &[Vec3], faces: &[[u32; 3]], uv: Option<(&[Vec2], &[[u32; 3]])>) -> Result<()> {
+pub fn write_obj(
+    path: &Path,
+    positions: &[Vec3],
+    faces: &[[u32; 3]],
+    uv: Option<(&[Vec2], &[[u32; 3]])>,
+) -> Result<()> {
     let mut s = String::with_capacity(positions.len() * 40 + faces.len() * 30);
     s.push_str("# twolayer mesh, units: millimetres\n");
     for p in positions {
@@ -212,7 +228,9 @@ mod tests {
     fn out_of_range_index_names_the_line() {
         let e = ObjMesh::parse("v 0 0 0\nv 1 0 0\nf 1 2 7\n", Path::new("bad.obj")).unwrap_err().to_string();
         assert!(e.contains("bad.obj:3") && e.contains("out of range"), "{e}");
-        let e = ObjMesh::parse("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/4 2/1 3/1\nvt 0 0\n", Path::new("t.obj")).unwrap_err().to_string();
+        let e = ObjMesh::parse("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/4 2/1 3/1\nvt 0 0\n", Path::new("t.obj"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("texture index 4 out of range"), "{e}");
         let e = ObjMesh::parse("v 0 zero 0\n", Path::new("t.obj")).unwrap_err().to_string();
         assert!(e.contains("t.obj:1") && e.contains("bad number"), "{e}");

@@ -81,7 +81,8 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
         .windows(10)
         .position(|w| w == b"end_header")
         .ok_or_else(|| GeometryError::invalid(path, "not a PLY file (no end_header)"))?;
-    let header = std::str::from_utf8(&bytes[..end]).map_err(|_| GeometryError::invalid(path, "PLY header is not text"))?;
+    let header =
+        std::str::from_utf8(&bytes[..end]).map_err(|_| GeometryError::invalid(path, "PLY header is not text"))?;
     let mut body_start = end + 10;
     while body_start < bytes.len() && (bytes[body_start] == b'\r' || bytes[body_start] == b'\n') {
         body_start += 1;
@@ -130,8 +131,17 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
     let binary = binary.ok_or_else(|| GeometryError::invalid(path, "PLY header has no format line"))?;
     let mut out = PlyData::default();
     let mut cursor = body_start;
-    let mut words = if binary { None } else { Some(std::str::from_utf8(&bytes[body_start..]).map_err(|_| GeometryError::invalid(path, "ASCII PLY body is not text"))?.split_ascii_whitespace()) };
-    let truncated = |what: &str| GeometryError::invalid(path, format!("truncated PLY: data ends inside the {what} element"));
+    let mut words = if binary {
+        None
+    } else {
+        Some(
+            std::str::from_utf8(&bytes[body_start..])
+                .map_err(|_| GeometryError::invalid(path, "ASCII PLY body is not text"))?
+                .split_ascii_whitespace(),
+        )
+    };
+    let truncated =
+        |what: &str| GeometryError::invalid(path, format!("truncated PLY: data ends inside the {what} element"));
     let mut next = |ty: Scalar, what: &str| -> Result<f64> {
         match &mut words {
             Some(w) => w
@@ -183,7 +193,9 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
                 }
             }
             if is_vertex {
-                let g = |i: [Option<usize>; 3]| Vec3::new(vals[i[0].unwrap()] as f32, vals[i[1].unwrap()] as f32, vals[i[2].unwrap()] as f32);
+                let g = |i: [Option<usize>; 3]| {
+                    Vec3::new(vals[i[0].unwrap()] as f32, vals[i[1].unwrap()] as f32, vals[i[2].unwrap()] as f32)
+                };
                 out.positions.push(g(xyz));
                 if let Some(n) = &mut out.normals {
                     n.push(g(nxyz));
@@ -245,7 +257,11 @@ mod tests {
         let b = std::fs::read(&p).unwrap();
         let end = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
         let header = std::str::from_utf8(&b[..end]).unwrap();
-        assert!(header.contains("element vertex 3") && header.contains("property float nz") && header.contains("element face 1"));
+        assert!(
+            header.contains("element vertex 3")
+                && header.contains("property float nz")
+                && header.contains("element face 1")
+        );
         // 3 vertices × 6 floats × 4 bytes + 1 face × (1 + 3 × 4) bytes.
         assert_eq!(b.len() - end, 3 * 6 * 4 + 13);
         assert_eq!(f32::from_le_bytes(b[end + 12..end + 16].try_into().unwrap()), 0.0);

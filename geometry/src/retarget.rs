@@ -49,7 +49,10 @@ impl Retarget {
     pub fn new(rig: &Rig, bvh: &Bvh, map: &JointMap, source: &Path) -> Result<Retarget> {
         let bvh_joint: Vec<Option<usize>> = rig.names.iter().map(|n| bvh.joint_index(map.bvh_name(n))).collect();
         if bvh_joint[0].is_none() {
-            return Err(GeometryError::invalid(source, format!("BVH has no joint for the rig's root '{}'", rig.names[0])));
+            return Err(GeometryError::invalid(
+                source,
+                format!("BVH has no joint for the rig's root '{}'", rig.names[0]),
+            ));
         }
         let rig_of_bvh = |b: usize| bvh_joint.iter().position(|&x| x == Some(b));
         let mut align = vec![Mat3::IDENTITY; rig.len()];
@@ -84,8 +87,12 @@ impl Retarget {
             let bvh_len = bvh.joints[b[1]].offset.length() + bvh.joints[b[2]].offset.length();
             Some((mesh, bvh_len))
         };
-        let (mesh_leg, bvh_leg) = leg(["LeftUpLeg", "LeftLeg", "LeftFoot"])
-            .ok_or_else(|| GeometryError::invalid(source, "rig or BVH lacks LeftUpLeg/LeftLeg/LeftFoot (needed for the leg-length scale)"))?;
+        let (mesh_leg, bvh_leg) = leg(["LeftUpLeg", "LeftLeg", "LeftFoot"]).ok_or_else(|| {
+            GeometryError::invalid(
+                source,
+                "rig or BVH lacks LeftUpLeg/LeftLeg/LeftFoot (needed for the leg-length scale)",
+            )
+        })?;
         if bvh_leg <= 0.0 {
             return Err(GeometryError::invalid(source, "BVH leg has zero length"));
         }

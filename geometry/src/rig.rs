@@ -40,8 +40,12 @@ impl Rig {
             let strategy = head.get("strategy").and_then(Value::as_str).unwrap_or("");
             let p = match strategy {
                 "CUBE" => {
-                    let cube = head.get("cube_name").and_then(Value::as_str).ok_or_else(|| bad(name, "CUBE without 'cube_name'".into()))?;
-                    let verts = mesh.group_vertices(cube).ok_or_else(|| bad(name, format!("mesh has no group '{cube}'")))?;
+                    let cube = head
+                        .get("cube_name")
+                        .and_then(Value::as_str)
+                        .ok_or_else(|| bad(name, "CUBE without 'cube_name'".into()))?;
+                    let verts =
+                        mesh.group_vertices(cube).ok_or_else(|| bad(name, format!("mesh has no group '{cube}'")))?;
                     mean(verts.iter().map(|&i| mesh.positions[i as usize]))
                 }
                 "VERTEX" => vertex(name, head.get("vertex_index").unwrap_or(&Value::Null))?,
@@ -68,7 +72,8 @@ impl Rig {
         }
         children.values_mut().for_each(|v| v.sort_unstable());
         let mut rig = Rig { names: Vec::new(), parents: Vec::new(), rest: Vec::new() };
-        let mut stack: Vec<(&str, Option<usize>)> = children.get(&None).map(|r| r.iter().rev().map(|&n| (n, None)).collect()).unwrap_or_default();
+        let mut stack: Vec<(&str, Option<usize>)> =
+            children.get(&None).map(|r| r.iter().rev().map(|&n| (n, None)).collect()).unwrap_or_default();
         if stack.is_empty() {
             return Err(GeometryError::invalid(path, "the rig has no root bone"));
         }
@@ -131,17 +136,22 @@ impl SkinWeights {
             .ok_or_else(|| GeometryError::invalid(path, "no 'weights' object"))?;
         let mut per_vertex: Vec<Vec<(u16, f32)>> = vec![Vec::new(); num_vertices];
         for (bone, list) in table {
-            let j = rig
-                .index(bone)
-                .ok_or_else(|| GeometryError::invalid(path, format!("weights name bone '{bone}', which the rig does not have")))?;
-            let list = list.as_array().ok_or_else(|| GeometryError::invalid(path, format!("bone '{bone}': not a list")))?;
+            let j = rig.index(bone).ok_or_else(|| {
+                GeometryError::invalid(path, format!("weights name bone '{bone}', which the rig does not have"))
+            })?;
+            let list =
+                list.as_array().ok_or_else(|| GeometryError::invalid(path, format!("bone '{bone}': not a list")))?;
             for e in list {
                 let pair = e.as_array().filter(|a| a.len() == 2);
-                let (v, w) = pair
-                    .and_then(|a| Some((a[0].as_u64()? as usize, a[1].as_f64()? as f32)))
-                    .ok_or_else(|| GeometryError::invalid(path, format!("bone '{bone}': entry {e} is not [vertex, weight]")))?;
+                let (v, w) =
+                    pair.and_then(|a| Some((a[0].as_u64()? as usize, a[1].as_f64()? as f32))).ok_or_else(|| {
+                        GeometryError::invalid(path, format!("bone '{bone}': entry {e} is not [vertex, weight]"))
+                    })?;
                 if v >= num_vertices {
-                    return Err(GeometryError::invalid(path, format!("bone '{bone}': vertex {v} out of range (mesh has {num_vertices})")));
+                    return Err(GeometryError::invalid(
+                        path,
+                        format!("bone '{bone}': vertex {v} out of range (mesh has {num_vertices})"),
+                    ));
                 }
                 if !w.is_finite() || w < 0.0 {
                     return Err(GeometryError::invalid(path, format!("bone '{bone}': vertex {v} has weight {w}")));

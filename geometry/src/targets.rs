@@ -31,7 +31,9 @@ impl Target {
             let d: Vec<f32> = f[1..].iter().map(|s| s.parse::<f32>().map_err(|_| bad())).collect::<Result<_>>()?;
             offsets.push((idx, Vec3::new(d[0], d[1], d[2]) * MM_PER_DM));
         }
-        let name = path.file_name().map(|n| n.to_string_lossy().trim_end_matches(".gz").trim_end_matches(".target").to_string());
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().trim_end_matches(".gz").trim_end_matches(".target").to_string());
         Ok(Target { name: name.unwrap_or_default(), offsets })
     }
 

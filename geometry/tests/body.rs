@@ -4,10 +4,10 @@
 mod common;
 
 use common::{asset, body, bvh};
-use geometry::lbs::{inverse_lbs, lbs, pose_vertices, skinning_transforms, unpose_vertices_batch, pose_vertices_batch};
+use geometry::Vec3;
+use geometry::lbs::{inverse_lbs, lbs, pose_vertices, pose_vertices_batch, skinning_transforms, unpose_vertices_batch};
 use geometry::retarget::{JointMap, Retarget};
 use geometry::skeleton::{Pose, forward_kinematics};
-use geometry::Vec3;
 use serde_json::Value;
 
 fn reference() -> Value {
@@ -77,8 +77,16 @@ fn joints_and_posed_body_match_the_independent_reference() {
 fn posed_limb_directions_agree_with_the_bvh_own_kinematics() {
     let (b, m) = (body(), bvh());
     let rt = Retarget::new(&b.rig, &m, &JointMap::cmu_mb(), &asset("cmu/01_01.bvh")).unwrap();
-    let limbs = [("LeftUpLeg", "LeftLeg"), ("LeftLeg", "LeftFoot"), ("RightUpLeg", "RightLeg"), ("RightLeg", "RightFoot"),
-        ("LeftArm", "LeftForeArm"), ("LeftForeArm", "LeftHand"), ("RightArm", "RightForeArm"), ("RightForeArm", "RightHand")];
+    let limbs = [
+        ("LeftUpLeg", "LeftLeg"),
+        ("LeftLeg", "LeftFoot"),
+        ("RightUpLeg", "RightLeg"),
+        ("RightLeg", "RightFoot"),
+        ("LeftArm", "LeftForeArm"),
+        ("LeftForeArm", "LeftHand"),
+        ("RightArm", "RightForeArm"),
+        ("RightForeArm", "RightHand"),
+    ];
     let mut worst = 0.0f32;
     for f in (0..m.num_frames()).step_by(97) {
         let fk = forward_kinematics(&b.rig, &rt.pose(&b.rig, &m, f));

@@ -8,10 +8,7 @@ use std::path::Path;
 const CMU_01_01: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../data/assets/cmu/01_01.bvh");
 
 fn assert_vec_close(a: Vec3, b: Vec3, tol: f32) {
-    assert!(
-        (a - b).abs().max_element() <= tol,
-        "{a} != {b} (tolerance {tol})"
-    );
+    assert!((a - b).abs().max_element() <= tol, "{a} != {b} (tolerance {tol})");
 }
 
 /// Compares a glam matrix with a row-major array `m[row][col]`.
@@ -19,10 +16,7 @@ fn assert_mat_close(a: Mat3, m: [[f64; 3]; 3], tol: f32) {
     for (r, row) in m.iter().enumerate() {
         for (c, &v) in row.iter().enumerate() {
             let got = a.col(c)[r];
-            assert!(
-                (got - v as f32).abs() <= tol,
-                "entry ({r},{c}): {got} != {v}\n{a}"
-            );
+            assert!((got - v as f32).abs() <= tol, "entry ({r},{c}): {got} != {v}\n{a}");
         }
     }
 }
@@ -76,53 +70,29 @@ fn cmu_01_01_header_and_first_frame() {
     assert_eq!(root.name, "Hips");
     assert_eq!(root.parent, None);
     use Channel::*;
-    assert_eq!(
-        root.channels,
-        [
-            Xposition, Yposition, Zposition, Zrotation, Yrotation, Xrotation
-        ]
-    );
+    assert_eq!(root.channels, [Xposition, Yposition, Zposition, Zrotation, Yrotation, Xrotation]);
     assert_eq!(root.channel_start, 0);
     assert_eq!(bvh.joint_index("Hips"), Some(0));
     assert_eq!(bvh.joint_index("NoSuchJoint"), None);
 
     // First frame line: "9.3722 17.8693 -17.3198 0 0 0 ...".
-    assert_eq!(
-        bvh.root_translation(0),
-        Vec3::new(9.3722, 17.8693, -17.3198)
-    );
+    assert_eq!(bvh.root_translation(0), Vec3::new(9.3722, 17.8693, -17.3198));
     assert_eq!(&bvh.frame(0)[..4], &[9.3722, 17.8693, -17.3198, 0.0]);
     // Last frame line starts "8.8787 17.8124 38.5426 -186.9220 -159.6640 ...".
-    assert_vec_close(
-        bvh.root_translation(2751),
-        Vec3::new(8.8787, 17.8124, 38.5426),
-        0.0,
-    );
+    assert_vec_close(bvh.root_translation(2751), Vec3::new(8.8787, 17.8124, 38.5426), 0.0);
     assert_eq!(bvh.frame(2751)[3], -186.922);
 }
 
 #[test]
 fn cmu_01_01_hierarchy() {
     let bvh = Bvh::read(Path::new(CMU_01_01)).unwrap();
-    let i = |name: &str| {
-        bvh.joint_index(name)
-            .unwrap_or_else(|| panic!("no joint {name}"))
-    };
+    let i = |name: &str| bvh.joint_index(name).unwrap_or_else(|| panic!("no joint {name}"));
     // Depth-first file order: the first child of Hips is LHipJoint, then its leg chain.
     assert_eq!(bvh.joints[1].name, "LHipJoint");
-    assert_eq!(
-        bvh.joints[0].children,
-        [i("LHipJoint"), i("RHipJoint"), i("LowerBack")]
-    );
+    assert_eq!(bvh.joints[0].children, [i("LHipJoint"), i("RHipJoint"), i("LowerBack")]);
     assert_eq!(bvh.joints[i("LeftUpLeg")].parent, Some(i("LHipJoint")));
-    assert_eq!(
-        bvh.joints[i("LeftUpLeg")].offset,
-        Vec3::new(1.36306, -1.79463, 0.83929)
-    );
-    assert_eq!(
-        bvh.joints[i("LeftToeBase")].end_site,
-        Some(Vec3::new(0.0, 0.0, 1.18966))
-    );
+    assert_eq!(bvh.joints[i("LeftUpLeg")].offset, Vec3::new(1.36306, -1.79463, 0.83929));
+    assert_eq!(bvh.joints[i("LeftToeBase")].end_site, Some(Vec3::new(0.0, 0.0, 1.18966)));
     assert_eq!(bvh.joints[i("LeftUpLeg")].end_site, None);
     // Every non-root joint has Zrotation Yrotation Xrotation, packed after its predecessor's.
     let mut start = 0;
@@ -130,10 +100,7 @@ fn cmu_01_01_hierarchy() {
         assert_eq!(joint.channel_start, start, "{}", joint.name);
         start += joint.channels.len();
         if j > 0 {
-            assert_eq!(
-                joint.channels,
-                [Channel::Zrotation, Channel::Yrotation, Channel::Xrotation]
-            );
+            assert_eq!(joint.channels, [Channel::Zrotation, Channel::Yrotation, Channel::Xrotation]);
             assert!(joint.parent.unwrap() < j);
         }
     }
@@ -155,11 +122,7 @@ fn cmu_01_01_forward_kinematics_keeps_bone_lengths() {
         for (j, joint) in bvh.joints.iter().enumerate().skip(1) {
             let p = joint.parent.unwrap();
             let bone = (x[j] - x[p]).length();
-            assert!(
-                (bone - joint.offset.length()).abs() < 1e-4,
-                "frame {f} joint {}",
-                joint.name
-            );
+            assert!((bone - joint.offset.length()).abs() < 1e-4, "frame {f} joint {}", joint.name);
             assert!((g[j].determinant() - 1.0).abs() < 1e-4);
             assert!((g[j] * g[j].transpose()).abs_diff_eq(Mat3::IDENTITY, 1e-4));
         }
@@ -196,9 +159,8 @@ fn local_rotation_composes_in_listed_order() {
     let b = one_joint("Xrotation Yrotation Zrotation", "60 45 30");
     let other = matmul(matmul(rx(60.0), ry(45.0)), rz(30.0));
     assert_mat_close(b.local_rotation(0, 0), other, 1e-6);
-    let differ = (0..3)
-        .flat_map(|r| (0..3).map(move |c| (r, c)))
-        .any(|(r, c)| (other[r][c] - expected[r][c]).abs() > 0.1);
+    let differ =
+        (0..3).flat_map(|r| (0..3).map(move |c| (r, c))).any(|(r, c)| (other[r][c] - expected[r][c]).abs() > 0.1);
     assert!(differ, "Rz·Ry·Rx and Rx·Ry·Rz should differ");
 }
 
@@ -325,10 +287,7 @@ fn error_at(text: &str, line: usize) -> String {
         Ok(_) => panic!("expected an error for:\n{text}"),
         Err(e) => {
             let msg = e.to_string();
-            assert!(
-                msg.contains(&format!("bad.bvh:{line}:")),
-                "expected line {line} in: {msg}"
-            );
+            assert!(msg.contains(&format!("bad.bvh:{line}:")), "expected line {line} in: {msg}");
             msg
         }
     }
@@ -403,50 +362,26 @@ fn error_more_frames_than_declared() {
 
 #[test]
 fn error_unknown_channel() {
-    let msg = error_at(
-        &with_line(9, "    CHANNELS 3 Zrotation Qrotation Xrotation"),
-        9,
-    );
+    let msg = error_at(&with_line(9, "    CHANNELS 3 Zrotation Qrotation Xrotation"), 9);
     assert_contains(&msg, &["unknown channel", "Qrotation"]);
     // Channel names are case-sensitive.
-    let msg = error_at(
-        &with_line(
-            5,
-            "  CHANNELS 6 Xposition Yposition Zposition zrotation Yrotation Xrotation",
-        ),
-        5,
-    );
+    let msg = error_at(&with_line(5, "  CHANNELS 6 Xposition Yposition Zposition zrotation Yrotation Xrotation"), 5);
     assert_contains(&msg, &["unknown channel", "zrotation"]);
 }
 
 #[test]
 fn error_channel_count_mismatch() {
     // Fewer names than the count: JOINT on line 6 comes too early; reported at the CHANNELS line.
-    let msg = error_at(
-        &with_line(
-            5,
-            "  CHANNELS 7 Xposition Yposition Zposition Zrotation Yrotation Xrotation",
-        ),
-        5,
-    );
+    let msg = error_at(&with_line(5, "  CHANNELS 7 Xposition Yposition Zposition Zrotation Yrotation Xrotation"), 5);
     assert_contains(&msg, &["CHANNELS declares 7 channels but lists 6"]);
     // More names than the count.
-    let msg = error_at(
-        &with_line(9, "    CHANNELS 2 Zrotation Yrotation Xrotation"),
-        9,
-    );
+    let msg = error_at(&with_line(9, "    CHANNELS 2 Zrotation Yrotation Xrotation"), 9);
     assert_contains(&msg, &["CHANNELS declares 2 channels but lists 3"]);
     // A count that is not a number.
-    let msg = error_at(
-        &with_line(9, "    CHANNELS three Zrotation Yrotation Xrotation"),
-        9,
-    );
+    let msg = error_at(&with_line(9, "    CHANNELS three Zrotation Yrotation Xrotation"), 9);
     assert_contains(&msg, &["CHANNELS count", "three"]);
     // The same channel twice.
-    let msg = error_at(
-        &with_line(9, "    CHANNELS 3 Zrotation Zrotation Xrotation"),
-        9,
-    );
+    let msg = error_at(&with_line(9, "    CHANNELS 3 Zrotation Zrotation Xrotation"), 9);
     assert_contains(&msg, &["Zrotation listed twice"]);
 }
 
@@ -554,15 +489,7 @@ fn error_missing_file_names_the_path() {
 #[test]
 fn error_on_cmu_file_with_wrong_count_names_it() {
     // The real file with its header count changed: the error names the file and header line.
-    let text =
-        std::fs::read_to_string(CMU_01_01)
-            .unwrap()
-            .replacen("Frames: 2752", "Frames: 2753", 1);
-    let msg = Bvh::parse(&text, Path::new("01_01.bvh"))
-        .unwrap_err()
-        .to_string();
-    assert_contains(
-        &msg,
-        &["01_01.bvh:186:", "declares 2753 frames", "only 2752"],
-    );
+    let text = std::fs::read_to_string(CMU_01_01).unwrap().replacen("Frames: 2752", "Frames: 2753", 1);
+    let msg = Bvh::parse(&text, Path::new("01_01.bvh")).unwrap_err().to_string();
+    assert_contains(&msg, &["01_01.bvh:186:", "declares 2753 frames", "only 2752"]);
 }

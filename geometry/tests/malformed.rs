@@ -28,14 +28,23 @@ fn missing_file_is_named() {
 fn rig_naming_a_missing_group_is_an_error() {
     let dir = tempfile::tempdir().unwrap();
     let obj = ObjMesh::parse("g joint-a\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", Path::new("m.obj")).unwrap();
-    let rig = write(dir.path(), "rig.json", r#"{"A": {"head": {"strategy": "CUBE", "cube_name": "joint-a"}, "parent": ""},
-        "B": {"head": {"strategy": "CUBE", "cube_name": "joint-missing"}, "parent": "A"}}"#);
+    let rig = write(
+        dir.path(),
+        "rig.json",
+        r#"{"A": {"head": {"strategy": "CUBE", "cube_name": "joint-a"}, "parent": ""},
+        "B": {"head": {"strategy": "CUBE", "cube_name": "joint-missing"}, "parent": "A"}}"#,
+    );
     let e = Rig::load(&rig, &obj, 100.0).unwrap_err().to_string();
     assert!(e.contains("rig.json") && e.contains("bone 'B'") && e.contains("no group 'joint-missing'"), "{e}");
-    let rig = write(dir.path(), "rig2.json", r#"{"A": {"head": {"strategy": "VERTEX", "vertex_index": 9}, "parent": ""}}"#);
+    let rig =
+        write(dir.path(), "rig2.json", r#"{"A": {"head": {"strategy": "VERTEX", "vertex_index": 9}, "parent": ""}}"#);
     let e = Rig::load(&rig, &obj, 100.0).unwrap_err().to_string();
     assert!(e.contains("vertex index 9 out of range"), "{e}");
-    let rig = write(dir.path(), "rig3.json", r#"{"A": {"head": {"strategy": "CUBE", "cube_name": "joint-a"}, "parent": "Z"}}"#);
+    let rig = write(
+        dir.path(),
+        "rig3.json",
+        r#"{"A": {"head": {"strategy": "CUBE", "cube_name": "joint-a"}, "parent": "Z"}}"#,
+    );
     let e = Rig::load(&rig, &obj, 100.0).unwrap_err().to_string();
     assert!(e.contains("parent 'Z'"), "{e}");
     let rig = write(dir.path(), "rig4.json", "{\"A\": {\n\"head\": [1,");
@@ -47,7 +56,8 @@ fn rig_naming_a_missing_group_is_an_error() {
 fn weights_naming_a_missing_bone_or_leaving_a_vertex_unweighted_are_errors() {
     let dir = tempfile::tempdir().unwrap();
     let obj = ObjMesh::parse("g joint-a\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", Path::new("m.obj")).unwrap();
-    let rig = write(dir.path(), "rig.json", r#"{"A": {"head": {"strategy": "CUBE", "cube_name": "joint-a"}, "parent": ""}}"#);
+    let rig =
+        write(dir.path(), "rig.json", r#"{"A": {"head": {"strategy": "CUBE", "cube_name": "joint-a"}, "parent": ""}}"#);
     let rig = Rig::load(&rig, &obj, 100.0).unwrap();
     let w = write(dir.path(), "w.json", r#"{"weights": {"A": [[0, 1.0], [1, 1.0]], "Ghost": [[2, 1.0]]}}"#);
     let e = SkinWeights::load(&w, &rig, 3).unwrap_err().to_string();

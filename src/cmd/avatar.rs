@@ -119,6 +119,12 @@ pub fn animate(a: AnimateArgs) -> anyhow::Result<()> {
     let device = a.device.device().map_err(anyhow::Error::msg)?;
     let bvh = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
     let s = train::animate::animate(&a.run, &bvh, &a.out, a.frames, a.fps, a.window, &device)?;
-    println!("animated {} frames (window {}) in {:.1} s → {} (body_*.obj, clothing_*.obj, frame_*.png)", s.frames, s.window, s.seconds, a.out.display());
+    println!(
+        "animated {} frames (window {}) in {:.1} s → {} (body_*.obj, clothing_*.obj, frame_*.png)",
+        s.frames,
+        s.window,
+        s.seconds,
+        a.out.display()
+    );
     Ok(())
 }

@@ -20,7 +20,8 @@ pub struct DemoArgs {
 
 pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let start = std::time::Instant::now();
-    let (capture, ds, run, anim) = (a.out.join("capture"), a.out.join("dataset"), a.out.join("run"), a.out.join("animation"));
+    let (capture, ds, run, anim) =
+        (a.out.join("capture"), a.out.join("dataset"), a.out.join("run"), a.out.join("animation"));
     let step = |name: &str| println!("[{:6.1} s] {name}", start.elapsed().as_secs_f64());
     step("synth: synthetic multi-view capture");
     synth::run(synth::SynthArgs {
@@ -60,7 +61,12 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     step("eval: held-out frames");
     super::avatar::eval(super::avatar::EvalArgs { run: run.clone(), device: ::train::backend::Backend::Flex })?;
     step("train-tcn: temporal CNN");
-    super::avatar::train_tcn(super::avatar::TrainTcnArgs { run: run.clone(), window: None, iterations: a.tcn_iterations, device: ::train::backend::Backend::Flex })?;
+    super::avatar::train_tcn(super::avatar::TrainTcnArgs {
+        run: run.clone(),
+        window: None,
+        iterations: a.tcn_iterations,
+        device: ::train::backend::Backend::Flex,
+    })?;
     step("animate: pose-driven avatar on CMU 01_01");
     super::avatar::animate(super::avatar::AnimateArgs {
         run: run.clone(),

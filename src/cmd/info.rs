@@ -12,7 +12,8 @@ pub struct InfoArgs {
 pub fn run(a: InfoArgs) -> anyhow::Result<()> {
     if let Some(path) = &a.config {
         let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let cfg = models::config::ModelConfig::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let cfg = models::config::ModelConfig::from_toml_str(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         print!("{}", models::describe::describe(&cfg));
         return Ok(());
     }

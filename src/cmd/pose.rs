@@ -27,7 +27,11 @@ pub fn run(a: PoseArgs) -> anyhow::Result<()> {
     let body = a.body.load()?;
     let bvh_path = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
     let bvh = Bvh::read(&bvh_path)?;
-    let frames = a.frames.frames(bvh.num_frames()).map_err(anyhow::Error::msg).with_context(|| format!("{}", bvh_path.display()))?;
+    let frames = a
+        .frames
+        .frames(bvh.num_frames())
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("{}", bvh_path.display()))?;
     let retarget = Retarget::new(&body.rig, &bvh, &JointMap::cmu_mb(), &bvh_path)?;
     let poses = retarget.poses(&body.rig, &bvh, &frames);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
@@ -51,6 +55,11 @@ pub fn run(a: PoseArgs) -> anyhow::Result<()> {
         "frames": joints,
     });
     geometry::error::write_atomic(&a.out.join("joints.json"), serde_json::to_string(&json)?.as_bytes())?;
-    println!("posed {} frames of {} into {} (OBJ in mm, joints.json)", frames.len(), bvh_path.display(), a.out.display());
+    println!(
+        "posed {} frames of {} into {} (OBJ in mm, joints.json)",
+        frames.len(),
+        bvh_path.display(),
+        a.out.display()
+    );
     Ok(())
 }

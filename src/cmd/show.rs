@@ -29,17 +29,39 @@ pub fn run(a: ShowArgs) -> anyhow::Result<()> {
     let mut written = 0;
     for l in LAYERS {
         let (g, tx, ao) = (m.geometry_size, m.texture_size, m.ao_size);
-        write_png(&planar(&t[&format!("{l}.geometry")].to_f32(), 3, g, mask(&format!("{l}.geometry_mask"))), &out.join(format!("{l}_geometry.png")))?;
-        write_png(&planar(&t[&format!("{l}.texture_mean")].to_f32(), 3, tx, mask(&format!("{l}.texture_mask"))), &out.join(format!("{l}_texture_mean.png")))?;
-        write_png(&planar(&t[&format!("{l}.ao")].to_f32(), 1, ao, mask(&format!("{l}.ao_mask"))), &out.join(format!("{l}_ao.png")))?;
+        write_png(
+            &planar(&t[&format!("{l}.geometry")].to_f32(), 3, g, mask(&format!("{l}.geometry_mask"))),
+            &out.join(format!("{l}_geometry.png")),
+        )?;
+        write_png(
+            &planar(&t[&format!("{l}.texture_mean")].to_f32(), 3, tx, mask(&format!("{l}.texture_mask"))),
+            &out.join(format!("{l}_texture_mean.png")),
+        )?;
+        write_png(
+            &planar(&t[&format!("{l}.ao")].to_f32(), 1, ao, mask(&format!("{l}.ao_mask"))),
+            &out.join(format!("{l}_ao.png")),
+        )?;
         written += 3;
-        let (tex, vis, dir) = (t[&format!("{l}.texture")].to_f32(), t[&format!("{l}.visibility")].to_f32(), t[&format!("{l}.view_dir")].to_f32());
+        let (tex, vis, dir) = (
+            t[&format!("{l}.texture")].to_f32(),
+            t[&format!("{l}.visibility")].to_f32(),
+            t[&format!("{l}.view_dir")].to_f32(),
+        );
         let per = tx * tx;
         for (ci, cam) in m.cameras.iter().enumerate() {
             let seen: Vec<bool> = vis[ci * per..(ci + 1) * per].iter().map(|&v| v > 0.0).collect();
-            write_png(&planar(&tex[ci * 3 * per..(ci + 1) * 3 * per], 3, tx, seen.clone()), &out.join(format!("{l}_texture_{cam}.png")))?;
-            write_png(&planar(&vis[ci * per..(ci + 1) * per], 1, tx, mask(&format!("{l}.texture_mask"))), &out.join(format!("{l}_visibility_{cam}.png")))?;
-            write_png(&planar(&dir[ci * 3 * per..(ci + 1) * 3 * per], 3, tx, mask(&format!("{l}.texture_mask"))), &out.join(format!("{l}_view_dir_{cam}.png")))?;
+            write_png(
+                &planar(&tex[ci * 3 * per..(ci + 1) * 3 * per], 3, tx, seen.clone()),
+                &out.join(format!("{l}_texture_{cam}.png")),
+            )?;
+            write_png(
+                &planar(&vis[ci * per..(ci + 1) * per], 1, tx, mask(&format!("{l}.texture_mask"))),
+                &out.join(format!("{l}_visibility_{cam}.png")),
+            )?;
+            write_png(
+                &planar(&dir[ci * 3 * per..(ci + 1) * 3 * per], 3, tx, mask(&format!("{l}.texture_mask"))),
+                &out.join(format!("{l}_view_dir_{cam}.png")),
+            )?;
             written += 3;
         }
     }

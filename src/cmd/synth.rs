@@ -40,7 +40,10 @@ pub fn run(a: SynthArgs) -> anyhow::Result<()> {
     if let Some(n) = a.cameras {
         let rings = cfg.cameras.rings.len();
         if n == 0 || n % rings != 0 {
-            anyhow::bail!("--cameras {n} must be a positive multiple of the {rings} camera rings in {}", a.config.display());
+            anyhow::bail!(
+                "--cameras {n} must be a positive multiple of the {rings} camera rings in {}",
+                a.config.display()
+            );
         }
         cfg.cameras.per_ring = n / rings;
     }

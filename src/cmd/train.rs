@@ -26,7 +26,13 @@ pub struct TrainArgs {
 
 pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     let cfg = TrainingConfig::load(&a.config)?;
-    let opts = TrainOptions { backend: a.device, iterations: a.iterations, checkpoint_every: a.checkpoint_every, resume: a.resume, ..TrainOptions::default() };
+    let opts = TrainOptions {
+        backend: a.device,
+        iterations: a.iterations,
+        checkpoint_every: a.checkpoint_every,
+        resume: a.resume,
+        ..TrainOptions::default()
+    };
     let bar = progress_bar(0, "train");
     let s = train(&cfg, &a.data, &a.run, &opts, &|it, total, loss, rate| {
         bar.set_length(total as u64);

@@ -9,6 +9,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use data::dataset::batcher::pose_window;
 use data::frames::FrameRange;
 use data::image::Image8;
+use geometry::Vec3;
 use geometry::bvh::Bvh;
 use geometry::camera::Camera;
 use geometry::lbs::{skinning_transforms, transforms_3x4};
@@ -16,7 +17,6 @@ use geometry::mesh::TriMesh;
 use geometry::raster::{NO_HIT, rasterize};
 use geometry::retarget::{JointMap, Retarget, resample_frames};
 use geometry::skeleton::forward_kinematics;
-use geometry::Vec3;
 use std::path::Path;
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -66,7 +66,15 @@ fn preview(camera: &Camera, layers: &[&TriMesh]) -> Image8 {
     im
 }
 
-pub fn animate(run: &Path, bvh_path: &Path, out: &Path, frames: Option<FrameRange>, fps: f32, window: Option<usize>, device: &Device) -> Result<AnimateSummary, TrainError> {
+pub fn animate(
+    run: &Path,
+    bvh_path: &Path,
+    out: &Path,
+    frames: Option<FrameRange>,
+    fps: f32,
+    window: Option<usize>,
+    device: &Device,
+) -> Result<AnimateSummary, TrainError> {
     let timer = std::time::Instant::now();
     let (cfg, model, ds, ctx) = load_trained(run, device)?;
     let window = window.unwrap_or(cfg.train.tcn.window);
@@ -77,7 +85,8 @@ pub fn animate(run: &Path, bvh_path: &Path, out: &Path, frames: Option<FrameRang
     let rt = Retarget::new(rig, &bvh, &JointMap::cmu_mb(), bvh_path)?;
     let resampled = resample_frames(bvh.num_frames(), bvh.fps(), fps);
     let range = frames.unwrap_or(FrameRange { start: 0, end: Some(resampled.len().min(60)), step: 1 });
-    let picked = range.frames(resampled.len()).map_err(|m| TrainError::Other(format!("{}: {m}", bvh_path.display())))?;
+    let picked =
+        range.frames(resampled.len()).map_err(|m| TrainError::Other(format!("{}: {m}", bvh_path.display())))?;
     let poses = rt.poses(rig, &bvh, &picked.iter().map(|&i| resampled[i]).collect::<Vec<_>>());
     let vectors: Vec<Vec<f32>> = poses.iter().map(|p| p.pose_vector()).collect();
     let (p, f, s) = (ds.manifest.pose_dim, ds.manifest.face_dim, ds.manifest.texture_size);
@@ -99,11 +108,25 @@ pub fn animate(run: &Path, bvh_path: &Path, out: &Path, frames: Option<FrameRang
             let g = &ctx.geometry[li];
             let posed = to_vec3(g.lbs.forward(g.unposed(geo), tr.clone()));
             let name = ["body", "clothing"][li];
-            geometry::obj::write_obj(&out.join(format!("{name}_{t:05}.obj")), &posed, faces[li], Some((&uvs[li].uvs, &uvs[li].face_uvs))).map_err(err)?;
+            geometry::obj::write_obj(
+                &out.join(format!("{name}_{t:05}.obj")),
+                &posed,
+                faces[li],
+                Some((&uvs[li].uvs, &uvs[li].face_uvs)),
+            )
+            .map_err(err)?;
             meshes.push(TriMesh::new(posed, faces[li].clone()));
         }
         let root = forward_kinematics(rig, pose).positions[0];
-        let cam = Camera::look_at("preview", root + Vec3::new(0.0, 100.0, 3200.0), root + Vec3::new(0.0, 50.0, 0.0), Vec3::Y, 256, 256, 40.0);
+        let cam = Camera::look_at(
+            "preview",
+            root + Vec3::new(0.0, 100.0, 3200.0),
+            root + Vec3::new(0.0, 50.0, 0.0),
+            Vec3::Y,
+            256,
+            256,
+            40.0,
+        );
         preview(&cam, &[&meshes[0], &meshes[1]]).write(&out.join(format!("frame_{t:05}.png"))).map_err(err)?;
     }
     Ok(AnimateSummary { frames: poses.len(), window, seconds: timer.elapsed().as_secs_f64() })

@@ -116,8 +116,8 @@ pub fn clean_partial(run: &Path) {
 pub fn read_state(dir: &Path, config_hash: &str) -> Result<TrainState, CheckpointError> {
     let p = dir.join("state.json");
     let text = std::fs::read_to_string(&p).map_err(io(&p))?;
-    let state: TrainState =
-        serde_json::from_str(&text).map_err(|e| CheckpointError::Invalid { path: p.clone(), msg: format!("corrupt checkpoint state: {e}") })?;
+    let state: TrainState = serde_json::from_str(&text)
+        .map_err(|e| CheckpointError::Invalid { path: p.clone(), msg: format!("corrupt checkpoint state: {e}") })?;
     if state.config_hash != config_hash {
         return Err(CheckpointError::Invalid {
             path: dir.to_path_buf(),
@@ -139,7 +139,10 @@ mod tests {
     fn checkpoints_are_atomic_and_pruned() {
         let run = tempfile::tempdir().unwrap();
         for i in [10, 20, 30, 40] {
-            save(run.path(), &state(i), "{}", 2, |d| std::fs::write(d.join("model.bpk"), b"x").map_err(|e| e.to_string())).unwrap();
+            save(run.path(), &state(i), "{}", 2, |d| {
+                std::fs::write(d.join("model.bpk"), b"x").map_err(|e| e.to_string())
+            })
+            .unwrap();
         }
         let l = list(run.path());
         assert_eq!(l.iter().map(|x| x.0).collect::<Vec<_>>(), vec![30, 40]);

@@ -73,7 +73,8 @@ impl TrainingConfig {
         let model = ModelConfig::from_toml_str(text).map_err(|e| invalid(path, e.to_string()))?;
         let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| invalid(path, e.to_string()))?;
         let t = doc.get("train").cloned().ok_or_else(|| invalid(path, "missing table [train]"))?;
-        let train: TrainConfig = t.try_into().map_err(|e: toml::de::Error| invalid(path, format!("[train]: {}", e.message())))?;
+        let train: TrainConfig =
+            t.try_into().map_err(|e: toml::de::Error| invalid(path, format!("[train]: {}", e.message())))?;
         let c = TrainingConfig { model, train };
         c.validate().map_err(|m| invalid(path, m))?;
         Ok(c)
@@ -126,7 +127,11 @@ impl TrainingConfig {
             return Err(format!("train.tcn.loss must be \"latent\" (MSE to the encoder's μ), got \"{}\"", t.tcn.loss));
         }
         if t.tcn.window > self.model.max_window() {
-            return Err(format!("train.tcn.window {} exceeds the temporal CNN's maximum window {}", t.tcn.window, self.model.max_window()));
+            return Err(format!(
+                "train.tcn.window {} exceeds the temporal CNN's maximum window {}",
+                t.tcn.window,
+                self.model.max_window()
+            ));
         }
         Ok(())
     }

@@ -44,7 +44,10 @@ impl AvatarContext {
             }
         }
         if m.ao_size != c.shadow.ao_size {
-            return Err(bad(format!("model.shadow.ao_size is {}, the dataset's AO maps are {}²", c.shadow.ao_size, m.ao_size)));
+            return Err(bad(format!(
+                "model.shadow.ao_size is {}, the dataset's AO maps are {}²",
+                c.shadow.ao_size, m.ao_size
+            )));
         }
         if m.pose_dim != c.pose_dim || m.face_dim != c.face_dim {
             return Err(bad(format!(
@@ -59,8 +62,11 @@ impl AvatarContext {
         for (li, (t, w)) in templates.into_iter().enumerate() {
             let mapping = UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, m.geometry_size, m.geometry_size)
                 .map_err(|e| ContextError(e.to_string()))?;
-            let mean: Vec<Vec3> =
-                ds.constants[&format!("{}.mean", LAYERS[li])].to_f32().chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect();
+            let mean: Vec<Vec3> = ds.constants[&format!("{}.mean", LAYERS[li])]
+                .to_f32()
+                .chunks(3)
+                .map(|c| Vec3::new(c[0], c[1], c[2]))
+                .collect();
             geometry.push(LayerGeometry::new(&t.mesh, &mapping, &mean, w, reg.rig.len(), device));
             means.push(mean);
         }
@@ -95,7 +101,12 @@ impl AvatarContext {
             rays: l.view_dir.clone(),
             ao: l.ao.clone(),
         };
-        AvatarInput { pose: batch.pose.clone(), face: batch.face.clone(), body: layer(&batch.body), clothing: layer(&batch.clothing) }
+        AvatarInput {
+            pose: batch.pose.clone(),
+            face: batch.face.clone(),
+            body: layer(&batch.body),
+            clothing: layer(&batch.clothing),
+        }
     }
 
     /// Targets: unposed vertices (the dataset stores them mean-subtracted; the mean is added back

@@ -80,19 +80,26 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
     let frames: Vec<usize> = m.validation_frames.clone();
     for (fi, &f) in frames.iter().enumerate() {
         let idx: Vec<usize> = (0..set.len()).filter(|&i| set.items()[i].0 == f).collect();
-        let items = idx.iter().map(|&i| set.get(i).map_err(|e| TrainError::Other(e.to_string()))).collect::<Result<Vec<_>, _>>()?;
+        let items = idx
+            .iter()
+            .map(|&i| set.get(i).map_err(|e| TrainError::Other(e.to_string())))
+            .collect::<Result<Vec<_>, _>>()?;
         let batch = batcher.batch(items, device);
         let out = model.forward(AvatarContext::input(&batch), None);
         let targets = ctx.targets(&batch);
-        for (li, (lo, g)) in [(&out.body, &ctx.geometry[0]), (&out.clothing, &ctx.geometry[1])].into_iter().enumerate() {
+        for (li, (lo, g)) in [(&out.body, &ctx.geometry[0]), (&out.clothing, &ctx.geometry[1])].into_iter().enumerate()
+        {
             let pred = g.lbs.forward(g.unposed(lo.decoded.geometry.clone()), batch.joint_transforms.clone());
             let truth = g.lbs.forward(targets[li].vertices.clone(), batch.joint_transforms.clone());
             // Geometry does not depend on the camera: count the first sample of the frame.
             let [_, v, _] = pred.dims();
-            geo_err[li].extend(vertex_errors(pred.clone().slice([0..1, 0..v, 0..3]), truth.clone().slice([0..1, 0..v, 0..3])));
+            geo_err[li]
+                .extend(vertex_errors(pred.clone().slice([0..1, 0..v, 0..3]), truth.clone().slice([0..1, 0..v, 0..3])));
             let info = &m.layers[LAYERS[li]];
             let std = Tensor::<1>::from_floats(info.texture_std, device).reshape([1, 3, 1, 1]);
-            let diff = ((lo.final_texture.clone() - targets[li].texture.clone()).abs() * std * targets[li].visible.clone()).sum();
+            let diff =
+                ((lo.final_texture.clone() - targets[li].texture.clone()).abs() * std * targets[li].visible.clone())
+                    .sum();
             let vis = targets[li].visible.clone().sum().into_scalar::<f32>() as f64 * 3.0;
             tex_err[li].0 += diff.into_scalar::<f32>() as f64;
             tex_err[li].1 += vis;
@@ -101,7 +108,12 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
                 let mask = &ds.constants[&format!("{l}.geometry_mask")].bytes;
                 let tmask = &ds.constants[&format!("{l}.texture_mask")].bytes;
                 planar_png(lo.decoded.geometry.clone(), 0, mask, &out_dir.join(format!("{l}_geometry_pred.png")))?;
-                planar_png(batch_layer(&batch, li).geometry.clone(), 0, mask, &out_dir.join(format!("{l}_geometry_gt.png")))?;
+                planar_png(
+                    batch_layer(&batch, li).geometry.clone(),
+                    0,
+                    mask,
+                    &out_dir.join(format!("{l}_geometry_gt.png")),
+                )?;
                 planar_png(lo.final_texture.clone(), 0, tmask, &out_dir.join(format!("{l}_texture_pred.png")))?;
                 planar_png(targets[li].texture.clone(), 0, tmask, &out_dir.join(format!("{l}_texture_gt.png")))?;
                 let t = if li == 0 { &ds.registration.body } else { &ds.registration.garment };
@@ -114,17 +126,29 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
     for li in 0..2 {
         layers.insert(
             LAYERS[li].to_string(),
-            LayerReport { geometry_error_mm: stat(geo_err[li].clone()), texture_error: tex_err[li].0 / tex_err[li].1.max(1.0) },
+            LayerReport {
+                geometry_error_mm: stat(geo_err[li].clone()),
+                texture_error: tex_err[li].0 / tex_err[li].1.max(1.0),
+            },
         );
     }
     let report = EvalReport { frames, samples: set.len(), layers };
     crate::write_json(&out_dir.join("report.json"), &report)?;
-    let mut md = String::from("# Evaluation on held-out frames\n\n| layer | geometry mean (mm) | geometry p95 (mm) | texture L1 (0–255) |\n|---|---|---|---|\n");
+    let mut md = String::from(
+        "# Evaluation on held-out frames\n\n| layer | geometry mean (mm) | geometry p95 (mm) | texture L1 (0–255) |\n|---|---|---|---|\n",
+    );
     for (l, r) in &report.layers {
-        md.push_str(&format!("| {l} | {:.2} | {:.2} | {:.2} |\n", r.geometry_error_mm.mean, r.geometry_error_mm.p95, r.texture_error));
+        md.push_str(&format!(
+            "| {l} | {:.2} | {:.2} | {:.2} |\n",
+            r.geometry_error_mm.mean, r.geometry_error_mm.p95, r.texture_error
+        ));
     }
-    md.push_str(&format!("\nFrames {:?}, {} (frame, camera) samples; pictures of frame {} beside this file.\n", report.frames, report.samples, report.frames[0]));
-    geometry::error::write_atomic(&out_dir.join("report.md"), md.as_bytes()).map_err(|e| TrainError::Other(e.to_string()))?;
+    md.push_str(&format!(
+        "\nFrames {:?}, {} (frame, camera) samples; pictures of frame {} beside this file.\n",
+        report.frames, report.samples, report.frames[0]
+    ));
+    geometry::error::write_atomic(&out_dir.join("report.md"), md.as_bytes())
+        .map_err(|e| TrainError::Other(e.to_string()))?;
     Ok(report)
 }
 

@@ -7,11 +7,11 @@ pub mod backend;
 pub mod checkpoint;
 pub mod config;
 pub mod context;
+pub mod eval;
 pub mod metrics;
 pub mod plot;
-pub mod trainer;
-pub mod eval;
 pub mod tcn;
+pub mod trainer;
 
 /// Writes JSON atomically, mapping errors into the trainer's.
 pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<(), trainer::TrainError> {

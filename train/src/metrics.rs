@@ -42,7 +42,11 @@ impl MetricsWriter {
     }
 
     pub fn row(&mut self, values: &[f64; 11]) -> std::io::Result<()> {
-        let line: Vec<String> = values.iter().enumerate().map(|(i, v)| if i == 0 { format!("{}", *v as usize) } else { format!("{v:.6e}") }).collect();
+        let line: Vec<String> = values
+            .iter()
+            .enumerate()
+            .map(|(i, v)| if i == 0 { format!("{}", *v as usize) } else { format!("{v:.6e}") })
+            .collect();
         writeln!(self.file, "{}", line.join(","))?;
         self.file.flush()
     }

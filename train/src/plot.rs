@@ -27,7 +27,8 @@ fn line(im: &mut Image8, (x0, y0): (f32, f32), (x1, y1): (f32, f32), c: [u8; 3])
 pub fn plot_curve(values: &[f64], path: &Path) -> data::Result<()> {
     let mut im = Image8::new(W, H, 3);
     im.data.fill(255);
-    let good: Vec<(usize, f64)> = values.iter().enumerate().filter(|(_, v)| v.is_finite() && **v > 0.0).map(|(i, v)| (i, v.log10())).collect();
+    let good: Vec<(usize, f64)> =
+        values.iter().enumerate().filter(|(_, v)| v.is_finite() && **v > 0.0).map(|(i, v)| (i, v.log10())).collect();
     let (x0, x1, y0, y1) = (MARGIN as f32, (W - MARGIN) as f32, (H - MARGIN) as f32, MARGIN as f32);
     // Axes.
     line(&mut im, (x0, y0), (x1, y0), [0, 0, 0]);
@@ -48,7 +49,8 @@ pub fn plot_curve(values: &[f64], path: &Path) -> data::Result<()> {
         }
         // Running mean over 5 % of the run.
         let k = (good.len() / 20).max(1);
-        let mean: Vec<(usize, f64)> = good.windows(k).map(|w| (w[w.len() - 1].0, w.iter().map(|p| p.1).sum::<f64>() / k as f64)).collect();
+        let mean: Vec<(usize, f64)> =
+            good.windows(k).map(|w| (w[w.len() - 1].0, w.iter().map(|p| p.1).sum::<f64>() / k as f64)).collect();
         for w in mean.windows(2) {
             line(&mut im, (px(w[0].0), py(w[0].1)), (px(w[1].0), py(w[1].1)), [200, 30, 30]);
         }

@@ -42,7 +42,12 @@ struct FrameData {
     latents: Vec<Vec<f32>>,
 }
 
-fn encode_frames(model: &TwoLayerAvatar, set: &TwoLayerDataset, ctx: &AvatarContext, device: &Device) -> Result<FrameData, TrainError> {
+fn encode_frames(
+    model: &TwoLayerAvatar,
+    set: &TwoLayerDataset,
+    ctx: &AvatarContext,
+    device: &Device,
+) -> Result<FrameData, TrainError> {
     let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
     let mut poses = Vec::new();
     let mut latents = Vec::new();
@@ -62,7 +67,12 @@ fn windows(poses: &[Vec<f32>], frames: &[usize], window: usize, p: usize, device
 }
 
 /// Trains the TCN for window `window`, saves it under `RUN/tcn/L<window>/`, scores it.
-pub fn train_tcn(run: &Path, window: usize, iterations: Option<usize>, device: &Device) -> Result<TcnSummary, TrainError> {
+pub fn train_tcn(
+    run: &Path,
+    window: usize,
+    iterations: Option<usize>,
+    device: &Device,
+) -> Result<TcnSummary, TrainError> {
     let (cfg, model, ds, ctx) = load_trained(run, device)?;
     let t = &cfg.train.tcn;
     if window == 0 || window > cfg.model.max_window() {
@@ -83,21 +93,27 @@ pub fn train_tcn(run: &Path, window: usize, iterations: Option<usize>, device: &
     let mut csv = String::from("iteration,latent_mse\n");
     let mut last = f64::NAN;
     for it in 0..iterations {
-        let pick: Vec<usize> = batch_indices(cfg.train.seed, m.train_frames.len(), t.batch_size, it).into_iter().map(|i| m.train_frames[i]).collect();
+        let pick: Vec<usize> = batch_indices(cfg.train.seed, m.train_frames.len(), t.batch_size, it)
+            .into_iter()
+            .map(|i| m.train_frames[i])
+            .collect();
         let x = windows(&frames.poses, &pick, window, p, &ad);
         let target: Vec<f32> = pick.iter().flat_map(|&f| frames.latents[f].clone()).collect();
         let target = Tensor::<4>::from_data(TensorData::new(target, [pick.len(), lc, ls, ls]), &ad);
         let loss = (tcn.forward(x) - target).square().mean();
         last = loss.clone().into_scalar::<f32>() as f64;
         if !last.is_finite() {
-            return Err(TrainError::Other(format!("temporal CNN loss is {last} at iteration {it}; lower train.tcn.optimizer.learning_rate")));
+            return Err(TrainError::Other(format!(
+                "temporal CNN loss is {last} at iteration {it}; lower train.tcn.optimizer.learning_rate"
+            )));
         }
         csv.push_str(&format!("{},{last:.6e}\n", it + 1));
         let grads = GradientsParams::from_grads(loss.backward(), &tcn);
         tcn = optim.step(t.optimizer.learning_rate, tcn, grads);
     }
     let seconds = timer.elapsed().as_secs_f64();
-    geometry::error::write_atomic(&dir.join("metrics.csv"), csv.as_bytes()).map_err(|e| TrainError::Other(e.to_string()))?;
+    geometry::error::write_atomic(&dir.join("metrics.csv"), csv.as_bytes())
+        .map_err(|e| TrainError::Other(e.to_string()))?;
     let tcn = tcn.valid();
     tcn.clone().save_file(dir.join("model.bpk")).map_err(|e| TrainError::Other(format!("{}: {e}", dir.display())))?;
     // Held-out frames, decoded in order.
@@ -110,7 +126,14 @@ pub fn train_tcn(run: &Path, window: usize, iterations: Option<usize>, device: &
         let i = (0..all.len()).find(|&i| all.items()[i] == (f, 0)).expect("camera 0 sample");
         let b = batcher.batch(vec![all.get(i).map_err(|e| TrainError::Other(e.to_string()))?], device);
         let z = tcn.forward(windows(&frames.poses, &[f], window, p, device));
-        let out = model.decoder.forward(b.pose.clone(), b.face.clone(), None, z, b.body.view_dir.clone(), b.clothing.view_dir.clone());
+        let out = model.decoder.forward(
+            b.pose.clone(),
+            b.face.clone(),
+            None,
+            z,
+            b.body.view_dir.clone(),
+            b.clothing.view_dir.clone(),
+        );
         let pred = g.lbs.forward(g.unposed(out.clothing.geometry), b.joint_transforms.clone());
         let truth = g.lbs.forward(ctx.targets(&b)[1].vertices.clone(), b.joint_transforms.clone());
         errs.extend(vertex_errors(pred.clone(), truth.clone()));
@@ -136,7 +159,8 @@ pub fn jitter(seq: &[Vec<f32>]) -> f64 {
     let mut n = 0usize;
     for w in seq.windows(3) {
         for v in 0..w[0].len() / 3 {
-            let d: f64 = (0..3).map(|k| (w[2][3 * v + k] - 2.0 * w[1][3 * v + k] + w[0][3 * v + k]) as f64).map(|x| x * x).sum();
+            let d: f64 =
+                (0..3).map(|k| (w[2][3 * v + k] - 2.0 * w[1][3 * v + k] + w[0][3 * v + k]) as f64).map(|x| x * x).sum();
             sum += d.sqrt();
             n += 1;
         }
@@ -145,31 +169,56 @@ pub fn jitter(seq: &[Vec<f32>]) -> f64 {
 }
 
 /// Loads a trained TCN of a run.
-pub fn load_tcn(run: &Path, window: usize, cfg: &crate::config::TrainingConfig, device: &Device) -> Result<TemporalCnn, TrainError> {
+pub fn load_tcn(
+    run: &Path,
+    window: usize,
+    cfg: &crate::config::TrainingConfig,
+    device: &Device,
+) -> Result<TemporalCnn, TrainError> {
     load_module(cfg.model.tcn().init(device), &tcn_dir(run, window).join("model.bpk"))
 }
 
 /// `twolayer ablate-window`: the same seed and iteration budget for every window; writes
 /// `RUN/ablation.{md,csv}` and `RUN/ablation.png`.
-pub fn ablate(run: &Path, windows: &[usize], iterations: Option<usize>, device: &Device, progress: &dyn Fn(usize)) -> Result<Vec<TcnSummary>, TrainError> {
+pub fn ablate(
+    run: &Path,
+    windows: &[usize],
+    iterations: Option<usize>,
+    device: &Device,
+    progress: &dyn Fn(usize),
+) -> Result<Vec<TcnSummary>, TrainError> {
     let mut out = Vec::new();
     for &l in windows {
         out.push(train_tcn(run, l, iterations, device)?);
         progress(l);
     }
-    let mut md = String::from("# Temporal window ablation (seed §3)\n\nSame seed and iteration budget per window; held-out frames.\n\n| L | clothing error mean (mm) | p95 (mm) | jitter (mm) | ground-truth jitter (mm) | final latent MSE |\n|---|---|---|---|---|---|\n");
+    let mut md = String::from(
+        "# Temporal window ablation (seed §3)\n\nSame seed and iteration budget per window; held-out frames.\n\n| L | clothing error mean (mm) | p95 (mm) | jitter (mm) | ground-truth jitter (mm) | final latent MSE |\n|---|---|---|---|---|---|\n",
+    );
     let mut csv = String::from("window,error_mean_mm,error_p95_mm,jitter_mm,gt_jitter_mm,final_loss\n");
     for s in &out {
         md.push_str(&format!(
             "| {} | {:.2} | {:.2} | {:.3} | {:.3} | {:.4} |\n",
-            s.window, s.clothing_error_mm.mean, s.clothing_error_mm.p95, s.jitter_mm, s.ground_truth_jitter_mm, s.final_loss
+            s.window,
+            s.clothing_error_mm.mean,
+            s.clothing_error_mm.p95,
+            s.jitter_mm,
+            s.ground_truth_jitter_mm,
+            s.final_loss
         ));
         csv.push_str(&format!(
             "{},{},{},{},{},{}\n",
-            s.window, s.clothing_error_mm.mean, s.clothing_error_mm.p95, s.jitter_mm, s.ground_truth_jitter_mm, s.final_loss
+            s.window,
+            s.clothing_error_mm.mean,
+            s.clothing_error_mm.p95,
+            s.jitter_mm,
+            s.ground_truth_jitter_mm,
+            s.final_loss
         ));
     }
-    let w = |p: &Path, t: &str| geometry::error::write_atomic(p, t.as_bytes()).map_err(|e| TrainError::Other(e.to_string()));
+    let w = |p: &Path, t: &str| {
+        geometry::error::write_atomic(p, t.as_bytes()).map_err(|e| TrainError::Other(e.to_string()))
+    };
     w(&run.join("ablation.md"), &md)?;
     w(&run.join("ablation.csv"), &csv)?;
     let bars: Vec<(f64, f64)> = out.iter().map(|s| (s.clothing_error_mm.mean, s.jitter_mm)).collect();

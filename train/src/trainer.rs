@@ -53,7 +53,13 @@ pub struct TrainOptions {
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        TrainOptions { backend: Backend::Flex, iterations: None, checkpoint_every: None, resume: false, inject_nan_at: Vec::new() }
+        TrainOptions {
+            backend: Backend::Flex,
+            iterations: None,
+            checkpoint_every: None,
+            resume: false,
+            inject_nan_at: Vec::new(),
+        }
     }
 }
 
@@ -109,7 +115,11 @@ pub fn batch_indices(seed: u64, len: usize, batch: usize, iteration: usize) -> V
 }
 
 pub fn adamw(o: &crate::config::OptimizerConfig) -> AdamWConfig {
-    AdamWConfig::new().with_beta_1(o.beta_1).with_beta_2(o.beta_2).with_epsilon(o.epsilon).with_weight_decay(o.weight_decay)
+    AdamWConfig::new()
+        .with_beta_1(o.beta_1)
+        .with_beta_2(o.beta_2)
+        .with_epsilon(o.epsilon)
+        .with_weight_decay(o.weight_decay)
 }
 
 /// Loads a model from a burnpack file, with a clear error for a missing, corrupt or mismatched one.
@@ -117,11 +127,19 @@ pub fn load_module<M: Module>(model: M, path: &Path) -> Result<M, TrainError> {
     if !path.is_file() {
         return Err(TrainError::Other(format!("{}: checkpoint file is missing", path.display())));
     }
-    model.try_load_file(path).map_err(|e| TrainError::Other(format!("{}: cannot load (corrupt, or from another config): {e}", path.display())))
+    model.try_load_file(path).map_err(|e| {
+        TrainError::Other(format!("{}: cannot load (corrupt, or from another config): {e}", path.display()))
+    })
 }
 
 /// Trains (or resumes) a run. `RUN/config.json`, `RUN/metrics.csv`, `RUN/checkpoints/`.
-pub fn train(cfg: &TrainingConfig, dataset: &Path, run: &Path, opts: &TrainOptions, progress: Progress) -> Result<TrainSummary, TrainError> {
+pub fn train(
+    cfg: &TrainingConfig,
+    dataset: &Path,
+    run: &Path,
+    opts: &TrainOptions,
+    progress: Progress,
+) -> Result<TrainSummary, TrainError> {
     let mut cfg = cfg.clone();
     if let Some(n) = opts.iterations {
         cfg.train.iterations = n;
@@ -152,13 +170,18 @@ pub fn train(cfg: &TrainingConfig, dataset: &Path, run: &Path, opts: &TrainOptio
         if let Some((it, dir)) = checkpoint::latest(run) {
             let state = checkpoint::read_state(&dir, &hash)?;
             model = load_module(model, &dir.join("model.bpk"))?;
-            optim = optim.load(dir.join("optim.bpk")).map_err(|e| TrainError::Other(format!("{}: cannot load optimizer state: {e}", dir.display())))?;
+            optim = optim
+                .load(dir.join("optim.bpk"))
+                .map_err(|e| TrainError::Other(format!("{}: cannot load optimizer state: {e}", dir.display())))?;
             start = it;
             recent = state.recent_losses;
             resumed_from = Some(it);
         }
     } else if checkpoint::latest(run).is_some() {
-        return Err(TrainError::Other(format!("{} already holds checkpoints: pass --resume to continue it, or choose a new run folder", run.display())));
+        return Err(TrainError::Other(format!(
+            "{} already holds checkpoints: pass --resume to continue it, or choose a new run folder",
+            run.display()
+        )));
     }
     geometry::error::write_atomic(&run.join("config.json"), json.as_bytes()).map_err(other)?;
     let ds_abs = std::fs::canonicalize(dataset).unwrap_or_else(|_| dataset.to_path_buf());
@@ -190,7 +213,8 @@ pub fn train(cfg: &TrainingConfig, dataset: &Path, run: &Path, opts: &TrainOptio
         };
         let out = model.forward(AvatarContext::input(&batch), Some(noise));
         let targets = ctx.targets(&batch);
-        let loss = model.loss(&out, [&ctx.geometry[0], &ctx.geometry[1]], None, [&targets[0], &targets[1]], &cfg.model.loss);
+        let loss =
+            model.loss(&out, [&ctx.geometry[0], &ctx.geometry[1]], None, [&targets[0], &targets[1]], &cfg.model.loss);
         let scalar = |x: &burn::tensor::Tensor<1>| x.clone().into_scalar::<f32>() as f64;
         let mut total = scalar(&loss.total);
         if let Some(p) = injected.iter().position(|&i| i == it) {
@@ -211,7 +235,10 @@ pub fn train(cfg: &TrainingConfig, dataset: &Path, run: &Path, opts: &TrainOptio
                     "giving up: {bad_in_row} bad losses in a row (last {total} at iteration {it}); lower train.optimizer.learning_rate"
                 )));
             }
-            eprintln!("warning: iteration {it}: loss {total} is {}; rolling back to the last checkpoint and skipping this batch", if total.is_finite() { "exploding" } else { "not finite" });
+            eprintln!(
+                "warning: iteration {it}: loss {total} is {}; rolling back to the last checkpoint and skipping this batch",
+                if total.is_finite() { "exploding" } else { "not finite" }
+            );
             skip.push(it);
             match checkpoint::latest(run) {
                 Some((ci, dir)) => {
@@ -258,7 +285,13 @@ pub fn train(cfg: &TrainingConfig, dataset: &Path, run: &Path, opts: &TrainOptio
         }
         last = total;
         if it % t.checkpoint_every == 0 || it == t.iterations {
-            let state = TrainState { iteration: it, seed: t.seed, epoch_len: train_set.len(), recent_losses: recent.clone(), config_hash: hash.clone() };
+            let state = TrainState {
+                iteration: it,
+                seed: t.seed,
+                epoch_len: train_set.len(),
+                recent_losses: recent.clone(),
+                config_hash: hash.clone(),
+            };
             let (m, o) = (&model, &optim);
             checkpoint::save(run, &state, &json, t.keep_checkpoints, |dir| {
                 m.clone().save_file(dir.join("model.bpk")).map_err(|e| e.to_string())?;
@@ -268,19 +301,33 @@ pub fn train(cfg: &TrainingConfig, dataset: &Path, run: &Path, opts: &TrainOptio
         let done = it - start;
         progress(it, t.iterations, total, done as f64 / timer.elapsed().as_secs_f64().max(1e-9));
     }
-    Ok(TrainSummary { iterations: it, resumed_from, final_loss: last, seconds: timer.elapsed().as_secs_f64(), rolled_back, run: run.to_path_buf() })
+    Ok(TrainSummary {
+        iterations: it,
+        resumed_from,
+        final_loss: last,
+        seconds: timer.elapsed().as_secs_f64(),
+        rolled_back,
+        run: run.to_path_buf(),
+    })
 }
 
 /// The trained avatar of a run (its last checkpoint), on `device` (no autodiff).
-pub fn load_trained(run: &Path, device: &Device) -> Result<(TrainingConfig, TwoLayerAvatar, UvDataset, AvatarContext), TrainError> {
+pub fn load_trained(
+    run: &Path,
+    device: &Device,
+) -> Result<(TrainingConfig, TwoLayerAvatar, UvDataset, AvatarContext), TrainError> {
     let cfg_path = run.join("config.json");
-    let text = std::fs::read_to_string(&cfg_path).map_err(|e| TrainError::Other(format!("{}: {e}", cfg_path.display())))?;
-    let cfg: TrainingConfig = serde_json::from_str(&text).map_err(|e| TrainError::Other(format!("{}: invalid run config: {e}", cfg_path.display())))?;
+    let text =
+        std::fs::read_to_string(&cfg_path).map_err(|e| TrainError::Other(format!("{}: {e}", cfg_path.display())))?;
+    let cfg: TrainingConfig = serde_json::from_str(&text)
+        .map_err(|e| TrainError::Other(format!("{}: invalid run config: {e}", cfg_path.display())))?;
     let (_, hash) = config_json(&cfg);
-    let (_, dir) = checkpoint::latest(run).ok_or_else(|| TrainError::Other(format!("{}: no complete checkpoint", run.display())))?;
+    let (_, dir) = checkpoint::latest(run)
+        .ok_or_else(|| TrainError::Other(format!("{}: no complete checkpoint", run.display())))?;
     checkpoint::read_state(&dir, &hash)?;
     let dataset_path = run.join("dataset.txt");
-    let ds_root = std::fs::read_to_string(&dataset_path).map_err(|e| TrainError::Other(format!("{}: {e}", dataset_path.display())))?;
+    let ds_root = std::fs::read_to_string(&dataset_path)
+        .map_err(|e| TrainError::Other(format!("{}: {e}", dataset_path.display())))?;
     let ds = UvDataset::open(Path::new(ds_root.trim()))?;
     let ctx = AvatarContext::new(&cfg, &ds, device).map_err(other)?;
     let model = cfg.model.avatar().init(&ctx.masks, device).map_err(other)?;

@@ -42,7 +42,14 @@ fn shared() -> &'static Shared {
         synthesize(&c, &data::AssetPaths::default(), &cap, &|_, _| {}).unwrap();
         let capture = Capture::open(&cap).unwrap();
         let seq = RegisteredSequence::open(&cap.join("gt")).unwrap();
-        let opts = DatasetOptions { geometry_size: 16, texture_size: 16, ao_size: 16, ao_rays: 8, validation_fraction: 0.4, ..DatasetOptions::default() };
+        let opts = DatasetOptions {
+            geometry_size: 16,
+            texture_size: 16,
+            ao_size: 16,
+            ao_rays: 8,
+            validation_fraction: 0.4,
+            ..DatasetOptions::default()
+        };
         let dataset = dir.path().join("dataset");
         build_dataset(&capture, &seq, "ground truth", &opts, &dataset, &|_, _| {}).unwrap();
         Shared { _dir: dir, dataset }
@@ -50,7 +57,11 @@ fn shared() -> &'static Shared {
 }
 
 fn rows_without_time(run: &Path) -> Vec<String> {
-    std::fs::read_to_string(run.join("metrics.csv")).unwrap().lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect()
+    std::fs::read_to_string(run.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect()
 }
 
 /// The run's final weights, observed through the decoder's outputs on a fixed validation batch
@@ -137,7 +148,8 @@ fn one_step_lowers_the_loss_on_a_fixed_batch() {
     let ds = Arc::new(UvDataset::open(&s.dataset).unwrap());
     let ctx = AvatarContext::new(&cfg, &ds, &ad).unwrap();
     let set = TwoLayerDataset::new(ds.clone(), Split::Train);
-    let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch((0..4).map(|i| set.get(i).unwrap()).collect(), &ad);
+    let batch =
+        TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch((0..4).map(|i| set.get(i).unwrap()).collect(), &ad);
     let mut model = cfg.model.avatar().init(&ctx.masks, &ad).unwrap();
     let mut optim = adamw(&cfg.train.optimizer).init();
     let loss_of = |m: &models::avatar::TwoLayerAvatar| {
@@ -176,7 +188,8 @@ fn the_tiny_pipeline_runs_end_to_end() {
     assert!(t.final_loss.is_finite() && t.jitter_mm.is_finite() && t.ground_truth_jitter_mm > 0.0);
     let out = dir.path().join("anim");
     let bvh = data::AssetPaths::default().bvh;
-    let a = train::animate::animate(&run, &bvh, &out, Some("100..103".parse().unwrap()), 30.0, Some(3), &device).unwrap();
+    let a =
+        train::animate::animate(&run, &bvh, &out, Some("100..103".parse().unwrap()), 30.0, Some(3), &device).unwrap();
     assert_eq!(a.frames, 3);
     let obj = std::fs::read_to_string(out.join("clothing_00002.obj")).unwrap();
     let garment_vertices = UvDataset::open(&s.dataset).unwrap().manifest.layers["clothing"].vertices;

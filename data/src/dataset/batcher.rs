@@ -115,12 +115,16 @@ impl TwoLayerDataset {
         let t = self.frame(frame)?;
         let m = &self.ds.manifest;
         let path = self.ds.frame_path(frame);
-        let get = |name: &str| t.get(name).ok_or_else(|| DataError::invalid(&path, format!("tensor '{name}' is missing")));
+        let get =
+            |name: &str| t.get(name).ok_or_else(|| DataError::invalid(&path, format!("tensor '{name}' is missing")));
         let per = m.texture_size * m.texture_size;
         let layers = LAYERS.map(|l| -> Result<LayerItem, DataError> {
             let info = &m.layers[l];
             let norm = |v: Vec<f32>| -> Vec<f32> {
-                v.iter().enumerate().map(|(i, &x)| (x - info.texture_mean[i / per]) / info.texture_std[i / per].max(1e-3)).collect()
+                v.iter()
+                    .enumerate()
+                    .map(|(i, &x)| (x - info.texture_mean[i / per]) / info.texture_std[i / per].max(1e-3))
+                    .collect()
             };
             let cam = |name: &str, ch: usize| -> Result<Vec<f32>, DataError> {
                 Ok(get(&format!("{l}.{name}"))?.to_f32()[camera * ch * per..(camera + 1) * ch * per].to_vec())
@@ -252,7 +256,12 @@ impl PoseWindowDataset {
 
     /// Reads every frame's pose vector from the dataset.
     pub fn from_dataset(ds: &UvDataset, split: Split, window: usize) -> Result<Self, DataError> {
-        let poses = ds.manifest.frames.iter().map(|&f| Ok(ds.read_frame(f)?["pose"].to_f32())).collect::<Result<Vec<_>, DataError>>()?;
+        let poses = ds
+            .manifest
+            .frames
+            .iter()
+            .map(|&f| Ok(ds.read_frame(f)?["pose"].to_f32()))
+            .collect::<Result<Vec<_>, DataError>>()?;
         let m = &ds.manifest;
         let frames = match split {
             Split::Train => m.train_frames.clone(),

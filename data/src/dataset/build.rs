@@ -3,6 +3,7 @@
 use super::manifest::{FORMAT, LAYERS, LayerInfo, Manifest, tensor_docs};
 use crate::capture::{Capture, frame_name};
 use crate::error::{DataError, Result};
+use crate::hash::sha256_file;
 use crate::image::Image8;
 use crate::registered::RegisteredSequence;
 use crate::tensors::{HostTensor, TensorMap, write_tensors};
@@ -15,7 +16,6 @@ use geometry::spatial::{TriangleBvh, ambient_occlusion};
 use geometry::uv::{UvMapping, to_uv, to_uv_vec3};
 use geometry::{Mat3, Vec2, Vec3};
 use rayon::prelude::*;
-use crate::hash::sha256_file;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -137,20 +137,33 @@ pub fn build_dataset(
         None => (0..capture.cameras.len()).collect(),
         Some(names) => names
             .iter()
-            .map(|c| capture.meta.cameras.iter().position(|n| n == c).ok_or_else(|| DataError::invalid(&capture.root, format!("no camera '{c}'"))))
+            .map(|c| {
+                capture
+                    .meta
+                    .cameras
+                    .iter()
+                    .position(|n| n == c)
+                    .ok_or_else(|| DataError::invalid(&capture.root, format!("no camera '{c}'")))
+            })
             .collect::<Result<_>>()?,
     };
     let layer = |faces: &'static str| -> Result<LayerData> {
         let t = if faces == "body" { &seq.body } else { &seq.garment };
         let nv = t.mesh.num_vertices();
         let m = |s| UvMapping::new(&t.mesh.faces, nv, &t.uv, s, s).map_err(DataError::from);
-        Ok(LayerData { faces: &t.mesh.faces, geo: m(opts.geometry_size)?, tex: m(opts.texture_size)?, ao: m(opts.ao_size)? })
+        Ok(LayerData {
+            faces: &t.mesh.faces,
+            geo: m(opts.geometry_size)?,
+            tex: m(opts.texture_size)?,
+            ao: m(opts.ao_size)?,
+        })
     };
     let layers = [layer("body")?, layer("clothing")?];
 
     // Pass 1: unposed vertices of every frame (inverse LBS with the frame's pose) and their mean.
     let head = seq.rig.index("Head");
-    let face_kp: Vec<usize> = (0..capture.meta.keypoint_names.len()).filter(|&k| capture.meta.keypoint_on_surface[k]).collect();
+    let face_kp: Vec<usize> =
+        (0..capture.meta.keypoint_names.len()).filter(|&k| capture.meta.keypoint_on_surface[k]).collect();
     let pass1: Vec<Result<([Vec<Vec3>; 2], Vec<Vec3>)>> = (0..n)
         .into_par_iter()
         .map(|f| {
@@ -178,7 +191,8 @@ pub fn build_dataset(
         }
         m.iter().map(|s| *s / n as f32).collect()
     });
-    let face_mean: Vec<Vec3> = (0..face_kp.len()).map(|k| pass1.iter().map(|(_, f)| f[k]).sum::<Vec3>() / n as f32).collect();
+    let face_mean: Vec<Vec3> =
+        (0..face_kp.len()).map(|k| pass1.iter().map(|(_, f)| f[k]).sum::<Vec3>() / n as f32).collect();
 
     let frames_dir = out.join("frames");
     std::fs::create_dir_all(&frames_dir).map_err(|e| DataError::io(&frames_dir, e))?;
@@ -238,7 +252,8 @@ pub fn build_dataset(
                     let fv = ld.faces[face as usize];
                     let b = raster.texel_bary[i];
                     let p: Vec3 = (0..3).map(|k| pos[fv[k] as usize] * b[k]).sum();
-                    let nrm: Vec3 = (0..3).map(|k| normals[li][fv[k] as usize] * b[k]).sum::<Vec3>().normalize_or_zero();
+                    let nrm: Vec3 =
+                        (0..3).map(|k| normals[li][fv[k] as usize] * b[k]).sum::<Vec3>().normalize_or_zero();
                     for (ci, cam) in cameras.iter().enumerate() {
                         let eye = cam.centre();
                         let d = root_t * (p - eye).normalize();
@@ -247,7 +262,12 @@ pub fn build_dataset(
                         }
                         let Some((px, z)) = cam.project(p) else { continue };
                         let (im, frags) = &views[ci];
-                        if px.x < 0.0 || px.y < 0.0 || px.x >= im.width as f32 || px.y >= im.height as f32 || nrm.dot(eye - p) <= 0.0 {
+                        if px.x < 0.0
+                            || px.y < 0.0
+                            || px.x >= im.width as f32
+                            || px.y >= im.height as f32
+                            || nrm.dot(eye - p) <= 0.0
+                        {
                             continue;
                         }
                         let pi = px.y as usize * im.width + px.x as usize;
@@ -303,7 +323,13 @@ pub fn build_dataset(
         let t = if li == 0 { &seq.body } else { &seq.garment };
         let (_, geometry_std) = Sums::stats(&total.geo[li]);
         let (texture_mean, texture_std) = Sums::stats(&total.tex[li]);
-        let info = LayerInfo { vertices: t.mesh.num_vertices(), faces: t.mesh.faces.len(), geometry_std, texture_mean, texture_std };
+        let info = LayerInfo {
+            vertices: t.mesh.num_vertices(),
+            faces: t.mesh.faces.len(),
+            geometry_std,
+            texture_mean,
+            texture_std,
+        };
         layer_info.insert(name.to_string(), info);
     }
     // Constants: per-layer mean shapes and UV coverage masks.
@@ -333,14 +359,21 @@ pub fn build_dataset(
     let assets = capture.root.join("gt/assets.json");
     if assets.is_file() {
         let text = std::fs::read_to_string(&assets).map_err(|e| DataError::io(&assets, e))?;
-        let a: BTreeMap<String, String> = serde_json::from_str(&text).map_err(|e| DataError::invalid(&assets, e.to_string()))?;
+        let a: BTreeMap<String, String> =
+            serde_json::from_str(&text).map_err(|e| DataError::invalid(&assets, e.to_string()))?;
         hashes.extend(a.into_iter().map(|(k, v)| (format!("asset:{k}"), v)));
     }
     let mut tensors: BTreeMap<String, String> = LAYERS.iter().flat_map(|l| tensor_docs(l)).collect();
     tensors.insert("pose".into(), "[P] f32: local joint rotations (axis-angle, rad) of the non-root joints".into());
-    tensors.insert("face".into(), "[F] f32: face keypoints in the head joint's frame minus their mean over frames, mm".into());
+    tensors.insert(
+        "face".into(),
+        "[F] f32: face keypoints in the head joint's frame minus their mean over frames, mm".into(),
+    );
     tensors.insert("root_rotation".into(), "[3, 3] f32: world rotation of the root joint (row-major)".into());
-    tensors.insert("joint_transforms".into(), "[J, 3, 4] f32: LBS transforms v ↦ R_j (v − p_j) + x_j as [R | t], mm".into());
+    tensors.insert(
+        "joint_transforms".into(),
+        "[J, 3, 4] f32: LBS transforms v ↦ R_j (v − p_j) + x_j as [R | t], mm".into(),
+    );
     let manifest = Manifest {
         format: FORMAT.into(),
         version: 1,

@@ -49,12 +49,22 @@ pub struct Manifest {
 /// Descriptions of the per-frame tensors, written into the manifest for readers.
 pub fn tensor_docs(l: &str) -> Vec<(String, String)> {
     vec![
-        (format!("{l}.geometry"), "[3, G, G] f32: unposed (inverse LBS), mean-subtracted vertex positions in UV space, mm".into()),
+        (
+            format!("{l}.geometry"),
+            "[3, G, G] f32: unposed (inverse LBS), mean-subtracted vertex positions in UV space, mm".into(),
+        ),
         (format!("{l}.vertices"), "[V, 3] f32: unposed, mean-subtracted vertices (the geometry target), mm".into()),
-        (format!("{l}.texture_mean"), "[3, T, T] u8: visibility-weighted mean over cameras of the unwrapped textures (encoder input)".into()),
+        (
+            format!("{l}.texture_mean"),
+            "[3, T, T] u8: visibility-weighted mean over cameras of the unwrapped textures (encoder input)".into(),
+        ),
         (format!("{l}.texture"), "[C, 3, T, T] u8: texture unwrapped from each camera's image".into()),
         (format!("{l}.visibility"), "[C, T, T] u8: 1 where the texel is seen by that camera".into()),
-        (format!("{l}.view_dir"), "[C, 3, T, T] f16: unit ray from the camera centre to the texel's surface point, in the root joint's frame".into()),
+        (
+            format!("{l}.view_dir"),
+            "[C, 3, T, T] f16: unit ray from the camera centre to the texel's surface point, in the root joint's frame"
+                .into(),
+        ),
         (format!("{l}.ao"), "[1, A, A] f32: ambient occlusion in [0, 1] from both layers (ray cast), 1 = open".into()),
     ]
 }

@@ -38,7 +38,8 @@ impl UvDataset {
     pub fn open(root: &Path) -> Result<UvDataset> {
         let mp = root.join("manifest.json");
         let text = std::fs::read_to_string(&mp).map_err(|e| DataError::io(&mp, e))?;
-        let manifest: Manifest = serde_json::from_str(&text).map_err(|e| DataError::invalid(&mp, format!("invalid manifest: {e}")))?;
+        let manifest: Manifest =
+            serde_json::from_str(&text).map_err(|e| DataError::invalid(&mp, format!("invalid manifest: {e}")))?;
         if manifest.format != manifest::FORMAT {
             return Err(DataError::invalid(&mp, format!("format '{}' is not '{}'", manifest.format, manifest::FORMAT)));
         }

@@ -161,9 +161,18 @@ impl Default for SubjectConfig {
                 ("universal-male-young-averagemuscle-maxweight".to_string(), 0.3),
                 ("measure-shoulder-dist-incr".to_string(), 0.4),
             ]),
-            expression_units: ["jawOpen", "mouthSmileLeft", "mouthSmileRight", "browInnerUp", "eyeBlinkLeft", "eyeBlinkRight", "mouthPucker", "cheekPuff"]
-                .map(String::from)
-                .to_vec(),
+            expression_units: [
+                "jawOpen",
+                "mouthSmileLeft",
+                "mouthSmileRight",
+                "browInnerUp",
+                "eyeBlinkLeft",
+                "eyeBlinkRight",
+                "mouthPucker",
+                "cheekPuff",
+            ]
+            .map(String::from)
+            .to_vec(),
             expression_max_weight: 0.8,
             expression_period_s: [1.5, 5.0],
             face_landmarks: 20,
@@ -206,7 +215,13 @@ impl Default for CameraConfig {
 
 impl Default for RenderConfig {
     fn default() -> Self {
-        RenderConfig { texture_size: 512, ao_rays: 24, ao_distance_mm: 300.0, light_direction: [0.3, 1.0, 0.6], ambient: 0.35 }
+        RenderConfig {
+            texture_size: 512,
+            ao_rays: 24,
+            ao_distance_mm: 300.0,
+            light_direction: [0.3, 1.0, 0.6],
+            ambient: 0.35,
+        }
     }
 }
 
@@ -242,9 +257,14 @@ impl SynthConfig {
 
     /// Every value checked, with the key named.
     pub fn validate(&self) -> std::result::Result<(), String> {
-        let pos = |k: &str, v: f32| if v > 0.0 && v.is_finite() { Ok(()) } else { Err(format!("{k} must be > 0, got {v}")) };
-        let nonneg = |k: &str, v: f32| if v >= 0.0 && v.is_finite() { Ok(()) } else { Err(format!("{k} must be ≥ 0, got {v}")) };
-        let prob = |k: &str, v: f32| if (0.0..=1.0).contains(&v) { Ok(()) } else { Err(format!("{k} must be in [0, 1], got {v}")) };
+        let pos =
+            |k: &str, v: f32| if v > 0.0 && v.is_finite() { Ok(()) } else { Err(format!("{k} must be > 0, got {v}")) };
+        let nonneg = |k: &str, v: f32| {
+            if v >= 0.0 && v.is_finite() { Ok(()) } else { Err(format!("{k} must be ≥ 0, got {v}")) }
+        };
+        let prob = |k: &str, v: f32| {
+            if (0.0..=1.0).contains(&v) { Ok(()) } else { Err(format!("{k} must be in [0, 1], got {v}")) }
+        };
         pos("motion.fps", self.motion.fps)?;
         pos("garment.looseness_mm", self.garment.looseness_mm)?;
         pos("garment.max_tights_distance_mm", self.garment.max_tights_distance_mm)?;
@@ -260,7 +280,10 @@ impl SynthConfig {
         // Semi-implicit Euler is stable for ω·dt < 2.
         let dt = 1.0 / (self.motion.fps * self.dynamics.substeps as f32);
         if self.dynamics.stiffness.sqrt() * dt >= 1.0 {
-            return Err(format!("dynamics.substeps too few for stiffness {} at {} fps", self.dynamics.stiffness, self.motion.fps));
+            return Err(format!(
+                "dynamics.substeps too few for stiffness {} at {} fps",
+                self.dynamics.stiffness, self.motion.fps
+            ));
         }
         if self.cameras.rings.is_empty() || self.cameras.per_ring == 0 {
             return Err("cameras.rings and cameras.per_ring must give at least one camera".into());
@@ -269,7 +292,10 @@ impl SynthConfig {
             pos("cameras.rings radius", r[1])?;
         }
         if self.cameras.width < 8 || self.cameras.height < 8 {
-            return Err(format!("cameras.width/height must be ≥ 8, got {}×{}", self.cameras.width, self.cameras.height));
+            return Err(format!(
+                "cameras.width/height must be ≥ 8, got {}×{}",
+                self.cameras.width, self.cameras.height
+            ));
         }
         if !(1.0..170.0).contains(&self.cameras.vertical_fov_deg) {
             return Err(format!("cameras.vertical_fov_deg must be in [1, 170), got {}", self.cameras.vertical_fov_deg));

@@ -5,9 +5,9 @@
 //! skinned target answers to recent acceleration (≈ −ÿ / k for slow motion).
 
 use super::config::DynamicsConfig;
+use geometry::Vec3;
 use geometry::mesh::TriMesh;
 use geometry::spatial::TriangleBvh;
-use geometry::Vec3;
 use rayon::prelude::*;
 
 /// Push-out projections per frame and vertex (creases need more than one).
@@ -65,7 +65,11 @@ impl GarmentDynamics {
                     // The direction of increasing distance: away from the closest point (towards it
                     // when inside); the face normal when the vertex lies on the surface.
                     let away = (x - hit.point) * sd.signum();
-                    let nrm = if away.length() > 1e-3 { away.normalize() } else { body_normals[hit.face as usize].normalize_or_zero() };
+                    let nrm = if away.length() > 1e-3 {
+                        away.normalize()
+                    } else {
+                        body_normals[hit.face as usize].normalize_or_zero()
+                    };
                     match previous {
                         // Bounced between two sides of a fold: leave it along their bisector.
                         Some(p) if p.dot(nrm) < 0.5 => x += (p + nrm).normalize_or(nrm) * (clearance - sd).max(1.0),

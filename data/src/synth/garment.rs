@@ -5,12 +5,12 @@
 
 use super::config::GarmentConfig;
 use crate::error::{DataError, Result};
+use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::mesh::{NONE, TriMesh};
 use geometry::rig::SkinWeights;
 use geometry::spatial::TriangleBvh;
 use geometry::uv::UvLayout;
-use geometry::Vec3;
 use std::path::Path;
 
 /// OBJ group of the MakeHuman skin-tight suit.
@@ -42,14 +42,18 @@ pub fn build_garment(body: &BodyModel, cfg: &GarmentConfig, source: &Path) -> Re
     let tights_faces: Vec<[u32; 3]> = body
         .source
         .group(TIGHTS_GROUP)
-        .ok_or_else(|| DataError::invalid(source, format!("the mesh has no '{TIGHTS_GROUP}' group to shape the garment")))?
+        .ok_or_else(|| {
+            DataError::invalid(source, format!("the mesh has no '{TIGHTS_GROUP}' group to shape the garment"))
+        })?
         .faces
         .iter()
         .map(|&f| body.source.faces[f])
         .collect();
     let tights = TriangleBvh::new(&TriMesh::new(body.source.positions.clone(), tights_faces));
     let joint = |n: &str| {
-        body.rig.index(n).ok_or_else(|| DataError::invalid(source, format!("the rig has no joint '{n}' (needed to cut the garment)")))
+        body.rig.index(n).ok_or_else(|| {
+            DataError::invalid(source, format!("the rig has no joint '{n}' (needed to cut the garment)"))
+        })
     };
     let hips_y = body.rig.rest[joint("Hips")?].y;
     let neck_y = body.rig.rest[joint("Neck")?].y;
@@ -89,7 +93,8 @@ pub fn build_garment(body: &BodyModel, cfg: &GarmentConfig, source: &Path) -> Re
     // Close small holes: a vertex whose whole one-ring is inside joins.
     let nb = body.mesh.neighbours();
     for _ in 0..2 {
-        let add: Vec<usize> = (0..n).filter(|&v| !inside[v] && !nb[v].is_empty() && nb[v].iter().all(|&u| inside[u as usize])).collect();
+        let add: Vec<usize> =
+            (0..n).filter(|&v| !inside[v] && !nb[v].is_empty() && nb[v].iter().all(|&u| inside[u as usize])).collect();
         add.iter().for_each(|&v| inside[v] = true);
     }
     let keep = largest_component(&body.mesh, &inside);
@@ -118,8 +123,12 @@ pub fn build_garment(body: &BodyModel, cfg: &GarmentConfig, source: &Path) -> Re
             })
             .collect();
     }
-    let positions: Vec<Vec3> = sub.vertex_to_parent.iter().zip(&offset).map(|(&b, o)| body.mesh.positions[b as usize] + *o).collect();
-    let uv = UvLayout { uvs: body.uv.uvs.clone(), face_uvs: sub.face_to_parent.iter().map(|&f| body.uv.face_uvs[f as usize]).collect() };
+    let positions: Vec<Vec3> =
+        sub.vertex_to_parent.iter().zip(&offset).map(|(&b, o)| body.mesh.positions[b as usize] + *o).collect();
+    let uv = UvLayout {
+        uvs: body.uv.uvs.clone(),
+        face_uvs: sub.face_to_parent.iter().map(|&f| body.uv.face_uvs[f as usize]).collect(),
+    };
     Ok(Garment {
         mesh: TriMesh::new(positions, sub.mesh.faces),
         uv,
@@ -132,7 +141,8 @@ pub fn build_garment(body: &BodyModel, cfg: &GarmentConfig, source: &Path) -> Re
 
 /// Faces with all vertices flagged, restricted to the largest vertex-connected component.
 fn largest_component(mesh: &TriMesh, inside: &[bool]) -> Vec<bool> {
-    let faces: Vec<usize> = (0..mesh.faces.len()).filter(|&f| mesh.faces[f].iter().all(|&v| inside[v as usize])).collect();
+    let faces: Vec<usize> =
+        (0..mesh.faces.len()).filter(|&f| mesh.faces[f].iter().all(|&v| inside[v as usize])).collect();
     // Union-find over vertices through the kept faces.
     let mut parent: Vec<u32> = (0..mesh.num_vertices() as u32).collect();
     fn find(p: &mut [u32], mut x: u32) -> u32 {

@@ -19,6 +19,7 @@ use crate::frames::FrameRange;
 use crate::registered::{RegisteredSequence, Template};
 use config::SynthConfig;
 use dynamics::GarmentDynamics;
+use geometry::Vec3;
 use geometry::bvh::Bvh;
 use geometry::camera::{Camera, camera_rings};
 use geometry::lbs::pose_vertices;
@@ -27,7 +28,6 @@ use geometry::ply::write_ply;
 use geometry::retarget::{JointMap, Retarget, resample_frames};
 use geometry::skeleton::{Pose, forward_kinematics};
 use geometry::spatial::{TriangleBvh, ambient_occlusion};
-use geometry::Vec3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -60,7 +60,9 @@ pub fn clip_poses(cfg: &SynthConfig, subject: &Subject, assets: &AssetPaths) -> 
     let rt = Retarget::new(&subject.body.rig, &bvh, &JointMap::cmu_mb(), &bvh_path)?;
     let resampled = resample_frames(bvh.num_frames(), bvh.fps(), cfg.motion.fps);
     let range: FrameRange = cfg.motion.frames.parse().map_err(|m: String| DataError::invalid(&bvh_path, m))?;
-    let picked = range.frames(resampled.len()).map_err(|m| DataError::invalid(&bvh_path, format!("at {} fps: {m}", cfg.motion.fps)))?;
+    let picked = range
+        .frames(resampled.len())
+        .map_err(|m| DataError::invalid(&bvh_path, format!("at {} fps: {m}", cfg.motion.fps)))?;
     let source: Vec<usize> = picked.iter().map(|&i| resampled[i]).collect();
     let mut poses = rt.poses(&subject.body.rig, &bvh, &source);
     if cfg.motion.in_place {
@@ -92,7 +94,12 @@ fn label_of_part(parts: &PartSegmentation, part: usize) -> u8 {
 }
 
 /// Writes a synthetic capture into `out`; `progress(done, total)` after every frame.
-pub fn synthesize(cfg: &SynthConfig, assets: &AssetPaths, out: &Path, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<SynthSummary> {
+pub fn synthesize(
+    cfg: &SynthConfig,
+    assets: &AssetPaths,
+    out: &Path,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<SynthSummary> {
     let start = std::time::Instant::now();
     cfg.validate().map_err(|m| DataError::invalid(out, format!("synth config: {m}")))?;
     let subject = Subject::build(cfg, assets)?;
@@ -154,7 +161,13 @@ pub fn synthesize(cfg: &SynthConfig, assets: &AssetPaths, out: &Path, progress: 
         }),
     )?;
     let bvh_path = cfg.motion.bvh.clone().unwrap_or_else(|| assets.bvh.clone());
-    let mut inputs = vec![assets.base_obj.clone(), assets.rig.clone(), assets.weights.clone(), bvh_path, assets.segmentation_png.clone()];
+    let mut inputs = vec![
+        assets.base_obj.clone(),
+        assets.rig.clone(),
+        assets.weights.clone(),
+        bvh_path,
+        assets.segmentation_png.clone(),
+    ];
     inputs.extend(cfg.subject.shape.keys().map(|n| assets.targets_dir.join(format!("{n}.target.gz"))));
     inputs.extend(cfg.subject.expression_units.iter().map(|n| assets.faceunits_dir.join(format!("{n}.target"))));
     let hashes: BTreeMap<String, String> = inputs
@@ -198,8 +211,22 @@ pub fn synthesize(cfg: &SynthConfig, assets: &AssetPaths, out: &Path, progress: 
         let body_ao = ambient_occlusion(&occluders, &posed_body.positions, &bn, ao_rays, ao_dist, 0.5);
         let garment_ao = ambient_occlusion(&occluders, &posed_garment.positions, &gn, ao_rays, ao_dist, 0.5);
         let layers = [
-            Layer { mesh: &posed_body, uv: &body.uv, normals: &bn, ao: &body_ao, texture: &body_tex, face_labels: &body_face_labels },
-            Layer { mesh: &posed_garment, uv: &garment.uv, normals: &gn, ao: &garment_ao, texture: &garment_tex, face_labels: &garment_face_labels },
+            Layer {
+                mesh: &posed_body,
+                uv: &body.uv,
+                normals: &bn,
+                ao: &body_ao,
+                texture: &body_tex,
+                face_labels: &body_face_labels,
+            },
+            Layer {
+                mesh: &posed_garment,
+                uv: &garment.uv,
+                normals: &gn,
+                ao: &garment_ao,
+                texture: &garment_tex,
+                face_labels: &garment_face_labels,
+            },
         ];
         // Keypoints: joints and face landmarks (ground truth, then detector noise).
         let fk = forward_kinematics(&body.rig, pose);
@@ -231,7 +258,12 @@ pub fn synthesize(cfg: &SynthConfig, assets: &AssetPaths, out: &Path, progress: 
         write_ply(&out.join("scans").join(format!("{name}.ply")), &sp, Some(&sn), &[])?;
         write_json(&out.join("keypoints2d").join(format!("{name}.json")), &k2d)?;
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ ((f as u64) << 20) ^ 0x3D);
-        let k3: Vec<[f32; 3]> = kp.iter().map(|p| (*p + Vec3::new(noise3.sample(&mut rng), noise3.sample(&mut rng), noise3.sample(&mut rng))).to_array()).collect();
+        let k3: Vec<[f32; 3]> = kp
+            .iter()
+            .map(|p| {
+                (*p + Vec3::new(noise3.sample(&mut rng), noise3.sample(&mut rng), noise3.sample(&mut rng))).to_array()
+            })
+            .collect();
         write_json(&out.join("keypoints3d").join(format!("{name}.json")), &k3)?;
         RegisteredSequence::write_frame(&gt, f, &posed_body, &posed_garment)?;
         expressions.push(weights);

@@ -23,7 +23,8 @@ pub fn depth_points(camera: &Camera, frags: &Fragments, cfg: &ScanConfig, rng: &
     let mut out = Vec::new();
     for y in (1..h - 1).step_by(s) {
         for x in (1..w - 1).step_by(s) {
-            let (Some(p), Some(l), Some(r), Some(u), Some(d)) = (point(x, y), point(x - 1, y), point(x + 1, y), point(x, y - 1), point(x, y + 1))
+            let (Some(p), Some(l), Some(r), Some(u), Some(d)) =
+                (point(x, y), point(x - 1, y), point(x + 1, y), point(x, y - 1), point(x, y + 1))
             else {
                 continue;
             };

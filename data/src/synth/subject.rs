@@ -5,19 +5,41 @@ use super::config::SynthConfig;
 use super::garment::{Garment, build_garment};
 use crate::assets::AssetPaths;
 use crate::error::{DataError, Result};
+use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::mesh::NONE;
 use geometry::targets::Target;
-use geometry::Vec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// Face units whose most-moved vertex becomes a face landmark, in this order.
 const LANDMARK_UNITS: [&str; 26] = [
-    "jawOpen", "mouthSmileLeft", "mouthSmileRight", "mouthPucker", "mouthFunnel", "mouthRollUpper", "mouthRollLower",
-    "browInnerUp", "browOuterUpLeft", "browOuterUpRight", "browDownLeft", "browDownRight", "eyeBlinkLeft", "eyeBlinkRight",
-    "eyeWideLeft", "eyeWideRight", "cheekPuff", "noseSneerLeft", "noseSneerRight", "mouthLeft", "mouthRight",
-    "mouthStretchLeft", "mouthStretchRight", "jawLeft", "jawRight", "mouthClose",
+    "jawOpen",
+    "mouthSmileLeft",
+    "mouthSmileRight",
+    "mouthPucker",
+    "mouthFunnel",
+    "mouthRollUpper",
+    "mouthRollLower",
+    "browInnerUp",
+    "browOuterUpLeft",
+    "browOuterUpRight",
+    "browDownLeft",
+    "browDownRight",
+    "eyeBlinkLeft",
+    "eyeBlinkRight",
+    "eyeWideLeft",
+    "eyeWideRight",
+    "cheekPuff",
+    "noseSneerLeft",
+    "noseSneerRight",
+    "mouthLeft",
+    "mouthRight",
+    "mouthStretchLeft",
+    "mouthStretchRight",
+    "jawLeft",
+    "jawRight",
+    "mouthClose",
 ];
 
 /// A face unit in body-vertex indices.
@@ -71,14 +93,20 @@ impl Subject {
                 .collect();
             Ok(FaceUnit { name: name.to_string(), offsets })
         };
-        let face_units: Vec<FaceUnit> = cfg.subject.expression_units.iter().map(|n| load_unit(n)).collect::<Result<_>>()?;
+        let face_units: Vec<FaceUnit> =
+            cfg.subject.expression_units.iter().map(|n| load_unit(n)).collect::<Result<_>>()?;
         let mut landmarks = Vec::new();
         for name in LANDMARK_UNITS {
             if landmarks.len() == cfg.subject.face_landmarks {
                 break;
             }
             let u = load_unit(name)?;
-            if let Some(&(v, _)) = u.offsets.iter().filter(|(v, _)| !landmarks.contains(v)).max_by(|a, b| a.1.length().total_cmp(&b.1.length())) {
+            if let Some(&(v, _)) = u
+                .offsets
+                .iter()
+                .filter(|(v, _)| !landmarks.contains(v))
+                .max_by(|a, b| a.1.length().total_cmp(&b.1.length()))
+            {
                 landmarks.push(v);
             }
         }
@@ -95,11 +123,22 @@ impl Subject {
                 unit,
                 parts: [0, 1].map(|_| {
                     let period = rng.random_range(pmin..=pmax);
-                    (rng.random_range(0.3..1.0f32), std::f32::consts::TAU / period, rng.random_range(0.0..std::f32::consts::TAU))
+                    (
+                        rng.random_range(0.3..1.0f32),
+                        std::f32::consts::TAU / period,
+                        rng.random_range(0.0..std::f32::consts::TAU),
+                    )
                 }),
             })
             .collect();
-        Ok(Subject { body, garment, face_units, landmarks, oscillations, max_weight: cfg.subject.expression_max_weight })
+        Ok(Subject {
+            body,
+            garment,
+            face_units,
+            landmarks,
+            oscillations,
+            max_weight: cfg.subject.expression_max_weight,
+        })
     }
 
     /// Expression weights at time `t` (seconds), one per face unit.

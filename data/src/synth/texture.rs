@@ -55,7 +55,8 @@ impl PartSegmentation {
         let mut names = Vec::new();
         let mut colours = Vec::new();
         for line in text.lines().map(str::trim).filter(|l| l.contains('[')) {
-            let (name, rest) = line.split_once(':').ok_or_else(|| DataError::invalid(yaml, format!("bad line '{line}'")))?;
+            let (name, rest) =
+                line.split_once(':').ok_or_else(|| DataError::invalid(yaml, format!("bad line '{line}'")))?;
             let nums: Vec<u8> = rest
                 .trim()
                 .trim_start_matches('[')
@@ -94,7 +95,8 @@ impl PartSegmentation {
 /// Smooth value noise in [0, 1] (a few octaves of hashed lattice values).
 fn value_noise(p: Vec2, seed: u32) -> f32 {
     fn hash(x: i32, y: i32, s: u32) -> f32 {
-        let mut h = (x as u32).wrapping_mul(374_761_393) ^ (y as u32).wrapping_mul(668_265_263) ^ s.wrapping_mul(2_246_822_519);
+        let mut h =
+            (x as u32).wrapping_mul(374_761_393) ^ (y as u32).wrapping_mul(668_265_263) ^ s.wrapping_mul(2_246_822_519);
         h = (h ^ (h >> 13)).wrapping_mul(1_274_126_177);
         ((h ^ (h >> 16)) & 0xffff) as f32 / 65535.0
     }
