@@ -13,7 +13,7 @@
 //!   garment/<frame>.ply posed clothing layer (garment topology), mm
 //! ```
 
-use crate::capture::{frame_name, write_json};
+use crate::capture::{frame_name, read_json, write_json};
 use crate::error::{DataError, Result};
 use geometry::Vec3;
 use geometry::mesh::TriMesh;
@@ -80,11 +80,6 @@ fn read_template(path: &Path) -> Result<Template> {
         return Err(DataError::invalid(path, "a template needs texture coordinates on every face"));
     }
     Ok(Template { mesh: TriMesh::new(obj.positions, obj.faces), uv: UvLayout { uvs: obj.uvs, face_uvs: obj.face_uvs } })
-}
-
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| DataError::invalid(path, format!("invalid JSON: {e}")))
 }
 
 impl RegisteredSequence {
