@@ -1,0 +1,48 @@
+//! The wgpu path (a real GPU, or Mesa's lavapipe on CPU-only machines) trains the tiny config for
+//! a few iterations and agrees with flex. Built only with `--features wgpu`:
+//! `apt-get install mesa-vulkan-drivers && cargo test -p twolayer-train --features wgpu --test wgpu`.
+#![cfg(feature = "wgpu")]
+
+use data::capture::Capture;
+use data::dataset::{DatasetOptions, build_dataset};
+use data::registered::RegisteredSequence;
+use data::synth::config::SynthConfig;
+use data::synth::synthesize;
+use std::path::Path;
+use train::backend::Backend;
+use train::config::TrainingConfig;
+use train::trainer::{TrainOptions, train};
+
+fn losses(run: &Path) -> Vec<f64> {
+    std::fs::read_to_string(run.join("metrics.csv")).unwrap().lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect()
+}
+
+#[test]
+fn wgpu_trains_like_flex() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = SynthConfig::default();
+    c.motion.frames = "20..26".into();
+    c.cameras.per_ring = 1;
+    c.cameras.width = 64;
+    c.cameras.height = 64;
+    c.render.texture_size = 128;
+    c.render.ao_rays = 8;
+    let cap = dir.path().join("capture");
+    synthesize(&c, &data::AssetPaths::default(), &cap, &|_, _| {}).unwrap();
+    let opts = DatasetOptions { geometry_size: 16, texture_size: 16, ao_size: 16, ao_rays: 8, ..DatasetOptions::default() };
+    let ds = dir.path().join("dataset");
+    build_dataset(&Capture::open(&cap).unwrap(), &RegisteredSequence::open(&cap.join("gt")).unwrap(), "ground truth", &opts, &ds, &|_, _| {}).unwrap();
+    let cfg = TrainingConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tiny.toml")).unwrap();
+    let mut results = Vec::new();
+    for backend in [Backend::Flex, Backend::Wgpu] {
+        let run = dir.path().join(format!("{backend:?}"));
+        let o = TrainOptions { backend, iterations: Some(3), checkpoint_every: Some(3), ..TrainOptions::default() };
+        train(&cfg, &ds, &run, &o, &|_, _, _, _| {}).unwrap();
+        results.push(losses(&run));
+    }
+    println!("flex {:?}\nwgpu {:?}", results[0], results[1]);
+    for (a, b) in results[0].iter().zip(&results[1]) {
+        // Same data, same initial weights, same noise: float differences only (reduction order).
+        assert!((a - b).abs() <= 1e-3 * a.abs().max(1.0), "flex {a} vs wgpu {b}");
+    }
+}
