@@ -2,6 +2,8 @@
 //! brute-force minimum cut, the MRF on a noisy two-region sphere, and the multi-view vote on a
 //! sphere seen by a ring of cameras with label images rendered from face labels.
 
+mod common;
+
 use geometry::camera::Camera;
 use geometry::mesh::TriMesh;
 use geometry::raster::{NO_HIT, rasterize};
@@ -14,11 +16,7 @@ struct Rng(u64);
 
 impl Rng {
     fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        common::splitmix64(&mut self.0)
     }
     /// Uniform in [0, 1).
     fn f64(&mut self) -> f64 {

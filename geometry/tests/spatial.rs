@@ -4,6 +4,8 @@
 //! sphere and a hand-made cube, k-d tree against brute force, ambient occlusion against closed-form
 //! values, degenerate faces, and timings (`--nocapture`).
 
+mod common;
+
 use geometry::mesh::{NONE, TriMesh};
 use geometry::spatial::{PointKdTree, TriangleBvh, ambient_occlusion};
 use glam::{DVec3, Vec3};
@@ -17,11 +19,7 @@ struct Rng(u64);
 
 impl Rng {
     fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
+        common::splitmix64(&mut self.0)
     }
     /// Uniform in [0, 1).
     fn f(&mut self) -> f64 {

@@ -14,7 +14,12 @@ use train::config::TrainingConfig;
 use train::trainer::{TrainOptions, train};
 
 fn losses(run: &Path) -> Vec<f64> {
-    std::fs::read_to_string(run.join("metrics.csv")).unwrap().lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect()
+    std::fs::read_to_string(run.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect()
 }
 
 #[test]
@@ -29,9 +34,18 @@ fn wgpu_trains_like_flex() {
     c.render.ao_rays = 8;
     let cap = dir.path().join("capture");
     synthesize(&c, &data::AssetPaths::default(), &cap, &|_, _| {}).unwrap();
-    let opts = DatasetOptions { geometry_size: 16, texture_size: 16, ao_size: 16, ao_rays: 8, ..DatasetOptions::default() };
+    let opts =
+        DatasetOptions { geometry_size: 16, texture_size: 16, ao_size: 16, ao_rays: 8, ..DatasetOptions::default() };
     let ds = dir.path().join("dataset");
-    build_dataset(&Capture::open(&cap).unwrap(), &RegisteredSequence::open(&cap.join("gt")).unwrap(), "ground truth", &opts, &ds, &|_, _| {}).unwrap();
+    build_dataset(
+        &Capture::open(&cap).unwrap(),
+        &RegisteredSequence::open(&cap.join("gt")).unwrap(),
+        "ground truth",
+        &opts,
+        &ds,
+        &|_, _| {},
+    )
+    .unwrap();
     let cfg = TrainingConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tiny.toml")).unwrap();
     let mut results = Vec::new();
     for backend in [Backend::Flex, Backend::Wgpu] {
