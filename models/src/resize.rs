@@ -5,7 +5,7 @@
 //! the texture it multiplies. Borders clamp (PyTorch's `align_corners=False` convention).
 //! Down-sampling by an integer factor is an area average (for ×½ that equals half-pixel bilinear).
 
-use burn::tensor::Tensor;
+use burn::tensor::{Tensor, TensorData};
 use burn::tensor::module::{avg_pool2d, interpolate};
 use burn::tensor::ops::{AvgPoolOptions, InterpolateMode, InterpolateOptions};
 
@@ -13,11 +13,46 @@ use burn::tensor::ops::{AvgPoolOptions, InterpolateMode, InterpolateOptions};
 pub const ALIGN_CORNERS: bool = false;
 
 /// Bilinear resize of `[B, C, H, W]` to `[B, C, size, size]` with half-pixel mapping.
+///
+/// A bilinear resize is separable and linear, so it is applied as two constant matrices,
+/// `Y = R_h · X · R_wᵀ`, built on the host: plain matmuls, whose backward every backend has
+/// (Burn 0.22.1's CubeCL backends have no backward for `interpolate`'s bilinear mode, so this
+/// keeps `--device wgpu` trainable). It equals Burn's `interpolate` with
+/// `align_corners = false` (a test in `models/tests/blocks.rs`).
 pub fn bilinear(x: Tensor<4>, size: usize) -> Tensor<4> {
-    let [_, _, h, w] = x.dims();
+    let [b, c, h, w] = x.dims();
     if h == size && w == size {
         return x;
     }
+    let device = x.device();
+    // Along W: [B·C·H, W] · R_wᵀ [W, size].
+    let rw = Tensor::<2>::from_data(TensorData::new(bilinear_matrix(w, size), [size, w]), &device);
+    let x = x.reshape([b * c * h, w]).matmul(rw.transpose()).reshape([b, c, h, size]);
+    // Along H, on the transposed map: [B·C·size, H] · R_hᵀ [H, size].
+    let rh = Tensor::<2>::from_data(TensorData::new(bilinear_matrix(h, size), [size, h]), &device);
+    x.swap_dims(2, 3).reshape([b * c * size, h]).matmul(rh.transpose()).reshape([b, c, size, size]).swap_dims(2, 3)
+}
+
+/// The `[n_out, n_in]` row-major matrix of a 1-D half-pixel linear resize: output sample `i`
+/// reads the input at `(i + ½)·n_in/n_out − ½`, clamped to `[0, n_in − 1]`, between its two
+/// neighbouring texels.
+pub fn bilinear_matrix(n_in: usize, n_out: usize) -> Vec<f32> {
+    let mut m = vec![0.0f32; n_out * n_in];
+    let scale = n_in as f64 / n_out as f64;
+    for i in 0..n_out {
+        let src = ((i as f64 + 0.5) * scale - 0.5).clamp(0.0, (n_in - 1) as f64);
+        let i0 = src.floor() as usize;
+        let i1 = (i0 + 1).min(n_in - 1);
+        let t = (src - i0 as f64) as f32;
+        m[i * n_in + i0] += 1.0 - t;
+        m[i * n_in + i1] += t;
+    }
+    m
+}
+
+/// Burn's own bilinear `interpolate` (half-pixel); forward only on CubeCL backends. Kept as the
+/// independent reference for [`bilinear`].
+pub fn bilinear_interpolate(x: Tensor<4>, size: usize) -> Tensor<4> {
     let options = InterpolateOptions::new(InterpolateMode::Bilinear)
         .with_align_corners(ALIGN_CORNERS)
         .with_output_size([size, size]);
