@@ -20,6 +20,8 @@ enum Command {
     Info(cmd::info::InfoArgs),
     /// Make a synthetic multi-view capture (with ground truth) from the real assets.
     Synth(cmd::synth::SynthArgs),
+    /// Register two-layer meshes (inner body + upper clothing) per frame from a capture (supplementary §1).
+    Register(cmd::register::RegisterArgs),
     /// Build the two-layer UV dataset from a capture and its registered (or ground-truth) meshes.
     Dataset(cmd::dataset::DatasetArgs),
     /// Write PNGs of every map of one dataset frame.
@@ -46,6 +48,7 @@ fn main() -> ExitCode {
         Command::Pose(a) => cmd::pose::run(a),
         Command::Info(a) => cmd::info::run(a),
         Command::Synth(a) => cmd::synth::run(a),
+        Command::Register(a) => cmd::register::run(a),
         Command::Dataset(a) => cmd::dataset::run(a),
         Command::Show(a) => cmd::show::run(a),
         Command::Train(a) => cmd::train::run(a),

@@ -46,6 +46,9 @@ struct RegistrationJson {
     skeleton: Skeleton,
     body_weights: WeightsJson,
     garment_to_body: Vec<u32>,
+    /// Capture frame of each registered frame; absent: the identity (frame i is capture frame i).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    capture_frames: Option<Vec<usize>>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -72,6 +75,8 @@ pub struct RegisteredSequence {
     pub garment_weights: SkinWeights,
     pub garment_to_body: Vec<u32>,
     pub poses: Vec<Pose>,
+    /// Capture frame of each registered frame (`--frames` registers part of a capture).
+    pub capture_frames: Vec<usize>,
 }
 
 fn read_template(path: &Path) -> Result<Template> {
@@ -95,8 +100,14 @@ impl RegisteredSequence {
         root.join("garment").join(format!("{}.ply", frame_name(frame)))
     }
 
-    /// Writes the frame-independent part (templates, rig, weights, poses).
+    /// Writes the frame-independent part (templates, rig, weights, poses, capture frames).
     pub fn write_header(&self, root: &Path) -> Result<()> {
+        if self.capture_frames.len() != self.poses.len() {
+            return Err(DataError::invalid(
+                root,
+                format!("{} capture frames for {} poses", self.capture_frames.len(), self.poses.len()),
+            ));
+        }
         let reg = RegistrationJson {
             units: "mm".into(),
             num_frames: self.poses.len(),
@@ -111,6 +122,7 @@ impl RegisteredSequence {
                 weights: self.body_weights.weights.clone(),
             },
             garment_to_body: self.garment_to_body.clone(),
+            capture_frames: Some(self.capture_frames.clone()),
         };
         write_json(&root.join("registration.json"), &reg)?;
         write_json(&root.join("poses.json"), &PosesJson { units: "mm".into(), poses: self.poses.clone() })?;
@@ -199,6 +211,13 @@ impl RegisteredSequence {
                 format!("pose {i} has {} joints, the skeleton {}", poses.poses[i].rotations.len(), rig.len()),
             ));
         }
+        let capture_frames = reg.capture_frames.unwrap_or_else(|| (0..reg.num_frames).collect());
+        if capture_frames.len() != reg.num_frames {
+            return Err(DataError::invalid(
+                &reg_path,
+                format!("{} capture_frames for {} frames", capture_frames.len(), reg.num_frames),
+            ));
+        }
         let garment_weights = body_weights.subset(&reg.garment_to_body);
         Ok(RegisteredSequence {
             root: root.to_path_buf(),
@@ -209,6 +228,7 @@ impl RegisteredSequence {
             garment_weights,
             garment_to_body: reg.garment_to_body,
             poses: poses.poses,
+            capture_frames,
         })
     }
 

@@ -5,9 +5,9 @@
 //! the texture it multiplies. Borders clamp (PyTorch's `align_corners=False` convention).
 //! Down-sampling by an integer factor is an area average (for ×½ that equals half-pixel bilinear).
 
-use burn::tensor::{Tensor, TensorData};
 use burn::tensor::module::{avg_pool2d, interpolate};
 use burn::tensor::ops::{AvgPoolOptions, InterpolateMode, InterpolateOptions};
+use burn::tensor::{Tensor, TensorData};
 
 /// Whether resizes align corners (documented above).
 pub const ALIGN_CORNERS: bool = false;

@@ -3,6 +3,7 @@ pub mod dataset;
 pub mod demo;
 pub mod info;
 pub mod pose;
+pub mod register;
 pub mod show;
 pub mod synth;
 pub mod train;

@@ -121,12 +121,20 @@ pub fn build_dataset(
     out: &Path,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Manifest> {
-    let n = capture.meta.num_frames;
-    if seq.num_frames() != n {
+    // Registered frame f was captured as capture frame seq.capture_frames[f].
+    let n = seq.num_frames();
+    if let Some(&f) = seq.capture_frames.iter().find(|&&f| f >= capture.meta.num_frames) {
         return Err(DataError::invalid(
             &seq.root,
-            format!("{} registered frames, but the capture {} has {n}", seq.num_frames(), capture.root.display()),
+            format!(
+                "registered capture frame {f}, but the capture {} has {} frames",
+                capture.root.display(),
+                capture.meta.num_frames
+            ),
         ));
+    }
+    if n == 0 {
+        return Err(DataError::invalid(&seq.root, "no registered frames"));
     }
     for (k, s) in [("geometry", opts.geometry_size), ("texture", opts.texture_size), ("ao", opts.ao_size)] {
         if !s.is_power_of_two() || s < 8 {
@@ -174,7 +182,7 @@ pub fn build_dataset(
             // Face keypoints in the head joint's frame.
             let face = match head {
                 Some(h) if !face_kp.is_empty() => {
-                    let k3 = capture.read_keypoints3d(f)?;
+                    let k3 = capture.read_keypoints3d(seq.capture_frames[f])?;
                     face_kp.iter().map(|&k| fk.rotations[h].transpose() * (k3[k] - fk.positions[h])).collect()
                 }
                 _ => Vec::new(),
@@ -215,7 +223,9 @@ pub fn build_dataset(
             let meshes: Vec<&TriMesh> = posed.iter().collect();
             let views: Vec<(Image8, Fragments)> = cams
                 .iter()
-                .map(|&c| Ok((capture.read_image(c, f)?, rasterize(&capture.cameras[c], &meshes, false))))
+                .map(|&c| {
+                    Ok((capture.read_image(c, seq.capture_frames[f])?, rasterize(&capture.cameras[c], &meshes, false)))
+                })
                 .collect::<Result<_>>()?;
             let bvhs = [TriangleBvh::new(&posed[0]), TriangleBvh::new(&posed[1])];
             let occluders = [&bvhs[0], &bvhs[1]];

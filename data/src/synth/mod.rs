@@ -187,6 +187,7 @@ pub fn synthesize(
         garment_weights: garment.weights.clone(),
         garment_to_body: garment.to_body.clone(),
         poses: poses.clone(),
+        capture_frames: (0..poses.len()).collect(),
     }
     .write_header(&gt)?;
 

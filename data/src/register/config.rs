@@ -1,0 +1,148 @@
+//! The registration config (`configs/register.toml`): one section per stage of the geometry
+//! crate's `register` modules, plus the choices the seed leaves to the operator.
+
+use crate::error::{DataError, Result};
+use geometry::register::clothing::ClothingConfig;
+use geometry::register::inner::InnerConfig;
+use geometry::register::segmentation::SegmentationConfig;
+use geometry::register::tracking::TrackingConfig;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Every stage's settings; absent keys take the defaults.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct RegisterConfig {
+    /// Registered frame (0 = the first frame registered) whose upper-clothing region becomes the
+    /// clothing template (seed §1.3: "we manually select one frame"). Absent: the frame whose
+    /// tracked pose is nearest the rest pose, where unposing distorts the garment least.
+    pub template_frame: Option<usize>,
+    /// Frames, evenly spaced, fused into the inner-layer template (seed §1.4: 30).
+    pub inner_template_frames: usize,
+    /// Stage 1 (§1.2).
+    pub tracking: TrackingConfig,
+    /// Stage 2 (§1.3, mesh segmentation).
+    pub segmentation: SegmentationConfig,
+    /// Stages 4–5 (§1.3, deformation initialisation and boundary-aware non-rigid ICP).
+    pub clothing: ClothingConfig,
+    /// Stages 6–7 (§1.4).
+    pub inner: InnerConfig,
+}
+
+impl Default for RegisterConfig {
+    fn default() -> Self {
+        RegisterConfig {
+            template_frame: None,
+            inner_template_frames: 30,
+            tracking: TrackingConfig::default(),
+            segmentation: SegmentationConfig::default(),
+            clothing: ClothingConfig::default(),
+            // The paper's weights, with E_out treated as the constraint the text describes (see
+            // `geometry::register::inner`: with the weights alone the inner layer barely moves).
+            inner: InnerConfig { enforce_out: true, ..InnerConfig::default() },
+        }
+    }
+}
+
+impl RegisterConfig {
+    pub fn load(path: &Path) -> Result<RegisterConfig> {
+        let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Parses and validates; a key that no stage knows is an error (a typo would otherwise
+    /// silently fall back to the default).
+    pub fn from_toml(text: &str, path: &Path) -> Result<RegisterConfig> {
+        let value: toml::Value = toml::from_str(text).map_err(|e| DataError::invalid(path, e.to_string()))?;
+        let cfg: RegisterConfig = value.clone().try_into().map_err(|e| DataError::invalid(path, e.to_string()))?;
+        let known = toml::Value::try_from(&cfg).map_err(|e| DataError::invalid(path, e.to_string()))?;
+        if let Some(key) = unknown_key(&value, &known, "") {
+            return Err(DataError::invalid(path, format!("unknown key '{key}'")));
+        }
+        cfg.validate().map_err(|m| DataError::invalid(path, m))?;
+        Ok(cfg)
+    }
+
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        if self.inner_template_frames == 0 {
+            return Err("inner_template_frames must be ≥ 1".into());
+        }
+        if self.segmentation.min_views == 0 {
+            return Err("segmentation.min_views must be ≥ 1".into());
+        }
+        let positive = [
+            ("inner.epsilon_mm", self.inner.epsilon_mm),
+            ("clothing.max_match_distance_mm", self.clothing.max_match_distance_mm),
+            ("tracking.pose_max_distance_mm", self.tracking.pose_max_distance_mm),
+            ("tracking.offset_max_distance_mm", self.tracking.offset_max_distance_mm),
+        ];
+        for (k, v) in positive {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(format!("{k} must be > 0, got {v}"));
+            }
+        }
+        let weights = [
+            ("inner.template.out", self.inner.template.out),
+            ("inner.template.fit", self.inner.template.fit),
+            ("inner.template.vis", self.inner.template.vis),
+            ("inner.template.cpl", self.inner.template.cpl),
+            ("inner.template.lpl", self.inner.template.lpl),
+            ("inner.frame.out", self.inner.frame.out),
+            ("inner.frame.vis", self.inner.frame.vis),
+            ("inner.frame.cpl", self.inner.frame.cpl),
+            ("clothing.icp_weight", self.clothing.icp_weight),
+            ("clothing.laplacian_weight", self.clothing.laplacian_weight),
+            ("clothing.boundary_weight", self.clothing.boundary_weight),
+        ];
+        for (k, v) in weights {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(format!("{k} must be ≥ 0, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The first key path of `given` that the re-serialised config `known` lacks.
+fn unknown_key(given: &toml::Value, known: &toml::Value, prefix: &str) -> Option<String> {
+    let (toml::Value::Table(g), toml::Value::Table(k)) = (given, known) else { return None };
+    for (key, v) in g {
+        let path = if prefix.is_empty() { key.clone() } else { format!("{prefix}.{key}") };
+        match k.get(key) {
+            None if key == "template_frame" => {}
+            None => return Some(path),
+            Some(kv) => {
+                if let Some(bad) = unknown_key(v, kv, &path) {
+                    return Some(bad);
+                }
+            }
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn committed_config_parses_and_typos_are_named() {
+        let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/register.toml"));
+        let cfg = RegisterConfig::load(p).unwrap();
+        assert_eq!(cfg.inner_template_frames, 30);
+        // The seed's weights (§1.4).
+        assert_eq!(
+            [cfg.inner.template.out, cfg.inner.template.fit, cfg.inner.template.vis, cfg.inner.template.cpl],
+            [1.0, 0.03, 1.0, 500.0]
+        );
+        assert_eq!(cfg.inner.template.lpl, 10000.0);
+        assert_eq!([cfg.inner.frame.out, cfg.inner.frame.vis, cfg.inner.frame.cpl], [1.0, 1.0, 500.0]);
+        assert_eq!(cfg.inner.epsilon_mm, 10.0);
+        let err = RegisterConfig::from_toml("[inner.template]\ncpll = 3.0\n", p).unwrap_err().to_string();
+        assert!(err.contains("unknown key 'inner.template.cpll'"), "{err}");
+        let err = RegisterConfig::from_toml("inner_template_frames = 0\n", p).unwrap_err().to_string();
+        assert!(err.contains("inner_template_frames must be ≥ 1") && err.contains("register.toml"), "{err}");
+        let err = RegisterConfig::from_toml("[inner]\nepsilon_mm = -1.0\n", p).unwrap_err().to_string();
+        assert!(err.contains("inner.epsilon_mm must be > 0"), "{err}");
+    }
+}

@@ -1,0 +1,362 @@
+//! Two-layer registration of a capture folder (supplementary §1.2–1.4): the seven stages of
+//! `geometry::register` run over a capture's scans, 3-D keypoints, cameras and part-label images,
+//! written as a [`RegisteredSequence`] (the layout the dataset builder reads) with per-frame
+//! labels, the tracked single-layer surfaces and a report. Lengths in millimetres throughout.
+//!
+//! ```text
+//! REGISTERED/
+//!   (the registered-sequence layout of `crate::registered`, plus)
+//!   register.json          the resolved RegisterConfig
+//!   tracked/<frame>.ply    stage 1: tracked single-layer surface (body topology), mm
+//!   labels/<frame>.json    stage 2: per body vertex, vote (1 outer, 0 inner, -1 undetermined) and MRF label
+//!   inner_template.obj     stage 6: V^t, rest pose, mm
+//!   report.json, report.md timings, penetration and, for synthetic captures, accuracy vs gt/
+//! ```
+
+pub mod config;
+pub mod report;
+
+use crate::capture::{Capture, frame_name, write_json};
+use crate::error::{DataError, Result};
+use crate::registered::{RegisteredSequence, Template};
+use geometry::Vec3;
+use geometry::body::BodyModel;
+use geometry::lbs::{inverse_lbs, pose_vertices, skinning_transforms};
+use geometry::mesh::TriMesh;
+use geometry::obj::write_obj;
+use geometry::ply::write_ply;
+use geometry::register::clothing::{
+    ClothingTemplate, biharmonic_init, boundary_aware_nicp, clothing_template, target_region,
+};
+use geometry::register::inner::{FrameSolver, fuse_rest_surfaces, inner_template_report, penetrating_vertices};
+use geometry::register::segmentation::{LabelView, VoteResult, segment};
+use geometry::register::tracking::{FrameObservation, TrackingResult, track_sequence};
+use geometry::skeleton::{Pose, axis_angle_to_mat3, forward_kinematics};
+use rayon::prelude::*;
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+pub use config::RegisterConfig;
+pub use report::{RegistrationReport, Stat};
+
+/// `progress(stage, done, total)`.
+pub type Progress<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
+
+/// Everything the stages produce, in memory (the registered frames in `frames` order).
+pub struct Registration {
+    /// Capture frame of each registered frame.
+    pub frames: Vec<usize>,
+    pub tracking: TrackingResult,
+    pub votes: Vec<VoteResult>,
+    pub labels: Vec<Vec<bool>>,
+    pub template_frame: usize,
+    pub clothing_template: ClothingTemplate,
+    /// Posed clothing layer per frame (template topology).
+    pub clothing: Vec<Vec<Vec3>>,
+    /// `V^t`, rest pose (body topology).
+    pub inner_template: Vec<Vec3>,
+    /// Posed inner layer per frame (body topology).
+    pub inner: Vec<Vec<Vec3>>,
+    /// Seconds per stage, in order.
+    pub seconds: Vec<(String, f64)>,
+}
+
+/// Runs every stage on the capture frames `frames` with `body` as the whole-body template.
+pub fn register(
+    capture: &Capture,
+    body: &BodyModel,
+    cfg: &RegisterConfig,
+    frames: &[usize],
+    progress: Progress,
+) -> Result<Registration> {
+    let capture_json = capture.root.join("capture.json");
+    if frames.is_empty() {
+        return Err(DataError::invalid(&capture.root, "no frames to register"));
+    }
+    if let Some(&f) = frames.iter().find(|&&f| f >= capture.meta.num_frames) {
+        return Err(DataError::invalid(
+            &capture_json,
+            format!("frame {f} is past the capture's {} frames", capture.meta.num_frames),
+        ));
+    }
+    let mut seg_cfg = cfg.segmentation.clone();
+    if let Some((&label, _)) = capture.meta.labels.iter().find(|(_, n)| n.as_str() == "upper_clothing") {
+        seg_cfg.outer_label = label;
+    }
+    let mut seconds = Vec::new();
+    let mut clock = Instant::now();
+    let mut lap = |name: &str, seconds: &mut Vec<(String, f64)>| {
+        seconds.push((name.to_string(), clock.elapsed().as_secs_f64()));
+        clock = Instant::now();
+    };
+
+    // Observations: fused scans and the 3-D keypoints of the rig's joints (matched by name).
+    let joint_of_keypoint: Vec<Option<usize>> =
+        body.rig.names.iter().map(|n| capture.meta.keypoint_names.iter().position(|k| k == n)).collect();
+    if joint_of_keypoint.iter().all(Option::is_none) {
+        return Err(DataError::invalid(
+            &capture_json,
+            format!("no keypoint is named like a joint of the body rig ({}, …)", body.rig.names[0]),
+        ));
+    }
+    let done = AtomicUsize::new(0);
+    progress("load", 0, frames.len());
+    let loaded: Vec<Result<(geometry::ply::PlyData, Vec<Option<Vec3>>)>> = frames
+        .par_iter()
+        .map(|&f| {
+            let scan = capture.read_scan(f)?;
+            let k3 = capture.read_keypoints3d(f)?;
+            let kp = joint_of_keypoint.iter().map(|k| k.map(|k| k3[k]).filter(|p| p.is_finite())).collect();
+            progress("load", done.fetch_add(1, Ordering::Relaxed) + 1, frames.len());
+            Ok((scan, kp))
+        })
+        .collect();
+    let loaded: Vec<_> = loaded.into_iter().collect::<Result<_>>()?;
+    let observations: Vec<FrameObservation> = loaded
+        .iter()
+        .map(|(s, kp)| FrameObservation {
+            scan_points: &s.positions,
+            scan_normals: s.normals.as_deref(),
+            joint_keypoints: kp,
+        })
+        .collect();
+    lap("load", &mut seconds);
+
+    // Stage 1: single-layer tracking.
+    let tracking = track_sequence(&body.rig, &body.weights, &body.mesh, &observations, &cfg.tracking, progress);
+    drop(observations);
+    drop(loaded);
+    lap("tracking", &mut seconds);
+    let faces = &body.mesh.faces;
+    let transforms: Vec<_> =
+        tracking.poses.iter().map(|p| skinning_transforms(&body.rig, &forward_kinematics(&body.rig, p))).collect();
+
+    // Stage 2: mesh segmentation per frame (vote + MRF).
+    check_cameras_see_the_subject(capture, &tracking.tracked[0])?;
+    let done = AtomicUsize::new(0);
+    progress("segmentation", 0, frames.len());
+    let segmented: Vec<Result<(VoteResult, Vec<bool>)>> = frames
+        .par_iter()
+        .zip(&tracking.tracked)
+        .map(|(&f, tracked)| {
+            let images = (0..capture.cameras.len())
+                .map(|c| {
+                    let im = capture.read_segmentation(c, f)?;
+                    let cam = &capture.cameras[c];
+                    if im.width != cam.width as usize || im.height != cam.height as usize {
+                        return Err(DataError::invalid(
+                            &capture.segmentation_path(c, f),
+                            format!("{}×{} labels for a {}×{} camera", im.width, im.height, cam.width, cam.height),
+                        ));
+                    }
+                    Ok(im)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let views: Vec<LabelView> = capture
+                .cameras
+                .iter()
+                .zip(&images)
+                .map(|(camera, im)| LabelView { camera, labels: &im.data })
+                .collect();
+            let mesh = TriMesh::new(tracked.clone(), faces.clone());
+            let out = segment(&mesh, &views, &seg_cfg);
+            progress("segmentation", done.fetch_add(1, Ordering::Relaxed) + 1, frames.len());
+            Ok(out)
+        })
+        .collect();
+    let (votes, labels): (Vec<VoteResult>, Vec<Vec<bool>>) =
+        segmented.into_iter().collect::<Result<Vec<_>>>()?.into_iter().unzip();
+    lap("segmentation", &mut seconds);
+
+    // Stage 3: the clothing template from one frame, unposed.
+    let template_frame = match cfg.template_frame {
+        Some(t) if t >= frames.len() => {
+            return Err(DataError::invalid(
+                &capture.root,
+                format!("template_frame {t} is past the {} registered frames", frames.len()),
+            ));
+        }
+        Some(t) => t,
+        None => nearest_rest_pose(&tracking.poses),
+    };
+    let rest_surface = inverse_lbs(&tracking.tracked[template_frame], &body.weights, &transforms[template_frame]);
+    let template = clothing_template(&rest_surface, faces, &body.uv, &body.weights, &labels[template_frame]);
+    if template.mesh.faces.is_empty() {
+        return Err(DataError::invalid(
+            &capture.segmentation_path(0, frames[template_frame]),
+            format!(
+                "no upper clothing (label {}) found on the tracked surface of frame {}",
+                seg_cfg.outer_label,
+                frame_name(frames[template_frame])
+            ),
+        ));
+    }
+    lap("clothing template", &mut seconds);
+
+    // Stages 4–5 per frame: biharmonic initialisation, then boundary-aware non-rigid ICP.
+    let done = AtomicUsize::new(0);
+    progress("clothing", 0, frames.len());
+    let clothing: Vec<Vec<Vec3>> = (0..frames.len())
+        .into_par_iter()
+        .map(|i| {
+            let tracked = TriMesh::new(tracking.tracked[i].clone(), faces.clone());
+            let (target, loops) = target_region(&tracked, &labels[i]);
+            let init = pose_vertices(&body.rig, &template.weights, &template.mesh.positions, &tracking.poses[i]);
+            let x = if target.mesh.faces.is_empty() {
+                init
+            } else {
+                let init = biharmonic_init(&init, &template, &target.mesh, &loops);
+                boundary_aware_nicp(&init, &template, &target.mesh, &loops, &cfg.clothing)
+            };
+            progress("clothing", done.fetch_add(1, Ordering::Relaxed) + 1, frames.len());
+            x
+        })
+        .collect();
+    lap("clothing registration", &mut seconds);
+
+    // Stage 6: inner-layer template from the fused rest-pose surfaces of evenly spaced frames;
+    // the coupling's whole-body template is the personalised rest shape of stage 1.
+    progress("inner template", 0, 1);
+    let k = cfg.inner_template_frames.min(frames.len());
+    let sampled: Vec<usize> = (0..k).map(|j| (j * frames.len()) / k).collect();
+    let rest_surfaces: Vec<Vec<Vec3>> =
+        sampled.par_iter().map(|&i| inverse_lbs(&tracking.tracked[i], &body.weights, &transforms[i])).collect();
+    let sampled_labels: Vec<Vec<bool>> = sampled.iter().map(|&i| labels[i].clone()).collect();
+    let (fused, fused_labels) = fuse_rest_surfaces(&rest_surfaces, &sampled_labels);
+    let whole_body = TriMesh::new(tracking.rest.clone(), faces.clone());
+    let (inner_template, _) = inner_template_report(&whole_body, &fused, &fused_labels, &cfg.inner);
+    progress("inner template", 1, 1);
+    lap("inner template", &mut seconds);
+
+    // Stage 7 per frame. The clothing vertices of the whole-body surface V̂_i are those of the
+    // registered clothing layer (its vertices map to body vertices), so the ε clearance is kept
+    // from the mesh that is rendered above the inner layer.
+    let in_template = {
+        let mut m = vec![false; body.mesh.num_vertices()];
+        template.to_body.iter().for_each(|&b| m[b as usize] = true);
+        m
+    };
+    let solver = FrameSolver::new(&TriMesh::new(inner_template.clone(), faces.clone()), &cfg.inner);
+    let done = AtomicUsize::new(0);
+    progress("inner layer", 0, frames.len());
+    let inner: Vec<Vec<Vec3>> = (0..frames.len())
+        .into_par_iter()
+        .map(|i| {
+            let mut surface = tracking.tracked[i].clone();
+            for (t, &b) in template.to_body.iter().enumerate() {
+                surface[b as usize] = clothing[i][t];
+            }
+            let s: Vec<bool> = labels[i].iter().zip(&in_template).map(|(l, t)| *l || *t).collect();
+            let (rest, _) = solver.solve(&body.rig, &body.weights, &tracking.poses[i], &surface, &s, None);
+            progress("inner layer", done.fetch_add(1, Ordering::Relaxed) + 1, frames.len());
+            pose_vertices(&body.rig, &body.weights, &rest, &tracking.poses[i])
+        })
+        .collect();
+    lap("inner layer", &mut seconds);
+
+    Ok(Registration {
+        frames: frames.to_vec(),
+        tracking,
+        votes,
+        labels,
+        template_frame,
+        clothing_template: template,
+        clothing,
+        inner_template,
+        inner,
+        seconds,
+    })
+}
+
+/// A camera that sees none of the subject would cast no vote: almost always a calibration error.
+fn check_cameras_see_the_subject(capture: &Capture, surface: &[Vec3]) -> Result<()> {
+    for cam in &capture.cameras {
+        let seen = surface.iter().filter(|p| cam.project(**p).is_some_and(|(px, _)| cam.in_image(px))).count();
+        if seen == 0 {
+            return Err(DataError::invalid(
+                &capture.root.join("cameras.json"),
+                format!("camera '{}' sees none of the tracked subject (check its calibration)", cam.name),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The frame whose non-root joint rotations are nearest the rest pose (sum of squared angles).
+fn nearest_rest_pose(poses: &[Pose]) -> usize {
+    let cost = |p: &Pose| -> f32 {
+        p.rotations
+            .iter()
+            .skip(1)
+            .map(|r| axis_angle_to_mat3(*r).to_cols_array())
+            .map(|m| 3.0 - m[0] - m[4] - m[8])
+            .sum()
+    };
+    (0..poses.len()).min_by(|&a, &b| cost(&poses[a]).total_cmp(&cost(&poses[b]))).unwrap_or(0)
+}
+
+impl Registration {
+    /// Writes the registered sequence (the dataset builder's input), labels, tracked surfaces
+    /// and `V^t` under `out`; every file atomically.
+    pub fn write(&self, body: &BodyModel, out: &Path, progress: Progress) -> Result<()> {
+        let t = &self.clothing_template;
+        let seq = RegisteredSequence {
+            root: out.to_path_buf(),
+            rig: body.rig.clone(),
+            body: Template {
+                mesh: TriMesh::new(self.inner_template.clone(), body.mesh.faces.clone()),
+                uv: body.uv.clone(),
+            },
+            body_weights: body.weights.clone(),
+            garment: Template { mesh: t.mesh.clone(), uv: t.uv.clone() },
+            garment_weights: t.weights.clone(),
+            garment_to_body: t.to_body.clone(),
+            poses: self.tracking.poses.clone(),
+            capture_frames: self.frames.clone(),
+        };
+        seq.write_header(out)?;
+        write_obj(
+            &out.join("inner_template.obj"),
+            &self.inner_template,
+            &body.mesh.faces,
+            Some((&body.uv.uvs, &body.uv.face_uvs)),
+        )?;
+        let done = AtomicUsize::new(0);
+        progress("write", 0, self.frames.len());
+        (0..self.frames.len()).into_par_iter().try_for_each(|i| -> Result<()> {
+            let inner = TriMesh::new(self.inner[i].clone(), body.mesh.faces.clone());
+            let clothing = TriMesh::new(self.clothing[i].clone(), t.mesh.faces.clone());
+            RegisteredSequence::write_frame(out, i, &inner, &clothing)?;
+            write_ply(
+                &out.join("tracked").join(format!("{}.ply", frame_name(i))),
+                &self.tracking.tracked[i],
+                None,
+                &body.mesh.faces,
+            )?;
+            let vote: Vec<i8> = self.votes[i].labels.iter().map(|l| l.map_or(-1, i8::from)).collect();
+            let mrf: Vec<u8> = self.labels[i].iter().map(|&l| u8::from(l)).collect();
+            write_json(
+                &out.join("labels").join(format!("{}.json", frame_name(i))),
+                &serde_json::json!({ "capture_frame": self.frames[i], "vote": vote, "mrf": mrf }),
+            )?;
+            progress("write", done.fetch_add(1, Ordering::Relaxed) + 1, self.frames.len());
+            Ok(())
+        })
+    }
+
+    /// Clothing vertices closer than `epsilon_mm` to the posed inner layer, or inside it, summed
+    /// over frames.
+    pub fn penetrating_vertices(&self, faces: &[[u32; 3]], epsilon_mm: f32) -> usize {
+        (0..self.frames.len())
+            .into_par_iter()
+            .map(|i| {
+                penetrating_vertices(
+                    &TriMesh::new(self.inner[i].clone(), faces.to_vec()),
+                    &self.clothing[i],
+                    epsilon_mm,
+                )
+            })
+            .sum()
+    }
+}

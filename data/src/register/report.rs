@@ -1,0 +1,262 @@
+//! The registration report (`report.json`, `report.md`): timings and layer penetration for every
+//! capture, and for a synthetic capture every stage scored against its `gt/` (mm).
+
+use super::{RegisterConfig, Registration};
+use crate::capture::{Capture, read_json, write_json};
+use crate::error::{DataError, Result};
+use crate::registered::RegisteredSequence;
+use geometry::Vec3;
+use geometry::body::BodyModel;
+use geometry::mesh::TriMesh;
+use geometry::spatial::TriangleBvh;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Mean and 95th percentile of a set of distances (mm).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Stat {
+    pub mean: f64,
+    pub p95: f64,
+}
+
+impl Stat {
+    pub fn of(mut values: Vec<f32>) -> Stat {
+        if values.is_empty() {
+            return Stat { mean: f64::NAN, p95: f64::NAN };
+        }
+        let mean = values.iter().map(|&v| v as f64).sum::<f64>() / values.len() as f64;
+        let k = ((values.len() as f64 * 0.95).ceil() as usize).clamp(1, values.len()) - 1;
+        let (_, p95, _) = values.select_nth_unstable_by(k, f32::total_cmp);
+        Stat { mean, p95: *p95 as f64 }
+    }
+}
+
+/// Fraction of vertices labelled as the ground truth, before and after the MRF.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SegmentationAccuracy {
+    /// Undetermined vertices count as wrong.
+    pub vote: f64,
+    pub mrf: f64,
+    /// Fraction of vertices the vote left undetermined.
+    pub undetermined: f64,
+}
+
+/// Accuracy against the synthetic ground truth (absent for a real capture).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Accuracy {
+    /// Tracked single-layer surface → ground-truth outer surface (garment, and the body where
+    /// the garment does not cover it).
+    pub single_layer_error_mm: Stat,
+    pub segmentation_accuracy: SegmentationAccuracy,
+    /// Registered clothing vertices → ground-truth garment surface.
+    pub clothing_surface_error_mm: Stat,
+    /// Inner layer vs ground-truth body, per vertex, where the garment covers the body.
+    pub inner_under_clothing_error_mm: Stat,
+    /// The same elsewhere.
+    pub inner_visible_error_mm: Stat,
+    /// Baseline: the tracked single-layer surface used as the inner layer, under the clothing.
+    pub single_layer_as_inner_under_clothing_mm: Stat,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RegistrationReport {
+    pub units: String,
+    pub frames: usize,
+    pub first_frame: usize,
+    pub template_frame: usize,
+    pub body_vertices: usize,
+    pub clothing_vertices: usize,
+    /// Summed over frames: clothing vertices closer than ε to the inner layer, or inside it.
+    pub penetrating_vertices: usize,
+    pub epsilon_mm: f32,
+    pub seconds_per_frame: f64,
+    /// Seconds per stage (whole sequence).
+    pub stage_seconds: Vec<(String, f64)>,
+    /// Present for synthetic captures (those with `gt/`).
+    #[serde(flatten)]
+    pub accuracy: Option<Accuracy>,
+}
+
+impl RegistrationReport {
+    pub fn new(capture: &Capture, body: &BodyModel, reg: &Registration, cfg: &RegisterConfig) -> Result<Self> {
+        let gt_dir = capture.root.join("gt");
+        let accuracy = if gt_dir.join("registration.json").is_file() {
+            Some(accuracy(capture, &RegisteredSequence::open_header(&gt_dir)?, body, reg)?)
+        } else {
+            None
+        };
+        let total: f64 = reg.stage_seconds_total();
+        Ok(RegistrationReport {
+            units: "mm".into(),
+            frames: reg.frames.len(),
+            first_frame: reg.frames[0],
+            template_frame: reg.frames[reg.template_frame],
+            body_vertices: body.mesh.num_vertices(),
+            clothing_vertices: reg.clothing_template.mesh.num_vertices(),
+            penetrating_vertices: reg.penetrating_vertices(&body.mesh.faces, cfg.inner.epsilon_mm),
+            epsilon_mm: cfg.inner.epsilon_mm,
+            seconds_per_frame: total / reg.frames.len() as f64,
+            stage_seconds: reg.seconds.clone(),
+            accuracy,
+        })
+    }
+
+    /// `report.json` and `report.md` in `out`.
+    pub fn write(&self, out: &Path) -> Result<()> {
+        write_json(&out.join("report.json"), self)?;
+        geometry::error::write_atomic(&out.join("report.md"), self.markdown().as_bytes())?;
+        Ok(())
+    }
+
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "# Registration report\n\n{} frames from capture frame {}; clothing template from frame {}; \
+             {} body / {} clothing vertices. Lengths in mm.\n\n",
+            self.frames, self.first_frame, self.template_frame, self.body_vertices, self.clothing_vertices
+        );
+        if let Some(a) = &self.accuracy {
+            s += "| measure (vs ground truth) | mean | p95 | target |\n|---|---|---|---|\n";
+            let row = |name: &str, st: &Stat, target: &str| {
+                format!("| {name} | {:.2} | {:.2} | {target} |\n", st.mean, st.p95)
+            };
+            s += &row("single-layer surface → outer surface", &a.single_layer_error_mm, "");
+            s += &row("clothing layer → garment surface", &a.clothing_surface_error_mm, "mean ≤ 3");
+            s += &row("inner layer vs body, under clothing", &a.inner_under_clothing_error_mm, "mean ≤ 5");
+            s += &row("inner layer vs body, elsewhere", &a.inner_visible_error_mm, "");
+            s += &row(
+                "(baseline) single layer as inner, under clothing",
+                &a.single_layer_as_inner_under_clothing_mm,
+                "",
+            );
+            let g = &a.segmentation_accuracy;
+            s += &format!(
+                "\nSegmentation accuracy: vote {:.4} ({:.2} % undetermined), after the MRF {:.4}.\n",
+                g.vote,
+                100.0 * g.undetermined,
+                g.mrf
+            );
+        } else {
+            s += "No ground truth (`gt/`) in the capture: accuracy not scored.\n";
+        }
+        s += &format!(
+            "\nPenetrating clothing vertices (closer than ε = {} mm to the inner layer, or inside), all frames: {} (target 0).\n\n\
+             | stage | seconds | per frame |\n|---|---|---|\n",
+            self.epsilon_mm, self.penetrating_vertices
+        );
+        for (name, sec) in &self.stage_seconds {
+            s += &format!("| {name} | {sec:.1} | {:.2} |\n", sec / self.frames as f64);
+        }
+        s += &format!("| **total** | | **{:.2}** |\n", self.seconds_per_frame);
+        s
+    }
+}
+
+impl Registration {
+    fn stage_seconds_total(&self) -> f64 {
+        self.seconds.iter().map(|(_, s)| s).sum()
+    }
+}
+
+#[derive(Deserialize)]
+struct SubjectJson {
+    body_clothing_labels: Vec<u8>,
+}
+
+/// Scores `reg` against the ground-truth sequence of a synthetic capture.
+fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &Registration) -> Result<Accuracy> {
+    let subject_path = capture.root.join("gt/subject.json");
+    let subject: SubjectJson = read_json(&subject_path)?;
+    let nb = body.mesh.num_vertices();
+    if gt.body.mesh.num_vertices() != nb || subject.body_clothing_labels.len() != nb {
+        return Err(DataError::invalid(
+            &subject_path,
+            format!(
+                "the ground-truth body has {} vertices ({} labels), the registration's {nb}",
+                gt.body.mesh.num_vertices(),
+                subject.body_clothing_labels.len()
+            ),
+        ));
+    }
+    let covered: Vec<bool> = subject.body_clothing_labels.iter().map(|&l| l != 0).collect();
+    // The visible body: faces with no covered vertex.
+    let visible_faces: Vec<bool> = body.mesh.faces.iter().map(|f| f.iter().all(|&v| !covered[v as usize])).collect();
+    let per_frame: Vec<Result<FrameScores>> = (0..reg.frames.len())
+        .into_par_iter()
+        .map(|i| {
+            let f = reg.frames[i];
+            let gt_body = TriMesh::new(gt.body_vertices(f)?, gt.body.mesh.faces.clone());
+            let gt_garment = TriMesh::new(gt.garment_vertices(f)?, gt.garment.mesh.faces.clone());
+            let garment_bvh = TriangleBvh::new(&gt_garment);
+            let visible = gt_body.submesh_by_faces(&visible_faces).mesh;
+            let mut outer = gt_garment.clone();
+            let off = outer.positions.len() as u32;
+            outer.positions.extend(&visible.positions);
+            outer.faces.extend(visible.faces.iter().map(|f| f.map(|v| v + off)));
+            let outer_bvh = TriangleBvh::new(&outer);
+            let dist = |bvh: &TriangleBvh, p: &[Vec3]| -> Vec<f32> {
+                p.iter().map(|p| bvh.closest_point(*p).map_or(f32::INFINITY, |h| h.distance)).collect()
+            };
+            let (mut under, mut elsewhere, mut baseline) = (Vec::new(), Vec::new(), Vec::new());
+            for v in 0..nb {
+                let e = (reg.inner[i][v] - gt_body.positions[v]).length();
+                if covered[v] {
+                    under.push(e);
+                    baseline.push((reg.tracking.tracked[i][v] - gt_body.positions[v]).length());
+                } else {
+                    elsewhere.push(e);
+                }
+            }
+            Ok(FrameScores {
+                single: dist(&outer_bvh, &reg.tracking.tracked[i]),
+                clothing: dist(&garment_bvh, &reg.clothing[i]),
+                under,
+                elsewhere,
+                baseline,
+                vote: reg.votes[i].accuracy(&covered),
+                undetermined: reg.votes[i].labels.iter().filter(|l| l.is_none()).count() as f64 / nb as f64,
+                mrf: reg.labels[i].iter().zip(&covered).filter(|(a, b)| a == b).count() as f64 / nb as f64,
+            })
+        })
+        .collect();
+    let scores: Vec<FrameScores> = per_frame.into_iter().collect::<Result<_>>()?;
+    let n = scores.len() as f64;
+    let cat = |f: fn(&FrameScores) -> &Vec<f32>| Stat::of(scores.iter().flat_map(|s| f(s).iter().copied()).collect());
+    Ok(Accuracy {
+        single_layer_error_mm: cat(|s| &s.single),
+        segmentation_accuracy: SegmentationAccuracy {
+            vote: scores.iter().map(|s| s.vote).sum::<f64>() / n,
+            mrf: scores.iter().map(|s| s.mrf).sum::<f64>() / n,
+            undetermined: scores.iter().map(|s| s.undetermined).sum::<f64>() / n,
+        },
+        clothing_surface_error_mm: cat(|s| &s.clothing),
+        inner_under_clothing_error_mm: cat(|s| &s.under),
+        inner_visible_error_mm: cat(|s| &s.elsewhere),
+        single_layer_as_inner_under_clothing_mm: cat(|s| &s.baseline),
+    })
+}
+
+struct FrameScores {
+    single: Vec<f32>,
+    clothing: Vec<f32>,
+    under: Vec<f32>,
+    elsewhere: Vec<f32>,
+    baseline: Vec<f32>,
+    vote: f64,
+    undetermined: f64,
+    mrf: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Stat;
+
+    #[test]
+    fn stat_mean_and_95th_percentile() {
+        let s = Stat::of((1..=100).map(|v| v as f32).collect());
+        assert_eq!((s.mean, s.p95), (50.5, 95.0));
+        let s = Stat::of(vec![3.0]);
+        assert_eq!((s.mean, s.p95), (3.0, 3.0));
+        assert!(Stat::of(vec![]).mean.is_nan());
+    }
+}

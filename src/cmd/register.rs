@@ -1,0 +1,71 @@
+use super::progress_bar;
+use data::capture::Capture;
+use data::frames::FrameRange;
+use data::register::{RegisterConfig, RegistrationReport, register};
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+#[derive(clap::Args)]
+pub struct RegisterArgs {
+    /// Capture folder (images, cameras, segmentation, keypoints, scans).
+    #[arg(long)]
+    pub capture: PathBuf,
+    /// Output folder: the registered two-layer sequence, labels, tracked surfaces and report.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Capture frames to register, `A..B[:STEP]` (default: all): split a long capture across
+    /// machines. Templates are estimated from the frames registered.
+    #[arg(long)]
+    pub frames: Option<FrameRange>,
+    /// Registration settings (TOML); absent keys take the defaults.
+    #[arg(long, default_value = "configs/register.toml")]
+    pub config: PathBuf,
+    #[command(flatten)]
+    pub body: super::BodyArgs,
+}
+
+pub fn run(a: RegisterArgs) -> anyhow::Result<()> {
+    let cfg = RegisterConfig::load(&a.config)?;
+    let capture = Capture::open(&a.capture)?;
+    let body = a.body.load()?;
+    let frames = match &a.frames {
+        None => (0..capture.meta.num_frames).collect(),
+        Some(r) => r.frames(capture.meta.num_frames).map_err(|m| anyhow::anyhow!("--frames {r}: {m}"))?,
+    };
+    let report = run_registration(&capture, &body, &cfg, &frames, &a.out)?;
+    println!("{}", report.markdown());
+    println!("registered {} frames into {}", frames.len(), a.out.display());
+    Ok(())
+}
+
+/// Registers, writes the sequence and the report, with a progress bar per stage.
+pub fn run_registration(
+    capture: &Capture,
+    body: &geometry::body::BodyModel,
+    cfg: &RegisterConfig,
+    frames: &[usize],
+    out: &std::path::Path,
+) -> anyhow::Result<RegistrationReport> {
+    let bar: Mutex<Option<(String, indicatif::ProgressBar)>> = Mutex::new(None);
+    let progress = |stage: &str, done: usize, total: usize| {
+        let mut b = bar.lock().expect("progress lock");
+        if b.as_ref().is_none_or(|(s, _)| s != stage) {
+            if let Some((_, old)) = b.take() {
+                old.finish();
+            }
+            *b = Some((stage.to_string(), progress_bar(total as u64, stage)));
+        }
+        let (_, pb) = b.as_ref().expect("set above");
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    };
+    let reg = register(capture, body, cfg, frames, &progress)?;
+    reg.write(body, out, &progress)?;
+    data::capture::write_json(&out.join("register.json"), cfg)?;
+    let report = RegistrationReport::new(capture, body, &reg, cfg)?;
+    report.write(out)?;
+    if let Some((_, pb)) = bar.lock().expect("progress lock").take() {
+        pb.finish();
+    }
+    Ok(report)
+}
