@@ -60,8 +60,7 @@ pub fn run_registration(
         pb.set_position(done as u64);
     };
     let reg = register(capture, body, cfg, frames, &progress)?;
-    reg.write(body, out, &progress)?;
-    data::capture::write_json(&out.join("register.json"), cfg)?;
+    reg.write(body, cfg, out, &progress)?;
     let report = RegistrationReport::new(capture, body, &reg, cfg)?;
     report.write(out)?;
     if let Some((_, pb)) = bar.lock().expect("progress lock").take() {

@@ -28,7 +28,9 @@ use geometry::ply::write_ply;
 use geometry::register::clothing::{
     ClothingTemplate, biharmonic_init, boundary_aware_nicp, clothing_template, target_region,
 };
-use geometry::register::inner::{FrameSolver, fuse_rest_surfaces, inner_template_report, penetrating_vertices};
+use geometry::register::inner::{
+    FrameSolver, SolveReport, fuse_rest_surfaces, inner_template_report, penetrating_vertices,
+};
 use geometry::register::segmentation::{LabelView, VoteResult, segment};
 use geometry::register::tracking::{FrameObservation, TrackingResult, track_sequence};
 use geometry::skeleton::{Pose, axis_angle_to_mat3, forward_kinematics};
@@ -56,8 +58,12 @@ pub struct Registration {
     pub clothing: Vec<Vec<Vec3>>,
     /// `V^t`, rest pose (body topology).
     pub inner_template: Vec<Vec3>,
+    /// How the template solve went.
+    pub inner_template_solve: SolveReport,
     /// Posed inner layer per frame (body topology).
     pub inner: Vec<Vec<Vec3>>,
+    /// How each frame's inner-layer solve went.
+    pub inner_solves: Vec<SolveReport>,
     /// Seconds per stage, in order.
     pub seconds: Vec<(String, f64)>,
 }
@@ -225,7 +231,7 @@ pub fn register(
     let sampled_labels: Vec<Vec<bool>> = sampled.iter().map(|&i| labels[i].clone()).collect();
     let (fused, fused_labels) = fuse_rest_surfaces(&rest_surfaces, &sampled_labels);
     let whole_body = TriMesh::new(tracking.rest.clone(), faces.clone());
-    let (inner_template, _) = inner_template_report(&whole_body, &fused, &fused_labels, &cfg.inner);
+    let (inner_template, inner_template_solve) = inner_template_report(&whole_body, &fused, &fused_labels, &cfg.inner);
     progress("inner template", 1, 1);
     lap("inner template", &mut seconds);
 
@@ -240,7 +246,7 @@ pub fn register(
     let solver = FrameSolver::new(&TriMesh::new(inner_template.clone(), faces.clone()), &cfg.inner);
     let done = AtomicUsize::new(0);
     progress("inner layer", 0, frames.len());
-    let inner: Vec<Vec<Vec3>> = (0..frames.len())
+    let (inner, inner_solves): (Vec<Vec<Vec3>>, Vec<SolveReport>) = (0..frames.len())
         .into_par_iter()
         .map(|i| {
             let mut surface = tracking.tracked[i].clone();
@@ -248,11 +254,11 @@ pub fn register(
                 surface[b as usize] = clothing[i][t];
             }
             let s: Vec<bool> = labels[i].iter().zip(&in_template).map(|(l, t)| *l || *t).collect();
-            let (rest, _) = solver.solve(&body.rig, &body.weights, &tracking.poses[i], &surface, &s, None);
+            let (rest, report) = solver.solve(&body.rig, &body.weights, &tracking.poses[i], &surface, &s, None);
             progress("inner layer", done.fetch_add(1, Ordering::Relaxed) + 1, frames.len());
-            pose_vertices(&body.rig, &body.weights, &rest, &tracking.poses[i])
+            (pose_vertices(&body.rig, &body.weights, &rest, &tracking.poses[i]), report)
         })
-        .collect();
+        .unzip();
     lap("inner layer", &mut seconds);
 
     Ok(Registration {
@@ -264,7 +270,9 @@ pub fn register(
         clothing_template: template,
         clothing,
         inner_template,
+        inner_template_solve,
         inner,
+        inner_solves,
         seconds,
     })
 }
@@ -297,9 +305,10 @@ fn nearest_rest_pose(poses: &[Pose]) -> usize {
 }
 
 impl Registration {
-    /// Writes the registered sequence (the dataset builder's input), labels, tracked surfaces
-    /// and `V^t` under `out`; every file atomically.
-    pub fn write(&self, body: &BodyModel, out: &Path, progress: Progress) -> Result<()> {
+    /// Writes the registered sequence (the dataset builder's input), labels, tracked surfaces,
+    /// `V^t` and the config under `out`; every file atomically.
+    pub fn write(&self, body: &BodyModel, cfg: &RegisterConfig, out: &Path, progress: Progress) -> Result<()> {
+        write_json(&out.join("register.json"), cfg)?;
         let t = &self.clothing_template;
         let seq = RegisteredSequence {
             root: out.to_path_buf(),
@@ -345,9 +354,9 @@ impl Registration {
         })
     }
 
-    /// Clothing vertices closer than `epsilon_mm` to the posed inner layer, or inside it, summed
-    /// over frames.
-    pub fn penetrating_vertices(&self, faces: &[[u32; 3]], epsilon_mm: f32) -> usize {
+    /// Per frame, the clothing vertices closer than `epsilon_mm` to the posed inner layer, or
+    /// inside it.
+    pub fn penetrating_vertices(&self, faces: &[[u32; 3]], epsilon_mm: f32) -> Vec<usize> {
         (0..self.frames.len())
             .into_par_iter()
             .map(|i| {
@@ -357,6 +366,6 @@ impl Registration {
                     epsilon_mm,
                 )
             })
-            .sum()
+            .collect()
     }
 }

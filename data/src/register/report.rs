@@ -8,6 +8,7 @@ use crate::registered::RegisteredSequence;
 use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::mesh::TriMesh;
+use geometry::register::inner::SolveReport;
 use geometry::spatial::TriangleBvh;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -57,6 +58,12 @@ pub struct Accuracy {
     pub inner_visible_error_mm: Stat,
     /// Baseline: the tracked single-layer surface used as the inner layer, under the clothing.
     pub single_layer_as_inner_under_clothing_mm: Stat,
+    /// Baseline: the tracked single-layer surface vs the body where it is visible (per-vertex
+    /// drift of the tracking, which bounds the inner layer's per-vertex accuracy).
+    pub single_layer_vs_visible_body_mm: Stat,
+    /// Per frame: mean clothing surface error and mean inner error under the clothing.
+    pub per_frame_clothing_mean_mm: Vec<f64>,
+    pub per_frame_inner_under_clothing_mean_mm: Vec<f64>,
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -69,6 +76,10 @@ pub struct RegistrationReport {
     pub clothing_vertices: usize,
     /// Summed over frames: clothing vertices closer than ε to the inner layer, or inside it.
     pub penetrating_vertices: usize,
+    pub per_frame_penetrating_vertices: Vec<usize>,
+    /// Inner-layer solves: the template's, and per frame (iterations, worst E_out violation).
+    pub inner_template_solve: SolveReport,
+    pub inner_frame_solves: Vec<SolveReport>,
     pub epsilon_mm: f32,
     pub seconds_per_frame: f64,
     /// Seconds per stage (whole sequence).
@@ -87,6 +98,7 @@ impl RegistrationReport {
             None
         };
         let total: f64 = reg.stage_seconds_total();
+        let penetrating = reg.penetrating_vertices(&body.mesh.faces, cfg.inner.epsilon_mm);
         Ok(RegistrationReport {
             units: "mm".into(),
             frames: reg.frames.len(),
@@ -94,7 +106,10 @@ impl RegistrationReport {
             template_frame: reg.frames[reg.template_frame],
             body_vertices: body.mesh.num_vertices(),
             clothing_vertices: reg.clothing_template.mesh.num_vertices(),
-            penetrating_vertices: reg.penetrating_vertices(&body.mesh.faces, cfg.inner.epsilon_mm),
+            penetrating_vertices: penetrating.iter().sum(),
+            per_frame_penetrating_vertices: penetrating,
+            inner_template_solve: reg.inner_template_solve,
+            inner_frame_solves: reg.inner_solves.clone(),
             epsilon_mm: cfg.inner.epsilon_mm,
             seconds_per_frame: total / reg.frames.len() as f64,
             stage_seconds: reg.seconds.clone(),
@@ -129,6 +144,7 @@ impl RegistrationReport {
                 &a.single_layer_as_inner_under_clothing_mm,
                 "",
             );
+            s += &row("(baseline) single layer vs visible body, per vertex", &a.single_layer_vs_visible_body_mm, "");
             let g = &a.segmentation_accuracy;
             s += &format!(
                 "\nSegmentation accuracy: vote {:.4} ({:.2} % undetermined), after the MRF {:.4}.\n",
@@ -197,7 +213,7 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
             let dist = |bvh: &TriangleBvh, p: &[Vec3]| -> Vec<f32> {
                 p.iter().map(|p| bvh.closest_point(*p).map_or(f32::INFINITY, |h| h.distance)).collect()
             };
-            let (mut under, mut elsewhere, mut baseline) = (Vec::new(), Vec::new(), Vec::new());
+            let (mut under, mut elsewhere, mut baseline, mut drift) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
             for v in 0..nb {
                 let e = (reg.inner[i][v] - gt_body.positions[v]).length();
                 if covered[v] {
@@ -205,6 +221,7 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
                     baseline.push((reg.tracking.tracked[i][v] - gt_body.positions[v]).length());
                 } else {
                     elsewhere.push(e);
+                    drift.push((reg.tracking.tracked[i][v] - gt_body.positions[v]).length());
                 }
             }
             Ok(FrameScores {
@@ -213,6 +230,7 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
                 under,
                 elsewhere,
                 baseline,
+                drift,
                 vote: reg.votes[i].accuracy(&covered),
                 undetermined: reg.votes[i].labels.iter().filter(|l| l.is_none()).count() as f64 / nb as f64,
                 mrf: reg.labels[i].iter().zip(&covered).filter(|(a, b)| a == b).count() as f64 / nb as f64,
@@ -233,6 +251,9 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
         inner_under_clothing_error_mm: cat(|s| &s.under),
         inner_visible_error_mm: cat(|s| &s.elsewhere),
         single_layer_as_inner_under_clothing_mm: cat(|s| &s.baseline),
+        single_layer_vs_visible_body_mm: cat(|s| &s.drift),
+        per_frame_clothing_mean_mm: scores.iter().map(|s| Stat::of(s.clothing.clone()).mean).collect(),
+        per_frame_inner_under_clothing_mean_mm: scores.iter().map(|s| Stat::of(s.under.clone()).mean).collect(),
     })
 }
 
@@ -242,6 +263,7 @@ struct FrameScores {
     under: Vec<f32>,
     elsewhere: Vec<f32>,
     baseline: Vec<f32>,
+    drift: Vec<f32>,
     vote: f64,
     undetermined: f64,
     mrf: f64,
