@@ -1,4 +1,4 @@
-//! `twolayer pose` and `twolayer info` as a user runs them: real files on disk, the committed
+//! `twolayer pose`, `info` and `register` as a user runs them: real files on disk, the committed
 //! assets, and the independent reference (`geometry/tests/data/pose-01_01.json`, mm).
 
 use serde_json::Value;
@@ -64,4 +64,20 @@ fn bad_input_exits_non_zero_with_the_file_named() {
     let o = twolayer(&["info", "--mesh", "/no/such/body.obj"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("/no/such/body.obj"));
+}
+
+/// `twolayer register` refuses a bad config or capture folder with the file named, exit ≠ 0.
+#[test]
+fn register_names_a_bad_config_or_capture() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("register.toml");
+    std::fs::write(&cfg, "[segmentation]\nmin_views = 0\n").unwrap();
+    let out = dir.path().join("out");
+    let (c, o) = (cfg.to_str().unwrap(), out.to_str().unwrap());
+    let r = twolayer(&["register", "--config", c, "--capture", "nowhere", "--out", o]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success() && err.contains("register.toml") && err.contains("segmentation.min_views"), "{err}");
+    let r = twolayer(&["register", "--capture", dir.path().to_str().unwrap(), "--out", o]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success() && err.contains("capture.json") && !err.contains("panicked"), "{err}");
 }
