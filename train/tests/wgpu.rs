@@ -1,5 +1,5 @@
 //! The wgpu path (a real GPU, or Mesa's lavapipe on CPU-only machines) trains the tiny config for
-//! a few iterations and agrees with flex. Built only with `--features wgpu`:
+//! a few iterations and agrees with flex (tolerances below). Built only with `--features wgpu`:
 //! `apt-get install mesa-vulkan-drivers && cargo test -p twolayer-train --features wgpu --test wgpu`.
 #![cfg(feature = "wgpu")]
 
@@ -55,8 +55,16 @@ fn wgpu_trains_like_flex() {
         results.push(losses(&run));
     }
     println!("flex {:?}\nwgpu {:?}", results[0], results[1]);
-    for (a, b) in results[0].iter().zip(&results[1]) {
-        // Same data, same initial weights, same noise: float differences only (reduction order).
-        assert!((a - b).abs() <= 1e-3 * a.abs().max(1.0), "flex {a} vs wgpu {b}");
+    let (flex, wgpu) = (&results[0], &results[1]);
+    assert_eq!(flex.len(), wgpu.len());
+    // Same data, same initial weights, same noise: the first loss (before any update) agrees to
+    // float precision (reduction order differs).
+    assert!((flex[0] - wgpu[0]).abs() <= 1e-5 * flex[0].abs(), "first loss: flex {} vs wgpu {}", flex[0], wgpu[0]);
+    // After AdamW steps the runs drift apart a little: Adam divides by √v, so parameters whose
+    // gradients are near zero take steps of either sign from float-level differences (measured
+    // on lavapipe: 0.2 % at iteration 2, 0.02 % at 3). Both must train.
+    for (a, b) in flex.iter().zip(wgpu) {
+        assert!((a - b).abs() <= 1e-2 * a.abs(), "flex {a} vs wgpu {b}");
     }
+    assert!(wgpu.last() < wgpu.first() && flex.last() < flex.first(), "{flex:?} {wgpu:?}");
 }
