@@ -212,7 +212,7 @@ fn segmentation_labels_agree_with_ground_truth_visibility() {
 fn garment_keeps_clearance_and_its_lag_follows_acceleration() {
     // Dynamics alone over 4 s of the default clip (no rendering).
     let mut cfg = SynthConfig::default();
-    cfg.motion.frames = "0..120".into();
+    cfg.motion.frames = "1..121".into();
     let assets = AssetPaths::default();
     let subject = Subject::build(&cfg, &assets).unwrap();
     let (_, poses) = clip_poses(&cfg, &subject, &assets).unwrap();
@@ -238,9 +238,9 @@ fn garment_keeps_clearance_and_its_lag_follows_acceleration() {
     println!("minimum garment clearance over {} frames: {min_clear:.3} mm", poses.len());
     assert!(min_clear >= cfg.dynamics.min_clearance_mm - 0.05, "clearance {min_clear} mm");
     // Offset from the skinned target vs the target's recent acceleration — the change of its
-    // velocity over the last 4 frames (≈ 0.13 s, a third of the spring's period): o ≈ −ÿ / k.
+    // velocity over the last frame (≈ 0.033 s, a sixth of the 5 Hz spring's period): o ≈ −ÿ / k.
     let (mut sxy, mut sxx, mut syy) = (0f64, 0f64, 0f64);
-    let n = 4;
+    let n = 1;
     for t in n + 1..poses.len() {
         for v in 0..targets[t].len() {
             let vel = |t: usize| (targets[t][v] - targets[t - 1][v]) / dt;

@@ -5,7 +5,7 @@
 use data::AssetPaths;
 use data::capture::Capture;
 use data::dataset::{DatasetOptions, build_dataset};
-use data::register::{RegisterConfig, Registration, RegistrationReport, register};
+use data::register::{RegisterConfig, Registration, RegistrationReport, WholeBody, register, shape_space};
 use data::registered::RegisteredSequence;
 use data::synth::config::SynthConfig;
 use data::synth::synthesize;
@@ -28,7 +28,7 @@ fn shared() -> &'static Shared {
     S.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
         let mut c = SynthConfig::default();
-        c.motion.frames = "0..4".into();
+        c.motion.frames = "1..5".into();
         c.cameras.per_ring = 4;
         c.cameras.width = 160;
         c.cameras.height = 160;
@@ -41,7 +41,8 @@ fn shared() -> &'static Shared {
         let cfg =
             RegisterConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/register.toml")).unwrap();
         let cap = Capture::open(&capture).unwrap();
-        let reg = register(&cap, &body, &cfg, &[0, 1, 2, 3], &|_, _, _| {}).unwrap();
+        let space = shape_space(&body, &assets.targets_dir, &cfg).unwrap();
+        let reg = register(&cap, &body, Some(&space), &cfg, &[0, 1, 2, 3], &|_, _, _| {}).unwrap();
         let out = dir.path().join("registered");
         reg.write(&body, &cfg, &out, &|_, _, _| {}).unwrap();
         let report = RegistrationReport::new(&cap, &body, &reg, &cfg).unwrap();
@@ -132,10 +133,10 @@ fn copy_dir(from: &Path, to: &Path) {
 fn bad_captures_give_clear_errors() {
     let s = shared();
     let dir = tempfile::tempdir().unwrap();
-    let cfg = RegisterConfig::default();
+    let cfg = RegisterConfig { whole_body: WholeBody::Tracked, ..RegisterConfig::default() };
     let run = |cap: &Path, frames: &[usize]| {
         let c = Capture::open(cap).map_err(|e| e.to_string())?;
-        register(&c, &s.body, &cfg, frames, &|_, _, _| {}).map(|_| ()).map_err(|e| e.to_string())
+        register(&c, &s.body, None, &cfg, frames, &|_, _, _| {}).map(|_| ()).map_err(|e| e.to_string())
     };
     // Frames past the capture.
     let err = run(&s.capture, &[2, 3, 4]).unwrap_err();

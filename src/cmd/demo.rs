@@ -8,7 +8,7 @@ pub struct DemoArgs {
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
     /// Frames of the 30 fps clip to capture.
-    #[arg(long, default_value = "0..150")]
+    #[arg(long, default_value = "1..151")]
     pub frames: String,
     /// Training iterations (default: configs/small.toml's).
     #[arg(long)]
@@ -65,6 +65,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         run: run.clone(),
         window: None,
         iterations: a.tcn_iterations,
+        loss: None,
         device: ::train::backend::Backend::Flex,
     })?;
     step("animate: pose-driven avatar on CMU 01_01");

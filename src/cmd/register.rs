@@ -1,7 +1,7 @@
 use super::progress_bar;
 use data::capture::Capture;
 use data::frames::FrameRange;
-use data::register::{RegisterConfig, RegistrationReport, register};
+use data::register::{RegisterConfig, RegistrationReport, WholeBody, register, shape_space};
 use std::path::PathBuf;
 use std::sync::Mutex;
 
@@ -59,7 +59,11 @@ pub fn run_registration(
         pb.set_length(total as u64);
         pb.set_position(done as u64);
     };
-    let reg = register(capture, body, cfg, frames, &progress)?;
+    let space = match cfg.whole_body {
+        WholeBody::ShapeSpace => Some(shape_space(body, &data::AssetPaths::default().targets_dir, cfg)?),
+        WholeBody::Tracked => None,
+    };
+    let reg = register(capture, body, space.as_ref(), cfg, frames, &progress)?;
     reg.write(body, cfg, out, &progress)?;
     let report = RegistrationReport::new(capture, body, &reg, cfg)?;
     report.write(out)?;

@@ -5,6 +5,7 @@ use crate::error::{DataError, Result};
 use geometry::register::clothing::ClothingConfig;
 use geometry::register::inner::InnerConfig;
 use geometry::register::segmentation::SegmentationConfig;
+use geometry::register::shape_prior::ShapeFitConfig;
 use geometry::register::tracking::TrackingConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -27,7 +28,37 @@ pub struct RegisterConfig {
     pub clothing: ClothingConfig,
     /// Stages 6–7 (§1.4).
     pub inner: InnerConfig,
+    /// The whole-body template that the inner-layer template is coupled to (§1.4, Eq. 4).
+    pub whole_body: WholeBody,
+    /// MakeHuman targets (in the assets' `makehuman/targets/`) spanning the shape space of
+    /// `whole_body = "shape_space"`.
+    pub shape_targets: Vec<String>,
+    pub shape_fit: ShapeFitConfig,
 }
+
+/// What `V` of the coupling term `w_cpl ‖V^t − V‖²` is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WholeBody {
+    /// The personalised rest shape of the single-layer tracking (§1.2): clothed where the
+    /// subject is clothed, so `V^t` stays near the clothing and only E_out pushes it under.
+    Tracked,
+    /// The body template refitted in MakeHuman's shape space to the fused surface where it is
+    /// not clothing (`geometry::register::shape_prior`): a body shape under the clothing.
+    #[default]
+    ShapeSpace,
+}
+
+/// The MakeHuman shape targets committed in `data/assets/makehuman/targets/`.
+pub const DEFAULT_SHAPE_TARGETS: [&str; 7] = [
+    "universal-male-young-averagemuscle-maxweight",
+    "universal-male-young-averagemuscle-minweight",
+    "universal-male-young-maxmuscle-averageweight",
+    "male-young-averagemuscle-averageweight-maxheight",
+    "male-young-averagemuscle-averageweight-minheight",
+    "measure-shoulder-dist-incr",
+    "stomach-pregnant-incr",
+];
 
 impl Default for RegisterConfig {
     fn default() -> Self {
@@ -40,6 +71,9 @@ impl Default for RegisterConfig {
             // The paper's weights, with E_out treated as the constraint the text describes (see
             // `geometry::register::inner`: with the weights alone the inner layer barely moves).
             inner: InnerConfig { enforce_out: true, ..InnerConfig::default() },
+            whole_body: WholeBody::default(),
+            shape_targets: DEFAULT_SHAPE_TARGETS.iter().map(|s| s.to_string()).collect(),
+            shape_fit: ShapeFitConfig::default(),
         }
     }
 }

@@ -32,14 +32,16 @@ use geometry::register::inner::{
     FrameSolver, SolveReport, fuse_rest_surfaces, inner_template_report, penetrating_vertices,
 };
 use geometry::register::segmentation::{LabelView, VoteResult, segment};
+use geometry::register::shape_prior::{ShapeFit, ShapeSpace};
 use geometry::register::tracking::{FrameObservation, TrackingResult, track_sequence};
 use geometry::skeleton::{Pose, axis_angle_to_mat3, forward_kinematics};
+use geometry::targets::Target;
 use rayon::prelude::*;
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-pub use config::RegisterConfig;
+pub use config::{RegisterConfig, WholeBody};
 pub use report::{RegistrationReport, Stat};
 
 /// `progress(stage, done, total)`.
@@ -56,6 +58,8 @@ pub struct Registration {
     pub clothing_template: ClothingTemplate,
     /// Posed clothing layer per frame (template topology).
     pub clothing: Vec<Vec<Vec3>>,
+    /// The shape-space fit of the whole-body template (with `WholeBody::ShapeSpace`).
+    pub shape_fit: Option<ShapeFit>,
     /// `V^t`, rest pose (body topology).
     pub inner_template: Vec<Vec3>,
     /// How the template solve went.
@@ -68,10 +72,25 @@ pub struct Registration {
     pub seconds: Vec<(String, f64)>,
 }
 
-/// Runs every stage on the capture frames `frames` with `body` as the whole-body template.
+/// The shape space of `cfg.shape_targets` on `body`'s vertices, from the targets in `dir`.
+pub fn shape_space(body: &BodyModel, dir: &Path, cfg: &RegisterConfig) -> Result<ShapeSpace> {
+    let mut basis = Vec::new();
+    for name in &cfg.shape_targets {
+        let path = dir.join(format!("{name}.target.gz"));
+        let t = Target::read(&path)?;
+        let mut source = vec![Vec3::ZERO; body.source.positions.len()];
+        t.apply(&mut source, 1.0).map_err(|m| DataError::invalid(&path, m))?;
+        basis.push(body.vertex_to_source.iter().map(|&s| source[s as usize]).collect());
+    }
+    Ok(ShapeSpace { mean: body.mesh.positions.clone(), basis, names: cfg.shape_targets.clone() })
+}
+
+/// Runs every stage on the capture frames `frames` with `body` as the whole-body template
+/// (`shape` its shape space, needed with `WholeBody::ShapeSpace`).
 pub fn register(
     capture: &Capture,
     body: &BodyModel,
+    shape: Option<&ShapeSpace>,
     cfg: &RegisterConfig,
     frames: &[usize],
     progress: Progress,
@@ -221,8 +240,9 @@ pub fn register(
         .collect();
     lap("clothing registration", &mut seconds);
 
-    // Stage 6: inner-layer template from the fused rest-pose surfaces of evenly spaced frames;
-    // the coupling's whole-body template is the personalised rest shape of stage 1.
+    // Stage 6: inner-layer template from the fused rest-pose surfaces of evenly spaced frames,
+    // coupled to the whole-body template: stage 1's personalised rest shape, or the body
+    // template refitted in its shape space to the fused surface where it is not clothing.
     progress("inner template", 0, 1);
     let k = cfg.inner_template_frames.min(frames.len());
     let sampled: Vec<usize> = (0..k).map(|j| (j * frames.len()) / k).collect();
@@ -230,7 +250,21 @@ pub fn register(
         sampled.par_iter().map(|&i| inverse_lbs(&tracking.tracked[i], &body.weights, &transforms[i])).collect();
     let sampled_labels: Vec<Vec<bool>> = sampled.iter().map(|&i| labels[i].clone()).collect();
     let (fused, fused_labels) = fuse_rest_surfaces(&rest_surfaces, &sampled_labels);
-    let whole_body = TriMesh::new(tracking.rest.clone(), faces.clone());
+    let shape_fit = match (cfg.whole_body, shape) {
+        (WholeBody::Tracked, _) => None,
+        (WholeBody::ShapeSpace, Some(space)) => {
+            let visible: Vec<bool> = fused_labels.iter().map(|c| !c).collect();
+            Some(space.fit(&fused, &visible, &cfg.shape_fit))
+        }
+        (WholeBody::ShapeSpace, None) => {
+            return Err(DataError::invalid(
+                &capture.root,
+                "whole_body = \"shape_space\" needs the body's shape targets",
+            ));
+        }
+    };
+    let whole_body =
+        TriMesh::new(shape_fit.as_ref().map_or_else(|| tracking.rest.clone(), |f| f.shape.clone()), faces.clone());
     let (inner_template, inner_template_solve) = inner_template_report(&whole_body, &fused, &fused_labels, &cfg.inner);
     progress("inner template", 1, 1);
     lap("inner template", &mut seconds);
@@ -269,6 +303,7 @@ pub fn register(
         template_frame,
         clothing_template: template,
         clothing,
+        shape_fit,
         inner_template,
         inner_template_solve,
         inner,

@@ -77,6 +77,10 @@ pub struct RegistrationReport {
     /// Summed over frames: clothing vertices closer than ε to the inner layer, or inside it.
     pub penetrating_vertices: usize,
     pub per_frame_penetrating_vertices: Vec<usize>,
+    /// The shape-space fit of the whole-body template: target name → weight, and the mean
+    /// distance to the fused surface where it is not clothing (mm).
+    pub shape_weights: Option<Vec<(String, f32)>>,
+    pub shape_fit_visible_mean_mm: Option<f32>,
     /// Inner-layer solves: the template's, and per frame (iterations, worst E_out violation).
     pub inner_template_solve: SolveReport,
     pub inner_frame_solves: Vec<SolveReport>,
@@ -108,6 +112,11 @@ impl RegistrationReport {
             clothing_vertices: reg.clothing_template.mesh.num_vertices(),
             penetrating_vertices: penetrating.iter().sum(),
             per_frame_penetrating_vertices: penetrating,
+            shape_weights: reg
+                .shape_fit
+                .as_ref()
+                .map(|f| cfg.shape_targets.iter().cloned().zip(f.weights.iter().copied()).collect()),
+            shape_fit_visible_mean_mm: reg.shape_fit.as_ref().map(|f| f.visible_mean_mm),
             inner_template_solve: reg.inner_template_solve,
             inner_frame_solves: reg.inner_solves.clone(),
             epsilon_mm: cfg.inner.epsilon_mm,

@@ -150,7 +150,7 @@ impl Default for SynthConfig {
 
 impl Default for MotionConfig {
     fn default() -> Self {
-        MotionConfig { bvh: None, fps: 30.0, frames: "0..120".into(), in_place: true }
+        MotionConfig { bvh: None, fps: 30.0, frames: "1..121".into(), in_place: true }
     }
 }
 
@@ -196,7 +196,7 @@ impl Default for GarmentConfig {
 impl Default for DynamicsConfig {
     fn default() -> Self {
         // ≈ 2.5 Hz natural frequency, damping ratio ≈ 0.25.
-        DynamicsConfig { stiffness: 250.0, damping: 8.0, substeps: 8, min_clearance_mm: 10.0 }
+        DynamicsConfig { stiffness: 1000.0, damping: 20.0, substeps: 8, min_clearance_mm: 10.0 }
     }
 }
 

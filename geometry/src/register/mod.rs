@@ -4,4 +4,5 @@
 pub mod clothing;
 pub mod inner;
 pub mod segmentation;
+pub mod shape_prior;
 pub mod tracking;
