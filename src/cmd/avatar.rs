@@ -35,6 +35,10 @@ pub struct TrainTcnArgs {
     pub window: Option<usize>,
     #[arg(long)]
     pub iterations: Option<usize>,
+    /// `latent` (MSE to the clothing encoder's μ) or `geometry` (MSE of the decoded clothing
+    /// vertices, mm²); default: the run config's train.tcn.loss.
+    #[arg(long)]
+    pub loss: Option<String>,
     #[arg(long, default_value = "flex")]
     pub device: Backend,
 }
@@ -51,7 +55,7 @@ pub fn train_tcn(a: TrainTcnArgs) -> anyhow::Result<()> {
         Some(w) => w,
         None => run_config(&a.run)?.train.tcn.window,
     };
-    let s = train::tcn::train_tcn(&a.run, window, a.iterations, &device)?;
+    let s = train::tcn::train_tcn(&a.run, window, a.iterations, a.loss.as_deref(), &device)?;
     println!(
         "temporal CNN L = {}: {} iterations in {:.1} s, latent MSE {:.4}; held-out clothing error {:.2} mm (p95 {:.2}), jitter {:.3} mm (ground truth {:.3}) → {}",
         s.window,

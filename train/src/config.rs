@@ -31,6 +31,9 @@ pub struct OptimizerConfig {
 }
 
 /// Temporal CNN training (seed §2.2.2): pose windows → clothing latent μ.
+/// The temporal CNN's losses (see [`TcnTrainConfig::loss`]).
+pub const TCN_LOSSES: [&str; 2] = ["latent", "geometry"];
+
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct TcnTrainConfig {
@@ -38,7 +41,9 @@ pub struct TcnTrainConfig {
     pub batch_size: usize,
     /// Default window length L (15 or 30 in the paper).
     pub window: usize,
-    /// `"latent"`: MSE to the clothing encoder's μ (the baseline; the only loss implemented).
+    /// `"latent"`: MSE to the clothing encoder's μ (the baseline); `"geometry"`: MSE (mm²) of the
+    /// clothing vertices decoded from the predicted latent by the trained (frozen) decoder against
+    /// the frame's registered clothing vertices (unposed).
     pub loss: String,
     pub optimizer: OptimizerConfig,
 }
@@ -123,8 +128,8 @@ impl TrainingConfig {
         if !(t.explode_factor > 1.0) {
             return Err(format!("train.explode_factor must be > 1, got {}", t.explode_factor));
         }
-        if t.tcn.loss != "latent" {
-            return Err(format!("train.tcn.loss must be \"latent\" (MSE to the encoder's μ), got \"{}\"", t.tcn.loss));
+        if !TCN_LOSSES.contains(&t.tcn.loss.as_str()) {
+            return Err(format!("train.tcn.loss must be \"latent\" or \"geometry\", got \"{}\"", t.tcn.loss));
         }
         if t.tcn.window > self.model.max_window() {
             return Err(format!(

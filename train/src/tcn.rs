@@ -1,6 +1,7 @@
 //! The temporal CNN for clothing animation (seed §2.2.2) and the temporal-window ablation (§3).
 //! Every frame is encoded by the trained clothing encoder (its μ); the TCN learns the window of
-//! the L most recent pose vectors → that latent, with latent MSE (the baseline loss) and AdamW.
+//! the L most recent pose vectors → that latent, with latent MSE (the baseline loss) or the MSE
+//! of the clothing vertices decoded from it (the option, `train.tcn.loss = "geometry"`), AdamW.
 //! Held-out frames are scored by decoding the predicted latent: clothing vertex error (mm,
 //! posed) and temporal jitter, mean ‖x_{t+1} − 2x_t + x_{t−1}‖, next to the ground truth's.
 
@@ -66,15 +67,23 @@ fn windows(poses: &[Vec<f32>], frames: &[usize], window: usize, p: usize, device
     Tensor::from_data(TensorData::new(data, [frames.len(), window, p]), device)
 }
 
-/// Trains the TCN for window `window`, saves it under `RUN/tcn/L<window>/`, scores it.
+/// Trains the TCN for window `window` with `loss` (default: the run config's
+/// `train.tcn.loss`), saves it under `RUN/tcn/L<window>/`, scores it.
 pub fn train_tcn(
     run: &Path,
     window: usize,
     iterations: Option<usize>,
+    loss: Option<&str>,
     device: &Device,
 ) -> Result<TcnSummary, TrainError> {
     let (cfg, model, ds, ctx) = load_trained(run, device)?;
     let t = &cfg.train.tcn;
+    let loss_name = loss.unwrap_or(&t.loss);
+    if !crate::config::TCN_LOSSES.contains(&loss_name) {
+        return Err(TrainError::Other(format!(
+            "temporal CNN loss must be \"latent\" or \"geometry\", got \"{loss_name}\""
+        )));
+    }
     if window == 0 || window > cfg.model.max_window() {
         return Err(TrainError::Other(format!("window {window} must be in 1..={}", cfg.model.max_window())));
     }
@@ -84,13 +93,24 @@ pub fn train_tcn(
     let m = ds.manifest.clone();
     let (p, lc, ls) = (m.pose_dim, cfg.model.latent.channels, cfg.model.latent.size);
     let ad = device.clone().autodiff();
+    // The geometry loss backpropagates through the trained decoder, frozen, on the autodiff device.
+    let decoded = match loss_name {
+        "geometry" => {
+            let (_, m, _, c) = load_trained(run, &ad)?;
+            Some((m.no_grad(), c))
+        }
+        _ => None,
+    };
+    let camera0: std::collections::HashMap<usize, usize> =
+        (0..all.len()).filter(|&i| all.items()[i].1 == 0).map(|i| (all.items()[i].0, i)).collect();
+    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
     let mut tcn: TemporalCnn = cfg.model.tcn().init(&ad);
     let mut optim = adamw(&t.optimizer).init();
     let iterations = iterations.unwrap_or(t.iterations);
     let timer = std::time::Instant::now();
     let dir = tcn_dir(run, window);
     std::fs::create_dir_all(&dir).map_err(|e| TrainError::Other(format!("{}: {e}", dir.display())))?;
-    let mut csv = String::from("iteration,latent_mse\n");
+    let mut csv = format!("iteration,{loss_name}_mse\n");
     let mut last = f64::NAN;
     for it in 0..iterations {
         let pick: Vec<usize> = batch_indices(cfg.train.seed, m.train_frames.len(), t.batch_size, it)
@@ -98,9 +118,32 @@ pub fn train_tcn(
             .map(|i| m.train_frames[i])
             .collect();
         let x = windows(&frames.poses, &pick, window, p, &ad);
-        let target: Vec<f32> = pick.iter().flat_map(|&f| frames.latents[f].clone()).collect();
-        let target = Tensor::<4>::from_data(TensorData::new(target, [pick.len(), lc, ls, ls]), &ad);
-        let loss = (tcn.forward(x) - target).square().mean();
+        let z = tcn.forward(x);
+        let loss = match &decoded {
+            None => {
+                let target: Vec<f32> = pick.iter().flat_map(|&f| frames.latents[f].clone()).collect();
+                let target = Tensor::<4>::from_data(TensorData::new(target, [pick.len(), lc, ls, ls]), &ad);
+                (z - target).square().mean()
+            }
+            // Unposed clothing vertices (mm) decoded from z vs the frame's (camera-0 sample's).
+            Some((m, c)) => {
+                let items = pick
+                    .iter()
+                    .map(|f| all.get(camera0[f]).map_err(|e| TrainError::Other(e.to_string())))
+                    .collect::<Result<Vec<_>, _>>()?;
+                let b = batcher.batch(items, &ad);
+                let out = m.decoder.forward(
+                    b.pose.clone(),
+                    b.face.clone(),
+                    None,
+                    z,
+                    b.body.view_dir.clone(),
+                    b.clothing.view_dir.clone(),
+                );
+                let truth = c.targets(&b)[1].vertices.clone();
+                (c.geometry[1].unposed(out.clothing.geometry) - truth).square().mean()
+            }
+        };
         last = loss.clone().into_scalar::<f32>() as f64;
         if !last.is_finite() {
             return Err(TrainError::Other(format!(
@@ -117,14 +160,12 @@ pub fn train_tcn(
     let tcn = tcn.valid();
     tcn.clone().save_file(dir.join("model.bpk")).map_err(|e| TrainError::Other(format!("{}: {e}", dir.display())))?;
     // Held-out frames, decoded in order.
-    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
     let g = &ctx.geometry[1];
     let mut pred_seq = Vec::new();
     let mut gt_seq = Vec::new();
     let mut errs = Vec::new();
     for &f in &m.validation_frames {
-        let i = (0..all.len()).find(|&i| all.items()[i] == (f, 0)).expect("camera 0 sample");
-        let b = batcher.batch(vec![all.get(i).map_err(|e| TrainError::Other(e.to_string()))?], device);
+        let b = batcher.batch(vec![all.get(camera0[&f]).map_err(|e| TrainError::Other(e.to_string()))?], device);
         let z = tcn.forward(windows(&frames.poses, &[f], window, p, device));
         let out = model.decoder.forward(
             b.pose.clone(),
@@ -189,7 +230,7 @@ pub fn ablate(
 ) -> Result<Vec<TcnSummary>, TrainError> {
     let mut out = Vec::new();
     for &l in windows {
-        out.push(train_tcn(run, l, iterations, device)?);
+        out.push(train_tcn(run, l, iterations, None, device)?);
         progress(l);
     }
     let mut md = String::from(

@@ -184,8 +184,16 @@ fn the_tiny_pipeline_runs_end_to_end() {
         assert!(r.texture_error.is_finite());
     }
     assert!(run.join("eval/report.md").is_file() && run.join("eval/clothing_pred.obj").is_file());
-    let t = train::tcn::train_tcn(&run, 3, Some(3), &device).unwrap();
+    let t = train::tcn::train_tcn(&run, 3, Some(3), None, &device).unwrap();
     assert!(t.final_loss.is_finite() && t.jitter_mm.is_finite() && t.ground_truth_jitter_mm > 0.0);
+    // The decoded-geometry loss (mm²) trains through the frozen decoder and lowers itself.
+    let g = train::tcn::train_tcn(&run, 3, Some(12), Some("geometry"), &device).unwrap();
+    let csv = std::fs::read_to_string(train::tcn::tcn_dir(&run, 3).join("metrics.csv")).unwrap();
+    let losses: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
+    assert!(csv.starts_with("iteration,geometry_mse") && losses.len() == 12, "{csv}");
+    assert!(losses[11] < 0.2 * losses[0] && (g.final_loss - losses[11]).abs() <= 1e-5 * losses[11], "{losses:?}");
+    let e = train::tcn::train_tcn(&run, 3, Some(1), Some("chamfer"), &device).unwrap_err().to_string();
+    assert!(e.contains("\"latent\" or \"geometry\""), "{e}");
     let out = dir.path().join("anim");
     let bvh = data::AssetPaths::default().bvh;
     let a =
