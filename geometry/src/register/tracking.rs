@@ -6,7 +6,7 @@
 //! * [`fit_pose`]: joint angles θ (local axis-angle per joint) and the root translation of the
 //!   skinned mesh `W(V, θ)`, by Levenberg–Marquardt over
 //!   `E(θ) = w_icp/N Σ ω_i (n_i·(p_i − c_i))² + w_scan/M Σ ω_k (n_k·(p_k − s_k))²
-//!         + w_kp/J Σ_j |x_j − k_j|² + w_prior Σ_j |log(L_j L⁰_jᵀ)|²`:
+//!         + w_kp/J Σ_j |x_j − k_j|² + w_prior Σ_j |log(L_j L⁰_jᵀ)|² + w_tw Σ_j (a_j · log L_j)²`:
 //!   point-to-plane ICP both ways — every `pose_vertex_stride`-th posed vertex `p_i` to its
 //!   nearest scan point `c_i`, and up to `pose_scan_points` scan points `s_k` to their nearest
 //!   used vertex — with the scan point's normal (the vertex's when the scan has none); pairs
@@ -14,7 +14,8 @@
 //!   are dropped, the rest weighted by Cauchy weights `1/(1 + (d/σ)²)` times
 //!   `pose_inside_weight` where the vertex lies inside the scan (a garment makes the scan an
 //!   outer bound of the body); keypoint residuals on the forward-kinematics joints `x_j`; a
-//!   prior towards the initial pose's local rotations `L⁰_j`. `N`, `M` and `J` (vertices used,
+//!   prior towards the initial pose's local rotations `L⁰_j`; a twist prior on the rotation of
+//!   each single-child joint about its rest bone direction `a_j`. `N`, `M` and `J` (vertices used,
 //!   scan points used, rig joints) normalise the terms, so the weights do not depend on the
 //!   sampling or on how many keypoints were detected.
 //!
@@ -95,6 +96,11 @@ pub struct TrackingConfig {
     pub keypoint_weight_start: f32,
     /// Weight of the prior towards the initial pose (per rad² of each joint's local rotation).
     pub pose_prior_weight: f32,
+    /// Weight of the twist prior (per rad²): the rotation of a joint with one child about its
+    /// bone, which neither keypoints nor a loose garment's scan observe, is held near zero
+    /// (otherwise it drifts along the spine and the clavicles, and the body under the clothing
+    /// turns with it).
+    pub pose_twist_weight: f32,
     /// Factor on the pairs whose vertex lies inside (behind) the scan surface: a garment makes
     /// the scan an outer bound of the body, so the body inside it is expected, outside it wrong
     /// (as in Zhang et al. 2017). 1 makes the term symmetric.
@@ -159,6 +165,7 @@ impl Default for TrackingConfig {
             keypoint_weight: 0.02,
             keypoint_weight_start: 0.2,
             pose_prior_weight: 1.0,
+            pose_twist_weight: 10.0,
             pose_inside_weight: 0.2,
             pose_max_distance_mm: 50.0,
             pose_robust_scale_mm: 10.0,
@@ -335,6 +342,9 @@ struct PoseProblem<'a> {
     pairs: Vec<PosePair>,
     w_kp: f64,
     w_prior: f64,
+    /// Per joint with exactly one child, its rest bone direction (unit).
+    twist_axes: Vec<Option<DVec3>>,
+    w_twist: f64,
     max_step: f64,
     /// Joints held fixed (their rotation updates zeroed).
     frozen: Vec<bool>,
@@ -405,6 +415,16 @@ impl<'a> PoseProblem<'a> {
             pairs: Vec::new(),
             w_kp: cfg.keypoint_weight as f64 / rig.len().max(1) as f64,
             w_prior: cfg.pose_prior_weight as f64,
+            twist_axes: (0..rig.len())
+                .map(|j| {
+                    let mut children = (0..rig.len()).filter(|&c| rig.parents[c] == Some(j));
+                    match (children.next(), children.next()) {
+                        (Some(c), None) => (rig.rest[c] - rig.rest[j]).as_dvec3().try_normalize(),
+                        _ => None,
+                    }
+                })
+                .collect(),
+            w_twist: cfg.pose_twist_weight as f64,
             max_step: (cfg.pose_max_step_deg as f64).to_radians().max(1e-6),
             frozen: vec![false; rig.len()],
             num_params: 3 + 3 * rig.len(),
@@ -522,6 +542,14 @@ impl<'a> PoseProblem<'a> {
         }
     }
 
+    /// Twist residual of joint k (radians): its local rotation vector along its rest bone axis.
+    fn twist_residual(&self, st: &PoseState, k: usize) -> Option<(f64, DVec3)> {
+        let a = self.twist_axes[k]?;
+        // Left-multiplied world update δ changes the local rotation vector by ≈ R_parentᵀ δ.
+        let world_axis = self.rig.parents[k].map_or(a, |p| st.fk.rotations[p].as_dmat3() * a);
+        Some((st.pose.rotations[k].as_dvec3().dot(a), world_axis))
+    }
+
     fn energy(&self, st: &PoseState) -> f64 {
         let icp: f64 = self
             .pairs
@@ -534,7 +562,9 @@ impl<'a> PoseProblem<'a> {
             .sum();
         let kp: f64 = self.keypoints.iter().map(|(j, k)| self.w_kp * (st.joints[*j] - *k).length_squared()).sum();
         let prior: f64 = (0..self.rig.len()).map(|k| self.w_prior * self.prior_residual(st, k).length_squared()).sum();
-        icp + kp + prior
+        let twist: f64 =
+            (0..self.rig.len()).filter_map(|k| self.twist_residual(st, k)).map(|(r, _)| self.w_twist * r * r).sum();
+        icp + kp + prior + twist
     }
 
     fn normal_equations(&self, st: &PoseState) -> NormalEquations {
@@ -581,6 +611,11 @@ impl<'a> PoseProblem<'a> {
             let r = self.prior_residual(st, k);
             for axis in 0..3 {
                 ne.add_row(&[(3 + 3 * k + axis, 1.0)], r[axis], self.w_prior);
+            }
+        }
+        for k in 0..self.rig.len() {
+            if let Some((r, a)) = self.twist_residual(st, k) {
+                ne.add_row(&[(3 + 3 * k, a.x), (4 + 3 * k, a.y), (5 + 3 * k, a.z)], r, self.w_twist);
             }
         }
         for k in (0..self.rig.len()).filter(|&k| self.frozen[k]) {
