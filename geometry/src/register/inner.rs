@@ -173,6 +173,11 @@ pub struct InnerConfig {
     pub out_growth: f32,
     /// Cap on the continued `w_out`.
     pub out_max_weight: f32,
+    /// A clothing vertex violating its bound by more than this (mm) at the start is left out of
+    /// the continuation (it keeps the paper's `w_out`): a garment pressed between two body
+    /// parts, or misregistered, cannot be cleared without folding the inner layer, and pushing
+    /// it with a growing weight makes the solve oscillate.
+    pub out_outlier_mm: f32,
 }
 
 impl Default for InnerConfig {
@@ -189,6 +194,7 @@ impl Default for InnerConfig {
             out_tolerance_mm: 0.05,
             out_growth: 10.0,
             out_max_weight: 1e6,
+            out_outlier_mm: 20.0,
         }
     }
 }
@@ -606,18 +612,19 @@ impl EnergyParts {
         reg: &Regulariser,
         terms: &DistanceTerms,
         lin: &[Option<Linearised>],
+        outlier: &[bool],
         y: &[DVec3],
     ) -> Self {
         let ky = pattern.mul(&reg.k, y);
         let reg = y.iter().zip(&ky).zip(&reg.b).map(|((y, k), b)| y.dot(*k) - 2.0 * y.dot(*b)).sum();
         let (mut plain, mut hinge, mut hinge_fixed) = (0.0, 0.0, 0.0);
-        for (l, &clothing) in lin.iter().zip(terms.labels) {
+        for ((l, &clothing), &out) in lin.iter().zip(terms.labels).zip(outlier) {
             let Some(l) = l else { continue };
             let r2 = l.residual * l.residual;
             if clothing {
                 plain += terms.always * r2;
                 if l.residual < 0.0 {
-                    match continued(terms, l) {
+                    match continued(terms, l, out) {
                         true => hinge += r2,
                         false => hinge_fixed += terms.hinge * r2,
                     }
@@ -638,8 +645,8 @@ impl EnergyParts {
 /// point lies on the inner layer's own clothing region (a face with a clothing corner — the
 /// labels are per vertex of the shared topology). A clothing vertex against a visible part
 /// (the garment touching an arm) keeps the paper's `w_out`, so the observed arm is not crushed.
-fn continued(terms: &DistanceTerms, l: &Linearised) -> bool {
-    l.corners.iter().any(|&k| terms.labels[k as usize])
+fn continued(terms: &DistanceTerms, l: &Linearised, outlier: bool) -> bool {
+    !outlier && l.corners.iter().any(|&k| terms.labels[k as usize])
 }
 
 /// A hinge that held a vertex (its linearised residual stayed negative: it was pushing) stays on
@@ -736,6 +743,8 @@ fn solve(
     let mut accepted: Option<(Vec<DVec3>, EnergyParts)> = None;
     let mut halvings = 0;
     let mut it = 0;
+    // Clothing targets left out of the continuation (see `InnerConfig::out_outlier_mm`).
+    let mut outlier = vec![false; terms.targets.len()];
     loop {
         let lin: Vec<Option<Linearised>> = terms
             .targets
@@ -743,14 +752,23 @@ fn solve(
             .zip(terms.labels)
             .map(|(v, &clothing)| linearise(&bvh, &mesh, skin, *v, if clothing { terms.offset } else { 0.0 }))
             .collect();
-        let parts = EnergyParts::new(pattern, reg, terms, &lin, &y);
+        if accepted.is_none() && cfg.enforce_out {
+            for ((o, l), &clothing) in outlier.iter_mut().zip(&lin).zip(terms.labels) {
+                *o = clothing && l.as_ref().is_some_and(|l| l.residual < -(cfg.out_outlier_mm as f64));
+            }
+        }
+        let parts = EnergyParts::new(pattern, reg, terms, &lin, &outlier, &y);
         // Monotone descent of the true energy: a step that raised it is halved (at most
-        // MAX_HALVINGS times), which damps the closest-point switching of folded regions.
+        // MAX_HALVINGS times), which damps the closest-point switching of folded regions; if
+        // even the smallest step raises it, the last accepted iterate is the answer.
         if let Some((prev, prev_parts)) = &accepted
-            && parts.total(hinge) > prev_parts.total(hinge) * (1.0 + 1e-12)
-            && halvings < MAX_HALVINGS
-            && it < cfg.iterations
+            && parts.total(hinge) > prev_parts.total(hinge) + 1e-12 * prev_parts.total(hinge).abs()
         {
+            if halvings >= MAX_HALVINGS {
+                y.clone_from(prev);
+                report.last_step_mm = 0.0;
+                break;
+            }
             halvings += 1;
             let mut step = 0.0f64;
             for (p, q) in y.iter_mut().zip(prev) {
@@ -767,11 +785,11 @@ fn solve(
         // E_out at the current iterate.
         let (mut worst, mut worst_continued, mut violating, mut vis_sum, mut vis_n) =
             (0.0f64, 0.0f64, 0usize, 0.0f64, 0usize);
-        for (l, &clothing) in lin.iter().zip(terms.labels) {
+        for (j, (l, &clothing)) in lin.iter().zip(terms.labels).enumerate() {
             let Some(l) = l else { continue };
             if clothing {
                 worst = worst.max(-l.residual);
-                if continued(terms, l) {
+                if continued(terms, l, outlier[j]) {
                     worst_continued = worst_continued.max(-l.residual);
                 }
                 violating += (l.residual < -1e-3) as usize;
@@ -821,11 +839,11 @@ fn solve(
             }
             let was = held[j].iter().any(|h| h.face == l.face);
             active[j] = l.residual < 0.0 || (was && l.residual < HINGE_BAND_MM);
-            let w_out = if continued(terms, l) { hinge } else { terms.hinge };
+            let w_out = if continued(terms, l, outlier[j]) { hinge } else { terms.hinge };
             add_term(pattern, &mut blocks, &mut rhs, l, terms.always + if active[j] { w_out } else { 0.0 });
             for h in held[j].iter().filter(|h| h.face != l.face) {
                 if h.eval(&y) < HINGE_BAND_MM {
-                    add_term(pattern, &mut blocks, &mut rhs, h, if continued(terms, h) { hinge } else { terms.hinge });
+                    add_term(pattern, &mut blocks, &mut rhs, h, if continued(terms, h, outlier[j]) { hinge } else { terms.hinge });
                     extra[j].push(h.clone());
                 }
             }
