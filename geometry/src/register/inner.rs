@@ -843,7 +843,13 @@ fn solve(
             add_term(pattern, &mut blocks, &mut rhs, l, terms.always + if active[j] { w_out } else { 0.0 });
             for h in held[j].iter().filter(|h| h.face != l.face) {
                 if h.eval(&y) < HINGE_BAND_MM {
-                    add_term(pattern, &mut blocks, &mut rhs, h, if continued(terms, h, outlier[j]) { hinge } else { terms.hinge });
+                    add_term(
+                        pattern,
+                        &mut blocks,
+                        &mut rhs,
+                        h,
+                        if continued(terms, h, outlier[j]) { hinge } else { terms.hinge },
+                    );
                     extra[j].push(h.clone());
                 }
             }

@@ -96,11 +96,13 @@ pub struct TrackingConfig {
     pub keypoint_weight_start: f32,
     /// Weight of the prior towards the initial pose (per rad² of each joint's local rotation).
     pub pose_prior_weight: f32,
-    /// Weight of the twist prior (per rad²): the rotation of a joint with one child about its
-    /// bone, which neither keypoints nor a loose garment's scan observe, is held near zero
-    /// (otherwise it drifts along the spine and the clavicles, and the body under the clothing
-    /// turns with it).
+    /// Weight of the twist prior (per rad²): the rotation about its bone of each joint of
+    /// `pose_twist_joints` that has one child — spine segments, neck and clavicles, which twist
+    /// little and whose twist neither keypoints nor a loose garment's scan observe — is held near
+    /// zero (otherwise it drifts, and the body under the clothing turns with it).
     pub pose_twist_weight: f32,
+    /// Joint names of the twist prior (the arms' and legs' twist is real motion and stays free).
+    pub pose_twist_joints: Vec<String>,
     /// Factor on the pairs whose vertex lies inside (behind) the scan surface: a garment makes
     /// the scan an outer bound of the body, so the body inside it is expected, outside it wrong
     /// (as in Zhang et al. 2017). 1 makes the term symmetric.
@@ -166,6 +168,9 @@ impl Default for TrackingConfig {
             keypoint_weight_start: 0.2,
             pose_prior_weight: 1.0,
             pose_twist_weight: 10.0,
+            pose_twist_joints: ["LowerBack", "Spine", "Neck", "Neck1", "LeftShoulder", "RightShoulder"]
+                .map(String::from)
+                .to_vec(),
             pose_inside_weight: 0.2,
             pose_max_distance_mm: 50.0,
             pose_robust_scale_mm: 10.0,
@@ -419,7 +424,9 @@ impl<'a> PoseProblem<'a> {
                 .map(|j| {
                     let mut children = (0..rig.len()).filter(|&c| rig.parents[c] == Some(j));
                     match (children.next(), children.next()) {
-                        (Some(c), None) => (rig.rest[c] - rig.rest[j]).as_dvec3().try_normalize(),
+                        (Some(c), None) if cfg.pose_twist_joints.contains(&rig.names[j]) => {
+                            (rig.rest[c] - rig.rest[j]).as_dvec3().try_normalize()
+                        }
                         _ => None,
                     }
                 })
