@@ -78,3 +78,70 @@ impl BodyModel {
         pose_dim(&self.rig)
     }
 }
+
+impl BodyModel {
+    /// The body with every triangle split into four at its edge midpoints (vertices ×≈4): new
+    /// vertices at midpoints, their UVs at the UV edge midpoints (seams kept), their skinning
+    /// weights the mean of the two ends' (at most 8 influences, renormalised), and their source
+    /// vertex the first end's. The rig is unchanged. For scaling measurements of the
+    /// registration (`twolayer` benches); mm.
+    pub fn subdivided(&self) -> BodyModel {
+        let n = self.mesh.num_vertices();
+        let mut positions = self.mesh.positions.clone();
+        let mut ends: Vec<[u32; 2]> = (0..n as u32).map(|v| [v, v]).collect();
+        let mut edge_vertex: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
+        let mut uvs = self.uv.uvs.clone();
+        let mut uv_edge: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
+        let mut faces = Vec::with_capacity(self.mesh.faces.len() * 4);
+        let mut face_uvs = Vec::with_capacity(self.mesh.faces.len() * 4);
+        for (f, tf) in self.mesh.faces.iter().zip(&self.uv.face_uvs) {
+            let mut mid = [0u32; 3];
+            let mut mid_uv = [0u32; 3];
+            for k in 0..3 {
+                let (a, b) = (f[k], f[(k + 1) % 3]);
+                mid[k] = *edge_vertex.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                    positions.push((self.mesh.positions[a as usize] + self.mesh.positions[b as usize]) * 0.5);
+                    ends.push([a, b]);
+                    positions.len() as u32 - 1
+                });
+                let (ta, tb) = (tf[k], tf[(k + 1) % 3]);
+                mid_uv[k] = *uv_edge.entry((ta.min(tb), ta.max(tb))).or_insert_with(|| {
+                    uvs.push((self.uv.uvs[ta as usize] + self.uv.uvs[tb as usize]) * 0.5);
+                    uvs.len() as u32 - 1
+                });
+            }
+            let [a, b, c] = *f;
+            let [ab, bc, ca] = mid;
+            faces.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
+            let [ta, tb, tc] = *tf;
+            let [tab, tbc, tca] = mid_uv;
+            face_uvs.extend([[ta, tab, tca], [tab, tb, tbc], [tca, tbc, tc], [tab, tbc, tca]]);
+        }
+        let mut weights = SkinWeights { offsets: vec![0], joints: Vec::new(), weights: Vec::new() };
+        for &[a, b] in &ends {
+            let mut inf: Vec<(usize, f32)> = Vec::new();
+            for (j, w) in self.weights.of(a as usize).chain(self.weights.of(b as usize)) {
+                match inf.iter_mut().find(|x| x.0 == j) {
+                    Some(x) => x.1 += w * 0.5,
+                    None => inf.push((j, w * 0.5)),
+                }
+            }
+            inf.sort_by(|x, y| y.1.total_cmp(&x.1).then(x.0.cmp(&y.0)));
+            inf.truncate(8);
+            let total: f32 = inf.iter().map(|x| x.1).sum();
+            for (j, w) in inf {
+                weights.joints.push(j as u16);
+                weights.weights.push(w / total);
+            }
+            weights.offsets.push(weights.joints.len());
+        }
+        BodyModel {
+            mesh: TriMesh::new(positions, faces),
+            uv: UvLayout { uvs, face_uvs },
+            rig: self.rig.clone(),
+            weights,
+            vertex_to_source: ends.iter().map(|e| self.vertex_to_source[e[0] as usize]).collect(),
+            source: self.source.clone(),
+        }
+    }
+}

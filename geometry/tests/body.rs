@@ -124,3 +124,25 @@ fn inverse_lbs_undoes_lbs_on_real_frames() {
     assert_eq!(lbs(&b.mesh.positions, &b.weights, &t), posed[2]);
     assert_eq!(inverse_lbs(&posed[2], &b.weights, &t), back[2]);
 }
+
+/// Midpoint subdivision: V + E vertices, 4F faces, midpoints exact, weights normalised, UV
+/// indices valid.
+#[test]
+fn subdivided_body_has_midpoints_and_blended_weights() {
+    let b = common::body();
+    let s = b.subdivided();
+    let edges = b.mesh.edges().len();
+    assert_eq!(s.mesh.num_vertices(), b.mesh.num_vertices() + edges);
+    assert_eq!(s.mesh.faces.len(), 4 * b.mesh.faces.len());
+    assert_eq!(s.uv.face_uvs.len(), s.mesh.faces.len());
+    assert_eq!(s.weights.num_vertices(), s.mesh.num_vertices());
+    // The first split edge of face 0: its midpoint vertex.
+    let [a, c] = [b.mesh.faces[0][0] as usize, b.mesh.faces[0][1] as usize];
+    let m = s.mesh.faces[0][1] as usize;
+    assert!((s.mesh.positions[m] - (b.mesh.positions[a] + b.mesh.positions[c]) * 0.5).length() < 1e-4);
+    for v in 0..s.mesh.num_vertices() {
+        let total: f32 = s.weights.of(v).map(|(_, w)| w).sum();
+        assert!((total - 1.0).abs() < 1e-5, "vertex {v}: weights sum to {total}");
+    }
+    assert!(s.uv.face_uvs.iter().flatten().all(|&t| (t as usize) < s.uv.uvs.len()));
+}

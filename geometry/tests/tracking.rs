@@ -174,8 +174,18 @@ fn fit_pose_recovers_a_known_pose_from_rest_and_from_a_perturbed_start() {
     let (pts, nrm) = sample_scan(&posed, 20_000, 1.0, &mut rng, &hole);
     let kp = keypoints(b, &truth, 5.0, &["LeftHand", "RightToeBase"], &mut rng);
     let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
+    // Joints that no detected keypoint below them observes are held at their start by design
+    // (`pose_frozen_iterations`), so only the observed ones are perturbed.
+    let mut observed = vec![false; b.rig.len()];
+    for (j, k) in kp.iter().enumerate() {
+        let mut p = b.rig.parents[j];
+        while let (Some(a), Some(_)) = (p, k) {
+            observed[a] = true;
+            p = b.rig.parents[a];
+        }
+    }
     let mut perturbed = truth.clone();
-    for r in &mut perturbed.rotations {
+    for (r, _) in perturbed.rotations.iter_mut().zip(&observed).filter(|(_, o)| **o) {
         *r += rng.gaussian3().normalize() * 10f32.to_radians();
     }
     perturbed.translation += Vec3::new(15.0, -10.0, 10.0);

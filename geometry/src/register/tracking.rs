@@ -34,7 +34,9 @@
 //!   which the keypoint weight decays geometrically from `keypoint_weight_start` to
 //!   `keypoint_weight`; every joint rotates at most `pose_max_step_deg` per step (a trust
 //!   region); and joints that no keypoint below them observes (thumbs, toes, the head, joints
-//!   whose children were missed) stay fixed for the first `pose_frozen_iterations`, since their
+//!   whose children were missed) stay fixed for the first `pose_frozen_iterations` (by default
+//!   all of them: left free, fingers curl into the palm and hands flip within a few frames of a
+//!   sequence, and the sequence carries the error on), since their
 //!   early correspondences are wrong while their parents still move.
 //! * [`fit_offsets`]: per-vertex offsets `d` on top of the skinned mesh `s` by non-rigid ICP.
 //!   Each outer iteration matches every vertex of `s + d` to its nearest scan point — dropped if
@@ -111,7 +113,8 @@ pub struct TrackingConfig {
     pub pose_max_distance_mm: f32,
     /// Scale σ of the Cauchy weights `1/(1 + (d/σ)²)` of the pose ICP pairs (mm).
     pub pose_robust_scale_mm: f32,
-    /// ICP iterations during which joints that no keypoint observes stay fixed.
+    /// ICP iterations during which joints that no keypoint observes stay fixed (≥
+    /// `pose_iterations`: always).
     pub pose_frozen_iterations: usize,
     /// Largest rotation of one joint in one LM step (degrees; keypoint-only steps are free).
     pub pose_max_step_deg: f32,
@@ -174,7 +177,7 @@ impl Default for TrackingConfig {
             pose_inside_weight: 0.2,
             pose_max_distance_mm: 50.0,
             pose_robust_scale_mm: 10.0,
-            pose_frozen_iterations: 10,
+            pose_frozen_iterations: 16,
             pose_max_step_deg: 5.0,
             lm_initial_damping: 1e-3,
             normal_min_cos: 0.5,
