@@ -56,28 +56,26 @@ fn shared() -> &'static Shared {
 fn registration_is_scored_against_the_ground_truth() {
     let s = shared();
     let a = s.report.accuracy.as_ref().expect("a synthetic capture is scored");
-    // The bounds below are what the pipeline reaches on this clip (measured 3.1, 0.97, 5.7,
-    // 15.5 vs 19.2, 26 %), with a margin: regressions fail, the seed's targets are reported.
+    // The bounds below are what the pipeline reaches on this small clip (12 cameras at 160²;
+    // measured 2.0, 0.986, 3.3, 9.0 vs 18.7, 9.6 %) with a margin, so that a regression fails;
+    // the seed's targets are reported (README), not asserted.
     // Stage 1: the tracked surface lies on the observed outer surface.
-    assert!(a.single_layer_error_mm.mean <= 4.0, "single layer {:?}", a.single_layer_error_mm);
+    assert!(a.single_layer_error_mm.mean <= 3.0, "single layer {:?}", a.single_layer_error_mm);
     // Stage 2: the MRF fills the undetermined vertices and cleans the vote.
     let g = a.segmentation_accuracy;
-    assert!(g.undetermined > 0.05 && g.mrf >= 0.95 && g.mrf > g.vote + 0.05, "{g:?}");
-    // Stages 3–5: the clothing layer follows the garment (the seed's target, 3 mm, is missed;
-    // see the README: errors concentrate at the hems, where the single-layer surface bridges
-    // garment and skin).
-    assert!(a.clothing_surface_error_mm.mean <= 7.0, "clothing {:?}", a.clothing_surface_error_mm);
-    // Stages 6–7: the inner layer is closer to the body under the clothing than the single
-    // layer is (the seed's 5 mm target is missed; the tracking's per-vertex drift on visible
-    // skin bounds it).
+    assert!(g.undetermined > 0.05 && g.mrf >= 0.97 && g.mrf > g.vote + 0.05, "{g:?}");
+    // Stages 3–5: the clothing layer follows the garment (errors concentrate at the hems, where
+    // the single-layer surface bridges garment and skin).
+    assert!(a.clothing_surface_error_mm.mean <= 4.5, "clothing {:?}", a.clothing_surface_error_mm);
+    // Stages 6–7: under the clothing the inner layer is far closer to the body than the single
+    // layer is; elsewhere it stays on the tracked surface.
     let (inner, single) = (a.inner_under_clothing_error_mm.mean, a.single_layer_as_inner_under_clothing_mm.mean);
-    assert!(inner < single - 2.0, "inner {inner} vs single layer {single}");
+    assert!(inner <= 12.0 && inner < single - 6.0, "inner {inner} vs single layer {single}");
     assert!(a.inner_visible_error_mm.mean <= a.single_layer_vs_visible_body_mm.mean + 3.0, "{a:?}");
-    // The ε clearance (target: every clothing vertex) holds for about three quarters of them:
-    // the per-frame inner solves of frames other than the template's do not converge (see README).
+    // The ε clearance (target: every clothing vertex) holds for about nine in ten.
     let clothing_total = s.report.clothing_vertices * s.report.frames;
     assert!(
-        s.report.penetrating_vertices * 3 < clothing_total,
+        s.report.penetrating_vertices * 5 < clothing_total,
         "{} of {clothing_total}",
         s.report.penetrating_vertices
     );
