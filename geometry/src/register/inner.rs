@@ -178,6 +178,9 @@ pub struct InnerConfig {
     /// parts, or misregistered, cannot be cleared without folding the inner layer, and pushing
     /// it with a growing weight makes the solve oscillate.
     pub out_outlier_mm: f32,
+    /// With `enforce_out`, the per-frame bound is `ε + out_margin_mm`, so that the clearance
+    /// left within the solver's tolerances still keeps ε.
+    pub out_margin_mm: f32,
 }
 
 impl Default for InnerConfig {
@@ -195,6 +198,7 @@ impl Default for InnerConfig {
             out_growth: 10.0,
             out_max_weight: 1e6,
             out_outlier_mm: 20.0,
+            out_margin_mm: 0.5,
         }
     }
 }
@@ -434,7 +438,7 @@ impl FrameSolver {
         let terms = DistanceTerms {
             targets: tracked_posed,
             labels,
-            offset: self.cfg.epsilon_mm as f64,
+            offset: (self.cfg.epsilon_mm + if self.cfg.enforce_out { self.cfg.out_margin_mm } else { 0.0 }) as f64,
             always: 0.0,
             hinge: w.out as f64,
             vis: w.vis as f64,
@@ -733,7 +737,8 @@ fn solve(
     let mut bvh = TriangleBvh::new(&mesh);
     let mut hinge = terms.hinge;
     let mut report = SolveReport::default();
-    let lambda = cfg.damping as f64;
+    // Levenberg–Marquardt: the damping grows when no halving of a step descends.
+    let mut lambda = cfg.damping as f64;
     let mut blocks = vec![[0.0f64; 9]; pattern.cols.len()];
     let mut values = vec![0.0f64; pattern.src.len()];
     let mut rhs = vec![0.0f64; 3 * n];
@@ -765,9 +770,20 @@ fn solve(
             && parts.total(hinge) > prev_parts.total(hinge) + 1e-12 * prev_parts.total(hinge).abs()
         {
             if halvings >= MAX_HALVINGS {
+                // No descent along this step: back to the accepted iterate with 100× the damping
+                // (shorter, more gradient-like steps); give up past 10⁸ × the configured damping.
                 y.clone_from(prev);
-                report.last_step_mm = 0.0;
-                break;
+                mesh.positions = posed(&y);
+                bvh.refit(&mesh.positions);
+                halvings = 0;
+                lambda *= 100.0;
+                if lambda > cfg.damping as f64 * 1e8 || it >= cfg.iterations {
+                    report.last_step_mm = 0.0;
+                    break;
+                }
+                // Not a converged step: the iterate did not move because the step was undone.
+                report.last_step_mm = f32::INFINITY;
+                continue;
             }
             halvings += 1;
             let mut step = 0.0f64;
@@ -781,6 +797,7 @@ fn solve(
             continue;
         }
         halvings = 0;
+        lambda = (lambda / 10.0).max(cfg.damping as f64);
         accepted = Some((y.clone(), parts));
         // E_out at the current iterate.
         let (mut worst, mut worst_continued, mut violating, mut vis_sum, mut vis_n) =
