@@ -13,7 +13,7 @@ use burn::data::dataset::Dataset;
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
-use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
+use data::dataset::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset, pose_window};
 use models::avatar::TwoLayerAvatar;
 use models::tcn::TemporalCnn;
 use serde::Serialize;
@@ -132,16 +132,8 @@ pub fn train_tcn(
                     .map(|f| all.get(camera0[f]).map_err(|e| TrainError::Other(e.to_string())))
                     .collect::<Result<Vec<_>, _>>()?;
                 let b = batcher.batch(items, &ad);
-                let out = m.decoder.forward(
-                    b.pose.clone(),
-                    b.face.clone(),
-                    None,
-                    z,
-                    b.body.view_dir.clone(),
-                    b.clothing.view_dir.clone(),
-                );
                 let truth = c.targets(&b)[1].vertices.clone();
-                (c.geometry[1].unposed(out.clothing.geometry) - truth).square().mean()
+                (c.geometry[1].unposed(decode_clothing(m, &b, z)) - truth).square().mean()
             }
         };
         last = loss.clone().into_scalar::<f32>() as f64;
@@ -167,15 +159,7 @@ pub fn train_tcn(
     for &f in &m.validation_frames {
         let b = batcher.batch(vec![all.get(camera0[&f]).map_err(|e| TrainError::Other(e.to_string()))?], device);
         let z = tcn.forward(windows(&frames.poses, &[f], window, p, device));
-        let out = model.decoder.forward(
-            b.pose.clone(),
-            b.face.clone(),
-            None,
-            z,
-            b.body.view_dir.clone(),
-            b.clothing.view_dir.clone(),
-        );
-        let pred = g.lbs.forward(g.unposed(out.clothing.geometry), b.joint_transforms.clone());
+        let pred = g.lbs.forward(g.unposed(decode_clothing(&model, &b, z)), b.joint_transforms.clone());
         let truth = g.lbs.forward(ctx.targets(&b)[1].vertices.clone(), b.joint_transforms.clone());
         errs.extend(vertex_errors(pred.clone(), truth.clone()));
         pred_seq.push(pred.into_data().try_to_vec::<f32>().expect("f32"));
@@ -192,6 +176,13 @@ pub fn train_tcn(
     };
     crate::write_json(&dir.join("summary.json"), &summary)?;
     Ok(summary)
+}
+
+/// The clothing geometry UV map that the decoder makes of latent `z` for the batch's pose, face
+/// and views (the body latent off, as in the paper's body network).
+fn decode_clothing(model: &TwoLayerAvatar, b: &TwoLayerBatch, z: Tensor<4>) -> Tensor<4> {
+    let (body_view, clothing_view) = (b.body.view_dir.clone(), b.clothing.view_dir.clone());
+    model.decoder.forward(b.pose.clone(), b.face.clone(), None, z, body_view, clothing_view).clothing.geometry
 }
 
 /// Mean ‖x_{t+1} − 2x_t + x_{t−1}‖ over vertices and consecutive frames (flattened xyz per frame).
