@@ -16,12 +16,18 @@ pub struct DemoArgs {
     /// Temporal CNN iterations (default: configs/small.toml's).
     #[arg(long)]
     pub tcn_iterations: Option<usize>,
+    /// Register the capture (`twolayer register`, supplementary §1) and train on the
+    /// registration instead of the capture's ground truth. Off by default: the registration
+    /// does not meet all of the seed's accuracy targets yet (README).
+    #[arg(long)]
+    pub register: bool,
 }
 
 pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let start = std::time::Instant::now();
     let (capture, ds, run, anim) =
         (a.out.join("capture"), a.out.join("dataset"), a.out.join("run"), a.out.join("animation"));
+    let registered = a.out.join("registered");
     let step = |name: &str| println!("[{:6.1} s] {name}", start.elapsed().as_secs_f64());
     step("synth: synthetic multi-view capture");
     synth::run(synth::SynthArgs {
@@ -32,12 +38,26 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         cameras: None,
         resolution: None,
     })?;
-    step("dataset: two-layer UV dataset from the ground truth");
+    if a.register {
+        step("register: two-layer registration of the capture (configs/register.toml)");
+        super::register::run(super::register::RegisterArgs {
+            capture: capture.clone(),
+            out: registered.clone(),
+            frames: None,
+            config: "configs/register.toml".into(),
+            body: super::BodyArgs::default(),
+        })?;
+    }
+    step(if a.register {
+        "dataset: two-layer UV dataset from the registration"
+    } else {
+        "dataset: two-layer UV dataset from the ground truth"
+    });
     dataset::run(dataset::DatasetArgs {
         capture: capture.clone(),
         out: ds.clone(),
-        from_gt: true,
-        registered: None,
+        from_gt: !a.register,
+        registered: a.register.then(|| registered.clone()),
         geometry_size: 64,
         texture_size: 64,
         ao_size: 32,
@@ -87,6 +107,9 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         ("animation (body_*.obj, clothing_*.obj, frame_*.png)", &anim),
     ] {
         println!("  {what}: {}", p.display());
+    }
+    if a.register {
+        println!("  registration (report.md, body/, garment/, labels/, tracked/): {}", registered.display());
     }
     Ok(())
 }
