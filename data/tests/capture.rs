@@ -470,3 +470,59 @@ fn batches_have_the_manifest_shapes_and_face_keypoints_move() {
     println!("largest face keypoint std over frames: {spread:.2} mm");
     assert!(spread > 1.0, "face keypoints do not move ({spread} mm)");
 }
+
+/// A registration of part of a capture (`capture_frames`) builds dataset frames from the right
+/// capture images: capture frames 3 and 4 of the ground truth, registered alone, unwrap exactly
+/// the textures and visibilities that the whole sequence's dataset has at frames 3 and 4.
+#[test]
+fn a_registered_frame_subset_reads_its_capture_frames() {
+    let s = shared();
+    let dir = tempfile::tempdir().unwrap();
+    let full = RegisteredSequence::open(&s.capture.join("gt")).unwrap();
+    let picked = [3usize, 4];
+    let sub_root = dir.path().join("subset");
+    let sub = RegisteredSequence {
+        root: sub_root.clone(),
+        poses: picked.iter().map(|&f| full.poses[f].clone()).collect(),
+        capture_frames: picked.to_vec(),
+        ..full.clone()
+    };
+    sub.write_header(&sub_root).unwrap();
+    for (i, &f) in picked.iter().enumerate() {
+        let (b, g) = gt_meshes(&full, f);
+        RegisteredSequence::write_frame(&sub_root, i, &b, &g).unwrap();
+    }
+    let sub = RegisteredSequence::open(&sub_root).unwrap();
+    assert_eq!(sub.capture_frames, picked);
+    let cap = Capture::open(&s.capture).unwrap();
+    let opts = DatasetOptions { geometry_size: 256, texture_size: 128, ao_size: 64, ..DatasetOptions::default() };
+    let out = dir.path().join("dataset");
+    build_dataset(&cap, &sub, "subset", &opts, &out, &|_, _| {}).unwrap();
+    let (a, whole) = (UvDataset::open(&out).unwrap(), UvDataset::open(&s.dataset).unwrap());
+    for (i, &f) in picked.iter().enumerate() {
+        let (x, y) = (a.read_frame(i).unwrap(), whole.read_frame(f).unwrap());
+        for key in ["body.texture", "clothing.texture", "body.visibility", "clothing.visibility"] {
+            assert_eq!(x[key].to_f32(), y[key].to_f32(), "{key} of capture frame {f}");
+        }
+    }
+    // A capture frame past the capture is refused, naming the registration.
+    let bad_root = dir.path().join("bad");
+    RegisteredSequence { root: bad_root.clone(), capture_frames: vec![3, 99], ..sub.clone() }
+        .write_header(&bad_root)
+        .unwrap();
+    for i in 0..2 {
+        let (b, g) = gt_meshes(&full, 3);
+        RegisteredSequence::write_frame(&bad_root, i, &b, &g).unwrap();
+    }
+    let err = build_dataset(
+        &cap,
+        &RegisteredSequence::open(&bad_root).unwrap(),
+        "bad",
+        &opts,
+        &dir.path().join("d2"),
+        &|_, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("bad") && err.contains("registered capture frame 99"), "{err}");
+}
