@@ -5,7 +5,8 @@
 //! ```text
 //! REGISTERED/
 //!   registration.json   units, skeleton (names, parents, rest joints mm), body skinning weights,
-//!                       garment_to_body, frame count
+//!                       garment_to_body, frame count, capture_frames (capture frame of each
+//!                       registered frame; absent: the identity)
 //!   body_rest.obj       inner-layer template in rest pose (topology + UVs), mm
 //!   garment_rest.obj    clothing template in rest pose (topology + UVs), mm
 //!   poses.json          per frame: root translation (mm) + local axis-angle rotations
