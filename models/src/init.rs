@@ -32,6 +32,30 @@ pub fn group_norms(v: &[f32], groups: usize) -> Vec<f32> {
     v.chunks(per).map(|c| c.iter().map(|&x| (x as f64) * (x as f64)).sum::<f64>().sqrt() as f32).collect()
 }
 
+/// Initial direction `V` (Glorot uniform over the `ci·co/groups·taps` weights, fans
+/// `ci/groups·taps` and `co/groups·taps`) and gain per output channel (its group's norm of `V`,
+/// so that `W = V` at init) of the weight-normalised convolutions; `taps` is `k` or `k²`.
+///
+/// Panics, naming `what`, when the channels do not split into `groups` or `k` is even.
+pub fn weight_norm_init(
+    what: &str,
+    [ci, co]: [usize; 2],
+    groups: usize,
+    k: usize,
+    taps: usize,
+    gain: f64,
+    seed: u64,
+) -> (Vec<f32>, Vec<f32>) {
+    let g = groups;
+    assert!(g > 0 && ci % g == 0 && co % g == 0, "{what}: channels {ci}→{co} not divisible by groups {g}");
+    assert!(k % 2 == 1, "{what}: kernel size {k} must be odd");
+    let (fan_in, fan_out) = (ci / g * taps, co / g * taps);
+    let v = glorot_uniform(co * fan_in, fan_in, fan_out, gain, seed);
+    let norms = group_norms(&v, g);
+    let gains = (0..co).map(|c| norms[c / (co / g)]).collect();
+    (v, gains)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

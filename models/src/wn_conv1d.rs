@@ -3,7 +3,7 @@
 //! parameterisation as [`WnConv2d`](crate::wn_conv2d::WnConv2d): `W = g · V / ‖V‖_F` per group,
 //! `g = ‖V‖_F` at init, padding `(k − 1) / 2`.
 
-use crate::init::{glorot_uniform, group_norms};
+use crate::init::weight_norm_init;
 use crate::wn_conv2d::normalise;
 use burn::config::Config;
 use burn::module::{Module, Param};
@@ -50,12 +50,7 @@ impl WnConv1dConfig {
     pub fn init(&self, device: &Device) -> WnConv1d {
         let [ci, co] = self.channels;
         let (g, k) = (self.groups, self.kernel_size);
-        assert!(g > 0 && ci % g == 0 && co % g == 0, "WnConv1d: channels {ci}→{co} not divisible by groups {g}");
-        assert!(k % 2 == 1, "WnConv1d: kernel size {k} must be odd");
-        let (fan_in, fan_out) = (ci / g * k, co / g * k);
-        let v = glorot_uniform(co * fan_in, fan_in, fan_out, self.gain, self.seed);
-        let norms = group_norms(&v, g);
-        let gains: Vec<f32> = (0..co).map(|c| norms[c / (co / g)]).collect();
+        let (v, gains) = weight_norm_init("WnConv1d", self.channels, g, k, k, self.gain, self.seed);
         WnConv1d {
             v: Param::from_data(TensorData::new(v, [co, ci / g, k]), device),
             g: Param::from_data(TensorData::new(gains, [co]), device),

@@ -20,7 +20,7 @@
 //! bounds the difference); a grouped layer and its separate halves take the same path, so they
 //! agree to the last bit or nearly.
 
-use crate::init::{glorot_uniform, group_norms};
+use crate::init::weight_norm_init;
 use crate::param_from;
 use burn::config::Config;
 use burn::module::{Module, Param};
@@ -124,13 +124,7 @@ impl WnConv2dConfig {
     pub fn init(&self, device: &Device) -> WnConv2d {
         let [ci, co] = self.channels;
         let (g, k) = (self.groups, self.kernel_size);
-        assert!(g > 0 && ci % g == 0 && co % g == 0, "WnConv2d: channels {ci}→{co} not divisible by groups {g}");
-        assert!(k % 2 == 1, "WnConv2d: kernel size {k} must be odd");
-        let fan_in = ci / g * k * k;
-        let fan_out = co / g * k * k;
-        let v = glorot_uniform(co * fan_in, fan_in, fan_out, self.gain, self.seed);
-        let norms = group_norms(&v, g);
-        let gains: Vec<f32> = (0..co).map(|c| norms[c / (co / g)]).collect();
+        let (v, gains) = weight_norm_init("WnConv2d", self.channels, g, k, k * k, self.gain, self.seed);
         WnConv2d {
             v: Param::from_data(TensorData::new(v, [co, ci / g, k, k]), device),
             g: Param::from_data(TensorData::new(gains, [co]), device),

@@ -8,7 +8,7 @@
 //! The networks of the seed use bilinear up-sampling instead (ConvUpBlock); this layer is provided
 //! as the lineage's alternative.
 
-use crate::init::{glorot_uniform, group_norms};
+use crate::init::weight_norm_init;
 use burn::config::Config;
 use burn::module::{Module, Param};
 use burn::tensor::module::conv_transpose2d;
@@ -54,17 +54,9 @@ impl WnConvTranspose2dConfig {
     pub fn init(&self, device: &Device) -> WnConvTranspose2d {
         let [ci, co] = self.channels;
         let (g, k) = (self.groups, self.kernel_size);
-        assert!(
-            g > 0 && ci % g == 0 && co % g == 0,
-            "WnConvTranspose2d: channels {ci}→{co} not divisible by groups {g}"
-        );
-        assert!(k % 2 == 1, "WnConvTranspose2d: kernel size {k} must be odd");
         // Each output texel sees (k/s)² taps of each input channel: Glorot fans as for the
         // equivalent forward convolution.
-        let (fan_in, fan_out) = (ci / g * k * k, co / g * k * k);
-        let v = glorot_uniform(ci * (co / g) * k * k, fan_in, fan_out, self.gain, self.seed);
-        let norms = group_norms(&v, g);
-        let gains: Vec<f32> = (0..co).map(|c| norms[c / (co / g)]).collect();
+        let (v, gains) = weight_norm_init("WnConvTranspose2d", self.channels, g, k, k * k, self.gain, self.seed);
         WnConvTranspose2d {
             v: Param::from_data(TensorData::new(v, [ci, co / g, k, k]), device),
             g: Param::from_data(TensorData::new(gains, [co]), device),
