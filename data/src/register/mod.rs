@@ -125,18 +125,13 @@ pub fn register(
             format!("no keypoint is named like a joint of the body rig ({}, …)", body.rig.names[0]),
         ));
     }
-    let done = AtomicUsize::new(0);
-    progress("load", 0, frames.len());
-    let loaded: Vec<Result<(geometry::ply::PlyData, Vec<Option<Vec3>>)>> = frames
-        .par_iter()
-        .map(|&f| {
-            let scan = capture.read_scan(f)?;
-            let k3 = capture.read_keypoints3d(f)?;
+    let loaded: Vec<Result<(geometry::ply::PlyData, Vec<Option<Vec3>>)>> =
+        per_frame("load", frames.len(), progress, |i| {
+            let scan = capture.read_scan(frames[i])?;
+            let k3 = capture.read_keypoints3d(frames[i])?;
             let kp = joint_of_keypoint.iter().map(|k| k.map(|k| k3[k]).filter(|p| p.is_finite())).collect();
-            progress("load", done.fetch_add(1, Ordering::Relaxed) + 1, frames.len());
             Ok((scan, kp))
-        })
-        .collect();
+        });
     let loaded: Vec<_> = loaded.into_iter().collect::<Result<_>>()?;
     let observations: Vec<FrameObservation> = loaded
         .iter()
@@ -159,37 +154,26 @@ pub fn register(
 
     // Stage 2: mesh segmentation per frame (vote + MRF).
     check_cameras_see_the_subject(capture, &tracking.tracked[0])?;
-    let done = AtomicUsize::new(0);
-    progress("segmentation", 0, frames.len());
-    let segmented: Vec<Result<(VoteResult, Vec<bool>)>> = frames
-        .par_iter()
-        .zip(&tracking.tracked)
-        .map(|(&f, tracked)| {
-            let images = (0..capture.cameras.len())
-                .map(|c| {
-                    let im = capture.read_segmentation(c, f)?;
-                    let cam = &capture.cameras[c];
-                    if im.width != cam.width as usize || im.height != cam.height as usize {
-                        return Err(DataError::invalid(
-                            &capture.segmentation_path(c, f),
-                            format!("{}×{} labels for a {}×{} camera", im.width, im.height, cam.width, cam.height),
-                        ));
-                    }
-                    Ok(im)
-                })
-                .collect::<Result<Vec<_>>>()?;
-            let views: Vec<LabelView> = capture
-                .cameras
-                .iter()
-                .zip(&images)
-                .map(|(camera, im)| LabelView { camera, labels: &im.data })
-                .collect();
-            let mesh = TriMesh::new(tracked.clone(), faces.clone());
-            let out = segment(&mesh, &views, &seg_cfg);
-            progress("segmentation", done.fetch_add(1, Ordering::Relaxed) + 1, frames.len());
-            Ok(out)
-        })
-        .collect();
+    let segmented: Vec<Result<(VoteResult, Vec<bool>)>> = per_frame("segmentation", frames.len(), progress, |i| {
+        let f = frames[i];
+        let images = (0..capture.cameras.len())
+            .map(|c| {
+                let im = capture.read_segmentation(c, f)?;
+                let cam = &capture.cameras[c];
+                if im.width != cam.width as usize || im.height != cam.height as usize {
+                    return Err(DataError::invalid(
+                        &capture.segmentation_path(c, f),
+                        format!("{}×{} labels for a {}×{} camera", im.width, im.height, cam.width, cam.height),
+                    ));
+                }
+                Ok(im)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let views: Vec<LabelView> =
+            capture.cameras.iter().zip(&images).map(|(camera, im)| LabelView { camera, labels: &im.data }).collect();
+        let mesh = TriMesh::new(tracking.tracked[i].clone(), faces.clone());
+        Ok(segment(&mesh, &views, &seg_cfg))
+    });
     let (votes, labels): (Vec<VoteResult>, Vec<Vec<bool>>) =
         segmented.into_iter().collect::<Result<Vec<_>>>()?.into_iter().unzip();
     lap("segmentation", &mut seconds);
@@ -220,24 +204,17 @@ pub fn register(
     lap("clothing template", &mut seconds);
 
     // Stages 4–5 per frame: biharmonic initialisation, then boundary-aware non-rigid ICP.
-    let done = AtomicUsize::new(0);
-    progress("clothing", 0, frames.len());
-    let clothing: Vec<Vec<Vec3>> = (0..frames.len())
-        .into_par_iter()
-        .map(|i| {
-            let tracked = TriMesh::new(tracking.tracked[i].clone(), faces.clone());
-            let (target, loops) = target_region(&tracked, &labels[i]);
-            let init = pose_vertices(&body.rig, &template.weights, &template.mesh.positions, &tracking.poses[i]);
-            let x = if target.mesh.faces.is_empty() {
-                init
-            } else {
-                let init = biharmonic_init(&init, &template, &target.mesh, &loops);
-                boundary_aware_nicp(&init, &template, &target.mesh, &loops, &cfg.clothing)
-            };
-            progress("clothing", done.fetch_add(1, Ordering::Relaxed) + 1, frames.len());
-            x
-        })
-        .collect();
+    let clothing: Vec<Vec<Vec3>> = per_frame("clothing", frames.len(), progress, |i| {
+        let tracked = TriMesh::new(tracking.tracked[i].clone(), faces.clone());
+        let (target, loops) = target_region(&tracked, &labels[i]);
+        let init = pose_vertices(&body.rig, &template.weights, &template.mesh.positions, &tracking.poses[i]);
+        if target.mesh.faces.is_empty() {
+            init
+        } else {
+            let init = biharmonic_init(&init, &template, &target.mesh, &loops);
+            boundary_aware_nicp(&init, &template, &target.mesh, &loops, &cfg.clothing)
+        }
+    });
     lap("clothing registration", &mut seconds);
 
     // Stage 6: inner-layer template from the fused rest-pose surfaces of evenly spaced frames,
@@ -278,20 +255,17 @@ pub fn register(
         m
     };
     let solver = FrameSolver::new(&TriMesh::new(inner_template.clone(), faces.clone()), &cfg.inner);
-    let done = AtomicUsize::new(0);
-    progress("inner layer", 0, frames.len());
-    let (inner, inner_solves): (Vec<Vec<Vec3>>, Vec<SolveReport>) = (0..frames.len())
-        .into_par_iter()
-        .map(|i| {
+    let (inner, inner_solves): (Vec<Vec<Vec3>>, Vec<SolveReport>) =
+        per_frame("inner layer", frames.len(), progress, |i| {
             let mut surface = tracking.tracked[i].clone();
             for (t, &b) in template.to_body.iter().enumerate() {
                 surface[b as usize] = clothing[i][t];
             }
             let s: Vec<bool> = labels[i].iter().zip(&in_template).map(|(l, t)| *l || *t).collect();
             let (rest, report) = solver.solve(&body.rig, &body.weights, &tracking.poses[i], &surface, &s, None);
-            progress("inner layer", done.fetch_add(1, Ordering::Relaxed) + 1, frames.len());
             (pose_vertices(&body.rig, &body.weights, &rest, &tracking.poses[i]), report)
         })
+        .into_iter()
         .unzip();
     lap("inner layer", &mut seconds);
 
@@ -310,6 +284,20 @@ pub fn register(
         inner_solves,
         seconds,
     })
+}
+
+/// `f(i)` for every registered frame `i < n` in parallel, reporting `progress(stage, done, n)`.
+fn per_frame<T: Send>(stage: &str, n: usize, progress: Progress, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    let done = AtomicUsize::new(0);
+    progress(stage, 0, n);
+    (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let x = f(i);
+            progress(stage, done.fetch_add(1, Ordering::Relaxed) + 1, n);
+            x
+        })
+        .collect()
 }
 
 /// A camera that sees none of the subject would cast no vote: almost always a calibration error.
@@ -366,9 +354,7 @@ impl Registration {
             &body.mesh.faces,
             Some((&body.uv.uvs, &body.uv.face_uvs)),
         )?;
-        let done = AtomicUsize::new(0);
-        progress("write", 0, self.frames.len());
-        (0..self.frames.len()).into_par_iter().try_for_each(|i| -> Result<()> {
+        per_frame("write", self.frames.len(), progress, |i| -> Result<()> {
             let inner = TriMesh::new(self.inner[i].clone(), body.mesh.faces.clone());
             let clothing = TriMesh::new(self.clothing[i].clone(), t.mesh.faces.clone());
             RegisteredSequence::write_frame(out, i, &inner, &clothing)?;
@@ -384,9 +370,10 @@ impl Registration {
                 &out.join("labels").join(format!("{}.json", frame_name(i))),
                 &serde_json::json!({ "capture_frame": self.frames[i], "vote": vote, "mrf": mrf }),
             )?;
-            progress("write", done.fetch_add(1, Ordering::Relaxed) + 1, self.frames.len());
             Ok(())
         })
+        .into_iter()
+        .collect()
     }
 
     /// Per frame, the clothing vertices closer than `epsilon_mm` to the posed inner layer, or
