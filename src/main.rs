@@ -22,6 +22,8 @@ enum Command {
     Synth(cmd::synth::SynthArgs),
     /// Register two-layer meshes (inner body + upper clothing) per frame from a capture (supplementary §1).
     Register(cmd::register::RegisterArgs),
+    /// Join registrations of parts of one capture (the later parts registered with --templates).
+    Merge(cmd::register::MergeArgs),
     /// Build the two-layer UV dataset from a capture and its registered (or ground-truth) meshes.
     Dataset(cmd::dataset::DatasetArgs),
     /// Write PNGs of every map of one dataset frame.
@@ -49,6 +51,7 @@ fn main() -> ExitCode {
         Command::Info(a) => cmd::info::run(a),
         Command::Synth(a) => cmd::synth::run(a),
         Command::Register(a) => cmd::register::run(a),
+        Command::Merge(a) => cmd::register::merge(a),
         Command::Dataset(a) => cmd::dataset::run(a),
         Command::Show(a) => cmd::show::run(a),
         Command::Train(a) => cmd::train::run(a),

@@ -27,7 +27,7 @@ fn main() {
     let mut columns = Vec::new();
     for (name, b) in &bodies {
         let t = Instant::now();
-        let reg = register(&capture, b, None, &cfg, &ids, &|_, _, _| {}).expect("registration");
+        let reg = register(&capture, b, None, &cfg, &ids, None, &|_, _, _| {}).expect("registration");
         let total = t.elapsed().as_secs_f64();
         columns.push((format!("{name}: {} vertices", b.mesh.num_vertices()), reg.seconds, total));
     }

@@ -5,7 +5,9 @@
 use data::AssetPaths;
 use data::capture::Capture;
 use data::dataset::{DatasetOptions, build_dataset};
-use data::register::{RegisterConfig, Registration, RegistrationReport, WholeBody, register, shape_space};
+use data::register::{
+    RegisterConfig, Registration, RegistrationReport, SharedTemplates, WholeBody, merge, register, shape_space,
+};
 use data::registered::RegisteredSequence;
 use data::synth::config::SynthConfig;
 use data::synth::synthesize;
@@ -42,7 +44,7 @@ fn shared() -> &'static Shared {
             RegisterConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/register.toml")).unwrap();
         let cap = Capture::open(&capture).unwrap();
         let space = shape_space(&body, &assets.targets_dir, &cfg).unwrap();
-        let reg = register(&cap, &body, Some(&space), &cfg, &[0, 1, 2, 3], &|_, _, _| {}).unwrap();
+        let reg = register(&cap, &body, Some(&space), &cfg, &[0, 1, 2, 3], None, &|_, _, _| {}).unwrap();
         let out = dir.path().join("registered");
         reg.write(&body, &cfg, &out, &|_, _, _| {}).unwrap();
         let report = RegistrationReport::new(&cap, &body, &reg, &cfg).unwrap();
@@ -115,6 +117,119 @@ fn registered_sequence_is_written_and_builds_a_dataset() {
     assert_eq!(m.frames.len(), 4);
 }
 
+#[test]
+fn skeleton_is_personalised_from_the_keypoints() {
+    let s = shared();
+    let gt = RegisteredSequence::open_header(&s.capture.join("gt")).unwrap();
+    // The subject's shoulders are wider than the template's (synth shape target): the clavicle
+    // bones are 9.3 mm longer in the ground-truth rig.
+    let bone = |rig: &geometry::rig::Rig, j: &str| {
+        let c = rig.index(j).unwrap();
+        (rig.rest[c] - rig.rest[rig.parents[c].unwrap()]).length()
+    };
+    let joint_error = |rig: &geometry::rig::Rig| {
+        rig.rest.iter().zip(&gt.rig.rest).map(|(a, b)| (*a - *b).length()).sum::<f32>() / rig.len() as f32
+    };
+    for j in ["LeftArm", "RightArm"] {
+        let (template, truth) = (bone(&s.body.rig, j), bone(&gt.rig, j));
+        assert!(truth - template > 8.0, "{j}: template {template}, truth {truth}");
+    }
+    // Four frames are too few to measure a bone (`skeleton.min_frames` = 10; each length would
+    // carry a ~3.5 mm standard error): the template rig is kept. The estimator itself is tested
+    // in geometry::register::skeleton_fit; on the 120-frame capture it takes the clavicles
+    // (README).
+    assert!(s.reg.bones.is_empty(), "{:?}", s.reg.bones);
+    assert_eq!(s.reg.rig, s.body.rig);
+    let a = s.report.accuracy.as_ref().unwrap();
+    assert!((a.rig_joint_error_mm.mean as f32 - joint_error(&s.reg.rig)).abs() < 1e-3);
+    // Measured anyway (no frame minimum, no significance test), the clavicles' lengths from the
+    // capture's keypoints lie within three standard errors of the truth.
+    let cap = Capture::open(&s.capture).unwrap();
+    let kp: Vec<Vec<Option<geometry::Vec3>>> = (0..4)
+        .map(|t| {
+            let k = cap.read_keypoints3d(t).unwrap();
+            s.body.rig.names.iter().map(|n| cap.meta.keypoint_names.iter().position(|k| k == n).map(|i| k[i])).collect()
+        })
+        .collect();
+    let refs: Vec<&[Option<geometry::Vec3>]> = kp.iter().map(|k| k.as_slice()).collect();
+    let any =
+        geometry::register::skeleton_fit::SkeletonConfig { min_frames: 3, significance: 0.0, ..Default::default() };
+    let (rig, bones) = geometry::register::skeleton_fit::personalise_rig(&s.body.rig, &refs, &any);
+    for j in ["LeftArm", "RightArm"] {
+        let b = bones.iter().find(|b| b.joint == j).unwrap();
+        let truth = bone(&gt.rig, j);
+        assert!((bone(&rig, j) - truth).abs() < 3.0 * b.stderr_mm, "{b:?} (truth {truth})");
+    }
+    // The written sequence carries the personalised rig.
+    assert_eq!(RegisteredSequence::open_header(&s.out).unwrap().rig, s.reg.rig);
+}
+
+#[test]
+fn parts_share_templates_and_merge_into_one_sequence() {
+    let s = shared();
+    let dir = tempfile::tempdir().unwrap();
+    let cap = Capture::open(&s.capture).unwrap();
+    let cfg = RegisterConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/register.toml")).unwrap();
+    let t = SharedTemplates::read(&s.out, &s.body).unwrap();
+    // Read back exactly as stage 3 and 6 made them.
+    assert_eq!(t.clothing.to_body, s.reg.clothing_template.to_body);
+    assert_eq!(t.clothing.mesh.faces, s.reg.clothing_template.mesh.faces);
+    assert_eq!(t.clothing.boundary_loops, s.reg.clothing_template.boundary_loops);
+    assert_eq!(t.rig, s.reg.rig);
+    assert_eq!(t.rest, s.reg.tracking.rest);
+    let close = |a: &[geometry::Vec3], b: &[geometry::Vec3]| a.iter().zip(b).all(|(p, q)| (*p - *q).length() < 1e-3);
+    assert!(
+        close(&t.inner_template, &s.reg.inner_template)
+            && close(&t.clothing.mesh.positions, &s.reg.clothing_template.mesh.positions)
+    );
+    // Two more parts with the first one's templates, frames 2..4 and 0..2.
+    let mut parts = Vec::new();
+    for (name, frames) in [("b", [2usize, 3]), ("c", [0, 1])] {
+        let reg = register(&cap, &s.body, None, &cfg, &frames, Some(&t), &|_, _, _| {}).unwrap();
+        assert_eq!(reg.clothing_template.to_body, s.reg.clothing_template.to_body);
+        assert_eq!(reg.template_frame, None);
+        let out = dir.path().join(name);
+        reg.write(&s.body, &cfg, &out, &|_, _, _| {}).unwrap();
+        let report = RegistrationReport::new(&cap, &s.body, &reg, &cfg).unwrap();
+        let a = report.accuracy.unwrap();
+        // As accurate as the part that estimated the templates (same bounds as above).
+        assert!(a.clothing_surface_error_mm.mean <= 4.5, "{name}: clothing {:?}", a.clothing_surface_error_mm);
+        assert!(a.inner_under_clothing_error_mm.mean <= 12.0, "{name}: inner {:?}", a.inner_under_clothing_error_mm);
+        parts.push(out);
+    }
+    // Parts overlapping in capture frames, or with their own templates, do not merge.
+    let err = merge(&[s.out.clone(), parts[0].clone()], &dir.path().join("bad")).unwrap_err().to_string();
+    assert!(err.contains("capture frame 2 is registered here and in"), "{err}");
+    let own = register(
+        &cap,
+        &s.body,
+        None,
+        &RegisterConfig { whole_body: WholeBody::Tracked, template_frame: Some(1), ..cfg.clone() },
+        &[0, 1],
+        None,
+        &|_, _, _| {},
+    )
+    .unwrap();
+    own.write(&s.body, &cfg, &dir.path().join("own"), &|_, _, _| {}).unwrap();
+    let err = merge(&[parts[0].clone(), dir.path().join("own")], &dir.path().join("bad2")).unwrap_err().to_string();
+    assert!(err.contains("differs from") && err.contains("--templates"), "{err}");
+    // c then b: capture frames 0..4 in order, every frame's meshes as its part wrote them.
+    let merged = dir.path().join("merged");
+    assert_eq!(merge(&[parts[1].clone(), parts[0].clone()], &merged).unwrap(), 4);
+    let seq = RegisteredSequence::open(&merged).unwrap();
+    assert_eq!(seq.capture_frames, vec![0, 1, 2, 3]);
+    let b = RegisteredSequence::open(&parts[0]).unwrap();
+    assert_eq!(seq.garment_vertices(3).unwrap(), b.garment_vertices(1).unwrap());
+    assert_eq!(seq.body_vertices(2).unwrap(), b.body_vertices(0).unwrap());
+    assert_eq!(seq.poses[3], b.poses[1]);
+    assert!(merged.join("labels/000003.json").is_file() && merged.join("merge.json").is_file());
+    // …and builds one dataset.
+    let opts =
+        DatasetOptions { geometry_size: 32, texture_size: 32, ao_size: 16, ao_rays: 4, ..DatasetOptions::default() };
+    let m = build_dataset(&cap, &seq, "registration", &opts, &merged.join("dataset"), &|_, _| {}).unwrap();
+    assert_eq!(m.frames.len(), 4);
+}
+
 fn copy_dir(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
     for e in std::fs::read_dir(from).unwrap() {
@@ -134,7 +249,7 @@ fn bad_captures_give_clear_errors() {
     let cfg = RegisterConfig { whole_body: WholeBody::Tracked, ..RegisterConfig::default() };
     let run = |cap: &Path, frames: &[usize]| {
         let c = Capture::open(cap).map_err(|e| e.to_string())?;
-        register(&c, &s.body, None, &cfg, frames, &|_, _, _| {}).map(|_| ()).map_err(|e| e.to_string())
+        register(&c, &s.body, None, &cfg, frames, None, &|_, _, _| {}).map(|_| ()).map_err(|e| e.to_string())
     };
     // Frames past the capture.
     let err = run(&s.capture, &[2, 3, 4]).unwrap_err();

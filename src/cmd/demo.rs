@@ -45,6 +45,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             out: registered.clone(),
             frames: None,
             config: "configs/register.toml".into(),
+            templates: None,
             body: super::BodyArgs::default(),
         })?;
     }

@@ -1,7 +1,7 @@
 use super::progress_bar;
 use data::capture::Capture;
 use data::frames::FrameRange;
-use data::register::{RegisterConfig, RegistrationReport, WholeBody, register, shape_space};
+use data::register::{RegisterConfig, RegistrationReport, SharedTemplates, WholeBody, register, shape_space};
 use std::path::PathBuf;
 use std::sync::Mutex;
 
@@ -14,9 +14,14 @@ pub struct RegisterArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Capture frames to register, `A..B[:STEP]` (default: all): split a long capture across
-    /// machines. Templates are estimated from the frames registered.
+    /// machines. Without --templates the skeleton and templates are estimated from these frames.
     #[arg(long)]
     pub frames: Option<FrameRange>,
+    /// A registration of another part of the same capture whose skeleton, rest shape, clothing
+    /// template and inner-layer template this part reuses (so that `twolayer merge` can join
+    /// the parts into one sequence).
+    #[arg(long)]
+    pub templates: Option<PathBuf>,
     /// Registration settings (TOML); absent keys take the defaults.
     #[arg(long, default_value = "configs/register.toml")]
     pub config: PathBuf,
@@ -32,9 +37,26 @@ pub fn run(a: RegisterArgs) -> anyhow::Result<()> {
         None => (0..capture.meta.num_frames).collect(),
         Some(r) => r.frames(capture.meta.num_frames).map_err(|m| anyhow::anyhow!("--frames {r}: {m}"))?,
     };
-    let report = run_registration(&capture, &body, &cfg, &frames, &a.out)?;
+    let shared = a.templates.as_deref().map(|d| SharedTemplates::read(d, &body)).transpose()?;
+    let report = run_registration(&capture, &body, &cfg, &frames, shared.as_ref(), &a.out)?;
     println!("{}", report.markdown());
     println!("registered {} frames into {}", frames.len(), a.out.display());
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct MergeArgs {
+    /// Output folder: one registered sequence, the parts' frames in the order given.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Registration folders of parts of one capture sharing their templates.
+    #[arg(required = true)]
+    pub parts: Vec<PathBuf>,
+}
+
+pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
+    let n = data::register::merge(&a.parts, &a.out)?;
+    println!("merged {} parts ({n} frames) into {}", a.parts.len(), a.out.display());
     Ok(())
 }
 
@@ -44,6 +66,7 @@ pub fn run_registration(
     body: &geometry::body::BodyModel,
     cfg: &RegisterConfig,
     frames: &[usize],
+    shared: Option<&SharedTemplates>,
     out: &std::path::Path,
 ) -> anyhow::Result<RegistrationReport> {
     let bar: Mutex<Option<(String, indicatif::ProgressBar)>> = Mutex::new(None);
@@ -60,10 +83,12 @@ pub fn run_registration(
         pb.set_position(done as u64);
     };
     let space = match cfg.whole_body {
-        WholeBody::ShapeSpace => Some(shape_space(body, &data::AssetPaths::default().targets_dir, cfg)?),
-        WholeBody::Tracked => None,
+        WholeBody::ShapeSpace if shared.is_none() => {
+            Some(shape_space(body, &data::AssetPaths::default().targets_dir, cfg)?)
+        }
+        _ => None,
     };
-    let reg = register(capture, body, space.as_ref(), cfg, frames, &progress)?;
+    let reg = register(capture, body, space.as_ref(), cfg, frames, shared, &progress)?;
     reg.write(body, cfg, out, &progress)?;
     let report = RegistrationReport::new(capture, body, &reg, cfg)?;
     report.write(out)?;

@@ -3,9 +3,10 @@
 
 use crate::error::{DataError, Result};
 use geometry::register::clothing::ClothingConfig;
-use geometry::register::inner::InnerConfig;
+use geometry::register::inner::{FrameWeights, InnerConfig};
 use geometry::register::segmentation::SegmentationConfig;
 use geometry::register::shape_prior::ShapeFitConfig;
+use geometry::register::skeleton_fit::SkeletonConfig;
 use geometry::register::tracking::TrackingConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -20,7 +21,8 @@ pub struct RegisterConfig {
     pub template_frame: Option<usize>,
     /// Frames, evenly spaced, fused into the inner-layer template (seed §1.4: 30).
     pub inner_template_frames: usize,
-    /// Stage 1 (§1.2).
+    /// Stage 1 (§1.2): the personalised skeleton, then the tracking.
+    pub skeleton: SkeletonConfig,
     pub tracking: TrackingConfig,
     /// Stage 2 (§1.3, mesh segmentation).
     pub segmentation: SegmentationConfig,
@@ -65,12 +67,18 @@ impl Default for RegisterConfig {
         RegisterConfig {
             template_frame: None,
             inner_template_frames: 30,
+            skeleton: SkeletonConfig::default(),
             tracking: TrackingConfig::default(),
             segmentation: SegmentationConfig::default(),
             clothing: ClothingConfig::default(),
             // The paper's weights, with E_out treated as the constraint the text describes (see
             // `geometry::register::inner`: with the weights alone the inner layer barely moves).
-            inner: InnerConfig { enforce_out: true, ..InnerConfig::default() },
+            // A per-vertex anchor to V^t keeps that push local (not in the paper, see there).
+            inner: InnerConfig {
+                enforce_out: true,
+                frame: FrameWeights { anchor: 500.0, ..FrameWeights::default() },
+                ..InnerConfig::default()
+            },
             whole_body: WholeBody::default(),
             shape_targets: DEFAULT_SHAPE_TARGETS.iter().map(|s| s.to_string()).collect(),
             shape_fit: ShapeFitConfig::default(),
@@ -124,6 +132,7 @@ impl RegisterConfig {
             ("inner.frame.out", self.inner.frame.out),
             ("inner.frame.vis", self.inner.frame.vis),
             ("inner.frame.cpl", self.inner.frame.cpl),
+            ("inner.frame.anchor", self.inner.frame.anchor),
             ("clothing.icp_weight", self.clothing.icp_weight),
             ("clothing.laplacian_weight", self.clothing.laplacian_weight),
             ("clothing.boundary_weight", self.clothing.boundary_weight),

@@ -15,6 +15,7 @@
 
 pub mod config;
 pub mod report;
+pub mod shared;
 
 use crate::capture::{Capture, frame_name, write_json};
 use crate::error::{DataError, Result};
@@ -33,7 +34,9 @@ use geometry::register::inner::{
 };
 use geometry::register::segmentation::{LabelView, VoteResult, segment};
 use geometry::register::shape_prior::{ShapeFit, ShapeSpace};
-use geometry::register::tracking::{FrameObservation, TrackingResult, track_sequence};
+use geometry::register::skeleton_fit::{BoneEstimate, follow_rig, personalise_rig};
+use geometry::register::tracking::{FrameObservation, TrackingResult, track_sequence, track_sequence_with_rest};
+use geometry::rig::Rig;
 use geometry::skeleton::{Pose, axis_angle_to_mat3, forward_kinematics};
 use geometry::targets::Target;
 use rayon::prelude::*;
@@ -43,6 +46,7 @@ use std::time::Instant;
 
 pub use config::{RegisterConfig, WholeBody};
 pub use report::{RegistrationReport, Stat};
+pub use shared::{SharedTemplates, merge};
 
 /// `progress(stage, done, total)`.
 pub type Progress<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
@@ -51,10 +55,18 @@ pub type Progress<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
 pub struct Registration {
     /// Capture frame of each registered frame.
     pub frames: Vec<usize>,
+    /// The body rig with the bone lengths measured from the keypoints (the template's when
+    /// `skeleton.enabled` is off): every pose below is of this rig.
+    pub rig: Rig,
+    /// The bones `rig` re-measured.
+    pub bones: Vec<BoneEstimate>,
     pub tracking: TrackingResult,
     pub votes: Vec<VoteResult>,
     pub labels: Vec<Vec<bool>>,
-    pub template_frame: usize,
+    /// Registered frame the clothing template was cut from (`None`: the templates were shared).
+    pub template_frame: Option<usize>,
+    /// Where the shared templates came from (`--templates`).
+    pub templates_from: Option<std::path::PathBuf>,
     pub clothing_template: ClothingTemplate,
     /// Posed clothing layer per frame (template topology).
     pub clothing: Vec<Vec<Vec3>>,
@@ -86,13 +98,16 @@ pub fn shape_space(body: &BodyModel, dir: &Path, cfg: &RegisterConfig) -> Result
 }
 
 /// Runs every stage on the capture frames `frames` with `body` as the whole-body template
-/// (`shape` its shape space, needed with `WholeBody::ShapeSpace`).
+/// (`shape` its shape space, needed with `WholeBody::ShapeSpace`). With `shared`, the skeleton,
+/// rest shape, clothing template and `V^t` are another part's (see [`shared`]) and only the
+/// per-frame stages run.
 pub fn register(
     capture: &Capture,
     body: &BodyModel,
     shape: Option<&ShapeSpace>,
     cfg: &RegisterConfig,
     frames: &[usize],
+    shared: Option<&SharedTemplates>,
     progress: Progress,
 ) -> Result<Registration> {
     let capture_json = capture.root.join("capture.json");
@@ -143,14 +158,30 @@ pub fn register(
         .collect();
     lap("load", &mut seconds);
 
-    // Stage 1: single-layer tracking.
-    let tracking = track_sequence(&body.rig, &body.weights, &body.mesh, &observations, &cfg.tracking, progress);
+    // Stage 1: the skeleton personalised from the keypoints (the template carried with it), then
+    // single-layer tracking.
+    let faces = &body.mesh.faces;
+    let (rig, bones, tracking) = match shared {
+        Some(t) => {
+            let rest = TriMesh::new(t.rest.clone(), faces.clone());
+            let tracking =
+                track_sequence_with_rest(&t.rig, &body.weights, &rest, &observations, &cfg.tracking, progress);
+            (t.rig.clone(), Vec::new(), tracking)
+        }
+        None => {
+            let keypoints: Vec<&[Option<Vec3>]> = loaded.iter().map(|(_, kp)| kp.as_slice()).collect();
+            let (rig, bones) = personalise_rig(&body.rig, &keypoints, &cfg.skeleton);
+            let template = follow_rig(&body.mesh.positions, &body.weights, &body.rig, &rig);
+            let template = TriMesh::new(template, faces.clone());
+            let tracking = track_sequence(&rig, &body.weights, &template, &observations, &cfg.tracking, progress);
+            (rig, bones, tracking)
+        }
+    };
     drop(observations);
     drop(loaded);
     lap("tracking", &mut seconds);
-    let faces = &body.mesh.faces;
     let transforms: Vec<_> =
-        tracking.poses.iter().map(|p| skinning_transforms(&body.rig, &forward_kinematics(&body.rig, p))).collect();
+        tracking.poses.iter().map(|p| skinning_transforms(&rig, &forward_kinematics(&rig, p))).collect();
 
     // Stage 2: mesh segmentation per frame (vote + MRF).
     check_cameras_see_the_subject(capture, &tracking.tracked[0])?;
@@ -178,36 +209,22 @@ pub fn register(
         segmented.into_iter().collect::<Result<Vec<_>>>()?.into_iter().unzip();
     lap("segmentation", &mut seconds);
 
-    // Stage 3: the clothing template from one frame, unposed.
-    let template_frame = match cfg.template_frame {
-        Some(t) if t >= frames.len() => {
-            return Err(DataError::invalid(
-                &capture.root,
-                format!("template_frame {t} is past the {} registered frames", frames.len()),
-            ));
+    // Stage 3: the clothing template from one frame, unposed (or the shared one).
+    let (template, template_frame) = match shared {
+        Some(t) => (t.clothing.clone(), None),
+        None => {
+            let (template, frame) =
+                cut_clothing_template(capture, body, cfg, frames, &tracking, &transforms, &labels, &seg_cfg)?;
+            (template, Some(frame))
         }
-        Some(t) => t,
-        None => nearest_rest_pose(&tracking.poses),
     };
-    let rest_surface = inverse_lbs(&tracking.tracked[template_frame], &body.weights, &transforms[template_frame]);
-    let template = clothing_template(&rest_surface, faces, &body.uv, &body.weights, &labels[template_frame]);
-    if template.mesh.faces.is_empty() {
-        return Err(DataError::invalid(
-            &capture.segmentation_path(0, frames[template_frame]),
-            format!(
-                "no upper clothing (label {}) found on the tracked surface of frame {}",
-                seg_cfg.outer_label,
-                frame_name(frames[template_frame])
-            ),
-        ));
-    }
     lap("clothing template", &mut seconds);
 
     // Stages 4–5 per frame: biharmonic initialisation, then boundary-aware non-rigid ICP.
     let clothing: Vec<Vec<Vec3>> = per_frame("clothing", frames.len(), progress, |i| {
         let tracked = TriMesh::new(tracking.tracked[i].clone(), faces.clone());
         let (target, loops) = target_region(&tracked, &labels[i]);
-        let init = pose_vertices(&body.rig, &template.weights, &template.mesh.positions, &tracking.poses[i]);
+        let init = pose_vertices(&rig, &template.weights, &template.mesh.positions, &tracking.poses[i]);
         if target.mesh.faces.is_empty() {
             init
         } else {
@@ -219,30 +236,16 @@ pub fn register(
 
     // Stage 6: inner-layer template from the fused rest-pose surfaces of evenly spaced frames,
     // coupled to the whole-body template: stage 1's personalised rest shape, or the body
-    // template refitted in its shape space to the fused surface where it is not clothing.
+    // template refitted in its shape space (about the template carried with the skeleton) to
+    // the fused surface where it is not clothing. Or the shared one.
     progress("inner template", 0, 1);
-    let k = cfg.inner_template_frames.min(frames.len());
-    let sampled: Vec<usize> = (0..k).map(|j| (j * frames.len()) / k).collect();
-    let rest_surfaces: Vec<Vec<Vec3>> =
-        sampled.par_iter().map(|&i| inverse_lbs(&tracking.tracked[i], &body.weights, &transforms[i])).collect();
-    let sampled_labels: Vec<Vec<bool>> = sampled.iter().map(|&i| labels[i].clone()).collect();
-    let (fused, fused_labels) = fuse_rest_surfaces(&rest_surfaces, &sampled_labels);
-    let shape_fit = match (cfg.whole_body, shape) {
-        (WholeBody::Tracked, _) => None,
-        (WholeBody::ShapeSpace, Some(space)) => {
-            let visible: Vec<bool> = fused_labels.iter().map(|c| !c).collect();
-            Some(space.fit(&fused, &visible, &cfg.shape_fit))
-        }
-        (WholeBody::ShapeSpace, None) => {
-            return Err(DataError::invalid(
-                &capture.root,
-                "whole_body = \"shape_space\" needs the body's shape targets",
-            ));
+    let (shape_fit, inner_template, inner_template_solve) = match shared {
+        Some(t) => (None, t.inner_template.clone(), SolveReport::default()),
+        None => {
+            let whole_body_mean = follow_rig(&body.mesh.positions, &body.weights, &body.rig, &rig);
+            inner_layer_template(body, shape, cfg, &tracking, &transforms, &labels, whole_body_mean, &capture.root)?
         }
     };
-    let whole_body =
-        TriMesh::new(shape_fit.as_ref().map_or_else(|| tracking.rest.clone(), |f| f.shape.clone()), faces.clone());
-    let (inner_template, inner_template_solve) = inner_template_report(&whole_body, &fused, &fused_labels, &cfg.inner);
     progress("inner template", 1, 1);
     lap("inner template", &mut seconds);
 
@@ -262,8 +265,8 @@ pub fn register(
                 surface[b as usize] = clothing[i][t];
             }
             let s: Vec<bool> = labels[i].iter().zip(&in_template).map(|(l, t)| *l || *t).collect();
-            let (rest, report) = solver.solve(&body.rig, &body.weights, &tracking.poses[i], &surface, &s, None);
-            (pose_vertices(&body.rig, &body.weights, &rest, &tracking.poses[i]), report)
+            let (rest, report) = solver.solve(&rig, &body.weights, &tracking.poses[i], &surface, &s, None);
+            (pose_vertices(&rig, &body.weights, &rest, &tracking.poses[i]), report)
         })
         .into_iter()
         .unzip();
@@ -271,10 +274,13 @@ pub fn register(
 
     Ok(Registration {
         frames: frames.to_vec(),
+        rig,
+        bones,
         tracking,
         votes,
         labels,
         template_frame,
+        templates_from: shared.map(|t| t.source.clone()),
         clothing_template: template,
         clothing,
         shape_fit,
@@ -284,6 +290,84 @@ pub fn register(
         inner_solves,
         seconds,
     })
+}
+
+/// Stage 3 from the labels of the chosen frame: the template and the registered frame it is from.
+#[allow(clippy::too_many_arguments)]
+fn cut_clothing_template(
+    capture: &Capture,
+    body: &BodyModel,
+    cfg: &RegisterConfig,
+    frames: &[usize],
+    tracking: &TrackingResult,
+    transforms: &[Vec<glam::Affine3A>],
+    labels: &[Vec<bool>],
+    seg_cfg: &geometry::register::segmentation::SegmentationConfig,
+) -> Result<(ClothingTemplate, usize)> {
+    let template_frame = match cfg.template_frame {
+        Some(t) if t >= frames.len() => {
+            return Err(DataError::invalid(
+                &capture.root,
+                format!("template_frame {t} is past the {} registered frames", frames.len()),
+            ));
+        }
+        Some(t) => t,
+        None => nearest_rest_pose(&tracking.poses),
+    };
+    let rest_surface = inverse_lbs(&tracking.tracked[template_frame], &body.weights, &transforms[template_frame]);
+    let template = clothing_template(&rest_surface, &body.mesh.faces, &body.uv, &body.weights, &labels[template_frame]);
+    if template.mesh.faces.is_empty() {
+        return Err(DataError::invalid(
+            &capture.segmentation_path(0, frames[template_frame]),
+            format!(
+                "no upper clothing (label {}) found on the tracked surface of frame {}",
+                seg_cfg.outer_label,
+                frame_name(frames[template_frame])
+            ),
+        ));
+    }
+    Ok((template, template_frame))
+}
+
+/// Stage 6: the shape-space fit (with `WholeBody::ShapeSpace`, about `mean`), `V^t` and its solve.
+#[allow(clippy::too_many_arguments)]
+fn inner_layer_template(
+    body: &BodyModel,
+    shape: Option<&ShapeSpace>,
+    cfg: &RegisterConfig,
+    tracking: &TrackingResult,
+    transforms: &[Vec<glam::Affine3A>],
+    labels: &[Vec<bool>],
+    mean: Vec<Vec3>,
+    capture_root: &Path,
+) -> Result<(Option<ShapeFit>, Vec<Vec3>, SolveReport)> {
+    let n = tracking.tracked.len();
+    let k = cfg.inner_template_frames.min(n);
+    let sampled: Vec<usize> = (0..k).map(|j| (j * n) / k).collect();
+    let rest_surfaces: Vec<Vec<Vec3>> =
+        sampled.par_iter().map(|&i| inverse_lbs(&tracking.tracked[i], &body.weights, &transforms[i])).collect();
+    let sampled_labels: Vec<Vec<bool>> = sampled.iter().map(|&i| labels[i].clone()).collect();
+    let (fused, fused_labels) = fuse_rest_surfaces(&rest_surfaces, &sampled_labels);
+    let shape_fit = match (cfg.whole_body, shape) {
+        (WholeBody::Tracked, _) => None,
+        (WholeBody::ShapeSpace, Some(space)) => {
+            let space = ShapeSpace { mean, ..space.clone() };
+            let visible: Vec<bool> = fused_labels.iter().map(|c| !c).collect();
+            Some(space.fit(&fused, &visible, &cfg.shape_fit))
+        }
+        (WholeBody::ShapeSpace, None) => {
+            return Err(DataError::invalid(
+                capture_root,
+                "whole_body = \"shape_space\" needs the body's shape targets",
+            ));
+        }
+    };
+    let whole_body = TriMesh::new(
+        shape_fit.as_ref().map_or_else(|| tracking.rest.clone(), |f| f.shape.clone()),
+        body.mesh.faces.clone(),
+    );
+    let (inner_template, inner_template_solve) = inner_template_report(&whole_body, &fused, &fused_labels, &cfg.inner);
+    Ok((shape_fit, inner_template, inner_template_solve))
 }
 
 /// `f(i)` for every registered frame `i < n` in parallel, reporting `progress(stage, done, n)`.
@@ -332,10 +416,11 @@ impl Registration {
     /// `V^t` and the config under `out`; every file atomically.
     pub fn write(&self, body: &BodyModel, cfg: &RegisterConfig, out: &Path, progress: Progress) -> Result<()> {
         write_json(&out.join("register.json"), cfg)?;
+        write_ply(&out.join(shared::TRACKED_REST), &self.tracking.rest, None, &body.mesh.faces)?;
         let t = &self.clothing_template;
         let seq = RegisteredSequence {
             root: out.to_path_buf(),
-            rig: body.rig.clone(),
+            rig: self.rig.clone(),
             body: Template {
                 mesh: TriMesh::new(self.inner_template.clone(), body.mesh.faces.clone()),
                 uv: body.uv.clone(),

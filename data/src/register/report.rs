@@ -9,6 +9,7 @@ use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::mesh::TriMesh;
 use geometry::register::inner::SolveReport;
+use geometry::register::skeleton_fit::BoneEstimate;
 use geometry::spatial::TriangleBvh;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -61,6 +62,10 @@ pub struct Accuracy {
     /// Baseline: the tracked single-layer surface vs the body where it is visible (per-vertex
     /// drift of the tracking, which bounds the inner layer's per-vertex accuracy).
     pub single_layer_vs_visible_body_mm: Stat,
+    /// Rest joint positions of the registration's rig vs the ground-truth rig: mean and worst
+    /// (with `skeleton` off, the template rig's error).
+    pub rig_joint_error_mm: Stat,
+    pub rig_joint_max_error_mm: f64,
     /// Per frame: mean clothing surface error and mean inner error under the clothing.
     pub per_frame_clothing_mean_mm: Vec<f64>,
     pub per_frame_inner_under_clothing_mean_mm: Vec<f64>,
@@ -71,12 +76,17 @@ pub struct RegistrationReport {
     pub units: String,
     pub frames: usize,
     pub first_frame: usize,
-    pub template_frame: usize,
+    /// Capture frame the clothing template was cut from (absent: shared templates).
+    pub template_frame: Option<usize>,
+    /// The registration the templates were read from (`--templates`).
+    pub templates_from: Option<std::path::PathBuf>,
     pub body_vertices: usize,
     pub clothing_vertices: usize,
     /// Summed over frames: clothing vertices closer than ε to the inner layer, or inside it.
     pub penetrating_vertices: usize,
     pub per_frame_penetrating_vertices: Vec<usize>,
+    /// Bones whose lengths the keypoints re-measured (the personalised skeleton).
+    pub bones: Vec<BoneEstimate>,
     /// The shape-space fit of the whole-body template: target name → weight, and the mean
     /// distance to the fused surface where it is not clothing (mm).
     pub shape_weights: Option<Vec<(String, f32)>>,
@@ -107,11 +117,13 @@ impl RegistrationReport {
             units: "mm".into(),
             frames: reg.frames.len(),
             first_frame: reg.frames[0],
-            template_frame: reg.frames[reg.template_frame],
+            template_frame: reg.template_frame.map(|t| reg.frames[t]),
+            templates_from: reg.templates_from.clone(),
             body_vertices: body.mesh.num_vertices(),
             clothing_vertices: reg.clothing_template.mesh.num_vertices(),
             penetrating_vertices: penetrating.iter().sum(),
             per_frame_penetrating_vertices: penetrating,
+            bones: reg.bones.clone(),
             shape_weights: reg
                 .shape_fit
                 .as_ref()
@@ -134,10 +146,15 @@ impl RegistrationReport {
     }
 
     pub fn markdown(&self) -> String {
+        let templates = match (&self.template_frame, &self.templates_from) {
+            (Some(f), _) => format!("clothing template from frame {f}"),
+            (None, Some(dir)) => format!("skeleton and templates from {}", dir.display()),
+            (None, None) => "shared templates".to_string(),
+        };
         let mut s = format!(
-            "# Registration report\n\n{} frames from capture frame {}; clothing template from frame {}; \
+            "# Registration report\n\n{} frames from capture frame {}; {templates}; \
              {} body / {} clothing vertices. Lengths in mm.\n\n",
-            self.frames, self.first_frame, self.template_frame, self.body_vertices, self.clothing_vertices
+            self.frames, self.first_frame, self.body_vertices, self.clothing_vertices
         );
         if let Some(a) = &self.accuracy {
             s += "| measure (vs ground truth) | mean | p95 | target |\n|---|---|---|---|\n";
@@ -154,6 +171,10 @@ impl RegistrationReport {
                 "",
             );
             s += &row("(baseline) single layer vs visible body, per vertex", &a.single_layer_vs_visible_body_mm, "");
+            s += &format!(
+                "\nRig joints vs the ground-truth rig: mean {:.2} mm, worst {:.2} mm.\n",
+                a.rig_joint_error_mm.mean, a.rig_joint_max_error_mm
+            );
             let g = &a.segmentation_accuracy;
             s += &format!(
                 "\nSegmentation accuracy: vote {:.4} ({:.2} % undetermined), after the MRF {:.4}.\n",
@@ -163,6 +184,23 @@ impl RegistrationReport {
             );
         } else {
             s += "No ground truth (`gt/`) in the capture: accuracy not scored.\n";
+        }
+        if !self.bones.is_empty() {
+            s += "\n| bone (from keypoints) | template | measured | std. error | noise σ | frames | used |\n\
+                  |---|---|---|---|---|---|---|\n";
+            for b in &self.bones {
+                s += &format!(
+                    "| {} → {} | {:.1} | {:.1} | {:.2} | {:.1} | {} | {} |\n",
+                    b.parent,
+                    b.joint,
+                    b.template_mm,
+                    b.measured_mm,
+                    b.stderr_mm,
+                    b.noise_mm,
+                    b.frames,
+                    if b.applied { "yes" } else { "no" }
+                );
+            }
         }
         s += &format!(
             "\nPenetrating clothing vertices (closer than ε = {} mm to the inner layer, or inside), all frames: {} (target 0).\n\n\
@@ -248,6 +286,13 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
         .collect();
     let scores: Vec<FrameScores> = per_frame.into_iter().collect::<Result<_>>()?;
     let n = scores.len() as f64;
+    let joint_errors: Vec<f32> = reg
+        .rig
+        .names
+        .iter()
+        .zip(&reg.rig.rest)
+        .filter_map(|(name, p)| Some((gt.rig.rest[gt.rig.index(name)?] - *p).length()))
+        .collect();
     let cat = |f: fn(&FrameScores) -> &Vec<f32>| Stat::of(scores.iter().flat_map(|s| f(s).iter().copied()).collect());
     Ok(Accuracy {
         single_layer_error_mm: cat(|s| &s.single),
@@ -261,6 +306,8 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
         inner_visible_error_mm: cat(|s| &s.elsewhere),
         single_layer_as_inner_under_clothing_mm: cat(|s| &s.baseline),
         single_layer_vs_visible_body_mm: cat(|s| &s.drift),
+        rig_joint_max_error_mm: joint_errors.iter().copied().fold(0.0f32, f32::max) as f64,
+        rig_joint_error_mm: Stat::of(joint_errors),
         per_frame_clothing_mean_mm: scores.iter().map(|s| Stat::of(s.clothing.clone()).mean).collect(),
         per_frame_inner_under_clothing_mean_mm: scores.iter().map(|s| Stat::of(s.under.clone()).mean).collect(),
     })

@@ -149,8 +149,28 @@ pub fn clothing_template(
         body_faces.len()
     );
     let keep = region_faces(n, body_faces, outer);
+    template_from_faces(rest_surface, body_faces, body_uv, body_weights, &keep)
+}
+
+/// The template made of the body faces `keep` (per body face) of `rest_surface`: what
+/// [`clothing_template`] builds once the region is chosen, and how a template saved by an
+/// earlier registration (its faces as body faces) is rebuilt exactly.
+pub fn template_from_faces(
+    rest_surface: &[Vec3],
+    body_faces: &[[u32; 3]],
+    body_uv: &UvLayout,
+    body_weights: &SkinWeights,
+    keep: &[bool],
+) -> ClothingTemplate {
+    assert_eq!(
+        keep.len(),
+        body_faces.len(),
+        "template_from_faces: {} flags for {} faces",
+        keep.len(),
+        body_faces.len()
+    );
     let body = TriMesh::new(rest_surface.to_vec(), body_faces.to_vec());
-    let sub = body.submesh_by_faces(&keep);
+    let sub = body.submesh_by_faces(keep);
     // Compact UVs: only those the template's faces use, in first-use order.
     let mut uv_map: HashMap<u32, u32> = HashMap::new();
     let mut uvs = Vec::new();

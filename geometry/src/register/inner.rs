@@ -75,6 +75,16 @@
 //! Eq. 1–4 pulls `V^t` under the garment at any weight (E_out and E_fit are both satisfied on
 //! the garment itself): the template lies under the clothing only as far as `V` does.
 //!
+//! **Anchor (not in the paper).** Edge coupling is a membrane: it keeps the shape of `V^t` but
+//! not its place, so a push by E_out on a patch of the torso spreads over the whole region under
+//! the clothing, anchored only where E_vis holds the visible skin. [`FrameWeights::anchor`]
+//! adds `w_anc Σ_a ‖y_a − t_a‖²` (rest pose), which confines a push to a neighbourhood of about
+//! `sqrt(w_cpl / w_anc)` edges. Measured on the default capture (three frames, clothing
+//! registered, ε held by `enforce_out`): without it the inner layer under the clothing ends
+//! 3–4 mm farther from the ground truth than `V^t` posed; with `w_anc = 500` 0.5–0.7 mm, with
+//! 1–3 clothing vertices per frame left inside ε. The paper's value is 0 (the default here; the
+//! registration config sets 500).
+//!
 //! [`InnerConfig::enforce_out`] (off by default) treats E_out as the constraint the text
 //! describes: while the worst violation exceeds [`InnerConfig::out_tolerance_mm`], `w_out` is
 //! multiplied by [`InnerConfig::out_growth`] each iteration (penalty continuation, capped at
@@ -129,11 +139,14 @@ pub struct FrameWeights {
     pub vis: f32,
     /// Edge vectors of `V_i^In` close to those of `V^t` (Eq. 8).
     pub cpl: f32,
+    /// `‖V_i^In − V^t‖²` per vertex (not in the paper, 0 there): keeps an E_out push local (see
+    /// the module notes).
+    pub anchor: f32,
 }
 
 impl Default for FrameWeights {
     fn default() -> Self {
-        FrameWeights { out: 1.0, vis: 1.0, cpl: 500.0 }
+        FrameWeights { out: 1.0, vis: 1.0, cpl: 500.0, anchor: 0.0 }
     }
 }
 
@@ -397,6 +410,10 @@ impl FrameSolver {
             k[pattern.diag[b]] += w;
             k[pattern.block(a, b)] -= w;
             k[pattern.block(b, a)] -= w;
+        }
+        // w_anc ‖Y − T‖²: the diagonal (B = K T below then carries w_anc T).
+        for a in 0..n {
+            k[pattern.diag[a]] += cfg.frame.anchor as f64;
         }
         let t: Vec<DVec3> = template_t.positions.iter().map(|p| p.as_dvec3()).collect();
         let b = pattern.mul(&k, &t);

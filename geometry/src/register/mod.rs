@@ -5,4 +5,5 @@ pub mod clothing;
 pub mod inner;
 pub mod segmentation;
 pub mod shape_prior;
+pub mod skeleton_fit;
 pub mod tracking;

@@ -1170,21 +1170,12 @@ pub fn track_sequence(
     cfg: &TrackingConfig,
     progress: &(dyn Fn(&str, usize, usize) + Sync),
 ) -> TrackingResult {
-    let n = observations.len();
     let trees: Vec<PointKdTree> = observations.par_iter().map(|o| PointKdTree::new(o.scan_points)).collect();
     let solver = LaplacianSolver::new(template);
     // Pass 1: sequential pose tracking with the template.
     // The template is not the subject's shape, so the scan's pull is biased: keypoints weigh more.
     let first_cfg = TrackingConfig { keypoint_weight: cfg.template_keypoint_weight, ..cfg.clone() };
-    let mut first: Vec<Pose> = Vec::with_capacity(n);
-    progress("pose", 0, n);
-    for (i, obs) in observations.iter().enumerate() {
-        let init = first.last().cloned().unwrap_or_else(|| initial_pose(rig, obs));
-        let pose =
-            fit_pose_with_tree(rig, weights, &template.positions, &template.faces, obs, &trees[i], &init, &first_cfg);
-        first.push(pose);
-        progress("pose", i + 1, n);
-    }
+    let first = sequential_poses(rig, weights, template, observations, &trees, &first_cfg, progress);
     // Peak frames → tracked surfaces → personalised rest shape.
     let peaks = select_peak_frames(&first, cfg.peak_frames);
     let done = std::sync::atomic::AtomicUsize::new(0);
@@ -1204,25 +1195,89 @@ pub fn track_sequence(
         .collect();
     let rest = personalise_with(&solver, rig, weights, template, &frames, cfg);
     // Pass 2: refit poses with the personalised shape, then the offsets.
+    let rest_mesh = TriMesh::new(rest.clone(), template.faces.clone());
+    let (poses, tracked) =
+        refit_and_offsets(&solver, rig, weights, &rest_mesh, observations, &trees, &first, true, cfg, progress);
+    TrackingResult { rest, poses, tracked }
+}
+
+/// [`track_sequence`] with the personalised rest shape already known (another part of the same
+/// capture, registered before): poses fitted frame by frame with `rest`, then every frame's
+/// offsets (frames in parallel).
+pub fn track_sequence_with_rest(
+    rig: &Rig,
+    weights: &SkinWeights,
+    rest: &TriMesh,
+    observations: &[FrameObservation],
+    cfg: &TrackingConfig,
+    progress: &(dyn Fn(&str, usize, usize) + Sync),
+) -> TrackingResult {
+    let trees: Vec<PointKdTree> = observations.par_iter().map(|o| PointKdTree::new(o.scan_points)).collect();
+    let poses = sequential_poses(rig, weights, rest, observations, &trees, cfg, progress);
+    let solver = LaplacianSolver::new(rest);
+    let (poses, tracked) =
+        refit_and_offsets(&solver, rig, weights, rest, observations, &trees, &poses, false, cfg, progress);
+    TrackingResult { rest: rest.positions.clone(), poses, tracked }
+}
+
+/// Poses frame by frame, each from the previous one (the first from [`initial_pose`]).
+fn sequential_poses(
+    rig: &Rig,
+    weights: &SkinWeights,
+    shape: &TriMesh,
+    observations: &[FrameObservation],
+    trees: &[PointKdTree],
+    cfg: &TrackingConfig,
+    progress: &(dyn Fn(&str, usize, usize) + Sync),
+) -> Vec<Pose> {
+    let n = observations.len();
+    let mut poses: Vec<Pose> = Vec::with_capacity(n);
+    progress("pose", 0, n);
+    for (i, obs) in observations.iter().enumerate() {
+        let init = poses.last().cloned().unwrap_or_else(|| initial_pose(rig, obs));
+        poses.push(fit_pose_with_tree(rig, weights, &shape.positions, &shape.faces, obs, &trees[i], &init, cfg));
+        progress("pose", i + 1, n);
+    }
+    poses
+}
+
+/// Per frame (in parallel): the pose refitted from `poses[i]` with `rest` (when `refit`), then
+/// the offsets on the skinned rest shape; returns the poses and tracked surfaces.
+#[allow(clippy::too_many_arguments)]
+fn refit_and_offsets(
+    solver: &LaplacianSolver,
+    rig: &Rig,
+    weights: &SkinWeights,
+    rest: &TriMesh,
+    observations: &[FrameObservation],
+    trees: &[PointKdTree],
+    poses: &[Pose],
+    refit: bool,
+    cfg: &TrackingConfig,
+    progress: &(dyn Fn(&str, usize, usize) + Sync),
+) -> (Vec<Pose>, Vec<Vec<Vec3>>) {
+    let n = observations.len();
+    let stage = if refit { "refit + offsets" } else { "offsets" };
     let done = std::sync::atomic::AtomicUsize::new(0);
-    progress("refit + offsets", 0, n);
-    let out: Vec<(Pose, Vec<Vec3>)> = (0..n)
+    progress(stage, 0, n);
+    (0..n)
         .into_par_iter()
         .map(|i| {
             let obs = &observations[i];
-            let pose = fit_pose_with_tree(rig, weights, &rest, &template.faces, obs, &trees[i], &first[i], cfg);
+            let pose = match refit {
+                true => fit_pose_with_tree(rig, weights, &rest.positions, &rest.faces, obs, &trees[i], &poses[i], cfg),
+                false => poses[i].clone(),
+            };
             let skinned = TriMesh::new(
-                lbs(&rest, weights, &skinning_transforms(rig, &forward_kinematics(rig, &pose))),
-                template.faces.clone(),
+                lbs(&rest.positions, weights, &skinning_transforms(rig, &forward_kinematics(rig, &pose))),
+                rest.faces.clone(),
             );
-            let d = fit_offsets_with(&solver, &trees[i], &skinned, obs, cfg);
+            let d = fit_offsets_with(solver, &trees[i], &skinned, obs, cfg);
             let tracked = skinned.positions.iter().zip(&d).map(|(s, d)| *s + *d).collect();
-            progress("refit + offsets", done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, n);
+            progress(stage, done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, n);
             (pose, tracked)
         })
-        .collect();
-    let (poses, tracked) = out.into_iter().unzip();
-    TrackingResult { rest, poses, tracked }
+        .unzip()
 }
 
 #[cfg(test)]
