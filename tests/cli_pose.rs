@@ -81,3 +81,17 @@ fn register_names_a_bad_config_or_capture() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success() && err.contains("capture.json") && !err.contains("panicked"), "{err}");
 }
+
+/// `twolayer register --templates` and `twolayer merge` name a folder that is not a registration.
+#[test]
+fn templates_and_merge_name_a_bad_registration() {
+    let dir = tempfile::tempdir().unwrap();
+    let (d, o) = (dir.path().to_str().unwrap(), dir.path().join("out"));
+    let o = o.to_str().unwrap();
+    let r = twolayer(&["register", "--capture", d, "--out", o, "--templates", d]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success() && !err.contains("panicked"), "{err}");
+    let r = twolayer(&["merge", "--out", o, d]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.code() == Some(1) && err.contains("registration.json") && !err.contains("panicked"), "{err}");
+}
