@@ -146,6 +146,12 @@ pub struct TrackingConfig {
     /// `keypoint_weight` of [`track_sequence`]'s first pass, which fits the template rather
     /// than the subject's shape (so the scan pulls the joints off): keypoints lead there.
     pub template_keypoint_weight: f32,
+    /// `pose_iterations` of the second pass's refit (from the first pass's pose, with the
+    /// personalised rest shape), and of the pose fit of a part with shared templates.
+    pub refit_pose_iterations: usize,
+    /// `pose_prior_weight` of that refit: its prior pulls toward the first pass's pose, which
+    /// the sequential first pass needed (frame to frame) but the refit does not.
+    pub refit_prior_weight: f32,
     /// Peak-pose frames used for the personalised rest shape.
     pub peak_frames: usize,
     /// Smoothing length (mm) of the rest shape's displacement from the template (as
@@ -189,10 +195,23 @@ impl Default for TrackingConfig {
             offset_tangential_weight: 0.0,
             offset_damping: 1e-4,
             template_keypoint_weight: 0.2,
+            refit_pose_iterations: 32,
+            refit_prior_weight: 0.1,
             peak_frames: 5,
             rest_smoothing_mm: 15.0,
             rest_robust_scale_mm: 5.0,
             rest_robust_iterations: 3,
+        }
+    }
+}
+
+impl TrackingConfig {
+    /// The settings of the second pass's refit.
+    pub fn refit(&self) -> TrackingConfig {
+        TrackingConfig {
+            pose_iterations: self.refit_pose_iterations,
+            pose_prior_weight: self.refit_prior_weight,
+            ..self.clone()
         }
     }
 }
@@ -1160,7 +1179,8 @@ pub fn select_peak_frames(poses: &[Pose], count: usize) -> Vec<usize> {
 /// The whole stage over a sequence: poses fitted frame by frame with the template (frame 0 from
 /// [`initial_pose`], later frames from the previous one), the `peak_frames` peak poses' surfaces
 /// tracked with offsets and combined into the personalised rest shape, then every frame's pose
-/// refitted with that shape (from its first-pass pose; frames in parallel) and its offsets
+/// refitted with that shape (from its first-pass pose, with [`TrackingConfig::refit`]'s
+/// iterations and prior; frames in parallel) and its offsets
 /// fitted (frames in parallel). `progress(stage, done, total)` reports each stage.
 pub fn track_sequence(
     rig: &Rig,
@@ -1195,15 +1215,17 @@ pub fn track_sequence(
         .collect();
     let rest = personalise_with(&solver, rig, weights, template, &frames, cfg);
     // Pass 2: refit poses with the personalised shape, then the offsets.
+    let refit_cfg = cfg.refit();
     let rest_mesh = TriMesh::new(rest.clone(), template.faces.clone());
     let (poses, tracked) =
-        refit_and_offsets(&solver, rig, weights, &rest_mesh, observations, &trees, &first, true, cfg, progress);
+        refit_and_offsets(&solver, rig, weights, &rest_mesh, observations, &trees, &first, &refit_cfg, progress);
     TrackingResult { rest, poses, tracked }
 }
 
 /// [`track_sequence`] with the personalised rest shape already known (another part of the same
-/// capture, registered before): poses fitted frame by frame with `rest`, then every frame's
-/// offsets (frames in parallel).
+/// capture, registered before): poses fitted frame by frame with `rest`, then, frames in
+/// parallel, refitted with the second pass's settings ([`TrackingConfig::refit`]) and their
+/// offsets fitted.
 pub fn track_sequence_with_rest(
     rig: &Rig,
     weights: &SkinWeights,
@@ -1216,7 +1238,7 @@ pub fn track_sequence_with_rest(
     let poses = sequential_poses(rig, weights, rest, observations, &trees, cfg, progress);
     let solver = LaplacianSolver::new(rest);
     let (poses, tracked) =
-        refit_and_offsets(&solver, rig, weights, rest, observations, &trees, &poses, false, cfg, progress);
+        refit_and_offsets(&solver, rig, weights, rest, observations, &trees, &poses, &cfg.refit(), progress);
     TrackingResult { rest: rest.positions.clone(), poses, tracked }
 }
 
@@ -1241,8 +1263,8 @@ fn sequential_poses(
     poses
 }
 
-/// Per frame (in parallel): the pose refitted from `poses[i]` with `rest` (when `refit`), then
-/// the offsets on the skinned rest shape; returns the poses and tracked surfaces.
+/// Per frame (in parallel): the pose refitted from `poses[i]` with `rest`, then the offsets on
+/// the skinned rest shape; returns the poses and tracked surfaces.
 #[allow(clippy::too_many_arguments)]
 fn refit_and_offsets(
     solver: &LaplacianSolver,
@@ -1252,29 +1274,24 @@ fn refit_and_offsets(
     observations: &[FrameObservation],
     trees: &[PointKdTree],
     poses: &[Pose],
-    refit: bool,
     cfg: &TrackingConfig,
     progress: &(dyn Fn(&str, usize, usize) + Sync),
 ) -> (Vec<Pose>, Vec<Vec<Vec3>>) {
     let n = observations.len();
-    let stage = if refit { "refit + offsets" } else { "offsets" };
     let done = std::sync::atomic::AtomicUsize::new(0);
-    progress(stage, 0, n);
+    progress("refit + offsets", 0, n);
     (0..n)
         .into_par_iter()
         .map(|i| {
             let obs = &observations[i];
-            let pose = match refit {
-                true => fit_pose_with_tree(rig, weights, &rest.positions, &rest.faces, obs, &trees[i], &poses[i], cfg),
-                false => poses[i].clone(),
-            };
+            let pose = fit_pose_with_tree(rig, weights, &rest.positions, &rest.faces, obs, &trees[i], &poses[i], cfg);
             let skinned = TriMesh::new(
                 lbs(&rest.positions, weights, &skinning_transforms(rig, &forward_kinematics(rig, &pose))),
                 rest.faces.clone(),
             );
             let d = fit_offsets_with(solver, &trees[i], &skinned, obs, cfg);
             let tracked = skinned.positions.iter().zip(&d).map(|(s, d)| *s + *d).collect();
-            progress(stage, done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, n);
+            progress("refit + offsets", done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, n);
             (pose, tracked)
         })
         .unzip()
