@@ -58,7 +58,7 @@ pub struct Registration {
     /// The body rig with the bone lengths measured from the keypoints (the template's when
     /// `skeleton.enabled` is off): every pose below is of this rig.
     pub rig: Rig,
-    /// The bones `rig` re-measured.
+    /// Bones measured from the keypoints (those `applied` changed `rig`).
     pub bones: Vec<BoneEstimate>,
     pub tracking: TrackingResult,
     pub votes: Vec<VoteResult>,
@@ -161,20 +161,20 @@ pub fn register(
     // Stage 1: the skeleton personalised from the keypoints (the template carried with it), then
     // single-layer tracking.
     let faces = &body.mesh.faces;
-    let (rig, bones, tracking) = match shared {
+    // `carried`: the body template carried with the personalised skeleton.
+    let (rig, bones, carried, tracking) = match shared {
         Some(t) => {
             let rest = TriMesh::new(t.rest.clone(), faces.clone());
             let tracking =
                 track_sequence_with_rest(&t.rig, &body.weights, &rest, &observations, &cfg.tracking, progress);
-            (t.rig.clone(), Vec::new(), tracking)
+            (t.rig.clone(), Vec::new(), None, tracking)
         }
         None => {
             let keypoints: Vec<&[Option<Vec3>]> = loaded.iter().map(|(_, kp)| kp.as_slice()).collect();
             let (rig, bones) = personalise_rig(&body.rig, &keypoints, &cfg.skeleton);
-            let template = follow_rig(&body.mesh.positions, &body.weights, &body.rig, &rig);
-            let template = TriMesh::new(template, faces.clone());
-            let tracking = track_sequence(&rig, &body.weights, &template, &observations, &cfg.tracking, progress);
-            (rig, bones, tracking)
+            let carried = TriMesh::new(follow_rig(&body.mesh.positions, &body.weights, &body.rig, &rig), faces.clone());
+            let tracking = track_sequence(&rig, &body.weights, &carried, &observations, &cfg.tracking, progress);
+            (rig, bones, Some(carried.positions), tracking)
         }
     };
     drop(observations);
@@ -239,11 +239,11 @@ pub fn register(
     // template refitted in its shape space (about the template carried with the skeleton) to
     // the fused surface where it is not clothing. Or the shared one.
     progress("inner template", 0, 1);
-    let (shape_fit, inner_template, inner_template_solve) = match shared {
-        Some(t) => (None, t.inner_template.clone(), SolveReport::default()),
-        None => {
-            let whole_body_mean = follow_rig(&body.mesh.positions, &body.weights, &body.rig, &rig);
-            inner_layer_template(body, shape, cfg, &tracking, &transforms, &labels, whole_body_mean, &capture.root)?
+    let (shape_fit, inner_template, inner_template_solve) = match (shared, carried) {
+        (Some(t), _) => (None, t.inner_template.clone(), SolveReport::default()),
+        (None, carried) => {
+            let mean = carried.expect("estimated with the skeleton");
+            inner_layer_template(body, shape, cfg, &tracking, &transforms, &labels, mean, &capture.root)?
         }
     };
     progress("inner template", 1, 1);

@@ -85,7 +85,7 @@ pub struct RegistrationReport {
     /// Summed over frames: clothing vertices closer than ε to the inner layer, or inside it.
     pub penetrating_vertices: usize,
     pub per_frame_penetrating_vertices: Vec<usize>,
-    /// Bones whose lengths the keypoints re-measured (the personalised skeleton).
+    /// Bones measured from the keypoints (those `applied` changed the rig).
     pub bones: Vec<BoneEstimate>,
     /// The shape-space fit of the whole-body template: target name → weight, and the mean
     /// distance to the fused surface where it is not clothing (mm).
