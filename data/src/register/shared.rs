@@ -11,7 +11,7 @@
 //!   `garment_to_body`);
 //! * the inner-layer template `V^t` of stage 6 (`body_rest.obj`).
 
-use crate::capture::{frame_name, read_json, write_json};
+use crate::capture::{frame_name, write_json};
 use crate::error::{DataError, Result};
 use crate::registered::RegisteredSequence;
 use geometry::Vec3;
@@ -160,12 +160,8 @@ pub fn merge(parts: &[PathBuf], out: &Path) -> Result<usize> {
             let garment = TriMesh::new(s.garment_vertices(i)?, s.garment.mesh.faces.clone());
             RegisteredSequence::write_frame(out, next + i, &body, &garment)?;
             for (sub, ext) in [("tracked", "ply"), ("labels", "json")] {
-                let from = dir.join(sub).join(format!("{}.{ext}", frame_name(i)));
-                if from.is_file() {
-                    let bytes = std::fs::read(&from).map_err(|e| DataError::io(&from, e))?;
-                    let to = out.join(sub).join(format!("{}.{ext}", frame_name(next + i)));
-                    geometry::error::write_atomic(&to, &bytes)?;
-                }
+                let name = |f: usize| format!("{}.{ext}", frame_name(f));
+                copy_if_present(&dir.join(sub).join(name(i)), &out.join(sub).join(name(next + i)))?;
             }
         }
         record.parts.push(MergedPart {
@@ -176,19 +172,19 @@ pub fn merge(parts: &[PathBuf], out: &Path) -> Result<usize> {
         next += s.num_frames();
     }
     for name in [TRACKED_REST, "inner_template.obj", "register.json"] {
-        let from = first_dir.join(name);
-        if from.is_file() {
-            let bytes = std::fs::read(&from).map_err(|e| DataError::io(&from, e))?;
-            geometry::error::write_atomic(&out.join(name), &bytes)?;
-        }
+        copy_if_present(&first_dir.join(name), &out.join(name))?;
     }
     write_json(&out.join("merge.json"), &record)?;
     Ok(next)
 }
 
-/// Reads `merge.json` of a merged sequence.
-pub fn read_merge_record(dir: &Path) -> Result<MergeRecord> {
-    read_json(&dir.join("merge.json"))
+/// Copies `from` to `to` atomically when `from` exists.
+fn copy_if_present(from: &Path, to: &Path) -> Result<()> {
+    if from.is_file() {
+        let bytes = std::fs::read(from).map_err(|e| DataError::io(from, e))?;
+        geometry::error::write_atomic(to, &bytes)?;
+    }
+    Ok(())
 }
 
 /// An error naming what differs when `b` (in `dir`) does not share `a`'s templates.

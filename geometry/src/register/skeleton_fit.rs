@@ -29,6 +29,7 @@
 //! skinning-weighted translation of its joints, `v' = v + Σ_j w_vj (J'_j − J_j)`, so a limb
 //! follows its moved joints and the surface blends across them.
 
+use super::median;
 use crate::rig::{Rig, SkinWeights};
 use glam::{DVec3, Vec3};
 use serde::{Deserialize, Serialize};
@@ -160,12 +161,6 @@ fn measure(vectors: &[Option<DVec3>], cfg: &SkeletonConfig) -> Option<Measured> 
         stderr: (var.max(sigma2) / k).sqrt(),
         frames: kept.len(),
     })
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
 }
 
 /// The rest shape carried with the moved joints: `v + Σ_j w_vj (new_j − old_j)`.

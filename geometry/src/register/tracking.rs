@@ -1113,9 +1113,7 @@ fn personalise_with(
             // Coordinate-wise median, then Cauchy-weighted means around it.
             let mut m = DVec3::ZERO;
             for axis in 0..3 {
-                let mut c: Vec<f64> = xs.iter().map(|x| x[axis]).collect();
-                c.sort_by(f64::total_cmp);
-                m[axis] = if f % 2 == 1 { c[f / 2] } else { 0.5 * (c[f / 2 - 1] + c[f / 2]) };
+                m[axis] = super::median(xs.iter().map(|x| x[axis]).collect());
             }
             let mut wsum = cs.iter().sum::<f64>();
             for _ in 0..cfg.rest_robust_iterations {
