@@ -221,23 +221,48 @@ fn garment_keeps_clearance_and_its_lag_follows_acceleration() {
     let mut dynamics: Option<GarmentDynamics> = None;
     let mut targets = Vec::new();
     let mut positions = Vec::new();
-    let mut min_clear = f32::INFINITY;
+    let (mut min_clear, mut min_surface) = (f32::INFINITY, f32::INFINITY);
+    let (mut close_samples, mut inside_samples, mut all_samples) = (0usize, 0usize, 0usize);
+    // Points inside each face other than the dynamics' own samples (centroid, edge midpoints).
+    let inside = [[0.6, 0.2, 0.2], [0.2, 0.6, 0.2], [0.2, 0.2, 0.6], [0.25, 0.25, 0.5], [0.5, 0.25, 0.25]];
     for pose in &poses {
         let b =
             TriMesh::new(pose_vertices(&body.rig, &body.weights, &body.mesh.positions, pose), body.mesh.faces.clone());
         let target = pose_vertices(&body.rig, &garment.weights, &garment.mesh.positions, pose);
         let bvh = TriangleBvh::new(&b);
-        let d = dynamics.get_or_insert_with(|| GarmentDynamics::new(&target, &cfg.dynamics));
+        let d = dynamics.get_or_insert_with(|| GarmentDynamics::new(&target, &garment.mesh.faces, &cfg.dynamics));
         d.step(&target, dt, &b, &bvh);
         for sd in bvh.signed_distances(&d.positions) {
             min_clear = min_clear.min(sd);
         }
+        let x = &d.positions;
+        let samples: Vec<Vec3> = garment
+            .mesh
+            .faces
+            .iter()
+            .flat_map(|f| inside.iter().map(move |b| (0..3).map(|k| x[f[k] as usize] * b[k]).sum::<Vec3>()))
+            .collect();
+        for sd in bvh.signed_distances(&samples) {
+            min_surface = min_surface.min(sd);
+            close_samples += usize::from(sd < cfg.dynamics.min_clearance_mm - 1.0);
+            inside_samples += usize::from(sd < 0.0);
+            all_samples += 1;
+        }
         targets.push(target);
-        positions.push(d.positions.clone());
+        positions.push(d.spring_state().to_vec());
     }
-    println!("minimum garment clearance over {} frames: {min_clear:.3} mm", poses.len());
+    println!(
+        "minimum garment clearance over {} frames: vertices {min_clear:.3} mm, inside faces {min_surface:.3} mm; \
+         face points closer than ε − 1 mm: {close_samples}, inside the body: {inside_samples} of {all_samples}",
+        poses.len()
+    );
     assert!(min_clear >= cfg.dynamics.min_clearance_mm - 0.05, "clearance {min_clear} mm");
-    // Offset from the skinned target vs the target's recent acceleration — the change of its
+    // The surface between the vertices keeps it too, except where the body pinches the garment
+    // (1.9 % of face points are closer than ε − 1 mm without the dynamics' surface push; 0.25 % with it).
+    let close = close_samples as f64 / all_samples as f64;
+    assert!(close < 0.005, "{:.3} % of face points closer than ε − 1 mm", 100.0 * close);
+    // The spring's offset from the skinned target (before the surface push, whose crease
+    // projections are static) vs the target's recent acceleration — the change of its
     // velocity over the last frame (≈ 0.033 s, a sixth of the 5 Hz spring's period): o ≈ −ÿ / k.
     let (mut sxy, mut sxx, mut syy) = (0f64, 0f64, 0f64);
     let n = 1;
