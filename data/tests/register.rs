@@ -74,14 +74,14 @@ fn registration_is_scored_against_the_ground_truth() {
     let (inner, single) = (a.inner_under_clothing_error_mm.mean, a.single_layer_as_inner_under_clothing_mm.mean);
     assert!(inner <= 12.0 && inner < single - 6.0, "inner {inner} vs single layer {single}");
     assert!(a.inner_visible_error_mm.mean <= a.single_layer_vs_visible_body_mm.mean + 3.0, "{a:?}");
-    // The ε clearance (target: every clothing vertex) holds for about nine in ten.
-    let clothing_total = s.report.clothing_vertices * s.report.frames;
-    assert!(
-        s.report.penetrating_vertices * 5 < clothing_total,
-        "{} of {clothing_total}",
-        s.report.penetrating_vertices
-    );
+    // The ε clearance holds for every clothing vertex (the seed's target): the inner layer gave
+    // way to the observed clothing, the clothing to the inner layer where it is unobserved or
+    // on its boundary rings, or where the solve left it closer.
+    assert_eq!(s.report.penetrating_vertices, 0, "{:?}", s.report.per_frame_penetrating_vertices);
     assert_eq!(s.report.per_frame_penetrating_vertices.len(), 4);
+    for c in &s.report.per_frame_clearance {
+        assert!(c.cleared >= c.solved_penetrating && c.observed_penetrating <= c.solved_penetrating, "{c:?}");
+    }
 }
 
 #[test]

@@ -973,6 +973,45 @@ impl PointKdTree {
     }
 }
 
+/// The unit direction of increasing distance from a closed surface at `p`, given its signed
+/// distance `sd` and closest point `closest`: away from the closest point (towards it when
+/// inside); `face_normal` (the closest face's) when `p` lies on the surface.
+pub fn outward_direction(p: Vec3, sd: f32, closest: Vec3, face_normal: Vec3) -> Vec3 {
+    let away = (p - closest) * sd.signum();
+    if away.length() > 1e-3 { away.normalize() } else { face_normal.normalize_or_zero() }
+}
+
+/// Moves `p` to at least `clearance` outside the closed surface of `bvh` (`face_normals`: its
+/// faces' unit normals): projected to `clearance + margin` along [`outward_direction`], repeated
+/// (at most `max_pushes` times) because where the surface folds (an armpit, an arm against the
+/// torso) one push can land too close to the other side; a push that bounced back goes along
+/// the bisector of the two directions. `on_push` sees every push's direction.
+pub fn push_outside(
+    bvh: &TriangleBvh,
+    face_normals: &[Vec3],
+    mut p: Vec3,
+    clearance: f32,
+    margin: f32,
+    max_pushes: usize,
+    mut on_push: impl FnMut(Vec3),
+) -> Vec3 {
+    let mut previous: Option<Vec3> = None;
+    for _ in 0..max_pushes {
+        let Some((sd, hit)) = bvh.signed_distance(p) else { break };
+        if sd >= clearance - 1e-3 {
+            break;
+        }
+        let n = outward_direction(p, sd, hit.point, face_normals[hit.face as usize]);
+        match previous {
+            Some(q) if q.dot(n) < 0.5 => p += (q + n).normalize_or(n) * (clearance - sd).max(1.0),
+            _ => p = hit.point + n * (clearance + margin),
+        }
+        on_push(n);
+        previous = Some(n);
+    }
+    p
+}
+
 /// Ambient occlusion at surface points: the fraction of `rays` cosine-weighted hemisphere rays
 /// around each normal that escape every occluder within `max_distance` (so 1 = fully open,
 /// 0 = fully occluded). Deterministic: the directions are a Hammersley set mapped to the

@@ -11,7 +11,7 @@ use geometry::lbs::pose_vertices;
 use geometry::mesh::TriMesh;
 use geometry::register::inner::{
     FrameSolver, InnerConfig, LaplacianTarget, fuse_rest_surfaces, inner_frame, inner_frames_report, inner_template,
-    inner_template_report, penetrating_vertices,
+    inner_template_report, keep_clear, penetrating_vertices,
 };
 use geometry::retarget::{JointMap, Retarget};
 use geometry::skeleton::Pose;
@@ -88,6 +88,44 @@ fn config_round_trips_through_json_with_paper_defaults() {
 }
 
 /// The sphere r = 100 and a "fused" surface with its top half (y > 0, clothing) at `r_top`.
+#[test]
+fn keep_clear_moves_only_the_movable_clothing_vertices_out_to_the_clearance() {
+    // Points 3 mm and 12 mm outside, and 4 mm inside, a sphere of radius R (an icosphere).
+    let s = sphere();
+    let dirs: Vec<Vec3> = (0..60)
+        .map(|k| {
+            let (a, b) = (k as f32 * 0.7, k as f32 * 0.37 + 0.2);
+            Vec3::new(a.cos() * b.sin(), b.cos(), a.sin() * b.sin()).normalize()
+        })
+        .collect();
+    let radii = [R + 3.0, R + 12.0, R - 4.0];
+    let mut points: Vec<Vec3> = dirs.iter().enumerate().map(|(k, d)| *d * radii[k % 3]).collect();
+    let movable: Vec<bool> = (0..points.len()).map(|k| k % 2 == 0).collect();
+    let before = points.clone();
+    let (eps, margin) = (10.0, 0.5);
+    let moved = keep_clear(&s, &mut points, &movable, eps, margin);
+    let bvh = TriangleBvh::new(&s);
+    // Facets lie inside the sphere by less than R (1 − cos θ), θ the icosahedron's edge angle
+    // (63.4°) over the 16 segments of 4 subdivisions.
+    let sag = R * (1.0 - (63.4f32.to_radians() / 16.0).cos());
+    let mut expected_moved = 0;
+    for k in 0..points.len() {
+        let d = bvh.signed_distance(points[k]).unwrap().0;
+        let was = bvh.signed_distance(before[k]).unwrap().0;
+        if !movable[k] || was >= eps {
+            assert_eq!(points[k], before[k], "point {k} must not move");
+        } else {
+            expected_moved += 1;
+            // Out to ε + margin from the surface, along the outward direction (radially here).
+            assert!((d - (eps + margin)).abs() < 1e-3, "point {k}: {d} mm from the surface");
+            assert!(points[k].normalize().dot(dirs[k]) > 1.0 - 1e-3, "point {k} left its direction");
+            assert!((radius(points[k]) - (R + eps + margin)).abs() < sag + 1e-3, "point {k} at radius {}", radius(points[k]));
+        }
+    }
+    assert_eq!(moved, expected_moved);
+    assert_eq!(expected_moved, 20, "the movable points 3 mm outside and 4 mm inside");
+}
+
 fn offset_sphere(r_top: f32) -> (TriMesh, Vec<Vec3>, Vec<bool>) {
     let s = sphere();
     let labels: Vec<bool> = s.positions.iter().map(|p| p.y > 0.0).collect();
@@ -356,7 +394,7 @@ fn edge_coupling_alone_returns_the_template_up_to_a_translation() {
         init.iter().zip(&b.mesh.positions).map(|(a, p)| (*a - *p).as_dvec3()).sum::<glam::DVec3>() / n as f64;
     let tracked = pose_vertices(&b.rig, &b.weights, &b.mesh.positions, pose);
     let t0 = Instant::now();
-    let (y, rep) = solver.solve(&b.rig, &b.weights, pose, &tracked, &vec![false; n], Some(&init));
+    let (y, rep) = solver.solve(&b.rig, &b.weights, pose, &tracked, &vec![false; n], None, Some(&init));
     let offsets: Vec<Vec3> = y.iter().zip(&b.mesh.positions).map(|(a, p)| *a - *p).collect();
     let mean_off = offsets.iter().map(|o| o.as_dvec3()).sum::<glam::DVec3>() / n as f64;
     let spread = offsets.iter().map(|o| (o.as_dvec3() - mean_off).length()).fold(0.0, f64::max);
@@ -464,7 +502,7 @@ fn frame_inner_layer_from_a_too_thick_template_literal_and_enforced() {
     for enforce in [false, true] {
         let cfg = InnerConfig { enforce_out: enforce, ..InnerConfig::default() };
         let t0 = Instant::now();
-        let (y, rep) = FrameSolver::new(&template, &cfg).solve(&b.rig, &b.weights, &pose, &tracked, &clothing, None);
+        let (y, rep) = FrameSolver::new(&template, &cfg).solve(&b.rig, &b.weights, &pose, &tracked, &clothing, None, None);
         let secs = t0.elapsed().as_secs_f32();
         let posed = TriMesh::new(pose_vertices(&b.rig, &b.weights, &y, &pose), b.mesh.faces.clone());
         let pen = penetrating_vertices(&posed, &cv, eps - 0.05);
@@ -485,6 +523,20 @@ fn frame_inner_layer_from_a_too_thick_template_literal_and_enforced() {
             assert!(rep.max_violation_mm > 0.5, "the paper's weights were expected to leave a violation");
         }
     }
+    // Every clothing vertex unobserved: none pushes, so the inner layer stays V^t (15 mm too thick
+    // under the clothing) and the clothing gives way instead, keeping ε.
+    let cfg = InnerConfig { enforce_out: true, ..InnerConfig::default() };
+    let (y, rep) = FrameSolver::new(&template, &cfg).solve(&b.rig, &b.weights, &pose, &tracked, &clothing, Some(&clothing), None);
+    let under = mean(errors(&y, &b.mesh.positions, &clothing, true).into_iter());
+    let drift = y.iter().zip(&thick).map(|(a, t)| (*a - *t).length()).fold(0.0, f32::max);
+    println!("[all clothing unobserved] under clothing vs body {under:.3} mm, max move from V^t {drift:.4} mm, {} violating", rep.violating);
+    assert!(drift < 0.05, "ignored clothing vertices moved the inner layer by {drift} mm");
+    let posed = TriMesh::new(pose_vertices(&b.rig, &b.weights, &y, &pose), b.mesh.faces.clone());
+    let mut layer = cv.clone();
+    let moved = keep_clear(&posed, &mut layer, &vec![true; cv.len()], eps, cfg.out_margin_mm);
+    let pen = penetrating_vertices(&posed, &layer, eps - 1e-3);
+    println!("  keep_clear moved {moved} of {} clothing vertices; penetrating after {pen}", cv.len());
+    assert!(moved > 0 && pen == 0, "moved {moved}, penetrating {pen}");
 }
 
 #[test]

@@ -16,11 +16,10 @@ pub struct DemoArgs {
     /// Temporal CNN iterations (default: configs/small.toml's).
     #[arg(long)]
     pub tcn_iterations: Option<usize>,
-    /// Register the capture (`twolayer register`, supplementary §1) and train on the
-    /// registration instead of the capture's ground truth. Off by default: the registration
-    /// does not meet all of the seed's accuracy targets yet (README).
+    /// Train on the capture's ground truth instead of registering the capture first
+    /// (`twolayer register`, supplementary §1; about 7 of the demo's 15 minutes).
     #[arg(long)]
-    pub register: bool,
+    pub from_gt: bool,
 }
 
 pub fn run(a: DemoArgs) -> anyhow::Result<()> {
@@ -38,7 +37,8 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         cameras: None,
         resolution: None,
     })?;
-    if a.register {
+    let register = !a.from_gt;
+    if register {
         step("register: two-layer registration of the capture (configs/register.toml)");
         super::register::run(super::register::RegisterArgs {
             capture: capture.clone(),
@@ -49,7 +49,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             body: super::BodyArgs::default(),
         })?;
     }
-    step(if a.register {
+    step(if register {
         "dataset: two-layer UV dataset from the registration"
     } else {
         "dataset: two-layer UV dataset from the ground truth"
@@ -57,8 +57,8 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     dataset::run(dataset::DatasetArgs {
         capture: capture.clone(),
         out: ds.clone(),
-        from_gt: !a.register,
-        registered: a.register.then(|| registered.clone()),
+        from_gt: a.from_gt,
+        registered: register.then(|| registered.clone()),
         geometry_size: 64,
         texture_size: 64,
         ao_size: 32,
@@ -109,7 +109,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     ] {
         println!("  {what}: {}", p.display());
     }
-    if a.register {
+    if register {
         println!("  registration (report.md, body/, garment/, labels/, tracked/): {}", registered.display());
     }
     Ok(())

@@ -74,8 +74,15 @@ impl Default for RegisterConfig {
             // The paper's weights, with E_out treated as the constraint the text describes (see
             // `geometry::register::inner`: with the weights alone the inner layer barely moves).
             // A per-vertex anchor to V^t keeps that push local (not in the paper, see there).
+            // Clothing vertices no scan point is within 6 mm of (most observed ones have one
+            // within 4 mm; the scans' point spacing is 5.4 mm) and those on the clothing's
+            // boundary rings (laid where the garment meets the skin) do not push; they keep ε by
+            // moving out instead, as do observed ones the solve left closer.
             inner: InnerConfig {
                 enforce_out: true,
+                unobserved_mm: 6.0,
+                clear_observed: true,
+                boundary_rings: 2,
                 frame: FrameWeights { anchor: 500.0, ..FrameWeights::default() },
                 ..InnerConfig::default()
             },
@@ -133,6 +140,7 @@ impl RegisterConfig {
             ("inner.frame.vis", self.inner.frame.vis),
             ("inner.frame.cpl", self.inner.frame.cpl),
             ("inner.frame.anchor", self.inner.frame.anchor),
+            ("inner.unobserved_mm", self.inner.unobserved_mm),
             ("clothing.icp_weight", self.clothing.icp_weight),
             ("clothing.laplacian_weight", self.clothing.laplacian_weight),
             ("clothing.boundary_weight", self.clothing.boundary_weight),

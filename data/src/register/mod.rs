@@ -30,7 +30,7 @@ use geometry::register::clothing::{
     ClothingTemplate, biharmonic_init, boundary_aware_nicp, clothing_template, target_region,
 };
 use geometry::register::inner::{
-    FrameSolver, SolveReport, fuse_rest_surfaces, inner_template_report, penetrating_vertices,
+    FrameSolver, SolveReport, fuse_rest_surfaces, inner_template_report, keep_clear, penetrating_vertices,
 };
 use geometry::register::segmentation::{LabelView, VoteResult, segment};
 use geometry::register::shape_prior::{ShapeFit, ShapeSpace};
@@ -38,6 +38,7 @@ use geometry::register::skeleton_fit::{BoneEstimate, follow_rig, personalise_rig
 use geometry::register::tracking::{FrameObservation, TrackingResult, track_sequence, track_sequence_with_rest};
 use geometry::rig::Rig;
 use geometry::skeleton::{Pose, axis_angle_to_mat3, forward_kinematics};
+use geometry::spatial::PointKdTree;
 use geometry::targets::Target;
 use rayon::prelude::*;
 use std::path::Path;
@@ -70,6 +71,8 @@ pub struct Registration {
     pub clothing_template: ClothingTemplate,
     /// Posed clothing layer per frame (template topology).
     pub clothing: Vec<Vec<Vec3>>,
+    /// Per frame: how the clothing layer was kept ε from the inner layer.
+    pub clearance: Vec<ClearanceCounts>,
     /// The shape-space fit of the whole-body template (with `WholeBody::ShapeSpace`).
     pub shape_fit: Option<ShapeFit>,
     /// `V^t`, rest pose (body topology).
@@ -82,6 +85,17 @@ pub struct Registration {
     pub inner_solves: Vec<SolveReport>,
     /// Seconds per stage, in order.
     pub seconds: Vec<(String, f64)>,
+}
+
+/// One frame's clothing vertices: unobserved ones (`inner.unobserved_mm`), those closer than ε
+/// to the inner layer as the solve left it (all; those that pushed: observed, off the boundary
+/// rings), and those then moved out to keep ε.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ClearanceCounts {
+    pub unobserved: usize,
+    pub solved_penetrating: usize,
+    pub observed_penetrating: usize,
+    pub cleared: usize,
 }
 
 /// The shape space of `cfg.shape_targets` on `body`'s vertices, from the targets in `dir`.
@@ -258,18 +272,51 @@ pub fn register(
         m
     };
     let solver = FrameSolver::new(&TriMesh::new(inner_template.clone(), faces.clone()), &cfg.inner);
-    let (inner, inner_solves): (Vec<Vec<Vec3>>, Vec<SolveReport>) =
-        per_frame("inner layer", frames.len(), progress, |i| {
-            let mut surface = tracking.tracked[i].clone();
-            for (t, &b) in template.to_body.iter().enumerate() {
-                surface[b as usize] = clothing[i][t];
-            }
-            let s: Vec<bool> = labels[i].iter().zip(&in_template).map(|(l, t)| *l || *t).collect();
-            let (rest, report) = solver.solve(&rig, &body.weights, &tracking.poses[i], &surface, &s, None);
-            (pose_vertices(&rig, &body.weights, &rest, &tracking.poses[i]), report)
-        })
-        .into_iter()
-        .unzip();
+    let unobserved_mm = cfg.inner.unobserved_mm;
+    let near_boundary = boundary_rings(&template, cfg.inner.boundary_rings);
+    let solved: Vec<Result<_>> = per_frame("inner layer", frames.len(), progress, |i| {
+        let mut surface = tracking.tracked[i].clone();
+        for (t, &b) in template.to_body.iter().enumerate() {
+            surface[b as usize] = clothing[i][t];
+        }
+        let s: Vec<bool> = labels[i].iter().zip(&in_template).map(|(l, t)| *l || *t).collect();
+        // Clothing vertices no scan point observed.
+        let unobserved: Vec<bool> = if unobserved_mm > 0.0 {
+            let scan = capture.read_scan(frames[i])?;
+            let kd = PointKdTree::new(&scan.positions);
+            clothing[i].iter().map(|p| kd.nearest(*p).is_none_or(|(_, d)| d > unobserved_mm)).collect()
+        } else {
+            vec![false; clothing[i].len()]
+        };
+        // They and the boundary's rings push nothing; they give way afterwards.
+        let free: Vec<bool> = unobserved.iter().zip(&near_boundary).map(|(u, b)| *u || *b).collect();
+        let mut ignored = vec![false; surface.len()];
+        template.to_body.iter().zip(&free).for_each(|(&b, &u)| ignored[b as usize] = u);
+        let (rest, report) = solver.solve(&rig, &body.weights, &tracking.poses[i], &surface, &s, Some(&ignored), None);
+        let inner = pose_vertices(&rig, &body.weights, &rest, &tracking.poses[i]);
+        let posed = TriMesh::new(inner.clone(), faces.clone());
+        let (eps, margin) = (cfg.inner.epsilon_mm, cfg.inner.out_margin_mm);
+        let solved_penetrating = penetrating_vertices(&posed, &clothing[i], eps);
+        let observed: Vec<Vec3> = clothing[i].iter().zip(&free).filter(|(_, f)| !**f).map(|(p, _)| *p).collect();
+        let observed_penetrating = penetrating_vertices(&posed, &observed, eps);
+        let movable = if cfg.inner.clear_observed { vec![true; free.len()] } else { free };
+        let mut layer = clothing[i].clone();
+        let cleared = keep_clear(&posed, &mut layer, &movable, eps, margin);
+        let unobserved = unobserved.iter().filter(|u| **u).count();
+        let counts = ClearanceCounts { unobserved, solved_penetrating, observed_penetrating, cleared };
+        Ok((inner, report, layer, counts))
+    });
+    let mut inner = Vec::with_capacity(frames.len());
+    let mut inner_solves = Vec::with_capacity(frames.len());
+    let mut clearance = Vec::with_capacity(frames.len());
+    let mut clothing = clothing;
+    for (i, r) in solved.into_iter().enumerate() {
+        let (layer, report, moved, counts) = r?;
+        inner.push(layer);
+        inner_solves.push(report);
+        clothing[i] = moved;
+        clearance.push(counts);
+    }
     lap("inner layer", &mut seconds);
 
     Ok(Registration {
@@ -283,6 +330,7 @@ pub fn register(
         templates_from: shared.map(|t| t.source.clone()),
         clothing_template: template,
         clothing,
+        clearance,
         shape_fit,
         inner_template,
         inner_template_solve,
@@ -382,6 +430,20 @@ fn per_frame<T: Send>(stage: &str, n: usize, progress: Progress, f: impl Fn(usiz
             x
         })
         .collect()
+}
+
+/// Per clothing-template vertex: fewer than `rings` edges from the template's boundary loops.
+fn boundary_rings(template: &ClothingTemplate, rings: usize) -> Vec<bool> {
+    let n = template.mesh.num_vertices();
+    let neighbours = template.mesh.neighbours();
+    let mut ring = vec![usize::MAX; n];
+    let mut front: Vec<usize> = template.boundary_loops.iter().flatten().map(|&v| v as usize).collect();
+    front.iter().for_each(|&v| ring[v] = 0);
+    for r in 1..rings {
+        front = front.iter().flat_map(|&v| neighbours[v].iter().map(|&u| u as usize)).filter(|&u| ring[u] == usize::MAX).collect();
+        front.iter().for_each(|&u| ring[u] = r);
+    }
+    ring.iter().map(|&r| r < rings).collect()
 }
 
 /// A camera that sees none of the subject would cast no vote: almost always a calibration error.

@@ -85,6 +85,11 @@ pub struct RegistrationReport {
     /// Summed over frames: clothing vertices closer than ε to the inner layer, or inside it.
     pub penetrating_vertices: usize,
     pub per_frame_penetrating_vertices: Vec<usize>,
+    /// Summed over frames: clothing vertices closer than ε to the inner layer as its solve left
+    /// it, before the clothing gave way (`inner.unobserved_mm`, `inner.clear_observed`).
+    pub solved_penetrating_vertices: usize,
+    /// Per frame: unobserved clothing vertices, those closer than ε after the solve, those moved.
+    pub per_frame_clearance: Vec<super::ClearanceCounts>,
     /// Bones measured from the keypoints (those `applied` changed the rig).
     pub bones: Vec<BoneEstimate>,
     /// The shape-space fit of the whole-body template: target name → weight, and the mean
@@ -123,6 +128,8 @@ impl RegistrationReport {
             clothing_vertices: reg.clothing_template.mesh.num_vertices(),
             penetrating_vertices: penetrating.iter().sum(),
             per_frame_penetrating_vertices: penetrating,
+            solved_penetrating_vertices: reg.clearance.iter().map(|c| c.solved_penetrating).sum(),
+            per_frame_clearance: reg.clearance.clone(),
             bones: reg.bones.clone(),
             shape_weights: reg
                 .shape_fit
@@ -202,10 +209,14 @@ impl RegistrationReport {
                 );
             }
         }
+        let sum = |f: fn(&super::ClearanceCounts) -> usize| self.per_frame_clearance.iter().map(f).sum::<usize>();
+        let (unobserved, observed, cleared) = (sum(|c| c.unobserved), sum(|c| c.observed_penetrating), sum(|c| c.cleared));
         s += &format!(
-            "\nPenetrating clothing vertices (closer than ε = {} mm to the inner layer, or inside), all frames: {} (target 0).\n\n\
+            "\nPenetrating clothing vertices (closer than ε = {} mm to the inner layer, or inside), all frames: {} (target 0). \
+             After the inner-layer solve: {} ({observed} of them observed, off the boundary rings); then {cleared} clothing \
+             vertices moved out to keep ε ({unobserved} unobserved by the scans).\n\n\
              | stage | seconds | per frame |\n|---|---|---|\n",
-            self.epsilon_mm, self.penetrating_vertices
+            self.epsilon_mm, self.penetrating_vertices, self.solved_penetrating_vertices
         );
         for (name, sec) in &self.stage_seconds {
             s += &format!("| {name} | {sec:.1} | {:.2} |\n", sec / self.frames as f64);

@@ -9,7 +9,7 @@
 use super::config::DynamicsConfig;
 use geometry::Vec3;
 use geometry::mesh::TriMesh;
-use geometry::spatial::TriangleBvh;
+use geometry::spatial::{TriangleBvh, outward_direction, push_outside};
 use rayon::prelude::*;
 
 /// Push-out projections per frame and vertex (creases need more than one).
@@ -76,7 +76,10 @@ impl GarmentDynamics {
                     v += acc * h; // semi-implicit Euler
                     x += v * h;
                 }
-                push_out(&mut x, &mut v, clearance, body_bvh, &body_normals);
+                // Drop the velocity component into the body at every push.
+                let x = push_outside(body_bvh, &body_normals, x, clearance, PUSH_MARGIN_MM, PUSH_ITERATIONS, |n| {
+                    v -= n * v.dot(n).min(0.0)
+                });
                 (x, v)
             })
             .collect();
@@ -107,7 +110,7 @@ impl GarmentDynamics {
                         if sd >= clearance - 1e-3 {
                             continue;
                         }
-                        let dir = outward(p, sd, hit.point, body_normals[hit.face as usize]);
+                        let dir = outward_direction(p, sd, hit.point, body_normals[hit.face as usize]);
                         let scale = (clearance + PUSH_MARGIN_MM - sd) / b.iter().map(|w| w * w).sum::<f32>();
                         out.extend(face.iter().zip(b).map(|(&k, w)| (k, dir * (w * scale))));
                     }
@@ -127,44 +130,13 @@ impl GarmentDynamics {
                 .into_par_iter()
                 .filter(|&i| largest[i] != Vec3::ZERO)
                 .map(|i| {
-                    let mut x = self.positions[i] + largest[i];
-                    push_out(&mut x, &mut Vec3::ZERO, clearance, body_bvh, body_normals);
-                    (i, x)
+                    let x = self.positions[i] + largest[i];
+                    (i, push_outside(body_bvh, body_normals, x, clearance, PUSH_MARGIN_MM, PUSH_ITERATIONS, |_| {}))
                 })
                 .collect();
             for (i, x) in moved {
                 self.positions[i] = x;
             }
         }
-    }
-}
-
-/// The unit direction of increasing distance from the body at `p` (signed distance `sd`, closest
-/// point `closest`): away from the closest point (towards it when inside); the face normal when
-/// `p` lies on the surface.
-fn outward(p: Vec3, sd: f32, closest: Vec3, face_normal: Vec3) -> Vec3 {
-    let away = (p - closest) * sd.signum();
-    if away.length() > 1e-3 { away.normalize() } else { face_normal.normalize_or_zero() }
-}
-
-/// Moves the vertex `x` (velocity `v`) to at least `clearance` outside the body.
-fn push_out(x: &mut Vec3, v: &mut Vec3, clearance: f32, body_bvh: &TriangleBvh, body_normals: &[Vec3]) {
-    // Where the body folds (armpits, arms against the torso) one push can land too close to the
-    // other side, so project repeatedly until the vertex is clear of every part.
-    let mut previous: Option<Vec3> = None;
-    for _ in 0..PUSH_ITERATIONS {
-        let Some((sd, hit)) = body_bvh.signed_distance(*x) else { break };
-        if sd >= clearance - 1e-3 {
-            break;
-        }
-        let nrm = outward(*x, sd, hit.point, body_normals[hit.face as usize]);
-        match previous {
-            // Bounced between two sides of a fold: leave it along their bisector.
-            Some(p) if p.dot(nrm) < 0.5 => *x += (p + nrm).normalize_or(nrm) * (clearance - sd).max(1.0),
-            _ => *x = hit.point + nrm * (clearance + PUSH_MARGIN_MM),
-        }
-        // Drop the velocity component into the body.
-        *v -= nrm * v.dot(nrm).min(0.0);
-        previous = Some(nrm);
     }
 }

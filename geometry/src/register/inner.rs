@@ -85,6 +85,18 @@
 //! 1–3 clothing vertices per frame left inside ε. The paper's value is 0 (the default here; the
 //! registration config sets 500).
 //!
+//! **Unobserved clothing (not in the paper).** Where no scan point lies near the registered
+//! clothing layer (armpits, the inside of sleeves and elbows) its vertices were placed by the
+//! non-rigid ICP's regulariser from the single-layer surface, whose skinning folds into the body
+//! there; on the default capture they lie 6–13 mm from the true garment (observed ones ≈ 1 mm)
+//! and most of them inside the true body's ε shell. Pushed by E_out they crushed the inner arms
+//! and flanks by 5–10 mm. With [`InnerConfig::unobserved_mm`] they take no part in the solve;
+//! [`keep_clear`] moves them out to ε afterwards (the clothing gives way where nothing
+//! observed it), and with [`InnerConfig::clear_observed`] also the observed ones the solve left
+//! closer than ε. [`InnerConfig::boundary_rings`] treats the clothing's boundary rings the same
+//! way: the registration lays the hems, collar and cuffs where the single-layer surface meets
+//! the skin, so E_out there pushed the visible skin at the garment's edge in by up to ε.
+//!
 //! [`InnerConfig::enforce_out`] (off by default) treats E_out as the constraint the text
 //! describes: while the worst violation exceeds [`InnerConfig::out_tolerance_mm`], `w_out` is
 //! multiplied by [`InnerConfig::out_growth`] each iteration (penalty continuation, capped at
@@ -98,7 +110,7 @@ use crate::lbs::skinning_transforms;
 use crate::mesh::TriMesh;
 use crate::rig::{Rig, SkinWeights};
 use crate::skeleton::{Pose, forward_kinematics};
-use crate::spatial::TriangleBvh;
+use crate::spatial::{TriangleBvh, push_outside};
 use faer::Side;
 use faer::prelude::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
@@ -194,6 +206,22 @@ pub struct InnerConfig {
     /// With `enforce_out`, the per-frame bound is `ε + out_margin_mm`, so that the clearance
     /// left within the solver's tolerances still keeps ε.
     pub out_margin_mm: f32,
+    /// A clothing vertex of the registered layer farther than this (mm) from every scan point is
+    /// *unobserved* (an armpit, the inside of a sleeve: the non-rigid ICP's regulariser placed
+    /// it, not the scan). Per frame it takes no part in E_out — it does not push the inner layer
+    /// — and after the solve [`keep_clear`] moves it out to `ε + out_margin_mm` from the inner
+    /// layer instead. 0 (the paper): every clothing vertex is observed.
+    pub unobserved_mm: f32,
+    /// After the solve, observed clothing vertices still closer than ε to the inner layer (the
+    /// solve could not move it: visible skin under a hem, collar or cuff the registration laid
+    /// on the skin; a vertex left out as an outlier) move out too, so that the two layers keep ε
+    /// everywhere. Off (the paper): only E_out acts.
+    pub clear_observed: bool,
+    /// Clothing vertices fewer than this many edges from the clothing layer's boundary (hems,
+    /// collar, cuffs) are treated like unobserved ones: the registration lays that boundary where
+    /// the single-layer surface meets the skin, so E_out there would push visible skin in by ε.
+    /// 0 (the paper): the boundary pushes like the rest.
+    pub boundary_rings: usize,
 }
 
 impl Default for InnerConfig {
@@ -212,6 +240,9 @@ impl Default for InnerConfig {
             out_max_weight: 1e6,
             out_outlier_mm: 20.0,
             out_margin_mm: 0.5,
+            unobserved_mm: 0.0,
+            clear_observed: false,
+            boundary_rings: 0,
         }
     }
 }
@@ -314,6 +345,7 @@ pub fn inner_template_report(
     let terms = DistanceTerms {
         targets: fused,
         labels: fused_labels,
+        ignored: None,
         offset: 0.0,
         always: w.fit as f64,
         hinge: w.out as f64,
@@ -335,7 +367,7 @@ pub fn inner_frame(
     labels: &[bool],
     cfg: &InnerConfig,
 ) -> Vec<Vec3> {
-    FrameSolver::new(template_t, cfg).solve(rig, weights, pose, tracked_posed, labels, None).0
+    FrameSolver::new(template_t, cfg).solve(rig, weights, pose, tracked_posed, labels, None, None).0
 }
 
 /// [`inner_frame`] for every frame, frames in parallel (rayon); the sparsity pattern and its
@@ -378,7 +410,7 @@ pub fn inner_frames_report(
         .par_iter()
         .zip(tracked_posed)
         .zip(labels)
-        .map(|((p, t), l)| solver.solve(rig, weights, p, t, l, None))
+        .map(|((p, t), l)| solver.solve(rig, weights, p, t, l, None, None))
         .collect()
 }
 
@@ -420,7 +452,8 @@ impl FrameSolver {
         FrameSolver { template: template_t.clone(), pattern, reg: Regulariser { k, b }, cfg: cfg.clone() }
     }
 
-    /// Solves one frame from `init` (rest pose; `V^t` when `None`).
+    /// Solves one frame from `init` (rest pose; `V^t` when `None`); `ignored` marks targets of
+    /// `tracked_posed` that take no part (unobserved clothing vertices).
     ///
     /// # Panics
     /// When the tracked surface, labels, weights or `init` do not match the template's vertex
@@ -432,6 +465,7 @@ impl FrameSolver {
         pose: &Pose,
         tracked_posed: &[Vec3],
         labels: &[bool],
+        ignored: Option<&[bool]>,
         init: Option<&[Vec3]>,
     ) -> (Vec<Vec3>, SolveReport) {
         let n = self.template.num_vertices();
@@ -442,6 +476,9 @@ impl FrameSolver {
             tracked_posed.len()
         );
         assert_eq!(labels.len(), n, "inner_frame: {} labels for {n} vertices", labels.len());
+        if let Some(m) = ignored {
+            assert_eq!(m.len(), n, "inner_frame: {} ignored flags for {n} vertices", m.len());
+        }
         assert_eq!(
             weights.num_vertices(),
             n,
@@ -455,6 +492,7 @@ impl FrameSolver {
         let terms = DistanceTerms {
             targets: tracked_posed,
             labels,
+            ignored,
             offset: (self.cfg.epsilon_mm + if self.cfg.enforce_out { self.cfg.out_margin_mm } else { 0.0 }) as f64,
             always: 0.0,
             hinge: w.out as f64,
@@ -471,6 +509,60 @@ impl FrameSolver {
 pub fn penetrating_vertices(inner_posed: &TriMesh, clothing_vertices: &[Vec3], epsilon_mm: f32) -> usize {
     let bvh = TriangleBvh::new(inner_posed);
     clothing_vertices.par_iter().filter(|p| bvh.signed_distance(**p).is_none_or(|(d, _)| d < epsilon_mm)).count()
+}
+
+/// Moves every `movable` clothing vertex closer than `epsilon_mm` to the posed inner layer (or
+/// inside it) out to `epsilon_mm + margin_mm` from it ([`push_outside`]); returns how many moved.
+/// The per-frame counterpart of E_out for clothing vertices no scan observed
+/// ([`InnerConfig::unobserved_mm`]): there the inner layer stays and the clothing gives way.
+pub fn keep_clear(
+    inner_posed: &TriMesh,
+    clothing: &mut [Vec3],
+    movable: &[bool],
+    epsilon_mm: f32,
+    margin_mm: f32,
+) -> usize {
+    assert_eq!(clothing.len(), movable.len(), "keep_clear: {} vertices, {} flags", clothing.len(), movable.len());
+    let bvh = TriangleBvh::new(inner_posed);
+    let normals = inner_posed.face_normals();
+    let clear = |q: Vec3| bvh.signed_distance(q).is_none_or(|(d, _)| d >= epsilon_mm);
+    clothing
+        .par_iter_mut()
+        .zip(movable)
+        .filter(|(p, m)| **m && !clear(**p))
+        .map(|(p, _)| {
+            let q = push_outside(&bvh, &normals, *p, epsilon_mm, margin_mm, KEEP_CLEAR_PUSHES, |_| {});
+            // Pinched (an arm against the torso): the nearest point that keeps ε + margin.
+            *p = if clear(q) { q } else { nearest_clear_point(&bvh, *p, epsilon_mm + margin_mm).unwrap_or(q) };
+            1
+        })
+        .sum()
+}
+
+/// Pushes per vertex in [`keep_clear`] (folds need more than one).
+const KEEP_CLEAR_PUSHES: usize = 32;
+
+/// The point nearest `p` (on rings of 2 mm up to 100 mm, 64 directions each) at least
+/// `clearance` outside the surface of `bvh`; `None` when there is none within reach.
+fn nearest_clear_point(bvh: &TriangleBvh, p: Vec3, clearance: f32) -> Option<Vec3> {
+    const DIRECTIONS: usize = 64;
+    // Fibonacci sphere: nearly uniform unit directions.
+    let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
+    let dirs: Vec<Vec3> = (0..DIRECTIONS)
+        .map(|k| {
+            let y = 1.0 - 2.0 * (k as f32 + 0.5) / DIRECTIONS as f32;
+            let r = (1.0 - y * y).sqrt();
+            Vec3::new(r * (golden * k as f32).cos(), y, r * (golden * k as f32).sin())
+        })
+        .collect();
+    (1..=50).map(|k| k as f32 * 2.0).find_map(|radius| {
+        dirs.iter()
+            .map(|d| p + *d * radius)
+            .filter_map(|q| bvh.signed_distance(q).map(|(sd, _)| (sd, q)))
+            .filter(|(sd, _)| *sd >= clearance)
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, q)| q)
+    })
 }
 
 /// Per-vertex blended LBS transform `x ↦ A x + t` of a pose (f64), as in [`crate::lbs::lbs`].
@@ -588,6 +680,8 @@ struct Regulariser {
 struct DistanceTerms<'a> {
     targets: &'a [Vec3],
     labels: &'a [bool],
+    /// Targets that take no part (see [`InnerConfig::unobserved_mm`]).
+    ignored: Option<&'a [bool]>,
     offset: f64,
     always: f64,
     hinge: f64,
@@ -768,11 +862,15 @@ fn solve(
     // Clothing targets left out of the continuation (see `InnerConfig::out_outlier_mm`).
     let mut outlier = vec![false; terms.targets.len()];
     loop {
-        let lin: Vec<Option<Linearised>> = terms
-            .targets
-            .par_iter()
-            .zip(terms.labels)
-            .map(|(v, &clothing)| linearise(&bvh, &mesh, skin, *v, if clothing { terms.offset } else { 0.0 }))
+        let lin: Vec<Option<Linearised>> = (0..terms.targets.len())
+            .into_par_iter()
+            .map(|j| {
+                let offset = if terms.labels[j] { terms.offset } else { 0.0 };
+                match terms.ignored.is_some_and(|m| m[j]) {
+                    true => None,
+                    false => linearise(&bvh, &mesh, skin, terms.targets[j], offset),
+                }
+            })
             .collect();
         if accepted.is_none() && cfg.enforce_out {
             for ((o, l), &clothing) in outlier.iter_mut().zip(&lin).zip(terms.labels) {
