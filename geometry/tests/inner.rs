@@ -119,11 +119,40 @@ fn keep_clear_moves_only_the_movable_clothing_vertices_out_to_the_clearance() {
             // Out to ε + margin from the surface, along the outward direction (radially here).
             assert!((d - (eps + margin)).abs() < 1e-3, "point {k}: {d} mm from the surface");
             assert!(points[k].normalize().dot(dirs[k]) > 1.0 - 1e-3, "point {k} left its direction");
-            assert!((radius(points[k]) - (R + eps + margin)).abs() < sag + 1e-3, "point {k} at radius {}", radius(points[k]));
+            assert!(
+                (radius(points[k]) - (R + eps + margin)).abs() < sag + 1e-3,
+                "point {k} at radius {}",
+                radius(points[k])
+            );
         }
     }
     assert_eq!(moved, expected_moved);
     assert_eq!(expected_moved, 20, "the movable points 3 mm outside and 4 mm inside");
+}
+
+#[test]
+fn keep_clear_lifts_a_pinched_vertex_to_the_nearest_clear_point() {
+    // Two spheres of radius 50 mm, centres 112 mm apart on x: 12 mm between them, less than
+    // 2ε. No point between them keeps ε = 10 from both; the nearest points keeping ε + margin
+    // lie on the circle x = 0, |(y, z)| = √(60.5² − 56²) = 22.9 mm around the start.
+    let a = TriMesh::icosphere(Vec3::new(-56.0, 0.0, 0.0), 50.0, 4);
+    let b = TriMesh::icosphere(Vec3::new(56.0, 0.0, 0.0), 50.0, 4);
+    let offset = a.num_vertices() as u32;
+    let mut positions = a.positions.clone();
+    positions.extend(&b.positions);
+    let mut faces = a.faces.clone();
+    faces.extend(b.faces.iter().map(|f| f.map(|k| k + offset)));
+    let pinch = TriMesh::new(positions, faces);
+    let mut p = [Vec3::ZERO];
+    assert_eq!(keep_clear(&pinch, &mut p, &[true], 10.0, 0.5), 1);
+    let d = TriangleBvh::new(&pinch).signed_distance(p[0]).unwrap().0;
+    let moved = p[0].length();
+    println!("pinched vertex moved {moved:.2} mm, now {d:.2} mm from the surface");
+    assert!(d >= 10.5 - 1e-3, "{d} mm from the surface");
+    // The search steps 2 mm rings: within one ring of the analytic nearest distance (less the
+    // facets' sag, ≤ 0.24 mm).
+    let nearest = (60.5f32 * 60.5 - 56.0 * 56.0).sqrt();
+    assert!(moved >= nearest - 0.8 && moved <= nearest + 2.1, "moved {moved} mm, nearest clear {nearest} mm");
 }
 
 fn offset_sphere(r_top: f32) -> (TriMesh, Vec<Vec3>, Vec<bool>) {
@@ -502,7 +531,8 @@ fn frame_inner_layer_from_a_too_thick_template_literal_and_enforced() {
     for enforce in [false, true] {
         let cfg = InnerConfig { enforce_out: enforce, ..InnerConfig::default() };
         let t0 = Instant::now();
-        let (y, rep) = FrameSolver::new(&template, &cfg).solve(&b.rig, &b.weights, &pose, &tracked, &clothing, None, None);
+        let (y, rep) =
+            FrameSolver::new(&template, &cfg).solve(&b.rig, &b.weights, &pose, &tracked, &clothing, None, None);
         let secs = t0.elapsed().as_secs_f32();
         let posed = TriMesh::new(pose_vertices(&b.rig, &b.weights, &y, &pose), b.mesh.faces.clone());
         let pen = penetrating_vertices(&posed, &cv, eps - 0.05);
@@ -526,10 +556,14 @@ fn frame_inner_layer_from_a_too_thick_template_literal_and_enforced() {
     // Every clothing vertex unobserved: none pushes, so the inner layer stays V^t (15 mm too thick
     // under the clothing) and the clothing gives way instead, keeping ε.
     let cfg = InnerConfig { enforce_out: true, ..InnerConfig::default() };
-    let (y, rep) = FrameSolver::new(&template, &cfg).solve(&b.rig, &b.weights, &pose, &tracked, &clothing, Some(&clothing), None);
+    let (y, rep) =
+        FrameSolver::new(&template, &cfg).solve(&b.rig, &b.weights, &pose, &tracked, &clothing, Some(&clothing), None);
     let under = mean(errors(&y, &b.mesh.positions, &clothing, true).into_iter());
     let drift = y.iter().zip(&thick).map(|(a, t)| (*a - *t).length()).fold(0.0, f32::max);
-    println!("[all clothing unobserved] under clothing vs body {under:.3} mm, max move from V^t {drift:.4} mm, {} violating", rep.violating);
+    println!(
+        "[all clothing unobserved] under clothing vs body {under:.3} mm, max move from V^t {drift:.4} mm, {} violating",
+        rep.violating
+    );
     assert!(drift < 0.05, "ignored clothing vertices moved the inner layer by {drift} mm");
     let posed = TriMesh::new(pose_vertices(&b.rig, &b.weights, &y, &pose), b.mesh.faces.clone());
     let mut layer = cv.clone();

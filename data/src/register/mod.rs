@@ -265,7 +265,9 @@ pub fn register(
 
     // Stage 7 per frame. The clothing vertices of the whole-body surface V̂_i are those of the
     // registered clothing layer (its vertices map to body vertices), so the ε clearance is kept
-    // from the mesh that is rendered above the inner layer.
+    // from the mesh that is rendered above the inner layer. Those no scan observed and those on
+    // the clothing's boundary rings do not push; the clothing gives way afterwards (see
+    // `geometry::register::inner`, "Unobserved clothing").
     let in_template = {
         let mut m = vec![false; body.mesh.num_vertices()];
         template.to_body.iter().for_each(|&b| m[b as usize] = true);
@@ -440,7 +442,11 @@ fn boundary_rings(template: &ClothingTemplate, rings: usize) -> Vec<bool> {
     let mut front: Vec<usize> = template.boundary_loops.iter().flatten().map(|&v| v as usize).collect();
     front.iter().for_each(|&v| ring[v] = 0);
     for r in 1..rings {
-        front = front.iter().flat_map(|&v| neighbours[v].iter().map(|&u| u as usize)).filter(|&u| ring[u] == usize::MAX).collect();
+        front = front
+            .iter()
+            .flat_map(|&v| neighbours[v].iter().map(|&u| u as usize))
+            .filter(|&u| ring[u] == usize::MAX)
+            .collect();
         front.iter().for_each(|&u| ring[u] = r);
     }
     ring.iter().map(|&r| r < rings).collect()

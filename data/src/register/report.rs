@@ -210,7 +210,8 @@ impl RegistrationReport {
             }
         }
         let sum = |f: fn(&super::ClearanceCounts) -> usize| self.per_frame_clearance.iter().map(f).sum::<usize>();
-        let (unobserved, observed, cleared) = (sum(|c| c.unobserved), sum(|c| c.observed_penetrating), sum(|c| c.cleared));
+        let (unobserved, observed, cleared) =
+            (sum(|c| c.unobserved), sum(|c| c.observed_penetrating), sum(|c| c.cleared));
         s += &format!(
             "\nPenetrating clothing vertices (closer than ε = {} mm to the inner layer, or inside), all frames: {} (target 0). \
              After the inner-layer solve: {} ({observed} of them observed, off the boundary rings); then {cleared} clothing \

@@ -195,7 +195,7 @@ impl Default for GarmentConfig {
 
 impl Default for DynamicsConfig {
     fn default() -> Self {
-        // ≈ 2.5 Hz natural frequency, damping ratio ≈ 0.25.
+        // ≈ 5 Hz natural frequency (√k / 2π), damping ratio c / (2√k) ≈ 0.32.
         DynamicsConfig { stiffness: 1000.0, damping: 20.0, substeps: 8, min_clearance_mm: 10.0 }
     }
 }

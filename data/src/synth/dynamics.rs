@@ -19,7 +19,8 @@ const PUSH_ITERATIONS: usize = 32;
 /// apart) no surface keeps it on both sides and the rounds end with those faces closer.
 const FACE_ROUNDS: usize = 48;
 /// Barycentric sample points of a face held at the clearance: the centroid and the edge midpoints.
-const FACE_SAMPLES: [[f32; 3]; 4] = [[1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0], [0.5, 0.5, 0.0], [0.0, 0.5, 0.5], [0.5, 0.0, 0.5]];
+const FACE_SAMPLES: [[f32; 3]; 4] =
+    [[1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0], [0.5, 0.5, 0.0], [0.0, 0.5, 0.5], [0.5, 0.0, 0.5]];
 /// Distance past the clearance a push leaves a point at, mm (so that it holds within round-off).
 const PUSH_MARGIN_MM: f32 = 0.5;
 

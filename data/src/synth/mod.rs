@@ -202,7 +202,8 @@ pub fn synthesize(
         let posed_body = TriMesh::new(pose_vertices(&body.rig, &body.weights, &rest, pose), body.mesh.faces.clone());
         let target = pose_vertices(&body.rig, &garment.weights, &garment.mesh.positions, pose);
         let body_bvh = TriangleBvh::new(&posed_body);
-        let dynamics = dynamics.get_or_insert_with(|| GarmentDynamics::new(&target, &garment.mesh.faces, &cfg.dynamics));
+        let dynamics =
+            dynamics.get_or_insert_with(|| GarmentDynamics::new(&target, &garment.mesh.faces, &cfg.dynamics));
         dynamics.step(&target, dt, &posed_body, &body_bvh);
         let posed_garment = TriMesh::new(dynamics.positions.clone(), garment.mesh.faces.clone());
         let garment_bvh = TriangleBvh::new(&posed_garment);

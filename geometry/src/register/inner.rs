@@ -512,7 +512,10 @@ pub fn penetrating_vertices(inner_posed: &TriMesh, clothing_vertices: &[Vec3], e
 }
 
 /// Moves every `movable` clothing vertex closer than `epsilon_mm` to the posed inner layer (or
-/// inside it) out to `epsilon_mm + margin_mm` from it ([`push_outside`]); returns how many moved.
+/// inside it) out to `epsilon_mm + margin_mm` from it ([`push_outside`], up to 32 projections;
+/// where the layer pinches it — an arm against the torso, closer than 2ε — and they do not clear
+/// it, to the nearest point that keeps the clearance, searched on rings of 2 mm); returns how
+/// many moved.
 /// The per-frame counterpart of E_out for clothing vertices no scan observed
 /// ([`InnerConfig::unobserved_mm`]): there the inner layer stays and the clothing gives way.
 pub fn keep_clear(
