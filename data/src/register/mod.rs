@@ -31,6 +31,7 @@ use geometry::register::clothing::{
 };
 use geometry::register::inner::{
     FrameSolver, SolveReport, fuse_rest_surfaces, inner_template_report, keep_clear, penetrating_vertices,
+    within_epsilon,
 };
 use geometry::register::segmentation::{LabelView, VoteResult, segment};
 use geometry::register::shape_prior::{ShapeFit, ShapeSpace};
@@ -298,9 +299,9 @@ pub fn register(
         let inner = pose_vertices(&rig, &body.weights, &rest, &tracking.poses[i]);
         let posed = TriMesh::new(inner.clone(), faces.clone());
         let (eps, margin) = (cfg.inner.epsilon_mm, cfg.inner.out_margin_mm);
-        let solved_penetrating = penetrating_vertices(&posed, &clothing[i], eps);
-        let observed: Vec<Vec3> = clothing[i].iter().zip(&free).filter(|(_, f)| !**f).map(|(p, _)| *p).collect();
-        let observed_penetrating = penetrating_vertices(&posed, &observed, eps);
+        let close = within_epsilon(&posed, &clothing[i], eps);
+        let solved_penetrating = close.iter().filter(|c| **c).count();
+        let observed_penetrating = close.iter().zip(&free).filter(|(c, f)| **c && !**f).count();
         let movable = if cfg.inner.clear_observed { vec![true; free.len()] } else { free };
         let mut layer = clothing[i].clone();
         let cleared = keep_clear(&posed, &mut layer, &movable, eps, margin);

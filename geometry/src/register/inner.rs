@@ -507,8 +507,14 @@ impl FrameSolver {
 /// Counts the clothing vertices closer than `epsilon_mm` to `inner_posed` or inside it (signed
 /// distance `< epsilon_mm`): the "penetrating vertices" metric.
 pub fn penetrating_vertices(inner_posed: &TriMesh, clothing_vertices: &[Vec3], epsilon_mm: f32) -> usize {
+    within_epsilon(inner_posed, clothing_vertices, epsilon_mm).into_iter().filter(|p| *p).count()
+}
+
+/// Per clothing vertex: closer than `epsilon_mm` to `inner_posed` or inside it (the vertices
+/// [`penetrating_vertices`] counts).
+pub fn within_epsilon(inner_posed: &TriMesh, clothing_vertices: &[Vec3], epsilon_mm: f32) -> Vec<bool> {
     let bvh = TriangleBvh::new(inner_posed);
-    clothing_vertices.par_iter().filter(|p| bvh.signed_distance(**p).is_none_or(|(d, _)| d < epsilon_mm)).count()
+    clothing_vertices.par_iter().map(|p| bvh.signed_distance(*p).is_none_or(|(d, _)| d < epsilon_mm)).collect()
 }
 
 /// Moves every `movable` clothing vertex closer than `epsilon_mm` to the posed inner layer (or
