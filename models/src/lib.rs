@@ -74,6 +74,7 @@ pub mod layer_geometry;
 pub mod lbs;
 pub mod loss;
 pub mod masks;
+pub mod render;
 pub mod resize;
 pub mod rng;
 pub mod shadow;
