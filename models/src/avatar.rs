@@ -1,7 +1,11 @@
 //! The whole two-layer avatar of seed Fig. 4 as one module, for training both networks together
 //! (seed §2.1): the clothing encoder (and the body encoder when the body uses a latent), the
 //! [`TwoLayerDecoder`] (grouped trunks), and one [`ShadowUNet`] per layer. Per layer the final
-//! view-dependent texture is `(view-independent + residual) × shadow` (seed §2.2.1 "Texture").
+//! view-dependent texture is `denorm(view-independent + residual) × shadow` (seed §2.2.1
+//! "Texture"): the decoders predict textures z-scored per channel with the dataset's statistics
+//! ([`TextureNormalisation`]); as in the lineage, they are de-normalised *before* the shadow
+//! multiplies them (a shadow applied to z-scores pulls colours toward the mean). The z-scoring
+//! is for the loss only ([`LayerOutput::normalised_texture`]).
 //! [`TwoLayerAvatar::loss`] is Eq. (1) for the body plus Eq. (2) for the clothing.
 
 use crate::decoder_trunk::DecoderOutput;
@@ -40,6 +44,42 @@ pub struct TwoLayerAvatar {
     pub clothing_shadow: ShadowUNet,
     pub body_noise_std: f64,
     pub clothing_noise_std: f64,
+    /// The dataset's texture statistics per layer (constants; identity until
+    /// [`TwoLayerAvatar::with_texture_statistics`]).
+    pub body_texture: TextureNormalisation,
+    pub clothing_texture: TextureNormalisation,
+}
+
+/// Per-channel texture statistics (the dataset's, 0–255 units): `normalised = (x − mean) / std`.
+#[derive(Module, Copy, Debug, PartialEq)]
+pub struct TextureNormalisation {
+    pub mean: [f32; 3],
+    pub std: [f32; 3],
+}
+
+impl TextureNormalisation {
+    pub const IDENTITY: TextureNormalisation = TextureNormalisation { mean: [0.0; 3], std: [1.0; 3] };
+
+    /// From a dataset's statistics; the standard deviation floored at 1e-3 as the batcher does.
+    pub fn new(mean: [f32; 3], std: [f32; 3]) -> TextureNormalisation {
+        TextureNormalisation { mean, std: std.map(|s| s.max(1e-3)) }
+    }
+
+    fn channels(v: [f32; 3], device: &Device) -> Tensor<4> {
+        Tensor::<1>::from_floats(v, device).reshape([1, 3, 1, 1])
+    }
+
+    /// `x · std + mean` of a `[B, 3, S, S]` map.
+    pub fn denormalise(&self, x: Tensor<4>) -> Tensor<4> {
+        let d = x.device();
+        x * Self::channels(self.std, &d) + Self::channels(self.mean, &d)
+    }
+
+    /// `(x − mean) / std` of a `[B, 3, S, S]` map.
+    pub fn normalise(&self, x: Tensor<4>) -> Tensor<4> {
+        let d = x.device();
+        (x - Self::channels(self.mean, &d)) / Self::channels(self.std, &d)
+    }
 }
 
 /// One layer's per-sample maps.
@@ -77,9 +117,18 @@ pub struct LayerOutput {
     pub decoded: DecoderOutput,
     /// `[B, 1, S, S]` in (0, 1).
     pub shadow: Tensor<4>,
-    /// `(texture + residual) × shadow`, `[B, 3, S, S]`.
+    /// `denorm(texture + residual) × shadow`, `[B, 3, S, S]`, in the dataset's texture units
+    /// (0–255).
     pub final_texture: Tensor<4>,
     pub code: Option<LatentCode>,
+    pub normalisation: TextureNormalisation,
+}
+
+impl LayerOutput {
+    /// The final texture z-scored like the dataset's targets (what the texture loss compares).
+    pub fn normalised_texture(&self) -> Tensor<4> {
+        self.normalisation.normalise(self.final_texture.clone())
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -125,16 +174,30 @@ impl TwoLayerAvatarConfig {
             clothing_shadow: self.clothing_shadow.init(device),
             body_noise_std: self.body_noise_std,
             clothing_noise_std: self.clothing_noise_std,
+            body_texture: TextureNormalisation::IDENTITY,
+            clothing_texture: TextureNormalisation::IDENTITY,
         })
     }
 }
 
-fn finish(decoded: DecoderOutput, shadow: Tensor<4>, code: Option<LatentCode>) -> LayerOutput {
-    let final_texture = (decoded.texture.clone() + decoded.residual.clone()) * shadow.clone();
-    LayerOutput { decoded, shadow, final_texture, code }
+fn finish(
+    decoded: DecoderOutput,
+    shadow: Tensor<4>,
+    code: Option<LatentCode>,
+    normalisation: TextureNormalisation,
+) -> LayerOutput {
+    let final_texture =
+        normalisation.denormalise(decoded.texture.clone() + decoded.residual.clone()) * shadow.clone();
+    LayerOutput { decoded, shadow, final_texture, code, normalisation }
 }
 
 impl TwoLayerAvatar {
+    /// Sets the dataset's per-layer texture statistics (body, clothing).
+    pub fn with_texture_statistics(mut self, statistics: [TextureNormalisation; 2]) -> Self {
+        [self.body_texture, self.clothing_texture] = statistics;
+        self
+    }
+
     pub fn forward(&self, input: AvatarInput, noise: Option<LatentNoise>) -> AvatarOutput {
         let noise = noise.unwrap_or_default();
         let AvatarInput { pose, face, body, clothing } = input;
@@ -144,8 +207,13 @@ impl TwoLayerAvatar {
         let clothing_z = sample(&clothing_code, noise.clothing.clone(), self.clothing_noise_std);
         let out = self.decoder.forward(pose, face, body_z, clothing_z, body.rays, clothing.rays);
         AvatarOutput {
-            body: finish(out.body, self.body_shadow.forward(body.ao), body_code),
-            clothing: finish(out.clothing, self.clothing_shadow.forward(clothing.ao), Some(clothing_code)),
+            body: finish(out.body, self.body_shadow.forward(body.ao), body_code, self.body_texture),
+            clothing: finish(
+                out.clothing,
+                self.clothing_shadow.forward(clothing.ao),
+                Some(clothing_code),
+                self.clothing_texture,
+            ),
         }
     }
 
@@ -169,7 +237,7 @@ impl TwoLayerAvatar {
                 &geo.laplacian,
                 vertices,
                 t.vertices.clone(),
-                out.final_texture.clone(),
+                out.normalised_texture(),
                 t.texture.clone(),
                 t.visible.clone(),
                 out.code.as_ref(),
@@ -179,5 +247,29 @@ impl TwoLayerAvatar {
         let clothing = layer(&output.clothing, geometry[1], targets[1]);
         let total = body.total.clone() + clothing.total.clone();
         AvatarLoss { body, clothing, total }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn the_shadow_darkens_the_denormalised_texture() {
+        // A decoded texture at the dataset's mean colour (z-score 0) under a 50 % shadow must come
+        // out at half the mean colour; a shadow applied to z-scores would leave it at the mean.
+        let device = Device::flex();
+        let zeros = Tensor::<4>::zeros([1, 3, 2, 2], &device);
+        let decoded = DecoderOutput { geometry: zeros.clone(), texture: zeros.clone(), residual: zeros };
+        let shadow = Tensor::<4>::full([1, 1, 2, 2], 0.5, &device);
+        let norm = TextureNormalisation::new([100.0, 120.0, 140.0], [50.0, 40.0, 0.0]);
+        let out = finish(decoded, shadow, None, norm);
+        let v: Vec<f32> = out.final_texture.clone().into_data().try_into_vec().unwrap();
+        for (k, want) in [50.0, 60.0, 70.0].into_iter().enumerate() {
+            assert!(v[k * 4..k * 4 + 4].iter().all(|&x| (x - want).abs() < 1e-4), "channel {k}: {v:?}");
+        }
+        let n: Vec<f32> = out.normalised_texture().into_data().try_into_vec().unwrap();
+        assert!((n[0] + 1.0).abs() < 1e-6 && (n[4] + 1.5).abs() < 1e-6, "{n:?}");
+        // A zero standard deviation is floored as the batcher floors it.
+        assert!((n[8] + 70.0 / 1e-3).abs() < 1.0, "{}", n[8]);
     }
 }

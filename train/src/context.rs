@@ -8,7 +8,7 @@ use data::dataset::batcher::{Shapes, TwoLayerBatch};
 use data::dataset::{LAYERS, UvDataset};
 use geometry::Vec3;
 use geometry::uv::UvMapping;
-use models::avatar::{AvatarInput, LayerInput, LayerTargets};
+use models::avatar::{AvatarInput, LayerInput, LayerTargets, TextureNormalisation, TwoLayerAvatar};
 use models::layer_geometry::LayerGeometry;
 use models::masks::ConditioningMasks;
 
@@ -26,6 +26,8 @@ pub struct AvatarContext {
     pub shapes: Shapes,
     /// Per layer: mean unposed vertices (mm), host copy.
     pub means: [Vec<Vec3>; 2],
+    /// Per layer: the dataset's texture statistics.
+    pub textures: [TextureNormalisation; 2],
 }
 
 impl AvatarContext {
@@ -89,7 +91,14 @@ impl AvatarContext {
         let shapes = Shapes::of(m);
         let [b, g]: [LayerGeometry; 2] = geometry.try_into().ok().expect("two layers");
         let [mb, mg]: [Vec<Vec3>; 2] = means.try_into().ok().expect("two layers");
-        Ok(AvatarContext { geometry: [b, g], masks, shapes, means: [mb, mg] })
+        let textures = LAYERS.map(|l| TextureNormalisation::new(m.layers[l].texture_mean, m.layers[l].texture_std));
+        Ok(AvatarContext { geometry: [b, g], masks, shapes, means: [mb, mg], textures })
+    }
+
+    /// A freshly initialised avatar of the config, with this dataset's texture statistics.
+    pub fn init_avatar(&self, cfg: &TrainingConfig, device: &Device) -> Result<TwoLayerAvatar, ContextError> {
+        let model = cfg.model.avatar().init(&self.masks, device).map_err(|e| ContextError(e.to_string()))?;
+        Ok(model.with_texture_statistics(self.textures))
     }
 
     /// The networks' inputs for a batch: pose, face, and per layer the encoder's geometry and

@@ -95,11 +95,8 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
             let [_, v, _] = pred.dims();
             geo_err[li]
                 .extend(vertex_errors(pred.clone().slice([0..1, 0..v, 0..3]), truth.clone().slice([0..1, 0..v, 0..3])));
-            let info = &m.layers[LAYERS[li]];
-            let std = Tensor::<1>::from_floats(info.texture_std, device).reshape([1, 3, 1, 1]);
-            let diff =
-                ((lo.final_texture.clone() - targets[li].texture.clone()).abs() * std * targets[li].visible.clone())
-                    .sum();
+            let target = lo.normalisation.denormalise(targets[li].texture.clone());
+            let diff = ((lo.final_texture.clone() - target.clone()).abs() * targets[li].visible.clone()).sum();
             let vis = targets[li].visible.clone().sum().into_scalar::<f32>() as f64 * 3.0;
             tex_err[li].0 += diff.into_scalar::<f32>() as f64;
             tex_err[li].1 += vis;
@@ -115,7 +112,7 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
                     &out_dir.join(format!("{l}_geometry_gt.png")),
                 )?;
                 planar_png(lo.final_texture.clone(), 0, tmask, &out_dir.join(format!("{l}_texture_pred.png")))?;
-                planar_png(targets[li].texture.clone(), 0, tmask, &out_dir.join(format!("{l}_texture_gt.png")))?;
+                planar_png(target, 0, tmask, &out_dir.join(format!("{l}_texture_gt.png")))?;
                 let t = if li == 0 { &ds.registration.body } else { &ds.registration.garment };
                 write_mesh(pred, 0, &t.mesh.faces, &out_dir.join(format!("{l}_pred.obj")))?;
                 write_mesh(truth, 0, &t.mesh.faces, &out_dir.join(format!("{l}_gt.obj")))?;

@@ -160,7 +160,7 @@ pub fn train(
     std::fs::create_dir_all(run).map_err(|e| TrainError::Other(format!("{}: {e}", run.display())))?;
     let (json, hash) = config_json(&cfg);
     let t = &cfg.train;
-    let mut model: TwoLayerAvatar = cfg.model.avatar().init(&ctx.masks, &ad).map_err(other)?;
+    let mut model: TwoLayerAvatar = ctx.init_avatar(&cfg, &ad).map_err(other)?;
     let mut optim = adamw(&t.optimizer).init();
     let mut start = 0;
     let mut recent: Vec<f64> = Vec::new();
@@ -242,7 +242,7 @@ pub fn train(
             skip.push(it);
             match checkpoint::latest(run) {
                 Some((ci, dir)) => {
-                    let m = cfg.model.avatar().init(&ctx.masks, &ad).map_err(other)?;
+                    let m = ctx.init_avatar(&cfg, &ad).map_err(other)?;
                     model = load_module(m, &dir.join("model.bpk"))?;
                     optim = adamw(&t.optimizer).init().load(dir.join("optim.bpk")).map_err(other)?;
                     recent = checkpoint::read_state(&dir, &hash)?.recent_losses;
@@ -250,7 +250,7 @@ pub fn train(
                 }
                 None => {
                     // No checkpoint yet: start again from the initial weights.
-                    model = cfg.model.avatar().init(&ctx.masks, &ad).map_err(other)?;
+                    model = ctx.init_avatar(&cfg, &ad).map_err(other)?;
                     optim = adamw(&t.optimizer).init();
                     recent.clear();
                     it = 0;
@@ -330,7 +330,7 @@ pub fn load_trained(
         .map_err(|e| TrainError::Other(format!("{}: {e}", dataset_path.display())))?;
     let ds = UvDataset::open(Path::new(ds_root.trim()))?;
     let ctx = AvatarContext::new(&cfg, &ds, device).map_err(other)?;
-    let model = cfg.model.avatar().init(&ctx.masks, device).map_err(other)?;
+    let model = ctx.init_avatar(&cfg, device).map_err(other)?;
     let model = load_module(model, &dir.join("model.bpk"))?;
     Ok((cfg, model, ds, ctx))
 }
