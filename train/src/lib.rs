@@ -8,6 +8,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod context;
 pub mod eval;
+pub mod image_metrics;
 pub mod metrics;
 pub mod plot;
 pub mod tcn;
