@@ -5,8 +5,9 @@
 //!   capture.json                 format, units ("mm"), fps, frame count, image size, camera names,
 //!                                label names, keypoint names (and which lie on the surface)
 //!   cameras.json                 calibrated pinhole cameras (geometry::camera::Camera, mm)
-//!   images/<camera>/<frame>.png  RGB, 8 bit          (<frame> = 6 digits, 000000 …)
-//!   segmentation/<camera>/<frame>.png  8-bit labels (capture.json "labels")
+//!   images/<camera>/<frame>.png  RGB, 8 bit          (<frame> = 6 digits, 000000 …); or .jpg
+//!                                or .jpeg, one extension for the whole capture
+//!   segmentation/<camera>/<frame>.png  8-bit labels (capture.json "labels"); PNG only (lossless)
 //!   keypoints2d/<frame>.json     {"<camera>": [[x, y, visible], …]}  pixels, keypoint order
 //!   keypoints3d/<frame>.json     [[x, y, z], …]  mm (triangulated / detected)
 //!   scans/<frame>.ply            fused 3-D reconstruction, points (+ normals), mm
@@ -15,7 +16,7 @@
 //! [`Capture::open`] validates all of it and names the first problem it finds.
 
 use crate::error::{DataError, Result};
-use crate::image::Image8;
+use crate::image::{Image8, READ_EXTENSIONS};
 use geometry::Vec3;
 use geometry::camera::Camera;
 use geometry::ply::{PlyData, read_ply};
@@ -50,6 +51,9 @@ pub struct Capture {
     pub root: PathBuf,
     pub meta: CaptureMeta,
     pub cameras: Vec<Camera>,
+    /// Extension of the RGB images, one of [`READ_EXTENSIONS`] ("png", "jpg", "jpeg"),
+    /// found by [`Capture::open`].
+    pub image_extension: &'static str,
 }
 
 pub fn frame_name(frame: usize) -> String {
@@ -68,7 +72,11 @@ pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
 
 impl Capture {
     pub fn image_path(&self, camera: usize, frame: usize) -> PathBuf {
-        self.root.join("images").join(&self.meta.cameras[camera]).join(format!("{}.png", frame_name(frame)))
+        self.root.join("images").join(&self.meta.cameras[camera]).join(format!(
+            "{}.{}",
+            frame_name(frame),
+            self.image_extension
+        ))
     }
     pub fn segmentation_path(&self, camera: usize, frame: usize) -> PathBuf {
         self.root.join("segmentation").join(&self.meta.cameras[camera]).join(format!("{}.png", frame_name(frame)))
@@ -84,7 +92,8 @@ impl Capture {
     }
 
     /// Opens and validates a capture folder: metadata, cameras, and for every frame and camera
-    /// an image and a segmentation of the declared size, keypoints and a scan, with no gaps.
+    /// an image (PNG or JPEG, the same extension throughout) and a segmentation (PNG) of the
+    /// declared size, keypoints and a scan, with no gaps.
     pub fn open(root: &Path) -> Result<Capture> {
         if !root.is_dir() {
             return Err(DataError::invalid(root, "capture folder does not exist"));
@@ -128,12 +137,25 @@ impl Capture {
                 ));
             }
         }
-        let cap = Capture { root: root.to_path_buf(), meta, cameras };
-        for (kind, ext) in [("images", "png"), ("segmentation", "png")] {
+        let first = root.join("images").join(&meta.cameras[0]);
+        let image_extension = image_extension(&first)?;
+        let cap = Capture { root: root.to_path_buf(), meta, cameras, image_extension };
+        for (kind, ext) in [("images", image_extension), ("segmentation", "png")] {
             for (ci, name) in cap.meta.cameras.iter().enumerate() {
                 let dir = root.join(kind).join(name);
                 if !dir.is_dir() {
                     return Err(DataError::invalid(&dir, format!("{kind} of camera '{name}' are missing")));
+                }
+                if kind == "images" {
+                    if let Some(other) = READ_EXTENSIONS.iter().find(|&&e| e != ext && first_frame(&dir, e).is_file()) {
+                        return Err(DataError::invalid(
+                            &first_frame(&dir, other),
+                            format!(
+                                "the images of camera '{}' are .{ext}; a capture's images use one extension",
+                                cap.meta.cameras[0]
+                            ),
+                        ));
+                    }
                 }
                 check_frames(&dir, ext, cap.meta.num_frames)?;
                 for f in 0..cap.meta.num_frames {
@@ -157,8 +179,9 @@ impl Capture {
         Ok(cap)
     }
 
+    /// The RGB image (3 channels: a gray image's value is repeated, alpha dropped).
     pub fn read_image(&self, camera: usize, frame: usize) -> Result<Image8> {
-        Image8::read(&self.image_path(camera, frame))
+        Ok(Image8::read(&self.image_path(camera, frame))?.into_rgb())
     }
 
     pub fn read_segmentation(&self, camera: usize, frame: usize) -> Result<Image8> {
@@ -201,6 +224,28 @@ impl Capture {
             return Err(DataError::invalid(&p, "the scan has no points"));
         }
         Ok(s)
+    }
+}
+
+fn first_frame(dir: &Path, ext: &str) -> PathBuf {
+    dir.join(format!("{}.{ext}", frame_name(0)))
+}
+
+/// The images' extension, from the first camera's first frame: `png`, `jpg` or `jpeg`. With
+/// none there, `png` (the frame check then reports the missing folder or frame).
+fn image_extension(dir: &Path) -> Result<&'static str> {
+    let found: Vec<&'static str> = READ_EXTENSIONS.into_iter().filter(|e| first_frame(dir, e).is_file()).collect();
+    match found[..] {
+        [] => Ok("png"),
+        [e] => Ok(e),
+        _ => Err(DataError::invalid(
+            dir,
+            format!(
+                "frame {} is there as {}; a capture's images use one extension",
+                frame_name(0),
+                found.iter().map(|e| format!(".{e}")).collect::<Vec<_>>().join(" and ")
+            ),
+        )),
     }
 }
 

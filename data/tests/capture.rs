@@ -551,3 +551,91 @@ fn a_registered_frame_subset_reads_its_capture_frames() {
     .to_string();
     assert!(err.contains("bad") && err.contains("registered capture frame 99"), "{err}");
 }
+
+/// A copy of `from` whose RGB images are JPEGs (quality 95, encoded by the `image` crate), the
+/// cameras in `cameras` only (all when empty), as `.{ext}`.
+fn jpeg_copy(from: &Path, to: &Path, ext: &str, cameras: &[&str]) {
+    use image::ImageEncoder;
+    copy_dir(from, to);
+    for cam in std::fs::read_dir(to.join("images")).unwrap() {
+        let cam = cam.unwrap().path();
+        if !cameras.is_empty() && !cameras.contains(&cam.file_name().unwrap().to_str().unwrap()) {
+            continue;
+        }
+        for e in std::fs::read_dir(&cam).unwrap() {
+            let png = e.unwrap().path();
+            let im = image::open(&png).unwrap().into_rgb8();
+            let out = std::fs::File::create(png.with_extension(ext)).unwrap();
+            image::codecs::jpeg::JpegEncoder::new_with_quality(out, 95)
+                .write_image(im.as_raw(), im.width(), im.height(), image::ExtendedColorType::Rgb8)
+                .unwrap();
+            std::fs::remove_file(&png).unwrap();
+        }
+    }
+}
+
+#[test]
+fn a_capture_with_jpeg_images_opens_and_reads_close_to_the_png_one() {
+    let s = shared();
+    let dir = tempfile::tempdir().unwrap();
+    let png = Capture::open(&s.clean).unwrap();
+    assert_eq!(png.image_extension, "png");
+    for ext in ["jpg", "jpeg"] {
+        let p = dir.path().join(ext);
+        jpeg_copy(&s.clean, &p, ext, &[]);
+        let jpg = Capture::open(&p).unwrap();
+        assert_eq!(jpg.image_extension, ext);
+        assert!(jpg.image_path(3, 2).ends_with(format!("images/cam03/000002.{ext}")));
+        let (mut diffs, mut subject) = (Vec::new(), Vec::new());
+        for f in [0, 5] {
+            for c in 0..jpg.cameras.len() {
+                let (a, b) = (png.read_image(c, f).unwrap(), jpg.read_image(c, f).unwrap());
+                assert_eq!((b.width, b.height, b.channels), (a.width, a.height, 3));
+                let labels = png.read_segmentation(c, f).unwrap();
+                for (i, (x, y)) in a.data.iter().zip(&b.data).enumerate() {
+                    let d = x.abs_diff(*y) as f32;
+                    diffs.push(d);
+                    if labels.data[i / 3] != 0 {
+                        subject.push(d);
+                    }
+                }
+            }
+        }
+        let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+        let (all, on) = (mean(&diffs), mean(&subject));
+        let (p99, max) = (percentile(subject.clone(), 0.99), percentile(subject.clone(), 1.0));
+        println!(
+            ".{ext} vs .png images: mean {all:.3} over all {} values; on the subject mean {on:.3}, p99 {p99}, max {max} \
+             (0..255, {} values)",
+            diffs.len(),
+            subject.len()
+        );
+        // Lossy but close: quality 95 keeps the shading within a level or two; the largest
+        // errors are the ringing at the silhouette and the garment's printed pattern.
+        assert!(subject.len() > 50_000 && on > 0.2 && on < 4.0 && p99 <= 16.0, "subject mean {on} p99 {p99}");
+        assert!(all < on, "the black background is nearly exact");
+        // Segmentations stay PNG and read the same.
+        assert_eq!(jpg.read_segmentation(4, 3).unwrap(), png.read_segmentation(4, 3).unwrap());
+    }
+    // One extension per capture.
+    let p = dir.path().join("mixed");
+    jpeg_copy(&s.clean, &p, "jpg", &["cam05"]);
+    let e = Capture::open(&p).unwrap_err().to_string();
+    assert!(e.contains("cam05/000000.jpg") && e.contains("one extension"), "{e}");
+    let p = dir.path().join("both");
+    jpeg_copy(&s.clean, &p, "jpg", &[]);
+    std::fs::copy(s.clean.join("images/cam00/000000.png"), p.join("images/cam00/000000.png")).unwrap();
+    let e = Capture::open(&p).unwrap_err().to_string();
+    assert!(e.contains("images/cam00") && e.contains(".png and .jpg"), "{e}");
+    // A corrupt JPEG: garbage fails at open (its header), a truncated one when read; both name it.
+    std::fs::remove_file(p.join("images/cam00/000000.png")).unwrap();
+    let bad = p.join("images/cam02/000004.jpg");
+    let bytes = std::fs::read(&bad).unwrap();
+    std::fs::write(&bad, &bytes[..bytes.len() / 2]).unwrap();
+    let cap = Capture::open(&p).unwrap();
+    let e = cap.read_image(2, 4).unwrap_err().to_string();
+    assert!(e.contains("cam02/000004.jpg") && e.contains("JPEG"), "{e}");
+    std::fs::write(&bad, b"\xff\xd8\xff\xe0 this is not a JPEG").unwrap();
+    let e = Capture::open(&p).unwrap_err().to_string();
+    assert!(e.contains("cam02/000004.jpg"), "{e}");
+}
