@@ -102,6 +102,11 @@ pub struct RenderConfig {
     /// Direction the light comes from (world, normalised at use).
     pub light_direction: [f32; 3],
     pub ambient: f32,
+    /// Blinn–Phong specular weight ks in [0, 1]: a white highlight `ks · max(0, n·h)^shininess`
+    /// (h = normalize(light + view)) added to the diffuse shade; 0 turns it off.
+    pub specular: f32,
+    /// Blinn–Phong exponent (> 0): larger is a smaller, sharper highlight.
+    pub shininess: f32,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -221,6 +226,8 @@ impl Default for RenderConfig {
             ao_distance_mm: 300.0,
             light_direction: [0.3, 1.0, 0.6],
             ambient: 0.35,
+            specular: 0.25,
+            shininess: 32.0,
         }
     }
 }
@@ -308,6 +315,8 @@ impl SynthConfig {
         }
         pos("render.ao_distance_mm", self.render.ao_distance_mm)?;
         prob("render.ambient", self.render.ambient)?;
+        prob("render.specular", self.render.specular)?;
+        pos("render.shininess", self.render.shininess)?;
         nonneg("scan.noise_mm", self.scan.noise_mm)?;
         pos("scan.voxel_mm", self.scan.voxel_mm)?;
         if self.scan.pixel_stride == 0 {
@@ -332,5 +341,41 @@ impl SynthConfig {
     /// Number of cameras.
     pub fn num_cameras(&self) -> usize {
         self.cameras.rings.len() * self.cameras.per_ring
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> std::result::Result<SynthConfig, String> {
+        SynthConfig::from_toml(text, Path::new("synth.toml")).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn the_committed_config_is_the_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/synth.toml");
+        let c = SynthConfig::load(&path).unwrap();
+        assert_eq!(c, SynthConfig::default());
+        assert_eq!((c.render.specular, c.render.shininess), (0.25, 32.0));
+    }
+
+    #[test]
+    fn specular_keys_are_range_checked_and_unknown_keys_rejected() {
+        let c = parse("[render]\nspecular = 0.0\nshininess = 5.5\n").unwrap();
+        assert_eq!((c.render.specular, c.render.shininess), (0.0, 5.5));
+        assert_eq!(parse("[render]\nspecular = 1.0\n").unwrap().render.specular, 1.0);
+        for (text, want) in [
+            ("[render]\nspecular = 1.5\n", "render.specular must be in [0, 1], got 1.5"),
+            ("[render]\nspecular = -0.1\n", "render.specular must be in [0, 1], got -0.1"),
+            ("[render]\nspecular = nan\n", "render.specular must be in [0, 1], got NaN"),
+            ("[render]\nshininess = 0.0\n", "render.shininess must be > 0, got 0"),
+            ("[render]\nshininess = -3.0\n", "render.shininess must be > 0, got -3"),
+            ("[render]\nshininess = inf\n", "render.shininess must be > 0, got inf"),
+            ("[render]\nspecularity = 0.5\n", "unknown field `specularity`"),
+        ] {
+            let e = parse(text).unwrap_err();
+            assert!(e.contains("synth.toml") && e.contains(want), "{text:?}: {e}");
+        }
     }
 }
