@@ -40,6 +40,8 @@ enum Command {
     AblateWindow(cmd::avatar::AblateArgs),
     /// Drive the avatar by pose only and write both layers per frame.
     Animate(cmd::avatar::AnimateArgs),
+    /// Render the trained avatar's textured layers into the capture's cameras; PSNR / SSIM against the photos.
+    Render(cmd::render::RenderArgs),
     /// The whole pipeline on the embedded defaults: synth → dataset → train → eval → train-tcn → animate.
     Demo(cmd::demo::DemoArgs),
 }
@@ -60,6 +62,7 @@ fn main() -> ExitCode {
         Command::TrainTcn(a) => cmd::avatar::train_tcn(a),
         Command::AblateWindow(a) => cmd::avatar::ablate(a),
         Command::Animate(a) => cmd::avatar::animate(a),
+        Command::Render(a) => cmd::render::run(a).map(|_| ()),
         Command::Demo(a) => cmd::demo::run(a),
     };
     match result {

@@ -186,8 +186,7 @@ fn finish(
     code: Option<LatentCode>,
     normalisation: TextureNormalisation,
 ) -> LayerOutput {
-    let final_texture =
-        normalisation.denormalise(decoded.texture.clone() + decoded.residual.clone()) * shadow.clone();
+    let final_texture = normalisation.denormalise(decoded.texture.clone() + decoded.residual.clone()) * shadow.clone();
     LayerOutput { decoded, shadow, final_texture, code, normalisation }
 }
 
@@ -205,15 +204,30 @@ impl TwoLayerAvatar {
         let body_z = body_code.as_ref().map(|c| sample(c, noise.body.clone(), self.body_noise_std));
         let clothing_code = self.clothing_encoder.forward(clothing.geometry.clone(), clothing.texture.clone());
         let clothing_z = sample(&clothing_code, noise.clothing.clone(), self.clothing_noise_std);
-        let out = self.decoder.forward(pose, face, body_z, clothing_z, body.rays, clothing.rays);
+        let mut out = self.decode(pose, face, body_z, clothing_z, [body.rays, clothing.rays], [body.ao, clothing.ao]);
+        out.body.code = body_code;
+        out.clothing.code = Some(clothing_code);
+        out
+    }
+
+    /// The decoders and shadows alone, from given latents (the clothing's from a temporal CNN,
+    /// or an encoder's μ): `rays` and `ao` per layer (body, clothing). No latent codes in the
+    /// output.
+    pub fn decode(
+        &self,
+        pose: Tensor<2>,
+        face: Tensor<2>,
+        body_latent: Option<Tensor<4>>,
+        clothing_latent: Tensor<4>,
+        rays: [Tensor<4>; 2],
+        ao: [Tensor<4>; 2],
+    ) -> AvatarOutput {
+        let [body_rays, clothing_rays] = rays;
+        let [body_ao, clothing_ao] = ao;
+        let out = self.decoder.forward(pose, face, body_latent, clothing_latent, body_rays, clothing_rays);
         AvatarOutput {
-            body: finish(out.body, self.body_shadow.forward(body.ao), body_code, self.body_texture),
-            clothing: finish(
-                out.clothing,
-                self.clothing_shadow.forward(clothing.ao),
-                Some(clothing_code),
-                self.clothing_texture,
-            ),
+            body: finish(out.body, self.body_shadow.forward(body_ao), None, self.body_texture),
+            clothing: finish(out.clothing, self.clothing_shadow.forward(clothing_ao), None, self.clothing_texture),
         }
     }
 

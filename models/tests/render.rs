@@ -65,7 +65,11 @@ fn tilted_textured_quad_matches_the_analytic_image() {
     let (mesh, p, ex, ey) = quad(Vec3::new(10.0, -5.0, 0.0), half, 0.9);
     let tex = texture(|u, v| [u, v, 0.5], &device);
     let r = RendererConfig::new().with_antialias(false).init();
-    let out = r.render(&[cam.clone()], &LayerScene { mesh: &mesh, vertices: vertices(&p, &device), texture: tex }, None);
+    let out = r.render(
+        &[cam.clone()],
+        &LayerScene { mesh: &mesh, vertices: vertices(&p, &device), texture: tex, texel_mask: None },
+        None,
+    );
     let img = host(out.image);
     let cov = host(out.coverage);
     let (w, h) = (48, 40);
@@ -111,6 +115,45 @@ fn tilted_textured_quad_matches_the_analytic_image() {
     assert!(worst < 2e-4, "worst colour error {worst}");
 }
 
+#[test]
+fn masked_texels_do_not_bleed_into_the_valid_ones() {
+    // The right half of the texture is outside the UV layout (mask 0) and holds garbage.
+    let device = Device::flex();
+    let cam = camera(48, 48);
+    let half = 300.0;
+    let (mesh, p, ex, _) = quad(Vec3::ZERO, half, 0.0);
+    let tex = texture(|u, _| if u < 0.5 { [u, 0.0, 0.0] } else { [100.0, 100.0, 100.0] }, &device);
+    let m: Vec<f32> = (0..T * T).map(|i| if i % T < T / 2 { 1.0 } else { 0.0 }).collect();
+    let mask = Tensor::<4>::from_data(TensorData::new(m, [1, 1, T, T]), &device);
+    let r = RendererConfig::new().with_antialias(false).init();
+    let scene = LayerScene { mesh: &mesh, vertices: vertices(&p, &device), texture: tex, texel_mask: Some(mask) };
+    let img = host(r.render_layer(&[cam.clone()], &scene).colour);
+    let cov = host(r.render_layer(&[cam.clone()], &scene).coverage);
+    let (lo, last_valid) = (0.5 / T as f32, (T as f32 / 2.0 - 0.5) / T as f32);
+    let (mut left, mut right) = (0, 0);
+    for y in 0..48 {
+        for x in 0..48 {
+            let i = y * 48 + x;
+            if cov[i] < 0.5 {
+                continue;
+            }
+            let dir = cam.pixel_ray(Vec2::new(x as f32 + 0.5, y as f32 + 0.5));
+            let hit = cam.centre() + dir * (cam.centre().z / -dir.z);
+            let u = (hit - p[0]).dot(ex) / (2.0 * half);
+            if u < 0.5 {
+                // Up to the border the valid texels alone: the ramp, held at the last valid texel.
+                assert!((img[i] - u.clamp(lo, last_valid)).abs() < 1e-4, "u {u}: {}", img[i]);
+                left += 1;
+            } else if u > (T as f32 / 2.0 + 0.5) / T as f32 + 1e-3 {
+                // No valid texel among the four: nothing.
+                assert!(img[i].abs() < 1e-6, "u {u}: {}", img[i]);
+                right += 1;
+            }
+        }
+    }
+    assert!(left > 100 && right > 100, "{left} / {right} pixels");
+}
+
 /// Twice the signed area of a polygon clipped to the pixel square, by Sutherland–Hodgman.
 fn pixel_overlap(tri: &[Vec2; 3], x: f32, y: f32) -> f32 {
     let mut poly: Vec<Vec2> = tri.to_vec();
@@ -149,7 +192,7 @@ fn antialiased_coverage_follows_the_exact_pixel_coverage() {
     let uv = UvLayout { uvs: vec![Vec2::ZERO, Vec2::X, Vec2::Y], face_uvs: vec![[0, 1, 2]] };
     let mesh = RenderMesh::new(3, &[[0, 1, 2]], &uv);
     let tex = texture(|_, _| [1.0, 1.0, 1.0], &device);
-    let scene = LayerScene { mesh: &mesh, vertices: vertices(&p, &device), texture: tex };
+    let scene = LayerScene { mesh: &mesh, vertices: vertices(&p, &device), texture: tex, texel_mask: None };
     let s: Vec<Vec2> = p.iter().map(|&v| cam.project(v).unwrap().0).collect();
     let tri = [s[0], s[1], s[2]];
     let area = ((s[1] - s[0]).perp_dot(s[2] - s[0]) / 2.0).abs();
@@ -165,7 +208,10 @@ fn antialiased_coverage_follows_the_exact_pixel_coverage() {
             }
         }
     }
-    println!("area {area:.2} px²; hard coverage {:.2} (L1 error {:.2}), antialiased {:.2} (L1 {:.2})", total[0], err[0], total[1], err[1]);
+    println!(
+        "area {area:.2} px²; hard coverage {:.2} (L1 error {:.2}), antialiased {:.2} (L1 {:.2})",
+        total[0], err[0], total[1], err[1]
+    );
     assert!((total[1] - area).abs() < 0.01 * area, "antialiased area {} vs {area}", total[1]);
     assert!(err[1] < 0.25 * err[0], "antialiasing should cut the per-pixel coverage error by 4: {err:?}");
 }
@@ -188,17 +234,15 @@ fn scene(device: &Device) -> (RenderMesh, Vec<Vec3>, Tensor<4>) {
         Vec2::new(0.5, 0.95),
     ];
     let uv = UvLayout { uvs, face_uvs: faces.to_vec() };
-    let tex = texture(
-        |u, v| [0.5 + 0.4 * (9.0 * u).sin(), 0.5 + 0.4 * (7.0 * v + 2.0 * u).cos(), 0.3 + 0.5 * u * v],
-        device,
-    );
+    let tex =
+        texture(|u, v| [0.5 + 0.4 * (9.0 * u).sin(), 0.5 + 0.4 * (7.0 * v + 2.0 * u).cos(), 0.3 + 0.5 * u * v], device);
     (RenderMesh::new(8, &faces, &uv), p, tex)
 }
 
 /// `Σ weight · image` of the scene with the given vertices and texture.
 fn loss(verts: Tensor<3>, tex: Tensor<4>, mesh: &RenderMesh, weight: &Tensor<4>, coverage: bool) -> Tensor<1> {
     let r = RendererConfig::new().init();
-    let out = r.render_layer(&[camera(32, 32)], &LayerScene { mesh, vertices: verts, texture: tex });
+    let out = r.render_layer(&[camera(32, 32)], &LayerScene { mesh, vertices: verts, texture: tex, texel_mask: None });
     let x = if coverage { out.coverage } else { out.colour };
     (x * weight.clone()).sum()
 }
@@ -236,7 +280,8 @@ fn check_vertex_gradients(which: &str, coverage: bool, pick: impl Fn(&[f32], &[f
     assert!(mask.iter().sum::<f32>() > 20.0, "{which}: too few pixels");
     // Per-pixel weights vary so that the loss is not a symmetric sum.
     let channels = if coverage { 1 } else { 3 };
-    let wdata: Vec<f32> = (0..channels * 32 * 32).map(|i| mask[i % 1024] * (1.0 + 0.5 * ((i * 37 % 11) as f32 / 11.0))).collect();
+    let wdata: Vec<f32> =
+        (0..channels * 32 * 32).map(|i| mask[i % 1024] * (1.0 + 0.5 * ((i * 37 % 11) as f32 / 11.0))).collect();
     let weight = Tensor::<4>::from_data(TensorData::new(wdata.clone(), [1, channels, 32, 32]), &ad);
     let v = vertices(&p, &ad).require_grad();
     let l = loss(v.clone(), tex.clone(), &mesh, &weight, coverage);
@@ -318,8 +363,18 @@ fn two_layers(body_z: f32, falloff: f64) -> Vec<f32> {
     let (cm, cp, _, _) = quad(Vec3::ZERO, 100.0, 0.0);
     let (bm, bp, _, _) = quad(Vec3::new(0.0, 0.0, body_z), 200.0, 0.0);
     let r = RendererConfig::new().with_depth_falloff_mm(falloff).init();
-    let cl = LayerScene { mesh: &cm, vertices: vertices(&cp, &device), texture: texture(|_, _| [1.0, 0.0, 0.0], &device) };
-    let bd = LayerScene { mesh: &bm, vertices: vertices(&bp, &device), texture: texture(|_, _| [0.0, 0.0, 1.0], &device) };
+    let cl = LayerScene {
+        mesh: &cm,
+        vertices: vertices(&cp, &device),
+        texture: texture(|_, _| [1.0, 0.0, 0.0], &device),
+        texel_mask: None,
+    };
+    let bd = LayerScene {
+        mesh: &bm,
+        vertices: vertices(&bp, &device),
+        texture: texture(|_, _| [0.0, 0.0, 1.0], &device),
+        texel_mask: None,
+    };
     host(r.render(&[camera(32, 32)], &bd, Some(&cl)).image)
 }
 

@@ -4,6 +4,7 @@ pub mod demo;
 pub mod info;
 pub mod pose;
 pub mod register;
+pub mod render;
 pub mod show;
 pub mod synth;
 pub mod train;

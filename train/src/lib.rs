@@ -11,6 +11,7 @@ pub mod eval;
 pub mod image_metrics;
 pub mod metrics;
 pub mod plot;
+pub mod render;
 pub mod tcn;
 pub mod trainer;
 

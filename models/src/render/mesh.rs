@@ -23,7 +23,13 @@ pub struct RenderMesh {
 impl RenderMesh {
     /// Panics when `uv` does not have one UV triangle per face, or an index is out of range.
     pub fn new(num_vertices: usize, faces: &[[u32; 3]], uv: &UvLayout) -> RenderMesh {
-        assert_eq!(uv.face_uvs.len(), faces.len(), "RenderMesh: {} UV triangles for {} faces", uv.face_uvs.len(), faces.len());
+        assert_eq!(
+            uv.face_uvs.len(),
+            faces.len(),
+            "RenderMesh: {} UV triangles for {} faces",
+            uv.face_uvs.len(),
+            faces.len()
+        );
         assert!(
             faces.iter().flatten().all(|&v| (v as usize) < num_vertices),
             "RenderMesh: a face indexes past {num_vertices} vertices"
@@ -57,10 +63,7 @@ mod tests {
     #[test]
     fn neighbours_of_a_split_quad() {
         let faces = [[0, 1, 2], [0, 2, 3]];
-        let uv = UvLayout {
-            uvs: vec![Vec2::ZERO, Vec2::X, Vec2::ONE, Vec2::Y],
-            face_uvs: vec![[0, 1, 2], [0, 2, 3]],
-        };
+        let uv = UvLayout { uvs: vec![Vec2::ZERO, Vec2::X, Vec2::ONE, Vec2::Y], face_uvs: vec![[0, 1, 2], [0, 2, 3]] };
         let m = RenderMesh::new(4, &faces, &uv);
         // Face 0's edge opposite corner 1 is (2, 0), shared with face 1 (its edge opposite corner 2).
         assert_eq!(m.neighbours[0], [NO_NEIGHBOUR, 1, NO_NEIGHBOUR]);

@@ -13,7 +13,10 @@
 //! 3. **Texture**: UVs interpolated with `b_k`, then a bilinear lookup with clamp-to-edge, texel
 //!    `(x, y)` centred at `u = (x + ½) / T`, `v = 1 − (y + ½) / T` (row 0 at the top, v up, as
 //!    [`geometry::uv`]), written as four gathers weighted by the fractional texel position, so
-//!    gradients reach both the texture and (through the UVs) the vertices.
+//!    gradients reach both the texture and (through the UVs) the vertices. With a texel mask
+//!    (the UV layout's covered texels: an atlas has empty space around its islands, which a
+//!    decoder never learns and an unwrapped photo never fills) the four weights are renormalised
+//!    over the valid texels, so that an island's border does not bleed the empty texels' values.
 //! 4. **Antialiasing** ([`visibility`] picks the pairs): nvdiffrast's analytic method, chosen
 //!    over DRTK's edge-gradient estimator because it changes the forward image too (the
 //!    silhouette is antialiased, the gradient is the gradient of what is drawn, so a finite
@@ -81,12 +84,13 @@ pub struct Renderer {
     pub config: RendererConfig,
 }
 
-/// One layer to draw: its topology, posed vertices `[B, V, 3]` (world, mm) and texture
-/// `[B, C, T, T]`.
+/// One layer to draw: its topology, posed vertices `[B, V, 3]` (world, mm), texture
+/// `[B, C, T, T]` and optionally which texels are valid, `[B or 1, 1, T, T]` (1 valid, 0 not).
 pub struct LayerScene<'a> {
     pub mesh: &'a RenderMesh,
     pub vertices: Tensor<3>,
     pub texture: Tensor<4>,
+    pub texel_mask: Option<Tensor<4>>,
 }
 
 /// One layer seen by the cameras, antialiased.
@@ -177,7 +181,8 @@ impl Renderer {
         if n > 0 {
             let mesh = layer.mesh;
             let corner = |k: usize| {
-                let idx = vis.sample.iter().zip(&vis.face).map(|(&s, &f)| s * v as i64 + mesh.faces[f as usize][k] as i64);
+                let idx =
+                    vis.sample.iter().zip(&vis.face).map(|(&s, &f)| s * v as i64 + mesh.faces[f as usize][k] as i64);
                 ints(idx.collect(), &device)
             };
             let idx = [corner(0), corner(1), corner(2)];
@@ -201,7 +206,7 @@ impl Renderer {
                 .reduce(|a, b| a + b)
                 .expect("three corners")
                 / inv_depth.clone();
-            let colour = sample_texture(layer.texture.clone(), uv, &vis.sample);
+            let colour = sample_texture(layer.texture.clone(), layer.texel_mask.clone(), uv, &vis.sample);
             let values = Tensor::cat(vec![colour, Tensor::ones([n, 1], &device), inv_depth.recip()], 1);
             image = image.select_assign(0, ints(vis.pixel.clone(), &device), values, IndexingUpdateOp::Add);
         }
@@ -229,15 +234,23 @@ impl Renderer {
     /// Eq. 4 (module doc): the body and, when given, the clothing over the background.
     pub fn composite(&self, body: LayerImage, clothing: Option<LayerImage>) -> Rendered {
         let c = body.colour.dims()[1];
-        assert_eq!(self.config.background.len(), c, "render: background has {} values for {c} channels", self.config.background.len());
-        let bg = Tensor::<1>::from_floats(self.config.background.as_slice(), &body.colour.device()).reshape([1, c, 1, 1]);
+        assert_eq!(
+            self.config.background.len(),
+            c,
+            "render: background has {} values for {c} channels",
+            self.config.background.len()
+        );
+        let bg =
+            Tensor::<1>::from_floats(self.config.background.as_slice(), &body.colour.device()).reshape([1, c, 1, 1]);
         let (colour, coverage) = match &clothing {
             None => (body.colour.clone(), body.coverage.clone()),
             Some(cl) => {
                 let s = sigmoid((body.depth.clone() - cl.depth.clone()) / self.config.depth_falloff_mm);
-                let over = |x: &LayerImage, y: &LayerImage| x.colour.clone() + (1.0 - x.coverage.clone()) * y.colour.clone();
+                let over =
+                    |x: &LayerImage, y: &LayerImage| x.colour.clone() + (1.0 - x.coverage.clone()) * y.colour.clone();
                 let colour = s.clone() * over(cl, &body) + (1.0 - s) * over(&body, cl);
-                let coverage = body.coverage.clone() + cl.coverage.clone() - body.coverage.clone() * cl.coverage.clone();
+                let coverage =
+                    body.coverage.clone() + cl.coverage.clone() - body.coverage.clone() * cl.coverage.clone();
                 (colour, coverage)
             }
         };
@@ -255,11 +268,21 @@ impl Renderer {
 }
 
 /// Bilinear lookup (module doc, step 3) of `texture: [B, C, T, T]` at `uv: [N, 2]` for fragments
-/// of the given samples: `[N, C]`.
-pub fn sample_texture(texture: Tensor<4>, uv: Tensor<2>, sample: &[i64]) -> Tensor<2> {
+/// of the given samples, with the weights renormalised over the valid texels of `mask`
+/// (`[B or 1, 1, T, T]`; 0 where none of the four is valid): `[N, C]`.
+pub fn sample_texture(texture: Tensor<4>, mask: Option<Tensor<4>>, uv: Tensor<2>, sample: &[i64]) -> Tensor<2> {
     let device = texture.device();
     let [b, c, t, _] = texture.dims();
     let n = sample.len();
+    let masked = mask.is_some();
+    let (texture, c) = match mask {
+        // The mask rides along as a last channel: premultiplied colour and weight, one gather.
+        Some(m) => {
+            let m = m.expand([b, 1, t, t]);
+            (Tensor::cat(vec![texture * m.clone(), m], 1), c + 1)
+        }
+        None => (texture, c),
+    };
     let flat = texture.permute([0, 2, 3, 1]).reshape([b * t * t, c]);
     let x = uv.clone().narrow(1, 0, 1) * t as f64 - 0.5;
     let y: Tensor<2> = (1.0 - uv.narrow(1, 1, 1)) * t as f64 - 0.5;
@@ -277,5 +300,6 @@ pub fn sample_texture(texture: Tensor<4>, uv: Tensor<2>, sample: &[i64]) -> Tens
     let t10 = texel(y0.clone() + 1, x0.clone());
     let t11 = texel(y0 + 1, x0 + 1);
     let (gx, gy): (Tensor<2>, Tensor<2>) = (1.0 - fx.clone(), 1.0 - fy.clone());
-    t00 * (gx.clone() * gy.clone()) + t01 * (fx.clone() * gy) + t10 * (gx * fy.clone()) + t11 * (fx * fy)
+    let v = t00 * (gx.clone() * gy.clone()) + t01 * (fx.clone() * gy) + t10 * (gx * fy.clone()) + t11 * (fx * fy);
+    if masked { v.clone().narrow(1, 0, c - 1) / v.narrow(1, c - 1, 1).clamp_min(1e-6) } else { v }
 }

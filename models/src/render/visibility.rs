@@ -88,9 +88,8 @@ pub fn visibility(mesh: &RenderMesh, cameras: &[Camera], vertices: &[Vec<Vec3>],
             .iter()
             .map(|&p| {
                 let q = cam.world_to_camera(p).as_dvec3();
-                (q.z > NEAR as f64).then(|| {
-                    [cam.fx as f64 * q.x / q.z + cam.cx as f64, cam.fy as f64 * q.y / q.z + cam.cy as f64]
-                })
+                (q.z > NEAR as f64)
+                    .then(|| [cam.fx as f64 * q.x / q.z + cam.cx as f64, cam.fy as f64 * q.y / q.z + cam.cy as f64])
             })
             .collect();
         let corners = |f: u32| -> Option<[[f64; 2]; 3]> {

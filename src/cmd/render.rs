@@ -1,0 +1,60 @@
+//! `twolayer render`: a thin wrapper over `train::render`.
+
+use data::frames::FrameRange;
+use models::render::RendererConfig;
+use std::path::PathBuf;
+use train::backend::Backend;
+use train::render::{Driver, RenderOptions, RenderReport};
+
+#[derive(clap::Args)]
+pub struct RenderArgs {
+    #[arg(long)]
+    pub run: PathBuf,
+    /// The capture the run's dataset was built from.
+    #[arg(long)]
+    pub capture: PathBuf,
+    /// Dataset frames A..B[:step] (default: every held-out frame and as many training frames).
+    #[arg(long)]
+    pub frames: Option<FrameRange>,
+    /// Camera names, comma-separated, or `all`.
+    #[arg(long, default_value = "all")]
+    pub cameras: String,
+    /// What drives the clothing: `encoder` (reconstruction) or `tcn` (pose only).
+    #[arg(long, default_value = "encoder")]
+    pub driver: Driver,
+    /// Temporal CNN window for `--driver tcn` (default: the run config's).
+    #[arg(long)]
+    pub window: Option<usize>,
+    /// Eq. 4's depth falloff c (mm).
+    #[arg(long, default_value_t = 10.0)]
+    pub depth_falloff_mm: f64,
+    /// Write only the report, no per-view images.
+    #[arg(long)]
+    pub no_images: bool,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+}
+
+pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
+    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let cameras = (a.cameras != "all").then(|| a.cameras.split(',').map(|s| s.trim().to_string()).collect());
+    let opts = RenderOptions {
+        frames: a.frames,
+        cameras,
+        driver: a.driver,
+        window: a.window,
+        renderer: RendererConfig::new().with_depth_falloff_mm(a.depth_falloff_mm),
+        images: !a.no_images,
+    };
+    let r = train::render::render_run(&a.run, &a.capture, &a.out, &opts, &device)?;
+    for (name, s) in [("training", &r.training), ("held-out", &r.held_out)] {
+        println!(
+            "{name:>9} frames {:?}: avatar PSNR {:.2} dB, SSIM {:.4}; baseline (registered geometry, mean-view texture) {:.2} dB, {:.4} ({} views)",
+            s.frames, s.avatar.psnr_db, s.avatar.ssim, s.baseline.psnr_db, s.baseline.ssim, s.avatar.views
+        );
+    }
+    println!("{:.1} s → {} (report.md, <frame>_<camera>.png: captured | rendered | error)", r.seconds, a.out.display());
+    Ok(r)
+}

@@ -1,0 +1,177 @@
+//! `train::render` on a real (tiny) synthetic capture: the renders line up with the capture (the
+//! baseline's silhouettes against the capture's segmentation; the view rays against the
+//! dataset's), the report and images are written, and bad input is refused with nothing written.
+
+use burn::tensor::Device;
+use data::capture::Capture;
+use data::dataset::{DatasetOptions, UvDataset, build_dataset};
+use data::registered::RegisteredSequence;
+use data::synth::config::SynthConfig;
+use data::synth::synthesize;
+use geometry::uv::UvMapping;
+use models::render::RendererConfig;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use train::config::TrainingConfig;
+use train::render::{Driver, RenderOptions, render_run, view_rays};
+use train::trainer::{TrainOptions, train};
+
+struct Shared {
+    dir: tempfile::TempDir,
+    capture: PathBuf,
+    dataset: PathBuf,
+    run: PathBuf,
+}
+
+/// 8 frames, 3 cameras at 64², 16² maps, 3 held out; the tiny config trained 3 iterations, and a
+/// temporal CNN with window 3.
+fn shared() -> &'static Shared {
+    static S: OnceLock<Shared> = OnceLock::new();
+    S.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = SynthConfig::default();
+        c.motion.frames = "40..48".into();
+        c.cameras.per_ring = 1;
+        c.cameras.width = 64;
+        c.cameras.height = 64;
+        c.render.texture_size = 128;
+        c.render.ao_rays = 8;
+        // Exact labels, so that the silhouettes can be compared with the renders'.
+        c.detector.label_flip_probability = 0.0;
+        let capture = dir.path().join("capture");
+        synthesize(&c, &data::AssetPaths::default(), &capture, &|_, _| {}).unwrap();
+        let cap = Capture::open(&capture).unwrap();
+        let seq = RegisteredSequence::open(&capture.join("gt")).unwrap();
+        let opts = DatasetOptions {
+            geometry_size: 16,
+            texture_size: 16,
+            ao_size: 16,
+            ao_rays: 8,
+            validation_fraction: 0.4,
+            ..DatasetOptions::default()
+        };
+        let dataset = dir.path().join("dataset");
+        build_dataset(&cap, &seq, "ground truth", &opts, &dataset, &|_, _| {}).unwrap();
+        let cfg = TrainingConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tiny.toml")).unwrap();
+        let run = dir.path().join("run");
+        let o = TrainOptions { iterations: Some(3), ..TrainOptions::default() };
+        train(&cfg, &dataset, &run, &o, &|_, _, _, _| {}).unwrap();
+        train::tcn::train_tcn(&run, 3, Some(2), None, &Device::flex()).unwrap();
+        Shared { dir, capture, dataset, run }
+    })
+}
+
+fn options(driver: Driver) -> RenderOptions {
+    RenderOptions {
+        frames: None,
+        cameras: None,
+        driver,
+        window: Some(3),
+        renderer: RendererConfig::new(),
+        images: true,
+    }
+}
+
+#[test]
+fn renders_line_up_with_the_capture_and_are_scored() {
+    let s = shared();
+    let out = s.dir.path().join("render_encoder");
+    let r = render_run(&s.run, &s.capture, &out, &options(Driver::Encoder), &Device::flex()).unwrap();
+    println!("{}", std::fs::read_to_string(out.join("report.md")).unwrap());
+    // Default frames: the 3 held-out ones and 3 training frames, every camera.
+    assert_eq!(r.held_out.frames, vec![5, 6, 7]);
+    assert_eq!(r.training.frames.len(), 3);
+    assert_eq!(r.held_out.avatar.views, 9);
+    let cap = Capture::open(&s.capture).unwrap();
+    let (photo, seg) = (cap.read_image(0, 5).unwrap(), cap.read_segmentation(0, 5).unwrap());
+    let mask: Vec<bool> = seg.data.iter().map(|&l| l != 0).collect();
+    let black = train::image_metrics::psnr(&photo.data, &vec![0; photo.data.len()], &mask);
+    // The baseline is the capture's own (ground-truth) geometry: its silhouettes must be the
+    // capture's exact segmentation up to the antialiased outline.
+    for split in [&r.training, &r.held_out] {
+        assert!(split.baseline.mask_iou > 0.99, "baseline mask IoU {}", split.baseline.mask_iou);
+        // Colour: far above a black render's (16² textures on 64² images are blurry, so not more).
+        assert!(split.baseline.psnr_db > black + 5.0, "baseline {} dB, black {black} dB", split.baseline.psnr_db);
+        assert!(split.avatar.psnr_db.is_finite() && split.avatar.ssim.is_finite());
+        assert!(split.avatar.mask_iou > 0.5, "avatar mask IoU {}", split.avatar.mask_iou);
+    }
+    let strip = data::image::Image8::read(&out.join("000005_cam00.png")).unwrap();
+    assert_eq!((strip.width, strip.height, strip.channels), (192, 64, 3));
+    assert!(out.join("report.json").is_file());
+    // Driven by pose only, from the temporal CNN.
+    let tcn = render_run(&s.run, &s.capture, &s.dir.path().join("render_tcn"), &options(Driver::Tcn), &Device::flex())
+        .unwrap();
+    assert!(tcn.held_out.avatar.psnr_db.is_finite() && tcn.held_out.avatar.mask_iou > 0.5);
+}
+
+#[test]
+fn view_rays_match_the_datasets() {
+    let s = shared();
+    let ds = UvDataset::open(&s.dataset).unwrap();
+    let seq = RegisteredSequence::open(&s.capture.join("gt")).unwrap();
+    let cap = Capture::open(&s.capture).unwrap();
+    let frame = 2;
+    let t = &seq.garment;
+    let tsz = ds.manifest.texture_size;
+    let mapping = UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, tsz, tsz).unwrap();
+    let fk = geometry::skeleton::forward_kinematics(&seq.rig, &seq.poses[frame]);
+    let posed = seq.garment_vertices(frame).unwrap();
+    let stored = ds.read_frame(frame).unwrap();
+    let dirs = stored.get("clothing.view_dir").unwrap().to_f32();
+    let n = tsz * tsz;
+    let mut worst = 0.0f32;
+    for (ci, name) in ds.manifest.cameras.iter().enumerate() {
+        let cam = cap.cameras.iter().find(|c| &c.name == name).unwrap();
+        let ours = view_rays(&mapping.raster, &t.mesh.faces, &posed, fk.rotations[0].transpose(), cam);
+        for i in 0..3 * n {
+            worst = worst.max((ours[i] - dirs[ci * 3 * n + i]).abs());
+        }
+    }
+    // The dataset stores them as f16.
+    assert!(worst < 2e-3, "view rays differ from the dataset's by {worst}");
+}
+
+#[test]
+fn bad_input_is_refused_and_nothing_is_written() {
+    let s = shared();
+    let device = Device::flex();
+    let out = s.dir.path().join("refused");
+    let err = |o: &RenderOptions, capture: &Path| {
+        let e = render_run(&s.run, capture, &out, o, &device).unwrap_err().to_string();
+        assert!(!out.exists() && !out.with_extension("partial").exists(), "{e}: something was written");
+        e
+    };
+    let mut o = options(Driver::Encoder);
+    o.cameras = Some(vec!["cam00".into(), "nope".into()]);
+    let e = err(&o, &s.capture);
+    assert!(e.contains("'nope'") && e.contains("cameras.json"), "{e}");
+    let mut o = options(Driver::Encoder);
+    o.frames = Some("6..12".parse().unwrap());
+    let e = err(&o, &s.capture);
+    assert!(e.contains("--frames 6..12") && e.contains("0..8"), "{e}");
+    let mut o = options(Driver::Tcn);
+    o.window = Some(5);
+    let e = err(&o, &s.capture);
+    assert!(e.contains("L05") && e.contains("train-tcn"), "{e}");
+    // A capture whose cameras differ from the dataset's.
+    let other = s.dir.path().join("other_capture");
+    copy_dir(&s.capture, &other);
+    let cams = other.join("cameras.json");
+    let text = std::fs::read_to_string(&cams).unwrap().replacen("\"fx\":", "\"fx\":1", 1);
+    std::fs::write(&cams, text).unwrap();
+    let e = err(&options(Driver::Encoder), &other);
+    assert!(e.contains("cameras.json") && e.contains("does not match the dataset"), "{e}");
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let p = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &p);
+        } else {
+            std::fs::copy(e.path(), p).unwrap();
+        }
+    }
+}
