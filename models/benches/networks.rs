@@ -25,6 +25,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
+mod common;
+use common::assets;
+
 const CASES: &[&str] = &[
     "conv3x3-native",
     "conv3x3-im2col",
@@ -84,33 +87,6 @@ fn peak_rss_mb() -> f64 {
         .and_then(|l| l.split_whitespace().nth(1))
         .and_then(|k| k.parse::<f64>().ok())
         .map_or(f64::NAN, |kb| kb / 1024.0)
-}
-
-struct Assets {
-    body: BodyModel,
-    clothing: (geometry::mesh::SubMesh, geometry::rig::SkinWeights, UvLayout),
-}
-
-fn assets() -> Assets {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/assets/makehuman");
-    let body = BodyModel::load(
-        &root.join("base.obj"),
-        &root.join("rigs/rig.cmu_mb.json"),
-        &root.join("rigs/weights.cmu_mb.json"),
-    )
-    .expect("body assets");
-    let upper = ["LowerBack", "Spine", "Spine1", "LeftShoulder", "RightShoulder", "LeftArm", "RightArm"];
-    let joints: Vec<usize> = upper.iter().map(|n| body.rig.index(n).unwrap()).collect();
-    let keep: Vec<bool> = (0..body.mesh.num_vertices())
-        .map(|v| body.weights.of(v).filter(|(j, _)| joints.contains(j)).map(|(_, w)| w).sum::<f32>() > 0.5)
-        .collect();
-    let sub = body.mesh.submesh_by_vertices(&keep);
-    let weights = body.weights.subset(&sub.vertex_to_parent);
-    let layout = UvLayout {
-        uvs: body.uv.uvs.clone(),
-        face_uvs: sub.face_to_parent.iter().map(|&f| body.uv.face_uvs[f as usize]).collect(),
-    };
-    Assets { body, clothing: (sub, weights, layout) }
 }
 
 fn randn<const D: usize>(shape: [usize; D], std: f32, rng: &mut Rng, device: &Device) -> Tensor<D> {

@@ -1,4 +1,5 @@
-//! `twolayer demo`: the main job on the embedded defaults, with small settings.
+//! `twolayer demo`: the main job on the embedded defaults, with small settings; it ends with
+//! textured renders of held-out frames (`twolayer render`).
 
 use super::{dataset, synth, train};
 use std::path::PathBuf;
@@ -99,6 +100,23 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         window: None,
         device: ::train::backend::Backend::Flex,
     })?;
+    step("render: textured renders of held-out frames into every capture camera");
+    let renders = a.out.join("renders");
+    // Every 5th held-out frame (the last 20 % of the dataset's frames).
+    let held_out = data::dataset::UvDataset::open(&ds)?.manifest.validation_frames;
+    let (first, last) = (held_out[0], held_out[held_out.len() - 1]);
+    super::render::run(super::render::RenderArgs {
+        run: run.clone(),
+        capture: capture.clone(),
+        frames: Some(data::frames::FrameRange { start: first, end: Some(last + 1), step: 5 }),
+        cameras: "all".into(),
+        driver: ::train::render::Driver::Encoder,
+        window: None,
+        depth_falloff_mm: 10.0,
+        no_images: false,
+        out: renders.clone(),
+        device: ::train::backend::Backend::Flex,
+    })?;
     step("done");
     println!("\noutputs:");
     for (what, p) in [
@@ -106,6 +124,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         ("UV dataset (manifest.json, frames/*.safetensors)", &ds),
         ("run (config.json, metrics.csv, plots/, checkpoints/, eval/, tcn/)", &run),
         ("animation (body_*.obj, clothing_*.obj, frame_*.png)", &anim),
+        ("renders (report.md; <frame>_<camera>.png: captured | rendered | error)", &renders),
     ] {
         println!("  {what}: {}", p.display());
     }

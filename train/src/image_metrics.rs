@@ -51,20 +51,33 @@ fn reflect(i: isize, n: usize) -> usize {
     (if m < n { m } else { period - 1 - m }) as usize
 }
 
+/// Per position along an axis of length `n`, the reflected indices of its window.
+fn taps(n: usize) -> Vec<[usize; 2 * RADIUS + 1]> {
+    (0..n).map(|i| std::array::from_fn(|d| reflect(i as isize + d as isize - RADIUS as isize, n))).collect()
+}
+
 /// Separable Gaussian blur of a `w × h` plane.
 fn blur(x: &[f64], w: usize, h: usize) -> Vec<f64> {
     let k = kernel();
-    let r = RADIUS as isize;
+    let (tx, ty) = (taps(w), taps(h));
     let mut tmp = vec![0.0; w * h];
     for y in 0..h {
-        for xx in 0..w {
-            tmp[y * w + xx] = (-r..=r).map(|d| k[(d + r) as usize] * x[y * w + reflect(xx as isize + d, w)]).sum();
+        let row = &x[y * w..(y + 1) * w];
+        for (xx, t) in tx.iter().enumerate() {
+            let mut acc = 0.0;
+            for d in 0..k.len() {
+                acc += k[d] * row[t[d]];
+            }
+            tmp[y * w + xx] = acc;
         }
     }
     let mut out = vec![0.0; w * h];
-    for y in 0..h {
-        for xx in 0..w {
-            out[y * w + xx] = (-r..=r).map(|d| k[(d + r) as usize] * tmp[reflect(y as isize + d, h) * w + xx]).sum();
+    for (y, t) in ty.iter().enumerate() {
+        for d in 0..k.len() {
+            let (kd, src) = (k[d], &tmp[t[d] * w..(t[d] + 1) * w]);
+            for (o, s) in out[y * w..(y + 1) * w].iter_mut().zip(src) {
+                *o += kd * s;
+            }
         }
     }
     out
@@ -160,7 +173,8 @@ mod tests {
         let (w, h) = (40, 30);
         let (a, b) = pair(w, h);
         let map = ssim_map(&a, &b, w, h);
-        let crop: Vec<f64> = (5..h - 5).flat_map(|y| (5..w - 5).map(move |x| (x, y))).map(|(x, y)| map[y * w + x]).collect();
+        let crop: Vec<f64> =
+            (5..h - 5).flat_map(|y| (5..w - 5).map(move |x| (x, y))).map(|(x, y)| map[y * w + x]).collect();
         let mean = crop.iter().sum::<f64>() / crop.len() as f64;
         println!("mean SSIM (cropped) {mean:.10}");
         assert!((mean - SKIMAGE_REFERENCE).abs() < 1e-6, "{mean} vs scikit-image {SKIMAGE_REFERENCE}");

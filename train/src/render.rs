@@ -40,6 +40,7 @@ use glam::Mat3;
 use models::avatar::{AvatarOutput, TwoLayerAvatar};
 use models::render::{LayerScene, RenderMesh, Rendered, Renderer, RendererConfig};
 use serde::Serialize;
+use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
@@ -102,6 +103,9 @@ pub struct SplitReport {
 pub struct RenderReport {
     pub driver: Driver,
     pub cameras: Vec<String>,
+    /// The cameras whose unwrapped textures the networks were trained on (the others are novel
+    /// views).
+    pub trained_cameras: Vec<String>,
     pub depth_falloff_mm: f64,
     pub training: SplitReport,
     pub held_out: SplitReport,
@@ -232,12 +236,21 @@ fn host_vertices(t: Tensor<3>) -> Vec<Vec3> {
     v.chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
 }
 
-fn to_u8(t: Tensor<4>, index: usize) -> Vec<u8> {
-    let [_, c, h, w] = t.dims();
-    let v: Vec<f32> = t.slice([index..index + 1, 0..c, 0..h, 0..w]).into_data().try_into_vec::<f32>().expect("f32");
-    // Planar → interleaved RGB.
+fn host(t: Tensor<4>) -> Vec<f32> {
+    t.into_data().try_into_vec::<f32>().expect("f32")
+}
+
+/// `[B, C, H, W]` (0–255 units) → per sample, interleaved 8-bit, samples one after another.
+fn all_u8(t: Tensor<4>) -> Vec<u8> {
+    let [b, c, h, w] = t.dims();
+    let v = host(t);
     let n = h * w;
-    (0..n * c).map(|j| v[(j % c) * n + j / c].round().clamp(0.0, 255.0) as u8).collect()
+    (0..b * n * c)
+        .map(|j| {
+            let (s, j) = (j / (n * c), j % (n * c));
+            v[s * c * n + (j % c) * n + j / c].round().clamp(0.0, 255.0) as u8
+        })
+        .collect()
 }
 
 fn heat(err: f32) -> [u8; 3] {
@@ -459,34 +472,42 @@ pub fn render_run(
             scene(&meshes[li], posed, texture, seen)
         };
         let baseline: Rendered = renderer.render(&cameras, &layer(0), Some(&layer(1)));
-        for (k, (&c, cam)) in cams.iter().zip(&cameras).enumerate() {
-            let photo = capture.read_image(c, cf)?;
-            let seg = capture.read_segmentation(c, cf)?;
-            if photo.channels != 3 || photo.width != cam.width as usize || photo.height != cam.height as usize {
-                return Err(TrainError::Other(format!(
-                    "{}: {}×{}×{} image for a {}×{} RGB camera",
-                    capture.image_path(c, cf).display(),
-                    photo.width,
-                    photo.height,
-                    photo.channels,
-                    cam.width,
-                    cam.height
-                )));
-            }
-            let mask: Vec<bool> = seg.data.iter().step_by(seg.channels).map(|&l| l != 0).collect();
-            let (w, h) = (photo.width, photo.height);
-            let split = held_out as usize;
-            for (method, img) in [&avatar, &baseline].into_iter().enumerate() {
-                let rgb = to_u8(img.image.clone(), k);
-                let cov: Vec<f32> =
-                    img.coverage.clone().narrow(0, k, 1).into_data().try_into_vec::<f32>().expect("f32");
-                let v = [psnr(&photo.data, &rgb, &mask), ssim(&photo.data, &rgb, w, h, &mask), iou(&cov, &mask)];
-                tally.all[split][method].add(v);
-                tally.per_camera[split][method].entry(cam.name.clone()).or_default().add(v);
-                if opts.images {
-                    let name = format!("{f:06}_{}{}.png", cam.name, ["", "_baseline"][method]);
-                    strip(&photo, &rgb).write(&staging.join(name))?;
+        let images = [&avatar, &baseline].map(|r| (all_u8(r.image.clone()), host(r.coverage.clone())));
+        let split = held_out as usize;
+        let scored: Vec<[[f64; 3]; 2]> = cams
+            .par_iter()
+            .zip(&cameras)
+            .enumerate()
+            .map(|(k, (&c, cam))| -> Result<[[f64; 3]; 2], TrainError> {
+                let photo = capture.read_image(c, cf)?;
+                let seg = capture.read_segmentation(c, cf)?;
+                let (w, h) = (cam.width as usize, cam.height as usize);
+                if photo.channels != 3 || photo.width != w || photo.height != h {
+                    return Err(TrainError::Other(format!(
+                        "{}: {}×{}×{} image for a {w}×{h} RGB camera",
+                        capture.image_path(c, cf).display(),
+                        photo.width,
+                        photo.height,
+                        photo.channels
+                    )));
                 }
+                let mask: Vec<bool> = seg.data.iter().step_by(seg.channels).map(|&l| l != 0).collect();
+                let mut v = [[0.0; 3]; 2];
+                for (method, (rgb, cov)) in images.iter().enumerate() {
+                    let (rgb, cov) = (&rgb[k * 3 * w * h..(k + 1) * 3 * w * h], &cov[k * w * h..(k + 1) * w * h]);
+                    v[method] = [psnr(&photo.data, rgb, &mask), ssim(&photo.data, rgb, w, h, &mask), iou(cov, &mask)];
+                    if opts.images {
+                        let name = format!("{f:06}_{}{}.png", cam.name, ["", "_baseline"][method]);
+                        strip(&photo, rgb).write(&staging.join(name))?;
+                    }
+                }
+                Ok(v)
+            })
+            .collect::<Result<_, _>>()?;
+        for (cam, v) in cameras.iter().zip(scored) {
+            for method in 0..2 {
+                tally.all[split][method].add(v[method]);
+                tally.per_camera[split][method].entry(cam.name.clone()).or_default().add(v[method]);
             }
         }
     }
@@ -500,6 +521,7 @@ pub fn render_run(
     let report = RenderReport {
         driver: opts.driver,
         cameras: cameras.iter().map(|c| c.name.clone()).collect(),
+        trained_cameras: m.cameras.clone(),
         depth_falloff_mm: opts.renderer.depth_falloff_mm,
         training: split(0),
         held_out: split(1),
@@ -533,10 +555,21 @@ fn report_md(r: &RenderReport) -> String {
             s.baseline.mask_iou
         ));
     }
-    md.push_str("\n## Per camera (held-out frames)\n\n| camera | avatar PSNR | avatar SSIM | baseline PSNR | baseline SSIM |\n|---|---|---|---|---|\n");
-    for (cam, a) in &r.held_out.avatar_per_camera {
-        let b = &r.held_out.baseline_per_camera[cam];
-        md.push_str(&format!("| {cam} | {:.2} | {:.4} | {:.2} | {:.4} |\n", a.psnr_db, a.ssim, b.psnr_db, b.ssim));
+    for (name, s) in [("training", &r.training), ("held-out", &r.held_out)] {
+        if s.avatar.views == 0 {
+            continue;
+        }
+        md.push_str(&format!(
+            "\n## Per camera ({name} frames)\n\n| camera | trained on | avatar PSNR | avatar SSIM | baseline PSNR | baseline SSIM |\n|---|---|---|---|---|---|\n"
+        ));
+        for (cam, a) in &s.avatar_per_camera {
+            let b = &s.baseline_per_camera[cam];
+            let trained = if r.trained_cameras.contains(cam) { "yes" } else { "no (novel view)" };
+            md.push_str(&format!(
+                "| {cam} | {trained} | {:.2} | {:.4} | {:.2} | {:.4} |\n",
+                a.psnr_db, a.ssim, b.psnr_db, b.ssim
+            ));
+        }
     }
     md.push_str(&format!("\nCameras: {}. {:.1} s.\n", r.cameras.join(", "), r.seconds));
     md
