@@ -124,11 +124,15 @@ pub fn animate(a: AnimateArgs) -> anyhow::Result<()> {
     let bvh = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
     let s = train::animate::animate(&a.run, &bvh, &a.out, a.frames, a.fps, a.window, &device)?;
     println!(
-        "animated {} frames (window {}) in {:.1} s → {} (body_*.obj, clothing_*.obj, frame_*.png)",
+        "animated {} frames (window {}) in {:.1} s → {} (body_*.obj, clothing_*.obj, textured frame_*.png, animation.gif{})",
         s.frames,
         s.window,
         s.seconds,
-        a.out.display()
+        a.out.display(),
+        if s.mp4.is_some() { ", animation.mp4" } else { "" }
     );
+    if let Some(note) = &s.mp4_note {
+        println!("{note}");
+    }
     Ok(())
 }

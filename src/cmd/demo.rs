@@ -123,7 +123,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         ("capture (images, segmentation, keypoints, scans, gt/)", &capture),
         ("UV dataset (manifest.json, frames/*.safetensors)", &ds),
         ("run (config.json, metrics.csv, plots/, checkpoints/, eval/, tcn/)", &run),
-        ("animation (body_*.obj, clothing_*.obj, frame_*.png)", &anim),
+        ("animation (body_*.obj, clothing_*.obj, textured frame_*.png, animation.gif)", &anim),
         ("renders (report.md; <frame>_<camera>.png: captured | rendered | error)", &renders),
     ] {
         println!("  {what}: {}", p.display());

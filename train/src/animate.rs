@@ -1,10 +1,13 @@
 //! `twolayer animate`: drive the avatar by pose only (seed §6 of the paper, via the notes) — the
 //! temporal CNN maps the window of recent poses to the clothing latent, the clothing decoder
 //! decodes it, the body decoder decodes pose (face at its mean); both layers are posed by LBS
-//! and written as per-frame OBJ meshes, plus a shaded preview image per frame.
+//! and written as per-frame OBJ meshes, and rendered with their view-dependent textures
+//! ([`crate::views`]) from a camera that orbits the subject once over the clip: `frame_*.png`,
+//! `animation.gif`, and `animation.mp4` when `ffmpeg` is on PATH.
 
 use crate::tcn::load_tcn;
 use crate::trainer::{TrainError, load_trained};
+use crate::views::AvatarViews;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::dataset::batcher::pose_window;
 use data::frames::FrameRange;
@@ -13,17 +16,19 @@ use geometry::Vec3;
 use geometry::bvh::Bvh;
 use geometry::camera::Camera;
 use geometry::lbs::{skinning_transforms, transforms_3x4};
-use geometry::mesh::TriMesh;
-use geometry::raster::{NO_HIT, rasterize};
 use geometry::retarget::{JointMap, Retarget, resample_frames};
 use geometry::skeleton::forward_kinematics;
-use std::path::Path;
+use models::render::RendererConfig;
+use std::path::{Path, PathBuf};
 
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct AnimateSummary {
     pub frames: usize,
     pub window: usize,
     pub seconds: f64,
+    /// The MP4, or why there is none (no ffmpeg on PATH).
+    pub mp4: Option<PathBuf>,
+    pub mp4_note: Option<String>,
 }
 
 fn err(e: impl std::fmt::Display) -> TrainError {
@@ -41,29 +46,57 @@ fn to_vec3(t: Tensor<3>) -> Vec<Vec3> {
     v.chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
 }
 
-/// A shaded preview: body in skin tone, clothing in red, Lambert from the camera.
-fn preview(camera: &Camera, layers: &[&TriMesh]) -> Image8 {
-    let frags = rasterize(camera, layers, false);
-    let normals: Vec<Vec<Vec3>> = layers.iter().map(|m| m.vertex_normals()).collect();
-    let colours = [Vec3::new(0.85, 0.65, 0.55), Vec3::new(0.75, 0.18, 0.15)];
-    let mut im = Image8::new(frags.width, frags.height, 3);
-    let eye = camera.centre();
-    for i in 0..frags.width * frags.height {
-        let m = frags.mesh[i];
-        if m == NO_HIT {
-            continue;
-        }
-        let (mesh, f, b) = (layers[m as usize], frags.face[i] as usize, frags.bary[i]);
-        let face = mesh.faces[f];
-        let n: Vec3 = (0..3).map(|k| normals[m as usize][face[k] as usize] * b[k]).sum::<Vec3>().normalize_or_zero();
-        let p: Vec3 = (0..3).map(|k| mesh.positions[face[k] as usize] * b[k]).sum();
-        let shade = 0.25 + 0.75 * n.dot((eye - p).normalize()).abs();
-        let c = colours[m as usize] * shade;
-        for k in 0..3 {
-            im.data[3 * i + k] = (c[k].clamp(0.0, 1.0) * 255.0) as u8;
+/// The orbiting camera of frame `t` of `n`: 3.2 m from the root, one turn over the clip.
+fn orbit(root: Vec3, t: usize, n: usize) -> Camera {
+    let a = t as f32 / n.max(1) as f32 * std::f32::consts::TAU;
+    let eye = root + Vec3::new(3200.0 * a.sin(), 100.0, 3200.0 * a.cos());
+    Camera::look_at("orbit", eye, root + Vec3::new(0.0, 50.0, 0.0), Vec3::Y, 256, 256, 40.0)
+}
+
+fn rgb8(t: Tensor<4>) -> Vec<u8> {
+    let [_, c, h, w] = t.dims();
+    let v: Vec<f32> = t.into_data().try_into_vec::<f32>().expect("f32");
+    (0..h * w * c).map(|j| v[(j % c) * h * w + j / c].round().clamp(0.0, 255.0) as u8).collect()
+}
+
+/// An endlessly looping GIF of RGB frames, written atomically.
+fn write_gif(frames: &[Image8], fps: f32, path: &Path) -> Result<(), TrainError> {
+    use image::codecs::gif::{GifEncoder, Repeat};
+    let mut bytes = Vec::new();
+    {
+        let mut enc = GifEncoder::new_with_speed(&mut bytes, 10);
+        enc.set_repeat(Repeat::Infinite).map_err(err)?;
+        let delay = image::Delay::from_numer_denom_ms(1000, fps.max(1.0).round() as u32);
+        for f in frames {
+            let rgba: Vec<u8> = f.data.chunks(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
+            let buf = image::RgbaImage::from_raw(f.width as u32, f.height as u32, rgba).expect("frame size");
+            enc.encode_frame(image::Frame::from_parts(buf, 0, 0, delay)).map_err(err)?;
         }
     }
-    im
+    geometry::error::write_atomic(path, &bytes).map_err(err)
+}
+
+/// `frame_%05d.png` → `animation.mp4` with ffmpeg when it is on PATH; `None` (and why) otherwise.
+fn write_mp4(dir: &Path, fps: f32) -> Result<Option<PathBuf>, String> {
+    let found = std::process::Command::new("ffmpeg").arg("-version").output().is_ok_and(|o| o.status.success());
+    if !found {
+        return Err("ffmpeg is not on PATH: no MP4 written".into());
+    }
+    let tmp = dir.join("animation.partial.mp4");
+    let out = std::process::Command::new("ffmpeg")
+        .args(["-y", "-loglevel", "error", "-framerate", &fps.to_string(), "-i"])
+        .arg(dir.join("frame_%05d.png"))
+        .args(["-pix_fmt", "yuv420p", "-c:v", "libx264"])
+        .arg(&tmp)
+        .output()
+        .map_err(|e| format!("ffmpeg: {e}"))?;
+    if !out.status.success() {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(format!("ffmpeg failed: {}", String::from_utf8_lossy(&out.stderr).trim()));
+    }
+    let mp4 = dir.join("animation.mp4");
+    std::fs::rename(&tmp, &mp4).map_err(|e| format!("{}: {e}", mp4.display()))?;
+    Ok(Some(mp4))
 }
 
 pub fn animate(
@@ -89,10 +122,9 @@ pub fn animate(
         range.frames(resampled.len()).map_err(|m| TrainError::Other(format!("{}: {m}", bvh_path.display())))?;
     let poses = rt.poses(rig, &bvh, &picked.iter().map(|&i| resampled[i]).collect::<Vec<_>>());
     let vectors: Vec<Vec<f32>> = poses.iter().map(|p| p.pose_vector()).collect();
-    let (p, f, s) = (ds.manifest.pose_dim, ds.manifest.face_dim, ds.manifest.texture_size);
-    // The view only changes the texture; geometry is decoded with rays along −z (root frame).
-    let rays: Vec<f32> = (0..3 * s * s).map(|i| if i / (s * s) == 2 { -1.0 } else { 0.0 }).collect();
-    let rays = Tensor::<4>::from_data(TensorData::new(rays, [1, 3, s, s]), device);
+    let (p, f) = (ds.manifest.pose_dim, ds.manifest.face_dim);
+    let views = AvatarViews::new(&ds, &RendererConfig::new(), device)?;
+    let mut frames_rgb = Vec::new();
     std::fs::create_dir_all(out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;
     let faces = [&reg.body.mesh.faces, &reg.garment.mesh.faces];
     let uvs = [&reg.body.uv, &reg.garment.uv];
@@ -101,33 +133,30 @@ pub fn animate(
         let z = tcn.forward(Tensor::from_data(TensorData::new(w, [1, window, p]), device));
         let pv = Tensor::<2>::from_data(TensorData::new(vectors[t].clone(), [1, p]), device);
         let face = Tensor::<2>::zeros([1, f], device);
-        let dec = model.decoder.forward(pv, face, None, z, rays.clone(), rays.clone());
         let tr = transforms(rig, pose, device);
-        let mut meshes = Vec::new();
-        for (li, geo) in [dec.body.geometry, dec.clothing.geometry].into_iter().enumerate() {
-            let g = &ctx.geometry[li];
-            let posed = to_vec3(g.lbs.forward(g.unposed(geo), tr.clone()));
+        let fk = forward_kinematics(rig, pose);
+        let cam = orbit(fk.positions[0], t, poses.len());
+        let decoded = views.decode(&model, &ctx, pv, face, None, z, tr, fk.rotations[0].transpose(), &[cam.clone()]);
+        for (li, posed) in decoded.posed.iter().enumerate() {
             let name = ["body", "clothing"][li];
             geometry::obj::write_obj(
                 &out.join(format!("{name}_{t:05}.obj")),
-                &posed,
+                &to_vec3(posed.clone()),
                 faces[li],
                 Some((&uvs[li].uvs, &uvs[li].face_uvs)),
             )
             .map_err(err)?;
-            meshes.push(TriMesh::new(posed, faces[li].clone()));
         }
-        let root = forward_kinematics(rig, pose).positions[0];
-        let cam = Camera::look_at(
-            "preview",
-            root + Vec3::new(0.0, 100.0, 3200.0),
-            root + Vec3::new(0.0, 50.0, 0.0),
-            Vec3::Y,
-            256,
-            256,
-            40.0,
-        );
-        preview(&cam, &[&meshes[0], &meshes[1]]).write(&out.join(format!("frame_{t:05}.png"))).map_err(err)?;
+        let image = views.render(&[cam], &decoded).image;
+        let [_, _, h, w] = image.dims();
+        let frame = Image8 { width: w, height: h, channels: 3, data: rgb8(image) };
+        frame.write(&out.join(format!("frame_{t:05}.png"))).map_err(err)?;
+        frames_rgb.push(frame);
     }
-    Ok(AnimateSummary { frames: poses.len(), window, seconds: timer.elapsed().as_secs_f64() })
+    write_gif(&frames_rgb, fps, &out.join("animation.gif"))?;
+    let (mp4, mp4_note) = match write_mp4(out, fps) {
+        Ok(p) => (p, None),
+        Err(note) => (None, Some(note)),
+    };
+    Ok(AnimateSummary { frames: poses.len(), window, seconds: timer.elapsed().as_secs_f64(), mp4, mp4_note })
 }

@@ -14,6 +14,7 @@ pub mod plot;
 pub mod render;
 pub mod tcn;
 pub mod trainer;
+pub mod views;
 
 /// Writes JSON atomically, mapping errors into the trainer's.
 pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<(), trainer::TrainError> {

@@ -3,14 +3,11 @@
 //!
 //! Per dataset frame: the body is decoded from pose + face, the clothing from its encoder (μ of
 //! the frame's geometry and mean-view texture: reconstruction) or from the temporal CNN (the
-//! window of poses only); both layers are posed by LBS with the frame's joint transforms; each
-//! camera's final view-dependent texture `denorm(texture + residual) × shadow` is decoded with
-//! that camera's view rays (computed like the dataset's: per texel, the ray from the camera
-//! centre to the decoded posed surface, in the root joint's frame) and the shadow from the
-//! ambient occlusion of the decoded geometry (both layers occluding, the dataset builder's
-//! default 24 rays within 300 mm); then [`models::render`] draws both layers (Eq. 4, depth falloff
-//! `c`) into the camera. The **baseline** renders the frame's registered geometry with its
-//! mean-view unwrapped texture, so the numbers have a reference.
+//! window of poses only); both layers are posed by LBS with the frame's joint transforms, each
+//! camera gets its own view-dependent texture and shadow, and [`models::render`] draws both
+//! layers (Eq. 4, depth falloff `c`) into the camera ([`crate::views`]). The **baseline** renders
+//! the frame's registered geometry with its mean-view unwrapped texture, so the numbers have
+//! a reference.
 //!
 //! Writes, per frame and camera, `DIR/<frame>_<camera>.png`: captured | rendered | |error| heat
 //! map (mean over channels, black 0 → red → yellow → white ≥ 64 of 255), and the same strip of
@@ -23,24 +20,19 @@ use crate::context::AvatarContext;
 use crate::image_metrics::{psnr, ssim};
 use crate::tcn::{load_tcn, tcn_dir};
 use crate::trainer::{TrainError, load_trained};
+use crate::views::AvatarViews;
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::capture::Capture;
-use data::dataset::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset, pose_window};
-use data::dataset::{DatasetOptions, LAYERS, UvDataset};
+use data::dataset::UvDataset;
+use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
 use data::frames::FrameRange;
 use data::image::Image8;
-use geometry::Vec3;
 use geometry::camera::Camera;
-use geometry::mesh::TriMesh;
-use geometry::spatial::{TriangleBvh, ambient_occlusion};
-use geometry::uv::{UvMapping, UvRaster, to_uv};
-use glam::Mat3;
-use models::avatar::{AvatarOutput, TwoLayerAvatar};
-use models::render::{LayerScene, RenderMesh, Rendered, Renderer, RendererConfig};
-use serde::Serialize;
+use models::render::{Rendered, RendererConfig};
 use rayon::prelude::*;
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
@@ -209,33 +201,6 @@ fn check_capture(ds: &UvDataset, capture: &Capture) -> Result<(), TrainError> {
     }
 }
 
-/// Per texel of a `T × T` raster, the unit ray from the camera centre to the posed surface, in
-/// the root joint's frame (`root_t` = the root's world rotation transposed): `[3, T, T]` planar,
-/// zero on uncovered texels (as the dataset's view directions).
-pub fn view_rays(raster: &UvRaster, faces: &[[u32; 3]], posed: &[Vec3], root_t: Mat3, camera: &Camera) -> Vec<f32> {
-    let n = raster.width * raster.height;
-    let mut out = vec![0.0; 3 * n];
-    let eye = camera.centre();
-    for i in 0..n {
-        let f = raster.texel_face[i];
-        if f == geometry::uv::NO_FACE {
-            continue;
-        }
-        let (fv, b) = (faces[f as usize], raster.texel_bary[i]);
-        let p: Vec3 = (0..3).map(|k| posed[fv[k] as usize] * b[k]).sum();
-        let d = root_t * (p - eye).normalize();
-        for k in 0..3 {
-            out[k * n + i] = d[k];
-        }
-    }
-    out
-}
-
-fn host_vertices(t: Tensor<3>) -> Vec<Vec3> {
-    let v: Vec<f32> = t.into_data().try_into_vec::<f32>().expect("f32");
-    v.chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
-}
-
 fn host(t: Tensor<4>) -> Vec<f32> {
     t.into_data().try_into_vec::<f32>().expect("f32")
 }
@@ -274,96 +239,6 @@ fn strip(captured: &Image8, rendered: &[u8]) -> Image8 {
         }
     }
     out
-}
-
-/// The decoded avatar of one frame for `b` cameras (batch of identical samples but for the rays
-/// and the clothing latent's source), with per-camera rays and AO from the decoded geometry.
-struct FrameRender {
-    output: AvatarOutput,
-    posed: [Tensor<3>; 2],
-}
-
-#[allow(clippy::too_many_arguments)]
-fn decode_frame(
-    model: &TwoLayerAvatar,
-    ctx: &AvatarContext,
-    batch: &TwoLayerBatch,
-    clothing_latent: Option<Tensor<4>>,
-    cameras: &[Camera],
-    rasters: &[UvMapping; 2],
-    ao_maps: &[UvMapping; 2],
-    faces: [&[[u32; 3]]; 2],
-    root_t: Mat3,
-) -> FrameRender {
-    let device = batch.pose.device();
-    let b = cameras.len();
-    let input = AvatarContext::input(batch);
-    let z_body =
-        model.body_encoder.as_ref().map(|e| e.forward(input.body.geometry.clone(), input.body.texture.clone()).mu);
-    let z_cloth = clothing_latent.unwrap_or_else(|| {
-        model.clothing_encoder.forward(input.clothing.geometry.clone(), input.clothing.texture.clone()).mu
-    });
-    // Geometry does not depend on the view: decode it once, for one sample, with the dataset's rays.
-    let one2 = |t: &Tensor<2>| t.clone().narrow(0, 0, 1);
-    let one4 = |t: &Tensor<4>| t.clone().narrow(0, 0, 1);
-    let first = model.decoder.forward(
-        one2(&input.pose),
-        one2(&input.face),
-        z_body.as_ref().map(one4),
-        one4(&z_cloth),
-        one4(&input.body.rays),
-        one4(&input.clothing.rays),
-    );
-    let pose_layer = |li: usize, g: Tensor<4>| {
-        let lg = &ctx.geometry[li];
-        lg.lbs.forward(lg.unposed(g), batch.joint_transforms.clone().narrow(0, 0, 1))
-    };
-    let posed = [pose_layer(0, first.body.geometry), pose_layer(1, first.clothing.geometry)];
-    let meshes: Vec<TriMesh> =
-        (0..2).map(|li| TriMesh::new(host_vertices(posed[li].clone()), faces[li].to_vec())).collect();
-    let bvhs = [TriangleBvh::new(&meshes[0]), TriangleBvh::new(&meshes[1])];
-    let opts = DatasetOptions::default();
-    let rays_and_ao: Vec<(Tensor<4>, Tensor<4>)> = (0..2)
-        .map(|li| {
-            let raster = &rasters[li].raster;
-            let t = raster.width;
-            let rays: Vec<f32> =
-                cameras.iter().flat_map(|c| view_rays(raster, faces[li], &meshes[li].positions, root_t, c)).collect();
-            let normals = meshes[li].vertex_normals();
-            let ao = ambient_occlusion(
-                &[&bvhs[0], &bvhs[1]],
-                &meshes[li].positions,
-                &normals,
-                opts.ao_rays,
-                opts.ao_distance_mm,
-                0.5,
-            );
-            let map = to_uv(&ao_maps[li], &ao, 1);
-            let a = ao_maps[li].raster.width;
-            let ao: Vec<f32> = (0..b).flat_map(|_| map.data.iter().copied()).collect();
-            (
-                Tensor::from_data(TensorData::new(rays, [b, 3, t, t]), &device),
-                Tensor::from_data(TensorData::new(ao, [b, 1, a, a]), &device),
-            )
-        })
-        .collect();
-    let output = model.decode(
-        input.pose,
-        input.face,
-        z_body,
-        z_cloth,
-        [rays_and_ao[0].0.clone(), rays_and_ao[1].0.clone()],
-        [rays_and_ao[0].1.clone(), rays_and_ao[1].1.clone()],
-    );
-    let expand = |t: Tensor<3>| {
-        let [_, v, _] = t.dims();
-        t.expand([b, v, 3])
-    };
-    FrameRender { output, posed: posed.map(expand) }
-}
-
-fn scene<'a>(mesh: &'a RenderMesh, vertices: Tensor<3>, texture: Tensor<4>, texel_mask: Tensor<4>) -> LayerScene<'a> {
-    LayerScene { mesh, vertices, texture, texel_mask: Some(texel_mask) }
 }
 
 /// Renders the run's avatar (and the baseline) into the capture's cameras; see the module doc.
@@ -416,22 +291,7 @@ pub fn render_run(
     } else {
         Vec::new()
     };
-    let templates = [&reg.body, &reg.garment];
-    let faces = [templates[0].mesh.faces.as_slice(), templates[1].mesh.faces.as_slice()];
-    let mapping = |li: usize, s: usize| {
-        let t = templates[li];
-        UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, s, s).map_err(other)
-    };
-    let rasters = [mapping(0, m.texture_size)?, mapping(1, m.texture_size)?];
-    let ao_maps = [mapping(0, m.ao_size)?, mapping(1, m.ao_size)?];
-    let meshes = templates.map(|t| RenderMesh::new(t.mesh.num_vertices(), &t.mesh.faces, &t.uv));
-    // The texels inside the UV layout, `[1, 1, T, T]`.
-    let uv_masks = LAYERS.map(|l| {
-        let bytes = &ds.constants[&format!("{l}.texture_mask")].bytes;
-        let v: Vec<f32> = bytes.iter().map(|&b| (b != 0) as u8 as f32).collect();
-        Tensor::<4>::from_data(TensorData::new(v, [1, 1, m.texture_size, m.texture_size]), device)
-    });
-    let renderer: Renderer = opts.renderer.init();
+    let views = AvatarViews::new(&ds, &opts.renderer, device)?;
     let cameras: Vec<Camera> = cams.iter().map(|&c| capture.cameras[c].clone()).collect();
     let mut tally = Tally::default();
     let staging = out.with_extension("partial");
@@ -442,25 +302,34 @@ pub fn render_run(
     for &(f, held_out) in &frames {
         let cf = reg.capture_frames.get(f).copied().unwrap_or(f);
         let item = item_of(f)?;
+        // The dataset's sample, once per camera (the baseline draws its registered geometry).
         let batch = batcher.batch(vec![item; cameras.len()], device);
         let pose = geometry::skeleton::forward_kinematics(&reg.rig, &reg.poses[f]);
         let root_t = pose.rotations[0].transpose();
         let latent = tcn.as_ref().map(|t| {
             let p = m.pose_dim;
-            let w: Vec<f32> = (0..cameras.len()).flat_map(|_| pose_window(&poses, f, window)).collect();
-            t.forward(Tensor::from_data(TensorData::new(w, [cameras.len(), window, p]), device))
+            t.forward(Tensor::from_data(TensorData::new(pose_window(&poses, f, window), [1, window, p]), device))
         });
-        let fr = decode_frame(&model, &ctx, &batch, latent, &cameras, &rasters, &ao_maps, faces, root_t);
-        let avatar = renderer.render(
+        let input = AvatarContext::input(&batch);
+        let one2 = |t: &Tensor<2>| t.clone().narrow(0, 0, 1);
+        let one4 = |t: &Tensor<4>| t.clone().narrow(0, 0, 1);
+        let encode = |e: &models::encoder::Encoder, l: &models::avatar::LayerInput| {
+            e.forward(one4(&l.geometry), one4(&l.texture)).mu
+        };
+        let body_latent = model.body_encoder.as_ref().map(|e| encode(e, &input.body));
+        let clothing_latent = latent.unwrap_or_else(|| encode(&model.clothing_encoder, &input.clothing));
+        let decoded = views.decode(
+            &model,
+            &ctx,
+            one2(&input.pose),
+            one2(&input.face),
+            body_latent,
+            clothing_latent,
+            batch.joint_transforms.clone().narrow(0, 0, 1),
+            root_t,
             &cameras,
-            &scene(&meshes[0], fr.posed[0].clone(), fr.output.body.final_texture.clone(), uv_masks[0].clone()),
-            Some(&scene(
-                &meshes[1],
-                fr.posed[1].clone(),
-                fr.output.clothing.final_texture.clone(),
-                uv_masks[1].clone(),
-            )),
         );
+        let avatar = views.render(&cameras, &decoded);
         // Baseline: the registered geometry with the frame's mean-view texture, on the texels
         // some camera saw (unseen ones are black in the unwrapped mean).
         let targets = ctx.targets(&batch);
@@ -468,10 +337,10 @@ pub fn render_run(
             let l = if li == 0 { &batch.body } else { &batch.clothing };
             let posed = ctx.geometry[li].lbs.forward(targets[li].vertices.clone(), batch.joint_transforms.clone());
             let texture = ctx.textures[li].denormalise(l.texture_mean.clone());
-            let seen = texture.clone().sum_dim(1).greater_elem(0.5).float() * uv_masks[li].clone();
-            scene(&meshes[li], posed, texture, seen)
+            let seen = texture.clone().sum_dim(1).greater_elem(0.5).float() * views.uv_masks[li].clone();
+            views.scene(li, posed, texture, Some(seen))
         };
-        let baseline: Rendered = renderer.render(&cameras, &layer(0), Some(&layer(1)));
+        let baseline: Rendered = views.renderer.render(&cameras, &layer(0), Some(&layer(1)));
         let images = [&avatar, &baseline].map(|r| (all_u8(r.image.clone()), host(r.coverage.clone())));
         let split = held_out as usize;
         let scored: Vec<[[f64; 3]; 2]> = cams

@@ -13,8 +13,9 @@ use models::render::RendererConfig;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use train::config::TrainingConfig;
-use train::render::{Driver, RenderOptions, render_run, view_rays};
+use train::render::{Driver, RenderOptions, render_run};
 use train::trainer::{TrainOptions, train};
+use train::views::view_rays;
 
 struct Shared {
     dir: tempfile::TempDir,

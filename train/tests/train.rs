@@ -202,7 +202,14 @@ fn the_tiny_pipeline_runs_end_to_end() {
     let obj = std::fs::read_to_string(out.join("clothing_00002.obj")).unwrap();
     let garment_vertices = UvDataset::open(&s.dataset).unwrap().manifest.layers["clothing"].vertices;
     assert_eq!(obj.lines().filter(|l| l.starts_with("v ")).count(), garment_vertices);
-    assert!(out.join("frame_00000.png").is_file());
+    let frame = data::image::Image8::read(&out.join("frame_00002.png")).unwrap();
+    assert_eq!((frame.width, frame.height, frame.channels), (256, 256, 3));
+    // Textured, not blank: the subject covers part of the orbiting camera's view.
+    let lit = frame.data.chunks(3).filter(|p| p.iter().any(|&c| c > 0)).count();
+    assert!(lit > 500 && lit < 256 * 256 / 2, "{lit} lit pixels");
+    let gif = std::fs::read(out.join("animation.gif")).unwrap();
+    assert!(gif.starts_with(b"GIF89a"), "not a GIF");
+    assert_eq!(a.mp4.is_some(), a.mp4_note.is_none());
     let rows = train::tcn::ablate(&run, &[1, 3], Some(2), &device, &|_| {}).unwrap();
     assert_eq!(rows.len(), 2);
     let md = std::fs::read_to_string(run.join("ablation.md")).unwrap();
