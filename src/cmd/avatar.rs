@@ -16,11 +16,26 @@ pub struct EvalArgs {
 pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let device = a.device.device().map_err(anyhow::Error::msg)?;
     let r = train::eval::evaluate(&a.run, &device)?;
-    for (l, x) in &r.layers {
+    let mut rows = vec![("encoder", &r.layers)];
+    if let Some((_, l)) = &r.pose_driven {
+        rows.push(("tcn", l));
+    }
+    for (driver, layers) in rows {
+        for (l, x) in layers {
+            println!(
+                "{driver:>7} {l:>9}: geometry error mean {:.2} mm, p95 {:.2} mm; texture L1 {:.2} (0–255) on visible texels",
+                x.geometry_error_mm.mean, x.geometry_error_mm.p95, x.texture_error
+            );
+        }
+    }
+    for (driver, s) in &r.images {
         println!(
-            "{l:>9}: geometry error mean {:.2} mm, p95 {:.2} mm; texture L1 {:.2} (0–255) on visible texels",
-            x.geometry_error_mm.mean, x.geometry_error_mm.p95, x.texture_error
+            "{driver:>7} renders: PSNR {:.2} dB, SSIM {:.4}, mask IoU {:.4} in the subject mask ({} held-out views)",
+            s.psnr_db, s.ssim, s.mask_iou, s.views
         );
+    }
+    for n in &r.notes {
+        println!("{n}");
     }
     println!("held-out frames {:?} → {}", r.frames, a.run.join("eval").display());
     Ok(())

@@ -80,8 +80,6 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         checkpoint_every: None,
         resume: false,
     })?;
-    step("eval: held-out frames");
-    super::avatar::eval(super::avatar::EvalArgs { run: run.clone(), device: ::train::backend::Backend::Flex })?;
     step("train-tcn: temporal CNN");
     super::avatar::train_tcn(super::avatar::TrainTcnArgs {
         run: run.clone(),
@@ -90,6 +88,8 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         loss: None,
         device: ::train::backend::Backend::Flex,
     })?;
+    step("eval: held-out frames, clothing from the encoder and from the temporal CNN");
+    super::avatar::eval(super::avatar::EvalArgs { run: run.clone(), device: ::train::backend::Backend::Flex })?;
     step("animate: pose-driven avatar on CMU 01_01");
     super::avatar::animate(super::avatar::AnimateArgs {
         run: run.clone(),

@@ -1,16 +1,26 @@
 //! `twolayer eval`: the trained avatar on held-out frames — per-layer geometry error of the posed
 //! vertices (mean and 95th percentile, mm), texture error on visible texels (0…255 units), and
-//! PNGs / OBJs of predictions next to the ground truth.
+//! PNGs / OBJs of predictions next to the ground truth. Scored twice when the run has a temporal
+//! CNN (for the config's window): with the clothing latent from the encoder (reconstruction)
+//! and from the temporal CNN (driven by pose only). When the dataset's capture is on disk, also
+//! the image metrics of textured renders of every 5th held-out frame in every capture camera
+//! (PSNR / SSIM / mask IoU in the subject mask, [`crate::render`]), per driver, in
+//! `RUN/eval/render_<driver>/`.
 
 use crate::context::AvatarContext;
+use crate::render::{Driver, RenderOptions, render_run};
+use crate::tcn::{load_tcn, tcn_dir};
 use crate::trainer::{TrainError, load_trained};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
 use data::dataset::LAYERS;
+use data::dataset::batcher::pose_window;
 use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use data::frames::FrameRange;
 use geometry::Vec3;
 use geometry::uv::{UvMap, write_png};
+use models::render::RendererConfig;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -40,7 +50,14 @@ pub struct LayerReport {
 pub struct EvalReport {
     pub frames: Vec<usize>,
     pub samples: usize,
+    /// Encoder-driven clothing (reconstruction).
     pub layers: BTreeMap<String, LayerReport>,
+    /// The temporal CNN's window and its pose-driven scores, when one is trained.
+    pub pose_driven: Option<(usize, BTreeMap<String, LayerReport>)>,
+    /// Held-out render scores per driver ("encoder", "tcn"), when the capture is on disk.
+    pub images: BTreeMap<String, crate::render::Scores>,
+    /// Why a part is missing (no temporal CNN, no capture).
+    pub notes: Vec<String>,
 }
 
 /// Per-vertex distances between two `[B, V, 3]` tensors.
@@ -66,7 +83,7 @@ fn write_mesh(v: Tensor<3>, index: usize, faces: &[[u32; 3]], path: &Path) -> Re
 /// Evaluates the run's last checkpoint on the dataset's validation frames; writes
 /// `RUN/eval/{report.json, report.md}` and pictures of the first validation frame.
 pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
-    let (_cfg, model, ds, ctx) = load_trained(run, device)?;
+    let (cfg, model, ds, ctx) = load_trained(run, device)?;
     let ds = Arc::new(ds);
     let set = TwoLayerDataset::new(ds.clone(), Split::Validation);
     if set.is_empty() {
@@ -75,8 +92,28 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
     let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
     let out_dir = run.join("eval");
     let m = ds.manifest.clone();
-    let mut geo_err: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
-    let mut tex_err = [(0.0f64, 0.0f64); 2];
+    let mut notes = Vec::new();
+    let window = cfg.train.tcn.window;
+    let tcn = if tcn_dir(run, window).join("model.bpk").is_file() && model.body_encoder.is_none() {
+        Some(load_tcn(run, window, &cfg, device)?)
+    } else {
+        notes.push(format!("no pose-driven scores: no temporal CNN for window {window} (twolayer train-tcn)"));
+        None
+    };
+    // Pose vectors of every dataset frame, for the temporal CNN's windows.
+    let poses: Vec<Vec<f32>> = match tcn {
+        Some(_) => {
+            let all = TwoLayerDataset::new(ds.clone(), Split::All);
+            (0..all.len())
+                .filter(|&i| all.items()[i].1 == 0)
+                .map(|i| all.get(i).map(|it| it.pose).map_err(|e| TrainError::Other(e.to_string())))
+                .collect::<Result<_, _>>()?
+        }
+        None => Vec::new(),
+    };
+    // Per driver (encoder, tcn) and layer: vertex errors and texture L1 sums.
+    let mut geo_err = vec![[Vec::new(), Vec::new()]; 2];
+    let mut tex_err = [[(0.0f64, 0.0f64); 2]; 2];
     let frames: Vec<usize> = m.validation_frames.clone();
     for (fi, &f) in frames.iter().enumerate() {
         let idx: Vec<usize> = (0..set.len()).filter(|&i| set.items()[i].0 == f).collect();
@@ -85,65 +122,126 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
             .map(|&i| set.get(i).map_err(|e| TrainError::Other(e.to_string())))
             .collect::<Result<Vec<_>, _>>()?;
         let batch = batcher.batch(items, device);
-        let out = model.forward(AvatarContext::input(&batch), None);
+        let input = AvatarContext::input(&batch);
+        let mut outputs = vec![model.forward(input.clone(), None)];
+        if let Some(t) = &tcn {
+            let b = idx.len();
+            let w = pose_window(&poses, f, window);
+            let z = t.forward(Tensor::from_data(TensorData::new(w, [1, window, m.pose_dim]), device));
+            let [_, c, h, ww] = z.dims();
+            let (rays, ao) = (
+                [input.body.rays.clone(), input.clothing.rays.clone()],
+                [input.body.ao.clone(), input.clothing.ao.clone()],
+            );
+            outputs.push(model.decode(input.pose.clone(), input.face.clone(), None, z.expand([b, c, h, ww]), rays, ao));
+        }
         let targets = ctx.targets(&batch);
-        for (li, (lo, g)) in [(&out.body, &ctx.geometry[0]), (&out.clothing, &ctx.geometry[1])].into_iter().enumerate()
-        {
-            let pred = g.lbs.forward(g.unposed(lo.decoded.geometry.clone()), batch.joint_transforms.clone());
-            let truth = g.lbs.forward(targets[li].vertices.clone(), batch.joint_transforms.clone());
-            // Geometry does not depend on the camera: count the first sample of the frame.
-            let [_, v, _] = pred.dims();
-            geo_err[li]
-                .extend(vertex_errors(pred.clone().slice([0..1, 0..v, 0..3]), truth.clone().slice([0..1, 0..v, 0..3])));
-            let target = lo.normalisation.denormalise(targets[li].texture.clone());
-            let diff = ((lo.final_texture.clone() - target.clone()).abs() * targets[li].visible.clone()).sum();
-            let vis = targets[li].visible.clone().sum().into_scalar::<f32>() as f64 * 3.0;
-            tex_err[li].0 += diff.into_scalar::<f32>() as f64;
-            tex_err[li].1 += vis;
-            if fi == 0 {
-                let l = LAYERS[li];
-                let mask = &ds.constants[&format!("{l}.geometry_mask")].bytes;
-                let tmask = &ds.constants[&format!("{l}.texture_mask")].bytes;
-                planar_png(lo.decoded.geometry.clone(), 0, mask, &out_dir.join(format!("{l}_geometry_pred.png")))?;
-                planar_png(
-                    batch_layer(&batch, li).geometry.clone(),
-                    0,
-                    mask,
-                    &out_dir.join(format!("{l}_geometry_gt.png")),
-                )?;
-                planar_png(lo.final_texture.clone(), 0, tmask, &out_dir.join(format!("{l}_texture_pred.png")))?;
-                planar_png(target, 0, tmask, &out_dir.join(format!("{l}_texture_gt.png")))?;
-                let t = if li == 0 { &ds.registration.body } else { &ds.registration.garment };
-                write_mesh(pred, 0, &t.mesh.faces, &out_dir.join(format!("{l}_pred.obj")))?;
-                write_mesh(truth, 0, &t.mesh.faces, &out_dir.join(format!("{l}_gt.obj")))?;
+        for (di, out) in outputs.iter().enumerate() {
+            for (li, (lo, g)) in
+                [(&out.body, &ctx.geometry[0]), (&out.clothing, &ctx.geometry[1])].into_iter().enumerate()
+            {
+                let pred = g.lbs.forward(g.unposed(lo.decoded.geometry.clone()), batch.joint_transforms.clone());
+                let truth = g.lbs.forward(targets[li].vertices.clone(), batch.joint_transforms.clone());
+                // Geometry does not depend on the camera: count the first sample of the frame.
+                let [_, v, _] = pred.dims();
+                geo_err[di][li].extend(vertex_errors(
+                    pred.clone().slice([0..1, 0..v, 0..3]),
+                    truth.clone().slice([0..1, 0..v, 0..3]),
+                ));
+                let target = lo.normalisation.denormalise(targets[li].texture.clone());
+                let diff = ((lo.final_texture.clone() - target.clone()).abs() * targets[li].visible.clone()).sum();
+                let vis = targets[li].visible.clone().sum().into_scalar::<f32>() as f64 * 3.0;
+                tex_err[di][li].0 += diff.into_scalar::<f32>() as f64;
+                tex_err[di][li].1 += vis;
+                if fi == 0 && di == 0 {
+                    let l = LAYERS[li];
+                    let mask = &ds.constants[&format!("{l}.geometry_mask")].bytes;
+                    let tmask = &ds.constants[&format!("{l}.texture_mask")].bytes;
+                    planar_png(lo.decoded.geometry.clone(), 0, mask, &out_dir.join(format!("{l}_geometry_pred.png")))?;
+                    planar_png(
+                        batch_layer(&batch, li).geometry.clone(),
+                        0,
+                        mask,
+                        &out_dir.join(format!("{l}_geometry_gt.png")),
+                    )?;
+                    planar_png(lo.final_texture.clone(), 0, tmask, &out_dir.join(format!("{l}_texture_pred.png")))?;
+                    planar_png(target, 0, tmask, &out_dir.join(format!("{l}_texture_gt.png")))?;
+                    let t = if li == 0 { &ds.registration.body } else { &ds.registration.garment };
+                    write_mesh(pred, 0, &t.mesh.faces, &out_dir.join(format!("{l}_pred.obj")))?;
+                    write_mesh(truth, 0, &t.mesh.faces, &out_dir.join(format!("{l}_gt.obj")))?;
+                }
             }
         }
     }
-    let mut layers = BTreeMap::new();
-    for li in 0..2 {
-        layers.insert(
-            LAYERS[li].to_string(),
-            LayerReport {
-                geometry_error_mm: stat(geo_err[li].clone()),
-                texture_error: tex_err[li].0 / tex_err[li].1.max(1.0),
-            },
-        );
+    let layers_of = |di: usize| -> BTreeMap<String, LayerReport> {
+        (0..2)
+            .map(|li| {
+                let r = LayerReport {
+                    geometry_error_mm: stat(geo_err[di][li].clone()),
+                    texture_error: tex_err[di][li].0 / tex_err[di][li].1.max(1.0),
+                };
+                (LAYERS[li].to_string(), r)
+            })
+            .collect()
+    };
+    // Image metrics: renders of every 5th held-out frame into every capture camera.
+    let mut images = BTreeMap::new();
+    let capture = Path::new(&m.capture);
+    if capture.join("capture.json").is_file() {
+        let drivers: &[Driver] = if tcn.is_some() { &[Driver::Encoder, Driver::Tcn] } else { &[Driver::Encoder] };
+        for &driver in drivers {
+            let opts = RenderOptions {
+                frames: Some(FrameRange { start: frames[0], end: Some(frames[frames.len() - 1] + 1), step: 5 }),
+                cameras: None,
+                driver,
+                window: Some(window),
+                renderer: RendererConfig::new(),
+                images: false,
+            };
+            let name = if driver == Driver::Encoder { "encoder" } else { "tcn" };
+            let r = render_run(run, capture, &out_dir.join(format!("render_{name}")), &opts, device)?;
+            images.insert(name.to_string(), r.held_out.avatar);
+        }
+    } else {
+        notes.push(format!("no image metrics: the dataset's capture {} is not on disk", capture.display()));
     }
-    let report = EvalReport { frames, samples: set.len(), layers };
+    let report = EvalReport {
+        frames,
+        samples: set.len(),
+        layers: layers_of(0),
+        pose_driven: tcn.as_ref().map(|_| (window, layers_of(1))),
+        images,
+        notes,
+    };
     crate::write_json(&out_dir.join("report.json"), &report)?;
     let mut md = String::from(
-        "# Evaluation on held-out frames\n\n| layer | geometry mean (mm) | geometry p95 (mm) | texture L1 (0–255) |\n|---|---|---|---|\n",
+        "# Evaluation on held-out frames\n\n| clothing from | layer | geometry mean (mm) | geometry p95 (mm) | texture L1 (0–255) |\n|---|---|---|---|---|\n",
     );
-    for (l, r) in &report.layers {
-        md.push_str(&format!(
-            "| {l} | {:.2} | {:.2} | {:.2} |\n",
-            r.geometry_error_mm.mean, r.geometry_error_mm.p95, r.texture_error
-        ));
+    let mut rows = vec![("encoder (reconstruction)".to_string(), &report.layers)];
+    if let Some((w, l)) = &report.pose_driven {
+        rows.push((format!("temporal CNN, L = {w} (pose only)"), l));
+    }
+    for (driver, layers) in rows {
+        for (l, r) in layers {
+            md.push_str(&format!(
+                "| {driver} | {l} | {:.2} | {:.2} | {:.2} |\n",
+                r.geometry_error_mm.mean, r.geometry_error_mm.p95, r.texture_error
+            ));
+        }
+    }
+    if !report.images.is_empty() {
+        md.push_str("\n| renders, clothing from | views | PSNR (dB) | SSIM | mask IoU |\n|---|---|---|---|---|\n");
+        for (d, s) in &report.images {
+            md.push_str(&format!("| {d} | {} | {:.2} | {:.4} | {:.4} |\n", s.views, s.psnr_db, s.ssim, s.mask_iou));
+        }
     }
     md.push_str(&format!(
         "\nFrames {:?}, {} (frame, camera) samples; pictures of frame {} beside this file.\n",
         report.frames, report.samples, report.frames[0]
     ));
+    for n in &report.notes {
+        md.push_str(&format!("\n{n}.\n"));
+    }
     geometry::error::write_atomic(&out_dir.join("report.md"), md.as_bytes())
         .map_err(|e| TrainError::Other(e.to_string()))?;
     Ok(report)

@@ -103,6 +103,19 @@ fn renders_line_up_with_the_capture_and_are_scored() {
     let tcn = render_run(&s.run, &s.capture, &s.dir.path().join("render_tcn"), &options(Driver::Tcn), &Device::flex())
         .unwrap();
     assert!(tcn.held_out.avatar.psnr_db.is_finite() && tcn.held_out.avatar.mask_iou > 0.5);
+    // `eval` scores both drivers, in geometry and in renders.
+    let e = train::eval::evaluate(&s.run, &Device::flex()).unwrap();
+    let (window, pose_driven) = e.pose_driven.as_ref().expect("pose-driven scores");
+    assert_eq!(*window, 3);
+    for l in ["body", "clothing"] {
+        assert!(pose_driven[l].geometry_error_mm.mean.is_finite() && e.layers[l].geometry_error_mm.mean.is_finite());
+    }
+    // The body does not depend on the clothing's latent.
+    assert!((pose_driven["body"].geometry_error_mm.mean - e.layers["body"].geometry_error_mm.mean).abs() < 1e-6);
+    assert_eq!(e.images.keys().collect::<Vec<_>>(), vec!["encoder", "tcn"]);
+    assert!(e.images["tcn"].views == 3 && e.notes.is_empty(), "{:?} {:?}", e.images, e.notes);
+    let md = std::fs::read_to_string(s.run.join("eval/report.md")).unwrap();
+    assert!(md.contains("temporal CNN, L = 3") && md.contains("| tcn |"), "{md}");
 }
 
 #[test]
