@@ -95,3 +95,18 @@ fn templates_and_merge_name_a_bad_registration() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(r.status.code() == Some(1) && err.contains("registration.json") && !err.contains("panicked"), "{err}");
 }
+
+/// `twolayer render` names a folder that is not a run, or a driver it does not know; exit ≠ 0.
+#[test]
+fn render_names_a_bad_run_or_driver() {
+    let dir = tempfile::tempdir().unwrap();
+    let (d, o) = (dir.path().to_str().unwrap(), dir.path().join("out"));
+    let o = o.to_str().unwrap();
+    let r = twolayer(&["render", "--run", d, "--capture", d, "--out", o]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.code() == Some(1) && err.contains("config.json") && !err.contains("panicked"), "{err}");
+    assert!(!dir.path().join("out").exists());
+    let r = twolayer(&["render", "--run", d, "--capture", d, "--out", o, "--driver", "pose"]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success() && err.contains("unknown driver 'pose'"), "{err}");
+}

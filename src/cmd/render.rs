@@ -49,7 +49,9 @@ pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
         images: !a.no_images,
     };
     let r = train::render::render_run(&a.run, &a.capture, &a.out, &opts, &device)?;
-    for (name, s) in [("training", &r.training), ("held-out", &r.held_out)] {
+    for (name, s) in
+        [("training", &r.training), ("held-out", &r.held_out)].into_iter().filter(|(_, s)| s.avatar.views > 0)
+    {
         println!(
             "{name:>9} frames {:?}: avatar PSNR {:.2} dB, SSIM {:.4}; baseline (registered geometry, mean-view texture) {:.2} dB, {:.4} ({} views)",
             s.frames, s.avatar.psnr_db, s.avatar.ssim, s.baseline.psnr_db, s.baseline.ssim, s.avatar.views

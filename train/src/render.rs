@@ -408,10 +408,14 @@ pub fn render_run(
 
 fn report_md(r: &RenderReport) -> String {
     let mut md = format!(
-        "# Renders of the avatar ({:?}-driven clothing)\n\nPSNR (dB) and SSIM inside the subject mask; baseline: the registered geometry with the frame's mean-view texture. Depth falloff c = {} mm.\n\n| frames | views | avatar PSNR | avatar SSIM | avatar mask IoU | baseline PSNR | baseline SSIM | baseline mask IoU |\n|---|---|---|---|---|---|---|---|\n",
-        r.driver, r.depth_falloff_mm
+        "# Renders of the avatar (clothing from the {})\n\nPSNR (dB) and SSIM inside the subject mask; baseline: the registered geometry with the frame's mean-view texture. Depth falloff c = {} mm.\n\n| frames | views | avatar PSNR | avatar SSIM | avatar mask IoU | baseline PSNR | baseline SSIM | baseline mask IoU |\n|---|---|---|---|---|---|---|---|\n",
+        if r.driver == Driver::Encoder { "encoder" } else { "temporal CNN" },
+        r.depth_falloff_mm
     );
     for (name, s) in [("training", &r.training), ("held-out", &r.held_out)] {
+        if s.avatar.views == 0 {
+            continue;
+        }
         md.push_str(&format!(
             "| {name} ({} frames) | {} | {:.2} | {:.4} | {:.4} | {:.2} | {:.4} | {:.4} |\n",
             s.frames.len(),
