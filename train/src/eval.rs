@@ -9,7 +9,7 @@
 
 use crate::context::AvatarContext;
 use crate::render::{Driver, RenderOptions, render_run};
-use crate::tcn::{load_tcn, tcn_dir};
+use crate::tcn::{dataset_poses, load_tcn, tcn_dir};
 use crate::trainer::{TrainError, load_trained};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
@@ -101,16 +101,7 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
         None
     };
     // Pose vectors of every dataset frame, for the temporal CNN's windows.
-    let poses: Vec<Vec<f32>> = match tcn {
-        Some(_) => {
-            let all = TwoLayerDataset::new(ds.clone(), Split::All);
-            (0..all.len())
-                .filter(|&i| all.items()[i].1 == 0)
-                .map(|i| all.get(i).map(|it| it.pose).map_err(|e| TrainError::Other(e.to_string())))
-                .collect::<Result<_, _>>()?
-        }
-        None => Vec::new(),
-    };
+    let poses = if tcn.is_some() { dataset_poses(&ds)? } else { Vec::new() };
     // Per driver (encoder, tcn) and layer: vertex errors and texture L1 sums.
     let mut geo_err = vec![[Vec::new(), Vec::new()]; 2];
     let mut tex_err = [[(0.0f64, 0.0f64); 2]; 2];

@@ -18,7 +18,7 @@
 
 use crate::context::AvatarContext;
 use crate::image_metrics::{psnr, ssim};
-use crate::tcn::{load_tcn, tcn_dir};
+use crate::tcn::{dataset_poses, load_tcn, tcn_dir};
 use crate::trainer::{TrainError, load_trained};
 use crate::views::AvatarViews;
 use burn::data::dataloader::batcher::Batcher;
@@ -286,11 +286,7 @@ pub fn render_run(
         set.get(i).map_err(other)
     };
     // Pose vectors of every dataset frame, for the temporal CNN's windows.
-    let poses: Vec<Vec<f32>> = if tcn.is_some() {
-        (0..m.frames.len()).map(|f| item_of(f).map(|it| it.pose)).collect::<Result<_, _>>()?
-    } else {
-        Vec::new()
-    };
+    let poses = if tcn.is_some() { dataset_poses(&ds)? } else { Vec::new() };
     let views = AvatarViews::new(&ds, &opts.renderer, device)?;
     let cameras: Vec<Camera> = cams.iter().map(|&c| capture.cameras[c].clone()).collect();
     let mut tally = Tally::default();

@@ -62,6 +62,15 @@ fn encode_frames(
     Ok(FrameData { poses, latents })
 }
 
+/// The pose vector of every dataset frame, in frame order (the temporal CNN's windows read them).
+pub fn dataset_poses(ds: &Arc<data::dataset::UvDataset>) -> Result<Vec<Vec<f32>>, TrainError> {
+    let all = TwoLayerDataset::new(ds.clone(), Split::All);
+    (0..all.len())
+        .filter(|&i| all.items()[i].1 == 0)
+        .map(|i| all.get(i).map(|it| it.pose).map_err(|e| TrainError::Other(e.to_string())))
+        .collect()
+}
+
 fn windows(poses: &[Vec<f32>], frames: &[usize], window: usize, p: usize, device: &Device) -> Tensor<3> {
     let data: Vec<f32> = frames.iter().flat_map(|&f| pose_window(poses, f, window)).collect();
     Tensor::from_data(TensorData::new(data, [frames.len(), window, p]), device)

@@ -4,18 +4,18 @@
 
 use burn::tensor::Device;
 use data::capture::Capture;
-use data::dataset::{DatasetOptions, UvDataset, build_dataset};
+use data::dataset::UvDataset;
 use data::registered::RegisteredSequence;
-use data::synth::config::SynthConfig;
-use data::synth::synthesize;
 use geometry::uv::UvMapping;
 use models::render::RendererConfig;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
-use train::config::TrainingConfig;
 use train::render::{Driver, RenderOptions, render_run};
 use train::trainer::{TrainOptions, train};
 use train::views::view_rays;
+
+mod common;
+use common::{tiny_capture, tiny_config};
 
 struct Shared {
     dir: tempfile::TempDir,
@@ -30,30 +30,9 @@ fn shared() -> &'static Shared {
     static S: OnceLock<Shared> = OnceLock::new();
     S.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let mut c = SynthConfig::default();
-        c.motion.frames = "40..48".into();
-        c.cameras.per_ring = 1;
-        c.cameras.width = 64;
-        c.cameras.height = 64;
-        c.render.texture_size = 128;
-        c.render.ao_rays = 8;
         // Exact labels, so that the silhouettes can be compared with the renders'.
-        c.detector.label_flip_probability = 0.0;
-        let capture = dir.path().join("capture");
-        synthesize(&c, &data::AssetPaths::default(), &capture, &|_, _| {}).unwrap();
-        let cap = Capture::open(&capture).unwrap();
-        let seq = RegisteredSequence::open(&capture.join("gt")).unwrap();
-        let opts = DatasetOptions {
-            geometry_size: 16,
-            texture_size: 16,
-            ao_size: 16,
-            ao_rays: 8,
-            validation_fraction: 0.4,
-            ..DatasetOptions::default()
-        };
-        let dataset = dir.path().join("dataset");
-        build_dataset(&cap, &seq, "ground truth", &opts, &dataset, &|_, _| {}).unwrap();
-        let cfg = TrainingConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tiny.toml")).unwrap();
+        let (capture, dataset) = tiny_capture(dir.path(), "40..48", true);
+        let cfg = tiny_config();
         let run = dir.path().join("run");
         let o = TrainOptions { iterations: Some(3), ..TrainOptions::default() };
         train(&cfg, &dataset, &run, &o, &|_, _, _, _| {}).unwrap();

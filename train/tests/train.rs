@@ -5,21 +5,15 @@ use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::optim::GradientsParams;
 use burn::tensor::Device;
-use data::capture::Capture;
+use data::dataset::UvDataset;
 use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
-use data::dataset::{DatasetOptions, UvDataset, build_dataset};
-use data::registered::RegisteredSequence;
-use data::synth::config::SynthConfig;
-use data::synth::synthesize;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
-use train::config::TrainingConfig;
 use train::context::AvatarContext;
 use train::trainer::{TrainOptions, adamw, train};
 
-fn tiny_config() -> TrainingConfig {
-    TrainingConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tiny.toml")).unwrap()
-}
+mod common;
+use common::{tiny_capture, tiny_config};
 
 struct Shared {
     _dir: tempfile::TempDir,
@@ -31,27 +25,7 @@ fn shared() -> &'static Shared {
     static S: OnceLock<Shared> = OnceLock::new();
     S.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let mut c = SynthConfig::default();
-        c.motion.frames = "20..30".into();
-        c.cameras.per_ring = 1;
-        c.cameras.width = 64;
-        c.cameras.height = 64;
-        c.render.texture_size = 128;
-        c.render.ao_rays = 8;
-        let cap = dir.path().join("capture");
-        synthesize(&c, &data::AssetPaths::default(), &cap, &|_, _| {}).unwrap();
-        let capture = Capture::open(&cap).unwrap();
-        let seq = RegisteredSequence::open(&cap.join("gt")).unwrap();
-        let opts = DatasetOptions {
-            geometry_size: 16,
-            texture_size: 16,
-            ao_size: 16,
-            ao_rays: 8,
-            validation_fraction: 0.4,
-            ..DatasetOptions::default()
-        };
-        let dataset = dir.path().join("dataset");
-        build_dataset(&capture, &seq, "ground truth", &opts, &dataset, &|_, _| {}).unwrap();
+        let (_, dataset) = tiny_capture(dir.path(), "20..30", false);
         Shared { _dir: dir, dataset }
     })
 }

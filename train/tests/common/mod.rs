@@ -1,0 +1,44 @@
+//! What the trainer's integration tests share: a tiny synthetic capture (3 cameras at 64²) and
+//! its ground-truth UV dataset at the tiny config's sizes (16² maps, the last 40 % held out).
+
+use data::capture::Capture;
+use data::dataset::{DatasetOptions, build_dataset};
+use data::registered::RegisteredSequence;
+use data::synth::config::SynthConfig;
+use data::synth::synthesize;
+use std::path::{Path, PathBuf};
+use train::config::TrainingConfig;
+
+pub fn tiny_config() -> TrainingConfig {
+    TrainingConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tiny.toml")).unwrap()
+}
+
+/// Synthesises `frames` of the bundled clip into `dir/capture` (with the detector's label noise
+/// unless `exact_labels`) and builds `dir/dataset`; returns both paths.
+pub fn tiny_capture(dir: &Path, frames: &str, exact_labels: bool) -> (PathBuf, PathBuf) {
+    let mut c = SynthConfig::default();
+    c.motion.frames = frames.into();
+    c.cameras.per_ring = 1;
+    c.cameras.width = 64;
+    c.cameras.height = 64;
+    c.render.texture_size = 128;
+    c.render.ao_rays = 8;
+    if exact_labels {
+        c.detector.label_flip_probability = 0.0;
+    }
+    let capture = dir.join("capture");
+    synthesize(&c, &data::AssetPaths::default(), &capture, &|_, _| {}).unwrap();
+    let cap = Capture::open(&capture).unwrap();
+    let seq = RegisteredSequence::open(&capture.join("gt")).unwrap();
+    let opts = DatasetOptions {
+        geometry_size: 16,
+        texture_size: 16,
+        ao_size: 16,
+        ao_rays: 8,
+        validation_fraction: 0.4,
+        ..DatasetOptions::default()
+    };
+    let dataset = dir.join("dataset");
+    build_dataset(&cap, &seq, "ground truth", &opts, &dataset, &|_, _| {}).unwrap();
+    (capture, dataset)
+}
