@@ -18,7 +18,7 @@ pub struct DemoArgs {
     #[arg(long)]
     pub tcn_iterations: Option<usize>,
     /// Train on the capture's ground truth instead of registering the capture first
-    /// (`twolayer register`, supplementary §1; about 6½ of the demo's 13 minutes).
+    /// (`twolayer register`, supplementary §1; about 7 of the demo's 16 minutes).
     #[arg(long)]
     pub from_gt: bool,
 }
