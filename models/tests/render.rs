@@ -405,3 +405,81 @@ fn a_body_pushed_through_the_clothing_shows_through_smoothly() {
     // The falloff is a config value: a sharper one approaches a z-buffer.
     assert!(two_layers(-5.0, 1.0)[c] > 0.99);
 }
+
+/// A textured sphere (spherical UVs, the wrap seam split per face) for the inverse-rendering test.
+fn textured_sphere(radius: f32) -> (geometry::mesh::TriMesh, RenderMesh) {
+    let sphere = geometry::mesh::TriMesh::icosphere(Vec3::ZERO, radius, 3);
+    let angle = |p: Vec3| {
+        let d = p.normalize();
+        Vec2::new(0.5 + d.z.atan2(d.x) / std::f32::consts::TAU, 0.5 + d.y.asin() / std::f32::consts::PI)
+    };
+    let mut uvs = Vec::new();
+    let mut face_uvs = Vec::new();
+    for f in &sphere.faces {
+        let mut c = f.map(|v| angle(sphere.positions[v as usize]));
+        // A face across the seam (u jumps by ~1) takes the far side's u + 1.
+        let max = c.iter().map(|c| c.x).fold(f32::MIN, f32::max);
+        for uv in &mut c {
+            if max - uv.x > 0.5 {
+                uv.x += 1.0;
+            }
+        }
+        let base = uvs.len() as u32;
+        uvs.extend(c.map(|uv| Vec2::new(uv.x * 0.5, uv.y)));
+        face_uvs.push([base, base + 1, base + 2]);
+    }
+    let layout = UvLayout { uvs, face_uvs };
+    let mesh = RenderMesh::new(sphere.num_vertices(), &sphere.faces, &layout);
+    (sphere, mesh)
+}
+
+#[derive(burn::module::Module, Debug)]
+struct Offset {
+    t: burn::module::Param<Tensor<3>>,
+}
+
+#[test]
+fn inverse_rendering_recovers_a_displacement_from_images() {
+    use burn::module::{Module, Param};
+    use burn::optim::{AdamWConfig, GradientsParams};
+    let device = Device::flex().autodiff();
+    let (sphere, mesh) = textured_sphere(150.0);
+    let tex = texture(|u, v| [0.5 + 0.4 * (25.0 * u).sin(), 0.5 + 0.4 * (9.0 * v).cos(), 0.5], &device);
+    let cams: Vec<Camera> = (0..3)
+        .map(|k| {
+            let a = k as f32 * 2.1;
+            Camera::look_at("c", Vec3::new(900.0 * a.sin(), 150.0, 900.0 * a.cos()), Vec3::ZERO, Vec3::Y, 48, 48, 40.0)
+        })
+        .collect();
+    let r = RendererConfig::new().init();
+    let truth = Vec3::new(9.0, -6.0, 7.0);
+    let base: Vec<Vec3> = sphere.positions.clone();
+    let n = base.len();
+    let batch = |p: &[Vec3], d: &Device| {
+        let flat: Vec<f32> = (0..3).flat_map(|_| p.iter().flat_map(|v| v.to_array())).collect();
+        Tensor::<3>::from_data(TensorData::new(flat, [3, n, 3]), d)
+    };
+    let moved: Vec<Vec3> = base.iter().map(|&p| p + truth).collect();
+    let tex3 = tex.clone().expand([3, 3, T, T]);
+    let target = r.render(
+        &cams,
+        &LayerScene { mesh: &mesh, vertices: batch(&moved, &device), texture: tex3.clone(), texel_mask: None },
+        None,
+    );
+    let (target_image, target_mask) = (target.image.detach(), target.coverage.detach());
+    let mut model = Offset { t: Param::from_tensor(Tensor::zeros([1, 1, 3], &device)) };
+    let mut optim = AdamWConfig::new().with_weight_decay(0.0).with_epsilon(1e-8).init();
+    let start = base.iter().map(|_| truth.length()).sum::<f32>() / n as f32;
+    for _ in 0..80 {
+        let v = batch(&base, &device) + model.t.val();
+        let out =
+            r.render(&cams, &LayerScene { mesh: &mesh, vertices: v, texture: tex3.clone(), texel_mask: None }, None);
+        let loss = (out.image - target_image.clone()).abs().mean() + (out.coverage - target_mask.clone()).abs().mean();
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(1.0, model, grads);
+    }
+    let t: Vec<f32> = model.valid().t.val().into_data().try_into_vec().unwrap();
+    let err = (Vec3::new(t[0], t[1], t[2]) - truth).length();
+    println!("displacement {truth:?} mm: recovered {t:?}, error {start:.2} → {err:.3} mm");
+    assert!(err < start / 5.0, "geometry error fell only from {start} to {err} mm");
+}
