@@ -183,7 +183,11 @@ fn the_tiny_pipeline_runs_end_to_end() {
     assert!(lit > 500 && lit < 256 * 256 / 2, "{lit} lit pixels");
     let gif = std::fs::read(out.join("animation.gif")).unwrap();
     assert!(gif.starts_with(b"GIF89a"), "not a GIF");
+    // An MP4 exactly when ffmpeg is on PATH (otherwise a note says why there is none).
     assert_eq!(a.mp4.is_some(), a.mp4_note.is_none());
+    if let Some(mp4) = &a.mp4 {
+        assert_eq!(&std::fs::read(mp4).unwrap()[4..8], b"ftyp", "not an MP4");
+    }
     let rows = train::tcn::ablate(&run, &[1, 3], Some(2), &device, &|_| {}).unwrap();
     assert_eq!(rows.len(), 2);
     let md = std::fs::read_to_string(run.join("ablation.md")).unwrap();
