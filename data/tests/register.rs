@@ -69,6 +69,11 @@ fn registration_is_scored_against_the_ground_truth() {
     // Stages 3–5: the clothing layer follows the garment (errors concentrate at the hems, where
     // the single-layer surface bridges garment and skin).
     assert!(a.clothing_surface_error_mm.mean <= 4.5, "clothing {:?}", a.clothing_surface_error_mm);
+    // The same clothing against the same garment points: never nearer than the surface (a point
+    // is no closer to one point of a surface than to the surface), farther by the drift.
+    let (corr, surf) = (&a.clothing_correspondence_error_mm, &a.clothing_surface_error_mm);
+    println!("clothing correspondence {corr:?} vs surface {surf:?}");
+    assert!(corr.mean.is_finite() && corr.mean > surf.mean && corr.p95 >= surf.p95, "{corr:?} vs {surf:?}");
     // Stages 6–7: under the clothing the inner layer is far closer to the body than the single
     // layer is; elsewhere it stays on the tracked surface.
     let (inner, single) = (a.inner_under_clothing_error_mm.mean, a.single_layer_as_inner_under_clothing_mm.mean);
@@ -101,6 +106,7 @@ fn registered_sequence_is_written_and_builds_a_dataset() {
         serde_json::from_str(&std::fs::read_to_string(s.out.join("report.json")).unwrap()).unwrap();
     for key in [
         "clothing_surface_error_mm",
+        "clothing_correspondence_error_mm",
         "inner_under_clothing_error_mm",
         "inner_visible_error_mm",
         "single_layer_error_mm",

@@ -53,6 +53,12 @@ pub struct Accuracy {
     pub segmentation_accuracy: SegmentationAccuracy,
     /// Registered clothing vertices → ground-truth garment surface.
     pub clothing_surface_error_mm: Stat,
+    /// Registered clothing vertices → the ground-truth position of the same body-topology point
+    /// (the garment vertex made from the same body vertex): the surface error plus the tangential
+    /// drift that no surface distance sees (what texture alignment corrects). Over the registered
+    /// vertices whose body vertex the ground-truth garment has.
+    #[serde(default)]
+    pub clothing_correspondence_error_mm: Stat,
     /// Inner layer vs ground-truth body, per vertex, where the garment covers the body.
     pub inner_under_clothing_error_mm: Stat,
     /// The same elsewhere.
@@ -170,6 +176,11 @@ impl RegistrationReport {
             };
             s += &row("single-layer surface → outer surface", &a.single_layer_error_mm, "");
             s += &row("clothing layer → garment surface", &a.clothing_surface_error_mm, "mean ≤ 3");
+            s += &row(
+                "clothing layer → same garment point (correspondence, with tangential drift)",
+                &a.clothing_correspondence_error_mm,
+                "",
+            );
             s += &row("inner layer vs body, under clothing", &a.inner_under_clothing_error_mm, "mean ≤ 5");
             s += &row("inner layer vs body, elsewhere", &a.inner_visible_error_mm, "");
             s += &row(
@@ -256,6 +267,20 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
     let covered: Vec<bool> = subject.body_clothing_labels.iter().map(|&l| l != 0).collect();
     // The visible body: faces with no covered vertex.
     let visible_faces: Vec<bool> = body.mesh.faces.iter().map(|f| f.iter().all(|&v| !covered[v as usize])).collect();
+    // Body vertex → the ground-truth garment vertex made from it.
+    let mut gt_garment_of = vec![None; nb];
+    for (g, &b) in gt.garment_to_body.iter().enumerate() {
+        if let Some(slot) = gt_garment_of.get_mut(b as usize) {
+            *slot = Some(g);
+        }
+    }
+    let pairs: Vec<(usize, usize)> = reg
+        .clothing_template
+        .to_body
+        .iter()
+        .enumerate()
+        .filter_map(|(j, &b)| gt_garment_of.get(b as usize).copied().flatten().map(|g| (j, g)))
+        .collect();
     let per_frame: Vec<Result<FrameScores>> = (0..reg.frames.len())
         .into_par_iter()
         .map(|i| {
@@ -283,9 +308,12 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
                     drift.push((reg.tracking.tracked[i][v] - gt_body.positions[v]).length());
                 }
             }
+            let correspondence =
+                pairs.iter().map(|&(j, g)| (reg.clothing[i][j] - gt_garment.positions[g]).length()).collect();
             Ok(FrameScores {
                 single: dist(&outer_bvh, &reg.tracking.tracked[i]),
                 clothing: dist(&garment_bvh, &reg.clothing[i]),
+                correspondence,
                 under,
                 elsewhere,
                 baseline,
@@ -314,6 +342,7 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
             undetermined: scores.iter().map(|s| s.undetermined).sum::<f64>() / n,
         },
         clothing_surface_error_mm: cat(|s| &s.clothing),
+        clothing_correspondence_error_mm: cat(|s| &s.correspondence),
         inner_under_clothing_error_mm: cat(|s| &s.under),
         inner_visible_error_mm: cat(|s| &s.elsewhere),
         single_layer_as_inner_under_clothing_mm: cat(|s| &s.baseline),
@@ -328,6 +357,7 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
 struct FrameScores {
     single: Vec<f32>,
     clothing: Vec<f32>,
+    correspondence: Vec<f32>,
     under: Vec<f32>,
     elsewhere: Vec<f32>,
     baseline: Vec<f32>,
