@@ -5,6 +5,7 @@
 //! ([`crate::views`]) from a camera that orbits the subject once over the clip: `frame_*.png`,
 //! `animation.gif`, and `animation.mp4` when `ffmpeg` is on PATH.
 
+use crate::render::all_u8;
 use crate::tcn::load_tcn;
 use crate::trainer::{TrainError, load_trained};
 use crate::views::AvatarViews;
@@ -51,12 +52,6 @@ fn orbit(root: Vec3, t: usize, n: usize) -> Camera {
     let a = t as f32 / n.max(1) as f32 * std::f32::consts::TAU;
     let eye = root + Vec3::new(3200.0 * a.sin(), 100.0, 3200.0 * a.cos());
     Camera::look_at("orbit", eye, root + Vec3::new(0.0, 50.0, 0.0), Vec3::Y, 256, 256, 40.0)
-}
-
-fn rgb8(t: Tensor<4>) -> Vec<u8> {
-    let [_, c, h, w] = t.dims();
-    let v: Vec<f32> = t.into_data().try_into_vec::<f32>().expect("f32");
-    (0..h * w * c).map(|j| v[(j % c) * h * w + j / c].round().clamp(0.0, 255.0) as u8).collect()
 }
 
 /// An endlessly looping GIF of RGB frames, written atomically.
@@ -149,7 +144,7 @@ pub fn animate(
         }
         let image = views.render(&[cam], &decoded).image;
         let [_, _, h, w] = image.dims();
-        let frame = Image8 { width: w, height: h, channels: 3, data: rgb8(image) };
+        let frame = Image8 { width: w, height: h, channels: 3, data: all_u8(image) };
         frame.write(&out.join(format!("frame_{t:05}.png"))).map_err(err)?;
         frames_rgb.push(frame);
     }

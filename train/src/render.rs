@@ -206,7 +206,7 @@ fn host(t: Tensor<4>) -> Vec<f32> {
 }
 
 /// `[B, C, H, W]` (0–255 units) → per sample, interleaved 8-bit, samples one after another.
-fn all_u8(t: Tensor<4>) -> Vec<u8> {
+pub(crate) fn all_u8(t: Tensor<4>) -> Vec<u8> {
     let [b, c, h, w] = t.dims();
     let v = host(t);
     let n = h * w;

@@ -19,7 +19,7 @@ use geometry::spatial::{TriangleBvh, ambient_occlusion};
 use geometry::uv::{UvMapping, UvRaster, to_uv};
 use glam::Mat3;
 use models::avatar::{AvatarOutput, TwoLayerAvatar};
-use models::render::{LayerScene, RenderMesh, Rendered, Renderer, RendererConfig};
+use models::render::{LayerScene, RenderMesh, Rendered, Renderer, RendererConfig, host_vertices};
 
 /// Per texel of a `T × T` raster, the unit ray from the camera centre to the posed surface, in
 /// the root joint's frame (`root_t` = the root's world rotation transposed): `[3, T, T]` planar,
@@ -64,11 +64,6 @@ pub struct AvatarViews {
 
 fn other(e: impl std::fmt::Display) -> TrainError {
     TrainError::Other(e.to_string())
-}
-
-fn host_vertices(t: Tensor<3>) -> Vec<Vec3> {
-    let v: Vec<f32> = t.into_data().try_into_vec::<f32>().expect("f32");
-    v.chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
 }
 
 impl AvatarViews {
@@ -129,7 +124,7 @@ impl AvatarViews {
         };
         let posed = [pose_layer(0, first.body.geometry), pose_layer(1, first.clothing.geometry)];
         let meshes: Vec<TriMesh> =
-            (0..2).map(|li| TriMesh::new(host_vertices(posed[li].clone()), self.faces[li].clone())).collect();
+            (0..2).map(|li| TriMesh::new(host_vertices(&posed[li]).remove(0), self.faces[li].clone())).collect();
         let bvhs = [TriangleBvh::new(&meshes[0]), TriangleBvh::new(&meshes[1])];
         let opts = DatasetOptions::default();
         let [(rb, ab), (rc, ac)] = [0, 1].map(|li| {
