@@ -68,6 +68,7 @@ pub mod encoder;
 pub mod error;
 pub mod from_uv;
 pub mod init;
+pub mod inverse_loss;
 pub mod laplacian;
 pub mod latent;
 pub mod layer_geometry;

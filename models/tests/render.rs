@@ -483,3 +483,90 @@ fn inverse_rendering_recovers_a_displacement_from_images() {
     println!("displacement {truth:?} mm: recovered {t:?}, error {start:.2} → {err:.3} mm");
     assert!(err < start / 5.0, "geometry error fell only from {start} to {err} mm");
 }
+
+#[derive(burn::module::Module, Debug)]
+struct Angle {
+    theta: burn::module::Param<Tensor<1>>,
+}
+
+/// Eq. 3 (the project's reading, `models::inverse_loss`) with the seed's weights, through the
+/// two-layer renderer: a clothing sphere slid about the vertical axis over a body sphere — a
+/// tangential drift that no silhouette and no surface distance sees, only the printed texture —
+/// is slid back by optimising the angle from the photos.
+#[test]
+fn eq3_inverse_rendering_slides_a_drifted_clothing_layer_back() {
+    use burn::module::{Module, Param};
+    use burn::optim::{AdamWConfig, GradientsParams};
+    use models::inverse_loss::{InverseRenderingWeights, LayerVertices, PhotoTargets, inverse_rendering_loss};
+    let device = Device::flex().autodiff();
+    let (body, body_mesh) = textured_sphere(150.0);
+    let (cloth, cloth_mesh) = textured_sphere(165.0);
+    // 0–255 units, like the photos.
+    let skin = texture(|_, _| [200.0, 150.0, 120.0], &device);
+    let print = texture(|u, v| [128.0 + 100.0 * (40.0 * u).sin(), 128.0 + 100.0 * (11.0 * v).cos(), 90.0], &device);
+    let cams: Vec<Camera> = (0..3)
+        .map(|k| {
+            let a = k as f32 * 2.1;
+            Camera::look_at("c", Vec3::new(900.0 * a.sin(), 150.0, 900.0 * a.cos()), Vec3::ZERO, Vec3::Y, 48, 48, 40.0)
+        })
+        .collect();
+    let r = RendererConfig::new().init();
+    let b = cams.len();
+    let stack = |p: &[Vec3]| {
+        let n = p.len();
+        let flat: Vec<f32> = (0..b).flat_map(|_| p.iter().flat_map(|v| v.to_array())).collect();
+        Tensor::<3>::from_data(TensorData::new(flat, [b, n, 3]), &device)
+    };
+    let spin = |p: &[Vec3], a: f32| p.iter().map(|&v| glam::Quat::from_rotation_y(a) * v).collect::<Vec<_>>();
+    let truth = 0.09f32; // 14.9 mm along the equator
+    let (skin3, print3) = (skin.expand([b, 3, T, T]), print.expand([b, 3, T, T]));
+    let scene = |mesh, vertices, texture| LayerScene { mesh, vertices, texture, texel_mask: None };
+    let photo = r.render(
+        &cams,
+        &scene(&body_mesh, stack(&body.positions), skin3.clone()),
+        Some(&scene(&cloth_mesh, stack(&spin(&cloth.positions, truth)), print3.clone())),
+    );
+    let targets = PhotoTargets {
+        photo: photo.image.detach(),
+        subject: photo.coverage.clone().detach(),
+        clothing: photo.layers[1].coverage.clone().detach(),
+    };
+    let w = InverseRenderingWeights::new(10.0, 1000.0, 0.001, 100.0, 1.0);
+    let laplacian = models::laplacian::UniformLaplacian::new(&cloth, &device);
+    // The registration is the drifted start (θ = 0), as a registration that slid would be.
+    let registered = stack(&cloth.positions);
+    let n = cloth.num_vertices();
+    let xz: Vec<f32> = (0..b).flat_map(|_| cloth.positions.iter().flat_map(|p| [p.x, p.z])).collect();
+    let ys: Vec<f32> = (0..b).flat_map(|_| cloth.positions.iter().map(|p| p.y)).collect();
+    let x =
+        Tensor::<3>::from_data(TensorData::new(xz.iter().step_by(2).copied().collect::<Vec<_>>(), [b, n, 1]), &device);
+    let z = Tensor::<3>::from_data(
+        TensorData::new(xz.iter().skip(1).step_by(2).copied().collect::<Vec<_>>(), [b, n, 1]),
+        &device,
+    );
+    let y = Tensor::<3>::from_data(TensorData::new(ys, [b, n, 1]), &device);
+    let mut model = Angle { theta: Param::from_tensor(Tensor::zeros([1], &device)) };
+    let mut optim = AdamWConfig::new().with_weight_decay(0.0).with_epsilon(1e-8).init();
+    for _ in 0..60 {
+        // y-rotation by θ: x' = x cos θ + z sin θ, z' = −x sin θ + z cos θ.
+        let t = model.theta.val().reshape([1, 1, 1]);
+        let (c, s) = (t.clone().cos(), t.sin());
+        let v = Tensor::cat(
+            vec![x.clone() * c.clone() + z.clone() * s.clone(), y.clone(), z.clone() * c - x.clone() * s],
+            2,
+        );
+        let out = r.render(
+            &cams,
+            &scene(&body_mesh, stack(&body.positions), skin3.clone()),
+            Some(&scene(&cloth_mesh, v.clone(), print3.clone())),
+        );
+        let layers = [LayerVertices { laplacian: &laplacian, decoded: v, registered: registered.clone() }];
+        let loss = inverse_rendering_loss(&out, &targets, &layers, None, &w);
+        let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+        model = optim.step(0.01, model, grads);
+    }
+    let theta = model.valid().theta.val().into_scalar::<f32>();
+    let drift = |a: f32| 165.0 * (a - truth).abs();
+    println!("slid {truth} rad: recovered {theta}, equator drift {:.2} → {:.3} mm", drift(0.0), drift(theta));
+    assert!(drift(theta) < drift(0.0) / 5.0, "drift fell only from {} to {} mm", drift(0.0), drift(theta));
+}

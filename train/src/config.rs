@@ -66,11 +66,56 @@ pub struct TrainConfig {
     pub tcn: TcnTrainConfig,
 }
 
+/// Photometric texture alignment (Section 5.4, seed §2.1): the anchor avatar fine-tuned by
+/// inverse rendering on each temporal chunk of the sequence.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct AlignConfig {
+    /// Frames per chunk.
+    pub chunk: usize,
+    /// Inverse-rendering iterations per chunk.
+    pub iterations: usize,
+    /// The seed's 1e-4 (the other AdamW settings are `inverse_rendering.optimizer`'s).
+    pub learning_rate: f64,
+}
+
+/// Inverse rendering with the two-layer representation (Section 5.3, Eq. 3 and 4; seed §2.1).
+/// The terms are the project's reading of Eq. 3, written in [`crate::inverse`].
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct InverseRenderingConfig {
+    /// The seed's 100k.
+    pub iterations: usize,
+    /// (frame, camera) samples per iteration (the seed's 8).
+    pub batch_size: usize,
+    pub checkpoint_every: usize,
+    pub keep_checkpoints: usize,
+    /// Seed of the sample order and the latent noise.
+    pub seed: u64,
+    /// λ_i: L1 of the composite against the photo inside the subject mask (0–255 units).
+    pub lambda_image: f64,
+    /// λ_m: L1 of the rendered coverages against the segmentation masks.
+    pub lambda_mask: f64,
+    /// λ_v: mean squared distance (mm²) of the decoded vertices to the registration.
+    pub lambda_vertex: f64,
+    /// λ_lap: mean squared Laplacian difference (mm²) to the registration.
+    pub lambda_laplacian: f64,
+    /// Weight of the clothing VAE's KL term.
+    pub lambda_kl: f64,
+    /// Eq. 4's depth falloff c (mm).
+    pub depth_falloff_mm: f64,
+    /// Images and cameras are downsampled by this integer factor (box filter) before rendering.
+    pub image_scale: usize,
+    pub optimizer: OptimizerConfig,
+    pub align: AlignConfig,
+}
+
 /// Everything a run needs, saved as `RUN/config.json`.
 #[derive(Config, Debug)]
 pub struct TrainingConfig {
     pub model: ModelConfig,
     pub train: TrainConfig,
+    pub inverse_rendering: InverseRenderingConfig,
 }
 
 impl TrainingConfig {
@@ -80,7 +125,12 @@ impl TrainingConfig {
         let t = doc.get("train").cloned().ok_or_else(|| invalid(path, "missing table [train]"))?;
         let train: TrainConfig =
             t.try_into().map_err(|e: toml::de::Error| invalid(path, format!("[train]: {}", e.message())))?;
-        let c = TrainingConfig { model, train };
+        let ir =
+            doc.get("inverse_rendering").cloned().ok_or_else(|| invalid(path, "missing table [inverse_rendering]"))?;
+        let inverse_rendering: InverseRenderingConfig = ir
+            .try_into()
+            .map_err(|e: toml::de::Error| invalid(path, format!("[inverse_rendering]: {}", e.message())))?;
+        let c = TrainingConfig { model, train, inverse_rendering };
         c.validate().map_err(|m| invalid(path, m))?;
         Ok(c)
     }
@@ -111,6 +161,25 @@ impl TrainingConfig {
         };
         opt("train.optimizer", &t.optimizer)?;
         opt("train.tcn.optimizer", &t.tcn.optimizer)?;
+        let ir = &self.inverse_rendering;
+        opt("inverse_rendering.optimizer", &ir.optimizer)?;
+        if !(ir.align.learning_rate > 0.0 && ir.align.learning_rate.is_finite()) {
+            return Err(format!("inverse_rendering.align.learning_rate must be > 0, got {}", ir.align.learning_rate));
+        }
+        for (k, v) in [
+            ("lambda_image", ir.lambda_image),
+            ("lambda_mask", ir.lambda_mask),
+            ("lambda_vertex", ir.lambda_vertex),
+            ("lambda_laplacian", ir.lambda_laplacian),
+            ("lambda_kl", ir.lambda_kl),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(format!("inverse_rendering.{k} must be ≥ 0, got {v}"));
+            }
+        }
+        if !(ir.depth_falloff_mm > 0.0) {
+            return Err(format!("inverse_rendering.depth_falloff_mm must be > 0, got {}", ir.depth_falloff_mm));
+        }
         for (k, v) in [
             ("train.iterations", t.iterations),
             ("train.batch_size", t.batch_size),
@@ -120,6 +189,13 @@ impl TrainingConfig {
             ("train.tcn.iterations", t.tcn.iterations),
             ("train.tcn.batch_size", t.tcn.batch_size),
             ("train.tcn.window", t.tcn.window),
+            ("inverse_rendering.iterations", ir.iterations),
+            ("inverse_rendering.batch_size", ir.batch_size),
+            ("inverse_rendering.checkpoint_every", ir.checkpoint_every),
+            ("inverse_rendering.keep_checkpoints", ir.keep_checkpoints),
+            ("inverse_rendering.image_scale", ir.image_scale),
+            ("inverse_rendering.align.chunk", ir.align.chunk),
+            ("inverse_rendering.align.iterations", ir.align.iterations),
         ] {
             if v == 0 {
                 return Err(format!("{k} must be ≥ 1"));

@@ -10,6 +10,7 @@ pub mod context;
 pub mod eval;
 pub mod image_metrics;
 pub mod metrics;
+pub mod optimise;
 pub mod plot;
 pub mod render;
 pub mod tcn;

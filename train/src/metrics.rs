@@ -1,5 +1,7 @@
 //! `RUN/metrics.csv`: one row per iteration, a header naming every loss term. Rows are appended
-//! and flushed as training goes; on resume, rows past the checkpoint are dropped first.
+//! and flushed as training goes; on resume, rows past the checkpoint are dropped first. The
+//! two-layer training writes [`COLUMNS`]; inverse rendering its own terms
+//! ([`crate::inverse::COLUMNS`]); every file starts with `iteration,total` and ends with `seconds`.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -21,13 +23,14 @@ pub const COLUMNS: [&str; 11] = [
 pub struct MetricsWriter {
     path: PathBuf,
     file: std::fs::File,
+    columns: usize,
 }
 
 impl MetricsWriter {
     /// Opens the run's metrics, keeping only rows with iteration ≤ `keep_until` (None: start afresh).
-    pub fn open(run: &Path, keep_until: Option<usize>) -> std::io::Result<MetricsWriter> {
+    pub fn open(run: &Path, columns: &[&str], keep_until: Option<usize>) -> std::io::Result<MetricsWriter> {
         let path = run.join("metrics.csv");
-        let mut text = COLUMNS.join(",") + "\n";
+        let mut text = columns.join(",") + "\n";
         if let (Some(k), Ok(old)) = (keep_until, std::fs::read_to_string(&path)) {
             for line in old.lines().skip(1) {
                 if line.split(',').next().and_then(|s| s.parse::<usize>().ok()).is_some_and(|i| i <= k) {
@@ -38,10 +41,12 @@ impl MetricsWriter {
         }
         geometry::error::write_atomic(&path, text.as_bytes()).map_err(|e| std::io::Error::other(e.to_string()))?;
         let file = std::fs::OpenOptions::new().append(true).open(&path)?;
-        Ok(MetricsWriter { path, file })
+        Ok(MetricsWriter { path, file, columns: columns.len() })
     }
 
-    pub fn row(&mut self, values: &[f64; 11]) -> std::io::Result<()> {
+    /// One row: a value per column (the first, the iteration, is written as an integer).
+    pub fn row(&mut self, values: &[f64]) -> std::io::Result<()> {
+        assert_eq!(values.len(), self.columns, "one value per metrics column");
         let line: Vec<String> = values
             .iter()
             .enumerate()

@@ -4,14 +4,15 @@
 //! networks predict it.
 
 use crate::backend::Backend;
-use crate::checkpoint::{self, TrainState};
+use crate::checkpoint;
 use crate::config::TrainingConfig;
 use crate::context::AvatarContext;
-use crate::metrics::{COLUMNS, MetricsWriter};
+use crate::metrics::COLUMNS;
+use crate::optimise::{LoopSettings, StepLoss, optimise};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::module::Module;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::AdamWConfig;
 use burn::tensor::Device;
 use data::dataset::UvDataset;
 use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
@@ -78,22 +79,27 @@ pub struct TrainSummary {
 
 /// The resolved config as saved in the run, and its hash (checkpoints refuse other configs).
 /// The hash leaves out how long the run is and how often it checkpoints, so a run can be
-/// extended with `--iterations` and resumed.
+/// extended with `--iterations` and resumed, and the `[inverse_rendering]` table, which the
+/// training does not read.
 pub fn config_json(cfg: &TrainingConfig) -> (String, String) {
     let json = serde_json::to_string_pretty(cfg).expect("config serialises");
     let mut essential = cfg.clone();
     essential.train.iterations = 0;
     essential.train.checkpoint_every = 0;
     essential.train.keep_checkpoints = 0;
-    let essential = serde_json::to_string(&essential).expect("config serialises");
-    // FNV-1a over the JSON text: stable across runs and platforms.
+    let mut value = serde_json::to_value(&essential).expect("config serialises");
+    value.as_object_mut().expect("an object").remove("inverse_rendering");
+    (json, fnv1a(&value.to_string()))
+}
+
+/// FNV-1a over a text, as 16 hex digits: stable across runs and platforms.
+pub fn fnv1a(text: &str) -> String {
     let mut h: u64 = 0xcbf29ce484222325;
-    for b in essential.bytes() {
+    for b in text.bytes() {
         h ^= b as u64;
         h = h.wrapping_mul(0x100000001b3);
     }
-    let hash = format!("{h:016x}");
-    (json, hash)
+    format!("{h:016x}")
 }
 
 /// The sample order: one seeded permutation per epoch; iteration i takes samples
@@ -157,50 +163,30 @@ pub fn train(
         return Err(TrainError::Other(format!("{}: no training samples", dataset.display())));
     }
     let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
-    std::fs::create_dir_all(run).map_err(|e| TrainError::Other(format!("{}: {e}", run.display())))?;
     let (json, hash) = config_json(&cfg);
     let t = &cfg.train;
-    let mut model: TwoLayerAvatar = ctx.init_avatar(&cfg, &ad).map_err(other)?;
-    let mut optim = adamw(&t.optimizer).init();
-    let mut start = 0;
-    let mut recent: Vec<f64> = Vec::new();
-    let mut resumed_from = None;
-    if opts.resume {
-        checkpoint::clean_partial(run);
-        if let Some((it, dir)) = checkpoint::latest(run) {
-            let state = checkpoint::read_state(&dir, &hash)?;
-            model = load_module(model, &dir.join("model.bpk"))?;
-            optim = optim
-                .load(dir.join("optim.bpk"))
-                .map_err(|e| TrainError::Other(format!("{}: cannot load optimizer state: {e}", dir.display())))?;
-            start = it;
-            recent = state.recent_losses;
-            resumed_from = Some(it);
-        }
-    } else if checkpoint::latest(run).is_some() {
-        return Err(TrainError::Other(format!(
-            "{} already holds checkpoints: pass --resume to continue it, or choose a new run folder",
-            run.display()
-        )));
-    }
-    geometry::error::write_atomic(&run.join("config.json"), json.as_bytes()).map_err(other)?;
+    std::fs::create_dir_all(run).map_err(|e| TrainError::Other(format!("{}: {e}", run.display())))?;
     let ds_abs = std::fs::canonicalize(dataset).unwrap_or_else(|_| dataset.to_path_buf());
     geometry::error::write_atomic(&run.join("dataset.txt"), ds_abs.display().to_string().as_bytes()).map_err(other)?;
-    let mut metrics = MetricsWriter::open(run, Some(start)).map_err(other)?;
-    let timer = std::time::Instant::now();
     let (b, lc, ls) = (t.batch_size, cfg.model.latent.channels, cfg.model.latent.size);
-    let mut it = start;
-    let mut bad_in_row = 0;
-    let mut rolled_back = 0;
-    let mut skip: Vec<usize> = Vec::new();
-    let mut last = f64::NAN;
-    let mut injected = opts.inject_nan_at.clone();
-    while it < t.iterations {
-        let step_timer = std::time::Instant::now();
-        if skip.contains(&it) {
-            it += 1;
-            continue;
-        }
+    let settings = LoopSettings {
+        run,
+        config_json: &json,
+        config_hash: &hash,
+        iterations: t.iterations,
+        checkpoint_every: t.checkpoint_every,
+        keep_checkpoints: t.keep_checkpoints,
+        seed: t.seed,
+        epoch_len: train_set.len(),
+        explode_factor: t.explode_factor,
+        max_bad_steps: t.max_bad_steps,
+        optimizer: &t.optimizer,
+        columns: &COLUMNS,
+        resume: opts.resume,
+        inject_nan_at: opts.inject_nan_at.clone(),
+    };
+    let init = || ctx.init_avatar(&cfg, &ad).map_err(other);
+    let mut step = |model: &TwoLayerAvatar, it: usize| -> Result<StepLoss, TrainError> {
         let items = batch_indices(t.seed, train_set.len(), b, it)
             .into_iter()
             .map(|i| train_set.get(i).map_err(other))
@@ -216,53 +202,7 @@ pub fn train(
         let loss =
             model.loss(&out, [&ctx.geometry[0], &ctx.geometry[1]], None, [&targets[0], &targets[1]], &cfg.model.loss);
         let scalar = |x: &burn::tensor::Tensor<1>| x.clone().into_scalar::<f32>() as f64;
-        let mut total = scalar(&loss.total);
-        if let Some(p) = injected.iter().position(|&i| i == it) {
-            injected.remove(p);
-            total = f64::NAN;
-        }
-        let median = {
-            let mut r = recent.clone();
-            r.sort_by(f64::total_cmp);
-            r.get(r.len() / 2).copied()
-        };
-        let exploded = median.is_some_and(|m| recent.len() >= 10 && total > t.explode_factor * m);
-        if !total.is_finite() || exploded {
-            bad_in_row += 1;
-            rolled_back += 1;
-            if bad_in_row > t.max_bad_steps {
-                return Err(TrainError::Other(format!(
-                    "giving up: {bad_in_row} bad losses in a row (last {total} at iteration {it}); lower train.optimizer.learning_rate"
-                )));
-            }
-            eprintln!(
-                "warning: iteration {it}: loss {total} is {}; rolling back to the last checkpoint and skipping this batch",
-                if total.is_finite() { "exploding" } else { "not finite" }
-            );
-            skip.push(it);
-            match checkpoint::latest(run) {
-                Some((ci, dir)) => {
-                    let m = ctx.init_avatar(&cfg, &ad).map_err(other)?;
-                    model = load_module(m, &dir.join("model.bpk"))?;
-                    optim = adamw(&t.optimizer).init().load(dir.join("optim.bpk")).map_err(other)?;
-                    recent = checkpoint::read_state(&dir, &hash)?.recent_losses;
-                    it = ci;
-                }
-                None => {
-                    // No checkpoint yet: start again from the initial weights.
-                    model = ctx.init_avatar(&cfg, &ad).map_err(other)?;
-                    optim = adamw(&t.optimizer).init();
-                    recent.clear();
-                    it = 0;
-                }
-            }
-            metrics = MetricsWriter::open(run, Some(it)).map_err(other)?;
-            continue;
-        }
-        bad_in_row = 0;
-        let row = [
-            (it + 1) as f64,
-            total,
+        let terms = vec![
             scalar(&loss.body.geometry),
             scalar(&loss.body.laplacian),
             scalar(&loss.body.texture),
@@ -271,44 +211,11 @@ pub fn train(
             scalar(&loss.clothing.texture),
             loss.clothing.kl.as_ref().map_or(0.0, scalar),
             loss.body.kl.as_ref().map_or(0.0, scalar),
-            0.0,
         ];
-        let grads = GradientsParams::from_grads(loss.total.backward(), &model);
-        model = optim.step(t.optimizer.learning_rate, model, grads);
-        it += 1;
-        let mut row = row;
-        row[COLUMNS.len() - 1] = step_timer.elapsed().as_secs_f64();
-        metrics.row(&row).map_err(other)?;
-        recent.push(total);
-        if recent.len() > 50 {
-            recent.remove(0);
-        }
-        last = total;
-        if it % t.checkpoint_every == 0 || it == t.iterations {
-            let state = TrainState {
-                iteration: it,
-                seed: t.seed,
-                epoch_len: train_set.len(),
-                recent_losses: recent.clone(),
-                config_hash: hash.clone(),
-            };
-            let (m, o) = (&model, &optim);
-            checkpoint::save(run, &state, &json, t.keep_checkpoints, |dir| {
-                m.clone().save_file(dir.join("model.bpk")).map_err(|e| e.to_string())?;
-                o.save(dir.join("optim.bpk")).map_err(|e| e.to_string())
-            })?;
-        }
-        let done = it - start;
-        progress(it, t.iterations, total, done as f64 / timer.elapsed().as_secs_f64().max(1e-9));
-    }
-    Ok(TrainSummary {
-        iterations: it,
-        resumed_from,
-        final_loss: last,
-        seconds: timer.elapsed().as_secs_f64(),
-        rolled_back,
-        run: run.to_path_buf(),
-    })
+        Ok(StepLoss { total: loss.total, terms })
+    };
+    let (_, summary) = optimise(settings, &init, &mut step, progress)?;
+    Ok(summary)
 }
 
 /// The trained avatar of a run (its last checkpoint), on `device` (no autodiff).

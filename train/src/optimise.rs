@@ -1,0 +1,181 @@
+//! The optimisation loop shared by two-layer training and inverse rendering: AdamW steps over a
+//! seeded sample order, `RUN/metrics.csv`, atomic checkpoints every N iterations (model,
+//! optimizer, [`TrainState`]), bit-exact resume, and roll-back of a non-finite or exploding loss
+//! to the last checkpoint (skipping that batch).
+
+use crate::checkpoint::{self, TrainState};
+use crate::config::OptimizerConfig;
+use crate::metrics::MetricsWriter;
+use crate::trainer::{Progress, TrainError, TrainSummary, adamw, load_module};
+use burn::module::Module;
+use burn::optim::GradientsParams;
+use burn::tensor::Tensor;
+use models::avatar::TwoLayerAvatar;
+use std::path::Path;
+
+fn other(e: impl std::fmt::Display) -> TrainError {
+    TrainError::Other(e.to_string())
+}
+
+/// What the loop needs besides the model and the step.
+pub struct LoopSettings<'a> {
+    pub run: &'a Path,
+    /// Saved as `RUN/config.json` and in every checkpoint; its hash must match on resume.
+    pub config_json: &'a str,
+    pub config_hash: &'a str,
+    pub iterations: usize,
+    pub checkpoint_every: usize,
+    pub keep_checkpoints: usize,
+    /// Recorded in the checkpoint state (the step derives its data order and noise from it).
+    pub seed: u64,
+    /// Samples per epoch (recorded in the checkpoint state).
+    pub epoch_len: usize,
+    pub explode_factor: f64,
+    pub max_bad_steps: usize,
+    pub optimizer: &'a OptimizerConfig,
+    /// Metrics columns: `iteration`, `total`, the step's terms, `seconds`.
+    pub columns: &'a [&'a str],
+    pub resume: bool,
+    /// Iterations whose loss is replaced by NaN (exercises the roll-back path in tests).
+    pub inject_nan_at: Vec<usize>,
+}
+
+/// One step's loss: the total to differentiate and the logged terms (the columns between
+/// `total` and `seconds`).
+pub struct StepLoss {
+    pub total: Tensor<1>,
+    pub terms: Vec<f64>,
+}
+
+/// Runs (or resumes) the loop: `init()` gives the starting model (also the fallback of a
+/// roll-back before the first checkpoint), `step(model, iteration)` the loss of one iteration,
+/// a function of the iteration only so that a resumed run repeats the same steps.
+pub fn optimise(
+    s: LoopSettings,
+    init: &dyn Fn() -> Result<TwoLayerAvatar, TrainError>,
+    step: &mut dyn FnMut(&TwoLayerAvatar, usize) -> Result<StepLoss, TrainError>,
+    progress: Progress,
+) -> Result<(TwoLayerAvatar, TrainSummary), TrainError> {
+    let run = s.run;
+    std::fs::create_dir_all(run).map_err(|e| TrainError::Other(format!("{}: {e}", run.display())))?;
+    let mut model = init()?;
+    let mut optim = adamw(s.optimizer).init();
+    let mut start = 0;
+    let mut recent: Vec<f64> = Vec::new();
+    let mut resumed_from = None;
+    if s.resume {
+        checkpoint::clean_partial(run);
+        if let Some((it, dir)) = checkpoint::latest(run) {
+            let state = checkpoint::read_state(&dir, s.config_hash)?;
+            model = load_module(model, &dir.join("model.bpk"))?;
+            optim = optim
+                .load(dir.join("optim.bpk"))
+                .map_err(|e| TrainError::Other(format!("{}: cannot load optimizer state: {e}", dir.display())))?;
+            start = it;
+            recent = state.recent_losses;
+            resumed_from = Some(it);
+        }
+    } else if checkpoint::latest(run).is_some() {
+        return Err(TrainError::Other(format!(
+            "{} already holds checkpoints: pass --resume to continue it, or choose a new run folder",
+            run.display()
+        )));
+    }
+    geometry::error::write_atomic(&run.join("config.json"), s.config_json.as_bytes()).map_err(other)?;
+    let mut metrics = MetricsWriter::open(run, s.columns, Some(start)).map_err(other)?;
+    let timer = std::time::Instant::now();
+    let mut it = start;
+    let mut bad_in_row = 0;
+    let mut rolled_back = 0;
+    let mut skip: Vec<usize> = Vec::new();
+    let mut last = f64::NAN;
+    let mut injected = s.inject_nan_at.clone();
+    while it < s.iterations {
+        let step_timer = std::time::Instant::now();
+        if skip.contains(&it) {
+            it += 1;
+            continue;
+        }
+        let loss = step(&model, it)?;
+        let mut total = loss.total.clone().into_scalar::<f32>() as f64;
+        if let Some(p) = injected.iter().position(|&i| i == it) {
+            injected.remove(p);
+            total = f64::NAN;
+        }
+        let median = {
+            let mut r = recent.clone();
+            r.sort_by(f64::total_cmp);
+            r.get(r.len() / 2).copied()
+        };
+        let exploded = median.is_some_and(|m| recent.len() >= 10 && total > s.explode_factor * m);
+        if !total.is_finite() || exploded {
+            bad_in_row += 1;
+            rolled_back += 1;
+            if bad_in_row > s.max_bad_steps {
+                return Err(TrainError::Other(format!(
+                    "giving up: {bad_in_row} bad losses in a row (last {total} at iteration {it}); lower the learning rate"
+                )));
+            }
+            eprintln!(
+                "warning: iteration {it}: loss {total} is {}; rolling back to the last checkpoint and skipping this batch",
+                if total.is_finite() { "exploding" } else { "not finite" }
+            );
+            skip.push(it);
+            match checkpoint::latest(run) {
+                Some((ci, dir)) => {
+                    model = load_module(init()?, &dir.join("model.bpk"))?;
+                    optim = adamw(s.optimizer).init().load(dir.join("optim.bpk")).map_err(other)?;
+                    recent = checkpoint::read_state(&dir, s.config_hash)?.recent_losses;
+                    it = ci;
+                }
+                None => {
+                    // No checkpoint yet: start again from the initial weights.
+                    model = init()?;
+                    optim = adamw(s.optimizer).init();
+                    recent.clear();
+                    it = 0;
+                }
+            }
+            metrics = MetricsWriter::open(run, s.columns, Some(it)).map_err(other)?;
+            continue;
+        }
+        bad_in_row = 0;
+        let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+        model = optim.step(s.optimizer.learning_rate, model, grads);
+        it += 1;
+        let mut row = vec![it as f64, total];
+        row.extend(&loss.terms);
+        row.push(step_timer.elapsed().as_secs_f64());
+        metrics.row(&row).map_err(other)?;
+        recent.push(total);
+        if recent.len() > 50 {
+            recent.remove(0);
+        }
+        last = total;
+        if it % s.checkpoint_every == 0 || it == s.iterations {
+            let state = TrainState {
+                iteration: it,
+                seed: s.seed,
+                epoch_len: s.epoch_len,
+                recent_losses: recent.clone(),
+                config_hash: s.config_hash.to_string(),
+            };
+            let (m, o) = (&model, &optim);
+            checkpoint::save(run, &state, s.config_json, s.keep_checkpoints, |dir| {
+                m.clone().save_file(dir.join("model.bpk")).map_err(|e| e.to_string())?;
+                o.save(dir.join("optim.bpk")).map_err(|e| e.to_string())
+            })?;
+        }
+        let done = it - start;
+        progress(it, s.iterations, total, done as f64 / timer.elapsed().as_secs_f64().max(1e-9));
+    }
+    let summary = TrainSummary {
+        iterations: it,
+        resumed_from,
+        final_loss: last,
+        seconds: timer.elapsed().as_secs_f64(),
+        rolled_back,
+        run: run.to_path_buf(),
+    };
+    Ok((model, summary))
+}
