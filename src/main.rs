@@ -22,7 +22,7 @@ enum Command {
     Synth(cmd::synth::SynthArgs),
     /// Register two-layer meshes (inner body + upper clothing) per frame from a capture (supplementary §1).
     Register(cmd::register::RegisterArgs),
-    /// Join registrations of parts of one capture (the later parts registered with --templates).
+    /// Join registrations of parts of one capture (the later parts registered with --templates, or `align --chunks` shards).
     Merge(cmd::register::MergeArgs),
     /// Build the two-layer UV dataset from a capture and its registered (or ground-truth) meshes.
     Dataset(cmd::dataset::DatasetArgs),
@@ -42,6 +42,12 @@ enum Command {
     Animate(cmd::avatar::AnimateArgs),
     /// Render the trained avatar's textured layers into the capture's cameras; PSNR / SSIM against the photos.
     Render(cmd::render::RenderArgs),
+    /// Fine-tune the trained avatar through the renderer on the captured photos (Eq. 3) into RUN/inverse.
+    InverseRender(cmd::inverse::InverseRenderArgs),
+    /// Photometric texture alignment (§5.4): per temporal chunk, inverse rendering of the anchor; writes an aligned registered sequence.
+    Align(cmd::inverse::AlignArgs),
+    /// Score a registered sequence's clothing against a synthetic capture's ground truth (correspondence error, texture drift).
+    Drift(cmd::inverse::DriftArgs),
     /// The whole pipeline on the embedded defaults: synth → dataset → train → eval → train-tcn → animate.
     Demo(cmd::demo::DemoArgs),
 }
@@ -63,6 +69,9 @@ fn main() -> ExitCode {
         Command::AblateWindow(a) => cmd::avatar::ablate(a),
         Command::Animate(a) => cmd::avatar::animate(a),
         Command::Render(a) => cmd::render::run(a).map(|_| ()),
+        Command::InverseRender(a) => cmd::inverse::inverse_render(a),
+        Command::Align(a) => cmd::inverse::align(a).map(|_| ()),
+        Command::Drift(a) => cmd::inverse::drift(a),
         Command::Demo(a) => cmd::demo::run(a),
     };
     match result {

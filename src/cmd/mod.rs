@@ -2,6 +2,7 @@ pub mod avatar;
 pub mod dataset;
 pub mod demo;
 pub mod info;
+pub mod inverse;
 pub mod pose;
 pub mod register;
 pub mod render;

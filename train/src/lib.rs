@@ -2,6 +2,7 @@
 //! resume, evaluation, the temporal CNN and its window ablation (seed §2.2.2, §3), and
 //! pose-driven animation. Builds on `data` and `models`.
 
+pub mod align;
 pub mod animate;
 pub mod backend;
 pub mod checkpoint;
@@ -9,6 +10,7 @@ pub mod config;
 pub mod context;
 pub mod eval;
 pub mod image_metrics;
+pub mod inverse;
 pub mod metrics;
 pub mod optimise;
 pub mod plot;

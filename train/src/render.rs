@@ -188,7 +188,7 @@ fn pick_cameras(capture: &Capture, names: Option<&[String]>) -> Result<Vec<usize
 }
 
 /// The capture must be the one the dataset was built from: same cameras.json (sha256).
-fn check_capture(ds: &UvDataset, capture: &Capture) -> Result<(), TrainError> {
+pub(crate) fn check_capture(ds: &UvDataset, capture: &Capture) -> Result<(), TrainError> {
     let path = capture.root.join("cameras.json");
     let ours = data::hash::sha256_file(&path).map_err(other)?;
     match ds.manifest.hashes.get("cameras.json") {

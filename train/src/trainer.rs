@@ -218,7 +218,8 @@ pub fn train(
     Ok(summary)
 }
 
-/// The trained avatar of a run (its last checkpoint), on `device` (no autodiff).
+/// The trained avatar of a run (its last checkpoint) on `device`: a training run, or an
+/// inverse-rendering one (`RUN/inverse`, an alignment chunk).
 pub fn load_trained(
     run: &Path,
     device: &Device,
@@ -231,7 +232,10 @@ pub fn load_trained(
     let (_, hash) = config_json(&cfg);
     let (_, dir) = checkpoint::latest(run)
         .ok_or_else(|| TrainError::Other(format!("{}: no complete checkpoint", run.display())))?;
-    checkpoint::read_state(&dir, &hash)?;
+    // A training checkpoint, or one of inverse rendering (`RUN/inverse`, an alignment chunk).
+    if checkpoint::read_state(&dir, &hash).is_err() {
+        checkpoint::read_state(&dir, &crate::inverse::inverse_config_hash(&cfg))?;
+    }
     let dataset_path = run.join("dataset.txt");
     let ds_root = std::fs::read_to_string(&dataset_path)
         .map_err(|e| TrainError::Other(format!("{}: {e}", dataset_path.display())))?;

@@ -14,6 +14,7 @@
 //! ```
 
 pub mod config;
+pub mod drift;
 pub mod report;
 pub mod shared;
 

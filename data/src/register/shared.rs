@@ -123,8 +123,9 @@ pub struct MergedPart {
 }
 
 /// Joins registrations of parts of one capture that share their templates (the later ones
-/// registered with `--templates`) into one registered sequence in `out`, parts in the order
-/// given: frames, poses, tracked surfaces and labels; the templates once. Returns the frame count.
+/// registered with `--templates`, or shards of `twolayer align`) into one registered sequence
+/// in `out`, parts ordered by their first capture frame: frames, poses, tracked surfaces and
+/// labels; the templates once. Returns the frame count.
 pub fn merge(parts: &[PathBuf], out: &Path) -> Result<usize> {
     let Some(first_dir) = parts.first() else {
         return Err(DataError::invalid(out, "nothing to merge: no registration given"));
@@ -136,8 +137,12 @@ pub fn merge(parts: &[PathBuf], out: &Path) -> Result<usize> {
         same_templates(&first, &s, dir)?;
         seqs.push(s);
     }
+    let mut order: Vec<usize> = (0..parts.len()).collect();
+    order.sort_by_key(|&i| seqs[i].capture_frames.iter().min().copied().unwrap_or(usize::MAX));
+    let parts: Vec<PathBuf> = order.iter().map(|&i| parts[i].clone()).collect();
+    let seqs: Vec<RegisteredSequence> = order.iter().map(|&i| seqs[i].clone()).collect();
     let mut seen: HashMap<usize, &Path> = HashMap::new();
-    for (s, dir) in seqs.iter().zip(parts) {
+    for (s, dir) in seqs.iter().zip(parts.iter().map(PathBuf::as_path)) {
         for &f in &s.capture_frames {
             if let Some(other) = seen.insert(f, dir) {
                 return Err(DataError::invalid(

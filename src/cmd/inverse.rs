@@ -1,0 +1,164 @@
+//! `twolayer inverse-render`, `twolayer align`, `twolayer drift`: thin wrappers over
+//! `train::inverse`, `train::align` and `data::register::drift`.
+
+use super::progress_bar;
+use std::path::PathBuf;
+use std::sync::Mutex;
+use train::align::{AlignOptions, AlignReport, Shard};
+use train::backend::Backend;
+use train::inverse::{InverseOptions, inverse_dir};
+
+#[derive(clap::Args)]
+pub struct InverseRenderArgs {
+    #[arg(long)]
+    pub run: PathBuf,
+    /// The capture the run's dataset was built from.
+    #[arg(long)]
+    pub capture: PathBuf,
+    /// Default: the run config's `inverse_rendering.iterations`.
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// Continue `RUN/inverse` from its last complete checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+}
+
+pub fn inverse_render(a: InverseRenderArgs) -> anyhow::Result<()> {
+    let opts = InverseOptions {
+        backend: a.device,
+        iterations: a.iterations,
+        batch_size: a.batch_size,
+        resume: a.resume,
+        ..InverseOptions::default()
+    };
+    let bar = progress_bar(0, "inverse");
+    let s = train::inverse::inverse_render(&a.run, &a.capture, &opts, &|it, total, loss, rate| {
+        bar.set_length(total as u64);
+        bar.set_position(it as u64);
+        bar.set_message(format!("loss {loss:.3} ({rate:.2} it/s)"));
+    })?;
+    bar.finish_and_clear();
+    let out = inverse_dir(&a.run);
+    let curves = train::plot::plot_run(&out)?;
+    println!(
+        "inverse rendering: {} iterations{} in {:.1} s, final loss {:.4}, {} rolled back → {} (metrics.csv, {curves} loss curves; score it with `twolayer render --run {}`)",
+        s.iterations,
+        s.resumed_from.map(|r| format!(" (resumed from {r})")).unwrap_or_default(),
+        s.seconds,
+        s.final_loss,
+        s.rolled_back,
+        out.display(),
+        out.display()
+    );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct AlignArgs {
+    /// The trained run whose avatar is the anchor.
+    #[arg(long)]
+    pub run: PathBuf,
+    #[arg(long)]
+    pub capture: PathBuf,
+    /// The aligned registered sequence (for `twolayer dataset --registered`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Frames per chunk (default: the run config's `inverse_rendering.align.chunk`).
+    #[arg(long)]
+    pub chunk: Option<usize>,
+    /// Run shard I of N (a contiguous block of chunks); join the shards with `twolayer merge`.
+    #[arg(long)]
+    pub chunks: Option<Shard>,
+    /// Inverse-rendering iterations per chunk (default: `inverse_rendering.align.iterations`).
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+}
+
+fn print_drift(r: &AlignReport) {
+    if let (Some(b), Some(a)) = (&r.before, &r.after) {
+        println!(
+            "clothing correspondence error {:.2} → {:.2} mm (p95 {:.2} → {:.2}); texture drift {:.2} → {:.2} texels of {}² (p95 {:.2} → {:.2})",
+            b.correspondence_error_mm.mean,
+            a.correspondence_error_mm.mean,
+            b.correspondence_error_mm.p95,
+            a.correspondence_error_mm.p95,
+            b.texture_drift_texels.mean,
+            a.texture_drift_texels.mean,
+            b.texture_size,
+            b.texture_drift_texels.p95,
+            a.texture_drift_texels.p95
+        );
+    }
+}
+
+pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
+    let opts = AlignOptions {
+        backend: a.device,
+        chunk: a.chunk,
+        shard: a.chunks,
+        iterations: a.iterations,
+        batch_size: a.batch_size,
+    };
+    let bar: Mutex<Option<(String, indicatif::ProgressBar)>> = Mutex::new(None);
+    let progress = |stage: &str, done: usize, total: usize| {
+        let mut b = bar.lock().expect("progress lock");
+        if b.as_ref().is_none_or(|(s, _)| s != stage) {
+            if let Some((_, old)) = b.take() {
+                old.finish_and_clear();
+            }
+            *b = Some((stage.to_string(), progress_bar(total as u64, stage)));
+        }
+        let (_, pb) = b.as_ref().expect("set above");
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    };
+    let r = train::align::align(&a.run, &a.capture, &a.out, &opts, &progress)?;
+    if let Some((_, pb)) = bar.lock().expect("progress lock").take() {
+        pb.finish_and_clear();
+    }
+    let frames: usize = r.chunks.iter().map(|c| c.frames.len()).sum();
+    println!(
+        "aligned {} chunks of {} ({frames} frames{}) in {:.1} s → {} (align.json)",
+        r.chunks.len(),
+        r.chunk,
+        r.shard.map(|s| format!(", shard {s} of {} chunks", r.total_chunks)).unwrap_or_default(),
+        r.seconds,
+        a.out.display()
+    );
+    print_drift(&r);
+    Ok(r)
+}
+
+#[derive(clap::Args)]
+pub struct DriftArgs {
+    /// A registered sequence (registration, alignment, or merged shards).
+    #[arg(long)]
+    pub registered: PathBuf,
+    /// The synthetic capture it registers (its `gt/` is the reference).
+    #[arg(long)]
+    pub capture: PathBuf,
+}
+
+pub fn drift(a: DriftArgs) -> anyhow::Result<()> {
+    let reference = data::register::drift::DriftReference::open(&a.capture)?.ok_or_else(|| {
+        anyhow::anyhow!(
+            "{}: no ground truth (gt/registration.json): drift needs a synthetic capture",
+            a.capture.display()
+        )
+    })?;
+    let seq = data::registered::RegisteredSequence::open(&a.registered)?;
+    let frames = (0..seq.num_frames())
+        .map(|i| Ok((seq.capture_frames[i], seq.garment_vertices(i)?)))
+        .collect::<data::Result<Vec<_>>>()?;
+    let d = reference.score(&seq.garment_to_body, &frames)?;
+    println!("{}", serde_json::to_string_pretty(&d)?);
+    Ok(())
+}

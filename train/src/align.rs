@@ -1,0 +1,267 @@
+//! Photometric texture alignment (the main paper's §5.4; seed §2.1): the **anchor** — the
+//! avatar trained on all frames — is fine-tuned by inverse rendering ([`crate::inverse`], Eq. 3)
+//! separately on each temporal chunk of the sequence, at the seed's learning rate 1e-4; the
+//! chunk's fine-tuned clothing VAE then decodes each of its frames (the encoder's μ of the frame),
+//! and that clothing, posed by LBS, becomes the frame's aligned clothing registration (the
+//! registration's topology). The inner layer is kept as registered. The result is a registered
+//! sequence that `twolayer dataset --registered` reads, so the avatar can be retrained on
+//! aligned data.
+//!
+//! Chunks are the dataset's frames in order, `chunk` at a time (the last may be shorter). Each
+//! chunk's fit depends on the chunk alone (its samples, and a seed derived from its index), so
+//! `--chunks I/N` — shard I of N, a contiguous block of chunks — can run in another process or
+//! on another machine, and `twolayer merge` joins the shards into what one unsharded run writes.
+//!
+//! Layout: each chunk's fit is a run folder `OUT.work/chunk-<k>/` (metrics, its last checkpoint;
+//! an interrupted alignment continues where it stopped); the sequence is written into
+//! `OUT.partial/` and renamed to `OUT` when complete, with `OUT/align.json`: the chunks, and for a
+//! synthetic capture the clothing drift ([`data::register::drift`]) of the input registration and
+//! of the aligned one.
+
+use crate::backend::Backend;
+use crate::context::AvatarContext;
+use crate::inverse::{InverseOptions, InverseProblem, fit};
+use crate::trainer::{TrainError, load_trained};
+use burn::data::dataloader::batcher::Batcher;
+use burn::data::dataset::Dataset;
+use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use data::register::drift::{ClothingDrift, DriftReference};
+use data::registered::RegisteredSequence;
+use geometry::Vec3;
+use geometry::mesh::TriMesh;
+use models::avatar::TwoLayerAvatar;
+use models::render::host_vertices;
+use models::rng::derive_seed;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+fn other(e: impl std::fmt::Display) -> TrainError {
+    TrainError::Other(e.to_string())
+}
+
+/// Shard `index` (1-based) of `count`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("--chunks {s}: expected I/N with 1 ≤ I ≤ N (shard I of N)");
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let (index, count) =
+            (i.trim().parse::<usize>().map_err(|_| bad())?, n.trim().parse::<usize>().map_err(|_| bad())?);
+        if index == 0 || index > count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct AlignOptions {
+    pub backend: Backend,
+    /// Frames per chunk (default: the config's `inverse_rendering.align.chunk`).
+    pub chunk: Option<usize>,
+    pub shard: Option<Shard>,
+    /// Iterations per chunk (default: `inverse_rendering.align.iterations`).
+    pub iterations: Option<usize>,
+    pub batch_size: Option<usize>,
+}
+
+impl Default for AlignOptions {
+    fn default() -> Self {
+        AlignOptions { backend: Backend::Flex, chunk: None, shard: None, iterations: None, batch_size: None }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ChunkReport {
+    pub index: usize,
+    /// Dataset (registration) frames.
+    pub frames: Vec<usize>,
+    pub iterations: usize,
+    pub final_loss: f64,
+    pub seconds: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct AlignReport {
+    pub run: PathBuf,
+    pub capture: PathBuf,
+    pub chunk: usize,
+    /// Chunks of the whole sequence.
+    pub total_chunks: usize,
+    pub shard: Option<Shard>,
+    pub chunks: Vec<ChunkReport>,
+    /// The input registration's clothing and the aligned clothing, against the ground truth
+    /// (synthetic captures only).
+    pub before: Option<ClothingDrift>,
+    pub after: Option<ClothingDrift>,
+    pub seconds: f64,
+}
+
+/// The chunks of `frames`, `chunk` at a time, and which of them shard `shard` takes.
+pub fn plan(frames: &[usize], chunk: usize, shard: Option<Shard>) -> Result<(Vec<Vec<usize>>, Vec<usize>), String> {
+    if chunk == 0 {
+        return Err("--chunk must be ≥ 1".into());
+    }
+    if chunk > frames.len() {
+        return Err(format!("--chunk {chunk} is longer than the sequence ({} frames)", frames.len()));
+    }
+    let chunks: Vec<Vec<usize>> = frames.chunks(chunk).map(|c| c.to_vec()).collect();
+    let n = chunks.len();
+    let mine = match shard {
+        None => (0..n).collect(),
+        Some(s) => {
+            if s.count > n {
+                return Err(format!("--chunks {s}: {} shards for {n} chunks of {chunk} frames", s.count));
+            }
+            (n * (s.index - 1) / s.count..n * s.index / s.count).collect()
+        }
+    };
+    Ok((chunks, mine))
+}
+
+/// Per frame of `frames` (batched together, camera 0's sample): the posed registered body and
+/// the posed clothing — the registered one, and the one `model` decodes from the encoder's μ.
+fn layers(
+    model: &TwoLayerAvatar,
+    ctx: &AvatarContext,
+    set: &TwoLayerDataset,
+    frames: &[usize],
+    device: &burn::tensor::Device,
+) -> Result<[Vec<Vec<Vec3>>; 3], TrainError> {
+    let items = frames
+        .iter()
+        .map(|&f| {
+            let i =
+                set.items().iter().position(|&(ff, c)| ff == f && c == 0).expect("every dataset frame has camera 0");
+            set.get(i).map_err(other)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(items, device);
+    let targets = ctx.targets(&batch);
+    let pose = |li: usize, v: burn::tensor::Tensor<3>| ctx.geometry[li].lbs.forward(v, batch.joint_transforms.clone());
+    let out = model.forward(AvatarContext::input(&batch), None);
+    let decoded = ctx.geometry[1].unposed(out.clothing.decoded.geometry);
+    Ok([
+        host_vertices(&pose(0, targets[0].vertices.clone())),
+        host_vertices(&pose(1, targets[1].vertices.clone())),
+        host_vertices(&pose(1, decoded)),
+    ])
+}
+
+/// `twolayer align` (see the module doc).
+pub fn align(
+    run: &Path,
+    capture: &Path,
+    out: &Path,
+    opts: &AlignOptions,
+    progress: &(dyn Fn(&str, usize, usize) + Sync),
+) -> Result<AlignReport, TrainError> {
+    let timer = std::time::Instant::now();
+    let device = opts.backend.device().map_err(other)?.autodiff();
+    let (cfg, anchor, ds, ctx) = load_trained(run, &device)?;
+    let ir = cfg.inverse_rendering.clone();
+    let chunk = opts.chunk.unwrap_or(ir.align.chunk);
+    let iterations = opts.iterations.unwrap_or(ir.align.iterations);
+    let frames = ds.manifest.frames.clone();
+    let (chunks, mine) =
+        plan(&frames, chunk, opts.shard).map_err(|e| TrainError::Other(format!("{e} ({})", ds.root.display())))?;
+    let ds = Arc::new(ds);
+    let set = TwoLayerDataset::new(ds.clone(), Split::All);
+    let reference = DriftReference::open(capture)?;
+    let mut problem = InverseProblem::new(&cfg, ds.clone(), ctx, capture, Some(&chunks[mine[0]]), &device)?;
+    let work = out.with_extension("work");
+    let staging = out.with_extension("partial");
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging).map_err(|e| TrainError::Other(format!("{}: {e}", staging.display())))?;
+    }
+    let reg = &ds.registration;
+    let mine_frames: Vec<usize> = mine.iter().flat_map(|&k| chunks[k].iter().copied()).collect();
+    let mut seq = reg.clone();
+    seq.root = staging.clone();
+    seq.poses = mine_frames.iter().map(|&f| reg.poses[f].clone()).collect();
+    seq.capture_frames = mine_frames.iter().map(|&f| reg.capture_frames.get(f).copied().unwrap_or(f)).collect();
+    seq.write_header(&staging)?;
+    let mut optimizer = ir.optimizer.clone();
+    optimizer.learning_rate = ir.align.learning_rate;
+    let fit_opts = InverseOptions {
+        backend: opts.backend,
+        batch_size: opts.batch_size,
+        resume: true,
+        ..InverseOptions::default()
+    };
+    let (mut reports, mut before, mut after) = (Vec::new(), Vec::new(), Vec::new());
+    let mut next = 0;
+    for (done, &k) in mine.iter().enumerate() {
+        progress("align", done, mine.len());
+        let chunk_timer = std::time::Instant::now();
+        problem.select(&chunks[k])?;
+        let label = format!("chunk {}/{}", k + 1, chunks.len());
+        let inner = |it: usize, total: usize, _loss: f64, _rate: f64| progress(&label, it, total);
+        let (model, summary) = fit(
+            &cfg,
+            &problem,
+            &anchor,
+            &work.join(format!("chunk-{k:04}")),
+            &optimizer,
+            iterations,
+            derive_seed(ir.seed, k as u64),
+            &fit_opts,
+            &device,
+            &inner,
+        )?;
+        let [body, registered, aligned] = layers(&model, &problem.ctx, &set, &chunks[k], &device)?;
+        for (i, &f) in chunks[k].iter().enumerate() {
+            let cf = reg.capture_frames.get(f).copied().unwrap_or(f);
+            let b = TriMesh::new(body[i].clone(), reg.body.mesh.faces.clone());
+            let g = TriMesh::new(aligned[i].clone(), reg.garment.mesh.faces.clone());
+            RegisteredSequence::write_frame(&staging, next, &b, &g)?;
+            before.push((cf, registered[i].clone()));
+            after.push((cf, aligned[i].clone()));
+            next += 1;
+        }
+        reports.push(ChunkReport {
+            index: k,
+            frames: chunks[k].clone(),
+            iterations: summary.iterations,
+            final_loss: summary.final_loss,
+            seconds: chunk_timer.elapsed().as_secs_f64(),
+        });
+    }
+    progress("align", mine.len(), mine.len());
+    let score = |frames: &[(usize, Vec<Vec3>)]| -> Result<Option<ClothingDrift>, TrainError> {
+        Ok(match &reference {
+            Some(r) => Some(r.score(&reg.garment_to_body, frames)?),
+            None => None,
+        })
+    };
+    let report = AlignReport {
+        run: run.to_path_buf(),
+        capture: capture.to_path_buf(),
+        chunk,
+        total_chunks: chunks.len(),
+        shard: opts.shard,
+        chunks: reports,
+        before: score(&before)?,
+        after: score(&after)?,
+        seconds: timer.elapsed().as_secs_f64(),
+    };
+    crate::write_json(&staging.join("align.json"), &report)?;
+    if out.exists() {
+        std::fs::remove_dir_all(out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;
+    }
+    std::fs::rename(&staging, out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;
+    Ok(report)
+}
