@@ -1,0 +1,202 @@
+//! Inverse rendering (`train::inverse`) and photometric texture alignment (`train::align`) on a
+//! real (tiny) synthetic capture: resume is bit-identical, the fine-tuned run is a run that
+//! `load_trained` and `render` read, alignment's shards merged equal the unsharded run, the drift
+//! measures agree with the registration report's, and bad input gets one-line errors.
+
+use burn::tensor::Device;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use train::align::{AlignOptions, Shard, align};
+use train::inverse::{InverseOptions, inverse_dir, inverse_render};
+use train::trainer::{TrainOptions, train};
+
+mod common;
+use common::{tiny_capture, tiny_config};
+
+struct Shared {
+    dir: tempfile::TempDir,
+    capture: PathBuf,
+    run: PathBuf,
+}
+
+/// 6 frames, 3 cameras at 64², 16² maps; the tiny config trained 3 iterations.
+fn shared() -> &'static Shared {
+    static S: OnceLock<Shared> = OnceLock::new();
+    S.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let (capture, dataset) = tiny_capture(dir.path(), "40..46", true);
+        let run = dir.path().join("run");
+        let o = TrainOptions { iterations: Some(3), ..TrainOptions::default() };
+        train(&tiny_config(), &dataset, &run, &o, &|_, _, _, _| {}).unwrap();
+        Shared { dir, capture, run }
+    })
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        let dst = to.join(e.file_name());
+        if e.path().is_dir() {
+            copy_dir(&e.path(), &dst);
+        } else {
+            std::fs::copy(e.path(), dst).unwrap();
+        }
+    }
+}
+
+/// A private copy of the trained run (tests write into it).
+fn run_copy(name: &str) -> PathBuf {
+    let s = shared();
+    let run = s.dir.path().join(name);
+    copy_dir(&s.run, &run);
+    run
+}
+
+fn quiet(_: usize, _: usize, _: f64, _: f64) {}
+
+fn metrics_without_seconds(run: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    text.lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect()
+}
+
+#[test]
+fn inverse_rendering_resumes_bit_identically() {
+    let s = shared();
+    let (a, b) = (run_copy("ir_straight"), run_copy("ir_resumed"));
+    let opts = |n: usize, resume: bool| InverseOptions { iterations: Some(n), resume, ..InverseOptions::default() };
+    let sa = inverse_render(&a, &s.capture, &opts(4, false), &quiet).unwrap();
+    assert_eq!(sa.iterations, 4);
+    assert!(sa.final_loss.is_finite());
+    inverse_render(&b, &s.capture, &opts(2, false), &quiet).unwrap();
+    // Without --resume a second run refuses to overwrite the checkpoints.
+    let e = inverse_render(&b, &s.capture, &opts(4, false), &quiet).unwrap_err().to_string();
+    assert!(e.contains("--resume"), "{e}");
+    let sb = inverse_render(&b, &s.capture, &opts(4, true), &quiet).unwrap();
+    assert_eq!(sb.resumed_from, Some(2));
+    let ckpt = |r: &Path| std::fs::read(inverse_dir(r).join("checkpoints/00000004/model.bpk")).unwrap();
+    assert!(ckpt(&a) == ckpt(&b), "resumed inverse rendering differs from the straight run");
+    assert_eq!(metrics_without_seconds(&inverse_dir(&a)), metrics_without_seconds(&inverse_dir(&b)));
+    let header = metrics_without_seconds(&inverse_dir(&a)).remove(0);
+    assert_eq!(header, "iteration,total,image,clothing_mask,subject_mask,vertex,laplacian,clothing_kl");
+    // The fine-tuned avatar is a run in its own right, and differs from the anchor.
+    let (_, tuned, _, _) = train::trainer::load_trained(&inverse_dir(&a), &Device::flex()).unwrap();
+    let (_, anchor, _, _) = train::trainer::load_trained(&a, &Device::flex()).unwrap();
+    let flat = |m: &models::avatar::TwoLayerAvatar| -> Vec<f32> {
+        m.clothing_encoder.mu.v.val().into_data().try_into_vec::<f32>().unwrap()
+    };
+    let d: f32 = flat(&tuned).iter().zip(flat(&anchor)).map(|(x, y)| (x - y).abs()).sum();
+    assert!(d > 0.0, "inverse rendering left the clothing encoder unchanged");
+}
+
+#[test]
+fn a_changed_config_is_refused_on_resume() {
+    let s = shared();
+    let run = run_copy("ir_config");
+    let opts = |resume: bool| InverseOptions { iterations: Some(2), resume, ..InverseOptions::default() };
+    inverse_render(&run, &s.capture, &opts(false), &quiet).unwrap();
+    // Another λ_m in the run's config: its inverse checkpoints are from another config.
+    let path = run.join("config.json");
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, text.replace("\"lambda_mask\": 1000.0", "\"lambda_mask\": 10.0")).unwrap();
+    let e = inverse_render(&run, &s.capture, &opts(true), &quiet).unwrap_err().to_string();
+    assert!(e.contains("another config"), "{e}");
+}
+
+#[test]
+fn alignment_shards_merged_equal_the_unsharded_run() {
+    let s = shared();
+    let opts =
+        |shard: Option<Shard>| AlignOptions { chunk: Some(2), iterations: Some(2), shard, ..AlignOptions::default() };
+    let dir = s.dir.path();
+    let whole = align(&s.run, &s.capture, &dir.join("aligned"), &opts(None), &|_, _, _| {}).unwrap();
+    assert_eq!(whole.total_chunks, 3);
+    assert_eq!(whole.chunks.iter().map(|c| c.frames.len()).sum::<usize>(), 6);
+    let (before, after) = (whole.before.clone().unwrap(), whole.after.clone().unwrap());
+    println!("drift before {before:?}\nafter {after:?}");
+    assert_eq!(before.frames, 6);
+    assert!(before.vertices > 100);
+    let mut parts = Vec::new();
+    for i in 1..=2 {
+        let out = dir.join(format!("aligned_{i}"));
+        let r = align(&s.run, &s.capture, &out, &opts(Some(Shard { index: i, count: 2 })), &|_, _, _| {}).unwrap();
+        assert_eq!(r.total_chunks, 3);
+        parts.push(out);
+    }
+    // Given in reverse: merge orders the parts by capture frame.
+    parts.reverse();
+    let merged = dir.join("aligned_merged");
+    assert_eq!(data::register::merge(&parts, &merged).unwrap(), 6);
+    let a = data::registered::RegisteredSequence::open(&dir.join("aligned")).unwrap();
+    let m = data::registered::RegisteredSequence::open(&merged).unwrap();
+    assert_eq!(a.capture_frames, m.capture_frames);
+    for f in 0..6 {
+        assert_eq!(a.garment_vertices(f).unwrap(), m.garment_vertices(f).unwrap(), "frame {f}");
+        assert_eq!(a.body_vertices(f).unwrap(), m.body_vertices(f).unwrap(), "frame {f}");
+    }
+    // The aligned sequence is a registration the dataset builder reads.
+    let cap = data::capture::Capture::open(&s.capture).unwrap();
+    let ds_opts = data::dataset::DatasetOptions {
+        geometry_size: 16,
+        texture_size: 16,
+        ao_size: 16,
+        ao_rays: 8,
+        validation_fraction: 0.4,
+        ..data::dataset::DatasetOptions::default()
+    };
+    data::dataset::build_dataset(&cap, &a, "aligned", &ds_opts, &dir.join("aligned_dataset"), &|_, _| {}).unwrap();
+}
+
+#[test]
+fn the_drift_of_the_ground_truth_is_zero() {
+    // The ground truth scored against itself: no correspondence error, no drift.
+    let s = shared();
+    let gt = data::registered::RegisteredSequence::open(&s.capture.join("gt")).unwrap();
+    let reference = data::register::drift::DriftReference::open(&s.capture).unwrap().unwrap();
+    let frames: Vec<_> = (0..3).map(|f| (f, gt.garment_vertices(f).unwrap())).collect();
+    let d = reference.score(&gt.garment_to_body, &frames).unwrap();
+    assert_eq!(d.vertices, gt.garment.mesh.num_vertices());
+    assert!(d.correspondence_error_mm.mean < 1e-4, "{d:?}");
+    assert!(d.texture_drift_texels.p95 < 1e-2, "{d:?}");
+    // A capture without gt has none.
+    let no_gt = s.dir.path().join("no_gt");
+    std::fs::create_dir_all(&no_gt).unwrap();
+    assert!(data::register::drift::DriftReference::open(&no_gt).unwrap().is_none());
+}
+
+#[test]
+fn bad_input_gets_one_line_errors() {
+    let s = shared();
+    let dir = s.dir.path();
+    let err = |r: Result<train::align::AlignReport, train::trainer::TrainError>| r.unwrap_err().to_string();
+    // A chunk longer than the sequence.
+    let long = AlignOptions { chunk: Some(7), ..AlignOptions::default() };
+    let e = err(align(&s.run, &s.capture, &dir.join("bad1"), &long, &|_, _, _| {}));
+    assert!(e.contains("--chunk 7 is longer than the sequence (6 frames)"), "{e}");
+    // More shards than chunks; a shard index past the count.
+    let many = AlignOptions { chunk: Some(3), shard: Some(Shard { index: 1, count: 3 }), ..AlignOptions::default() };
+    let e = err(align(&s.run, &s.capture, &dir.join("bad2"), &many, &|_, _, _| {}));
+    assert!(e.contains("3 shards for 2 chunks"), "{e}");
+    let e = "3/2".parse::<Shard>().unwrap_err();
+    assert!(e.contains("--chunks 3/2"), "{e}");
+    assert!(!dir.join("bad1").exists() && !dir.join("bad2").exists());
+    // A capture whose image is missing, or of another size than cameras.json says.
+    let broken = dir.join("broken_capture");
+    copy_dir(&s.capture, &broken);
+    let cap = data::capture::Capture::open(&broken).unwrap();
+    let photo = cap.image_path(0, 0);
+    std::fs::remove_file(&photo).unwrap();
+    let opts = InverseOptions { iterations: Some(40), ..InverseOptions::default() };
+    let e = inverse_render(&run_copy("ir_missing"), &broken, &opts, &quiet).unwrap_err().to_string();
+    assert!(e.contains("images/cam00") && e.contains("000000.png is missing"), "{e}");
+    data::image::Image8::new(32, 32, 3).write(&photo).unwrap();
+    let e = inverse_render(&run_copy("ir_small"), &broken, &opts, &quiet).unwrap_err().to_string();
+    assert!(e.contains(&photo.display().to_string()) && e.contains("32×32"), "{e}");
+    // A capture of another set of cameras than the dataset's.
+    let other = dir.join("other_capture");
+    copy_dir(&s.capture, &other);
+    let cams = other.join("cameras.json");
+    let text = std::fs::read_to_string(&cams).unwrap();
+    std::fs::write(&cams, text.replacen("\"fx\":", "\"fx\":1", 1)).unwrap();
+    let e = inverse_render(&run_copy("ir_other"), &other, &opts, &quiet).unwrap_err().to_string();
+    assert!(e.contains("cameras.json"), "{e}");
+}
