@@ -1,8 +1,12 @@
 //! `twolayer demo`: the main job on the embedded defaults, with small settings; it ends with
-//! textured renders of held-out frames (`twolayer render`).
+//! textured renders of held-out frames (`twolayer render`). With `--full` it goes on with the
+//! appearance stages: inverse rendering (Eq. 3), photometric texture alignment (§5.4), a
+//! dataset from the aligned registration, retraining on it, and a table of before / after.
 
 use super::{dataset, synth, train};
-use std::path::PathBuf;
+use ::train::backend::Backend;
+use ::train::render::RenderReport;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct DemoArgs {
@@ -19,8 +23,57 @@ pub struct DemoArgs {
     pub tcn_iterations: Option<usize>,
     /// Train on the capture's ground truth instead of registering the capture first
     /// (`twolayer register`, supplementary §1; about 7 of the demo's 16 minutes).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "full")]
     pub from_gt: bool,
+    /// Go on with inverse-render → align → dataset → retrain → render, and print before / after.
+    #[arg(long)]
+    pub full: bool,
+}
+
+/// The dataset settings of the demo (64² maps, every 3rd camera, the last 20 % held out).
+fn dataset_args(capture: &Path, registered: Option<PathBuf>, out: &Path) -> dataset::DatasetArgs {
+    dataset::DatasetArgs {
+        capture: capture.to_path_buf(),
+        out: out.to_path_buf(),
+        from_gt: registered.is_none(),
+        registered,
+        geometry_size: 64,
+        texture_size: 64,
+        ao_size: 32,
+        cameras: None,
+        camera_stride: 3,
+        validation_fraction: 0.2,
+    }
+}
+
+fn train_args(ds: &Path, run: &Path, iterations: Option<usize>) -> train::TrainArgs {
+    train::TrainArgs {
+        config: "configs/small.toml".into(),
+        data: ds.to_path_buf(),
+        run: run.to_path_buf(),
+        device: Backend::Flex,
+        iterations,
+        checkpoint_every: None,
+        resume: false,
+    }
+}
+
+/// Renders every 5th held-out frame of `ds` into every capture camera.
+fn render_held_out(run: &Path, capture: &Path, ds: &Path, out: &Path) -> anyhow::Result<RenderReport> {
+    let held_out = data::dataset::UvDataset::open(ds)?.manifest.validation_frames;
+    let (first, last) = (held_out[0], held_out[held_out.len() - 1]);
+    super::render::run(super::render::RenderArgs {
+        run: run.to_path_buf(),
+        capture: capture.to_path_buf(),
+        frames: Some(data::frames::FrameRange { start: first, end: Some(last + 1), step: 5 }),
+        cameras: "all".into(),
+        driver: ::train::render::Driver::Encoder,
+        window: None,
+        depth_falloff_mm: 10.0,
+        no_images: false,
+        out: out.to_path_buf(),
+        device: Backend::Flex,
+    })
 }
 
 pub fn run(a: DemoArgs) -> anyhow::Result<()> {
@@ -55,31 +108,12 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     } else {
         "dataset: two-layer UV dataset from the ground truth"
     });
-    dataset::run(dataset::DatasetArgs {
-        capture: capture.clone(),
-        out: ds.clone(),
-        from_gt: a.from_gt,
-        registered: register.then(|| registered.clone()),
-        geometry_size: 64,
-        texture_size: 64,
-        ao_size: 32,
-        cameras: None,
-        camera_stride: 3,
-        validation_fraction: 0.2,
-    })?;
+    dataset::run(dataset_args(&capture, register.then(|| registered.clone()), &ds))?;
     step("train: body network + clothing VAE (configs/small.toml)");
     if run.exists() {
         std::fs::remove_dir_all(&run)?;
     }
-    train::run(train::TrainArgs {
-        config: "configs/small.toml".into(),
-        data: ds.clone(),
-        run: run.clone(),
-        device: ::train::backend::Backend::Flex,
-        iterations: a.iterations,
-        checkpoint_every: None,
-        resume: false,
-    })?;
+    train::run(train_args(&ds, &run, a.iterations))?;
     step("train-tcn: temporal CNN");
     super::avatar::train_tcn(super::avatar::TrainTcnArgs {
         run: run.clone(),
@@ -102,21 +136,8 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     })?;
     step("render: textured renders of held-out frames into every capture camera");
     let renders = a.out.join("renders");
-    // Every 5th held-out frame (the last 20 % of the dataset's frames).
-    let held_out = data::dataset::UvDataset::open(&ds)?.manifest.validation_frames;
-    let (first, last) = (held_out[0], held_out[held_out.len() - 1]);
-    super::render::run(super::render::RenderArgs {
-        run: run.clone(),
-        capture: capture.clone(),
-        frames: Some(data::frames::FrameRange { start: first, end: Some(last + 1), step: 5 }),
-        cameras: "all".into(),
-        driver: ::train::render::Driver::Encoder,
-        window: None,
-        depth_falloff_mm: 10.0,
-        no_images: false,
-        out: renders.clone(),
-        device: ::train::backend::Backend::Flex,
-    })?;
+    let rendered = render_held_out(&run, &capture, &ds, &renders)?;
+    let full = if a.full { Some(full(&a, &capture, &ds, &run, &rendered, &step)?) } else { None };
     step("done");
     println!("\noutputs:");
     for (what, p) in [
@@ -131,5 +152,84 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     if register {
         println!("  registration (report.md, body/, garment/, labels/, tracked/): {}", registered.display());
     }
+    if let Some(table) = full {
+        println!(
+            "  appearance stages (run/inverse/, aligned/, dataset_aligned/, run_aligned/, renders_*/): {}",
+            a.out.display()
+        );
+        println!("\n{table}");
+        std::fs::write(a.out.join("before_after.md"), &table)?;
+    }
     Ok(())
+}
+
+/// `--full`: inverse rendering of the trained avatar, alignment with it as the anchor, a
+/// dataset from the aligned registration and the avatar retrained on it; returns the before /
+/// after table (Markdown).
+fn full(
+    a: &DemoArgs,
+    capture: &Path,
+    ds: &Path,
+    run: &Path,
+    rendered: &RenderReport,
+    step: &dyn Fn(&str),
+) -> anyhow::Result<String> {
+    step("inverse-render: Eq. 3 through the two-layer renderer (run/inverse)");
+    let inverse = ::train::inverse::inverse_dir(run);
+    if inverse.exists() {
+        std::fs::remove_dir_all(&inverse)?;
+    }
+    super::inverse::inverse_render(super::inverse::InverseRenderArgs {
+        run: run.to_path_buf(),
+        capture: capture.to_path_buf(),
+        iterations: None,
+        batch_size: None,
+        resume: false,
+        device: Backend::Flex,
+    })?;
+    let inverse_render = render_held_out(&inverse, capture, ds, &a.out.join("renders_inverse"))?;
+    step("align: photometric texture alignment per chunk, anchored on the inverse-rendered avatar");
+    let aligned = a.out.join("aligned");
+    let _ = std::fs::remove_dir_all(aligned.with_extension("work"));
+    let report = super::inverse::align(super::inverse::AlignArgs {
+        run: inverse.clone(),
+        capture: capture.to_path_buf(),
+        out: aligned.clone(),
+        chunk: None,
+        chunks: None,
+        iterations: None,
+        batch_size: None,
+        texture: None,
+        device: Backend::Flex,
+    })?;
+    step("dataset: two-layer UV dataset from the aligned registration");
+    let ds_aligned = a.out.join("dataset_aligned");
+    dataset::run(dataset_args(capture, Some(aligned), &ds_aligned))?;
+    step("train: the avatar retrained on the aligned dataset");
+    let run_aligned = a.out.join("run_aligned");
+    if run_aligned.exists() {
+        std::fs::remove_dir_all(&run_aligned)?;
+    }
+    train::run(train_args(&ds_aligned, &run_aligned, a.iterations))?;
+    let retrained = render_held_out(&run_aligned, capture, &ds_aligned, &a.out.join("renders_aligned"))?;
+    let drift = |d: &Option<data::register::drift::ClothingDrift>| {
+        d.as_ref().map_or(("n/a".to_string(), "n/a".to_string()), |d| {
+            (format!("{:.2}", d.correspondence_error_mm.mean), format!("{:.2}", d.texture_drift_texels.mean))
+        })
+    };
+    let (before, after) = (drift(&report.before), drift(&report.after));
+    let mut t = String::from(
+        "| avatar | clothing correspondence error (mm) | texture drift (texels) | held-out PSNR (dB) | held-out SSIM |\n|---|---|---|---|---|\n",
+    );
+    for (name, d, r) in [
+        ("trained on the registration", &before, rendered),
+        ("after inverse rendering (Eq. 3; same registration)", &before, &inverse_render),
+        ("retrained on the aligned registration (§5.4)", &after, &retrained),
+    ] {
+        t.push_str(&format!(
+            "| {name} | {} | {} | {:.2} | {:.4} |\n",
+            d.0, d.1, r.held_out.avatar.psnr_db, r.held_out.avatar.ssim
+        ));
+    }
+    Ok(t)
 }

@@ -78,6 +78,10 @@ pub struct AlignArgs {
     pub iterations: Option<usize>,
     #[arg(long)]
     pub batch_size: Option<usize>,
+    /// The clothing texture while fitting: decoded, frozen or shared (default: the config's
+    /// `inverse_rendering.align.texture`).
+    #[arg(long)]
+    pub texture: Option<String>,
     #[arg(long, default_value = "flex")]
     pub device: Backend,
 }
@@ -106,6 +110,7 @@ pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
         shard: a.chunks,
         iterations: a.iterations,
         batch_size: a.batch_size,
+        texture: a.texture,
     };
     let bar: Mutex<Option<(String, indicatif::ProgressBar)>> = Mutex::new(None);
     let progress = |stage: &str, done: usize, total: usize| {

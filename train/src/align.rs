@@ -20,7 +20,7 @@
 
 use crate::backend::Backend;
 use crate::context::AvatarContext;
-use crate::inverse::{InverseOptions, InverseProblem, fit};
+use crate::inverse::{InverseOptions, InverseProblem, TextureMode, fit};
 use crate::trainer::{TrainError, load_trained};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
@@ -76,11 +76,20 @@ pub struct AlignOptions {
     /// Iterations per chunk (default: `inverse_rendering.align.iterations`).
     pub iterations: Option<usize>,
     pub batch_size: Option<usize>,
+    /// Default: `inverse_rendering.align.texture`.
+    pub texture: Option<String>,
 }
 
 impl Default for AlignOptions {
     fn default() -> Self {
-        AlignOptions { backend: Backend::Flex, chunk: None, shard: None, iterations: None, batch_size: None }
+        AlignOptions {
+            backend: Backend::Flex,
+            chunk: None,
+            shard: None,
+            iterations: None,
+            batch_size: None,
+            texture: None,
+        }
     }
 }
 
@@ -161,6 +170,38 @@ fn layers(
     ])
 }
 
+/// The anchor's view-independent clothing texture (normalised units) averaged over `frames`
+/// (the encoder's μ of each frame), `[1, 3, T, T]`, detached.
+fn mean_clothing_texture(
+    model: &TwoLayerAvatar,
+    ctx: &AvatarContext,
+    set: &TwoLayerDataset,
+    frames: &[usize],
+    device: &burn::tensor::Device,
+) -> Result<burn::tensor::Tensor<4>, TrainError> {
+    let mut sum: Option<burn::tensor::Tensor<4>> = None;
+    for part in frames.chunks(16) {
+        let items = part
+            .iter()
+            .map(|&f| {
+                let i = set
+                    .items()
+                    .iter()
+                    .position(|&(ff, c)| ff == f && c == 0)
+                    .expect("every dataset frame has camera 0");
+                set.get(i).map_err(other)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(items, device);
+        let t = model.forward(AvatarContext::input(&batch), None).clothing.decoded.texture.detach().sum_dim(0);
+        sum = Some(match sum {
+            Some(s) => s + t,
+            None => t,
+        });
+    }
+    Ok(sum.expect("at least one frame") / frames.len() as f64)
+}
+
 /// `twolayer align` (see the module doc).
 pub fn align(
     run: &Path,
@@ -182,6 +223,18 @@ pub fn align(
     let set = TwoLayerDataset::new(ds.clone(), Split::All);
     let reference = DriftReference::open(capture)?;
     let mut problem = InverseProblem::new(&cfg, ds.clone(), ctx, capture, Some(&chunks[mine[0]]), &device)?;
+    let mode = opts.texture.clone().unwrap_or_else(|| ir.align.texture.clone());
+    problem.texture = match mode.as_str() {
+        "decoded" => TextureMode::Decoded,
+        "frozen" => TextureMode::Frozen,
+        "shared" => TextureMode::Shared(mean_clothing_texture(&anchor, &problem.ctx, &set, &frames, &device)?),
+        other => {
+            return Err(TrainError::Other(format!(
+                "alignment texture '{other}': use one of {:?}",
+                crate::inverse::TEXTURE_MODES
+            )));
+        }
+    };
     let work = out.with_extension("work");
     let staging = out.with_extension("partial");
     if staging.exists() {

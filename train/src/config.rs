@@ -77,6 +77,12 @@ pub struct AlignConfig {
     pub iterations: usize,
     /// The seed's 1e-4 (the other AdamW settings are `inverse_rendering.optimizer`'s).
     pub learning_rate: f64,
+    /// The clothing texture drawn while fitting a chunk ([`crate::inverse::TextureMode`]):
+    /// `"decoded"` (the network's, fitted along), `"frozen"` (the network's, held) or `"shared"`
+    /// (the anchor's view-independent texture averaged over every frame, held, with each view's
+    /// residual and shadow: one printed pattern for the whole sequence, onto which the photos
+    /// can only move the geometry).
+    pub texture: String,
 }
 
 /// Inverse rendering with the two-layer representation (Section 5.3, Eq. 3 and 4; seed §2.1).
@@ -176,6 +182,13 @@ impl TrainingConfig {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(format!("inverse_rendering.{k} must be ≥ 0, got {v}"));
             }
+        }
+        if !crate::inverse::TEXTURE_MODES.contains(&ir.align.texture.as_str()) {
+            return Err(format!(
+                "inverse_rendering.align.texture must be one of {:?}, got \"{}\"",
+                crate::inverse::TEXTURE_MODES,
+                ir.align.texture
+            ));
         }
         if !(ir.depth_falloff_mm > 0.0) {
             return Err(format!("inverse_rendering.depth_falloff_mm must be > 0, got {}", ir.depth_falloff_mm));

@@ -180,6 +180,24 @@ pub struct InverseProblem {
     samples: Vec<usize>,
     batcher: TwoLayerBatcher,
     weights: InverseRenderingWeights,
+    /// The clothing texture drawn (alignment's `texture`; inverse rendering fits the decoded one).
+    pub texture: TextureMode,
+}
+
+/// The values of `inverse_rendering.align.texture`.
+pub const TEXTURE_MODES: [&str; 3] = ["decoded", "frozen", "shared"];
+
+/// Which clothing texture the photos are compared with.
+#[derive(Clone, Debug)]
+pub enum TextureMode {
+    /// The network's final texture, fitted along with the geometry.
+    Decoded,
+    /// The network's final texture, held (no gradient through it).
+    Frozen,
+    /// One view-independent texture `[1, 3, T, T]` (normalised units) for every frame, held;
+    /// each view's residual and shadow are the network's, held:
+    /// `denorm(shared + residual) × shadow`.
+    Shared(Tensor<4>),
 }
 
 impl InverseProblem {
@@ -206,7 +224,17 @@ impl InverseProblem {
             ir.lambda_laplacian,
             ir.lambda_kl,
         );
-        let mut p = InverseProblem { ds, ctx, photos, views, set, samples: Vec::new(), batcher, weights };
+        let mut p = InverseProblem {
+            ds,
+            ctx,
+            photos,
+            views,
+            set,
+            samples: Vec::new(),
+            batcher,
+            weights,
+            texture: TextureMode::Decoded,
+        };
         p.select(&wanted)?;
         Ok(p)
     }
@@ -263,7 +291,19 @@ impl InverseProblem {
         let posed: Vec<Tensor<3>> = (0..2)
             .map(|li| self.ctx.geometry[li].lbs.forward(unposed[li].clone(), batch.joint_transforms.clone()))
             .collect();
-        let scene = |li: usize| self.views.scene(li, posed[li].clone(), layer_outputs[li].final_texture.clone(), None);
+        let scene = |li: usize| {
+            let out = layer_outputs[li];
+            let texture = match (&self.texture, li) {
+                (_, 0) | (TextureMode::Decoded, _) => out.final_texture.clone(),
+                (TextureMode::Frozen, _) => out.final_texture.clone().detach(),
+                (TextureMode::Shared(shared), _) => {
+                    let [b, c, h, w] = out.decoded.residual.dims();
+                    let albedo = shared.clone().expand([b, c, h, w]) + out.decoded.residual.clone().detach();
+                    out.normalisation.denormalise(albedo) * out.shadow.clone().detach()
+                }
+            };
+            self.views.scene(li, posed[li].clone(), texture, None)
+        };
         let rendered = self.views.renderer.render(&cameras, &scene(0), Some(&scene(1)));
         let layers: Vec<LayerVertices> = (0..2)
             .map(|li| LayerVertices {
