@@ -74,6 +74,11 @@ fn registration_is_scored_against_the_ground_truth() {
     let (corr, surf) = (&a.clothing_correspondence_error_mm, &a.clothing_surface_error_mm);
     println!("clothing correspondence {corr:?} vs surface {surf:?}");
     assert!(corr.mean.is_finite() && corr.mean > surf.mean && corr.p95 >= surf.p95, "{corr:?} vs {surf:?}");
+    // The drift as the printed pattern sees it: a registration that slides unwraps the garment
+    // texture off by texels (the ground truth scores 0: train/tests/inverse.rs).
+    let drift = &a.clothing_texture_drift_texels;
+    println!("clothing texture drift {drift:?}");
+    assert!(drift.mean > 0.1 && drift.p95 >= drift.mean && drift.p95.is_finite(), "{drift:?}");
     // Stages 6–7: under the clothing the inner layer is far closer to the body than the single
     // layer is; elsewhere it stays on the tracked surface.
     let (inner, single) = (a.inner_under_clothing_error_mm.mean, a.single_layer_as_inner_under_clothing_mm.mean);
@@ -107,6 +112,7 @@ fn registered_sequence_is_written_and_builds_a_dataset() {
     for key in [
         "clothing_surface_error_mm",
         "clothing_correspondence_error_mm",
+        "clothing_texture_drift_texels",
         "inner_under_clothing_error_mm",
         "inner_visible_error_mm",
         "single_layer_error_mm",

@@ -1,6 +1,7 @@
 //! The registration report (`report.json`, `report.md`): timings and layer penetration for every
 //! capture, and for a synthetic capture every stage scored against its `gt/` (mm).
 
+use super::drift::DriftReference;
 use super::{RegisterConfig, Registration};
 use crate::capture::{Capture, read_json, write_json};
 use crate::error::{DataError, Result};
@@ -59,6 +60,11 @@ pub struct Accuracy {
     /// vertices whose body vertex the ground-truth garment has.
     #[serde(default)]
     pub clothing_correspondence_error_mm: Stat,
+    /// The same drift as the printed pattern sees it: texels of the ground-truth garment texture
+    /// between where each registered vertex unwraps the garment and where it should
+    /// ([`super::drift`]).
+    #[serde(default)]
+    pub clothing_texture_drift_texels: Stat,
     /// Inner layer vs ground-truth body, per vertex, where the garment covers the body.
     pub inner_under_clothing_error_mm: Stat,
     /// The same elsewhere.
@@ -181,6 +187,11 @@ impl RegistrationReport {
                 &a.clothing_correspondence_error_mm,
                 "",
             );
+            s += &row(
+                "clothing texture drift (texels of the ground-truth garment texture)",
+                &a.clothing_texture_drift_texels,
+                "",
+            );
             s += &row("inner layer vs body, under clothing", &a.inner_under_clothing_error_mm, "mean ≤ 5");
             s += &row("inner layer vs body, elsewhere", &a.inner_visible_error_mm, "");
             s += &row(
@@ -267,20 +278,6 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
     let covered: Vec<bool> = subject.body_clothing_labels.iter().map(|&l| l != 0).collect();
     // The visible body: faces with no covered vertex.
     let visible_faces: Vec<bool> = body.mesh.faces.iter().map(|f| f.iter().all(|&v| !covered[v as usize])).collect();
-    // Body vertex → the ground-truth garment vertex made from it.
-    let mut gt_garment_of = vec![None; nb];
-    for (g, &b) in gt.garment_to_body.iter().enumerate() {
-        if let Some(slot) = gt_garment_of.get_mut(b as usize) {
-            *slot = Some(g);
-        }
-    }
-    let pairs: Vec<(usize, usize)> = reg
-        .clothing_template
-        .to_body
-        .iter()
-        .enumerate()
-        .filter_map(|(j, &b)| gt_garment_of.get(b as usize).copied().flatten().map(|g| (j, g)))
-        .collect();
     let per_frame: Vec<Result<FrameScores>> = (0..reg.frames.len())
         .into_par_iter()
         .map(|i| {
@@ -308,12 +305,9 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
                     drift.push((reg.tracking.tracked[i][v] - gt_body.positions[v]).length());
                 }
             }
-            let correspondence =
-                pairs.iter().map(|&(j, g)| (reg.clothing[i][j] - gt_garment.positions[g]).length()).collect();
             Ok(FrameScores {
                 single: dist(&outer_bvh, &reg.tracking.tracked[i]),
                 clothing: dist(&garment_bvh, &reg.clothing[i]),
-                correspondence,
                 under,
                 elsewhere,
                 baseline,
@@ -334,6 +328,10 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
         .filter_map(|(name, p)| Some((gt.rig.rest[gt.rig.index(name)?] - *p).length()))
         .collect();
     let cat = |f: fn(&FrameScores) -> &Vec<f32>| Stat::of(scores.iter().flat_map(|s| f(s).iter().copied()).collect());
+    let reference = DriftReference::open(&capture.root)?
+        .ok_or_else(|| DataError::invalid(&capture.root.join("gt"), "no ground-truth registration"))?;
+    let clothing: Vec<(usize, Vec<Vec3>)> = reg.frames.iter().copied().zip(reg.clothing.iter().cloned()).collect();
+    let drift = reference.score(&reg.clothing_template.to_body, &clothing)?;
     Ok(Accuracy {
         single_layer_error_mm: cat(|s| &s.single),
         segmentation_accuracy: SegmentationAccuracy {
@@ -342,7 +340,8 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
             undetermined: scores.iter().map(|s| s.undetermined).sum::<f64>() / n,
         },
         clothing_surface_error_mm: cat(|s| &s.clothing),
-        clothing_correspondence_error_mm: cat(|s| &s.correspondence),
+        clothing_correspondence_error_mm: drift.correspondence_error_mm,
+        clothing_texture_drift_texels: drift.texture_drift_texels,
         inner_under_clothing_error_mm: cat(|s| &s.under),
         inner_visible_error_mm: cat(|s| &s.elsewhere),
         single_layer_as_inner_under_clothing_mm: cat(|s| &s.baseline),
@@ -357,7 +356,6 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
 struct FrameScores {
     single: Vec<f32>,
     clothing: Vec<f32>,
-    correspondence: Vec<f32>,
     under: Vec<f32>,
     elsewhere: Vec<f32>,
     baseline: Vec<f32>,
