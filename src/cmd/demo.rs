@@ -190,7 +190,7 @@ fn full(
     let inverse_render = render_held_out(&inverse, capture, ds, &a.out.join("renders_inverse"))?;
     step("align: photometric texture alignment per chunk, anchored on the inverse-rendered avatar");
     let aligned = a.out.join("aligned");
-    let _ = std::fs::remove_dir_all(aligned.with_extension("work"));
+    let _ = std::fs::remove_dir_all(a.out.join("aligned.work"));
     let report = super::inverse::align(super::inverse::AlignArgs {
         run: inverse.clone(),
         capture: capture.to_path_buf(),

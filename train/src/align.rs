@@ -235,8 +235,8 @@ pub fn align(
             )));
         }
     };
-    let work = out.with_extension("work");
-    let staging = out.with_extension("partial");
+    let work = crate::sibling(out, "work");
+    let staging = crate::sibling(out, "partial");
     if staging.exists() {
         std::fs::remove_dir_all(&staging).map_err(|e| TrainError::Other(format!("{}: {e}", staging.display())))?;
     }
@@ -317,4 +317,34 @@ pub fn align(
     }
     std::fs::rename(&staging, out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_are_contiguous_blocks_that_cover_every_chunk_once() {
+        let frames: Vec<usize> = (10..27).collect(); // 17 frames
+        let (chunks, all) = plan(&frames, 5, None).unwrap();
+        assert_eq!(chunks.iter().map(Vec::len).collect::<Vec<_>>(), vec![5, 5, 5, 2]);
+        assert_eq!(all, vec![0, 1, 2, 3]);
+        for n in 1..=4 {
+            let mut seen = Vec::new();
+            for i in 1..=n {
+                let (_, mine) = plan(&frames, 5, Some(Shard { index: i, count: n })).unwrap();
+                assert!(mine.windows(2).all(|w| w[1] == w[0] + 1), "shard {i}/{n}: {mine:?}");
+                seen.extend(mine);
+            }
+            assert_eq!(seen, all, "{n} shards");
+        }
+        assert!(plan(&frames, 18, None).unwrap_err().contains("longer than the sequence (17 frames)"));
+        assert!(plan(&frames, 0, None).is_err());
+        assert!(plan(&frames, 5, Some(Shard { index: 1, count: 5 })).unwrap_err().contains("5 shards for 4 chunks"));
+        for bad in ["3/2", "0/2", "1", "a/b", "1/0"] {
+            assert!(bad.parse::<Shard>().is_err(), "{bad}");
+        }
+        assert_eq!("2/3".parse::<Shard>().unwrap(), Shard { index: 2, count: 3 });
+        assert_eq!(crate::sibling(Path::new("/x/out.v2"), "work"), Path::new("/x/out.v2.work"));
+    }
 }

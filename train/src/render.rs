@@ -290,7 +290,7 @@ pub fn render_run(
     let views = AvatarViews::new(&ds, &opts.renderer, device)?;
     let cameras: Vec<Camera> = cams.iter().map(|&c| capture.cameras[c].clone()).collect();
     let mut tally = Tally::default();
-    let staging = out.with_extension("partial");
+    let staging = crate::sibling(out, "partial");
     if staging.exists() {
         std::fs::remove_dir_all(&staging).map_err(|e| TrainError::Other(format!("{}: {e}", staging.display())))?;
     }
