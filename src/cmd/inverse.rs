@@ -89,11 +89,13 @@ pub struct AlignArgs {
 fn print_drift(r: &AlignReport) {
     if let (Some(b), Some(a)) = (&r.before, &r.after) {
         println!(
-            "clothing correspondence error {:.2} → {:.2} mm (p95 {:.2} → {:.2}); texture drift {:.2} → {:.2} texels of {}² (p95 {:.2} → {:.2})",
+            "clothing correspondence error {:.2} → {:.2} mm (p95 {:.2} → {:.2}; to the garment surface {:.2} → {:.2}); texture drift {:.2} → {:.2} texels of {}² (p95 {:.2} → {:.2})",
             b.correspondence_error_mm.mean,
             a.correspondence_error_mm.mean,
             b.correspondence_error_mm.p95,
             a.correspondence_error_mm.p95,
+            b.surface_error_mm.mean,
+            a.surface_error_mm.mean,
             b.texture_drift_texels.mean,
             a.texture_drift_texels.mean,
             b.texture_size,

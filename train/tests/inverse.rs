@@ -155,7 +155,7 @@ fn the_drift_of_the_ground_truth_is_zero() {
     let frames: Vec<_> = (0..3).map(|f| (f, gt.garment_vertices(f).unwrap())).collect();
     let d = reference.score(&gt.garment_to_body, &frames).unwrap();
     assert_eq!(d.vertices, gt.garment.mesh.num_vertices());
-    assert!(d.correspondence_error_mm.mean < 1e-4, "{d:?}");
+    assert!(d.correspondence_error_mm.mean < 1e-4 && d.surface_error_mm.p95 < 1e-3, "{d:?}");
     assert!(d.texture_drift_texels.p95 < 1e-2, "{d:?}");
     // A capture without gt has none.
     let no_gt = s.dir.path().join("no_gt");

@@ -5,6 +5,7 @@
 //! Each registered clothing vertex `j` is made from a body vertex (`garment_to_body[j]`); the
 //! ground-truth garment has its own vertex `g` made from the same body vertex. Per frame:
 //! * **correspondence error** (mm): `|x_j − x*_g|`, the surface error plus the tangential drift;
+//! * **surface error** (mm): the distance of `x_j` to the ground-truth garment surface;
 //! * **texture drift** (texels): the registered vertex lands on the ground-truth garment at its
 //!   closest point, whose garment UV `u_hit` is the printed pattern it unwraps; the pattern it
 //!   should unwrap is `g`'s UV `u*`; the drift is `|u_hit − u*| · S`, with `S` the ground-truth
@@ -29,6 +30,9 @@ pub struct ClothingDrift {
     /// garment has).
     pub vertices: usize,
     pub correspondence_error_mm: Stat,
+    /// Distance of the same vertices to the ground-truth garment surface (mm): the part of the
+    /// correspondence error that is not sliding.
+    pub surface_error_mm: Stat,
     pub texture_drift_texels: Stat,
     /// The ground-truth garment texture's size `S`.
     pub texture_size: usize,
@@ -81,7 +85,7 @@ impl DriftReference {
             .filter_map(|(j, &b)| self.garment_of_body.get(b as usize).copied().flatten().map(|g| (j, g)))
             .collect();
         let root = &self.gt.root;
-        let per_frame: Vec<Result<(Vec<f32>, Vec<f32>)>> = frames
+        let per_frame: Vec<Result<[Vec<f32>; 3]>> = frames
             .par_iter()
             .map(|(cf, x)| {
                 if *cf >= self.gt.num_frames() {
@@ -100,10 +104,11 @@ impl DriftReference {
                 let bvh = TriangleBvh::new(&mesh);
                 let layout = &self.gt.garment.uv;
                 let s = self.texture_size as f32;
-                let (mut corr, mut drift) = (Vec::with_capacity(pairs.len()), Vec::with_capacity(pairs.len()));
+                let [mut corr, mut surface, mut drift] = [(); 3].map(|_| Vec::with_capacity(pairs.len()));
                 for &(j, g) in &pairs {
                     corr.push((x[j] - mesh.positions[g as usize]).length());
                     if let Some(h) = bvh.closest_point(x[j]) {
+                        surface.push(h.distance);
                         let t = layout.face_uvs[h.face as usize];
                         let hit: Vec2 = (0..3).map(|k| layout.uvs[t[k] as usize] * h.bary[k]).sum();
                         let d = self.vertex_uvs[g as usize]
@@ -113,19 +118,21 @@ impl DriftReference {
                         drift.push(d * s);
                     }
                 }
-                Ok((corr, drift))
+                Ok([corr, surface, drift])
             })
             .collect();
-        let (mut corr, mut drift) = (Vec::new(), Vec::new());
+        let [mut corr, mut surface, mut drift] = [(); 3].map(|_| Vec::new());
         for r in per_frame {
-            let (c, d) = r?;
+            let [c, s, d] = r?;
             corr.extend(c);
+            surface.extend(s);
             drift.extend(d);
         }
         Ok(ClothingDrift {
             frames: frames.len(),
             vertices: pairs.len(),
             correspondence_error_mm: Stat::of(corr),
+            surface_error_mm: Stat::of(surface),
             texture_drift_texels: Stat::of(drift),
             texture_size: self.texture_size,
         })
