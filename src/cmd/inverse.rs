@@ -3,7 +3,6 @@
 
 use super::progress_bar;
 use std::path::PathBuf;
-use std::sync::Mutex;
 use train::align::{AlignOptions, AlignReport, Shard};
 use train::backend::Backend;
 use train::inverse::{InverseOptions, inverse_dir};
@@ -114,23 +113,10 @@ pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
         batch_size: a.batch_size,
         texture: a.texture,
     };
-    let bar: Mutex<Option<(String, indicatif::ProgressBar)>> = Mutex::new(None);
-    let progress = |stage: &str, done: usize, total: usize| {
-        let mut b = bar.lock().expect("progress lock");
-        if b.as_ref().is_none_or(|(s, _)| s != stage) {
-            if let Some((_, old)) = b.take() {
-                old.finish_and_clear();
-            }
-            *b = Some((stage.to_string(), progress_bar(total as u64, stage)));
-        }
-        let (_, pb) = b.as_ref().expect("set above");
-        pb.set_length(total as u64);
-        pb.set_position(done as u64);
-    };
+    let bars = super::StageBars::default();
+    let progress = |stage: &str, done: usize, total: usize| bars.update(stage, done, total);
     let r = train::align::align(&a.run, &a.capture, &a.out, &opts, &progress)?;
-    if let Some((_, pb)) = bar.lock().expect("progress lock").take() {
-        pb.finish_and_clear();
-    }
+    bars.finish();
     let frames: usize = r.chunks.iter().map(|c| c.frames.len()).sum();
     println!(
         "aligned {} chunks of {} ({frames} frames{}) in {:.1} s → {} (align.json)",

@@ -22,6 +22,31 @@ pub fn progress_bar(total: u64, what: &str) -> indicatif::ProgressBar {
     bar
 }
 
+/// One progress bar per stage of a multi-stage command, replaced when the stage changes.
+#[derive(Default)]
+pub struct StageBars(std::sync::Mutex<Option<(String, indicatif::ProgressBar)>>);
+
+impl StageBars {
+    pub fn update(&self, stage: &str, done: usize, total: usize) {
+        let mut b = self.0.lock().expect("progress lock");
+        if b.as_ref().is_none_or(|(s, _)| s != stage) {
+            if let Some((_, old)) = b.take() {
+                old.finish();
+            }
+            *b = Some((stage.to_string(), progress_bar(total as u64, stage)));
+        }
+        let (_, pb) = b.as_ref().expect("set above");
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    }
+
+    pub fn finish(&self) {
+        if let Some((_, pb)) = self.0.lock().expect("progress lock").take() {
+            pb.finish();
+        }
+    }
+}
+
 use std::path::PathBuf;
 
 /// Body asset overrides shared by the commands (defaults: the committed MakeHuman assets).

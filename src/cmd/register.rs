@@ -1,9 +1,7 @@
-use super::progress_bar;
 use data::capture::Capture;
 use data::frames::FrameRange;
 use data::register::{RegisterConfig, RegistrationReport, SharedTemplates, WholeBody, register, shape_space};
 use std::path::PathBuf;
-use std::sync::Mutex;
 
 #[derive(clap::Args)]
 pub struct RegisterArgs {
@@ -69,19 +67,8 @@ pub fn run_registration(
     shared: Option<&SharedTemplates>,
     out: &std::path::Path,
 ) -> anyhow::Result<RegistrationReport> {
-    let bar: Mutex<Option<(String, indicatif::ProgressBar)>> = Mutex::new(None);
-    let progress = |stage: &str, done: usize, total: usize| {
-        let mut b = bar.lock().expect("progress lock");
-        if b.as_ref().is_none_or(|(s, _)| s != stage) {
-            if let Some((_, old)) = b.take() {
-                old.finish();
-            }
-            *b = Some((stage.to_string(), progress_bar(total as u64, stage)));
-        }
-        let (_, pb) = b.as_ref().expect("set above");
-        pb.set_length(total as u64);
-        pb.set_position(done as u64);
-    };
+    let bars = super::StageBars::default();
+    let progress = |stage: &str, done: usize, total: usize| bars.update(stage, done, total);
     let space = match cfg.whole_body {
         WholeBody::ShapeSpace if shared.is_none() => {
             Some(shape_space(body, &data::AssetPaths::default().targets_dir, cfg)?)
@@ -92,8 +79,6 @@ pub fn run_registration(
     reg.write(body, cfg, out, &progress)?;
     let report = RegistrationReport::new(capture, body, &reg, cfg)?;
     report.write(out)?;
-    if let Some((_, pb)) = bar.lock().expect("progress lock").take() {
-        pb.finish();
-    }
+    bars.finish();
     Ok(report)
 }
