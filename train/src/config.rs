@@ -230,3 +230,54 @@ impl TrainingConfig {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(name: &str) -> (std::path::PathBuf, String) {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs").join(name);
+        let text = std::fs::read_to_string(&p).unwrap();
+        (p, text)
+    }
+
+    #[test]
+    fn every_config_loads_with_the_seeds_inverse_rendering_weights() {
+        for name in ["paper.toml", "small.toml", "tiny.toml"] {
+            let (p, _) = config(name);
+            let c = TrainingConfig::load(&p).unwrap_or_else(|e| panic!("{e}"));
+            let ir = &c.inverse_rendering;
+            // Seed §2.1: λ_i 10, λ_m 1000, λ_v 0.001, λ_lap 100, c = 10 mm, 1e-4 for alignment.
+            assert_eq!(
+                (ir.lambda_image, ir.lambda_mask, ir.lambda_vertex, ir.lambda_laplacian, ir.depth_falloff_mm),
+                (10.0, 1000.0, 0.001, 100.0, 10.0),
+                "{name}"
+            );
+            assert_eq!((ir.optimizer.learning_rate, ir.align.learning_rate), (1e-3, 1e-4), "{name}");
+        }
+        let paper = TrainingConfig::load(&config("paper.toml").0).unwrap();
+        assert_eq!((paper.inverse_rendering.iterations, paper.inverse_rendering.batch_size), (100_000, 8));
+    }
+
+    #[test]
+    fn bad_inverse_rendering_keys_are_named() {
+        let (p, text) = config("tiny.toml");
+        for (from, to, says) in [
+            ("texture = \"shared\"", "texture = \"blurred\"", "inverse_rendering.align.texture"),
+            ("image_scale = 1", "image_scale = 0", "inverse_rendering.image_scale"),
+            ("lambda_mask = 1000.0", "lambda_mask = -1.0", "inverse_rendering.lambda_mask"),
+            ("depth_falloff_mm = 10.0", "depth_falloff_mm = 0.0", "inverse_rendering.depth_falloff_mm"),
+        ] {
+            assert!(text.contains(from), "{from}");
+            let e = TrainingConfig::from_toml_str(&text.replacen(from, to, 1), &p).unwrap_err().to_string();
+            assert!(e.contains(says) && e.contains("tiny.toml"), "{e}");
+        }
+        let e = TrainingConfig::from_toml_str(
+            &text.replace("[inverse_rendering.align]", "[inverse_rendering.aligned]"),
+            &p,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("[inverse_rendering]"), "{e}");
+    }
+}
