@@ -82,6 +82,24 @@ pub fn optimise(
         )));
     }
     geometry::error::write_atomic(&run.join("config.json"), s.config_json.as_bytes()).map_err(other)?;
+    let save = |model: &TwoLayerAvatar,
+                optim: &burn::optim::ModuleOptimizer,
+                it: usize,
+                recent: &[f64]|
+     -> Result<(), TrainError> {
+        let state = TrainState {
+            iteration: it,
+            seed: s.seed,
+            epoch_len: s.epoch_len,
+            recent_losses: recent.to_vec(),
+            config_hash: s.config_hash.to_string(),
+        };
+        checkpoint::save(run, &state, s.config_json, s.keep_checkpoints, |dir| {
+            model.clone().save_file(dir.join("model.bpk")).map_err(|e| e.to_string())?;
+            optim.save(dir.join("optim.bpk")).map_err(|e| e.to_string())
+        })?;
+        Ok(())
+    };
     let mut metrics = MetricsWriter::open(run, s.columns, Some(start)).map_err(other)?;
     let timer = std::time::Instant::now();
     let mut it = start;
@@ -94,6 +112,10 @@ pub fn optimise(
         let step_timer = std::time::Instant::now();
         if skip.contains(&it) {
             it += 1;
+            if it == s.iterations {
+                // The last batch was skipped: the run still ends with a checkpoint at its length.
+                save(&model, &optim, it, &recent)?;
+            }
             continue;
         }
         let loss = step(&model, it)?;
@@ -153,18 +175,7 @@ pub fn optimise(
         }
         last = total;
         if it % s.checkpoint_every == 0 || it == s.iterations {
-            let state = TrainState {
-                iteration: it,
-                seed: s.seed,
-                epoch_len: s.epoch_len,
-                recent_losses: recent.clone(),
-                config_hash: s.config_hash.to_string(),
-            };
-            let (m, o) = (&model, &optim);
-            checkpoint::save(run, &state, s.config_json, s.keep_checkpoints, |dir| {
-                m.clone().save_file(dir.join("model.bpk")).map_err(|e| e.to_string())?;
-                o.save(dir.join("optim.bpk")).map_err(|e| e.to_string())
-            })?;
+            save(&model, &optim, it, &recent)?;
         }
         let done = it - start;
         progress(it, s.iterations, total, done as f64 / timer.elapsed().as_secs_f64().max(1e-9));

@@ -200,3 +200,24 @@ fn bad_input_gets_one_line_errors() {
     let e = inverse_render(&run_copy("ir_other"), &other, &opts, &quiet).unwrap_err().to_string();
     assert!(e.contains("cameras.json"), "{e}");
 }
+
+#[test]
+fn a_non_finite_loss_is_rolled_back() {
+    let s = shared();
+    let run = run_copy("ir_nan");
+    // The third iteration comes right after the checkpoint at 2: the loop goes back to it and
+    // skips that batch.
+    let opts = InverseOptions { iterations: Some(4), inject_nan_at: vec![2], ..InverseOptions::default() };
+    let sum = inverse_render(&run, &s.capture, &opts, &quiet).unwrap();
+    assert_eq!((sum.iterations, sum.rolled_back), (4, 1));
+    let rows = metrics_without_seconds(&inverse_dir(&run));
+    let iterations: Vec<&str> = rows[1..].iter().map(|r| r.split(',').next().unwrap()).collect();
+    assert_eq!(iterations, ["1", "2", "4"], "the skipped batch has no row");
+    assert!(inverse_dir(&run).join("checkpoints/00000004/model.bpk").is_file());
+    // Skipping the last batch still ends the run with its checkpoint.
+    let run = run_copy("ir_nan_last");
+    let opts = InverseOptions { iterations: Some(4), inject_nan_at: vec![3], ..InverseOptions::default() };
+    let sum = inverse_render(&run, &s.capture, &opts, &quiet).unwrap();
+    assert_eq!((sum.iterations, sum.rolled_back), (4, 1));
+    assert!(inverse_dir(&run).join("checkpoints/00000004/model.bpk").is_file());
+}
