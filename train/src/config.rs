@@ -260,6 +260,23 @@ mod tests {
     }
 
     #[test]
+    fn the_training_hash_ignores_inverse_rendering_and_the_inverse_hash_does_not() {
+        let a = TrainingConfig::load(&config("tiny.toml").0).unwrap();
+        let mut b = a.clone();
+        b.inverse_rendering.lambda_mask = 10.0;
+        let train_hash = |c: &TrainingConfig| crate::trainer::config_json(c).1;
+        assert_eq!(train_hash(&a), train_hash(&b));
+        assert_ne!(crate::inverse::inverse_config_hash(&a), crate::inverse::inverse_config_hash(&b));
+        // How long inverse rendering runs is not part of it (a run can be extended and resumed).
+        let mut c = a.clone();
+        c.inverse_rendering.iterations += 10;
+        assert_eq!(crate::inverse::inverse_config_hash(&a), crate::inverse::inverse_config_hash(&c));
+        let mut d = a.clone();
+        d.model.loss.lambda_kl = 2.0;
+        assert_ne!(train_hash(&a), train_hash(&d));
+    }
+
+    #[test]
     fn bad_inverse_rendering_keys_are_named() {
         let (p, text) = config("tiny.toml");
         for (from, to, says) in [

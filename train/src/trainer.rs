@@ -87,9 +87,15 @@ pub fn config_json(cfg: &TrainingConfig) -> (String, String) {
     essential.train.iterations = 0;
     essential.train.checkpoint_every = 0;
     essential.train.keep_checkpoints = 0;
-    let mut value = serde_json::to_value(&essential).expect("config serialises");
-    value.as_object_mut().expect("an object").remove("inverse_rendering");
-    (json, fnv1a(&value.to_string()))
+    // The text hashed is the one runs written before `[inverse_rendering]` existed hashed.
+    #[derive(serde::Serialize)]
+    struct Essential<'a> {
+        model: &'a models::config::ModelConfig,
+        train: &'a crate::config::TrainConfig,
+    }
+    let text = serde_json::to_string(&Essential { model: &essential.model, train: &essential.train })
+        .expect("config serialises");
+    (json, fnv1a(&text))
 }
 
 /// FNV-1a over a text, as 16 hex digits: stable across runs and platforms.
@@ -227,8 +233,14 @@ pub fn load_trained(
     let cfg_path = run.join("config.json");
     let text =
         std::fs::read_to_string(&cfg_path).map_err(|e| TrainError::Other(format!("{}: {e}", cfg_path.display())))?;
-    let cfg: TrainingConfig = serde_json::from_str(&text)
-        .map_err(|e| TrainError::Other(format!("{}: invalid run config: {e}", cfg_path.display())))?;
+    let cfg: TrainingConfig = serde_json::from_str(&text).map_err(|e| {
+        let hint = if e.to_string().contains("missing field `inverse_rendering`") {
+            " (written before inverse rendering existed: add the \"inverse_rendering\" table of configs/small.toml, as JSON)"
+        } else {
+            ""
+        };
+        TrainError::Other(format!("{}: invalid run config: {e}{hint}", cfg_path.display()))
+    })?;
     let (_, hash) = config_json(&cfg);
     let (_, dir) = checkpoint::latest(run)
         .ok_or_else(|| TrainError::Other(format!("{}: no complete checkpoint", run.display())))?;
