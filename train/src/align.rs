@@ -24,6 +24,7 @@ use crate::inverse::{InverseOptions, InverseProblem, TextureMode, fit};
 use crate::trainer::{TrainError, load_trained};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
+use burn::module::Module;
 use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use data::register::drift::{ClothingDrift, DriftReference};
 use data::registered::RegisteredSequence;
@@ -211,7 +212,10 @@ pub fn align(
     progress: &(dyn Fn(&str, usize, usize) + Sync),
 ) -> Result<AlignReport, TrainError> {
     let timer = std::time::Instant::now();
-    let device = opts.backend.device().map_err(other)?.autodiff();
+    // Decoding without gradients runs on the plain device (`decode`): an autodiff forward
+    // without a backward keeps its graph's memory.
+    let decode = opts.backend.device().map_err(other)?;
+    let device = decode.clone().autodiff();
     let (cfg, anchor, ds, ctx) = load_trained(run, &device)?;
     let ir = cfg.inverse_rendering.clone();
     let chunk = opts.chunk.unwrap_or(ir.align.chunk);
@@ -222,12 +226,16 @@ pub fn align(
     let ds = Arc::new(ds);
     let set = TwoLayerDataset::new(ds.clone(), Split::All);
     let reference = DriftReference::open(capture)?;
+    let decode_ctx = AvatarContext::new(&cfg, &ds, &decode).map_err(other)?;
     let mut problem = InverseProblem::new(&cfg, ds.clone(), ctx, capture, Some(&chunks[mine[0]]), &device)?;
     let mode = opts.texture.clone().unwrap_or_else(|| ir.align.texture.clone());
     problem.texture = match mode.as_str() {
         "decoded" => TextureMode::Decoded,
         "frozen" => TextureMode::Frozen,
-        "shared" => TextureMode::Shared(mean_clothing_texture(&anchor, &problem.ctx, &set, &frames, &device)?),
+        "shared" => {
+            let mean = mean_clothing_texture(&anchor.valid(), &decode_ctx, &set, &frames, &decode)?;
+            TextureMode::Shared(burn::tensor::Tensor::from_data(mean.into_data(), &device))
+        }
         other => {
             return Err(TrainError::Other(format!(
                 "alignment texture '{other}': use one of {:?}",
@@ -275,7 +283,7 @@ pub fn align(
             &device,
             &inner,
         )?;
-        let [body, registered, aligned] = layers(&model, &problem.ctx, &set, &chunks[k], &device)?;
+        let [body, registered, aligned] = layers(&model.valid(), &decode_ctx, &set, &chunks[k], &decode)?;
         for (i, &f) in chunks[k].iter().enumerate() {
             let cf = reg.capture_frames.get(f).copied().unwrap_or(f);
             let b = TriMesh::new(body[i].clone(), reg.body.mesh.faces.clone());
