@@ -7,6 +7,13 @@
 //! sequence that `twolayer dataset --registered` reads, so the avatar can be retrained on
 //! aligned data.
 //!
+//! The clothing texture the photos meet while a chunk is fitted is
+//! `inverse_rendering.align.texture` ([`TextureMode`]): the network's, fitted along (`decoded`)
+//! or held (`frozen`); or `shared`, the project's reading of what the anchor contributes — its
+//! view-independent clothing texture averaged over every frame, held, with each view's residual
+//! and shadow — so that one printed pattern stands for the whole sequence and only the geometry
+//! can move to meet the photos. (What this achieves is measured in docs/appearance.md.)
+//!
 //! Chunks are the dataset's frames in order, `chunk` at a time (the last may be shorter). Each
 //! chunk's fit depends on the chunk alone (its samples, and a seed derived from its index), so
 //! `--chunks I/N` — shard I of N, a contiguous block of chunks — can run in another process or
