@@ -221,3 +221,77 @@ fn a_non_finite_loss_is_rolled_back() {
     assert_eq!((sum.iterations, sum.rolled_back), (4, 1));
     assert!(inverse_dir(&run).join("checkpoints/00000004/model.bpk").is_file());
 }
+
+#[test]
+fn photos_and_cameras_downsample_together() {
+    use burn::tensor::{Tensor, TensorData};
+    use models::render::{LayerScene, RenderMesh, RendererConfig};
+    let s = shared();
+    let device = Device::flex();
+    let ds = data::dataset::UvDataset::open(&s.dir.path().join("dataset")).unwrap();
+    let photos = train::inverse::Photos::open(&ds, &s.capture, 2).unwrap();
+    let cam = &photos.cameras[0];
+    let full = photos.capture.cameras.iter().find(|c| c.name == cam.name).unwrap();
+    assert_eq!(
+        (cam.width, cam.height, cam.fx, cam.cx),
+        (full.width / 2, full.height / 2, full.fx / 2.0, full.cx / 2.0)
+    );
+    let t = photos.targets(&[(0, 0)], &device).unwrap();
+    let v = |x: Tensor<4>| x.into_data().try_into_vec::<f32>().unwrap();
+    let photo = v(t.photo);
+    // Box filter: each pixel the mean of its 2 × 2 block of the PNG.
+    let ci = photos.capture.cameras.iter().position(|c| c.name == cam.name).unwrap();
+    let png = photos.capture.read_image(ci, 0).unwrap();
+    let (w, n) = (full.width as usize, (cam.width * cam.height) as usize);
+    for (o, y, x) in [(0, 0, 0), (1, 5, 9), (2, 20, 17)] {
+        let mean: f32 = [(0, 0), (0, 1), (1, 0), (1, 1)]
+            .iter()
+            .map(|(dy, dx)| png.data[3 * ((2 * y + dy) * w + 2 * x + dx) + o] as f32)
+            .sum::<f32>()
+            / 4.0;
+        let got = photo[o * n + y * cam.width as usize + x];
+        assert!((got - mean).abs() < 1e-4, "channel {o} at ({x}, {y}): {got} vs {mean}");
+    }
+    // The ground truth drawn into the scaled camera covers the downsampled subject mask: the
+    // same area and centroid.
+    let gt = data::registered::RegisteredSequence::open(&s.capture.join("gt")).unwrap();
+    let layer = |t: &data::registered::Template, p: Vec<geometry::Vec3>| {
+        let flat: Vec<f32> = p.iter().flat_map(|q| q.to_array()).collect();
+        let verts = Tensor::<3>::from_data(TensorData::new(flat, [1, p.len(), 3]), &device);
+        (RenderMesh::new(t.mesh.num_vertices(), &t.mesh.faces, &t.uv), verts)
+    };
+    let (bm, bv) = layer(&gt.body, gt.body_vertices(0).unwrap());
+    let (gm, gv) = layer(&gt.garment, gt.garment_vertices(0).unwrap());
+    let tex = Tensor::<4>::ones([1, 3, 8, 8], &device);
+    let silhouettes = |photos: &train::inverse::Photos| {
+        let scene = |mesh, vertices| LayerScene { mesh, vertices, texture: tex.clone(), texel_mask: None };
+        let r = RendererConfig::new().init().render(
+            &photos.cameras[..1],
+            &scene(&bm, bv.clone()),
+            Some(&scene(&gm, gv.clone())),
+        );
+        let subject = v(photos.targets(&[(0, 0)], &device).unwrap().subject);
+        // Area (pixels) and centroid of each mask, in the camera's pixels.
+        let w = photos.cameras[0].width as usize;
+        let moments = |m: &[f32]| {
+            let (mut a, mut x, mut y) = (0.0, 0.0, 0.0);
+            for (i, &c) in m.iter().enumerate() {
+                a += c as f64;
+                x += c as f64 * ((i % w) as f64 + 0.5);
+                y += c as f64 * ((i / w) as f64 + 0.5);
+            }
+            [a, x / a, y / a]
+        };
+        (moments(&v(r.coverage)), moments(&subject))
+    };
+    // At 64² the centroids agree to 0.1 px; at 32² the subject is ~8 px wide and the antialiased
+    // silhouette of so small a figure is off by up to a third of a pixel (on the demo's 256²
+    // capture, scales 1, 2 and 4 agree to 0.1 full-size pixel).
+    let whole = train::inverse::Photos::open(&ds, &s.capture, 1).unwrap();
+    for (scale, tolerance, (ours, mask)) in [(1, 0.1, silhouettes(&whole)), (2, 0.4, silhouettes(&photos))] {
+        println!("scale {scale}: rendered area, centroid {ours:?}; subject mask {mask:?}");
+        assert!((ours[0] / mask[0] - 1.0).abs() < 0.05, "scale {scale}: area {ours:?} vs {mask:?}");
+        let off = ((ours[1] - mask[1]).powi(2) + (ours[2] - mask[2]).powi(2)).sqrt();
+        assert!(off < tolerance, "scale {scale}: centroids {off} px apart: {ours:?} vs {mask:?}");
+    }
+}
