@@ -1,7 +1,8 @@
 //! Inverse rendering (`train::inverse`) and photometric texture alignment (`train::align`) on a
-//! real (tiny) synthetic capture: resume is bit-identical, the fine-tuned run is a run that
-//! `load_trained` and `render` read, alignment's shards merged equal the unsharded run, the drift
-//! measures agree with the registration report's, and bad input gets one-line errors.
+//! real (tiny) synthetic capture: resume is bit-identical and a bad loss rolls back, the
+//! fine-tuned run is a run that `load_trained` reads, photos and cameras downsample together,
+//! alignment's shards merged equal the unsharded run and build a dataset, the ground truth has
+//! no drift, and bad input gets one-line errors.
 
 use burn::tensor::Device;
 use std::path::{Path, PathBuf};
