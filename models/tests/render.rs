@@ -433,6 +433,16 @@ fn textured_sphere(radius: f32) -> (geometry::mesh::TriMesh, RenderMesh) {
     (sphere, mesh)
 }
 
+/// Three 48² cameras around the origin at 0.9 m, for the inverse-rendering tests.
+fn ring_cameras() -> Vec<Camera> {
+    (0..3)
+        .map(|k| {
+            let a = k as f32 * 2.1;
+            Camera::look_at("c", Vec3::new(900.0 * a.sin(), 150.0, 900.0 * a.cos()), Vec3::ZERO, Vec3::Y, 48, 48, 40.0)
+        })
+        .collect()
+}
+
 #[derive(burn::module::Module, Debug)]
 struct Offset {
     t: burn::module::Param<Tensor<3>>,
@@ -445,12 +455,7 @@ fn inverse_rendering_recovers_a_displacement_from_images() {
     let device = Device::flex().autodiff();
     let (sphere, mesh) = textured_sphere(150.0);
     let tex = texture(|u, v| [0.5 + 0.4 * (25.0 * u).sin(), 0.5 + 0.4 * (9.0 * v).cos(), 0.5], &device);
-    let cams: Vec<Camera> = (0..3)
-        .map(|k| {
-            let a = k as f32 * 2.1;
-            Camera::look_at("c", Vec3::new(900.0 * a.sin(), 150.0, 900.0 * a.cos()), Vec3::ZERO, Vec3::Y, 48, 48, 40.0)
-        })
-        .collect();
+    let cams = ring_cameras();
     let r = RendererConfig::new().init();
     let truth = Vec3::new(9.0, -6.0, 7.0);
     let base: Vec<Vec3> = sphere.positions.clone();
@@ -504,12 +509,7 @@ fn eq3_inverse_rendering_slides_a_drifted_clothing_layer_back() {
     // 0–255 units, like the photos.
     let skin = texture(|_, _| [200.0, 150.0, 120.0], &device);
     let print = texture(|u, v| [128.0 + 100.0 * (40.0 * u).sin(), 128.0 + 100.0 * (11.0 * v).cos(), 90.0], &device);
-    let cams: Vec<Camera> = (0..3)
-        .map(|k| {
-            let a = k as f32 * 2.1;
-            Camera::look_at("c", Vec3::new(900.0 * a.sin(), 150.0, 900.0 * a.cos()), Vec3::ZERO, Vec3::Y, 48, 48, 40.0)
-        })
-        .collect();
+    let cams = ring_cameras();
     let r = RendererConfig::new().init();
     let b = cams.len();
     let stack = |p: &[Vec3]| {
