@@ -32,7 +32,7 @@ use crate::trainer::{TrainError, load_trained};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::module::Module;
-use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use data::dataset::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset};
 use data::register::drift::{ClothingDrift, DriftReference};
 use data::registered::RegisteredSequence;
 use geometry::Vec3;
@@ -149,6 +149,24 @@ pub fn plan(frames: &[usize], chunk: usize, shard: Option<Shard>) -> Result<(Vec
     Ok((chunks, mine))
 }
 
+/// Camera 0's sample of each of `frames`, as one batch.
+fn frame_batch(
+    ctx: &AvatarContext,
+    set: &TwoLayerDataset,
+    frames: &[usize],
+    device: &burn::tensor::Device,
+) -> Result<TwoLayerBatch, TrainError> {
+    let items = frames
+        .iter()
+        .map(|&f| {
+            let i =
+                set.items().iter().position(|&(ff, c)| ff == f && c == 0).expect("every dataset frame has camera 0");
+            set.get(i).map_err(other)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(items, device))
+}
+
 /// Per frame of `frames` (batched together, camera 0's sample): the posed registered body and
 /// the posed clothing — the registered one, and the one `model` decodes from the encoder's μ.
 fn layers(
@@ -158,15 +176,7 @@ fn layers(
     frames: &[usize],
     device: &burn::tensor::Device,
 ) -> Result<[Vec<Vec<Vec3>>; 3], TrainError> {
-    let items = frames
-        .iter()
-        .map(|&f| {
-            let i =
-                set.items().iter().position(|&(ff, c)| ff == f && c == 0).expect("every dataset frame has camera 0");
-            set.get(i).map_err(other)
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(items, device);
+    let batch = frame_batch(ctx, set, frames, device)?;
     let targets = ctx.targets(&batch);
     let pose = |li: usize, v: burn::tensor::Tensor<3>| ctx.geometry[li].lbs.forward(v, batch.joint_transforms.clone());
     let out = model.forward(AvatarContext::input(&batch), None);
@@ -189,18 +199,7 @@ fn mean_clothing_texture(
 ) -> Result<burn::tensor::Tensor<4>, TrainError> {
     let mut sum: Option<burn::tensor::Tensor<4>> = None;
     for part in frames.chunks(16) {
-        let items = part
-            .iter()
-            .map(|&f| {
-                let i = set
-                    .items()
-                    .iter()
-                    .position(|&(ff, c)| ff == f && c == 0)
-                    .expect("every dataset frame has camera 0");
-                set.get(i).map_err(other)
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(items, device);
+        let batch = frame_batch(ctx, set, part, device)?;
         let t = model.forward(AvatarContext::input(&batch), None).clothing.decoded.texture.detach().sum_dim(0);
         sum = Some(match sum {
             Some(s) => s + t,
