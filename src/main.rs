@@ -48,6 +48,8 @@ enum Command {
     Align(cmd::inverse::AlignArgs),
     /// Score a registered sequence's clothing against a synthetic capture's ground truth (correspondence error, texture drift).
     Drift(cmd::inverse::DriftArgs),
+    /// Time the two-layer training step of a config on random data of its real sizes (ms per step, peak memory).
+    BenchStep(cmd::bench::BenchStepArgs),
     /// The whole pipeline on the embedded defaults: synth → dataset → train → eval → train-tcn → animate.
     Demo(cmd::demo::DemoArgs),
 }
@@ -72,6 +74,7 @@ fn main() -> ExitCode {
         Command::InverseRender(a) => cmd::inverse::inverse_render(a),
         Command::Align(a) => cmd::inverse::align(a).map(|_| ()),
         Command::Drift(a) => cmd::inverse::drift(a),
+        Command::BenchStep(a) => cmd::bench::run(a),
         Command::Demo(a) => cmd::demo::run(a),
     };
     match result {

@@ -11,14 +11,13 @@
 //! `MALLOC_TOP_PAD_` raised so that large tensors are not mapped and unmapped on every allocation.
 
 use burn::optim::{AdamWConfig, GradientsParams};
-use burn::tensor::{Device, Tensor, TensorData};
-use geometry::body::BodyModel;
-use geometry::uv::{UvLayout, UvMapping};
-use models::avatar::{AvatarInput, LayerInput, LayerTargets, TwoLayerAvatar};
+use burn::tensor::{Device, Tensor};
+use geometry::uv::UvMapping;
+use models::avatar::TwoLayerAvatar;
 use models::config::{Layer, ModelConfig};
-use models::layer_geometry::LayerGeometry;
 use models::masks::ConditioningMasks;
 use models::rng::Rng;
+use models::synthetic::{SyntheticStep, avatar_input, layer_input, peak_rss_mb, process_cpu_ms, rand01, randn};
 use models::two_layer::TwoLayerDecoder;
 use models::wn_conv2d::{ConvMethod, WnConv2dConfig};
 use std::path::{Path, PathBuf};
@@ -79,61 +78,9 @@ fn args() -> Args {
     a
 }
 
-fn peak_rss_mb() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find(|l| l.starts_with("VmHWM:"))
-        .and_then(|l| l.split_whitespace().nth(1))
-        .and_then(|k| k.parse::<f64>().ok())
-        .map_or(f64::NAN, |kb| kb / 1024.0)
-}
-
-fn randn<const D: usize>(shape: [usize; D], std: f32, rng: &mut Rng, device: &Device) -> Tensor<D> {
-    let n = shape.iter().product();
-    Tensor::from_data(
-        TensorData::new(rng.normal_vec(n).into_iter().map(|x| x * std).collect::<Vec<_>>(), shape),
-        device,
-    )
-}
-
-fn rand01<const D: usize>(shape: [usize; D], rng: &mut Rng, device: &Device) -> Tensor<D> {
-    let n = shape.iter().product();
-    Tensor::from_data(TensorData::new((0..n).map(|_| rng.uniform() as f32).collect::<Vec<_>>(), shape), device)
-}
-
-fn layer_input(c: &ModelConfig, layer: Layer, b: usize, rng: &mut Rng, d: &Device) -> LayerInput {
-    let (s, a) = (c.uv_size(layer), c.shadow.ao_size);
-    LayerInput {
-        geometry: randn([b, 3, s, s], 10.0, rng, d),
-        texture: rand01([b, 3, s, s], rng, d),
-        rays: randn([b, 3, s, s], 0.577, rng, d),
-        ao: rand01([b, 1, a, a], rng, d),
-    }
-}
-
-fn avatar_input(c: &ModelConfig, b: usize, rng: &mut Rng, d: &Device) -> AvatarInput {
-    AvatarInput {
-        pose: randn([b, c.pose_dim], 0.3, rng, d),
-        face: randn([b, c.face_dim], 1.0, rng, d),
-        body: layer_input(c, Layer::Body, b, rng, d),
-        clothing: layer_input(c, Layer::Clothing, b, rng, d),
-    }
-}
-
 /// A scalar that depends on every output element.
 fn sq<const D: usize>(t: Tensor<D>) -> Tensor<1> {
     t.square().mean()
-}
-
-/// Process CPU time (user + system) in ms, from `/proc/self/stat` (clock ticks of 10 ms).
-fn cpu_ms() -> f64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    // Fields after the parenthesised command name: state is field 3, utime 14, stime 15.
-    let rest = stat.rsplit(')').next().unwrap_or("");
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ticks = |i: usize| f.get(i - 3).and_then(|x| x.parse::<f64>().ok()).unwrap_or(f64::NAN);
-    (ticks(14) + ticks(15)) * 10.0
 }
 
 /// Timing of one case: wall-clock mean and min per iteration, CPU time per iteration.
@@ -150,7 +97,7 @@ fn time(iters: usize, mut step: impl FnMut()) -> Timing {
         step();
     }
     let mut ms = Vec::with_capacity(iters);
-    let (start, cpu0) = (Instant::now(), cpu_ms());
+    let (start, cpu0) = (Instant::now(), process_cpu_ms());
     while ms.len() < iters || start.elapsed().as_secs_f64() < 1.5 {
         let t = Instant::now();
         step();
@@ -160,7 +107,7 @@ fn time(iters: usize, mut step: impl FnMut()) -> Timing {
     Timing {
         mean: ms.iter().sum::<f64>() / n,
         min: ms.iter().cloned().fold(f64::INFINITY, f64::min),
-        cpu: (cpu_ms() - cpu0) / n,
+        cpu: (process_cpu_ms() - cpu0) / n,
     }
 }
 
@@ -290,55 +237,21 @@ fn run_case(case: &str, a: &Args) {
             (time(a.iters, || run(&n, &plain, &mut rng, false)), time(a.iters, || run(&na, &ad, &mut r2, true)))
         }
         "avatar-separate" | "avatar-grouped" | "avatar-grouped+adamw" => {
-            let grouped = case != "avatar-separate";
             let x = assets.as_ref().unwrap();
-            let m = masks.as_ref().unwrap();
-            let mut cfg = c.avatar();
-            cfg.decoder.grouped = grouped;
-            let geo = |d: &Device| {
-                let j = x.body.rig.len();
-                let (sub, w, layout) = &x.clothing;
-                let sb = c.uv_size(Layer::Body);
-                let sc = c.uv_size(Layer::Clothing);
-                let mb = UvMapping::new(&x.body.mesh.faces, x.body.mesh.num_vertices(), &x.body.uv, sb, sb).unwrap();
-                let mc = UvMapping::new(&sub.mesh.faces, sub.mesh.num_vertices(), layout, sc, sc).unwrap();
-                [
-                    LayerGeometry::new(&x.body.mesh, &mb, &x.body.mesh.positions, &x.body.weights, j, d),
-                    LayerGeometry::new(&sub.mesh, &mc, &sub.mesh.positions, w, j, d),
-                ]
-            };
-            let targets = |g: &[LayerGeometry; 2], rng: &mut Rng, d: &Device| {
-                let mut t = |layer: Layer, g: &LayerGeometry| {
-                    let s = c.uv_size(layer);
-                    let v = g.from_uv.num_vertices;
-                    LayerTargets {
-                        vertices: g.mean.clone().unsqueeze_dim::<3>(0).expand([b, v, 3])
-                            + randn([b, v, 3], 5.0, rng, d),
-                        texture: rand01([b, 3, s, s], rng, d),
-                        visible: rand01::<4>([b, 1, s, s], rng, d).greater_elem(0.3).float(),
-                    }
-                };
-                [t(Layer::Body, &g[0]), t(Layer::Clothing, &g[1])]
-            };
-            let (gp, ga) = (geo(&plain), geo(&ad));
-            let n = cfg.init(m, &plain).unwrap();
-            let mut na: Option<TwoLayerAvatar> = Some(cfg.init(m, &ad).unwrap());
-            let run = |net: &TwoLayerAvatar, g: &[LayerGeometry; 2], d: &Device, rng: &mut Rng| {
-                let i = avatar_input(&c, b, rng, d);
-                let t = targets(g, rng, d);
-                let o = net.forward(i, None);
-                net.loss(&o, [&g[0], &g[1]], None, [&t[0], &t[1]], &c.loss).total
-            };
+            let (sp, sa) =
+                (SyntheticStep::new(&c, &x.body, b, &plain).unwrap(), SyntheticStep::new(&c, &x.body, b, &ad).unwrap());
+            let grouped = case != "avatar-separate";
+            let n = sp.avatar(grouped, &plain).unwrap();
+            let mut na: Option<TwoLayerAvatar> = Some(sa.avatar(grouped, &ad).unwrap());
             let f = time(a.iters, || {
-                let _: f32 = run(&n, &gp, &plain, &mut rng).into_scalar();
+                let _: f32 = sp.loss(&n, &mut rng, &plain).into_scalar();
             });
             let mut optim = AdamWConfig::new().with_epsilon(1e-8).with_weight_decay(1e-2).init();
             let adamw = case.ends_with("adamw");
             let mut r2 = Rng::new(18);
             let fb = time(a.iters, || {
                 let net = na.take().unwrap();
-                let loss = run(&net, &ga, &ad, &mut r2);
-                let grads = loss.backward();
+                let grads = sa.loss(&net, &mut r2, &ad).backward();
                 na = Some(if adamw {
                     let grads = GradientsParams::from_grads(grads, &net);
                     optim.step(1e-3, net, grads)

@@ -72,7 +72,7 @@ fn main() {
     let device = device(&a.device);
     let assets = common::assets();
     let body = &assets.body;
-    let (sub, _, layout) = &assets.clothing;
+    let (sub, layout) = (&assets.clothing.sub, &assets.clothing.layout);
     let normals = sub.mesh.vertex_normals();
     let cloth: Vec<Vec3> = sub.mesh.positions.iter().zip(&normals).map(|(&p, &n)| p + n * 15.0).collect();
     let meshes = [

@@ -9,7 +9,7 @@
 //!   layer per texel) to 64 channels and LeakyReLU(0.2).
 
 use crate::conv_block::{ConvBlock, ConvBlockConfig};
-use crate::init::{LRELU_GAIN, lrelu};
+use crate::init::LRELU_GAIN;
 use crate::resize::resize;
 use crate::wn_conv2d::{WnConv2d, WnConv2dConfig};
 use burn::config::Config;
@@ -103,7 +103,7 @@ impl ViewConditioningConfig {
 impl ViewConditioning {
     /// `[B, 3·groups, S, S] → [B, features·groups, size, size]`.
     pub fn forward(&self, rays: Tensor<4>) -> Tensor<4> {
-        lrelu(self.fc.forward(resize(rays, self.size)))
+        self.fc.forward_lrelu(resize(rays, self.size))
     }
 
     pub fn concat(parts: &[&ViewConditioning]) -> ViewConditioning {

@@ -4,7 +4,7 @@
 //! (gain 1). All weight-normalised with untied biases at `size`; `groups` runs several blocks
 //! side by side.
 
-use crate::init::{LINEAR_GAIN, LRELU_GAIN, lrelu};
+use crate::init::{LINEAR_GAIN, LRELU_GAIN};
 use crate::rng::derive_seed;
 use crate::wn_conv2d::{WnConv2d, WnConv2dConfig};
 use burn::config::Config;
@@ -58,7 +58,7 @@ impl ConvBlockConfig {
 impl ConvBlock {
     /// `[B, in, size, size] → [B, out, size, size]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = lrelu(self.conv_b.forward(lrelu(self.conv_a.forward(x.clone()))));
+        let y = self.conv_b.forward_lrelu(self.conv_a.forward_lrelu(x.clone()));
         y + self.skip.forward(x)
     }
 

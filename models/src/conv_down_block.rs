@@ -2,7 +2,7 @@
 //! `conv_b` 3×3 stride 2 `in → out` at `size / 2`, `skip` 1×1 stride 2 `in → out`;
 //! `y = lrelu(conv_b(lrelu(conv_a(x)))) + skip(x)`.
 
-use crate::init::{LINEAR_GAIN, LRELU_GAIN, lrelu};
+use crate::init::{LINEAR_GAIN, LRELU_GAIN};
 use crate::rng::derive_seed;
 use crate::wn_conv2d::{WnConv2d, WnConv2dConfig};
 use burn::config::Config;
@@ -62,7 +62,7 @@ impl ConvDownBlockConfig {
 impl ConvDownBlock {
     /// `[B, in, size, size] → [B, out, size/2, size/2]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = lrelu(self.conv_b.forward(lrelu(self.conv_a.forward(x.clone()))));
+        let y = self.conv_b.forward_lrelu(self.conv_a.forward_lrelu(x.clone()));
         y + self.skip.forward(x)
     }
 }

@@ -10,7 +10,7 @@
 //! half-pixel, so texel centres line up across resolutions) to the texture size. The AO map is
 //! used as given (no mean subtraction: the first conv's untied bias absorbs any offset).
 
-use crate::init::{LINEAR_GAIN, LRELU_GAIN, lrelu};
+use crate::init::{LINEAR_GAIN, LRELU_GAIN};
 use crate::resize::{area, bilinear};
 use crate::rng::derive_seed;
 use crate::wn_conv2d::{WnConv2d, WnConv2dConfig};
@@ -88,12 +88,12 @@ impl ShadowUNet {
                 let s = h.dims()[2] / 2;
                 h = area(h, s);
             }
-            h = lrelu(conv.forward(h));
+            h = conv.forward_lrelu(h);
             skips.push(h.clone());
         }
         for i in (0..self.up.len()).rev() {
             let s = skips[i].dims()[2];
-            h = lrelu(self.up[i].forward(Tensor::cat(vec![bilinear(h, s), skips[i].clone()], 1)));
+            h = self.up[i].forward_lrelu(Tensor::cat(vec![bilinear(h, s), skips[i].clone()], 1));
         }
         let shadow = sigmoid(self.head.forward(h) + 1.0);
         bilinear(shadow, self.texture_size)

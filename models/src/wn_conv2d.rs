@@ -10,42 +10,64 @@
 //! for odd kernels; stride 2 halves an even size). Maps are square.
 //!
 //! # How the convolution is computed
-//! Burn's generic conv2d backward (which Flex uses) computes the weight gradient as a convolution
-//! whose kernel is the whole `H × W` output gradient, several times slower than the forward at
-//! 64×64 (measured, see BENCHMARKS.md), and for `groups > 1` it loops over the groups with slice
-//! copies. So on an autodiff Flex device [`ConvMethod::Auto`] computes the layer as an explicit
-//! im2col (`k²` shifted, strided slices of the zero-padded input) followed by one matmul batched
-//! over the groups, whose backward is two matmuls; plain (inference) devices and other backends
-//! use Burn's native `conv2d`. Both give the same values up to float summation order (a test
-//! bounds the difference); a grouped layer and its separate halves take the same path, so they
-//! agree to the last bit or nearly.
+//! On Flex (CPU), with or without autodiff, [`ConvMethod::Auto`] runs the layer — convolution,
+//! untied bias and the following LeakyReLU ([`WnConv2d::forward_lrelu`]) — as one fused
+//! operation with its own backward ([`crate::cpu_conv`]). Other backends (wgpu) use Burn's
+//! native `conv2d`. [`ConvMethod::Im2col`] is the same layer composed of Burn ops (`k²` shifted,
+//! strided slices of the zero-padded input and one matmul batched over the groups), kept as the
+//! reference the fused operation is tested against. Burn's generic conv2d backward computes the
+//! weight gradient as a convolution whose kernel is the whole `H × W` output gradient, several
+//! times slower than the forward at 64×64 (BENCHMARKS.md). All give the same values up to float
+//! summation order (tests bound the difference); a grouped layer and its separate halves take
+//! the same path, so they agree to the last bit or nearly.
 
-use crate::init::weight_norm_init;
+use crate::init::{LRELU_SLOPE, weight_norm_init};
 use crate::param_from;
 use burn::config::Config;
 use burn::module::{Module, Param};
+use burn::tensor::activation::leaky_relu;
 use burn::tensor::module::conv2d;
 use burn::tensor::ops::ConvOptions;
 use burn::tensor::ops::PadMode;
 use burn::tensor::{Device, Slice, Tensor, TensorData};
+use std::sync::atomic::{AtomicU8, Ordering};
 
 /// Which implementation computes a [`WnConv2d`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ConvMethod {
-    /// Im2col on autodiff Flex devices, native otherwise (see the module doc).
+    /// Fused on Flex devices, native otherwise (see the module doc).
     Auto,
+    /// The fused CPU operation of [`crate::cpu_conv`] (Flex only).
+    Fused,
     /// Burn's `conv2d`.
     Native,
     /// Im2col + batched matmul.
     Im2col,
 }
 
+/// What [`ConvMethod::Auto`] means on Flex, process-wide: fused (0), Burn's im2col (1) or
+/// native (2) — for benchmarks that compare them in one process ([`set_flex_method`]).
+static FLEX_METHOD: AtomicU8 = AtomicU8::new(0);
+
+/// Makes [`ConvMethod::Auto`] use `method` on Flex devices from now on (benchmarks).
+pub fn set_flex_method(method: ConvMethod) {
+    let code = match method {
+        ConvMethod::Auto | ConvMethod::Fused => 0,
+        ConvMethod::Im2col => 1,
+        ConvMethod::Native => 2,
+    };
+    FLEX_METHOD.store(code, Ordering::Relaxed);
+}
+
 /// The method [`ConvMethod::Auto`] picks on `device`.
 pub fn auto_method(device: &Device) -> ConvMethod {
-    if device.is_autodiff() && device.clone().without_autodiff() == Device::flex() {
-        ConvMethod::Im2col
-    } else {
-        ConvMethod::Native
+    if !crate::cpu_conv::available(device) {
+        return ConvMethod::Native;
+    }
+    match FLEX_METHOD.load(Ordering::Relaxed) {
+        0 => ConvMethod::Fused,
+        1 => ConvMethod::Im2col,
+        _ => ConvMethod::Native,
     }
 }
 
@@ -174,15 +196,33 @@ impl WnConv2d {
         self.forward_with(x, ConvMethod::Auto)
     }
 
+    /// `lrelu(forward(x))`, the activation fused into the layer where it can be.
+    pub fn forward_lrelu(&self, x: Tensor<4>) -> Tensor<4> {
+        self.forward_act(x, Some(LRELU_SLOPE), ConvMethod::Auto)
+    }
+
     /// [`forward`](Self::forward) with a chosen implementation.
     pub fn forward_with(&self, x: Tensor<4>, method: ConvMethod) -> Tensor<4> {
+        self.forward_act(x, None, method)
+    }
+
+    /// The layer followed by a LeakyReLU of `slope` (none if `None`).
+    pub fn forward_act(&self, x: Tensor<4>, slope: Option<f64>, method: ConvMethod) -> Tensor<4> {
         let (s, p) = (self.stride, self.padding);
         let method = if method == ConvMethod::Auto { auto_method(&x.device()) } else { method };
         let y = match method {
+            ConvMethod::Fused => {
+                let a = slope.unwrap_or(1.0) as f32;
+                return crate::cpu_conv::conv_act(x, self.weight(), self.bias.val(), s, p, self.groups, a);
+            }
             ConvMethod::Im2col => conv2d_im2col(x, self.weight(), s, p, self.groups),
             _ => conv2d(x, self.weight(), None, ConvOptions::new([s, s], [p, p], [1, 1], self.groups)),
         };
-        y + self.bias.val().unsqueeze_dim(0)
+        let y = y + self.bias.val().unsqueeze_dim(0);
+        match slope {
+            Some(a) => leaky_relu(y, a),
+            None => y,
+        }
     }
 
     /// Stacks layers of identical per-group shape into one grouped layer (groups add up; output

@@ -1,4 +1,5 @@
 pub mod avatar;
+pub mod bench;
 pub mod dataset;
 pub mod demo;
 pub mod info;

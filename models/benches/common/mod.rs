@@ -1,13 +1,14 @@
-//! What the benches share: the real MakeHuman body and an upper-body clothing sub-mesh of it
-//! (the vertices skinned mostly to the torso and upper arms), with the body's UVs and weights.
+//! What the benches share: the real MakeHuman body and the clothing stand-in of
+//! `models::synthetic` (the body's vertices skinned mostly to the torso and upper arms).
 
 use geometry::body::BodyModel;
-use geometry::uv::UvLayout;
+use models::synthetic::StandInClothing;
 use std::path::Path;
 
 pub struct Assets {
     pub body: BodyModel,
-    pub clothing: (geometry::mesh::SubMesh, geometry::rig::SkinWeights, UvLayout),
+    #[allow(dead_code)] // the render bench's
+    pub clothing: StandInClothing,
 }
 
 pub fn assets() -> Assets {
@@ -18,16 +19,6 @@ pub fn assets() -> Assets {
         &root.join("rigs/weights.cmu_mb.json"),
     )
     .expect("body assets");
-    let upper = ["LowerBack", "Spine", "Spine1", "LeftShoulder", "RightShoulder", "LeftArm", "RightArm"];
-    let joints: Vec<usize> = upper.iter().map(|n| body.rig.index(n).unwrap()).collect();
-    let keep: Vec<bool> = (0..body.mesh.num_vertices())
-        .map(|v| body.weights.of(v).filter(|(j, _)| joints.contains(j)).map(|(_, w)| w).sum::<f32>() > 0.5)
-        .collect();
-    let sub = body.mesh.submesh_by_vertices(&keep);
-    let weights = body.weights.subset(&sub.vertex_to_parent);
-    let layout = UvLayout {
-        uvs: body.uv.uvs.clone(),
-        face_uvs: sub.face_to_parent.iter().map(|&f| body.uv.face_uvs[f as usize]).collect(),
-    };
-    Assets { body, clothing: (sub, weights, layout) }
+    let clothing = StandInClothing::new(&body).expect("clothing stand-in");
+    Assets { body, clothing }
 }

@@ -1,0 +1,460 @@
+//! The CPU kernels of the fused convolution, on plain `f32` slices (NCHW, contiguous):
+//! `y = act(conv(x, W) + bias)` with an untied bias `[Co, Ho, Wo]` and `act` a LeakyReLU of
+//! slope `slope` (`slope = 1` is the identity), and its backward. Each (sample, group) pair is
+//! one task for rayon: an im2col of the task's input channels into a per-thread buffer and one
+//! GEMM (the `gemm` crate, as Flex's matmul) — `[Co/g, C/g·k²] × [C/g·k², Ho·Wo]` forward, and
+//! in the backward the weight-gradient GEMM against the same columns and the input-gradient GEMM
+//! followed by a col2im. 1×1 stride-1 layers use the input itself as the columns.
+
+use gemm::Parallelism;
+use rayon::prelude::*;
+use std::cell::RefCell;
+
+/// Sizes of one convolution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvShape {
+    pub batch: usize,
+    pub channels: usize,
+    pub height: usize,
+    pub width: usize,
+    pub out_channels: usize,
+    pub kernel: usize,
+    pub stride: usize,
+    pub padding: usize,
+    pub groups: usize,
+}
+
+impl ConvShape {
+    /// `x: [B, C, H, W]`, `w: [Co, C / groups, k, k]`.
+    pub fn new(x: [usize; 4], w: [usize; 4], stride: usize, padding: usize, groups: usize) -> ConvShape {
+        let [batch, channels, height, width] = x;
+        let [out_channels, cig, kernel, kw] = w;
+        assert!(kernel == kw, "cpu_conv: square kernels only, got {kernel}×{kw}");
+        assert!(
+            groups > 0 && channels == cig * groups && out_channels % groups == 0,
+            "cpu_conv: {channels} input / {out_channels} output channels in {groups} groups, weight {w:?}"
+        );
+        assert!(
+            stride > 0 && height + 2 * padding >= kernel && width + 2 * padding >= kernel,
+            "cpu_conv: {x:?} too small"
+        );
+        ConvShape { batch, channels, height, width, out_channels, kernel, stride, padding, groups }
+    }
+
+    pub fn out_height(&self) -> usize {
+        (self.height + 2 * self.padding - self.kernel) / self.stride + 1
+    }
+
+    pub fn out_width(&self) -> usize {
+        (self.width + 2 * self.padding - self.kernel) / self.stride + 1
+    }
+
+    /// Output pixels per channel.
+    fn n(&self) -> usize {
+        self.out_height() * self.out_width()
+    }
+
+    /// Input channels per group.
+    fn cig(&self) -> usize {
+        self.channels / self.groups
+    }
+
+    /// Output channels per group.
+    fn cog(&self) -> usize {
+        self.out_channels / self.groups
+    }
+
+    /// Rows of one group's columns: `C/g · k²`.
+    fn rows(&self) -> usize {
+        self.cig() * self.kernel * self.kernel
+    }
+
+    /// Whether the input is its own im2col (1×1, stride 1, no padding).
+    fn identity_cols(&self) -> bool {
+        self.kernel == 1 && self.stride == 1 && self.padding == 0
+    }
+
+    pub fn output_dims(&self) -> [usize; 4] {
+        [self.batch, self.out_channels, self.out_height(), self.out_width()]
+    }
+}
+
+thread_local! {
+    /// Per-thread column buffers (reused between calls: no allocation per task).
+    static COLS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    static GRAD_COLS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+fn with_buffer<R>(
+    key: &'static std::thread::LocalKey<RefCell<Vec<f32>>>,
+    n: usize,
+    f: impl FnOnce(&mut [f32]) -> R,
+) -> R {
+    key.with(|b| {
+        let mut b = b.borrow_mut();
+        if b.len() < n {
+            b.resize(n, 0.0);
+        }
+        f(&mut b[..n])
+    })
+}
+
+/// `dst[m × n] = (accumulate ? dst : 0) + a[m × k] · b[k × n]`; `dst` row-major, `a` and `b`
+/// given by (row, column) strides.
+#[allow(clippy::too_many_arguments)]
+fn matmul(
+    [m, n, k]: [usize; 3],
+    dst: &mut [f32],
+    accumulate: bool,
+    a: &[f32],
+    [a_rs, a_cs]: [usize; 2],
+    b: &[f32],
+    [b_rs, b_cs]: [usize; 2],
+) {
+    assert!(dst.len() >= m * n);
+    assert!(m == 0 || k == 0 || a.len() > (m - 1) * a_rs + (k - 1) * a_cs);
+    assert!(n == 0 || k == 0 || b.len() > (k - 1) * b_rs + (n - 1) * b_cs);
+    // SAFETY: the asserts bound every index gemm reads or writes; `dst` does not alias `a`, `b`.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.as_ptr(),
+            a_cs as isize,
+            a_rs as isize,
+            b.as_ptr(),
+            b_cs as isize,
+            b_rs as isize,
+            1.0f32,
+            1.0f32,
+            false,
+            false,
+            false,
+            Parallelism::None,
+        );
+    }
+}
+
+/// The range of output columns `ox` whose input column `ox·s + dx − p` lies in `[0, w)`.
+fn valid_range(s: &ConvShape, dx: usize, wo: usize) -> (usize, usize) {
+    let (p, st, w) = (s.padding as isize, s.stride as isize, s.width as isize);
+    let off = dx as isize - p;
+    // ox·st + off ≥ 0  ⇔  ox ≥ ceil(−off / st);  ox·st + off < w  ⇔  ox < ceil((w − off) / st)
+    let lo = if off >= 0 { 0 } else { ((-off) + st - 1) / st };
+    let hi = if w - off <= 0 { 0 } else { (w - off + st - 1) / st };
+    let lo = (lo.max(0) as usize).min(wo);
+    (lo, (hi.max(0) as usize).clamp(lo, wo))
+}
+
+/// One group's input `[C/g, H, W]` → columns `[C/g · k², Ho · Wo]` (zero outside the image).
+fn im2col(s: &ConvShape, x: &[f32], cols: &mut [f32]) {
+    let (k, h, w, st, p) = (s.kernel, s.height, s.width, s.stride, s.padding);
+    let (ho, wo) = (s.out_height(), s.out_width());
+    let n = ho * wo;
+    for c in 0..s.cig() {
+        let plane = &x[c * h * w..(c + 1) * h * w];
+        for dy in 0..k {
+            for dx in 0..k {
+                let row = &mut cols[((c * k + dy) * k + dx) * n..][..n];
+                let (lo, hi) = valid_range(s, dx, wo);
+                for oy in 0..ho {
+                    let dst = &mut row[oy * wo..(oy + 1) * wo];
+                    let iy = (oy * st + dy) as isize - p as isize;
+                    if iy < 0 || iy >= h as isize || lo == hi {
+                        dst.fill(0.0);
+                        continue;
+                    }
+                    let src = &plane[iy as usize * w..(iy as usize + 1) * w];
+                    dst[..lo].fill(0.0);
+                    dst[hi..].fill(0.0);
+                    let start = lo * st + dx - p;
+                    if st == 1 {
+                        dst[lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
+                    } else {
+                        for (j, d) in dst[lo..hi].iter_mut().enumerate() {
+                            *d = src[start + j * st];
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Adjoint of [`im2col`]: columns `[C/g · k², Ho · Wo]` summed into one group's `[C/g, H, W]`
+/// (which must start zeroed).
+fn col2im(s: &ConvShape, cols: &[f32], x: &mut [f32]) {
+    let (k, h, w, st, p) = (s.kernel, s.height, s.width, s.stride, s.padding);
+    let (ho, wo) = (s.out_height(), s.out_width());
+    let n = ho * wo;
+    for c in 0..s.cig() {
+        let plane = &mut x[c * h * w..(c + 1) * h * w];
+        for dy in 0..k {
+            for dx in 0..k {
+                let row = &cols[((c * k + dy) * k + dx) * n..][..n];
+                let (lo, hi) = valid_range(s, dx, wo);
+                if lo == hi {
+                    continue;
+                }
+                for oy in 0..ho {
+                    let iy = (oy * st + dy) as isize - p as isize;
+                    if iy < 0 || iy >= h as isize {
+                        continue;
+                    }
+                    let src = &row[oy * wo + lo..oy * wo + hi];
+                    let dst = &mut plane[iy as usize * w..(iy as usize + 1) * w];
+                    let start = lo * st + dx - p;
+                    if st == 1 {
+                        for (d, v) in dst[start..start + (hi - lo)].iter_mut().zip(src) {
+                            *d += v;
+                        }
+                    } else {
+                        for (j, v) in src.iter().enumerate() {
+                            dst[start + j * st] += v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `act(conv(x, w) + bias)`: `x [B, C, H, W]`, `w [Co, C/g, k, k]`, `bias [Co, Ho, Wo]` →
+/// `[B, Co, Ho, Wo]`.
+pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) -> Vec<f32> {
+    let (n, cog, rows, cig) = (s.n(), s.cog(), s.rows(), s.cig());
+    let (g, hw) = (s.groups, s.height * s.width);
+    assert_eq!(x.len(), s.batch * s.channels * hw, "cpu_conv: input size");
+    assert_eq!(w.len(), s.out_channels * rows, "cpu_conv: weight size");
+    assert_eq!(bias.len(), s.out_channels * n, "cpu_conv: bias size");
+    let mut out = vec![0.0f32; s.batch * s.out_channels * n];
+    out.par_chunks_mut(cog * n).enumerate().for_each(|(t, dst)| {
+        let (b, gi) = (t / g, t % g);
+        let xg = &x[(b * s.channels + gi * cig) * hw..][..cig * hw];
+        let wg = &w[gi * cog * rows..][..cog * rows];
+        dst.copy_from_slice(&bias[gi * cog * n..][..cog * n]);
+        if s.identity_cols() {
+            matmul([cog, n, rows], dst, true, wg, [rows, 1], xg, [n, 1]);
+        } else {
+            with_buffer(&COLS, rows * n, |cols| {
+                im2col(s, xg, cols);
+                matmul([cog, n, rows], dst, true, wg, [rows, 1], cols, [n, 1]);
+            });
+        }
+        if slope != 1.0 {
+            for v in dst.iter_mut() {
+                if *v < 0.0 {
+                    *v *= slope;
+                }
+            }
+        }
+    });
+    out
+}
+
+/// Gradients of [`forward`]'s inputs (`None` where not asked for).
+#[derive(Debug, Default)]
+pub struct ConvGrads {
+    pub x: Option<Vec<f32>>,
+    pub weight: Option<Vec<f32>>,
+    pub bias: Option<Vec<f32>>,
+}
+
+/// Backward of [`forward`] given its output `out` (the activation's slope is read off the
+/// output's sign, as `slope > 0`) and the output gradient; `need` = (x, weight, bias).
+#[allow(clippy::too_many_arguments)]
+pub fn backward(
+    s: &ConvShape,
+    x: &[f32],
+    w: &[f32],
+    out: &[f32],
+    grad_out: &[f32],
+    slope: f32,
+    [need_x, need_w, need_b]: [bool; 3],
+) -> ConvGrads {
+    let (n, cog, rows, cig) = (s.n(), s.cog(), s.rows(), s.cig());
+    let (g, hw, co) = (s.groups, s.height * s.width, s.out_channels);
+    assert!(slope > 0.0, "cpu_conv: the backward reads the activation off the output's sign");
+    assert_eq!(out.len(), s.batch * co * n);
+    assert_eq!(grad_out.len(), out.len());
+    // Gradient before the activation.
+    let mut gp = grad_out.to_vec();
+    if slope != 1.0 {
+        gp.par_chunks_mut(n).zip(out.par_chunks(n)).for_each(|(gc, oc)| {
+            for (gv, &ov) in gc.iter_mut().zip(oc) {
+                if ov <= 0.0 {
+                    *gv *= slope;
+                }
+            }
+        });
+    }
+    let bias = need_b.then(|| {
+        let mut gb = vec![0.0f32; co * n];
+        gb.par_chunks_mut(n).enumerate().for_each(|(c, dst)| {
+            for b in 0..s.batch {
+                for (d, v) in dst.iter_mut().zip(&gp[(b * co + c) * n..][..n]) {
+                    *d += v;
+                }
+            }
+        });
+        gb
+    });
+    if !need_x && !need_w {
+        return ConvGrads { x: None, weight: None, bias };
+    }
+    let mut gx = need_x.then(|| vec![0.0f32; s.batch * s.channels * hw]);
+    let gp = &gp;
+    // One task per (sample, group): its weight-gradient part, and its slice of the input gradient.
+    let task = |t: usize, gxg: Option<&mut [f32]>| -> Option<Vec<f32>> {
+        let (b, gi) = (t / g, t % g);
+        let xg = &x[(b * s.channels + gi * cig) * hw..][..cig * hw];
+        let wg = &w[gi * cog * rows..][..cog * rows];
+        let gpg = &gp[(b * co + gi * cog) * n..][..cog * n];
+        let weight_part = |cols: &[f32]| {
+            let mut gw = vec![0.0f32; cog * rows];
+            // [Co/g, N] × colsᵀ [N, rows]
+            matmul([cog, rows, n], &mut gw, false, gpg, [n, 1], cols, [1, n]);
+            gw
+        };
+        // Wᵀ [rows, Co/g] × gp [Co/g, N]: the columns' gradient.
+        let input_part = |dst: &mut [f32]| matmul([rows, n, cog], dst, false, wg, [1, rows], gpg, [n, 1]);
+        if s.identity_cols() {
+            let gw = need_w.then(|| weight_part(xg));
+            if let Some(gxg) = gxg {
+                input_part(gxg);
+            }
+            return gw;
+        }
+        let gw = need_w.then(|| {
+            with_buffer(&COLS, rows * n, |cols| {
+                im2col(s, xg, cols);
+                weight_part(cols)
+            })
+        });
+        if let Some(gxg) = gxg {
+            with_buffer(&GRAD_COLS, rows * n, |tmp| {
+                input_part(tmp);
+                col2im(s, tmp, gxg);
+            });
+        }
+        gw
+    };
+    let parts: Vec<Option<Vec<f32>>> = match gx.as_mut() {
+        Some(gx) => gx.par_chunks_mut(cig * hw).enumerate().map(|(t, gxg)| task(t, Some(gxg))).collect(),
+        None => (0..s.batch * g).into_par_iter().map(|t| task(t, None)).collect(),
+    };
+    let weight = need_w.then(|| {
+        let mut gw = vec![0.0f32; co * rows];
+        for (t, part) in parts.iter().enumerate() {
+            let dst = &mut gw[(t % g) * cog * rows..][..cog * rows];
+            for (d, v) in dst.iter_mut().zip(part.as_ref().expect("weight part")) {
+                *d += v;
+            }
+        }
+        gw
+    });
+    ConvGrads { x: gx, weight, bias }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic values in [−1, 1).
+    fn vals(n: usize, seed: u32) -> Vec<f32> {
+        let mut z = seed.wrapping_mul(2654435761).wrapping_add(1);
+        (0..n)
+            .map(|_| {
+                z ^= z << 13;
+                z ^= z >> 17;
+                z ^= z << 5;
+                (z as f32 / u32::MAX as f32) * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    /// The convolution as its definition: a sum over channels of the group and kernel taps.
+    fn direct(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) -> Vec<f32> {
+        let (ho, wo, k, cig, cog) = (s.out_height(), s.out_width(), s.kernel, s.cig(), s.cog());
+        let mut out = vec![0.0; s.batch * s.out_channels * ho * wo];
+        for b in 0..s.batch {
+            for o in 0..s.out_channels {
+                let gi = o / cog;
+                for oy in 0..ho {
+                    for ox in 0..wo {
+                        let mut acc = bias[(o * ho + oy) * wo + ox] as f64;
+                        for c in 0..cig {
+                            for dy in 0..k {
+                                for dx in 0..k {
+                                    let iy = (oy * s.stride + dy) as isize - s.padding as isize;
+                                    let ix = (ox * s.stride + dx) as isize - s.padding as isize;
+                                    if iy < 0 || ix < 0 || iy >= s.height as isize || ix >= s.width as isize {
+                                        continue;
+                                    }
+                                    let xv = x[((b * s.channels + gi * cig + c) * s.height + iy as usize) * s.width
+                                        + ix as usize];
+                                    acc += (xv * w[((o * cig + c) * k + dy) * k + dx]) as f64;
+                                }
+                            }
+                        }
+                        let v = acc as f32;
+                        out[((b * s.out_channels + o) * ho + oy) * wo + ox] = if v < 0.0 { v * slope } else { v };
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn forward_equals_the_definition() {
+        // (x dims, w dims, stride, padding, groups): odd and even sizes, strides, 1×1, groups.
+        let cases = [
+            ([2, 3, 7, 7], [4, 3, 3, 3], 1, 1, 1),
+            ([1, 4, 8, 8], [6, 2, 3, 3], 2, 1, 2),
+            ([2, 6, 5, 5], [3, 6, 1, 1], 1, 0, 1),
+            ([2, 4, 6, 6], [4, 2, 1, 1], 2, 0, 2),
+            ([1, 2, 9, 9], [2, 2, 5, 5], 2, 2, 1),
+        ];
+        for (i, (xd, wd, st, p, g)) in cases.into_iter().enumerate() {
+            let s = ConvShape::new(xd, wd, st, p, g);
+            let x = vals(xd.iter().product(), 1 + i as u32);
+            let w = vals(wd.iter().product(), 11 + i as u32);
+            let bias = vals(s.out_channels * s.n(), 21 + i as u32);
+            for slope in [1.0, 0.2] {
+                let (a, b) = (forward(&s, &x, &w, &bias, slope), direct(&s, &x, &w, &bias, slope));
+                let e = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+                assert!(e <= 1e-5, "case {i} slope {slope}: {e}");
+            }
+        }
+    }
+
+    /// The backward is the adjoint of the forward: ⟨∂L/∂x, δx⟩ equals the change of
+    /// L = ⟨y, r⟩ along δx for the linear part (slope 1), to float precision; same for the weight.
+    #[test]
+    fn backward_is_the_adjoint() {
+        let s = ConvShape::new([2, 4, 6, 6], [6, 2, 3, 3], 2, 1, 2);
+        let x = vals(2 * 4 * 36, 3);
+        let w = vals(6 * 2 * 9, 4);
+        let zero = vec![0.0; s.out_channels * s.n()];
+        let r = vals(2 * 6 * s.n(), 5);
+        let (dx, dw) = (vals(x.len(), 6), vals(w.len(), 7));
+        let y = forward(&s, &x, &w, &zero, 1.0);
+        let g = backward(&s, &x, &w, &y, &r, 1.0, [true, true, true]);
+        let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(p, q)| (p * q) as f64).sum::<f64>();
+        // Linear in x and in w: L(x + δx) − L(x) = ⟨r, conv(δx, w)⟩, likewise for w.
+        let ly_x = dot(&r, &forward(&s, &dx, &w, &zero, 1.0));
+        let ly_w = dot(&r, &forward(&s, &x, &dw, &zero, 1.0));
+        assert!((dot(g.x.as_ref().unwrap(), &dx) - ly_x).abs() <= 1e-4 * ly_x.abs().max(1.0));
+        assert!((dot(g.weight.as_ref().unwrap(), &dw) - ly_w).abs() <= 1e-4 * ly_w.abs().max(1.0));
+        // The bias gradient is the output gradient summed over the batch.
+        let n = s.out_channels * s.n();
+        let gb = g.bias.unwrap();
+        assert!((0..n).all(|i| (gb[i] - (r[i] + r[n + i])).abs() <= 1e-6));
+    }
+}

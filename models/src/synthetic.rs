@@ -1,0 +1,172 @@
+//! A two-layer training step of a config's real sizes on random data, for benchmarks
+//! (`twolayer bench-step`, `cargo bench -p twolayer-models`) and the PyTorch reference
+//! (`../shared/bench/torch_small_step.py` builds the same sizes).
+//!
+//! The clothing layer is a stand-in of the registration's: the body's vertices skinned mostly
+//! (> 0.5) to the torso and the upper arms, with the body's UVs and weights (1,904 vertices on
+//! the MakeHuman body, against 1,904 in the demo's registered clothing template).
+
+use crate::avatar::{AvatarInput, LayerInput, LayerTargets, TwoLayerAvatar};
+use crate::config::{Layer, ModelConfig};
+use crate::layer_geometry::LayerGeometry;
+use crate::masks::ConditioningMasks;
+use crate::rng::Rng;
+use burn::tensor::{Device, Tensor, TensorData};
+use geometry::body::BodyModel;
+use geometry::mesh::SubMesh;
+use geometry::rig::SkinWeights;
+use geometry::uv::{UvLayout, UvMapping};
+
+/// The joints whose skin makes the clothing stand-in.
+const UPPER_BODY: [&str; 7] = ["LowerBack", "Spine", "Spine1", "LeftShoulder", "RightShoulder", "LeftArm", "RightArm"];
+
+/// The clothing stand-in: a sub-mesh of the body with its weights and UV layout.
+pub struct StandInClothing {
+    pub sub: SubMesh,
+    pub weights: SkinWeights,
+    pub layout: UvLayout,
+}
+
+impl StandInClothing {
+    pub fn new(body: &BodyModel) -> Result<StandInClothing, String> {
+        let joints = UPPER_BODY
+            .iter()
+            .map(|n| body.rig.index(n).ok_or_else(|| format!("the rig has no joint '{n}'")))
+            .collect::<Result<Vec<usize>, String>>()?;
+        let keep: Vec<bool> = (0..body.mesh.num_vertices())
+            .map(|v| body.weights.of(v).filter(|(j, _)| joints.contains(j)).map(|(_, w)| w).sum::<f32>() > 0.5)
+            .collect();
+        let sub = body.mesh.submesh_by_vertices(&keep);
+        let weights = body.weights.subset(&sub.vertex_to_parent);
+        let layout = UvLayout {
+            uvs: body.uv.uvs.clone(),
+            face_uvs: sub.face_to_parent.iter().map(|&f| body.uv.face_uvs[f as usize]).collect(),
+        };
+        Ok(StandInClothing { sub, weights, layout })
+    }
+}
+
+/// Normal samples `× std`.
+pub fn randn<const D: usize>(shape: [usize; D], std: f32, rng: &mut Rng, device: &Device) -> Tensor<D> {
+    let n = shape.iter().product();
+    Tensor::from_data(
+        TensorData::new(rng.normal_vec(n).into_iter().map(|x| x * std).collect::<Vec<_>>(), shape),
+        device,
+    )
+}
+
+/// Uniform samples in [0, 1).
+pub fn rand01<const D: usize>(shape: [usize; D], rng: &mut Rng, device: &Device) -> Tensor<D> {
+    let n = shape.iter().product();
+    Tensor::from_data(TensorData::new((0..n).map(|_| rng.uniform() as f32).collect::<Vec<_>>(), shape), device)
+}
+
+/// One layer's encoder inputs: geometry (σ 10 mm), texture, unit-ish rays, AO.
+pub fn layer_input(c: &ModelConfig, layer: Layer, b: usize, rng: &mut Rng, d: &Device) -> LayerInput {
+    let (s, a) = (c.uv_size(layer), c.shadow.ao_size);
+    LayerInput {
+        geometry: randn([b, 3, s, s], 10.0, rng, d),
+        texture: rand01([b, 3, s, s], rng, d),
+        rays: randn([b, 3, s, s], 0.577, rng, d),
+        ao: rand01([b, 1, a, a], rng, d),
+    }
+}
+
+/// A batch of both layers' inputs with pose and face vectors.
+pub fn avatar_input(c: &ModelConfig, b: usize, rng: &mut Rng, d: &Device) -> AvatarInput {
+    AvatarInput {
+        pose: randn([b, c.pose_dim], 0.3, rng, d),
+        face: randn([b, c.face_dim], 1.0, rng, d),
+        body: layer_input(c, Layer::Body, b, rng, d),
+        clothing: layer_input(c, Layer::Clothing, b, rng, d),
+    }
+}
+
+/// The two-layer step's fixed parts: masks, both layers' geometry, the avatar.
+pub struct SyntheticStep {
+    pub config: ModelConfig,
+    pub masks: ConditioningMasks,
+    pub geometry: [LayerGeometry; 2],
+    pub batch: usize,
+}
+
+impl SyntheticStep {
+    /// `config`'s avatar on the real body and the clothing stand-in, batches of `batch`.
+    pub fn new(config: &ModelConfig, body: &BodyModel, batch: usize, device: &Device) -> Result<SyntheticStep, String> {
+        let c = config;
+        let mapping = |faces, n, layout, s| UvMapping::new(faces, n, layout, s, s).map_err(|e| e.to_string());
+        let m = mapping(&body.mesh.faces, body.mesh.num_vertices(), &body.uv, 128)?;
+        let masks = ConditioningMasks::from_skinning(
+            &m,
+            &body.weights,
+            &body.rig,
+            c.pose_dim,
+            c.face_dim,
+            c.grid_size,
+            &c.masks,
+        )
+        .map_err(|e| e.to_string())?;
+        let cl = StandInClothing::new(body)?;
+        let (sb, sc) = (c.uv_size(Layer::Body), c.uv_size(Layer::Clothing));
+        let mb = mapping(&body.mesh.faces, body.mesh.num_vertices(), &body.uv, sb)?;
+        let mc = mapping(&cl.sub.mesh.faces, cl.sub.mesh.num_vertices(), &cl.layout, sc)?;
+        let j = body.rig.len();
+        let geometry = [
+            LayerGeometry::new(&body.mesh, &mb, &body.mesh.positions, &body.weights, j, device),
+            LayerGeometry::new(&cl.sub.mesh, &mc, &cl.sub.mesh.positions, &cl.weights, j, device),
+        ];
+        Ok(SyntheticStep { config: c.clone(), masks, geometry, batch })
+    }
+
+    /// The avatar of the config (grouped or not as `grouped` says).
+    pub fn avatar(&self, grouped: bool, device: &Device) -> Result<TwoLayerAvatar, String> {
+        let mut cfg = self.config.avatar();
+        cfg.decoder.grouped = grouped;
+        cfg.init(&self.masks, device).map_err(|e| e.to_string())
+    }
+
+    /// Targets: the mean vertices + N(0, 5 mm), random textures, 70 % of texels visible.
+    pub fn targets(&self, rng: &mut Rng, d: &Device) -> [LayerTargets; 2] {
+        let b = self.batch;
+        let mut t = |layer: Layer, g: &LayerGeometry| {
+            let s = self.config.uv_size(layer);
+            let v = g.from_uv.num_vertices;
+            LayerTargets {
+                vertices: g.mean.clone().unsqueeze_dim::<3>(0).expand([b, v, 3]) + randn([b, v, 3], 5.0, rng, d),
+                texture: rand01([b, 3, s, s], rng, d),
+                visible: rand01::<4>([b, 1, s, s], rng, d).greater_elem(0.3).float(),
+            }
+        };
+        [t(Layer::Body, &self.geometry[0]), t(Layer::Clothing, &self.geometry[1])]
+    }
+
+    /// Eq. (1) + Eq. (2) of `net` on a fresh random batch (decoding `z = μ`).
+    pub fn loss(&self, net: &TwoLayerAvatar, rng: &mut Rng, d: &Device) -> Tensor<1> {
+        let i = avatar_input(&self.config, self.batch, rng, d);
+        let t = self.targets(rng, d);
+        let o = net.forward(i, None);
+        let g = &self.geometry;
+        net.loss(&o, [&g[0], &g[1]], None, [&t[0], &t[1]], &self.config.loss).total
+    }
+}
+
+/// Peak resident set of this process (`VmHWM` of `/proc/self/status`), MB; NaN where unknown.
+pub fn peak_rss_mb() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|k| k.parse::<f64>().ok())
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+/// Process CPU time (user + system, all threads) in ms, from `/proc/self/stat` (10 ms ticks).
+pub fn process_cpu_ms() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the parenthesised command name: state is field 3, utime 14, stime 15.
+    let rest = stat.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i - 3).and_then(|x| x.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (ticks(14) + ticks(15)) * 10.0
+}

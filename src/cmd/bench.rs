@@ -1,0 +1,65 @@
+use super::{BodyArgs, progress_bar};
+use models::wn_conv2d::ConvMethod;
+use std::path::PathBuf;
+use train::backend::Backend;
+use train::bench_step::{StepBenchOptions, bench_step};
+use train::config::TrainingConfig;
+
+#[derive(clap::Args)]
+pub struct BenchStepArgs {
+    #[arg(long, default_value = "configs/small.toml")]
+    pub config: PathBuf,
+    #[arg(long, default_value_t = 4)]
+    pub batch: usize,
+    /// Timed steps (after `--warmup` untimed ones).
+    #[arg(long, default_value_t = 10)]
+    pub iterations: usize,
+    #[arg(long, default_value_t = 2)]
+    pub warmup: usize,
+    /// flex (CPU, default), wgpu (feature `wgpu`), ndarray (feature `ndarray`).
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+    /// How Flex computes the convolutions: fused (default), im2col or native (Burn's ops; for comparison).
+    #[arg(long, default_value = "fused", value_parser = ["fused", "im2col", "native"])]
+    pub conv: String,
+    #[command(flatten)]
+    pub body: BodyArgs,
+}
+
+pub fn run(a: BenchStepArgs) -> anyhow::Result<()> {
+    let cfg = TrainingConfig::load(&a.config)?;
+    let body = a.body.load()?;
+    let conv = match a.conv.as_str() {
+        "im2col" => ConvMethod::Im2col,
+        "native" => ConvMethod::Native,
+        _ => ConvMethod::Fused,
+    };
+    let opts = StepBenchOptions { batch: a.batch, iterations: a.iterations, warmup: a.warmup, backend: a.device, conv };
+    let bar = progress_bar(0, "bench-step");
+    let r = bench_step(&cfg, &body, &opts, &|done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    let threads = std::thread::available_parallelism().map_or(0, |n| n.get());
+    println!(
+        "{}: two-layer training step (Eq. 1 + 2, backward, AdamW), {} parameters, batch {}, {:?} ({} convolutions), {} threads",
+        a.config.display(),
+        r.parameters,
+        a.batch,
+        a.device,
+        a.conv,
+        threads
+    );
+    println!(
+        "{} steps after {} warm-ups: median {:.1} ms, min {:.1} ms, CPU {:.1} ms per step, peak RSS {:.0} MB",
+        a.iterations,
+        a.warmup,
+        r.median_ms(),
+        r.min_ms(),
+        r.cpu_ms,
+        r.peak_rss_mb
+    );
+    println!("step_ms_median={:.1} step_ms_min={:.1}", r.median_ms(), r.min_ms());
+    Ok(())
+}

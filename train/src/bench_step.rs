@@ -1,0 +1,91 @@
+//! `twolayer bench-step`: the two-layer training step of a config — Eq. (1) + Eq. (2) forward,
+//! backward and the AdamW update of the config's `[train.optimizer]` — on random data of the
+//! config's real sizes ([`models::synthetic::SyntheticStep`]: the real MakeHuman body, the
+//! clothing stand-in). What `../shared/bench/torch_small_step.py` times in PyTorch.
+
+use crate::backend::Backend;
+use crate::config::TrainingConfig;
+use crate::trainer::{TrainError, adamw};
+use burn::module::Module;
+use burn::optim::GradientsParams;
+use geometry::body::BodyModel;
+use models::rng::Rng;
+use models::synthetic::{SyntheticStep, peak_rss_mb, process_cpu_ms};
+use models::wn_conv2d::{ConvMethod, set_flex_method};
+use std::time::Instant;
+
+#[derive(Clone, Debug)]
+pub struct StepBenchOptions {
+    pub batch: usize,
+    /// Timed steps.
+    pub iterations: usize,
+    /// Untimed steps before them.
+    pub warmup: usize,
+    pub backend: Backend,
+    /// How Flex computes the weight-normalised convolutions (`Auto`: the fused operation).
+    pub conv: ConvMethod,
+}
+
+/// Times of the timed steps.
+#[derive(Clone, Debug)]
+pub struct StepBench {
+    pub parameters: usize,
+    pub step_ms: Vec<f64>,
+    /// Process CPU time (all threads) per timed step, ms.
+    pub cpu_ms: f64,
+    /// Peak resident set of the process (`VmHWM`), MB.
+    pub peak_rss_mb: f64,
+}
+
+impl StepBench {
+    pub fn median_ms(&self) -> f64 {
+        let mut v = self.step_ms.clone();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    }
+
+    pub fn min_ms(&self) -> f64 {
+        self.step_ms.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// Runs `warmup + iterations` training steps of `cfg`'s two-layer avatar (its `grouped`
+/// setting) on fresh random batches; `progress(done, total)` after each.
+pub fn bench_step(
+    cfg: &TrainingConfig,
+    body: &BodyModel,
+    opts: &StepBenchOptions,
+    progress: &dyn Fn(usize, usize),
+) -> Result<StepBench, TrainError> {
+    if opts.batch == 0 || opts.iterations == 0 {
+        return Err(TrainError::Other("bench-step: --batch and --iterations must be at least 1".into()));
+    }
+    set_flex_method(opts.conv);
+    let device = opts.backend.device().map_err(TrainError::Other)?.autodiff();
+    let step = SyntheticStep::new(&cfg.model, body, opts.batch, &device).map_err(TrainError::Other)?;
+    let mut net = Some(step.avatar(cfg.model.grouped, &device).map_err(TrainError::Other)?);
+    let parameters = net.as_ref().map_or(0, |n| n.num_params());
+    let o = &cfg.train.optimizer;
+    let mut optim = adamw(o).init();
+    let mut rng = Rng::new(cfg.train.seed);
+    let total = opts.warmup + opts.iterations;
+    let (mut step_ms, mut cpu0) = (Vec::with_capacity(opts.iterations), 0.0);
+    for i in 0..total {
+        if i == opts.warmup {
+            cpu0 = process_cpu_ms();
+        }
+        let t = Instant::now();
+        let model = net.take().expect("model");
+        let grads = step.loss(&model, &mut rng, &device).backward();
+        let grads = GradientsParams::from_grads(grads, &model);
+        net = Some(optim.step(o.learning_rate, model, grads));
+        device.sync().map_err(|e| TrainError::Other(format!("bench-step: device: {e:?}")))?;
+        if i >= opts.warmup {
+            step_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        progress(i + 1, total);
+    }
+    let cpu_ms = (process_cpu_ms() - cpu0) / opts.iterations as f64;
+    Ok(StepBench { parameters, step_ms, cpu_ms, peak_rss_mb: peak_rss_mb() })
+}
