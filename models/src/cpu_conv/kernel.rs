@@ -140,6 +140,110 @@ fn matmul(
     }
 }
 
+/// `dst [m × n] = a [m × k] · bᵀ` for row-major `a` and `b [n × k]`: every output is a dot
+/// product of two contiguous rows. This is the weight gradient's shape (`k` = output pixels,
+/// thousands; `m`, `n` = channels × taps, tens to hundreds), where a GEMM library would first
+/// repack the large operand by a strided transpose costing more than the product.
+fn gemm_nt([m, n, k]: [usize; 3], a: &[f32], b: &[f32], dst: &mut [f32]) {
+    assert!(a.len() >= m * k && b.len() >= n * k && dst.len() >= m * n);
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has the features the function is compiled for.
+        return unsafe { gemm_nt_avx2([m, n, k], a, b, dst) };
+    }
+    gemm_nt_body([m, n, k], a, b, dst)
+}
+
+/// Portable [`gemm_nt`]: one dot product per output.
+fn gemm_nt_body([m, n, k]: [usize; 3], a: &[f32], b: &[f32], dst: &mut [f32]) {
+    for i in 0..m {
+        for j in 0..n {
+            dst[i * n + j] = a[i * k..(i + 1) * k].iter().zip(&b[j * k..(j + 1) * k]).map(|(x, y)| x * y).sum();
+        }
+    }
+}
+
+/// Columns per pass, so that the rows of one pass stay in the L2 cache.
+const KC: usize = 1024;
+
+/// AVX2 [`gemm_nt`]: blocks of 3 rows of `a` × 4 rows of `b` in 12 accumulator registers,
+/// eight columns per step, in passes of [`KC`] columns.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn gemm_nt_avx2([m, n, k]: [usize; 3], a: &[f32], b: &[f32], dst: &mut [f32]) {
+    dst[..m * n].fill(0.0);
+    for k0 in (0..k).step_by(KC) {
+        let kc = KC.min(k - k0);
+        for i in (0..m).step_by(3) {
+            for j in (0..n).step_by(4) {
+                let (bm, bn) = ((m - i).min(3), (n - j).min(4));
+                let at = [n, k, i, j, k0, kc];
+                macro_rules! dispatch {
+                    ($(($r:literal, $c:literal)),*) => {
+                        match (bm, bn) {
+                            // SAFETY: i + R ≤ m, j + C ≤ n, k0 + kc ≤ k, sizes asserted by gemm_nt.
+                            $(($r, $c) => unsafe { nt_block::<$r, $c>(a, b, dst, at) },)*
+                            _ => unreachable!(),
+                        }
+                    };
+                }
+                dispatch!(
+                    (3, 4),
+                    (3, 3),
+                    (3, 2),
+                    (3, 1),
+                    (2, 4),
+                    (2, 3),
+                    (2, 2),
+                    (2, 1),
+                    (1, 4),
+                    (1, 3),
+                    (1, 2),
+                    (1, 1)
+                );
+            }
+        }
+    }
+}
+
+/// `dst[i + r][j + c] += Σ_{p < kc} a[i + r][k0 + p] · b[j + c][k0 + p]` for `r < R`, `c < C`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn nt_block<const R: usize, const C: usize>(a: &[f32], b: &[f32], dst: &mut [f32], at: [usize; 6]) {
+    use std::arch::x86_64::*;
+    let [n, k, i, j, k0, kc] = at;
+    let pa: [*const f32; R] = std::array::from_fn(|r| a[(i + r) * k + k0..][..kc].as_ptr());
+    let pb: [*const f32; C] = std::array::from_fn(|c| b[(j + c) * k + k0..][..kc].as_ptr());
+    let mut acc = [[_mm256_setzero_ps(); C]; R];
+    let kv = kc / 8 * 8;
+    let mut p = 0;
+    while p < kv {
+        // SAFETY: p + 8 ≤ kc, and each row slice above holds kc values.
+        let av: [__m256; R] = std::array::from_fn(|r| unsafe { _mm256_loadu_ps(pa[r].add(p)) });
+        for c in 0..C {
+            let bv = unsafe { _mm256_loadu_ps(pb[c].add(p)) };
+            for r in 0..R {
+                acc[r][c] = _mm256_fmadd_ps(av[r], bv, acc[r][c]);
+            }
+        }
+        p += 8;
+    }
+    for r in 0..R {
+        for c in 0..C {
+            // Horizontal sum of the eight lanes, then the columns left over.
+            let v = acc[r][c];
+            let s4 = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+            let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
+            let s1 = _mm_add_ss(s2, _mm_shuffle_ps(s2, s2, 1));
+            let mut sum = _mm_cvtss_f32(s1);
+            for q in kv..kc {
+                sum += unsafe { *pa[r].add(q) * *pb[c].add(q) };
+            }
+            dst[(i + r) * n + j + c] += sum;
+        }
+    }
+}
+
 /// The range of output columns `ox` whose input column `ox·s + dx − p` lies in `[0, w)`.
 fn valid_range(s: &ConvShape, dx: usize, wo: usize) -> (usize, usize) {
     let (p, st, w) = (s.padding as isize, s.stride as isize, s.width as isize);
@@ -315,10 +419,10 @@ pub fn backward(
         let xg = &x[(b * s.channels + gi * cig) * hw..][..cig * hw];
         let wg = &w[gi * cog * rows..][..cog * rows];
         let gpg = &gp[(b * co + gi * cog) * n..][..cog * n];
+        // [Co/g, N] × colsᵀ [N, rows]: both operands contiguous along N (see `gemm_nt`).
         let weight_part = |cols: &[f32]| {
             let mut gw = vec![0.0f32; cog * rows];
-            // [Co/g, N] × colsᵀ [N, rows]
-            matmul([cog, rows, n], &mut gw, false, gpg, [n, 1], cols, [1, n]);
+            gemm_nt([cog, rows, n], gpg, cols, &mut gw);
             gw
         };
         // Wᵀ [rows, Co/g] × gp [Co/g, N]: the columns' gradient.
@@ -431,6 +535,21 @@ mod tests {
                 let e = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
                 assert!(e <= 1e-5, "case {i} slope {slope}: {e}");
             }
+        }
+    }
+
+    /// The weight-gradient product against plain dot products, over block edges (m, n not
+    /// multiples of 3 and 4), a column tail (k mod 8) and two column passes (k > 1024).
+    #[test]
+    fn gemm_nt_equals_dot_products() {
+        for [m, n, k] in [[5, 7, 1030], [3, 4, 8], [1, 1, 3], [16, 144, 4096]] {
+            let (a, b) = (vals(m * k, 1), vals(n * k, 2));
+            let mut fast = vec![f32::NAN; m * n];
+            gemm_nt([m, n, k], &a, &b, &mut fast);
+            let mut want = vec![0.0; m * n];
+            gemm_nt_body([m, n, k], &a, &b, &mut want);
+            let e = fast.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+            assert!(e <= 1e-5 * (k as f32).sqrt(), "{m}×{n}×{k}: {e}");
         }
     }
 
