@@ -5,9 +5,11 @@
 //! reads texel 0 with weight 0): a gather of `V·K` texels, a weighted sum over `K`. Gradients
 //! flow back to the UV map (the gather's backward is a scatter-add).
 
+use crate::cpu_gather::{GatherTable, weighted_gather};
 use burn::module::Module;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use geometry::uv::UvMapping;
+use std::sync::Arc;
 
 #[derive(Module, Debug)]
 pub struct UvToVertices {
@@ -18,6 +20,9 @@ pub struct UvToVertices {
     pub num_vertices: usize,
     pub samples: usize,
     pub size: usize,
+    /// The same samples as one weighted gather, for Flex ([`crate::cpu_gather`]).
+    #[module(skip)]
+    pub table: Arc<GatherTable>,
 }
 
 impl UvToVertices {
@@ -33,7 +38,10 @@ impl UvToVertices {
             }
         }
         assert_eq!(mapping.raster.width, mapping.raster.height, "UvToVertices: square maps only");
+        let texels = mapping.raster.width * mapping.raster.height;
+        let table = GatherTable::new(v, k, texels, index.iter().map(|&i| i as u32).collect(), weight.clone());
         UvToVertices {
+            table: Arc::new(table),
             index: Tensor::from_data(TensorData::new(index, [v * k]), device),
             weight: Tensor::from_data(TensorData::new(weight, [v, k]), device),
             num_vertices: v,
@@ -46,6 +54,17 @@ impl UvToVertices {
     pub fn forward(&self, map: Tensor<4>) -> Tensor<3> {
         let [b, c, h, w] = map.dims();
         assert_eq!((h, w), (self.size, self.size), "UvToVertices: map is {h}×{w}, mapping {}", self.size);
+        let (v, k) = (self.num_vertices, self.samples);
+        if crate::cpu_conv::available(&map.device()) {
+            return weighted_gather(map.reshape([b * c, h * w, 1]), &self.table).reshape([b, c, v]).swap_dims(1, 2);
+        }
+        self.forward_composed(map)
+    }
+
+    /// [`forward`](Self::forward) composed of Burn ops (other backends; the reference of the
+    /// fused gather's tests).
+    pub fn forward_composed(&self, map: Tensor<4>) -> Tensor<3> {
+        let [b, c, h, w] = map.dims();
         let (v, k) = (self.num_vertices, self.samples);
         let texels = map.reshape([b, c, h * w]).select(2, self.index.clone()).reshape([b, c, v, k]);
         let values = (texels * self.weight.clone().reshape([1, 1, v, k])).sum_dim(3).reshape([b, c, v]);

@@ -4,9 +4,11 @@
 //! `TriMesh::uniform_laplacian`; isolated vertices give 0). Stored as a neighbour gather padded
 //! to the largest degree (padding reads vertex 0 with weight 0) and a mean.
 
+use crate::cpu_gather::{GatherTable, weighted_gather};
 use burn::module::Module;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use geometry::mesh::TriMesh;
+use std::sync::Arc;
 
 #[derive(Module, Debug)]
 pub struct UniformLaplacian {
@@ -18,6 +20,10 @@ pub struct UniformLaplacian {
     pub connected: Tensor<1>,
     pub num_vertices: usize,
     pub degree: usize,
+    /// The same operator as one weighted gather (neighbours at `1 / deg`, the vertex itself at
+    /// −1), for Flex ([`crate::cpu_gather`]).
+    #[module(skip)]
+    pub table: Arc<GatherTable>,
 }
 
 impl UniformLaplacian {
@@ -37,7 +43,15 @@ impl UniformLaplacian {
             }
         }
         let connected: Vec<f32> = neighbours.iter().map(|n| if n.is_empty() { 0.0 } else { 1.0 }).collect();
+        let (mut ti, mut tw) = (Vec::with_capacity(v * (k + 1)), Vec::with_capacity(v * (k + 1)));
+        for i in 0..v {
+            ti.extend(index[i * k..(i + 1) * k].iter().map(|&j| j as u32));
+            tw.extend_from_slice(&weight[i * k..(i + 1) * k]);
+            ti.push(i as u32);
+            tw.push(-connected[i]);
+        }
         UniformLaplacian {
+            table: Arc::new(GatherTable::new(v, k + 1, v, ti, tw)),
             index: Tensor::from_data(TensorData::new(index, [v * k]), device),
             weight: Tensor::from_data(TensorData::new(weight, [v, k]), device),
             connected: Tensor::from_data(TensorData::new(connected, [v]), device),
@@ -48,6 +62,15 @@ impl UniformLaplacian {
 
     /// `[B, V, 3] → [B, V, 3]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        if crate::cpu_conv::available(&x.device()) {
+            return weighted_gather(x, &self.table);
+        }
+        self.forward_composed(x)
+    }
+
+    /// [`forward`](Self::forward) composed of Burn ops (other backends; the reference of the
+    /// fused gather's tests).
+    pub fn forward_composed(&self, x: Tensor<3>) -> Tensor<3> {
         let [b, v, c] = x.dims();
         let k = self.degree;
         let nb = x.clone().select(1, self.index.clone()).reshape([b, v, k, c]);

@@ -63,6 +63,7 @@ pub mod conv_down_block;
 pub mod conv_down_block1d;
 pub mod conv_up_block;
 pub mod cpu_conv;
+pub mod cpu_gather;
 pub mod decoder_trunk;
 pub mod describe;
 pub mod encoder;

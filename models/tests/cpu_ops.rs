@@ -1,13 +1,15 @@
-//! The fused CPU convolution (`models::cpu_conv`) against Burn's own conv2d + bias + LeakyReLU
-//! (a separate implementation): outputs and the gradients of the input, `V`, `g` and the untied
-//! bias, over 3×3 and 1×1 kernels, strides 1 and 2, groups, with and without the activation.
+//! The fused CPU operations against Burn's own composition of the same layers (a separate
+//! implementation): the convolution (`models::cpu_conv`) against conv2d + bias + LeakyReLU —
+//! outputs and the gradients of the input, `V`, `g` and the untied bias, over 3×3 and 1×1
+//! kernels, strides 1 and 2, groups, with and without the activation — and the weighted gather
+//! (`models::cpu_gather`) of `from_uv` and the Laplacian on the real meshes.
 
 mod common;
 
 use burn::module::Param;
 use burn::tensor::activation::leaky_relu;
 use burn::tensor::{Device, Tensor};
-use common::{max_abs_diff, normal, randn, values};
+use common::{SMALL, config, layer_geometry, max_abs_diff, normal, randn, values};
 use models::rng::Rng;
 use models::wn_conv2d::{ConvMethod, WnConv2dConfig};
 
@@ -90,4 +92,31 @@ fn fused_conv_inference_and_untracked_inputs() {
     let grads = c.forward_act(x.clone(), Some(0.2), ConvMethod::Fused).sum().backward();
     assert!(x.grad(&grads).is_none());
     assert!(c.v.val().grad(&grads).is_some() && c.bias.val().grad(&grads).is_some());
+}
+
+/// `from_uv` and the uniform Laplacian of both layers (real MakeHuman body, clothing stand-in) at
+/// `small`'s UV sizes: the fused gather against the select / product / sum composition, values
+/// and gradients.
+#[test]
+fn fused_gather_matches_burn_composition() {
+    let d = Device::flex().autodiff();
+    let c = config(SMALL);
+    let mut rng = Rng::new(12);
+    for (layer, g) in layer_geometry(&c, &d).iter().enumerate() {
+        let s = g.from_uv.size;
+        let map = randn([2, 3, s, s], 10.0, &mut rng, &d).require_grad();
+        let w = randn([2, g.from_uv.num_vertices, 3], 1.0, &mut rng, &d);
+        let fused = g.from_uv.forward(map.clone());
+        let plain = g.from_uv.forward_composed(map.clone());
+        let e = max_abs_diff(fused.clone(), plain.clone());
+        assert!(e <= 1e-4, "layer {layer} from_uv: {e}");
+        // The Laplacian on the sampled vertices, so both operators' backward are exercised.
+        let (lf, lp) = (g.laplacian.forward(fused), g.laplacian.forward_composed(plain));
+        let e = max_abs_diff(lf.clone(), lp.clone());
+        assert!(e <= 1e-4, "layer {layer} Laplacian: {e}");
+        let (gf, gp) = ((lf * w.clone()).sum().backward(), (lp * w).sum().backward());
+        let e = max_abs_diff(map.grad(&gf).unwrap(), map.grad(&gp).unwrap());
+        assert!(e <= 1e-5, "layer {layer} gradient: {e}");
+        println!("layer {layer}: fused gathers agree with Burn's composition (gradient {e:.1e})");
+    }
 }
