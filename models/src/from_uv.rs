@@ -54,7 +54,7 @@ impl UvToVertices {
     pub fn forward(&self, map: Tensor<4>) -> Tensor<3> {
         let [b, c, h, w] = map.dims();
         assert_eq!((h, w), (self.size, self.size), "UvToVertices: map is {h}×{w}, mapping {}", self.size);
-        let (v, k) = (self.num_vertices, self.samples);
+        let v = self.num_vertices;
         if crate::cpu_conv::available(&map.device()) {
             return weighted_gather(map.reshape([b * c, h * w, 1]), &self.table).reshape([b, c, v]).swap_dims(1, 2);
         }

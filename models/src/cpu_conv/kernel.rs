@@ -99,19 +99,20 @@ fn with_buffer<R>(
     })
 }
 
-/// `dst[m × n] = (accumulate ? dst : 0) + a[m × k] · b[k × n]`; `dst` row-major, `a` and `b`
-/// given by (row, column) strides.
+/// `dst[m × n] = (accumulate ? dst : 0) + a[m × k] · b[k × n]`; `dst` row-major with row stride
+/// `dst_rs`, `a` and `b` given by (row, column) strides.
 #[allow(clippy::too_many_arguments)]
 fn matmul(
     [m, n, k]: [usize; 3],
     dst: &mut [f32],
+    dst_rs: usize,
     accumulate: bool,
     a: &[f32],
     [a_rs, a_cs]: [usize; 2],
     b: &[f32],
     [b_rs, b_cs]: [usize; 2],
 ) {
-    assert!(dst.len() >= m * n);
+    assert!(m == 0 || n == 0 || dst.len() >= (m - 1) * dst_rs + n);
     assert!(m == 0 || k == 0 || a.len() > (m - 1) * a_rs + (k - 1) * a_cs);
     assert!(n == 0 || k == 0 || b.len() > (k - 1) * b_rs + (n - 1) * b_cs);
     // SAFETY: the asserts bound every index gemm reads or writes; `dst` does not alias `a`, `b`.
@@ -122,7 +123,7 @@ fn matmul(
             k,
             dst.as_mut_ptr(),
             1,
-            n as isize,
+            dst_rs as isize,
             accumulate,
             a.as_ptr(),
             a_cs as isize,
@@ -140,25 +141,26 @@ fn matmul(
     }
 }
 
-/// `dst [m × n] = a [m × k] · bᵀ` for row-major `a` and `b [n × k]`: every output is a dot
-/// product of two contiguous rows. This is the weight gradient's shape (`k` = output pixels,
-/// thousands; `m`, `n` = channels × taps, tens to hundreds), where a GEMM library would first
+/// `dst [m × n] += a [m × k] · bᵀ` for `a` and `b [n × k]` row-major with row strides `lda`,
+/// `ldb`: every output is a dot product of two contiguous rows. This is the weight gradient's
+/// shape (`k` = output pixels, `m`, `n` = channels × taps), where a GEMM library would first
 /// repack the large operand by a strided transpose costing more than the product.
-fn gemm_nt([m, n, k]: [usize; 3], a: &[f32], b: &[f32], dst: &mut [f32]) {
-    assert!(a.len() >= m * k && b.len() >= n * k && dst.len() >= m * n);
+fn gemm_nt([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], ldb: usize, dst: &mut [f32]) {
+    assert!(m == 0 || n == 0 || k == 0 || (a.len() >= (m - 1) * lda + k && b.len() >= (n - 1) * ldb + k));
+    assert!(dst.len() >= m * n && lda >= k && ldb >= k);
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has the features the function is compiled for.
-        return unsafe { gemm_nt_avx2([m, n, k], a, b, dst) };
+        return unsafe { gemm_nt_avx2([m, n, k], a, lda, b, ldb, dst) };
     }
-    gemm_nt_body([m, n, k], a, b, dst)
+    gemm_nt_body([m, n, k], a, lda, b, ldb, dst)
 }
 
 /// Portable [`gemm_nt`]: one dot product per output.
-fn gemm_nt_body([m, n, k]: [usize; 3], a: &[f32], b: &[f32], dst: &mut [f32]) {
+fn gemm_nt_body([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], ldb: usize, dst: &mut [f32]) {
     for i in 0..m {
         for j in 0..n {
-            dst[i * n + j] = a[i * k..(i + 1) * k].iter().zip(&b[j * k..(j + 1) * k]).map(|(x, y)| x * y).sum();
+            dst[i * n + j] += a[i * lda..][..k].iter().zip(&b[j * ldb..][..k]).map(|(x, y)| x * y).sum::<f32>();
         }
     }
 }
@@ -170,14 +172,13 @@ const KC: usize = 1024;
 /// eight columns per step, in passes of [`KC`] columns.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn gemm_nt_avx2([m, n, k]: [usize; 3], a: &[f32], b: &[f32], dst: &mut [f32]) {
-    dst[..m * n].fill(0.0);
+unsafe fn gemm_nt_avx2([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], ldb: usize, dst: &mut [f32]) {
     for k0 in (0..k).step_by(KC) {
         let kc = KC.min(k - k0);
         for i in (0..m).step_by(3) {
             for j in (0..n).step_by(4) {
                 let (bm, bn) = ((m - i).min(3), (n - j).min(4));
-                let at = [n, k, i, j, k0, kc];
+                let at = [n, lda, ldb, i, j, k0, kc];
                 macro_rules! dispatch {
                     ($(($r:literal, $c:literal)),*) => {
                         match (bm, bn) {
@@ -209,11 +210,11 @@ unsafe fn gemm_nt_avx2([m, n, k]: [usize; 3], a: &[f32], b: &[f32], dst: &mut [f
 /// `dst[i + r][j + c] += Σ_{p < kc} a[i + r][k0 + p] · b[j + c][k0 + p]` for `r < R`, `c < C`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn nt_block<const R: usize, const C: usize>(a: &[f32], b: &[f32], dst: &mut [f32], at: [usize; 6]) {
+unsafe fn nt_block<const R: usize, const C: usize>(a: &[f32], b: &[f32], dst: &mut [f32], at: [usize; 7]) {
     use std::arch::x86_64::*;
-    let [n, k, i, j, k0, kc] = at;
-    let pa: [*const f32; R] = std::array::from_fn(|r| a[(i + r) * k + k0..][..kc].as_ptr());
-    let pb: [*const f32; C] = std::array::from_fn(|c| b[(j + c) * k + k0..][..kc].as_ptr());
+    let [n, lda, ldb, i, j, k0, kc] = at;
+    let pa: [*const f32; R] = std::array::from_fn(|r| a[(i + r) * lda + k0..][..kc].as_ptr());
+    let pb: [*const f32; C] = std::array::from_fn(|c| b[(j + c) * ldb + k0..][..kc].as_ptr());
     let mut acc = [[_mm256_setzero_ps(); C]; R];
     let kv = kc / 8 * 8;
     let mut p = 0;
@@ -255,19 +256,27 @@ fn valid_range(s: &ConvShape, dx: usize, wo: usize) -> (usize, usize) {
     (lo, (hi.max(0) as usize).clamp(lo, wo))
 }
 
-/// One group's input `[C/g, H, W]` → columns `[C/g · k², Ho · Wo]` (zero outside the image).
-fn im2col(s: &ConvShape, x: &[f32], cols: &mut [f32]) {
+/// Output rows per band: the band's columns (`C/g · k²` rows × band pixels) fill about
+/// 256 KB, so that they stay in the L2 cache between the im2col and the GEMM.
+fn band_rows(s: &ConvShape) -> usize {
+    let wo = s.out_width();
+    ((65536 / s.rows()).max(wo) / wo).clamp(1, s.out_height())
+}
+
+/// Output rows `oy0..oy1` of one group's input `[C/g, H, W]` → columns
+/// `[C/g · k², (oy1 − oy0) · Wo]` (zero outside the image).
+fn im2col(s: &ConvShape, x: &[f32], cols: &mut [f32], [oy0, oy1]: [usize; 2]) {
     let (k, h, w, st, p) = (s.kernel, s.height, s.width, s.stride, s.padding);
-    let (ho, wo) = (s.out_height(), s.out_width());
-    let n = ho * wo;
+    let wo = s.out_width();
+    let t = (oy1 - oy0) * wo;
     for c in 0..s.cig() {
         let plane = &x[c * h * w..(c + 1) * h * w];
         for dy in 0..k {
             for dx in 0..k {
-                let row = &mut cols[((c * k + dy) * k + dx) * n..][..n];
+                let row = &mut cols[((c * k + dy) * k + dx) * t..][..t];
                 let (lo, hi) = valid_range(s, dx, wo);
-                for oy in 0..ho {
-                    let dst = &mut row[oy * wo..(oy + 1) * wo];
+                for oy in oy0..oy1 {
+                    let dst = &mut row[(oy - oy0) * wo..(oy - oy0 + 1) * wo];
                     let iy = (oy * st + dy) as isize - p as isize;
                     if iy < 0 || iy >= h as isize || lo == hi {
                         dst.fill(0.0);
@@ -290,27 +299,27 @@ fn im2col(s: &ConvShape, x: &[f32], cols: &mut [f32]) {
     }
 }
 
-/// Adjoint of [`im2col`]: columns `[C/g · k², Ho · Wo]` summed into one group's `[C/g, H, W]`
-/// (which must start zeroed).
-fn col2im(s: &ConvShape, cols: &[f32], x: &mut [f32]) {
+/// Adjoint of [`im2col`]: the columns of output rows `oy0..oy1` summed into one group's
+/// `[C/g, H, W]`.
+fn col2im(s: &ConvShape, cols: &[f32], x: &mut [f32], [oy0, oy1]: [usize; 2]) {
     let (k, h, w, st, p) = (s.kernel, s.height, s.width, s.stride, s.padding);
-    let (ho, wo) = (s.out_height(), s.out_width());
-    let n = ho * wo;
+    let wo = s.out_width();
+    let t = (oy1 - oy0) * wo;
     for c in 0..s.cig() {
         let plane = &mut x[c * h * w..(c + 1) * h * w];
         for dy in 0..k {
             for dx in 0..k {
-                let row = &cols[((c * k + dy) * k + dx) * n..][..n];
+                let row = &cols[((c * k + dy) * k + dx) * t..][..t];
                 let (lo, hi) = valid_range(s, dx, wo);
                 if lo == hi {
                     continue;
                 }
-                for oy in 0..ho {
+                for oy in oy0..oy1 {
                     let iy = (oy * st + dy) as isize - p as isize;
                     if iy < 0 || iy >= h as isize {
                         continue;
                     }
-                    let src = &row[oy * wo + lo..oy * wo + hi];
+                    let src = &row[(oy - oy0) * wo + lo..(oy - oy0) * wo + hi];
                     let dst = &mut plane[iy as usize * w..(iy as usize + 1) * w];
                     let start = lo * st + dx - p;
                     if st == 1 {
@@ -328,11 +337,17 @@ fn col2im(s: &ConvShape, cols: &[f32], x: &mut [f32]) {
     }
 }
 
+/// Bands of output rows `[oy0, oy1)` covering the output.
+fn bands(s: &ConvShape) -> impl Iterator<Item = [usize; 2]> {
+    let (ho, br) = (s.out_height(), band_rows(s));
+    (0..ho).step_by(br).map(move |oy0| [oy0, (oy0 + br).min(ho)])
+}
+
 /// `act(conv(x, w) + bias)`: `x [B, C, H, W]`, `w [Co, C/g, k, k]`, `bias [Co, Ho, Wo]` →
 /// `[B, Co, Ho, Wo]`.
 pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) -> Vec<f32> {
     let (n, cog, rows, cig) = (s.n(), s.cog(), s.rows(), s.cig());
-    let (g, hw) = (s.groups, s.height * s.width);
+    let (g, hw, wo) = (s.groups, s.height * s.width, s.out_width());
     assert_eq!(x.len(), s.batch * s.channels * hw, "cpu_conv: input size");
     assert_eq!(w.len(), s.out_channels * rows, "cpu_conv: weight size");
     assert_eq!(bias.len(), s.out_channels * n, "cpu_conv: bias size");
@@ -343,11 +358,14 @@ pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) ->
         let wg = &w[gi * cog * rows..][..cog * rows];
         dst.copy_from_slice(&bias[gi * cog * n..][..cog * n]);
         if s.identity_cols() {
-            matmul([cog, n, rows], dst, true, wg, [rows, 1], xg, [n, 1]);
+            matmul([cog, n, rows], dst, n, true, wg, [rows, 1], xg, [n, 1]);
         } else {
-            with_buffer(&COLS, rows * n, |cols| {
-                im2col(s, xg, cols);
-                matmul([cog, n, rows], dst, true, wg, [rows, 1], cols, [n, 1]);
+            with_buffer(&COLS, rows * band_rows(s) * wo, |cols| {
+                for [oy0, oy1] in bands(s) {
+                    let px = (oy1 - oy0) * wo;
+                    im2col(s, xg, cols, [oy0, oy1]);
+                    matmul([cog, px, rows], &mut dst[oy0 * wo..], n, true, wg, [rows, 1], cols, [px, 1]);
+                }
             });
         }
         if slope != 1.0 {
@@ -382,7 +400,7 @@ pub fn backward(
     [need_x, need_w, need_b]: [bool; 3],
 ) -> ConvGrads {
     let (n, cog, rows, cig) = (s.n(), s.cog(), s.rows(), s.cig());
-    let (g, hw, co) = (s.groups, s.height * s.width, s.out_channels);
+    let (g, hw, co, wo) = (s.groups, s.height * s.width, s.out_channels, s.out_width());
     assert!(slope > 0.0, "cpu_conv: the backward reads the activation off the output's sign");
     assert_eq!(out.len(), s.batch * co * n);
     assert_eq!(grad_out.len(), out.len());
@@ -413,39 +431,43 @@ pub fn backward(
     }
     let mut gx = need_x.then(|| vec![0.0f32; s.batch * s.channels * hw]);
     let gp = &gp;
-    // One task per (sample, group): its weight-gradient part, and its slice of the input gradient.
-    let task = |t: usize, gxg: Option<&mut [f32]>| -> Option<Vec<f32>> {
+    // One task per (sample, group): its weight-gradient part, and its slice of the input
+    // gradient, band by band of output rows.
+    let task = |t: usize, mut gxg: Option<&mut [f32]>| -> Option<Vec<f32>> {
         let (b, gi) = (t / g, t % g);
         let xg = &x[(b * s.channels + gi * cig) * hw..][..cig * hw];
         let wg = &w[gi * cog * rows..][..cog * rows];
         let gpg = &gp[(b * co + gi * cog) * n..][..cog * n];
-        // [Co/g, N] × colsᵀ [N, rows]: both operands contiguous along N (see `gemm_nt`).
-        let weight_part = |cols: &[f32]| {
-            let mut gw = vec![0.0f32; cog * rows];
-            gemm_nt([cog, rows, n], gpg, cols, &mut gw);
-            gw
-        };
-        // Wᵀ [rows, Co/g] × gp [Co/g, N]: the columns' gradient.
-        let input_part = |dst: &mut [f32]| matmul([rows, n, cog], dst, false, wg, [1, rows], gpg, [n, 1]);
+        let mut gw = need_w.then(|| vec![0.0f32; cog * rows]);
         if s.identity_cols() {
-            let gw = need_w.then(|| weight_part(xg));
+            if let Some(gw) = gw.as_mut() {
+                gemm_nt([cog, rows, n], gpg, n, xg, n, gw);
+            }
             if let Some(gxg) = gxg {
-                input_part(gxg);
+                // Wᵀ [rows, Co/g] × gp [Co/g, N]
+                matmul([rows, n, cog], gxg, n, false, wg, [1, rows], gpg, [n, 1]);
             }
             return gw;
         }
-        let gw = need_w.then(|| {
-            with_buffer(&COLS, rows * n, |cols| {
-                im2col(s, xg, cols);
-                weight_part(cols)
+        let cap = rows * band_rows(s) * wo;
+        with_buffer(&COLS, cap, |cols| {
+            with_buffer(&GRAD_COLS, cap, |tmp| {
+                for [oy0, oy1] in bands(s) {
+                    let px = (oy1 - oy0) * wo;
+                    let gband = &gpg[oy0 * wo..];
+                    if let Some(gw) = gw.as_mut() {
+                        // [Co/g, px] × colsᵀ [px, rows]
+                        im2col(s, xg, cols, [oy0, oy1]);
+                        gemm_nt([cog, rows, px], gband, n, cols, px, gw);
+                    }
+                    if let Some(gxg) = gxg.as_deref_mut() {
+                        // Wᵀ [rows, Co/g] × gp [Co/g, px]: the band's columns' gradient.
+                        matmul([rows, px, cog], tmp, px, false, wg, [1, rows], gband, [n, 1]);
+                        col2im(s, tmp, gxg, [oy0, oy1]);
+                    }
+                }
             })
         });
-        if let Some(gxg) = gxg {
-            with_buffer(&GRAD_COLS, rows * n, |tmp| {
-                input_part(tmp);
-                col2im(s, tmp, gxg);
-            });
-        }
         gw
     };
     let parts: Vec<Option<Vec<f32>>> = match gx.as_mut() {
@@ -544,10 +566,10 @@ mod tests {
     fn gemm_nt_equals_dot_products() {
         for [m, n, k] in [[5, 7, 1030], [3, 4, 8], [1, 1, 3], [16, 144, 4096]] {
             let (a, b) = (vals(m * k, 1), vals(n * k, 2));
-            let mut fast = vec![f32::NAN; m * n];
-            gemm_nt([m, n, k], &a, &b, &mut fast);
-            let mut want = vec![0.0; m * n];
-            gemm_nt_body([m, n, k], &a, &b, &mut want);
+            let mut fast = vec![0.5; m * n];
+            gemm_nt([m, n, k], &a, k, &b, k, &mut fast);
+            let mut want = vec![0.5; m * n];
+            gemm_nt_body([m, n, k], &a, k, &b, k, &mut want);
             let e = fast.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
             assert!(e <= 1e-5 * (k as f32).sqrt(), "{m}×{n}×{k}: {e}");
         }
