@@ -429,7 +429,33 @@ pub fn backward(
     if !need_x && !need_w {
         return ConvGrads { x: None, weight: None, bias };
     }
-    let mut gx = need_x.then(|| vec![0.0f32; s.batch * s.channels * hw]);
+    // Stride 1 (not 1×1): the input gradient is itself a convolution, of the pre-activation
+    // gradient with the flipped, transposed kernel (padding k − 1 − p), which the forward kernel
+    // computes with a deeper GEMM (Co/g · k² instead of Co/g) and no col2im.
+    let as_conv = need_x && s.stride == 1 && !s.identity_cols() && 2 * s.padding + 1 == s.kernel;
+    let mut gx = (need_x && !as_conv).then(|| vec![0.0f32; s.batch * s.channels * hw]);
+    if as_conv {
+        let k2 = s.kernel * s.kernel;
+        let mut wt = vec![0.0f32; s.channels * cog * k2];
+        for gi in 0..g {
+            for o in 0..cog {
+                for c in 0..cig {
+                    for t in 0..k2 {
+                        wt[((gi * cig + c) * cog + o) * k2 + k2 - 1 - t] = w[((gi * cog + o) * cig + c) * k2 + t];
+                    }
+                }
+            }
+        }
+        let st = ConvShape::new(
+            [s.batch, co, s.out_height(), wo],
+            [s.channels, cog, s.kernel, s.kernel],
+            1,
+            s.kernel - 1 - s.padding,
+            g,
+        );
+        gx = Some(forward(&st, &gp, &wt, &vec![0.0; s.channels * hw], 1.0));
+    }
+    let need_x = need_x && !as_conv;
     let gp = &gp;
     // One task per (sample, group): its weight-gradient part, and its slice of the input
     // gradient, band by band of output rows.
@@ -470,9 +496,10 @@ pub fn backward(
         });
         gw
     };
-    let parts: Vec<Option<Vec<f32>>> = match gx.as_mut() {
+    let parts: Vec<Option<Vec<f32>>> = match gx.as_mut().filter(|_| need_x) {
         Some(gx) => gx.par_chunks_mut(cig * hw).enumerate().map(|(t, gxg)| task(t, Some(gxg))).collect(),
-        None => (0..s.batch * g).into_par_iter().map(|t| task(t, None)).collect(),
+        None if need_w => (0..s.batch * g).into_par_iter().map(|t| task(t, None)).collect(),
+        None => Vec::new(),
     };
     let weight = need_w.then(|| {
         let mut gw = vec![0.0f32; co * rows];
@@ -579,23 +606,26 @@ mod tests {
     /// L = ⟨y, r⟩ along δx for the linear part (slope 1), to float precision; same for the weight.
     #[test]
     fn backward_is_the_adjoint() {
-        let s = ConvShape::new([2, 4, 6, 6], [6, 2, 3, 3], 2, 1, 2);
-        let x = vals(2 * 4 * 36, 3);
-        let w = vals(6 * 2 * 9, 4);
-        let zero = vec![0.0; s.out_channels * s.n()];
-        let r = vals(2 * 6 * s.n(), 5);
-        let (dx, dw) = (vals(x.len(), 6), vals(w.len(), 7));
-        let y = forward(&s, &x, &w, &zero, 1.0);
-        let g = backward(&s, &x, &w, &y, &r, 1.0, [true, true, true]);
-        let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(p, q)| (p * q) as f64).sum::<f64>();
-        // Linear in x and in w: L(x + δx) − L(x) = ⟨r, conv(δx, w)⟩, likewise for w.
-        let ly_x = dot(&r, &forward(&s, &dx, &w, &zero, 1.0));
-        let ly_w = dot(&r, &forward(&s, &x, &dw, &zero, 1.0));
-        assert!((dot(g.x.as_ref().unwrap(), &dx) - ly_x).abs() <= 1e-4 * ly_x.abs().max(1.0));
-        assert!((dot(g.weight.as_ref().unwrap(), &dw) - ly_w).abs() <= 1e-4 * ly_w.abs().max(1.0));
-        // The bias gradient is the output gradient summed over the batch.
-        let n = s.out_channels * s.n();
-        let gb = g.bias.unwrap();
-        assert!((0..n).all(|i| (gb[i] - (r[i] + r[n + i])).abs() <= 1e-6));
+        // Stride 2 (im2col + col2im) and stride 1 (the input gradient as a flipped convolution).
+        for (st, seed) in [(2, 3), (1, 13)] {
+            let s = ConvShape::new([2, 4, 6, 6], [6, 2, 3, 3], st, 1, 2);
+            let x = vals(2 * 4 * 36, seed);
+            let w = vals(6 * 2 * 9, seed + 1);
+            let zero = vec![0.0; s.out_channels * s.n()];
+            let r = vals(2 * 6 * s.n(), seed + 2);
+            let (dx, dw) = (vals(x.len(), seed + 3), vals(w.len(), seed + 4));
+            let y = forward(&s, &x, &w, &zero, 1.0);
+            let g = backward(&s, &x, &w, &y, &r, 1.0, [true, true, true]);
+            let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(p, q)| (p * q) as f64).sum::<f64>();
+            // Linear in x and in w: L(x + δx) − L(x) = ⟨r, conv(δx, w)⟩, likewise for w.
+            let ly_x = dot(&r, &forward(&s, &dx, &w, &zero, 1.0));
+            let ly_w = dot(&r, &forward(&s, &x, &dw, &zero, 1.0));
+            assert!((dot(g.x.as_ref().unwrap(), &dx) - ly_x).abs() <= 1e-4 * ly_x.abs().max(1.0), "stride {st}");
+            assert!((dot(g.weight.as_ref().unwrap(), &dw) - ly_w).abs() <= 1e-4 * ly_w.abs().max(1.0), "stride {st}");
+            // The bias gradient is the output gradient summed over the batch.
+            let n = s.out_channels * s.n();
+            let gb = g.bias.unwrap();
+            assert!((0..n).all(|i| (gb[i] - (r[i] + r[n + i])).abs() <= 1e-6));
+        }
     }
 }
