@@ -175,8 +175,10 @@ const KC: usize = 1024;
 unsafe fn gemm_nt_avx2([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], ldb: usize, dst: &mut [f32]) {
     for k0 in (0..k).step_by(KC) {
         let kc = KC.min(k - k0);
-        for i in (0..m).step_by(3) {
-            for j in (0..n).step_by(4) {
+        // Blocks of `b` outermost: in the weight gradient `b` is the band's columns (hundreds
+        // of KB) and `a` the output gradient (tens of KB), so `b` is read once, `a` from L1/L2.
+        for j in (0..n).step_by(4) {
+            for i in (0..m).step_by(3) {
                 let (bm, bn) = ((m - i).min(3), (n - j).min(4));
                 let at = [n, lda, ldb, i, j, k0, kc];
                 macro_rules! dispatch {
