@@ -30,6 +30,7 @@ use common::assets;
 const CASES: &[&str] = &[
     "conv3x3-native",
     "conv3x3-im2col",
+    "conv3x3-fused",
     "body-network",
     "clothing-vae",
     "shadow-unet",
@@ -118,7 +119,8 @@ fn run_case(case: &str, a: &Args) {
     let ad = Device::flex().autodiff();
     let b = a.batch;
     let mut rng = Rng::new(17);
-    let needs_assets = !matches!(case, "temporal-cnn" | "shadow-unet" | "conv3x3-native" | "conv3x3-im2col");
+    let needs_assets =
+        !matches!(case, "temporal-cnn" | "shadow-unet" | "conv3x3-native" | "conv3x3-im2col" | "conv3x3-fused");
     let assets = needs_assets.then(assets);
     let masks = assets.as_ref().map(|x| {
         let m = UvMapping::new(&x.body.mesh.faces, x.body.mesh.num_vertices(), &x.body.uv, 128, 128).unwrap();
@@ -135,10 +137,14 @@ fn run_case(case: &str, a: &Args) {
     });
     // (forward on the plain device, forward + backward on the autodiff device)
     let (fwd, both): (Timing, Timing) = match case {
-        "conv3x3-native" | "conv3x3-im2col" => {
+        "conv3x3-native" | "conv3x3-im2col" | "conv3x3-fused" => {
             // One weight-normalised 3×3 conv, 16 → 16 channels at 64×64 (the small config's top
             // trunk level): Burn's conv2d vs the im2col + matmul path.
-            let method = if case.ends_with("native") { ConvMethod::Native } else { ConvMethod::Im2col };
+            let method = match case {
+                "conv3x3-native" => ConvMethod::Native,
+                "conv3x3-im2col" => ConvMethod::Im2col,
+                _ => ConvMethod::Fused,
+            };
             let (n, na) =
                 (WnConv2dConfig::new([16, 16], 3, 64).init(&plain), WnConv2dConfig::new([16, 16], 3, 64).init(&ad));
             let run = |conv: &models::wn_conv2d::WnConv2d, d: &Device, rng: &mut Rng, back: bool| {

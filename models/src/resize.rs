@@ -5,6 +5,7 @@
 //! the texture it multiplies. Borders clamp (PyTorch's `align_corners=False` convention).
 //! Down-sampling by an integer factor is an area average (for ×½ that equals half-pixel bilinear).
 
+use crate::cpu_gather::{GatherTable, weighted_gather};
 use burn::tensor::module::{avg_pool2d, interpolate};
 use burn::tensor::ops::{AvgPoolOptions, InterpolateMode, InterpolateOptions};
 use burn::tensor::{Tensor, TensorData};
@@ -24,6 +25,18 @@ pub fn bilinear(x: Tensor<4>, size: usize) -> Tensor<4> {
     if h == size && w == size {
         return x;
     }
+    let device = x.device();
+    if crate::cpu_conv::available(&device) {
+        // On Flex: the same taps as one weighted gather, split over the cores by plane.
+        let table = std::sync::Arc::new(bilinear_table(h, w, size));
+        return weighted_gather(x.reshape([b * c, h * w, 1]), &table).reshape([b, c, size, size]);
+    }
+    bilinear_matmul(x, size)
+}
+
+/// [`bilinear`] as its two matmuls (every backend; what other backends than Flex run).
+pub fn bilinear_matmul(x: Tensor<4>, size: usize) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
     let device = x.device();
     // Along W: [B·C·H, W] · R_wᵀ [W, size].
     let rw = Tensor::<2>::from_data(TensorData::new(bilinear_matrix(w, size), [size, w]), &device);
@@ -48,6 +61,39 @@ pub fn bilinear_matrix(n_in: usize, n_out: usize) -> Vec<f32> {
         m[i * n_in + i1] += t;
     }
     m
+}
+
+/// The non-zero entries of each row of a [`bilinear_matrix`], two per row (a zero weight pads).
+fn taps(n_in: usize, n_out: usize) -> Vec<[(u32, f32); 2]> {
+    let m = bilinear_matrix(n_in, n_out);
+    (0..n_out)
+        .map(|i| {
+            let mut t = [(0u32, 0.0f32); 2];
+            let nz = (0..n_in).filter(|&j| m[i * n_in + j] != 0.0);
+            for (slot, j) in t.iter_mut().zip(nz) {
+                *slot = (j as u32, m[i * n_in + j]);
+            }
+            t
+        })
+        .collect()
+}
+
+/// [`bilinear`]'s `[H·W] → [size²]` resize as a gather table: four taps per output texel, the
+/// products of the row's and the column's two.
+pub fn bilinear_table(h: usize, w: usize, size: usize) -> GatherTable {
+    let (rows, cols) = (taps(h, size), taps(w, size));
+    let (mut index, mut weight) = (Vec::with_capacity(size * size * 4), Vec::with_capacity(size * size * 4));
+    for r in &rows {
+        for c in &cols {
+            for &(i, wi) in r {
+                for &(j, wj) in c {
+                    index.push(i * w as u32 + j);
+                    weight.push(wi * wj);
+                }
+            }
+        }
+    }
+    GatherTable::new(size * size, 4, h * w, index, weight)
 }
 
 /// Burn's own bilinear `interpolate` (half-pixel); forward only on CubeCL backends. Kept as the

@@ -10,7 +10,7 @@ use common::{max_abs_diff, randn, values};
 use models::conv_block::ConvBlockConfig;
 use models::conv_down_block::ConvDownBlockConfig;
 use models::conv_up_block::ConvUpBlockConfig;
-use models::resize::{area, bilinear, bilinear_interpolate};
+use models::resize::{area, bilinear, bilinear_interpolate, bilinear_matmul};
 use models::rng::Rng;
 use models::wn_conv_transpose2d::WnConvTranspose2dConfig;
 use models::wn_conv1d::WnConv1dConfig;
@@ -196,12 +196,14 @@ fn bilinear_matmul_equals_interpolate() {
     for (from, to) in [(2usize, 4usize), (8, 32), (16, 8), (5, 7), (32, 12)] {
         let x = randn([2, 3, from, from], 1.0, &mut rng, &d).require_grad();
         let weights = randn([2, 3, to, to], 1.0, &mut rng, &d);
-        let ours = bilinear(x.clone(), to);
-        let reference = bilinear_interpolate(x.clone(), to);
-        let forward = max_abs_diff(ours.clone(), reference.clone());
-        let g_ours = (ours * weights.clone()).sum().backward();
-        let g_ref = (reference * weights).sum().backward();
-        let backward = max_abs_diff(x.grad(&g_ours).unwrap(), x.grad(&g_ref).unwrap());
-        assert!(forward <= 1e-5 && backward <= 1e-4, "{from}→{to}: forward {forward}, backward {backward}");
+        // `bilinear` on Flex is the fused gather; `bilinear_matmul` what other backends run.
+        for (name, ours) in [("gather", bilinear(x.clone(), to)), ("matmul", bilinear_matmul(x.clone(), to))] {
+            let reference = bilinear_interpolate(x.clone(), to);
+            let forward = max_abs_diff(ours.clone(), reference.clone());
+            let g_ours = (ours * weights.clone()).sum().backward();
+            let g_ref = (reference * weights.clone()).sum().backward();
+            let backward = max_abs_diff(x.grad(&g_ours).unwrap(), x.grad(&g_ref).unwrap());
+            assert!(forward <= 1e-5 && backward <= 1e-4, "{name} {from}→{to}: forward {forward}, backward {backward}");
+        }
     }
 }
