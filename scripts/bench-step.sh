@@ -27,7 +27,7 @@ for case in "configs/small.toml 4" "configs/small.toml 8" "configs/tiny.toml 4";
   if row=$("$py" "$ref" --config "$cfg" --threads 2 --batch "$batch" --iters "$iters" --trunks grouped \
       --modes fwd+bwd+adamw 2>/dev/null | grep "avatar-grouped | fwd+bwd+adamw"); then
     tmean=$(awk -F'|' '{gsub(/ /,"",$4); print $4}' <<<"$row"); tmin=$(awk -F'|' '{gsub(/ /,"",$5); print $5}' <<<"$row")
-    torch="$tmean / $tmin"; ratio=$(echo "scale=2; $fn / $tmin" | bc)
+    torch="$tmean / $tmin"; ratio=$(awk -v a="$fn" -v b="$tmin" 'BEGIN { printf "%.2f", a / b }')
   fi
   echo "| $(basename "$cfg" .toml) | $batch | $fm / $fn | $im / $in | $torch | $ratio |"
 done

@@ -37,6 +37,14 @@ impl GatherTable {
 
     /// `y [rows, q] = Σ_k w · x[idx, q]` for one slice `x [source_rows, q]`.
     fn gather(&self, x: &[f32], q: usize, y: &mut [f32]) {
+        if q == 1 {
+            let x = &x[..self.source_rows];
+            for (v, out) in y[..self.rows].iter_mut().enumerate() {
+                let (idx, w) = (&self.index[v * self.k..][..self.k], &self.weight[v * self.k..][..self.k]);
+                *out = idx.iter().zip(w).map(|(&i, &w)| w * x[i as usize]).sum();
+            }
+            return;
+        }
         for v in 0..self.rows {
             let out = &mut y[v * q..(v + 1) * q];
             out.fill(0.0);
@@ -53,6 +61,16 @@ impl GatherTable {
     /// zeroed first).
     fn scatter(&self, gy: &[f32], q: usize, gx: &mut [f32]) {
         gx.fill(0.0);
+        if q == 1 {
+            let gx = &mut gx[..self.source_rows];
+            for (v, &g) in gy[..self.rows].iter().enumerate() {
+                let (idx, w) = (&self.index[v * self.k..][..self.k], &self.weight[v * self.k..][..self.k]);
+                for (&i, &w) in idx.iter().zip(w) {
+                    gx[i as usize] += w * g;
+                }
+            }
+            return;
+        }
         for v in 0..self.rows {
             let g = &gy[v * q..(v + 1) * q];
             for j in v * self.k..(v + 1) * self.k {
