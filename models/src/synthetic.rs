@@ -10,12 +10,13 @@ use crate::avatar::{AvatarInput, LayerInput, LayerTargets, TwoLayerAvatar};
 use crate::config::{Layer, ModelConfig};
 use crate::layer_geometry::LayerGeometry;
 use crate::masks::ConditioningMasks;
-use crate::rng::Rng;
+use crate::rng::{Rng, derive_seed};
 use burn::tensor::{Device, Tensor, TensorData};
 use geometry::body::BodyModel;
 use geometry::mesh::SubMesh;
 use geometry::rig::SkinWeights;
 use geometry::uv::{UvLayout, UvMapping};
+use rayon::prelude::*;
 
 /// The joints whose skin makes the clothing stand-in.
 const UPPER_BODY: [&str; 7] = ["LowerBack", "Spine", "Spine1", "LeftShoulder", "RightShoulder", "LeftArm", "RightArm"];
@@ -46,19 +47,41 @@ impl StandInClothing {
     }
 }
 
-/// Normal samples `× std`.
+/// Values per parallel chunk of [`randn`] and [`rand01`].
+const CHUNK: usize = 1 << 14;
+
+/// `n` values, chunk by chunk in parallel, each chunk from its own stream derived from one draw
+/// of `rng` (benchmark data: a fresh batch every step costs little, as in the PyTorch reference).
+fn parallel_values(n: usize, rng: &mut Rng, fill: impl Fn(&mut Rng, &mut [f32]) + Sync) -> Vec<f32> {
+    let base = rng.next_u64();
+    let mut out = vec![0.0f32; n];
+    out.par_chunks_mut(CHUNK)
+        .enumerate()
+        .for_each(|(i, chunk)| fill(&mut Rng::new(derive_seed(base, i as u64)), chunk));
+    out
+}
+
+/// Normal samples `× std` (Box–Muller, both values of each pair).
 pub fn randn<const D: usize>(shape: [usize; D], std: f32, rng: &mut Rng, device: &Device) -> Tensor<D> {
-    let n = shape.iter().product();
-    Tensor::from_data(
-        TensorData::new(rng.normal_vec(n).into_iter().map(|x| x * std).collect::<Vec<_>>(), shape),
-        device,
-    )
+    let values = parallel_values(shape.iter().product(), rng, |r, chunk| {
+        for pair in chunk.chunks_mut(2) {
+            let radius = (-2.0 * (1.0 - r.uniform()).ln()).sqrt() * std as f64;
+            let (sin, cos) = (std::f64::consts::TAU * r.uniform()).sin_cos();
+            pair[0] = (radius * cos) as f32;
+            if let Some(second) = pair.get_mut(1) {
+                *second = (radius * sin) as f32;
+            }
+        }
+    });
+    Tensor::from_data(TensorData::new(values, shape), device)
 }
 
 /// Uniform samples in [0, 1).
 pub fn rand01<const D: usize>(shape: [usize; D], rng: &mut Rng, device: &Device) -> Tensor<D> {
-    let n = shape.iter().product();
-    Tensor::from_data(TensorData::new((0..n).map(|_| rng.uniform() as f32).collect::<Vec<_>>(), shape), device)
+    let values = parallel_values(shape.iter().product(), rng, |r, chunk| {
+        chunk.iter_mut().for_each(|v| *v = r.uniform() as f32);
+    });
+    Tensor::from_data(TensorData::new(values, shape), device)
 }
 
 /// One layer's encoder inputs: geometry (σ 10 mm), texture, unit-ish rays, AO.

@@ -408,16 +408,12 @@ pub fn backward(
     assert_eq!(out.len(), s.batch * co * n);
     assert_eq!(grad_out.len(), out.len());
     // Gradient before the activation.
-    let mut gp = grad_out.to_vec();
-    if slope != 1.0 {
-        gp.par_chunks_mut(n).zip(out.par_chunks(n)).for_each(|(gc, oc)| {
-            for (gv, &ov) in gc.iter_mut().zip(oc) {
-                if ov <= 0.0 {
-                    *gv *= slope;
-                }
-            }
-        });
-    }
+    let mut gp = vec![0.0f32; grad_out.len()];
+    gp.par_chunks_mut(n).zip(grad_out.par_chunks(n)).zip(out.par_chunks(n)).for_each(|((gc, go), oc)| {
+        for ((gv, &g), &ov) in gc.iter_mut().zip(go).zip(oc) {
+            *gv = if ov <= 0.0 { g * slope } else { g };
+        }
+    });
     let bias = need_b.then(|| {
         let mut gb = vec![0.0f32; co * n];
         gb.par_chunks_mut(n).enumerate().for_each(|(c, dst)| {
