@@ -102,7 +102,7 @@ fn apply(x: &FlexTensor, table: &GatherTable, adjoint: bool) -> FlexTensor {
     let (from, to) = if adjoint { (table.rows, table.source_rows) } else { (table.source_rows, table.rows) };
     assert_eq!(n, from, "weighted_gather: {n} rows, the table expects {from}");
     let values = crate::cpu_conv::values(x);
-    let mut out = vec![0.0f32; p * to * q];
+    let mut out = crate::cpu_conv::kernel::zeroed(p * to * q);
     out.par_chunks_mut(to * q)
         .zip(values.par_chunks(from * q))
         .for_each(|(dst, src)| if adjoint { table.scatter(src, q, dst) } else { table.gather(src, q, dst) });

@@ -100,6 +100,20 @@ fn with_buffer<R>(
     })
 }
 
+/// `n` zeros, written by the rayon pool (a large `vec![0.0; n]` is a single-threaded memset on
+/// the calling thread, which runs Burn's graph while the pool waits).
+pub(crate) fn zeroed(n: usize) -> Vec<f32> {
+    let mut v: Vec<f32> = Vec::with_capacity(n);
+    v.spare_capacity_mut()[..n].par_chunks_mut(1 << 15).for_each(|c| {
+        for x in c {
+            x.write(0.0);
+        }
+    });
+    // SAFETY: the chunks cover the first n elements and every one was written above.
+    unsafe { v.set_len(n) };
+    v
+}
+
 /// `dst[m × n] = (accumulate ? dst : 0) + a[m × k] · b[k × n]`; `dst` row-major with row stride
 /// `dst_rs`, `a` and `b` given by (row, column) strides.
 #[allow(clippy::too_many_arguments)]
@@ -354,7 +368,7 @@ pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) ->
     assert_eq!(x.len(), s.batch * s.channels * hw, "cpu_conv: input size");
     assert_eq!(w.len(), s.out_channels * rows, "cpu_conv: weight size");
     assert_eq!(bias.len(), s.out_channels * n, "cpu_conv: bias size");
-    let mut out = vec![0.0f32; s.batch * s.out_channels * n];
+    let mut out = zeroed(s.batch * s.out_channels * n);
     out.par_chunks_mut(cog * n).enumerate().for_each(|(t, dst)| {
         let (b, gi) = (t / g, t % g);
         let xg = &x[(b * s.channels + gi * cig) * hw..][..cig * hw];
@@ -408,14 +422,14 @@ pub fn backward(
     assert_eq!(out.len(), s.batch * co * n);
     assert_eq!(grad_out.len(), out.len());
     // Gradient before the activation.
-    let mut gp = vec![0.0f32; grad_out.len()];
+    let mut gp = zeroed(grad_out.len());
     gp.par_chunks_mut(n).zip(grad_out.par_chunks(n)).zip(out.par_chunks(n)).for_each(|((gc, go), oc)| {
         for ((gv, &g), &ov) in gc.iter_mut().zip(go).zip(oc) {
             *gv = if ov <= 0.0 { g * slope } else { g };
         }
     });
     let bias = need_b.then(|| {
-        let mut gb = vec![0.0f32; co * n];
+        let mut gb = zeroed(co * n);
         gb.par_chunks_mut(n).enumerate().for_each(|(c, dst)| {
             for b in 0..s.batch {
                 for (d, v) in dst.iter_mut().zip(&gp[(b * co + c) * n..][..n]) {
@@ -432,7 +446,7 @@ pub fn backward(
     // gradient with the flipped, transposed kernel (padding k − 1 − p), which the forward kernel
     // computes with a deeper GEMM (Co/g · k² instead of Co/g) and no col2im.
     let as_conv = need_x && s.stride == 1 && !s.identity_cols() && 2 * s.padding + 1 == s.kernel;
-    let mut gx = (need_x && !as_conv).then(|| vec![0.0f32; s.batch * s.channels * hw]);
+    let mut gx = (need_x && !as_conv).then(|| zeroed(s.batch * s.channels * hw));
     if as_conv {
         let k2 = s.kernel * s.kernel;
         let mut wt = vec![0.0f32; s.channels * cog * k2];
