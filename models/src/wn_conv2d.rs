@@ -213,7 +213,8 @@ impl WnConv2d {
         let y = match method {
             ConvMethod::Fused => {
                 let a = slope.unwrap_or(1.0) as f32;
-                return crate::cpu_conv::conv_act(x, self.weight(), self.bias.val(), s, p, self.groups, a);
+                let (v, g, bias) = (self.v.val(), self.g.val(), self.bias.val());
+                return crate::cpu_conv::wn_conv_act(x, v, g, bias, s, p, self.groups, a);
             }
             ConvMethod::Im2col => conv2d_im2col(x, self.weight(), s, p, self.groups),
             _ => conv2d(x, self.weight(), None, ConvOptions::new([s, s], [p, p], [1, 1], self.groups)),

@@ -60,6 +60,8 @@ pub fn run(a: BenchStepArgs) -> anyhow::Result<()> {
         r.cpu_ms,
         r.peak_rss_mb
     );
+    let [f, b, u] = r.phase_median_ms();
+    println!("medians by phase: random batch + forward + loss {f:.1} ms, backward {b:.1} ms, AdamW update {u:.1} ms");
     println!("step_ms_median={:.1} step_ms_min={:.1}", r.median_ms(), r.min_ms());
     Ok(())
 }

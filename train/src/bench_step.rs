@@ -31,6 +31,8 @@ pub struct StepBenchOptions {
 pub struct StepBench {
     pub parameters: usize,
     pub step_ms: Vec<f64>,
+    /// Per timed step: [random batch + forward + loss, backward, AdamW update] ms.
+    pub phase_ms: Vec<[f64; 3]>,
     /// Process CPU time (all threads) per timed step, ms.
     pub cpu_ms: f64,
     /// Peak resident set of the process (`VmHWM`), MB.
@@ -39,14 +41,28 @@ pub struct StepBench {
 
 impl StepBench {
     pub fn median_ms(&self) -> f64 {
-        let mut v = self.step_ms.clone();
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+        median(self.step_ms.clone())
     }
 
     pub fn min_ms(&self) -> f64 {
         self.step_ms.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+
+    /// Median of each phase (forward, backward, update), ms.
+    pub fn phase_median_ms(&self) -> [f64; 3] {
+        std::array::from_fn(|i| median(self.phase_ms.iter().map(|p| p[i]).collect()))
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
     }
 }
 
@@ -70,22 +86,31 @@ pub fn bench_step(
     let mut optim = adamw(o).init();
     let mut rng = Rng::new(cfg.train.seed);
     let total = opts.warmup + opts.iterations;
-    let (mut step_ms, mut cpu0) = (Vec::with_capacity(opts.iterations), 0.0);
+    let (mut step_ms, mut phase_ms, mut cpu0) = (Vec::new(), Vec::new(), 0.0);
+    let sync = |device: &burn::tensor::Device| {
+        device.sync().map_err(|e| TrainError::Other(format!("bench-step: device: {e:?}")))
+    };
     for i in 0..total {
         if i == opts.warmup {
             cpu0 = process_cpu_ms();
         }
         let t = Instant::now();
         let model = net.take().expect("model");
-        let grads = step.loss(&model, &mut rng, &device).backward();
-        let grads = GradientsParams::from_grads(grads, &model);
+        let loss = step.loss(&model, &mut rng, &device);
+        sync(&device)?;
+        let t_forward = t.elapsed().as_secs_f64();
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        sync(&device)?;
+        let t_backward = t.elapsed().as_secs_f64();
         net = Some(optim.step(o.learning_rate, model, grads));
-        device.sync().map_err(|e| TrainError::Other(format!("bench-step: device: {e:?}")))?;
+        sync(&device)?;
+        let t_step = t.elapsed().as_secs_f64();
         if i >= opts.warmup {
-            step_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            step_ms.push(t_step * 1e3);
+            phase_ms.push([t_forward * 1e3, (t_backward - t_forward) * 1e3, (t_step - t_backward) * 1e3]);
         }
         progress(i + 1, total);
     }
     let cpu_ms = (process_cpu_ms() - cpu0) / opts.iterations as f64;
-    Ok(StepBench { parameters, step_ms, cpu_ms, peak_rss_mb: peak_rss_mb() })
+    Ok(StepBench { parameters, step_ms, phase_ms, cpu_ms, peak_rss_mb: peak_rss_mb() })
 }
