@@ -183,7 +183,7 @@ fn gemm_nt_body([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], ldb: us
 /// Columns per pass, so that the rows of one pass stay in the L2 cache.
 const KC: usize = 1024;
 
-/// AVX2 [`gemm_nt`]: blocks of 3 rows of `a` × 4 rows of `b` in 12 accumulator registers,
+/// AVX2 [`gemm_nt`]: blocks of 3 rows of `a` × 3 rows of `b` in 9 accumulator registers,
 /// eight columns per step, in passes of [`KC`] columns.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
@@ -192,9 +192,9 @@ unsafe fn gemm_nt_avx2([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], 
         let kc = KC.min(k - k0);
         // Blocks of `b` outermost: in the weight gradient `b` is the band's columns (hundreds
         // of KB) and `a` the output gradient (tens of KB), so `b` is read once, `a` from L1/L2.
-        for j in (0..n).step_by(4) {
+        for j in (0..n).step_by(3) {
             for i in (0..m).step_by(3) {
-                let (bm, bn) = ((m - i).min(3), (n - j).min(4));
+                let (bm, bn) = ((m - i).min(3), (n - j).min(3));
                 let at = [n, lda, ldb, i, j, k0, kc];
                 macro_rules! dispatch {
                     ($(($r:literal, $c:literal)),*) => {
@@ -205,21 +205,69 @@ unsafe fn gemm_nt_avx2([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], 
                         }
                     };
                 }
-                dispatch!(
-                    (3, 4),
-                    (3, 3),
-                    (3, 2),
-                    (3, 1),
-                    (2, 4),
-                    (2, 3),
-                    (2, 2),
-                    (2, 1),
-                    (1, 4),
-                    (1, 3),
-                    (1, 2),
-                    (1, 1)
-                );
+                if (bm, bn) == (3, 3) {
+                    // SAFETY: as for the edge blocks below.
+                    unsafe { nt_block_3x3(a, b, dst, at) };
+                    continue;
+                }
+                dispatch!((3, 2), (3, 1), (2, 3), (2, 2), (2, 1), (1, 3), (1, 2), (1, 1));
             }
+        }
+    }
+}
+
+/// Horizontal sum of the eight lanes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn hsum(v: std::arch::x86_64::__m256) -> f32 {
+    use std::arch::x86_64::*;
+    let s4 = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+    let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
+    _mm_cvtss_f32(_mm_add_ss(s2, _mm_shuffle_ps(s2, s2, 1)))
+}
+
+/// [`nt_block`] for 3 × 3, written out so that the nine accumulators and six row pointers stay
+/// in registers (the generic version spills them, and 3 × 4 needs all sixteen AVX registers).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn nt_block_3x3(a: &[f32], b: &[f32], dst: &mut [f32], at: [usize; 7]) {
+    use std::arch::x86_64::*;
+    let [n, lda, ldb, i, j, k0, kc] = at;
+    let row = |m: &[f32], r: usize, ld: usize| m[r * ld + k0..][..kc].as_ptr();
+    let (a0, a1, a2) = (row(a, i, lda), row(a, i + 1, lda), row(a, i + 2, lda));
+    let (b0, b1, b2) = (row(b, j, ldb), row(b, j + 1, ldb), row(b, j + 2, ldb));
+    let z = _mm256_setzero_ps();
+    let (mut c00, mut c01, mut c02, mut c10, mut c11, mut c12, mut c20, mut c21, mut c22) = (z, z, z, z, z, z, z, z, z);
+    let kv = kc / 8 * 8;
+    let mut p = 0;
+    while p < kv {
+        // SAFETY: p + 8 ≤ kc, and each row slice above holds kc values.
+        unsafe {
+            let (x0, x1, x2) = (_mm256_loadu_ps(a0.add(p)), _mm256_loadu_ps(a1.add(p)), _mm256_loadu_ps(a2.add(p)));
+            let y = _mm256_loadu_ps(b0.add(p));
+            c00 = _mm256_fmadd_ps(x0, y, c00);
+            c10 = _mm256_fmadd_ps(x1, y, c10);
+            c20 = _mm256_fmadd_ps(x2, y, c20);
+            let y = _mm256_loadu_ps(b1.add(p));
+            c01 = _mm256_fmadd_ps(x0, y, c01);
+            c11 = _mm256_fmadd_ps(x1, y, c11);
+            c21 = _mm256_fmadd_ps(x2, y, c21);
+            let y = _mm256_loadu_ps(b2.add(p));
+            c02 = _mm256_fmadd_ps(x0, y, c02);
+            c12 = _mm256_fmadd_ps(x1, y, c12);
+            c22 = _mm256_fmadd_ps(x2, y, c22);
+        }
+        p += 8;
+    }
+    let acc = [[c00, c01, c02], [c10, c11, c12], [c20, c21, c22]];
+    let (pa, pb) = ([a0, a1, a2], [b0, b1, b2]);
+    for r in 0..3 {
+        for c in 0..3 {
+            let mut sum = hsum(acc[r][c]);
+            for q in kv..kc {
+                sum += unsafe { *pa[r].add(q) * *pb[c].add(q) };
+            }
+            dst[(i + r) * n + j + c] += sum;
         }
     }
 }
@@ -248,12 +296,8 @@ unsafe fn nt_block<const R: usize, const C: usize>(a: &[f32], b: &[f32], dst: &m
     }
     for r in 0..R {
         for c in 0..C {
-            // Horizontal sum of the eight lanes, then the columns left over.
-            let v = acc[r][c];
-            let s4 = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-            let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
-            let s1 = _mm_add_ss(s2, _mm_shuffle_ps(s2, s2, 1));
-            let mut sum = _mm_cvtss_f32(s1);
+            // The eight lanes, then the columns left over.
+            let mut sum = hsum(acc[r][c]);
             for q in kv..kc {
                 sum += unsafe { *pa[r].add(q) * *pb[c].add(q) };
             }
