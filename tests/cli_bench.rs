@@ -11,7 +11,10 @@ fn bin() -> Command {
 
 #[test]
 fn bench_step_times_the_tiny_step_and_refuses_bad_options() {
-    let o = bin().args(["bench-step", "--config", "configs/tiny.toml", "--batch", "2", "--iterations", "3"]).output().unwrap();
+    let o = bin()
+        .args(["bench-step", "--config", "configs/tiny.toml", "--batch", "2", "--iterations", "3"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = String::from_utf8_lossy(&o.stdout);
     let last = out.lines().last().unwrap();

@@ -114,6 +114,24 @@ pub(crate) fn zeroed(n: usize) -> Vec<f32> {
     v
 }
 
+/// `n` values, chunk by chunk in parallel: chunk `i` starts as a copy of `source(i)` (of the
+/// chunk's length), then `update(i, chunk)` works on it — no zeroing pass first.
+fn par_from<'a>(
+    n: usize,
+    chunk: usize,
+    source: impl Fn(usize) -> &'a [f32] + Sync,
+    update: impl Fn(usize, &mut [f32]) + Sync,
+) -> Vec<f32> {
+    let mut v: Vec<f32> = Vec::with_capacity(n);
+    v.spare_capacity_mut()[..n].par_chunks_mut(chunk).enumerate().for_each(|(i, c)| {
+        // `write_copy_of_slice` panics unless the source fills the whole chunk.
+        update(i, c.write_copy_of_slice(source(i)));
+    });
+    // SAFETY: the chunks cover the first n elements and each was written in full above.
+    unsafe { v.set_len(n) };
+    v
+}
+
 /// `dst[m × n] = (accumulate ? dst : 0) + a[m × k] · b[k × n]`; `dst` row-major with row stride
 /// `dst_rs`, `a` and `b` given by (row, column) strides.
 #[allow(clippy::too_many_arguments)]
@@ -412,12 +430,11 @@ pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) ->
     assert_eq!(x.len(), s.batch * s.channels * hw, "cpu_conv: input size");
     assert_eq!(w.len(), s.out_channels * rows, "cpu_conv: weight size");
     assert_eq!(bias.len(), s.out_channels * n, "cpu_conv: bias size");
-    let mut out = zeroed(s.batch * s.out_channels * n);
-    out.par_chunks_mut(cog * n).enumerate().for_each(|(t, dst)| {
+    let bias_of = |t: usize| &bias[(t % g) * cog * n..][..cog * n];
+    par_from(s.batch * s.out_channels * n, cog * n, bias_of, |t, dst| {
         let (b, gi) = (t / g, t % g);
         let xg = &x[(b * s.channels + gi * cig) * hw..][..cig * hw];
         let wg = &w[gi * cog * rows..][..cog * rows];
-        dst.copy_from_slice(&bias[gi * cog * n..][..cog * n]);
         if s.identity_cols() {
             matmul([cog, n, rows], dst, n, true, wg, [rows, 1], xg, [n, 1]);
         } else {
@@ -436,8 +453,7 @@ pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) ->
                 }
             }
         }
-    });
-    out
+    })
 }
 
 /// Gradients of [`forward`]'s inputs (`None` where not asked for).
@@ -466,12 +482,18 @@ pub fn backward(
     assert_eq!(out.len(), s.batch * co * n);
     assert_eq!(grad_out.len(), out.len());
     // Gradient before the activation.
-    let mut gp = zeroed(grad_out.len());
-    gp.par_chunks_mut(n).zip(grad_out.par_chunks(n)).zip(out.par_chunks(n)).for_each(|((gc, go), oc)| {
-        for ((gv, &g), &ov) in gc.iter_mut().zip(go).zip(oc) {
-            *gv = if ov <= 0.0 { g * slope } else { g };
-        }
-    });
+    let gp = par_from(
+        grad_out.len(),
+        n,
+        |i| &grad_out[i * n..][..n],
+        |i, gc| {
+            for (gv, &ov) in gc.iter_mut().zip(&out[i * n..][..n]) {
+                if ov <= 0.0 {
+                    *gv *= slope;
+                }
+            }
+        },
+    );
     let bias = need_b.then(|| {
         let mut gb = zeroed(co * n);
         gb.par_chunks_mut(n).enumerate().for_each(|(c, dst)| {
