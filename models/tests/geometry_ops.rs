@@ -99,7 +99,7 @@ fn lbs_matches_geometry_on_the_real_body() {
 fn layer_geometry_matches_the_cpu_chain_on_a_sub_mesh() {
     let device = Device::flex();
     let b = body();
-    let (sub, weights, _) = clothing();
+    let models::synthetic::StandInClothing { sub, weights, .. } = clothing();
     let mapping = clothing_mapping(128);
     // Offsets: a smooth field over the rest shape (mm).
     let offsets: Vec<Vec3> = sub

@@ -6,14 +6,13 @@
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::{Device, Tensor, TensorData};
 use geometry::body::BodyModel;
-use geometry::mesh::SubMesh;
-use geometry::rig::SkinWeights;
-use geometry::uv::{UvLayout, UvMapping};
+use geometry::uv::UvMapping;
 use models::avatar::{AvatarInput, LayerInput, LayerTargets};
 use models::config::{Layer, ModelConfig};
 use models::layer_geometry::LayerGeometry;
 use models::masks::ConditioningMasks;
 use models::rng::Rng;
+use models::synthetic::StandInClothing;
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
@@ -63,35 +62,22 @@ pub fn masks(config: &ModelConfig) -> ConditioningMasks {
     .expect("masks of the real body")
 }
 
-/// Upper-clothing stand-in: the vertices whose weight on the torso and arm joints sums above ½.
-pub fn clothing() -> &'static (SubMesh, SkinWeights, UvLayout) {
-    static CLOTHING: OnceLock<(SubMesh, SkinWeights, UvLayout)> = OnceLock::new();
-    CLOTHING.get_or_init(|| {
-        let b = body();
-        let upper = ["LowerBack", "Spine", "Spine1", "LeftShoulder", "RightShoulder", "LeftArm", "RightArm"];
-        let joints: Vec<usize> = upper.iter().map(|n| b.rig.index(n).expect("joint")).collect();
-        let keep: Vec<bool> = (0..b.mesh.num_vertices())
-            .map(|v| b.weights.of(v).filter(|(j, _)| joints.contains(j)).map(|(_, w)| w).sum::<f32>() > 0.5)
-            .collect();
-        let sub = b.mesh.submesh_by_vertices(&keep);
-        let weights = b.weights.subset(&sub.vertex_to_parent);
-        let layout = UvLayout {
-            uvs: b.uv.uvs.clone(),
-            face_uvs: sub.face_to_parent.iter().map(|&f| b.uv.face_uvs[f as usize]).collect(),
-        };
-        (sub, weights, layout)
-    })
+/// Upper-clothing stand-in (`models::synthetic`): the vertices whose weight on the torso and arm
+/// joints sums above ½.
+pub fn clothing() -> &'static StandInClothing {
+    static CLOTHING: OnceLock<StandInClothing> = OnceLock::new();
+    CLOTHING.get_or_init(|| StandInClothing::new(body()).expect("clothing stand-in"))
 }
 
 pub fn clothing_mapping(size: usize) -> UvMapping {
-    let (sub, _, layout) = clothing();
-    UvMapping::new(&sub.mesh.faces, sub.mesh.num_vertices(), layout, size, size).expect("clothing UV mapping")
+    let c = clothing();
+    UvMapping::new(&c.sub.mesh.faces, c.sub.mesh.num_vertices(), &c.layout, size, size).expect("clothing UV mapping")
 }
 
 /// Both layers' geometry operators at the config's UV sizes.
 pub fn layer_geometry(config: &ModelConfig, device: &Device) -> [LayerGeometry; 2] {
     let b = body();
-    let (sub, weights, _) = clothing();
+    let StandInClothing { sub, weights, .. } = clothing();
     let j = b.rig.len();
     [
         LayerGeometry::new(
