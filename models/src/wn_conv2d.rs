@@ -10,9 +10,9 @@
 //! for odd kernels; stride 2 halves an even size). Maps are square.
 //!
 //! # How the convolution is computed
-//! On Flex (CPU), with or without autodiff, [`ConvMethod::Auto`] runs the layer — convolution,
-//! untied bias and the following LeakyReLU ([`WnConv2d::forward_lrelu`]) — as one fused
-//! operation with its own backward ([`crate::cpu_conv`]). Other backends (wgpu) use Burn's
+//! On Flex (CPU), with or without autodiff, [`ConvMethod::Auto`] runs the layer — weight norm,
+//! convolution, untied bias and the following LeakyReLU ([`WnConv2d::forward_lrelu`]) — as one
+//! fused operation with its own backward ([`crate::cpu_conv`]). Other backends (wgpu) use Burn's
 //! native `conv2d`. [`ConvMethod::Im2col`] is the same layer composed of Burn ops (`k²` shifted,
 //! strided slices of the zero-padded input and one matmul batched over the groups), kept as the
 //! reference the fused operation is tested against. Burn's generic conv2d backward computes the

@@ -1,10 +1,12 @@
 //! The CPU kernels of the fused convolution, on plain `f32` slices (NCHW, contiguous):
 //! `y = act(conv(x, W) + bias)` with an untied bias `[Co, Ho, Wo]` and `act` a LeakyReLU of
 //! slope `slope` (`slope = 1` is the identity), and its backward. Each (sample, group) pair is
-//! one task for rayon: an im2col of the task's input channels into a per-thread buffer and one
-//! GEMM (the `gemm` crate, as Flex's matmul) — `[Co/g, C/g·k²] × [C/g·k², Ho·Wo]` forward, and
-//! in the backward the weight-gradient GEMM against the same columns and the input-gradient GEMM
-//! followed by a col2im. 1×1 stride-1 layers use the input itself as the columns.
+//! one task for rayon, worked through in bands of output rows whose im2col columns stay in the
+//! L2 cache: forward, one GEMM per band (the `gemm` crate, as Flex's matmul), `[Co/g, C/g·k²] ×
+//! [C/g·k², band]`; the weight gradient, AVX2 dot products of the output gradient's rows with the
+//! columns' rows (`gemm_nt`); the input gradient, for stride 1 a forward convolution of the
+//! output gradient with the flipped kernel, else a GEMM and a col2im. 1×1 stride-1 layers use the
+//! input itself as the columns.
 
 use gemm::Parallelism;
 use rayon::prelude::*;

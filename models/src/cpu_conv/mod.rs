@@ -1,12 +1,12 @@
-//! The fused CPU convolution of the weight-normalised layers: `act(conv(x, W) + bias)` as one
-//! Burn backend extension operation on Flex, with its own backward on `Autodiff<Flex>`
-//! ([`kernel`]: im2col + GEMM per sample and group, rayon over both cores).
+//! The fused CPU convolution of the weight-normalised layers: `act(conv(x, W) + bias)` with
+//! `W = g · V / ‖V‖` (one norm per group) as one Burn backend extension operation on Flex, with
+//! its own backward on `Autodiff<Flex>` ([`kernel`]; the weight norm's backward is analytic).
 //!
 //! Burn's composition of the same layer (the im2col of `wn_conv2d`, or its native conv2d) runs
 //! a dozen elementwise passes, slices and allocations per layer, each on one core; this
-//! operation reads the input once per pass and keeps both cores in the GEMMs. The weight norm
-//! (`W = g · V / ‖V‖` per group) is part of the operation, with its analytic backward. Other backends (wgpu) never reach this module:
-//! [`available`] says where it applies, and `WnConv2d` falls back to Burn's ops elsewhere.
+//! operation reads the input once per pass and keeps both cores in the GEMMs. Other backends
+//! (wgpu) never reach this module: [`available`] says where it applies, and `WnConv2d` falls back
+//! to Burn's ops elsewhere.
 
 pub mod kernel;
 
@@ -20,7 +20,7 @@ use burn::backend::{Autodiff, Backend, Dispatch, Flex, backend_extension};
 use burn::tensor::{Device, Tensor, TensorData};
 use kernel::ConvShape;
 
-/// Whether [`conv_act`] runs on `device` (Flex, with or without autodiff).
+/// Whether [`wn_conv_act`] (and [`crate::cpu_gather`]) run on `device` (Flex, with or without autodiff).
 pub fn available(device: &Device) -> bool {
     device.clone().without_autodiff() == Device::flex()
 }
