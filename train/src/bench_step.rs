@@ -80,8 +80,9 @@ pub fn bench_step(
     set_flex_method(opts.conv);
     let device = opts.backend.device().map_err(TrainError::Other)?.autodiff();
     let step = SyntheticStep::new(&cfg.model, body, opts.batch, &device).map_err(TrainError::Other)?;
-    let mut net = Some(step.avatar(cfg.model.grouped, &device).map_err(TrainError::Other)?);
-    let parameters = net.as_ref().map_or(0, |n| n.num_params());
+    let avatar = step.avatar(cfg.model.grouped, &device).map_err(TrainError::Other)?;
+    let parameters = avatar.num_params();
+    let mut net = Some(avatar);
     let o = &cfg.train.optimizer;
     let mut optim = adamw(o).init();
     let mut rng = Rng::new(cfg.train.seed);
