@@ -62,7 +62,7 @@ fn joints_and_posed_body_match_the_independent_reference() {
         }
     }
     println!("max joint distance to reference: {worst_joint:.4} mm");
-    assert!(worst_joint < 0.5, "joints differ from the reference by {worst_joint} mm");
+    assert!(worst_joint < 0.01, "joints differ from the reference by {worst_joint} mm");
     let f = r["posed_frame"].as_u64().unwrap() as usize;
     let posed = pose_vertices(&b.rig, &b.weights, &b.mesh.positions, &rt.pose(&b.rig, &m, f));
     let refv = r["posed_body_vertices"].as_array().unwrap();
@@ -70,7 +70,7 @@ fn joints_and_posed_body_match_the_independent_reference() {
     let errs: Vec<f32> = posed.iter().zip(refv).map(|(p, q)| (*p - vec3(q)).length()).collect();
     let (max, mean) = (errs.iter().cloned().fold(0.0, f32::max), errs.iter().sum::<f32>() / errs.len() as f32);
     println!("frame {f} body vertices vs reference: mean {mean:.4} mm, max {max:.4} mm");
-    assert!(max < 1.0 && mean < 0.1, "mean {mean} max {max}");
+    assert!(max < 0.01 && mean < 0.005, "mean {mean} max {max}");
 }
 
 #[test]
