@@ -12,6 +12,7 @@ pub mod register;
 pub mod registered;
 pub mod synth;
 pub mod tensors;
+pub mod unwrap;
 
 pub use assets::AssetPaths;
 pub use error::{DataError, Result};

@@ -101,6 +101,13 @@ fn print_drift(r: &AlignReport) {
             b.texture_drift_texels.p95,
             a.texture_drift_texels.p95
         );
+        println!(
+            "frame-to-frame part: correspondence {:.2} → {:.2} mm, texture drift {:.2} → {:.2} texels",
+            b.temporal_correspondence_error_mm.mean,
+            a.temporal_correspondence_error_mm.mean,
+            b.temporal_texture_drift_texels.mean,
+            a.temporal_texture_drift_texels.mean
+        );
     }
 }
 

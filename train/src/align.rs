@@ -37,6 +37,7 @@ use data::register::drift::{ClothingDrift, DriftReference};
 use data::registered::RegisteredSequence;
 use geometry::Vec3;
 use geometry::mesh::TriMesh;
+use geometry::uv::UvMapping;
 use models::avatar::TwoLayerAvatar;
 use models::render::host_vertices;
 use models::rng::derive_seed;
@@ -209,6 +210,48 @@ fn mean_clothing_texture(
     Ok(sum.expect("at least one frame") / frames.len() as f64)
 }
 
+/// The photos unwrapped onto the anchor's clothing (decoded from the encoder's μ of each of
+/// `frames`, posed, with the registered body as occluder) in every dataset camera and averaged:
+/// `[1, 3, T, T]` (0–255) and the mask of the texels some photo saw, `[1, 1, T, T]`.
+fn photo_texture(
+    model: &TwoLayerAvatar,
+    ctx: &AvatarContext,
+    set: &TwoLayerDataset,
+    problem: &InverseProblem,
+    frames: &[usize],
+    size: usize,
+    device: &burn::tensor::Device,
+) -> Result<(burn::tensor::Tensor<4>, burn::tensor::Tensor<4>), TrainError> {
+    let reg = &problem.ds.registration;
+    let mut scenes = Vec::new();
+    for part in frames.chunks(16) {
+        let [body, _, clothing] = layers(model, ctx, set, part, device)?;
+        for ((&f, b), c) in part.iter().zip(body).zip(clothing) {
+            let cf = reg.capture_frames.get(f).copied().unwrap_or(f);
+            let meshes =
+                vec![TriMesh::new(b, reg.body.mesh.faces.clone()), TriMesh::new(c, reg.garment.mesh.faces.clone())];
+            scenes.push((cf, meshes));
+        }
+    }
+    let g = &reg.garment;
+    let mapping = UvMapping::new(&g.mesh.faces, g.mesh.num_vertices(), &g.uv, size, size).map_err(other)?;
+    let tolerance = data::dataset::build::DatasetOptions::default().visibility_tolerance_mm;
+    let (mean, seen) = data::unwrap::mean_texture(
+        &problem.photos.capture,
+        problem.photos.capture_cameras(),
+        &scenes,
+        1,
+        &mapping,
+        tolerance,
+    )?;
+    let mask: Vec<f32> = seen.iter().map(|&c| (c > 0.0) as u8 as f32).collect();
+    use burn::tensor::{Tensor, TensorData};
+    Ok((
+        Tensor::from_data(TensorData::new(mean, [1, 3, size, size]), device),
+        Tensor::from_data(TensorData::new(mask, [1, 1, size, size]), device),
+    ))
+}
+
 /// `twolayer align` (see the module doc).
 pub fn align(
     run: &Path,
@@ -241,6 +284,19 @@ pub fn align(
         "shared" => {
             let mean = mean_clothing_texture(&anchor.valid(), &decode_ctx, &set, &frames, &decode)?;
             TextureMode::Shared(burn::tensor::Tensor::from_data(mean.into_data(), &device))
+        }
+        "photo" => {
+            let (texture, mask) = photo_texture(
+                &anchor.valid(),
+                &decode_ctx,
+                &set,
+                &problem,
+                &frames,
+                ir.align.photo_texture_size,
+                &decode,
+            )?;
+            let move_to = |t: burn::tensor::Tensor<4>| burn::tensor::Tensor::from_data(t.into_data(), &device);
+            TextureMode::Photo { texture: move_to(texture), mask: move_to(mask) }
         }
         other => {
             return Err(TrainError::Other(format!(

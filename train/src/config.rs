@@ -81,8 +81,17 @@ pub struct AlignConfig {
     /// `"decoded"` (the network's, fitted along), `"frozen"` (the network's, held) or `"shared"`
     /// (the anchor's view-independent texture averaged over every frame, held, with each view's
     /// residual and shadow: one printed pattern for the whole sequence, onto which the photos
-    /// can only move the geometry).
+    /// can only move the geometry) or `"photo"` (the photos themselves unwrapped onto the
+    /// anchor's clothing of every frame and averaged, at `photo_texture_size`, held).
     pub texture: String,
+    /// Texels per side of the `"photo"` texture: near the photos' resolution of the garment, so
+    /// that the printed pattern survives (the network's maps are coarser).
+    #[serde(default = "default_photo_texture_size")]
+    pub photo_texture_size: usize,
+}
+
+fn default_photo_texture_size() -> usize {
+    256
 }
 
 /// Inverse rendering with the two-layer representation (Section 5.3, Eq. 3 and 4; seed §2.1).

@@ -113,6 +113,11 @@ impl Photos {
         Ok(Photos { capture, cameras, capture_index, clothing_label, scale })
     }
 
+    /// The capture's index of each dataset camera.
+    pub fn capture_cameras(&self) -> &[usize] {
+        &self.capture_index
+    }
+
     /// Photo (0–255), subject and clothing masks of a (capture frame, dataset camera), each
     /// planar at the scaled size.
     fn read(&self, frame: usize, camera: usize) -> Result<[Vec<f32>; 3], TrainError> {
@@ -185,7 +190,7 @@ pub struct InverseProblem {
 }
 
 /// The values of `inverse_rendering.align.texture`.
-pub const TEXTURE_MODES: [&str; 3] = ["decoded", "frozen", "shared"];
+pub const TEXTURE_MODES: [&str; 4] = ["decoded", "frozen", "shared", "photo"];
 
 /// Which clothing texture the photos are compared with.
 #[derive(Clone, Debug)]
@@ -198,6 +203,9 @@ pub enum TextureMode {
     /// each view's residual and shadow are the network's, held:
     /// `denorm(shared + residual) × shadow`.
     Shared(Tensor<4>),
+    /// A texture of the photos themselves, `[1, 3, T, T]` (0–255), drawn on the texels of `mask`
+    /// (`[1, 1, T, T]`, those some photo saw), held; no shadow (the photos have it).
+    Photo { texture: Tensor<4>, mask: Tensor<4> },
 }
 
 impl InverseProblem {
@@ -293,16 +301,20 @@ impl InverseProblem {
             .collect();
         let scene = |li: usize| {
             let out = layer_outputs[li];
-            let texture = match (&self.texture, li) {
-                (_, 0) | (TextureMode::Decoded, _) => out.final_texture.clone(),
-                (TextureMode::Frozen, _) => out.final_texture.clone().detach(),
+            let (texture, mask) = match (&self.texture, li) {
+                (_, 0) | (TextureMode::Decoded, _) => (out.final_texture.clone(), None),
+                (TextureMode::Frozen, _) => (out.final_texture.clone().detach(), None),
                 (TextureMode::Shared(shared), _) => {
                     let [b, c, h, w] = out.decoded.residual.dims();
                     let albedo = shared.clone().expand([b, c, h, w]) + out.decoded.residual.clone().detach();
-                    out.normalisation.denormalise(albedo) * out.shadow.clone().detach()
+                    (out.normalisation.denormalise(albedo) * out.shadow.clone().detach(), None)
+                }
+                (TextureMode::Photo { texture, mask }, _) => {
+                    let [_, c, h, w] = texture.dims();
+                    (texture.clone().expand([batch_size, c, h, w]), Some(mask.clone()))
                 }
             };
-            self.views.scene(li, posed[li].clone(), texture, None)
+            self.views.scene(li, posed[li].clone(), texture, mask)
         };
         let rendered = self.views.renderer.render(&cameras, &scene(0), Some(&scene(1)));
         let layers: Vec<LayerVertices> = (0..2)

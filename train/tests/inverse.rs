@@ -158,6 +158,18 @@ fn the_drift_of_the_ground_truth_is_zero() {
     assert_eq!(d.vertices, gt.garment.mesh.num_vertices());
     assert!(d.correspondence_error_mm.mean < 1e-4 && d.surface_error_mm.p95 < 1e-3, "{d:?}");
     assert!(d.texture_drift_texels.p95 < 1e-2, "{d:?}");
+    // A constant offset is no temporal drift; one that flips sign between frames is all temporal.
+    let x0 = gt.garment_vertices(0).unwrap();
+    let shift = |v: geometry::Vec3| x0.iter().map(|p| *p + v).collect::<Vec<_>>();
+    let v = geometry::Vec3::new(3.0, -2.0, 6.0);
+    let constant = reference.score(&gt.garment_to_body, &[(0, shift(v)), (0, shift(v)), (0, shift(v))]).unwrap();
+    assert!((constant.correspondence_error_mm.mean - v.length() as f64).abs() < 1e-3, "{constant:?}");
+    assert!(constant.temporal_correspondence_error_mm.p95 < 1e-3, "{constant:?}");
+    assert!(constant.texture_drift_texels.mean > 1.0 && constant.temporal_texture_drift_texels.p95 < 1e-3);
+    let flip = reference.score(&gt.garment_to_body, &[(0, shift(v)), (0, shift(-v))]).unwrap();
+    assert!((flip.temporal_correspondence_error_mm.mean - v.length() as f64).abs() < 1e-3, "{flip:?}");
+    let (d, dt) = (flip.texture_drift_texels.mean, flip.temporal_texture_drift_texels.mean);
+    assert!(dt > 0.8 * d && dt < 1.2 * d, "{flip:?}");
     // A capture without gt has none.
     let no_gt = s.dir.path().join("no_gt");
     std::fs::create_dir_all(&no_gt).unwrap();

@@ -7,6 +7,7 @@ use crate::hash::sha256_file;
 use crate::image::Image8;
 use crate::registered::RegisteredSequence;
 use crate::tensors::{HostTensor, TensorMap, write_tensors};
+use crate::unwrap::{seen_colour, texel_points};
 use geometry::camera::Camera;
 use geometry::lbs::{inverse_lbs, skinning_transforms, transforms_3x4};
 use geometry::mesh::TriMesh;
@@ -14,7 +15,7 @@ use geometry::raster::{Fragments, rasterize};
 use geometry::skeleton::forward_kinematics;
 use geometry::spatial::{TriangleBvh, ambient_occlusion};
 use geometry::uv::{UvMapping, to_uv, to_uv_vec3};
-use geometry::{Mat3, Vec2, Vec3};
+use geometry::{Mat3, Vec3};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -51,28 +52,10 @@ impl Default for DatasetOptions {
 }
 
 /// One layer's constant data.
-struct LayerData<'a> {
-    faces: &'a [[u32; 3]],
+struct LayerData {
     geo: UvMapping,
     tex: UvMapping,
     ao: UvMapping,
-}
-
-/// Bilinear sample of an RGB image at a pixel position (pixel centres at +0.5).
-fn sample_rgb(im: &Image8, px: Vec2) -> [f32; 3] {
-    let x = (px.x - 0.5).clamp(0.0, (im.width - 1) as f32);
-    let y = (px.y - 0.5).clamp(0.0, (im.height - 1) as f32);
-    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
-    let (x1, y1) = ((x0 + 1).min(im.width - 1), (y0 + 1).min(im.height - 1));
-    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-    let mut out = [0.0; 3];
-    for (k, o) in out.iter_mut().enumerate() {
-        let p = |x: usize, y: usize| im.data[(y * im.width + x) * 3 + k] as f32;
-        let top = p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx;
-        let bot = p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx;
-        *o = top * (1.0 - fy) + bot * fy;
-    }
-    out
 }
 
 /// Statistics a training frame contributes, per layer and channel: (count, Σx, Σx²).
@@ -159,12 +142,7 @@ pub fn build_dataset(
         let t = if faces == "body" { &seq.body } else { &seq.garment };
         let nv = t.mesh.num_vertices();
         let m = |s| UvMapping::new(&t.mesh.faces, nv, &t.uv, s, s).map_err(DataError::from);
-        Ok(LayerData {
-            faces: &t.mesh.faces,
-            geo: m(opts.geometry_size)?,
-            tex: m(opts.texture_size)?,
-            ao: m(opts.ao_size)?,
-        })
+        Ok(LayerData { geo: m(opts.geometry_size)?, tex: m(opts.texture_size)?, ao: m(opts.ao_size)? })
     };
     let layers = [layer("body")?, layer("clothing")?];
 
@@ -246,45 +224,23 @@ pub fn build_dataset(
                 t.insert(format!("{name}.geometry"), HostTensor::f32(&[3, gsz, gsz], &geo_chw));
                 t.insert(format!("{name}.vertices"), HostTensor::f32(&[unposed.len(), 3], &flat(&unposed)));
                 // Textures: unwrap each camera's image onto the texels it sees.
-                let raster = &ld.tex.raster;
                 let nc = cameras.len();
                 let mut tex = vec![0u8; nc * 3 * tsz * tsz];
                 let mut vis = vec![0u8; nc * tsz * tsz];
                 let mut dirs = vec![0f32; nc * 3 * tsz * tsz];
                 let mut mean = vec![0f32; 3 * tsz * tsz];
                 let mut mean_w = vec![0f32; tsz * tsz];
-                let pos = &posed[li].positions;
-                for i in 0..tsz * tsz {
-                    let face = raster.texel_face[i];
-                    if face == geometry::uv::NO_FACE {
-                        continue;
-                    }
-                    let fv = ld.faces[face as usize];
-                    let b = raster.texel_bary[i];
-                    let p: Vec3 = (0..3).map(|k| pos[fv[k] as usize] * b[k]).sum();
-                    let nrm: Vec3 =
-                        (0..3).map(|k| normals[li][fv[k] as usize] * b[k]).sum::<Vec3>().normalize_or_zero();
+                let points = texel_points(&ld.tex, &posed[li].positions, &normals[li]);
+                for (i, &(p, nrm)) in points.iter().enumerate().filter_map(|(i, p)| p.as_ref().map(|p| (i, p))) {
                     for (ci, cam) in cameras.iter().enumerate() {
-                        let eye = cam.centre();
-                        let d = root_t * (p - eye).normalize();
+                        let d = root_t * (p - cam.centre()).normalize();
                         for k in 0..3 {
                             dirs[(ci * 3 + k) * tsz * tsz + i] = d[k];
                         }
-                        let Some((px, z)) = cam.project(p) else { continue };
                         let (im, frags) = &views[ci];
-                        if px.x < 0.0
-                            || px.y < 0.0
-                            || px.x >= im.width as f32
-                            || px.y >= im.height as f32
-                            || nrm.dot(eye - p) <= 0.0
-                        {
+                        let Some(c) = seen_colour(p, nrm, li, cam, im, frags, opts.visibility_tolerance_mm) else {
                             continue;
-                        }
-                        let pi = px.y as usize * im.width + px.x as usize;
-                        if frags.mesh[pi] != li as u32 || (frags.depth[pi] - z).abs() > opts.visibility_tolerance_mm {
-                            continue;
-                        }
-                        let c = sample_rgb(im, px);
+                        };
                         vis[ci * tsz * tsz + i] = 1;
                         for k in 0..3 {
                             tex[(ci * 3 + k) * tsz * tsz + i] = c[k].round() as u8;
@@ -309,7 +265,14 @@ pub fn build_dataset(
                 t.insert(format!("{name}.visibility"), HostTensor::u8(&[nc, tsz, tsz], vis));
                 t.insert(format!("{name}.view_dir"), HostTensor::f16(&[nc, 3, tsz, tsz], &dirs));
                 // Ambient occlusion from both layers, per vertex, into UV space.
-                let ao = ambient_occlusion(&occluders, pos, &normals[li], opts.ao_rays, opts.ao_distance_mm, 0.5);
+                let ao = ambient_occlusion(
+                    &occluders,
+                    &posed[li].positions,
+                    &normals[li],
+                    opts.ao_rays,
+                    opts.ao_distance_mm,
+                    0.5,
+                );
                 let ao_map = to_uv(&ld.ao, &ao, 1);
                 t.insert(format!("{name}.ao"), HostTensor::f32(&[1, asz, asz], &ao_map.data));
             }

@@ -12,6 +12,15 @@
 //!   garment texture's size — the optical flow of the printed pattern in the texture, computed
 //!   from the ground truth instead of estimated from images. At a UV seam `g` has several UVs;
 //!   the nearest to `u_hit` is taken.
+//!
+//! Each of the two sliding measures is also split into its **constant** and its **temporal**
+//! part: a vertex's offset averaged over the scored frames is a fixed re-parameterisation of the
+//! garment — every photo looks the same under it, so no photometric method can see it, and it does
+//! not blur a texture; what moves from frame to frame is what blurs the decoded texture and what
+//! §5.4's alignment can correct. The temporal correspondence error is `|o_t − ō|`, with `o_t` the
+//! offset `x_j − x*_g` in the ground-truth garment's local frame at `g` (its vertex normal, and
+//! the direction to a fixed neighbour projected on the tangent plane), so that the body's motion
+//! does not count; the temporal texture drift is `|δ_t − δ̄| · S` with `δ_t = u_hit − u*`.
 
 use super::report::Stat;
 use crate::error::{DataError, Result};
@@ -34,8 +43,23 @@ pub struct ClothingDrift {
     /// correspondence error that is not sliding.
     pub surface_error_mm: Stat,
     pub texture_drift_texels: Stat,
+    /// The frame-to-frame part of the correspondence error (mm): each vertex's mean offset in
+    /// the garment's local frame removed.
+    #[serde(default)]
+    pub temporal_correspondence_error_mm: Stat,
+    /// The frame-to-frame part of the texture drift (texels): each vertex's mean UV offset removed.
+    #[serde(default)]
+    pub temporal_texture_drift_texels: Stat,
     /// The ground-truth garment texture's size `S`.
     pub texture_size: usize,
+}
+
+/// One frame's offsets of the scored vertices (in the garment's local frame, mm; in UV).
+#[derive(Default)]
+struct FrameScores {
+    offset: Vec<Vec3>,
+    uv_offset: Vec<Option<Vec2>>,
+    surface: Vec<f32>,
 }
 
 /// The ground truth of a synthetic capture, ready to score clothing layers against.
@@ -45,6 +69,8 @@ pub struct DriftReference {
     garment_of_body: Vec<Option<u32>>,
     /// Per ground-truth garment vertex, its UVs (several at a seam).
     vertex_uvs: Vec<Vec<Vec2>>,
+    /// Per ground-truth garment vertex, a neighbour: the tangent direction of its local frame.
+    neighbour: Vec<u32>,
     texture_size: usize,
 }
 
@@ -64,8 +90,12 @@ impl DriftReference {
             garment_of_body[b as usize] = Some(g as u32);
         }
         let mut vertex_uvs = vec![Vec::new(); gt.garment.mesh.num_vertices()];
+        let mut neighbour = vec![u32::MAX; gt.garment.mesh.num_vertices()];
         for (f, t) in gt.garment.mesh.faces.iter().zip(&gt.garment.uv.face_uvs) {
             for k in 0..3 {
+                if neighbour[f[k] as usize] == u32::MAX {
+                    neighbour[f[k] as usize] = f[(k + 1) % 3];
+                }
                 let uv = gt.garment.uv.uvs[t[k] as usize];
                 let list: &mut Vec<Vec2> = &mut vertex_uvs[f[k] as usize];
                 if !list.iter().any(|u| (*u - uv).length() < 1e-6) {
@@ -73,7 +103,7 @@ impl DriftReference {
                 }
             }
         }
-        Ok(Some(DriftReference { gt, garment_of_body, vertex_uvs, texture_size: w as usize }))
+        Ok(Some(DriftReference { gt, garment_of_body, vertex_uvs, neighbour, texture_size: w as usize }))
     }
 
     /// Scores clothing layers: per frame, the capture frame and the posed clothing vertices (mm)
@@ -85,7 +115,7 @@ impl DriftReference {
             .filter_map(|(j, &b)| self.garment_of_body.get(b as usize).copied().flatten().map(|g| (j, g)))
             .collect();
         let root = &self.gt.root;
-        let per_frame: Vec<Result<[Vec<f32>; 3]>> = frames
+        let per_frame: Vec<Result<FrameScores>> = frames
             .par_iter()
             .map(|(cf, x)| {
                 if *cf >= self.gt.num_frames() {
@@ -101,32 +131,55 @@ impl DriftReference {
                     ));
                 }
                 let mesh = TriMesh::new(self.gt.garment_vertices(*cf)?, self.gt.garment.mesh.faces.clone());
+                let normals = mesh.vertex_normals();
                 let bvh = TriangleBvh::new(&mesh);
                 let layout = &self.gt.garment.uv;
-                let s = self.texture_size as f32;
-                let [mut corr, mut surface, mut drift] = [(); 3].map(|_| Vec::with_capacity(pairs.len()));
+                let mut out = FrameScores::default();
                 for &(j, g) in &pairs {
-                    corr.push((x[j] - mesh.positions[g as usize]).length());
-                    if let Some(h) = bvh.closest_point(x[j]) {
-                        surface.push(h.distance);
+                    let (g, xg) = (g as usize, mesh.positions[g as usize]);
+                    let o = x[j] - xg;
+                    let n = normals[g];
+                    let e = mesh.positions[self.neighbour[g] as usize] - xg;
+                    let t1 = (e - n * e.dot(n)).normalize_or_zero();
+                    out.offset.push(Vec3::new(o.dot(t1), o.dot(n.cross(t1)), o.dot(n)));
+                    out.uv_offset.push(bvh.closest_point(x[j]).map(|h| {
+                        out.surface.push(h.distance);
                         let t = layout.face_uvs[h.face as usize];
                         let hit: Vec2 = (0..3).map(|k| layout.uvs[t[k] as usize] * h.bary[k]).sum();
-                        let d = self.vertex_uvs[g as usize]
+                        let nearest = self.vertex_uvs[g]
                             .iter()
-                            .map(|u| (*u - hit).length())
-                            .fold(f32::INFINITY, f32::min);
-                        drift.push(d * s);
-                    }
+                            .min_by(|a, b| (**a - hit).length().total_cmp(&(**b - hit).length()))
+                            .copied()
+                            .unwrap_or(hit);
+                        hit - nearest
+                    }));
                 }
-                Ok([corr, surface, drift])
+                Ok(out)
             })
             .collect();
-        let [mut corr, mut surface, mut drift] = [(); 3].map(|_| Vec::new());
-        for r in per_frame {
-            let [c, s, d] = r?;
-            corr.extend(c);
-            surface.extend(s);
-            drift.extend(d);
+        let per_frame: Vec<FrameScores> = per_frame.into_iter().collect::<Result<_>>()?;
+        let s = self.texture_size as f32;
+        let nf = per_frame.len().max(1) as f32;
+        let mean_offset: Vec<Vec3> =
+            (0..pairs.len()).map(|p| per_frame.iter().map(|f| f.offset[p]).sum::<Vec3>() / nf).collect();
+        let mean_uv: Vec<Vec2> = (0..pairs.len())
+            .map(|p| {
+                let seen: Vec<Vec2> = per_frame.iter().filter_map(|f| f.uv_offset[p]).collect();
+                seen.iter().copied().sum::<Vec2>() / seen.len().max(1) as f32
+            })
+            .collect();
+        let (mut corr, mut surface, mut drift, mut corr_t, mut drift_t) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for f in per_frame {
+            surface.extend(f.surface);
+            for (p, (o, d)) in f.offset.iter().zip(&f.uv_offset).enumerate() {
+                corr.push(o.length());
+                corr_t.push((*o - mean_offset[p]).length());
+                if let Some(d) = d {
+                    drift.push(d.length() * s);
+                    drift_t.push((*d - mean_uv[p]).length() * s);
+                }
+            }
         }
         Ok(ClothingDrift {
             frames: frames.len(),
@@ -134,6 +187,8 @@ impl DriftReference {
             correspondence_error_mm: Stat::of(corr),
             surface_error_mm: Stat::of(surface),
             texture_drift_texels: Stat::of(drift),
+            temporal_correspondence_error_mm: Stat::of(corr_t),
+            temporal_texture_drift_texels: Stat::of(drift_t),
             texture_size: self.texture_size,
         })
     }
