@@ -77,7 +77,7 @@ pub struct AlignArgs {
     pub iterations: Option<usize>,
     #[arg(long)]
     pub batch_size: Option<usize>,
-    /// The clothing texture while fitting: decoded, frozen or shared (default: the config's
+    /// The clothing texture while fitting: decoded, frozen, shared or photo (default: the config's
     /// `inverse_rendering.align.texture`).
     #[arg(long)]
     pub texture: Option<String>,
@@ -102,9 +102,11 @@ fn print_drift(r: &AlignReport) {
             a.texture_drift_texels.p95
         );
         println!(
-            "frame-to-frame part: correspondence {:.2} → {:.2} mm, texture drift {:.2} → {:.2} texels",
+            "frame-to-frame part: correspondence {:.2} → {:.2} mm (sliding {:.2} → {:.2}), texture drift {:.2} → {:.2} texels",
             b.temporal_correspondence_error_mm.mean,
             a.temporal_correspondence_error_mm.mean,
+            b.temporal_sliding_mm.mean,
+            a.temporal_sliding_mm.mean,
             b.temporal_texture_drift_texels.mean,
             a.temporal_texture_drift_texels.mean
         );

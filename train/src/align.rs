@@ -9,10 +9,12 @@
 //!
 //! The clothing texture the photos meet while a chunk is fitted is
 //! `inverse_rendering.align.texture` ([`TextureMode`]): the network's, fitted along (`decoded`)
-//! or held (`frozen`); or `shared`, the project's reading of what the anchor contributes — its
-//! view-independent clothing texture averaged over every frame, held, with each view's residual
-//! and shadow — so that one printed pattern stands for the whole sequence and only the geometry
-//! can move to meet the photos. (What this achieves is measured in docs/appearance.md.)
+//! or held (`frozen`); or one printed pattern for the whole sequence, held, so that only the
+//! geometry can move to meet the photos: `shared`, the anchor's view-independent clothing texture
+//! averaged over every frame (with each view's residual and shadow), or `photo` (the default),
+//! the photos themselves unwrapped ([`data::unwrap`]) onto the anchor's clothing of every frame
+//! in every dataset camera and averaged, at `photo_texture_size` texels — finer than the
+//! network's maps, so the print's dots and stripes survive (docs/appearance.md measures both).
 //!
 //! Chunks are the dataset's frames in order, `chunk` at a time (the last may be shorter). Each
 //! chunk's fit depends on the chunk alone (its samples, and a seed derived from its index), so
@@ -27,7 +29,7 @@
 
 use crate::backend::Backend;
 use crate::context::AvatarContext;
-use crate::inverse::{InverseOptions, InverseProblem, TextureMode, fit};
+use crate::inverse::{InverseOptions, InverseProblem, Photos, TextureMode, fit};
 use crate::trainer::{TrainError, load_trained};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
@@ -217,12 +219,12 @@ fn photo_texture(
     model: &TwoLayerAvatar,
     ctx: &AvatarContext,
     set: &TwoLayerDataset,
-    problem: &InverseProblem,
+    photos: &Photos,
+    reg: &RegisteredSequence,
     frames: &[usize],
     size: usize,
     device: &burn::tensor::Device,
 ) -> Result<(burn::tensor::Tensor<4>, burn::tensor::Tensor<4>), TrainError> {
-    let reg = &problem.ds.registration;
     let mut scenes = Vec::new();
     for part in frames.chunks(16) {
         let [body, _, clothing] = layers(model, ctx, set, part, device)?;
@@ -236,14 +238,8 @@ fn photo_texture(
     let g = &reg.garment;
     let mapping = UvMapping::new(&g.mesh.faces, g.mesh.num_vertices(), &g.uv, size, size).map_err(other)?;
     let tolerance = data::dataset::build::DatasetOptions::default().visibility_tolerance_mm;
-    let (mean, seen) = data::unwrap::mean_texture(
-        &problem.photos.capture,
-        problem.photos.capture_cameras(),
-        &scenes,
-        1,
-        &mapping,
-        tolerance,
-    )?;
+    let (mean, seen) =
+        data::unwrap::mean_texture(&photos.capture, photos.capture_cameras(), &scenes, 1, &mapping, tolerance)?;
     let mask: Vec<f32> = seen.iter().map(|&c| (c > 0.0) as u8 as f32).collect();
     use burn::tensor::{Tensor, TensorData};
     Ok((
@@ -286,15 +282,11 @@ pub fn align(
             TextureMode::Shared(burn::tensor::Tensor::from_data(mean.into_data(), &device))
         }
         "photo" => {
-            let (texture, mask) = photo_texture(
-                &anchor.valid(),
-                &decode_ctx,
-                &set,
-                &problem,
-                &frames,
-                ir.align.photo_texture_size,
-                &decode,
-            )?;
+            // Unwrapped from the photos at full size, whatever `image_scale` the fit uses.
+            let photos = Photos::open(&ds, capture, 1)?;
+            let size = ir.align.photo_texture_size;
+            let (texture, mask) =
+                photo_texture(&anchor.valid(), &decode_ctx, &set, &photos, &ds.registration, &frames, size, &decode)?;
             let move_to = |t: burn::tensor::Tensor<4>| burn::tensor::Tensor::from_data(t.into_data(), &device);
             TextureMode::Photo { texture: move_to(texture), mask: move_to(mask) }
         }
@@ -333,18 +325,10 @@ pub fn align(
         problem.select(&chunks[k])?;
         let label = format!("chunk {}/{}", k + 1, chunks.len());
         let inner = |it: usize, total: usize, _loss: f64, _rate: f64| progress(&label, it, total);
-        let (model, summary) = fit(
-            &cfg,
-            &problem,
-            &anchor,
-            &work.join(format!("chunk-{k:04}")),
-            &optimizer,
-            iterations,
-            derive_seed(ir.seed, k as u64),
-            &fit_opts,
-            &device,
-            &inner,
-        )?;
+        let dir = work.join(format!("chunk-{k:04}"));
+        let seed = derive_seed(ir.seed, k as u64);
+        let (model, summary) =
+            fit(&cfg, &problem, &anchor, &dir, &optimizer, iterations, seed, &fit_opts, &device, &inner)?;
         let [body, registered, aligned] = layers(&model.valid(), &decode_ctx, &set, &chunks[k], &decode)?;
         for (i, &f) in chunks[k].iter().enumerate() {
             let cf = reg.capture_frames.get(f).copied().unwrap_or(f);

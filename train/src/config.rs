@@ -78,11 +78,12 @@ pub struct AlignConfig {
     /// The seed's 1e-4 (the other AdamW settings are `inverse_rendering.optimizer`'s).
     pub learning_rate: f64,
     /// The clothing texture drawn while fitting a chunk ([`crate::inverse::TextureMode`]):
-    /// `"decoded"` (the network's, fitted along), `"frozen"` (the network's, held) or `"shared"`
+    /// `"decoded"` (the network's, fitted along), `"frozen"` (the network's, held), `"shared"`
     /// (the anchor's view-independent texture averaged over every frame, held, with each view's
-    /// residual and shadow: one printed pattern for the whole sequence, onto which the photos
-    /// can only move the geometry) or `"photo"` (the photos themselves unwrapped onto the
-    /// anchor's clothing of every frame and averaged, at `photo_texture_size`, held).
+    /// residual and shadow) or `"photo"` (the photos themselves unwrapped onto the anchor's
+    /// clothing of every frame and averaged, at `photo_texture_size`, held). `shared` and
+    /// `photo` are one printed pattern for the whole sequence, onto which the photos can only
+    /// move the geometry.
     pub texture: String,
     /// Texels per side of the `"photo"` texture: near the photos' resolution of the garment, so
     /// that the printed pattern survives (the network's maps are coarser).
@@ -218,6 +219,7 @@ impl TrainingConfig {
             ("inverse_rendering.image_scale", ir.image_scale),
             ("inverse_rendering.align.chunk", ir.align.chunk),
             ("inverse_rendering.align.iterations", ir.align.iterations),
+            ("inverse_rendering.align.photo_texture_size", ir.align.photo_texture_size),
         ] {
             if v == 0 {
                 return Err(format!("{k} must be ≥ 1"));
@@ -289,7 +291,7 @@ mod tests {
     fn bad_inverse_rendering_keys_are_named() {
         let (p, text) = config("tiny.toml");
         for (from, to, says) in [
-            ("texture = \"shared\"", "texture = \"blurred\"", "inverse_rendering.align.texture"),
+            ("texture = \"photo\"", "texture = \"blurred\"", "inverse_rendering.align.texture"),
             ("image_scale = 1", "image_scale = 0", "inverse_rendering.image_scale"),
             ("lambda_mask = 1000.0", "lambda_mask = -1.0", "inverse_rendering.lambda_mask"),
             ("depth_falloff_mm = 10.0", "depth_falloff_mm = 0.0", "inverse_rendering.depth_falloff_mm"),

@@ -165,7 +165,10 @@ fn the_drift_of_the_ground_truth_is_zero() {
     let constant = reference.score(&gt.garment_to_body, &[(0, shift(v)), (0, shift(v)), (0, shift(v))]).unwrap();
     assert!((constant.correspondence_error_mm.mean - v.length() as f64).abs() < 1e-3, "{constant:?}");
     assert!(constant.temporal_correspondence_error_mm.p95 < 1e-3, "{constant:?}");
-    assert!(constant.texture_drift_texels.mean > 0.3 && constant.temporal_texture_drift_texels.p95 < 1e-3, "{constant:?}");
+    assert!(
+        constant.texture_drift_texels.mean > 0.3 && constant.temporal_texture_drift_texels.p95 < 1e-3,
+        "{constant:?}"
+    );
     let flip = reference.score(&gt.garment_to_body, &[(0, shift(v)), (0, shift(-v))]).unwrap();
     assert!((flip.temporal_correspondence_error_mm.mean - v.length() as f64).abs() < 1e-3, "{flip:?}");
     let (d, dt) = (flip.texture_drift_texels.mean, flip.temporal_texture_drift_texels.mean);

@@ -20,7 +20,7 @@
 //! §5.4's alignment can correct. The temporal correspondence error is `|o_t − ō|`, with `o_t` the
 //! offset `x_j − x*_g` in the ground-truth garment's local frame at `g` (its vertex normal, and
 //! the direction to a fixed neighbour projected on the tangent plane), so that the body's motion
-//! does not count; the temporal texture drift is `|δ_t − δ̄| · S` with `δ_t = u_hit − u*`.
+//! does not count, and its tangential part, the **sliding**; the temporal texture drift is `|δ_t − δ̄| · S` with `δ_t = u_hit − u*`.
 
 use super::report::Stat;
 use crate::error::{DataError, Result};
@@ -50,6 +50,10 @@ pub struct ClothingDrift {
     /// The frame-to-frame part of the texture drift (texels): each vertex's mean UV offset removed.
     #[serde(default)]
     pub temporal_texture_drift_texels: Stat,
+    /// The tangential part of the frame-to-frame correspondence error (mm): sliding along the
+    /// garment, what a photo of its printed pattern shows (the normal part is surface error).
+    #[serde(default)]
+    pub temporal_sliding_mm: Stat,
     /// The ground-truth garment texture's size `S`.
     pub texture_size: usize,
 }
@@ -168,13 +172,15 @@ impl DriftReference {
                 seen.iter().copied().sum::<Vec2>() / seen.len().max(1) as f32
             })
             .collect();
-        let (mut corr, mut surface, mut drift, mut corr_t, mut drift_t) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut corr, mut surface, mut drift, mut corr_t, mut drift_t, mut slide_t) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for f in per_frame {
             surface.extend(f.surface);
             for (p, (o, d)) in f.offset.iter().zip(&f.uv_offset).enumerate() {
                 corr.push(o.length());
-                corr_t.push((*o - mean_offset[p]).length());
+                let t = *o - mean_offset[p];
+                corr_t.push(t.length());
+                slide_t.push(t.truncate().length());
                 if let Some(d) = d {
                     drift.push(d.length() * s);
                     drift_t.push((*d - mean_uv[p]).length() * s);
@@ -189,6 +195,7 @@ impl DriftReference {
             texture_drift_texels: Stat::of(drift),
             temporal_correspondence_error_mm: Stat::of(corr_t),
             temporal_texture_drift_texels: Stat::of(drift_t),
+            temporal_sliding_mm: Stat::of(slide_t),
             texture_size: self.texture_size,
         })
     }
