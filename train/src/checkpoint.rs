@@ -1,10 +1,18 @@
 //! Checkpoints: `RUN/checkpoints/<iteration>/` holding the model and optimizer records
 //! (burnpack), the training state and the config. A checkpoint is written into a hidden
 //! temporary folder and renamed into place only when complete, so a run killed at any moment
-//! leaves only complete checkpoints; the last `keep` are kept.
+//! leaves only complete checkpoints; the last `keep` are kept. Each carries `manifest.json`, the
+//! sha256 of every file in it, written last: [`latest_intact`] resumes from the newest checkpoint
+//! whose files match it, and says which damaged ones it passed over.
 
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+/// The checkpoint's file list with each file's sha256.
+pub const MANIFEST: &str = "manifest.json";
+/// Files every checkpoint has.
+const REQUIRED: [&str; 3] = ["model.bpk", "state.json", "config.json"];
 
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
@@ -83,6 +91,14 @@ pub fn save(
     let state_json = serde_json::to_string_pretty(state).expect("state serialises");
     std::fs::write(tmp.join("state.json"), state_json).map_err(io(&tmp))?;
     std::fs::write(tmp.join("config.json"), config_json).map_err(io(&tmp))?;
+    let mut manifest = BTreeMap::new();
+    for e in std::fs::read_dir(&tmp).map_err(io(&tmp))?.flatten() {
+        let sha = data::hash::sha256_file(&e.path())
+            .map_err(|err| CheckpointError::Invalid { path: e.path(), msg: err.to_string() })?;
+        manifest.insert(e.file_name().to_string_lossy().into_owned(), sha);
+    }
+    let manifest_json = serde_json::to_string_pretty(&manifest).expect("manifest serialises");
+    std::fs::write(tmp.join(MANIFEST), manifest_json).map_err(io(&tmp))?;
     // Flush the files before the rename makes the checkpoint visible.
     for e in std::fs::read_dir(&tmp).map_err(io(&tmp))?.flatten() {
         if let Ok(f) = std::fs::File::open(e.path()) {
@@ -110,6 +126,57 @@ pub fn clean_partial(run: &Path) {
             }
         }
     }
+}
+
+/// Checks a checkpoint's files against its manifest: each required file listed, each listed
+/// file present with its sha256.
+pub fn verify(dir: &Path) -> Result<(), CheckpointError> {
+    let bad = |msg: String| CheckpointError::Invalid { path: dir.to_path_buf(), msg };
+    let p = dir.join(MANIFEST);
+    let text = std::fs::read_to_string(&p).map_err(|e| bad(format!("no readable {MANIFEST} ({e})")))?;
+    let manifest: BTreeMap<String, String> =
+        serde_json::from_str(&text).map_err(|e| bad(format!("corrupt {MANIFEST}: {e}")))?;
+    if let Some(missing) = REQUIRED.iter().find(|f| !manifest.contains_key(**f)) {
+        return Err(bad(format!("{MANIFEST} does not list {missing}")));
+    }
+    for (file, sha) in &manifest {
+        let path = dir.join(file);
+        let got = data::hash::sha256_file(&path).map_err(|e| bad(format!("{file}: {e}")))?;
+        if &got != sha {
+            return Err(bad(format!("{file} is damaged (its sha256 is not the manifest's)")));
+        }
+    }
+    Ok(())
+}
+
+/// The newest checkpoint that is intact ([`verify`]) and of this config, with its state; the
+/// damaged ones newer than it are named on stderr. `None` when the run has no checkpoint; an
+/// error when every checkpoint is damaged, or the newest intact one is of another config.
+pub fn latest_intact(run: &Path, config_hash: &str) -> Result<Option<(usize, PathBuf, TrainState)>, CheckpointError> {
+    let all = list(run);
+    if all.is_empty() {
+        return Ok(None);
+    }
+    let mut damaged = Vec::new();
+    for (it, dir) in all.iter().rev() {
+        match verify(dir) {
+            Ok(()) => {
+                let state = read_state(dir, config_hash)?;
+                if !damaged.is_empty() {
+                    eprintln!("warning: resuming from {}, the newest intact checkpoint", dir.display());
+                }
+                return Ok(Some((*it, dir.clone(), state)));
+            }
+            Err(e) => {
+                eprintln!("warning: passing over a damaged checkpoint: {e}");
+                damaged.push(e.to_string());
+            }
+        }
+    }
+    Err(CheckpointError::Invalid {
+        path: checkpoints_dir(run),
+        msg: format!("every checkpoint is damaged, nothing to resume from ({})", damaged.join("; ")),
+    })
 }
 
 /// Reads a checkpoint's state, refusing one written under another config.
@@ -155,5 +222,41 @@ mod tests {
         assert!(e.contains("another config"), "{e}");
         std::fs::write(l[1].1.join("state.json"), "{").unwrap();
         assert!(read_state(&l[1].1, "h").unwrap_err().to_string().contains("corrupt"));
+    }
+
+    #[test]
+    fn a_damaged_checkpoint_is_passed_over_for_the_newest_intact_one() {
+        let run = tempfile::tempdir().unwrap();
+        for i in [10, 20, 30] {
+            save(run.path(), &state(i), "{\"a\": 1}", 3, |d| {
+                std::fs::write(d.join("model.bpk"), vec![i as u8; 4096]).map_err(|e| e.to_string())
+            })
+            .unwrap();
+        }
+        let l = list(run.path());
+        for (_, d) in &l {
+            verify(d).unwrap();
+        }
+        assert_eq!(latest_intact(run.path(), "h").unwrap().unwrap().0, 30);
+        // One flipped bit in the newest model: resume from 20.
+        let model = l[2].1.join("model.bpk");
+        let mut bytes = std::fs::read(&model).unwrap();
+        bytes[1234] ^= 0x10;
+        std::fs::write(&model, bytes).unwrap();
+        let e = verify(&l[2].1).unwrap_err().to_string();
+        assert!(e.contains("00000030") && e.contains("model.bpk is damaged"), "{e}");
+        assert_eq!(latest_intact(run.path(), "h").unwrap().unwrap().0, 20);
+        // An emptied config, a truncated state, a missing manifest: each damages its checkpoint.
+        std::fs::write(l[1].1.join("config.json"), "").unwrap();
+        assert!(verify(&l[1].1).unwrap_err().to_string().contains("config.json is damaged"));
+        let st = l[0].1.join("state.json");
+        let text = std::fs::read_to_string(&st).unwrap();
+        std::fs::write(&st, &text[..text.len() / 2]).unwrap();
+        let e = latest_intact(run.path(), "h").unwrap_err().to_string();
+        assert!(e.contains("every checkpoint is damaged") && e.contains("state.json is damaged"), "{e}");
+        std::fs::remove_file(l[2].1.join(MANIFEST)).unwrap();
+        assert!(verify(&l[2].1).unwrap_err().to_string().contains("no readable manifest.json"));
+        // A run without checkpoints has nothing to resume, and that is no error.
+        assert!(latest_intact(tempfile::tempdir().unwrap().path(), "h").unwrap().is_none());
     }
 }

@@ -58,6 +58,8 @@ pub fn optimise(
 ) -> Result<(TwoLayerAvatar, TrainSummary), TrainError> {
     let run = s.run;
     std::fs::create_dir_all(run).map_err(|e| TrainError::Other(format!("{}: {e}", run.display())))?;
+    // One writer per run folder.
+    let _lock = data::lock::FolderLock::acquire(&run.join(".lock"), run)?;
     let mut model = init()?;
     let mut optim = adamw(s.optimizer).init();
     let mut start = 0;
@@ -65,8 +67,7 @@ pub fn optimise(
     let mut resumed_from = None;
     if s.resume {
         checkpoint::clean_partial(run);
-        if let Some((it, dir)) = checkpoint::latest(run) {
-            let state = checkpoint::read_state(&dir, s.config_hash)?;
+        if let Some((it, dir, state)) = checkpoint::latest_intact(run, s.config_hash)? {
             model = load_module(model, &dir.join("model.bpk"))?;
             optim = optim
                 .load(dir.join("optim.bpk"))
@@ -143,11 +144,11 @@ pub fn optimise(
                 if total.is_finite() { "exploding" } else { "not finite" }
             );
             skip.push(it);
-            match checkpoint::latest(run) {
-                Some((ci, dir)) => {
+            match checkpoint::latest_intact(run, s.config_hash)? {
+                Some((ci, dir, state)) => {
                     model = load_module(init()?, &dir.join("model.bpk"))?;
                     optim = adamw(s.optimizer).init().load(dir.join("optim.bpk")).map_err(other)?;
-                    recent = checkpoint::read_state(&dir, s.config_hash)?.recent_losses;
+                    recent = state.recent_losses;
                     it = ci;
                 }
                 None => {

@@ -244,6 +244,7 @@ pub fn load_trained(
     let (_, hash) = config_json(&cfg);
     let (_, dir) = checkpoint::latest(run)
         .ok_or_else(|| TrainError::Other(format!("{}: no complete checkpoint", run.display())))?;
+    checkpoint::verify(&dir)?;
     // A training checkpoint, or one of inverse rendering (`RUN/inverse`, an alignment chunk).
     if checkpoint::read_state(&dir, &hash).is_err() {
         checkpoint::read_state(&dir, &crate::inverse::inverse_config_hash(&cfg))?;
