@@ -8,6 +8,7 @@ pub mod error;
 pub mod frames;
 pub mod hash;
 pub mod image;
+pub mod lock;
 pub mod register;
 pub mod registered;
 pub mod synth;

@@ -67,6 +67,7 @@ pub fn run_registration(
     shared: Option<&SharedTemplates>,
     out: &std::path::Path,
 ) -> anyhow::Result<RegistrationReport> {
+    let _lock = data::lock::FolderLock::acquire(&data::lock::beside(out), out)?;
     let bars = super::StageBars::default();
     let progress = |stage: &str, done: usize, total: usize| bars.update(stage, done, total);
     let space = match cfg.whole_body {
