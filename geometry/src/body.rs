@@ -29,8 +29,8 @@ pub struct BodyModel {
 }
 
 impl BodyModel {
-    /// Loads a MakeHuman-format mesh (decimetres), rig and weights. The body is the `body` group
-    /// when the OBJ has one, otherwise every face.
+    /// Loads a MakeHuman-format mesh (decimetres), rig and weights. The body is the OBJ's `body`
+    /// group; the rig's joints sit in its `joint-*` cube groups.
     pub fn load(obj: &Path, rig: &Path, weights: &Path) -> Result<BodyModel> {
         Self::from_source(Self::read_source(obj)?, obj, rig, weights)
     }
@@ -47,12 +47,29 @@ impl BodyModel {
     /// Builds the model from an already loaded (mm) and possibly reshaped source mesh — joint
     /// positions follow the reshaped joint cubes. `obj` only names the source in errors.
     pub fn from_source(source: ObjMesh, obj: &Path, rig: &Path, weights: &Path) -> Result<BodyModel> {
+        // The mesh's own problems first, named as the OBJ's, before the rig looks into it.
+        if source.positions.is_empty() || source.faces.is_empty() {
+            let (v, f) = (source.positions.len(), source.faces.len());
+            return Err(GeometryError::invalid(obj, format!("{v} vertices and {f} faces: an empty or truncated OBJ")));
+        }
+        let faces = source
+            .group(BODY_GROUP)
+            .ok_or_else(|| {
+                GeometryError::invalid(
+                    obj,
+                    format!("no '{BODY_GROUP}' group: not a MakeHuman base mesh (or truncated)"),
+                )
+            })?
+            .faces
+            .clone();
+        if !source.groups.iter().any(|g| g.name.starts_with("joint-")) {
+            return Err(GeometryError::invalid(
+                obj,
+                "no 'joint-*' groups (the rig's joints sit in them): not a MakeHuman base mesh (or truncated)",
+            ));
+        }
         let rig = Rig::load(rig, &source, 1.0)?;
         let all_weights = SkinWeights::load(weights, &rig, source.positions.len())?;
-        let faces: Vec<usize> = match source.group(BODY_GROUP) {
-            Some(g) => g.faces.clone(),
-            None => (0..source.faces.len()).collect(),
-        };
         if faces.iter().any(|&f| source.face_uvs[f][0] == NO_UV) {
             return Err(GeometryError::invalid(obj, "the body's faces need texture coordinates"));
         }

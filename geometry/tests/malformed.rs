@@ -25,6 +25,26 @@ fn missing_file_is_named() {
 }
 
 #[test]
+fn an_empty_truncated_or_groupless_body_obj_is_named_as_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let (rig, weights) = (asset("makehuman/rigs/rig.cmu_mb.json"), asset("makehuman/rigs/weights.cmu_mb.json"));
+    let base = std::fs::read_to_string(asset("makehuman/base.obj")).unwrap();
+    let load = |name: &str, text: &str| {
+        let p = write(dir.path(), name, text);
+        let e = BodyModel::load(&p, &rig, &weights).unwrap_err().to_string();
+        assert!(e.contains(&p.display().to_string()), "{name}: {e}");
+        e
+    };
+    assert!(load("empty.obj", "").contains("0 vertices and 0 faces"));
+    // Cut inside the vertex list, and just after the body's faces (before the joint cubes).
+    let cut = base[..base.len() / 3].rfind('\n').unwrap() + 1;
+    assert!(load("cut.obj", &base[..cut]).contains("empty or truncated"));
+    let joints = base.find("\ng joint-").unwrap();
+    assert!(load("no_joints.obj", &base[..joints]).contains("no 'joint-*' groups"));
+    assert!(load("no_body.obj", &base.replace("\ng body\n", "\ng skin\n")).contains("no 'body' group"));
+}
+
+#[test]
 fn rig_naming_a_missing_group_is_an_error() {
     let dir = tempfile::tempdir().unwrap();
     let obj = ObjMesh::parse("g joint-a\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", Path::new("m.obj")).unwrap();
