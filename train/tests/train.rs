@@ -70,6 +70,19 @@ fn resume_reproduces_an_uninterrupted_run_bit_for_bit() {
     assert_eq!(ra, rb, "losses differ after resume");
     let (oa, ob) = (final_outputs(&a), final_outputs(&b));
     assert!(oa.iter().zip(&ob).all(|(x, y)| x.to_bits() == y.to_bits()), "weights differ after resume");
+    // A bit flipped in the newest checkpoint's weights: resumed from the one before, same result.
+    let c = dir.path().join("c");
+    train(&cfg, &s.dataset, &c, &opts(4, false), &|_, _, _, _| {}).unwrap();
+    let model = c.join("checkpoints/00000004/model.bpk");
+    let mut bytes = std::fs::read(&model).unwrap();
+    let k = bytes.len() / 2;
+    bytes[k] ^= 0x01;
+    std::fs::write(&model, bytes).unwrap();
+    let r = train(&cfg, &s.dataset, &c, &opts(6, true), &|_, _, _, _| {}).unwrap();
+    assert_eq!(r.resumed_from, Some(2));
+    assert_eq!(rows_without_time(&c), ra, "losses differ after resuming past a damaged checkpoint");
+    let oc = final_outputs(&c);
+    assert!(oa.iter().zip(&oc).all(|(x, y)| x.to_bits() == y.to_bits()), "weights differ");
     // Not resuming into a run with checkpoints is refused.
     let e = train(&cfg, &s.dataset, &a, &opts(6, false), &|_, _, _, _| {}).unwrap_err().to_string();
     assert!(e.contains("--resume"), "{e}");
@@ -108,10 +121,16 @@ fn foreign_or_corrupt_checkpoints_give_clear_errors() {
     other.train.optimizer.learning_rate = 5e-4;
     let e = train(&other, &s.dataset, &run, &opts(4, true), &|_, _, _, _| {}).unwrap_err().to_string();
     assert!(e.contains("another config"), "{e}");
+    // A run folder another writer holds is refused, and left as it was.
+    let held = data::lock::FolderLock::acquire(&run.join(".lock"), &run).unwrap();
+    let e = train(&cfg, &s.dataset, &run, &opts(4, true), &|_, _, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("in use by process") && e.contains(&run.display().to_string()), "{e}");
+    drop(held);
+    assert_eq!(train::checkpoint::latest(&run).unwrap().0, 2);
     let (_, ck) = train::checkpoint::latest(&run).unwrap();
     std::fs::write(ck.join("model.bpk"), b"not a burnpack").unwrap();
     let e = train(&cfg, &s.dataset, &run, &opts(4, true), &|_, _, _, _| {}).unwrap_err().to_string();
-    assert!(e.contains("model.bpk") && e.contains("cannot load"), "{e}");
+    assert!(e.contains("model.bpk is damaged") && e.contains("every checkpoint is damaged"), "{e}");
 }
 
 #[test]
