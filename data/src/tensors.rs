@@ -79,6 +79,50 @@ pub fn read_tensors(path: &Path) -> Result<TensorMap> {
     Ok(out)
 }
 
+/// Checks a safetensors file without reading its data: the header parses, every tensor's byte
+/// range matches its dtype and shape, and the file is as long as the header says (a truncated
+/// or padded file is refused, naming it).
+pub fn check_header(path: &Path) -> Result<()> {
+    use std::io::Read;
+    let bad = |msg: String| DataError::invalid(path, msg);
+    let mut f = std::fs::File::open(path).map_err(|e| DataError::io(path, e))?;
+    let len = f.metadata().map_err(|e| DataError::io(path, e))?.len();
+    let mut n = [0u8; 8];
+    f.read_exact(&mut n).map_err(|_| bad(format!("{len} bytes: too short for a safetensors header")))?;
+    let n = u64::from_le_bytes(n);
+    if n > 100_000_000 || 8 + n > len {
+        return Err(bad(format!("header of {n} bytes in a file of {len} (truncated?)")));
+    }
+    let mut header = vec![0u8; n as usize];
+    f.read_exact(&mut header).map_err(|e| DataError::io(path, e))?;
+    let header: BTreeMap<String, serde_json::Value> =
+        serde_json::from_slice(&header).map_err(|e| bad(format!("unreadable safetensors header: {e}")))?;
+    let mut end = 0u64;
+    for (name, info) in header.iter().filter(|(k, _)| k.as_str() != "__metadata__") {
+        let width: u64 = match info["dtype"].as_str() {
+            Some("F32") => 4,
+            Some("F16") => 2,
+            Some("U8") => 1,
+            other => return Err(bad(format!("tensor '{name}' has unsupported dtype {other:?}"))),
+        };
+        let shape: Option<Vec<u64>> = info["shape"].as_array().and_then(|a| a.iter().map(|v| v.as_u64()).collect());
+        let offsets: Option<Vec<u64>> =
+            info["data_offsets"].as_array().and_then(|a| a.iter().map(|v| v.as_u64()).collect());
+        let (Some(shape), Some(offsets)) = (shape, offsets) else {
+            return Err(bad(format!("tensor '{name}': no shape or data offsets")));
+        };
+        let size = shape.iter().try_fold(width, |a, &d| a.checked_mul(d));
+        if offsets.len() != 2 || offsets[0] > offsets[1] || size != Some(offsets[1] - offsets[0]) {
+            return Err(bad(format!("tensor '{name}': data offsets {offsets:?} do not hold shape {shape:?}")));
+        }
+        end = end.max(offsets[1]);
+    }
+    if 8 + n + end != len {
+        return Err(bad(format!("{len} bytes where the header describes {} (truncated?)", 8 + n + end)));
+    }
+    Ok(())
+}
+
 /// A tensor that must be present with the given shape.
 pub fn expect<'a>(map: &'a TensorMap, name: &str, shape: &[usize], path: &Path) -> Result<&'a HostTensor> {
     let t = map.get(name).ok_or_else(|| DataError::invalid(path, format!("tensor '{name}' is missing")))?;
@@ -91,6 +135,31 @@ pub fn expect<'a>(map: &'a TensorMap, name: &str, shape: &[usize], path: &Path) 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_truncated_or_padded_file_fails_the_header_check() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.safetensors");
+        let mut m = TensorMap::new();
+        m.insert("a".into(), HostTensor::f32(&[3, 5], &[0.5; 15]));
+        m.insert("b".into(), HostTensor::u8(&[7], vec![1; 7]));
+        write_tensors(&p, &m).unwrap();
+        check_header(&p).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        for (cut, what) in [(bytes.len() - 1, "truncated"), (4, "too short"), (20, "truncated")] {
+            std::fs::write(&p, &bytes[..cut]).unwrap();
+            let e = check_header(&p).unwrap_err().to_string();
+            assert!(e.contains("t.safetensors") && e.contains(what), "cut at {cut}: {e}");
+        }
+        let mut padded = bytes.clone();
+        padded.push(0);
+        std::fs::write(&p, &padded).unwrap();
+        assert!(check_header(&p).unwrap_err().to_string().contains("truncated?"));
+        // A header whose offsets do not hold the shape.
+        let text = String::from_utf8_lossy(&bytes).replacen("[3,5]", "[3,6]", 1);
+        std::fs::write(&p, text.as_bytes()).unwrap();
+        assert!(check_header(&p).unwrap_err().to_string().contains("do not hold shape"));
+    }
 
     #[test]
     fn tensors_round_trip_in_every_dtype() {

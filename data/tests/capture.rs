@@ -452,6 +452,19 @@ fn broken_capture_folders_give_clear_errors() {
 }
 
 #[test]
+fn a_truncated_dataset_frame_is_refused_when_the_dataset_opens() {
+    let s = shared();
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().join("ds");
+    copy_dir(&s.dataset, &ds);
+    let frame = UvDataset::open(&ds).unwrap().frame_path(3);
+    let bytes = std::fs::read(&frame).unwrap();
+    std::fs::write(&frame, &bytes[..bytes.len() - 100]).unwrap();
+    let e = UvDataset::open(&ds).unwrap_err().to_string();
+    assert!(e.contains(&frame.display().to_string()) && e.contains("truncated"), "{e}");
+}
+
+#[test]
 fn batches_have_the_manifest_shapes_and_face_keypoints_move() {
     use burn::data::dataloader::batcher::Batcher;
     use burn::data::dataset::Dataset;

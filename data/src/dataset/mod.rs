@@ -50,6 +50,7 @@ impl UvDataset {
             if !p.is_file() {
                 return Err(DataError::invalid(&p, "frame file listed in manifest.json is missing"));
             }
+            crate::tensors::check_header(&p)?;
         }
         Ok(UvDataset { root: root.to_path_buf(), manifest, constants, registration })
     }
