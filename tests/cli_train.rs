@@ -67,11 +67,13 @@ fn a_killed_run_resumes_and_matches_an_uninterrupted_one() {
     assert!(at_kill < 30, "the run finished before the kill");
     ok(&mut train("killed", &["--resume"]));
     assert_eq!(rows(&d.join("whole")), rows(&d.join("killed")), "killed at {at_kill}: losses differ after resume");
-    // Resuming a finished run with a corrupt optimizer state is a clear error, not a panic.
+    // Resuming a finished run whose newest optimizer state is garbage: that checkpoint is named
+    // and passed over, and the run continues from the one before.
     let (_, last) = train::checkpoint::latest(&d.join("killed")).unwrap();
     std::fs::write(last.join("optim.bpk"), b"garbage").unwrap();
     let o = train_for("killed", "31", &["--resume"]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("optimizer") && !err.contains("panicked"), "{err}");
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(err.contains("00000030: optim.bpk is damaged") && err.contains("00000029, the newest intact"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
 }
