@@ -50,6 +50,8 @@ enum Command {
     Drift(cmd::inverse::DriftArgs),
     /// Time the two-layer training step of a config on random data of its real sizes (ms per step, peak memory).
     BenchStep(cmd::bench::BenchStepArgs),
+    /// Mutation-fuzz every file reader from real seed files (panics, hangs and memory are findings).
+    Fuzz(cmd::fuzz::FuzzArgs),
     /// The whole pipeline on the embedded defaults: synth → dataset → train → eval → train-tcn → animate.
     Demo(cmd::demo::DemoArgs),
 }
@@ -75,6 +77,7 @@ fn main() -> ExitCode {
         Command::Align(a) => cmd::inverse::align(a).map(|_| ()),
         Command::Drift(a) => cmd::inverse::drift(a),
         Command::BenchStep(a) => cmd::bench::run(a),
+        Command::Fuzz(a) => cmd::fuzz::run(a),
         Command::Demo(a) => cmd::demo::run(a),
     };
     match result {

@@ -110,6 +110,9 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
             }
             Some("element") => {
                 let name = t.get(1).ok_or_else(|| bad("element needs a name"))?.to_string();
+                if elements.iter().any(|e| e.name == name) {
+                    return Err(bad(&format!("a second '{name}' element")));
+                }
                 let count = t.get(2).and_then(|c| c.parse().ok()).ok_or_else(|| bad("element needs a count"))?;
                 elements.push(Element { name, count, props: Vec::new() });
             }
@@ -166,6 +169,13 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
         if is_vertex && xyz.iter().any(Option::is_none) {
             return Err(GeometryError::invalid(path, "vertex element lacks x, y or z"));
         }
+        // Every item takes at least one byte: a count past the data is refused before allocating.
+        if e.count > bytes.len().saturating_sub(body_start) {
+            return Err(GeometryError::invalid(
+                path,
+                format!("element '{}' claims {} items in {} bytes of data", e.name, e.count, bytes.len() - body_start),
+            ));
+        }
         let has_normals = is_vertex && nxyz.iter().all(Option::is_some);
         if has_normals {
             out.normals = Some(Vec::with_capacity(e.count));
@@ -177,7 +187,7 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
                     Property::Scalar(_, s) => vals[k] = next(*s, &e.name)?,
                     Property::List(name, c, v) => {
                         let n = next(*c, &e.name)? as usize;
-                        let mut poly = Vec::with_capacity(n);
+                        let mut poly = Vec::with_capacity(n.min(64));
                         for _ in 0..n {
                             poly.push(next(*v, &e.name)? as u32);
                         }
@@ -196,7 +206,11 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
                 let g = |i: [Option<usize>; 3]| {
                     Vec3::new(vals[i[0].unwrap()] as f32, vals[i[1].unwrap()] as f32, vals[i[2].unwrap()] as f32)
                 };
-                out.positions.push(g(xyz));
+                let p = g(xyz);
+                if !p.is_finite() || has_normals && !g(nxyz).is_finite() {
+                    return Err(GeometryError::invalid(path, "a non-finite number in the vertex element"));
+                }
+                out.positions.push(p);
                 if let Some(n) = &mut out.normals {
                     n.push(g(nxyz));
                 }

@@ -2,6 +2,7 @@ pub mod avatar;
 pub mod bench;
 pub mod dataset;
 pub mod demo;
+pub mod fuzz;
 pub mod info;
 pub mod inverse;
 pub mod pose;

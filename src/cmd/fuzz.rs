@@ -1,0 +1,382 @@
+//! `twolayer fuzz`: a mutation fuzzer for every file reader, seeded from the real files (the
+//! committed assets and configs, and files the project itself writes). Each case mutates a seed
+//! (bit flips, interesting bytes, deleted / duplicated / inserted ranges, truncation, numbers
+//! replaced by extreme ones), writes it to disk and runs the reader on it. A reader may refuse
+//! any input with an error; a panic, a case slower than `--hang-seconds`, or a process whose
+//! peak memory passes `--max-rss-mb` is a finding: the input is saved under `--found` and the
+//! command exits non-zero; a process that dies instead (an allocation failure aborts) leaves its
+//! last input in `--found/.current/<reader>/`. `--replay DIR` runs every saved input (`DIR/<reader>/*`) once — the
+//! regression corpus under `tests/fuzz/`.
+
+use anyhow::{Context, bail};
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args)]
+pub struct FuzzArgs {
+    /// Readers to fuzz (default: all): obj, ply, bvh, rig, weights, target, image, safetensors,
+    /// synth-config, register-config, train-config, checkpoint-state.
+    pub readers: Vec<String>,
+    /// Seconds per reader.
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Where inputs that found a problem are saved (`<dir>/<reader>/`).
+    #[arg(long, default_value = "fuzz-found")]
+    pub found: PathBuf,
+    /// Run each saved input under DIR/<reader>/ once instead of fuzzing.
+    #[arg(long)]
+    pub replay: Option<PathBuf>,
+    #[arg(long, default_value_t = 5.0)]
+    pub hang_seconds: f64,
+    #[arg(long, default_value_t = 4096)]
+    pub max_rss_mb: u64,
+}
+
+/// A reader under test: the file name its input gets, and what reads it.
+struct Reader {
+    name: &'static str,
+    file: &'static str,
+    seeds: Vec<Vec<u8>>,
+    run: Box<dyn Fn(&Path) -> Result<(), String>>,
+}
+
+fn asset(rel: &str) -> PathBuf {
+    data::assets::assets_dir().join(rel)
+}
+
+fn read(p: &Path) -> anyhow::Result<Vec<u8>> {
+    std::fs::read(p).with_context(|| format!("seed {}", p.display()))
+}
+
+fn err(e: impl std::fmt::Display) -> String {
+    e.to_string()
+}
+
+/// A small OBJ with groups, UVs and normals, and the first lines of the MakeHuman base mesh.
+fn obj_seeds() -> anyhow::Result<Vec<Vec<u8>>> {
+    let small = b"# cube\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nvt 0 0\nvt 1 0\nvt 1 1\nvn 0 0 1\n\
+g body\nf 1/1/1 2/2/1 3/3/1\nf 1/1 3/3 4/2\ng joint-a\nf 1 5 6\nf 2//1 5//1 6//1\n"
+        .to_vec();
+    let base = read(&asset("makehuman/base.obj"))?;
+    let cut = base.iter().enumerate().filter(|(_, b)| **b == b'\n').nth(3000).map_or(base.len(), |(i, _)| i + 1);
+    Ok(vec![small, base[..cut].to_vec()])
+}
+
+/// The CMU clip's hierarchy and its first frames.
+fn bvh_seed() -> anyhow::Result<Vec<u8>> {
+    let text = String::from_utf8(read(&asset("cmu/01_01.bvh"))?)?;
+    let motion = text.find("MOTION").context("the bundled BVH has no MOTION")?;
+    let frames: Vec<&str> = text[motion..].lines().skip(3).take(12).collect();
+    Ok(format!("{}MOTION\nFrames: {}\nFrame Time: 0.0083333\n{}\n", &text[..motion], frames.len(), frames.join("\n"))
+        .into_bytes())
+}
+
+fn readers(work: &Path) -> anyhow::Result<Vec<Reader>> {
+    let base = geometry::obj::ObjMesh::read(&asset("makehuman/base.obj"))?;
+    let rig_path = asset("makehuman/rigs/rig.cmu_mb.json");
+    let rig = geometry::rig::Rig::load(&rig_path, &base, 1.0)?;
+    let nv = base.positions.len();
+    // Files the project writes: a PLY scan, a safetensors frame, a checkpoint state.
+    let ply = work.join("seed.ply");
+    let tri = [geometry::Vec3::ZERO, geometry::Vec3::X, geometry::Vec3::Y];
+    geometry::ply::write_ply(&ply, &tri, Some(&[geometry::Vec3::Z; 3]), &[[0, 1, 2]])?;
+    let st = work.join("seed.safetensors");
+    let mut m = data::tensors::TensorMap::new();
+    m.insert("a".into(), data::tensors::HostTensor::f32(&[2, 3], &[1.0; 6]));
+    m.insert("b".into(), data::tensors::HostTensor::u8(&[4], vec![7; 4]));
+    data::tensors::write_tensors(&st, &m)?;
+    let state = train::checkpoint::TrainState {
+        iteration: 7,
+        seed: 3,
+        epoch_len: 12,
+        recent_losses: vec![1.5, 2.5],
+        config_hash: "abc".into(),
+    };
+    let state_json = serde_json::to_vec_pretty(&state)?;
+    let faceunit = std::fs::read_dir(asset("faceunits"))?
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|x| x == "target"))
+        .context("no face-unit target among the assets")?;
+    let config = |name: &str| read(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("configs").join(name));
+    let train_configs = vec![config("tiny.toml")?, config("small.toml")?];
+    Ok(vec![
+        Reader {
+            name: "obj",
+            file: "m.obj",
+            seeds: obj_seeds()?,
+            run: Box::new(|p| geometry::obj::ObjMesh::read(p).map(|_| ()).map_err(err)),
+        },
+        Reader {
+            name: "ply",
+            file: "s.ply",
+            seeds: vec![read(&ply)?],
+            run: Box::new(|p| geometry::ply::read_ply(p).map(|_| ()).map_err(err)),
+        },
+        Reader {
+            name: "bvh",
+            file: "c.bvh",
+            seeds: vec![bvh_seed()?],
+            run: Box::new(|p| geometry::bvh::Bvh::read(p).map(|_| ()).map_err(err)),
+        },
+        Reader {
+            name: "rig",
+            file: "rig.json",
+            seeds: vec![read(&rig_path)?],
+            run: Box::new(move |p| geometry::rig::Rig::load(p, &base, 1.0).map(|_| ()).map_err(err)),
+        },
+        Reader {
+            name: "weights",
+            file: "weights.json",
+            seeds: vec![read(&asset("makehuman/rigs/weights.cmu_mb.json"))?],
+            run: Box::new(move |p| geometry::rig::SkinWeights::load(p, &rig, nv).map(|_| ()).map_err(err)),
+        },
+        Reader {
+            name: "target",
+            file: "t.target",
+            seeds: vec![read(&faceunit)?],
+            run: Box::new(|p| geometry::targets::Target::read(p).map(|_| ()).map_err(err)),
+        },
+        Reader {
+            name: "image",
+            file: "i.png",
+            seeds: vec![read(&asset("segmentation/body_parts_segmentation.png"))?],
+            run: Box::new(|p| data::image::Image8::read(p).map(|_| ()).map_err(err)),
+        },
+        Reader {
+            name: "safetensors",
+            file: "f.safetensors",
+            seeds: vec![read(&st)?],
+            run: Box::new(|p| {
+                data::tensors::check_header(p).map_err(err)?;
+                data::tensors::read_tensors(p).map(|_| ()).map_err(err)
+            }),
+        },
+        Reader {
+            name: "synth-config",
+            file: "synth.toml",
+            seeds: vec![config("synth.toml")?],
+            run: Box::new(|p| data::synth::config::SynthConfig::load(p).map(|_| ()).map_err(err)),
+        },
+        Reader {
+            name: "register-config",
+            file: "register.toml",
+            seeds: vec![config("register.toml")?],
+            run: Box::new(|p| data::register::config::RegisterConfig::load(p).map(|_| ()).map_err(err)),
+        },
+        Reader {
+            name: "train-config",
+            file: "train.toml",
+            seeds: train_configs,
+            run: Box::new(|p| train::config::TrainingConfig::load(p).map(|_| ()).map_err(err)),
+        },
+        Reader {
+            name: "checkpoint-state",
+            file: "state.json",
+            seeds: vec![state_json],
+            run: Box::new(|p| train::checkpoint::read_state(p.parent().unwrap(), "abc").map(|_| ()).map_err(err)),
+        },
+    ])
+}
+
+/// xorshift64*: the cases are a function of `--seed`.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
+const INTERESTING: [&[u8]; 14] = [
+    b"0",
+    b"-1",
+    b"4294967296",
+    b"18446744073709551616",
+    b"1e400",
+    b"-1e400",
+    b"nan",
+    b"inf",
+    b"",
+    b"\n",
+    b" ",
+    b"\"",
+    b"{",
+    b"\x00",
+];
+
+/// One to four mutations of `seed`.
+fn mutate(seed: &[u8], rng: &mut Rng) -> Vec<u8> {
+    let mut v = seed.to_vec();
+    for _ in 0..1 + rng.below(4) {
+        let n = v.len();
+        let at = rng.below(n + 1);
+        match rng.below(8) {
+            0 if n > 0 => v[at.min(n - 1)] ^= 1 << rng.below(8),
+            1 if n > 0 => v[at.min(n - 1)] = [0u8, 0xff, 0x7f, 0x80, b'-', b'9', b'.', b'e'][rng.below(8)],
+            2 => {
+                let len = rng.below(64.min(n - at + 1));
+                v.drain(at..at + len);
+            }
+            3 => {
+                let len = rng.below(256.min(n - at + 1));
+                let chunk = v[at..at + len].to_vec();
+                let to = rng.below(v.len() + 1);
+                v.splice(to..to, chunk);
+            }
+            4 => {
+                let bytes: Vec<u8> = (0..1 + rng.below(8)).map(|_| rng.next() as u8).collect();
+                v.splice(at..at, bytes);
+            }
+            5 => v.truncate(at),
+            _ => {
+                // Replace a run of digits by an extreme value.
+                let digits: Vec<usize> = (0..n).filter(|&i| v[i].is_ascii_digit()).collect();
+                if !digits.is_empty() {
+                    let s = digits[rng.below(digits.len())];
+                    let e = (s..n).find(|&i| !v[i].is_ascii_digit()).unwrap_or(n);
+                    v.splice(s..e, INTERESTING[rng.below(INTERESTING.len())].iter().copied());
+                }
+            }
+        }
+    }
+    v
+}
+
+fn peak_rss_mb() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .map_or(0, |kb| kb / 1024)
+}
+
+static PANIC_AT: std::sync::Mutex<String> = std::sync::Mutex::new(String::new());
+
+/// Runs a reader on one input; `Some(problem)` for a panic or a hang.
+fn case(r: &Reader, path: &Path, hang: Duration) -> Option<String> {
+    let t = Instant::now();
+    let outcome = catch_unwind(AssertUnwindSafe(|| (r.run)(path)));
+    let took = t.elapsed();
+    match outcome {
+        Err(p) => {
+            let msg = p
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "a panic".into());
+            Some(format!("panicked at {}: {msg}", PANIC_AT.lock().unwrap()))
+        }
+        Ok(_) if took > hang => Some(format!("took {:.1} s", took.as_secs_f64())),
+        Ok(_) => None,
+    }
+}
+
+fn save(found: &Path, reader: &str, input: &[u8]) -> anyhow::Result<PathBuf> {
+    let dir = found.join(reader);
+    std::fs::create_dir_all(&dir)?;
+    let hash: u64 = input.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| (h ^ b as u64).wrapping_mul(0x1000_0000_01b3));
+    let p = dir.join(format!("{hash:016x}"));
+    std::fs::write(&p, input)?;
+    Ok(p)
+}
+
+pub fn run(a: FuzzArgs) -> anyhow::Result<()> {
+    let work = std::env::temp_dir().join(format!("twolayer-fuzz-{}", std::process::id()));
+    std::fs::create_dir_all(&work)?;
+    let result = fuzz(&a, &work);
+    let _ = std::fs::remove_dir_all(&work);
+    result
+}
+
+fn fuzz(a: &FuzzArgs, work: &Path) -> anyhow::Result<()> {
+    let all = readers(work)?;
+    let chosen: Vec<&Reader> = if a.readers.is_empty() {
+        all.iter().collect()
+    } else {
+        a.readers
+            .iter()
+            .map(|n| {
+                all.iter().find(|r| r.name == n).with_context(|| {
+                    format!("no reader '{n}': one of {:?}", all.iter().map(|r| r.name).collect::<Vec<_>>())
+                })
+            })
+            .collect::<anyhow::Result<_>>()?
+    };
+    // Panics are findings, reported once per case with where they happened, not printed by the
+    // default hook.
+    std::panic::set_hook(Box::new(|info| {
+        if let Some(l) = info.location() {
+            *PANIC_AT.lock().unwrap() = format!("{}:{}", l.file(), l.line());
+        }
+    }));
+    let hang = Duration::from_secs_f64(a.hang_seconds);
+    let mut findings = 0;
+    for r in chosen {
+        // The case's file lies under `--found`: after a crash that no unwinding catches (an
+        // allocation failure aborts), the input that caused it is still there.
+        let path = a.found.join(".current").join(r.name).join(r.file);
+        std::fs::create_dir_all(path.parent().unwrap())?;
+        if let Some(dir) = &a.replay {
+            let inputs: Vec<PathBuf> = std::fs::read_dir(dir.join(r.name))
+                .map(|rd| rd.flatten().map(|e| e.path()).collect())
+                .unwrap_or_default();
+            for input in &inputs {
+                std::fs::write(&path, read(input)?)?;
+                if let Some(problem) = case(r, &path, hang) {
+                    println!("{} {}: {problem}", r.name, input.display());
+                    findings += 1;
+                }
+            }
+            let _ = std::fs::remove_dir_all(a.found.join(".current").join(r.name));
+            println!("{}: {} saved inputs replayed", r.name, inputs.len());
+            continue;
+        }
+        let mut rng = Rng(a.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+        let start = Instant::now();
+        let (mut cases, mut slowest) = (0usize, Duration::ZERO);
+        while start.elapsed().as_secs_f64() < a.seconds {
+            let seed = &r.seeds[rng.below(r.seeds.len())];
+            let input = mutate(seed, &mut rng);
+            std::fs::write(&path, &input)?;
+            let t = Instant::now();
+            let problem = case(r, &path, hang);
+            slowest = slowest.max(t.elapsed());
+            cases += 1;
+            if let Some(problem) = problem {
+                let saved = save(&a.found, r.name, &input)?;
+                println!("{}: {problem} (input saved to {})", r.name, saved.display());
+                findings += 1;
+            }
+            if peak_rss_mb() > a.max_rss_mb {
+                let saved = save(&a.found, r.name, &input)?;
+                println!("{}: peak memory {} MB (input saved to {})", r.name, peak_rss_mb(), saved.display());
+                findings += 1;
+                break;
+            }
+        }
+        let _ = std::fs::remove_dir_all(a.found.join(".current").join(r.name));
+        println!(
+            "{}: {cases} cases in {:.1} s, slowest {:.3} s, peak RSS {} MB",
+            r.name,
+            start.elapsed().as_secs_f64(),
+            slowest.as_secs_f64(),
+            peak_rss_mb()
+        );
+    }
+    let _ = std::fs::remove_dir(a.found.join(".current"));
+    if findings > 0 {
+        bail!("{findings} inputs panicked, hung or ran out of memory");
+    }
+    Ok(())
+}

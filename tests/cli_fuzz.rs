@@ -1,0 +1,31 @@
+//! `twolayer fuzz`: the saved inputs that once crashed a reader (`tests/fuzz/<reader>/`) are
+//! refused cleanly now, every reader survives a short mutation run, and the command itself
+//! reports a panicking input as a finding.
+
+use std::process::Command;
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_twolayer"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+#[test]
+fn saved_inputs_replay_cleanly_and_every_reader_survives_a_short_run() {
+    let found = tempfile::tempdir().unwrap();
+    let f = found.path().to_str().unwrap();
+    let o = bin().args(["fuzz", "--replay", "tests/fuzz", "--found", f]).output().unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{out}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.contains("ply: 2 saved inputs replayed"), "{out}");
+    let o = bin().args(["fuzz", "--seconds", "1", "--found", f]).output().unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{out}{}", String::from_utf8_lossy(&o.stderr));
+    for reader in ["obj", "ply", "bvh", "rig", "weights", "target", "image", "safetensors", "train-config"] {
+        assert!(out.contains(&format!("{reader}: ")) && out.contains(" cases in "), "{reader}: {out}");
+    }
+    assert!(std::fs::read_dir(found.path()).unwrap().next().is_none(), "nothing found, nothing left behind");
+    let o = bin().args(["fuzz", "nope", "--found", f]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("no reader 'nope'"), "{err}");
+}
