@@ -11,6 +11,7 @@ pub mod image;
 pub mod lock;
 pub mod register;
 pub mod registered;
+pub mod staging;
 pub mod synth;
 pub mod tensors;
 pub mod unwrap;

@@ -19,9 +19,7 @@ fn process_alive(pid: u32) -> bool {
 
 /// The lock beside a folder that is written elsewhere and renamed into place: `OUT.lock`.
 pub fn beside(folder: &Path) -> PathBuf {
-    let mut name = folder.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-    name.push(".lock");
-    folder.with_file_name(name)
+    crate::staging::sibling(folder, "lock")
 }
 
 impl FolderLock {

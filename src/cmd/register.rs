@@ -77,9 +77,13 @@ pub fn run_registration(
         _ => None,
     };
     let reg = register(capture, body, space.as_ref(), cfg, frames, shared, &progress)?;
-    reg.write(body, cfg, out, &progress)?;
-    let report = RegistrationReport::new(capture, body, &reg, cfg)?;
-    report.write(out)?;
+    // The sequence and its report appear together, when both are complete.
+    let report = data::staging::write_folder(out, |dir| {
+        reg.write(body, cfg, dir, &progress)?;
+        let report = RegistrationReport::new(capture, body, &reg, cfg)?;
+        report.write(dir)?;
+        Ok(report)
+    })?;
     bars.finish();
     Ok(report)
 }

@@ -26,10 +26,4 @@ pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) 
     geometry::error::write_atomic(path, text.as_bytes()).map_err(|e| trainer::TrainError::Other(e.to_string()))
 }
 
-/// `DIR/NAME` → `DIR/NAME.suffix` (staging and work folders beside an output, whatever dots
-/// its name has).
-pub(crate) fn sibling(path: &std::path::Path, suffix: &str) -> std::path::PathBuf {
-    let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-    name.push(format!(".{suffix}"));
-    path.with_file_name(name)
-}
+pub(crate) use data::staging::sibling;

@@ -95,8 +95,20 @@ impl Sums {
     }
 }
 
-/// Builds `out` from the capture's images and the registered meshes; `progress(done, total)`.
+/// Builds `out` (whole or not at all: [`crate::staging`]) from the capture's images and the
+/// registered meshes; `progress(done, total)`.
 pub fn build_dataset(
+    capture: &Capture,
+    seq: &RegisteredSequence,
+    registered_label: &str,
+    opts: &DatasetOptions,
+    out: &Path,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Manifest> {
+    crate::staging::write_folder(out, |dir| build_into(capture, seq, registered_label, opts, dir, progress))
+}
+
+fn build_into(
     capture: &Capture,
     seq: &RegisteredSequence,
     registered_label: &str,

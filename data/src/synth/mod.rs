@@ -93,15 +93,25 @@ fn label_of_part(parts: &PartSegmentation, part: usize) -> u8 {
     }
 }
 
-/// Writes a synthetic capture into `out`; `progress(done, total)` after every frame.
+/// Writes a synthetic capture into `out` (whole or not at all: [`crate::staging`]);
+/// `progress(done, total)` after every frame.
 pub fn synthesize(
     cfg: &SynthConfig,
     assets: &AssetPaths,
     out: &Path,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<SynthSummary> {
-    let start = std::time::Instant::now();
     cfg.validate().map_err(|m| DataError::invalid(out, format!("synth config: {m}")))?;
+    crate::staging::write_folder(out, |dir| synthesize_into(cfg, assets, dir, progress))
+}
+
+fn synthesize_into(
+    cfg: &SynthConfig,
+    assets: &AssetPaths,
+    out: &Path,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<SynthSummary> {
+    let start = std::time::Instant::now();
     let subject = Subject::build(cfg, assets)?;
     let (source_frames, poses) = clip_poses(cfg, &subject, assets)?;
     let cameras = capture_cameras(cfg);

@@ -1,0 +1,103 @@
+//! Commands killed with SIGKILL at two moments each, then run again, end with exactly the output
+//! of an uninterrupted run: `synth` and `dataset` write `OUT.partial` and rename it when complete.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_twolayer"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+fn s(p: &Path) -> String {
+    p.to_str().unwrap().to_string()
+}
+
+fn ok(c: &mut Command) {
+    let o = c.output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// Every file under `root` (relative path, bytes), but the timing summaries.
+fn files(root: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.file_name().unwrap() != "summary.json" {
+                out.push((p.strip_prefix(root).unwrap().to_path_buf(), std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+fn count_files(root: &Path) -> usize {
+    let Ok(rd) = std::fs::read_dir(root) else { return 0 };
+    rd.flatten().map(|e| if e.path().is_dir() { count_files(&e.path()) } else { 1 }).sum()
+}
+
+/// Starts `cmd`, waits until its `OUT.partial` holds `files` files, kills it with SIGKILL.
+fn kill_when(mut cmd: Command, out: &Path, files: usize) {
+    let partial = out.with_file_name(format!("{}.partial", out.file_name().unwrap().to_str().unwrap()));
+    let mut child = cmd.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let t = Instant::now();
+    while !partial.is_dir() || count_files(&partial) < files {
+        assert!(t.elapsed() < Duration::from_secs(300), "{} never held {files} files", partial.display());
+        if let Ok(Some(status)) = child.try_wait() {
+            panic!("{} finished ({status}) before it could be killed at {files} files", out.display());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!out.exists(), "a killed run left {}", out.display());
+}
+
+#[test]
+fn killed_synth_and_dataset_runs_rerun_to_the_uninterrupted_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let cfg = d.join("synth.toml");
+    std::fs::write(&cfg, "[motion]\nframes = \"20..36\"\n[cameras]\nper_ring = 1\nwidth = 64\nheight = 64\n[render]\ntexture_size = 128\nao_rays = 8\n").unwrap();
+    let synth = |out: &Path| {
+        let mut c = bin();
+        c.args(["synth", "--config", &s(&cfg), "--out", &s(out)]);
+        c
+    };
+    let (reference, killed) = (d.join("ref"), d.join("killed"));
+    ok(&mut synth(&reference));
+    let all = count_files(&reference);
+    for at in [1, all / 2] {
+        kill_when(synth(&killed), &killed, at);
+    }
+    ok(&mut synth(&killed));
+    assert!(files(&reference) == files(&killed), "synth: the rerun differs from the uninterrupted run");
+
+    let dataset = |out: &Path| {
+        let mut c = bin();
+        c.args(["dataset", "--capture", &s(&reference), "--from-gt", "--out", &s(out)]).args([
+            "--geometry-size",
+            "16",
+            "--texture-size",
+            "16",
+            "--ao-size",
+            "16",
+        ]);
+        c
+    };
+    let (ds_ref, ds_killed) = (d.join("ds_ref"), d.join("ds_killed"));
+    ok(&mut dataset(&ds_ref));
+    let all = count_files(&ds_ref);
+    for at in [1, all / 2] {
+        kill_when(dataset(&ds_killed), &ds_killed, at);
+    }
+    ok(&mut dataset(&ds_killed));
+    assert!(files(&ds_ref) == files(&ds_killed), "dataset: the rerun differs from the uninterrupted run");
+}
