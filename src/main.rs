@@ -10,6 +10,9 @@ use std::process::ExitCode;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// No progress bars or progress lines (on a terminal: bars; otherwise a line every 10 s).
+    #[arg(long, global = true)]
+    quiet: bool,
 }
 
 #[derive(Subcommand)]
@@ -58,6 +61,7 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    cmd::progress::set_quiet(cli.quiet);
     let result = match cli.command {
         Command::Pose(a) => cmd::pose::run(a),
         Command::Info(a) => cmd::info::run(a),

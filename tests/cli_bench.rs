@@ -26,6 +26,15 @@ fn bench_step_times_the_tiny_step_and_refuses_bad_options() {
     println!("{out}");
     assert!(min > 0.0 && min <= median, "{last}");
     assert!(out.contains("peak RSS") && out.contains("backward"), "{out}");
+    // Its stderr is no terminal here: progress comes as plain lines (the last when it ends);
+    // --quiet has none.
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.lines().any(|l| l.starts_with("bench-step 5/5, ")), "{err}");
+    let q = bin()
+        .args(["bench-step", "--config", "configs/tiny.toml", "--batch", "2", "--iterations", "3", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(q.status.success() && !String::from_utf8_lossy(&q.stderr).contains("bench-step"), "{q:?}");
     // Zero iterations and a missing config: one-line errors, non-zero exit.
     let o = bin().args(["bench-step", "--config", "configs/tiny.toml", "--iterations", "0"]).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("at least 1"));

@@ -6,27 +6,23 @@ pub mod fuzz;
 pub mod info;
 pub mod inverse;
 pub mod pose;
+pub mod progress;
 pub mod register;
 pub mod render;
 pub mod show;
 pub mod synth;
 pub mod train;
 
-/// A progress bar in the project's style.
-pub fn progress_bar(total: u64, what: &str) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::new(total);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{prefix:>10} [{bar:30}] {pos}/{len} {per_sec} eta {eta} {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_prefix(what.to_string());
-    bar
+pub use progress::Progress;
+
+/// A progress display in the project's style (see [`progress`]).
+pub fn progress_bar(total: u64, what: &str) -> Progress {
+    Progress::new(total, what)
 }
 
-/// One progress bar per stage of a multi-stage command, replaced when the stage changes.
+/// One progress display per stage of a multi-stage command, replaced when the stage changes.
 #[derive(Default)]
-pub struct StageBars(std::sync::Mutex<Option<(String, indicatif::ProgressBar)>>);
+pub struct StageBars(std::sync::Mutex<Option<(String, Progress)>>);
 
 impl StageBars {
     pub fn update(&self, stage: &str, done: usize, total: usize) {
