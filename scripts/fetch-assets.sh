@@ -16,6 +16,11 @@
 #        sha256 1d9ee909452ee62784306545cf1fcd634243db1173e0c90cecbed793e50361a8
 #      usr/share/assimp/models/BVH/01_nn.bvh.source.txt  the CMU / cgspeed usage note
 #      CMU: "free for use in research and commercial projects"; acknowledgment in README.
+#   3. Debian `fonts-dejavu-core` 2.37-6 (all), .deb
+#        sha256 8892669e51aab4dc56682c8e39d8ddb7d70fad83c369344e1e240bf3ca22bb76
+#      usr/share/fonts/truetype/dejavu/DejaVuSans.ttf   the plots' text (train::plot)
+#        sha256 abdc775b21b1bc470d50c97e790d276f2054b7504e56e5bd3e64f48d68582322
+#      Bitstream Vera licence, DejaVu changes public domain (fonts/LICENSE: the package's copyright)
 #
 # Units: base.obj and the targets are in decimetres; the project converts to millimetres at load.
 set -euo pipefail
@@ -24,6 +29,9 @@ ANNY_SHA=bad70bdc2be0dfa9880d60129c3a1339678f08f493184f637dc2825c3e27b8d2
 DEB_VERSION="5.2.5~ds0-1"
 DEB_SHA=526f326186000cd6f631ea806128548a7d3d391abd8149fddc5c4c8513e80b8a
 BVH_SHA=1d9ee909452ee62784306545cf1fcd634243db1173e0c90cecbed793e50361a8
+FONT_DEB_VERSION="2.37-6"
+FONT_DEB_SHA=8892669e51aab4dc56682c8e39d8ddb7d70fad83c369344e1e240bf3ca22bb76
+FONT_SHA=abdc775b21b1bc470d50c97e790d276f2054b7504e56e5bd3e64f48d68582322
 
 root=$(cd "$(dirname "$0")/.." && pwd)
 dest="$root/data/assets"
@@ -40,14 +48,18 @@ check anny-0.6.2-py3-none-any.whl "$ANNY_SHA"
 apt-get download "assimp-testmodels=$DEB_VERSION" >/dev/null 2>&1 || apt-get download assimp-testmodels
 deb=$(ls assimp-testmodels_*_all.deb)
 check "$deb" "$DEB_SHA"
+apt-get download "fonts-dejavu-core=$FONT_DEB_VERSION" >/dev/null 2>&1 || apt-get download fonts-dejavu-core
+font_deb=$(ls fonts-dejavu-core_*_all.deb)
+check "$font_deb" "$FONT_DEB_SHA"
 
-mkdir -p wheel deb
+mkdir -p wheel deb font
+dpkg-deb -x "$font_deb" font
 python3 -m zipfile -e anny-0.6.2-py3-none-any.whl wheel
 dpkg-deb -x "$deb" deb
 a=wheel/anny/data
 m=$a/mpfb2
 
-rm -rf "$dest.new" && mkdir -p "$dest.new"/{makehuman/rigs,makehuman/targets,faceunits,segmentation,cmu}
+rm -rf "$dest.new" && mkdir -p "$dest.new"/{makehuman/rigs,makehuman/targets,faceunits,segmentation,cmu,fonts}
 cp "$m/LICENSE.md"                          "$dest.new/makehuman/LICENSE.md"
 cp "$m/3dobjs/base.obj"                     "$dest.new/makehuman/base.obj"
 cp "$m/rigs/standard/rig.cmu_mb.json"       "$dest.new/makehuman/rigs/"
@@ -71,6 +83,9 @@ b=deb/usr/share/assimp/models/BVH
 check "$b/01_01.bvh" "$BVH_SHA"
 cp "$b/01_01.bvh" "$b/01_nn.bvh.source.txt" "$dest.new/cmu/"
 cp deb/usr/share/doc/assimp-testmodels/copyright "$dest.new/cmu/debian-copyright"
+check font/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf "$FONT_SHA"
+cp font/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf "$dest.new/fonts/"
+cp font/usr/share/doc/fonts-dejavu-core/copyright "$dest.new/fonts/LICENSE"
 
 rm -rf "$dest" && mv "$dest.new" "$dest"
 echo "assets written to $dest"

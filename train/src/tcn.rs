@@ -262,7 +262,19 @@ pub fn ablate(
     };
     w(&run.join("ablation.md"), &md)?;
     w(&run.join("ablation.csv"), &csv)?;
-    let bars: Vec<(f64, f64)> = out.iter().map(|s| (s.clothing_error_mm.mean, s.jitter_mm)).collect();
-    crate::plot::plot_bars(&bars, &run.join("ablation.png")).map_err(|e| TrainError::Other(e.to_string()))?;
+    let windows: Vec<String> = out.iter().map(|s| s.window.to_string()).collect();
+    let series = [
+        ("clothing error (mm)", out.iter().map(|s| s.clothing_error_mm.mean).collect::<Vec<_>>()),
+        ("jitter (mm)", out.iter().map(|s| s.jitter_mm).collect()),
+    ];
+    crate::plot::plot_bars(
+        "temporal-window ablation: held-out frames, driven by pose",
+        &windows,
+        "window L (frames)",
+        &series,
+        "mm",
+        &run.join("ablation.png"),
+    )
+    .map_err(|e| TrainError::Other(e.to_string()))?;
     Ok(out)
 }
