@@ -13,7 +13,8 @@ bin=$(mktemp -d)/twolayer
 cp target/debug/twolayer "$bin"
 readers=("$@")
 if [ ${#readers[@]} -eq 0 ]; then
-  readers=(obj ply bvh rig weights target image safetensors synth-config register-config train-config checkpoint-state)
+  readers=(obj ply bvh rig weights target image safetensors synth-config register-config train-config checkpoint-state
+           capture-json cameras-json keypoints2d keypoints3d registration-json dataset-manifest)
 fi
 echo "CPU: $(lscpu | sed -n 's/^Model name: *//p'), commit $(git rev-parse --short HEAD), ${seconds} s per reader"
 echo

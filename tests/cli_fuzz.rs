@@ -18,10 +18,13 @@ fn saved_inputs_replay_cleanly_and_every_reader_survives_a_short_run() {
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{out}{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.contains("ply: 2 saved inputs replayed"), "{out}");
+    assert!(out.contains("registration-json: 1 saved inputs replayed"), "{out}");
     let o = bin().args(["fuzz", "--seconds", "1", "--found", f]).output().unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{out}{}", String::from_utf8_lossy(&o.stderr));
-    for reader in ["obj", "ply", "bvh", "rig", "weights", "target", "image", "safetensors", "train-config"] {
+    for reader in
+        ["obj", "ply", "bvh", "weights", "image", "safetensors", "train-config", "cameras-json", "dataset-manifest"]
+    {
         assert!(out.contains(&format!("{reader}: ")) && out.contains(" cases in "), "{reader}: {out}");
     }
     assert!(std::fs::read_dir(found.path()).unwrap().next().is_none(), "nothing found, nothing left behind");

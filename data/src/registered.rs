@@ -181,7 +181,10 @@ impl RegisteredSequence {
         let garment = read_template(&root.join("garment_rest.obj"))?;
         let nb = body.mesh.num_vertices();
         if body_weights.offsets.len() != nb + 1
+            || body_weights.offsets.first() != Some(&0)
+            || body_weights.offsets.windows(2).any(|w| w[0] > w[1])
             || body_weights.offsets.last() != Some(&body_weights.joints.len())
+            || body_weights.weights.iter().any(|w| !w.is_finite() || *w < 0.0)
             || body_weights.joints.len() != body_weights.weights.len()
             || body_weights.joints.iter().any(|&j| j as usize >= rig.len())
         {

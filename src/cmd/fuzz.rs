@@ -16,7 +16,9 @@ use std::time::{Duration, Instant};
 #[derive(clap::Args)]
 pub struct FuzzArgs {
     /// Readers to fuzz (default: all): obj, ply, bvh, rig, weights, target, image, safetensors,
-    /// synth-config, register-config, train-config, checkpoint-state.
+    /// synth-config, register-config, train-config, checkpoint-state, and in a real capture or
+    /// dataset folder capture-json, cameras-json, keypoints2d, keypoints3d, registration-json,
+    /// dataset-manifest.
     pub readers: Vec<String>,
     /// Seconds per reader.
     #[arg(long, default_value_t = 10.0)]
@@ -35,12 +37,59 @@ pub struct FuzzArgs {
     pub max_rss_mb: u64,
 }
 
-/// A reader under test: the file name its input gets, and what reads it.
+/// A reader under test: the file name its input gets, and what reads it. A folder reader's
+/// input is one file (`file`, relative) of a copy of a real folder (`folder`), and `run` gets
+/// the folder.
 struct Reader {
     name: &'static str,
     file: &'static str,
     seeds: Vec<Vec<u8>>,
+    folder: Option<PathBuf>,
     run: Box<dyn Fn(&Path) -> Result<(), String>>,
+}
+
+fn copy_dir(from: &Path, to: &Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(to)?;
+    for e in std::fs::read_dir(from)?.flatten() {
+        let dst = to.join(e.file_name());
+        if e.path().is_dir() { copy_dir(&e.path(), &dst)? } else { std::fs::copy(e.path(), dst).map(|_| ())? }
+    }
+    Ok(())
+}
+
+/// A one-frame synthetic capture (two cameras at 32²) and its dataset, the folder readers' seeds.
+fn seed_folders(work: &Path) -> anyhow::Result<(PathBuf, PathBuf)> {
+    let mut cfg = data::synth::config::SynthConfig::default();
+    cfg.motion.frames = "20..21".into();
+    cfg.cameras.per_ring = 1;
+    (cfg.cameras.width, cfg.cameras.height) = (32, 32);
+    cfg.render.texture_size = 64;
+    cfg.render.ao_rays = 4;
+    let capture = work.join("capture");
+    data::synth::synthesize(&cfg, &data::AssetPaths::default(), &capture, &|_, _| {})?;
+    let cap = data::capture::Capture::open(&capture)?;
+    let gt = data::registered::RegisteredSequence::open(&capture.join("gt"))?;
+    let opts = data::dataset::DatasetOptions {
+        geometry_size: 8,
+        texture_size: 8,
+        ao_size: 8,
+        ao_rays: 4,
+        validation_fraction: 0.0,
+        ..Default::default()
+    };
+    let dataset = work.join("dataset");
+    data::dataset::build_dataset(&cap, &gt, "ground truth", &opts, &dataset, &|_, _| {})?;
+    Ok((capture, dataset))
+}
+
+/// Everything a capture folder is read for, as the commands read it.
+fn read_capture(root: &Path) -> Result<(), String> {
+    let c = data::capture::Capture::open(root).map_err(err)?;
+    c.read_keypoints2d(0).map_err(err)?;
+    c.read_keypoints3d(0).map_err(err)?;
+    c.read_scan(0).map_err(err)?;
+    c.read_image(0, 0).map_err(err)?;
+    c.read_segmentation(0, 0).map(|_| ()).map_err(err)
 }
 
 fn asset(rel: &str) -> PathBuf {
@@ -103,53 +152,100 @@ fn readers(work: &Path) -> anyhow::Result<Vec<Reader>> {
         .context("no face-unit target among the assets")?;
     let config = |name: &str| read(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("configs").join(name));
     let train_configs = vec![config("tiny.toml")?, config("small.toml")?];
-    Ok(vec![
+    let (capture, dataset) = seed_folders(work)?;
+    let in_capture = |name: &'static str, file: &'static str| -> anyhow::Result<Reader> {
+        Ok(Reader {
+            name,
+            file,
+            seeds: vec![read(&capture.join(file))?],
+            folder: Some(capture.clone()),
+            run: Box::new(read_capture),
+        })
+    };
+    let frame = format!("{}.json", data::capture::frame_name(0));
+    let kp2 = Box::leak(format!("keypoints2d/{frame}").into_boxed_str());
+    let kp3 = Box::leak(format!("keypoints3d/{frame}").into_boxed_str());
+    let mut folder_readers = vec![
+        in_capture("capture-json", "capture.json")?,
+        in_capture("cameras-json", "cameras.json")?,
+        in_capture("keypoints2d", kp2)?,
+        in_capture("keypoints3d", kp3)?,
+    ];
+    folder_readers.push(Reader {
+        name: "registration-json",
+        file: "gt/registration.json",
+        seeds: vec![read(&capture.join("gt/registration.json"))?],
+        folder: Some(capture.clone()),
+        run: Box::new(|root| {
+            let seq = data::registered::RegisteredSequence::open(&root.join("gt")).map_err(err)?;
+            (0..seq.num_frames()).try_for_each(|f| seq.garment_vertices(f).map(|_| ()).map_err(err))
+        }),
+    });
+    folder_readers.push(Reader {
+        name: "dataset-manifest",
+        file: "manifest.json",
+        seeds: vec![read(&dataset.join("manifest.json"))?],
+        folder: Some(dataset.clone()),
+        run: Box::new(|root| {
+            let ds = data::dataset::UvDataset::open(root).map_err(err)?;
+            ds.manifest.frames.iter().try_for_each(|&f| ds.read_frame(f).map(|_| ()).map_err(err))
+        }),
+    });
+    let mut readers = vec![
         Reader {
             name: "obj",
             file: "m.obj",
             seeds: obj_seeds()?,
+            folder: None,
             run: Box::new(|p| geometry::obj::ObjMesh::read(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "ply",
             file: "s.ply",
             seeds: vec![read(&ply)?],
+            folder: None,
             run: Box::new(|p| geometry::ply::read_ply(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "bvh",
             file: "c.bvh",
             seeds: vec![bvh_seed()?],
+            folder: None,
             run: Box::new(|p| geometry::bvh::Bvh::read(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "rig",
             file: "rig.json",
             seeds: vec![read(&rig_path)?],
+            folder: None,
             run: Box::new(move |p| geometry::rig::Rig::load(p, &base, 1.0).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "weights",
             file: "weights.json",
             seeds: vec![read(&asset("makehuman/rigs/weights.cmu_mb.json"))?],
+            folder: None,
             run: Box::new(move |p| geometry::rig::SkinWeights::load(p, &rig, nv).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "target",
             file: "t.target",
             seeds: vec![read(&faceunit)?],
+            folder: None,
             run: Box::new(|p| geometry::targets::Target::read(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "image",
             file: "i.png",
             seeds: vec![read(&asset("segmentation/body_parts_segmentation.png"))?],
+            folder: None,
             run: Box::new(|p| data::image::Image8::read(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "safetensors",
             file: "f.safetensors",
             seeds: vec![read(&st)?],
+            folder: None,
             run: Box::new(|p| {
                 data::tensors::check_header(p).map_err(err)?;
                 data::tensors::read_tensors(p).map(|_| ()).map_err(err)
@@ -159,27 +255,33 @@ fn readers(work: &Path) -> anyhow::Result<Vec<Reader>> {
             name: "synth-config",
             file: "synth.toml",
             seeds: vec![config("synth.toml")?],
+            folder: None,
             run: Box::new(|p| data::synth::config::SynthConfig::load(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "register-config",
             file: "register.toml",
             seeds: vec![config("register.toml")?],
+            folder: None,
             run: Box::new(|p| data::register::config::RegisterConfig::load(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "train-config",
             file: "train.toml",
             seeds: train_configs,
+            folder: None,
             run: Box::new(|p| train::config::TrainingConfig::load(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "checkpoint-state",
             file: "state.json",
             seeds: vec![state_json],
+            folder: None,
             run: Box::new(|p| train::checkpoint::read_state(p.parent().unwrap(), "abc").map(|_| ()).map_err(err)),
         },
-    ])
+    ];
+    readers.extend(folder_readers);
+    Ok(readers)
 }
 
 /// xorshift64*: the cases are a function of `--seed`.
@@ -325,15 +427,21 @@ fn fuzz(a: &FuzzArgs, work: &Path) -> anyhow::Result<()> {
     for r in chosen {
         // The case's file lies under `--found`: after a crash that no unwinding catches (an
         // allocation failure aborts), the input that caused it is still there.
-        let path = a.found.join(".current").join(r.name).join(r.file);
+        let case_root = a.found.join(".current").join(r.name);
+        let path = case_root.join(r.file);
+        if let Some(folder) = &r.folder {
+            let _ = std::fs::remove_dir_all(&case_root);
+            copy_dir(folder, &case_root)?;
+        }
         std::fs::create_dir_all(path.parent().unwrap())?;
+        let target = if r.folder.is_some() { case_root.clone() } else { path.clone() };
         if let Some(dir) = &a.replay {
             let inputs: Vec<PathBuf> = std::fs::read_dir(dir.join(r.name))
                 .map(|rd| rd.flatten().map(|e| e.path()).collect())
                 .unwrap_or_default();
             for input in &inputs {
                 std::fs::write(&path, read(input)?)?;
-                if let Some(problem) = case(r, &path, hang) {
+                if let Some(problem) = case(r, &target, hang) {
                     println!("{} {}: {problem}", r.name, input.display());
                     findings += 1;
                 }
@@ -350,7 +458,7 @@ fn fuzz(a: &FuzzArgs, work: &Path) -> anyhow::Result<()> {
             let input = mutate(seed, &mut rng);
             std::fs::write(&path, &input)?;
             let t = Instant::now();
-            let problem = case(r, &path, hang);
+            let problem = case(r, &target, hang);
             slowest = slowest.max(t.elapsed());
             cases += 1;
             if let Some(problem) = problem {
