@@ -1,13 +1,8 @@
 //! `twolayer bench-step` as a user runs it: the tiny config's step on flex, the machine-readable
 //! last line, and a clear refusal of bad options.
 
-use std::process::Command;
-
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_twolayer"));
-    c.current_dir(env!("CARGO_MANIFEST_DIR"));
-    c
-}
+mod common;
+use common::bin;
 
 #[test]
 fn bench_step_times_the_tiny_step_and_refuses_bad_options() {

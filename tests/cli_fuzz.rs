@@ -2,13 +2,8 @@
 //! refused cleanly now, every reader survives a short mutation run, and the command itself
 //! reports a panicking input as a finding.
 
-use std::process::Command;
-
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_twolayer"));
-    c.current_dir(env!("CARGO_MANIFEST_DIR"));
-    c
-}
+mod common;
+use common::bin;
 
 #[test]
 fn saved_inputs_replay_cleanly_and_every_reader_survives_a_short_run() {

@@ -5,20 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_twolayer"));
-    c.current_dir(env!("CARGO_MANIFEST_DIR"));
-    c
-}
-
-fn s(p: &Path) -> String {
-    p.to_str().unwrap().to_string()
-}
-
-fn ok(c: &mut Command) {
-    let o = c.output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
+mod common;
+use common::{SMALL_CAPTURE, bin, ok, s};
 
 /// Every file under `root` (relative path, bytes), but the timing summaries.
 fn files(root: &Path) -> Vec<(PathBuf, Vec<u8>)> {
@@ -65,7 +53,7 @@ fn killed_synth_and_dataset_runs_rerun_to_the_uninterrupted_output() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let cfg = d.join("synth.toml");
-    std::fs::write(&cfg, "[motion]\nframes = \"20..36\"\n[cameras]\nper_ring = 1\nwidth = 64\nheight = 64\n[render]\ntexture_size = 128\nao_rays = 8\n").unwrap();
+    std::fs::write(&cfg, SMALL_CAPTURE).unwrap();
     let synth = |out: &Path| {
         let mut c = bin();
         c.args(["synth", "--config", &s(&cfg), "--out", &s(out)]);

@@ -2,19 +2,10 @@
 //! its last complete checkpoint and ends where an uninterrupted run ends.
 
 use std::path::Path;
-use std::process::Command;
 use std::time::{Duration, Instant};
 
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_twolayer"));
-    c.current_dir(env!("CARGO_MANIFEST_DIR"));
-    c
-}
-
-fn ok(c: &mut Command) {
-    let o = c.output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
+mod common;
+use common::{bin, ok};
 
 fn rows(run: &Path) -> Vec<String> {
     std::fs::read_to_string(run.join("metrics.csv"))

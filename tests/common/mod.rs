@@ -1,0 +1,24 @@
+//! What the command-line tests share: the binary, run from the repository root.
+#![allow(dead_code)]
+
+use std::path::Path;
+use std::process::Command;
+
+/// A small synthetic capture's config: 16 frames, 3 cameras at 64².
+pub const SMALL_CAPTURE: &str = "[motion]\nframes = \"20..36\"\n[cameras]\nper_ring = 1\nwidth = 64\nheight = 64\n[render]\ntexture_size = 128\nao_rays = 8\n";
+
+pub fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_twolayer"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+/// Runs `c` and fails the test with its stderr unless it succeeds.
+pub fn ok(c: &mut Command) {
+    let o = c.output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+pub fn s(p: &Path) -> String {
+    p.to_str().unwrap().to_string()
+}
