@@ -2,6 +2,7 @@
 //! its last complete checkpoint and ends where an uninterrupted run ends.
 
 use std::path::Path;
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 mod common;
@@ -67,4 +68,26 @@ fn a_killed_run_resumes_and_matches_an_uninterrupted_one() {
     assert_eq!(o.status.code(), Some(0), "{err}");
     assert!(err.contains("00000030: optim.bpk is damaged") && err.contains("00000029, the newest intact"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
+
+    // The disk fills while a checkpoint is written (a 256 KiB file-size limit, with SIGXFSZ
+    // ignored so that the write fails with EFBIG instead of killing the process): training stops
+    // with an error naming the checkpoint, the last good one stays intact, and once there is
+    // room again `--resume` goes on from it.
+    ok(&mut train_for("full", "2", &[]));
+    let mut args = vec![env!("CARGO_BIN_EXE_twolayer").to_string()];
+    args.extend(train_for("full", "4", &["--resume"]).get_args().map(|a| a.to_string_lossy().into_owned()));
+    let quoted: Vec<String> = args.iter().map(|a| format!("'{a}'")).collect();
+    let o = Command::new("bash")
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["-c", &format!("trap '' XFSZ; ulimit -f 256; exec {}", quoted.join(" "))])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("checkpoints") && err.contains("File too large") && !err.contains("panicked"), "{err}");
+    let (it, last) = train::checkpoint::latest(&d.join("full")).unwrap();
+    assert_eq!(it, 2);
+    train::checkpoint::verify(&last).unwrap();
+    ok(&mut train_for("full", "4", &["--resume"]));
+    assert_eq!(train::checkpoint::latest(&d.join("full")).unwrap().0, 4);
 }
