@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Soak: `tiny` training for ITERATIONS (default 2000) on a small synthetic capture, sampling the
-# process's resident memory and open file descriptors every 0.5 s. Prints the curve's summary
+# process's resident memory and open file descriptors every 0.5 s. The losses at 35 % and 70 % of
+# the run are injected as NaN, so that the roll-back to the last checkpoint runs twice. Prints the curve's summary
 # (RSS at 10 / 25 / 50 / 75 / 100 % of the run, the most file descriptors open) and writes the
 # samples to OUT/soak.csv (seconds, iteration, rss_mb, fds).
 # Usage: scripts/soak.sh [ITERATIONS] [OUT]
@@ -12,9 +13,10 @@ cargo build --locked --quiet
 bin=target/debug/twolayer
 rm -rf "$out" && mkdir -p "$out"
 printf '[motion]\nframes = "20..36"\n[cameras]\nper_ring = 1\nwidth = 64\nheight = 64\n[render]\ntexture_size = 128\nao_rays = 8\n' > "$out/synth.toml"
-"$bin" synth --config "$out/synth.toml" --out "$out/capture" > /dev/null
-"$bin" dataset --capture "$out/capture" --from-gt --out "$out/dataset" --geometry-size 16 --texture-size 16 --ao-size 16 > /dev/null
-"$bin" train --config configs/tiny.toml --data "$out/dataset" --run "$out/run" --iterations "$iterations" --checkpoint-every 100 > "$out/train.log" 2>&1 &
+"$bin" --quiet synth --config "$out/synth.toml" --out "$out/capture" > /dev/null
+"$bin" --quiet dataset --capture "$out/capture" --from-gt --out "$out/dataset" --geometry-size 16 --texture-size 16 --ao-size 16 > /dev/null
+"$bin" train --config configs/tiny.toml --data "$out/dataset" --run "$out/run" --iterations "$iterations" --checkpoint-every 100 \
+  --inject-nan-at "$((iterations * 35 / 100)),$((iterations * 70 / 100))" > "$out/train.log" 2>&1 &
 pid=$!
 echo "seconds,iteration,rss_mb,fds" > "$out/soak.csv"
 start=$(date +%s.%N)
@@ -28,6 +30,7 @@ while kill -0 "$pid" 2> /dev/null; do
 done
 wait "$pid"
 echo "CPU: $(lscpu | sed -n 's/^Model name: *//p'), commit $(git rev-parse --short HEAD), tiny, $iterations iterations"
+echo "roll-backs: $(grep -c 'rolling back' "$out/train.log"); $(grep '^trained' "$out/train.log")"
 python3 - "$out/soak.csv" <<'PY'
 import csv, sys
 rows = [r for r in csv.DictReader(open(sys.argv[1])) if r["iteration"].isdigit()]

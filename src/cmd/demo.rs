@@ -55,6 +55,7 @@ fn train_args(ds: &Path, run: &Path, iterations: Option<usize>) -> train::TrainA
         iterations,
         checkpoint_every: None,
         resume: false,
+        inject_nan_at: Vec::new(),
     }
 }
 

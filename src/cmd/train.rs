@@ -22,6 +22,10 @@ pub struct TrainArgs {
     /// Continue from the run's last complete checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Fault injection for soak tests: treat the losses of these iterations as NaN (each once),
+    /// so that the roll-back runs (`scripts/soak.sh`).
+    #[arg(long, value_delimiter = ',', hide = true)]
+    pub inject_nan_at: Vec<usize>,
 }
 
 pub fn run(a: TrainArgs) -> anyhow::Result<()> {
@@ -31,6 +35,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         iterations: a.iterations,
         checkpoint_every: a.checkpoint_every,
         resume: a.resume,
+        inject_nan_at: a.inject_nan_at.clone(),
         ..TrainOptions::default()
     };
     let bar = progress_bar(0, "train");
