@@ -30,6 +30,14 @@ fn bench_step_times_the_tiny_step_and_refuses_bad_options() {
         .output()
         .unwrap();
     assert!(q.status.success() && !String::from_utf8_lossy(&q.stderr).contains("bench-step"), "{q:?}");
+    // From another folder the default configs are the binary's own copies.
+    let elsewhere = tempfile::tempdir().unwrap();
+    let o = bin()
+        .current_dir(elsewhere.path())
+        .args(["bench-step", "--config", "configs/tiny.toml", "--batch", "1", "--iterations", "1", "--warmup", "0"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // Zero iterations and a missing config: one-line errors, non-zero exit.
     let o = bin().args(["bench-step", "--config", "configs/tiny.toml", "--iterations", "0"]).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("at least 1"));

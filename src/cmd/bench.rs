@@ -27,7 +27,7 @@ pub struct BenchStepArgs {
 }
 
 pub fn run(a: BenchStepArgs) -> anyhow::Result<()> {
-    let cfg = TrainingConfig::load(&a.config)?;
+    let cfg = TrainingConfig::from_toml_str(&super::config_text(&a.config)?, &a.config)?;
     let body = a.body.load()?;
     let conv = match a.conv.as_str() {
         "im2col" => ConvMethod::Im2col,

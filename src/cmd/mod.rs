@@ -45,7 +45,30 @@ impl StageBars {
     }
 }
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+/// The default configs, carried by the binary so that `configs/NAME.toml` works from any folder.
+const BUNDLED_CONFIGS: [(&str, &str); 5] = [
+    ("configs/tiny.toml", include_str!("../../configs/tiny.toml")),
+    ("configs/small.toml", include_str!("../../configs/small.toml")),
+    ("configs/paper.toml", include_str!("../../configs/paper.toml")),
+    ("configs/synth.toml", include_str!("../../configs/synth.toml")),
+    ("configs/register.toml", include_str!("../../configs/register.toml")),
+];
+
+/// A config file's text: the file when it exists, otherwise — for one of the default names
+/// `configs/NAME.toml` — the copy the binary carries.
+pub fn config_text(path: &Path) -> anyhow::Result<String> {
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok(text),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => BUNDLED_CONFIGS
+            .iter()
+            .find(|(name, _)| Path::new(name) == path)
+            .map(|(_, text)| text.to_string())
+            .ok_or_else(|| anyhow::anyhow!("{}: {e}", path.display())),
+        Err(e) => Err(anyhow::anyhow!("{}: {e}", path.display())),
+    }
+}
 
 /// Body asset overrides shared by the commands (defaults: the committed MakeHuman assets).
 #[derive(clap::Args, Clone, Debug, Default)]

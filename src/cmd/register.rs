@@ -28,7 +28,7 @@ pub struct RegisterArgs {
 }
 
 pub fn run(a: RegisterArgs) -> anyhow::Result<()> {
-    let cfg = RegisterConfig::load(&a.config)?;
+    let cfg = RegisterConfig::from_toml(&super::config_text(&a.config)?, &a.config)?;
     let capture = Capture::open(&a.capture)?;
     let body = a.body.load()?;
     let frames = match &a.frames {

@@ -30,7 +30,7 @@ fn parse_resolution(s: &str) -> Result<(u32, u32), String> {
 }
 
 pub fn run(a: SynthArgs) -> anyhow::Result<()> {
-    let mut cfg = SynthConfig::load(&a.config)?;
+    let mut cfg = SynthConfig::from_toml(&super::config_text(&a.config)?, &a.config)?;
     if let Some(b) = a.bvh {
         cfg.motion.bvh = Some(b);
     }

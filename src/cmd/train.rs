@@ -29,7 +29,7 @@ pub struct TrainArgs {
 }
 
 pub fn run(a: TrainArgs) -> anyhow::Result<()> {
-    let cfg = TrainingConfig::load(&a.config)?;
+    let cfg = TrainingConfig::from_toml_str(&super::config_text(&a.config)?, &a.config)?;
     let opts = TrainOptions {
         backend: a.device,
         iterations: a.iterations,
