@@ -6,7 +6,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{SMALL_CAPTURE, bin, ok, s};
+use common::{SMALL_CAPTURE, SMALL_MAPS, bin, ok, s};
 
 /// Every file under `root` (relative path, bytes), but the timing summaries.
 fn files(root: &Path) -> Vec<(PathBuf, Vec<u8>)> {
@@ -70,14 +70,7 @@ fn killed_synth_and_dataset_runs_rerun_to_the_uninterrupted_output() {
 
     let dataset = |out: &Path| {
         let mut c = bin();
-        c.args(["dataset", "--capture", &s(&reference), "--from-gt", "--out", &s(out)]).args([
-            "--geometry-size",
-            "16",
-            "--texture-size",
-            "16",
-            "--ao-size",
-            "16",
-        ]);
+        c.args(["dataset", "--capture", &s(&reference), "--from-gt", "--out", &s(out)]).args(SMALL_MAPS);
         c
     };
     let (ds_ref, ds_killed) = (d.join("ds_ref"), d.join("ds_killed"));

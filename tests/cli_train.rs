@@ -6,7 +6,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{bin, ok};
+use common::{SMALL_MAPS, bin, ok};
 
 fn rows(run: &Path) -> Vec<String> {
     std::fs::read_to_string(run.join("metrics.csv"))
@@ -24,14 +24,9 @@ fn a_killed_run_resumes_and_matches_an_uninterrupted_one() {
     std::fs::write(&synth, "[motion]\nframes = \"20..30\"\n[cameras]\nper_ring = 1\nwidth = 64\nheight = 64\n[render]\ntexture_size = 128\nao_rays = 8\n").unwrap();
     let s = |p: &Path| p.to_str().unwrap().to_string();
     ok(bin().args(["synth", "--config", &s(&synth), "--out", &s(&d.join("cap"))]));
-    ok(bin().args(["dataset", "--capture", &s(&d.join("cap")), "--from-gt", "--out", &s(&d.join("ds"))]).args([
-        "--geometry-size",
-        "16",
-        "--texture-size",
-        "16",
-        "--ao-size",
-        "16",
-    ]));
+    ok(bin()
+        .args(["dataset", "--capture", &s(&d.join("cap")), "--from-gt", "--out", &s(&d.join("ds"))])
+        .args(SMALL_MAPS));
     let train_for = |run: &str, iterations: &str, extra: &[&str]| {
         let mut c = bin();
         c.args(["train", "--config", "configs/tiny.toml", "--data", &s(&d.join("ds")), "--run", &s(&d.join(run))])

@@ -7,6 +7,9 @@ use std::process::Command;
 /// A small synthetic capture's config: 16 frames, 3 cameras at 64².
 pub const SMALL_CAPTURE: &str = "[motion]\nframes = \"20..36\"\n[cameras]\nper_ring = 1\nwidth = 64\nheight = 64\n[render]\ntexture_size = 128\nao_rays = 8\n";
 
+/// `twolayer dataset`'s map sizes for the small captures: 16² geometry, texture and AO.
+pub const SMALL_MAPS: [&str; 6] = ["--geometry-size", "16", "--texture-size", "16", "--ao-size", "16"];
+
 pub fn bin() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_twolayer"));
     c.current_dir(env!("CARGO_MANIFEST_DIR"));
