@@ -203,6 +203,9 @@ impl Capture {
                 format!("{} keypoints, capture.json names {}", k.len(), self.meta.keypoint_names.len()),
             ));
         }
+        if let Some(i) = k.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+            return Err(DataError::invalid(&p, format!("keypoint {i} is not finite: {:?}", k[i])));
+        }
         Ok(k.into_iter().map(Vec3::from_array).collect())
     }
 
@@ -210,10 +213,23 @@ impl Capture {
     pub fn read_keypoints2d(&self, frame: usize) -> Result<Vec<Vec<(f32, f32, bool)>>> {
         let p = self.keypoints2d_path(frame);
         let m: BTreeMap<String, Vec<(f32, f32, bool)>> = read_json(&p)?;
+        let n = self.meta.keypoint_names.len();
         self.meta
             .cameras
             .iter()
-            .map(|c| m.get(c).cloned().ok_or_else(|| DataError::invalid(&p, format!("no keypoints for camera '{c}'"))))
+            .map(|c| {
+                let k = m.get(c).ok_or_else(|| DataError::invalid(&p, format!("no keypoints for camera '{c}'")))?;
+                if k.len() != n {
+                    return Err(DataError::invalid(
+                        &p,
+                        format!("camera '{c}': {} keypoints, capture.json names {n}", k.len()),
+                    ));
+                }
+                if let Some(i) = k.iter().position(|(x, y, _)| !x.is_finite() || !y.is_finite()) {
+                    return Err(DataError::invalid(&p, format!("camera '{c}': keypoint {i} is not finite")));
+                }
+                Ok(k.clone())
+            })
             .collect()
     }
 

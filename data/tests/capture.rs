@@ -441,6 +441,24 @@ fn broken_capture_folders_give_clear_errors() {
     std::fs::write(p.join("cameras.json"), "[{\"name\": 1}").unwrap();
     let e = err(&p);
     assert!(e.contains("cameras.json") && e.contains("invalid JSON"), "{e}");
+    // Keypoints: a value past f32's range, a camera with one keypoint too few.
+    let p = fresh("keypoints");
+    let cap = Capture::open(&p).unwrap();
+    let k3 = cap.keypoints3d_path(1);
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&k3).unwrap()).unwrap();
+    v[0][1] = serde_json::json!(1e39);
+    std::fs::write(&k3, v.to_string()).unwrap();
+    let e = cap.read_keypoints3d(1).unwrap_err().to_string();
+    assert!(e.contains("000001.json") && e.contains("not finite"), "{e}");
+    let k2 = cap.keypoints2d_path(2);
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&k2).unwrap()).unwrap();
+    v["cam03"].as_array_mut().unwrap().pop();
+    std::fs::write(&k2, v.to_string()).unwrap();
+    let e = cap.read_keypoints2d(2).unwrap_err().to_string();
+    assert!(
+        e.contains("000002.json") && e.contains("camera 'cam03'") && e.contains("keypoints, capture.json names"),
+        "{e}"
+    );
     // The registered meshes and the capture must agree on the frame count.
     let p = fresh("frames");
     let poses = p.join("gt/poses.json");
