@@ -129,11 +129,17 @@ pub fn clean_partial(run: &Path) {
 }
 
 /// Checks a checkpoint's files against its manifest: each required file listed, each listed
-/// file present with its sha256.
+/// file present with its sha256. A checkpoint without a manifest (written before they existed)
+/// passes with a warning.
 pub fn verify(dir: &Path) -> Result<(), CheckpointError> {
     let bad = |msg: String| CheckpointError::Invalid { path: dir.to_path_buf(), msg };
     let p = dir.join(MANIFEST);
-    let text = std::fs::read_to_string(&p).map_err(|e| bad(format!("no readable {MANIFEST} ({e})")))?;
+    if !p.exists() {
+        // Written before checkpoints carried manifests: usable, but nothing to check it against.
+        eprintln!("warning: {}: no {MANIFEST} (an older checkpoint), its files are not verified", dir.display());
+        return Ok(());
+    }
+    let text = std::fs::read_to_string(&p).map_err(|e| bad(format!("unreadable {MANIFEST} ({e})")))?;
     let manifest: BTreeMap<String, String> =
         serde_json::from_str(&text).map_err(|e| bad(format!("corrupt {MANIFEST}: {e}")))?;
     if let Some(missing) = REQUIRED.iter().find(|f| !manifest.contains_key(**f)) {
@@ -246,7 +252,7 @@ mod tests {
         let e = verify(&l[2].1).unwrap_err().to_string();
         assert!(e.contains("00000030") && e.contains("model.bpk is damaged"), "{e}");
         assert_eq!(latest_intact(run.path(), "h").unwrap().unwrap().0, 20);
-        // An emptied config, a truncated state, a missing manifest: each damages its checkpoint.
+        // An emptied config, a truncated state: each damages its checkpoint.
         std::fs::write(l[1].1.join("config.json"), "").unwrap();
         assert!(verify(&l[1].1).unwrap_err().to_string().contains("config.json is damaged"));
         let st = l[0].1.join("state.json");
@@ -254,8 +260,11 @@ mod tests {
         std::fs::write(&st, &text[..text.len() / 2]).unwrap();
         let e = latest_intact(run.path(), "h").unwrap_err().to_string();
         assert!(e.contains("every checkpoint is damaged") && e.contains("state.json is damaged"), "{e}");
+        // An older checkpoint without a manifest is used unverified; a corrupt manifest is damage.
         std::fs::remove_file(l[2].1.join(MANIFEST)).unwrap();
-        assert!(verify(&l[2].1).unwrap_err().to_string().contains("no readable manifest.json"));
+        verify(&l[2].1).unwrap();
+        std::fs::write(l[1].1.join(MANIFEST), "{").unwrap();
+        assert!(verify(&l[1].1).unwrap_err().to_string().contains("corrupt manifest.json"));
         // A run without checkpoints has nothing to resume, and that is no error.
         assert!(latest_intact(tempfile::tempdir().unwrap().path(), "h").unwrap().is_none());
     }
