@@ -48,6 +48,18 @@ fn kill_when(mut cmd: Command, out: &Path, files: usize) {
     assert!(!out.exists(), "a killed run left {}", out.display());
 }
 
+/// Runs `command` into `reference`; into `killed` kills it at its first file and halfway, then
+/// runs it to the end: the two outputs must be equal.
+fn kill_twice_and_rerun(what: &str, command: &dyn Fn(&Path) -> Command, reference: &Path, killed: &Path) {
+    ok(&mut command(reference));
+    let all = count_files(reference);
+    for at in [1, all / 2] {
+        kill_when(command(killed), killed, at);
+    }
+    ok(&mut command(killed));
+    assert!(files(reference) == files(killed), "{what}: the rerun differs from the uninterrupted run");
+}
+
 #[test]
 fn killed_synth_and_dataset_runs_rerun_to_the_uninterrupted_output() {
     let dir = tempfile::tempdir().unwrap();
@@ -59,26 +71,12 @@ fn killed_synth_and_dataset_runs_rerun_to_the_uninterrupted_output() {
         c.args(["synth", "--config", &s(&cfg), "--out", &s(out)]);
         c
     };
-    let (reference, killed) = (d.join("ref"), d.join("killed"));
-    ok(&mut synth(&reference));
-    let all = count_files(&reference);
-    for at in [1, all / 2] {
-        kill_when(synth(&killed), &killed, at);
-    }
-    ok(&mut synth(&killed));
-    assert!(files(&reference) == files(&killed), "synth: the rerun differs from the uninterrupted run");
-
+    let reference = d.join("ref");
+    kill_twice_and_rerun("synth", &synth, &reference, &d.join("killed"));
     let dataset = |out: &Path| {
         let mut c = bin();
         c.args(["dataset", "--capture", &s(&reference), "--from-gt", "--out", &s(out)]).args(SMALL_MAPS);
         c
     };
-    let (ds_ref, ds_killed) = (d.join("ds_ref"), d.join("ds_killed"));
-    ok(&mut dataset(&ds_ref));
-    let all = count_files(&ds_ref);
-    for at in [1, all / 2] {
-        kill_when(dataset(&ds_killed), &ds_killed, at);
-    }
-    ok(&mut dataset(&ds_killed));
-    assert!(files(&ds_ref) == files(&ds_killed), "dataset: the rerun differs from the uninterrupted run");
+    kill_twice_and_rerun("dataset", &dataset, &d.join("ds_ref"), &d.join("ds_killed"));
 }

@@ -42,7 +42,7 @@ pub struct FuzzArgs {
 /// the folder.
 struct Reader {
     name: &'static str,
-    file: &'static str,
+    file: String,
     seeds: Vec<Vec<u8>>,
     folder: Option<PathBuf>,
     run: Box<dyn Fn(&Path) -> Result<(), String>>,
@@ -153,27 +153,25 @@ fn readers(work: &Path) -> anyhow::Result<Vec<Reader>> {
     let config = |name: &str| read(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("configs").join(name));
     let train_configs = vec![config("tiny.toml")?, config("small.toml")?];
     let (capture, dataset) = seed_folders(work)?;
-    let in_capture = |name: &'static str, file: &'static str| -> anyhow::Result<Reader> {
+    let in_capture = |name: &'static str, file: String| -> anyhow::Result<Reader> {
         Ok(Reader {
             name,
+            seeds: vec![read(&capture.join(&file))?],
             file,
-            seeds: vec![read(&capture.join(file))?],
             folder: Some(capture.clone()),
             run: Box::new(read_capture),
         })
     };
     let frame = format!("{}.json", data::capture::frame_name(0));
-    let kp2 = Box::leak(format!("keypoints2d/{frame}").into_boxed_str());
-    let kp3 = Box::leak(format!("keypoints3d/{frame}").into_boxed_str());
     let mut folder_readers = vec![
-        in_capture("capture-json", "capture.json")?,
-        in_capture("cameras-json", "cameras.json")?,
-        in_capture("keypoints2d", kp2)?,
-        in_capture("keypoints3d", kp3)?,
+        in_capture("capture-json", "capture.json".into())?,
+        in_capture("cameras-json", "cameras.json".into())?,
+        in_capture("keypoints2d", format!("keypoints2d/{frame}"))?,
+        in_capture("keypoints3d", format!("keypoints3d/{frame}"))?,
     ];
     folder_readers.push(Reader {
         name: "registration-json",
-        file: "gt/registration.json",
+        file: "gt/registration.json".into(),
         seeds: vec![read(&capture.join("gt/registration.json"))?],
         folder: Some(capture.clone()),
         run: Box::new(|root| {
@@ -183,7 +181,7 @@ fn readers(work: &Path) -> anyhow::Result<Vec<Reader>> {
     });
     folder_readers.push(Reader {
         name: "dataset-manifest",
-        file: "manifest.json",
+        file: "manifest.json".into(),
         seeds: vec![read(&dataset.join("manifest.json"))?],
         folder: Some(dataset.clone()),
         run: Box::new(|root| {
@@ -194,56 +192,56 @@ fn readers(work: &Path) -> anyhow::Result<Vec<Reader>> {
     let mut readers = vec![
         Reader {
             name: "obj",
-            file: "m.obj",
+            file: "m.obj".into(),
             seeds: obj_seeds()?,
             folder: None,
             run: Box::new(|p| geometry::obj::ObjMesh::read(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "ply",
-            file: "s.ply",
+            file: "s.ply".into(),
             seeds: vec![read(&ply)?],
             folder: None,
             run: Box::new(|p| geometry::ply::read_ply(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "bvh",
-            file: "c.bvh",
+            file: "c.bvh".into(),
             seeds: vec![bvh_seed()?],
             folder: None,
             run: Box::new(|p| geometry::bvh::Bvh::read(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "rig",
-            file: "rig.json",
+            file: "rig.json".into(),
             seeds: vec![read(&rig_path)?],
             folder: None,
             run: Box::new(move |p| geometry::rig::Rig::load(p, &base, 1.0).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "weights",
-            file: "weights.json",
+            file: "weights.json".into(),
             seeds: vec![read(&asset("makehuman/rigs/weights.cmu_mb.json"))?],
             folder: None,
             run: Box::new(move |p| geometry::rig::SkinWeights::load(p, &rig, nv).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "target",
-            file: "t.target",
+            file: "t.target".into(),
             seeds: vec![read(&faceunit)?],
             folder: None,
             run: Box::new(|p| geometry::targets::Target::read(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "image",
-            file: "i.png",
+            file: "i.png".into(),
             seeds: vec![read(&asset("segmentation/body_parts_segmentation.png"))?],
             folder: None,
             run: Box::new(|p| data::image::Image8::read(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "safetensors",
-            file: "f.safetensors",
+            file: "f.safetensors".into(),
             seeds: vec![read(&st)?],
             folder: None,
             run: Box::new(|p| {
@@ -253,28 +251,28 @@ fn readers(work: &Path) -> anyhow::Result<Vec<Reader>> {
         },
         Reader {
             name: "synth-config",
-            file: "synth.toml",
+            file: "synth.toml".into(),
             seeds: vec![config("synth.toml")?],
             folder: None,
             run: Box::new(|p| data::synth::config::SynthConfig::load(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "register-config",
-            file: "register.toml",
+            file: "register.toml".into(),
             seeds: vec![config("register.toml")?],
             folder: None,
             run: Box::new(|p| data::register::config::RegisterConfig::load(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "train-config",
-            file: "train.toml",
+            file: "train.toml".into(),
             seeds: train_configs,
             folder: None,
             run: Box::new(|p| train::config::TrainingConfig::load(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "checkpoint-state",
-            file: "state.json",
+            file: "state.json".into(),
             seeds: vec![state_json],
             folder: None,
             run: Box::new(|p| train::checkpoint::read_state(p.parent().unwrap(), "abc").map(|_| ()).map_err(err)),
@@ -428,7 +426,7 @@ fn fuzz(a: &FuzzArgs, work: &Path) -> anyhow::Result<()> {
         // The case's file lies under `--found`: after a crash that no unwinding catches (an
         // allocation failure aborts), the input that caused it is still there.
         let case_root = a.found.join(".current").join(r.name);
-        let path = case_root.join(r.file);
+        let path = case_root.join(&r.file);
         if let Some(folder) = &r.folder {
             let _ = std::fs::remove_dir_all(&case_root);
             copy_dir(folder, &case_root)?;
