@@ -107,6 +107,20 @@ pub struct RenderConfig {
     pub specular: f32,
     /// Blinn–Phong exponent (> 0): larger is a smaller, sharper highlight.
     pub shininess: f32,
+    /// The garment's printed pattern (`texture::garment_texture`).
+    pub garment_print: GarmentPrint,
+}
+
+/// The printed pattern of the synthetic garment, in its UV space.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum GarmentPrint {
+    /// Horizontal stripes and a grid of dots on a plain red shirt: the dots cover 13 % of the
+    /// garment and the stripes say nothing along themselves.
+    Stripes,
+    /// A four-colour patchwork of blobs (~60 mm) with dots over it: edges in every direction
+    /// everywhere on the garment.
+    Patchwork,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -228,6 +242,7 @@ impl Default for RenderConfig {
             ambient: 0.35,
             specular: 0.25,
             shininess: 32.0,
+            garment_print: GarmentPrint::Stripes,
         }
     }
 }

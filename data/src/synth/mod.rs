@@ -121,7 +121,7 @@ fn synthesize_into(
     let hips_y = body.rig.rest[0].y;
     let kinds = body_surface_kinds(body, &parts, hips_y + cfg.garment.hem_above_hips_mm + 10.0);
     let body_tex = body_texture(&body.uv, &kinds, cfg.render.texture_size);
-    let garment_tex = garment_texture(cfg.render.texture_size);
+    let garment_tex = garment_texture(cfg.render.texture_size, cfg.render.garment_print);
     let body_face_labels: Vec<u8> = kinds
         .iter()
         .zip(&body.uv.face_uvs)

@@ -3,6 +3,7 @@
 //! that texture misalignment shows and can be measured). Linear RGB in [0, 1].
 
 use crate::error::{DataError, Result};
+use super::config::GarmentPrint;
 use crate::image::Image8;
 use geometry::body::BodyModel;
 use geometry::uv::{NO_FACE, UvLayout, rasterize};
@@ -173,21 +174,31 @@ pub fn body_texture(layout: &UvLayout, kinds: &[SurfaceKind], size: usize) -> Te
     Texture { size, data }
 }
 
-/// The garment texture: a coloured shirt printed with stripes and a grid of dots in UV space.
-pub fn garment_texture(size: usize) -> Texture {
+/// The garment texture in its UV space (a UV unit is ~1.3 m of garment): a red shirt with a
+/// grid of dots over `print`'s ground (stripes, or a four-colour patchwork whose colour is the
+/// sign pattern of two independent noises, so its edges run in every direction).
+pub fn garment_texture(size: usize, print: GarmentPrint) -> Texture {
     let data = (0..size * size)
         .map(|i| {
             let p = Vec2::new((i % size) as f32 + 0.5, (i / size) as f32 + 0.5) / size as f32;
-            let base = Vec3::new(0.72, 0.16, 0.14) * (0.92 + 0.16 * value_noise(p * 16.0, 5));
-            let stripe = (p.y * 40.0).fract() < 0.22;
+            let tone = 0.92 + 0.16 * value_noise(p * 16.0, 5);
+            let red = Vec3::new(0.72, 0.16, 0.14) * tone;
+            let cream = Vec3::new(0.92, 0.92, 0.9);
             let cell = (p * 20.0).fract() - Vec2::splat(0.5);
-            let dot = cell.length() < 0.2;
-            if dot {
-                Vec3::new(0.95, 0.85, 0.2)
-            } else if stripe {
-                Vec3::new(0.92, 0.92, 0.9)
-            } else {
-                base
+            if cell.length() < 0.2 {
+                return Vec3::new(0.95, 0.85, 0.2);
+            }
+            match print {
+                GarmentPrint::Stripes if (p.y * 40.0).fract() < 0.22 => cream,
+                GarmentPrint::Stripes => red,
+                GarmentPrint::Patchwork => {
+                    match (value_noise(p * 22.0, 21) > 0.5, value_noise(p * 22.0 + Vec2::splat(7.3), 37) > 0.5) {
+                        (false, false) => red,
+                        (false, true) => cream,
+                        (true, false) => Vec3::new(0.12, 0.16, 0.35) * tone,
+                        (true, true) => Vec3::new(0.2, 0.45, 0.25) * tone,
+                    }
+                }
             }
         })
         .collect();
