@@ -43,6 +43,10 @@ enum Command {
     AblateWindow(cmd::avatar::AblateArgs),
     /// Drive the avatar by pose only and write both layers per frame.
     Animate(cmd::avatar::AnimateArgs),
+    /// The pose-driven avatar as one glTF 2.0 binary (body and clothing nodes, animated), and per-frame OBJ.
+    Export(cmd::export::ExportArgs),
+    /// Write a self-contained HTML page (three.js) that plays an exported avatar; optionally serve it.
+    View(cmd::export::ViewArgs),
     /// Render the trained avatar's textured layers into the capture's cameras; PSNR / SSIM against the photos.
     Render(cmd::render::RenderArgs),
     /// Fine-tune the trained avatar through the renderer on the captured photos (Eq. 3) into RUN/inverse.
@@ -76,6 +80,8 @@ fn main() -> ExitCode {
         Command::TrainTcn(a) => cmd::avatar::train_tcn(a),
         Command::AblateWindow(a) => cmd::avatar::ablate(a),
         Command::Animate(a) => cmd::avatar::animate(a),
+        Command::Export(a) => cmd::export::export(a),
+        Command::View(a) => cmd::export::view(a),
         Command::Render(a) => cmd::render::run(a).map(|_| ()),
         Command::InverseRender(a) => cmd::inverse::inverse_render(a),
         Command::Align(a) => cmd::inverse::align(a).map(|_| ()),

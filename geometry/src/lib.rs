@@ -6,6 +6,7 @@ pub mod body;
 pub mod bvh;
 pub mod camera;
 pub mod error;
+pub mod gltf;
 pub mod lbs;
 pub mod mesh;
 pub mod obj;

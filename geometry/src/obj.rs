@@ -185,8 +185,39 @@ pub fn write_obj(
     faces: &[[u32; 3]],
     uv: Option<(&[Vec2], &[[u32; 3]])>,
 ) -> Result<()> {
+    write_atomic(path, obj_text(positions, faces, uv, None).as_bytes())
+}
+
+/// A textured OBJ: `mtllib MTL`, `usemtl MATERIAL` and its UVs (see [`write_mtl`]).
+pub fn write_textured_obj(
+    path: &Path,
+    positions: &[Vec3],
+    faces: &[[u32; 3]],
+    uv: (&[Vec2], &[[u32; 3]]),
+    mtl: &str,
+    material: &str,
+) -> Result<()> {
+    write_atomic(path, obj_text(positions, faces, Some(uv), Some((mtl, material))).as_bytes())
+}
+
+/// An MTL file of one unlit material whose diffuse colour is the image `texture` (a path
+/// relative to the MTL file).
+pub fn write_mtl(path: &Path, material: &str, texture: &str) -> Result<()> {
+    let text = format!("# twolayer material\nnewmtl {material}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nillum 1\nmap_Kd {texture}\n");
+    write_atomic(path, text.as_bytes())
+}
+
+fn obj_text(
+    positions: &[Vec3],
+    faces: &[[u32; 3]],
+    uv: Option<(&[Vec2], &[[u32; 3]])>,
+    material: Option<(&str, &str)>,
+) -> String {
     let mut s = String::with_capacity(positions.len() * 40 + faces.len() * 30);
     s.push_str("# twolayer mesh, units: millimetres\n");
+    if let Some((mtl, name)) = material {
+        let _ = writeln!(s, "mtllib {mtl}\nusemtl {name}");
+    }
     for p in positions {
         let _ = writeln!(s, "v {:.4} {:.4} {:.4}", p.x, p.y, p.z);
     }
@@ -205,7 +236,7 @@ pub fn write_obj(
             }
         }
     }
-    write_atomic(path, s.as_bytes())
+    s
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 pub mod avatar;
 pub mod bench;
 pub mod dataset;
+pub mod export;
 pub mod demo;
 pub mod fuzz;
 pub mod info;

@@ -5,10 +5,14 @@
 //! ([`crate::views`]) from a camera that orbits the subject once over the clip: `frame_*.png`,
 //! `animation.gif`, and `animation.mp4` when `ffmpeg` is on PATH.
 
+use crate::context::AvatarContext;
 use crate::render::all_u8;
-use crate::tcn::load_tcn;
+use crate::tcn::{load_tcn, tcn_dir};
 use crate::trainer::{TrainError, load_trained};
-use crate::views::AvatarViews;
+use crate::views::{AvatarViews, DecodedViews};
+use data::dataset::UvDataset;
+use models::avatar::TwoLayerAvatar;
+use models::tcn::TemporalCnn;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::dataset::batcher::pose_window;
 use data::frames::FrameRange;
@@ -18,7 +22,7 @@ use geometry::bvh::Bvh;
 use geometry::camera::Camera;
 use geometry::lbs::{skinning_transforms, transforms_3x4};
 use geometry::retarget::{JointMap, Retarget, resample_frames};
-use geometry::skeleton::forward_kinematics;
+use geometry::skeleton::{Pose, forward_kinematics};
 use models::render::RendererConfig;
 use std::path::{Path, PathBuf};
 
@@ -40,11 +44,6 @@ fn err(e: impl std::fmt::Display) -> TrainError {
 fn transforms(rig: &geometry::rig::Rig, pose: &geometry::skeleton::Pose, device: &Device) -> Tensor<4> {
     let v = transforms_3x4(&skinning_transforms(rig, &forward_kinematics(rig, pose)));
     Tensor::from_data(TensorData::new(v, [1, rig.len(), 3, 4]), device)
-}
-
-fn to_vec3(t: Tensor<3>) -> Vec<Vec3> {
-    let v: Vec<f32> = t.into_data().try_to_vec().expect("f32");
-    v.chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
 }
 
 /// The orbiting camera of frame `t` of `n`: 3.2 m from the root, one turn over the clip.
@@ -94,6 +93,86 @@ fn write_mp4(dir: &Path, fps: f32) -> Result<Option<PathBuf>, String> {
     Ok(Some(mp4))
 }
 
+/// A BVH clip retargeted onto a run's rig, decoded frame by frame: the temporal CNN maps the
+/// window of recent poses to the clothing latent, the body decoder decodes the pose (face at its
+/// mean). What `animate` draws and `export` writes.
+pub struct PoseDriven {
+    pub model: TwoLayerAvatar,
+    pub ds: UvDataset,
+    pub ctx: AvatarContext,
+    pub views: AvatarViews,
+    tcn: TemporalCnn,
+    poses: Vec<Pose>,
+    vectors: Vec<Vec<f32>>,
+    pub window: usize,
+    device: Device,
+}
+
+impl PoseDriven {
+    /// `frames` of the clip resampled to `fps` (default: the first 60); `window` the temporal
+    /// CNN's (default: the run config's; its `RUN/tcn/` must exist).
+    pub fn open(
+        run: &Path,
+        bvh_path: &Path,
+        frames: Option<FrameRange>,
+        fps: f32,
+        window: Option<usize>,
+        device: &Device,
+    ) -> Result<PoseDriven, TrainError> {
+        let (cfg, model, ds, ctx) = load_trained(run, device)?;
+        let window = window.unwrap_or(cfg.train.tcn.window);
+        if !tcn_dir(run, window).join("model.bpk").is_file() {
+            return Err(TrainError::Other(format!(
+                "{}: no temporal CNN of window {window} (train it first: twolayer train-tcn --run {} --window {window})",
+                run.display(),
+                run.display()
+            )));
+        }
+        let tcn = load_tcn(run, window, &cfg, device)?;
+        let rig = &ds.registration.rig;
+        let bvh = Bvh::read(bvh_path)?;
+        let rt = Retarget::new(rig, &bvh, &JointMap::cmu_mb(), bvh_path)?;
+        let resampled = resample_frames(bvh.num_frames(), bvh.fps(), fps);
+        let range = frames.unwrap_or(FrameRange { start: 0, end: Some(resampled.len().min(60)), step: 1 });
+        let picked =
+            range.frames(resampled.len()).map_err(|m| TrainError::Other(format!("{}: {m}", bvh_path.display())))?;
+        let poses = rt.poses(rig, &bvh, &picked.iter().map(|&i| resampled[i]).collect::<Vec<_>>());
+        let vectors: Vec<Vec<f32>> = poses.iter().map(|p| p.pose_vector()).collect();
+        let views = AvatarViews::new(&ds, &RendererConfig::new(), device)?;
+        Ok(PoseDriven { model, ds, ctx, views, tcn, poses, vectors, window, device: device.clone() })
+    }
+
+    pub fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.poses.is_empty()
+    }
+
+    /// Frame `t` decoded for the camera orbiting the subject once over the clip (returned too).
+    pub fn decode(&self, t: usize) -> (DecodedViews, Camera) {
+        let device = &self.device;
+        let (p, f) = (self.ds.manifest.pose_dim, self.ds.manifest.face_dim);
+        let w = pose_window(&self.vectors, t, self.window);
+        let z = self.tcn.forward(Tensor::from_data(TensorData::new(w, [1, self.window, p]), device));
+        let pv = Tensor::<2>::from_data(TensorData::new(self.vectors[t].clone(), [1, p]), device);
+        let face = Tensor::<2>::zeros([1, f], device);
+        let rig = &self.ds.registration.rig;
+        let tr = transforms(rig, &self.poses[t], device);
+        let fk = forward_kinematics(rig, &self.poses[t]);
+        let cam = orbit(fk.positions[0], t, self.len());
+        let decoded =
+            self.views.decode(&self.model, &self.ctx, pv, face, None, z, tr, fk.rotations[0].transpose(), &[cam.clone()]);
+        (decoded, cam)
+    }
+}
+
+pub(crate) fn to_vec3(t: Tensor<3>) -> Vec<Vec3> {
+    let v: Vec<f32> = t.into_data().try_to_vec().expect("f32");
+    v.chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
+}
+
 pub fn animate(
     run: &Path,
     bvh_path: &Path,
@@ -104,34 +183,14 @@ pub fn animate(
     device: &Device,
 ) -> Result<AnimateSummary, TrainError> {
     let timer = std::time::Instant::now();
-    let (cfg, model, ds, ctx) = load_trained(run, device)?;
-    let window = window.unwrap_or(cfg.train.tcn.window);
-    let tcn = load_tcn(run, window, &cfg, device)?;
-    let reg = &ds.registration;
-    let rig = &reg.rig;
-    let bvh = Bvh::read(bvh_path)?;
-    let rt = Retarget::new(rig, &bvh, &JointMap::cmu_mb(), bvh_path)?;
-    let resampled = resample_frames(bvh.num_frames(), bvh.fps(), fps);
-    let range = frames.unwrap_or(FrameRange { start: 0, end: Some(resampled.len().min(60)), step: 1 });
-    let picked =
-        range.frames(resampled.len()).map_err(|m| TrainError::Other(format!("{}: {m}", bvh_path.display())))?;
-    let poses = rt.poses(rig, &bvh, &picked.iter().map(|&i| resampled[i]).collect::<Vec<_>>());
-    let vectors: Vec<Vec<f32>> = poses.iter().map(|p| p.pose_vector()).collect();
-    let (p, f) = (ds.manifest.pose_dim, ds.manifest.face_dim);
-    let views = AvatarViews::new(&ds, &RendererConfig::new(), device)?;
+    let driven = PoseDriven::open(run, bvh_path, frames, fps, window, device)?;
+    let reg = &driven.ds.registration;
     let mut frames_rgb = Vec::new();
     std::fs::create_dir_all(out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;
     let faces = [&reg.body.mesh.faces, &reg.garment.mesh.faces];
     let uvs = [&reg.body.uv, &reg.garment.uv];
-    for (t, pose) in poses.iter().enumerate() {
-        let w = pose_window(&vectors, t, window);
-        let z = tcn.forward(Tensor::from_data(TensorData::new(w, [1, window, p]), device));
-        let pv = Tensor::<2>::from_data(TensorData::new(vectors[t].clone(), [1, p]), device);
-        let face = Tensor::<2>::zeros([1, f], device);
-        let tr = transforms(rig, pose, device);
-        let fk = forward_kinematics(rig, pose);
-        let cam = orbit(fk.positions[0], t, poses.len());
-        let decoded = views.decode(&model, &ctx, pv, face, None, z, tr, fk.rotations[0].transpose(), &[cam.clone()]);
+    for t in 0..driven.len() {
+        let (decoded, cam) = driven.decode(t);
         for (li, posed) in decoded.posed.iter().enumerate() {
             let name = ["body", "clothing"][li];
             geometry::obj::write_obj(
@@ -142,7 +201,7 @@ pub fn animate(
             )
             .map_err(err)?;
         }
-        let image = views.render(&[cam], &decoded).image;
+        let image = driven.views.render(&[cam], &decoded).image;
         let [_, _, h, w] = image.dims();
         let frame = Image8 { width: w, height: h, channels: 3, data: all_u8(image) };
         frame.write(&out.join(format!("frame_{t:05}.png"))).map_err(err)?;
@@ -153,5 +212,5 @@ pub fn animate(
         Ok(p) => (p, None),
         Err(note) => (None, Some(note)),
     };
-    Ok(AnimateSummary { frames: poses.len(), window, seconds: timer.elapsed().as_secs_f64(), mp4, mp4_note })
+    Ok(AnimateSummary { frames: driven.len(), window: driven.window, seconds: timer.elapsed().as_secs_f64(), mp4, mp4_note })
 }

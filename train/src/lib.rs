@@ -10,6 +10,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod context;
 pub mod eval;
+pub mod export;
 pub mod image_metrics;
 pub mod inverse;
 pub mod metrics;

@@ -1,0 +1,141 @@
+//! export and view: the avatar as a glTF binary (+ per-frame OBJ), and a self-contained HTML page
+//! that plays it (three.js, vendored in `viewer/dist`).
+
+use super::progress_bar;
+use anyhow::Context;
+use base64::Engine;
+use data::frames::FrameRange;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use train::backend::Backend;
+use train::render::Driver;
+
+#[derive(clap::Args)]
+pub struct ExportArgs {
+    #[arg(long)]
+    pub run: PathBuf,
+    /// BVH clip (default: the committed CMU 01_01).
+    #[arg(long)]
+    pub bvh: Option<PathBuf>,
+    /// Frames of the clip resampled to --fps (default: the first 60).
+    #[arg(long)]
+    pub frames: Option<FrameRange>,
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f32,
+    /// What drives the clothing: `tcn` (the temporal CNN from the poses; the only driver a
+    /// clip without photos has).
+    #[arg(long, default_value = "tcn")]
+    pub driver: Driver,
+    /// Temporal CNN window (default: the run config's).
+    #[arg(long)]
+    pub window: Option<usize>,
+    /// The glTF binary (`.glb`); its folder must exist.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write per frame and layer OBJ + MTL + PNG into this folder (default: none).
+    #[arg(long)]
+    pub obj: Option<PathBuf>,
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+}
+
+pub fn export(a: ExportArgs) -> anyhow::Result<()> {
+    if a.driver != Driver::Tcn {
+        anyhow::bail!("--driver {:?}: an exported clip is driven by pose only; use --driver tcn", a.driver);
+    }
+    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let bvh = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
+    let bar = progress_bar(0, "export");
+    let s = train::export::export(
+        &a.run,
+        &bvh,
+        a.frames,
+        a.fps,
+        a.window,
+        &a.out,
+        a.obj.as_deref(),
+        &device,
+        &|done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        },
+    )?;
+    bar.finish_and_clear();
+    println!(
+        "exported {} frames (temporal CNN window {}) in {:.1} s → {} ({:.1} MB, glTF 2.0: body and clothing nodes, morph-target animation){}",
+        s.frames,
+        s.window,
+        s.seconds,
+        s.glb.display(),
+        s.glb_bytes as f64 / 1e6,
+        s.obj_dir.map(|d| format!("; per-frame OBJ + MTL + PNG in {}", d.display())).unwrap_or_default()
+    );
+    println!("view it: twolayer view {}", a.out.display());
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct ViewArgs {
+    /// The glTF binary of `twolayer export`.
+    pub glb: PathBuf,
+    /// The HTML page (default: the GLB's path with `.html`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Also serve the page on 127.0.0.1:PORT until interrupted.
+    #[arg(long)]
+    pub serve: Option<u16>,
+}
+
+const PAGE: &str = include_str!("../../viewer/page.html");
+const BUNDLE: &str = include_str!("../../viewer/dist/viewer.bundle.js");
+
+/// The viewer page with `glb` embedded: one file, no network.
+pub fn page(glb: &[u8], title: &str) -> String {
+    let b64 = base64::engine::general_purpose::STANDARD.encode(glb);
+    let title: String = title.chars().map(|c| if matches!(c, '<' | '>' | '&' | '"') { '_' } else { c }).collect();
+    let mut out = String::with_capacity(PAGE.len() + BUNDLE.len() + b64.len());
+    let mut rest = PAGE;
+    for (key, value) in [("{{TITLE}}", title.as_str()), ("{{GLB}}", b64.as_str()), ("{{BUNDLE}}", BUNDLE)] {
+        let (before, after) = rest.split_once(key).expect("viewer/page.html has its placeholders in order");
+        out.push_str(before);
+        out.push_str(value);
+        rest = after;
+    }
+    out.push_str(rest);
+    out
+}
+
+pub fn view(a: ViewArgs) -> anyhow::Result<()> {
+    let bytes = std::fs::read(&a.glb).with_context(|| format!("{}: cannot read", a.glb.display()))?;
+    geometry::gltf::Glb::parse(&bytes, &a.glb)?;
+    let out = a.out.clone().unwrap_or_else(|| a.glb.with_extension("html"));
+    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        anyhow::bail!("{}: the output's folder {} does not exist", out.display(), parent.display());
+    }
+    let title = a.glb.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let html = page(&bytes, &title);
+    geometry::error::write_atomic(&out, html.as_bytes())?;
+    println!("viewer page → {} (open it in a browser: drag to orbit, the checkbox hides the clothing)", out.display());
+    if let Some(port) = a.serve {
+        serve(html.as_bytes(), port)?;
+    }
+    Ok(())
+}
+
+/// Serves `page` to every GET on 127.0.0.1:`port` until the process is interrupted.
+fn serve(page: &[u8], port: u16) -> anyhow::Result<()> {
+    let listener = std::net::TcpListener::bind(("127.0.0.1", port)).with_context(|| format!("127.0.0.1:{port}"))?;
+    println!("serving on http://127.0.0.1:{port}/ (Ctrl-C to stop)");
+    for stream in listener.incoming() {
+        let Ok(mut stream) = stream else { continue };
+        let mut request = [0u8; 4096];
+        let _ = stream.read(&mut request);
+        let head = format!(
+            "HTTP/1.1 200 OK\r\nContent-Type: text/html; charset=utf-8\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+            page.len()
+        );
+        let _ = stream.write_all(head.as_bytes()).and_then(|_| stream.write_all(page));
+    }
+    Ok(())
+}
