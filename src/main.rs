@@ -59,7 +59,7 @@ enum Command {
     BenchStep(cmd::bench::BenchStepArgs),
     /// Mutation-fuzz every file reader from real seed files (panics, hangs and memory are findings).
     Fuzz(cmd::fuzz::FuzzArgs),
-    /// The whole pipeline on the embedded defaults: synth → dataset → train → eval → train-tcn → animate.
+    /// The whole pipeline on the embedded defaults: synth → register → dataset → train → train-tcn → eval → animate → export → render.
     Demo(cmd::demo::DemoArgs),
 }
 

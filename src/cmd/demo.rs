@@ -1,5 +1,6 @@
 //! `twolayer demo`: the main job on the embedded defaults, with small settings; it ends with
-//! textured renders of held-out frames (`twolayer render`). With `--full` it goes on with the
+//! the animation exported as glTF with its viewer page and textured renders of held-out frames
+//! (`twolayer render`). With `--full` it goes on with the
 //! appearance stages: inverse rendering (Eq. 3), photometric texture alignment (§5.4), a
 //! dataset from the aligned registration, retraining on it, and a table of before / after.
 
@@ -135,6 +136,20 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         window: None,
         device: ::train::backend::Backend::Flex,
     })?;
+    step("export: the animation as glTF (avatar.glb) and its viewer page (avatar.html)");
+    let glb = a.out.join("avatar.glb");
+    super::export::export(super::export::ExportArgs {
+        run: run.clone(),
+        bvh: None,
+        frames: Some("300..360".parse().map_err(anyhow::Error::msg)?),
+        fps: 30.0,
+        driver: ::train::render::Driver::Tcn,
+        window: None,
+        out: glb.clone(),
+        obj: None,
+        device: ::train::backend::Backend::Flex,
+    })?;
+    super::export::view(super::export::ViewArgs { glb: glb.clone(), out: None, serve: None })?;
     step("render: textured renders of held-out frames into every capture camera");
     let renders = a.out.join("renders");
     let rendered = render_held_out(&run, &capture, &ds, &renders)?;
@@ -147,6 +162,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         ("run (config.json, metrics.csv, plots/, checkpoints/, eval/, tcn/)", &run),
         ("animation (body_*.obj, clothing_*.obj, textured frame_*.png, animation.gif)", &anim),
         ("renders (report.md; <frame>_<camera>.png: captured | rendered | error)", &renders),
+        ("glTF 2.0 of the animation (body and clothing nodes)", &glb),
     ] {
         println!("  {what}: {}", p.display());
     }
@@ -161,6 +177,11 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         println!("\n{table}");
         std::fs::write(a.out.join("before_after.md"), &table)?;
     }
+    println!(
+        "\nthe avatar in a browser: open {} (or `twolayer view {} --serve 8000`, then http://127.0.0.1:8000/)",
+        glb.with_extension("html").display(),
+        glb.display()
+    );
     Ok(())
 }
 
