@@ -54,6 +54,19 @@ impl Retarget {
                 format!("BVH has no joint for the rig's root '{}'", rig.names[0]),
             ));
         }
+        let missing: Vec<&str> =
+            rig.names.iter().zip(&bvh_joint).filter(|(_, b)| b.is_none()).map(|(n, _)| map.bvh_name(n)).collect();
+        if !missing.is_empty() {
+            return Err(GeometryError::invalid(
+                source,
+                format!(
+                    "the BVH skeleton does not map onto the rig: no joint named {} ({} of the rig's {})",
+                    missing.join(", "),
+                    missing.len(),
+                    rig.len()
+                ),
+            ));
+        }
         let rig_of_bvh = |b: usize| bvh_joint.iter().position(|&x| x == Some(b));
         let mut align = vec![Mat3::IDENTITY; rig.len()];
         for j in 0..rig.len() {

@@ -146,3 +146,19 @@ fn subdivided_body_has_midpoints_and_blended_weights() {
     }
     assert!(s.uv.face_uvs.iter().flatten().all(|&t| (t as usize) < s.uv.uvs.len()));
 }
+
+#[test]
+fn a_bvh_whose_joints_do_not_map_onto_the_rig_is_refused_naming_them() {
+    let b = body();
+    let path = asset("cmu/01_01.bvh");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let renamed = text.replace("JOINT LeftHand\n", "JOINT L_Hand\n").replace("JOINT RightFoot\n", "JOINT R_Foot\n");
+    assert_ne!(renamed, text, "the clip names its joints as expected");
+    let other = geometry::bvh::Bvh::parse(&renamed, std::path::Path::new("other.bvh")).unwrap();
+    let e =
+        Retarget::new(&b.rig, &other, &JointMap::cmu_mb(), std::path::Path::new("other.bvh")).unwrap_err().to_string();
+    assert!(
+        e.contains("other.bvh") && e.contains("LeftHand") && e.contains("RightFoot") && e.contains("2 of the rig's 31"),
+        "{e}"
+    );
+}
