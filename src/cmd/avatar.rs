@@ -70,15 +70,18 @@ pub fn train_tcn(a: TrainTcnArgs) -> anyhow::Result<()> {
         Some(w) => w,
         None => run_config(&a.run)?.train.tcn.window,
     };
-    let s = train::tcn::train_tcn(&a.run, window, a.iterations, a.loss.as_deref(), &device)?;
+    let opts = train::tcn::TcnOptions { iterations: a.iterations, loss: a.loss.clone(), seed: 0 };
+    let s = train::tcn::train_tcn(&a.run, window, &opts, &device)?;
     println!(
-        "temporal CNN L = {}: {} iterations in {:.1} s, latent MSE {:.4}; held-out clothing error {:.2} mm (p95 {:.2}), jitter {:.3} mm (ground truth {:.3}) → {}",
+        "temporal CNN L = {}: {} iterations in {:.1} s, latent MSE {:.4}; held-out clothing error {:.2} mm (p95 {:.2}), jitter {:.3} mm unposed (ground truth {:.3}), {:.3} posed ({:.3}) → {}",
         s.window,
         s.iterations,
         s.seconds,
         s.final_loss,
         s.clothing_error_mm.mean,
         s.clothing_error_mm.p95,
+        s.unposed_jitter_mm,
+        s.ground_truth_unposed_jitter_mm,
         s.jitter_mm,
         s.ground_truth_jitter_mm,
         train::tcn::tcn_dir(&a.run, s.window).display()
@@ -92,6 +95,9 @@ pub struct AblateArgs {
     pub run: PathBuf,
     #[arg(long, value_delimiter = ',', default_value = "1,3,8,15,30,60")]
     pub windows: Vec<usize>,
+    /// Seeds per window (initialisation and sample order); the table gives mean ± sd.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: usize,
     #[arg(long)]
     pub iterations: Option<usize>,
     #[arg(long, default_value = "flex")]
@@ -100,16 +106,16 @@ pub struct AblateArgs {
 
 pub fn ablate(a: AblateArgs) -> anyhow::Result<()> {
     let device = a.device.device().map_err(anyhow::Error::msg)?;
-    let bar = progress_bar(a.windows.len() as u64, "ablate");
+    let bar = progress_bar((a.windows.len() * a.seeds) as u64, "ablate");
     let done = std::cell::Cell::new(0u64);
-    let rows = train::tcn::ablate(&a.run, &a.windows, a.iterations, &device, &|l| {
+    let rows = train::tcn::ablate(&a.run, &a.windows, a.seeds, a.iterations, &device, &|l, seed| {
         done.set(done.get() + 1);
         bar.set_position(done.get());
-        bar.set_message(format!("L = {l} done"));
+        bar.set_message(format!("L = {l} seed {seed} done"));
     })?;
     bar.finish_and_clear();
     println!("{}", std::fs::read_to_string(a.run.join("ablation.md"))?);
-    println!("{} windows → {} (ablation.md, ablation.csv, ablation.png)", rows.len(), a.run.display());
+    println!("{} trained temporal CNNs → {} (ablation.md, ablation.csv, ablation.png)", rows.len(), a.run.display());
     Ok(())
 }
 

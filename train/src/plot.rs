@@ -231,13 +231,21 @@ pub fn plot_bars(
     categories: &[String],
     x_label: &str,
     series: &[(&str, Vec<f64>)],
+    errors: Option<&[Vec<f64>]>,
     y_label: &str,
     path: &Path,
 ) -> data::Result<()> {
     let mut c = Canvas::new();
     let area = frame(&mut c, title, x_label, y_label);
     let (x0, y0, x1, y1) = area;
-    let max = series.iter().flat_map(|(_, v)| v.iter().copied()).filter(|v| v.is_finite()).fold(0.0, f64::max);
+    let err = |k: usize, i: usize| errors.and_then(|e| e.get(k)?.get(i).copied()).filter(|e| e.is_finite() && *e > 0.0);
+    let max = series
+        .iter()
+        .enumerate()
+        .flat_map(|(k, (_, v))| v.iter().enumerate().map(move |(i, x)| (k, i, *x)))
+        .filter(|(_, _, v)| v.is_finite())
+        .map(|(k, i, v)| v + err(k, i).unwrap_or(0.0))
+        .fold(0.0, f64::max);
     let top = ticks(0.0, max.max(1e-9) * 1.15, 6);
     let hi = top.last().copied().unwrap_or(1.0).max(max * 1.15).max(1e-9);
     let py = |v: f64| y1 - (y1 - y0) * (v / hi) as f32;
@@ -255,6 +263,14 @@ pub fn plot_bars(
             if let Some(v) = values.get(i).filter(|v| v.is_finite()) {
                 let bx = left + bar * k as f32;
                 c.rect((bx + 1.0, py(*v)), (bx + bar - 1.0, y1), SERIES[k % SERIES.len()]);
+                if let Some(e) = err(k, i) {
+                    // ±e whisker with caps.
+                    let (mx, lo, hi) = (bx + bar / 2.0, py((v - e).max(0.0)), py(v + e));
+                    let cap = (bar * 0.25).max(2.0);
+                    c.line((mx, lo), (mx, hi), BLACK);
+                    c.line((mx - cap, lo), (mx + cap, lo), BLACK);
+                    c.line((mx - cap, hi), (mx + cap, hi), BLACK);
+                }
             }
         }
         c.text(cat, x0 + slot * (i as f32 + 0.5), y1 + 20.0, 12.0, Align::Centre, false);
@@ -288,7 +304,8 @@ mod tests {
         let bars = dir.path().join("bars.png");
         let cats: Vec<String> = ["1", "3", "8", "15"].iter().map(|s| s.to_string()).collect();
         let series = [("clothing error (mm)", vec![7.8, 7.9, 8.1, 8.0]), ("jitter (mm)", vec![12.1, 11.8, 12.6, 12.0])];
-        plot_bars("window ablation", &cats, "window L (frames)", &series, "mm", &bars).unwrap();
+        let errors = [vec![0.1, 0.2, 0.1, 0.3], vec![0.5, 0.4, 0.6, 0.2]];
+        plot_bars("window ablation", &cats, "window L (frames)", &series, Some(&errors), "mm", &bars).unwrap();
         for p in [&curve, &bars] {
             let im = Image8::read(p).unwrap();
             assert_eq!((im.width, im.height), (WIDTH, HEIGHT));

@@ -15,6 +15,7 @@ use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::dataset::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset, pose_window};
 use models::avatar::TwoLayerAvatar;
+use models::rng::derive_seed;
 use models::tcn::TemporalCnn;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -31,10 +32,35 @@ pub struct TcnSummary {
     /// Mean second difference of predicted / ground-truth clothing vertices over consecutive held-out frames (mm).
     pub jitter_mm: f64,
     pub ground_truth_jitter_mm: f64,
+    /// The same in the unposed space (before LBS), where the body's own acceleration does not
+    /// count: the clothing's motion relative to the body.
+    pub unposed_jitter_mm: f64,
+    pub ground_truth_unposed_jitter_mm: f64,
+    /// The seed index (0: the run config's seeds; k > 0: seeds derived from them).
+    pub seed: u64,
+}
+
+/// How `train_tcn` trains, beyond the run config.
+#[derive(Clone, Debug, Default)]
+pub struct TcnOptions {
+    /// Iterations (default: `train.tcn.iterations`).
+    pub iterations: Option<usize>,
+    /// `"latent"` or `"geometry"` (default: `train.tcn.loss`).
+    pub loss: Option<String>,
+    /// Seed index: 0 uses the config's initialisation and sample-order seeds, k > 0 seeds derived
+    /// from them (the ablation's repeats); its model goes to `tcn_dir(run, window)` + `-seed<k>`.
+    pub seed: u64,
 }
 
 pub fn tcn_dir(run: &Path, window: usize) -> PathBuf {
     run.join("tcn").join(format!("L{window:02}"))
+}
+
+fn seeded_dir(run: &Path, window: usize, seed: u64) -> PathBuf {
+    match seed {
+        0 => tcn_dir(run, window),
+        k => run.join("tcn").join(format!("L{window:02}-seed{k}")),
+    }
 }
 
 /// Per dataset frame: pose vector, clothing μ (flattened), and the camera-0 sample (for decoding).
@@ -76,18 +102,12 @@ fn windows(poses: &[Vec<f32>], frames: &[usize], window: usize, p: usize, device
     Tensor::from_data(TensorData::new(data, [frames.len(), window, p]), device)
 }
 
-/// Trains the TCN for window `window` with `loss` (default: the run config's
-/// `train.tcn.loss`), saves it under `RUN/tcn/L<window>/`, scores it.
-pub fn train_tcn(
-    run: &Path,
-    window: usize,
-    iterations: Option<usize>,
-    loss: Option<&str>,
-    device: &Device,
-) -> Result<TcnSummary, TrainError> {
+/// Trains the TCN for window `window` as `opts` say, saves it under `RUN/tcn/L<window>/`
+/// (`-seed<k>` for seed k > 0), scores it on the held-out frames.
+pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) -> Result<TcnSummary, TrainError> {
     let (cfg, model, ds, ctx) = load_trained(run, device)?;
     let t = &cfg.train.tcn;
-    let loss_name = loss.unwrap_or(&t.loss);
+    let loss_name = opts.loss.as_deref().unwrap_or(&t.loss);
     if !crate::config::TCN_LOSSES.contains(&loss_name) {
         return Err(TrainError::Other(format!(
             "temporal CNN loss must be \"latent\" or \"geometry\", got \"{loss_name}\""
@@ -113,16 +133,22 @@ pub fn train_tcn(
     let camera0: std::collections::HashMap<usize, usize> =
         (0..all.len()).filter(|&i| all.items()[i].1 == 0).map(|i| (all.items()[i].0, i)).collect();
     let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
-    let mut tcn: TemporalCnn = cfg.model.tcn().init(&ad);
+    let mut tcn_cfg = cfg.model.tcn();
+    let mut order_seed = cfg.train.seed;
+    if opts.seed > 0 {
+        tcn_cfg.seed = derive_seed(tcn_cfg.seed, opts.seed);
+        order_seed = derive_seed(order_seed, opts.seed);
+    }
+    let mut tcn: TemporalCnn = tcn_cfg.init(&ad);
     let mut optim = adamw(&t.optimizer).init();
-    let iterations = iterations.unwrap_or(t.iterations);
+    let iterations = opts.iterations.unwrap_or(t.iterations);
     let timer = std::time::Instant::now();
-    let dir = tcn_dir(run, window);
+    let dir = seeded_dir(run, window, opts.seed);
     std::fs::create_dir_all(&dir).map_err(|e| TrainError::Other(format!("{}: {e}", dir.display())))?;
     let mut csv = format!("iteration,{loss_name}_mse\n");
     let mut last = f64::NAN;
     for it in 0..iterations {
-        let pick: Vec<usize> = batch_indices(cfg.train.seed, m.train_frames.len(), t.batch_size, it)
+        let pick: Vec<usize> = batch_indices(order_seed, m.train_frames.len(), t.batch_size, it)
             .into_iter()
             .map(|i| m.train_frames[i])
             .collect();
@@ -162,17 +188,22 @@ pub fn train_tcn(
     tcn.clone().save_file(dir.join("model.bpk")).map_err(|e| TrainError::Other(format!("{}: {e}", dir.display())))?;
     // Held-out frames, decoded in order.
     let g = &ctx.geometry[1];
-    let mut pred_seq = Vec::new();
-    let mut gt_seq = Vec::new();
+    let host = |t: Tensor<3>| t.into_data().try_to_vec::<f32>().expect("f32");
+    // Per held-out frame: predicted and ground-truth clothing, unposed and posed.
+    let (mut pred_seq, mut gt_seq, mut pred_unposed, mut gt_unposed) = (vec![], vec![], vec![], vec![]);
     let mut errs = Vec::new();
     for &f in &m.validation_frames {
         let b = batcher.batch(vec![all.get(camera0[&f]).map_err(|e| TrainError::Other(e.to_string()))?], device);
         let z = tcn.forward(windows(&frames.poses, &[f], window, p, device));
-        let pred = g.lbs.forward(g.unposed(decode_clothing(&model, &b, z)), b.joint_transforms.clone());
-        let truth = g.lbs.forward(ctx.targets(&b)[1].vertices.clone(), b.joint_transforms.clone());
+        let unposed = g.unposed(decode_clothing(&model, &b, z));
+        let truth_unposed = ctx.targets(&b)[1].vertices.clone();
+        let pred = g.lbs.forward(unposed.clone(), b.joint_transforms.clone());
+        let truth = g.lbs.forward(truth_unposed.clone(), b.joint_transforms.clone());
         errs.extend(vertex_errors(pred.clone(), truth.clone()));
-        pred_seq.push(pred.into_data().try_to_vec::<f32>().expect("f32"));
-        gt_seq.push(truth.into_data().try_to_vec::<f32>().expect("f32"));
+        pred_seq.push(host(pred));
+        gt_seq.push(host(truth));
+        pred_unposed.push(host(unposed));
+        gt_unposed.push(host(truth_unposed));
     }
     let summary = TcnSummary {
         window,
@@ -182,6 +213,9 @@ pub fn train_tcn(
         clothing_error_mm: stat(errs),
         jitter_mm: jitter(&pred_seq),
         ground_truth_jitter_mm: jitter(&gt_seq),
+        unposed_jitter_mm: jitter(&pred_unposed),
+        ground_truth_unposed_jitter_mm: jitter(&gt_unposed),
+        seed: opts.seed,
     };
     crate::write_json(&dir.join("summary.json"), &summary)?;
     Ok(summary)
@@ -219,62 +253,106 @@ pub fn load_tcn(
     load_module(cfg.model.tcn().init(device), &tcn_dir(run, window).join("model.bpk"))
 }
 
-/// `twolayer ablate-window`: the same seed and iteration budget for every window; writes
-/// `RUN/ablation.{md,csv}` and `RUN/ablation.png`.
+/// Mean and sample standard deviation (0 for one value).
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 { v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (mean, var.sqrt())
+}
+
+/// `twolayer ablate-window`: every window trained with `seeds` seeds (the same iteration budget
+/// each); writes `RUN/ablation.{md,csv}` (mean ± standard deviation over the seeds) and
+/// `RUN/ablation.png` (bars with ±1 standard deviation). Returns every (window, seed) summary.
 pub fn ablate(
     run: &Path,
     windows: &[usize],
+    seeds: usize,
     iterations: Option<usize>,
     device: &Device,
-    progress: &dyn Fn(usize),
+    progress: &dyn Fn(usize, u64),
 ) -> Result<Vec<TcnSummary>, TrainError> {
+    if seeds == 0 {
+        return Err(TrainError::Other("--seeds must be at least 1".into()));
+    }
     let mut out = Vec::new();
     for &l in windows {
-        out.push(train_tcn(run, l, iterations, None, device)?);
-        progress(l);
+        for seed in 0..seeds as u64 {
+            out.push(train_tcn(run, l, &TcnOptions { iterations, loss: None, seed }, device)?);
+            progress(l, seed);
+        }
     }
-    let mut md = String::from(
-        "# Temporal window ablation (seed §3)\n\nSame seed and iteration budget per window; held-out frames.\n\n| L | clothing error mean (mm) | p95 (mm) | jitter (mm) | ground-truth jitter (mm) | final latent MSE |\n|---|---|---|---|---|---|\n",
+    let mut md = format!(
+        "# Temporal window ablation (seed §3)\n\nHeld-out frames, clothing driven by pose; mean ± standard deviation over {seeds} seed(s), the same iteration budget each. Jitter: mean second difference of the clothing vertices over consecutive frames, posed and unposed (the clothing's motion relative to the body).\n\n| L | clothing error mean (mm) | p95 (mm) | unposed jitter (mm) | ground truth's (mm) | posed jitter (mm) | ground truth's (mm) | final loss |\n|---|---|---|---|---|---|---|---|\n",
     );
-    let mut csv = String::from("window,error_mean_mm,error_p95_mm,jitter_mm,gt_jitter_mm,final_loss\n");
-    for s in &out {
+    let mut csv = String::from(
+        "window,seed,error_mean_mm,error_p95_mm,jitter_mm,gt_jitter_mm,unposed_jitter_mm,gt_unposed_jitter_mm,final_loss\n",
+    );
+    let mut rows: Vec<[(f64, f64); 4]> = Vec::new();
+    for &l in windows {
+        let runs: Vec<&TcnSummary> = out.iter().filter(|s| s.window == l).collect();
+        let col = |f: &dyn Fn(&TcnSummary) -> f64| mean_std(&runs.iter().map(|s| f(s)).collect::<Vec<_>>());
+        let (err, p95, unposed, posed) = (
+            col(&|s| s.clothing_error_mm.mean),
+            col(&|s| s.clothing_error_mm.p95),
+            col(&|s| s.unposed_jitter_mm),
+            col(&|s| s.jitter_mm),
+        );
+        let (gt_unposed, gt_posed) = (runs[0].ground_truth_unposed_jitter_mm, runs[0].ground_truth_jitter_mm);
+        let loss = col(&|s| s.final_loss);
         md.push_str(&format!(
-            "| {} | {:.2} | {:.2} | {:.3} | {:.3} | {:.4} |\n",
-            s.window,
-            s.clothing_error_mm.mean,
-            s.clothing_error_mm.p95,
-            s.jitter_mm,
-            s.ground_truth_jitter_mm,
-            s.final_loss
+            "| {l} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:.3} ± {:.3} | {gt_unposed:.3} | {:.3} ± {:.3} | {gt_posed:.3} | {:.4} ± {:.4} |\n",
+            err.0, err.1, p95.0, p95.1, unposed.0, unposed.1, posed.0, posed.1, loss.0, loss.1
         ));
-        csv.push_str(&format!(
-            "{},{},{},{},{},{}\n",
-            s.window,
-            s.clothing_error_mm.mean,
-            s.clothing_error_mm.p95,
-            s.jitter_mm,
-            s.ground_truth_jitter_mm,
-            s.final_loss
-        ));
+        rows.push([err, unposed, posed, (gt_unposed, 0.0)]);
+        for s in runs {
+            csv.push_str(&format!(
+                "{},{},{},{},{},{},{},{},{}\n",
+                s.window,
+                s.seed,
+                s.clothing_error_mm.mean,
+                s.clothing_error_mm.p95,
+                s.jitter_mm,
+                s.ground_truth_jitter_mm,
+                s.unposed_jitter_mm,
+                s.ground_truth_unposed_jitter_mm,
+                s.final_loss
+            ));
+        }
     }
     let w = |p: &Path, t: &str| {
         geometry::error::write_atomic(p, t.as_bytes()).map_err(|e| TrainError::Other(e.to_string()))
     };
     w(&run.join("ablation.md"), &md)?;
     w(&run.join("ablation.csv"), &csv)?;
-    let windows: Vec<String> = out.iter().map(|s| s.window.to_string()).collect();
-    let series = [
-        ("clothing error (mm)", out.iter().map(|s| s.clothing_error_mm.mean).collect::<Vec<_>>()),
-        ("jitter (mm)", out.iter().map(|s| s.jitter_mm).collect()),
-    ];
+    let labels: Vec<String> = windows.iter().map(|l| l.to_string()).collect();
+    let names = ["clothing error (mm)", "unposed jitter (mm)", "posed jitter (mm)", "ground truth's unposed jitter (mm)"];
+    let series: Vec<(&str, Vec<f64>)> =
+        names.iter().enumerate().map(|(k, n)| (*n, rows.iter().map(|r| r[k].0).collect())).collect();
+    let errors: Vec<Vec<f64>> = (0..names.len()).map(|k| rows.iter().map(|r| r[k].1).collect()).collect();
     crate::plot::plot_bars(
-        "temporal-window ablation: held-out frames, driven by pose",
-        &windows,
+        &format!("temporal-window ablation: held-out frames, driven by pose ({seeds} seeds, ±1 sd)"),
+        &labels,
         "window L (frames)",
         &series,
+        Some(&errors),
         "mm",
         &run.join("ablation.png"),
     )
     .map_err(|e| TrainError::Other(e.to_string()))?;
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mean_and_sample_standard_deviation() {
+        assert_eq!(mean_std(&[1.0, 2.0, 3.0]), (2.0, 1.0));
+        assert_eq!(mean_std(&[4.0]), (4.0, 0.0));
+        // Second differences: a straight line at constant speed has none; one kink has |Δ²| = 2.
+        assert_eq!(jitter(&[vec![0.0, 0.0, 0.0], vec![1.0, 0.0, 0.0], vec![2.0, 0.0, 0.0]]), 0.0);
+        assert_eq!(jitter(&[vec![0.0, 0.0, 0.0], vec![1.0, 0.0, 0.0], vec![0.0, 0.0, 0.0]]), 2.0);
+    }
 }

@@ -51,6 +51,10 @@ fn final_outputs(run: &Path) -> Vec<f32> {
     v
 }
 
+fn tcn_opts(iterations: usize, loss: Option<&str>) -> train::tcn::TcnOptions {
+    train::tcn::TcnOptions { iterations: Some(iterations), loss: loss.map(str::to_string), seed: 0 }
+}
+
 fn opts(iterations: usize, resume: bool) -> TrainOptions {
     TrainOptions { iterations: Some(iterations), checkpoint_every: Some(2), resume, ..TrainOptions::default() }
 }
@@ -177,15 +181,15 @@ fn the_tiny_pipeline_runs_end_to_end() {
         assert!(r.texture_error.is_finite());
     }
     assert!(run.join("eval/report.md").is_file() && run.join("eval/clothing_pred.obj").is_file());
-    let t = train::tcn::train_tcn(&run, 3, Some(3), None, &device).unwrap();
+    let t = train::tcn::train_tcn(&run, 3, &tcn_opts(3, None), &device).unwrap();
     assert!(t.final_loss.is_finite() && t.jitter_mm.is_finite() && t.ground_truth_jitter_mm > 0.0);
     // The decoded-geometry loss (mm²) trains through the frozen decoder and lowers itself.
-    let g = train::tcn::train_tcn(&run, 3, Some(12), Some("geometry"), &device).unwrap();
+    let g = train::tcn::train_tcn(&run, 3, &tcn_opts(12, Some("geometry")), &device).unwrap();
     let csv = std::fs::read_to_string(train::tcn::tcn_dir(&run, 3).join("metrics.csv")).unwrap();
     let losses: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
     assert!(csv.starts_with("iteration,geometry_mse") && losses.len() == 12, "{csv}");
     assert!(losses[11] < 0.2 * losses[0] && (g.final_loss - losses[11]).abs() <= 1e-5 * losses[11], "{losses:?}");
-    let e = train::tcn::train_tcn(&run, 3, Some(1), Some("chamfer"), &device).unwrap_err().to_string();
+    let e = train::tcn::train_tcn(&run, 3, &tcn_opts(1, Some("chamfer")), &device).unwrap_err().to_string();
     assert!(e.contains("\"latent\" or \"geometry\""), "{e}");
     let out = dir.path().join("anim");
     let bvh = data::AssetPaths::default().bvh;
@@ -207,9 +211,14 @@ fn the_tiny_pipeline_runs_end_to_end() {
     if let Some(mp4) = &a.mp4 {
         assert_eq!(&std::fs::read(mp4).unwrap()[4..8], b"ftyp", "not an MP4");
     }
-    let rows = train::tcn::ablate(&run, &[1, 3], Some(2), &device, &|_| {}).unwrap();
-    assert_eq!(rows.len(), 2);
+    let rows = train::tcn::ablate(&run, &[1, 3], 2, Some(2), &device, &|_, _| {}).unwrap();
+    assert_eq!(rows.len(), 4);
+    // Two seeds of one window: other initialisations, other losses; their models kept apart.
+    assert_ne!(rows[2].final_loss, rows[3].final_loss);
+    assert!(train::tcn::tcn_dir(&run, 3).join("model.bpk").is_file() && run.join("tcn/L03-seed1/model.bpk").is_file());
+    assert!(rows.iter().all(|r| r.unposed_jitter_mm.is_finite() && r.ground_truth_unposed_jitter_mm > 0.0));
     let md = std::fs::read_to_string(run.join("ablation.md")).unwrap();
-    assert!(md.contains("| 1 |") && md.contains("| 3 |"), "{md}");
+    assert!(md.contains("| 1 |") && md.contains("| 3 |") && md.contains(" ± "), "{md}");
+    assert_eq!(std::fs::read_to_string(run.join("ablation.csv")).unwrap().lines().count(), 5);
     assert!(run.join("ablation.csv").is_file() && run.join("ablation.png").is_file());
 }
