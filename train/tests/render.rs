@@ -36,7 +36,13 @@ fn shared() -> &'static Shared {
         let run = dir.path().join("run");
         let o = TrainOptions { iterations: Some(3), ..TrainOptions::default() };
         train(&cfg, &dataset, &run, &o, &|_, _, _, _| {}).unwrap();
-        train::tcn::train_tcn(&run, 3, &train::tcn::TcnOptions { iterations: Some(2), ..Default::default() }, &Device::flex()).unwrap();
+        train::tcn::train_tcn(
+            &run,
+            3,
+            &train::tcn::TcnOptions { iterations: Some(2), ..Default::default() },
+            &Device::flex(),
+        )
+        .unwrap();
         Shared { dir, capture, dataset, run }
     })
 }
