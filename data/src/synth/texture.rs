@@ -2,8 +2,8 @@
 //! variation, trousers on the legs, shoes on the feet, and a garment with a printed pattern (so
 //! that texture misalignment shows and can be measured). Linear RGB in [0, 1].
 
-use crate::error::{DataError, Result};
 use super::config::GarmentPrint;
+use crate::error::{DataError, Result};
 use crate::image::Image8;
 use geometry::body::BodyModel;
 use geometry::uv::{NO_FACE, UvLayout, rasterize};
@@ -218,4 +218,44 @@ pub fn capture_labels() -> BTreeMap<u8, &'static str> {
         (7, "foot_left"),
         (8, "foot_right"),
     ])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Share of neighbouring texel pairs along x (`dx`) or y whose colours differ by more than
+    /// the tone noise, neither of them a dot.
+    fn edges(t: &Texture, dx: bool) -> f64 {
+        let dot = Vec3::new(0.95, 0.85, 0.2);
+        let s = t.size;
+        let (mut n, mut changed) = (0, 0);
+        for y in 0..s - 1 {
+            for x in 0..s - 1 {
+                let a = t.data[y * s + x];
+                let b = if dx { t.data[y * s + x + 1] } else { t.data[(y + 1) * s + x] };
+                if a == dot || b == dot {
+                    continue;
+                }
+                n += 1;
+                changed += ((a - b).length() > 0.2) as usize;
+            }
+        }
+        changed as f64 / n as f64
+    }
+
+    #[test]
+    fn stripes_change_along_v_only_and_the_patchwork_along_both() {
+        let stripes = garment_texture(256, GarmentPrint::Stripes);
+        let patchwork = garment_texture(256, GarmentPrint::Patchwork);
+        assert_eq!(edges(&stripes, true), 0.0);
+        assert!(edges(&stripes, false) > 0.1, "{}", edges(&stripes, false));
+        for dx in [true, false] {
+            let e = edges(&patchwork, dx);
+            assert!(e > 0.02 && e < 0.3, "patchwork edges along {}: {e}", if dx { "x" } else { "y" });
+        }
+        // All four ground colours appear, none dominating.
+        let red = patchwork.data.iter().filter(|c| c.x > 0.5 && c.y < 0.3).count() as f64 / (256.0 * 256.0);
+        assert!(red > 0.1 && red < 0.5, "red share {red}");
+    }
 }
