@@ -10,10 +10,8 @@ use crate::render::all_u8;
 use crate::tcn::{load_tcn, tcn_dir};
 use crate::trainer::{TrainError, load_trained};
 use crate::views::{AvatarViews, DecodedViews};
-use data::dataset::UvDataset;
-use models::avatar::TwoLayerAvatar;
-use models::tcn::TemporalCnn;
 use burn::tensor::{Device, Tensor, TensorData};
+use data::dataset::UvDataset;
 use data::dataset::batcher::pose_window;
 use data::frames::FrameRange;
 use data::image::Image8;
@@ -23,7 +21,9 @@ use geometry::camera::Camera;
 use geometry::lbs::{skinning_transforms, transforms_3x4};
 use geometry::retarget::{JointMap, Retarget, resample_frames};
 use geometry::skeleton::{Pose, forward_kinematics};
+use models::avatar::TwoLayerAvatar;
 use models::render::RendererConfig;
+use models::tcn::TemporalCnn;
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -152,6 +152,12 @@ impl PoseDriven {
 
     /// Frame `t` decoded for the camera orbiting the subject once over the clip (returned too).
     pub fn decode(&self, t: usize) -> (DecodedViews, Camera) {
+        let cam = orbit(self.root(t), t, self.len());
+        (self.decode_for(t, std::slice::from_ref(&cam)), cam)
+    }
+
+    /// Frame `t` decoded for `cameras` at once (batch = cameras).
+    pub fn decode_for(&self, t: usize, cameras: &[Camera]) -> DecodedViews {
         let device = &self.device;
         let (p, f) = (self.ds.manifest.pose_dim, self.ds.manifest.face_dim);
         let w = pose_window(&self.vectors, t, self.window);
@@ -161,10 +167,17 @@ impl PoseDriven {
         let rig = &self.ds.registration.rig;
         let tr = transforms(rig, &self.poses[t], device);
         let fk = forward_kinematics(rig, &self.poses[t]);
-        let cam = orbit(fk.positions[0], t, self.len());
-        let decoded =
-            self.views.decode(&self.model, &self.ctx, pv, face, None, z, tr, fk.rotations[0].transpose(), &[cam.clone()]);
-        (decoded, cam)
+        self.views.decode(&self.model, &self.ctx, pv, face, None, z, tr, fk.rotations[0].transpose(), cameras)
+    }
+
+    /// The root joint's position at frame `t` (mm).
+    pub fn root(&self, t: usize) -> Vec3 {
+        forward_kinematics(&self.ds.registration.rig, &self.poses[t]).positions[0]
+    }
+
+    /// `n` cameras evenly around the subject at frame `t`, 3.2 m from its root.
+    pub fn ring(&self, t: usize, n: usize) -> Vec<Camera> {
+        (0..n).map(|k| orbit(self.root(t), k, n)).collect()
     }
 }
 
@@ -212,5 +225,11 @@ pub fn animate(
         Ok(p) => (p, None),
         Err(note) => (None, Some(note)),
     };
-    Ok(AnimateSummary { frames: driven.len(), window: driven.window, seconds: timer.elapsed().as_secs_f64(), mp4, mp4_note })
+    Ok(AnimateSummary {
+        frames: driven.len(),
+        window: driven.window,
+        seconds: timer.elapsed().as_secs_f64(),
+        mp4,
+        mp4_note,
+    })
 }

@@ -3,9 +3,15 @@
 //! targets ([`geometry::gltf`] says why) — and, for tools that want OBJ, per frame and layer an
 //! OBJ + MTL + PNG texture.
 //!
-//! Textures: each layer's decoded view-independent texture × its shadow map (the view-dependent
-//! residual left out, as a file has no viewer to condition on). glTF has one texture per
-//! material, so the GLB holds the mean over the clip's frames; the OBJ frames hold their own.
+//! Textures: a file has no viewer to condition the texture on, so each frame's texture is the
+//! decoder's final texture (mean-view texture + view residual, × shadow) averaged over
+//! [`VIEWS`] cameras evenly around the subject. The decoder's view-independent output alone is
+//! not the mean-view texture — training constrains only the sum, and the view branch carries
+//! much of the colour: on the demo's avatar (a clip frame against the dataset's first frame, on
+//! the texels its cameras saw) its body texture is 61.6 from the dataset's mean-view texture
+//! (0–255 L1), the 8-view mean 37.9 (averaging only the views a texel faces: 37.6, not worth its
+//! cost). glTF has one texture per material, so the GLB holds the mean over the clip's frames;
+//! the OBJ frames hold their own.
 //! Texels outside the UV layout are filled from their nearest inside neighbours, so bilinear
 //! lookups at chart borders do not bleed the background into the seams. Units: the OBJs are in
 //! millimetres, the GLB in metres (glTF's).
@@ -20,6 +26,9 @@ use geometry::obj::{write_mtl, write_textured_obj};
 use std::path::{Path, PathBuf};
 
 pub const LAYERS: [&str; 2] = ["body", "clothing"];
+
+/// Views around the subject whose decoded textures are averaged into a frame's texture.
+pub const VIEWS: usize = 8;
 
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct ExportSummary {
@@ -122,15 +131,15 @@ pub fn export(
     let mut positions: [Vec<Vec<geometry::Vec3>>; 2] = [Vec::new(), Vec::new()];
     let mut mean_texture = [vec![0.0f32; 3 * size * size], vec![0.0f32; 3 * size * size]];
     for t in 0..driven.len() {
-        let (decoded, _) = driven.decode(t);
+        let decoded = driven.decode_for(t, &driven.ring(t, VIEWS));
         let outputs = [&decoded.output.body, &decoded.output.clothing];
         for li in 0..2 {
-            let out = outputs[li];
-            let texture = host(out.normalisation.denormalise(out.decoded.texture.clone()) * out.shadow.clone());
+            let vertices = to_vec3(decoded.posed[li].clone().narrow(0, 0, 1));
+            // The ring's final textures averaged: the view-dependent part averaged out.
+            let texture = host(outputs[li].final_texture.clone().mean_dim(0));
             for (m, v) in mean_texture[li].iter_mut().zip(&texture) {
                 *m += v / driven.len() as f32;
             }
-            let vertices = to_vec3(decoded.posed[li].clone());
             if let Some(dir) = obj_dir {
                 let name = format!("{}_{t:05}", LAYERS[li]);
                 padded_texture(&texture, &inside[li], size).write(&dir.join(format!("{name}.png"))).map_err(err)?;

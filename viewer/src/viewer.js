@@ -1,7 +1,8 @@
 // The page of `twolayer view`: plays the avatar's glTF animation, orbits with the mouse and
 // toggles the clothing layer. The GLB is embedded in the page (base64, in the element
 // `#avatar-glb`), so the page is one self-contained file. The hash sets the initial state the
-// same controls set: `#clothing=0` hides the clothing, `#time=S` holds the animation at S seconds.
+// same controls set: `#clothing=0` hides the clothing, `#time=S` holds the animation at S seconds,
+// `#yaw=D` starts the camera D degrees around the subject.
 import * as THREE from "three";
 import { GLTFLoader } from "three/examples/jsm/loaders/GLTFLoader.js";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
@@ -43,12 +44,20 @@ function resize() {
 }
 window.addEventListener("resize", resize);
 
-function frameSubject(root) {
-  const box = new THREE.Box3().setFromObject(root);
+// Frames the subject at `times` (seconds): the union of its boxes there, morph targets
+// applied; `yaw` (degrees) turns the camera about the vertical axis.
+function frameSubject(root, times, yaw) {
+  const box = new THREE.Box3();
+  for (const t of times) {
+    if (mixer) mixer.setTime(t);
+    root.updateMatrixWorld(true);
+    box.union(new THREE.Box3().setFromObject(root, true));
+  }
   const centre = box.getCenter(new THREE.Vector3());
   const size = box.getSize(new THREE.Vector3());
-  const distance = (1.15 * size.y) / (2 * Math.tan(THREE.MathUtils.degToRad(camera.fov) / 2));
-  camera.position.set(centre.x, centre.y, centre.z + distance);
+  const distance = (1.3 * Math.max(size.y, size.x / camera.aspect)) / (2 * Math.tan(THREE.MathUtils.degToRad(camera.fov) / 2));
+  const a = THREE.MathUtils.degToRad(yaw);
+  camera.position.set(centre.x + distance * Math.sin(a), centre.y, centre.z + distance * Math.cos(a));
   controls.target.copy(centre);
   controls.update();
 }
@@ -68,6 +77,12 @@ new GLTFLoader().parse(decodeBase64(document.getElementById("avatar-glb").textCo
     mixer = new THREE.AnimationMixer(gltf.scene);
     mixer.clipAction(gltf.animations[0]).play();
   }
+  resize();
+  // A held time: framed there; otherwise over the whole clip (eight times).
+  const clip = gltf.animations[0];
+  const held = options.time !== undefined ? [parseFloat(options.time)] : null;
+  frameSubject(gltf.scene, held ?? (clip ? Array.from({ length: 8 }, (_, i) => (i / 7) * clip.duration) : [0]), parseFloat(options.yaw ?? "0"));
+  if (mixer) mixer.setTime(0);
   if (options.time !== undefined && mixer) {
     playing = false;
     mixer.setTime(parseFloat(options.time));
@@ -78,8 +93,6 @@ new GLTFLoader().parse(decodeBase64(document.getElementById("avatar-glb").textCo
     playing = !playing;
     play.textContent = playing ? "pause" : "play";
   });
-  resize();
-  frameSubject(gltf.scene);
   const duration = gltf.animations[0]?.duration ?? 0;
   status.textContent = `${gltf.animations.length ? duration.toFixed(2) + " s" : "no animation"}`;
   let frames = 0;
