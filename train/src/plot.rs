@@ -246,8 +246,10 @@ pub fn plot_bars(
         .filter(|(_, _, v)| v.is_finite())
         .map(|(k, i, v)| v + err(k, i).unwrap_or(0.0))
         .fold(0.0, f64::max);
-    let top = ticks(0.0, max.max(1e-9) * 1.15, 6);
-    let hi = top.last().copied().unwrap_or(1.0).max(max * 1.15).max(1e-9);
+    // Headroom above the bars for the legend, one line per series.
+    let room = 1.15 + 0.08 * series.len() as f64;
+    let top = ticks(0.0, max.max(1e-9) * room, 6);
+    let hi = top.last().copied().unwrap_or(1.0).max(max * room).max(1e-9);
     let py = |v: f64| y1 - (y1 - y0) * (v / hi) as f32;
     for v in ticks(0.0, hi, 6) {
         let y = py(v);

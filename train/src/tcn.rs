@@ -283,7 +283,7 @@ pub fn ablate(
         }
     }
     let mut md = format!(
-        "# Temporal window ablation (seed §3)\n\nHeld-out frames, clothing driven by pose; mean ± standard deviation over {seeds} seed(s), the same iteration budget each. Jitter: mean second difference of the clothing vertices over consecutive frames, posed and unposed (the clothing's motion relative to the body).\n\n| L | clothing error mean (mm) | p95 (mm) | unposed jitter (mm) | ground truth's (mm) | posed jitter (mm) | ground truth's (mm) | final loss |\n|---|---|---|---|---|---|---|---|\n",
+        "# Temporal window ablation (seed §3)\n\nHeld-out frames, clothing driven by pose; mean ± standard deviation over {seeds} seed(s), the same iteration budget each. Jitter: mean second difference of the clothing vertices over consecutive frames, posed and unposed (the clothing's motion relative to the body), next to the same of the targets (the dataset's clothing: the registration, or the capture's truth for a `--from-gt` dataset).\n\n| L | clothing error mean (mm) | p95 (mm) | unposed jitter (mm) | targets' (mm) | posed jitter (mm) | targets' (mm) | final loss |\n|---|---|---|---|---|---|---|---|\n",
     );
     let mut csv = String::from(
         "window,seed,error_mean_mm,error_p95_mm,jitter_mm,gt_jitter_mm,unposed_jitter_mm,gt_unposed_jitter_mm,final_loss\n",
@@ -327,7 +327,7 @@ pub fn ablate(
     w(&run.join("ablation.csv"), &csv)?;
     let labels: Vec<String> = windows.iter().map(|l| l.to_string()).collect();
     let names =
-        ["clothing error (mm)", "unposed jitter (mm)", "posed jitter (mm)", "ground truth's unposed jitter (mm)"];
+        ["clothing error (mm)", "unposed jitter (mm)", "posed jitter (mm)", "targets' unposed jitter (mm)"];
     let series: Vec<(&str, Vec<f64>)> =
         names.iter().enumerate().map(|(k, n)| (*n, rows.iter().map(|r| r[k].0).collect())).collect();
     let errors: Vec<Vec<f64>> = (0..names.len()).map(|k| rows.iter().map(|r| r[k].1).collect()).collect();
