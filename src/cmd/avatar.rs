@@ -53,7 +53,7 @@ pub struct TrainTcnArgs {
     /// `latent` (MSE to the clothing encoder's μ) or `geometry` (MSE of the decoded clothing
     /// vertices, mm²); default: the run config's train.tcn.loss.
     #[arg(long)]
-    pub loss: Option<String>,
+    pub loss: Option<train::config::TcnLoss>,
     #[arg(long, default_value = "flex")]
     pub device: Backend,
 }
@@ -70,7 +70,7 @@ pub fn train_tcn(a: TrainTcnArgs) -> anyhow::Result<()> {
         Some(w) => w,
         None => run_config(&a.run)?.train.tcn.window,
     };
-    let opts = train::tcn::TcnOptions { iterations: a.iterations, loss: a.loss.clone(), seed: 0 };
+    let opts = train::tcn::TcnOptions { iterations: a.iterations, loss: a.loss, seed: 0 };
     let s = train::tcn::train_tcn(&a.run, window, &opts, &device)?;
     println!(
         "temporal CNN L = {}: {} iterations in {:.1} s, latent MSE {:.4}; held-out clothing error {:.2} mm (p95 {:.2}), jitter {:.3} mm unposed (ground truth {:.3}), {:.3} posed ({:.3}) → {}",

@@ -30,10 +30,37 @@ pub struct OptimizerConfig {
     pub weight_decay: f32,
 }
 
-/// Temporal CNN training (seed §2.2.2): pose windows → clothing latent μ.
-/// The temporal CNN's losses (see [`TcnTrainConfig::loss`]).
-pub const TCN_LOSSES: [&str; 2] = ["latent", "geometry"];
+/// The temporal CNN's loss: `latent`, MSE to the clothing encoder's μ (the baseline);
+/// `geometry`, MSE (mm²) of the clothing vertices decoded from the predicted latent by the
+/// trained (frozen) decoder against the frame's registered clothing vertices (unposed).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum TcnLoss {
+    Latent,
+    Geometry,
+}
 
+impl TcnLoss {
+    pub fn name(self) -> &'static str {
+        match self {
+            TcnLoss::Latent => "latent",
+            TcnLoss::Geometry => "geometry",
+        }
+    }
+}
+
+impl std::str::FromStr for TcnLoss {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "latent" => Ok(TcnLoss::Latent),
+            "geometry" => Ok(TcnLoss::Geometry),
+            _ => Err(format!("temporal CNN loss must be \"latent\" or \"geometry\", got \"{s}\"")),
+        }
+    }
+}
+
+/// Temporal CNN training (seed §2.2.2): pose windows → clothing latent μ.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct TcnTrainConfig {
@@ -41,10 +68,7 @@ pub struct TcnTrainConfig {
     pub batch_size: usize,
     /// Default window length L (15 or 30 in the paper).
     pub window: usize,
-    /// `"latent"`: MSE to the clothing encoder's μ (the baseline); `"geometry"`: MSE (mm²) of the
-    /// clothing vertices decoded from the predicted latent by the trained (frozen) decoder against
-    /// the frame's registered clothing vertices (unposed).
-    pub loss: String,
+    pub loss: TcnLoss,
     pub optimizer: OptimizerConfig,
 }
 
@@ -227,9 +251,6 @@ impl TrainingConfig {
         }
         if !(t.explode_factor > 1.0) {
             return Err(format!("train.explode_factor must be > 1, got {}", t.explode_factor));
-        }
-        if !TCN_LOSSES.contains(&t.tcn.loss.as_str()) {
-            return Err(format!("train.tcn.loss must be \"latent\" or \"geometry\", got \"{}\"", t.tcn.loss));
         }
         if t.tcn.window > self.model.max_window() {
             return Err(format!(

@@ -5,6 +5,7 @@
 //! Held-out frames are scored by decoding the predicted latent: clothing vertex error (mm,
 //! posed) and temporal jitter, mean ‖x_{t+1} − 2x_t + x_{t−1}‖, next to the ground truth's.
 
+use crate::config::TcnLoss;
 use crate::context::AvatarContext;
 use crate::eval::{Stat, stat, vertex_errors};
 use crate::trainer::{TrainError, adamw, batch_indices, load_module, load_trained};
@@ -45,8 +46,8 @@ pub struct TcnSummary {
 pub struct TcnOptions {
     /// Iterations (default: `train.tcn.iterations`).
     pub iterations: Option<usize>,
-    /// `"latent"` or `"geometry"` (default: `train.tcn.loss`).
-    pub loss: Option<String>,
+    /// Default: `train.tcn.loss`.
+    pub loss: Option<TcnLoss>,
     /// Seed index: 0 uses the config's initialisation and sample-order seeds, k > 0 seeds derived
     /// from them (the ablation's repeats); its model goes to `tcn_dir(run, window)` + `-seed<k>`.
     pub seed: u64,
@@ -107,12 +108,7 @@ fn windows(poses: &[Vec<f32>], frames: &[usize], window: usize, p: usize, device
 pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) -> Result<TcnSummary, TrainError> {
     let (cfg, model, ds, ctx) = load_trained(run, device)?;
     let t = &cfg.train.tcn;
-    let loss_name = opts.loss.as_deref().unwrap_or(&t.loss);
-    if !crate::config::TCN_LOSSES.contains(&loss_name) {
-        return Err(TrainError::Other(format!(
-            "temporal CNN loss must be \"latent\" or \"geometry\", got \"{loss_name}\""
-        )));
-    }
+    let loss_kind = opts.loss.unwrap_or(t.loss);
     if window == 0 || window > cfg.model.max_window() {
         return Err(TrainError::Other(format!("window {window} must be in 1..={}", cfg.model.max_window())));
     }
@@ -123,8 +119,8 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
     let (p, lc, ls) = (m.pose_dim, cfg.model.latent.channels, cfg.model.latent.size);
     let ad = device.clone().autodiff();
     // The geometry loss backpropagates through the trained decoder, frozen, on the autodiff device.
-    let decoded = match loss_name {
-        "geometry" => {
+    let decoded = match loss_kind {
+        TcnLoss::Geometry => {
             let (_, m, _, c) = load_trained(run, &ad)?;
             Some((m.no_grad(), c))
         }
@@ -145,7 +141,7 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
     let timer = std::time::Instant::now();
     let dir = seeded_dir(run, window, opts.seed);
     std::fs::create_dir_all(&dir).map_err(|e| TrainError::Other(format!("{}: {e}", dir.display())))?;
-    let mut csv = format!("iteration,{loss_name}_mse\n");
+    let mut csv = format!("iteration,{}_mse\n", loss_kind.name());
     let mut last = f64::NAN;
     for it in 0..iterations {
         let pick: Vec<usize> = batch_indices(order_seed, m.train_frames.len(), t.batch_size, it)

@@ -52,7 +52,7 @@ fn final_outputs(run: &Path) -> Vec<f32> {
 }
 
 fn tcn_opts(iterations: usize, loss: Option<&str>) -> train::tcn::TcnOptions {
-    train::tcn::TcnOptions { iterations: Some(iterations), loss: loss.map(str::to_string), seed: 0 }
+    train::tcn::TcnOptions { iterations: Some(iterations), loss: loss.map(|l| l.parse().unwrap()), seed: 0 }
 }
 
 fn opts(iterations: usize, resume: bool) -> TrainOptions {
@@ -189,7 +189,7 @@ fn the_tiny_pipeline_runs_end_to_end() {
     let losses: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
     assert!(csv.starts_with("iteration,geometry_mse") && losses.len() == 12, "{csv}");
     assert!(losses[11] < 0.2 * losses[0] && (g.final_loss - losses[11]).abs() <= 1e-5 * losses[11], "{losses:?}");
-    let e = train::tcn::train_tcn(&run, 3, &tcn_opts(1, Some("chamfer")), &device).unwrap_err().to_string();
+    let e = "chamfer".parse::<train::config::TcnLoss>().unwrap_err();
     assert!(e.contains("\"latent\" or \"geometry\""), "{e}");
     let out = dir.path().join("anim");
     let bvh = data::AssetPaths::default().bvh;
