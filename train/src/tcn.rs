@@ -322,8 +322,7 @@ pub fn ablate(
     w(&run.join("ablation.md"), &md)?;
     w(&run.join("ablation.csv"), &csv)?;
     let labels: Vec<String> = windows.iter().map(|l| l.to_string()).collect();
-    let names =
-        ["clothing error (mm)", "unposed jitter (mm)", "posed jitter (mm)", "targets' unposed jitter (mm)"];
+    let names = ["clothing error (mm)", "unposed jitter (mm)", "posed jitter (mm)", "targets' unposed jitter (mm)"];
     let series: Vec<(&str, Vec<f64>)> =
         names.iter().enumerate().map(|(k, n)| (*n, rows.iter().map(|r| r[k].0).collect())).collect();
     let errors: Vec<Vec<f64>> = (0..names.len()).map(|k| rows.iter().map(|r| r[k].1).collect()).collect();
