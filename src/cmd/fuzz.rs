@@ -57,6 +57,22 @@ fn copy_dir(from: &Path, to: &Path) -> std::io::Result<()> {
     Ok(())
 }
 
+/// A GLB as `twolayer export` writes them: a textured two-frame quad.
+fn glb_seed() -> anyhow::Result<Vec<u8>> {
+    use geometry::{Vec2, Vec3};
+    let faces = vec![[0, 1, 2], [0, 2, 3]];
+    let uv = geometry::uv::UvLayout {
+        uvs: vec![Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(1.0, 1.0), Vec2::new(0.0, 1.0)],
+        face_uvs: faces.clone(),
+    };
+    let quad = vec![Vec3::ZERO, Vec3::X * 100.0, Vec3::new(100.0, 100.0, 0.0), Vec3::Y * 100.0];
+    let frames = vec![quad.clone(), quad.iter().map(|p| *p + Vec3::Z * 10.0).collect()];
+    let png = data::image::Image8::new(4, 4, 3).encode();
+    let layer =
+        geometry::gltf::GltfLayer { name: "body", faces: &faces, uv: &uv, frames: &frames, texture_png: &png, double_sided: false };
+    Ok(geometry::gltf::glb_bytes(&[layer], 30.0)?)
+}
+
 /// A one-frame synthetic capture (two cameras at 32²) and its dataset, the folder readers' seeds.
 fn seed_folders(work: &Path) -> anyhow::Result<(PathBuf, PathBuf)> {
     let mut cfg = data::synth::config::SynthConfig::default();
@@ -231,6 +247,13 @@ fn readers(work: &Path) -> anyhow::Result<Vec<Reader>> {
             seeds: vec![read(&faceunit)?],
             folder: None,
             run: Box::new(|p| geometry::targets::Target::read(p).map(|_| ()).map_err(err)),
+        },
+        Reader {
+            name: "glb",
+            file: "a.glb".into(),
+            seeds: vec![glb_seed()?],
+            folder: None,
+            run: Box::new(|p| geometry::gltf::Glb::read(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "image",
