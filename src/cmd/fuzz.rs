@@ -68,8 +68,14 @@ fn glb_seed() -> anyhow::Result<Vec<u8>> {
     let quad = vec![Vec3::ZERO, Vec3::X * 100.0, Vec3::new(100.0, 100.0, 0.0), Vec3::Y * 100.0];
     let frames = vec![quad.clone(), quad.iter().map(|p| *p + Vec3::Z * 10.0).collect()];
     let png = data::image::Image8::new(4, 4, 3).encode();
-    let layer =
-        geometry::gltf::GltfLayer { name: "body", faces: &faces, uv: &uv, frames: &frames, texture_png: &png, double_sided: false };
+    let layer = geometry::gltf::GltfLayer {
+        name: "body",
+        faces: &faces,
+        uv: &uv,
+        frames: &frames,
+        texture_png: &png,
+        double_sided: false,
+    };
     Ok(geometry::gltf::glb_bytes(&[layer], 30.0)?)
 }
 
