@@ -1,5 +1,6 @@
 //! Commands killed with SIGKILL at two moments each, then run again, end with exactly the output
-//! of an uninterrupted run: `synth` and `dataset` write `OUT.partial` and rename it when complete.
+//! of an uninterrupted run: `synth`, `dataset` and `render` write `OUT.partial` and rename it
+//! when complete.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -8,7 +9,8 @@ use std::time::{Duration, Instant};
 mod common;
 use common::{SMALL_CAPTURE, SMALL_MAPS, bin, ok, s};
 
-/// Every file under `root` (relative path, bytes), but the timing summaries.
+/// Every file under `root` (relative path, bytes), but the timings, which differ from run to run:
+/// `summary.json` and `report.json` left out, `report.md`'s closing "… 2.2 s." cut.
 fn files(root: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     let mut out = Vec::new();
     let mut stack = vec![root.to_path_buf()];
@@ -17,8 +19,17 @@ fn files(root: &Path) -> Vec<(PathBuf, Vec<u8>)> {
             let p = e.path();
             if p.is_dir() {
                 stack.push(p);
-            } else if p.file_name().unwrap() != "summary.json" {
-                out.push((p.strip_prefix(root).unwrap().to_path_buf(), std::fs::read(&p).unwrap()));
+            } else if !["summary.json", "report.json"].contains(&p.file_name().unwrap().to_str().unwrap()) {
+                let mut bytes = std::fs::read(&p).unwrap();
+                if p.file_name().unwrap() == "report.md" {
+                    let text = String::from_utf8(bytes).unwrap();
+                    let untimed: Vec<&str> = text
+                        .lines()
+                        .map(|l| if l.ends_with(" s.") { l.rsplitn(3, ' ').last().unwrap() } else { l })
+                        .collect();
+                    bytes = untimed.join("\n").into_bytes();
+                }
+                out.push((p.strip_prefix(root).unwrap().to_path_buf(), bytes));
             }
         }
     }
@@ -61,7 +72,7 @@ fn kill_twice_and_rerun(what: &str, command: &dyn Fn(&Path) -> Command, referenc
 }
 
 #[test]
-fn killed_synth_and_dataset_runs_rerun_to_the_uninterrupted_output() {
+fn killed_synth_dataset_and_render_runs_rerun_to_the_uninterrupted_output() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let cfg = d.join("synth.toml");
@@ -79,4 +90,12 @@ fn killed_synth_and_dataset_runs_rerun_to_the_uninterrupted_output() {
         c
     };
     kill_twice_and_rerun("dataset", &dataset, &d.join("ds_ref"), &d.join("ds_killed"));
+    let run = d.join("run");
+    ok(bin().args(["train", "--config", "configs/tiny.toml", "--data", &s(&d.join("ds_ref")), "--run", &s(&run)]));
+    let render = |out: &Path| {
+        let mut c = bin();
+        c.args(["render", "--run", &s(&run), "--capture", &s(&reference), "--out", &s(out)]);
+        c
+    };
+    kill_twice_and_rerun("render", &render, &d.join("render_ref"), &d.join("render_killed"));
 }
