@@ -1,6 +1,6 @@
 //! Commands killed with SIGKILL at two moments each, then run again, end with exactly the output
-//! of an uninterrupted run: `synth`, `dataset` and `render` write `OUT.partial` and rename it
-//! when complete.
+//! of an uninterrupted run: `synth`, `dataset`, `render` and `register` write `OUT.partial` and
+//! rename it when complete.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -10,7 +10,8 @@ mod common;
 use common::{SMALL_CAPTURE, SMALL_MAPS, bin, ok, s};
 
 /// Every file under `root` (relative path, bytes), but the timings, which differ from run to run:
-/// `summary.json` and `report.json` left out, `report.md`'s closing "… 2.2 s." cut.
+/// `summary.json` and `report.json` left out, `report.md`'s closing "… 2.2 s." cut and its table
+/// of stage seconds dropped.
 fn files(root: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     let mut out = Vec::new();
     let mut stack = vec![root.to_path_buf()];
@@ -23,8 +24,13 @@ fn files(root: &Path) -> Vec<(PathBuf, Vec<u8>)> {
                 let mut bytes = std::fs::read(&p).unwrap();
                 if p.file_name().unwrap() == "report.md" {
                     let text = String::from_utf8(bytes).unwrap();
+                    let mut in_timings = false;
                     let untimed: Vec<&str> = text
                         .lines()
+                        .filter(|l| {
+                            in_timings = l.starts_with("| stage | seconds") || (in_timings && l.starts_with('|'));
+                            !in_timings
+                        })
                         .map(|l| if l.ends_with(" s.") { l.rsplitn(3, ' ').last().unwrap() } else { l })
                         .collect();
                     bytes = untimed.join("\n").into_bytes();
@@ -42,17 +48,28 @@ fn count_files(root: &Path) -> usize {
     rd.flatten().map(|e| if e.path().is_dir() { count_files(&e.path()) } else { 1 }).sum()
 }
 
+fn sibling(out: &Path, suffix: &str) -> PathBuf {
+    out.with_file_name(format!("{}.{suffix}", out.file_name().unwrap().to_str().unwrap()))
+}
+
 /// Starts `cmd`, waits until its `OUT.partial` holds `files` files, kills it with SIGKILL.
-fn kill_when(mut cmd: Command, out: &Path, files: usize) {
-    let partial = out.with_file_name(format!("{}.partial", out.file_name().unwrap().to_str().unwrap()));
+fn kill_when(cmd: Command, out: &Path, files: usize) {
+    let partial = sibling(out, "partial");
+    kill_once(cmd, out, &format!("{} held {files} files", partial.display()), &|| {
+        partial.is_dir() && count_files(&partial) >= files
+    });
+}
+
+/// Starts `cmd`, waits until `ready`, kills it with SIGKILL; it must have left no `out`.
+fn kill_once(mut cmd: Command, out: &Path, what: &str, ready: &dyn Fn() -> bool) {
     let mut child = cmd.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     let t = Instant::now();
-    while !partial.is_dir() || count_files(&partial) < files {
-        assert!(t.elapsed() < Duration::from_secs(300), "{} never held {files} files", partial.display());
+    while !ready() {
+        assert!(t.elapsed() < Duration::from_secs(300), "never {what}");
         if let Ok(Some(status)) = child.try_wait() {
-            panic!("{} finished ({status}) before it could be killed at {files} files", out.display());
+            panic!("{} finished ({status}) before it could be killed when {what}", out.display());
         }
-        std::thread::sleep(Duration::from_millis(5));
+        std::thread::sleep(Duration::from_millis(1));
     }
     child.kill().unwrap();
     child.wait().unwrap();
@@ -98,4 +115,39 @@ fn killed_synth_dataset_and_render_runs_rerun_to_the_uninterrupted_output() {
         c
     };
     kill_twice_and_rerun("render", &render, &d.join("render_ref"), &d.join("render_killed"));
+}
+
+/// `register` computes every frame before it writes: killed while it solves (two seconds after it
+/// took its folder lock) and while it writes (the first file in `OUT.partial`), then run again
+/// (taking over the dead process's lock), it writes what an uninterrupted run writes.
+#[test]
+fn a_killed_register_reruns_to_the_uninterrupted_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Three frames in 12 cameras at 160²: large enough for the clothing label (64² has none).
+    let cfg = d.join("synth.toml");
+    let capture = "[motion]\nframes = \"1..4\"\n[cameras]\nper_ring = 4\nwidth = 160\nheight = 160\n[render]\ntexture_size = 128\nao_rays = 8\n";
+    std::fs::write(&cfg, capture).unwrap();
+    let cap = d.join("capture");
+    ok(bin().args(["synth", "--config", &s(&cfg), "--out", &s(&cap)]));
+    let register = |out: &Path| {
+        let mut c = bin();
+        c.args(["register", "--capture", &s(&cap), "--out", &s(out), "--quiet"]);
+        c
+    };
+    let (reference, killed) = (d.join("ref"), d.join("killed"));
+    ok(&mut register(&reference));
+    let lock = sibling(&killed, "lock");
+    let locked_at = std::cell::Cell::new(None::<Instant>);
+    kill_once(register(&killed), &killed, "it had solved for two seconds", &|| {
+        if locked_at.get().is_none() && lock.exists() {
+            locked_at.set(Some(Instant::now()));
+        }
+        locked_at.get().is_some_and(|t| t.elapsed() > Duration::from_secs(2))
+    });
+    assert!(lock.exists() && !sibling(&killed, "partial").exists(), "killed before writing, with its lock");
+    kill_when(register(&killed), &killed, 1);
+    ok(&mut register(&killed));
+    assert!(files(&reference) == files(&killed), "register: the rerun differs from the uninterrupted run");
+    assert!(!lock.exists(), "the rerun releases the lock it took over");
 }
