@@ -670,3 +670,20 @@ fn a_capture_with_jpeg_images_opens_and_reads_close_to_the_png_one() {
     let e = Capture::open(&p).unwrap_err().to_string();
     assert!(e.contains("cam02/000004.jpg"), "{e}");
 }
+
+#[test]
+fn a_face_unit_moving_a_vertex_past_the_mesh_is_refused_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut assets = AssetPaths::default();
+    let units = dir.path().join("faceunits");
+    copy_dir(&assets.faceunits_dir, &units);
+    let cfg = SynthConfig::default();
+    let name = &cfg.subject.expression_units[0];
+    let path = units.join(format!("{name}.target"));
+    let mut text = std::fs::read_to_string(&path).unwrap();
+    text.push_str("99999999 0.01 0 0\n");
+    std::fs::write(&path, text).unwrap();
+    assets.faceunits_dir = units;
+    let err = Subject::build(&cfg, &assets).err().expect("an index past the mesh is refused").to_string();
+    assert!(err.contains(&format!("{name}.target")) && err.contains("moves vertex 99999999"), "{err}");
+}

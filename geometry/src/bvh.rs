@@ -61,6 +61,14 @@ impl std::fmt::Display for Channel {
     }
 }
 
+/// Largest rotation channel value accepted (degrees): exporters may unwrap a turning root over
+/// many turns, but not over a hundred thousand degrees.
+pub const MAX_ROTATION_DEG: f32 = 1.0e5;
+/// Largest position channel value accepted (the file's units: 10⁷ is 10 km in millimetres).
+pub const MAX_POSITION: f32 = 1.0e7;
+/// Longest frame time accepted (seconds).
+pub const MAX_FRAME_TIME_S: f32 = 10.0;
+
 /// One `ROOT` or `JOINT` of the hierarchy.
 #[derive(Clone, Debug)]
 pub struct BvhJoint {
@@ -102,7 +110,14 @@ impl Bvh {
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let mut p = Parser { path, tokens: Tokens::new(text), joint_lines: Vec::new() };
         let (joints, num_channels) = p.hierarchy()?;
-        let (frame_time, frames) = p.motion(num_channels)?;
+        // Each value's channel, for the range check of the frame rows.
+        let mut columns = vec![(Channel::Xposition, ""); num_channels];
+        for j in &joints {
+            for (k, &c) in j.channels.iter().enumerate() {
+                columns[j.channel_start + k] = (c, j.name.as_str());
+            }
+        }
+        let (frame_time, frames) = p.motion(&columns)?;
         Ok(Bvh { joints, frame_time, num_channels, frames })
     }
 
@@ -455,7 +470,11 @@ impl<'a> Parser<'a> {
     }
 
     /// `MOTION Frames: n Frame Time: t` then the frame rows: the frame time and the values.
-    fn motion(&mut self, num_channels: usize) -> Result<(f32, Vec<f32>)> {
+    /// `columns` is each value's (channel, joint name). Finite values no motion capture holds are
+    /// refused too: a rotation beyond ±[`MAX_ROTATION_DEG`], a position beyond ±[`MAX_POSITION`],
+    /// a frame time above [`MAX_FRAME_TIME_S`].
+    fn motion(&mut self, columns: &[(Channel, &str)]) -> Result<(f32, Vec<f32>)> {
+        let num_channels = columns.len();
         match self.tokens.next() {
             Some((_, "MOTION")) => {}
             Some((l, "}")) => return Err(self.err(l, "unbalanced braces: '}' with no joint open")),
@@ -474,6 +493,9 @@ impl<'a> Parser<'a> {
         let (time_line, frame_time) = self.number("frame time")?;
         if frame_time <= 0.0 {
             return Err(self.err(time_line, format!("frame time must be positive, got {frame_time}")));
+        }
+        if frame_time > MAX_FRAME_TIME_S {
+            return Err(self.err(time_line, format!("frame time {frame_time} s is above {MAX_FRAME_TIME_S} s")));
         }
         if let Some((l, t)) = self.tokens.rest_of_line() {
             return Err(self.err(l, format!("unexpected '{t}' after the frame time")));
@@ -500,7 +522,19 @@ impl<'a> Parser<'a> {
             }
             for (k, word) in row.iter().enumerate() {
                 match word.parse::<f32>() {
-                    Ok(v) if v.is_finite() => frames.push(v),
+                    Ok(v) if v.is_finite() => {
+                        let (channel, joint) = columns[k];
+                        let (limit, unit) =
+                            if channel.is_rotation() { (MAX_ROTATION_DEG, "°") } else { (MAX_POSITION, " units") };
+                        if v.abs() > limit {
+                            let msg = format!(
+                                "frame {}: joint '{joint}' {channel} = {v}{unit} is beyond ±{limit}{unit}",
+                                found + 1
+                            );
+                            return Err(GeometryError::parse(self.path, line, msg));
+                        }
+                        frames.push(v)
+                    }
                     _ => {
                         let msg = format!("frame {}: value {} '{word}' is not a finite number", found + 1, k + 1);
                         return Err(GeometryError::parse(self.path, line, msg));

@@ -6,6 +6,9 @@ use crate::units::MM_PER_DM;
 use glam::Vec3;
 use std::path::Path;
 
+/// Largest offset component accepted (decimetres, the file's unit: 10 m).
+pub const MAX_OFFSET_DM: f32 = 100.0;
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Target {
     pub name: String,
@@ -29,6 +32,10 @@ impl Target {
             }
             let idx: u32 = f[0].parse().map_err(|_| bad())?;
             let d: Vec<f32> = f[1..].iter().map(|s| s.parse::<f32>().map_err(|_| bad())).collect::<Result<_>>()?;
+            if let Some(v) = d.iter().find(|v| !(v.abs() <= MAX_OFFSET_DM)) {
+                let msg = format!("vertex {idx}: offset {v} dm is not a finite number within ±{MAX_OFFSET_DM} dm");
+                return Err(GeometryError::parse(path, i + 1, msg));
+            }
             offsets.push((idx, Vec3::new(d[0], d[1], d[2]) * MM_PER_DM));
         }
         let name = path
@@ -72,5 +79,12 @@ mod tests {
         assert!(t.apply(&mut v[..1], 1.0).unwrap_err().contains("vertex 1"));
         std::fs::write(&p, "1 0 0\n").unwrap();
         assert!(Target::read(&p).unwrap_err().to_string().contains("smile.target:1"));
+        for bad in ["nan", "inf", "-1e9", "100.5"] {
+            std::fs::write(&p, format!("0 0 0 0\n3 0 {bad} 0\n")).unwrap();
+            let e = Target::read(&p).unwrap_err().to_string();
+            assert!(e.contains("smile.target:2") && e.contains("vertex 3") && e.contains("±100 dm"), "{e}");
+        }
+        std::fs::write(&p, "3 0 -100 0\n").unwrap();
+        assert_eq!(Target::read(&p).unwrap().offsets[0].1.y, -100.0 * MM_PER_DM);
     }
 }

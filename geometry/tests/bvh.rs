@@ -420,6 +420,21 @@ fn error_frame_time_not_positive() {
 }
 
 #[test]
+fn error_values_no_capture_holds() {
+    // Finite but meaningless: named by frame, joint and channel, at the row's line.
+    let msg = error_at(&with_line(20, "4 5 6 0 0 0 0 2e5 0"), 20);
+    assert_contains(&msg, &["frame 2", "joint 'Spine'", "Yrotation", "200000", "beyond ±100000"]);
+    let msg = error_at(&with_line(19, "1 -3e7 3 0 0 0 0 0 0"), 19);
+    assert_contains(&msg, &["frame 1", "joint 'Hips'", "Yposition", "beyond ±10000000"]);
+    let msg = error_at(&with_line(18, "Frame Time: 3600"), 18);
+    assert_contains(&msg, &["frame time 3600 s is above 10 s"]);
+    // At the limits (a root unwrapped over many turns, 9 km away) the file is read.
+    let ok = with_line(20, "4 9e6 6 -1e5 0 0 0 99999 0").replace("Frame Time: 0.5", "Frame Time: 10");
+    let bvh = Bvh::parse(&ok, Path::new("ok.bvh")).expect("values at the limits parse");
+    assert_eq!(bvh.frame(1)[3], -1e5);
+}
+
+#[test]
 fn error_unbalanced_braces() {
     // A '}' too many after the root.
     let mut lines = base();

@@ -86,11 +86,21 @@ impl Subject {
         let load_unit = |name: &str| -> Result<FaceUnit> {
             let path = assets.faceunits_dir.join(format!("{name}.target"));
             let t = Target::read(&path)?;
-            let offsets = t
-                .offsets
-                .iter()
-                .filter_map(|&(i, d)| parent_to_body.get(i as usize).filter(|&&b| b != NONE).map(|&b| (b, d)))
-                .collect();
+            let mut offsets = Vec::new();
+            for &(i, d) in &t.offsets {
+                // Vertices of the source mesh's helpers are dropped; an index past it is an error.
+                match parent_to_body.get(i as usize) {
+                    Some(&b) if b != NONE => offsets.push((b, d)),
+                    Some(_) => {}
+                    None => {
+                        let n = parent_to_body.len();
+                        return Err(DataError::invalid(
+                            &path,
+                            format!("moves vertex {i}, but the mesh has {n} vertices"),
+                        ));
+                    }
+                }
+            }
             Ok(FaceUnit { name: name.to_string(), offsets })
         };
         let face_units: Vec<FaceUnit> =
