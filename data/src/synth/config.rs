@@ -288,6 +288,7 @@ impl SynthConfig {
             if (0.0..=1.0).contains(&v) { Ok(()) } else { Err(format!("{k} must be in [0, 1], got {v}")) }
         };
         pos("motion.fps", self.motion.fps)?;
+        self.motion.frames.parse::<crate::frames::FrameRange>().map_err(|m| format!("motion.frames: {m}"))?;
         pos("garment.looseness_mm", self.garment.looseness_mm)?;
         pos("garment.max_tights_distance_mm", self.garment.max_tights_distance_mm)?;
         if !(0.1..=1.0).contains(&self.garment.sleeve_end) {
@@ -388,6 +389,7 @@ mod tests {
             ("[render]\nshininess = -3.0\n", "render.shininess must be > 0, got -3"),
             ("[render]\nshininess = inf\n", "render.shininess must be > 0, got inf"),
             ("[render]\nspecularity = 0.5\n", "unknown field `specularity`"),
+            ("[motion]\nframes = \"5..2\"\n", "motion.frames: frames must look like A..B or A..B:STEP, got '5..2'"),
         ] {
             let e = parse(text).unwrap_err();
             assert!(e.contains("synth.toml") && e.contains(want), "{text:?}: {e}");
