@@ -36,24 +36,36 @@ fn a_killed_run_resumes_and_matches_an_uninterrupted_one() {
     };
     let train = |run: &str, extra: &[&str]| train_for(run, "30", extra);
     ok(&mut train("whole", &[]));
-    // Start, wait for a few checkpoints, kill -9.
-    let mut child =
-        train("killed", &[]).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
-    let ck = d.join("killed/checkpoints");
-    let t = Instant::now();
-    while train::checkpoint::list(&d.join("killed")).last().is_none_or(|c| c.0 < 5) {
-        assert!(t.elapsed() < Duration::from_secs(120), "no checkpoints appeared in {}", ck.display());
-        if let Ok(Some(status)) = child.try_wait() {
-            panic!("training ended before it could be killed: {status}");
+    // Start, wait for a few checkpoints, kill -9; resume, kill again; resume to the end.
+    let kill_at = |extra: &[&str], checkpoint: usize| {
+        let mut child = train("killed", extra)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let ck = d.join("killed/checkpoints");
+        let t = Instant::now();
+        while train::checkpoint::list(&d.join("killed")).last().is_none_or(|c| c.0 < checkpoint) {
+            assert!(t.elapsed() < Duration::from_secs(120), "no checkpoint {checkpoint} appeared in {}", ck.display());
+            if let Ok(Some(status)) = child.try_wait() {
+                panic!("training ended before it could be killed: {status}");
+            }
+            std::thread::sleep(Duration::from_millis(20));
         }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.kill().unwrap(); // SIGKILL
-    child.wait().unwrap();
-    let at_kill = train::checkpoint::latest(&d.join("killed")).unwrap().0;
-    assert!(at_kill < 30, "the run finished before the kill");
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        let at_kill = train::checkpoint::latest(&d.join("killed")).unwrap().0;
+        assert!(at_kill < 30, "the run finished before the kill");
+        at_kill
+    };
+    let first = kill_at(&[], 5);
+    let at_kill = kill_at(&["--resume"], first + 8);
     ok(&mut train("killed", &["--resume"]));
-    assert_eq!(rows(&d.join("whole")), rows(&d.join("killed")), "killed at {at_kill}: losses differ after resume");
+    assert_eq!(
+        rows(&d.join("whole")),
+        rows(&d.join("killed")),
+        "killed at {first} and {at_kill}: losses differ after resume"
+    );
     // Resuming a finished run whose newest optimizer state is garbage: that checkpoint is named
     // and passed over, and the run continues from the one before.
     let (_, last) = train::checkpoint::latest(&d.join("killed")).unwrap();
