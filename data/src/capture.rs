@@ -67,7 +67,7 @@ pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T
 
 pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
     let text = serde_json::to_string(value).map_err(|e| DataError::invalid(path, e.to_string()))?;
-    Ok(geometry::error::write_atomic(path, text.as_bytes())?)
+    Ok(geometry::io::write_atomic(path, text.as_bytes())?)
 }
 
 impl Capture {

@@ -148,7 +148,7 @@ impl Image8 {
                 ),
             ));
         }
-        Ok(geometry::error::write_atomic(path, &self.encode())?)
+        Ok(geometry::io::write_atomic(path, &self.encode())?)
     }
 }
 

@@ -58,7 +58,7 @@ pub fn write_tensors(path: &Path, tensors: &TensorMap) -> Result<()> {
         .collect();
     let bytes =
         safetensors::serialize(views, None).map_err(|e| DataError::invalid(path, format!("safetensors: {e}")))?;
-    Ok(geometry::error::write_atomic(path, &bytes)?)
+    Ok(geometry::io::write_atomic(path, &bytes)?)
 }
 
 pub fn read_tensors(path: &Path) -> Result<TensorMap> {

@@ -4,7 +4,8 @@
 //!
 //! Every malformed file gives an error naming the file and, where there is one, the line.
 
-use crate::error::{GeometryError, Result, read_text};
+use crate::error::{GeometryError, Result};
+use crate::io::read_text;
 use glam::{DMat3, DVec3, Mat3, Vec3};
 use std::path::Path;
 use std::str::{Lines, SplitWhitespace};

@@ -11,7 +11,8 @@
 //! right-handed. UVs flip to glTF's top-left origin (`v' = 1 − v`). A vertex on a UV seam is split
 //! into one glTF vertex per (vertex, UV) pair, as glTF attributes are per vertex.
 
-use crate::error::{GeometryError, Result, write_atomic};
+use crate::error::{GeometryError, Result};
+use crate::io::write_atomic;
 use crate::uv::UvLayout;
 use glam::Vec3;
 use serde_json::{Value, json};

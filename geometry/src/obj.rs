@@ -2,7 +2,8 @@
 //! indices across `g` groups (the MakeHuman weights, targets and joint cubes index them), keeps UV
 //! indices separate from position indices (seams), and fans polygons into triangles.
 
-use crate::error::{GeometryError, Result, read_text, write_atomic};
+use crate::error::{GeometryError, Result};
+use crate::io::{read_text, write_atomic};
 use glam::{Vec2, Vec3};
 use std::collections::BTreeSet;
 use std::fmt::Write as _;
@@ -203,7 +204,8 @@ pub fn write_textured_obj(
 /// An MTL file of one unlit material whose diffuse colour is the image `texture` (a path
 /// relative to the MTL file).
 pub fn write_mtl(path: &Path, material: &str, texture: &str) -> Result<()> {
-    let text = format!("# twolayer material\nnewmtl {material}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nillum 1\nmap_Kd {texture}\n");
+    let text =
+        format!("# twolayer material\nnewmtl {material}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nillum 1\nmap_Kd {texture}\n");
     write_atomic(path, text.as_bytes())
 }
 

@@ -2,7 +2,8 @@
 //! reader for what scanners write (ASCII or binary little-endian; float/double vertex
 //! properties x y z [nx ny nz] plus any others, skipped; optional triangle/polygon faces).
 
-use crate::error::{GeometryError, Result, write_atomic};
+use crate::error::{GeometryError, Result};
+use crate::io::write_atomic;
 use glam::Vec3;
 use std::path::Path;
 

@@ -1,7 +1,8 @@
 //! MakeHuman rigs (`rig.*.json`) and skinning weights (`weights.*.json`), any rig in that format.
 //! Joint positions come from the mesh itself (CUBE / VERTEX / MEAN strategies), converted to mm.
 
-use crate::error::{GeometryError, Result, read_text};
+use crate::error::{GeometryError, Result};
+use crate::io::read_text;
 use crate::obj::ObjMesh;
 use glam::Vec3;
 use serde_json::Value;

@@ -1,7 +1,8 @@
 //! MakeHuman morph targets (`*.target`, optionally gzipped): lines `index dx dy dz` with global
 //! OBJ vertex indices and offsets in decimetres, converted to millimetres at load.
 
-use crate::error::{GeometryError, Result, read_text};
+use crate::error::{GeometryError, Result};
+use crate::io::read_text;
 use crate::units::MM_PER_DM;
 use glam::Vec3;
 use std::path::Path;

@@ -30,7 +30,8 @@
 //!
 //! Rasterisation, [`to_uv`] and [`from_uv`] run in parallel with rayon.
 
-use crate::error::{GeometryError, Result, write_atomic};
+use crate::error::{GeometryError, Result};
+use crate::io::write_atomic;
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 use std::path::Path;

@@ -115,7 +115,7 @@ pub fn view(a: ViewArgs) -> anyhow::Result<()> {
     }
     let title = a.glb.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let html = page(&bytes, &title);
-    geometry::error::write_atomic(&out, html.as_bytes())?;
+    geometry::io::write_atomic(&out, html.as_bytes())?;
     println!("viewer page → {} (open it in a browser: drag to orbit, the checkbox hides the clothing)", out.display());
     if let Some(port) = a.serve {
         serve(html.as_bytes(), port)?;

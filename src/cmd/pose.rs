@@ -54,7 +54,7 @@ pub fn run(a: PoseArgs) -> anyhow::Result<()> {
         "names": body.rig.names,
         "frames": joints,
     });
-    geometry::error::write_atomic(&a.out.join("joints.json"), serde_json::to_string(&json)?.as_bytes())?;
+    geometry::io::write_atomic(&a.out.join("joints.json"), serde_json::to_string(&json)?.as_bytes())?;
     println!(
         "posed {} frames of {} into {} (OBJ in mm, joints.json)",
         frames.len(),

@@ -67,7 +67,7 @@ fn write_gif(frames: &[Image8], fps: f32, path: &Path) -> Result<(), TrainError>
             enc.encode_frame(image::Frame::from_parts(buf, 0, 0, delay)).map_err(err)?;
         }
     }
-    geometry::error::write_atomic(path, &bytes).map_err(err)
+    geometry::io::write_atomic(path, &bytes).map_err(err)
 }
 
 /// `frame_%05d.png` → `animation.mp4` with ffmpeg when it is on PATH; `None` (and why) otherwise.

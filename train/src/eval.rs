@@ -19,26 +19,13 @@ use data::dataset::batcher::pose_window;
 use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use data::frames::FrameRange;
 use geometry::Vec3;
+pub use geometry::stats::Stat;
 use geometry::uv::{UvMap, write_png};
 use models::render::RendererConfig;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
-
-#[derive(Clone, Debug, Serialize)]
-pub struct Stat {
-    pub mean: f64,
-    pub p95: f64,
-}
-
-pub fn stat(mut v: Vec<f64>) -> Stat {
-    if v.is_empty() {
-        return Stat { mean: f64::NAN, p95: f64::NAN };
-    }
-    v.sort_by(f64::total_cmp);
-    Stat { mean: v.iter().sum::<f64>() / v.len() as f64, p95: v[((v.len() - 1) as f64 * 0.95).round() as usize] }
-}
 
 #[derive(Clone, Debug, Serialize)]
 pub struct LayerReport {
@@ -168,7 +155,7 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
         (0..2)
             .map(|li| {
                 let r = LayerReport {
-                    geometry_error_mm: stat(geo_err[di][li].clone()),
+                    geometry_error_mm: Stat::of(&geo_err[di][li]),
                     texture_error: tex_err[di][li].0 / tex_err[di][li].1.max(1.0),
                 };
                 (LAYERS[li].to_string(), r)
@@ -233,7 +220,7 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
     for n in &report.notes {
         md.push_str(&format!("\n{n}.\n"));
     }
-    geometry::error::write_atomic(&out_dir.join("report.md"), md.as_bytes())
+    geometry::io::write_atomic(&out_dir.join("report.md"), md.as_bytes())
         .map_err(|e| TrainError::Other(e.to_string()))?;
     Ok(report)
 }

@@ -381,7 +381,7 @@ pub fn fit(
     let hash = inverse_config_hash(cfg);
     std::fs::create_dir_all(out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;
     let ds_abs = std::fs::canonicalize(&problem.ds.root).unwrap_or_else(|_| problem.ds.root.clone());
-    geometry::error::write_atomic(&out.join("dataset.txt"), ds_abs.display().to_string().as_bytes()).map_err(other)?;
+    geometry::io::write_atomic(&out.join("dataset.txt"), ds_abs.display().to_string().as_bytes()).map_err(other)?;
     let settings = LoopSettings {
         run: out,
         config_json: &json,

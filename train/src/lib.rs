@@ -24,7 +24,7 @@ pub mod views;
 /// Writes JSON atomically, mapping errors into the trainer's.
 pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<(), trainer::TrainError> {
     let text = serde_json::to_string_pretty(value).map_err(|e| trainer::TrainError::Other(e.to_string()))?;
-    geometry::error::write_atomic(path, text.as_bytes()).map_err(|e| trainer::TrainError::Other(e.to_string()))
+    geometry::io::write_atomic(path, text.as_bytes()).map_err(|e| trainer::TrainError::Other(e.to_string()))
 }
 
 pub(crate) use data::staging::sibling;

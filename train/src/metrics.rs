@@ -39,7 +39,7 @@ impl MetricsWriter {
                 }
             }
         }
-        geometry::error::write_atomic(&path, text.as_bytes()).map_err(|e| std::io::Error::other(e.to_string()))?;
+        geometry::io::write_atomic(&path, text.as_bytes()).map_err(|e| std::io::Error::other(e.to_string()))?;
         let file = std::fs::OpenOptions::new().append(true).open(&path)?;
         Ok(MetricsWriter { path, file, columns: columns.len() })
     }

@@ -82,7 +82,7 @@ pub fn optimise(
             run.display()
         )));
     }
-    geometry::error::write_atomic(&run.join("config.json"), s.config_json.as_bytes()).map_err(other)?;
+    geometry::io::write_atomic(&run.join("config.json"), s.config_json.as_bytes()).map_err(other)?;
     let save = |model: &TwoLayerAvatar,
                 optim: &burn::optim::ModuleOptimizer,
                 it: usize,

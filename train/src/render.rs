@@ -393,7 +393,7 @@ pub fn render_run(
         seconds: timer.elapsed().as_secs_f64(),
     };
     crate::write_json(&staging.join("report.json"), &report)?;
-    geometry::error::write_atomic(&staging.join("report.md"), report_md(&report).as_bytes()).map_err(other)?;
+    geometry::io::write_atomic(&staging.join("report.md"), report_md(&report).as_bytes()).map_err(other)?;
     // Nothing half-written: the folder appears complete or not at all.
     if out.exists() {
         std::fs::remove_dir_all(out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;

@@ -7,7 +7,7 @@
 
 use crate::config::TcnLoss;
 use crate::context::AvatarContext;
-use crate::eval::{Stat, stat, vertex_errors};
+use crate::eval::{Stat, vertex_errors};
 use crate::trainer::{TrainError, adamw, batch_indices, load_module, load_trained};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
@@ -178,7 +178,7 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
         tcn = optim.step(t.optimizer.learning_rate, tcn, grads);
     }
     let seconds = timer.elapsed().as_secs_f64();
-    geometry::error::write_atomic(&dir.join("metrics.csv"), csv.as_bytes())
+    geometry::io::write_atomic(&dir.join("metrics.csv"), csv.as_bytes())
         .map_err(|e| TrainError::Other(e.to_string()))?;
     let tcn = tcn.valid();
     tcn.clone().save_file(dir.join("model.bpk")).map_err(|e| TrainError::Other(format!("{}: {e}", dir.display())))?;
@@ -206,7 +206,7 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
         iterations,
         final_loss: last,
         seconds,
-        clothing_error_mm: stat(errs),
+        clothing_error_mm: Stat::of(&errs),
         jitter_mm: jitter(&pred_seq),
         ground_truth_jitter_mm: jitter(&gt_seq),
         unposed_jitter_mm: jitter(&pred_unposed),
@@ -316,9 +316,8 @@ pub fn ablate(
             ));
         }
     }
-    let w = |p: &Path, t: &str| {
-        geometry::error::write_atomic(p, t.as_bytes()).map_err(|e| TrainError::Other(e.to_string()))
-    };
+    let w =
+        |p: &Path, t: &str| geometry::io::write_atomic(p, t.as_bytes()).map_err(|e| TrainError::Other(e.to_string()));
     w(&run.join("ablation.md"), &md)?;
     w(&run.join("ablation.csv"), &csv)?;
     let labels: Vec<String> = windows.iter().map(|l| l.to_string()).collect();

@@ -173,7 +173,7 @@ pub fn train(
     let t = &cfg.train;
     std::fs::create_dir_all(run).map_err(|e| TrainError::Other(format!("{}: {e}", run.display())))?;
     let ds_abs = std::fs::canonicalize(dataset).unwrap_or_else(|_| dataset.to_path_buf());
-    geometry::error::write_atomic(&run.join("dataset.txt"), ds_abs.display().to_string().as_bytes()).map_err(other)?;
+    geometry::io::write_atomic(&run.join("dataset.txt"), ds_abs.display().to_string().as_bytes()).map_err(other)?;
     let (b, lc, ls) = (t.batch_size, cfg.model.latent.channels, cfg.model.latent.size);
     let settings = LoopSettings {
         run,

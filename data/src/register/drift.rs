@@ -190,12 +190,12 @@ impl DriftReference {
         Ok(ClothingDrift {
             frames: frames.len(),
             vertices: pairs.len(),
-            correspondence_error_mm: Stat::of(corr),
-            surface_error_mm: Stat::of(surface),
-            texture_drift_texels: Stat::of(drift),
-            temporal_correspondence_error_mm: Stat::of(corr_t),
-            temporal_texture_drift_texels: Stat::of(drift_t),
-            temporal_sliding_mm: Stat::of(slide_t),
+            correspondence_error_mm: Stat::of(&corr),
+            surface_error_mm: Stat::of(&surface),
+            texture_drift_texels: Stat::of(&drift),
+            temporal_correspondence_error_mm: Stat::of(&corr_t),
+            temporal_texture_drift_texels: Stat::of(&drift_t),
+            temporal_sliding_mm: Stat::of(&slide_t),
             texture_size: self.texture_size,
         })
     }

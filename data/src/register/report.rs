@@ -16,24 +16,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// Mean and 95th percentile of a set of distances (mm).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Stat {
-    pub mean: f64,
-    pub p95: f64,
-}
-
-impl Stat {
-    pub fn of(mut values: Vec<f32>) -> Stat {
-        if values.is_empty() {
-            return Stat { mean: f64::NAN, p95: f64::NAN };
-        }
-        let mean = values.iter().map(|&v| v as f64).sum::<f64>() / values.len() as f64;
-        let k = ((values.len() as f64 * 0.95).ceil() as usize).clamp(1, values.len()) - 1;
-        let (_, p95, _) = values.select_nth_unstable_by(k, f32::total_cmp);
-        Stat { mean, p95: *p95 as f64 }
-    }
-}
+pub use geometry::stats::Stat;
 
 /// Fraction of vertices labelled as the ground truth, before and after the MRF.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -160,7 +143,7 @@ impl RegistrationReport {
     /// `report.json` and `report.md` in `out`.
     pub fn write(&self, out: &Path) -> Result<()> {
         write_json(&out.join("report.json"), self)?;
-        geometry::error::write_atomic(&out.join("report.md"), self.markdown().as_bytes())?;
+        geometry::io::write_atomic(&out.join("report.md"), self.markdown().as_bytes())?;
         Ok(())
     }
 
@@ -327,7 +310,9 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
         .zip(&reg.rig.rest)
         .filter_map(|(name, p)| Some((gt.rig.rest[gt.rig.index(name)?] - *p).length()))
         .collect();
-    let cat = |f: fn(&FrameScores) -> &Vec<f32>| Stat::of(scores.iter().flat_map(|s| f(s).iter().copied()).collect());
+    let cat = |f: fn(&FrameScores) -> &Vec<f32>| {
+        Stat::of(&scores.iter().flat_map(|s| f(s).iter().copied()).collect::<Vec<f32>>())
+    };
     let reference = DriftReference::open(&capture.root)?
         .ok_or_else(|| DataError::invalid(&capture.root.join("gt"), "no ground-truth registration"))?;
     let clothing: Vec<(usize, Vec<Vec3>)> = reg.frames.iter().copied().zip(reg.clothing.iter().cloned()).collect();
@@ -347,9 +332,9 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
         single_layer_as_inner_under_clothing_mm: cat(|s| &s.baseline),
         single_layer_vs_visible_body_mm: cat(|s| &s.drift),
         rig_joint_max_error_mm: joint_errors.iter().copied().fold(0.0f32, f32::max) as f64,
-        rig_joint_error_mm: Stat::of(joint_errors),
-        per_frame_clothing_mean_mm: scores.iter().map(|s| Stat::of(s.clothing.clone()).mean).collect(),
-        per_frame_inner_under_clothing_mean_mm: scores.iter().map(|s| Stat::of(s.under.clone()).mean).collect(),
+        rig_joint_error_mm: Stat::of(&joint_errors),
+        per_frame_clothing_mean_mm: scores.iter().map(|s| Stat::of(&s.clothing).mean).collect(),
+        per_frame_inner_under_clothing_mean_mm: scores.iter().map(|s| Stat::of(&s.under).mean).collect(),
     })
 }
 
@@ -363,18 +348,4 @@ struct FrameScores {
     vote: f64,
     undetermined: f64,
     mrf: f64,
-}
-
-#[cfg(test)]
-mod tests {
-    use super::Stat;
-
-    #[test]
-    fn stat_mean_and_95th_percentile() {
-        let s = Stat::of((1..=100).map(|v| v as f32).collect());
-        assert_eq!((s.mean, s.p95), (50.5, 95.0));
-        let s = Stat::of(vec![3.0]);
-        assert_eq!((s.mean, s.p95), (3.0, 3.0));
-        assert!(Stat::of(vec![]).mean.is_nan());
-    }
 }

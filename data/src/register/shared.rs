@@ -187,7 +187,7 @@ pub fn merge(parts: &[PathBuf], out: &Path) -> Result<usize> {
 fn copy_if_present(from: &Path, to: &Path) -> Result<()> {
     if from.is_file() {
         let bytes = std::fs::read(from).map_err(|e| DataError::io(from, e))?;
-        geometry::error::write_atomic(to, &bytes)?;
+        geometry::io::write_atomic(to, &bytes)?;
     }
     Ok(())
 }
