@@ -34,7 +34,7 @@ use crate::trainer::{TrainError, load_trained};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::module::Module;
-use data::dataset::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset};
+use crate::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset};
 use data::register::drift::{ClothingDrift, DriftReference};
 use data::registered::RegisteredSequence;
 use geometry::Vec3;

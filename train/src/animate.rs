@@ -12,7 +12,7 @@ use crate::trainer::{TrainError, load_trained};
 use crate::views::{AvatarViews, DecodedViews};
 use burn::tensor::{Device, Tensor, TensorData};
 use data::dataset::UvDataset;
-use data::dataset::batcher::pose_window;
+use crate::batcher::pose_window;
 use data::frames::FrameRange;
 use data::image::Image8;
 use geometry::Vec3;

@@ -4,7 +4,7 @@
 
 use crate::config::TrainingConfig;
 use burn::tensor::{Device, Tensor, TensorData};
-use data::dataset::batcher::{Shapes, TwoLayerBatch};
+use crate::batcher::{Shapes, TwoLayerBatch};
 use data::dataset::{LAYERS, UvDataset};
 use geometry::Vec3;
 use geometry::uv::UvMapping;
@@ -104,7 +104,7 @@ impl AvatarContext {
     /// The networks' inputs for a batch: pose, face, and per layer the encoder's geometry and
     /// mean-view texture, the sample camera's view rays and the AO map.
     pub fn input(batch: &TwoLayerBatch) -> AvatarInput {
-        let layer = |l: &data::dataset::batcher::LayerBatch| LayerInput {
+        let layer = |l: &crate::batcher::LayerBatch| LayerInput {
             geometry: l.geometry.clone(),
             texture: l.texture_mean.clone(),
             rays: l.view_dir.clone(),
@@ -122,7 +122,7 @@ impl AvatarContext {
     /// because [`LayerGeometry::unposed`] predicts absolute unposed positions), and the sample
     /// camera's unwrapped texture and visibility.
     pub fn targets(&self, batch: &TwoLayerBatch) -> [LayerTargets; 2] {
-        let layer = |l: &data::dataset::batcher::LayerBatch, g: &LayerGeometry| LayerTargets {
+        let layer = |l: &crate::batcher::LayerBatch, g: &LayerGeometry| LayerTargets {
             vertices: l.vertices.clone() + g.mean.clone().unsqueeze_dim(0),
             texture: l.texture.clone(),
             visible: l.visibility.clone(),

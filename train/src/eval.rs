@@ -15,8 +15,8 @@ use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::dataset::LAYERS;
-use data::dataset::batcher::pose_window;
-use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::batcher::pose_window;
+use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use data::frames::FrameRange;
 use geometry::Vec3;
 pub use geometry::stats::Stat;
@@ -225,6 +225,6 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
     Ok(report)
 }
 
-fn batch_layer(b: &data::dataset::batcher::TwoLayerBatch, li: usize) -> &data::dataset::batcher::LayerBatch {
+fn batch_layer(b: &crate::batcher::TwoLayerBatch, li: usize) -> &crate::batcher::LayerBatch {
     if li == 0 { &b.body } else { &b.clothing }
 }

@@ -27,7 +27,7 @@ use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::capture::Capture;
 use data::dataset::UvDataset;
-use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use geometry::camera::Camera;
 use models::avatar::{LatentNoise, TwoLayerAvatar};
 use models::inverse_loss::{InverseRenderingWeights, LayerVertices, PhotoTargets, inverse_rendering_loss};

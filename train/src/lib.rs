@@ -5,6 +5,7 @@
 pub mod align;
 pub mod animate;
 pub mod backend;
+pub mod batcher;
 pub mod bench_step;
 pub mod checkpoint;
 pub mod config;

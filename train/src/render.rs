@@ -26,7 +26,7 @@ use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::capture::Capture;
 use data::dataset::UvDataset;
-use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
+use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
 use data::frames::FrameRange;
 use data::image::Image8;
 use geometry::camera::Camera;

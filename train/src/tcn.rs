@@ -14,7 +14,7 @@ use burn::data::dataset::Dataset;
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
-use data::dataset::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset, pose_window};
+use crate::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset, pose_window};
 use models::avatar::TwoLayerAvatar;
 use models::rng::derive_seed;
 use models::tcn::TemporalCnn;

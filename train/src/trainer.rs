@@ -15,7 +15,7 @@ use burn::module::Module;
 use burn::optim::AdamWConfig;
 use burn::tensor::Device;
 use data::dataset::UvDataset;
-use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use models::avatar::{LatentNoise, TwoLayerAvatar};
 use models::latent::standard_normal;
 use models::rng::{Rng, derive_seed};

@@ -6,9 +6,9 @@ use burn::data::dataset::Dataset;
 use burn::optim::GradientsParams;
 use burn::tensor::Device;
 use data::dataset::UvDataset;
-use data::dataset::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
+use train::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use train::context::AvatarContext;
 use train::trainer::{TrainOptions, adamw, train};
 
@@ -221,4 +221,46 @@ fn the_tiny_pipeline_runs_end_to_end() {
     assert!(md.contains("| 1 |") && md.contains("| 3 |") && md.contains(" ± "), "{md}");
     assert_eq!(std::fs::read_to_string(run.join("ablation.csv")).unwrap().lines().count(), 5);
     assert!(run.join("ablation.csv").is_file() && run.join("ablation.png").is_file());
+}
+
+/// The Burn `Dataset` / `Batcher` over the UV dataset (`train::batcher`; `data` knows no Burn).
+#[test]
+fn batches_have_the_manifest_shapes_and_face_keypoints_move() {
+    let ds = Arc::new(UvDataset::open(&shared().dataset).unwrap());
+    let m = ds.manifest.clone();
+    assert_eq!((m.frames.len(), m.train_frames.len(), m.validation_frames.len()), (10, 6, 4));
+    assert_eq!((m.pose_dim, m.face_dim, m.num_joints), (90, 60, 31));
+    assert!(m.hashes.contains_key("asset:base.obj") && m.hashes.contains_key("registration.json"));
+    let train = TwoLayerDataset::new(ds.clone(), Split::Train);
+    assert_eq!(train.len(), m.train_frames.len() * m.cameras.len());
+    let items: Vec<_> = (0..3).map(|i| train.get(i).unwrap()).collect();
+    let batcher = TwoLayerBatcher { shapes: train.shapes() };
+    let b = batcher.batch(items, &Device::flex());
+    let (g, t, a) = (m.geometry_size, m.texture_size, m.ao_size);
+    assert_eq!(b.body.geometry.dims(), [3, 3, g, g]);
+    assert_eq!(b.clothing.vertices.dims(), [3, m.layers["clothing"].vertices, 3]);
+    assert_eq!(b.body.texture.dims(), [3, 3, t, t]);
+    assert_eq!(b.clothing.visibility.dims(), [3, 1, t, t]);
+    assert_eq!(b.body.ao.dims(), [3, 1, a, a]);
+    assert_eq!(b.joint_transforms.dims(), [3, 31, 3, 4]);
+    assert_eq!(b.cameras, vec![0, 1, 2]);
+    // View directions are unit vectors on every covered texel.
+    let v: Vec<f32> = b.clothing.view_dir.clone().slice([0..1, 0..3, 0..t, 0..t]).into_data().try_to_vec().unwrap();
+    let n = t * t;
+    let covered = &ds.constants["clothing.texture_mask"].bytes;
+    let worst = (0..n)
+        .filter(|&i| covered[i] != 0)
+        .map(|i| ((v[i] * v[i] + v[n + i] * v[n + i] + v[2 * n + i] * v[2 * n + i]).sqrt() - 1.0).abs())
+        .fold(0.0, f32::max);
+    assert!(worst < 2e-3, "view direction norm off by {worst}");
+    // Face keypoints (head frame, mean removed) move with the expressions: std over frames.
+    let faces: Vec<Vec<f32>> = m.frames.iter().map(|&f| ds.read_frame(f).unwrap()["face"].to_f32()).collect();
+    let spread = (0..m.face_dim)
+        .map(|k| {
+            let mean = faces.iter().map(|x| x[k]).sum::<f32>() / faces.len() as f32;
+            (faces.iter().map(|x| (x[k] - mean).powi(2)).sum::<f32>() / faces.len() as f32).sqrt()
+        })
+        .fold(0.0, f32::max);
+    println!("largest face keypoint std over frames: {spread:.2} mm");
+    assert!(spread > 1.0, "face keypoints do not move ({spread} mm)");
 }

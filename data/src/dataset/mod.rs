@@ -11,7 +11,6 @@
 //!                                 pose [P], face [F], root_rotation [3, 3], joint_transforms [J, 3, 4]
 //! ```
 
-pub mod batcher;
 pub mod build;
 pub mod manifest;
 

@@ -1,15 +1,16 @@
-//! Burn `Dataset` and `Batcher` over a UV dataset: (frame, camera) samples for the two-layer
-//! networks, and windows of the L most recent pose vectors for the temporal CNN.
+//! Burn `Dataset` and `Batcher` over a UV dataset (`data::dataset`, which knows no Burn):
+//! (frame, camera) samples for the two-layer networks, and the windows of the L most recent pose
+//! vectors that the temporal CNN reads.
 //!
 //! Textures are normalised per channel with the manifest's statistics, `(x − mean) / std`;
 //! geometry stays in millimetres (the networks scale it), visibility is 0/1.
 
-use super::{LAYERS, UvDataset};
-use crate::error::DataError;
-use crate::tensors::TensorMap;
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::{Dataset, DatasetError};
 use burn::tensor::{Device, Tensor, TensorData};
+use data::dataset::{LAYERS, UvDataset};
+use data::error::DataError;
+use data::tensors::TensorMap;
 use std::sync::{Arc, Mutex};
 
 /// Which frames of the manifest's split.
@@ -56,7 +57,7 @@ pub struct Shapes {
 }
 
 impl Shapes {
-    pub fn of(m: &super::Manifest) -> Shapes {
+    pub fn of(m: &data::dataset::Manifest) -> Shapes {
         Shapes {
             geometry: m.geometry_size,
             texture: m.texture_size,
@@ -238,65 +239,6 @@ pub fn pose_window(poses: &[Vec<f32>], t: usize, window: usize) -> Vec<f32> {
     (0..window).flat_map(|k| poses[(t + k + 1).saturating_sub(window)].clone()).collect()
 }
 
-/// Pose windows of length L ending at each frame of a split, for the temporal CNN: item =
-/// (frame, `[L × P]` window). Windows reach back into earlier frames of any split (the motion
-/// history exists whatever the split), never forward.
-pub struct PoseWindowDataset {
-    poses: Vec<Vec<f32>>,
-    frames: Vec<usize>,
-    window: usize,
-}
-
-impl PoseWindowDataset {
-    /// `poses[f]` is frame f's pose vector, over all frames of the dataset.
-    pub fn new(poses: Vec<Vec<f32>>, frames: Vec<usize>, window: usize) -> Self {
-        assert!(window >= 1);
-        PoseWindowDataset { poses, frames, window }
-    }
-
-    /// Reads every frame's pose vector from the dataset.
-    pub fn from_dataset(ds: &UvDataset, split: Split, window: usize) -> Result<Self, DataError> {
-        let poses = ds
-            .manifest
-            .frames
-            .iter()
-            .map(|&f| Ok(ds.read_frame(f)?["pose"].to_f32()))
-            .collect::<Result<Vec<_>, DataError>>()?;
-        let m = &ds.manifest;
-        let frames = match split {
-            Split::Train => m.train_frames.clone(),
-            Split::Validation => m.validation_frames.clone(),
-            Split::All => m.frames.clone(),
-        };
-        Ok(Self::new(poses, frames, window))
-    }
-}
-
-impl Dataset<(usize, Vec<f32>)> for PoseWindowDataset {
-    fn get(&self, index: usize) -> Result<(usize, Vec<f32>), DatasetError> {
-        let f = self.frames[index];
-        Ok((f, pose_window(&self.poses, f, self.window)))
-    }
-    fn len(&self) -> usize {
-        self.frames.len()
-    }
-}
-
-/// Batches pose windows into `[B, L, P]` (oldest first), the temporal CNN's input.
-#[derive(Clone, Debug)]
-pub struct PoseWindowBatcher {
-    pub pose_dim: usize,
-    pub window: usize,
-}
-
-impl Batcher<(usize, Vec<f32>), (Vec<usize>, Tensor<3>)> for PoseWindowBatcher {
-    fn batch(&self, items: Vec<(usize, Vec<f32>)>, device: &Device) -> (Vec<usize>, Tensor<3>) {
-        let b = items.len();
-        let frames = items.iter().map(|i| i.0).collect();
-        (frames, stack(items.into_iter().map(|i| i.1), [b, self.window, self.pose_dim], device))
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -307,14 +249,5 @@ mod tests {
         assert_eq!(pose_window(&poses, 3, 3), vec![1.0, 11.0, 2.0, 12.0, 3.0, 13.0]);
         assert_eq!(pose_window(&poses, 0, 3), vec![0.0, 10.0, 0.0, 10.0, 0.0, 10.0]);
         assert_eq!(pose_window(&poses, 4, 1), vec![4.0, 14.0]);
-        let ds = PoseWindowDataset::new(poses, vec![2, 4], 2);
-        let (f, w) = ds.get(1).unwrap();
-        assert_eq!((f, w), (4, vec![3.0, 13.0, 4.0, 14.0]));
-        let device = Device::flex();
-        let (_, t) = PoseWindowBatcher { pose_dim: 2, window: 2 }.batch(vec![ds.get(0).unwrap()], &device);
-        assert_eq!(t.dims(), [1, 2, 2]);
-        // Frames 1 and 2, oldest first.
-        let v: Vec<f32> = t.into_data().try_to_vec::<f32>().unwrap();
-        assert_eq!(v, vec![1.0, 11.0, 2.0, 12.0]);
     }
 }
