@@ -28,13 +28,13 @@
 //! of the aligned one.
 
 use crate::backend::Backend;
+use crate::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset};
 use crate::context::AvatarContext;
 use crate::inverse::{InverseOptions, InverseProblem, Photos, TextureMode, fit};
 use crate::trainer::{TrainError, load_trained};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::module::Module;
-use crate::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset};
 use data::register::drift::{ClothingDrift, DriftReference};
 use data::registered::RegisteredSequence;
 use geometry::Vec3;
@@ -46,10 +46,6 @@ use models::rng::derive_seed;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-
-fn other(e: impl std::fmt::Display) -> TrainError {
-    TrainError::Other(e.to_string())
-}
 
 /// Shard `index` (1-based) of `count`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -164,7 +160,7 @@ fn frame_batch(
         .map(|&f| {
             let i =
                 set.items().iter().position(|&(ff, c)| ff == f && c == 0).expect("every dataset frame has camera 0");
-            set.get(i).map_err(other)
+            set.get(i).map_err(TrainError::sample)
         })
         .collect::<Result<Vec<_>, _>>()?;
     Ok(TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(items, device))
@@ -236,7 +232,7 @@ fn photo_texture(
         }
     }
     let g = &reg.garment;
-    let mapping = UvMapping::new(&g.mesh.faces, g.mesh.num_vertices(), &g.uv, size, size).map_err(other)?;
+    let mapping = UvMapping::new(&g.mesh.faces, g.mesh.num_vertices(), &g.uv, size, size)?;
     let tolerance = data::dataset::build::DatasetOptions::default().visibility_tolerance_mm;
     let (mean, seen) =
         data::unwrap::mean_texture(&photos.capture, photos.capture_cameras(), &scenes, 1, &mapping, tolerance)?;
@@ -259,19 +255,18 @@ pub fn align(
     let timer = std::time::Instant::now();
     // Decoding without gradients runs on the plain device (`decode`): an autodiff forward
     // without a backward keeps its graph's memory.
-    let decode = opts.backend.device().map_err(other)?;
+    let decode = opts.backend.device().map_err(TrainError::Device)?;
     let device = decode.clone().autodiff();
     let (cfg, anchor, ds, ctx) = load_trained(run, &device)?;
     let ir = cfg.inverse_rendering.clone();
     let chunk = opts.chunk.unwrap_or(ir.align.chunk);
     let iterations = opts.iterations.unwrap_or(ir.align.iterations);
     let frames = ds.manifest.frames.clone();
-    let (chunks, mine) =
-        plan(&frames, chunk, opts.shard).map_err(|e| TrainError::Other(format!("{e} ({})", ds.root.display())))?;
+    let (chunks, mine) = plan(&frames, chunk, opts.shard).map_err(|e| TrainError::invalid(&ds.root, e))?;
     let ds = Arc::new(ds);
     let set = TwoLayerDataset::new(ds.clone(), Split::All);
     let reference = DriftReference::open(capture)?;
-    let decode_ctx = AvatarContext::new(&cfg, &ds, &decode).map_err(other)?;
+    let decode_ctx = AvatarContext::new(&cfg, &ds, &decode)?;
     let mut problem = InverseProblem::new(&cfg, ds.clone(), ctx, capture, Some(&chunks[mine[0]]), &device)?;
     let mode = opts.texture.clone().unwrap_or_else(|| ir.align.texture.clone());
     problem.texture = match mode.as_str() {
@@ -291,16 +286,16 @@ pub fn align(
             TextureMode::Photo { texture: move_to(texture), mask: move_to(mask) }
         }
         other => {
-            return Err(TrainError::Other(format!(
-                "alignment texture '{other}': use one of {:?}",
-                crate::inverse::TEXTURE_MODES
-            )));
+            return Err(TrainError::value(
+                "--texture",
+                format!("'{other}' is not one of {:?}", crate::inverse::TEXTURE_MODES),
+            ));
         }
     };
     let work = crate::sibling(out, "work");
     let staging = crate::sibling(out, "partial");
     if staging.exists() {
-        std::fs::remove_dir_all(&staging).map_err(|e| TrainError::Other(format!("{}: {e}", staging.display())))?;
+        std::fs::remove_dir_all(&staging).map_err(|e| TrainError::io(&staging, e))?;
     }
     let reg = &ds.registration;
     let mine_frames: Vec<usize> = mine.iter().flat_map(|&k| chunks[k].iter().copied()).collect();
@@ -367,9 +362,9 @@ pub fn align(
     };
     crate::write_json(&staging.join("align.json"), &report)?;
     if out.exists() {
-        std::fs::remove_dir_all(out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;
+        std::fs::remove_dir_all(out).map_err(|e| TrainError::io(&out, e))?;
     }
-    std::fs::rename(&staging, out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;
+    std::fs::rename(&staging, out).map_err(|e| TrainError::io(&out, e))?;
     Ok(report)
 }
 

@@ -5,6 +5,7 @@
 //! ([`crate::views`]) from a camera that orbits the subject once over the clip: `frame_*.png`,
 //! `animation.gif`, and `animation.mp4` when `ffmpeg` is on PATH.
 
+use crate::batcher::pose_window;
 use crate::context::AvatarContext;
 use crate::render::all_u8;
 use crate::tcn::{load_tcn, tcn_dir};
@@ -12,7 +13,6 @@ use crate::trainer::{TrainError, load_trained};
 use crate::views::{AvatarViews, DecodedViews};
 use burn::tensor::{Device, Tensor, TensorData};
 use data::dataset::UvDataset;
-use crate::batcher::pose_window;
 use data::frames::FrameRange;
 use data::image::Image8;
 use geometry::Vec3;
@@ -36,10 +36,6 @@ pub struct AnimateSummary {
     pub mp4_note: Option<String>,
 }
 
-fn err(e: impl std::fmt::Display) -> TrainError {
-    TrainError::Other(e.to_string())
-}
-
 /// `[1, J, 3, 4]` LBS transforms of a pose.
 fn transforms(rig: &geometry::rig::Rig, pose: &geometry::skeleton::Pose, device: &Device) -> Tensor<4> {
     let v = transforms_3x4(&skinning_transforms(rig, &forward_kinematics(rig, pose)));
@@ -59,15 +55,16 @@ fn write_gif(frames: &[Image8], fps: f32, path: &Path) -> Result<(), TrainError>
     let mut bytes = Vec::new();
     {
         let mut enc = GifEncoder::new_with_speed(&mut bytes, 10);
-        enc.set_repeat(Repeat::Infinite).map_err(err)?;
+        enc.set_repeat(Repeat::Infinite).map_err(|e| TrainError::invalid(path, e.to_string()))?;
         let delay = image::Delay::from_numer_denom_ms(1000, fps.max(1.0).round() as u32);
         for f in frames {
             let rgba: Vec<u8> = f.data.chunks(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
             let buf = image::RgbaImage::from_raw(f.width as u32, f.height as u32, rgba).expect("frame size");
-            enc.encode_frame(image::Frame::from_parts(buf, 0, 0, delay)).map_err(err)?;
+            enc.encode_frame(image::Frame::from_parts(buf, 0, 0, delay))
+                .map_err(|e| TrainError::invalid(path, e.to_string()))?;
         }
     }
-    geometry::io::write_atomic(path, &bytes).map_err(err)
+    Ok(geometry::io::write_atomic(path, &bytes)?)
 }
 
 /// `frame_%05d.png` → `animation.mp4` with ffmpeg when it is on PATH; `None` (and why) otherwise.
@@ -122,11 +119,13 @@ impl PoseDriven {
         let (cfg, model, ds, ctx) = load_trained(run, device)?;
         let window = window.unwrap_or(cfg.train.tcn.window);
         if !tcn_dir(run, window).join("model.bpk").is_file() {
-            return Err(TrainError::Other(format!(
-                "{}: no temporal CNN of window {window} (train it first: twolayer train-tcn --run {} --window {window})",
-                run.display(),
-                run.display()
-            )));
+            return Err(TrainError::invalid(
+                run,
+                format!(
+                    "no temporal CNN of window {window} (train it first: twolayer train-tcn --run {} --window {window})",
+                    run.display()
+                ),
+            ));
         }
         let tcn = load_tcn(run, window, &cfg, device)?;
         let rig = &ds.registration.rig;
@@ -134,8 +133,7 @@ impl PoseDriven {
         let rt = Retarget::new(rig, &bvh, &JointMap::cmu_mb(), bvh_path)?;
         let resampled = resample_frames(bvh.num_frames(), bvh.fps(), fps);
         let range = frames.unwrap_or(FrameRange { start: 0, end: Some(resampled.len().min(60)), step: 1 });
-        let picked =
-            range.frames(resampled.len()).map_err(|m| TrainError::Other(format!("{}: {m}", bvh_path.display())))?;
+        let picked = range.frames(resampled.len()).map_err(|m| TrainError::invalid(&bvh_path, format!("{m}")))?;
         let poses = rt.poses(rig, &bvh, &picked.iter().map(|&i| resampled[i]).collect::<Vec<_>>());
         let vectors: Vec<Vec<f32>> = poses.iter().map(|p| p.pose_vector()).collect();
         let views = AvatarViews::new(&ds, &RendererConfig::new(), device)?;
@@ -199,7 +197,7 @@ pub fn animate(
     let driven = PoseDriven::open(run, bvh_path, frames, fps, window, device)?;
     let reg = &driven.ds.registration;
     let mut frames_rgb = Vec::new();
-    std::fs::create_dir_all(out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;
+    std::fs::create_dir_all(out).map_err(|e| TrainError::io(&out, e))?;
     let faces = [&reg.body.mesh.faces, &reg.garment.mesh.faces];
     let uvs = [&reg.body.uv, &reg.garment.uv];
     for t in 0..driven.len() {
@@ -211,13 +209,12 @@ pub fn animate(
                 &to_vec3(posed.clone()),
                 faces[li],
                 Some((&uvs[li].uvs, &uvs[li].face_uvs)),
-            )
-            .map_err(err)?;
+            )?;
         }
         let image = driven.views.render(&[cam], &decoded).image;
         let [_, _, h, w] = image.dims();
         let frame = Image8 { width: w, height: h, channels: 3, data: all_u8(image) };
-        frame.write(&out.join(format!("frame_{t:05}.png"))).map_err(err)?;
+        frame.write(&out.join(format!("frame_{t:05}.png")))?;
         frames_rgb.push(frame);
     }
     write_gif(&frames_rgb, fps, &out.join("animation.gif"))?;

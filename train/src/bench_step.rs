@@ -75,12 +75,12 @@ pub fn bench_step(
     progress: &dyn Fn(usize, usize),
 ) -> Result<StepBench, TrainError> {
     if opts.batch == 0 || opts.iterations == 0 {
-        return Err(TrainError::Other("bench-step: --batch and --iterations must be at least 1".into()));
+        return Err(TrainError::value("bench-step: --batch and --iterations", "must be at least 1"));
     }
     set_flex_method(opts.conv);
-    let device = opts.backend.device().map_err(TrainError::Other)?.autodiff();
-    let step = SyntheticStep::new(&cfg.model, body, opts.batch, &device).map_err(TrainError::Other)?;
-    let avatar = step.avatar(cfg.model.grouped, &device).map_err(TrainError::Other)?;
+    let device = opts.backend.device().map_err(TrainError::Device)?.autodiff();
+    let step = SyntheticStep::new(&cfg.model, body, opts.batch, &device).map_err(TrainError::Model)?;
+    let avatar = step.avatar(cfg.model.grouped, &device).map_err(TrainError::Model)?;
     let parameters = avatar.num_params();
     let mut net = Some(avatar);
     let o = &cfg.train.optimizer;
@@ -88,9 +88,8 @@ pub fn bench_step(
     let mut rng = Rng::new(cfg.train.seed);
     let total = opts.warmup + opts.iterations;
     let (mut step_ms, mut phase_ms, mut cpu0) = (Vec::new(), Vec::new(), 0.0);
-    let sync = |device: &burn::tensor::Device| {
-        device.sync().map_err(|e| TrainError::Other(format!("bench-step: device: {e:?}")))
-    };
+    let sync =
+        |device: &burn::tensor::Device| device.sync().map_err(|e| TrainError::Device(format!("bench-step: {e:?}")));
     for i in 0..total {
         if i == opts.warmup {
             cpu0 = process_cpu_ms();

@@ -2,9 +2,9 @@
 //! constants (UV → vertices, mean shape, LBS weights, Laplacian) and the conditioning masks, plus
 //! the mapping from a data batch to the networks' inputs and targets.
 
+use crate::batcher::{Shapes, TwoLayerBatch};
 use crate::config::TrainingConfig;
 use burn::tensor::{Device, Tensor, TensorData};
-use crate::batcher::{Shapes, TwoLayerBatch};
 use data::dataset::{LAYERS, UvDataset};
 use geometry::Vec3;
 use geometry::uv::UvMapping;

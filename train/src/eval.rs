@@ -7,6 +7,8 @@
 //! (PSNR / SSIM / mask IoU in the subject mask, [`crate::render`]), per driver, in
 //! `RUN/eval/render_<driver>/`.
 
+use crate::batcher::pose_window;
+use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use crate::context::AvatarContext;
 use crate::render::{Driver, RenderOptions, render_run};
 use crate::tcn::{dataset_poses, load_tcn, tcn_dir};
@@ -15,8 +17,6 @@ use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::dataset::LAYERS;
-use crate::batcher::pose_window;
-use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use data::frames::FrameRange;
 use geometry::Vec3;
 pub use geometry::stats::Stat;
@@ -57,14 +57,14 @@ fn planar_png(t: Tensor<4>, index: usize, mask: &[u8], path: &Path) -> Result<()
     let [_, c, s, _] = t.dims();
     let v: Vec<f32> = t.slice([index..index + 1, 0..c, 0..s, 0..s]).into_data().try_to_vec().expect("f32");
     let map = UvMap::from_planar(&v, c, s, mask.iter().map(|&m| m != 0).collect());
-    write_png(&map, path).map_err(|e| TrainError::Other(e.to_string()))
+    Ok(write_png(&map, path)?)
 }
 
 fn write_mesh(v: Tensor<3>, index: usize, faces: &[[u32; 3]], path: &Path) -> Result<(), TrainError> {
     let [_, n, _] = v.dims();
     let p: Vec<f32> = v.slice([index..index + 1, 0..n, 0..3]).into_data().try_to_vec().expect("f32");
     let pos: Vec<Vec3> = p.chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect();
-    geometry::obj::write_obj(path, &pos, faces, None).map_err(|e| TrainError::Other(e.to_string()))
+    Ok(geometry::obj::write_obj(path, &pos, faces, None)?)
 }
 
 /// Evaluates the run's last checkpoint on the dataset's validation frames; writes
@@ -74,7 +74,7 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
     let ds = Arc::new(ds);
     let set = TwoLayerDataset::new(ds.clone(), Split::Validation);
     if set.is_empty() {
-        return Err(TrainError::Other(format!("{}: the dataset has no validation frames", ds.root.display())));
+        return Err(TrainError::invalid(&ds.root, "the dataset has no validation frames"));
     }
     let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
     let out_dir = run.join("eval");
@@ -95,10 +95,7 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
     let frames: Vec<usize> = m.validation_frames.clone();
     for (fi, &f) in frames.iter().enumerate() {
         let idx: Vec<usize> = (0..set.len()).filter(|&i| set.items()[i].0 == f).collect();
-        let items = idx
-            .iter()
-            .map(|&i| set.get(i).map_err(|e| TrainError::Other(e.to_string())))
-            .collect::<Result<Vec<_>, _>>()?;
+        let items = idx.iter().map(|&i| set.get(i).map_err(TrainError::sample)).collect::<Result<Vec<_>, _>>()?;
         let batch = batcher.batch(items, device);
         let input = AvatarContext::input(&batch);
         let mut outputs = vec![model.forward(input.clone(), None)];
@@ -220,8 +217,7 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
     for n in &report.notes {
         md.push_str(&format!("\n{n}.\n"));
     }
-    geometry::io::write_atomic(&out_dir.join("report.md"), md.as_bytes())
-        .map_err(|e| TrainError::Other(e.to_string()))?;
+    geometry::io::write_atomic(&out_dir.join("report.md"), md.as_bytes())?;
     Ok(report)
 }
 

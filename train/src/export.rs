@@ -41,10 +41,6 @@ pub struct ExportSummary {
     pub seconds: f64,
 }
 
-fn err(e: impl std::fmt::Display) -> TrainError {
-    TrainError::Other(e.to_string())
-}
-
 /// `[1, 3, S, S]` (0–255) → its host values, channel-major.
 fn host(t: Tensor<4>) -> Vec<f32> {
     t.into_data().try_into_vec::<f32>().expect("f32")
@@ -113,11 +109,7 @@ pub fn export(
     let timer = std::time::Instant::now();
     let parent = glb.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     if !parent.is_dir() {
-        return Err(TrainError::Other(format!(
-            "{}: the output's folder {} does not exist",
-            glb.display(),
-            parent.display()
-        )));
+        return Err(TrainError::invalid(glb, format!("the output's folder {} does not exist", parent.display())));
     }
     let driven = PoseDriven::open(run, bvh, frames, fps, window, device)?;
     let reg = &driven.ds.registration;
@@ -126,7 +118,7 @@ pub fn export(
     let inside: Vec<Vec<bool>> =
         (0..2).map(|li| host(driven.views.uv_masks[li].clone()).iter().map(|&m| m > 0.5).collect()).collect();
     if let Some(dir) = obj_dir {
-        std::fs::create_dir_all(dir).map_err(|e| err(format!("{}: {e}", dir.display())))?;
+        std::fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
     }
     let mut positions: [Vec<Vec<geometry::Vec3>>; 2] = [Vec::new(), Vec::new()];
     let mut mean_texture = [vec![0.0f32; 3 * size * size], vec![0.0f32; 3 * size * size]];
@@ -142,8 +134,8 @@ pub fn export(
             }
             if let Some(dir) = obj_dir {
                 let name = format!("{}_{t:05}", LAYERS[li]);
-                padded_texture(&texture, &inside[li], size).write(&dir.join(format!("{name}.png"))).map_err(err)?;
-                write_mtl(&dir.join(format!("{name}.mtl")), LAYERS[li], &format!("{name}.png")).map_err(err)?;
+                padded_texture(&texture, &inside[li], size).write(&dir.join(format!("{name}.png")))?;
+                write_mtl(&dir.join(format!("{name}.mtl")), LAYERS[li], &format!("{name}.png"))?;
                 let uv = &templates[li].uv;
                 write_textured_obj(
                     &dir.join(format!("{name}.obj")),
@@ -152,8 +144,7 @@ pub fn export(
                     (&uv.uvs, &uv.face_uvs),
                     &format!("{name}.mtl"),
                     LAYERS[li],
-                )
-                .map_err(err)?;
+                )?;
             }
             positions[li].push(vertices);
         }
@@ -170,7 +161,7 @@ pub fn export(
             double_sided: li == 1,
         })
         .collect();
-    write_glb(glb, &layers, fps).map_err(err)?;
+    write_glb(glb, &layers, fps)?;
     Ok(ExportSummary {
         frames: driven.len(),
         window: driven.window,

@@ -16,6 +16,7 @@
 //! plots, checkpoints), so `twolayer render --run RUN/inverse` scores the fine-tuned avatar.
 
 use crate::backend::Backend;
+use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use crate::config::{InverseRenderingConfig, OptimizerConfig, TrainingConfig};
 use crate::context::AvatarContext;
 use crate::optimise::{LoopSettings, StepLoss, optimise};
@@ -27,7 +28,6 @@ use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::capture::Capture;
 use data::dataset::UvDataset;
-use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use geometry::camera::Camera;
 use models::avatar::{LatentNoise, TwoLayerAvatar};
 use models::inverse_loss::{InverseRenderingWeights, LayerVertices, PhotoTargets, inverse_rendering_loss};
@@ -44,10 +44,6 @@ pub const COLUMNS: [&str; 9] =
 
 /// The segmentation label of the clothing layer.
 pub const CLOTHING_LABEL: &str = "upper_clothing";
-
-fn other(e: impl std::fmt::Display) -> TrainError {
-    TrainError::Other(e.to_string())
-}
 
 pub fn inverse_dir(run: &Path) -> PathBuf {
     run.join("inverse")
@@ -86,15 +82,17 @@ impl Photos {
         let mut capture_index = Vec::new();
         let mut cameras = Vec::new();
         for name in &ds.manifest.cameras {
-            let i = capture.cameras.iter().position(|c| &c.name == name).ok_or_else(|| {
-                TrainError::Other(format!("{}: no camera '{name}' (the dataset's)", cams_path.display()))
-            })?;
+            let i = capture
+                .cameras
+                .iter()
+                .position(|c| &c.name == name)
+                .ok_or_else(|| TrainError::invalid(&cams_path, format!("no camera '{name}' (the dataset's)")))?;
             let mut c = capture.cameras[i].clone();
             if c.width as usize % scale != 0 || c.height as usize % scale != 0 {
-                return Err(TrainError::Other(format!(
-                    "inverse_rendering.image_scale {scale} does not divide camera {name}'s {}×{} image",
-                    c.width, c.height
-                )));
+                return Err(TrainError::value(
+                    "inverse_rendering.image_scale",
+                    format!("{scale} does not divide camera {name}'s {}×{} image", c.width, c.height),
+                ));
             }
             let s = scale as f32;
             // Pixel centres sit at (x + ½, y + ½), so intrinsics scale as they are.
@@ -105,10 +103,10 @@ impl Photos {
         }
         let label = capture.meta.labels.iter().find(|(_, n)| n.as_str() == CLOTHING_LABEL).map(|(k, _)| *k);
         let clothing_label = label.ok_or_else(|| {
-            TrainError::Other(format!(
-                "{}: no '{CLOTHING_LABEL}' among the segmentation labels",
-                capture.root.join("capture.json").display()
-            ))
+            TrainError::invalid(
+                &capture.root.join("capture.json"),
+                format!("no '{CLOTHING_LABEL}' among the segmentation labels"),
+            )
         })?;
         Ok(Photos { capture, cameras, capture_index, clothing_label, scale })
     }
@@ -130,15 +128,10 @@ impl Photos {
             [(&photo, self.capture.image_path(c, frame)), (&seg, self.capture.segmentation_path(c, frame))]
         {
             if im.width != w || im.height != h {
-                return Err(TrainError::Other(format!(
-                    "{}: {}×{} image for camera {} of {}×{} (cameras.json)",
-                    path.display(),
-                    im.width,
-                    im.height,
-                    full.name,
-                    w,
-                    h
-                )));
+                return Err(TrainError::invalid(
+                    &path,
+                    format!("{}×{} image for camera {} of {}×{} (cameras.json)", im.width, im.height, full.name, w, h),
+                ));
             }
         }
         let s = self.scale;
@@ -252,7 +245,7 @@ impl InverseProblem {
         self.samples =
             self.set.items().iter().enumerate().filter(|(_, (f, _))| frames.contains(f)).map(|(i, _)| i).collect();
         if self.samples.is_empty() {
-            return Err(TrainError::Other(format!("{}: no samples of frames {frames:?}", self.ds.root.display())));
+            return Err(TrainError::invalid(&self.ds.root, format!("no samples of frames {frames:?}")));
         }
         Ok(())
     }
@@ -277,7 +270,7 @@ impl InverseProblem {
     ) -> Result<StepLoss, TrainError> {
         let items = batch_indices(seed, self.samples.len(), batch_size, it)
             .into_iter()
-            .map(|i| self.set.get(self.samples[i]).map_err(other))
+            .map(|i| self.set.get(self.samples[i]).map_err(TrainError::sample))
             .collect::<Result<Vec<_>, _>>()?;
         let reg = &self.ds.registration;
         let keys: Vec<(usize, usize)> =
@@ -379,9 +372,9 @@ pub fn fit(
     let batch_size = opts.batch_size.unwrap_or(ir.batch_size);
     let (json, _) = config_json(cfg);
     let hash = inverse_config_hash(cfg);
-    std::fs::create_dir_all(out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;
+    std::fs::create_dir_all(out).map_err(|e| TrainError::io(&out, e))?;
     let ds_abs = std::fs::canonicalize(&problem.ds.root).unwrap_or_else(|_| problem.ds.root.clone());
-    geometry::io::write_atomic(&out.join("dataset.txt"), ds_abs.display().to_string().as_bytes()).map_err(other)?;
+    geometry::io::write_atomic(&out.join("dataset.txt"), ds_abs.display().to_string().as_bytes())?;
     let settings = LoopSettings {
         run: out,
         config_json: &json,
@@ -411,7 +404,7 @@ pub fn inverse_render(
     opts: &InverseOptions,
     progress: Progress,
 ) -> Result<TrainSummary, TrainError> {
-    let device = opts.backend.device().map_err(other)?.autodiff();
+    let device = opts.backend.device().map_err(TrainError::Device)?.autodiff();
     let (mut cfg, anchor, ds, ctx) = load_trained(run, &device)?;
     if let Some(n) = opts.iterations {
         cfg.inverse_rendering.iterations = n;
@@ -419,7 +412,7 @@ pub fn inverse_render(
     if let Some(b) = opts.batch_size {
         cfg.inverse_rendering.batch_size = b;
     }
-    cfg.validate().map_err(|e| TrainError::Other(format!("{}: {e}", run.join("config.json").display())))?;
+    cfg.validate().map_err(|e| TrainError::invalid(&run.join("config.json"), e))?;
     let problem = InverseProblem::new(&cfg, Arc::new(ds), ctx, capture, None, &device)?;
     let ir = cfg.inverse_rendering.clone();
     let (_, summary) = fit(

@@ -10,6 +10,7 @@ pub mod bench_step;
 pub mod checkpoint;
 pub mod config;
 pub mod context;
+pub mod error;
 pub mod eval;
 pub mod export;
 pub mod image_metrics;
@@ -24,8 +25,8 @@ pub mod views;
 
 /// Writes JSON atomically, mapping errors into the trainer's.
 pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<(), trainer::TrainError> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| trainer::TrainError::Other(e.to_string()))?;
-    geometry::io::write_atomic(path, text.as_bytes()).map_err(|e| trainer::TrainError::Other(e.to_string()))
+    let text = serde_json::to_string_pretty(value).map_err(|e| error::TrainError::invalid(path, e.to_string()))?;
+    Ok(geometry::io::write_atomic(path, text.as_bytes())?)
 }
 
 pub(crate) use data::staging::sibling;

@@ -13,10 +13,6 @@ use burn::tensor::Tensor;
 use models::avatar::TwoLayerAvatar;
 use std::path::Path;
 
-fn other(e: impl std::fmt::Display) -> TrainError {
-    TrainError::Other(e.to_string())
-}
-
 /// What the loop needs besides the model and the step.
 pub struct LoopSettings<'a> {
     pub run: &'a Path,
@@ -57,7 +53,7 @@ pub fn optimise(
     progress: Progress,
 ) -> Result<(TwoLayerAvatar, TrainSummary), TrainError> {
     let run = s.run;
-    std::fs::create_dir_all(run).map_err(|e| TrainError::Other(format!("{}: {e}", run.display())))?;
+    std::fs::create_dir_all(run).map_err(|e| TrainError::io(&run, e))?;
     // One writer per run folder.
     let _lock = data::lock::FolderLock::acquire(&run.join(".lock"), run)?;
     let mut model = init()?;
@@ -71,18 +67,18 @@ pub fn optimise(
             model = load_module(model, &dir.join("model.bpk"))?;
             optim = optim
                 .load(dir.join("optim.bpk"))
-                .map_err(|e| TrainError::Other(format!("{}: cannot load optimizer state: {e}", dir.display())))?;
+                .map_err(|e| TrainError::invalid(&dir, format!("cannot load optimizer state: {e}")))?;
             start = it;
             recent = state.recent_losses;
             resumed_from = Some(it);
         }
     } else if checkpoint::latest(run).is_some() {
-        return Err(TrainError::Other(format!(
-            "{} already holds checkpoints: pass --resume to continue it, or choose a new run folder",
-            run.display()
-        )));
+        return Err(TrainError::invalid(
+            run,
+            "already holds checkpoints: pass --resume to continue it, or choose a new run folder",
+        ));
     }
-    geometry::io::write_atomic(&run.join("config.json"), s.config_json.as_bytes()).map_err(other)?;
+    geometry::io::write_atomic(&run.join("config.json"), s.config_json.as_bytes())?;
     let save = |model: &TwoLayerAvatar,
                 optim: &burn::optim::ModuleOptimizer,
                 it: usize,
@@ -101,7 +97,8 @@ pub fn optimise(
         })?;
         Ok(())
     };
-    let mut metrics = MetricsWriter::open(run, s.columns, Some(start)).map_err(other)?;
+    let mut metrics =
+        MetricsWriter::open(run, s.columns, Some(start)).map_err(|e| TrainError::io(&run.join("metrics.csv"), e))?;
     let timer = std::time::Instant::now();
     let mut it = start;
     let mut bad_in_row = 0;
@@ -135,7 +132,7 @@ pub fn optimise(
             bad_in_row += 1;
             rolled_back += 1;
             if bad_in_row > s.max_bad_steps {
-                return Err(TrainError::Other(format!(
+                return Err(TrainError::Diverged(format!(
                     "giving up: {bad_in_row} bad losses in a row (last {total} at iteration {it}); lower the learning rate"
                 )));
             }
@@ -147,7 +144,10 @@ pub fn optimise(
             match checkpoint::latest_intact(run, s.config_hash)? {
                 Some((ci, dir, state)) => {
                     model = load_module(init()?, &dir.join("model.bpk"))?;
-                    optim = adamw(s.optimizer).init().load(dir.join("optim.bpk")).map_err(other)?;
+                    optim = adamw(s.optimizer)
+                        .init()
+                        .load(dir.join("optim.bpk"))
+                        .map_err(|e| TrainError::invalid(&dir.join("optim.bpk"), e.to_string()))?;
                     recent = state.recent_losses;
                     it = ci;
                 }
@@ -159,7 +159,8 @@ pub fn optimise(
                     it = 0;
                 }
             }
-            metrics = MetricsWriter::open(run, s.columns, Some(it)).map_err(other)?;
+            metrics = MetricsWriter::open(run, s.columns, Some(it))
+                .map_err(|e| TrainError::io(&run.join("metrics.csv"), e))?;
             continue;
         }
         bad_in_row = 0;
@@ -169,7 +170,7 @@ pub fn optimise(
         let mut row = vec![it as f64, total];
         row.extend(&loss.terms);
         row.push(step_timer.elapsed().as_secs_f64());
-        metrics.row(&row).map_err(other)?;
+        metrics.row(&row).map_err(|e| TrainError::io(&run.join("metrics.csv"), e))?;
         recent.push(total);
         if recent.len() > 50 {
             recent.remove(0);

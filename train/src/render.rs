@@ -16,6 +16,7 @@
 //! any label but background), per camera and overall, for training and held-out frames, for the
 //! avatar and for the baseline.
 
+use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
 use crate::context::AvatarContext;
 use crate::image_metrics::{psnr, ssim};
 use crate::tcn::{dataset_poses, load_tcn, tcn_dir};
@@ -26,7 +27,6 @@ use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::capture::Capture;
 use data::dataset::UvDataset;
-use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
 use data::frames::FrameRange;
 use data::image::Image8;
 use geometry::camera::Camera;
@@ -104,10 +104,6 @@ pub struct RenderReport {
     pub seconds: f64,
 }
 
-fn other(e: impl std::fmt::Display) -> TrainError {
-    TrainError::Other(e.to_string())
-}
-
 /// Running means of PSNR and SSIM.
 #[derive(Default)]
 struct Acc {
@@ -150,11 +146,10 @@ fn pick_frames(ds: &UvDataset, range: Option<&FrameRange>) -> Result<Vec<(usize,
     match range {
         Some(r) => {
             let frames = r.frames(m.frames.len()).map_err(|e| {
-                TrainError::Other(format!(
-                    "--frames {r}: {e} (the dataset {} has frames 0..{})",
-                    ds.root.display(),
-                    m.frames.len()
-                ))
+                TrainError::value(
+                    "--frames",
+                    format!("{r}: {e} (the dataset {} has frames 0..{})", ds.root.display(), m.frames.len()),
+                )
             })?;
             Ok(frames.into_iter().map(|f| (f, held(f))).collect())
         }
@@ -176,11 +171,14 @@ fn pick_cameras(capture: &Capture, names: Option<&[String]>) -> Result<Vec<usize
             .iter()
             .map(|n| {
                 all.iter().position(|c| c == n).ok_or_else(|| {
-                    TrainError::Other(format!(
-                        "--cameras: '{n}' is not a camera of {} (it has {})",
-                        capture.root.join("cameras.json").display(),
-                        all.join(", ")
-                    ))
+                    TrainError::value(
+                        "--cameras",
+                        format!(
+                            "'{n}' is not a camera of {} (it has {})",
+                            capture.root.join("cameras.json").display(),
+                            all.join(", ")
+                        ),
+                    )
                 })
             })
             .collect(),
@@ -190,13 +188,15 @@ fn pick_cameras(capture: &Capture, names: Option<&[String]>) -> Result<Vec<usize
 /// The capture must be the one the dataset was built from: same cameras.json (sha256).
 pub(crate) fn check_capture(ds: &UvDataset, capture: &Capture) -> Result<(), TrainError> {
     let path = capture.root.join("cameras.json");
-    let ours = data::hash::sha256_file(&path).map_err(other)?;
+    let ours = data::hash::sha256_file(&path)?;
     match ds.manifest.hashes.get("cameras.json") {
-        Some(h) if *h != ours => Err(TrainError::Other(format!(
-            "{}: does not match the dataset {} (its cameras.json had sha256 {h}, this one {ours})",
-            path.display(),
-            ds.root.display()
-        ))),
+        Some(h) if *h != ours => Err(TrainError::invalid(
+            &path,
+            format!(
+                "does not match the dataset {} (its cameras.json had sha256 {h}, this one {ours})",
+                ds.root.display()
+            ),
+        )),
         _ => Ok(()),
     }
 }
@@ -260,18 +260,20 @@ pub fn render_run(
         Driver::Encoder => None,
         Driver::Tcn => {
             if model.body_encoder.is_some() {
-                return Err(TrainError::Other(format!(
-                    "{}: the body decoder takes a latent; driving by pose only needs a pose-only body",
-                    run.join("config.json").display()
-                )));
+                return Err(TrainError::invalid(
+                    &run.join("config.json"),
+                    "the body decoder takes a latent; driving by pose only needs a pose-only body",
+                ));
             }
             let path = tcn_dir(run, window).join("model.bpk");
             if !path.is_file() {
-                return Err(TrainError::Other(format!(
-                    "{}: no temporal CNN for window {window} (run `twolayer train-tcn --run {} --window {window}`)",
-                    path.display(),
-                    run.display()
-                )));
+                return Err(TrainError::invalid(
+                    &path,
+                    format!(
+                        "no temporal CNN for window {window} (run `twolayer train-tcn --run {} --window {window}`)",
+                        run.display()
+                    ),
+                ));
             }
             Some(load_tcn(run, window, &cfg, device)?)
         }
@@ -283,7 +285,7 @@ pub fn render_run(
     let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
     let item_of = |f: usize| -> Result<_, TrainError> {
         let i = set.items().iter().position(|&(ff, c)| ff == f && c == 0).expect("every dataset frame has camera 0");
-        set.get(i).map_err(other)
+        set.get(i).map_err(TrainError::sample)
     };
     // Pose vectors of every dataset frame, for the temporal CNN's windows.
     let poses = if tcn.is_some() { dataset_poses(&ds)? } else { Vec::new() };
@@ -292,9 +294,9 @@ pub fn render_run(
     let mut tally = Tally::default();
     let staging = crate::sibling(out, "partial");
     if staging.exists() {
-        std::fs::remove_dir_all(&staging).map_err(|e| TrainError::Other(format!("{}: {e}", staging.display())))?;
+        std::fs::remove_dir_all(&staging).map_err(|e| TrainError::io(&staging, e))?;
     }
-    std::fs::create_dir_all(&staging).map_err(|e| TrainError::Other(format!("{}: {e}", staging.display())))?;
+    std::fs::create_dir_all(&staging).map_err(|e| TrainError::io(&staging, e))?;
     for &(f, held_out) in &frames {
         let cf = reg.capture_frames.get(f).copied().unwrap_or(f);
         let item = item_of(f)?;
@@ -348,13 +350,10 @@ pub fn render_run(
                 let seg = capture.read_segmentation(c, cf)?;
                 let (w, h) = (cam.width as usize, cam.height as usize);
                 if photo.channels != 3 || photo.width != w || photo.height != h {
-                    return Err(TrainError::Other(format!(
-                        "{}: {}×{}×{} image for a {w}×{h} RGB camera",
-                        capture.image_path(c, cf).display(),
-                        photo.width,
-                        photo.height,
-                        photo.channels
-                    )));
+                    return Err(TrainError::invalid(
+                        &capture.image_path(c, cf),
+                        format!("{}×{}×{} image for a {w}×{h} RGB camera", photo.width, photo.height, photo.channels),
+                    ));
                 }
                 let mask: Vec<bool> = seg.data.iter().step_by(seg.channels).map(|&l| l != 0).collect();
                 let mut v = [[0.0; 3]; 2];
@@ -393,12 +392,12 @@ pub fn render_run(
         seconds: timer.elapsed().as_secs_f64(),
     };
     crate::write_json(&staging.join("report.json"), &report)?;
-    geometry::io::write_atomic(&staging.join("report.md"), report_md(&report).as_bytes()).map_err(other)?;
+    geometry::io::write_atomic(&staging.join("report.md"), report_md(&report).as_bytes())?;
     // Nothing half-written: the folder appears complete or not at all.
     if out.exists() {
-        std::fs::remove_dir_all(out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;
+        std::fs::remove_dir_all(out).map_err(|e| TrainError::io(&out, e))?;
     }
-    std::fs::rename(&staging, out).map_err(|e| TrainError::Other(format!("{}: {e}", out.display())))?;
+    std::fs::rename(&staging, out).map_err(|e| TrainError::io(&out, e))?;
     Ok(report)
 }
 

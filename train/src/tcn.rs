@@ -5,6 +5,7 @@
 //! Held-out frames are scored by decoding the predicted latent: clothing vertex error (mm,
 //! posed) and temporal jitter, mean ‖x_{t+1} − 2x_t + x_{t−1}‖, next to the ground truth's.
 
+use crate::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset, pose_window};
 use crate::config::TcnLoss;
 use crate::context::AvatarContext;
 use crate::eval::{Stat, vertex_errors};
@@ -14,7 +15,6 @@ use burn::data::dataset::Dataset;
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
-use crate::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset, pose_window};
 use models::avatar::TwoLayerAvatar;
 use models::rng::derive_seed;
 use models::tcn::TemporalCnn;
@@ -80,7 +80,7 @@ fn encode_frames(
     let mut poses = Vec::new();
     let mut latents = Vec::new();
     for i in (0..set.len()).filter(|&i| set.items()[i].1 == 0) {
-        let item = set.get(i).map_err(|e| TrainError::Other(e.to_string()))?;
+        let item = set.get(i).map_err(TrainError::sample)?;
         poses.push(item.pose.clone());
         let b = batcher.batch(vec![item], device);
         let code = model.clothing_encoder.forward(b.clothing.geometry.clone(), b.clothing.texture_mean.clone());
@@ -94,7 +94,7 @@ pub fn dataset_poses(ds: &Arc<data::dataset::UvDataset>) -> Result<Vec<Vec<f32>>
     let all = TwoLayerDataset::new(ds.clone(), Split::All);
     (0..all.len())
         .filter(|&i| all.items()[i].1 == 0)
-        .map(|i| all.get(i).map(|it| it.pose).map_err(|e| TrainError::Other(e.to_string())))
+        .map(|i| all.get(i).map(|it| it.pose).map_err(TrainError::sample))
         .collect()
 }
 
@@ -110,7 +110,7 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
     let t = &cfg.train.tcn;
     let loss_kind = opts.loss.unwrap_or(t.loss);
     if window == 0 || window > cfg.model.max_window() {
-        return Err(TrainError::Other(format!("window {window} must be in 1..={}", cfg.model.max_window())));
+        return Err(TrainError::value("window", format!("{window} must be in 1..={}", cfg.model.max_window())));
     }
     let ds = Arc::new(ds);
     let all = TwoLayerDataset::new(ds.clone(), Split::All);
@@ -140,7 +140,7 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
     let iterations = opts.iterations.unwrap_or(t.iterations);
     let timer = std::time::Instant::now();
     let dir = seeded_dir(run, window, opts.seed);
-    std::fs::create_dir_all(&dir).map_err(|e| TrainError::Other(format!("{}: {e}", dir.display())))?;
+    std::fs::create_dir_all(&dir).map_err(|e| TrainError::io(&dir, e))?;
     let mut csv = format!("iteration,{}_mse\n", loss_kind.name());
     let mut last = f64::NAN;
     for it in 0..iterations {
@@ -160,7 +160,7 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
             Some((m, c)) => {
                 let items = pick
                     .iter()
-                    .map(|f| all.get(camera0[f]).map_err(|e| TrainError::Other(e.to_string())))
+                    .map(|f| all.get(camera0[f]).map_err(TrainError::sample))
                     .collect::<Result<Vec<_>, _>>()?;
                 let b = batcher.batch(items, &ad);
                 let truth = c.targets(&b)[1].vertices.clone();
@@ -169,7 +169,7 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
         };
         last = loss.clone().into_scalar::<f32>() as f64;
         if !last.is_finite() {
-            return Err(TrainError::Other(format!(
+            return Err(TrainError::Diverged(format!(
                 "temporal CNN loss is {last} at iteration {it}; lower train.tcn.optimizer.learning_rate"
             )));
         }
@@ -178,10 +178,11 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
         tcn = optim.step(t.optimizer.learning_rate, tcn, grads);
     }
     let seconds = timer.elapsed().as_secs_f64();
-    geometry::io::write_atomic(&dir.join("metrics.csv"), csv.as_bytes())
-        .map_err(|e| TrainError::Other(e.to_string()))?;
+    geometry::io::write_atomic(&dir.join("metrics.csv"), csv.as_bytes())?;
     let tcn = tcn.valid();
-    tcn.clone().save_file(dir.join("model.bpk")).map_err(|e| TrainError::Other(format!("{}: {e}", dir.display())))?;
+    tcn.clone()
+        .save_file(dir.join("model.bpk"))
+        .map_err(|e| TrainError::invalid(&dir.join("model.bpk"), e.to_string()))?;
     // Held-out frames, decoded in order.
     let g = &ctx.geometry[1];
     let host = |t: Tensor<3>| t.into_data().try_to_vec::<f32>().expect("f32");
@@ -189,7 +190,7 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
     let (mut pred_seq, mut gt_seq, mut pred_unposed, mut gt_unposed) = (vec![], vec![], vec![], vec![]);
     let mut errs = Vec::new();
     for &f in &m.validation_frames {
-        let b = batcher.batch(vec![all.get(camera0[&f]).map_err(|e| TrainError::Other(e.to_string()))?], device);
+        let b = batcher.batch(vec![all.get(camera0[&f]).map_err(TrainError::sample)?], device);
         let z = tcn.forward(windows(&frames.poses, &[f], window, p, device));
         let unposed = g.unposed(decode_clothing(&model, &b, z));
         let truth_unposed = ctx.targets(&b)[1].vertices.clone();
@@ -269,7 +270,7 @@ pub fn ablate(
     progress: &dyn Fn(usize, u64),
 ) -> Result<Vec<TcnSummary>, TrainError> {
     if seeds == 0 {
-        return Err(TrainError::Other("--seeds must be at least 1".into()));
+        return Err(TrainError::value("--seeds", "must be at least 1"));
     }
     let mut out = Vec::new();
     for &l in windows {
@@ -316,8 +317,7 @@ pub fn ablate(
             ));
         }
     }
-    let w =
-        |p: &Path, t: &str| geometry::io::write_atomic(p, t.as_bytes()).map_err(|e| TrainError::Other(e.to_string()));
+    let w = |p: &Path, t: &str| geometry::io::write_atomic(p, t.as_bytes());
     w(&run.join("ablation.md"), &md)?;
     w(&run.join("ablation.csv"), &csv)?;
     let labels: Vec<String> = windows.iter().map(|l| l.to_string()).collect();
@@ -333,8 +333,7 @@ pub fn ablate(
         Some(&errors),
         "mm",
         &run.join("ablation.png"),
-    )
-    .map_err(|e| TrainError::Other(e.to_string()))?;
+    )?;
     Ok(out)
 }
 

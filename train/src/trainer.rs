@@ -4,6 +4,7 @@
 //! networks predict it.
 
 use crate::backend::Backend;
+use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use crate::checkpoint;
 use crate::config::TrainingConfig;
 use crate::context::AvatarContext;
@@ -15,7 +16,6 @@ use burn::module::Module;
 use burn::optim::AdamWConfig;
 use burn::tensor::Device;
 use data::dataset::UvDataset;
-use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use models::avatar::{LatentNoise, TwoLayerAvatar};
 use models::latent::standard_normal;
 use models::rng::{Rng, derive_seed};
@@ -25,21 +25,7 @@ use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-#[derive(Debug, thiserror::Error)]
-pub enum TrainError {
-    #[error(transparent)]
-    Data(#[from] data::DataError),
-    #[error(transparent)]
-    Checkpoint(#[from] checkpoint::CheckpointError),
-    #[error(transparent)]
-    Geometry(#[from] geometry::GeometryError),
-    #[error("{0}")]
-    Other(String),
-}
-
-fn other(e: impl std::fmt::Display) -> TrainError {
-    TrainError::Other(e.to_string())
-}
+pub use crate::error::TrainError;
 
 /// Command-line overrides and test hooks.
 #[derive(Clone, Debug)]
@@ -137,11 +123,11 @@ pub fn adamw(o: &crate::config::OptimizerConfig) -> AdamWConfig {
 /// Loads a model from a burnpack file, with a clear error for a missing, corrupt or mismatched one.
 pub fn load_module<M: Module>(model: M, path: &Path) -> Result<M, TrainError> {
     if !path.is_file() {
-        return Err(TrainError::Other(format!("{}: checkpoint file is missing", path.display())));
+        return Err(TrainError::invalid(&path, format!("checkpoint file is missing")));
     }
-    model.try_load_file(path).map_err(|e| {
-        TrainError::Other(format!("{}: cannot load (corrupt, or from another config): {e}", path.display()))
-    })
+    model
+        .try_load_file(path)
+        .map_err(|e| TrainError::invalid(&path, format!("cannot load (corrupt, or from another config): {e}")))
 }
 
 /// Trains (or resumes) a run. `RUN/config.json`, `RUN/metrics.csv`, `RUN/checkpoints/`.
@@ -159,21 +145,21 @@ pub fn train(
     if let Some(n) = opts.checkpoint_every {
         cfg.train.checkpoint_every = n;
     }
-    cfg.validate().map_err(other)?;
-    let device = opts.backend.device().map_err(other)?;
+    cfg.validate().map_err(TrainError::Config)?;
+    let device = opts.backend.device().map_err(TrainError::Device)?;
     let ad = device.clone().autodiff();
     let ds = Arc::new(UvDataset::open(dataset)?);
-    let ctx = AvatarContext::new(&cfg, &ds, &ad).map_err(other)?;
+    let ctx = AvatarContext::new(&cfg, &ds, &ad)?;
     let train_set = TwoLayerDataset::new(ds.clone(), Split::Train);
     if train_set.is_empty() {
-        return Err(TrainError::Other(format!("{}: no training samples", dataset.display())));
+        return Err(TrainError::invalid(&dataset, format!("no training samples")));
     }
     let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
     let (json, hash) = config_json(&cfg);
     let t = &cfg.train;
-    std::fs::create_dir_all(run).map_err(|e| TrainError::Other(format!("{}: {e}", run.display())))?;
+    std::fs::create_dir_all(run).map_err(|e| TrainError::io(&run, e))?;
     let ds_abs = std::fs::canonicalize(dataset).unwrap_or_else(|_| dataset.to_path_buf());
-    geometry::io::write_atomic(&run.join("dataset.txt"), ds_abs.display().to_string().as_bytes()).map_err(other)?;
+    geometry::io::write_atomic(&run.join("dataset.txt"), ds_abs.display().to_string().as_bytes())?;
     let (b, lc, ls) = (t.batch_size, cfg.model.latent.channels, cfg.model.latent.size);
     let settings = LoopSettings {
         run,
@@ -191,11 +177,11 @@ pub fn train(
         resume: opts.resume,
         inject_nan_at: opts.inject_nan_at.clone(),
     };
-    let init = || ctx.init_avatar(&cfg, &ad).map_err(other);
+    let init = || Ok(ctx.init_avatar(&cfg, &ad)?);
     let mut step = |model: &TwoLayerAvatar, it: usize| -> Result<StepLoss, TrainError> {
         let items = batch_indices(t.seed, train_set.len(), b, it)
             .into_iter()
-            .map(|i| train_set.get(i).map_err(other))
+            .map(|i| train_set.get(i).map_err(TrainError::sample))
             .collect::<Result<Vec<_>, _>>()?;
         let batch = batcher.batch(items, &ad);
         let mut rng = Rng::new(derive_seed(t.seed ^ 0x5EED, it as u64));
@@ -231,30 +217,28 @@ pub fn load_trained(
     device: &Device,
 ) -> Result<(TrainingConfig, TwoLayerAvatar, UvDataset, AvatarContext), TrainError> {
     let cfg_path = run.join("config.json");
-    let text =
-        std::fs::read_to_string(&cfg_path).map_err(|e| TrainError::Other(format!("{}: {e}", cfg_path.display())))?;
+    let text = std::fs::read_to_string(&cfg_path).map_err(|e| TrainError::io(&cfg_path, e))?;
     let cfg: TrainingConfig = serde_json::from_str(&text).map_err(|e| {
         let hint = if e.to_string().contains("missing field `inverse_rendering`") {
             " (written before inverse rendering existed: add the \"inverse_rendering\" table of configs/small.toml, as JSON)"
         } else {
             ""
         };
-        TrainError::Other(format!("{}: invalid run config: {e}{hint}", cfg_path.display()))
+        TrainError::invalid(&cfg_path, format!("invalid run config: {e}{hint}"))
     })?;
     let (_, hash) = config_json(&cfg);
-    let (_, dir) = checkpoint::latest(run)
-        .ok_or_else(|| TrainError::Other(format!("{}: no complete checkpoint", run.display())))?;
+    let (_, dir) =
+        checkpoint::latest(run).ok_or_else(|| TrainError::invalid(&run, format!("no complete checkpoint")))?;
     checkpoint::verify(&dir)?;
     // A training checkpoint, or one of inverse rendering (`RUN/inverse`, an alignment chunk).
     if checkpoint::read_state(&dir, &hash).is_err() {
         checkpoint::read_state(&dir, &crate::inverse::inverse_config_hash(&cfg))?;
     }
     let dataset_path = run.join("dataset.txt");
-    let ds_root = std::fs::read_to_string(&dataset_path)
-        .map_err(|e| TrainError::Other(format!("{}: {e}", dataset_path.display())))?;
+    let ds_root = std::fs::read_to_string(&dataset_path).map_err(|e| TrainError::io(&dataset_path, e))?;
     let ds = UvDataset::open(Path::new(ds_root.trim()))?;
-    let ctx = AvatarContext::new(&cfg, &ds, device).map_err(other)?;
-    let model = ctx.init_avatar(&cfg, device).map_err(other)?;
+    let ctx = AvatarContext::new(&cfg, &ds, device)?;
+    let model = ctx.init_avatar(&cfg, device)?;
     let model = load_module(model, &dir.join("model.bpk"))?;
     Ok((cfg, model, ds, ctx))
 }

@@ -62,17 +62,13 @@ pub struct AvatarViews {
     pub renderer: Renderer,
 }
 
-fn other(e: impl std::fmt::Display) -> TrainError {
-    TrainError::Other(e.to_string())
-}
-
 impl AvatarViews {
     pub fn new(ds: &UvDataset, renderer: &RendererConfig, device: &Device) -> Result<AvatarViews, TrainError> {
         let m = &ds.manifest;
         let templates = [&ds.registration.body, &ds.registration.garment];
         let mapping = |li: usize, s: usize| {
             let t = templates[li];
-            UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, s, s).map_err(other)
+            UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, s, s)
         };
         let uv_masks = LAYERS.map(|l| {
             let bytes = &ds.constants[&format!("{l}.texture_mask")].bytes;
