@@ -143,7 +143,12 @@ pub struct AnimateArgs {
 pub fn animate(a: AnimateArgs) -> anyhow::Result<()> {
     let device = a.device.device().map_err(anyhow::Error::msg)?;
     let bvh = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
-    let s = train::animate::animate(&a.run, &bvh, &a.out, a.frames, a.fps, a.window, &device)?;
+    let s = train::animate::animate(
+        &a.run,
+        &train::animate::Drive { bvh, frames: a.frames, fps: a.fps, window: a.window },
+        &a.out,
+        &device,
+    )?;
     println!(
         "animated {} frames (window {}) in {:.1} s → {} (body_*.obj, clothing_*.obj, textured frame_*.png, animation.gif{})",
         s.frames,

@@ -48,10 +48,7 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
     let bar = progress_bar(0, "export");
     let s = train::export::export(
         &a.run,
-        &bvh,
-        a.frames,
-        a.fps,
-        a.window,
+        &train::animate::Drive { bvh, frames: a.frames, fps: a.fps, window: a.window },
         &a.out,
         a.obj.as_deref(),
         &device,

@@ -105,17 +105,29 @@ pub struct PoseDriven {
     device: Device,
 }
 
+/// The clip that drives a trained avatar by pose, and the temporal CNN that reads it.
+#[derive(Clone, Debug)]
+pub struct Drive {
+    /// A BVH the rig's joint map covers (CMU's naming).
+    pub bvh: PathBuf,
+    /// Frames of the clip resampled to `fps` (default: the first 60).
+    pub frames: Option<FrameRange>,
+    pub fps: f32,
+    /// The temporal CNN's window (default: the run config's; its `RUN/tcn/` must exist).
+    pub window: Option<usize>,
+}
+
+impl Drive {
+    /// The first 60 frames of `bvh` at 30 fps, the run's window.
+    pub fn new(bvh: &Path) -> Drive {
+        Drive { bvh: bvh.to_path_buf(), frames: None, fps: 30.0, window: None }
+    }
+}
+
 impl PoseDriven {
-    /// `frames` of the clip resampled to `fps` (default: the first 60); `window` the temporal
-    /// CNN's (default: the run config's; its `RUN/tcn/` must exist).
-    pub fn open(
-        run: &Path,
-        bvh_path: &Path,
-        frames: Option<FrameRange>,
-        fps: f32,
-        window: Option<usize>,
-        device: &Device,
-    ) -> Result<PoseDriven, TrainError> {
+    pub fn open(run: &Path, drive: &Drive, device: &Device) -> Result<PoseDriven, TrainError> {
+        let &Drive { ref bvh, frames, fps, window } = drive;
+        let bvh_path = bvh.as_path();
         let (cfg, model, ds, ctx) = load_trained(run, device)?;
         let window = window.unwrap_or(cfg.train.tcn.window);
         if !tcn_dir(run, window).join("model.bpk").is_file() {
@@ -133,7 +145,7 @@ impl PoseDriven {
         let rt = Retarget::new(rig, &bvh, &JointMap::cmu_mb(), bvh_path)?;
         let resampled = resample_frames(bvh.num_frames(), bvh.fps(), fps);
         let range = frames.unwrap_or(FrameRange { start: 0, end: Some(resampled.len().min(60)), step: 1 });
-        let picked = range.frames(resampled.len()).map_err(|m| TrainError::invalid(&bvh_path, format!("{m}")))?;
+        let picked = range.frames(resampled.len()).map_err(|m| TrainError::invalid(bvh_path, m))?;
         let poses = rt.poses(rig, &bvh, &picked.iter().map(|&i| resampled[i]).collect::<Vec<_>>());
         let vectors: Vec<Vec<f32>> = poses.iter().map(|p| p.pose_vector()).collect();
         let views = AvatarViews::new(&ds, &RendererConfig::new(), device)?;
@@ -184,17 +196,9 @@ pub(crate) fn to_vec3(t: Tensor<3>) -> Vec<Vec3> {
     v.chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
 }
 
-pub fn animate(
-    run: &Path,
-    bvh_path: &Path,
-    out: &Path,
-    frames: Option<FrameRange>,
-    fps: f32,
-    window: Option<usize>,
-    device: &Device,
-) -> Result<AnimateSummary, TrainError> {
+pub fn animate(run: &Path, drive: &Drive, out: &Path, device: &Device) -> Result<AnimateSummary, TrainError> {
     let timer = std::time::Instant::now();
-    let driven = PoseDriven::open(run, bvh_path, frames, fps, window, device)?;
+    let driven = PoseDriven::open(run, drive, device)?;
     let reg = &driven.ds.registration;
     let mut frames_rgb = Vec::new();
     std::fs::create_dir_all(out).map_err(|e| TrainError::io(&out, e))?;
@@ -217,8 +221,8 @@ pub fn animate(
         frame.write(&out.join(format!("frame_{t:05}.png")))?;
         frames_rgb.push(frame);
     }
-    write_gif(&frames_rgb, fps, &out.join("animation.gif"))?;
-    let (mp4, mp4_note) = match write_mp4(out, fps) {
+    write_gif(&frames_rgb, drive.fps, &out.join("animation.gif"))?;
+    let (mp4, mp4_note) = match write_mp4(out, drive.fps) {
         Ok(p) => (p, None),
         Err(note) => (None, Some(note)),
     };

@@ -16,10 +16,9 @@
 //! lookups at chart borders do not bleed the background into the seams. Units: the OBJs are in
 //! millimetres, the GLB in metres (glTF's).
 
-use crate::animate::{PoseDriven, to_vec3};
+use crate::animate::{Drive, PoseDriven, to_vec3};
 use crate::trainer::TrainError;
 use burn::tensor::{Device, Tensor};
-use data::frames::FrameRange;
 use data::image::Image8;
 use geometry::gltf::{GltfLayer, write_glb};
 use geometry::obj::{write_mtl, write_textured_obj};
@@ -97,10 +96,7 @@ pub fn padded_texture(values: &[f32], inside: &[bool], size: usize) -> Image8 {
 #[allow(clippy::too_many_arguments)]
 pub fn export(
     run: &Path,
-    bvh: &Path,
-    frames: Option<FrameRange>,
-    fps: f32,
-    window: Option<usize>,
+    drive: &Drive,
     glb: &Path,
     obj_dir: Option<&Path>,
     device: &Device,
@@ -111,7 +107,7 @@ pub fn export(
     if !parent.is_dir() {
         return Err(TrainError::invalid(glb, format!("the output's folder {} does not exist", parent.display())));
     }
-    let driven = PoseDriven::open(run, bvh, frames, fps, window, device)?;
+    let driven = PoseDriven::open(run, drive, device)?;
     let reg = &driven.ds.registration;
     let templates = [&reg.body, &reg.garment];
     let size = driven.ds.manifest.texture_size;
@@ -161,7 +157,7 @@ pub fn export(
             double_sided: li == 1,
         })
         .collect();
-    write_glb(glb, &layers, fps)?;
+    write_glb(glb, &layers, drive.fps)?;
     Ok(ExportSummary {
         frames: driven.len(),
         window: driven.window,

@@ -8,6 +8,7 @@ use burn::tensor::Device;
 use data::dataset::UvDataset;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
+use train::animate::Drive;
 use train::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use train::context::AvatarContext;
 use train::trainer::{TrainOptions, adamw, train};
@@ -193,8 +194,9 @@ fn the_tiny_pipeline_runs_end_to_end() {
     assert!(e.contains("\"latent\" or \"geometry\""), "{e}");
     let out = dir.path().join("anim");
     let bvh = data::AssetPaths::default().bvh;
-    let a =
-        train::animate::animate(&run, &bvh, &out, Some("100..103".parse().unwrap()), 30.0, Some(3), &device).unwrap();
+    let drive =
+        train::animate::Drive { frames: Some("100..103".parse().unwrap()), window: Some(3), ..Drive::new(&bvh) };
+    let a = train::animate::animate(&run, &drive, &out, &device).unwrap();
     assert_eq!(a.frames, 3);
     let obj = std::fs::read_to_string(out.join("clothing_00002.obj")).unwrap();
     let garment_vertices = UvDataset::open(&s.dataset).unwrap().manifest.layers["clothing"].vertices;
