@@ -110,3 +110,39 @@ fn render_names_a_bad_run_or_driver() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success() && err.contains("unknown driver 'pose'"), "{err}");
 }
+
+/// A binary moved to another folder finds the assets that travel beside it (`assets/`), before
+/// the build's: a copy of the body stretched 10 % in height is the one `info` measures.
+#[test]
+fn a_moved_binary_reads_the_assets_beside_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let bin = dir.path().join("bin");
+    let rigs = bin.join("assets/makehuman/rigs");
+    std::fs::create_dir_all(&rigs).unwrap();
+    std::fs::copy(env!("CARGO_BIN_EXE_twolayer"), bin.join("twolayer")).unwrap();
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/assets/makehuman");
+    for f in ["rig.cmu_mb.json", "weights.cmu_mb.json"] {
+        std::fs::copy(src.join("rigs").join(f), rigs.join(f)).unwrap();
+    }
+    let obj = std::fs::read_to_string(src.join("base.obj")).unwrap();
+    let stretched: Vec<String> = obj
+        .lines()
+        .map(|l| match l.strip_prefix("v ") {
+            Some(rest) => {
+                let v: Vec<f64> = rest.split_whitespace().map(|x| x.parse().unwrap()).collect();
+                format!("v {} {} {}", v[0], v[1] * 1.1, v[2])
+            }
+            None => l.to_string(),
+        })
+        .collect();
+    std::fs::write(bin.join("assets/makehuman/base.obj"), stretched.join("\n") + "\n").unwrap();
+    let height = |o: std::process::Output| -> f64 {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s = String::from_utf8_lossy(&o.stdout).into_owned();
+        let line = s.lines().find(|l| l.trim_start().starts_with("height")).unwrap_or_else(|| panic!("{s}"));
+        line.split_whitespace().nth(1).unwrap().parse().unwrap()
+    };
+    let built = height(twolayer(&["info"]));
+    let moved = height(Command::new(bin.join("twolayer")).arg("info").current_dir(dir.path()).output().unwrap());
+    assert!((moved / built - 1.1).abs() < 1e-3, "height {moved} mm beside the moved binary, {built} mm built");
+}

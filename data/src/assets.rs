@@ -2,11 +2,20 @@
 
 use std::path::PathBuf;
 
-/// Where the committed assets live: `$TWOLAYER_ASSETS` if set, else this crate's `assets/`.
+/// Where the committed assets live: `$TWOLAYER_ASSETS` if set; else the first folder holding the
+/// MakeHuman base mesh among `assets/` and `../share/twolayer/assets/` beside the executable (a
+/// copy that travels with a binary moved to another folder or machine), this crate's `assets/`
+/// (where the build found them) and `data/assets/` under the working directory. With none present
+/// it is the build's path, whose absence the readers then name.
 pub fn assets_dir() -> PathBuf {
-    std::env::var_os("TWOLAYER_ASSETS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/assets")))
+    if let Some(dir) = std::env::var_os("TWOLAYER_ASSETS") {
+        return PathBuf::from(dir);
+    }
+    let built = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/assets"));
+    let exe_dir = std::env::current_exe().ok().and_then(|e| e.parent().map(|p| p.to_path_buf()));
+    let beside = exe_dir.iter().flat_map(|d| [d.join("assets"), d.join("../share/twolayer/assets")]);
+    let candidates: Vec<PathBuf> = beside.chain([built.clone(), PathBuf::from("data/assets")]).collect();
+    candidates.into_iter().find(|d| d.join("makehuman/base.obj").is_file()).unwrap_or(built)
 }
 
 /// Paths of the default assets.

@@ -8,8 +8,8 @@ pub enum DataError {
     Geometry(#[from] geometry::GeometryError),
     #[error("{}: {msg}", path.display())]
     Invalid { path: PathBuf, msg: String },
-    #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: {error}", path.display())]
+    Io { path: PathBuf, error: std::io::Error },
 }
 
 pub type Result<T> = std::result::Result<T, DataError>;
@@ -19,6 +19,6 @@ impl DataError {
         DataError::Invalid { path: path.to_path_buf(), msg: msg.into() }
     }
     pub fn io(path: &Path, source: std::io::Error) -> Self {
-        DataError::Io { path: path.to_path_buf(), source }
+        DataError::Io { path: path.to_path_buf(), error: source }
     }
 }

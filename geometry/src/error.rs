@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum GeometryError {
-    #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: {error}", path.display())]
+    Io { path: PathBuf, error: std::io::Error },
     #[error("{}:{line}: {msg}", path.display())]
     Parse { path: PathBuf, line: usize, msg: String },
     #[error("{}: {msg}", path.display())]
@@ -18,7 +18,7 @@ pub type Result<T> = std::result::Result<T, GeometryError>;
 
 impl GeometryError {
     pub fn io(path: &Path, source: std::io::Error) -> Self {
-        Self::Io { path: path.to_path_buf(), source }
+        Self::Io { path: path.to_path_buf(), error: source }
     }
     pub fn parse(path: &Path, line: usize, msg: impl Into<String>) -> Self {
         Self::Parse { path: path.to_path_buf(), line, msg: msg.into() }

@@ -18,12 +18,12 @@ const REQUIRED: [&str; 3] = ["model.bpk", "state.json", "config.json"];
 pub enum CheckpointError {
     #[error("{}: {msg}", path.display())]
     Invalid { path: PathBuf, msg: String },
-    #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: {error}", path.display())]
+    Io { path: PathBuf, error: std::io::Error },
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
-    move |source| CheckpointError::Io { path: path.to_path_buf(), source }
+    move |source| CheckpointError::Io { path: path.to_path_buf(), error: source }
 }
 
 /// What, besides the records, a run needs to continue exactly.

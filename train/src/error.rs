@@ -15,8 +15,8 @@ pub enum TrainError {
     #[error(transparent)]
     Context(#[from] crate::context::ContextError),
     /// A file or folder that could not be read, written, created or removed.
-    #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: {error}", path.display())]
+    Io { path: PathBuf, error: std::io::Error },
     /// A file or folder whose content is wrong: a run, a dataset, a capture, weights, a config.
     #[error("{}: {message}", path.display())]
     Invalid { path: PathBuf, message: String },
@@ -42,7 +42,7 @@ pub enum TrainError {
 
 impl TrainError {
     pub fn io(path: &Path, source: std::io::Error) -> TrainError {
-        TrainError::Io { path: path.to_path_buf(), source }
+        TrainError::Io { path: path.to_path_buf(), error: source }
     }
 
     pub fn invalid(path: &Path, message: impl Into<String>) -> TrainError {
