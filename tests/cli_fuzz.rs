@@ -14,6 +14,7 @@ fn saved_inputs_replay_cleanly_and_every_reader_survives_a_short_run() {
     assert!(o.status.success(), "{out}{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.contains("ply: 2 saved inputs replayed"), "{out}");
     assert!(out.contains("registration-json: 1 saved inputs replayed"), "{out}");
+    assert!(out.contains("capture-json: 1 saved inputs replayed"), "{out}");
     let o = bin().args(["fuzz", "--seconds", "1", "--found", f]).output().unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{out}{}", String::from_utf8_lossy(&o.stderr));

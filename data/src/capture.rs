@@ -268,7 +268,8 @@ fn image_extension(dir: &Path) -> Result<&'static str> {
 /// The folder must hold exactly `<000000..n>.ext`.
 fn check_frames(dir: &Path, ext: &str, n: usize) -> Result<()> {
     let entries = std::fs::read_dir(dir).map_err(|e| DataError::io(dir, e))?;
-    let mut have = vec![false; n];
+    // The frames present, in order (never a table of `n` entries: `n` comes from capture.json).
+    let mut have = Vec::new();
     for e in entries {
         let e = e.map_err(|e| DataError::io(dir, e))?;
         let name = e.file_name().to_string_lossy().into_owned();
@@ -277,9 +278,13 @@ fn check_frames(dir: &Path, ext: &str, n: usize) -> Result<()> {
         if f >= n {
             return Err(DataError::invalid(dir, format!("frame {name} is past the capture's {n} frames")));
         }
-        have[f] = true;
+        have.push(f);
     }
-    if let Some(missing) = have.iter().position(|h| !h) {
+    have.sort_unstable();
+    have.dedup();
+    // The first frame number absent from 0..n: where the sorted list leaves its index, or its end.
+    let missing = have.iter().enumerate().find(|&(i, &f)| f != i).map_or(have.len(), |(i, _)| i);
+    if missing < n {
         let after = if missing > 0 { format!(" (after frame {})", frame_name(missing - 1)) } else { String::new() };
         return Err(DataError::invalid(dir, format!("frame gap: {}.{ext} is missing{after}", frame_name(missing))));
     }

@@ -433,6 +433,15 @@ fn broken_capture_folders_give_clear_errors() {
     std::fs::remove_file(p.join("segmentation/cam01/000002.png")).unwrap();
     let e = err(&p);
     assert!(e.contains("segmentation/cam01") && e.contains("frame gap") && e.contains("000002"), "{e}");
+    // A frame count far past the files (found by the fuzzer: a table of that many frames was
+    // allocated and the process aborted): the first missing frame is named.
+    let p = fresh("count");
+    let meta = std::fs::read_to_string(p.join("capture.json")).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&meta).unwrap();
+    v["num_frames"] = serde_json::json!(1_844_674_407_370u64);
+    std::fs::write(p.join("capture.json"), v.to_string()).unwrap();
+    let e = err(&p);
+    assert!(e.contains("images/cam00") && e.contains("frame gap: 000006.png is missing"), "{e}");
     // A scan missing, a corrupt cameras.json, a camera not in cameras.json.
     let p = fresh("scan");
     std::fs::remove_file(p.join("scans/000005.ply")).unwrap();
