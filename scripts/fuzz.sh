@@ -25,10 +25,11 @@ for r in "${readers[@]}"; do
   if out=$("$bin" fuzz "$r" --seconds "$seconds" --found fuzz-found 2>&1); then
     result="no panic, hang or OOM"
   else
-    result="FOUND: $(echo "$out" | grep -v ' cases in ' | head -1)"
+    # A reader that aborted the process (an allocation failure) leaves its input in .current/.
+    result="FOUND: $(echo "$out" | grep -v ' cases in ' | head -1) (input in fuzz-found/)"
     status=1
   fi
-  line=$(echo "$out" | grep " cases in " | tail -1)
+  line=$(echo "$out" | grep " cases in " | tail -1 || true)
   # "<reader>: N cases in S s, slowest T s, peak RSS M MB"
   read -r cases secs slow rss < <(echo "$line" | sed -E 's/^[^:]+: ([0-9]+) cases in ([0-9.]+) s, slowest ([0-9.]+) s, peak RSS ([0-9]+) MB/\1 \2 \3 \4/')
   echo "| $r | ${cases:-?} | ${secs:-?} | ${slow:-?} | ${rss:-?} | $result |"
