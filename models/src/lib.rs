@@ -51,42 +51,27 @@
 //!   every L ≤ 64 works with one frame per time step ([`tcn`]).
 //! * **Losses**: means over elements; the texture L1 is normalised by the visible-texel count.
 //! * **Convolution on Flex**: im2col + matmul when training ([`wn_conv2d`]).
-pub mod avatar;
-pub mod body_decoder;
-pub mod body_network;
-pub mod clothing_decoder;
-pub mod clothing_vae;
-pub mod conditioning;
+pub mod blocks;
 pub mod config;
-pub mod conv_block;
-pub mod conv_down_block;
-pub mod conv_down_block1d;
-pub mod conv_up_block;
-pub mod cpu_conv;
-pub mod cpu_gather;
-pub mod decoder_trunk;
 pub mod describe;
-pub mod encoder;
 pub mod error;
-pub mod from_uv;
-pub mod init;
 pub mod inverse_loss;
-pub mod laplacian;
-pub mod latent;
-pub mod layer_geometry;
-pub mod lbs;
 pub mod loss;
-pub mod masks;
-pub mod render;
-pub mod resize;
+pub mod networks;
+pub mod ops;
 pub mod rng;
-pub mod shadow;
 pub mod synthetic;
-pub mod tcn;
-pub mod two_layer;
-pub mod wn_conv1d;
-pub mod wn_conv2d;
-pub mod wn_conv_transpose2d;
+
+// The grouped modules under their short paths (`models::avatar`, `models::conv_block`, …).
+pub use blocks::{
+    conditioning, conv_block, conv_down_block, conv_down_block1d, conv_up_block, init, wn_conv_transpose2d, wn_conv1d,
+    wn_conv2d,
+};
+pub use networks::{
+    avatar, body_decoder, body_network, clothing_decoder, clothing_vae, decoder_trunk, encoder, latent, shadow, tcn,
+    two_layer,
+};
+pub use ops::{cpu_conv, cpu_gather, from_uv, laplacian, layer_geometry, lbs, masks, render, resize};
 
 use burn::module::Param;
 use burn::tensor::Tensor;
