@@ -53,6 +53,8 @@ enum Command {
     InverseRender(cmd::inverse::InverseRenderArgs),
     /// Photometric texture alignment (§5.4): per temporal chunk, inverse rendering of the anchor; writes an aligned registered sequence.
     Align(cmd::inverse::AlignArgs),
+    /// Slide a registered clothing layer along its surface until every frame's unwrapped photos agree with one texture.
+    Slide(cmd::inverse::SlideArgs),
     /// Score a registered sequence's clothing against a synthetic capture's ground truth (correspondence error, texture drift).
     Drift(cmd::inverse::DriftArgs),
     /// Time the two-layer training step of a config on random data of its real sizes (ms per step, peak memory).
@@ -86,6 +88,7 @@ fn main() -> ExitCode {
         Command::InverseRender(a) => cmd::inverse::inverse_render(a),
         Command::Align(a) => cmd::inverse::align(a).map(|_| ()),
         Command::Drift(a) => cmd::inverse::drift(a),
+        Command::Slide(a) => cmd::inverse::slide(a),
         Command::BenchStep(a) => cmd::bench::run(a),
         Command::Fuzz(a) => cmd::fuzz::run(a),
         Command::Demo(a) => cmd::demo::run(a),

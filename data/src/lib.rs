@@ -10,6 +10,7 @@ pub mod hash;
 pub mod image;
 pub mod lock;
 pub mod register;
+pub mod slide;
 pub mod registered;
 pub mod staging;
 pub mod synth;

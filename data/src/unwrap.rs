@@ -73,6 +73,38 @@ pub fn seen_colour(
     Some(sample_rgb(image, px))
 }
 
+/// What `cameras` see at each texel of layer `layer` of one frame's scene (`meshes`, posed, mm;
+/// `layer` among them): the planar `[3, T, T]` sum of the colours (0–255) and the number of views
+/// that saw each texel.
+pub fn frame_texture(
+    capture: &Capture,
+    cameras: &[usize],
+    frame: usize,
+    meshes: &[TriMesh],
+    layer: usize,
+    mapping: &UvMapping,
+    tolerance_mm: f32,
+) -> Result<(Vec<f32>, Vec<f32>)> {
+    let nt = mapping.raster.texel_face.len();
+    let mesh = &meshes[layer];
+    let points = texel_points(mapping, &mesh.positions, &mesh.vertex_normals());
+    let refs: Vec<&TriMesh> = meshes.iter().collect();
+    let (mut sum, mut count) = (vec![0.0f32; 3 * nt], vec![0.0f32; nt]);
+    for &c in cameras {
+        let cam = &capture.cameras[c];
+        let image = capture.read_image(c, frame)?;
+        let frags = rasterize(cam, &refs, false);
+        for (i, pt) in points.iter().enumerate() {
+            let Some((p, n)) = *pt else { continue };
+            if let Some(rgb) = seen_colour(p, n, layer, cam, &image, &frags, tolerance_mm) {
+                (0..3).for_each(|k| sum[k * nt + i] += rgb[k]);
+                count[i] += 1.0;
+            }
+        }
+    }
+    Ok((sum, count))
+}
+
 /// The mean over `frames` and `cameras` of what the photos show at each texel of layer `layer`:
 /// `frames` are (capture frame, the posed meshes of the scene, `layer` among them); returns the
 /// planar `[3, T, T]` mean colour (0–255, 0 where unseen) and the number of views that saw each
@@ -88,25 +120,7 @@ pub fn mean_texture(
     let nt = mapping.raster.texel_face.len();
     let per_frame: Vec<Result<(Vec<f32>, Vec<f32>)>> = frames
         .par_iter()
-        .map(|(cf, meshes)| {
-            let mesh = &meshes[layer];
-            let points = texel_points(mapping, &mesh.positions, &mesh.vertex_normals());
-            let refs: Vec<&TriMesh> = meshes.iter().collect();
-            let (mut sum, mut count) = (vec![0.0f32; 3 * nt], vec![0.0f32; nt]);
-            for &c in cameras {
-                let cam = &capture.cameras[c];
-                let image = capture.read_image(c, *cf)?;
-                let frags = rasterize(cam, &refs, false);
-                for (i, pt) in points.iter().enumerate() {
-                    let Some((p, n)) = *pt else { continue };
-                    if let Some(rgb) = seen_colour(p, n, layer, cam, &image, &frags, tolerance_mm) {
-                        (0..3).for_each(|k| sum[k * nt + i] += rgb[k]);
-                        count[i] += 1.0;
-                    }
-                }
-            }
-            Ok((sum, count))
-        })
+        .map(|(cf, meshes)| frame_texture(capture, cameras, *cf, meshes, layer, mapping, tolerance_mm))
         .collect();
     let (mut sum, mut count) = (vec![0.0f32; 3 * nt], vec![0.0f32; nt]);
     for r in per_frame {

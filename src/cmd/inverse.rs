@@ -1,5 +1,5 @@
-//! `twolayer inverse-render`, `twolayer align`, `twolayer drift`: thin wrappers over
-//! `train::inverse`, `train::align` and `data::register::drift`.
+//! `twolayer inverse-render`, `twolayer align`, `twolayer slide`, `twolayer drift`: thin wrappers
+//! over `train::inverse`, `train::align`, `data::slide` and `data::register::drift`.
 
 use super::progress_bar;
 use std::path::PathBuf;
@@ -162,5 +162,62 @@ pub fn drift(a: DriftArgs) -> anyhow::Result<()> {
         .collect::<data::Result<Vec<_>>>()?;
     let d = reference.score(&seq.garment_to_body, &frames)?;
     println!("{}", serde_json::to_string_pretty(&d)?);
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct SlideArgs {
+    /// A registered sequence (registration, alignment, or merged shards).
+    #[arg(long)]
+    pub registered: PathBuf,
+    /// The capture it registers (its photos; a synthetic one's `gt/` scores the result).
+    #[arg(long)]
+    pub capture: PathBuf,
+    /// The corrected registered sequence (for `twolayer dataset --registered`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// A TOML file of `data::slide::SlideConfig` keys (default: the built-in settings).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Rounds of unwrap → reference → flow → move (overrides the config's).
+    #[arg(long)]
+    pub rounds: Option<usize>,
+}
+
+pub fn slide(a: SlideArgs) -> anyhow::Result<()> {
+    let mut cfg: data::slide::SlideConfig = match &a.config {
+        Some(p) => data::slide::SlideConfig::from_file(p)?,
+        None => data::slide::SlideConfig::default(),
+    };
+    if let Some(r) = a.rounds {
+        cfg.rounds = r;
+    }
+    let s = data::slide::slide_sequence(&a.registered, &a.capture, &a.out, &cfg)?;
+    let list = |v: &[f64]| v.iter().map(|m| format!("{m:.2}")).collect::<Vec<_>>().join(", ");
+    println!(
+        "sliding correction: {} rounds in {:.1} s, mean move per round {} mm, colour difference to the reference {} → {}",
+        cfg.rounds,
+        s.report.seconds,
+        list(&s.report.rounds),
+        list(&s.report.residual),
+        a.out.display()
+    );
+    if let (Some(b), Some(a)) = (&s.before, &s.after) {
+        println!(
+            "clothing correspondence {:.2} → {:.2} mm, surface {:.2} → {:.2} mm, texture drift {:.2} → {:.2} texels; frame-to-frame: correspondence {:.2} → {:.2} mm (sliding {:.2} → {:.2}), texture drift {:.2} → {:.2} texels",
+            b.correspondence_error_mm.mean,
+            a.correspondence_error_mm.mean,
+            b.surface_error_mm.mean,
+            a.surface_error_mm.mean,
+            b.texture_drift_texels.mean,
+            a.texture_drift_texels.mean,
+            b.temporal_correspondence_error_mm.mean,
+            a.temporal_correspondence_error_mm.mean,
+            b.temporal_sliding_mm.mean,
+            a.temporal_sliding_mm.mean,
+            b.temporal_texture_drift_texels.mean,
+            a.temporal_texture_drift_texels.mean
+        );
+    }
     Ok(())
 }
