@@ -1,8 +1,8 @@
 pub mod avatar;
 pub mod bench;
 pub mod dataset;
-pub mod export;
 pub mod demo;
+pub mod export;
 pub mod fuzz;
 pub mod info;
 pub mod inverse;
