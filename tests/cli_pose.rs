@@ -96,6 +96,27 @@ fn templates_and_merge_name_a_bad_registration() {
     assert!(r.status.code() == Some(1) && err.contains("registration.json") && !err.contains("panicked"), "{err}");
 }
 
+/// `twolayer slide` and `drift` name a folder that is not a registration, and a bad setting; no
+/// output is left.
+#[test]
+fn slide_names_a_bad_registration_or_setting() {
+    let dir = tempfile::tempdir().unwrap();
+    let (d, o) = (dir.path().to_str().unwrap(), dir.path().join("out"));
+    let o = o.to_str().unwrap();
+    let r = twolayer(&["slide", "--registered", d, "--capture", d, "--out", o]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.code() == Some(1) && err.contains("registration.json") && !err.contains("panicked"), "{err}");
+    let bad = dir.path().join("slide.toml");
+    std::fs::write(&bad, "damping = -1.0\n").unwrap();
+    let r = twolayer(&["slide", "--registered", d, "--capture", d, "--out", o, "--config", bad.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.code() == Some(1) && err.contains("slide.toml") && err.contains("damping"), "{err}");
+    let r = twolayer(&["drift", "--registered", d, "--capture", d, "--seen"]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.code() == Some(1) && err.contains("gt/registration.json") && !err.contains("panicked"), "{err}");
+    assert!(!dir.path().join("out").exists());
+}
+
 /// `twolayer render` names a folder that is not a run, or a driver it does not know; exit ≠ 0.
 #[test]
 fn render_names_a_bad_run_or_driver() {

@@ -105,6 +105,32 @@ pub fn frame_texture(
     Ok((sum, count))
 }
 
+/// Per vertex of layer `layer` of one frame's scene (`meshes`, posed, mm): whether some camera of
+/// `cameras` sees it (facing it, front-most within `tolerance_mm`) — what a photo can say anything
+/// about.
+pub fn seen_vertices(
+    capture: &Capture,
+    cameras: &[usize],
+    frame: usize,
+    meshes: &[TriMesh],
+    layer: usize,
+    tolerance_mm: f32,
+) -> Result<Vec<bool>> {
+    let mesh = &meshes[layer];
+    let normals = mesh.vertex_normals();
+    let refs: Vec<&TriMesh> = meshes.iter().collect();
+    let mut seen = vec![false; mesh.num_vertices()];
+    for &c in cameras {
+        let cam = &capture.cameras[c];
+        let image = capture.read_image(c, frame)?;
+        let frags = rasterize(cam, &refs, false);
+        for (v, s) in seen.iter_mut().enumerate().filter(|(_, s)| !**s) {
+            *s = seen_colour(mesh.positions[v], normals[v], layer, cam, &image, &frags, tolerance_mm).is_some();
+        }
+    }
+    Ok(seen)
+}
+
 /// The mean over `frames` and `cameras` of what the photos show at each texel of layer `layer`:
 /// `frames` are (capture frame, the posed meshes of the scene, `layer` among them); returns the
 /// planar `[3, T, T]` mean colour (0–255, 0 where unseen) and the number of views that saw each

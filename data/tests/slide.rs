@@ -49,6 +49,18 @@ fn a_known_frame_to_frame_slide_of_the_true_garment_is_corrected() {
         reference.score(&gt.garment_to_body, &x).unwrap()
     };
     let before = score(&frames);
+    // Scored over the vertices some camera sees: all of them seen is the plain score; the
+    // visibility must cover every frame.
+    let x: Vec<_> = frames.iter().map(|f| (f.capture_frame, f.meshes[1].positions.clone())).collect();
+    let all = vec![vec![true; g.mesh.num_vertices()]; x.len()];
+    let seen = reference.score_seen(&gt.garment_to_body, &x, Some(&all)).unwrap().seen.unwrap();
+    assert_eq!((seen.fraction, seen.temporal_sliding_mm.clone()), (1.0, before.temporal_sliding_mm.clone()));
+    assert!(
+        reference.score_seen(&gt.garment_to_body, &x, Some(&all[1..])).unwrap_err().to_string().contains("3 frames")
+    );
+    let visible = data::register::drift::seen_clothing(&cap, &gt).unwrap();
+    let share = visible.iter().flatten().filter(|&&s| s).count() as f64 / (4 * g.mesh.num_vertices()) as f64;
+    assert!(share > 0.8 && share < 1.0, "{share} of the garment's vertices seen");
     let (report, texture) = correct_sliding(&cap, &mut frames, 1, &g.uv, None, &cfg).unwrap();
     let after = score(&frames);
     eprintln!("before {before:?}\nafter {after:?}\n{report:?}");

@@ -147,6 +147,9 @@ pub struct DriftArgs {
     /// The synthetic capture it registers (its `gt/` is the reference).
     #[arg(long)]
     pub capture: PathBuf,
+    /// Also score only the (frame, vertex) pairs some camera sees (`seen`): what photos can correct.
+    #[arg(long)]
+    pub seen: bool,
 }
 
 pub fn drift(a: DriftArgs) -> anyhow::Result<()> {
@@ -160,7 +163,11 @@ pub fn drift(a: DriftArgs) -> anyhow::Result<()> {
     let frames = (0..seq.num_frames())
         .map(|i| Ok((seq.capture_frames[i], seq.garment_vertices(i)?)))
         .collect::<data::Result<Vec<_>>>()?;
-    let d = reference.score(&seq.garment_to_body, &frames)?;
+    let seen = match a.seen {
+        true => Some(data::register::drift::seen_clothing(&data::capture::Capture::open(&a.capture)?, &seq)?),
+        false => None,
+    };
+    let d = reference.score_seen(&seq.garment_to_body, &frames, seen.as_deref())?;
     println!("{}", serde_json::to_string_pretty(&d)?);
     Ok(())
 }

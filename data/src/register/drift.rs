@@ -56,6 +56,18 @@ pub struct ClothingDrift {
     pub temporal_sliding_mm: Stat,
     /// The ground-truth garment texture's size `S`.
     pub texture_size: usize,
+    /// With the photos' visibility ([`DriftReference::score_seen`]): the share of scored
+    /// (frame, vertex) pairs some camera sees, and the sliding and frame-to-frame texture drift
+    /// over those only — what a photometric method can correct.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seen: Option<SeenDrift>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SeenDrift {
+    pub fraction: f64,
+    pub temporal_sliding_mm: Stat,
+    pub temporal_texture_drift_texels: Stat,
 }
 
 /// One frame's offsets of the scored vertices (in the garment's local frame, mm; in UV).
@@ -113,6 +125,23 @@ impl DriftReference {
     /// Scores clothing layers: per frame, the capture frame and the posed clothing vertices (mm)
     /// of a clothing template whose vertex `j` is made from body vertex `to_body[j]`.
     pub fn score(&self, to_body: &[u32], frames: &[(usize, Vec<Vec3>)]) -> Result<ClothingDrift> {
+        self.score_seen(to_body, frames, None)
+    }
+
+    /// [`Self::score`], and with `seen` (per frame, per clothing vertex: some camera sees it) the
+    /// same measures over the seen vertices ([`ClothingDrift::seen`]).
+    pub fn score_seen(
+        &self,
+        to_body: &[u32],
+        frames: &[(usize, Vec<Vec3>)],
+        seen: Option<&[Vec<bool>]>,
+    ) -> Result<ClothingDrift> {
+        if let Some(seen) = seen.filter(|s| s.len() != frames.len()) {
+            return Err(DataError::invalid(
+                &self.gt.root,
+                format!("visibility of {} frames for {} scored frames", seen.len(), frames.len()),
+            ));
+        }
         let pairs: Vec<(usize, u32)> = to_body
             .iter()
             .enumerate()
@@ -174,6 +203,19 @@ impl DriftReference {
             .collect();
         let (mut corr, mut surface, mut drift, mut corr_t, mut drift_t, mut slide_t) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut seen_slide, mut seen_drift, mut seen_count) = (Vec::new(), Vec::new(), 0usize);
+        for (k, f) in per_frame.iter().enumerate() {
+            let Some(seen) = seen.map(|s| &s[k]) else { break };
+            for (p, (o, d)) in f.offset.iter().zip(&f.uv_offset).enumerate() {
+                if seen.get(pairs[p].0).copied().unwrap_or(false) {
+                    seen_count += 1;
+                    seen_slide.push((*o - mean_offset[p]).truncate().length());
+                    if let Some(d) = d {
+                        seen_drift.push((*d - mean_uv[p]).length() * s);
+                    }
+                }
+            }
+        }
         for f in per_frame {
             surface.extend(f.surface);
             for (p, (o, d)) in f.offset.iter().zip(&f.uv_offset).enumerate() {
@@ -197,6 +239,28 @@ impl DriftReference {
             temporal_texture_drift_texels: Stat::of(&drift_t),
             temporal_sliding_mm: Stat::of(&slide_t),
             texture_size: self.texture_size,
+            seen: seen.map(|_| SeenDrift {
+                fraction: seen_count as f64 / (frames.len() * pairs.len()).max(1) as f64,
+                temporal_sliding_mm: Stat::of(&seen_slide),
+                temporal_texture_drift_texels: Stat::of(&seen_drift),
+            }),
         })
     }
+}
+
+/// Per frame of the registered sequence `seq` (its clothing, with its body as occluder), which
+/// clothing vertices some camera of `capture` sees ([`crate::unwrap::seen_vertices`]).
+pub fn seen_clothing(capture: &crate::capture::Capture, seq: &RegisteredSequence) -> Result<Vec<Vec<bool>>> {
+    let cameras: Vec<usize> = (0..capture.cameras.len()).collect();
+    let tolerance = crate::dataset::build::DatasetOptions::default().visibility_tolerance_mm;
+    (0..seq.num_frames())
+        .into_par_iter()
+        .map(|f| {
+            let meshes = [
+                TriMesh::new(seq.body_vertices(f)?, seq.body.mesh.faces.clone()),
+                TriMesh::new(seq.garment_vertices(f)?, seq.garment.mesh.faces.clone()),
+            ];
+            crate::unwrap::seen_vertices(capture, &cameras, seq.capture_frames[f], &meshes, 1, tolerance)
+        })
+        .collect()
 }
