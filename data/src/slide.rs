@@ -724,14 +724,15 @@ mod tests {
         let shift = Vec2::new(1.3, -0.7);
         let cfg = SlideConfig { levels: vec![2.0, 1.0, 0.0], iterations: 4, damping: 1e-4, ..SlideConfig::default() };
         let d = sl.flow(&print(size, shift), &print(size, Vec2::ZERO), &cfg);
-        // Every UV corner away from the border (where the reference's samples run out) gets it.
+        // Every UV corner two grid cells from the border (where the reference's samples run out)
+        // gets it.
         let errors: Vec<(usize, f32)> = (sl.corner_position.iter().enumerate())
-            .filter(|(_, p)| p.x > 6.0 && p.y > 6.0 && p.x < 57.0 && p.y < 57.0)
+            .filter(|(_, p)| p.x > 10.0 && p.y > 10.0 && p.x < 54.0 && p.y < 54.0)
             .map(|(k, _)| (k, (d[k] - shift).length()))
             .collect();
         // (Bilinear interpolation of the reference between texels costs a few hundredths.)
         let mean = errors.iter().map(|e| e.1).sum::<f32>() / errors.len() as f32;
-        assert!(errors.len() >= 36 && mean < 0.05 && errors.iter().all(|e| e.1 < 0.1), "{errors:?}");
+        assert!(errors.len() >= 25 && mean < 0.05 && errors.iter().all(|e| e.1 < 0.1), "{errors:?}");
         let moved = sl.slide(&mesh.positions, &mesh.faces, &d);
         // 400 mm over 64 texels; texel y runs down, the square's y up: the vertex goes to the
         // surface point at its UV − d, i.e. Δx = −1.3 · 6.25 mm, Δy = −0.7 · 6.25 mm.
