@@ -69,8 +69,11 @@ fn a_known_frame_to_frame_slide_of_the_true_garment_is_corrected() {
     assert!(a < 0.4 * b, "sliding {b} → {a} mm");
     let (b, a) = (before.temporal_correspondence_error_mm.mean, after.temporal_correspondence_error_mm.mean);
     assert!(a < 0.4 * b, "frame-to-frame correspondence {b} → {a} mm");
-    // (The texture drift is not asserted here: on this clip its mean stays near 0.9 texels while
-    // its p95 grows, a few vertices scoring tens of texels — see docs/appearance.md.)
+    // The printed pattern's flow falls with it. (The closest-point texture drift is not asserted:
+    // its p95 grows, a few vertices whose closest point lands across a UV seam of the ground
+    // truth scoring tens of texels — what the flow measure leaves out.)
+    let (b, a) = (before.temporal_texture_flow_texels.mean, after.temporal_texture_flow_texels.mean);
+    assert!(a < 0.4 * b, "frame-to-frame texture flow {b} → {a} texels");
     // Along the surface: the distance to it stays below a millimetre (the slide's own chords).
     assert!(after.surface_error_mm.mean < 1.0, "{after:?}");
     assert_eq!(report.rounds.len(), cfg.rounds);

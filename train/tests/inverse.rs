@@ -157,7 +157,7 @@ fn the_drift_of_the_ground_truth_is_zero() {
     let d = reference.score(&gt.garment_to_body, &frames).unwrap();
     assert_eq!(d.vertices, gt.garment.mesh.num_vertices());
     assert!(d.correspondence_error_mm.mean < 1e-4 && d.surface_error_mm.p95 < 1e-3, "{d:?}");
-    assert!(d.texture_drift_texels.p95 < 1e-2, "{d:?}");
+    assert!(d.texture_drift_texels.p95 < 1e-2 && d.texture_flow_texels.p95 < 1e-3, "{d:?}");
     // A constant offset is no temporal drift; one that flips sign between frames is all temporal.
     let x0 = gt.garment_vertices(0).unwrap();
     let shift = |v: geometry::Vec3| x0.iter().map(|p| *p + v).collect::<Vec<_>>();
@@ -166,6 +166,10 @@ fn the_drift_of_the_ground_truth_is_zero() {
     assert!((constant.correspondence_error_mm.mean - v.length() as f64).abs() < 1e-3, "{constant:?}");
     assert!(constant.temporal_correspondence_error_mm.p95 < 1e-3, "{constant:?}");
     assert!(
+        constant.texture_flow_texels.mean > 0.3 && constant.temporal_texture_flow_texels.p95 < 1e-3,
+        "{constant:?}"
+    );
+    assert!(
         constant.texture_drift_texels.mean > 0.3 && constant.temporal_texture_drift_texels.p95 < 1e-3,
         "{constant:?}"
     );
@@ -173,6 +177,9 @@ fn the_drift_of_the_ground_truth_is_zero() {
     assert!((flip.temporal_correspondence_error_mm.mean - v.length() as f64).abs() < 1e-3, "{flip:?}");
     let (d, dt) = (flip.texture_drift_texels.mean, flip.temporal_texture_drift_texels.mean);
     assert!(dt > 0.6 * d && dt < 1.2 * d, "{flip:?}");
+    // The flow of a shift that flips is all frame-to-frame, and as large as the shift's own.
+    let (f, ft) = (flip.texture_flow_texels.mean, flip.temporal_texture_flow_texels.mean);
+    assert!((ft - f).abs() < 1e-3 * f.max(1.0) && (f - constant.texture_flow_texels.mean).abs() < 1e-3, "{flip:?}");
     // A capture without gt has none.
     let no_gt = s.dir.path().join("no_gt");
     std::fs::create_dir_all(&no_gt).unwrap();

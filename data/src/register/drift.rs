@@ -50,6 +50,15 @@ pub struct ClothingDrift {
     /// The frame-to-frame part of the texture drift (texels): each vertex's mean UV offset removed.
     #[serde(default)]
     pub temporal_texture_drift_texels: Stat,
+    /// The texture drift without the closest point: the offset `x_j − x*_g` carried into `g`'s
+    /// UV chart through the ground-truth triangle at `g` (its linear map from the surface to UV),
+    /// in texels — the printed pattern's flow, the same for small offsets, but not a jump of tens
+    /// of texels where the closest point lands across a UV seam.
+    #[serde(default)]
+    pub texture_flow_texels: Stat,
+    /// Its frame-to-frame part (each vertex's mean flow removed).
+    #[serde(default)]
+    pub temporal_texture_flow_texels: Stat,
     /// The tangential part of the frame-to-frame correspondence error (mm): sliding along the
     /// garment, what a photo of its printed pattern shows (the normal part is surface error).
     #[serde(default)]
@@ -68,6 +77,7 @@ pub struct SeenDrift {
     pub fraction: f64,
     pub temporal_sliding_mm: Stat,
     pub temporal_texture_drift_texels: Stat,
+    pub temporal_texture_flow_texels: Stat,
 }
 
 /// One frame's offsets of the scored vertices (in the garment's local frame, mm; in UV).
@@ -75,6 +85,8 @@ pub struct SeenDrift {
 struct FrameScores {
     offset: Vec<Vec3>,
     uv_offset: Vec<Option<Vec2>>,
+    /// The offset through the ground-truth triangle at `g`, in UV.
+    uv_flow: Vec<Vec2>,
     surface: Vec<f32>,
 }
 
@@ -87,6 +99,8 @@ pub struct DriftReference {
     vertex_uvs: Vec<Vec<Vec2>>,
     /// Per ground-truth garment vertex, a neighbour: the tangent direction of its local frame.
     neighbour: Vec<u32>,
+    /// Per ground-truth garment vertex, a face it is a corner of (its UV chart's linear map).
+    face_of: Vec<u32>,
     texture_size: usize,
 }
 
@@ -107,10 +121,12 @@ impl DriftReference {
         }
         let mut vertex_uvs = vec![Vec::new(); gt.garment.mesh.num_vertices()];
         let mut neighbour = vec![u32::MAX; gt.garment.mesh.num_vertices()];
-        for (f, t) in gt.garment.mesh.faces.iter().zip(&gt.garment.uv.face_uvs) {
+        let mut face_of = vec![0u32; gt.garment.mesh.num_vertices()];
+        for (fi, (f, t)) in gt.garment.mesh.faces.iter().zip(&gt.garment.uv.face_uvs).enumerate() {
             for k in 0..3 {
                 if neighbour[f[k] as usize] == u32::MAX {
                     neighbour[f[k] as usize] = f[(k + 1) % 3];
+                    face_of[f[k] as usize] = fi as u32;
                 }
                 let uv = gt.garment.uv.uvs[t[k] as usize];
                 let list: &mut Vec<Vec2> = &mut vertex_uvs[f[k] as usize];
@@ -119,7 +135,7 @@ impl DriftReference {
                 }
             }
         }
-        Ok(Some(DriftReference { gt, garment_of_body, vertex_uvs, neighbour, texture_size: w as usize }))
+        Ok(Some(DriftReference { gt, garment_of_body, vertex_uvs, neighbour, face_of, texture_size: w as usize }))
     }
 
     /// Scores clothing layers: per frame, the capture frame and the posed clothing vertices (mm)
@@ -175,6 +191,7 @@ impl DriftReference {
                     let e = mesh.positions[self.neighbour[g] as usize] - xg;
                     let t1 = (e - n * e.dot(n)).normalize_or_zero();
                     out.offset.push(Vec3::new(o.dot(t1), o.dot(n.cross(t1)), o.dot(n)));
+                    out.uv_flow.push(surface_to_uv(&mesh, layout, self.face_of[g] as usize, o));
                     out.uv_offset.push(bvh.closest_point(x[j]).map(|h| {
                         out.surface.push(h.distance);
                         let t = layout.face_uvs[h.face as usize];
@@ -203,6 +220,15 @@ impl DriftReference {
             .collect();
         let (mut corr, mut surface, mut drift, mut corr_t, mut drift_t, mut slide_t) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mean_flow: Vec<Vec2> =
+            (0..pairs.len()).map(|p| per_frame.iter().map(|f| f.uv_flow[p]).sum::<Vec2>() / nf).collect();
+        let (mut flow, mut flow_t, mut seen_flow) = (Vec::new(), Vec::new(), Vec::new());
+        for f in &per_frame {
+            for (p, u) in f.uv_flow.iter().enumerate() {
+                flow.push(u.length() * s);
+                flow_t.push((*u - mean_flow[p]).length() * s);
+            }
+        }
         let (mut seen_slide, mut seen_drift, mut seen_count) = (Vec::new(), Vec::new(), 0usize);
         for (k, f) in per_frame.iter().enumerate() {
             let Some(seen) = seen.map(|s| &s[k]) else { break };
@@ -210,6 +236,7 @@ impl DriftReference {
                 if seen.get(pairs[p].0).copied().unwrap_or(false) {
                     seen_count += 1;
                     seen_slide.push((*o - mean_offset[p]).truncate().length());
+                    seen_flow.push((f.uv_flow[p] - mean_flow[p]).length() * s);
                     if let Some(d) = d {
                         seen_drift.push((*d - mean_uv[p]).length() * s);
                     }
@@ -238,14 +265,35 @@ impl DriftReference {
             temporal_correspondence_error_mm: Stat::of(&corr_t),
             temporal_texture_drift_texels: Stat::of(&drift_t),
             temporal_sliding_mm: Stat::of(&slide_t),
+            texture_flow_texels: Stat::of(&flow),
+            temporal_texture_flow_texels: Stat::of(&flow_t),
             texture_size: self.texture_size,
             seen: seen.map(|_| SeenDrift {
                 fraction: seen_count as f64 / (frames.len() * pairs.len()).max(1) as f64,
                 temporal_sliding_mm: Stat::of(&seen_slide),
                 temporal_texture_drift_texels: Stat::of(&seen_drift),
+                temporal_texture_flow_texels: Stat::of(&seen_flow),
             }),
         })
     }
+}
+
+/// A displacement `d` (mm) at face `face` of `mesh` carried into its UV layout: `d` projected
+/// onto the triangle's plane, in the triangle's edge coordinates, applied to its UV edges.
+fn surface_to_uv(mesh: &TriMesh, layout: &geometry::uv::UvLayout, face: usize, d: Vec3) -> Vec2 {
+    let (f, t) = (mesh.faces[face], layout.face_uvs[face]);
+    let p = f.map(|v| mesh.positions[v as usize]);
+    let u = t.map(|i| layout.uvs[i as usize]);
+    let (e1, e2) = (p[1] - p[0], p[2] - p[0]);
+    let (g11, g12, g22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+    let det = g11 * g22 - g12 * g12;
+    if det.abs() < 1e-12 {
+        return Vec2::ZERO;
+    }
+    let (r1, r2) = (e1.dot(d), e2.dot(d));
+    let a = (g22 * r1 - g12 * r2) / det;
+    let b = (g11 * r2 - g12 * r1) / det;
+    (u[1] - u[0]) * a + (u[2] - u[0]) * b
 }
 
 /// Per frame of the registered sequence `seq` (its clothing, with its body as occluder), which
