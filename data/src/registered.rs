@@ -246,6 +246,14 @@ impl RegisteredSequence {
         self.read_layer(&Self::garment_path(&self.root, frame), self.garment.mesh.num_vertices())
     }
 
+    /// Both posed layers of a frame as meshes (mm): `[body, garment]`.
+    pub fn frame_meshes(&self, frame: usize) -> Result<[TriMesh; 2]> {
+        Ok([
+            TriMesh::new(self.body_vertices(frame)?, self.body.mesh.faces.clone()),
+            TriMesh::new(self.garment_vertices(frame)?, self.garment.mesh.faces.clone()),
+        ])
+    }
+
     fn read_layer(&self, path: &Path, n: usize) -> Result<Vec<Vec3>> {
         let d = read_ply(path)?;
         if d.positions.len() != n {

@@ -634,15 +634,7 @@ pub fn slide_sequence(
     let cap = Capture::open(capture)?;
     let mut frames = (0..seq.num_frames())
         .into_par_iter()
-        .map(|f| {
-            Ok(SlideFrame {
-                capture_frame: seq.capture_frames[f],
-                meshes: vec![
-                    TriMesh::new(seq.body_vertices(f)?, seq.body.mesh.faces.clone()),
-                    TriMesh::new(seq.garment_vertices(f)?, seq.garment.mesh.faces.clone()),
-                ],
-            })
-        })
+        .map(|f| Ok(SlideFrame { capture_frame: seq.capture_frames[f], meshes: seq.frame_meshes(f)?.to_vec() }))
         .collect::<Result<Vec<_>>>()?;
     let reference = crate::register::drift::DriftReference::open(capture)?;
     let score = |frames: &[SlideFrame]| -> Result<Option<crate::register::drift::ClothingDrift>> {

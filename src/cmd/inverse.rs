@@ -2,6 +2,7 @@
 //! over `train::inverse`, `train::align`, `data::slide` and `data::register::drift`.
 
 use super::progress_bar;
+use data::register::drift::ClothingDrift;
 use std::path::PathBuf;
 use train::align::{AlignOptions, AlignReport, Shard};
 use train::backend::Backend;
@@ -85,8 +86,9 @@ pub struct AlignArgs {
     pub device: Backend,
 }
 
-fn print_drift(r: &AlignReport) {
-    if let (Some(b), Some(a)) = (&r.before, &r.after) {
+/// The clothing drift before → after, when the capture has a ground truth.
+fn print_drift(before: &Option<ClothingDrift>, after: &Option<ClothingDrift>) {
+    if let (Some(b), Some(a)) = (before, after) {
         println!(
             "clothing correspondence error {:.2} → {:.2} mm (p95 {:.2} → {:.2}; to the garment surface {:.2} → {:.2}); texture drift {:.2} → {:.2} texels of {}² (p95 {:.2} → {:.2})",
             b.correspondence_error_mm.mean,
@@ -102,13 +104,15 @@ fn print_drift(r: &AlignReport) {
             a.texture_drift_texels.p95
         );
         println!(
-            "frame-to-frame part: correspondence {:.2} → {:.2} mm (sliding {:.2} → {:.2}), texture drift {:.2} → {:.2} texels",
+            "frame-to-frame part: correspondence {:.2} → {:.2} mm (sliding {:.2} → {:.2}), texture drift {:.2} → {:.2} texels, texture flow {:.2} → {:.2} texels",
             b.temporal_correspondence_error_mm.mean,
             a.temporal_correspondence_error_mm.mean,
             b.temporal_sliding_mm.mean,
             a.temporal_sliding_mm.mean,
             b.temporal_texture_drift_texels.mean,
-            a.temporal_texture_drift_texels.mean
+            a.temporal_texture_drift_texels.mean,
+            b.temporal_texture_flow_texels.mean,
+            a.temporal_texture_flow_texels.mean
         );
     }
 }
@@ -135,7 +139,7 @@ pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
         r.seconds,
         a.out.display()
     );
-    print_drift(&r);
+    print_drift(&r.before, &r.after);
     Ok(r)
 }
 
@@ -209,22 +213,6 @@ pub fn slide(a: SlideArgs) -> anyhow::Result<()> {
         list(&s.report.residual),
         a.out.display()
     );
-    if let (Some(b), Some(a)) = (&s.before, &s.after) {
-        println!(
-            "clothing correspondence {:.2} → {:.2} mm, surface {:.2} → {:.2} mm, texture drift {:.2} → {:.2} texels; frame-to-frame: correspondence {:.2} → {:.2} mm (sliding {:.2} → {:.2}), texture drift {:.2} → {:.2} texels",
-            b.correspondence_error_mm.mean,
-            a.correspondence_error_mm.mean,
-            b.surface_error_mm.mean,
-            a.surface_error_mm.mean,
-            b.texture_drift_texels.mean,
-            a.texture_drift_texels.mean,
-            b.temporal_correspondence_error_mm.mean,
-            a.temporal_correspondence_error_mm.mean,
-            b.temporal_sliding_mm.mean,
-            a.temporal_sliding_mm.mean,
-            b.temporal_texture_drift_texels.mean,
-            a.temporal_texture_drift_texels.mean
-        );
-    }
+    print_drift(&s.before, &s.after);
     Ok(())
 }

@@ -205,10 +205,7 @@ fn build_into(
             let pose = &seq.poses[f];
             let fk = forward_kinematics(&seq.rig, pose);
             let transforms = skinning_transforms(&seq.rig, &fk);
-            let posed = [
-                TriMesh::new(seq.body_vertices(f)?, seq.body.mesh.faces.clone()),
-                TriMesh::new(seq.garment_vertices(f)?, seq.garment.mesh.faces.clone()),
-            ];
+            let posed = seq.frame_meshes(f)?;
             let normals = [posed[0].vertex_normals(), posed[1].vertex_normals()];
             let meshes: Vec<&TriMesh> = posed.iter().collect();
             let views: Vec<(Image8, Fragments)> = cams

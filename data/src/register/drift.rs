@@ -304,10 +304,7 @@ pub fn seen_clothing(capture: &crate::capture::Capture, seq: &RegisteredSequence
     (0..seq.num_frames())
         .into_par_iter()
         .map(|f| {
-            let meshes = [
-                TriMesh::new(seq.body_vertices(f)?, seq.body.mesh.faces.clone()),
-                TriMesh::new(seq.garment_vertices(f)?, seq.garment.mesh.faces.clone()),
-            ];
+            let meshes = seq.frame_meshes(f)?;
             crate::unwrap::seen_vertices(capture, &cameras, seq.capture_frames[f], &meshes, 1, tolerance)
         })
         .collect()

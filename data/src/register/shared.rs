@@ -16,7 +16,6 @@ use crate::error::{DataError, Result};
 use crate::registered::RegisteredSequence;
 use geometry::Vec3;
 use geometry::body::BodyModel;
-use geometry::mesh::TriMesh;
 use geometry::ply::read_ply;
 use geometry::register::clothing::{ClothingTemplate, template_from_faces};
 use geometry::rig::Rig;
@@ -161,8 +160,7 @@ pub fn merge(parts: &[PathBuf], out: &Path) -> Result<usize> {
     let mut next = 0;
     for (s, dir) in seqs.iter().zip(parts) {
         for i in 0..s.num_frames() {
-            let body = TriMesh::new(s.body_vertices(i)?, s.body.mesh.faces.clone());
-            let garment = TriMesh::new(s.garment_vertices(i)?, s.garment.mesh.faces.clone());
+            let [body, garment] = s.frame_meshes(i)?;
             RegisteredSequence::write_frame(out, next + i, &body, &garment)?;
             for (sub, ext) in [("tracked", "ply"), ("labels", "json")] {
                 let name = |f: usize| format!("{}.{ext}", frame_name(f));
