@@ -1,0 +1,672 @@
+//! The pose fit of stage 1 (see the parent module's notes): Levenberg–Marquardt over the joint
+//! angles and root translation, and the rigid initial pose.
+
+use super::{FrameObservation, TrackingConfig};
+use crate::lbs::skinning_transforms;
+use crate::mesh::TriMesh;
+use crate::rig::{Rig, SkinWeights};
+use crate::skeleton::{JointTransforms, Pose, axis_angle_to_mat3, forward_kinematics, mat3_to_axis_angle};
+use crate::spatial::PointKdTree;
+use glam::{DMat3, DQuat, DVec3, Mat3, Vec3};
+use rayon::prelude::*;
+
+/// The rest pose rigidly aligned to the detected keypoints (Horn's closed-form absolute
+/// orientation on the rig's rest joints); only a translation with fewer than three keypoints,
+/// the rest pose with none.
+pub fn initial_pose(rig: &Rig, obs: &FrameObservation) -> Pose {
+    let kp = obs.keypoints(rig.len());
+    let mut pose = Pose::rest(rig.len());
+    if kp.is_empty() {
+        return pose;
+    }
+    let a_mean = kp.iter().map(|(j, _)| rig.rest[*j].as_dvec3()).sum::<DVec3>() / kp.len() as f64;
+    let b_mean = kp.iter().map(|(_, k)| *k).sum::<DVec3>() / kp.len() as f64;
+    let mut r = DMat3::IDENTITY;
+    if kp.len() >= 3 {
+        // S_ab = Σ a_a b_b over the centred pairs.
+        let mut s = [[0.0f64; 3]; 3];
+        for (j, k) in &kp {
+            let a = (rig.rest[*j].as_dvec3() - a_mean).to_array();
+            let b = (*k - b_mean).to_array();
+            for (x, row) in s.iter_mut().enumerate() {
+                for (y, v) in row.iter_mut().enumerate() {
+                    *v += a[x] * b[y];
+                }
+            }
+        }
+        let [[sxx, sxy, sxz], [syx, syy, syz], [szx, szy, szz]] = s;
+        let n = [
+            [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
+            [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
+            [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
+            [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
+        ];
+        // Largest eigenvector: repeated squaring of the shifted matrix (the shift makes the
+        // spectrum positive), whose columns all converge to it; take the longest column.
+        let shift: f64 = n.iter().flatten().map(|v| v.abs()).sum::<f64>() + 1e-9;
+        let mut m = n;
+        (0..4).for_each(|i| m[i][i] += shift);
+        for _ in 0..60 {
+            let mut sq = [[0.0f64; 4]; 4];
+            for i in 0..4 {
+                for j in 0..4 {
+                    sq[i][j] = (0..4).map(|k| m[i][k] * m[k][j]).sum();
+                }
+            }
+            let norm = sq.iter().flatten().map(|v| v * v).sum::<f64>().sqrt().max(1e-300);
+            m = sq.map(|row| row.map(|v| v / norm));
+        }
+        let col = (0..4)
+            .max_by(|&a, &b| {
+                (0..4)
+                    .map(|i| m[i][a] * m[i][a])
+                    .sum::<f64>()
+                    .total_cmp(&(0..4).map(|i| m[i][b] * m[i][b]).sum::<f64>())
+            })
+            .unwrap();
+        let q: [f64; 4] = std::array::from_fn(|i| m[i][col]);
+        r = DMat3::from_quat(DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize());
+    }
+    let root = rig.rest[0].as_dvec3();
+    let x0 = r * (root - a_mean) + b_mean;
+    pose.translation = (x0 - root).as_vec3();
+    pose.rotations[0] = mat3_to_axis_angle(r.as_mat3());
+    pose
+}
+
+/// One ICP pair of the pose fit.
+#[derive(Clone, Copy, Debug)]
+struct PosePair {
+    vertex: u32,
+    target: DVec3,
+    normal: DVec3,
+    /// Robust weight × the energy weight.
+    weight: f64,
+}
+
+/// Skinning transforms and joint positions of one pose, in f64.
+struct PoseState {
+    pose: Pose,
+    fk: JointTransforms,
+    transforms: Vec<(DMat3, DVec3)>,
+    joints: Vec<DVec3>,
+}
+
+impl PoseState {
+    fn new(rig: &Rig, pose: Pose) -> Self {
+        let fk = forward_kinematics(rig, &pose);
+        let transforms = skinning_transforms(rig, &fk)
+            .iter()
+            .map(|a| {
+                let m = DMat3::from_cols(
+                    a.matrix3.x_axis.as_dvec3(),
+                    a.matrix3.y_axis.as_dvec3(),
+                    a.matrix3.z_axis.as_dvec3(),
+                );
+                (m, a.translation.as_dvec3())
+            })
+            .collect();
+        let joints = fk.positions.iter().map(|p| p.as_dvec3()).collect();
+        PoseState { pose, fk, transforms, joints }
+    }
+}
+
+struct PoseProblem<'a> {
+    rig: &'a Rig,
+    weights: &'a SkinWeights,
+    rest: Vec<DVec3>,
+    rest_normals: Vec<DVec3>,
+    /// Per joint: itself, its parent, …, the root.
+    chains: Vec<Vec<usize>>,
+    init: Vec<Mat3>,
+    keypoints: Vec<(usize, DVec3)>,
+    pairs: Vec<PosePair>,
+    w_kp: f64,
+    w_prior: f64,
+    /// Per joint with exactly one child, its rest bone direction (unit).
+    twist_axes: Vec<Option<DVec3>>,
+    w_twist: f64,
+    max_step: f64,
+    /// Joints held fixed (their rotation updates zeroed).
+    frozen: Vec<bool>,
+    num_params: usize,
+}
+
+/// Normal equations `H δ = −g` (H row-major, full) and the energy at the linearisation point.
+struct NormalEquations {
+    h: Vec<f64>,
+    g: Vec<f64>,
+    energy: f64,
+}
+
+impl NormalEquations {
+    fn zero(n: usize) -> Self {
+        NormalEquations { h: vec![0.0; n * n], g: vec![0.0; n], energy: 0.0 }
+    }
+
+    fn merge(mut self, o: NormalEquations) -> Self {
+        self.h.iter_mut().zip(&o.h).for_each(|(a, b)| *a += b);
+        self.g.iter_mut().zip(&o.g).for_each(|(a, b)| *a += b);
+        self.energy += o.energy;
+        self
+    }
+
+    /// Adds `w (jᵀ δ + r)²` for a sparse row `j` given as (column, value).
+    fn add_row(&mut self, cols: &[(usize, f64)], r: f64, w: f64) {
+        let n = self.g.len();
+        for &(a, va) in cols {
+            self.g[a] += w * va * r;
+            let row = &mut self.h[a * n..(a + 1) * n];
+            for &(b, vb) in cols {
+                row[b] += w * va * vb;
+            }
+        }
+        self.energy += w * r * r;
+    }
+}
+
+impl<'a> PoseProblem<'a> {
+    fn new(
+        rig: &'a Rig,
+        weights: &'a SkinWeights,
+        rest: &[Vec3],
+        faces: &[[u32; 3]],
+        init: &Pose,
+        obs: &FrameObservation,
+        cfg: &TrackingConfig,
+    ) -> Self {
+        let chains = (0..rig.len())
+            .map(|j| {
+                let mut c = vec![j];
+                while let Some(p) = rig.parents[*c.last().unwrap()] {
+                    c.push(p);
+                }
+                c
+            })
+            .collect();
+        let mesh = TriMesh::new(rest.to_vec(), faces.to_vec());
+        PoseProblem {
+            rig,
+            weights,
+            rest: rest.iter().map(|p| p.as_dvec3()).collect(),
+            rest_normals: mesh.vertex_normals().iter().map(|n| n.as_dvec3()).collect(),
+            chains,
+            init: init.rotations.iter().map(|r| axis_angle_to_mat3(*r)).collect(),
+            keypoints: obs.keypoints(rig.len()),
+            pairs: Vec::new(),
+            w_kp: cfg.keypoint_weight as f64 / rig.len().max(1) as f64,
+            w_prior: cfg.pose_prior_weight as f64,
+            twist_axes: (0..rig.len())
+                .map(|j| {
+                    let mut children = (0..rig.len()).filter(|&c| rig.parents[c] == Some(j));
+                    match (children.next(), children.next()) {
+                        (Some(c), None) if cfg.pose_twist_joints.contains(&rig.names[j]) => {
+                            (rig.rest[c] - rig.rest[j]).as_dvec3().try_normalize()
+                        }
+                        _ => None,
+                    }
+                })
+                .collect(),
+            w_twist: cfg.pose_twist_weight as f64,
+            max_step: (cfg.pose_max_step_deg as f64).to_radians().max(1e-6),
+            frozen: vec![false; rig.len()],
+            num_params: 3 + 3 * rig.len(),
+        }
+    }
+
+    /// Posed position and (unit) normal of a vertex.
+    fn vertex(&self, st: &PoseState, v: usize) -> (DVec3, DVec3) {
+        let mut m = DMat3::ZERO;
+        let mut t = DVec3::ZERO;
+        for (j, w) in self.weights.of(v) {
+            let (mj, tj) = &st.transforms[j];
+            m += (*mj - DMat3::IDENTITY) * w as f64;
+            t += *tj * w as f64;
+        }
+        let m = m + DMat3::IDENTITY;
+        (m * self.rest[v] + t, (m * self.rest_normals[v]).normalize_or_zero())
+    }
+
+    /// Posed position of a vertex, and in `out` its derivative directions `(k, a_k, ·)` such
+    /// that `∂p/∂δ_k · δ = δ × a_k`, one per joint whose subtree holds one of its influences
+    /// (the third field is scratch: the vertex's weight on that subtree).
+    fn vertex_jacobian(&self, st: &PoseState, v: usize, out: &mut Vec<(usize, DVec3, f64)>) -> DVec3 {
+        out.clear();
+        let mut p = DVec3::ZERO;
+        for (j, w) in self.weights.of(v) {
+            let (mj, tj) = &st.transforms[j];
+            let g = *mj * self.rest[v] + *tj;
+            let w = w as f64;
+            p += g * w;
+            for &k in &self.chains[j] {
+                let slot = out.iter().position(|e| e.0 == k).unwrap_or_else(|| {
+                    out.push((k, DVec3::ZERO, 0.0));
+                    out.len() - 1
+                });
+                out[slot].1 += g * w;
+                out[slot].2 += w;
+            }
+        }
+        // a_k = Σ_{j ∈ subtree(k)} w_j G_j(v) − W_k x_k.
+        for (k, a, w) in out.iter_mut() {
+            *a -= st.joints[*k] * *w;
+        }
+        p
+    }
+
+    /// Point-to-plane ICP pairs at the current pose, both ways: used mesh vertex → nearest scan
+    /// point, and (sub-sampled) scan point → nearest used mesh vertex.
+    fn correspond(&mut self, st: &PoseState, tree: &PointKdTree, obs: &FrameObservation, cfg: &TrackingConfig) {
+        let n = self.rest.len();
+        let used: Vec<usize> = (0..n).step_by(cfg.pose_vertex_stride.max(1)).collect();
+        let posed: Vec<(DVec3, DVec3)> = used.par_iter().map(|&v| self.vertex(st, v)).collect();
+        let sigma2 = (cfg.pose_robust_scale_mm as f64).powi(2).max(1e-12);
+        let max_d = cfg.pose_max_distance_mm;
+        let min_cos = cfg.normal_min_cos as f64;
+        let inside = cfg.pose_inside_weight.clamp(0.0, 1.0) as f64;
+        // The plane of a pair: the scan point's normal if compatible with the vertex's, else none.
+        let plane = |i: usize, nv: DVec3| -> Option<DVec3> {
+            let normal = match obs.normal(i) {
+                Some(ns) if ns.as_dvec3().dot(nv) < min_cos => return None,
+                Some(ns) => ns.as_dvec3(),
+                None => nv,
+            };
+            (normal != DVec3::ZERO).then_some(normal)
+        };
+        let w_icp = cfg.pose_icp_weight as f64 / used.len().max(1) as f64;
+        let mut pairs: Vec<PosePair> = used
+            .par_iter()
+            .zip(&posed)
+            .filter_map(|(&v, &(p, nv))| {
+                let (i, d) = tree.nearest(p.as_vec3())?;
+                if d > max_d {
+                    return None;
+                }
+                let normal = plane(i as usize, nv)?;
+                let d = d as f64;
+                let target = obs.scan_points[i as usize].as_dvec3();
+                let side = if normal.dot(p - target) < 0.0 { inside } else { 1.0 };
+                Some(PosePair { vertex: v as u32, target, normal, weight: side * w_icp / (1.0 + d * d / sigma2) })
+            })
+            .collect();
+        let scan_stride = obs.scan_points.len().div_ceil(cfg.pose_scan_points.max(1)).max(1);
+        if cfg.pose_scan_weight > 0.0 && !used.is_empty() {
+            let vtree = PointKdTree::new(&posed.iter().map(|(p, _)| p.as_vec3()).collect::<Vec<_>>());
+            let samples: Vec<usize> = (0..obs.scan_points.len()).step_by(scan_stride).collect();
+            let w_scan = cfg.pose_scan_weight as f64 / samples.len().max(1) as f64;
+            pairs.par_extend(samples.par_iter().filter_map(|&i| {
+                let s = obs.scan_points[i];
+                let (k, d) = vtree.nearest(s)?;
+                if d > max_d {
+                    return None;
+                }
+                let (p, nv) = posed[k as usize];
+                let normal = plane(i, nv)?;
+                let d = d as f64;
+                let side = if normal.dot(p - s.as_dvec3()) < 0.0 { inside } else { 1.0 };
+                Some(PosePair {
+                    vertex: used[k as usize] as u32,
+                    target: s.as_dvec3(),
+                    normal,
+                    weight: side * w_scan / (1.0 + d * d / sigma2),
+                })
+            }));
+        }
+        self.pairs = pairs;
+    }
+
+    /// World-frame prior residual of joint k: `R_parent log(L_k L⁰_kᵀ)`.
+    fn prior_residual(&self, st: &PoseState, k: usize) -> DVec3 {
+        let local = axis_angle_to_mat3(st.pose.rotations[k]);
+        let diff = mat3_to_axis_angle(local * self.init[k].transpose()).as_dvec3();
+        match self.rig.parents[k] {
+            Some(p) => st.fk.rotations[p].as_dmat3() * diff,
+            None => diff,
+        }
+    }
+
+    /// Twist residual of joint k (radians): its local rotation vector along its rest bone axis.
+    fn twist_residual(&self, st: &PoseState, k: usize) -> Option<(f64, DVec3)> {
+        let a = self.twist_axes[k]?;
+        // Left-multiplied world update δ changes the local rotation vector by ≈ R_parentᵀ δ.
+        let world_axis = self.rig.parents[k].map_or(a, |p| st.fk.rotations[p].as_dmat3() * a);
+        Some((st.pose.rotations[k].as_dvec3().dot(a), world_axis))
+    }
+
+    fn energy(&self, st: &PoseState) -> f64 {
+        let icp: f64 = self
+            .pairs
+            .par_iter()
+            .map(|q| {
+                let (p, _) = self.vertex(st, q.vertex as usize);
+                let r = q.normal.dot(p - q.target);
+                q.weight * r * r
+            })
+            .sum();
+        let kp: f64 = self.keypoints.iter().map(|(j, k)| self.w_kp * (st.joints[*j] - *k).length_squared()).sum();
+        let prior: f64 = (0..self.rig.len()).map(|k| self.w_prior * self.prior_residual(st, k).length_squared()).sum();
+        let twist: f64 =
+            (0..self.rig.len()).filter_map(|k| self.twist_residual(st, k)).map(|(r, _)| self.w_twist * r * r).sum();
+        icp + kp + prior + twist
+    }
+
+    fn normal_equations(&self, st: &PoseState) -> NormalEquations {
+        let np = self.num_params;
+        let mut ne = self
+            .pairs
+            .par_chunks(256)
+            .fold(
+                || NormalEquations::zero(np),
+                |mut ne, chunk| {
+                    let mut aff: Vec<(usize, DVec3, f64)> = Vec::with_capacity(self.rig.len());
+                    let mut cols: Vec<(usize, f64)> = Vec::with_capacity(3 + 3 * self.rig.len());
+                    for q in chunk {
+                        let p = self.vertex_jacobian(st, q.vertex as usize, &mut aff);
+                        let r = q.normal.dot(p - q.target);
+                        cols.clear();
+                        cols.extend([(0, q.normal.x), (1, q.normal.y), (2, q.normal.z)]);
+                        for &(k, a, _) in &aff {
+                            let c = a.cross(q.normal);
+                            cols.extend([(3 + 3 * k, c.x), (4 + 3 * k, c.y), (5 + 3 * k, c.z)]);
+                        }
+                        ne.add_row(&cols, r, q.weight);
+                    }
+                    ne
+                },
+            )
+            .reduce(|| NormalEquations::zero(np), NormalEquations::merge);
+        let mut cols: Vec<(usize, f64)> = Vec::with_capacity(3 + 3 * self.rig.len());
+        for &(j, k) in &self.keypoints {
+            let r = st.joints[j] - k;
+            for axis in 0..3 {
+                let e = DVec3::AXES[axis];
+                cols.clear();
+                cols.push((axis, 1.0));
+                // ∂x_j/∂δ_k · δ = δ × (x_j − x_k) for strict ancestors k: row `axis` is (x_j − x_k) × e.
+                for &k in &self.chains[j][1..] {
+                    let c = (st.joints[j] - st.joints[k]).cross(e);
+                    cols.extend([(3 + 3 * k, c.x), (4 + 3 * k, c.y), (5 + 3 * k, c.z)]);
+                }
+                ne.add_row(&cols, r[axis], self.w_kp);
+            }
+        }
+        for k in 0..self.rig.len() {
+            let r = self.prior_residual(st, k);
+            for axis in 0..3 {
+                ne.add_row(&[(3 + 3 * k + axis, 1.0)], r[axis], self.w_prior);
+            }
+        }
+        for k in 0..self.rig.len() {
+            if let Some((r, a)) = self.twist_residual(st, k) {
+                ne.add_row(&[(3 + 3 * k, a.x), (4 + 3 * k, a.y), (5 + 3 * k, a.z)], r, self.w_twist);
+            }
+        }
+        for k in (0..self.rig.len()).filter(|&k| self.frozen[k]) {
+            for a in 3 + 3 * k..6 + 3 * k {
+                for b in 0..np {
+                    ne.h[a * np + b] = 0.0;
+                    ne.h[b * np + a] = 0.0;
+                }
+                ne.h[a * np + a] = 1.0;
+                ne.g[a] = 0.0;
+            }
+        }
+        ne
+    }
+
+    /// The pose after the update δ = (δ_t, δ_0, …, δ_{J−1}).
+    fn apply(&self, st: &PoseState, delta: &[f64]) -> Pose {
+        let mut pose = st.pose.clone();
+        pose.translation += DVec3::new(delta[0], delta[1], delta[2]).as_vec3();
+        for k in 0..self.rig.len() {
+            let d = DVec3::new(delta[3 + 3 * k], delta[4 + 3 * k], delta[5 + 3 * k]);
+            if d == DVec3::ZERO {
+                continue;
+            }
+            let local_d = match self.rig.parents[k] {
+                Some(p) => st.fk.rotations[p].as_dmat3().transpose() * d,
+                None => d,
+            };
+            let l = axis_angle_to_mat3(local_d.as_vec3()) * axis_angle_to_mat3(pose.rotations[k]);
+            pose.rotations[k] = mat3_to_axis_angle(l);
+        }
+        pose
+    }
+
+    /// Up to `steps` accepted LM steps from `st` with the current pairs; `lambda` is carried over.
+    fn levenberg_marquardt(&self, mut st: PoseState, steps: usize, lambda: &mut f64) -> PoseState {
+        let np = self.num_params;
+        for _ in 0..steps {
+            let ne = self.normal_equations(&st);
+            let mut accepted = false;
+            for _ in 0..8 {
+                let mut a = ne.h.clone();
+                for i in 0..np {
+                    a[i * np + i] += *lambda * ne.h[i * np + i] + 1e-9;
+                }
+                let mut delta: Vec<f64> = ne.g.iter().map(|g| -g).collect();
+                if !cholesky_solve(&mut a, np, &mut delta) || delta.iter().any(|d| !d.is_finite()) {
+                    *lambda *= 10.0;
+                    continue;
+                }
+                // Trust region per joint: no rotation step beyond `max_step` radians.
+                for k in 0..self.rig.len() {
+                    let d = &mut delta[3 + 3 * k..6 + 3 * k];
+                    let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                    if len > self.max_step {
+                        d.iter_mut().for_each(|x| *x *= self.max_step / len);
+                    }
+                }
+                let cand = PoseState::new(self.rig, self.apply(&st, &delta));
+                if self.energy(&cand) < ne.energy {
+                    st = cand;
+                    *lambda = (*lambda / 3.0).max(1e-9);
+                    accepted = true;
+                    break;
+                }
+                *lambda *= 4.0;
+            }
+            if !accepted {
+                break;
+            }
+        }
+        st
+    }
+}
+
+/// In-place Cholesky solve of the dense SPD system `a x = b` (row-major n×n); false if `a` is
+/// not positive definite.
+fn cholesky_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> bool {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= a[j * n + k] * a[j * n + k];
+        }
+        if d <= 0.0 || !d.is_finite() {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= a[i * n + k] * a[j * n + k];
+            }
+            a[i * n + j] = s / d;
+        }
+    }
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[i * n + k] * b[k];
+        }
+        b[i] = s / a[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= a[k * n + i] * b[k];
+        }
+        b[i] = s / a[i * n + i];
+    }
+    true
+}
+
+/// Joint angles (+ root translation) fitting the scan and keypoints, starting from `init` (the
+/// previous frame's pose, or [`initial_pose`]). See the module notes for the energy and the
+/// analytic Jacobians; `rest` and `faces` are the body model's rest shape (mm) and topology.
+pub fn fit_pose(
+    rig: &Rig,
+    weights: &SkinWeights,
+    rest: &[Vec3],
+    faces: &[[u32; 3]],
+    obs: &FrameObservation,
+    init: &Pose,
+    cfg: &TrackingConfig,
+) -> Pose {
+    let tree = PointKdTree::new(obs.scan_points);
+    fit_pose_with_tree(rig, weights, rest, faces, obs, &tree, init, cfg)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn fit_pose_with_tree(
+    rig: &Rig,
+    weights: &SkinWeights,
+    rest: &[Vec3],
+    faces: &[[u32; 3]],
+    obs: &FrameObservation,
+    tree: &PointKdTree,
+    init: &Pose,
+    cfg: &TrackingConfig,
+) -> Pose {
+    assert_eq!(rest.len(), weights.num_vertices(), "rest shape and skinning weights differ in vertex count");
+    assert_eq!(init.rotations.len(), rig.len(), "initial pose and rig differ in joint count");
+    let mut problem = PoseProblem::new(rig, weights, rest, faces, init, obs, cfg);
+    let mut st = PoseState::new(rig, init.clone());
+    let mut lambda = cfg.lm_initial_damping as f64;
+    let per_joint = 1.0 / rig.len().max(1) as f64;
+    let (w_start, w_end) = (cfg.keypoint_weight_start as f64 * per_joint, cfg.keypoint_weight as f64 * per_joint);
+    problem.w_kp = w_start;
+    if !problem.keypoints.is_empty() {
+        // Keypoints only: no trust region (the keypoints are never wrong by much), and with no
+        // scan to follow, as many steps as the whole fit would take.
+        let steps = if tree.is_empty() {
+            cfg.pose_keypoint_steps + cfg.pose_iterations * cfg.pose_lm_steps
+        } else {
+            cfg.pose_keypoint_steps
+        };
+        let max_step = std::mem::replace(&mut problem.max_step, f64::INFINITY);
+        st = problem.levenberg_marquardt(st, steps, &mut lambda);
+        problem.max_step = max_step;
+    }
+    if !tree.is_empty() {
+        // Joints whose rotation no keypoint below them observes (hand and foot ends, the head,
+        // joints whose children were not detected) wait for the first `pose_frozen_iterations`
+        // ICP iterations: their early correspondences are wrong while their parents move.
+        let mut observed = vec![false; rig.len()];
+        for &(j, _) in &problem.keypoints {
+            for &k in &problem.chains[j][1..] {
+                observed[k] = true;
+            }
+        }
+        for it in 0..cfg.pose_iterations {
+            for (k, frozen) in problem.frozen.iter_mut().enumerate() {
+                *frozen = !observed[k] && it < cfg.pose_frozen_iterations && rig.parents[k].is_some();
+            }
+            let t = if cfg.pose_iterations > 1 { it as f64 / (cfg.pose_iterations - 1) as f64 } else { 1.0 };
+            problem.w_kp = if w_start > 0.0 && w_end > 0.0 {
+                w_start * (w_end / w_start).powf(t)
+            } else {
+                w_start + (w_end - w_start) * t
+            };
+            problem.correspond(&st, tree, obs, cfg);
+            lambda = lambda.max(cfg.lm_initial_damping as f64);
+            st = problem.levenberg_marquardt(st, cfg.pose_lm_steps, &mut lambda);
+        }
+    }
+    st.pose
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two-bone chain with a small cylinder-ish point set; checks the analytic gradient.
+    #[test]
+    fn analytic_gradient_matches_finite_differences() {
+        let rig = Rig {
+            names: vec!["a".into(), "b".into(), "c".into()],
+            parents: vec![None, Some(0), Some(1)],
+            rest: vec![Vec3::ZERO, Vec3::new(100.0, 0.0, 0.0), Vec3::new(200.0, 0.0, 0.0)],
+        };
+        let mut rest = Vec::new();
+        let mut w = SkinWeights { offsets: vec![0], joints: vec![], weights: vec![] };
+        for i in 0..30 {
+            let x = i as f32 * 8.0;
+            let ang = i as f32 * 1.3;
+            rest.push(Vec3::new(x, 10.0 * ang.cos(), 10.0 * ang.sin()));
+            let t = (x / 200.0).clamp(0.0, 1.0);
+            let (j0, j1) = if x < 100.0 { (0u16, 1u16) } else { (1, 2) };
+            let f = if x < 100.0 { t * 2.0 } else { t * 2.0 - 1.0 };
+            w.joints.extend([j0, j1]);
+            w.weights.extend([1.0 - f, f]);
+            w.offsets.push(w.joints.len());
+        }
+        let pose = Pose {
+            translation: Vec3::new(3.0, -2.0, 1.0),
+            rotations: vec![Vec3::new(0.1, 0.2, -0.1), Vec3::new(0.0, 0.3, 0.2), Vec3::new(-0.2, 0.1, 0.0)],
+        };
+        let init = Pose::rest(3);
+        let kp: Vec<Option<Vec3>> = vec![Some(Vec3::new(1.0, 2.0, 3.0)), None, Some(Vec3::new(190.0, 20.0, -10.0))];
+        let scan: Vec<Vec3> = rest.iter().map(|p| *p + Vec3::new(1.0, 2.0, -1.0)).collect();
+        let obs = FrameObservation { scan_points: &scan, scan_normals: None, joint_keypoints: &kp };
+        let cfg = TrackingConfig { pose_vertex_stride: 1, ..TrackingConfig::default() };
+        let mut problem = PoseProblem::new(&rig, &w, &rest, &[], &init, &obs, &cfg);
+        problem.rest_normals = rest.iter().map(|p| DVec3::new(0.0, p.y as f64, p.z as f64).normalize()).collect();
+        problem.pairs = (0..rest.len())
+            .map(|v| PosePair {
+                vertex: v as u32,
+                target: scan[v].as_dvec3(),
+                normal: problem.rest_normals[v],
+                weight: 0.1,
+            })
+            .collect();
+        let st = PoseState::new(&rig, pose.clone());
+        let ne = problem.normal_equations(&st);
+        assert!((ne.energy - problem.energy(&st)).abs() < 1e-9 * ne.energy.max(1.0));
+        let np = problem.num_params;
+        for i in 0..np {
+            let h = 1e-3;
+            let mut d = vec![0.0; np];
+            d[i] = h;
+            let ep = problem.energy(&PoseState::new(&rig, problem.apply(&st, &d)));
+            d[i] = -h;
+            let em = problem.energy(&PoseState::new(&rig, problem.apply(&st, &d)));
+            let fd = (ep - em) / (2.0 * h);
+            let an = 2.0 * ne.g[i];
+            assert!((fd - an).abs() < 1e-3 * (1.0 + an.abs()), "param {i}: finite difference {fd}, analytic {an}");
+        }
+    }
+
+    #[test]
+    fn initial_pose_aligns_the_rest_joints_to_rigidly_moved_keypoints() {
+        let rig = Rig {
+            names: vec!["a".into(), "b".into(), "c".into(), "d".into()],
+            parents: vec![None, Some(0), Some(1), Some(0)],
+            rest: vec![
+                Vec3::new(10.0, 900.0, 0.0),
+                Vec3::new(10.0, 1200.0, 20.0),
+                Vec3::new(200.0, 1300.0, 0.0),
+                Vec3::new(-100.0, 850.0, 30.0),
+            ],
+        };
+        let r = Mat3::from_axis_angle(Vec3::new(0.3, 1.0, -0.2).normalize(), 2.5);
+        let t = Vec3::new(100.0, -50.0, 300.0);
+        let kp: Vec<Option<Vec3>> = rig.rest.iter().map(|p| Some(r * *p + t)).collect();
+        let obs = FrameObservation { scan_points: &[], scan_normals: None, joint_keypoints: &kp };
+        let fk = forward_kinematics(&rig, &initial_pose(&rig, &obs));
+        for (x, k) in fk.positions.iter().zip(&kp) {
+            assert!((*x - k.unwrap()).length() < 1e-2, "{x} vs {k:?}");
+        }
+    }
+}
