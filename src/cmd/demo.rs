@@ -1,8 +1,9 @@
 //! `twolayer demo`: the main job on the embedded defaults, with small settings; it ends with
 //! the animation exported as glTF with its viewer page and textured renders of held-out frames
 //! (`twolayer render`). With `--full` it goes on with the
-//! appearance stages: inverse rendering (Eq. 3), photometric texture alignment (§5.4), a
-//! dataset from the aligned registration, retraining on it, and a table of before / after.
+//! appearance stages: inverse rendering (Eq. 3), photometric texture alignment (§5.4), the
+//! sliding correction (`twolayer slide`), datasets from the aligned and the slid registrations,
+//! retraining on each, and a table of before / after.
 
 use super::{dataset, synth, train};
 use ::train::backend::Backend;
@@ -23,10 +24,10 @@ pub struct DemoArgs {
     #[arg(long)]
     pub tcn_iterations: Option<usize>,
     /// Train on the capture's ground truth instead of registering the capture first
-    /// (`twolayer register`, supplementary §1; about 7 of the demo's 16 minutes).
+    /// (`twolayer register`, supplementary §1).
     #[arg(long, conflicts_with = "full")]
     pub from_gt: bool,
-    /// Go on with inverse-render → align → dataset → retrain → render, and print before / after.
+    /// Go on with inverse-render → align → slide → dataset → retrain → render, and print before / after.
     #[arg(long)]
     pub full: bool,
 }
@@ -171,7 +172,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     }
     if let Some(table) = full {
         println!(
-            "  appearance stages (run/inverse/, aligned/, dataset_aligned/, run_aligned/, renders_*/): {}",
+            "  appearance stages (run/inverse/, aligned/, slid/, dataset_*/, run_*/, renders_*/): {}",
             a.out.display()
         );
         println!("\n{table}");
@@ -224,33 +225,43 @@ fn full(
         texture: None,
         device: Backend::Flex,
     })?;
-    step("dataset: two-layer UV dataset from the aligned registration");
-    let ds_aligned = a.out.join("dataset_aligned");
-    dataset::run(dataset_args(capture, Some(aligned), &ds_aligned))?;
-    step("train: the avatar retrained on the aligned dataset");
-    let run_aligned = a.out.join("run_aligned");
-    if run_aligned.exists() {
-        std::fs::remove_dir_all(&run_aligned)?;
-    }
-    train::run(train_args(&ds_aligned, &run_aligned, a.iterations))?;
-    let retrained = render_held_out(&run_aligned, capture, &ds_aligned, &a.out.join("renders_aligned"))?;
-    let drift = |d: &Option<data::register::drift::ClothingDrift>| {
-        d.as_ref().map_or(("n/a".to_string(), "n/a".to_string()), |d| {
-            (format!("{:.2}", d.correspondence_error_mm.mean), format!("{:.2}", d.texture_drift_texels.mean))
-        })
-    };
-    let (before, after) = (drift(&report.before), drift(&report.after));
-    let mut t = String::from(
-        "| avatar | clothing correspondence error (mm) | texture drift (texels) | held-out PSNR (dB) | held-out SSIM |\n|---|---|---|---|---|\n",
-    );
-    for (name, d, r) in [
-        ("trained on the registration", &before, rendered),
-        ("after inverse rendering (Eq. 3; same registration)", &before, &inverse_render),
-        ("retrained on the aligned registration (§5.4)", &after, &retrained),
+    step("slide: the sliding correction of the aligned clothing (the slid registration)");
+    let slid = a.out.join("slid");
+    // After `align` a smoother flow slides further (BENCHMARKS.md, "slide after align").
+    let slide_cfg = data::slide::SlideConfig { smoothness: 0.3, ..Default::default() };
+    let slide = data::slide::slide_sequence(&aligned, capture, &slid, &slide_cfg)?;
+    println!("slid in {:.1} s → {}", slide.report.seconds, slid.display());
+    super::inverse::print_drift(&slide.before, &slide.after);
+    let mut rows = vec![
+        ("trained on the registration", report.before.clone(), rendered.clone()),
+        ("after inverse rendering (Eq. 3; same registration)", report.before.clone(), inverse_render),
+    ];
+    for (name, registered, drift, tag) in [
+        ("retrained on the aligned registration (§5.4)", &aligned, report.after.clone(), "aligned"),
+        ("retrained on the aligned and slid registration", &slid, slide.after.clone(), "slid"),
     ] {
+        step(&format!("dataset, train, render: the avatar retrained on the {tag} registration"));
+        let ds = a.out.join(format!("dataset_{tag}"));
+        dataset::run(dataset_args(capture, Some(registered.clone()), &ds))?;
+        let run = a.out.join(format!("run_{tag}"));
+        if run.exists() {
+            std::fs::remove_dir_all(&run)?;
+        }
+        train::run(train_args(&ds, &run, a.iterations))?;
+        let rendered = render_held_out(&run, capture, &ds, &a.out.join(format!("renders_{tag}")))?;
+        rows.push((name, drift, rendered));
+    }
+    let mut t = String::from(
+        "| avatar | clothing sliding (mm) | texture flow (texels) | held-out PSNR (dB) | held-out SSIM |\n|---|---|---|---|---|\n",
+    );
+    for (name, d, r) in rows {
+        // The frame-to-frame parts: what photos can correct (`data::register::drift`).
+        let (sliding, flow) = d.map_or(("n/a".to_string(), "n/a".to_string()), |d| {
+            (format!("{:.2}", d.temporal_sliding_mm.mean), format!("{:.2}", d.temporal_texture_flow_texels.mean))
+        });
         t.push_str(&format!(
-            "| {name} | {} | {} | {:.2} | {:.4} |\n",
-            d.0, d.1, r.held_out.avatar.psnr_db, r.held_out.avatar.ssim
+            "| {name} | {sliding} | {flow} | {:.2} | {:.4} |\n",
+            r.held_out.avatar.psnr_db, r.held_out.avatar.ssim
         ));
     }
     Ok(t)

@@ -87,7 +87,7 @@ pub struct AlignArgs {
 }
 
 /// The clothing drift before → after, when the capture has a ground truth.
-fn print_drift(before: &Option<ClothingDrift>, after: &Option<ClothingDrift>) {
+pub(super) fn print_drift(before: &Option<ClothingDrift>, after: &Option<ClothingDrift>) {
     if let (Some(b), Some(a)) = (before, after) {
         println!(
             "clothing correspondence error {:.2} → {:.2} mm (p95 {:.2} → {:.2}; to the garment surface {:.2} → {:.2}); texture drift {:.2} → {:.2} texels of {}² (p95 {:.2} → {:.2})",
