@@ -6,7 +6,8 @@
 # and scored against its ground truth; one Markdown table is printed (lengths in mm).
 #
 # Usage: scripts/bench-register-suite.sh [--quick] [OUT]   (default OUT: out/register-suite)
-#   --quick: every row with 4 frames in 12 cameras at 160² (a check of the script, minutes).
+#   --quick: every row with 12 frames (enough for the skeleton and body-shape stages) in 12
+#   cameras at 160² (minutes).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 quick=0
@@ -43,7 +44,7 @@ rows=(
   "12 cameras|1..41|[cameras]\nper_ring = 4\n"
 )
 
-echo "CPU: $(lscpu | sed -n 's/^Model name: *//p'), commit $(git rev-parse --short HEAD)$([ $quick = 1 ] && echo ', --quick: 4 frames, 12 cameras at 160² per row')"
+echo "CPU: $(lscpu | sed -n 's/^Model name: *//p'), commit $(git rev-parse --short HEAD)$([ $quick = 1 ] && echo ', --quick: 12 frames, 12 cameras at 160² per row')"
 echo
 echo "| capture | frames | clothing (mm) | inner under the clothing (mm) | inner elsewhere (mm) | clothing within ε | s / frame |"
 echo "|---|---|---|---|---|---|---|"
@@ -55,7 +56,7 @@ for row in "${rows[@]}"; do
   mkdir -p "$dir"
   if [ $quick = 1 ]; then
     start=${frames%%..*}
-    frames="$start..$((start + 4))"
+    frames="$start..$((start + 12))"
     extra="${extra/\[cameras\]\\nper_ring = 4\\n/}"
     extra="$extra\n[cameras]\nper_ring = 4\nwidth = 160\nheight = 160\n[render]\ntexture_size = 128\nao_rays = 8\n"
   fi

@@ -43,7 +43,7 @@ fn shared() -> &'static Shared {
         let cfg =
             RegisterConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/register.toml")).unwrap();
         let cap = Capture::open(&capture).unwrap();
-        let space = shape_space(&body, &assets.targets_dir, &cfg).unwrap();
+        let space = shape_space(&body, &assets.targets_dir, &assets.rig, &cfg).unwrap();
         let reg = register(&cap, &body, Some(&space), &cfg, &[0, 1, 2, 3], None, &|_, _, _| {}).unwrap();
         let out = dir.path().join("registered");
         reg.write(&body, &cfg, &out, &|_, _, _| {}).unwrap();
@@ -297,4 +297,59 @@ fn bad_captures_give_clear_errors() {
     std::fs::remove_file(broken.join("keypoints3d/000002.json")).unwrap();
     let err = run(&broken, &[0, 1]).unwrap_err();
     assert!(err.contains("keypoints3d") && err.contains("000002"), "{err}");
+}
+
+/// Stage 0 on the real assets: keypoints at the joints of a subject 34 cm taller and slimmer than
+/// the template (reshaped the way the synthetic capture reshapes it) give back its height target
+/// and put the rig's joints where the subject's are (0.1 mm, up to a translation; the template's
+/// are 101 mm off).
+#[test]
+fn body_shape_recovers_a_taller_subjects_proportions() {
+    let assets = AssetPaths::default();
+    let body = assets.body().unwrap();
+    let cfg = RegisterConfig::default();
+    let space = shape_space(&body, &assets.targets_dir, &assets.rig, &cfg).unwrap();
+    let mut synth = SynthConfig::default();
+    synth.subject.shape = [
+        ("male-young-averagemuscle-averageweight-maxheight".to_string(), 0.5),
+        ("universal-male-young-averagemuscle-minweight".to_string(), 0.7),
+    ]
+    .into();
+    let subject = data::synth::subject::Subject::build(&synth, &assets).unwrap().body;
+    // Twelve frames of keypoints at the subject's joints, each moved rigidly (bone lengths hold).
+    let frames: Vec<Vec<Option<geometry::Vec3>>> = (0..12)
+        .map(|t| {
+            let r = geometry::Mat3::from_rotation_y(0.2 * t as f32);
+            let shift = geometry::Vec3::new(10.0 * t as f32, 0.0, -5.0 * t as f32);
+            subject.rig.rest.iter().map(|p| Some(r * *p + shift)).collect()
+        })
+        .collect();
+    let refs: Vec<&[Option<geometry::Vec3>]> = frames.iter().map(|k| k.as_slice()).collect();
+    let joint_error = |rig: &geometry::rig::Rig| {
+        // Rest rigs up to a translation (the pose carries the root).
+        let n = rig.len() as f32;
+        let shift = rig.rest.iter().zip(&subject.rig.rest).map(|(a, b)| *b - *a).sum::<geometry::Vec3>() / n;
+        rig.rest.iter().zip(&subject.rig.rest).map(|(a, b)| (*a + shift - *b).length()).sum::<f32>() / n
+    };
+    let (rig, shape, weights) = data::register::body_shape(&body, Some(&space), &refs, &cfg);
+    let w = |name: &str| weights.iter().find(|(n, _)| n == name).unwrap().1;
+    assert!((w("male-young-averagemuscle-averageweight-maxheight") - 0.5).abs() < 0.05, "{weights:?}");
+    assert!(w("male-young-averagemuscle-averageweight-minheight") < 0.05, "{weights:?}");
+    let (before, after) = (joint_error(&body.rig), joint_error(&rig));
+    assert!(after < 5.0 && before > 20.0 * after, "joints {before} → {after} mm");
+    // The shaped template stands as tall as the subject (within 1 %).
+    let height = |p: &[geometry::Vec3]| {
+        let (lo, hi) = p.iter().fold((f32::MAX, f32::MIN), |(lo, hi), v| (lo.min(v.y), hi.max(v.y)));
+        hi - lo
+    };
+    let (h, truth) = (height(&shape), height(&subject.mesh.positions));
+    assert!((h - truth).abs() < 0.01 * truth, "height {h} vs {truth} mm (template {})", height(&body.mesh.positions));
+    println!("stage 0: {weights:?}; joints {before:.1} → {after:.1} mm; height {h:.0} vs {truth:.0} mm");
+    // Off, or without the joints' basis, the template is kept.
+    let off = RegisterConfig {
+        body_shape: geometry::register::body_shape::BodyShapeConfig { enabled: false, ..Default::default() },
+        ..cfg.clone()
+    };
+    let (rig_off, shape_off, w_off) = data::register::body_shape(&body, Some(&space), &refs, &off);
+    assert!(rig_off == body.rig && shape_off == body.mesh.positions && w_off.is_empty());
 }

@@ -72,7 +72,11 @@ pub fn run_registration(
     let progress = |stage: &str, done: usize, total: usize| bars.update(stage, done, total);
     let space = match cfg.whole_body {
         WholeBody::ShapeSpace if shared.is_none() => {
-            Some(shape_space(body, &data::AssetPaths::default().targets_dir, cfg)?)
+            {
+                // The targets and the rig's joint definitions of the committed assets.
+                let assets = data::AssetPaths::default();
+                Some(shape_space(body, &assets.targets_dir, &assets.rig, cfg)?)
+            }
         }
         _ => None,
     };

@@ -2,6 +2,7 @@
 //! crate's `register` modules, plus the choices the seed leaves to the operator.
 
 use crate::error::{DataError, Result};
+use geometry::register::body_shape::BodyShapeConfig;
 use geometry::register::clothing::ClothingConfig;
 use geometry::register::inner::{FrameWeights, InnerConfig};
 use geometry::register::segmentation::SegmentationConfig;
@@ -21,6 +22,9 @@ pub struct RegisterConfig {
     pub template_frame: Option<usize>,
     /// Frames, evenly spaced, fused into the inner-layer template (seed §1.4: 30).
     pub inner_template_frames: usize,
+    /// Stage 0 (the project's, before §1.2's personalised skeleton): the shape targets fitted to
+    /// the measured bone lengths (needs `whole_body = "shape_space"`'s targets).
+    pub body_shape: BodyShapeConfig,
     /// Stage 1 (§1.2): the personalised skeleton, then the tracking.
     pub skeleton: SkeletonConfig,
     pub tracking: TrackingConfig,
@@ -67,6 +71,7 @@ impl Default for RegisterConfig {
         RegisterConfig {
             template_frame: None,
             inner_template_frames: 30,
+            body_shape: BodyShapeConfig::default(),
             skeleton: SkeletonConfig::default(),
             tracking: TrackingConfig::default(),
             segmentation: SegmentationConfig::default(),
@@ -124,6 +129,7 @@ impl RegisterConfig {
             ("clothing.max_match_distance_mm", self.clothing.max_match_distance_mm),
             ("tracking.pose_max_distance_mm", self.tracking.pose_max_distance_mm),
             ("tracking.offset_max_distance_mm", self.tracking.offset_max_distance_mm),
+            ("body_shape.min_stderr_mm", self.body_shape.min_stderr_mm),
         ];
         for (k, v) in positive {
             if !(v > 0.0 && v.is_finite()) {
@@ -144,6 +150,7 @@ impl RegisterConfig {
             ("clothing.icp_weight", self.clothing.icp_weight),
             ("clothing.laplacian_weight", self.clothing.laplacian_weight),
             ("clothing.boundary_weight", self.clothing.boundary_weight),
+            ("body_shape.ridge", self.body_shape.ridge),
         ];
         for (k, v) in weights {
             if !(v >= 0.0 && v.is_finite()) {

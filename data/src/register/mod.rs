@@ -27,6 +27,7 @@ use geometry::lbs::{inverse_lbs, pose_vertices, skinning_transforms};
 use geometry::mesh::TriMesh;
 use geometry::obj::write_obj;
 use geometry::ply::write_ply;
+use geometry::register::body_shape::{BoneLength, fit_bone_lengths};
 use geometry::register::clothing::{
     ClothingTemplate, biharmonic_init, boundary_aware_nicp, clothing_template, target_region,
 };
@@ -61,6 +62,8 @@ pub struct Registration {
     /// The body rig with the bone lengths measured from the keypoints (the template's when
     /// `skeleton.enabled` is off): every pose below is of this rig.
     pub rig: Rig,
+    /// Stage 0's shape-target weights (empty when it did not run).
+    pub body_shape: Vec<(String, f32)>,
     /// Bones measured from the keypoints (those `applied` changed `rig`).
     pub bones: Vec<BoneEstimate>,
     pub tracking: TrackingResult,
@@ -100,17 +103,57 @@ pub struct ClearanceCounts {
     pub cleared: usize,
 }
 
-/// The shape space of `cfg.shape_targets` on `body`'s vertices, from the targets in `dir`.
-pub fn shape_space(body: &BodyModel, dir: &Path, cfg: &RegisterConfig) -> Result<ShapeSpace> {
-    let mut basis = Vec::new();
+/// The shape space of `cfg.shape_targets` on `body`'s vertices, from the targets in `dir`, with
+/// each target's displacement of the rig's joints (the rig `rig` re-read on the shaped mesh).
+pub fn shape_space(body: &BodyModel, dir: &Path, rig: &Path, cfg: &RegisterConfig) -> Result<ShapeSpace> {
+    let (mut basis, mut joints) = (Vec::new(), Vec::new());
     for name in &cfg.shape_targets {
         let path = dir.join(format!("{name}.target.gz"));
         let t = Target::read(&path)?;
-        let mut source = vec![Vec3::ZERO; body.source.positions.len()];
-        t.apply(&mut source, 1.0).map_err(|m| DataError::invalid(&path, m))?;
-        basis.push(body.vertex_to_source.iter().map(|&s| source[s as usize]).collect());
+        let mut shaped = body.source.clone();
+        t.apply(&mut shaped.positions, 1.0).map_err(|m| DataError::invalid(&path, m))?;
+        let moved = Rig::load(rig, &shaped, 1.0)?;
+        joints.push(moved.rest.iter().zip(&body.rig.rest).map(|(a, b)| *a - *b).collect());
+        basis.push(
+            body.vertex_to_source
+                .iter()
+                .map(|&s| shaped.positions[s as usize] - body.source.positions[s as usize])
+                .collect(),
+        );
     }
-    Ok(ShapeSpace { mean: body.mesh.positions.clone(), basis, names: cfg.shape_targets.clone() })
+    Ok(ShapeSpace { mean: body.mesh.positions.clone(), basis, names: cfg.shape_targets.clone(), joints })
+}
+
+/// Stage 0 (`geometry::register::body_shape`): the target weights that fit the bone lengths the
+/// keypoints measure, and the template's rig and rest shape with them; the template itself
+/// without a shape space (or with `body_shape.enabled` off). Returns the shaped rig, the shaped
+/// rest shape (mm) and the weights by target name. `keypoints[frame][joint]` as in
+/// `personalise_rig` (bones need `skeleton.min_frames` frames).
+pub fn body_shape(
+    body: &BodyModel,
+    shape: Option<&ShapeSpace>,
+    keypoints: &[&[Option<Vec3>]],
+    cfg: &RegisterConfig,
+) -> (Rig, Vec<Vec3>, Vec<(String, f32)>) {
+    let Some(space) = shape.filter(|s| cfg.body_shape.enabled && !s.joints.is_empty()) else {
+        return (body.rig.clone(), body.mesh.positions.clone(), Vec::new());
+    };
+    let measure = geometry::register::skeleton_fit::SkeletonConfig { enabled: true, ..cfg.skeleton.clone() };
+    let (_, measured) = personalise_rig(&body.rig, keypoints, &measure);
+    let bones: Vec<BoneLength> = measured
+        .iter()
+        .filter_map(|b| {
+            Some(BoneLength {
+                joint: body.rig.index(&b.joint)?,
+                parent: body.rig.index(&b.parent)?,
+                length_mm: b.measured_mm,
+                stderr_mm: b.stderr_mm,
+            })
+        })
+        .collect();
+    let w = fit_bone_lengths(&body.rig.rest, &space.joints, &bones, &cfg.body_shape);
+    let rig = Rig { rest: space.shaped_joints(&body.rig.rest, &w), ..body.rig.clone() };
+    (rig, space.shaped(&w), space.names.iter().cloned().zip(w).collect())
 }
 
 /// Runs every stage on the capture frames `frames` with `body` as the whole-body template
@@ -177,7 +220,8 @@ pub fn register(
     // Stage 1: the skeleton personalised from the keypoints (the template carried with it), then
     // single-layer tracking.
     let faces = &body.mesh.faces;
-    // `carried`: the body template carried with the personalised skeleton.
+    // `carried`: the body template (shaped by stage 0) carried with the personalised skeleton.
+    let mut body_shape_weights = Vec::new();
     let (rig, bones, carried, tracking) = match shared {
         Some(t) => {
             let rest = TriMesh::new(t.rest.clone(), faces.clone());
@@ -187,8 +231,10 @@ pub fn register(
         }
         None => {
             let keypoints: Vec<&[Option<Vec3>]> = loaded.iter().map(|(_, kp)| kp.as_slice()).collect();
-            let (rig, bones) = personalise_rig(&body.rig, &keypoints, &cfg.skeleton);
-            let carried = TriMesh::new(follow_rig(&body.mesh.positions, &body.weights, &body.rig, &rig), faces.clone());
+            let (shaped_rig, shaped, weights) = body_shape(body, shape, &keypoints, cfg);
+            body_shape_weights = weights;
+            let (rig, bones) = personalise_rig(&shaped_rig, &keypoints, &cfg.skeleton);
+            let carried = TriMesh::new(follow_rig(&shaped, &body.weights, &shaped_rig, &rig), faces.clone());
             let tracking = track_sequence(&rig, &body.weights, &carried, &observations, &cfg.tracking, progress);
             (rig, bones, Some(carried.positions), tracking)
         }
@@ -326,6 +372,7 @@ pub fn register(
     Ok(Registration {
         frames: frames.to_vec(),
         rig,
+        body_shape: body_shape_weights,
         bones,
         tracking,
         votes,

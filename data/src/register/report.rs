@@ -85,6 +85,9 @@ pub struct RegistrationReport {
     pub solved_penetrating_vertices: usize,
     /// Per frame: unobserved clothing vertices, those closer than ε after the solve, those moved.
     pub per_frame_clearance: Vec<super::ClearanceCounts>,
+    /// Stage 0: shape-target weights fitted to the measured bone lengths (empty: not run).
+    #[serde(default)]
+    pub body_shape: Vec<(String, f32)>,
     /// Bones measured from the keypoints (those `applied` changed the rig).
     pub bones: Vec<BoneEstimate>,
     /// The shape-space fit of the whole-body template: target name → weight, and the mean
@@ -125,6 +128,7 @@ impl RegistrationReport {
             per_frame_penetrating_vertices: penetrating,
             solved_penetrating_vertices: reg.clearance.iter().map(|c| c.solved_penetrating).sum(),
             per_frame_clearance: reg.clearance.clone(),
+            body_shape: reg.body_shape.clone(),
             bones: reg.bones.clone(),
             shape_weights: reg
                 .shape_fit
@@ -196,6 +200,10 @@ impl RegistrationReport {
             );
         } else {
             s += "No ground truth (`gt/`) in the capture: accuracy not scored.\n";
+        }
+        if !self.body_shape.is_empty() {
+            let w: Vec<String> = self.body_shape.iter().map(|(n, w)| format!("{n} {w:.2}")).collect();
+            s += &format!("\nBody shape from the bone lengths (stage 0): {}.\n", w.join(", "));
         }
         if !self.bones.is_empty() {
             s += "\n| bone (from keypoints) | template | measured | std. error | noise σ | frames | used |\n\

@@ -1,6 +1,7 @@
 //! Two-layer registration (supplementary §1.2–1.4), one module per stage. Pure geometry: the
 //! capture's files are read by the `data` crate, which runs the stages in order.
 
+pub mod body_shape;
 pub mod clothing;
 pub mod inner;
 pub mod segmentation;

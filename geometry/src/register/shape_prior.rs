@@ -26,6 +26,9 @@ pub struct ShapeSpace {
     /// Per target, its displacement at every vertex for weight 1 (mm).
     pub basis: Vec<Vec<Vec3>>,
     pub names: Vec<String>,
+    /// Per target, its displacement of every rig joint at weight 1 (mm; empty when not known):
+    /// what stage 0 fits the bone lengths with (`super::body_shape`).
+    pub joints: Vec<Vec<Vec3>>,
 }
 
 /// The result of [`ShapeSpace::fit`].
@@ -112,6 +115,17 @@ impl ShapeSpace {
         }
     }
 
+    /// `mean + Σ_k w_k B_k`.
+    pub fn shaped(&self, w: &[f32]) -> Vec<Vec3> {
+        let x: Vec<f64> = w.iter().map(|&w| w as f64).chain([0.0; 3]).collect();
+        self.shape(&x)
+    }
+
+    /// `rest + Σ_k w_k D_k`: the rig joints of the shaped template (`rest` the template's joints).
+    pub fn shaped_joints(&self, rest: &[Vec3], w: &[f32]) -> Vec<Vec3> {
+        (0..rest.len()).map(|j| rest[j] + self.joints.iter().zip(w).map(|(d, &w)| d[j] * w).sum::<Vec3>()).collect()
+    }
+
     fn shape(&self, x: &[f64]) -> Vec<Vec3> {
         let k = self.basis.len();
         let t = Vec3::new(x[k] as f32, x[k + 1] as f32, x[k + 2] as f32);
@@ -139,7 +153,8 @@ mod tests {
         let grow: Vec<Vec3> = sphere.positions.iter().map(|p| *p * 0.1).collect();
         let belly: Vec<Vec3> =
             sphere.positions.iter().map(|p| if p.z > 60.0 { Vec3::Z * 20.0 } else { Vec3::ZERO }).collect();
-        let space = ShapeSpace { mean: sphere.positions.clone(), basis: vec![grow, belly], names: vec![] };
+        let space =
+            ShapeSpace { mean: sphere.positions.clone(), basis: vec![grow, belly], names: vec![], joints: vec![] };
         // The subject: grown by 0.7, a belly of 0.5, moved, with an outlier region.
         let t = Vec3::new(3.0, -2.0, 5.0);
         let mut subject: Vec<Vec3> =
