@@ -187,6 +187,10 @@ mod tests {
     fn committed_config_parses_and_typos_are_named() {
         let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/register.toml"));
         let cfg = RegisterConfig::load(p).unwrap();
+        // The committed file states the defaults: one place for each value.
+        let (file, default) =
+            (serde_json::to_value(&cfg).unwrap(), serde_json::to_value(RegisterConfig::default()).unwrap());
+        assert_eq!(file, default, "configs/register.toml differs from RegisterConfig::default()");
         assert_eq!(cfg.inner_template_frames, 30);
         // The seed's weights (§1.4).
         assert_eq!(
