@@ -174,8 +174,8 @@ fn fit_pose_recovers_a_known_pose_from_rest_and_from_a_perturbed_start() {
     let (pts, nrm) = sample_scan(&posed, 20_000, 1.0, &mut rng, &hole);
     let kp = keypoints(b, &truth, 5.0, &["LeftHand", "RightToeBase"], &mut rng);
     let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
-    // Joints that no detected keypoint below them observes are held at their start by design
-    // (`pose_frozen_iterations`), so only the observed ones are perturbed.
+    // Joints that no detected keypoint below them observes, and `pose_fixed_joints`, are held at
+    // their start by design (`pose_frozen_iterations`), so only the other ones are perturbed.
     let mut observed = vec![false; b.rig.len()];
     for (j, k) in kp.iter().enumerate() {
         let mut p = b.rig.parents[j];
@@ -183,6 +183,9 @@ fn fit_pose_recovers_a_known_pose_from_rest_and_from_a_perturbed_start() {
             observed[a] = true;
             p = b.rig.parents[a];
         }
+    }
+    for name in &cfg.pose_fixed_joints {
+        observed[joint(b, name)] = false;
     }
     let mut perturbed = truth.clone();
     for (r, _) in perturbed.rotations.iter_mut().zip(&observed).filter(|(_, o)| **o) {
@@ -516,4 +519,32 @@ fn track_sequence_follows_real_motion_of_a_reshaped_clothed_subject() {
     }
     println!("track_sequence: {:.2} s for {} frames ({:.2} s/frame)", secs, obs.len(), secs / obs.len() as f64);
     assert!(worst_mean < 2.0, "worst frame mean surface error {worst_mean}");
+}
+
+/// `pose_fixed_joints` keep their start rotation exactly, and the pelvis they would otherwise
+/// counter-rotate is found from the hip keypoints: from rest, the fit of a pose whose pelvis is
+/// turned 15° turns the pelvis, not the zero-length hip joints.
+#[test]
+fn fixed_hip_joints_keep_their_rotation_and_the_pelvis_turns() {
+    let b = model();
+    let cfg = config();
+    assert_eq!(cfg.pose_fixed_joints, ["LHipJoint", "RHipJoint"]);
+    let truth = test_pose(b);
+    let posed = TriMesh::new(pose_vertices(&b.rig, &b.weights, &b.mesh.positions, &truth), b.mesh.faces.clone());
+    let mut rng = Rng(5);
+    let (pts, nrm) = sample_scan(&posed, 20_000, 1.0, &mut rng, &|_| false);
+    let kp = keypoints(b, &truth, 5.0, &[], &mut rng);
+    let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
+    let mut start = initial_pose(&b.rig, &obs);
+    let hip = joint(b, "LHipJoint");
+    start.rotations[hip] = Vec3::new(0.0, 0.01, 0.0);
+    let fit = fit_pose(&b.rig, &b.weights, &b.mesh.positions, &b.mesh.faces, &obs, &start, &cfg);
+    assert_eq!(fit.rotations[hip], start.rotations[hip]);
+    assert_eq!(fit.rotations[joint(b, "RHipJoint")], start.rotations[joint(b, "RHipJoint")]);
+    // The pelvis's world rotation (the root's) within 2° of the truth's 15° turn.
+    let err = (geometry::skeleton::axis_angle_to_mat3(fit.rotations[0]).transpose()
+        * geometry::skeleton::axis_angle_to_mat3(truth.rotations[0]))
+    .to_cols_array();
+    let angle = ((err[0] + err[4] + err[8] - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+    assert!(angle < 2.0, "pelvis {angle}° from the truth");
 }

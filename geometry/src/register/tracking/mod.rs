@@ -37,7 +37,11 @@
 //!   whose children were missed) stay fixed for the first `pose_frozen_iterations` (by default
 //!   all of them: left free, fingers curl into the palm and hands flip within a few frames of a
 //!   sequence, and the sequence carries the error on), since their
-//!   early correspondences are wrong while their parents still move.
+//!   early correspondences are wrong while their parents still move. The `pose_fixed_joints`
+//!   (the CMU rig's zero-length hip joints) keep their start rotation always: turning them about
+//!   the pelvis undoes a turn of the root at the hip keypoints, so the pelvis's turn was left to
+//!   the surface, and under a 30 mm-loose garment it turned 30° (the inner layer slid 30–48 mm
+//!   over the lower torso).
 //! * [`fit_offsets`]: per-vertex offsets `d` on top of the skinned mesh `s` by non-rigid ICP.
 //!   Each outer iteration matches every vertex of `s + d` to its nearest scan point — dropped if
 //!   farther than `offset_max_distance_mm`, with incompatible normals, or more than
@@ -123,6 +127,11 @@ pub struct TrackingConfig {
     /// ICP iterations during which joints that no keypoint observes stay fixed (≥
     /// `pose_iterations`: always).
     pub pose_frozen_iterations: usize,
+    /// Joints whose local rotation always keeps its start (the rest pose's on the first frame):
+    /// the CMU rig's zero-length hip joints, whose rotation about the pelvis would otherwise undo
+    /// a turn of the pelvis (`Hips`) at the hip keypoints, leaving the pelvis's turn to the
+    /// surface alone — under a loose garment it turned 30°.
+    pub pose_fixed_joints: Vec<String>,
     /// Largest rotation of one joint in one LM step (degrees; keypoint-only steps are free).
     pub pose_max_step_deg: f32,
     /// Initial Marquardt damping (relative to the normal equations' diagonal).
@@ -191,6 +200,7 @@ impl Default for TrackingConfig {
             pose_max_distance_mm: 50.0,
             pose_robust_scale_mm: 10.0,
             pose_frozen_iterations: 16,
+            pose_fixed_joints: ["LHipJoint", "RHipJoint"].map(String::from).to_vec(),
             pose_max_step_deg: 5.0,
             lm_initial_damping: 1e-3,
             normal_min_cos: 0.5,

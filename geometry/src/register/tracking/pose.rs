@@ -542,6 +542,9 @@ pub(super) fn fit_pose_with_tree(
     assert_eq!(rest.len(), weights.num_vertices(), "rest shape and skinning weights differ in vertex count");
     assert_eq!(init.rotations.len(), rig.len(), "initial pose and rig differ in joint count");
     let mut problem = PoseProblem::new(rig, weights, rest, faces, init, obs, cfg);
+    // `pose_fixed_joints` keep their start rotation throughout.
+    let fixed: Vec<bool> = rig.names.iter().map(|n| cfg.pose_fixed_joints.iter().any(|f| f == n)).collect();
+    problem.frozen = fixed.clone();
     let mut st = PoseState::new(rig, init.clone());
     let mut lambda = cfg.lm_initial_damping as f64;
     let per_joint = 1.0 / rig.len().max(1) as f64;
@@ -571,7 +574,7 @@ pub(super) fn fit_pose_with_tree(
         }
         for it in 0..cfg.pose_iterations {
             for (k, frozen) in problem.frozen.iter_mut().enumerate() {
-                *frozen = !observed[k] && it < cfg.pose_frozen_iterations && rig.parents[k].is_some();
+                *frozen = (fixed[k] || !observed[k] && it < cfg.pose_frozen_iterations) && rig.parents[k].is_some();
             }
             let t = if cfg.pose_iterations > 1 { it as f64 / (cfg.pose_iterations - 1) as f64 } else { 1.0 };
             problem.w_kp = if w_start > 0.0 && w_end > 0.0 {
