@@ -36,7 +36,9 @@ pub fn run(a: RegisterArgs) -> anyhow::Result<()> {
         Some(r) => r.frames(capture.meta.num_frames).map_err(|m| anyhow::anyhow!("--frames {r}: {m}"))?,
     };
     let shared = a.templates.as_deref().map(|d| SharedTemplates::read(d, &body)).transpose()?;
-    let report = run_registration(&capture, &body, &cfg, &frames, shared.as_ref(), &a.out)?;
+    // The rig JSON the body was loaded with: stage 0 re-reads its joints on each shaped mesh.
+    let rig = a.body.rig.clone().unwrap_or_else(|| data::AssetPaths::default().rig);
+    let report = run_registration(&capture, &body, &rig, &cfg, &frames, shared.as_ref(), &a.out)?;
     println!("{}", report.markdown());
     println!("registered {} frames into {}", frames.len(), a.out.display());
     Ok(())
@@ -62,6 +64,7 @@ pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
 pub fn run_registration(
     capture: &Capture,
     body: &geometry::body::BodyModel,
+    rig: &std::path::Path,
     cfg: &RegisterConfig,
     frames: &[usize],
     shared: Option<&SharedTemplates>,
@@ -72,11 +75,7 @@ pub fn run_registration(
     let progress = |stage: &str, done: usize, total: usize| bars.update(stage, done, total);
     let space = match cfg.whole_body {
         WholeBody::ShapeSpace if shared.is_none() => {
-            {
-                // The targets and the rig's joint definitions of the committed assets.
-                let assets = data::AssetPaths::default();
-                Some(shape_space(body, &assets.targets_dir, &assets.rig, cfg)?)
-            }
+            Some(shape_space(body, &data::AssetPaths::default().targets_dir, rig, cfg)?)
         }
         _ => None,
     };
