@@ -60,7 +60,7 @@ pub fn frame_name(frame: usize) -> String {
     format!("{frame:06}")
 }
 
-pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
     serde_json::from_str(&text).map_err(|e| DataError::invalid(path, format!("invalid JSON: {e}")))
 }

@@ -4,12 +4,12 @@
 pub mod assets;
 pub mod capture;
 pub mod dataset;
+pub mod drift;
 pub mod error;
 pub mod frames;
 pub mod hash;
 pub mod image;
 pub mod lock;
-pub mod register;
 pub mod slide;
 pub mod registered;
 pub mod staging;

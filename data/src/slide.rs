@@ -617,8 +617,8 @@ pub struct SlideSummary {
     pub capture: std::path::PathBuf,
     pub config: SlideConfig,
     pub report: SlideReport,
-    pub before: Option<crate::register::drift::ClothingDrift>,
-    pub after: Option<crate::register::drift::ClothingDrift>,
+    pub before: Option<crate::drift::ClothingDrift>,
+    pub after: Option<crate::drift::ClothingDrift>,
 }
 
 /// Corrects the clothing of the registered sequence `registered` of `capture` and writes the
@@ -636,8 +636,8 @@ pub fn slide_sequence(
         .into_par_iter()
         .map(|f| Ok(SlideFrame { capture_frame: seq.capture_frames[f], meshes: seq.frame_meshes(f)?.to_vec() }))
         .collect::<Result<Vec<_>>>()?;
-    let reference = crate::register::drift::DriftReference::open(capture)?;
-    let score = |frames: &[SlideFrame]| -> Result<Option<crate::register::drift::ClothingDrift>> {
+    let reference = crate::drift::DriftReference::open(capture)?;
+    let score = |frames: &[SlideFrame]| -> Result<Option<crate::drift::ClothingDrift>> {
         let Some(r) = &reference else { return Ok(None) };
         let x: Vec<(usize, Vec<Vec3>)> =
             frames.iter().map(|f| (f.capture_frame, f.meshes[1].positions.clone())).collect();

@@ -3,7 +3,7 @@
 //! scored against the ground truth (`gt/`); and the command-level sequence writer.
 
 use data::capture::Capture;
-use data::register::drift::DriftReference;
+use data::drift::DriftReference;
 use data::registered::RegisteredSequence;
 use data::slide::{SlideConfig, SlideFrame, SlideLayout, correct_sliding, slide_sequence};
 use data::synth::config::SynthConfig;
@@ -58,7 +58,7 @@ fn a_known_frame_to_frame_slide_of_the_true_garment_is_corrected() {
     assert!(
         reference.score_seen(&gt.garment_to_body, &x, Some(&all[1..])).unwrap_err().to_string().contains("3 frames")
     );
-    let visible = data::register::drift::seen_clothing(&cap, &gt).unwrap();
+    let visible = data::drift::seen_clothing(&cap, &gt).unwrap();
     let share = visible.iter().flatten().filter(|&&s| s).count() as f64 / (4 * g.mesh.num_vertices()) as f64;
     assert!(share > 0.8 && share < 1.0, "{share} of the garment's vertices seen");
     let (report, texture) = correct_sliding(&cap, &mut frames, 1, &g.uv, None, &cfg).unwrap();

@@ -13,7 +13,6 @@ pub mod mesh;
 pub mod obj;
 pub mod ply;
 pub mod raster;
-pub mod register;
 pub mod retarget;
 pub mod rig;
 pub mod skeleton;

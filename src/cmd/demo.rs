@@ -255,7 +255,7 @@ fn full(
         "| avatar | clothing sliding (mm) | texture flow (texels) | held-out PSNR (dB) | held-out SSIM |\n|---|---|---|---|---|\n",
     );
     for (name, d, r) in rows {
-        // The frame-to-frame parts: what photos can correct (`data::register::drift`).
+        // The frame-to-frame parts: what photos can correct (`data::drift`).
         let (sliding, flow) = d.map_or(("n/a".to_string(), "n/a".to_string()), |d| {
             (format!("{:.2}", d.temporal_sliding_mm.mean), format!("{:.2}", d.temporal_texture_flow_texels.mean))
         });

@@ -290,7 +290,7 @@ fn readers(work: &Path) -> anyhow::Result<Vec<Reader>> {
             file: "register.toml".into(),
             seeds: vec![config("register.toml")?],
             folder: None,
-            run: Box::new(|p| data::register::config::RegisterConfig::load(p).map(|_| ()).map_err(err)),
+            run: Box::new(|p| register::config::RegisterConfig::load(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "train-config",

@@ -1,8 +1,8 @@
 //! `twolayer inverse-render`, `twolayer align`, `twolayer slide`, `twolayer drift`: thin wrappers
-//! over `train::inverse`, `train::align`, `data::slide` and `data::register::drift`.
+//! over `train::inverse`, `train::align`, `data::slide` and `data::drift`.
 
 use super::progress_bar;
-use data::register::drift::ClothingDrift;
+use data::drift::ClothingDrift;
 use std::path::PathBuf;
 use train::align::{AlignOptions, AlignReport, Shard};
 use train::backend::Backend;
@@ -157,7 +157,7 @@ pub struct DriftArgs {
 }
 
 pub fn drift(a: DriftArgs) -> anyhow::Result<()> {
-    let reference = data::register::drift::DriftReference::open(&a.capture)?.ok_or_else(|| {
+    let reference = data::drift::DriftReference::open(&a.capture)?.ok_or_else(|| {
         anyhow::anyhow!(
             "{}: no ground truth (gt/registration.json): drift needs a synthetic capture",
             a.capture.display()
@@ -168,7 +168,7 @@ pub fn drift(a: DriftArgs) -> anyhow::Result<()> {
         .map(|i| Ok((seq.capture_frames[i], seq.garment_vertices(i)?)))
         .collect::<data::Result<Vec<_>>>()?;
     let seen = match a.seen {
-        true => Some(data::register::drift::seen_clothing(&data::capture::Capture::open(&a.capture)?, &seq)?),
+        true => Some(data::drift::seen_clothing(&data::capture::Capture::open(&a.capture)?, &seq)?),
         false => None,
     };
     let d = reference.score_seen(&seq.garment_to_body, &frames, seen.as_deref())?;

@@ -1,6 +1,6 @@
 use data::capture::Capture;
 use data::frames::FrameRange;
-use data::register::{RegisterConfig, RegistrationReport, SharedTemplates, WholeBody, register, shape_space};
+use register::{RegisterConfig, RegistrationReport, SharedTemplates, WholeBody, register, shape_space};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -55,7 +55,7 @@ pub struct MergeArgs {
 }
 
 pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
-    let n = data::register::merge(&a.parts, &a.out)?;
+    let n = register::merge(&a.parts, &a.out)?;
     println!("merged {} parts ({n} frames) into {}", a.parts.len(), a.out.display());
     Ok(())
 }

@@ -24,7 +24,7 @@
 //! Layout: each chunk's fit is a run folder `OUT.work/chunk-<k>/` (metrics, its last checkpoint;
 //! an interrupted alignment continues where it stopped); the sequence is written into
 //! `OUT.partial/` and renamed to `OUT` when complete, with `OUT/align.json`: the chunks, and for a
-//! synthetic capture the clothing drift ([`data::register::drift`]) of the input registration and
+//! synthetic capture the clothing drift ([`data::drift`]) of the input registration and
 //! of the aligned one.
 
 use crate::backend::Backend;
@@ -35,7 +35,7 @@ use crate::trainer::{TrainError, load_trained};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::module::Module;
-use data::register::drift::{ClothingDrift, DriftReference};
+use data::drift::{ClothingDrift, DriftReference};
 use data::registered::RegisteredSequence;
 use geometry::Vec3;
 use geometry::mesh::TriMesh;

@@ -126,7 +126,7 @@ fn alignment_shards_merged_equal_the_unsharded_run() {
     // Given in reverse: merge orders the parts by capture frame.
     parts.reverse();
     let merged = dir.join("aligned_merged");
-    assert_eq!(data::register::merge(&parts, &merged).unwrap(), 6);
+    assert_eq!(register::merge(&parts, &merged).unwrap(), 6);
     let a = data::registered::RegisteredSequence::open(&dir.join("aligned")).unwrap();
     let m = data::registered::RegisteredSequence::open(&merged).unwrap();
     assert_eq!(a.capture_frames, m.capture_frames);
@@ -152,7 +152,7 @@ fn the_drift_of_the_ground_truth_is_zero() {
     // The ground truth scored against itself: no correspondence error, no drift.
     let s = shared();
     let gt = data::registered::RegisteredSequence::open(&s.capture.join("gt")).unwrap();
-    let reference = data::register::drift::DriftReference::open(&s.capture).unwrap().unwrap();
+    let reference = data::drift::DriftReference::open(&s.capture).unwrap().unwrap();
     let frames: Vec<_> = (0..3).map(|f| (f, gt.garment_vertices(f).unwrap())).collect();
     let d = reference.score(&gt.garment_to_body, &frames).unwrap();
     assert_eq!(d.vertices, gt.garment.mesh.num_vertices());
@@ -183,7 +183,7 @@ fn the_drift_of_the_ground_truth_is_zero() {
     // A capture without gt has none.
     let no_gt = s.dir.path().join("no_gt");
     std::fs::create_dir_all(&no_gt).unwrap();
-    assert!(data::register::drift::DriftReference::open(&no_gt).unwrap().is_none());
+    assert!(data::drift::DriftReference::open(&no_gt).unwrap().is_none());
 }
 
 #[test]

@@ -1,10 +1,10 @@
 //! The personalised rest shape of stage 1 (see the parent module's notes).
 
 use super::{LaplacianSolver, TrackingConfig};
-use crate::lbs::{inverse_lbs, skinning_transforms};
-use crate::mesh::TriMesh;
-use crate::rig::{Rig, SkinWeights};
-use crate::skeleton::{Pose, forward_kinematics};
+use geometry::lbs::{inverse_lbs, skinning_transforms};
+use geometry::mesh::TriMesh;
+use geometry::rig::{Rig, SkinWeights};
+use geometry::skeleton::{Pose, forward_kinematics};
 use glam::{DVec3, Mat3, Vec3};
 use rayon::prelude::*;
 

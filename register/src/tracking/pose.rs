@@ -2,11 +2,11 @@
 //! angles and root translation, and the rigid initial pose.
 
 use super::{FrameObservation, TrackingConfig};
-use crate::lbs::skinning_transforms;
-use crate::mesh::TriMesh;
-use crate::rig::{Rig, SkinWeights};
-use crate::skeleton::{JointTransforms, Pose, axis_angle_to_mat3, forward_kinematics, mat3_to_axis_angle};
-use crate::spatial::PointKdTree;
+use geometry::lbs::skinning_transforms;
+use geometry::mesh::TriMesh;
+use geometry::rig::{Rig, SkinWeights};
+use geometry::skeleton::{JointTransforms, Pose, axis_angle_to_mat3, forward_kinematics, mat3_to_axis_angle};
+use geometry::spatial::PointKdTree;
 use glam::{DMat3, DQuat, DVec3, Mat3, Vec3};
 use rayon::prelude::*;
 

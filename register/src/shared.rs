@@ -11,13 +11,13 @@
 //!   `garment_to_body`);
 //! * the inner-layer template `V^t` of stage 6 (`body_rest.obj`).
 
-use crate::capture::{frame_name, write_json};
-use crate::error::{DataError, Result};
-use crate::registered::RegisteredSequence;
+use data::capture::{frame_name, write_json};
+use data::error::{DataError, Result};
+use data::registered::RegisteredSequence;
 use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::ply::read_ply;
-use geometry::register::clothing::{ClothingTemplate, template_from_faces};
+use crate::clothing::{ClothingTemplate, template_from_faces};
 use geometry::rig::Rig;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;

@@ -1,16 +1,16 @@
 //! The registration report (`report.json`, `report.md`): timings and layer penetration for every
 //! capture, and for a synthetic capture every stage scored against its `gt/` (mm).
 
-use super::drift::DriftReference;
-use super::{RegisterConfig, Registration};
-use crate::capture::{Capture, read_json, write_json};
-use crate::error::{DataError, Result};
-use crate::registered::RegisteredSequence;
+use data::drift::DriftReference;
+use crate::{RegisterConfig, Registration};
+use data::capture::{Capture, read_json, write_json};
+use data::error::{DataError, Result};
+use data::registered::RegisteredSequence;
 use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::mesh::TriMesh;
-use geometry::register::inner::SolveReport;
-use geometry::register::skeleton_fit::BoneEstimate;
+use crate::inner::SolveReport;
+use crate::skeleton_fit::BoneEstimate;
 use geometry::spatial::TriangleBvh;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -45,7 +45,7 @@ pub struct Accuracy {
     pub clothing_correspondence_error_mm: Stat,
     /// The same drift as the printed pattern sees it: texels of the ground-truth garment texture
     /// between where each registered vertex unwraps the garment and where it should
-    /// ([`super::drift`]).
+    /// ([`data::drift`]).
     #[serde(default)]
     pub clothing_texture_drift_texels: Stat,
     /// Inner layer vs ground-truth body, per vertex, where the garment covers the body.
@@ -84,7 +84,7 @@ pub struct RegistrationReport {
     /// it, before the clothing gave way (`inner.unobserved_mm`, `inner.clear_observed`).
     pub solved_penetrating_vertices: usize,
     /// Per frame: unobserved clothing vertices, those closer than ε after the solve, those moved.
-    pub per_frame_clearance: Vec<super::ClearanceCounts>,
+    pub per_frame_clearance: Vec<crate::ClearanceCounts>,
     /// Stage 0: shape-target weights fitted to the measured bone lengths (empty: not run).
     #[serde(default)]
     pub body_shape: Vec<(String, f32)>,
@@ -222,7 +222,7 @@ impl RegistrationReport {
                 );
             }
         }
-        let sum = |f: fn(&super::ClearanceCounts) -> usize| self.per_frame_clearance.iter().map(f).sum::<usize>();
+        let sum = |f: fn(&crate::ClearanceCounts) -> usize| self.per_frame_clearance.iter().map(f).sum::<usize>();
         let (unobserved, observed, cleared) =
             (sum(|c| c.unobserved), sum(|c| c.observed_penetrating), sum(|c| c.cleared));
         s += &format!(

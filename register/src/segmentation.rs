@@ -28,9 +28,9 @@
 //! Outer = source side of the cut. Where both labels cost the same (a connected region that holds
 //! no determined vertex at all), the vertex is labelled inner.
 
-use crate::camera::Camera;
-use crate::mesh::TriMesh;
-use crate::raster::{rasterize, vertex_visibility};
+use geometry::camera::Camera;
+use geometry::mesh::TriMesh;
+use geometry::raster::{rasterize, vertex_visibility};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;

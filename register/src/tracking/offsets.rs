@@ -2,9 +2,9 @@
 //! skinned surface with a Laplacian-regularised solve.
 
 use super::{FrameObservation, TrackingConfig};
-use crate::mesh::TriMesh;
-use crate::sparse::CsrMatrix;
-use crate::spatial::PointKdTree;
+use geometry::mesh::TriMesh;
+use geometry::sparse::CsrMatrix;
+use geometry::spatial::PointKdTree;
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};

@@ -13,7 +13,7 @@
 //! The fitted shape `m + Σ w B + t` is the whole body under the clothing as far as the shape
 //! space can tell it from the rest. Lengths in mm.
 
-use crate::mesh::TriMesh;
+use geometry::mesh::TriMesh;
 use faer::Mat;
 use faer::prelude::Solve;
 use glam::{DVec3, Vec3};

@@ -1,14 +1,14 @@
 //! The registration config (`configs/register.toml`): one section per stage of the geometry
 //! crate's `register` modules, plus the choices the seed leaves to the operator.
 
-use crate::error::{DataError, Result};
-use geometry::register::body_shape::BodyShapeConfig;
-use geometry::register::clothing::ClothingConfig;
-use geometry::register::inner::{FrameWeights, InnerConfig};
-use geometry::register::segmentation::SegmentationConfig;
-use geometry::register::shape_prior::ShapeFitConfig;
-use geometry::register::skeleton_fit::SkeletonConfig;
-use geometry::register::tracking::TrackingConfig;
+use data::error::{DataError, Result};
+use crate::body_shape::BodyShapeConfig;
+use crate::clothing::ClothingConfig;
+use crate::inner::{FrameWeights, InnerConfig};
+use crate::segmentation::SegmentationConfig;
+use crate::shape_prior::ShapeFitConfig;
+use crate::skeleton_fit::SkeletonConfig;
+use crate::tracking::TrackingConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -50,7 +50,7 @@ pub enum WholeBody {
     /// subject is clothed, so `V^t` stays near the clothing and only E_out pushes it under.
     Tracked,
     /// The body template refitted in MakeHuman's shape space to the fused surface where it is
-    /// not clothing (`geometry::register::shape_prior`): a body shape under the clothing.
+    /// not clothing (`crate::shape_prior`): a body shape under the clothing.
     #[default]
     ShapeSpace,
 }
@@ -77,7 +77,7 @@ impl Default for RegisterConfig {
             segmentation: SegmentationConfig::default(),
             clothing: ClothingConfig::default(),
             // The paper's weights, with E_out treated as the constraint the text describes (see
-            // `geometry::register::inner`: with the weights alone the inner layer barely moves).
+            // `crate::inner`: with the weights alone the inner layer barely moves).
             // A per-vertex anchor to V^t keeps that push local (not in the paper, see there).
             // Clothing vertices no scan point is within 6 mm of (most observed ones have one
             // within 4 mm; the scans' point spacing is 5.4 mm) and those on the clothing's

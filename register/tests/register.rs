@@ -5,7 +5,7 @@
 use data::AssetPaths;
 use data::capture::Capture;
 use data::dataset::{DatasetOptions, build_dataset};
-use data::register::{
+use register::{
     RegisterConfig, Registration, RegistrationReport, SharedTemplates, WholeBody, merge, register, shape_space,
 };
 use data::registered::RegisteredSequence;
@@ -148,7 +148,7 @@ fn skeleton_is_personalised_from_the_keypoints() {
     }
     // Four frames are too few to measure a bone (`skeleton.min_frames` = 10; each length would
     // carry a ~3.5 mm standard error): the template rig is kept. The estimator itself is tested
-    // in geometry::register::skeleton_fit; on the 120-frame capture it takes the clavicles
+    // in register::skeleton_fit; on the 120-frame capture it takes the clavicles
     // (README).
     assert!(s.reg.bones.is_empty(), "{:?}", s.reg.bones);
     assert_eq!(s.reg.rig, s.body.rig);
@@ -165,8 +165,8 @@ fn skeleton_is_personalised_from_the_keypoints() {
         .collect();
     let refs: Vec<&[Option<geometry::Vec3>]> = kp.iter().map(|k| k.as_slice()).collect();
     let any =
-        geometry::register::skeleton_fit::SkeletonConfig { min_frames: 3, significance: 0.0, ..Default::default() };
-    let (rig, bones) = geometry::register::skeleton_fit::personalise_rig(&s.body.rig, &refs, &any);
+        register::skeleton_fit::SkeletonConfig { min_frames: 3, significance: 0.0, ..Default::default() };
+    let (rig, bones) = register::skeleton_fit::personalise_rig(&s.body.rig, &refs, &any);
     for j in ["LeftArm", "RightArm"] {
         let b = bones.iter().find(|b| b.joint == j).unwrap();
         let truth = bone(&gt.rig, j);
@@ -331,7 +331,7 @@ fn body_shape_recovers_a_taller_subjects_proportions() {
         let shift = rig.rest.iter().zip(&subject.rig.rest).map(|(a, b)| *b - *a).sum::<geometry::Vec3>() / n;
         rig.rest.iter().zip(&subject.rig.rest).map(|(a, b)| (*a + shift - *b).length()).sum::<f32>() / n
     };
-    let (rig, shape, weights) = data::register::body_shape(&body, Some(&space), &refs, &cfg);
+    let (rig, shape, weights) = register::body_shape(&body, Some(&space), &refs, &cfg);
     let w = |name: &str| weights.iter().find(|(n, _)| n == name).unwrap().1;
     assert!((w("male-young-averagemuscle-averageweight-maxheight") - 0.5).abs() < 0.05, "{weights:?}");
     assert!(w("male-young-averagemuscle-averageweight-minheight") < 0.05, "{weights:?}");
@@ -347,9 +347,9 @@ fn body_shape_recovers_a_taller_subjects_proportions() {
     println!("stage 0: {weights:?}; joints {before:.1} → {after:.1} mm; height {h:.0} vs {truth:.0} mm");
     // Off, or without the joints' basis, the template is kept.
     let off = RegisterConfig {
-        body_shape: geometry::register::body_shape::BodyShapeConfig { enabled: false, ..Default::default() },
+        body_shape: register::body_shape::BodyShapeConfig { enabled: false, ..Default::default() },
         ..cfg.clone()
     };
-    let (rig_off, shape_off, w_off) = data::register::body_shape(&body, Some(&space), &refs, &off);
+    let (rig_off, shape_off, w_off) = register::body_shape(&body, Some(&space), &refs, &off);
     assert!(rig_off == body.rig && shape_off == body.mesh.positions && w_off.is_empty());
 }

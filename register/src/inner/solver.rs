@@ -2,8 +2,8 @@
 //! module): the block sparsity pattern, the linearised distance terms and the iteration.
 
 use super::{InnerConfig, SolveReport};
-use crate::mesh::TriMesh;
-use crate::spatial::TriangleBvh;
+use geometry::mesh::TriMesh;
+use geometry::spatial::TriangleBvh;
 use faer::Side;
 use faer::prelude::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};

@@ -1,8 +1,8 @@
 //! The clearance of the clothing from the inner layer: the ε test and `keep_clear` (see the
 //! parent module's "Unobserved clothing").
 
-use crate::mesh::TriMesh;
-use crate::spatial::{TriangleBvh, push_outside};
+use geometry::mesh::TriMesh;
+use geometry::spatial::{TriangleBvh, push_outside};
 use glam::Vec3;
 use rayon::prelude::*;
 

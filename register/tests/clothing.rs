@@ -3,10 +3,11 @@
 //! real body, and biharmonic + boundary-aware non-rigid ICP from a torso band to a differently
 //! sampled copy offset 20 mm outward.
 
+#[path = "../../geometry/tests/common/mod.rs"]
 mod common;
 
 use geometry::mesh::TriMesh;
-use geometry::register::clothing::{
+use register::clothing::{
     ClothingConfig, biharmonic_deform, biharmonic_init, boundary_aware_nicp, clothing_template, target_region,
 };
 use geometry::spatial::TriangleBvh;
@@ -480,7 +481,7 @@ fn nicp_speed_on_a_shirt_sized_template() {
     // Four times the vertices: the shirt subdivided once, onto a target subdivided twice.
     let fine = subdivide(&template.mesh);
     let loops = fine.boundary_loops();
-    let big = geometry::register::clothing::ClothingTemplate {
+    let big = register::clothing::ClothingTemplate {
         to_body: vec![0; fine.num_vertices()],
         body_faces: vec![0; fine.faces.len()],
         weights: template.weights.subset(&vec![0; fine.num_vertices()]),

@@ -22,7 +22,7 @@
 //! the direction to a fixed neighbour projected on the tangent plane), so that the body's motion
 //! does not count, and its tangential part, the **sliding**; the temporal texture drift is `|δ_t − δ̄| · S` with `δ_t = u_hit − u*`.
 
-use super::report::Stat;
+use geometry::stats::Stat;
 use crate::error::{DataError, Result};
 use crate::registered::RegisteredSequence;
 use geometry::mesh::TriMesh;

@@ -30,7 +30,7 @@
 //! follows its moved joints and the surface blends across them.
 
 use super::median;
-use crate::rig::{Rig, SkinWeights};
+use geometry::rig::{Rig, SkinWeights};
 use glam::{DVec3, Vec3};
 use serde::{Deserialize, Serialize};
 

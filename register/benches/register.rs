@@ -1,12 +1,12 @@
-//! Registration benchmark: seconds per frame of every stage of `data::register` on a short
+//! Registration benchmark: seconds per frame of every stage of `register` on a short
 //! default synthetic capture (24 cameras, 256²), with the 13,380-vertex MakeHuman body as the
 //! template and with its midpoint subdivision (~53k vertices). Both use the tracked
 //! personalised shape as the inner layer's whole-body template (the shape space is defined on
-//! the original topology). Prints a Markdown table. `cargo bench -p twolayer-data --bench register [FRAMES]`.
+//! the original topology). Prints a Markdown table. `cargo bench -p twolayer-register --bench register [FRAMES]`.
 
 use data::AssetPaths;
 use data::capture::Capture;
-use data::register::{RegisterConfig, WholeBody, register};
+use register::{RegisterConfig, WholeBody, register};
 use data::synth::config::SynthConfig;
 use data::synth::synthesize;
 use std::time::Instant;

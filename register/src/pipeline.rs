@@ -1,11 +1,10 @@
-//! Two-layer registration of a capture folder (supplementary §1.2–1.4): the seven stages of
-//! `geometry::register` run over a capture's scans, 3-D keypoints, cameras and part-label images,
+//! The stages in order over a capture folder: the solvers of this crate's stage modules run over a capture's scans, 3-D keypoints, cameras and part-label images,
 //! written as a [`RegisteredSequence`] (the layout the dataset builder reads) with per-frame
 //! labels, the tracked single-layer surfaces and a report. Lengths in millimetres throughout.
 //!
 //! ```text
 //! REGISTERED/
-//!   (the registered-sequence layout of `crate::registered`, plus)
+//!   (the registered-sequence layout of `data::registered`, plus)
 //!   register.json          the resolved RegisterConfig
 //!   tracked/<frame>.ply    stage 1: tracked single-layer surface (body topology), mm
 //!   labels/<frame>.json    stage 2: per body vertex, vote (1 outer, 0 inner, -1 undetermined) and MRF label
@@ -13,32 +12,27 @@
 //!   report.json, report.md timings, penetration and, for synthetic captures, accuracy vs gt/
 //! ```
 
-pub mod config;
-pub mod drift;
-pub mod report;
-pub mod shared;
-
-use crate::capture::{Capture, frame_name, write_json};
-use crate::error::{DataError, Result};
-use crate::registered::{RegisteredSequence, Template};
+use data::capture::{Capture, frame_name, write_json};
+use data::error::{DataError, Result};
+use data::registered::{RegisteredSequence, Template};
 use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::lbs::{inverse_lbs, pose_vertices, skinning_transforms};
 use geometry::mesh::TriMesh;
 use geometry::obj::write_obj;
 use geometry::ply::write_ply;
-use geometry::register::body_shape::{BoneLength, fit_bone_lengths};
-use geometry::register::clothing::{
+use crate::body_shape::{BoneLength, fit_bone_lengths};
+use crate::clothing::{
     ClothingTemplate, biharmonic_init, boundary_aware_nicp, clothing_template, target_region,
 };
-use geometry::register::inner::{
+use crate::inner::{
     FrameSolver, SolveReport, fuse_rest_surfaces, inner_template_report, keep_clear, penetrating_vertices,
     within_epsilon,
 };
-use geometry::register::segmentation::{LabelView, VoteResult, segment};
-use geometry::register::shape_prior::{ShapeFit, ShapeSpace};
-use geometry::register::skeleton_fit::{BoneEstimate, follow_rig, personalise_rig};
-use geometry::register::tracking::{FrameObservation, TrackingResult, track_sequence, track_sequence_with_rest};
+use crate::segmentation::{LabelView, VoteResult, segment};
+use crate::shape_prior::{ShapeFit, ShapeSpace};
+use crate::skeleton_fit::{BoneEstimate, follow_rig, personalise_rig};
+use crate::tracking::{FrameObservation, TrackingResult, track_sequence, track_sequence_with_rest};
 use geometry::rig::Rig;
 use geometry::skeleton::{Pose, axis_angle_to_mat3, forward_kinematics};
 use geometry::spatial::PointKdTree;
@@ -48,9 +42,9 @@ use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-pub use config::{RegisterConfig, WholeBody};
-pub use report::{RegistrationReport, Stat};
-pub use shared::{SharedTemplates, merge};
+use crate::config::{RegisterConfig, WholeBody};
+use crate::shared;
+use crate::shared::SharedTemplates;
 
 /// `progress(stage, done, total)`.
 pub type Progress<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
@@ -124,7 +118,7 @@ pub fn shape_space(body: &BodyModel, dir: &Path, rig: &Path, cfg: &RegisterConfi
     Ok(ShapeSpace { mean: body.mesh.positions.clone(), basis, names: cfg.shape_targets.clone(), joints })
 }
 
-/// Stage 0 (`geometry::register::body_shape`): the target weights that fit the bone lengths the
+/// Stage 0 (`crate::body_shape`): the target weights that fit the bone lengths the
 /// keypoints measure, and the template's rig and rest shape with them; the template itself
 /// without a shape space (or with `body_shape.enabled` off). Returns the shaped rig, the shaped
 /// rest shape (mm) and the weights by target name. `keypoints[frame][joint]` as in
@@ -138,7 +132,7 @@ pub fn body_shape(
     let Some(space) = shape.filter(|s| cfg.body_shape.enabled && !s.joints.is_empty()) else {
         return (body.rig.clone(), body.mesh.positions.clone(), Vec::new());
     };
-    let measure = geometry::register::skeleton_fit::SkeletonConfig { enabled: true, ..cfg.skeleton.clone() };
+    let measure = crate::skeleton_fit::SkeletonConfig { enabled: true, ..cfg.skeleton.clone() };
     let (_, measured) = personalise_rig(&body.rig, keypoints, &measure);
     let bones: Vec<BoneLength> = measured
         .iter()
@@ -315,7 +309,7 @@ pub fn register(
     // registered clothing layer (its vertices map to body vertices), so the ε clearance is kept
     // from the mesh that is rendered above the inner layer. Those no scan observed and those on
     // the clothing's boundary rings do not push; the clothing gives way afterwards (see
-    // `geometry::register::inner`, "Unobserved clothing").
+    // `crate::inner`, "Unobserved clothing").
     let in_template = {
         let mut m = vec![false; body.mesh.num_vertices()];
         template.to_body.iter().for_each(|&b| m[b as usize] = true);
@@ -401,7 +395,7 @@ fn cut_clothing_template(
     tracking: &TrackingResult,
     transforms: &[Vec<glam::Affine3A>],
     labels: &[Vec<bool>],
-    seg_cfg: &geometry::register::segmentation::SegmentationConfig,
+    seg_cfg: &crate::segmentation::SegmentationConfig,
 ) -> Result<(ClothingTemplate, usize)> {
     let template_frame = match cfg.template_frame {
         Some(t) if t >= frames.len() => {

@@ -2,12 +2,13 @@
 //! brute-force minimum cut, the MRF on a noisy two-region sphere, and the multi-view vote on a
 //! sphere seen by a ring of cameras with label images rendered from face labels.
 
+#[path = "../../geometry/tests/common/mod.rs"]
 mod common;
 
 use geometry::camera::Camera;
 use geometry::mesh::TriMesh;
 use geometry::raster::{NO_HIT, rasterize};
-use geometry::register::segmentation::{LabelView, SegmentationConfig, VoteResult, min_cut, mrf_labels, segment, vote};
+use register::segmentation::{LabelView, SegmentationConfig, VoteResult, min_cut, mrf_labels, segment, vote};
 use glam::Vec3;
 use std::time::Instant;
 

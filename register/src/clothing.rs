@@ -39,10 +39,10 @@
 //!
 //! All lengths are millimetres.
 
-use crate::mesh::{SubMesh, TriMesh};
-use crate::rig::SkinWeights;
-use crate::spatial::TriangleBvh;
-use crate::uv::UvLayout;
+use geometry::mesh::{SubMesh, TriMesh};
+use geometry::rig::SkinWeights;
+use geometry::spatial::TriangleBvh;
+use geometry::uv::UvLayout;
 use faer::Mat;
 use faer::Side;
 use faer::prelude::Solve;
@@ -352,7 +352,7 @@ pub fn biharmonic_deform(mesh: &TriMesh, constraints: &[(u32, Vec3)]) -> Vec<Vec
     for i in 0..nf as u32 {
         trip.push((i, i, 0.0));
     }
-    let q = crate::sparse::CsrMatrix::from_triplets(nf, nf, trip);
+    let q = geometry::sparse::CsrMatrix::from_triplets(nf, nf, trip);
     let mean_diag = (0..nf).map(|i| q.get(i, i)).sum::<f64>() / nf as f64;
     let reg = 1e-10 * mean_diag.max(f64::MIN_POSITIVE);
     let pattern = SymPattern::new(&q);
@@ -635,7 +635,7 @@ pub fn boundary_aware_nicp(
             }
         }
     }
-    let ltl = crate::sparse::CsrMatrix::from_triplets(n, n, trip);
+    let ltl = geometry::sparse::CsrMatrix::from_triplets(n, n, trip);
     let pattern = SymPattern::new(&ltl);
 
     let bvh = TriangleBvh::new(target);
@@ -665,7 +665,7 @@ pub fn boundary_aware_nicp(
             .into_par_iter()
             .map(|i| {
                 let h = &hits[i];
-                if h.face == crate::mesh::NONE || h.distance > cfg.max_match_distance_mm {
+                if h.face == geometry::mesh::NONE || h.distance > cfg.max_match_distance_mm {
                     return false;
                 }
                 if normals[i].dot(target_normals[h.face as usize]) < cfg.min_normal_cos {
@@ -761,7 +761,7 @@ struct SymPattern {
 }
 
 impl SymPattern {
-    fn new(a: &crate::sparse::CsrMatrix) -> Self {
+    fn new(a: &geometry::sparse::CsrMatrix) -> Self {
         let n = a.rows;
         let row_idx: Vec<usize> = a.indices.iter().map(|&i| i as usize).collect();
         let diag = (0..n)

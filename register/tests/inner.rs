@@ -2,6 +2,7 @@
 //! an offset sphere against the analytic equilibrium of the weights, the Laplacian term against a
 //! direct solve, and the real MakeHuman body posed by CMU 01_01 under a 22 mm "garment".
 
+#[path = "../../geometry/tests/common/mod.rs"]
 mod common;
 
 use common::{asset, body, bvh};
@@ -9,7 +10,7 @@ use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::lbs::pose_vertices;
 use geometry::mesh::TriMesh;
-use geometry::register::inner::{
+use register::inner::{
     FrameSolver, InnerConfig, LaplacianTarget, fuse_rest_surfaces, inner_frame, inner_frames_report, inner_template,
     inner_template_report, keep_clear, penetrating_vertices,
 };
@@ -640,7 +641,7 @@ fn body_template_from_30_fused_frames() {
     assert!(under > 15.0, "expected V^t to stay on the garment, {under} mm from the body");
 }
 
-/// Throughput of the sequence-level solve: `cargo test --release -p twolayer-geometry --test inner
+/// Throughput of the sequence-level solve: `cargo test --release -p twolayer-register --test inner
 /// -- --ignored --nocapture`.
 #[test]
 #[ignore]

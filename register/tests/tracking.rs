@@ -2,6 +2,7 @@
 //! answers: synthetic scans sampled from posed / bumped / offset / reshaped versions of the body,
 //! with 1 mm noise and holes, and keypoints with 5 mm noise. Run with `--nocapture` for numbers.
 
+#[path = "../../geometry/tests/common/mod.rs"]
 mod common;
 
 use common::{asset, body, bvh};
@@ -9,7 +10,7 @@ use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::lbs::pose_vertices;
 use geometry::mesh::TriMesh;
-use geometry::register::tracking::{
+use register::tracking::{
     FrameObservation, TrackingConfig, fit_offsets, fit_pose, initial_pose, personalise_rest_shape, select_peak_frames,
     track_sequence,
 };

@@ -59,11 +59,11 @@
 //!   where the blended skinning matrix collapses), and the displacement from the template
 //!   smoothed by the same solve (`rest_smoothing_mm`).
 
-use crate::lbs::{lbs, skinning_transforms};
-use crate::mesh::TriMesh;
-use crate::rig::{Rig, SkinWeights};
-use crate::skeleton::{Pose, axis_angle_to_mat3, forward_kinematics, mat3_to_axis_angle};
-use crate::spatial::PointKdTree;
+use geometry::lbs::{lbs, skinning_transforms};
+use geometry::mesh::TriMesh;
+use geometry::rig::{Rig, SkinWeights};
+use geometry::skeleton::{Pose, axis_angle_to_mat3, forward_kinematics, mat3_to_axis_angle};
+use geometry::spatial::PointKdTree;
 use glam::{DVec3, Mat3, Vec3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

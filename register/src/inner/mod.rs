@@ -106,10 +106,10 @@
 //! the paper's `w_out`, so that observed skin is not pushed in (such contacts stay counted by
 //! [`penetrating_vertices`]).
 
-use crate::lbs::skinning_transforms;
-use crate::mesh::TriMesh;
-use crate::rig::{Rig, SkinWeights};
-use crate::skeleton::{Pose, forward_kinematics};
+use geometry::lbs::skinning_transforms;
+use geometry::mesh::TriMesh;
+use geometry::rig::{Rig, SkinWeights};
+use geometry::skeleton::{Pose, forward_kinematics};
 use glam::{DMat3, DVec3, Vec3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -505,7 +505,7 @@ impl FrameSolver {
     }
 }
 
-/// Per-vertex blended LBS transform `x ↦ A x + t` of a pose (f64), as in [`crate::lbs::lbs`].
+/// Per-vertex blended LBS transform `x ↦ A x + t` of a pose (f64), as in [`geometry::lbs::lbs`].
 pub fn blended_transforms(rig: &Rig, weights: &SkinWeights, pose: &Pose) -> Vec<(DMat3, DVec3)> {
     let joints = skinning_transforms(rig, &forward_kinematics(rig, pose));
     (0..weights.num_vertices())
