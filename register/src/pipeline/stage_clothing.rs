@@ -1,0 +1,146 @@
+//! Stage 2 (mesh segmentation per frame), stage 3 (the clothing template) and stages 4–5 (the
+//! clothing registered per frame).
+
+use super::{Progress, per_frame};
+use crate::clothing::{ClothingTemplate, biharmonic_init, boundary_aware_nicp, clothing_template, target_region};
+use crate::config::RegisterConfig;
+use crate::segmentation::{LabelView, SegmentationConfig, VoteResult, segment};
+use crate::tracking::TrackingResult;
+use data::capture::{Capture, frame_name};
+use data::error::{DataError, Result};
+use geometry::Vec3;
+use geometry::body::BodyModel;
+use geometry::lbs::{inverse_lbs, pose_vertices};
+use geometry::mesh::TriMesh;
+use geometry::rig::Rig;
+use geometry::skeleton::{Pose, axis_angle_to_mat3};
+
+/// What stage 2 produces, per registered frame.
+pub struct Segmented {
+    pub votes: Vec<VoteResult>,
+    /// Per body vertex: clothing (the MRF's label).
+    pub labels: Vec<Vec<bool>>,
+}
+
+/// Stage 2: every frame's tracked surface labelled by the capture's part-label images (vote +
+/// MRF), the clothing label being the capture's `upper_clothing` where it names one.
+pub fn segment_frames(
+    capture: &Capture,
+    body: &BodyModel,
+    cfg: &SegmentationConfig,
+    frames: &[usize],
+    tracking: &TrackingResult,
+    progress: Progress,
+) -> Result<Segmented> {
+    check_cameras_see_the_subject(capture, &tracking.tracked[0])?;
+    let segmented: Vec<Result<(VoteResult, Vec<bool>)>> = per_frame("segmentation", frames.len(), progress, |i| {
+        let f = frames[i];
+        let images = (0..capture.cameras.len())
+            .map(|c| {
+                let im = capture.read_segmentation(c, f)?;
+                let cam = &capture.cameras[c];
+                if im.width != cam.width as usize || im.height != cam.height as usize {
+                    return Err(DataError::invalid(
+                        &capture.segmentation_path(c, f),
+                        format!("{}×{} labels for a {}×{} camera", im.width, im.height, cam.width, cam.height),
+                    ));
+                }
+                Ok(im)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let views: Vec<LabelView> =
+            capture.cameras.iter().zip(&images).map(|(camera, im)| LabelView { camera, labels: &im.data }).collect();
+        let mesh = TriMesh::new(tracking.tracked[i].clone(), body.mesh.faces.clone());
+        Ok(segment(&mesh, &views, cfg))
+    });
+    let (votes, labels) = segmented.into_iter().collect::<Result<Vec<_>>>()?.into_iter().unzip();
+    Ok(Segmented { votes, labels })
+}
+
+/// Stage 3 from the labels of the chosen frame: the template and the registered frame it is from.
+#[allow(clippy::too_many_arguments)]
+pub fn cut_clothing_template(
+    capture: &Capture,
+    body: &BodyModel,
+    cfg: &RegisterConfig,
+    frames: &[usize],
+    tracking: &TrackingResult,
+    transforms: &[Vec<glam::Affine3A>],
+    labels: &[Vec<bool>],
+    seg_cfg: &SegmentationConfig,
+) -> Result<(ClothingTemplate, usize)> {
+    let template_frame = match cfg.template_frame {
+        Some(t) if t >= frames.len() => {
+            return Err(DataError::invalid(
+                &capture.root,
+                format!("template_frame {t} is past the {} registered frames", frames.len()),
+            ));
+        }
+        Some(t) => t,
+        None => nearest_rest_pose(&tracking.poses),
+    };
+    let rest_surface = inverse_lbs(&tracking.tracked[template_frame], &body.weights, &transforms[template_frame]);
+    let template = clothing_template(&rest_surface, &body.mesh.faces, &body.uv, &body.weights, &labels[template_frame]);
+    if template.mesh.faces.is_empty() {
+        return Err(DataError::invalid(
+            &capture.segmentation_path(0, frames[template_frame]),
+            format!(
+                "no upper clothing (label {}) found on the tracked surface of frame {}",
+                seg_cfg.outer_label,
+                frame_name(frames[template_frame])
+            ),
+        ));
+    }
+    Ok((template, template_frame))
+}
+
+/// Stages 4–5 per frame: the clothing template posed, biharmonic initialisation onto the frame's
+/// clothing region, then boundary-aware non-rigid ICP (template topology, posed, mm).
+pub fn register_clothing(
+    body: &BodyModel,
+    rig: &Rig,
+    cfg: &RegisterConfig,
+    template: &ClothingTemplate,
+    tracking: &TrackingResult,
+    labels: &[Vec<bool>],
+    progress: Progress,
+) -> Vec<Vec<Vec3>> {
+    per_frame("clothing", labels.len(), progress, |i| {
+        let tracked = TriMesh::new(tracking.tracked[i].clone(), body.mesh.faces.clone());
+        let (target, loops) = target_region(&tracked, &labels[i]);
+        let init = pose_vertices(rig, &template.weights, &template.mesh.positions, &tracking.poses[i]);
+        if target.mesh.faces.is_empty() {
+            init
+        } else {
+            let init = biharmonic_init(&init, template, &target.mesh, &loops);
+            boundary_aware_nicp(&init, template, &target.mesh, &loops, &cfg.clothing)
+        }
+    })
+}
+
+/// A camera that sees none of the subject would cast no vote: almost always a calibration error.
+fn check_cameras_see_the_subject(capture: &Capture, surface: &[Vec3]) -> Result<()> {
+    for cam in &capture.cameras {
+        let seen = surface.iter().filter(|p| cam.project(**p).is_some_and(|(px, _)| cam.in_image(px))).count();
+        if seen == 0 {
+            return Err(DataError::invalid(
+                &capture.root.join("cameras.json"),
+                format!("camera '{}' sees none of the tracked subject (check its calibration)", cam.name),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The frame whose non-root joint rotations are nearest the rest pose (sum of squared angles).
+fn nearest_rest_pose(poses: &[Pose]) -> usize {
+    let cost = |p: &Pose| -> f32 {
+        p.rotations
+            .iter()
+            .skip(1)
+            .map(|r| axis_angle_to_mat3(*r).to_cols_array())
+            .map(|m| 3.0 - m[0] - m[4] - m[8])
+            .sum()
+    };
+    (0..poses.len()).min_by(|&a, &b| cost(&poses[a]).total_cmp(&cost(&poses[b]))).unwrap_or(0)
+}
