@@ -55,7 +55,7 @@ use std::collections::{HashMap, HashSet};
 
 /// Settings of the clothing registration (a section of the registration config).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ClothingConfig {
     /// Weight of the ICP term (per accepted vertex, on squared mm).
     pub icp_weight: f32,

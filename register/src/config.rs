@@ -1,5 +1,7 @@
-//! The registration config (`configs/register.toml`): one section per stage of the geometry
-//! crate's `register` modules, plus the choices the seed leaves to the operator.
+//! The registration config (`configs/register.toml`): one section per stage of this crate's
+//! modules, plus the choices the seed leaves to the operator. Every section is serde with
+//! `deny_unknown_fields` and its defaults in `Default` (the committed file states them, held by
+//! a test).
 
 use data::error::{DataError, Result};
 use crate::body_shape::BodyShapeConfig;
@@ -14,7 +16,7 @@ use std::path::Path;
 
 /// Every stage's settings; absent keys take the defaults.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct RegisterConfig {
     /// Registered frame (0 = the first frame registered) whose upper-clothing region becomes the
     /// clothing template (seed §1.3: "we manually select one frame"). Absent: the frame whose
@@ -104,15 +106,10 @@ impl RegisterConfig {
         Self::from_toml(&text, path)
     }
 
-    /// Parses and validates; a key that no stage knows is an error (a typo would otherwise
-    /// silently fall back to the default).
+    /// Parses and validates; a key that no stage knows is an error naming it and its line (every
+    /// section denies unknown fields: a typo would otherwise silently fall back to the default).
     pub fn from_toml(text: &str, path: &Path) -> Result<RegisterConfig> {
-        let value: toml::Value = toml::from_str(text).map_err(|e| DataError::invalid(path, e.to_string()))?;
-        let cfg: RegisterConfig = value.clone().try_into().map_err(|e| DataError::invalid(path, e.to_string()))?;
-        let known = toml::Value::try_from(&cfg).map_err(|e| DataError::invalid(path, e.to_string()))?;
-        if let Some(key) = unknown_key(&value, &known, "") {
-            return Err(DataError::invalid(path, format!("unknown key '{key}'")));
-        }
+        let cfg: RegisterConfig = toml::from_str(text).map_err(|e| DataError::invalid(path, e.to_string()))?;
         cfg.validate().map_err(|m| DataError::invalid(path, m))?;
         Ok(cfg)
     }
@@ -161,24 +158,6 @@ impl RegisterConfig {
     }
 }
 
-/// The first key path of `given` that the re-serialised config `known` lacks.
-fn unknown_key(given: &toml::Value, known: &toml::Value, prefix: &str) -> Option<String> {
-    let (toml::Value::Table(g), toml::Value::Table(k)) = (given, known) else { return None };
-    for (key, v) in g {
-        let path = if prefix.is_empty() { key.clone() } else { format!("{prefix}.{key}") };
-        match k.get(key) {
-            None if key == "template_frame" => {}
-            None => return Some(path),
-            Some(kv) => {
-                if let Some(bad) = unknown_key(v, kv, &path) {
-                    return Some(bad);
-                }
-            }
-        }
-    }
-    None
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -201,7 +180,11 @@ mod tests {
         assert_eq!([cfg.inner.frame.out, cfg.inner.frame.vis, cfg.inner.frame.cpl], [1.0, 1.0, 500.0]);
         assert_eq!(cfg.inner.epsilon_mm, 10.0);
         let err = RegisterConfig::from_toml("[inner.template]\ncpll = 3.0\n", p).unwrap_err().to_string();
-        assert!(err.contains("unknown key 'inner.template.cpll'"), "{err}");
+        assert!(err.contains("unknown field `cpll`") && err.contains("line 2"), "{err}");
+        for text in ["templat_frame = 3\n", "[trackin]\npose_iterations = 3\n", "[tracking]\npose_iteration = 3\n"] {
+            let err = RegisterConfig::from_toml(text, p).unwrap_err().to_string();
+            assert!(err.contains("unknown field") && err.contains("register.toml"), "{text}: {err}");
+        }
         let err = RegisterConfig::from_toml("inner_template_frames = 0\n", p).unwrap_err().to_string();
         assert!(err.contains("inner_template_frames must be ≥ 1") && err.contains("register.toml"), "{err}");
         let err = RegisterConfig::from_toml("[inner]\nepsilon_mm = -1.0\n", p).unwrap_err().to_string();

@@ -37,7 +37,7 @@ use std::collections::VecDeque;
 
 /// Settings of the mesh segmentation (a section of the registration config).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SegmentationConfig {
     /// A vertex needs at least this many (non-background) votes to be determined. Seed: 3.
     pub min_views: usize,

@@ -44,7 +44,7 @@ pub struct ShapeFit {
 
 /// Settings of the fit.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ShapeFitConfig {
     /// Cauchy scale of the robust residual (mm).
     pub robust_mm: f32,

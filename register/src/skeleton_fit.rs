@@ -36,7 +36,7 @@ use serde::{Deserialize, Serialize};
 
 /// Settings of the skeleton personalisation (the `register.tracking.skeleton` section).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SkeletonConfig {
     /// Measure bone lengths from the keypoints (off: the template rig as it is).
     pub enabled: bool,

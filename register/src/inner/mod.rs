@@ -122,7 +122,7 @@ use solver::{DistanceTerms, Pattern, Regulariser, solve};
 
 /// Weights of the template energy, Eq. 1 (lengths in mm, sums over vertices).
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct TemplateWeights {
     /// Clothing vertices of `V^Fu` inside `V^t` (Eq. 2).
     pub out: f32,
@@ -144,7 +144,7 @@ impl Default for TemplateWeights {
 
 /// Weights of the per-frame energy, Eq. 5.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct FrameWeights {
     /// Clothing vertices of the tracked surface closer than ε to the posed inner layer (Eq. 6).
     pub out: f32,
@@ -176,7 +176,7 @@ pub enum LaplacianTarget {
 
 /// Configuration of inner-layer estimation (the `register.inner` section).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct InnerConfig {
     pub template: TemplateWeights,
     pub frame: FrameWeights,

@@ -83,7 +83,7 @@ use rest_shape::personalise_with;
 /// Weights and iteration counts of the tracking stage (see the module notes for the energies).
 /// Distances in mm; energy weights multiply mean squared mm (or squared radians for the prior).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct TrackingConfig {
     // --- pose fit ---
     /// Keypoint-only Levenberg–Marquardt steps at the start of each pose fit.
