@@ -5,10 +5,9 @@ use crate::capture::{Capture, frame_name};
 use crate::error::{DataError, Result};
 use crate::hash::sha256_file;
 use crate::image::Image8;
-use crate::registered::RegisteredSequence;
+use crate::registered::{RegisteredSequence, Template};
 use crate::tensors::{HostTensor, TensorMap, write_tensors};
 use crate::unwrap::{seen_colour, texel_points};
-use geometry::camera::Camera;
 use geometry::lbs::{inverse_lbs, skinning_transforms, transforms_3x4};
 use geometry::mesh::TriMesh;
 use geometry::raster::{Fragments, rasterize};
@@ -116,190 +115,38 @@ fn build_into(
     out: &Path,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Manifest> {
-    // Registered frame f was captured as capture frame seq.capture_frames[f].
     let n = seq.num_frames();
-    if let Some(&f) = seq.capture_frames.iter().find(|&&f| f >= capture.meta.num_frames) {
-        return Err(DataError::invalid(
-            &seq.root,
-            format!(
-                "registered capture frame {f}, but the capture {} has {} frames",
-                capture.root.display(),
-                capture.meta.num_frames
-            ),
-        ));
-    }
-    if n == 0 {
-        return Err(DataError::invalid(&seq.root, "no registered frames"));
-    }
-    for (k, s) in [("geometry", opts.geometry_size), ("texture", opts.texture_size), ("ao", opts.ao_size)] {
-        if !s.is_power_of_two() || s < 8 {
-            return Err(DataError::invalid(out, format!("{k} size {s} must be a power of two ≥ 8")));
-        }
-    }
-    let cams: Vec<usize> = match &opts.cameras {
-        None => (0..capture.cameras.len()).collect(),
-        Some(names) => names
-            .iter()
-            .map(|c| {
-                capture
-                    .meta
-                    .cameras
-                    .iter()
-                    .position(|n| n == c)
-                    .ok_or_else(|| DataError::invalid(&capture.root, format!("no camera '{c}'")))
-            })
-            .collect::<Result<_>>()?,
-    };
-    let layer = |faces: &'static str| -> Result<LayerData> {
-        let t = if faces == "body" { &seq.body } else { &seq.garment };
+    check_inputs(capture, seq, opts, out)?;
+    let cams = camera_indices(capture, opts)?;
+    let layer = |t: &Template| -> Result<LayerData> {
         let nv = t.mesh.num_vertices();
         let m = |s| UvMapping::new(&t.mesh.faces, nv, &t.uv, s, s).map_err(DataError::from);
         Ok(LayerData { geo: m(opts.geometry_size)?, tex: m(opts.texture_size)?, ao: m(opts.ao_size)? })
     };
-    let layers = [layer("body")?, layer("clothing")?];
-
-    // Pass 1: unposed vertices of every frame (inverse LBS with the frame's pose) and their mean.
-    let head = seq.rig.index("Head");
-    let face_kp: Vec<usize> =
-        (0..capture.meta.keypoint_names.len()).filter(|&k| capture.meta.keypoint_on_surface[k]).collect();
-    let pass1: Vec<Result<([Vec<Vec3>; 2], Vec<Vec3>)>> = (0..n)
-        .into_par_iter()
-        .map(|f| {
-            let fk = forward_kinematics(&seq.rig, &seq.poses[f]);
-            let t = skinning_transforms(&seq.rig, &fk);
-            let b = inverse_lbs(&seq.body_vertices(f)?, &seq.body_weights, &t);
-            let g = inverse_lbs(&seq.garment_vertices(f)?, &seq.garment_weights, &t);
-            // Face keypoints in the head joint's frame.
-            let face = match head {
-                Some(h) if !face_kp.is_empty() => {
-                    let k3 = capture.read_keypoints3d(seq.capture_frames[f])?;
-                    face_kp.iter().map(|&k| fk.rotations[h].transpose() * (k3[k] - fk.positions[h])).collect()
-                }
-                _ => Vec::new(),
-            };
-            Ok(([b, g], face))
-        })
-        .collect();
-    let pass1: Vec<([Vec<Vec3>; 2], Vec<Vec3>)> = pass1.into_iter().collect::<Result<_>>()?;
-    let means: [Vec<Vec3>; 2] = [0, 1].map(|l| {
-        let nv = pass1[0].0[l].len();
-        let mut m = vec![Vec3::ZERO; nv];
-        for (v, _) in &pass1 {
-            m.iter_mut().zip(&v[l]).for_each(|(a, b)| *a += *b);
-        }
-        m.iter().map(|s| *s / n as f32).collect()
-    });
-    let face_mean: Vec<Vec3> =
-        (0..face_kp.len()).map(|k| pass1.iter().map(|(_, f)| f[k]).sum::<Vec3>() / n as f32).collect();
+    let layers = [layer(&seq.body)?, layer(&seq.garment)?];
+    let unposed = Unposed::of(capture, seq)?;
 
     let frames_dir = out.join("frames");
     std::fs::create_dir_all(&frames_dir).map_err(|e| DataError::io(&frames_dir, e))?;
     let done = std::sync::atomic::AtomicUsize::new(0);
     let n_val = ((n as f32 * opts.validation_fraction).round() as usize).min(n.saturating_sub(1));
-    let train_frames: Vec<usize> = (0..n - n_val).collect();
-    let cameras: Vec<&Camera> = cams.iter().map(|&c| &capture.cameras[c]).collect();
-    let (tsz, asz, gsz) = (opts.texture_size, opts.ao_size, opts.geometry_size);
+    let ctx = FrameContext { capture, seq, opts, cams: &cams, layers: &layers, unposed: &unposed };
     let sums: Vec<Result<Sums>> = (0..n)
         .into_par_iter()
         .map(|f| {
-            let pose = &seq.poses[f];
-            let fk = forward_kinematics(&seq.rig, pose);
-            let transforms = skinning_transforms(&seq.rig, &fk);
-            let posed = seq.frame_meshes(f)?;
-            let normals = [posed[0].vertex_normals(), posed[1].vertex_normals()];
-            let meshes: Vec<&TriMesh> = posed.iter().collect();
-            let views: Vec<(Image8, Fragments)> = cams
-                .iter()
-                .map(|&c| {
-                    Ok((capture.read_image(c, seq.capture_frames[f])?, rasterize(&capture.cameras[c], &meshes, false)))
-                })
-                .collect::<Result<_>>()?;
-            let bvhs = [TriangleBvh::new(&posed[0]), TriangleBvh::new(&posed[1])];
-            let occluders = [&bvhs[0], &bvhs[1]];
-            let root_t = fk.rotations[0].transpose();
-            let mut t = TensorMap::new();
-            let mut sums = Sums::default();
-            let is_train = f < n - n_val;
-            for (li, (ld, name)) in layers.iter().zip(LAYERS).enumerate() {
-                // Geometry: unposed, mean subtracted.
-                let unposed: Vec<Vec3> = pass1[f].0[li].iter().zip(&means[li]).map(|(a, b)| *a - *b).collect();
-                let geo = to_uv_vec3(&ld.geo, &unposed);
-                let geo_chw = geo.to_planar();
-                if is_train {
-                    for i in (0..gsz * gsz).filter(|&i| geo.mask[i]) {
-                        (0..3).for_each(|k| Sums::add(&mut sums.geo[li], k, geo.data[3 * i + k] as f64));
-                    }
-                }
-                t.insert(format!("{name}.geometry"), HostTensor::f32(&[3, gsz, gsz], &geo_chw));
-                t.insert(format!("{name}.vertices"), HostTensor::f32(&[unposed.len(), 3], &flat(&unposed)));
-                // Textures: unwrap each camera's image onto the texels it sees.
-                let nc = cameras.len();
-                let mut tex = vec![0u8; nc * 3 * tsz * tsz];
-                let mut vis = vec![0u8; nc * tsz * tsz];
-                let mut dirs = vec![0f32; nc * 3 * tsz * tsz];
-                let mut mean = vec![0f32; 3 * tsz * tsz];
-                let mut mean_w = vec![0f32; tsz * tsz];
-                let points = texel_points(&ld.tex, &posed[li].positions, &normals[li]);
-                for (i, &(p, nrm)) in points.iter().enumerate().filter_map(|(i, p)| p.as_ref().map(|p| (i, p))) {
-                    for (ci, cam) in cameras.iter().enumerate() {
-                        let d = root_t * (p - cam.centre()).normalize();
-                        for k in 0..3 {
-                            dirs[(ci * 3 + k) * tsz * tsz + i] = d[k];
-                        }
-                        let (im, frags) = &views[ci];
-                        let Some(c) = seen_colour(p, nrm, li, cam, im, frags, opts.visibility_tolerance_mm) else {
-                            continue;
-                        };
-                        vis[ci * tsz * tsz + i] = 1;
-                        for k in 0..3 {
-                            tex[(ci * 3 + k) * tsz * tsz + i] = c[k].round() as u8;
-                            mean[k * tsz * tsz + i] += c[k];
-                        }
-                        mean_w[i] += 1.0;
-                    }
-                }
-                let mean_u8: Vec<u8> = (0..3 * tsz * tsz)
-                    .map(|j| {
-                        let w = mean_w[j % (tsz * tsz)];
-                        if w > 0.0 { (mean[j] / w).round() as u8 } else { 0 }
-                    })
-                    .collect();
-                if is_train {
-                    for i in (0..tsz * tsz).filter(|&i| mean_w[i] > 0.0) {
-                        (0..3).for_each(|k| Sums::add(&mut sums.tex[li], k, mean_u8[k * tsz * tsz + i] as f64));
-                    }
-                }
-                t.insert(format!("{name}.texture_mean"), HostTensor::u8(&[3, tsz, tsz], mean_u8));
-                t.insert(format!("{name}.texture"), HostTensor::u8(&[nc, 3, tsz, tsz], tex));
-                t.insert(format!("{name}.visibility"), HostTensor::u8(&[nc, tsz, tsz], vis));
-                t.insert(format!("{name}.view_dir"), HostTensor::f16(&[nc, 3, tsz, tsz], &dirs));
-                // Ambient occlusion from both layers, per vertex, into UV space.
-                let ao = ambient_occlusion(
-                    &occluders,
-                    &posed[li].positions,
-                    &normals[li],
-                    opts.ao_rays,
-                    opts.ao_distance_mm,
-                    0.5,
-                );
-                let ao_map = to_uv(&ld.ao, &ao, 1);
-                t.insert(format!("{name}.ao"), HostTensor::f32(&[1, asz, asz], &ao_map.data));
-            }
-            t.insert("pose".into(), HostTensor::f32(&[pose.pose_vector().len()], &pose.pose_vector()));
-            let face: Vec<Vec3> = pass1[f].1.iter().zip(&face_mean).map(|(a, b)| *a - *b).collect();
-            t.insert("face".into(), HostTensor::f32(&[face.len() * 3], &flat(&face)));
-            t.insert("root_rotation".into(), HostTensor::f32(&[3, 3], &mat_rows(fk.rotations[0])));
-            let jt = transforms_3x4(&transforms);
-            t.insert("joint_transforms".into(), HostTensor::f32(&[seq.rig.len(), 3, 4], &jt));
+            let (t, sums) = ctx.frame_tensors(f)?;
             write_tensors(&frames_dir.join(format!("{}.safetensors", frame_name(f))), &t)?;
             progress(done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1, n);
-            Ok(if is_train { sums } else { Sums::default() })
+            // Normalisation statistics come from the training frames only.
+            Ok(if f < n - n_val { sums } else { Sums::default() })
         })
         .collect();
     let mut total = Sums::default();
     for s in sums {
         total.merge(&s?);
     }
+    write_tensors(&out.join("constants.safetensors"), &constants(&unposed.means, &layers))?;
+    seq.write_header(&out.join("registration"))?;
     let mut layer_info = BTreeMap::new();
     for (li, name) in LAYERS.iter().enumerate() {
         let t = if li == 0 { &seq.body } else { &seq.garment };
@@ -314,7 +161,248 @@ fn build_into(
         };
         layer_info.insert(name.to_string(), info);
     }
-    // Constants: per-layer mean shapes and UV coverage masks.
+    let manifest = Manifest {
+        format: FORMAT.into(),
+        version: 1,
+        units: "mm".into(),
+        capture: capture.root.display().to_string(),
+        registered: registered_label.to_string(),
+        frames: (0..n).collect(),
+        train_frames: (0..n - n_val).collect(),
+        validation_frames: (n - n_val..n).collect(),
+        cameras: cams.iter().map(|&c| capture.meta.cameras[c].clone()).collect(),
+        geometry_size: opts.geometry_size,
+        texture_size: opts.texture_size,
+        ao_size: opts.ao_size,
+        pose_dim: seq.poses[0].pose_vector().len(),
+        face_dim: unposed.face_keypoints.len() * 3,
+        num_joints: seq.rig.len(),
+        layers: layer_info,
+        hashes: input_hashes(capture, seq)?,
+        tensors: tensor_descriptions(),
+    };
+    crate::capture::write_json(&out.join("manifest.json"), &manifest)?;
+    Ok(manifest)
+}
+
+/// The registered frames must be capture frames, and the map sizes powers of two.
+fn check_inputs(capture: &Capture, seq: &RegisteredSequence, opts: &DatasetOptions, out: &Path) -> Result<()> {
+    // Registered frame f was captured as capture frame seq.capture_frames[f].
+    if let Some(&f) = seq.capture_frames.iter().find(|&&f| f >= capture.meta.num_frames) {
+        return Err(DataError::invalid(
+            &seq.root,
+            format!(
+                "registered capture frame {f}, but the capture {} has {} frames",
+                capture.root.display(),
+                capture.meta.num_frames
+            ),
+        ));
+    }
+    if seq.num_frames() == 0 {
+        return Err(DataError::invalid(&seq.root, "no registered frames"));
+    }
+    for (k, s) in [("geometry", opts.geometry_size), ("texture", opts.texture_size), ("ao", opts.ao_size)] {
+        if !s.is_power_of_two() || s < 8 {
+            return Err(DataError::invalid(out, format!("{k} size {s} must be a power of two ≥ 8")));
+        }
+    }
+    Ok(())
+}
+
+/// The capture cameras whose textures are stored (`opts.cameras` by name, or all).
+fn camera_indices(capture: &Capture, opts: &DatasetOptions) -> Result<Vec<usize>> {
+    match &opts.cameras {
+        None => Ok((0..capture.cameras.len()).collect()),
+        Some(names) => names
+            .iter()
+            .map(|c| {
+                capture
+                    .meta
+                    .cameras
+                    .iter()
+                    .position(|n| n == c)
+                    .ok_or_else(|| DataError::invalid(&capture.root, format!("no camera '{c}'")))
+            })
+            .collect(),
+    }
+}
+
+/// Pass 1: every frame's layers unposed (inverse LBS with the frame's pose) and their means; the
+/// face keypoints in the head joint's frame and their mean.
+struct Unposed {
+    /// Per frame: `[body, clothing]` unposed vertices, and the face keypoints.
+    frames: Vec<([Vec<Vec3>; 2], Vec<Vec3>)>,
+    means: [Vec<Vec3>; 2],
+    face_mean: Vec<Vec3>,
+    /// The capture's keypoints on the surface (the face's).
+    face_keypoints: Vec<usize>,
+}
+
+impl Unposed {
+    fn of(capture: &Capture, seq: &RegisteredSequence) -> Result<Unposed> {
+        let n = seq.num_frames();
+        let head = seq.rig.index("Head");
+        let face_keypoints: Vec<usize> =
+            (0..capture.meta.keypoint_names.len()).filter(|&k| capture.meta.keypoint_on_surface[k]).collect();
+        let frames: Vec<Result<([Vec<Vec3>; 2], Vec<Vec3>)>> = (0..n)
+            .into_par_iter()
+            .map(|f| {
+                let fk = forward_kinematics(&seq.rig, &seq.poses[f]);
+                let t = skinning_transforms(&seq.rig, &fk);
+                let b = inverse_lbs(&seq.body_vertices(f)?, &seq.body_weights, &t);
+                let g = inverse_lbs(&seq.garment_vertices(f)?, &seq.garment_weights, &t);
+                let face = match head {
+                    Some(h) if !face_keypoints.is_empty() => {
+                        let k3 = capture.read_keypoints3d(seq.capture_frames[f])?;
+                        face_keypoints
+                            .iter()
+                            .map(|&k| fk.rotations[h].transpose() * (k3[k] - fk.positions[h]))
+                            .collect()
+                    }
+                    _ => Vec::new(),
+                };
+                Ok(([b, g], face))
+            })
+            .collect();
+        let frames: Vec<([Vec<Vec3>; 2], Vec<Vec3>)> = frames.into_iter().collect::<Result<_>>()?;
+        let means: [Vec<Vec3>; 2] = [0, 1].map(|l| {
+            let nv = frames[0].0[l].len();
+            let mut m = vec![Vec3::ZERO; nv];
+            for (v, _) in &frames {
+                m.iter_mut().zip(&v[l]).for_each(|(a, b)| *a += *b);
+            }
+            m.iter().map(|s| *s / n as f32).collect()
+        });
+        let face_mean: Vec<Vec3> =
+            (0..face_keypoints.len()).map(|k| frames.iter().map(|(_, f)| f[k]).sum::<Vec3>() / n as f32).collect();
+        Ok(Unposed { frames, means, face_mean, face_keypoints })
+    }
+}
+
+/// What every frame's tensors are made from.
+struct FrameContext<'a> {
+    capture: &'a Capture,
+    seq: &'a RegisteredSequence,
+    opts: &'a DatasetOptions,
+    cams: &'a [usize],
+    layers: &'a [LayerData; 2],
+    unposed: &'a Unposed,
+}
+
+impl FrameContext<'_> {
+    /// One frame's tensors (the manifest's "tensors") and its contribution to the statistics.
+    fn frame_tensors(&self, f: usize) -> Result<(TensorMap, Sums)> {
+        let (capture, seq) = (self.capture, self.seq);
+        let pose = &seq.poses[f];
+        let fk = forward_kinematics(&seq.rig, pose);
+        let transforms = skinning_transforms(&seq.rig, &fk);
+        let posed = seq.frame_meshes(f)?;
+        let normals = [posed[0].vertex_normals(), posed[1].vertex_normals()];
+        let meshes: Vec<&TriMesh> = posed.iter().collect();
+        let views: Vec<(Image8, Fragments)> = self
+            .cams
+            .iter()
+            .map(|&c| {
+                Ok((capture.read_image(c, seq.capture_frames[f])?, rasterize(&capture.cameras[c], &meshes, false)))
+            })
+            .collect::<Result<_>>()?;
+        let bvhs = [TriangleBvh::new(&posed[0]), TriangleBvh::new(&posed[1])];
+        let scene = Scene { posed: &posed, normals: &normals, views: &views, occluders: [&bvhs[0], &bvhs[1]] };
+        let root_t = fk.rotations[0].transpose();
+        let mut t = TensorMap::new();
+        let mut sums = Sums::default();
+        for li in 0..2 {
+            self.layer_tensors(f, li, &scene, root_t, &mut t, &mut sums);
+        }
+        t.insert("pose".into(), HostTensor::f32(&[pose.pose_vector().len()], &pose.pose_vector()));
+        let face: Vec<Vec3> =
+            self.unposed.frames[f].1.iter().zip(&self.unposed.face_mean).map(|(a, b)| *a - *b).collect();
+        t.insert("face".into(), HostTensor::f32(&[face.len() * 3], &flat(&face)));
+        t.insert("root_rotation".into(), HostTensor::f32(&[3, 3], &mat_rows(fk.rotations[0])));
+        let jt = transforms_3x4(&transforms);
+        t.insert("joint_transforms".into(), HostTensor::f32(&[seq.rig.len(), 3, 4], &jt));
+        Ok((t, sums))
+    }
+
+    /// Layer `li`'s maps of frame `f`: geometry (unposed, mean subtracted), each camera's
+    /// unwrapped texture with visibility and view directions, the mean-view texture, ambient
+    /// occlusion from both layers.
+    fn layer_tensors(&self, f: usize, li: usize, scene: &Scene, root_t: Mat3, t: &mut TensorMap, sums: &mut Sums) {
+        let (ld, name) = (&self.layers[li], LAYERS[li]);
+        let (tsz, asz, gsz) = (self.opts.texture_size, self.opts.ao_size, self.opts.geometry_size);
+        let unposed: Vec<Vec3> =
+            self.unposed.frames[f].0[li].iter().zip(&self.unposed.means[li]).map(|(a, b)| *a - *b).collect();
+        let geo = to_uv_vec3(&ld.geo, &unposed);
+        for i in (0..gsz * gsz).filter(|&i| geo.mask[i]) {
+            (0..3).for_each(|k| Sums::add(&mut sums.geo[li], k, geo.data[3 * i + k] as f64));
+        }
+        t.insert(format!("{name}.geometry"), HostTensor::f32(&[3, gsz, gsz], &geo.to_planar()));
+        t.insert(format!("{name}.vertices"), HostTensor::f32(&[unposed.len(), 3], &flat(&unposed)));
+        // Textures: unwrap each camera's image onto the texels it sees.
+        let nc = self.cams.len();
+        let mut tex = vec![0u8; nc * 3 * tsz * tsz];
+        let mut vis = vec![0u8; nc * tsz * tsz];
+        let mut dirs = vec![0f32; nc * 3 * tsz * tsz];
+        let mut mean = vec![0f32; 3 * tsz * tsz];
+        let mut mean_w = vec![0f32; tsz * tsz];
+        let points = texel_points(&ld.tex, &scene.posed[li].positions, &scene.normals[li]);
+        for (i, &(p, nrm)) in points.iter().enumerate().filter_map(|(i, p)| p.as_ref().map(|p| (i, p))) {
+            for (ci, &c) in self.cams.iter().enumerate() {
+                let cam = &self.capture.cameras[c];
+                let d = root_t * (p - cam.centre()).normalize();
+                for k in 0..3 {
+                    dirs[(ci * 3 + k) * tsz * tsz + i] = d[k];
+                }
+                let (im, frags) = &scene.views[ci];
+                let Some(c) = seen_colour(p, nrm, li, cam, im, frags, self.opts.visibility_tolerance_mm) else {
+                    continue;
+                };
+                vis[ci * tsz * tsz + i] = 1;
+                for k in 0..3 {
+                    tex[(ci * 3 + k) * tsz * tsz + i] = c[k].round() as u8;
+                    mean[k * tsz * tsz + i] += c[k];
+                }
+                mean_w[i] += 1.0;
+            }
+        }
+        let mean_u8: Vec<u8> = (0..3 * tsz * tsz)
+            .map(|j| {
+                let w = mean_w[j % (tsz * tsz)];
+                if w > 0.0 { (mean[j] / w).round() as u8 } else { 0 }
+            })
+            .collect();
+        for i in (0..tsz * tsz).filter(|&i| mean_w[i] > 0.0) {
+            (0..3).for_each(|k| Sums::add(&mut sums.tex[li], k, mean_u8[k * tsz * tsz + i] as f64));
+        }
+        t.insert(format!("{name}.texture_mean"), HostTensor::u8(&[3, tsz, tsz], mean_u8));
+        t.insert(format!("{name}.texture"), HostTensor::u8(&[nc, 3, tsz, tsz], tex));
+        t.insert(format!("{name}.visibility"), HostTensor::u8(&[nc, tsz, tsz], vis));
+        t.insert(format!("{name}.view_dir"), HostTensor::f16(&[nc, 3, tsz, tsz], &dirs));
+        // Ambient occlusion from both layers, per vertex, into UV space.
+        let (opts, layer) = (self.opts, &scene.posed[li]);
+        let ao = ambient_occlusion(
+            &scene.occluders,
+            &layer.positions,
+            &scene.normals[li],
+            opts.ao_rays,
+            opts.ao_distance_mm,
+            0.5,
+        );
+        t.insert(format!("{name}.ao"), HostTensor::f32(&[1, asz, asz], &to_uv(&ld.ao, &ao, 1).data));
+    }
+}
+
+/// One frame's posed layers, their normals, each camera's photo and fragments, and the layers'
+/// trees (the occluders of the ambient occlusion).
+struct Scene<'a> {
+    posed: &'a [TriMesh],
+    normals: &'a [Vec<Vec3>; 2],
+    views: &'a [(Image8, Fragments)],
+    occluders: [&'a TriangleBvh; 2],
+}
+
+/// Per-layer mean shapes and UV coverage masks.
+fn constants(means: &[Vec<Vec3>; 2], layers: &[LayerData; 2]) -> TensorMap {
     let mut constants = TensorMap::new();
     for (li, name) in LAYERS.iter().enumerate() {
         constants.insert(format!("{name}.mean"), HostTensor::f32(&[means[li].len(), 3], &flat(&means[li])));
@@ -324,8 +412,12 @@ fn build_into(
             constants.insert(format!("{name}.{kind}_mask"), HostTensor::u8(&[s, s], mask));
         }
     }
-    write_tensors(&out.join("constants.safetensors"), &constants)?;
-    seq.write_header(&out.join("registration"))?;
+    constants
+}
+
+/// SHA-256 of the capture's and the registration's files; a synthetic capture adds the hashes of
+/// the real assets it was made from.
+fn input_hashes(capture: &Capture, seq: &RegisteredSequence) -> Result<BTreeMap<String, String>> {
     let mut hashes = BTreeMap::new();
     for (k, p) in [
         ("capture.json", capture.root.join("capture.json")),
@@ -337,7 +429,6 @@ fn build_into(
     ] {
         hashes.insert(k.to_string(), sha256_file(&p)?);
     }
-    // A synthetic capture records the hashes of the real assets it was made from.
     let assets = capture.root.join("gt/assets.json");
     if assets.is_file() {
         let text = std::fs::read_to_string(&assets).map_err(|e| DataError::io(&assets, e))?;
@@ -345,6 +436,11 @@ fn build_into(
             serde_json::from_str(&text).map_err(|e| DataError::invalid(&assets, e.to_string()))?;
         hashes.extend(a.into_iter().map(|(k, v)| (format!("asset:{k}"), v)));
     }
+    Ok(hashes)
+}
+
+/// The manifest's description of every frame tensor.
+fn tensor_descriptions() -> BTreeMap<String, String> {
     let mut tensors: BTreeMap<String, String> = LAYERS.iter().flat_map(|l| tensor_docs(l)).collect();
     tensors.insert("pose".into(), "[P] f32: local joint rotations (axis-angle, rad) of the non-root joints".into());
     tensors.insert(
@@ -356,28 +452,7 @@ fn build_into(
         "joint_transforms".into(),
         "[J, 3, 4] f32: LBS transforms v ↦ R_j (v − p_j) + x_j as [R | t], mm".into(),
     );
-    let manifest = Manifest {
-        format: FORMAT.into(),
-        version: 1,
-        units: "mm".into(),
-        capture: capture.root.display().to_string(),
-        registered: registered_label.to_string(),
-        frames: (0..n).collect(),
-        train_frames,
-        validation_frames: (n - n_val..n).collect(),
-        cameras: cams.iter().map(|&c| capture.meta.cameras[c].clone()).collect(),
-        geometry_size: gsz,
-        texture_size: tsz,
-        ao_size: asz,
-        pose_dim: seq.poses[0].pose_vector().len(),
-        face_dim: face_kp.len() * 3,
-        num_joints: seq.rig.len(),
-        layers: layer_info,
-        hashes,
-        tensors,
-    };
-    crate::capture::write_json(&out.join("manifest.json"), &manifest)?;
-    Ok(manifest)
+    tensors
 }
 
 fn flat(v: &[Vec3]) -> Vec<f32> {
