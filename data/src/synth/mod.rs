@@ -114,101 +114,171 @@ fn synthesize_into(
     let start = std::time::Instant::now();
     let subject = Subject::build(cfg, assets)?;
     let (source_frames, poses) = clip_poses(cfg, &subject, assets)?;
-    let cameras = capture_cameras(cfg);
-    let parts = PartSegmentation::load(&assets.segmentation_png, &assets.segmentation_yaml)?;
-    let body = &subject.body;
-    let garment = &subject.garment;
-    let hips_y = body.rig.rest[0].y;
-    let kinds = body_surface_kinds(body, &parts, hips_y + cfg.garment.hem_above_hips_mm + 10.0);
-    let body_tex = body_texture(&body.uv, &kinds, cfg.render.texture_size);
-    let garment_tex = garment_texture(cfg.render.texture_size, cfg.render.garment_print);
-    let body_face_labels: Vec<u8> = kinds
-        .iter()
-        .zip(&body.uv.face_uvs)
-        .map(|(k, t)| match k {
-            SurfaceKind::Trousers => 3,
-            _ => {
-                let uv = t.iter().map(|&i| body.uv.uvs[i as usize]).sum::<geometry::Vec2>() / 3.0;
-                label_of_part(&parts, parts.part_at(uv))
-            }
-        })
-        .collect();
-    let garment_face_labels = vec![1u8; garment.mesh.faces.len()];
-
+    let studio = Studio::new(cfg, assets, &subject, out)?;
     std::fs::create_dir_all(out).map_err(|e| DataError::io(out, e))?;
-    let mut keypoint_names = body.rig.names.clone();
-    keypoint_names.extend((0..subject.landmarks.len()).map(|i| format!("face{i:02}")));
-    let mut on_surface = vec![false; body.rig.len()];
-    on_surface.extend(vec![true; subject.landmarks.len()]);
-    let meta = CaptureMeta {
-        format: FORMAT.into(),
-        version: 1,
-        units: "mm".into(),
-        fps: cfg.motion.fps,
-        num_frames: poses.len(),
-        image_width: cfg.cameras.width,
-        image_height: cfg.cameras.height,
-        cameras: cameras.iter().map(|c| c.name.clone()).collect(),
-        labels: capture_labels().into_iter().map(|(k, v)| (k, v.to_string())).collect(),
-        keypoint_names,
-        keypoint_on_surface: on_surface.clone(),
-        synthetic: true,
-        source: "twolayer synth: MakeHuman body (CC0), CMU motion capture (mocap.cs.cmu.edu)".into(),
-    };
-    write_json(&out.join("capture.json"), &meta)?;
-    write_json(&out.join("cameras.json"), &cameras)?;
-    let gt = out.join("gt");
-    write_json(&gt.join("synth.json"), cfg)?;
-    write_json(
-        &gt.join("subject.json"),
-        &serde_json::json!({
-            "units": "mm",
-            "garment_to_body": garment.to_body,
-            "garment_body_faces": garment.body_faces,
-            "face_landmarks": subject.landmarks,
-            "face_units": subject.face_units.iter().map(|u| u.name.clone()).collect::<Vec<_>>(),
-            "body_clothing_labels": garment.body_labels(),
-        }),
-    )?;
-    let bvh_path = cfg.motion.bvh.clone().unwrap_or_else(|| assets.bvh.clone());
-    let mut inputs = vec![
-        assets.base_obj.clone(),
-        assets.rig.clone(),
-        assets.weights.clone(),
-        bvh_path,
-        assets.segmentation_png.clone(),
-    ];
-    inputs.extend(cfg.subject.shape.keys().map(|n| assets.targets_dir.join(format!("{n}.target.gz"))));
-    inputs.extend(cfg.subject.expression_units.iter().map(|n| assets.faceunits_dir.join(format!("{n}.target"))));
-    let hashes: BTreeMap<String, String> = inputs
-        .iter()
-        .map(|p| Ok((p.file_name().unwrap_or_default().to_string_lossy().into_owned(), crate::hash::sha256_file(p)?)))
-        .collect::<Result<_>>()?;
-    write_json(&gt.join("assets.json"), &hashes)?;
-    body_tex.to_image().write(&gt.join("textures/body.png"))?;
-    garment_tex.to_image().write(&gt.join("textures/garment.png"))?;
-    // Ground truth in the registered-sequence layout, so the dataset builder reads it like a registration.
-    RegisteredSequence {
-        root: gt.clone(),
-        rig: body.rig.clone(),
-        body: Template { mesh: body.mesh.clone(), uv: body.uv.clone() },
-        body_weights: body.weights.clone(),
-        garment: Template { mesh: garment.mesh.clone(), uv: garment.uv.clone() },
-        garment_weights: garment.weights.clone(),
-        garment_to_body: garment.to_body.clone(),
-        poses: poses.clone(),
-        capture_frames: (0..poses.len()).collect(),
-    }
-    .write_header(&gt)?;
-
+    studio.write_header(assets, &poses)?;
     let dt = 1.0 / cfg.motion.fps;
     let mut dynamics: Option<GarmentDynamics> = None;
     let mut expressions = Vec::with_capacity(poses.len());
     let mut scan_points = 0usize;
-    let noise3 = Normal::new(0.0, cfg.detector.keypoint_3d_noise_mm.max(1e-9)).expect("σ > 0");
     for (f, pose) in poses.iter().enumerate() {
         let weights = subject.expression_weights(f as f32 * dt);
-        let rest = subject.rest_body(&weights);
+        scan_points += studio.frame(f, pose, &weights, &mut dynamics)?;
+        expressions.push(weights);
+        progress(f + 1, poses.len());
+    }
+    write_json(
+        &out.join("gt/motion.json"),
+        &serde_json::json!({ "source_frames": source_frames, "expression_units": cfg.subject.expression_units, "expression_weights": expressions }),
+    )?;
+    let summary = SynthSummary {
+        frames: poses.len(),
+        cameras: studio.cameras.len(),
+        width: cfg.cameras.width,
+        height: cfg.cameras.height,
+        body_vertices: subject.body.mesh.num_vertices(),
+        garment_vertices: subject.garment.mesh.num_vertices(),
+        scan_points_mean: scan_points as f64 / poses.len().max(1) as f64,
+        bytes: dir_size(out),
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    write_json(&out.join("gt/summary.json"), &summary)?;
+    Ok(summary)
+}
+
+/// What every frame is made with: the subject, the cameras, both layers' textures and per-face
+/// labels, which keypoints lie on the surface, and where the capture goes.
+struct Studio<'a> {
+    cfg: &'a SynthConfig,
+    subject: &'a Subject,
+    cameras: Vec<Camera>,
+    body_tex: texture::Texture,
+    garment_tex: texture::Texture,
+    body_face_labels: Vec<u8>,
+    garment_face_labels: Vec<u8>,
+    /// Per keypoint (the rig's joints, then the face landmarks): on the body surface.
+    on_surface: Vec<bool>,
+    out: &'a Path,
+}
+
+impl<'a> Studio<'a> {
+    fn new(cfg: &'a SynthConfig, assets: &AssetPaths, subject: &'a Subject, out: &'a Path) -> Result<Studio<'a>> {
+        let parts = PartSegmentation::load(&assets.segmentation_png, &assets.segmentation_yaml)?;
+        let body = &subject.body;
+        let hips_y = body.rig.rest[0].y;
+        let kinds = body_surface_kinds(body, &parts, hips_y + cfg.garment.hem_above_hips_mm + 10.0);
+        let body_face_labels: Vec<u8> = kinds
+            .iter()
+            .zip(&body.uv.face_uvs)
+            .map(|(k, t)| match k {
+                SurfaceKind::Trousers => 3,
+                _ => {
+                    let uv = t.iter().map(|&i| body.uv.uvs[i as usize]).sum::<geometry::Vec2>() / 3.0;
+                    label_of_part(&parts, parts.part_at(uv))
+                }
+            })
+            .collect();
+        let mut on_surface = vec![false; body.rig.len()];
+        on_surface.extend(vec![true; subject.landmarks.len()]);
+        Ok(Studio {
+            cfg,
+            subject,
+            cameras: capture_cameras(cfg),
+            body_tex: body_texture(&body.uv, &kinds, cfg.render.texture_size),
+            garment_tex: garment_texture(cfg.render.texture_size, cfg.render.garment_print),
+            body_face_labels,
+            garment_face_labels: vec![1u8; subject.garment.mesh.faces.len()],
+            on_surface,
+            out,
+        })
+    }
+
+    /// `capture.json`, `cameras.json` and the ground truth's constant files: the config, the
+    /// subject, the hashes of the real assets used, the textures, the registered-sequence header.
+    fn write_header(&self, assets: &AssetPaths, poses: &[Pose]) -> Result<()> {
+        let (cfg, out) = (self.cfg, self.out);
+        let (body, garment) = (&self.subject.body, &self.subject.garment);
+        let mut keypoint_names = body.rig.names.clone();
+        keypoint_names.extend((0..self.subject.landmarks.len()).map(|i| format!("face{i:02}")));
+        let meta = CaptureMeta {
+            format: FORMAT.into(),
+            version: 1,
+            units: "mm".into(),
+            fps: cfg.motion.fps,
+            num_frames: poses.len(),
+            image_width: cfg.cameras.width,
+            image_height: cfg.cameras.height,
+            cameras: self.cameras.iter().map(|c| c.name.clone()).collect(),
+            labels: capture_labels().into_iter().map(|(k, v)| (k, v.to_string())).collect(),
+            keypoint_names,
+            keypoint_on_surface: self.on_surface.clone(),
+            synthetic: true,
+            source: "twolayer synth: MakeHuman body (CC0), CMU motion capture (mocap.cs.cmu.edu)".into(),
+        };
+        write_json(&out.join("capture.json"), &meta)?;
+        write_json(&out.join("cameras.json"), &self.cameras)?;
+        let gt = out.join("gt");
+        write_json(&gt.join("synth.json"), cfg)?;
+        write_json(
+            &gt.join("subject.json"),
+            &serde_json::json!({
+                "units": "mm",
+                "garment_to_body": garment.to_body,
+                "garment_body_faces": garment.body_faces,
+                "face_landmarks": self.subject.landmarks,
+                "face_units": self.subject.face_units.iter().map(|u| u.name.clone()).collect::<Vec<_>>(),
+                "body_clothing_labels": garment.body_labels(),
+            }),
+        )?;
+        let bvh_path = cfg.motion.bvh.clone().unwrap_or_else(|| assets.bvh.clone());
+        let mut inputs = vec![
+            assets.base_obj.clone(),
+            assets.rig.clone(),
+            assets.weights.clone(),
+            bvh_path,
+            assets.segmentation_png.clone(),
+        ];
+        inputs.extend(cfg.subject.shape.keys().map(|n| assets.targets_dir.join(format!("{n}.target.gz"))));
+        inputs.extend(cfg.subject.expression_units.iter().map(|n| assets.faceunits_dir.join(format!("{n}.target"))));
+        let hashes: BTreeMap<String, String> = inputs
+            .iter()
+            .map(|p| {
+                Ok((p.file_name().unwrap_or_default().to_string_lossy().into_owned(), crate::hash::sha256_file(p)?))
+            })
+            .collect::<Result<_>>()?;
+        write_json(&gt.join("assets.json"), &hashes)?;
+        self.body_tex.to_image().write(&gt.join("textures/body.png"))?;
+        self.garment_tex.to_image().write(&gt.join("textures/garment.png"))?;
+        // Ground truth in the registered-sequence layout, so the dataset builder reads it like a registration.
+        RegisteredSequence {
+            root: gt.clone(),
+            rig: body.rig.clone(),
+            body: Template { mesh: body.mesh.clone(), uv: body.uv.clone() },
+            body_weights: body.weights.clone(),
+            garment: Template { mesh: garment.mesh.clone(), uv: garment.uv.clone() },
+            garment_weights: garment.weights.clone(),
+            garment_to_body: garment.to_body.clone(),
+            poses: poses.to_vec(),
+            capture_frames: (0..poses.len()).collect(),
+        }
+        .write_header(&gt)
+    }
+
+    /// Frame `f`: the body posed with its expression, the garment stepped by its dynamics (the
+    /// state carried from frame to frame in `dynamics`), every camera's photo and labels, the 2-D
+    /// and 3-D keypoints with detector noise, the fused scan and the ground-truth meshes. Returns
+    /// the scan's point count.
+    fn frame(
+        &self,
+        f: usize,
+        pose: &Pose,
+        expression: &[f32],
+        dynamics: &mut Option<GarmentDynamics>,
+    ) -> Result<usize> {
+        let (cfg, out) = (self.cfg, self.out);
+        let (body, garment) = (&self.subject.body, &self.subject.garment);
+        let dt = 1.0 / cfg.motion.fps;
+        let rest = self.subject.rest_body(expression);
         let posed_body = TriMesh::new(pose_vertices(&body.rig, &body.weights, &rest, pose), body.mesh.faces.clone());
         let target = pose_vertices(&body.rig, &garment.weights, &garment.mesh.positions, pose);
         let body_bvh = TriangleBvh::new(&posed_body);
@@ -228,24 +298,25 @@ fn synthesize_into(
                 uv: &body.uv,
                 normals: &bn,
                 ao: &body_ao,
-                texture: &body_tex,
-                face_labels: &body_face_labels,
+                texture: &self.body_tex,
+                face_labels: &self.body_face_labels,
             },
             Layer {
                 mesh: &posed_garment,
                 uv: &garment.uv,
                 normals: &gn,
                 ao: &garment_ao,
-                texture: &garment_tex,
-                face_labels: &garment_face_labels,
+                texture: &self.garment_tex,
+                face_labels: &self.garment_face_labels,
             },
         ];
         // Keypoints: joints and face landmarks (ground truth, then detector noise).
         let fk = forward_kinematics(&body.rig, pose);
         let mut kp: Vec<Vec3> = fk.positions.clone();
-        kp.extend(subject.landmarks.iter().map(|&v| posed_body.positions[v as usize]));
+        kp.extend(self.subject.landmarks.iter().map(|&v| posed_body.positions[v as usize]));
         let name = frame_name(f);
-        let per_camera: Vec<Result<(Vec<(Vec3, Vec3)>, Vec<render::Keypoint2d>)>> = cameras
+        let per_camera: Vec<Result<(Vec<(Vec3, Vec3)>, Vec<render::Keypoint2d>)>> = self
+            .cameras
             .par_iter()
             .enumerate()
             .map(|(ci, cam)| {
@@ -254,21 +325,21 @@ fn synthesize_into(
                 view.rgb.write(&out.join("images").join(&cam.name).join(format!("{name}.png")))?;
                 let labels = corrupt_labels(&view.labels, &cfg.detector, &mut rng);
                 labels.write(&out.join("segmentation").join(&cam.name).join(format!("{name}.png")))?;
-                let k2 = keypoints_2d(cam, &view.frags, &kp, &on_surface, &cfg.detector, &mut rng);
+                let k2 = keypoints_2d(cam, &view.frags, &kp, &self.on_surface, &cfg.detector, &mut rng);
                 Ok((scan::depth_points(cam, &view.frags, &cfg.scan, &mut rng), k2))
             })
             .collect();
         let mut k2d = BTreeMap::new();
         let mut all_points = Vec::new();
-        for (cam, r) in cameras.iter().zip(per_camera) {
+        for (cam, r) in self.cameras.iter().zip(per_camera) {
             let (pts, k2) = r?;
             all_points.extend(pts);
             k2d.insert(cam.name.clone(), k2.iter().map(|k| (k.x, k.y, k.visible)).collect::<Vec<_>>());
         }
         let (sp, sn) = scan::fuse(all_points, cfg.scan.voxel_mm);
-        scan_points += sp.len();
         write_ply(&out.join("scans").join(format!("{name}.ply")), &sp, Some(&sn), &[])?;
         write_json(&out.join("keypoints2d").join(format!("{name}.json")), &k2d)?;
+        let noise3 = Normal::new(0.0, cfg.detector.keypoint_3d_noise_mm.max(1e-9)).expect("σ > 0");
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ ((f as u64) << 20) ^ 0x3D);
         let k3: Vec<[f32; 3]> = kp
             .iter()
@@ -277,27 +348,9 @@ fn synthesize_into(
             })
             .collect();
         write_json(&out.join("keypoints3d").join(format!("{name}.json")), &k3)?;
-        RegisteredSequence::write_frame(&gt, f, &posed_body, &posed_garment)?;
-        expressions.push(weights);
-        progress(f + 1, poses.len());
+        RegisteredSequence::write_frame(&out.join("gt"), f, &posed_body, &posed_garment)?;
+        Ok(sp.len())
     }
-    write_json(
-        &gt.join("motion.json"),
-        &serde_json::json!({ "source_frames": source_frames, "expression_units": cfg.subject.expression_units, "expression_weights": expressions }),
-    )?;
-    let summary = SynthSummary {
-        frames: poses.len(),
-        cameras: cameras.len(),
-        width: cfg.cameras.width,
-        height: cfg.cameras.height,
-        body_vertices: body.mesh.num_vertices(),
-        garment_vertices: garment.mesh.num_vertices(),
-        scan_points_mean: scan_points as f64 / poses.len().max(1) as f64,
-        bytes: dir_size(out),
-        seconds: start.elapsed().as_secs_f64(),
-    };
-    write_json(&gt.join("summary.json"), &summary)?;
-    Ok(summary)
 }
 
 /// Total size of the files under a folder.
