@@ -2,12 +2,12 @@
 //! module): the block sparsity pattern, the linearised distance terms and the iteration.
 
 use super::{InnerConfig, SolveReport};
-use geometry::mesh::TriMesh;
-use geometry::spatial::TriangleBvh;
 use faer::Side;
 use faer::prelude::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use geometry::mesh::TriMesh;
+use geometry::spatial::TriangleBvh;
 use glam::{DMat3, DVec3, Vec3};
 use rayon::prelude::*;
 
@@ -252,6 +252,10 @@ pub(super) fn linearise(
     Some(Linearised { face: hit.face, corners: f, h, c, residual: n.dot(dir) - offset })
 }
 
+/// Levenberg–Marquardt on the inner layer's energy with the E_out penalty continuation. One
+/// loop of ~130 lines on purpose: the step, its halvings, the damping and the continuation share
+/// the iterate, its mesh and tree, and the held hinge planes (the parts that do not are
+/// [`record_violations`] and [`normal_equations`]).
 pub(super) fn solve(
     pattern: &Pattern,
     faces: &[[u32; 3]],
@@ -339,25 +343,7 @@ pub(super) fn solve(
         lambda = (lambda / 10.0).max(cfg.damping as f64);
         accepted = Some((y.clone(), parts));
         // E_out at the current iterate.
-        let (mut worst, mut worst_continued, mut violating, mut vis_sum, mut vis_n) =
-            (0.0f64, 0.0f64, 0usize, 0.0f64, 0usize);
-        for (j, (l, &clothing)) in lin.iter().zip(terms.labels).enumerate() {
-            let Some(l) = l else { continue };
-            if clothing {
-                worst = worst.max(-l.residual);
-                if continued(terms, l, outlier[j]) {
-                    worst_continued = worst_continued.max(-l.residual);
-                }
-                violating += (l.residual < -1e-3) as usize;
-            } else {
-                vis_sum += l.residual.abs();
-                vis_n += 1;
-            }
-        }
-        report.max_violation_mm = worst.max(0.0) as f32;
-        report.violating = violating;
-        report.visible_mean_mm = (vis_sum / vis_n.max(1) as f64) as f32;
-        report.out_weight = hinge as f32;
+        let worst_continued = record_violations(&mut report, terms, &lin, &outlier, hinge);
         // Penalty continuation: grow w_out while E_out is violated (with `enforce_out`).
         let can_grow =
             cfg.enforce_out && worst_continued > cfg.out_tolerance_mm as f64 && hinge < cfg.out_max_weight as f64;
@@ -372,44 +358,8 @@ pub(super) fn solve(
             hinge = (hinge * cfg.out_growth as f64).min(cfg.out_max_weight as f64);
             report.out_weight = hinge as f32;
         }
-        // Normal equations: (K ⊗ I + λ I + Σ w h hᵀ) Y = B + λ Y_cur − Σ w h c.
-        blocks.par_iter_mut().zip(&reg.k).for_each(|(blk, &k)| *blk = [k, 0.0, 0.0, 0.0, k, 0.0, 0.0, 0.0, k]);
-        for a in 0..n {
-            let blk = &mut blocks[pattern.diag[a]];
-            blk[0] += lambda;
-            blk[4] += lambda;
-            blk[8] += lambda;
-            let r = reg.b[a] + y[a] * lambda;
-            rhs[3 * a..3 * a + 3].copy_from_slice(&r.to_array());
-        }
-        // Terms of this iteration: every target's current closest point (clothing ones with the
-        // hinge on where violated, or held last time and still within the band) plus, for
-        // clothing targets, the planes that held them last time on other faces.
-        let mut extra: Vec<Vec<Linearised>> = vec![Vec::new(); terms.targets.len()];
-        let mut active = vec![false; terms.targets.len()];
-        for (j, (l, &clothing)) in lin.iter().zip(terms.labels).enumerate() {
-            let Some(l) = l else { continue };
-            if !clothing {
-                add_term(pattern, &mut blocks, &mut rhs, l, terms.vis);
-                continue;
-            }
-            let was = held[j].iter().any(|h| h.face == l.face);
-            active[j] = l.residual < 0.0 || (was && l.residual < HINGE_BAND_MM);
-            let w_out = if continued(terms, l, outlier[j]) { hinge } else { terms.hinge };
-            add_term(pattern, &mut blocks, &mut rhs, l, terms.always + if active[j] { w_out } else { 0.0 });
-            for h in held[j].iter().filter(|h| h.face != l.face) {
-                if h.eval(&y) < HINGE_BAND_MM {
-                    add_term(
-                        pattern,
-                        &mut blocks,
-                        &mut rhs,
-                        h,
-                        if continued(terms, h, outlier[j]) { hinge } else { terms.hinge },
-                    );
-                    extra[j].push(h.clone());
-                }
-            }
-        }
+        let (mut extra, active) =
+            normal_equations(pattern, reg, terms, &lin, &held, &outlier, &y, lambda, hinge, &mut blocks, &mut rhs);
         values.par_iter_mut().zip(&pattern.src).for_each(|(v, &s)| *v = blocks[s / 9][s % 9]);
         let sym = SymbolicSparseColMatRef::new_checked(3 * n, 3 * n, &pattern.col_ptr, None, &pattern.row_idx);
         let llt = Llt::try_new_with_symbolic(pattern.symbolic.clone(), SparseColMatRef::new(sym, &values), Side::Lower)
@@ -438,4 +388,87 @@ pub(super) fn solve(
         bvh.refit(&mesh.positions);
     }
     (y, report)
+}
+
+/// Records E_out's state at the current iterate in `report` (the worst violation, the violating
+/// count, the visible targets' mean distance, the hinge weight); returns the worst violation of
+/// the continued targets.
+fn record_violations(
+    report: &mut SolveReport,
+    terms: &DistanceTerms,
+    lin: &[Option<Linearised>],
+    outlier: &[bool],
+    hinge: f64,
+) -> f64 {
+    let (mut worst, mut worst_continued, mut violating, mut vis_sum, mut vis_n) =
+        (0.0f64, 0.0f64, 0usize, 0.0f64, 0usize);
+    for (j, (l, &clothing)) in lin.iter().zip(terms.labels).enumerate() {
+        let Some(l) = l else { continue };
+        if clothing {
+            worst = worst.max(-l.residual);
+            if continued(terms, l, outlier[j]) {
+                worst_continued = worst_continued.max(-l.residual);
+            }
+            violating += (l.residual < -1e-3) as usize;
+        } else {
+            vis_sum += l.residual.abs();
+            vis_n += 1;
+        }
+    }
+    report.max_violation_mm = worst.max(0.0) as f32;
+    report.violating = violating;
+    report.visible_mean_mm = (vis_sum / vis_n.max(1) as f64) as f32;
+    report.out_weight = hinge as f32;
+    worst_continued
+}
+
+/// The normal equations of one Gauss–Newton step into `blocks` / `rhs`:
+/// `(K ⊗ I + λ I + Σ w h hᵀ) Y = B + λ Y_cur − Σ w h c`. The terms: every target's current
+/// closest point (clothing ones with the hinge on where violated, or held last time and still
+/// within the band) plus, for clothing targets, the planes that held them last time on other
+/// faces. Returns those planes per target and which clothing targets' hinges are on.
+#[allow(clippy::too_many_arguments)]
+fn normal_equations(
+    pattern: &Pattern,
+    reg: &Regulariser,
+    terms: &DistanceTerms,
+    lin: &[Option<Linearised>],
+    held: &[Vec<Linearised>],
+    outlier: &[bool],
+    y: &[DVec3],
+    lambda: f64,
+    hinge: f64,
+    blocks: &mut [[f64; 9]],
+    rhs: &mut [f64],
+) -> (Vec<Vec<Linearised>>, Vec<bool>) {
+    let n = pattern.n;
+    blocks.par_iter_mut().zip(&reg.k).for_each(|(blk, &k)| *blk = [k, 0.0, 0.0, 0.0, k, 0.0, 0.0, 0.0, k]);
+    for a in 0..n {
+        let blk = &mut blocks[pattern.diag[a]];
+        blk[0] += lambda;
+        blk[4] += lambda;
+        blk[8] += lambda;
+        let r = reg.b[a] + y[a] * lambda;
+        rhs[3 * a..3 * a + 3].copy_from_slice(&r.to_array());
+    }
+    let mut extra: Vec<Vec<Linearised>> = vec![Vec::new(); terms.targets.len()];
+    let mut active = vec![false; terms.targets.len()];
+    for (j, (l, &clothing)) in lin.iter().zip(terms.labels).enumerate() {
+        let Some(l) = l else { continue };
+        if !clothing {
+            add_term(pattern, blocks, rhs, l, terms.vis);
+            continue;
+        }
+        let was = held[j].iter().any(|h| h.face == l.face);
+        active[j] = l.residual < 0.0 || (was && l.residual < HINGE_BAND_MM);
+        let w_out = if continued(terms, l, outlier[j]) { hinge } else { terms.hinge };
+        add_term(pattern, blocks, rhs, l, terms.always + if active[j] { w_out } else { 0.0 });
+        for h in held[j].iter().filter(|h| h.face != l.face) {
+            if h.eval(y) < HINGE_BAND_MM {
+                add_term(pattern, blocks, rhs, h, if continued(terms, h, outlier[j]) { hinge } else { terms.hinge });
+                extra[j].push(h.clone());
+            }
+        }
+    }
+    (extra, active)
 }
