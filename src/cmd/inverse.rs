@@ -193,6 +193,9 @@ pub struct SlideArgs {
     /// Rounds of unwrap → reference → flow → move (overrides the config's).
     #[arg(long)]
     pub rounds: Option<usize>,
+    /// Weight of the flow's smoothness term (overrides the config's; 0.3 after `align`).
+    #[arg(long)]
+    pub smoothness: Option<f64>,
 }
 
 pub fn slide(a: SlideArgs) -> anyhow::Result<()> {
@@ -203,6 +206,10 @@ pub fn slide(a: SlideArgs) -> anyhow::Result<()> {
     if let Some(r) = a.rounds {
         cfg.rounds = r;
     }
+    if let Some(w) = a.smoothness {
+        cfg.smoothness = w;
+    }
+    cfg.validate().map_err(|e| anyhow::anyhow!("--smoothness / --rounds: {e}"))?;
     let s = data::slide::slide_sequence(&a.registered, &a.capture, &a.out, &cfg)?;
     let list = |v: &[f64]| v.iter().map(|m| format!("{m:.2}")).collect::<Vec<_>>().join(", ");
     println!(

@@ -292,6 +292,21 @@ mod tests {
     }
 
     #[test]
+    fn the_alignment_config_is_small_with_its_four_measured_changes() {
+        let small = TrainingConfig::load(&config("small.toml").0).unwrap();
+        let align = TrainingConfig::load(&config("align.toml").0).unwrap();
+        let mut expected = small.clone();
+        expected.model.loss.lambda_laplacian = 0.5;
+        expected.train.iterations = 2000;
+        expected.inverse_rendering.lambda_laplacian = 1.0;
+        expected.inverse_rendering.align.learning_rate = 1e-3;
+        expected.inverse_rendering.align.iterations = 2400;
+        assert_eq!(align.train, expected.train);
+        assert_eq!(align.model, expected.model);
+        assert_eq!(align.inverse_rendering, expected.inverse_rendering);
+    }
+
+    #[test]
     fn the_training_hash_ignores_inverse_rendering_and_the_inverse_hash_does_not() {
         let a = TrainingConfig::load(&config("tiny.toml").0).unwrap();
         let mut b = a.clone();
