@@ -10,7 +10,7 @@
 //! [model.body]       # uv_size, use_latent, pose_channels, face_channels, encoder_channels,
 //!                    # noise_std, channels, view_size, view_features, view_channels,
 //!                    # geometry_unit_mm, texture_unit, residual_scale
-//! [model.clothing]   # the same minus use_latent / pose_channels / face_channels
+//! [model.clothing]   # the same minus use_latent / pose_channels / face_channels (one `LayerSection`)
 //! [model.shadow]     # ao_size, channels
 //! [model.tcn]        # widths, kernel_size
 //! [model.loss]       # lambda_geometry, lambda_laplacian, lambda_texture, lambda_kl
@@ -43,13 +43,11 @@ pub struct LatentConfig {
     pub size: usize,
 }
 
+/// One layer's encoder and decoder trunk: the keys `[model.body]` and `[model.clothing]` share.
 #[derive(Config, Debug, PartialEq)]
-pub struct BodySection {
+pub struct LayerSection {
     pub uv_size: usize,
-    pub use_latent: bool,
-    pub pose_channels: usize,
-    pub face_channels: usize,
-    /// Used only with `use_latent`.
+    /// The clothing's always; the body's only with `use_latent`.
     pub encoder_channels: Vec<usize>,
     pub noise_std: f64,
     pub channels: Vec<usize>,
@@ -61,19 +59,18 @@ pub struct BodySection {
     pub residual_scale: f64,
 }
 
-#[derive(Config, Debug, PartialEq)]
-pub struct ClothingSection {
-    pub uv_size: usize,
-    pub encoder_channels: Vec<usize>,
-    pub noise_std: f64,
-    pub channels: Vec<usize>,
-    pub view_size: usize,
-    pub view_features: usize,
-    pub view_channels: Vec<usize>,
-    pub geometry_unit_mm: f64,
-    pub texture_unit: f64,
-    pub residual_scale: f64,
+/// `[model.body]`: the layer's keys (one table in the file) and the body's conditioning.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BodySection {
+    pub use_latent: bool,
+    pub pose_channels: usize,
+    pub face_channels: usize,
+    #[serde(flatten)]
+    pub layer: LayerSection,
 }
+
+/// The keys of `[model.body]` that are the body's alone.
+const BODY_KEYS: [&str; 3] = ["use_latent", "pose_channels", "face_channels"];
 
 #[derive(Config, Debug, PartialEq)]
 pub struct ShadowSection {
@@ -101,7 +98,7 @@ pub struct ModelConfig {
     pub latent: LatentConfig,
     pub masks: MaskConfig,
     pub body: BodySection,
-    pub clothing: ClothingSection,
+    pub clothing: LayerSection,
     pub shadow: ShadowSection,
     pub tcn: TcnSection,
     pub loss: LossConfig,
@@ -112,21 +109,6 @@ pub struct ModelConfig {
 pub enum Layer {
     Body,
     Clothing,
-}
-
-/// A layer's decoder / encoder fields, for building and validating both layers alike.
-struct LayerSpec<'a> {
-    name: &'static str,
-    uv_size: usize,
-    encoder_channels: &'a [usize],
-    noise_std: f64,
-    channels: &'a [usize],
-    view_size: usize,
-    view_features: usize,
-    view_channels: &'a [usize],
-    geometry_unit_mm: f64,
-    texture_unit: f64,
-    residual_scale: f64,
 }
 
 fn pow2(n: usize) -> bool {
@@ -149,10 +131,13 @@ impl ModelConfig {
     }
 
     fn from_table(model: &toml::Table) -> Result<ModelConfig, ConfigError> {
-        fn section<T: serde::de::DeserializeOwned>(t: &toml::Table, name: &str) -> Result<T, ConfigError> {
+        fn table<'a>(t: &'a toml::Table, name: &str) -> Result<&'a toml::Table, ConfigError> {
             let key = format!("model.{name}");
             let v = t.get(name).ok_or_else(|| ConfigError::invalid(&key, "missing table"))?;
-            let table = v.as_table().ok_or_else(|| ConfigError::invalid(&key, "is not a table"))?;
+            v.as_table().ok_or_else(|| ConfigError::invalid(&key, "is not a table"))
+        }
+        /// A section from its table; errors name `key.field`.
+        fn parse<T: serde::de::DeserializeOwned>(table: &toml::Table, key: &str) -> Result<T, ConfigError> {
             // Re-read from text so that a type error carries the span of the offending value.
             let text = toml::to_string(table).map_err(|e| ConfigError::Parse(e.to_string()))?;
             toml::from_str(&text).map_err(|e: toml::de::Error| {
@@ -166,24 +151,36 @@ impl ModelConfig {
                     .or_else(|| message.split('`').nth(1).map(String::from));
                 match field {
                     Some(f) => ConfigError::invalid(format!("{key}.{f}"), message),
-                    None => ConfigError::invalid(&key, message),
+                    None => ConfigError::invalid(key, message),
                 }
             })
         }
-        fn scalar<T: serde::de::DeserializeOwned>(t: &toml::Table, name: &str) -> Result<T, ConfigError> {
-            let key = format!("model.{name}");
+        fn section<T: serde::de::DeserializeOwned>(t: &toml::Table, name: &str) -> Result<T, ConfigError> {
+            parse(table(t, name)?, &format!("model.{name}"))
+        }
+        fn scalar<T: serde::de::DeserializeOwned>(t: &toml::Table, key: &str, name: &str) -> Result<T, ConfigError> {
+            let key = format!("{key}.{name}");
             let v = t.get(name).ok_or_else(|| ConfigError::invalid(&key, "missing key"))?;
             v.clone().try_into().map_err(|e: toml::de::Error| ConfigError::invalid(&key, e.message().to_string()))
         }
+        // `[model.body]`: its own keys, and the rest as the layer's section.
+        let body = table(model, "body")?;
+        let mut body_layer = body.clone();
+        BODY_KEYS.iter().for_each(|k| drop(body_layer.remove(*k)));
         let config = ModelConfig {
-            pose_dim: scalar(model, "pose_dim")?,
-            face_dim: scalar(model, "face_dim")?,
-            grid_size: scalar(model, "grid_size")?,
-            grouped: scalar(model, "grouped")?,
-            seed: scalar(model, "seed")?,
+            pose_dim: scalar(model, "model", "pose_dim")?,
+            face_dim: scalar(model, "model", "face_dim")?,
+            grid_size: scalar(model, "model", "grid_size")?,
+            grouped: scalar(model, "model", "grouped")?,
+            seed: scalar(model, "model", "seed")?,
             latent: section(model, "latent")?,
             masks: section(model, "masks")?,
-            body: section(model, "body")?,
+            body: BodySection {
+                use_latent: scalar(body, "model.body", "use_latent")?,
+                pose_channels: scalar(body, "model.body", "pose_channels")?,
+                face_channels: scalar(body, "model.body", "face_channels")?,
+                layer: parse(&body_layer, "model.body")?,
+            },
             clothing: section(model, "clothing")?,
             shadow: section(model, "shadow")?,
             tcn: section(model, "tcn")?,
@@ -195,40 +192,11 @@ impl ModelConfig {
         Ok(config)
     }
 
-    fn layer(&self, layer: Layer) -> LayerSpec<'_> {
+    /// A layer's name and section.
+    fn layer(&self, layer: Layer) -> (&'static str, &LayerSection) {
         match layer {
-            Layer::Body => {
-                let b = &self.body;
-                LayerSpec {
-                    name: "body",
-                    uv_size: b.uv_size,
-                    encoder_channels: &b.encoder_channels,
-                    noise_std: b.noise_std,
-                    channels: &b.channels,
-                    view_size: b.view_size,
-                    view_features: b.view_features,
-                    view_channels: &b.view_channels,
-                    geometry_unit_mm: b.geometry_unit_mm,
-                    texture_unit: b.texture_unit,
-                    residual_scale: b.residual_scale,
-                }
-            }
-            Layer::Clothing => {
-                let c = &self.clothing;
-                LayerSpec {
-                    name: "clothing",
-                    uv_size: c.uv_size,
-                    encoder_channels: &c.encoder_channels,
-                    noise_std: c.noise_std,
-                    channels: &c.channels,
-                    view_size: c.view_size,
-                    view_features: c.view_features,
-                    view_channels: &c.view_channels,
-                    geometry_unit_mm: c.geometry_unit_mm,
-                    texture_unit: c.texture_unit,
-                    residual_scale: c.residual_scale,
-                }
-            }
+            Layer::Body => ("body", &self.body.layer),
+            Layer::Clothing => ("clothing", &self.clothing),
         }
     }
 
@@ -281,8 +249,8 @@ impl ModelConfig {
         positive("body.pose_channels", self.body.pose_channels)?;
         positive("body.face_channels", self.body.face_channels)?;
         for layer in [Layer::Body, Layer::Clothing] {
-            let s = self.layer(layer);
-            let key = |k: &str| format!("{}.{k}", s.name);
+            let (name, s) = self.layer(layer);
+            let key = |k: &str| format!("{name}.{k}");
             let uv = s.uv_size;
             if !pow2(uv) {
                 return bad(&key("uv_size"), format!("{uv} is not a power of two"));
@@ -294,7 +262,7 @@ impl ModelConfig {
             if encoder_used || !s.encoder_channels.is_empty() {
                 widths(
                     &key("encoder_channels"),
-                    s.encoder_channels,
+                    &s.encoder_channels,
                     log2(uv / l.size),
                     format!("log2(uv_size {uv} / latent.size {})", l.size),
                 )?;
@@ -302,7 +270,7 @@ impl ModelConfig {
             if !(s.noise_std.is_finite() && s.noise_std >= 0.0) {
                 return bad(&key("noise_std"), format!("must be a non-negative number, is {}", s.noise_std));
             }
-            widths(&key("channels"), s.channels, log2(uv / g) + 1, format!("log2(uv_size {uv} / grid_size {g}) + 1"))?;
+            widths(&key("channels"), &s.channels, log2(uv / g) + 1, format!("log2(uv_size {uv} / grid_size {g}) + 1"))?;
             let v = s.view_size;
             if !pow2(v) || v < g || v > uv {
                 return bad(
@@ -313,7 +281,7 @@ impl ModelConfig {
             positive(&key("view_features"), s.view_features)?;
             widths(
                 &key("view_channels"),
-                s.view_channels,
+                &s.view_channels,
                 log2(uv / v) + 1,
                 format!("log2(uv_size {uv} / view_size {v}) + 1"),
             )?;
@@ -322,7 +290,7 @@ impl ModelConfig {
             positive_f(&key("residual_scale"), s.residual_scale)?;
         }
         if self.grouped {
-            let (b, c) = (self.layer(Layer::Body), self.layer(Layer::Clothing));
+            let (b, c) = (&self.body.layer, &self.clothing);
             let differ = [
                 ("uv_size", b.uv_size != c.uv_size),
                 ("channels", b.channels != c.channels),
@@ -395,7 +363,7 @@ impl ModelConfig {
     }
 
     pub fn uv_size(&self, layer: Layer) -> usize {
-        self.layer(layer).uv_size
+        self.layer(layer).1.uv_size
     }
 
     /// The longest pose window the temporal CNN accepts (`2^blocks`).
@@ -404,13 +372,13 @@ impl ModelConfig {
     }
 
     pub fn trunk(&self, layer: Layer) -> DecoderTrunkConfig {
-        let s = self.layer(layer);
+        let (_, s) = self.layer(layer);
         DecoderTrunkConfig::new(
             self.grid_size,
             s.uv_size,
-            s.channels.to_vec(),
+            s.channels.clone(),
             s.view_size,
-            s.view_channels.to_vec(),
+            s.view_channels.clone(),
             s.geometry_unit_mm,
             s.texture_unit,
             s.residual_scale,
@@ -420,10 +388,10 @@ impl ModelConfig {
     }
 
     pub fn encoder(&self, layer: Layer) -> EncoderConfig {
-        let s = self.layer(layer);
+        let (_, s) = self.layer(layer);
         EncoderConfig::new(
             s.uv_size,
-            s.encoder_channels.to_vec(),
+            s.encoder_channels.clone(),
             self.latent.channels,
             self.latent.size,
             s.geometry_unit_mm,
@@ -446,7 +414,7 @@ impl ModelConfig {
     pub fn body_network(&self) -> BodyNetworkConfig {
         BodyNetworkConfig::new(self.body_decoder())
             .with_encoder(self.body.use_latent.then(|| self.encoder(Layer::Body)))
-            .with_noise_std(self.body.noise_std)
+            .with_noise_std(self.body.layer.noise_std)
     }
 
     pub fn clothing_vae(&self) -> ClothingVaeConfig {
@@ -455,7 +423,7 @@ impl ModelConfig {
     }
 
     pub fn shadow(&self, layer: Layer) -> ShadowUNetConfig {
-        ShadowUNetConfig::new(self.shadow.ao_size, self.layer(layer).uv_size, self.shadow.channels.clone())
+        ShadowUNetConfig::new(self.shadow.ao_size, self.layer(layer).1.uv_size, self.shadow.channels.clone())
             .with_seed(self.seed_of(if layer == Layer::Body { 13 } else { 23 }))
     }
 
@@ -478,7 +446,7 @@ impl ModelConfig {
             self.shadow(Layer::Clothing),
         )
         .with_body_encoder(self.body.use_latent.then(|| self.encoder(Layer::Body)))
-        .with_body_noise_std(self.body.noise_std)
+        .with_body_noise_std(self.body.layer.noise_std)
         .with_clothing_noise_std(self.clothing.noise_std)
     }
 }

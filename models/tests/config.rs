@@ -47,7 +47,7 @@ fn the_three_configs_parse_with_their_values() {
     assert_eq!((p.latent.channels, p.latent.size), (128, 8));
     assert_eq!(p.tcn.widths, vec![128, 128, 256, 512, 1024, 8192]);
     assert_eq!((p.uv_size(Layer::Body), p.uv_size(Layer::Clothing), p.shadow.ao_size), (1024, 1024, 256));
-    assert_eq!(p.body.view_features, 64);
+    assert_eq!(p.body.layer.view_features, 64);
     assert!(!p.body.use_latent && p.grouped);
     let l = &p.loss;
     assert_eq!((l.lambda_geometry, l.lambda_laplacian, l.lambda_texture, l.lambda_kl), (0.5, 50.0, 5.0, 1.0));

@@ -37,7 +37,7 @@ impl AvatarContext {
         let c = &cfg.model;
         let root = ds.root.display();
         let bad = |msg: String| ContextError(format!("dataset {root} does not fit the config: {msg}"));
-        for (layer, uv) in [("body", c.body.uv_size), ("clothing", c.clothing.uv_size)] {
+        for (layer, uv) in [("body", c.body.layer.uv_size), ("clothing", c.clothing.uv_size)] {
             if m.geometry_size != uv || m.texture_size != uv {
                 return Err(bad(format!(
                     "model.{layer}.uv_size is {uv}, the dataset's geometry / texture maps are {}² / {}² (rebuild it with --geometry-size {uv} --texture-size {uv})",
