@@ -146,6 +146,9 @@ impl DriftReference {
 
     /// [`Self::score`], and with `seen` (per frame, per clothing vertex: some camera sees it) the
     /// same measures over the seen vertices ([`ClothingDrift::seen`]).
+    ///
+    /// One pass over the frames (~130 lines): the closest-point drift, the flow and their
+    /// frame-to-frame parts are accumulated together per (frame, vertex) pair.
     pub fn score_seen(
         &self,
         to_body: &[u32],

@@ -95,6 +95,9 @@ impl Builder {
 }
 
 /// The GLB of `layers` animated at `fps` (all layers must have the same number of frames).
+///
+/// Writes the GLB's buffers, accessors, nodes and animation in the file's order (~145 lines of
+/// one layout, kept together so that every index it writes is defined beside its use).
 pub fn glb_bytes(layers: &[GltfLayer], fps: f32) -> Result<Vec<u8>> {
     let invalid = |msg: String| GeometryError::Other(format!("glTF export: {msg}"));
     let n = layers.first().map_or(0, |l| l.frames.len());

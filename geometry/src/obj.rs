@@ -37,6 +37,9 @@ impl ObjMesh {
     }
 
     /// Parses OBJ text; `path` only names the source in errors.
+    ///
+    /// One pass over the lines (~125 lines): each record kind is parsed where it is matched,
+    /// and every malformed one is named with its line.
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
         let mut m = ObjMesh::default();
         let mut current: Option<usize> = None;

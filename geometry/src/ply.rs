@@ -76,6 +76,9 @@ struct Element {
 }
 
 /// Reads a PLY file; errors name the file and, in the header, the line.
+///
+/// One pass over the header and the body (~145 lines): every malformed case is named there,
+/// with its header line.
 pub fn read_ply(path: &Path) -> Result<PlyData> {
     let bytes = std::fs::read(path).map_err(|e| GeometryError::io(path, e))?;
     let end = bytes

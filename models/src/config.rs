@@ -201,6 +201,8 @@ impl ModelConfig {
     }
 
     /// Checks every value; the error names the first offending key.
+    ///
+    /// One check per key, in the file's order (~155 lines), so the first bad key is the one named.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |key: &str, msg: String| Err(ConfigError::invalid(format!("model.{key}"), msg));
         let positive = |key: &str, x: usize| if x == 0 { bad(key, "must be positive".into()) } else { Ok(()) };

@@ -79,6 +79,7 @@ fn render_held_out(run: &Path, capture: &Path, ds: &Path, out: &Path) -> anyhow:
     })
 }
 
+/// The demo's stages in order, each one call and a progress line (~105 lines).
 pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let start = std::time::Instant::now();
     let (capture, ds, run, anim) =

@@ -245,6 +245,9 @@ fn photo_texture(
 }
 
 /// `twolayer align` (see the module doc).
+///
+/// ~120 lines in the order of the module doc's layout: plan, photo texture, one fit per chunk
+/// (resumable), decode, write and score.
 pub fn align(
     run: &Path,
     capture: &Path,

@@ -69,6 +69,8 @@ fn write_mesh(v: Tensor<3>, index: usize, faces: &[[u32; 3]], path: &Path) -> Re
 
 /// Evaluates the run's last checkpoint on the dataset's validation frames; writes
 /// `RUN/eval/{report.json, report.md}` and pictures of the first validation frame.
+///
+/// ~105 lines: per held-out frame, both drivers' decodes scored per layer.
 pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
     let (cfg, model, ds, ctx) = load_trained(run, device)?;
     let ds = Arc::new(ds);
@@ -159,27 +161,7 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
             })
             .collect()
     };
-    // Image metrics: renders of every 5th held-out frame into every capture camera.
-    let mut images = BTreeMap::new();
-    let capture = Path::new(&m.capture);
-    if capture.join("capture.json").is_file() {
-        let drivers: &[Driver] = if tcn.is_some() { &[Driver::Encoder, Driver::Tcn] } else { &[Driver::Encoder] };
-        for &driver in drivers {
-            let opts = RenderOptions {
-                frames: Some(FrameRange { start: frames[0], end: Some(frames[frames.len() - 1] + 1), step: 5 }),
-                cameras: None,
-                driver,
-                window: Some(window),
-                renderer: RendererConfig::new(),
-                images: false,
-            };
-            let name = if driver == Driver::Encoder { "encoder" } else { "tcn" };
-            let r = render_run(run, capture, &out_dir.join(format!("render_{name}")), &opts, device)?;
-            images.insert(name.to_string(), r.held_out.avatar);
-        }
-    } else {
-        notes.push(format!("no image metrics: the dataset's capture {} is not on disk", capture.display()));
-    }
+    let images = image_scores(run, &m, &frames, tcn.is_some(), window, &out_dir, &mut notes, device)?;
     let report = EvalReport {
         frames,
         samples: set.len(),
@@ -189,6 +171,13 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
         notes,
     };
     crate::write_json(&out_dir.join("report.json"), &report)?;
+    let md = report_md(&report);
+    geometry::io::write_atomic(&out_dir.join("report.md"), md.as_bytes())?;
+    Ok(report)
+}
+
+/// `RUN/eval/report.md`: the geometry and texture table per driver and layer, the render scores.
+fn report_md(report: &EvalReport) -> String {
     let mut md = String::from(
         "# Evaluation on held-out frames\n\n| clothing from | layer | geometry mean (mm) | geometry p95 (mm) | texture L1 (0–255) |\n|---|---|---|---|---|\n",
     );
@@ -217,8 +206,43 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
     for n in &report.notes {
         md.push_str(&format!("\n{n}.\n"));
     }
-    geometry::io::write_atomic(&out_dir.join("report.md"), md.as_bytes())?;
-    Ok(report)
+    md
+}
+
+/// Image metrics: renders of every 5th held-out frame into every capture camera, per driver (the
+/// encoder, and the temporal CNN when there is one); a note instead when the capture is not on disk.
+#[allow(clippy::too_many_arguments)]
+fn image_scores(
+    run: &Path,
+    m: &data::dataset::Manifest,
+    frames: &[usize],
+    has_tcn: bool,
+    window: usize,
+    out_dir: &Path,
+    notes: &mut Vec<String>,
+    device: &Device,
+) -> Result<BTreeMap<String, crate::render::Scores>, TrainError> {
+    let mut images = BTreeMap::new();
+    let capture = Path::new(&m.capture);
+    if capture.join("capture.json").is_file() {
+        let drivers: &[Driver] = if has_tcn { &[Driver::Encoder, Driver::Tcn] } else { &[Driver::Encoder] };
+        for &driver in drivers {
+            let opts = RenderOptions {
+                frames: Some(FrameRange { start: frames[0], end: Some(frames[frames.len() - 1] + 1), step: 5 }),
+                cameras: None,
+                driver,
+                window: Some(window),
+                renderer: RendererConfig::new(),
+                images: false,
+            };
+            let name = if driver == Driver::Encoder { "encoder" } else { "tcn" };
+            let r = render_run(run, capture, &out_dir.join(format!("render_{name}")), &opts, device)?;
+            images.insert(name.to_string(), r.held_out.avatar);
+        }
+    } else {
+        notes.push(format!("no image metrics: the dataset's capture {} is not on disk", capture.display()));
+    }
+    Ok(images)
 }
 
 fn batch_layer(b: &crate::batcher::TwoLayerBatch, li: usize) -> &crate::batcher::LayerBatch {

@@ -46,6 +46,9 @@ pub struct StepLoss {
 /// Runs (or resumes) the loop: `init()` gives the starting model (also the fallback of a
 /// roll-back before the first checkpoint), `step(model, iteration)` the loss of one iteration,
 /// a function of the iteration only so that a resumed run repeats the same steps.
+///
+/// One function on purpose (~145 lines): the iteration, its roll-back to the last checkpoint on a
+/// non-finite or exploding loss, and the atomic checkpoints share the model and optimiser state.
 pub fn optimise(
     s: LoopSettings,
     init: &dyn Fn() -> Result<TwoLayerAvatar, TrainError>,

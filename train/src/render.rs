@@ -242,6 +242,8 @@ fn strip(captured: &Image8, rendered: &[u8]) -> Image8 {
 }
 
 /// Renders the run's avatar (and the baseline) into the capture's cameras; see the module doc.
+///
+/// ~110 lines: per frame, the decode, the avatar's and the baseline's renders and their scores.
 pub fn render_run(
     run: &Path,
     capture_dir: &Path,
@@ -256,28 +258,7 @@ pub fn render_run(
     let frames = pick_frames(&ds, opts.frames.as_ref())?;
     let cams = pick_cameras(&capture, opts.cameras.as_deref())?;
     let window = opts.window.unwrap_or(cfg.train.tcn.window);
-    let tcn = match opts.driver {
-        Driver::Encoder => None,
-        Driver::Tcn => {
-            if model.body_encoder.is_some() {
-                return Err(TrainError::invalid(
-                    &run.join("config.json"),
-                    "the body decoder takes a latent; driving by pose only needs a pose-only body",
-                ));
-            }
-            let path = tcn_dir(run, window).join("model.bpk");
-            if !path.is_file() {
-                return Err(TrainError::invalid(
-                    &path,
-                    format!(
-                        "no temporal CNN for window {window} (run `twolayer train-tcn --run {} --window {window}`)",
-                        run.display()
-                    ),
-                ));
-            }
-            Some(load_tcn(run, window, &cfg, device)?)
-        }
-    };
+    let tcn = pose_driver(run, &cfg, &model, opts.driver, window, device)?;
     let ds = Arc::new(ds);
     let reg = &ds.registration;
     let m = &ds.manifest;
@@ -341,33 +322,7 @@ pub fn render_run(
         let baseline: Rendered = views.renderer.render(&cameras, &layer(0), Some(&layer(1)));
         let images = [&avatar, &baseline].map(|r| (all_u8(r.image.clone()), host(r.coverage.clone())));
         let split = held_out as usize;
-        let scored: Vec<[[f64; 3]; 2]> = cams
-            .par_iter()
-            .zip(&cameras)
-            .enumerate()
-            .map(|(k, (&c, cam))| -> Result<[[f64; 3]; 2], TrainError> {
-                let photo = capture.read_image(c, cf)?;
-                let seg = capture.read_segmentation(c, cf)?;
-                let (w, h) = (cam.width as usize, cam.height as usize);
-                if photo.channels != 3 || photo.width != w || photo.height != h {
-                    return Err(TrainError::invalid(
-                        &capture.image_path(c, cf),
-                        format!("{}×{}×{} image for a {w}×{h} RGB camera", photo.width, photo.height, photo.channels),
-                    ));
-                }
-                let mask: Vec<bool> = seg.data.iter().step_by(seg.channels).map(|&l| l != 0).collect();
-                let mut v = [[0.0; 3]; 2];
-                for (method, (rgb, cov)) in images.iter().enumerate() {
-                    let (rgb, cov) = (&rgb[k * 3 * w * h..(k + 1) * 3 * w * h], &cov[k * w * h..(k + 1) * w * h]);
-                    v[method] = [psnr(&photo.data, rgb, &mask), ssim(&photo.data, rgb, w, h, &mask), iou(cov, &mask)];
-                    if opts.images {
-                        let name = format!("{f:06}_{}{}.png", cam.name, ["", "_baseline"][method]);
-                        strip(&photo, rgb).write(&staging.join(name))?;
-                    }
-                }
-                Ok(v)
-            })
-            .collect::<Result<_, _>>()?;
+        let scored = score_views(&capture, &cams, &cameras, (f, cf), &images, opts.images, &staging)?;
         for (cam, v) in cameras.iter().zip(scored) {
             for method in 0..2 {
                 tally.all[split][method].add(v[method]);
@@ -399,6 +354,79 @@ pub fn render_run(
     }
     std::fs::rename(&staging, out).map_err(|e| TrainError::io(&out, e))?;
     Ok(report)
+}
+
+/// The temporal CNN that drives the clothing by pose (`Driver::Tcn`), or none (`Driver::Encoder`).
+fn pose_driver(
+    run: &Path,
+    cfg: &crate::config::TrainingConfig,
+    model: &models::avatar::TwoLayerAvatar,
+    driver: Driver,
+    window: usize,
+    device: &Device,
+) -> Result<Option<models::tcn::TemporalCnn>, TrainError> {
+    Ok(match driver {
+        Driver::Encoder => None,
+        Driver::Tcn => {
+            if model.body_encoder.is_some() {
+                return Err(TrainError::invalid(
+                    &run.join("config.json"),
+                    "the body decoder takes a latent; driving by pose only needs a pose-only body",
+                ));
+            }
+            let path = tcn_dir(run, window).join("model.bpk");
+            if !path.is_file() {
+                return Err(TrainError::invalid(
+                    &path,
+                    format!(
+                        "no temporal CNN for window {window} (run `twolayer train-tcn --run {} --window {window}`)",
+                        run.display()
+                    ),
+                ));
+            }
+            Some(load_tcn(run, window, cfg, device)?)
+        }
+    })
+}
+
+/// PSNR, SSIM and mask IoU of the avatar's and the baseline's renders (`images`: per method the
+/// cameras' RGB and coverage) against frame `cf`'s photos in every camera, in the subject mask;
+/// with `write_images`, the strips (photo | render | error) of dataset frame `f` into `staging`.
+fn score_views(
+    capture: &Capture,
+    cams: &[usize],
+    cameras: &[Camera],
+    (f, cf): (usize, usize),
+    images: &[(Vec<u8>, Vec<f32>); 2],
+    write_images: bool,
+    staging: &Path,
+) -> Result<Vec<[[f64; 3]; 2]>, TrainError> {
+    cams.par_iter()
+        .zip(cameras)
+        .enumerate()
+        .map(|(k, (&c, cam))| -> Result<[[f64; 3]; 2], TrainError> {
+            let photo = capture.read_image(c, cf)?;
+            let seg = capture.read_segmentation(c, cf)?;
+            let (w, h) = (cam.width as usize, cam.height as usize);
+            if photo.channels != 3 || photo.width != w || photo.height != h {
+                return Err(TrainError::invalid(
+                    &capture.image_path(c, cf),
+                    format!("{}×{}×{} image for a {w}×{h} RGB camera", photo.width, photo.height, photo.channels),
+                ));
+            }
+            let mask: Vec<bool> = seg.data.iter().step_by(seg.channels).map(|&l| l != 0).collect();
+            let mut v = [[0.0; 3]; 2];
+            for (method, (rgb, cov)) in images.iter().enumerate() {
+                let (rgb, cov) = (&rgb[k * 3 * w * h..(k + 1) * 3 * w * h], &cov[k * w * h..(k + 1) * w * h]);
+                v[method] = [psnr(&photo.data, rgb, &mask), ssim(&photo.data, rgb, w, h, &mask), iou(cov, &mask)];
+                if write_images {
+                    let name = format!("{f:06}_{}{}.png", cam.name, ["", "_baseline"][method]);
+                    strip(&photo, rgb).write(&staging.join(name))?;
+                }
+            }
+            Ok(v)
+        })
+        .collect()
 }
 
 fn report_md(r: &RenderReport) -> String {

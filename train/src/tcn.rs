@@ -183,16 +183,55 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
     tcn.clone()
         .save_file(dir.join("model.bpk"))
         .map_err(|e| TrainError::invalid(&dir.join("model.bpk"), e.to_string()))?;
-    // Held-out frames, decoded in order.
+    let held_out =
+        score_held_out(&model, &tcn, &ctx, &all, &camera0, &frames.poses, &m.validation_frames, window, device)?;
+    let summary = TcnSummary {
+        window,
+        iterations,
+        final_loss: last,
+        seconds,
+        clothing_error_mm: held_out.error,
+        jitter_mm: held_out.jitter[0],
+        ground_truth_jitter_mm: held_out.jitter[1],
+        unposed_jitter_mm: held_out.jitter[2],
+        ground_truth_unposed_jitter_mm: held_out.jitter[3],
+        seed: opts.seed,
+    };
+    crate::write_json(&dir.join("summary.json"), &summary)?;
+    Ok(summary)
+}
+
+/// The held-out scores of a temporal CNN: clothing vertices decoded from its latent (mm, posed)
+/// against the targets, and the jitter `[posed, targets' posed, unposed, targets' unposed]`.
+struct HeldOut {
+    error: Stat,
+    jitter: [f64; 4],
+}
+
+/// Decodes `frames` in order from the temporal CNN's latent of each frame's pose window.
+#[allow(clippy::too_many_arguments)]
+fn score_held_out(
+    model: &TwoLayerAvatar,
+    tcn: &TemporalCnn,
+    ctx: &AvatarContext,
+    all: &TwoLayerDataset,
+    camera0: &std::collections::HashMap<usize, usize>,
+    poses: &[Vec<f32>],
+    frames: &[usize],
+    window: usize,
+    device: &Device,
+) -> Result<HeldOut, TrainError> {
+    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
+    let p = poses[0].len();
     let g = &ctx.geometry[1];
     let host = |t: Tensor<3>| t.into_data().try_to_vec::<f32>().expect("f32");
     // Per held-out frame: predicted and ground-truth clothing, unposed and posed.
     let (mut pred_seq, mut gt_seq, mut pred_unposed, mut gt_unposed) = (vec![], vec![], vec![], vec![]);
     let mut errs = Vec::new();
-    for &f in &m.validation_frames {
+    for &f in frames {
         let b = batcher.batch(vec![all.get(camera0[&f]).map_err(TrainError::sample)?], device);
-        let z = tcn.forward(windows(&frames.poses, &[f], window, p, device));
-        let unposed = g.unposed(decode_clothing(&model, &b, z));
+        let z = tcn.forward(windows(poses, &[f], window, p, device));
+        let unposed = g.unposed(decode_clothing(model, &b, z));
         let truth_unposed = ctx.targets(&b)[1].vertices.clone();
         let pred = g.lbs.forward(unposed.clone(), b.joint_transforms.clone());
         let truth = g.lbs.forward(truth_unposed.clone(), b.joint_transforms.clone());
@@ -202,20 +241,10 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
         pred_unposed.push(host(unposed));
         gt_unposed.push(host(truth_unposed));
     }
-    let summary = TcnSummary {
-        window,
-        iterations,
-        final_loss: last,
-        seconds,
-        clothing_error_mm: Stat::of(&errs),
-        jitter_mm: jitter(&pred_seq),
-        ground_truth_jitter_mm: jitter(&gt_seq),
-        unposed_jitter_mm: jitter(&pred_unposed),
-        ground_truth_unposed_jitter_mm: jitter(&gt_unposed),
-        seed: opts.seed,
-    };
-    crate::write_json(&dir.join("summary.json"), &summary)?;
-    Ok(summary)
+    Ok(HeldOut {
+        error: Stat::of(&errs),
+        jitter: [jitter(&pred_seq), jitter(&gt_seq), jitter(&pred_unposed), jitter(&gt_unposed)],
+    })
 }
 
 /// The clothing geometry UV map that the decoder makes of latent `z` for the batch's pose, face

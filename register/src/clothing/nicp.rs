@@ -16,6 +16,9 @@ use std::collections::{HashMap, HashSet};
 /// Boundary-aware non-rigid ICP of the module doc, from `init` (e.g. [`biharmonic_init`]'s
 /// output) towards `target`, whose boundary loops are `target_loops`. Returns the registered
 /// positions in the template's topology.
+///
+/// One ICP loop (~110 lines): the correspondences, the trimmed weights and the factorised system
+/// of an iteration share the iterate.
 pub fn boundary_aware_nicp(
     init: &[Vec3],
     template: &ClothingTemplate,

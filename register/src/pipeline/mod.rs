@@ -101,6 +101,8 @@ pub struct ClearanceCounts {
 /// (`shape` its shape space, needed with `WholeBody::ShapeSpace`). With `shared`, the skeleton,
 /// rest shape, clothing template and `V^t` are another part's (see [`shared`]) and only the
 /// per-frame stages run.
+///
+/// The stages in order (~115 lines), each one call with its named output and its timing.
 pub fn register(
     capture: &Capture,
     body: &BodyModel,
@@ -189,18 +191,9 @@ pub fn register(
     progress("inner template", 1, 1);
     lap("inner template", &mut seconds);
 
+    let (labels, inner_t) = (&seg.labels, &inner_template);
     let frames_out = stage_inner::inner_frames(
-        capture,
-        body,
-        rig,
-        cfg,
-        frames,
-        tracking,
-        &seg.labels,
-        &template,
-        clothing,
-        &inner_template,
-        progress,
+        capture, body, rig, cfg, frames, tracking, labels, &template, clothing, inner_t, progress,
     )?;
     lap("inner layer", &mut seconds);
 

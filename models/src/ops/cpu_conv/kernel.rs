@@ -468,6 +468,9 @@ pub struct ConvGrads {
 
 /// Backward of [`forward`] given its output `out` (the activation's slope is read off the
 /// output's sign, as `slope > 0`) and the output gradient; `need` = (x, weight, bias).
+///
+/// One function (~130 lines): the three gradients share each band's im2col columns, so they are
+/// computed in one pass per (sample, group) task.
 #[allow(clippy::too_many_arguments)]
 pub fn backward(
     s: &ConvShape,
