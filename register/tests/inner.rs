@@ -10,13 +10,12 @@ use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::lbs::pose_vertices;
 use geometry::mesh::TriMesh;
-use register::inner::{
-    FrameSolver, InnerConfig, LaplacianTarget, fuse_rest_surfaces, inner_frame, inner_frames_report, inner_template,
-    inner_template_report, keep_clear, penetrating_vertices,
-};
 use geometry::retarget::{JointMap, Retarget};
 use geometry::skeleton::Pose;
 use geometry::spatial::TriangleBvh;
+use register::inner::{
+    FrameSolver, InnerConfig, LaplacianTarget, fuse_rest_surfaces, inner_template, keep_clear, penetrating_vertices,
+};
 use std::time::Instant;
 
 const R: f32 = 100.0;
@@ -67,7 +66,7 @@ fn fusion_is_the_per_vertex_mean_and_labels_the_majority() {
 #[should_panic(expected = "inner_template: 3 labels for 642 vertices")]
 fn mismatched_labels_are_a_clear_error() {
     let s = TriMesh::icosphere(Vec3::ZERO, R, 3);
-    inner_template(&s, &s.positions, &[true, false, true], &InnerConfig::default());
+    let _ = inner_template(&s, &s.positions, &[true, false, true], &InnerConfig::default());
 }
 
 #[test]
@@ -177,7 +176,7 @@ fn sphere_template_stays_under_the_offset_sphere_at_the_analytic_equilibrium() {
     runs.push(("cpl = fit, lpl = 0", weak));
     for (name, cfg) in runs {
         let t0 = Instant::now();
-        let (x, rep) = inner_template_report(&s, &fused, &labels, &cfg);
+        let (x, rep) = inner_template(&s, &fused, &labels, &cfg);
         let secs = t0.elapsed().as_secs_f32();
         let (wf, wc) = (cfg.template.fit as f64, cfg.template.cpl as f64);
         let expected = (wf * gap / (wf + wc)) as f32;
@@ -215,7 +214,7 @@ fn sphere_template_with_clothing_inside_the_whole_body_template_shows_what_w_out
     let (s, fused, labels) = offset_sphere(95.0);
     let g = 5.0f64;
     let cfg = InnerConfig::default();
-    let (x, rep) = inner_template_report(&s, &fused, &labels, &cfg);
+    let (x, rep) = inner_template(&s, &fused, &labels, &cfg);
     let w = cfg.template;
     let expected = ((w.out + w.fit) as f64 * g / ((w.out + w.fit + w.cpl) as f64)) as f32;
     let top = mean(s.positions.iter().zip(&x).filter(|(p, _)| p.y > 0.5 * R).map(|(_, q)| R - radius(*q)));
@@ -231,7 +230,7 @@ fn sphere_template_with_clothing_inside_the_whole_body_template_shows_what_w_out
     assert!(inside > 4.9, "the paper's weights cannot enforce E_out against w_cpl = 500");
     // With E_out enforced by penalty continuation, the violation goes to the tolerance.
     let cfg = InnerConfig { enforce_out: true, ..InnerConfig::default() };
-    let (x, rep) = inner_template_report(&s, &fused, &labels, &cfg);
+    let (x, rep) = inner_template(&s, &fused, &labels, &cfg);
     let top = mean(s.positions.iter().zip(&x).filter(|(p, _)| p.y > 0.5 * R).map(|(_, q)| radius(*q)));
     let bottom = s
         .positions
@@ -314,7 +313,7 @@ fn template_laplacian_of_the_offset_keeps_detail_and_of_the_shape_matches_a_dire
         x.iter().map(|p| radius(*p)).fold(f32::MIN, f32::max) - x.iter().map(|p| radius(*p)).fold(f32::MAX, f32::min)
     };
     // Offset: fused = V, every term is zero at V^t = V.
-    let (x, rep) = inner_template_report(&bumpy, &v, &visible, &InnerConfig::default());
+    let (x, rep) = inner_template(&bumpy, &v, &visible, &InnerConfig::default());
     let dev = x.iter().zip(&v).map(|(a, b)| (*a - *b).length()).fold(0.0, f32::max);
     println!(
         "[offset] max |V^t − V| {dev:.5} mm, {} iterations; bump amplitude {:.3} mm",
@@ -325,7 +324,7 @@ fn template_laplacian_of_the_offset_keeps_detail_and_of_the_shape_matches_a_dire
     // Shape, no distance terms: the linear system (w_cpl I + w_lpl LᵀL) X = w_cpl V exactly.
     let mut cfg = InnerConfig { laplacian: LaplacianTarget::Shape, ..InnerConfig::default() };
     cfg.template.vis = 0.0;
-    let (x, _) = inner_template_report(&bumpy, &v, &visible, &cfg);
+    let (x, _) = inner_template(&bumpy, &v, &visible, &cfg);
     let reference = direct_shape_solve(&bumpy, &v, cfg.template.cpl as f64, cfg.template.lpl as f64);
     let err = x.iter().zip(&reference).map(|(a, b)| (*a - *b).length()).fold(0.0, f32::max);
     let moved = x.iter().zip(&v).map(|(a, b)| (*a - *b).length()).fold(0.0, f32::max);
@@ -338,7 +337,7 @@ fn template_laplacian_of_the_offset_keeps_detail_and_of_the_shape_matches_a_dire
     assert!(amplitude(&x) < 0.9 * amplitude(&v), "the shape Laplacian should flatten the bumps");
     // Shape with the visible data term: it still smooths (vis = 1 cannot hold it against 10000).
     cfg.template.vis = 1.0;
-    let (x, _) = inner_template_report(&bumpy, &v, &visible, &cfg);
+    let (x, _) = inner_template(&bumpy, &v, &visible, &cfg);
     let moved = mean(x.iter().zip(&v).map(|(a, b)| (*a - *b).length()));
     println!("[shape, vis = 1] mean move {moved:.3} mm, bump amplitude {:.3} mm", amplitude(&x));
 }
@@ -462,7 +461,8 @@ fn frame_inner_layer_recovers_the_posed_body_under_a_22mm_garment() {
         assert_eq!(pen, 0, "the synthetic garment must be ε-feasible");
     }
     let t0 = Instant::now();
-    let out = inner_frames_report(&template, &b.rig, &b.weights, &poses, &tracked, &labels, &InnerConfig::default());
+    let out =
+        FrameSolver::new(&template, &InnerConfig::default()).solve_all(&b.rig, &b.weights, &poses, &tracked, &labels);
     let per_frame = t0.elapsed().as_secs_f32() / frames.len() as f32;
     for ((f, (y, rep)), (p, t)) in frames.iter().zip(&out).zip(poses.iter().zip(&tracked)) {
         let posed = TriMesh::new(pose_vertices(&b.rig, &b.weights, y, p), b.mesh.faces.clone());
@@ -484,9 +484,11 @@ fn frame_inner_layer_recovers_the_posed_body_under_a_22mm_garment() {
     }
     println!("{per_frame:.2} s per frame ({} frames on rayon)", frames.len());
     // The single-frame entry point gives the same answer.
-    let single = inner_frame(&template, &b.rig, &b.weights, &poses[1], &tracked[1], &clothing, &InnerConfig::default());
+    let single = FrameSolver::new(&template, &InnerConfig::default())
+        .solve(&b.rig, &b.weights, &poses[1], &tracked[1], &clothing, None, None)
+        .0;
     let diff = single.iter().zip(&out[1].0).map(|(a, c)| (*a - *c).length()).fold(0.0, f32::max);
-    assert!(diff < 1e-4, "inner_frame differs from inner_frames by {diff} mm");
+    assert!(diff < 1e-4, "one frame solved alone differs from solve_all by {diff} mm");
 }
 
 #[test]
@@ -604,7 +606,7 @@ fn body_template_from_30_fused_frames() {
     assert_eq!(agree, n);
     let report = |name: &str, v: &TriMesh, cfg: &InnerConfig| -> Vec<Vec3> {
         let t0 = Instant::now();
-        let (x, rep) = inner_template_report(v, &fused, &fused_labels, cfg);
+        let (x, rep) = inner_template(v, &fused, &fused_labels, cfg);
         let secs = t0.elapsed().as_secs_f32();
         let vis = errors(&x, &b.mesh.positions, &clothing, false);
         let under = errors(&x, &b.mesh.positions, &clothing, true);
@@ -657,7 +659,7 @@ fn inner_frames_timing_on_12_cmu_frames() {
     for enforce in [false, true] {
         let cfg = InnerConfig { enforce_out: enforce, ..InnerConfig::default() };
         let t0 = Instant::now();
-        let out = inner_frames_report(&template, &b.rig, &b.weights, &poses, &tracked, &labels, &cfg);
+        let out = FrameSolver::new(&template, &cfg).solve_all(&b.rig, &b.weights, &poses, &tracked, &labels);
         let secs = t0.elapsed().as_secs_f32();
         let iters: Vec<usize> = out.iter().map(|(_, r)| r.iterations).collect();
         let worst = out.iter().map(|(_, r)| r.max_violation_mm).fold(0.0, f32::max);

@@ -297,16 +297,12 @@ pub fn fuse_rest_surfaces(surfaces: &[Vec<Vec3>], labels: &[Vec<bool>]) -> (Vec<
 }
 
 /// The inner-layer template `V^t` (Eq. 1–4) in the topology of `body_template` (`V`), from the
-/// fused surface `V^Fu` and its labels (true = upper clothing). Starts from `V`.
-pub fn inner_template(body_template: &TriMesh, fused: &[Vec3], fused_labels: &[bool], cfg: &InnerConfig) -> Vec<Vec3> {
-    inner_template_report(body_template, fused, fused_labels, cfg).0
-}
-
-/// [`inner_template`] with the solve's report.
+/// fused surface `V^Fu` and its labels (true = upper clothing), and the solve's report. Starts
+/// from `V`.
 ///
 /// # Panics
 /// When `fused` or `fused_labels` does not have one entry per vertex of `body_template`.
-pub fn inner_template_report(
+pub fn inner_template(
     body_template: &TriMesh,
     fused: &[Vec3],
     fused_labels: &[bool],
@@ -354,65 +350,6 @@ pub fn inner_template_report(
     };
     let (x, report) = solve(&pattern, &body_template.faces, &reg, None, &terms, v, cfg);
     (x.iter().map(|p| p.as_vec3()).collect(), report)
-}
-
-/// One frame's rest-pose inner layer `V_i^In` (Eq. 5–8): posed with `pose` by LBS it keeps every
-/// clothing vertex of the posed tracked surface `tracked_posed` (`V̂_i`, labels true = clothing)
-/// at least ε outside, matches the rest, and keeps the edge vectors of `template_t` (`V^t`).
-pub fn inner_frame(
-    template_t: &TriMesh,
-    rig: &Rig,
-    weights: &SkinWeights,
-    pose: &Pose,
-    tracked_posed: &[Vec3],
-    labels: &[bool],
-    cfg: &InnerConfig,
-) -> Vec<Vec3> {
-    FrameSolver::new(template_t, cfg).solve(rig, weights, pose, tracked_posed, labels, None, None).0
-}
-
-/// [`inner_frame`] for every frame, frames in parallel (rayon); the sparsity pattern and its
-/// symbolic factorisation are shared.
-///
-/// # Panics
-/// When `poses`, `tracked_posed` and `labels` differ in length, or a frame's sizes are wrong.
-pub fn inner_frames(
-    template_t: &TriMesh,
-    rig: &Rig,
-    weights: &SkinWeights,
-    poses: &[Pose],
-    tracked_posed: &[Vec<Vec3>],
-    labels: &[Vec<bool>],
-    cfg: &InnerConfig,
-) -> Vec<Vec<Vec3>> {
-    inner_frames_report(template_t, rig, weights, poses, tracked_posed, labels, cfg).into_iter().map(|r| r.0).collect()
-}
-
-/// [`inner_frames`] with each frame's report.
-pub fn inner_frames_report(
-    template_t: &TriMesh,
-    rig: &Rig,
-    weights: &SkinWeights,
-    poses: &[Pose],
-    tracked_posed: &[Vec<Vec3>],
-    labels: &[Vec<bool>],
-    cfg: &InnerConfig,
-) -> Vec<(Vec<Vec3>, SolveReport)> {
-    assert_eq!(
-        poses.len(),
-        tracked_posed.len(),
-        "inner_frames: {} poses but {} tracked surfaces",
-        poses.len(),
-        tracked_posed.len()
-    );
-    assert_eq!(poses.len(), labels.len(), "inner_frames: {} poses but {} label sets", poses.len(), labels.len());
-    let solver = FrameSolver::new(template_t, cfg);
-    poses
-        .par_iter()
-        .zip(tracked_posed)
-        .zip(labels)
-        .map(|((p, t), l)| solver.solve(rig, weights, p, t, l, None, None))
-        .collect()
 }
 
 /// The per-frame problem prepared once for a template `V^t` (pattern, symbolic factorisation,
@@ -473,21 +410,21 @@ impl FrameSolver {
         assert_eq!(
             tracked_posed.len(),
             n,
-            "inner_frame: tracked surface has {} vertices, template {n}",
+            "FrameSolver::solve: tracked surface has {} vertices, template {n}",
             tracked_posed.len()
         );
-        assert_eq!(labels.len(), n, "inner_frame: {} labels for {n} vertices", labels.len());
+        assert_eq!(labels.len(), n, "FrameSolver::solve: {} labels for {n} vertices", labels.len());
         if let Some(m) = ignored {
-            assert_eq!(m.len(), n, "inner_frame: {} ignored flags for {n} vertices", m.len());
+            assert_eq!(m.len(), n, "FrameSolver::solve: {} ignored flags for {n} vertices", m.len());
         }
         assert_eq!(
             weights.num_vertices(),
             n,
-            "inner_frame: skinning weights for {} vertices, template has {n}",
+            "FrameSolver::solve: skinning weights for {} vertices, template has {n}",
             weights.num_vertices()
         );
         let start = init.unwrap_or(&self.template.positions);
-        assert_eq!(start.len(), n, "inner_frame: initial shape has {} vertices, template {n}", start.len());
+        assert_eq!(start.len(), n, "FrameSolver::solve: initial shape has {} vertices, template {n}", start.len());
         let skin = blended_transforms(rig, weights, pose);
         let w = &self.cfg.frame;
         let terms = DistanceTerms {
@@ -502,6 +439,35 @@ impl FrameSolver {
         let y0 = start.iter().map(|p| p.as_dvec3()).collect();
         let (y, report) = solve(&self.pattern, &self.template.faces, &self.reg, Some(&skin), &terms, y0, &self.cfg);
         (y.iter().map(|p| p.as_vec3()).collect(), report)
+    }
+
+    /// [`solve`](Self::solve) for every frame of a sequence (each from `V^t`, nothing ignored),
+    /// frames in parallel (rayon); the sparsity pattern and its symbolic factorisation are shared.
+    ///
+    /// # Panics
+    /// When `poses`, `tracked_posed` and `labels` differ in length, or a frame's sizes are wrong.
+    pub fn solve_all(
+        &self,
+        rig: &Rig,
+        weights: &SkinWeights,
+        poses: &[Pose],
+        tracked_posed: &[Vec<Vec3>],
+        labels: &[Vec<bool>],
+    ) -> Vec<(Vec<Vec3>, SolveReport)> {
+        assert_eq!(
+            poses.len(),
+            tracked_posed.len(),
+            "{} poses but {} tracked surfaces",
+            poses.len(),
+            tracked_posed.len()
+        );
+        assert_eq!(poses.len(), labels.len(), "{} poses but {} label sets", poses.len(), labels.len());
+        poses
+            .par_iter()
+            .zip(tracked_posed)
+            .zip(labels)
+            .map(|((p, t), l)| self.solve(rig, weights, p, t, l, None, None))
+            .collect()
     }
 }
 

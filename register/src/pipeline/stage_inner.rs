@@ -4,7 +4,7 @@
 use super::{ClearanceCounts, Progress, per_frame};
 use crate::clothing::ClothingTemplate;
 use crate::config::{RegisterConfig, WholeBody};
-use crate::inner::{FrameSolver, SolveReport, fuse_rest_surfaces, inner_template_report, keep_clear, within_epsilon};
+use crate::inner::{FrameSolver, SolveReport, fuse_rest_surfaces, inner_template, keep_clear, within_epsilon};
 use crate::shape_prior::{ShapeFit, ShapeSpace};
 use crate::tracking::TrackingResult;
 use data::capture::Capture;
@@ -55,7 +55,7 @@ pub fn inner_layer_template(
         shape_fit.as_ref().map_or_else(|| tracking.rest.clone(), |f| f.shape.clone()),
         body.mesh.faces.clone(),
     );
-    let (inner_template, inner_template_solve) = inner_template_report(&whole_body, &fused, &fused_labels, &cfg.inner);
+    let (inner_template, inner_template_solve) = inner_template(&whole_body, &fused, &fused_labels, &cfg.inner);
     Ok((shape_fit, inner_template, inner_template_solve))
 }
 
