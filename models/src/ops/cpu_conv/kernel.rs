@@ -8,7 +8,7 @@
 //! output gradient with the flipped kernel, else a GEMM and a col2im. 1×1 stride-1 layers use the
 //! input itself as the columns.
 
-use gemm::Parallelism;
+use super::gemm::{gemm_nt, matmul};
 use rayon::prelude::*;
 use std::cell::RefCell;
 
@@ -132,198 +132,6 @@ fn par_from<'a>(
     // SAFETY: the chunks cover the first n elements and each was written in full above.
     unsafe { v.set_len(n) };
     v
-}
-
-/// `dst[m × n] = (accumulate ? dst : 0) + a[m × k] · b[k × n]`; `dst` row-major with row stride
-/// `dst_rs`, `a` and `b` given by (row, column) strides.
-#[allow(clippy::too_many_arguments)]
-fn matmul(
-    [m, n, k]: [usize; 3],
-    dst: &mut [f32],
-    dst_rs: usize,
-    accumulate: bool,
-    a: &[f32],
-    [a_rs, a_cs]: [usize; 2],
-    b: &[f32],
-    [b_rs, b_cs]: [usize; 2],
-) {
-    assert!(m == 0 || n == 0 || dst.len() >= (m - 1) * dst_rs + n);
-    assert!(m == 0 || k == 0 || a.len() > (m - 1) * a_rs + (k - 1) * a_cs);
-    assert!(n == 0 || k == 0 || b.len() > (k - 1) * b_rs + (n - 1) * b_cs);
-    // SAFETY: the asserts bound every index gemm reads or writes; `dst` does not alias `a`, `b`.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            dst_rs as isize,
-            accumulate,
-            a.as_ptr(),
-            a_cs as isize,
-            a_rs as isize,
-            b.as_ptr(),
-            b_cs as isize,
-            b_rs as isize,
-            1.0f32,
-            1.0f32,
-            false,
-            false,
-            false,
-            Parallelism::None,
-        );
-    }
-}
-
-/// `dst [m × n] += a [m × k] · bᵀ` for `a` and `b [n × k]` row-major with row strides `lda`,
-/// `ldb`: every output is a dot product of two contiguous rows. This is the weight gradient's
-/// shape (`k` = output pixels, `m`, `n` = channels × taps), where a GEMM library would first
-/// repack the large operand by a strided transpose costing more than the product.
-fn gemm_nt([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], ldb: usize, dst: &mut [f32]) {
-    assert!(m == 0 || n == 0 || k == 0 || (a.len() >= (m - 1) * lda + k && b.len() >= (n - 1) * ldb + k));
-    assert!(dst.len() >= m * n && lda >= k && ldb >= k);
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU has the features the function is compiled for.
-        return unsafe { gemm_nt_avx2([m, n, k], a, lda, b, ldb, dst) };
-    }
-    gemm_nt_body([m, n, k], a, lda, b, ldb, dst)
-}
-
-/// Portable [`gemm_nt`]: one dot product per output.
-fn gemm_nt_body([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], ldb: usize, dst: &mut [f32]) {
-    for i in 0..m {
-        for j in 0..n {
-            dst[i * n + j] += a[i * lda..][..k].iter().zip(&b[j * ldb..][..k]).map(|(x, y)| x * y).sum::<f32>();
-        }
-    }
-}
-
-/// Columns per pass, so that the rows of one pass stay in the L2 cache.
-const KC: usize = 1024;
-
-/// AVX2 [`gemm_nt`]: blocks of 3 rows of `a` × 3 rows of `b` in 9 accumulator registers,
-/// eight columns per step, in passes of [`KC`] columns.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn gemm_nt_avx2([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], ldb: usize, dst: &mut [f32]) {
-    for k0 in (0..k).step_by(KC) {
-        let kc = KC.min(k - k0);
-        // Blocks of `b` outermost: in the weight gradient `b` is the band's columns (hundreds
-        // of KB) and `a` the output gradient (tens of KB), so `b` is read once, `a` from L1/L2.
-        for j in (0..n).step_by(3) {
-            for i in (0..m).step_by(3) {
-                let (bm, bn) = ((m - i).min(3), (n - j).min(3));
-                let at = [n, lda, ldb, i, j, k0, kc];
-                macro_rules! dispatch {
-                    ($(($r:literal, $c:literal)),*) => {
-                        match (bm, bn) {
-                            // SAFETY: i + R ≤ m, j + C ≤ n, k0 + kc ≤ k, sizes asserted by gemm_nt.
-                            $(($r, $c) => unsafe { nt_block::<$r, $c>(a, b, dst, at) },)*
-                            _ => unreachable!(),
-                        }
-                    };
-                }
-                if (bm, bn) == (3, 3) {
-                    // SAFETY: as for the edge blocks below.
-                    unsafe { nt_block_3x3(a, b, dst, at) };
-                    continue;
-                }
-                dispatch!((3, 2), (3, 1), (2, 3), (2, 2), (2, 1), (1, 3), (1, 2), (1, 1));
-            }
-        }
-    }
-}
-
-/// Horizontal sum of the eight lanes.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn hsum(v: std::arch::x86_64::__m256) -> f32 {
-    use std::arch::x86_64::*;
-    let s4 = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-    let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
-    _mm_cvtss_f32(_mm_add_ss(s2, _mm_shuffle_ps(s2, s2, 1)))
-}
-
-/// [`nt_block`] for 3 × 3, written out so that the nine accumulators and six row pointers stay
-/// in registers (the generic version spills them, and 3 × 4 needs all sixteen AVX registers).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn nt_block_3x3(a: &[f32], b: &[f32], dst: &mut [f32], at: [usize; 7]) {
-    use std::arch::x86_64::*;
-    let [n, lda, ldb, i, j, k0, kc] = at;
-    let row = |m: &[f32], r: usize, ld: usize| m[r * ld + k0..][..kc].as_ptr();
-    let (a0, a1, a2) = (row(a, i, lda), row(a, i + 1, lda), row(a, i + 2, lda));
-    let (b0, b1, b2) = (row(b, j, ldb), row(b, j + 1, ldb), row(b, j + 2, ldb));
-    let z = _mm256_setzero_ps();
-    let (mut c00, mut c01, mut c02, mut c10, mut c11, mut c12, mut c20, mut c21, mut c22) = (z, z, z, z, z, z, z, z, z);
-    let kv = kc / 8 * 8;
-    let mut p = 0;
-    while p < kv {
-        // SAFETY: p + 8 ≤ kc, and each row slice above holds kc values.
-        unsafe {
-            let (x0, x1, x2) = (_mm256_loadu_ps(a0.add(p)), _mm256_loadu_ps(a1.add(p)), _mm256_loadu_ps(a2.add(p)));
-            let y = _mm256_loadu_ps(b0.add(p));
-            c00 = _mm256_fmadd_ps(x0, y, c00);
-            c10 = _mm256_fmadd_ps(x1, y, c10);
-            c20 = _mm256_fmadd_ps(x2, y, c20);
-            let y = _mm256_loadu_ps(b1.add(p));
-            c01 = _mm256_fmadd_ps(x0, y, c01);
-            c11 = _mm256_fmadd_ps(x1, y, c11);
-            c21 = _mm256_fmadd_ps(x2, y, c21);
-            let y = _mm256_loadu_ps(b2.add(p));
-            c02 = _mm256_fmadd_ps(x0, y, c02);
-            c12 = _mm256_fmadd_ps(x1, y, c12);
-            c22 = _mm256_fmadd_ps(x2, y, c22);
-        }
-        p += 8;
-    }
-    let acc = [[c00, c01, c02], [c10, c11, c12], [c20, c21, c22]];
-    let (pa, pb) = ([a0, a1, a2], [b0, b1, b2]);
-    for r in 0..3 {
-        for c in 0..3 {
-            let mut sum = hsum(acc[r][c]);
-            for q in kv..kc {
-                sum += unsafe { *pa[r].add(q) * *pb[c].add(q) };
-            }
-            dst[(i + r) * n + j + c] += sum;
-        }
-    }
-}
-
-/// `dst[i + r][j + c] += Σ_{p < kc} a[i + r][k0 + p] · b[j + c][k0 + p]` for `r < R`, `c < C`.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn nt_block<const R: usize, const C: usize>(a: &[f32], b: &[f32], dst: &mut [f32], at: [usize; 7]) {
-    use std::arch::x86_64::*;
-    let [n, lda, ldb, i, j, k0, kc] = at;
-    let pa: [*const f32; R] = std::array::from_fn(|r| a[(i + r) * lda + k0..][..kc].as_ptr());
-    let pb: [*const f32; C] = std::array::from_fn(|c| b[(j + c) * ldb + k0..][..kc].as_ptr());
-    let mut acc = [[_mm256_setzero_ps(); C]; R];
-    let kv = kc / 8 * 8;
-    let mut p = 0;
-    while p < kv {
-        // SAFETY: p + 8 ≤ kc, and each row slice above holds kc values.
-        let av: [__m256; R] = std::array::from_fn(|r| unsafe { _mm256_loadu_ps(pa[r].add(p)) });
-        for c in 0..C {
-            let bv = unsafe { _mm256_loadu_ps(pb[c].add(p)) };
-            for r in 0..R {
-                acc[r][c] = _mm256_fmadd_ps(av[r], bv, acc[r][c]);
-            }
-        }
-        p += 8;
-    }
-    for r in 0..R {
-        for c in 0..C {
-            // The eight lanes, then the columns left over.
-            let mut sum = hsum(acc[r][c]);
-            for q in kv..kc {
-                sum += unsafe { *pa[r].add(q) * *pb[c].add(q) };
-            }
-            dst[(i + r) * n + j + c] += sum;
-        }
-    }
 }
 
 /// The range of output columns `ox` whose input column `ox·s + dx − p` lies in `[0, w)`.
@@ -607,6 +415,7 @@ pub fn backward(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cpu_conv::gemm::gemm_nt_body;
 
     /// Deterministic values in [−1, 1).
     fn vals(n: usize, seed: u32) -> Vec<f32> {

@@ -8,6 +8,7 @@
 //! (wgpu) never reach this module: [`available`] says where it applies, and `WnConv2d` falls back
 //! to Burn's ops elsewhere.
 
+mod gemm;
 pub mod kernel;
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
