@@ -1,7 +1,9 @@
 //! The `[model]` table of `configs/*.toml`: every network's hyper-parameters, parsed from a TOML
 //! string (callers read the file) and validated, with errors naming the offending key. Other
 //! top-level tables (`[train]`, ...) belong to other crates and are ignored. Every key of
-//! `[model]` must be present (no silent defaults) and unknown keys are errors (typos).
+//! `[model]` must be present (no silent defaults) and unknown keys are errors (typos): every
+//! section is serde with `deny_unknown_fields` (the TOML-facing types are plain serde, since
+//! Burn's `Config` derive writes its own serde impls without that attribute).
 //!
 //! ```toml
 //! [model]            # pose_dim, face_dim, grid_size, grouped, seed
@@ -35,7 +37,8 @@ use crate::tcn::TemporalCnnConfig;
 use crate::two_layer::TwoLayerDecoderConfig;
 use burn::config::Config;
 
-#[derive(Config, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LatentConfig {
     /// Channels `C` of the spatial latent.
     pub channels: usize,
@@ -44,7 +47,8 @@ pub struct LatentConfig {
 }
 
 /// One layer's encoder and decoder trunk: the keys `[model.body]` and `[model.clothing]` share.
-#[derive(Config, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LayerSection {
     pub uv_size: usize,
     /// The clothing's always; the body's only with `use_latent`.
@@ -72,13 +76,15 @@ pub struct BodySection {
 /// The keys of `[model.body]` that are the body's alone.
 const BODY_KEYS: [&str; 3] = ["use_latent", "pose_channels", "face_channels"];
 
-#[derive(Config, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ShadowSection {
     pub ao_size: usize,
     pub channels: Vec<usize>,
 }
 
-#[derive(Config, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TcnSection {
     pub widths: Vec<usize>,
     pub kernel_size: usize,
@@ -186,9 +192,25 @@ impl ModelConfig {
             tcn: section(model, "tcn")?,
             loss: section(model, "loss")?,
         };
-        // Unknown keys: everything in the input that the parsed config does not write back.
-        let known = toml::Table::try_from(&config).map_err(|e| ConfigError::Parse(e.to_string()))?;
-        unknown_keys(model, &known, "model")?;
+        // Every section denies unknown fields; the body's own keys are read one by one and the rest
+        // as its layer section; what is left is the top level's.
+        const TOP: [&str; 12] = [
+            "pose_dim",
+            "face_dim",
+            "grid_size",
+            "grouped",
+            "seed",
+            "latent",
+            "masks",
+            "body",
+            "clothing",
+            "shadow",
+            "tcn",
+            "loss",
+        ];
+        if let Some(k) = model.keys().find(|k| !TOP.contains(&k.as_str())) {
+            return Err(ConfigError::invalid(format!("model.{k}"), "unknown key"));
+        }
         Ok(config)
     }
 
@@ -451,20 +473,4 @@ impl ModelConfig {
         .with_body_noise_std(self.body.layer.noise_std)
         .with_clothing_noise_std(self.clothing.noise_std)
     }
-}
-
-fn unknown_keys(input: &toml::Table, known: &toml::Table, path: &str) -> Result<(), ConfigError> {
-    for (k, v) in input {
-        let key = format!("{path}.{k}");
-        match known.get(k) {
-            None => return Err(ConfigError::invalid(key, "unknown key")),
-            Some(toml::Value::Table(kt)) => {
-                if let toml::Value::Table(it) = v {
-                    unknown_keys(it, kt, &key)?;
-                }
-            }
-            Some(_) => {}
-        }
-    }
-    Ok(())
 }

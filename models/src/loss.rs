@@ -19,11 +19,11 @@
 
 use crate::encoder::LatentCode;
 use crate::laplacian::UniformLaplacian;
-use burn::config::Config;
 use burn::tensor::Tensor;
 
 /// Loss weights (seed §2.1: λ_g 0.5, λ_lap 50, λ_t 5, λ_kl 1).
-#[derive(Config, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LossConfig {
     pub lambda_geometry: f64,
     pub lambda_laplacian: f64,

@@ -122,7 +122,14 @@ fn invalid_values_name_their_key() {
             "model.body.geometry_unit_mm",
             "positive",
         ),
-        (edit(TINY, &["model", "body", "uv_sise"], int(16)), "model.body.uv_sise", "unknown key"),
+        (edit(TINY, &["model", "body", "uv_sise"], int(16)), "model.body.uv_sise", "unknown field"),
+        (
+            edit(TINY, &["model", "clothing", "use_latent"], toml::Value::Boolean(true)),
+            "model.clothing.use_latent",
+            "unknown field",
+        ),
+        (edit(TINY, &["model", "loss", "lambda_kll"], int(1)), "model.loss.lambda_kll", "unknown field"),
+        (edit(TINY, &["model", "grid_sise"], int(16)), "model.grid_sise", "unknown key"),
         (
             edit(TINY, &["model", "body", "uv_size"], toml::Value::String("big".into())),
             "model.body.uv_size",

@@ -65,7 +65,7 @@ fn kl_term_by_hand() {
 
 #[test]
 fn weighted_total_follows_eq_1_and_2() {
-    let w = LossConfig::new(0.5, 50.0, 5.0, 1.0);
+    let w = LossConfig { lambda_geometry: 0.5, lambda_laplacian: 50.0, lambda_texture: 5.0, lambda_kl: 1.0 };
     let pred = t(&[1.0, 1.0, 1.0, 4.0, 1.0, 1.0, 1.0, 1.0, 1.0], [1, 3, 3]);
     let target = t(&[1.0; 9], [1, 3, 3]);
     // geometry: 9 / 9 = 1; Laplacian: 3; texture: 2; KL: 0.653426.

@@ -19,11 +19,11 @@
 //! head), computed the same way. Grid rows follow the UV maps' convention (row 0 = top, v = 1).
 
 use crate::error::MaskError;
-use burn::config::Config;
 use geometry::rig::{Rig, SkinWeights};
 use geometry::uv::{NO_FACE, UvMapping};
 
-#[derive(Config, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MaskConfig {
     /// Skinning weight above which a vertex belongs to a joint's region.
     pub weight_threshold: f64,
