@@ -68,6 +68,7 @@ use glam::{DVec3, Mat3, Vec3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+mod dense;
 mod offsets;
 mod pose;
 mod rest_shape;

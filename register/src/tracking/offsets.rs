@@ -2,13 +2,13 @@
 //! skinned surface with a Laplacian-regularised solve.
 
 use super::{FrameObservation, TrackingConfig};
-use geometry::mesh::TriMesh;
-use geometry::sparse::CsrMatrix;
-use geometry::spatial::PointKdTree;
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Mat, Side};
+use geometry::mesh::TriMesh;
+use geometry::sparse::CsrMatrix;
+use geometry::spatial::PointKdTree;
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 

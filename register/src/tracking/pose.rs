@@ -1,6 +1,7 @@
 //! The pose fit of stage 1 (see the parent module's notes): Levenberg–Marquardt over the joint
 //! angles and root translation, and the rigid initial pose.
 
+use super::dense::{NormalEquations, cholesky_solve};
 use super::{FrameObservation, TrackingConfig};
 use geometry::lbs::skinning_transforms;
 use geometry::mesh::TriMesh;
@@ -130,39 +131,6 @@ struct PoseProblem<'a> {
     /// Joints held fixed (their rotation updates zeroed).
     frozen: Vec<bool>,
     num_params: usize,
-}
-
-/// Normal equations `H δ = −g` (H row-major, full) and the energy at the linearisation point.
-struct NormalEquations {
-    h: Vec<f64>,
-    g: Vec<f64>,
-    energy: f64,
-}
-
-impl NormalEquations {
-    fn zero(n: usize) -> Self {
-        NormalEquations { h: vec![0.0; n * n], g: vec![0.0; n], energy: 0.0 }
-    }
-
-    fn merge(mut self, o: NormalEquations) -> Self {
-        self.h.iter_mut().zip(&o.h).for_each(|(a, b)| *a += b);
-        self.g.iter_mut().zip(&o.g).for_each(|(a, b)| *a += b);
-        self.energy += o.energy;
-        self
-    }
-
-    /// Adds `w (jᵀ δ + r)²` for a sparse row `j` given as (column, value).
-    fn add_row(&mut self, cols: &[(usize, f64)], r: f64, w: f64) {
-        let n = self.g.len();
-        for &(a, va) in cols {
-            self.g[a] += w * va * r;
-            let row = &mut self.h[a * n..(a + 1) * n];
-            for &(b, vb) in cols {
-                row[b] += w * va * vb;
-            }
-        }
-        self.energy += w * r * r;
-    }
 }
 
 impl<'a> PoseProblem<'a> {
@@ -472,44 +440,6 @@ impl<'a> PoseProblem<'a> {
         }
         st
     }
-}
-
-/// In-place Cholesky solve of the dense SPD system `a x = b` (row-major n×n); false if `a` is
-/// not positive definite.
-fn cholesky_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> bool {
-    for j in 0..n {
-        let mut d = a[j * n + j];
-        for k in 0..j {
-            d -= a[j * n + k] * a[j * n + k];
-        }
-        if d <= 0.0 || !d.is_finite() {
-            return false;
-        }
-        let d = d.sqrt();
-        a[j * n + j] = d;
-        for i in j + 1..n {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
-            }
-            a[i * n + j] = s / d;
-        }
-    }
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= a[i * n + k] * b[k];
-        }
-        b[i] = s / a[i * n + i];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in i + 1..n {
-            s -= a[k * n + i] * b[k];
-        }
-        b[i] = s / a[i * n + i];
-    }
-    true
 }
 
 /// Joint angles (+ root translation) fitting the scan and keypoints, starting from `init` (the
