@@ -73,14 +73,16 @@ pub fn config_json(cfg: &TrainingConfig) -> (String, String) {
     essential.train.iterations = 0;
     essential.train.checkpoint_every = 0;
     essential.train.keep_checkpoints = 0;
-    // The text hashed is the one runs written before `[inverse_rendering]` existed hashed.
+    // `[model]` and `[train]` only (inverse rendering has its own hash), keys sorted (serde_json's
+    // map), so that the hash does not depend on the structs' field order.
     #[derive(serde::Serialize)]
     struct Essential<'a> {
         model: &'a models::config::ModelConfig,
         train: &'a crate::config::TrainConfig,
     }
-    let text = serde_json::to_string(&Essential { model: &essential.model, train: &essential.train })
-        .expect("config serialises");
+    let text = serde_json::to_value(Essential { model: &essential.model, train: &essential.train })
+        .expect("config serialises")
+        .to_string();
     (json, fnv1a(&text))
 }
 
