@@ -321,12 +321,12 @@ impl InverseProblem {
         let t = inverse_rendering_loss(&rendered, &targets, &layers, kl, &self.weights);
         let scalar = |x: &Tensor<1>| x.clone().into_scalar::<f32>() as f64;
         let terms = vec![
-            scalar(&t.image),
-            scalar(&t.clothing_mask),
-            scalar(&t.subject_mask),
-            scalar(&t.vertex),
-            scalar(&t.laplacian),
-            t.kl.as_ref().map_or(0.0, scalar),
+            ("image", scalar(&t.image)),
+            ("clothing_mask", scalar(&t.clothing_mask)),
+            ("subject_mask", scalar(&t.subject_mask)),
+            ("vertex", scalar(&t.vertex)),
+            ("laplacian", scalar(&t.laplacian)),
+            ("clothing_kl", t.kl.as_ref().map_or(0.0, scalar)),
         ];
         Ok(StepLoss { total: t.total, terms })
     }

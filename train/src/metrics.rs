@@ -23,7 +23,7 @@ pub const COLUMNS: [&str; 11] = [
 pub struct MetricsWriter {
     path: PathBuf,
     file: std::fs::File,
-    columns: usize,
+    columns: Vec<String>,
 }
 
 impl MetricsWriter {
@@ -41,16 +41,23 @@ impl MetricsWriter {
         }
         geometry::io::write_atomic(&path, text.as_bytes()).map_err(|e| std::io::Error::other(e.to_string()))?;
         let file = std::fs::OpenOptions::new().append(true).open(&path)?;
-        Ok(MetricsWriter { path, file, columns: columns.len() })
+        Ok(MetricsWriter { path, file, columns: columns.iter().map(|c| c.to_string()).collect() })
     }
 
-    /// One row: a value per column (the first, the iteration, is written as an integer).
-    pub fn row(&mut self, values: &[f64]) -> std::io::Result<()> {
-        assert_eq!(values.len(), self.columns, "one value per metrics column");
+    /// One row: a (column, value) per column, in the header's order (the first, the iteration, is
+    /// written as an integer); a row whose names are not the header's is refused.
+    pub fn row(&mut self, values: &[(&str, f64)]) -> std::io::Result<()> {
+        if values.len() != self.columns.len() || values.iter().zip(&self.columns).any(|((n, _), c)| n != c) {
+            let names: Vec<&str> = values.iter().map(|(n, _)| *n).collect();
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("metrics row {names:?} does not match the columns {:?}", self.columns),
+            ));
+        }
         let line: Vec<String> = values
             .iter()
             .enumerate()
-            .map(|(i, v)| if i == 0 { format!("{}", *v as usize) } else { format!("{v:.6e}") })
+            .map(|(i, (_, v))| if i == 0 { format!("{}", *v as usize) } else { format!("{v:.6e}") })
             .collect();
         writeln!(self.file, "{}", line.join(","))?;
         self.file.flush()
@@ -73,4 +80,23 @@ pub fn read(path: &Path) -> std::io::Result<Vec<(String, Vec<f64>)>> {
         }
     }
     Ok(cols)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_row_is_written_under_its_names_and_a_misnamed_one_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let cols = ["iteration", "total", "image", "seconds"];
+        let mut w = MetricsWriter::open(dir.path(), &cols, None).unwrap();
+        w.row(&[("iteration", 3.0), ("total", 1.5), ("image", 0.25), ("seconds", 2.0)]).unwrap();
+        let e = w.row(&[("iteration", 4.0), ("total", 1.0), ("mask", 0.5), ("seconds", 2.0)]).unwrap_err();
+        assert!(e.to_string().contains("mask"), "{e}");
+        assert!(w.row(&[("iteration", 4.0), ("total", 1.0)]).is_err());
+        let read = read(&dir.path().join("metrics.csv")).unwrap();
+        let col = |n: &str| read.iter().find(|(c, _)| c == n).unwrap().1.clone();
+        assert_eq!((col("iteration"), col("image")), (vec![3.0], vec![0.25]));
+    }
 }

@@ -36,11 +36,11 @@ pub struct LoopSettings<'a> {
     pub inject_nan_at: Vec<usize>,
 }
 
-/// One step's loss: the total to differentiate and the logged terms (the columns between
-/// `total` and `seconds`).
+/// One step's loss: the total to differentiate and the logged terms, each with its metrics
+/// column (the columns between `total` and `seconds`, in order).
 pub struct StepLoss {
     pub total: Tensor<1>,
-    pub terms: Vec<f64>,
+    pub terms: Vec<(&'static str, f64)>,
 }
 
 /// Runs (or resumes) the loop: `init()` gives the starting model (also the fallback of a
@@ -170,9 +170,9 @@ pub fn optimise(
         let grads = GradientsParams::from_grads(loss.total.backward(), &model);
         model = optim.step(s.optimizer.learning_rate, model, grads);
         it += 1;
-        let mut row = vec![it as f64, total];
+        let mut row = vec![("iteration", it as f64), ("total", total)];
         row.extend(&loss.terms);
-        row.push(step_timer.elapsed().as_secs_f64());
+        row.push(("seconds", step_timer.elapsed().as_secs_f64()));
         metrics.row(&row).map_err(|e| TrainError::io(&run.join("metrics.csv"), e))?;
         recent.push(total);
         if recent.len() > 50 {

@@ -197,14 +197,14 @@ pub fn train(
             model.loss(&out, [&ctx.geometry[0], &ctx.geometry[1]], None, [&targets[0], &targets[1]], &cfg.model.loss);
         let scalar = |x: &burn::tensor::Tensor<1>| x.clone().into_scalar::<f32>() as f64;
         let terms = vec![
-            scalar(&loss.body.geometry),
-            scalar(&loss.body.laplacian),
-            scalar(&loss.body.texture),
-            scalar(&loss.clothing.geometry),
-            scalar(&loss.clothing.laplacian),
-            scalar(&loss.clothing.texture),
-            loss.clothing.kl.as_ref().map_or(0.0, scalar),
-            loss.body.kl.as_ref().map_or(0.0, scalar),
+            ("body_geometry", scalar(&loss.body.geometry)),
+            ("body_laplacian", scalar(&loss.body.laplacian)),
+            ("body_texture", scalar(&loss.body.texture)),
+            ("clothing_geometry", scalar(&loss.clothing.geometry)),
+            ("clothing_laplacian", scalar(&loss.clothing.laplacian)),
+            ("clothing_texture", scalar(&loss.clothing.texture)),
+            ("clothing_kl", loss.clothing.kl.as_ref().map_or(0.0, scalar)),
+            ("body_kl", loss.body.kl.as_ref().map_or(0.0, scalar)),
         ];
         Ok(StepLoss { total: loss.total, terms })
     };
