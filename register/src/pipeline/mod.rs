@@ -1,8 +1,9 @@
 //! The stages in order over a capture folder ([`register`]): this crate's stage solvers run over
 //! a capture's scans, 3-D keypoints, cameras and part-label images — one function per stage,
-//! with named outputs, in `stage_body.rs` (loading, stages 0–1), `stage_clothing.rs` (2–5) and
-//! `stage_inner.rs` (6–7) — written as a [`RegisteredSequence`] (the layout the dataset builder reads) with per-frame
-//! labels, the tracked single-layer surfaces and a report. Lengths in millimetres throughout.
+//! each reading the common [`Inputs`] and returning a named output, in `stage_body.rs` (loading,
+//! stages 0–1), `stage_clothing.rs` (2–5) and `stage_inner.rs` (6–7) — written as a
+//! [`RegisteredSequence`] (the layout the dataset builder reads) with per-frame labels, the
+//! tracked single-layer surfaces and a report. Lengths in millimetres throughout.
 //!
 //! ```text
 //! REGISTERED/
@@ -48,6 +49,18 @@ use std::time::Instant;
 
 /// `progress(stage, done, total)`.
 pub type Progress<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
+
+/// What every stage reads: the capture, the whole-body template (and its shape space, needed
+/// with `WholeBody::ShapeSpace`), the settings, the capture frames registered and the progress.
+#[derive(Clone, Copy)]
+pub struct Inputs<'a> {
+    pub capture: &'a Capture,
+    pub body: &'a BodyModel,
+    pub shape: Option<&'a ShapeSpace>,
+    pub cfg: &'a RegisterConfig,
+    pub frames: &'a [usize],
+    pub progress: Progress<'a>,
+}
 
 /// Everything the stages produce, in memory (the registered frames in `frames` order).
 pub struct Registration {
@@ -132,39 +145,32 @@ pub fn register(
         clock = Instant::now();
     };
 
-    let observed = stage_body::observe(capture, body, frames, progress)?;
+    let inputs = Inputs { capture, body, shape, cfg, frames, progress };
+    let observed = stage_body::observe(&inputs)?;
     lap("load", &mut seconds);
     // Stages 0–1.
-    let tracked = stage_body::track_body(body, shape, cfg, &observed, shared, progress);
+    let tracked = stage_body::track_body(&inputs, &observed, shared);
     drop(observed);
     lap("tracking", &mut seconds);
     let (rig, tracking) = (&tracked.rig, &tracked.tracking);
     let transforms: Vec<_> =
         tracking.poses.iter().map(|p| skinning_transforms(rig, &forward_kinematics(rig, p))).collect();
 
-    let seg = stage_clothing::segment_frames(capture, body, &seg_cfg, frames, tracking, progress)?;
+    let seg = stage_clothing::segment_frames(&inputs, &seg_cfg, tracking)?;
     lap("segmentation", &mut seconds);
 
     // Stage 3: the clothing template from one frame, unposed (or the shared one).
     let (template, template_frame) = match shared {
         Some(t) => (t.clothing.clone(), None),
         None => {
-            let (template, frame) = stage_clothing::cut_clothing_template(
-                capture,
-                body,
-                cfg,
-                frames,
-                tracking,
-                &transforms,
-                &seg.labels,
-                &seg_cfg,
-            )?;
+            let (template, frame) =
+                stage_clothing::cut_clothing_template(&inputs, tracking, &transforms, &seg.labels, &seg_cfg)?;
             (template, Some(frame))
         }
     };
     lap("clothing template", &mut seconds);
 
-    let clothing = stage_clothing::register_clothing(body, rig, cfg, &template, tracking, &seg.labels, progress);
+    let clothing = stage_clothing::register_clothing(&inputs, rig, &template, tracking, &seg.labels);
     lap("clothing registration", &mut seconds);
 
     // Stage 6: inner-layer template from the fused rest-pose surfaces of evenly spaced frames,
@@ -176,25 +182,14 @@ pub fn register(
         (Some(t), _) => (None, t.inner_template.clone(), SolveReport::default()),
         (None, carried) => {
             let mean = carried.clone().expect("estimated with the skeleton");
-            stage_inner::inner_layer_template(
-                body,
-                shape,
-                cfg,
-                tracking,
-                &transforms,
-                &seg.labels,
-                mean,
-                &capture.root,
-            )?
+            stage_inner::inner_layer_template(&inputs, tracking, &transforms, &seg.labels, mean)?
         }
     };
     progress("inner template", 1, 1);
     lap("inner template", &mut seconds);
 
-    let (labels, inner_t) = (&seg.labels, &inner_template);
-    let frames_out = stage_inner::inner_frames(
-        capture, body, rig, cfg, frames, tracking, labels, &template, clothing, inner_t, progress,
-    )?;
+    let frames_out =
+        stage_inner::inner_frames(&inputs, rig, tracking, &seg.labels, &template, clothing, &inner_template)?;
     lap("inner layer", &mut seconds);
 
     Ok(Registration {

@@ -1,14 +1,13 @@
 //! Loading the observations, stage 0 (the body shape from the bone lengths) and stage 1 (the
 //! skeleton personalised from the keypoints, then single-layer tracking).
 
-use super::{Progress, per_frame};
+use super::{Inputs, per_frame};
 use crate::body_shape::{BoneLength, fit_bone_lengths};
 use crate::config::RegisterConfig;
 use crate::shape_prior::ShapeSpace;
 use crate::shared::SharedTemplates;
 use crate::skeleton_fit::{BoneEstimate, follow_rig, personalise_rig};
 use crate::tracking::{FrameObservation, TrackingResult, track_sequence, track_sequence_with_rest};
-use data::capture::Capture;
 use data::error::{DataError, Result};
 use geometry::Vec3;
 use geometry::body::BodyModel;
@@ -26,7 +25,8 @@ pub struct Observations {
 }
 
 /// Reads the observations of the capture frames `frames`.
-pub fn observe(capture: &Capture, body: &BodyModel, frames: &[usize], progress: Progress) -> Result<Observations> {
+pub fn observe(inputs: &Inputs) -> Result<Observations> {
+    let Inputs { capture, body, frames, progress, .. } = *inputs;
     let joint_of_keypoint: Vec<Option<usize>> =
         body.rig.names.iter().map(|n| capture.meta.keypoint_names.iter().position(|k| k == n)).collect();
     if joint_of_keypoint.iter().all(Option::is_none) {
@@ -114,14 +114,8 @@ pub struct TrackedBody {
 
 /// Stages 0–1: the body shape and the skeleton from the keypoints, the template carried with
 /// them, then single-layer tracking of every frame. With `shared`, its rig and rest shape.
-pub fn track_body(
-    body: &BodyModel,
-    shape: Option<&ShapeSpace>,
-    cfg: &RegisterConfig,
-    observed: &Observations,
-    shared: Option<&SharedTemplates>,
-    progress: Progress,
-) -> TrackedBody {
+pub fn track_body(inputs: &Inputs, observed: &Observations, shared: Option<&SharedTemplates>) -> TrackedBody {
+    let Inputs { body, shape, cfg, progress, .. } = *inputs;
     let faces = &body.mesh.faces;
     let observations: Vec<FrameObservation> = observed
         .scans

@@ -1,15 +1,13 @@
 //! Stage 2 (mesh segmentation per frame), stage 3 (the clothing template) and stages 4–5 (the
 //! clothing registered per frame).
 
-use super::{Progress, per_frame};
+use super::{Inputs, per_frame};
 use crate::clothing::{ClothingTemplate, biharmonic_init, boundary_aware_nicp, clothing_template, target_region};
-use crate::config::RegisterConfig;
 use crate::segmentation::{LabelView, SegmentationConfig, VoteResult, segment};
 use crate::tracking::TrackingResult;
 use data::capture::{Capture, frame_name};
 use data::error::{DataError, Result};
 use geometry::Vec3;
-use geometry::body::BodyModel;
 use geometry::lbs::{inverse_lbs, pose_vertices};
 use geometry::mesh::TriMesh;
 use geometry::rig::Rig;
@@ -24,14 +22,8 @@ pub struct Segmented {
 
 /// Stage 2: every frame's tracked surface labelled by the capture's part-label images (vote +
 /// MRF), the clothing label being the capture's `upper_clothing` where it names one.
-pub fn segment_frames(
-    capture: &Capture,
-    body: &BodyModel,
-    cfg: &SegmentationConfig,
-    frames: &[usize],
-    tracking: &TrackingResult,
-    progress: Progress,
-) -> Result<Segmented> {
+pub fn segment_frames(inputs: &Inputs, cfg: &SegmentationConfig, tracking: &TrackingResult) -> Result<Segmented> {
+    let Inputs { capture, body, frames, progress, .. } = *inputs;
     check_cameras_see_the_subject(capture, &tracking.tracked[0])?;
     let segmented: Vec<Result<(VoteResult, Vec<bool>)>> = per_frame("segmentation", frames.len(), progress, |i| {
         let f = frames[i];
@@ -58,17 +50,14 @@ pub fn segment_frames(
 }
 
 /// Stage 3 from the labels of the chosen frame: the template and the registered frame it is from.
-#[allow(clippy::too_many_arguments)]
 pub fn cut_clothing_template(
-    capture: &Capture,
-    body: &BodyModel,
-    cfg: &RegisterConfig,
-    frames: &[usize],
+    inputs: &Inputs,
     tracking: &TrackingResult,
     transforms: &[Vec<glam::Affine3A>],
     labels: &[Vec<bool>],
     seg_cfg: &SegmentationConfig,
 ) -> Result<(ClothingTemplate, usize)> {
+    let Inputs { capture, body, cfg, frames, .. } = *inputs;
     let template_frame = match cfg.template_frame {
         Some(t) if t >= frames.len() => {
             return Err(DataError::invalid(
@@ -97,14 +86,13 @@ pub fn cut_clothing_template(
 /// Stages 4–5 per frame: the clothing template posed, biharmonic initialisation onto the frame's
 /// clothing region, then boundary-aware non-rigid ICP (template topology, posed, mm).
 pub fn register_clothing(
-    body: &BodyModel,
+    inputs: &Inputs,
     rig: &Rig,
-    cfg: &RegisterConfig,
     template: &ClothingTemplate,
     tracking: &TrackingResult,
     labels: &[Vec<bool>],
-    progress: Progress,
 ) -> Vec<Vec<Vec3>> {
+    let Inputs { body, cfg, progress, .. } = *inputs;
     per_frame("clothing", labels.len(), progress, |i| {
         let tracked = TriMesh::new(tracking.tracked[i].clone(), body.mesh.faces.clone());
         let (target, loops) = target_region(&tracked, &labels[i]);

@@ -1,35 +1,30 @@
 //! Stage 6 (the inner-layer template `V^t`) and stage 7 (the inner layer of every frame, and
 //! the clothing kept ε above it).
 
-use super::{ClearanceCounts, Progress, per_frame};
+use super::{ClearanceCounts, Inputs, per_frame};
 use crate::clothing::ClothingTemplate;
-use crate::config::{RegisterConfig, WholeBody};
+use crate::config::WholeBody;
 use crate::inner::{FrameSolver, SolveReport, fuse_rest_surfaces, inner_template, keep_clear, within_epsilon};
 use crate::shape_prior::{ShapeFit, ShapeSpace};
 use crate::tracking::TrackingResult;
-use data::capture::Capture;
 use data::error::{DataError, Result};
 use geometry::Vec3;
-use geometry::body::BodyModel;
 use geometry::lbs::{inverse_lbs, pose_vertices};
 use geometry::mesh::TriMesh;
 use geometry::rig::Rig;
 use geometry::spatial::PointKdTree;
 use rayon::prelude::*;
-use std::path::Path;
 
 /// Stage 6: the shape-space fit (with `WholeBody::ShapeSpace`, about `mean`), `V^t` and its solve.
-#[allow(clippy::too_many_arguments)]
 pub fn inner_layer_template(
-    body: &BodyModel,
-    shape: Option<&ShapeSpace>,
-    cfg: &RegisterConfig,
+    inputs: &Inputs,
     tracking: &TrackingResult,
     transforms: &[Vec<glam::Affine3A>],
     labels: &[Vec<bool>],
     mean: Vec<Vec3>,
-    capture_root: &Path,
 ) -> Result<(Option<ShapeFit>, Vec<Vec3>, SolveReport)> {
+    let Inputs { body, shape, cfg, .. } = *inputs;
+    let capture_root = &inputs.capture.root;
     let n = tracking.tracked.len();
     let k = cfg.inner_template_frames.min(n);
     let sampled: Vec<usize> = (0..k).map(|j| (j * n) / k).collect();
@@ -74,20 +69,16 @@ pub struct InnerFrames {
 /// from the mesh that is rendered above the inner layer. Those no scan observed and those on
 /// the clothing's boundary rings do not push; the clothing gives way afterwards (see
 /// `crate::inner`, "Unobserved clothing").
-#[allow(clippy::too_many_arguments)]
 pub fn inner_frames(
-    capture: &Capture,
-    body: &BodyModel,
+    inputs: &Inputs,
     rig: &Rig,
-    cfg: &RegisterConfig,
-    frames: &[usize],
     tracking: &TrackingResult,
     labels: &[Vec<bool>],
     template: &ClothingTemplate,
     clothing: Vec<Vec<Vec3>>,
     inner_template: &[Vec3],
-    progress: Progress,
 ) -> Result<InnerFrames> {
+    let Inputs { capture, body, cfg, frames, progress, .. } = *inputs;
     let faces = &body.mesh.faces;
     let in_template = {
         let mut m = vec![false; body.mesh.num_vertices()];
