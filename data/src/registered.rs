@@ -12,6 +12,8 @@
 //!   poses.json          per frame: root translation (mm) + local axis-angle rotations
 //!   body/<frame>.ply    posed inner layer (body topology), mm
 //!   garment/<frame>.ply posed clothing layer (garment topology), mm
+//!   tracked/<frame>.ply posed single-layer surface (body topology), mm: a registration's stage 1,
+//!                       what a single-layer dataset is built from (absent in a capture's `gt/`)
 //! ```
 
 use crate::capture::{frame_name, read_json, write_json};
@@ -99,6 +101,10 @@ impl RegisteredSequence {
 
     pub fn garment_path(root: &Path, frame: usize) -> PathBuf {
         root.join("garment").join(format!("{}.ply", frame_name(frame)))
+    }
+
+    pub fn tracked_path(root: &Path, frame: usize) -> PathBuf {
+        root.join("tracked").join(format!("{}.ply", frame_name(frame)))
     }
 
     /// Writes the frame-independent part (templates, rig, weights, poses, capture frames).
@@ -244,6 +250,18 @@ impl RegisteredSequence {
     /// Posed clothing layer of a frame (mm).
     pub fn garment_vertices(&self, frame: usize) -> Result<Vec<Vec3>> {
         self.read_layer(&Self::garment_path(&self.root, frame), self.garment.mesh.num_vertices())
+    }
+
+    /// The tracked single-layer surface of a frame (mm; body topology): a registration's stage 1.
+    pub fn tracked_vertices(&self, frame: usize) -> Result<Vec<Vec3>> {
+        let path = Self::tracked_path(&self.root, frame);
+        if !path.is_file() {
+            return Err(DataError::invalid(
+                &path,
+                "no tracked single-layer surface (a single-layer dataset needs a registration's tracked/ folder, which a capture's gt/ does not have)",
+            ));
+        }
+        self.read_layer(&path, self.body.mesh.num_vertices())
     }
 
     /// Both posed layers of a frame as meshes (mm): `[body, garment]`.

@@ -6,7 +6,8 @@
 //! Burn's `Config` derive writes its own serde impls without that attribute).
 //!
 //! ```toml
-//! [model]            # pose_dim, face_dim, grid_size, grouped, seed
+//! [model]            # pose_dim, face_dim, grid_size, grouped, seed; layers (optional: "two",
+//!                    # or "single" for the single-layer baseline)
 //! [model.latent]     # channels, size: the spatial latent (clothing; body with use_latent)
 //! [model.masks]      # weight_threshold, dilation, cell_threshold, face_joints
 //! [model.body]       # uv_size, use_latent, pose_channels, face_channels, encoder_channels,
@@ -17,6 +18,10 @@
 //! [model.tcn]        # widths, kernel_size
 //! [model.loss]       # lambda_geometry, lambda_laplacian, lambda_texture, lambda_kl
 //! ```
+//!
+//! With `layers = "single"` the model is the single-layer baseline ([`SingleLayerAvatarConfig`]):
+//! `[model.body]` is its one pose-conditioned VAE (`use_latent = true` is required) and
+//! `[model.clothing]` is left out (an error if present).
 //!
 //! The structs derive Burn's `Config` (serde), so a resolved config can be saved as JSON in a
 //! run directory; [`ModelConfig`]'s builder methods give each network's component config.
@@ -33,6 +38,7 @@ use crate::loss::LossConfig;
 use crate::masks::MaskConfig;
 use crate::rng::derive_seed;
 use crate::shadow::ShadowUNetConfig;
+use crate::single_layer::SingleLayerAvatarConfig;
 use crate::tcn::TemporalCnnConfig;
 use crate::two_layer::TwoLayerDecoderConfig;
 use burn::config::Config;
@@ -90,8 +96,20 @@ pub struct TcnSection {
     pub kernel_size: usize,
 }
 
+/// What the model is: the two-layer avatar, or the single-layer baseline.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelLayers {
+    #[default]
+    Two,
+    Single,
+}
+
 #[derive(Config, Debug, PartialEq)]
 pub struct ModelConfig {
+    /// Two layers, or the single-layer baseline (its one layer is `body`'s section).
+    #[config(default = "ModelLayers::Two")]
+    pub layers: ModelLayers,
     /// Pose vector length (3 × non-root joints: 90 for the 31-joint rig; 94 in the paper).
     pub pose_dim: usize,
     /// Face keypoint vector length.
@@ -173,7 +191,20 @@ impl ModelConfig {
         let body = table(model, "body")?;
         let mut body_layer = body.clone();
         BODY_KEYS.iter().for_each(|k| drop(body_layer.remove(*k)));
+        let layers: ModelLayers = match model.get("layers") {
+            None => ModelLayers::Two,
+            Some(_) => scalar(model, "model", "layers")?,
+        };
+        let clothing = match (layers, model.contains_key("clothing")) {
+            (ModelLayers::Two, _) => section(model, "clothing")?,
+            (ModelLayers::Single, true) => {
+                return Err(ConfigError::invalid("model.clothing", "a single-layer model has no clothing layer"));
+            }
+            // The one layer's section stands in, so that every layer method reads a section.
+            (ModelLayers::Single, false) => parse(&body_layer, "model.body")?,
+        };
         let config = ModelConfig {
+            layers,
             pose_dim: scalar(model, "model", "pose_dim")?,
             face_dim: scalar(model, "model", "face_dim")?,
             grid_size: scalar(model, "model", "grid_size")?,
@@ -187,14 +218,15 @@ impl ModelConfig {
                 face_channels: scalar(body, "model.body", "face_channels")?,
                 layer: parse(&body_layer, "model.body")?,
             },
-            clothing: section(model, "clothing")?,
+            clothing,
             shadow: section(model, "shadow")?,
             tcn: section(model, "tcn")?,
             loss: section(model, "loss")?,
         };
         // Every section denies unknown fields; the body's own keys are read one by one and the rest
         // as its layer section; what is left is the top level's.
-        const TOP: [&str; 12] = [
+        const TOP: [&str; 13] = [
+            "layers",
             "pose_dim",
             "face_dim",
             "grid_size",
@@ -240,6 +272,9 @@ impl ModelConfig {
             }
             Ok(())
         };
+        if self.layers == ModelLayers::Single && !self.body.use_latent {
+            return bad("body.use_latent", "must be true for a single-layer model (its latent is what the temporal CNN predicts)".into());
+        }
         positive("pose_dim", self.pose_dim)?;
         positive("face_dim", self.face_dim)?;
         let g = self.grid_size;
@@ -460,6 +495,15 @@ impl ModelConfig {
     /// Both decoders; grouped as the config says.
     pub fn two_layer_decoder(&self) -> TwoLayerDecoderConfig {
         TwoLayerDecoderConfig::new(self.body_decoder(), self.clothing_decoder()).with_grouped(self.grouped)
+    }
+
+    pub fn is_single_layer(&self) -> bool {
+        self.layers == ModelLayers::Single
+    }
+
+    /// The single-layer baseline: `[model.body]` with its encoder, and the body's shadow U-Net.
+    pub fn single_layer_avatar(&self) -> SingleLayerAvatarConfig {
+        SingleLayerAvatarConfig::new(self.body_network(), self.shadow(Layer::Body))
     }
 
     pub fn avatar(&self) -> TwoLayerAvatarConfig {

@@ -18,6 +18,8 @@
 //! * [`two_layer::TwoLayerDecoder`]: both decoders in group convolution (seed §2.1).
 //! * [`avatar::TwoLayerAvatar`]: everything trained together; final texture
 //!   `(texture + residual) × shadow`; [`avatar::TwoLayerAvatar::loss`] = Eq. (1) + Eq. (2).
+//! * [`single_layer::SingleLayerAvatar`]: the baseline the paper compares with (one mesh, one
+//!   pose-conditioned VAE, Bagautdinov et al. 2021), `[model] layers = "single"`.
 //! * [`tcn::TemporalCnn`]: a window of poses → the clothing latent (seed §2.2.2).
 //! * Back to vertices: [`from_uv::UvToVertices`], [`lbs::Lbs`], [`layer_geometry::LayerGeometry`];
 //!   [`laplacian::UniformLaplacian`] and the pure loss functions in [`loss`].
@@ -68,8 +70,8 @@ pub use blocks::{
     wn_conv2d,
 };
 pub use networks::{
-    avatar, body_decoder, body_network, clothing_decoder, clothing_vae, decoder_trunk, encoder, latent, shadow, tcn,
-    two_layer,
+    avatar, body_decoder, body_network, clothing_decoder, clothing_vae, decoder_trunk, encoder, latent, shadow,
+    single_layer, tcn, two_layer,
 };
 pub use ops::{cpu_conv, cpu_gather, from_uv, laplacian, layer_geometry, lbs, masks, render, resize};
 

@@ -1,7 +1,7 @@
 use super::progress_bar;
 use anyhow::bail;
 use data::capture::Capture;
-use data::dataset::{DatasetOptions, build_dataset};
+use data::dataset::{DatasetLayers, DatasetOptions, build_dataset};
 use data::registered::RegisteredSequence;
 use std::path::PathBuf;
 
@@ -29,6 +29,10 @@ pub struct DatasetArgs {
     /// Keep every n-th camera (applied after --cameras).
     #[arg(long, default_value_t = 1)]
     pub camera_stride: usize,
+    /// The single-layer baseline's dataset: one layer, the registration's tracked single-layer
+    /// surfaces (`--registered DIR/tracked/`), for `configs/single-layer.toml`.
+    #[arg(long, requires = "registered")]
+    pub single_layer: bool,
     /// Fraction of frames (the last ones) held out for validation.
     #[arg(long, default_value_t = 0.2)]
     pub validation_fraction: f32,
@@ -53,6 +57,7 @@ pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
         ao_size: a.ao_size,
         cameras: Some(cameras),
         validation_fraction: a.validation_fraction,
+        layers: if a.single_layer { DatasetLayers::Single } else { DatasetLayers::Two },
         ..DatasetOptions::default()
     };
     let start = std::time::Instant::now();

@@ -1,5 +1,6 @@
 //! Burn `Dataset` and `Batcher` over a UV dataset (`data::dataset`, which knows no Burn):
-//! (frame, camera) samples for the two-layer networks, and the windows of the L most recent pose
+//! (frame, camera) samples for the two-layer networks (or the single-layer baseline's one layer:
+//! the layers are the manifest's, [`data::dataset::Manifest::layer_names`]), and the windows of the L most recent pose
 //! vectors that the temporal CNN reads.
 //!
 //! Textures are normalised per channel with the manifest's statistics, `(x − mean) / std`;
@@ -8,7 +9,7 @@
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::{Dataset, DatasetError};
 use burn::tensor::{Device, Tensor, TensorData};
-use data::dataset::{LAYERS, UvDataset};
+use data::dataset::UvDataset;
 use data::error::DataError;
 use data::tensors::TensorMap;
 use std::sync::{Arc, Mutex};
@@ -38,7 +39,8 @@ pub struct TwoLayerItem {
     pub frame: usize,
     /// Index into the manifest's cameras.
     pub camera: usize,
-    pub layers: [LayerItem; 2],
+    /// The manifest's layers in order: body, clothing (or the single layer).
+    pub layers: Vec<LayerItem>,
     pub pose: Vec<f32>,
     pub face: Vec<f32>,
     pub joint_transforms: Vec<f32>,
@@ -50,7 +52,8 @@ pub struct Shapes {
     pub geometry: usize,
     pub texture: usize,
     pub ao: usize,
-    pub vertices: [usize; 2],
+    /// Per layer (the manifest's order).
+    pub vertices: Vec<usize>,
     pub pose: usize,
     pub face: usize,
     pub joints: usize,
@@ -62,7 +65,7 @@ impl Shapes {
             geometry: m.geometry_size,
             texture: m.texture_size,
             ao: m.ao_size,
-            vertices: LAYERS.map(|l| m.layers[l].vertices),
+            vertices: m.layer_names().iter().map(|l| m.layers[*l].vertices).collect(),
             pose: m.pose_dim,
             face: m.face_dim,
             joints: m.num_joints,
@@ -119,7 +122,7 @@ impl TwoLayerDataset {
         let get =
             |name: &str| t.get(name).ok_or_else(|| DataError::invalid(&path, format!("tensor '{name}' is missing")));
         let per = m.texture_size * m.texture_size;
-        let layers = LAYERS.map(|l| -> Result<LayerItem, DataError> {
+        let layer = |l: &str| -> Result<LayerItem, DataError> {
             let info = &m.layers[l];
             let norm = |v: Vec<f32>| -> Vec<f32> {
                 v.iter()
@@ -139,12 +142,11 @@ impl TwoLayerDataset {
                 view_dir: cam("view_dir", 3)?,
                 ao: get(&format!("{l}.ao"))?.to_f32(),
             })
-        });
-        let [b, c] = layers;
+        };
         Ok(TwoLayerItem {
             frame,
             camera,
-            layers: [b?, c?],
+            layers: m.layer_names().into_iter().map(layer).collect::<Result<_, _>>()?,
             pose: get("pose")?.to_f32(),
             face: get("face")?.to_f32(),
             joint_transforms: get("joint_transforms")?.to_f32(),
@@ -184,8 +186,8 @@ pub struct LayerBatch {
 pub struct TwoLayerBatch {
     pub frames: Vec<usize>,
     pub cameras: Vec<usize>,
-    pub body: LayerBatch,
-    pub clothing: LayerBatch,
+    /// Body, clothing — or the single layer alone.
+    pub layers: Vec<LayerBatch>,
     /// [B, P].
     pub pose: Tensor<2>,
     /// [B, F].
@@ -224,12 +226,23 @@ impl Batcher<TwoLayerItem, TwoLayerBatch> for TwoLayerBatcher {
         TwoLayerBatch {
             frames: items.iter().map(|i| i.frame).collect(),
             cameras: items.iter().map(|i| i.camera).collect(),
-            body: layer(0),
-            clothing: layer(1),
+            layers: (0..s.vertices.len()).map(layer).collect(),
             pose: stack(items.iter().map(|i| i.pose.clone()), [b, s.pose], device),
             face: stack(items.iter().map(|i| i.face.clone()), [b, s.face], device),
             joint_transforms: stack(items.iter().map(|i| i.joint_transforms.clone()), [b, s.joints, 3, 4], device),
         }
+    }
+}
+
+impl TwoLayerBatch {
+    /// The inner layer (the first layer: the single layer of a single-layer batch).
+    pub fn body(&self) -> &LayerBatch {
+        &self.layers[0]
+    }
+
+    /// The clothing layer; a two-layer batch's (the trainers check the dataset's kind on open).
+    pub fn clothing(&self) -> &LayerBatch {
+        self.layers.get(1).expect("a two-layer batch")
     }
 }
 

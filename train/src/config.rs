@@ -292,6 +292,29 @@ mod tests {
     }
 
     #[test]
+    fn the_single_layer_config_is_small_with_one_layer() {
+        let small = TrainingConfig::load(&config("small.toml").0).unwrap();
+        let single = TrainingConfig::load(&config("single-layer.toml").0).unwrap();
+        let mut expected = small.clone();
+        expected.model.layers = models::config::ModelLayers::Single;
+        expected.model.body.use_latent = true;
+        // The one layer's section stands in for the absent clothing table.
+        expected.model.clothing = expected.model.body.layer.clone();
+        assert_eq!(single.model, expected.model);
+        assert_eq!(single.train, expected.train);
+        assert_eq!(single.inverse_rendering, expected.inverse_rendering);
+        assert!(single.model.is_single_layer() && !small.model.is_single_layer());
+        // A clothing table, or no latent, is refused with the key named.
+        let (_, text) = config("single-layer.toml");
+        let with_clothing = format!("{text}\n[model.clothing]\nuv_size = 64\n");
+        let e = TrainingConfig::from_toml_str(&with_clothing, Path::new("s.toml")).unwrap_err().to_string();
+        assert!(e.contains("model.clothing"), "{e}");
+        let no_latent = text.replace("use_latent = true", "use_latent = false");
+        let e = TrainingConfig::from_toml_str(&no_latent, Path::new("s.toml")).unwrap_err().to_string();
+        assert!(e.contains("model.body.use_latent"), "{e}");
+    }
+
+    #[test]
     fn the_alignment_config_is_small_with_its_four_measured_changes() {
         let small = TrainingConfig::load(&config("small.toml").0).unwrap();
         let align = TrainingConfig::load(&config("align.toml").0).unwrap();
@@ -314,6 +337,13 @@ mod tests {
         let train_hash = |c: &TrainingConfig| crate::trainer::config_json(c).1;
         assert_eq!(train_hash(&a), train_hash(&b));
         assert_ne!(crate::inverse::inverse_config_hash(&a), crate::inverse::inverse_config_hash(&b));
+        // `model.layers` is left out of a two-layer config's hash (runs from before it load) and
+        // counts for a single-layer one.
+        let json = crate::trainer::config_json(&a).0;
+        assert!(json.contains("\"layers\": \"two\""), "{json}");
+        let mut single = a.clone();
+        single.model.layers = models::config::ModelLayers::Single;
+        assert_ne!(train_hash(&a), train_hash(&single));
         // How long inverse rendering runs is not part of it (a run can be extended and resumed).
         let mut c = a.clone();
         c.inverse_rendering.iterations += 10;

@@ -1,14 +1,16 @@
 //! What the networks need from a UV dataset, built once per run: the per-layer geometry
 //! constants (UV → vertices, mean shape, LBS weights, Laplacian) and the conditioning masks, plus
-//! the mapping from a data batch to the networks' inputs and targets.
+//! the mapping from a data batch to the networks' inputs and targets. A single-layer dataset
+//! (the baseline's) has one layer, in body topology; the config must say `layers = "single"`.
 
 use crate::batcher::{Shapes, TwoLayerBatch};
 use crate::config::TrainingConfig;
 use burn::tensor::{Device, Tensor, TensorData};
-use data::dataset::{LAYERS, UvDataset};
+use data::dataset::UvDataset;
 use geometry::Vec3;
 use geometry::uv::UvMapping;
 use models::avatar::{AvatarInput, LayerInput, LayerTargets, TextureNormalisation, TwoLayerAvatar};
+use models::single_layer::SingleLayerAvatar;
 use models::layer_geometry::LayerGeometry;
 use models::masks::ConditioningMasks;
 
@@ -20,14 +22,14 @@ pub struct ContextError(pub String);
 pub const MASK_RASTER: usize = 128;
 
 pub struct AvatarContext {
-    /// Body, clothing.
-    pub geometry: [LayerGeometry; 2],
+    /// Body, clothing (or the single layer).
+    pub geometry: Vec<LayerGeometry>,
     pub masks: ConditioningMasks,
     pub shapes: Shapes,
     /// Per layer: mean unposed vertices (mm), host copy.
-    pub means: [Vec<Vec3>; 2],
+    pub means: Vec<Vec<Vec3>>,
     /// Per layer: the dataset's texture statistics.
-    pub textures: [TextureNormalisation; 2],
+    pub textures: Vec<TextureNormalisation>,
 }
 
 impl AvatarContext {
@@ -37,6 +39,11 @@ impl AvatarContext {
         let c = &cfg.model;
         let root = ds.root.display();
         let bad = |msg: String| ContextError(format!("dataset {root} does not fit the config: {msg}"));
+        match (m.is_single_layer(), c.is_single_layer()) {
+            (true, false) => return Err(bad("it is a single-layer dataset (the baseline's), the model two-layer (train it with configs/single-layer.toml)".into())),
+            (false, true) => return Err(bad("the model is single-layer (model.layers = \"single\"), the dataset two-layer (build it with `twolayer dataset --single-layer`)".into())),
+            _ => {}
+        }
         for (layer, uv) in [("body", c.body.layer.uv_size), ("clothing", c.clothing.uv_size)] {
             if m.geometry_size != uv || m.texture_size != uv {
                 return Err(bad(format!(
@@ -58,13 +65,15 @@ impl AvatarContext {
             )));
         }
         let reg = &ds.registration;
+        let names = m.layer_names();
+        // The single layer is the tracked surface: body topology, UVs and skinning.
         let templates = [(&reg.body, &reg.body_weights), (&reg.garment, &reg.garment_weights)];
         let mut geometry = Vec::new();
         let mut means = Vec::new();
-        for (li, (t, w)) in templates.into_iter().enumerate() {
+        for (li, (t, w)) in templates.into_iter().take(names.len()).enumerate() {
             let mapping = UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, m.geometry_size, m.geometry_size)
                 .map_err(|e| ContextError(e.to_string()))?;
-            let mean: Vec<Vec3> = ds.constants[&format!("{}.mean", LAYERS[li])]
+            let mean: Vec<Vec3> = ds.constants[&format!("{}.mean", names[li])]
                 .to_f32()
                 .chunks(3)
                 .map(|c| Vec3::new(c[0], c[1], c[2]))
@@ -89,45 +98,50 @@ impl AvatarContext {
         )
         .map_err(|e| ContextError(e.to_string()))?;
         let shapes = Shapes::of(m);
-        let [b, g]: [LayerGeometry; 2] = geometry.try_into().ok().expect("two layers");
-        let [mb, mg]: [Vec<Vec3>; 2] = means.try_into().ok().expect("two layers");
-        let textures = LAYERS.map(|l| TextureNormalisation::new(m.layers[l].texture_mean, m.layers[l].texture_std));
-        Ok(AvatarContext { geometry: [b, g], masks, shapes, means: [mb, mg], textures })
+        let textures =
+            names.iter().map(|l| TextureNormalisation::new(m.layers[*l].texture_mean, m.layers[*l].texture_std)).collect();
+        Ok(AvatarContext { geometry, masks, shapes, means, textures })
     }
 
     /// A freshly initialised avatar of the config, with this dataset's texture statistics.
     pub fn init_avatar(&self, cfg: &TrainingConfig, device: &Device) -> Result<TwoLayerAvatar, ContextError> {
         let model = cfg.model.avatar().init(&self.masks, device).map_err(|e| ContextError(e.to_string()))?;
-        Ok(model.with_texture_statistics(self.textures))
+        Ok(model.with_texture_statistics([self.textures[0], self.textures[1]]))
+    }
+
+    /// A freshly initialised single-layer avatar (the baseline) with this dataset's statistics.
+    pub fn init_single_layer(&self, cfg: &TrainingConfig, device: &Device) -> SingleLayerAvatar {
+        cfg.model.single_layer_avatar().init(&self.masks, device).with_texture_statistics(self.textures[0])
+    }
+
+    /// One layer's network input: the encoder's geometry and mean-view texture, the sample
+    /// camera's view rays, the AO map.
+    pub fn layer_input(l: &crate::batcher::LayerBatch) -> LayerInput {
+        LayerInput { geometry: l.geometry.clone(), texture: l.texture_mean.clone(), rays: l.view_dir.clone(), ao: l.ao.clone() }
     }
 
     /// The networks' inputs for a batch: pose, face, and per layer the encoder's geometry and
     /// mean-view texture, the sample camera's view rays and the AO map.
     pub fn input(batch: &TwoLayerBatch) -> AvatarInput {
-        let layer = |l: &crate::batcher::LayerBatch| LayerInput {
-            geometry: l.geometry.clone(),
-            texture: l.texture_mean.clone(),
-            rays: l.view_dir.clone(),
-            ao: l.ao.clone(),
-        };
         AvatarInput {
             pose: batch.pose.clone(),
             face: batch.face.clone(),
-            body: layer(&batch.body),
-            clothing: layer(&batch.clothing),
+            body: Self::layer_input(batch.body()),
+            clothing: Self::layer_input(batch.clothing()),
         }
     }
 
     /// Targets: unposed vertices (the dataset stores them mean-subtracted; the mean is added back
     /// because [`LayerGeometry::unposed`] predicts absolute unposed positions), and the sample
     /// camera's unwrapped texture and visibility.
-    pub fn targets(&self, batch: &TwoLayerBatch) -> [LayerTargets; 2] {
+    /// Per layer of the batch.
+    pub fn targets(&self, batch: &TwoLayerBatch) -> Vec<LayerTargets> {
         let layer = |l: &crate::batcher::LayerBatch, g: &LayerGeometry| LayerTargets {
             vertices: l.vertices.clone() + g.mean.clone().unsqueeze_dim(0),
             texture: l.texture.clone(),
             visible: l.visibility.clone(),
         };
-        [layer(&batch.body, &self.geometry[0]), layer(&batch.clothing, &self.geometry[1])]
+        batch.layers.iter().zip(&self.geometry).map(|(l, g)| layer(l, g)).collect()
     }
 }
 

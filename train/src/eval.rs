@@ -246,5 +246,5 @@ fn image_scores(
 }
 
 fn batch_layer(b: &crate::batcher::TwoLayerBatch, li: usize) -> &crate::batcher::LayerBatch {
-    if li == 0 { &b.body } else { &b.clothing }
+    &b.layers[li]
 }

@@ -1,4 +1,5 @@
-//! The optimisation loop shared by two-layer training and inverse rendering: AdamW steps over a
+//! The optimisation loop shared by two-layer training, the single-layer baseline's and inverse
+//! rendering: AdamW steps over a
 //! seeded sample order, `RUN/metrics.csv`, atomic checkpoints every N iterations (model,
 //! optimizer, [`TrainState`]), bit-exact resume, and roll-back of a non-finite or exploding loss
 //! to the last checkpoint (skipping that batch).
@@ -10,7 +11,6 @@ use crate::trainer::{Progress, TrainError, TrainSummary, adamw, load_module};
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::Tensor;
-use models::avatar::TwoLayerAvatar;
 use std::path::Path;
 
 /// What the loop needs besides the model and the step.
@@ -49,12 +49,12 @@ pub struct StepLoss {
 ///
 /// One function on purpose (~145 lines): the iteration, its roll-back to the last checkpoint on a
 /// non-finite or exploding loss, and the atomic checkpoints share the model and optimiser state.
-pub fn optimise(
+pub fn optimise<M: Module>(
     s: LoopSettings,
-    init: &dyn Fn() -> Result<TwoLayerAvatar, TrainError>,
-    step: &mut dyn FnMut(&TwoLayerAvatar, usize) -> Result<StepLoss, TrainError>,
+    init: &dyn Fn() -> Result<M, TrainError>,
+    step: &mut dyn FnMut(&M, usize) -> Result<StepLoss, TrainError>,
     progress: Progress,
-) -> Result<(TwoLayerAvatar, TrainSummary), TrainError> {
+) -> Result<(M, TrainSummary), TrainError> {
     let run = s.run;
     std::fs::create_dir_all(run).map_err(|e| TrainError::io(&run, e))?;
     // One writer per run folder.
@@ -82,7 +82,7 @@ pub fn optimise(
         ));
     }
     geometry::io::write_atomic(&run.join("config.json"), s.config_json.as_bytes())?;
-    let save = |model: &TwoLayerAvatar,
+    let save = |model: &M,
                 optim: &burn::optim::ModuleOptimizer,
                 it: usize,
                 recent: &[f64]|

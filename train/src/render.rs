@@ -313,7 +313,7 @@ pub fn render_run(
         // some camera saw (unseen ones are black in the unwrapped mean).
         let targets = ctx.targets(&batch);
         let layer = |li: usize| {
-            let l = if li == 0 { &batch.body } else { &batch.clothing };
+            let l = &batch.layers[li];
             let posed = ctx.geometry[li].lbs.forward(targets[li].vertices.clone(), batch.joint_transforms.clone());
             let texture = ctx.textures[li].denormalise(l.texture_mean.clone());
             let seen = texture.clone().sum_dim(1).greater_elem(0.5).float() * views.uv_masks[li].clone();

@@ -1,5 +1,6 @@
 //! The temporal CNN for clothing animation (seed §2.2.2) and the temporal-window ablation (§3).
-//! Every frame is encoded by the trained clothing encoder (its μ); the TCN learns the window of
+//! Every frame is encoded by the trained clothing encoder (its μ) — or, for the single-layer
+//! baseline, by its one VAE's encoder ([`DrivenAvatar`]); the TCN learns the window of
 //! the L most recent pose vectors → that latent, with latent MSE (the baseline loss) or the MSE
 //! of the clothing vertices decoded from it (the option, `train.tcn.loss = "geometry"`), AdamW.
 //! Held-out frames are scored by decoding the predicted latent: clothing vertex error (mm,
@@ -9,13 +10,14 @@ use crate::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset, pos
 use crate::config::TcnLoss;
 use crate::context::AvatarContext;
 use crate::eval::{Stat, vertex_errors};
-use crate::trainer::{TrainError, adamw, batch_indices, load_module, load_trained};
+use crate::trainer::{TrainError, adamw, batch_indices, load_module, load_run};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use models::avatar::TwoLayerAvatar;
+use models::single_layer::SingleLayerAvatar;
 use models::rng::derive_seed;
 use models::tcn::TemporalCnn;
 use serde::Serialize;
@@ -64,6 +66,62 @@ fn seeded_dir(run: &Path, window: usize, seed: u64) -> PathBuf {
     }
 }
 
+/// The trained avatar whose latent a temporal CNN predicts from pose: the two-layer avatar's
+/// clothing VAE, or the single-layer baseline's one VAE.
+#[derive(Module, Debug)]
+pub enum DrivenAvatar {
+    TwoLayer(TwoLayerAvatar),
+    SingleLayer(SingleLayerAvatar),
+}
+
+impl DrivenAvatar {
+    /// A run's trained avatar, either kind, as its config says.
+    pub fn load(
+        run: &Path,
+        device: &Device,
+    ) -> Result<(crate::config::TrainingConfig, DrivenAvatar, data::dataset::UvDataset, AvatarContext), TrainError> {
+        load_run(run, device, &|cfg, ctx| {
+            Ok(if cfg.model.is_single_layer() {
+                DrivenAvatar::SingleLayer(ctx.init_single_layer(cfg, device))
+            } else {
+                DrivenAvatar::TwoLayer(ctx.init_avatar(cfg, device)?)
+            })
+        })
+    }
+
+    /// The layer the latent drives (the context's and the batch's index): clothing, or the one layer.
+    pub fn layer(&self) -> usize {
+        match self {
+            DrivenAvatar::TwoLayer(_) => 1,
+            DrivenAvatar::SingleLayer(_) => 0,
+        }
+    }
+
+    /// The encoder's μ for a batch.
+    pub fn encode(&self, b: &TwoLayerBatch) -> Tensor<4> {
+        let l = b.layers[self.layer()].clone();
+        match self {
+            DrivenAvatar::TwoLayer(m) => m.clothing_encoder.forward(l.geometry, l.texture_mean).mu,
+            DrivenAvatar::SingleLayer(m) => m.encode(&AvatarContext::layer_input(&l)).mu,
+        }
+    }
+
+    /// The driven layer's geometry UV map decoded from latent `z` for the batch's pose, face and
+    /// views (the two-layer body's latent off, as in the paper's body network).
+    pub fn decode_geometry(&self, b: &TwoLayerBatch, z: Tensor<4>) -> Tensor<4> {
+        match self {
+            DrivenAvatar::TwoLayer(m) => {
+                let (body_view, clothing_view) = (b.body().view_dir.clone(), b.clothing().view_dir.clone());
+                m.decoder.forward(b.pose.clone(), b.face.clone(), None, z, body_view, clothing_view).clothing.geometry
+            }
+            DrivenAvatar::SingleLayer(m) => {
+                let l = b.body();
+                m.decode(b.pose.clone(), b.face.clone(), z, l.view_dir.clone(), l.ao.clone()).decoded.geometry
+            }
+        }
+    }
+}
+
 /// Per dataset frame: pose vector, clothing μ (flattened), and the camera-0 sample (for decoding).
 struct FrameData {
     poses: Vec<Vec<f32>>,
@@ -71,7 +129,7 @@ struct FrameData {
 }
 
 fn encode_frames(
-    model: &TwoLayerAvatar,
+    model: &DrivenAvatar,
     set: &TwoLayerDataset,
     ctx: &AvatarContext,
     device: &Device,
@@ -83,8 +141,7 @@ fn encode_frames(
         let item = set.get(i).map_err(TrainError::sample)?;
         poses.push(item.pose.clone());
         let b = batcher.batch(vec![item], device);
-        let code = model.clothing_encoder.forward(b.clothing.geometry.clone(), b.clothing.texture_mean.clone());
-        latents.push(code.mu.into_data().try_to_vec::<f32>().expect("f32"));
+        latents.push(model.encode(&b).into_data().try_to_vec::<f32>().expect("f32"));
     }
     Ok(FrameData { poses, latents })
 }
@@ -106,7 +163,7 @@ fn windows(poses: &[Vec<f32>], frames: &[usize], window: usize, p: usize, device
 /// Trains the TCN for window `window` as `opts` say, saves it under `RUN/tcn/L<window>/`
 /// (`-seed<k>` for seed k > 0), scores it on the held-out frames.
 pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) -> Result<TcnSummary, TrainError> {
-    let (cfg, model, ds, ctx) = load_trained(run, device)?;
+    let (cfg, model, ds, ctx) = DrivenAvatar::load(run, device)?;
     let t = &cfg.train.tcn;
     let loss_kind = opts.loss.unwrap_or(t.loss);
     if window == 0 || window > cfg.model.max_window() {
@@ -121,7 +178,7 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
     // The geometry loss backpropagates through the trained decoder, frozen, on the autodiff device.
     let decoded = match loss_kind {
         TcnLoss::Geometry => {
-            let (_, m, _, c) = load_trained(run, &ad)?;
+            let (_, m, _, c) = DrivenAvatar::load(run, &ad)?;
             Some((m.no_grad(), c))
         }
         _ => None,
@@ -163,8 +220,9 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
                     .map(|f| all.get(camera0[f]).map_err(TrainError::sample))
                     .collect::<Result<Vec<_>, _>>()?;
                 let b = batcher.batch(items, &ad);
-                let truth = c.targets(&b)[1].vertices.clone();
-                (c.geometry[1].unposed(decode_clothing(m, &b, z)) - truth).square().mean()
+                let li = m.layer();
+                let truth = c.targets(&b)[li].vertices.clone();
+                (c.geometry[li].unposed(m.decode_geometry(&b, z)) - truth).square().mean()
             }
         };
         last = loss.clone().into_scalar::<f32>() as f64;
@@ -211,7 +269,7 @@ struct HeldOut {
 /// Decodes `frames` in order from the temporal CNN's latent of each frame's pose window.
 #[allow(clippy::too_many_arguments)]
 fn score_held_out(
-    model: &TwoLayerAvatar,
+    model: &DrivenAvatar,
     tcn: &TemporalCnn,
     ctx: &AvatarContext,
     all: &TwoLayerDataset,
@@ -223,7 +281,7 @@ fn score_held_out(
 ) -> Result<HeldOut, TrainError> {
     let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
     let p = poses[0].len();
-    let g = &ctx.geometry[1];
+    let g = &ctx.geometry[model.layer()];
     let host = |t: Tensor<3>| t.into_data().try_to_vec::<f32>().expect("f32");
     // Per held-out frame: predicted and ground-truth clothing, unposed and posed.
     let (mut pred_seq, mut gt_seq, mut pred_unposed, mut gt_unposed) = (vec![], vec![], vec![], vec![]);
@@ -231,8 +289,8 @@ fn score_held_out(
     for &f in frames {
         let b = batcher.batch(vec![all.get(camera0[&f]).map_err(TrainError::sample)?], device);
         let z = tcn.forward(windows(poses, &[f], window, p, device));
-        let unposed = g.unposed(decode_clothing(model, &b, z));
-        let truth_unposed = ctx.targets(&b)[1].vertices.clone();
+        let unposed = g.unposed(model.decode_geometry(&b, z));
+        let truth_unposed = ctx.targets(&b)[model.layer()].vertices.clone();
         let pred = g.lbs.forward(unposed.clone(), b.joint_transforms.clone());
         let truth = g.lbs.forward(truth_unposed.clone(), b.joint_transforms.clone());
         errs.extend(vertex_errors(pred.clone(), truth.clone()));
@@ -245,13 +303,6 @@ fn score_held_out(
         error: Stat::of(&errs),
         jitter: [jitter(&pred_seq), jitter(&gt_seq), jitter(&pred_unposed), jitter(&gt_unposed)],
     })
-}
-
-/// The clothing geometry UV map that the decoder makes of latent `z` for the batch's pose, face
-/// and views (the body latent off, as in the paper's body network).
-fn decode_clothing(model: &TwoLayerAvatar, b: &TwoLayerBatch, z: Tensor<4>) -> Tensor<4> {
-    let (body_view, clothing_view) = (b.body.view_dir.clone(), b.clothing.view_dir.clone());
-    model.decoder.forward(b.pose.clone(), b.face.clone(), None, z, body_view, clothing_view).clothing.geometry
 }
 
 /// Mean ‖x_{t+1} − 2x_t + x_{t−1}‖ over vertices and consecutive frames (flattened xyz per frame).

@@ -1,7 +1,8 @@
 //! The two-layer trainer (seed §2.1): the body network and clothing VAE trained together (group
 //! convolution) on (frame, camera) samples with Eq. (1) + Eq. (2), AdamW, checkpoints every N
 //! iterations and exact resume. Geometry is compared in the unposed space (mm), where the
-//! networks predict it.
+//! networks predict it. A single-layer config (`model.layers = "single"`) trains the baseline
+//! on a single-layer dataset the same way ([`crate::single_layer`]).
 
 use crate::backend::Backend;
 use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
@@ -80,9 +81,13 @@ pub fn config_json(cfg: &TrainingConfig) -> (String, String) {
         model: &'a models::config::ModelConfig,
         train: &'a crate::config::TrainConfig,
     }
-    let text = serde_json::to_value(Essential { model: &essential.model, train: &essential.train })
-        .expect("config serialises")
-        .to_string();
+    let mut value = serde_json::to_value(Essential { model: &essential.model, train: &essential.train })
+        .expect("config serialises");
+    // A two-layer config hashes as it did before `model.layers` existed, so earlier runs load.
+    if !cfg.model.is_single_layer() {
+        value["model"].as_object_mut().expect("model is a table").remove("layers");
+    }
+    let text = value.to_string();
     (json, fnv1a(&text))
 }
 
@@ -179,6 +184,19 @@ pub fn train(
         resume: opts.resume,
         inject_nan_at: opts.inject_nan_at.clone(),
     };
+    if cfg.model.is_single_layer() {
+        let settings = LoopSettings { columns: &crate::single_layer::COLUMNS, ..settings };
+        let init = || Ok(ctx.init_single_layer(&cfg, &ad));
+        let mut step = |model: &models::single_layer::SingleLayerAvatar, it: usize| {
+            let items = batch_indices(t.seed, train_set.len(), b, it)
+                .into_iter()
+                .map(|i| train_set.get(i).map_err(TrainError::sample))
+                .collect::<Result<Vec<_>, _>>()?;
+            let noise = standard_normal([b, lc, ls, ls], &mut Rng::new(derive_seed(t.seed ^ 0x5EED, it as u64)), &ad);
+            Ok(crate::single_layer::step(model, &batcher.batch(items, &ad), &ctx, &cfg.model.loss, noise))
+        };
+        return Ok(optimise(settings, &init, &mut step, progress)?.1);
+    }
     let init = || Ok(ctx.init_avatar(&cfg, &ad)?);
     let mut step = |model: &TwoLayerAvatar, it: usize| -> Result<StepLoss, TrainError> {
         let items = batch_indices(t.seed, train_set.len(), b, it)
@@ -218,6 +236,24 @@ pub fn load_trained(
     run: &Path,
     device: &Device,
 ) -> Result<(TrainingConfig, TwoLayerAvatar, UvDataset, AvatarContext), TrainError> {
+    load_run(run, device, &|cfg, ctx| {
+        if cfg.model.is_single_layer() {
+            return Err(TrainError::invalid(
+                &run.join("config.json"),
+                "a single-layer run (the baseline): `compare`, `train-tcn` and `ablate-window` read it, this command needs a two-layer run",
+            ));
+        }
+        Ok(ctx.init_avatar(cfg, device)?)
+    })
+}
+
+/// A run's config, its last checkpoint's model (as `init` builds it, then loaded), dataset and
+/// context.
+pub fn load_run<M: Module>(
+    run: &Path,
+    device: &Device,
+    init: &dyn Fn(&TrainingConfig, &AvatarContext) -> Result<M, TrainError>,
+) -> Result<(TrainingConfig, M, UvDataset, AvatarContext), TrainError> {
     let cfg_path = run.join("config.json");
     let text = std::fs::read_to_string(&cfg_path).map_err(|e| TrainError::io(&cfg_path, e))?;
     let cfg: TrainingConfig = serde_json::from_str(&text).map_err(|e| {
@@ -240,7 +276,6 @@ pub fn load_trained(
     let ds_root = std::fs::read_to_string(&dataset_path).map_err(|e| TrainError::io(&dataset_path, e))?;
     let ds = UvDataset::open(Path::new(ds_root.trim()))?;
     let ctx = AvatarContext::new(&cfg, &ds, device)?;
-    let model = ctx.init_avatar(&cfg, device)?;
-    let model = load_module(model, &dir.join("model.bpk"))?;
+    let model = load_module(init(&cfg, &ctx)?, &dir.join("model.bpk"))?;
     Ok((cfg, model, ds, ctx))
 }

@@ -1,11 +1,14 @@
-//! Building the UV dataset from a capture and its registered two-layer meshes.
+//! Building the UV dataset from a capture and its registered two-layer meshes — or, for the
+//! single-layer baseline, from the registration's tracked single-layer surfaces alone
+//! ([`DatasetLayers::Single`]: one layer, body topology, body UVs and skinning).
 
-use super::manifest::{FORMAT, LAYERS, LayerInfo, Manifest, tensor_docs};
+use super::manifest::{FORMAT, LAYERS, LayerInfo, Manifest, SINGLE_LAYER, tensor_docs};
 use crate::capture::{Capture, frame_name};
 use crate::error::{DataError, Result};
 use crate::hash::sha256_file;
 use crate::image::Image8;
 use crate::registered::{RegisteredSequence, Template};
+use geometry::rig::SkinWeights;
 use crate::tensors::{HostTensor, TensorMap, write_tensors};
 use crate::unwrap::{seen_colour, texel_points};
 use geometry::lbs::{inverse_lbs, skinning_transforms, transforms_3x4};
@@ -33,6 +36,17 @@ pub struct DatasetOptions {
     pub visibility_tolerance_mm: f32,
     /// The last fraction of the frames is held out for validation.
     pub validation_fraction: f32,
+    pub layers: DatasetLayers,
+}
+
+/// Which meshes of a registered sequence the dataset holds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum DatasetLayers {
+    /// The inner layer and the clothing (`body`, `clothing`).
+    #[default]
+    Two,
+    /// The tracked single-layer surface (`single`, body topology): the baseline's one mesh.
+    Single,
 }
 
 impl Default for DatasetOptions {
@@ -46,22 +60,47 @@ impl Default for DatasetOptions {
             ao_distance_mm: 300.0,
             visibility_tolerance_mm: 8.0,
             validation_fraction: 0.2,
+            layers: DatasetLayers::Two,
         }
     }
 }
 
-/// One layer's constant data.
-struct LayerData {
+/// One layer's constant data and where its posed meshes come from.
+struct LayerData<'a> {
+    name: &'static str,
+    template: &'a Template,
+    weights: &'a SkinWeights,
+    /// The posed vertices of a registered frame (mm).
+    read: fn(&RegisteredSequence, usize) -> Result<Vec<Vec3>>,
     geo: UvMapping,
     tex: UvMapping,
     ao: UvMapping,
 }
 
+impl<'a> LayerData<'a> {
+    fn new(
+        name: &'static str,
+        template: &'a Template,
+        weights: &'a SkinWeights,
+        read: fn(&RegisteredSequence, usize) -> Result<Vec<Vec3>>,
+        opts: &DatasetOptions,
+    ) -> Result<LayerData<'a>> {
+        let nv = template.mesh.num_vertices();
+        let m = |s| UvMapping::new(&template.mesh.faces, nv, &template.uv, s, s).map_err(DataError::from);
+        let (geo, tex, ao) = (m(opts.geometry_size)?, m(opts.texture_size)?, m(opts.ao_size)?);
+        Ok(LayerData { name, template, weights, read, geo, tex, ao })
+    }
+
+    fn posed(&self, seq: &RegisteredSequence, f: usize) -> Result<TriMesh> {
+        Ok(TriMesh::new((self.read)(seq, f)?, self.template.mesh.faces.clone()))
+    }
+}
+
 /// Statistics a training frame contributes, per layer and channel: (count, Σx, Σx²).
-#[derive(Default, Clone)]
+#[derive(Clone)]
 struct Sums {
-    geo: [[[f64; 3]; 3]; 2],
-    tex: [[[f64; 3]; 3]; 2],
+    geo: Vec<[[f64; 3]; 3]>,
+    tex: Vec<[[f64; 3]; 3]>,
 }
 
 impl Sums {
@@ -70,8 +109,11 @@ impl Sums {
         acc[channel][1] += v;
         acc[channel][2] += v * v;
     }
+    fn new(layers: usize) -> Sums {
+        Sums { geo: vec![[[0.0; 3]; 3]; layers], tex: vec![[[0.0; 3]; 3]; layers] }
+    }
     fn merge(&mut self, o: &Sums) {
-        for l in 0..2 {
+        for l in 0..self.geo.len() {
             for k in 0..3 {
                 for m in 0..3 {
                     self.geo[l][k][m] += o.geo[l][k][m];
@@ -118,13 +160,17 @@ fn build_into(
     let n = seq.num_frames();
     check_inputs(capture, seq, opts, out)?;
     let cams = camera_indices(capture, opts)?;
-    let layer = |t: &Template| -> Result<LayerData> {
-        let nv = t.mesh.num_vertices();
-        let m = |s| UvMapping::new(&t.mesh.faces, nv, &t.uv, s, s).map_err(DataError::from);
-        Ok(LayerData { geo: m(opts.geometry_size)?, tex: m(opts.texture_size)?, ao: m(opts.ao_size)? })
+    let layer = |name, template, weights, read| LayerData::new(name, template, weights, read, opts);
+    let layers = match opts.layers {
+        DatasetLayers::Two => vec![
+            layer(LAYERS[0], &seq.body, &seq.body_weights, RegisteredSequence::body_vertices)?,
+            layer(LAYERS[1], &seq.garment, &seq.garment_weights, RegisteredSequence::garment_vertices)?,
+        ],
+        DatasetLayers::Single => {
+            vec![layer(SINGLE_LAYER, &seq.body, &seq.body_weights, RegisteredSequence::tracked_vertices)?]
+        }
     };
-    let layers = [layer(&seq.body)?, layer(&seq.garment)?];
-    let unposed = Unposed::of(capture, seq)?;
+    let unposed = Unposed::of(capture, seq, &layers)?;
 
     let frames_dir = out.join("frames");
     std::fs::create_dir_all(&frames_dir).map_err(|e| DataError::io(&frames_dir, e))?;
@@ -138,18 +184,18 @@ fn build_into(
             write_tensors(&frames_dir.join(format!("{}.safetensors", frame_name(f))), &t)?;
             progress(done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1, n);
             // Normalisation statistics come from the training frames only.
-            Ok(if f < n - n_val { sums } else { Sums::default() })
+            Ok(if f < n - n_val { sums } else { Sums::new(layers.len()) })
         })
         .collect();
-    let mut total = Sums::default();
+    let mut total = Sums::new(layers.len());
     for s in sums {
         total.merge(&s?);
     }
     write_tensors(&out.join("constants.safetensors"), &constants(&unposed.means, &layers))?;
     seq.write_header(&out.join("registration"))?;
     let mut layer_info = BTreeMap::new();
-    for (li, name) in LAYERS.iter().enumerate() {
-        let t = if li == 0 { &seq.body } else { &seq.garment };
+    for (li, l) in layers.iter().enumerate() {
+        let t = l.template;
         let (_, geometry_std) = Sums::stats(&total.geo[li]);
         let (texture_mean, texture_std) = Sums::stats(&total.tex[li]);
         let info = LayerInfo {
@@ -159,7 +205,7 @@ fn build_into(
             texture_mean,
             texture_std,
         };
-        layer_info.insert(name.to_string(), info);
+        layer_info.insert(l.name.to_string(), info);
     }
     let manifest = Manifest {
         format: FORMAT.into(),
@@ -179,7 +225,7 @@ fn build_into(
         num_joints: seq.rig.len(),
         layers: layer_info,
         hashes: input_hashes(capture, seq)?,
-        tensors: tensor_descriptions(),
+        tensors: tensor_descriptions(&layers),
     };
     crate::capture::write_json(&out.join("manifest.json"), &manifest)?;
     Ok(manifest)
@@ -230,27 +276,29 @@ fn camera_indices(capture: &Capture, opts: &DatasetOptions) -> Result<Vec<usize>
 /// Pass 1: every frame's layers unposed (inverse LBS with the frame's pose) and their means; the
 /// face keypoints in the head joint's frame and their mean.
 struct Unposed {
-    /// Per frame: `[body, clothing]` unposed vertices, and the face keypoints.
-    frames: Vec<([Vec<Vec3>; 2], Vec<Vec3>)>,
-    means: [Vec<Vec3>; 2],
+    /// Per frame: each layer's unposed vertices, and the face keypoints.
+    frames: Vec<(Vec<Vec<Vec3>>, Vec<Vec3>)>,
+    means: Vec<Vec<Vec3>>,
     face_mean: Vec<Vec3>,
     /// The capture's keypoints on the surface (the face's).
     face_keypoints: Vec<usize>,
 }
 
 impl Unposed {
-    fn of(capture: &Capture, seq: &RegisteredSequence) -> Result<Unposed> {
+    fn of(capture: &Capture, seq: &RegisteredSequence, layers: &[LayerData]) -> Result<Unposed> {
         let n = seq.num_frames();
         let head = seq.rig.index("Head");
         let face_keypoints: Vec<usize> =
             (0..capture.meta.keypoint_names.len()).filter(|&k| capture.meta.keypoint_on_surface[k]).collect();
-        let frames: Vec<Result<([Vec<Vec3>; 2], Vec<Vec3>)>> = (0..n)
+        let frames: Vec<Result<(Vec<Vec<Vec3>>, Vec<Vec3>)>> = (0..n)
             .into_par_iter()
             .map(|f| {
                 let fk = forward_kinematics(&seq.rig, &seq.poses[f]);
                 let t = skinning_transforms(&seq.rig, &fk);
-                let b = inverse_lbs(&seq.body_vertices(f)?, &seq.body_weights, &t);
-                let g = inverse_lbs(&seq.garment_vertices(f)?, &seq.garment_weights, &t);
+                let unposed = layers
+                    .iter()
+                    .map(|l| Ok(inverse_lbs(&(l.read)(seq, f)?, l.weights, &t)))
+                    .collect::<Result<Vec<_>>>()?;
                 let face = match head {
                     Some(h) if !face_keypoints.is_empty() => {
                         let k3 = capture.read_keypoints3d(seq.capture_frames[f])?;
@@ -261,18 +309,18 @@ impl Unposed {
                     }
                     _ => Vec::new(),
                 };
-                Ok(([b, g], face))
+                Ok((unposed, face))
             })
             .collect();
-        let frames: Vec<([Vec<Vec3>; 2], Vec<Vec3>)> = frames.into_iter().collect::<Result<_>>()?;
-        let means: [Vec<Vec3>; 2] = [0, 1].map(|l| {
+        let frames: Vec<(Vec<Vec<Vec3>>, Vec<Vec3>)> = frames.into_iter().collect::<Result<_>>()?;
+        let means: Vec<Vec<Vec3>> = (0..layers.len()).map(|l| {
             let nv = frames[0].0[l].len();
             let mut m = vec![Vec3::ZERO; nv];
             for (v, _) in &frames {
                 m.iter_mut().zip(&v[l]).for_each(|(a, b)| *a += *b);
             }
             m.iter().map(|s| *s / n as f32).collect()
-        });
+        }).collect();
         let face_mean: Vec<Vec3> =
             (0..face_keypoints.len()).map(|k| frames.iter().map(|(_, f)| f[k]).sum::<Vec3>() / n as f32).collect();
         Ok(Unposed { frames, means, face_mean, face_keypoints })
@@ -285,7 +333,7 @@ struct FrameContext<'a> {
     seq: &'a RegisteredSequence,
     opts: &'a DatasetOptions,
     cams: &'a [usize],
-    layers: &'a [LayerData; 2],
+    layers: &'a [LayerData<'a>],
     unposed: &'a Unposed,
 }
 
@@ -296,8 +344,8 @@ impl FrameContext<'_> {
         let pose = &seq.poses[f];
         let fk = forward_kinematics(&seq.rig, pose);
         let transforms = skinning_transforms(&seq.rig, &fk);
-        let posed = seq.frame_meshes(f)?;
-        let normals = [posed[0].vertex_normals(), posed[1].vertex_normals()];
+        let posed = self.layers.iter().map(|l| l.posed(seq, f)).collect::<Result<Vec<_>>>()?;
+        let normals: Vec<Vec<Vec3>> = posed.iter().map(|m| m.vertex_normals()).collect();
         let meshes: Vec<&TriMesh> = posed.iter().collect();
         let views: Vec<(Image8, Fragments)> = self
             .cams
@@ -306,12 +354,12 @@ impl FrameContext<'_> {
                 Ok((capture.read_image(c, seq.capture_frames[f])?, rasterize(&capture.cameras[c], &meshes, false)))
             })
             .collect::<Result<_>>()?;
-        let bvhs = [TriangleBvh::new(&posed[0]), TriangleBvh::new(&posed[1])];
-        let scene = Scene { posed: &posed, normals: &normals, views: &views, occluders: [&bvhs[0], &bvhs[1]] };
+        let bvhs: Vec<TriangleBvh> = posed.iter().map(TriangleBvh::new).collect();
+        let scene = Scene { posed: &posed, normals: &normals, views: &views, occluders: bvhs.iter().collect() };
         let root_t = fk.rotations[0].transpose();
         let mut t = TensorMap::new();
-        let mut sums = Sums::default();
-        for li in 0..2 {
+        let mut sums = Sums::new(self.layers.len());
+        for li in 0..self.layers.len() {
             self.layer_tensors(f, li, &scene, root_t, &mut t, &mut sums);
         }
         t.insert("pose".into(), HostTensor::f32(&[pose.pose_vector().len()], &pose.pose_vector()));
@@ -326,9 +374,9 @@ impl FrameContext<'_> {
 
     /// Layer `li`'s maps of frame `f`: geometry (unposed, mean subtracted), each camera's
     /// unwrapped texture with visibility and view directions, the mean-view texture, ambient
-    /// occlusion from both layers.
+    /// occlusion from every layer.
     fn layer_tensors(&self, f: usize, li: usize, scene: &Scene, root_t: Mat3, t: &mut TensorMap, sums: &mut Sums) {
-        let (ld, name) = (&self.layers[li], LAYERS[li]);
+        let (ld, name) = (&self.layers[li], self.layers[li].name);
         let (tsz, asz, gsz) = (self.opts.texture_size, self.opts.ao_size, self.opts.geometry_size);
         let unposed: Vec<Vec3> =
             self.unposed.frames[f].0[li].iter().zip(&self.unposed.means[li]).map(|(a, b)| *a - *b).collect();
@@ -378,7 +426,7 @@ impl FrameContext<'_> {
         t.insert(format!("{name}.texture"), HostTensor::u8(&[nc, 3, tsz, tsz], tex));
         t.insert(format!("{name}.visibility"), HostTensor::u8(&[nc, tsz, tsz], vis));
         t.insert(format!("{name}.view_dir"), HostTensor::f16(&[nc, 3, tsz, tsz], &dirs));
-        // Ambient occlusion from both layers, per vertex, into UV space.
+        // Ambient occlusion from every layer, per vertex, into UV space.
         let (opts, layer) = (self.opts, &scene.posed[li]);
         let ao = ambient_occlusion(
             &scene.occluders,
@@ -396,15 +444,15 @@ impl FrameContext<'_> {
 /// trees (the occluders of the ambient occlusion).
 struct Scene<'a> {
     posed: &'a [TriMesh],
-    normals: &'a [Vec<Vec3>; 2],
+    normals: &'a [Vec<Vec3>],
     views: &'a [(Image8, Fragments)],
-    occluders: [&'a TriangleBvh; 2],
+    occluders: Vec<&'a TriangleBvh>,
 }
 
 /// Per-layer mean shapes and UV coverage masks.
-fn constants(means: &[Vec<Vec3>; 2], layers: &[LayerData; 2]) -> TensorMap {
+fn constants(means: &[Vec<Vec3>], layers: &[LayerData]) -> TensorMap {
     let mut constants = TensorMap::new();
-    for (li, name) in LAYERS.iter().enumerate() {
+    for (li, name) in layers.iter().map(|l| l.name).enumerate() {
         constants.insert(format!("{name}.mean"), HostTensor::f32(&[means[li].len(), 3], &flat(&means[li])));
         for (kind, m) in [("geometry", &layers[li].geo), ("texture", &layers[li].tex), ("ao", &layers[li].ao)] {
             let mask: Vec<u8> = m.coverage().iter().map(|&c| u8::from(c)).collect();
@@ -440,8 +488,8 @@ fn input_hashes(capture: &Capture, seq: &RegisteredSequence) -> Result<BTreeMap<
 }
 
 /// The manifest's description of every frame tensor.
-fn tensor_descriptions() -> BTreeMap<String, String> {
-    let mut tensors: BTreeMap<String, String> = LAYERS.iter().flat_map(|l| tensor_docs(l)).collect();
+fn tensor_descriptions(layers: &[LayerData]) -> BTreeMap<String, String> {
+    let mut tensors: BTreeMap<String, String> = layers.iter().flat_map(|l| tensor_docs(l.name)).collect();
     tensors.insert("pose".into(), "[P] f32: local joint rotations (axis-angle, rad) of the non-root joints".into());
     tensors.insert(
         "face".into(),

@@ -8,6 +8,10 @@ pub const FORMAT: &str = "twolayer-uv-dataset";
 /// The two layers, in the order every per-layer list uses.
 pub const LAYERS: [&str; 2] = ["body", "clothing"];
 
+/// The one layer of a single-layer dataset: the tracked clothed surface in body topology (the
+/// baseline of Bagautdinov et al. 2021 that the paper compares with).
+pub const SINGLE_LAYER: &str = "single";
+
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct LayerInfo {
     pub vertices: usize,
@@ -46,6 +50,17 @@ pub struct Manifest {
     pub tensors: BTreeMap<String, String>,
 }
 
+impl Manifest {
+    /// The layers' names in tensor order: [`LAYERS`], or [`SINGLE_LAYER`] alone.
+    pub fn layer_names(&self) -> Vec<&'static str> {
+        if self.is_single_layer() { vec![SINGLE_LAYER] } else { LAYERS.to_vec() }
+    }
+
+    pub fn is_single_layer(&self) -> bool {
+        self.layers.contains_key(SINGLE_LAYER)
+    }
+}
+
 /// Descriptions of the per-frame tensors, written into the manifest for readers.
 pub fn tensor_docs(l: &str) -> Vec<(String, String)> {
     vec![
@@ -65,6 +80,6 @@ pub fn tensor_docs(l: &str) -> Vec<(String, String)> {
             "[C, 3, T, T] f16: unit ray from the camera centre to the texel's surface point, in the root joint's frame"
                 .into(),
         ),
-        (format!("{l}.ao"), "[1, A, A] f32: ambient occlusion in [0, 1] from both layers (ray cast), 1 = open".into()),
+        (format!("{l}.ao"), "[1, A, A] f32: ambient occlusion in [0, 1] from every layer (ray cast), 1 = open".into()),
     ]
 }

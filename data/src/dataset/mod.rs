@@ -14,8 +14,8 @@
 pub mod build;
 pub mod manifest;
 
-pub use build::{DatasetOptions, build_dataset};
-pub use manifest::{LAYERS, Manifest};
+pub use build::{DatasetLayers, DatasetOptions, build_dataset};
+pub use manifest::{LAYERS, Manifest, SINGLE_LAYER};
 
 use crate::capture::frame_name;
 use crate::error::{DataError, Result};

@@ -180,7 +180,8 @@ impl TwoLayerAvatarConfig {
     }
 }
 
-fn finish(
+/// A layer's output from its decoded maps: the final texture `denorm(texture + residual) × shadow`.
+pub(crate) fn finish(
     decoded: DecoderOutput,
     shadow: Tensor<4>,
     code: Option<LatentCode>,

@@ -1,4 +1,5 @@
-//! The networks of seed Fig. 2–4: encoder, decoders, VAEs, shadow U-Net, temporal CNN, the avatar.
+//! The networks of seed Fig. 2–4: encoder, decoders, VAEs, shadow U-Net, temporal CNN, the avatar, and
+//! the single-layer baseline.
 
 pub mod avatar;
 pub mod body_decoder;
@@ -9,5 +10,6 @@ pub mod decoder_trunk;
 pub mod encoder;
 pub mod latent;
 pub mod shadow;
+pub mod single_layer;
 pub mod tcn;
 pub mod two_layer;

@@ -1,0 +1,102 @@
+//! The single-layer avatar the paper compares with (Bagautdinov et al. 2021, "Driving-signal aware
+//! full-body avatars"): one mesh — the tracked clothed surface in body topology — and one
+//! pose-conditioned VAE, the body network of seed Fig. 4 with `use_latent` (encoder → spatial
+//! latent; decoder conditioned on pose, face, latent and view), with its own [`ShadowUNet`] and
+//! the final texture `denorm(texture + residual) × shadow` as each layer of the two-layer avatar
+//! has it. Its loss is Eq. (2)'s form on the one layer (geometry, Laplacian, texture, KL). Driven
+//! by pose, its latent comes from a temporal CNN over the same pose window as the clothing's.
+
+use crate::avatar::{LayerInput, LayerOutput, LayerTargets, TextureNormalisation, finish};
+use crate::body_network::{BodyNetwork, BodyNetworkConfig};
+use crate::latent::sample;
+use crate::layer_geometry::LayerGeometry;
+use crate::loss::{LossConfig, LossTerms, layer_loss};
+use crate::masks::ConditioningMasks;
+use crate::shadow::{ShadowUNet, ShadowUNetConfig};
+use burn::config::Config;
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+
+#[derive(Config, Debug, PartialEq)]
+pub struct SingleLayerAvatarConfig {
+    /// With an encoder (the latent is what a temporal CNN predicts from pose).
+    pub network: BodyNetworkConfig,
+    pub shadow: ShadowUNetConfig,
+}
+
+#[derive(Module, Debug)]
+pub struct SingleLayerAvatar {
+    pub network: BodyNetwork,
+    pub shadow: ShadowUNet,
+    /// The dataset's texture statistics (identity until [`SingleLayerAvatar::with_texture_statistics`]).
+    pub texture: TextureNormalisation,
+}
+
+impl SingleLayerAvatarConfig {
+    pub fn num_params(&self) -> usize {
+        self.network.num_params() + self.shadow.num_params()
+    }
+
+    /// Panics without an encoder (the config's validation requires `use_latent`).
+    pub fn init(&self, masks: &ConditioningMasks, device: &Device) -> SingleLayerAvatar {
+        assert!(self.network.encoder.is_some(), "SingleLayerAvatar: the body network needs its encoder (use_latent)");
+        SingleLayerAvatar {
+            network: self.network.init(masks, device),
+            shadow: self.shadow.init(device),
+            texture: TextureNormalisation::IDENTITY,
+        }
+    }
+}
+
+impl SingleLayerAvatar {
+    pub fn with_texture_statistics(mut self, statistics: TextureNormalisation) -> Self {
+        self.texture = statistics;
+        self
+    }
+
+    /// Encodes the layer's geometry and mean-view texture, samples `z` (ε = `noise`, or μ), decodes.
+    pub fn forward(&self, pose: Tensor<2>, face: Tensor<2>, layer: LayerInput, noise: Option<Tensor<4>>) -> LayerOutput {
+        let code = self.encode(&layer);
+        let z = sample(&code, noise, self.network.noise_std);
+        let mut out = self.decode(pose, face, z, layer.rays, layer.ao);
+        out.code = Some(code);
+        out
+    }
+
+    /// The encoder's latent code of a layer input.
+    pub fn encode(&self, layer: &LayerInput) -> crate::encoder::LatentCode {
+        let encoder = self.network.encoder.as_ref().expect("a single-layer avatar has an encoder");
+        encoder.forward(layer.geometry.clone(), layer.texture.clone())
+    }
+
+    /// The decoder and shadow from a given latent (a temporal CNN's, or an encoder's μ).
+    pub fn decode(&self, pose: Tensor<2>, face: Tensor<2>, z: Tensor<4>, rays: Tensor<4>, ao: Tensor<4>) -> LayerOutput {
+        let decoded = self.network.decoder.forward(pose, face, Some(z), rays);
+        finish(decoded, self.shadow.forward(ao), None, self.texture)
+    }
+
+    /// Eq. (2)'s terms on the one layer; vertices compared unposed (`transforms` `None`) or posed.
+    pub fn loss(
+        &self,
+        output: &LayerOutput,
+        geometry: &LayerGeometry,
+        transforms: Option<Tensor<4>>,
+        targets: &LayerTargets,
+        weights: &LossConfig,
+    ) -> LossTerms {
+        let vertices = match transforms {
+            Some(tr) => geometry.posed(output.decoded.geometry.clone(), tr),
+            None => geometry.unposed(output.decoded.geometry.clone()),
+        };
+        layer_loss(
+            weights,
+            &geometry.laplacian,
+            vertices,
+            targets.vertices.clone(),
+            output.normalised_texture(),
+            targets.texture.clone(),
+            targets.visible.clone(),
+            output.code.as_ref(),
+        )
+    }
+}
