@@ -44,6 +44,7 @@ fn dataset_args(capture: &Path, registered: Option<PathBuf>, out: &Path) -> data
         ao_size: 32,
         cameras: None,
         camera_stride: 3,
+        single_layer: false,
         validation_fraction: 0.2,
     }
 }
