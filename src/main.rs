@@ -31,16 +31,18 @@ enum Command {
     Dataset(cmd::dataset::DatasetArgs),
     /// Write PNGs of every map of one dataset frame.
     Show(cmd::show::ShowArgs),
-    /// Train the body network and clothing VAE together (checkpoints, exact resume).
+    /// Train the body network and clothing VAE together — or the single-layer baseline (checkpoints, exact resume).
     Train(cmd::train::TrainArgs),
     /// Write the loss curves of a run as PNG.
     Plot(cmd::train::PlotArgs),
     /// Evaluate a trained run on the held-out frames.
     Eval(cmd::avatar::EvalArgs),
-    /// Train the temporal CNN (pose window → clothing latent) of a trained run.
+    /// Train the temporal CNN (pose window → clothing latent, or the single layer's) of a trained run.
     TrainTcn(cmd::avatar::TrainTcnArgs),
     /// The temporal-window ablation: one temporal CNN per window, scored on held-out frames.
     AblateWindow(cmd::avatar::AblateArgs),
+    /// The two-layer avatar against the single-layer baseline on held-out frames, driven by pose, vs the ground truth.
+    Compare(cmd::avatar::CompareArgs),
     /// Drive the avatar by pose only and write both layers per frame.
     Animate(cmd::avatar::AnimateArgs),
     /// The pose-driven avatar as one glTF 2.0 binary (body and clothing nodes, animated), and per-frame OBJ.
@@ -81,6 +83,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => cmd::avatar::eval(a),
         Command::TrainTcn(a) => cmd::avatar::train_tcn(a),
         Command::AblateWindow(a) => cmd::avatar::ablate(a),
+        Command::Compare(a) => cmd::avatar::compare(a),
         Command::Animate(a) => cmd::avatar::animate(a),
         Command::Export(a) => cmd::export::export(a),
         Command::View(a) => cmd::export::view(a),

@@ -1,4 +1,4 @@
-//! eval, train-tcn, ablate-window and animate: thin wrappers over `train`.
+//! eval, train-tcn, ablate-window, compare and animate: thin wrappers over `train`.
 
 use super::progress_bar;
 use data::frames::FrameRange;
@@ -116,6 +116,33 @@ pub fn ablate(a: AblateArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     println!("{}", std::fs::read_to_string(a.run.join("ablation.md"))?);
     println!("{} trained temporal CNNs → {} (ablation.md, ablation.csv, ablation.png)", rows.len(), a.run.display());
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct CompareArgs {
+    /// Trained runs, each with its temporal CNN: the two-layer avatar and the single-layer baseline.
+    #[arg(long, num_args = 2.., required = true)]
+    pub runs: Vec<PathBuf>,
+    /// The synthetic capture the runs' datasets were built from (its gt/ is the reference).
+    #[arg(long)]
+    pub capture: PathBuf,
+    /// Temporal CNN window (default: each run config's train.tcn.window).
+    #[arg(long)]
+    pub window: Option<usize>,
+    /// Where compare.md / .json / .png go (default: FIRST_RUN/compare).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+}
+
+pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
+    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let out = a.out.clone().unwrap_or_else(|| a.runs[0].join("compare"));
+    let c = train::compare::compare(&a.runs, &a.capture, a.window, &out, &device)?;
+    println!("{}", train::compare::markdown(&c));
+    println!("→ {} (compare.md, compare.json, compare.png)", out.display());
     Ok(())
 }
 

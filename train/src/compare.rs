@@ -1,0 +1,278 @@
+//! `twolayer compare`: the two-layer avatar against the single-layer baseline (Bagautdinov et al.
+//! 2021, the paper's comparison) on the held-out frames of a synthetic capture, both **driven by
+//! pose only** — each run's latent from its own temporal CNN over the same pose window, the
+//! two-layer body from pose (its body network takes no latent) — and scored against the
+//! capture's ground truth (`CAPTURE/gt`), posed, in mm:
+//!
+//! * **clothing region → true garment surface**: the two-layer avatar's clothing layer; the
+//!   single layer's vertices in the clothing region (the body vertices the registration's
+//!   clothing template was cut from, `garment_to_body`) — each vertex's distance to the closest
+//!   point of the true garment.
+//! * **body under the clothing → true body surface**: the two-layer avatar's inner layer at
+//!   those vertices; the single layer cannot represent a body under its clothing, so what it is
+//!   compared with is what it offers there — its own (clothed) surface.
+//! * **jitter**: mean ‖x_{t+1} − 2x_t + x_{t−1}‖ of the clothing region over consecutive
+//!   held-out frames, posed and unposed (relative to the body), next to the true garment's.
+//!
+//! Writes `OUT/compare.{md,json,png}`.
+
+use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::eval::Stat;
+use crate::tcn::{DrivenAvatar, dataset_poses, jitter, load_tcn, windows};
+use crate::trainer::TrainError;
+use burn::data::dataloader::batcher::Batcher;
+use burn::data::dataset::Dataset;
+use burn::tensor::{Device, Tensor};
+use data::registered::RegisteredSequence;
+use geometry::Vec3;
+use geometry::lbs::{inverse_lbs, skinning_transforms};
+use geometry::mesh::TriMesh;
+use geometry::skeleton::forward_kinematics;
+use geometry::spatial::TriangleBvh;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// One run's scores on the held-out frames.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunScores {
+    pub run: PathBuf,
+    /// "two-layer" or "single-layer".
+    pub kind: &'static str,
+    /// The temporal CNN's window L.
+    pub window: usize,
+    /// Clothing-region vertices → the true garment surface (mm).
+    pub clothing_error_mm: Stat,
+    /// Inner layer (two-layer) or the clothed surface itself (single layer) under the clothing →
+    /// the true body surface (mm).
+    pub body_under_clothing_mm: Stat,
+    pub jitter_mm: f64,
+    pub unposed_jitter_mm: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Comparison {
+    /// The held-out capture frames.
+    pub frames: Vec<usize>,
+    pub runs: Vec<RunScores>,
+    /// The true garment's jitter over the same frames, posed and unposed.
+    pub ground_truth_jitter_mm: f64,
+    pub ground_truth_unposed_jitter_mm: f64,
+}
+
+/// The held-out clothing region of a run, posed and unposed per frame, and the inner layer there.
+struct Predicted {
+    capture_frames: Vec<usize>,
+    clothing: Vec<Vec<Vec3>>,
+    clothing_unposed: Vec<Vec<Vec3>>,
+    body: Vec<Vec<Vec3>>,
+    kind: &'static str,
+    window: usize,
+}
+
+fn host(t: Tensor<3>) -> Vec<Vec3> {
+    let v: Vec<f32> = t.into_data().try_to_vec().expect("f32");
+    v.chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
+}
+
+fn flat(v: &[Vec<Vec3>]) -> Vec<Vec<f32>> {
+    v.iter().map(|f| f.iter().flat_map(|p| p.to_array()).collect()).collect()
+}
+
+/// Decodes a run's held-out frames from its temporal CNN's latents (window `window`, default the
+/// run's `train.tcn.window`).
+fn predict(run: &Path, window: Option<usize>, device: &Device) -> Result<Predicted, TrainError> {
+    let (cfg, model, ds, ctx) = DrivenAvatar::load(run, device)?;
+    let window = window.unwrap_or(cfg.train.tcn.window);
+    if let DrivenAvatar::TwoLayer(m) = &model
+        && m.body_encoder.is_some()
+    {
+        return Err(TrainError::invalid(
+            &run.join("config.json"),
+            "its body network takes a latent (model.body.use_latent): compare drives the body by pose alone",
+        ));
+    }
+    let tcn_path = crate::tcn::tcn_dir(run, window).join("model.bpk");
+    if !tcn_path.is_file() {
+        return Err(TrainError::invalid(
+            &tcn_path,
+            format!("no temporal CNN for window {window}: run `twolayer train-tcn --run {} --window {window}`", run.display()),
+        ));
+    }
+    let tcn = load_tcn(run, window, &cfg, device)?;
+    let ds = Arc::new(ds);
+    let poses = dataset_poses(&ds)?;
+    let all = TwoLayerDataset::new(ds.clone(), Split::All);
+    let camera0: std::collections::HashMap<usize, usize> =
+        (0..all.len()).filter(|&i| all.items()[i].1 == 0).map(|i| (all.items()[i].0, i)).collect();
+    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
+    let reg = &ds.registration;
+    // The body vertices the clothing covers: where the registration cut its clothing template.
+    let mut region: Vec<usize> = reg.garment_to_body.iter().map(|&b| b as usize).collect();
+    region.sort_unstable();
+    region.dedup();
+    let pick = |v: Vec<Vec3>| region.iter().map(|&i| v[i]).collect::<Vec<_>>();
+    let mut p = Predicted {
+        capture_frames: vec![],
+        clothing: vec![],
+        clothing_unposed: vec![],
+        body: vec![],
+        kind: "two-layer",
+        window,
+    };
+    for &f in &ds.manifest.validation_frames {
+        let b = batcher.batch(vec![all.get(camera0[&f]).map_err(TrainError::sample)?], device);
+        let z = tcn.forward(windows(&poses, &[f], window, poses[0].len(), device));
+        let posed = |li: usize, unposed: Tensor<3>| host(ctx.geometry[li].lbs.forward(unposed, b.joint_transforms.clone()));
+        match &model {
+            DrivenAvatar::TwoLayer(m) => {
+                let (lb, lc) = (b.body(), b.clothing());
+                let rays = [lb.view_dir.clone(), lc.view_dir.clone()];
+                let out = m.decode(b.pose.clone(), b.face.clone(), None, z, rays, [lb.ao.clone(), lc.ao.clone()]);
+                let clothing = ctx.geometry[1].unposed(out.clothing.decoded.geometry);
+                p.clothing.push(posed(1, clothing.clone()));
+                p.clothing_unposed.push(host(clothing));
+                p.body.push(pick(posed(0, ctx.geometry[0].unposed(out.body.decoded.geometry))));
+            }
+            DrivenAvatar::SingleLayer(_) => {
+                let surface = ctx.geometry[0].unposed(model.decode_geometry(&b, z));
+                let posed = pick(posed(0, surface.clone()));
+                p.clothing.push(posed.clone());
+                p.clothing_unposed.push(pick(host(surface)));
+                p.body.push(posed);
+                p.kind = "single-layer";
+            }
+        }
+        p.capture_frames.push(reg.capture_frames[f]);
+    }
+    Ok(p)
+}
+
+/// Per vertex of every frame, the distance to the closest point of that frame's true surface.
+fn distances(frames: &[Vec<Vec3>], truth: &[TriangleBvh]) -> Stat {
+    let d: Vec<f32> =
+        frames.iter().zip(truth).flat_map(|(v, t)| t.closest_points(v).into_iter().map(|h| h.distance)).collect();
+    Stat::of(&d)
+}
+
+/// Scores `runs` (two-layer or single-layer, in any order) on their held-out frames against
+/// `CAPTURE/gt`; writes `out/compare.{md,json,png}`.
+pub fn compare(
+    runs: &[PathBuf],
+    capture: &Path,
+    window: Option<usize>,
+    out: &Path,
+    device: &Device,
+) -> Result<Comparison, TrainError> {
+    let gt_dir = capture.join("gt");
+    if !gt_dir.join("registration.json").is_file() {
+        return Err(TrainError::invalid(
+            &gt_dir,
+            "compare scores against a synthetic capture's ground truth, and this capture has none (no gt/registration.json)",
+        ));
+    }
+    let gt = RegisteredSequence::open(&gt_dir)?;
+    let predicted = runs.iter().map(|r| predict(r, window, device)).collect::<Result<Vec<_>, _>>()?;
+    let frames = predicted[0].capture_frames.clone();
+    if let Some((r, _)) = runs.iter().zip(&predicted).find(|(_, p)| p.capture_frames != frames) {
+        return Err(TrainError::invalid(
+            r,
+            format!("its held-out frames differ from {}'s: build both datasets from one registration with one --validation-fraction", runs[0].display()),
+        ));
+    }
+    if let Some(&f) = frames.iter().find(|&&f| f >= gt.num_frames()) {
+        return Err(TrainError::invalid(&gt_dir, format!("has {} frames, the runs hold out capture frame {f}", gt.num_frames())));
+    }
+    let surfaces = |read: fn(&RegisteredSequence, usize) -> data::Result<Vec<Vec3>>, faces: &[[u32; 3]]| {
+        frames
+            .iter()
+            .map(|&f| Ok(TriangleBvh::new(&TriMesh::new(read(&gt, f)?, faces.to_vec()))))
+            .collect::<Result<Vec<_>, TrainError>>()
+    };
+    let garment = surfaces(RegisteredSequence::garment_vertices, &gt.garment.mesh.faces)?;
+    let body = surfaces(RegisteredSequence::body_vertices, &gt.body.mesh.faces)?;
+    let truth_posed: Vec<Vec<Vec3>> = frames.iter().map(|&f| gt.garment_vertices(f)).collect::<Result<_, _>>()?;
+    let truth_unposed: Vec<Vec<Vec3>> = frames
+        .iter()
+        .zip(&truth_posed)
+        .map(|(&f, v)| inverse_lbs(v, &gt.garment_weights, &skinning_transforms(&gt.rig, &forward_kinematics(&gt.rig, &gt.poses[f]))))
+        .collect();
+    let scores: Vec<RunScores> = runs
+        .iter()
+        .zip(&predicted)
+        .map(|(run, p)| RunScores {
+            run: run.clone(),
+            kind: p.kind,
+            window: p.window,
+            clothing_error_mm: distances(&p.clothing, &garment),
+            body_under_clothing_mm: distances(&p.body, &body),
+            jitter_mm: jitter(&flat(&p.clothing)),
+            unposed_jitter_mm: jitter(&flat(&p.clothing_unposed)),
+        })
+        .collect();
+    let c = Comparison {
+        frames,
+        runs: scores,
+        ground_truth_jitter_mm: jitter(&flat(&truth_posed)),
+        ground_truth_unposed_jitter_mm: jitter(&flat(&truth_unposed)),
+    };
+    std::fs::create_dir_all(out).map_err(|e| TrainError::io(&out, e))?;
+    crate::write_json(&out.join("compare.json"), &c)?;
+    geometry::io::write_atomic(&out.join("compare.md"), markdown(&c).as_bytes())?;
+    let names = ["clothing error", "body under clothing", "posed jitter", "unposed jitter"];
+    let series: Vec<(String, Vec<f64>)> = c
+        .runs
+        .iter()
+        .map(|s| {
+            let values = vec![s.clothing_error_mm.mean, s.body_under_clothing_mm.mean, s.jitter_mm, s.unposed_jitter_mm];
+            (format!("{} (L = {})", s.kind, s.window), values)
+        })
+        .chain([("ground truth".to_string(), vec![0.0, 0.0, c.ground_truth_jitter_mm, c.ground_truth_unposed_jitter_mm])])
+        .collect();
+    let series: Vec<(&str, Vec<f64>)> = series.iter().map(|(n, v)| (n.as_str(), v.clone())).collect();
+    crate::plot::plot_bars(
+        &format!("two layers vs one: {} held-out frames, driven by pose", c.frames.len()),
+        &names.map(String::from),
+        "measure (vs the capture's ground truth)",
+        &series,
+        None,
+        "mm",
+        &out.join("compare.png"),
+    )?;
+    Ok(c)
+}
+
+/// The comparison as a Markdown table, one column per run.
+pub fn markdown(c: &Comparison) -> String {
+    let (first, last) = (c.frames.first().copied().unwrap_or(0), c.frames.last().copied().unwrap_or(0));
+    let mut s = format!(
+        "# Two layers vs one (seed §3's comparison)\n\n{} held-out capture frames ({first}–{last}), every model driven by pose only (its temporal CNN over the pose window); posed, mm, against the capture's ground truth. The clothing region is the body vertices the registration's clothing template was cut from. Under the clothing the single layer has no body: what is scored there is its own clothed surface.\n\n| measure |",
+        c.frames.len()
+    );
+    for r in &c.runs {
+        s += &format!(" {} (L = {}) |", r.kind, r.window);
+    }
+    s += " ground truth |\n|---|";
+    s += &"---|".repeat(c.runs.len() + 1);
+    s += "\n";
+    let row = |name: &str, f: &dyn Fn(&RunScores) -> f64, truth: Option<f64>| {
+        let mut line = format!("| {name} |");
+        for r in &c.runs {
+            line += &format!(" {:.2} |", f(r));
+        }
+        line += &truth.map_or(" — |".to_string(), |t| format!(" {t:.2} |"));
+        line + "\n"
+    };
+    s += &row("clothing region → true garment, mean", &|r| r.clothing_error_mm.mean, None);
+    s += &row("clothing region → true garment, p95", &|r| r.clothing_error_mm.p95, None);
+    s += &row("body under the clothing → true body, mean", &|r| r.body_under_clothing_mm.mean, None);
+    s += &row("body under the clothing → true body, p95", &|r| r.body_under_clothing_mm.p95, None);
+    s += &row("jitter of the clothing, posed", &|r| r.jitter_mm, Some(c.ground_truth_jitter_mm));
+    s += &row("jitter of the clothing, unposed", &|r| r.unposed_jitter_mm, Some(c.ground_truth_unposed_jitter_mm));
+    s += "\nRuns:";
+    for r in &c.runs {
+        s += &format!(" `{}` ({});", r.run.display(), r.kind);
+    }
+    s.pop();
+    s + ".\n"
+}

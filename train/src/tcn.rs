@@ -10,7 +10,7 @@ use crate::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset, pos
 use crate::config::TcnLoss;
 use crate::context::AvatarContext;
 use crate::eval::{Stat, vertex_errors};
-use crate::trainer::{TrainError, adamw, batch_indices, load_module, load_run};
+use crate::trainer::{TrainError, adamw, batch_indices, load_module, load_run, run_config};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::module::Module;
@@ -80,13 +80,14 @@ impl DrivenAvatar {
         run: &Path,
         device: &Device,
     ) -> Result<(crate::config::TrainingConfig, DrivenAvatar, data::dataset::UvDataset, AvatarContext), TrainError> {
-        load_run(run, device, &|cfg, ctx| {
-            Ok(if cfg.model.is_single_layer() {
-                DrivenAvatar::SingleLayer(ctx.init_single_layer(cfg, device))
-            } else {
-                DrivenAvatar::TwoLayer(ctx.init_avatar(cfg, device)?)
-            })
-        })
+        // Loaded as the concrete module (the enum's record would name its variant).
+        if run_config(run)?.model.is_single_layer() {
+            let (cfg, m, ds, ctx) = load_run(run, device, &|cfg, ctx| Ok(ctx.init_single_layer(cfg, device)))?;
+            Ok((cfg, DrivenAvatar::SingleLayer(m), ds, ctx))
+        } else {
+            let (cfg, m, ds, ctx) = crate::trainer::load_trained(run, device)?;
+            Ok((cfg, DrivenAvatar::TwoLayer(m), ds, ctx))
+        }
     }
 
     /// The layer the latent drives (the context's and the batch's index): clothing, or the one layer.
@@ -155,7 +156,7 @@ pub fn dataset_poses(ds: &Arc<data::dataset::UvDataset>) -> Result<Vec<Vec<f32>>
         .collect()
 }
 
-fn windows(poses: &[Vec<f32>], frames: &[usize], window: usize, p: usize, device: &Device) -> Tensor<3> {
+pub(crate) fn windows(poses: &[Vec<f32>], frames: &[usize], window: usize, p: usize, device: &Device) -> Tensor<3> {
     let data: Vec<f32> = frames.iter().flat_map(|&f| pose_window(poses, f, window)).collect();
     Tensor::from_data(TensorData::new(data, [frames.len(), window, p]), device)
 }

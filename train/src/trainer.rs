@@ -247,6 +247,20 @@ pub fn load_trained(
     })
 }
 
+/// The resolved config a run was trained with (`RUN/config.json`).
+pub fn run_config(run: &Path) -> Result<TrainingConfig, TrainError> {
+    let cfg_path = run.join("config.json");
+    let text = std::fs::read_to_string(&cfg_path).map_err(|e| TrainError::io(&cfg_path, e))?;
+    serde_json::from_str(&text).map_err(|e| {
+        let hint = if e.to_string().contains("missing field `inverse_rendering`") {
+            " (written before inverse rendering existed: add the \"inverse_rendering\" table of configs/small.toml, as JSON)"
+        } else {
+            ""
+        };
+        TrainError::invalid(&cfg_path, format!("invalid run config: {e}{hint}"))
+    })
+}
+
 /// A run's config, its last checkpoint's model (as `init` builds it, then loaded), dataset and
 /// context.
 pub fn load_run<M: Module>(
@@ -254,16 +268,7 @@ pub fn load_run<M: Module>(
     device: &Device,
     init: &dyn Fn(&TrainingConfig, &AvatarContext) -> Result<M, TrainError>,
 ) -> Result<(TrainingConfig, M, UvDataset, AvatarContext), TrainError> {
-    let cfg_path = run.join("config.json");
-    let text = std::fs::read_to_string(&cfg_path).map_err(|e| TrainError::io(&cfg_path, e))?;
-    let cfg: TrainingConfig = serde_json::from_str(&text).map_err(|e| {
-        let hint = if e.to_string().contains("missing field `inverse_rendering`") {
-            " (written before inverse rendering existed: add the \"inverse_rendering\" table of configs/small.toml, as JSON)"
-        } else {
-            ""
-        };
-        TrainError::invalid(&cfg_path, format!("invalid run config: {e}{hint}"))
-    })?;
+    let cfg = run_config(run)?;
     let (_, hash) = config_json(&cfg);
     let (_, dir) =
         checkpoint::latest(run).ok_or_else(|| TrainError::invalid(&run, format!("no complete checkpoint")))?;
