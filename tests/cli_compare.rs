@@ -97,6 +97,13 @@ fn the_single_layer_baseline_trains_and_compare_scores_both_against_the_truth() 
         let e = num(&r["clothing_error_mm"]["mean"]);
         assert!(e.is_finite() && e < 30.0, "{r}");
     }
+    // Both render into the 12 cameras of the 3 held-out frames: finite scores of images that
+    // show the subject (a blank render scores far below 10 dB against these photos).
+    for r in [two, one] {
+        assert_eq!(r["views"], 36, "{r}");
+        let (p, q) = (num(&r["psnr_db"]), num(&r["ssim"]));
+        assert!(p > 10.0 && p < 60.0 && q > 0.0 && q <= 1.0, "{r}");
+    }
     let md = std::fs::read_to_string(out.join("compare.md")).unwrap();
     assert!(md.contains("| two-layer (L = 3) | single-layer (L = 3) | ground truth |"), "{md}");
 

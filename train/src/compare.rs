@@ -13,10 +13,17 @@
 //!   compared with is what it offers there — its own (clothed) surface.
 //! * **jitter**: mean ‖x_{t+1} − 2x_t + x_{t−1}‖ of the clothing region over consecutive
 //!   held-out frames, posed and unposed (relative to the body), next to the true garment's.
+//! * **images**: each avatar rendered into every camera of the capture ([`crate::views`], the
+//!   renderer's default depth falloff), PSNR and SSIM against the photos in the subject mask.
 //!
 //! Writes `OUT/compare.{md,json,png}`.
 
 use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::image_metrics::{psnr, ssim};
+use crate::render::all_u8;
+use crate::views::AvatarViews;
+use data::capture::Capture;
+use models::render::{Rendered, RendererConfig};
 use crate::eval::Stat;
 use crate::tcn::{DrivenAvatar, dataset_poses, jitter, load_tcn, windows};
 use crate::trainer::TrainError;
@@ -48,6 +55,10 @@ pub struct RunScores {
     pub body_under_clothing_mm: Stat,
     pub jitter_mm: f64,
     pub unposed_jitter_mm: f64,
+    /// Renders against the photos in the subject mask, mean over (frame, camera) views.
+    pub psnr_db: f64,
+    pub ssim: f64,
+    pub views: usize,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -68,6 +79,8 @@ struct Predicted {
     body: Vec<Vec<Vec3>>,
     kind: &'static str,
     window: usize,
+    /// Per (frame, camera): PSNR (dB) and SSIM.
+    images: Vec<[f64; 2]>,
 }
 
 fn host(t: Tensor<3>) -> Vec<Vec3> {
@@ -81,7 +94,7 @@ fn flat(v: &[Vec<Vec3>]) -> Vec<Vec<f32>> {
 
 /// Decodes a run's held-out frames from its temporal CNN's latents (window `window`, default the
 /// run's `train.tcn.window`).
-fn predict(run: &Path, window: Option<usize>, device: &Device) -> Result<Predicted, TrainError> {
+fn predict(run: &Path, window: Option<usize>, capture: &Capture, device: &Device) -> Result<Predicted, TrainError> {
     let (cfg, model, ds, ctx) = DrivenAvatar::load(run, device)?;
     let window = window.unwrap_or(cfg.train.tcn.window);
     if let DrivenAvatar::TwoLayer(m) = &model
@@ -100,6 +113,8 @@ fn predict(run: &Path, window: Option<usize>, device: &Device) -> Result<Predict
         ));
     }
     let tcn = load_tcn(run, window, &cfg, device)?;
+    crate::render::check_capture(&ds, capture)?;
+    let views = AvatarViews::new(&ds, &RendererConfig::new(), device)?;
     let ds = Arc::new(ds);
     let poses = dataset_poses(&ds)?;
     let all = TwoLayerDataset::new(ds.clone(), Split::All);
@@ -119,11 +134,25 @@ fn predict(run: &Path, window: Option<usize>, device: &Device) -> Result<Predict
         body: vec![],
         kind: "two-layer",
         window,
+        images: vec![],
     };
     for &f in &ds.manifest.validation_frames {
         let b = batcher.batch(vec![all.get(camera0[&f]).map_err(TrainError::sample)?], device);
         let z = tcn.forward(windows(&poses, &[f], window, poses[0].len(), device));
         let posed = |li: usize, unposed: Tensor<3>| host(ctx.geometry[li].lbs.forward(unposed, b.joint_transforms.clone()));
+        let root_t = forward_kinematics(&reg.rig, &reg.poses[f]).rotations[0].transpose();
+        let cf = reg.capture_frames[f];
+        let rendered: Rendered = match &model {
+            DrivenAvatar::TwoLayer(m) => {
+                let d = views.decode(m, &ctx, b.pose.clone(), b.face.clone(), None, z.clone(), b.joint_transforms.clone(), root_t, &capture.cameras);
+                views.render(&capture.cameras, &d)
+            }
+            DrivenAvatar::SingleLayer(m) => {
+                let (pose, face, tr) = (b.pose.clone(), b.face.clone(), b.joint_transforms.clone());
+                views.render_single_layer(m, &ctx, pose, face, z.clone(), tr, root_t, &capture.cameras).2
+            }
+        };
+        p.images.extend(image_scores(capture, cf, &rendered)?);
         match &model {
             DrivenAvatar::TwoLayer(m) => {
                 let (lb, lc) = (b.body(), b.clothing());
@@ -143,9 +172,27 @@ fn predict(run: &Path, window: Option<usize>, device: &Device) -> Result<Predict
                 p.kind = "single-layer";
             }
         }
-        p.capture_frames.push(reg.capture_frames[f]);
+        p.capture_frames.push(cf);
     }
     Ok(p)
+}
+
+/// PSNR and SSIM of a render into every camera of the capture against capture frame `cf`'s
+/// photos, in the subject mask (any label but background).
+fn image_scores(capture: &Capture, cf: usize, rendered: &Rendered) -> Result<Vec<[f64; 2]>, TrainError> {
+    let rgb = all_u8(rendered.image.clone());
+    let mut at = 0;
+    (0..capture.cameras.len())
+        .map(|c| {
+            let photo = capture.read_image(c, cf)?;
+            let seg = capture.read_segmentation(c, cf)?;
+            let (w, h) = (photo.width, photo.height);
+            let mask: Vec<bool> = seg.data.iter().step_by(seg.channels).map(|&l| l != 0).collect();
+            let view = &rgb[at..at + 3 * w * h];
+            at += 3 * w * h;
+            Ok([psnr(&photo.data, view, &mask), ssim(&photo.data, view, w, h, &mask)])
+        })
+        .collect()
 }
 
 /// Per vertex of every frame, the distance to the closest point of that frame's true surface.
@@ -172,7 +219,8 @@ pub fn compare(
         ));
     }
     let gt = RegisteredSequence::open(&gt_dir)?;
-    let predicted = runs.iter().map(|r| predict(r, window, device)).collect::<Result<Vec<_>, _>>()?;
+    let cap = Capture::open(capture)?;
+    let predicted = runs.iter().map(|r| predict(r, window, &cap, device)).collect::<Result<Vec<_>, _>>()?;
     let frames = predicted[0].capture_frames.clone();
     if let Some((r, _)) = runs.iter().zip(&predicted).find(|(_, p)| p.capture_frames != frames) {
         return Err(TrainError::invalid(
@@ -208,6 +256,9 @@ pub fn compare(
             body_under_clothing_mm: distances(&p.body, &body),
             jitter_mm: jitter(&flat(&p.clothing)),
             unposed_jitter_mm: jitter(&flat(&p.clothing_unposed)),
+            psnr_db: p.images.iter().map(|v| v[0]).sum::<f64>() / p.images.len() as f64,
+            ssim: p.images.iter().map(|v| v[1]).sum::<f64>() / p.images.len() as f64,
+            views: p.images.len(),
         })
         .collect();
     let c = Comparison {
@@ -246,8 +297,9 @@ pub fn compare(
 pub fn markdown(c: &Comparison) -> String {
     let (first, last) = (c.frames.first().copied().unwrap_or(0), c.frames.last().copied().unwrap_or(0));
     let mut s = format!(
-        "# Two layers vs one (seed §3's comparison)\n\n{} held-out capture frames ({first}–{last}), every model driven by pose only (its temporal CNN over the pose window); posed, mm, against the capture's ground truth. The clothing region is the body vertices the registration's clothing template was cut from. Under the clothing the single layer has no body: what is scored there is its own clothed surface.\n\n| measure |",
-        c.frames.len()
+        "# Two layers vs one (seed §3's comparison)\n\n{} held-out capture frames ({first}–{last}), every model driven by pose only (its temporal CNN over the pose window); geometry posed, mm, against the capture's ground truth; images rendered into the capture's {} cameras, PSNR / SSIM in the subject mask. The clothing region is the body vertices the registration's clothing template was cut from. Under the clothing the single layer has no body: what is scored there is its own clothed surface.\n\n| measure |",
+        c.frames.len(),
+        c.runs.first().map_or(0, |r| r.views / c.frames.len().max(1))
     );
     for r in &c.runs {
         s += &format!(" {} (L = {}) |", r.kind, r.window);
@@ -256,11 +308,12 @@ pub fn markdown(c: &Comparison) -> String {
     s += &"---|".repeat(c.runs.len() + 1);
     s += "\n";
     let row = |name: &str, f: &dyn Fn(&RunScores) -> f64, truth: Option<f64>| {
+        let digits = if name.contains("SSIM") { 4 } else { 2 };
         let mut line = format!("| {name} |");
         for r in &c.runs {
-            line += &format!(" {:.2} |", f(r));
+            line += &format!(" {:.digits$} |", f(r));
         }
-        line += &truth.map_or(" — |".to_string(), |t| format!(" {t:.2} |"));
+        line += &truth.map_or(" — |".to_string(), |t| format!(" {t:.digits$} |"));
         line + "\n"
     };
     s += &row("clothing region → true garment, mean", &|r| r.clothing_error_mm.mean, None);
@@ -269,6 +322,8 @@ pub fn markdown(c: &Comparison) -> String {
     s += &row("body under the clothing → true body, p95", &|r| r.body_under_clothing_mm.p95, None);
     s += &row("jitter of the clothing, posed", &|r| r.jitter_mm, Some(c.ground_truth_jitter_mm));
     s += &row("jitter of the clothing, unposed", &|r| r.unposed_jitter_mm, Some(c.ground_truth_unposed_jitter_mm));
+    s += &row("renders vs photos: PSNR (dB)", &|r| r.psnr_db, None);
+    s += &row("renders vs photos: SSIM", &|r| r.ssim, None);
     s += "\nRuns:";
     for r in &c.runs {
         s += &format!(" `{}` ({});", r.run.display(), r.kind);

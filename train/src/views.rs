@@ -1,24 +1,26 @@
 //! The trained avatar seen by cameras: decoding one frame for a batch of views and drawing both
-//! layers with [`models::render`]. Shared by `twolayer render` and `twolayer animate`.
+//! layers with [`models::render`] — or the single-layer baseline's one layer. Shared by
+//! `twolayer render`, `animate` and `compare`.
 //!
 //! Per frame the geometry is decoded once (it does not depend on the view) and posed by LBS;
 //! then, per camera, the view rays are computed like the dataset's (per texel, the ray from the
 //! camera centre to the decoded posed surface, in the root joint's frame) and the shadow input
-//! from the ambient occlusion of the decoded geometry (both layers occluding, the dataset
+//! from the ambient occlusion of the decoded geometry (every layer occluding, the dataset
 //! builder's default 24 rays within 300 mm); the decoders give each view its final texture
 //! `denorm(texture + residual) × shadow`, drawn on the texels inside the UV layout.
 
 use crate::context::AvatarContext;
 use crate::trainer::TrainError;
 use burn::tensor::{Device, Tensor, TensorData};
-use data::dataset::{DatasetOptions, LAYERS, UvDataset};
+use data::dataset::{DatasetOptions, UvDataset};
 use geometry::Vec3;
 use geometry::camera::Camera;
 use geometry::mesh::TriMesh;
 use geometry::spatial::{TriangleBvh, ambient_occlusion};
 use geometry::uv::{UvMapping, UvRaster, to_uv};
 use glam::Mat3;
-use models::avatar::{AvatarOutput, TwoLayerAvatar};
+use models::avatar::{AvatarOutput, LayerOutput, TwoLayerAvatar};
+use models::single_layer::SingleLayerAvatar;
 use models::render::{LayerScene, RenderMesh, Rendered, Renderer, RendererConfig, host_vertices};
 
 /// Per texel of a `T × T` raster, the unit ray from the camera centre to the posed surface, in
@@ -50,36 +52,40 @@ pub struct DecodedViews {
     pub posed: [Tensor<3>; 2],
 }
 
-/// The constants of a dataset's two layers for decoding and drawing views.
+/// The constants of a dataset's layers (two, or the single layer) for decoding and drawing views.
 pub struct AvatarViews {
-    faces: [Vec<[u32; 3]>; 2],
+    faces: Vec<Vec<[u32; 3]>>,
     /// At the texture and at the AO size.
-    rasters: [UvMapping; 2],
-    ao_maps: [UvMapping; 2],
-    pub meshes: [RenderMesh; 2],
+    rasters: Vec<UvMapping>,
+    ao_maps: Vec<UvMapping>,
+    pub meshes: Vec<RenderMesh>,
     /// The texels inside each UV layout, `[1, 1, T, T]`.
-    pub uv_masks: [Tensor<4>; 2],
+    pub uv_masks: Vec<Tensor<4>>,
     pub renderer: Renderer,
 }
 
 impl AvatarViews {
     pub fn new(ds: &UvDataset, renderer: &RendererConfig, device: &Device) -> Result<AvatarViews, TrainError> {
         let m = &ds.manifest;
-        let templates = [&ds.registration.body, &ds.registration.garment];
-        let mapping = |li: usize, s: usize| {
-            let t = templates[li];
-            UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, s, s)
+        let names = m.layer_names();
+        // The single layer has the body's topology and UVs.
+        let templates: Vec<_> = [&ds.registration.body, &ds.registration.garment].into_iter().take(names.len()).collect();
+        let mapping = |s: usize| {
+            templates.iter().map(|t| UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, s, s)).collect::<Result<Vec<_>, _>>()
         };
-        let uv_masks = LAYERS.map(|l| {
-            let bytes = &ds.constants[&format!("{l}.texture_mask")].bytes;
-            let v: Vec<f32> = bytes.iter().map(|&b| (b != 0) as u8 as f32).collect();
-            Tensor::<4>::from_data(TensorData::new(v, [1, 1, m.texture_size, m.texture_size]), device)
-        });
+        let uv_masks = names
+            .iter()
+            .map(|l| {
+                let bytes = &ds.constants[&format!("{l}.texture_mask")].bytes;
+                let v: Vec<f32> = bytes.iter().map(|&b| (b != 0) as u8 as f32).collect();
+                Tensor::<4>::from_data(TensorData::new(v, [1, 1, m.texture_size, m.texture_size]), device)
+            })
+            .collect();
         Ok(AvatarViews {
-            faces: templates.map(|t| t.mesh.faces.clone()),
-            rasters: [mapping(0, m.texture_size)?, mapping(1, m.texture_size)?],
-            ao_maps: [mapping(0, m.ao_size)?, mapping(1, m.ao_size)?],
-            meshes: templates.map(|t| RenderMesh::new(t.mesh.num_vertices(), &t.mesh.faces, &t.uv)),
+            faces: templates.iter().map(|t| t.mesh.faces.clone()).collect(),
+            rasters: mapping(m.texture_size)?,
+            ao_maps: mapping(m.ao_size)?,
+            meshes: templates.iter().map(|t| RenderMesh::new(t.mesh.num_vertices(), &t.mesh.faces, &t.uv)).collect(),
             uv_masks,
             renderer: renderer.init(),
         })
@@ -119,49 +125,81 @@ impl AvatarViews {
             lg.lbs.forward(lg.unposed(g), transforms.clone())
         };
         let posed = [pose_layer(0, first.body.geometry), pose_layer(1, first.clothing.geometry)];
-        let meshes: Vec<TriMesh> =
-            (0..2).map(|li| TriMesh::new(host_vertices(&posed[li]).remove(0), self.faces[li].clone())).collect();
-        let bvhs = [TriangleBvh::new(&meshes[0]), TriangleBvh::new(&meshes[1])];
-        let opts = DatasetOptions::default();
-        let [(rb, ab), (rc, ac)] = [0, 1].map(|li| {
-            let raster = &self.rasters[li].raster;
-            let rays: Vec<f32> = cameras
-                .iter()
-                .flat_map(|c| view_rays(raster, &self.faces[li], &meshes[li].positions, root_t, c))
-                .collect();
-            let normals = meshes[li].vertex_normals();
-            let occluders = [&bvhs[0], &bvhs[1]];
-            let ao =
-                ambient_occlusion(&occluders, &meshes[li].positions, &normals, opts.ao_rays, opts.ao_distance_mm, 0.5);
-            let map = to_uv(&self.ao_maps[li], &ao, 1);
-            let a = self.ao_maps[li].raster.width;
-            let ao: Vec<f32> = (0..b).flat_map(|_| map.data.iter().copied()).collect();
-            (
-                Tensor::<4>::from_data(TensorData::new(rays, [b, 3, t, t]), &device),
-                Tensor::<4>::from_data(TensorData::new(ao, [b, 1, a, a]), &device),
-            )
-        });
-        let expand2 = |x: Tensor<2>| {
-            let [_, n] = x.dims();
-            x.expand([b, n])
-        };
-        let expand4 = |x: Tensor<4>| {
-            let [_, c, h, w] = x.dims();
-            x.expand([b, c, h, w])
-        };
+        let [(rb, ab), (rc, ac)]: [_; 2] = self.view_inputs(&posed, root_t, cameras).try_into().ok().expect("two layers");
         let output = model.decode(
-            expand2(pose),
-            expand2(face),
-            body_latent.map(expand4),
-            expand4(clothing_latent),
+            expand2(pose, b),
+            expand2(face, b),
+            body_latent.map(|z| expand4(z, b)),
+            expand4(clothing_latent, b),
             [rb, rc],
             [ab, ac],
         );
-        let expand3 = |x: Tensor<3>| {
-            let [_, v, _] = x.dims();
-            x.expand([b, v, 3])
-        };
-        DecodedViews { output, posed: posed.map(expand3) }
+        DecodedViews { output, posed: posed.map(|p| expand3(p, b)) }
+    }
+
+    /// Per layer of the posed surfaces `[1, V, 3]`, each camera's view rays `[B, 3, T, T]` and
+    /// the AO map `[B, 1, A, A]` (every layer occluding).
+    fn view_inputs(&self, posed: &[Tensor<3>], root_t: Mat3, cameras: &[Camera]) -> Vec<(Tensor<4>, Tensor<4>)> {
+        let device = posed[0].device();
+        let (b, t) = (cameras.len(), self.rasters[0].raster.width);
+        let meshes: Vec<TriMesh> = (0..posed.len())
+            .map(|li| TriMesh::new(host_vertices(&posed[li]).remove(0), self.faces[li].clone()))
+            .collect();
+        let bvhs: Vec<TriangleBvh> = meshes.iter().map(TriangleBvh::new).collect();
+        let occluders: Vec<&TriangleBvh> = bvhs.iter().collect();
+        let opts = DatasetOptions::default();
+        (0..posed.len())
+            .map(|li| {
+                let raster = &self.rasters[li].raster;
+                let rays: Vec<f32> = cameras
+                    .iter()
+                    .flat_map(|c| view_rays(raster, &self.faces[li], &meshes[li].positions, root_t, c))
+                    .collect();
+                let normals = meshes[li].vertex_normals();
+                let ao = ambient_occlusion(
+                    &occluders,
+                    &meshes[li].positions,
+                    &normals,
+                    opts.ao_rays,
+                    opts.ao_distance_mm,
+                    0.5,
+                );
+                let map = to_uv(&self.ao_maps[li], &ao, 1);
+                let a = self.ao_maps[li].raster.width;
+                let ao: Vec<f32> = (0..b).flat_map(|_| map.data.iter().copied()).collect();
+                (
+                    Tensor::<4>::from_data(TensorData::new(rays, [b, 3, t, t]), &device),
+                    Tensor::<4>::from_data(TensorData::new(ao, [b, 1, a, a]), &device),
+                )
+            })
+            .collect()
+    }
+
+    /// The single-layer baseline's frame decoded for `cameras` from latent `z` (`[1, C, s, s]`)
+    /// and drawn: its posed surface `[B, V, 3]`, its output per view, the render.
+    #[allow(clippy::too_many_arguments)]
+    pub fn render_single_layer(
+        &self,
+        model: &SingleLayerAvatar,
+        ctx: &AvatarContext,
+        pose: Tensor<2>,
+        face: Tensor<2>,
+        z: Tensor<4>,
+        transforms: Tensor<4>,
+        root_t: Mat3,
+        cameras: &[Camera],
+    ) -> (Tensor<3>, LayerOutput, Rendered) {
+        let (b, t) = (cameras.len(), self.rasters[0].raster.width);
+        let device = pose.device();
+        let zeros = |s: usize, c: usize| Tensor::<4>::zeros([1, c, s, s], &device);
+        let first = model.decode(pose.clone(), face.clone(), z.clone(), zeros(t, 3), zeros(self.ao_maps[0].raster.width, 1));
+        let lg = &ctx.geometry[0];
+        let posed = lg.lbs.forward(lg.unposed(first.decoded.geometry), transforms);
+        let (rays, ao) = self.view_inputs(std::slice::from_ref(&posed), root_t, cameras).remove(0);
+        let out = model.decode(expand2(pose, b), expand2(face, b), expand4(z, b), rays, ao);
+        let posed = expand3(posed, b);
+        let rendered = self.renderer.render(cameras, &self.scene(0, posed.clone(), out.final_texture.clone(), None), None);
+        (posed, out, rendered)
     }
 
     /// A layer to draw with its texture on the texels of `mask` (default: the UV layout's).
@@ -176,4 +214,19 @@ impl AvatarViews {
         let clothing = self.scene(1, views.posed[1].clone(), views.output.clothing.final_texture.clone(), None);
         self.renderer.render(cameras, &body, Some(&clothing))
     }
+}
+
+fn expand2(x: Tensor<2>, b: usize) -> Tensor<2> {
+    let [_, n] = x.dims();
+    x.expand([b, n])
+}
+
+fn expand3(x: Tensor<3>, b: usize) -> Tensor<3> {
+    let [_, v, _] = x.dims();
+    x.expand([b, v, 3])
+}
+
+fn expand4(x: Tensor<4>, b: usize) -> Tensor<4> {
+    let [_, c, h, w] = x.dims();
+    x.expand([b, c, h, w])
 }
