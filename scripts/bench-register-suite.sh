@@ -5,18 +5,21 @@
 # and the cameras (24 and 12). Each capture is synthesised, registered with configs/register.toml
 # and scored against its ground truth; one Markdown table is printed (lengths in mm).
 #
-# Usage: scripts/bench-register-suite.sh [--quick] [OUT]   (default OUT: out/register-suite)
+# Usage: scripts/bench-register-suite.sh [--quick] [--release] [OUT]   (default OUT: out/register-suite)
 #   --quick: every row with 12 frames (enough for the skeleton and body-shape stages) in 12
 #   cameras at 160² (minutes).
+#   --release: the release build (the full suite, 520 frames in 24 cameras, in about an hour).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 quick=0
+profile=debug
 if [ "${1:-}" = "--quick" ]; then quick=1; shift; fi
+if [ "${1:-}" = "--release" ]; then profile=release; shift; fi
 out="${1:-out/register-suite}"
 mkdir -p "$out"
-cargo build --locked --quiet
+if [ $profile = release ]; then cargo build --locked --quiet --release; else cargo build --locked --quiet; fi
 bin=$(mktemp -d)/twolayer
-cp target/debug/twolayer "$bin"
+cp "target/$profile/twolayer" "$bin"
 
 # The fastest 40 frames of the clip resampled to 30 fps (the capture's frame numbering): the
 # window with the largest summed change of every joint rotation channel, in degrees.

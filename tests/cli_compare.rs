@@ -71,7 +71,8 @@ fn the_single_layer_baseline_trains_and_compare_scores_both_against_the_truth() 
     for f in ["compare.md", "compare.json", "compare.png"] {
         assert!(out.join(f).is_file(), "{f}");
     }
-    let c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap();
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("compare.json")).unwrap()).unwrap();
     assert_eq!(c["frames"], serde_json::json!([2, 3, 4]));
     let (two, one) = (&c["runs"][0], &c["runs"][1]);
     assert_eq!((two["kind"].as_str(), one["kind"].as_str()), (Some("two-layer"), Some("single-layer")));
@@ -82,7 +83,8 @@ fn the_single_layer_baseline_trains_and_compare_scores_both_against_the_truth() 
         .collect();
     let mut sum = 0.0;
     for v in 0..frames[0].len() {
-        let d2: f64 = (0..3).map(|k| (frames[2][v][k] - 2.0 * frames[1][v][k] + frames[0][v][k]) as f64).map(|x| x * x).sum();
+        let d2: f64 =
+            (0..3).map(|k| (frames[2][v][k] - 2.0 * frames[1][v][k] + frames[0][v][k]) as f64).map(|x| x * x).sum();
         sum += d2.sqrt();
     }
     let truth = sum / frames[0].len() as f64;

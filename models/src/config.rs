@@ -273,7 +273,10 @@ impl ModelConfig {
             Ok(())
         };
         if self.layers == ModelLayers::Single && !self.body.use_latent {
-            return bad("body.use_latent", "must be true for a single-layer model (its latent is what the temporal CNN predicts)".into());
+            return bad(
+                "body.use_latent",
+                "must be true for a single-layer model (its latent is what the temporal CNN predicts)".into(),
+            );
         }
         positive("pose_dim", self.pose_dim)?;
         positive("face_dim", self.face_dim)?;

@@ -162,3 +162,60 @@ fn tcn_rejects_windows_longer_than_its_length() {
     let mut rng = Rng::new(1);
     net.forward(randn([1, 65, c.pose_dim], 0.3, &mut rng, &device));
 }
+
+/// `configs/tiny.toml` as a single-layer model: `[model] layers = "single"`, a body latent, no
+/// clothing table.
+fn tiny_single_layer() -> ModelConfig {
+    let (head, rest) = TINY.split_once("\n[model.clothing]").unwrap();
+    let (_, tail) = rest.split_once("\n[model.shadow]").unwrap();
+    let text = format!("{head}\n[model.shadow]{tail}")
+        .replacen("[model]\n", "[model]\nlayers = \"single\"\n", 1)
+        .replacen("use_latent = false", "use_latent = true", 1);
+    config(&text)
+}
+
+#[test]
+fn the_single_layer_avatar_is_the_body_vae_with_a_shadow_and_its_loss_is_eq_2() {
+    let device = Device::flex();
+    let c = tiny_single_layer();
+    assert!(c.is_single_layer());
+    let m = masks(&c);
+    let avatar = c.single_layer_avatar().init(&m, &device);
+    // Its parts are the body network with its encoder and the body's shadow U-Net.
+    let all = summaries(&c);
+    let body = summary(&all, "body network");
+    assert!(c.body_network().encoder.is_some());
+    assert_eq!(avatar.num_params(), body.params + summary(&all, "body shadow").params);
+    let b = 2;
+    let input = avatar_input(&c, b, 5, &device);
+    let out = avatar.forward(input.pose.clone(), input.face.clone(), input.body.clone(), None);
+    assert_eq!(out.final_texture.dims().to_vec(), out_shape(body, "texture", b));
+    let code = out.code.clone().unwrap();
+    // Without noise the latent is μ: decoding μ gives the same maps.
+    let again = avatar.decode(
+        input.pose.clone(),
+        input.face.clone(),
+        code.mu.clone(),
+        input.body.rays.clone(),
+        input.body.ao.clone(),
+    );
+    let diff = (again.decoded.geometry.clone() - out.decoded.geometry.clone()).abs().max().into_scalar::<f32>();
+    assert!(diff < 1e-6, "{diff}");
+    // The loss is Eq. 2's weighted sum, with the KL of the code.
+    let [geo, _] = common::layer_geometry(&c, &device);
+    let targets = models::avatar::LayerTargets {
+        vertices: geo.unposed(out.decoded.geometry.clone()) + 1.0,
+        texture: out.normalised_texture(),
+        visible: burn::tensor::Tensor::ones([b, 1, c.body.layer.uv_size, c.body.layer.uv_size], &device),
+    };
+    let l = avatar.loss(&out, &geo, None, &targets, &c.loss);
+    let v = |t: &burn::tensor::Tensor<1>| t.clone().into_scalar::<f32>() as f64;
+    // Every vertex 1 mm off in x, y and z: the geometry MSE is 1 and the Laplacian of a constant 0.
+    assert!((v(&l.geometry) - 1.0).abs() < 1e-4 && v(&l.laplacian) < 1e-6 && v(&l.texture) < 1e-4, "{l:?}");
+    let kl = v(l.kl.as_ref().unwrap());
+    let want = c.loss.lambda_geometry * v(&l.geometry)
+        + c.loss.lambda_laplacian * v(&l.laplacian)
+        + c.loss.lambda_texture * v(&l.texture)
+        + c.loss.lambda_kl * kl;
+    assert!(kl > 0.0 && (v(&l.total) - want).abs() < 1e-4 * want.max(1.0), "{} vs {want}", v(&l.total));
+}

@@ -19,23 +19,23 @@
 //! Writes `OUT/compare.{md,json,png}`.
 
 use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::eval::Stat;
 use crate::image_metrics::{psnr, ssim};
 use crate::render::all_u8;
-use crate::views::AvatarViews;
-use data::capture::Capture;
-use models::render::{Rendered, RendererConfig};
-use crate::eval::Stat;
 use crate::tcn::{DrivenAvatar, dataset_poses, jitter, load_tcn, windows};
 use crate::trainer::TrainError;
+use crate::views::AvatarViews;
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor};
+use data::capture::Capture;
 use data::registered::RegisteredSequence;
 use geometry::Vec3;
 use geometry::lbs::{inverse_lbs, skinning_transforms};
 use geometry::mesh::TriMesh;
 use geometry::skeleton::forward_kinematics;
 use geometry::spatial::TriangleBvh;
+use models::render::{Rendered, RendererConfig};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -109,7 +109,10 @@ fn predict(run: &Path, window: Option<usize>, capture: &Capture, device: &Device
     if !tcn_path.is_file() {
         return Err(TrainError::invalid(
             &tcn_path,
-            format!("no temporal CNN for window {window}: run `twolayer train-tcn --run {} --window {window}`", run.display()),
+            format!(
+                "no temporal CNN for window {window}: run `twolayer train-tcn --run {} --window {window}`",
+                run.display()
+            ),
         ));
     }
     let tcn = load_tcn(run, window, &cfg, device)?;
@@ -139,12 +142,23 @@ fn predict(run: &Path, window: Option<usize>, capture: &Capture, device: &Device
     for &f in &ds.manifest.validation_frames {
         let b = batcher.batch(vec![all.get(camera0[&f]).map_err(TrainError::sample)?], device);
         let z = tcn.forward(windows(&poses, &[f], window, poses[0].len(), device));
-        let posed = |li: usize, unposed: Tensor<3>| host(ctx.geometry[li].lbs.forward(unposed, b.joint_transforms.clone()));
+        let posed =
+            |li: usize, unposed: Tensor<3>| host(ctx.geometry[li].lbs.forward(unposed, b.joint_transforms.clone()));
         let root_t = forward_kinematics(&reg.rig, &reg.poses[f]).rotations[0].transpose();
         let cf = reg.capture_frames[f];
         let rendered: Rendered = match &model {
             DrivenAvatar::TwoLayer(m) => {
-                let d = views.decode(m, &ctx, b.pose.clone(), b.face.clone(), None, z.clone(), b.joint_transforms.clone(), root_t, &capture.cameras);
+                let d = views.decode(
+                    m,
+                    &ctx,
+                    b.pose.clone(),
+                    b.face.clone(),
+                    None,
+                    z.clone(),
+                    b.joint_transforms.clone(),
+                    root_t,
+                    &capture.cameras,
+                );
                 views.render(&capture.cameras, &d)
             }
             DrivenAvatar::SingleLayer(m) => {
@@ -225,11 +239,17 @@ pub fn compare(
     if let Some((r, _)) = runs.iter().zip(&predicted).find(|(_, p)| p.capture_frames != frames) {
         return Err(TrainError::invalid(
             r,
-            format!("its held-out frames differ from {}'s: build both datasets from one registration with one --validation-fraction", runs[0].display()),
+            format!(
+                "its held-out frames differ from {}'s: build both datasets from one registration with one --validation-fraction",
+                runs[0].display()
+            ),
         ));
     }
     if let Some(&f) = frames.iter().find(|&&f| f >= gt.num_frames()) {
-        return Err(TrainError::invalid(&gt_dir, format!("has {} frames, the runs hold out capture frame {f}", gt.num_frames())));
+        return Err(TrainError::invalid(
+            &gt_dir,
+            format!("has {} frames, the runs hold out capture frame {f}", gt.num_frames()),
+        ));
     }
     let surfaces = |read: fn(&RegisteredSequence, usize) -> data::Result<Vec<Vec3>>, faces: &[[u32; 3]]| {
         frames
@@ -243,7 +263,13 @@ pub fn compare(
     let truth_unposed: Vec<Vec<Vec3>> = frames
         .iter()
         .zip(&truth_posed)
-        .map(|(&f, v)| inverse_lbs(v, &gt.garment_weights, &skinning_transforms(&gt.rig, &forward_kinematics(&gt.rig, &gt.poses[f]))))
+        .map(|(&f, v)| {
+            inverse_lbs(
+                v,
+                &gt.garment_weights,
+                &skinning_transforms(&gt.rig, &forward_kinematics(&gt.rig, &gt.poses[f])),
+            )
+        })
         .collect();
     let scores: Vec<RunScores> = runs
         .iter()
@@ -275,10 +301,14 @@ pub fn compare(
         .runs
         .iter()
         .map(|s| {
-            let values = vec![s.clothing_error_mm.mean, s.body_under_clothing_mm.mean, s.jitter_mm, s.unposed_jitter_mm];
+            let values =
+                vec![s.clothing_error_mm.mean, s.body_under_clothing_mm.mean, s.jitter_mm, s.unposed_jitter_mm];
             (format!("{} (L = {})", s.kind, s.window), values)
         })
-        .chain([("ground truth".to_string(), vec![0.0, 0.0, c.ground_truth_jitter_mm, c.ground_truth_unposed_jitter_mm])])
+        .chain([(
+            "ground truth".to_string(),
+            vec![0.0, 0.0, c.ground_truth_jitter_mm, c.ground_truth_unposed_jitter_mm],
+        )])
         .collect();
     let series: Vec<(&str, Vec<f64>)> = series.iter().map(|(n, v)| (n.as_str(), v.clone())).collect();
     crate::plot::plot_bars(

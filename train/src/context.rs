@@ -10,9 +10,9 @@ use data::dataset::UvDataset;
 use geometry::Vec3;
 use geometry::uv::UvMapping;
 use models::avatar::{AvatarInput, LayerInput, LayerTargets, TextureNormalisation, TwoLayerAvatar};
-use models::single_layer::SingleLayerAvatar;
 use models::layer_geometry::LayerGeometry;
 use models::masks::ConditioningMasks;
+use models::single_layer::SingleLayerAvatar;
 
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
@@ -98,8 +98,10 @@ impl AvatarContext {
         )
         .map_err(|e| ContextError(e.to_string()))?;
         let shapes = Shapes::of(m);
-        let textures =
-            names.iter().map(|l| TextureNormalisation::new(m.layers[*l].texture_mean, m.layers[*l].texture_std)).collect();
+        let textures = names
+            .iter()
+            .map(|l| TextureNormalisation::new(m.layers[*l].texture_mean, m.layers[*l].texture_std))
+            .collect();
         Ok(AvatarContext { geometry, masks, shapes, means, textures })
     }
 
@@ -117,7 +119,12 @@ impl AvatarContext {
     /// One layer's network input: the encoder's geometry and mean-view texture, the sample
     /// camera's view rays, the AO map.
     pub fn layer_input(l: &crate::batcher::LayerBatch) -> LayerInput {
-        LayerInput { geometry: l.geometry.clone(), texture: l.texture_mean.clone(), rays: l.view_dir.clone(), ao: l.ao.clone() }
+        LayerInput {
+            geometry: l.geometry.clone(),
+            texture: l.texture_mean.clone(),
+            rays: l.view_dir.clone(),
+            ao: l.ao.clone(),
+        }
     }
 
     /// The networks' inputs for a batch: pose, face, and per layer the encoder's geometry and

@@ -23,7 +23,8 @@ pub fn step(
     weights: &LossConfig,
     noise: Tensor<4>,
 ) -> StepLoss {
-    let out = model.forward(batch.pose.clone(), batch.face.clone(), AvatarContext::layer_input(batch.body()), Some(noise));
+    let out =
+        model.forward(batch.pose.clone(), batch.face.clone(), AvatarContext::layer_input(batch.body()), Some(noise));
     let loss = model.loss(&out, &ctx.geometry[0], None, &ctx.targets(batch)[0], weights);
     let scalar = |x: &Tensor<1>| x.clone().into_scalar::<f32>() as f64;
     let terms = vec![

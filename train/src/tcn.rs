@@ -17,8 +17,8 @@ use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use models::avatar::TwoLayerAvatar;
-use models::single_layer::SingleLayerAvatar;
 use models::rng::derive_seed;
+use models::single_layer::SingleLayerAvatar;
 use models::tcn::TemporalCnn;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -79,7 +79,8 @@ impl DrivenAvatar {
     pub fn load(
         run: &Path,
         device: &Device,
-    ) -> Result<(crate::config::TrainingConfig, DrivenAvatar, data::dataset::UvDataset, AvatarContext), TrainError> {
+    ) -> Result<(crate::config::TrainingConfig, DrivenAvatar, data::dataset::UvDataset, AvatarContext), TrainError>
+    {
         // Loaded as the concrete module (the enum's record would name its variant).
         if run_config(run)?.model.is_single_layer() {
             let (cfg, m, ds, ctx) = load_run(run, device, &|cfg, ctx| Ok(ctx.init_single_layer(cfg, device)))?;

@@ -251,8 +251,8 @@ pub fn load_trained(
 pub fn run_config(run: &Path) -> Result<TrainingConfig, TrainError> {
     let cfg_path = run.join("config.json");
     let text = std::fs::read_to_string(&cfg_path).map_err(|e| TrainError::io(&cfg_path, e))?;
-    let mut value: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| TrainError::invalid(&cfg_path, format!("invalid run config: {e}")))?;
+    let mut value: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| TrainError::invalid(&cfg_path, format!("invalid run config: {e}")))?;
     // Runs trained before `model.layers` existed are two-layer runs.
     if let Some(model) = value.get_mut("model").and_then(|m| m.as_object_mut()) {
         model.entry("layers").or_insert_with(|| "two".into());

@@ -20,8 +20,8 @@ use geometry::spatial::{TriangleBvh, ambient_occlusion};
 use geometry::uv::{UvMapping, UvRaster, to_uv};
 use glam::Mat3;
 use models::avatar::{AvatarOutput, LayerOutput, TwoLayerAvatar};
-use models::single_layer::SingleLayerAvatar;
 use models::render::{LayerScene, RenderMesh, Rendered, Renderer, RendererConfig, host_vertices};
+use models::single_layer::SingleLayerAvatar;
 
 /// Per texel of a `T × T` raster, the unit ray from the camera centre to the posed surface, in
 /// the root joint's frame (`root_t` = the root's world rotation transposed): `[3, T, T]` planar,
@@ -69,9 +69,13 @@ impl AvatarViews {
         let m = &ds.manifest;
         let names = m.layer_names();
         // The single layer has the body's topology and UVs.
-        let templates: Vec<_> = [&ds.registration.body, &ds.registration.garment].into_iter().take(names.len()).collect();
+        let templates: Vec<_> =
+            [&ds.registration.body, &ds.registration.garment].into_iter().take(names.len()).collect();
         let mapping = |s: usize| {
-            templates.iter().map(|t| UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, s, s)).collect::<Result<Vec<_>, _>>()
+            templates
+                .iter()
+                .map(|t| UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, s, s))
+                .collect::<Result<Vec<_>, _>>()
         };
         let uv_masks = names
             .iter()
@@ -125,7 +129,8 @@ impl AvatarViews {
             lg.lbs.forward(lg.unposed(g), transforms.clone())
         };
         let posed = [pose_layer(0, first.body.geometry), pose_layer(1, first.clothing.geometry)];
-        let [(rb, ab), (rc, ac)]: [_; 2] = self.view_inputs(&posed, root_t, cameras).try_into().ok().expect("two layers");
+        let [(rb, ab), (rc, ac)]: [_; 2] =
+            self.view_inputs(&posed, root_t, cameras).try_into().ok().expect("two layers");
         let output = model.decode(
             expand2(pose, b),
             expand2(face, b),
@@ -192,13 +197,15 @@ impl AvatarViews {
         let (b, t) = (cameras.len(), self.rasters[0].raster.width);
         let device = pose.device();
         let zeros = |s: usize, c: usize| Tensor::<4>::zeros([1, c, s, s], &device);
-        let first = model.decode(pose.clone(), face.clone(), z.clone(), zeros(t, 3), zeros(self.ao_maps[0].raster.width, 1));
+        let first =
+            model.decode(pose.clone(), face.clone(), z.clone(), zeros(t, 3), zeros(self.ao_maps[0].raster.width, 1));
         let lg = &ctx.geometry[0];
         let posed = lg.lbs.forward(lg.unposed(first.decoded.geometry), transforms);
         let (rays, ao) = self.view_inputs(std::slice::from_ref(&posed), root_t, cameras).remove(0);
         let out = model.decode(expand2(pose, b), expand2(face, b), expand4(z, b), rays, ao);
         let posed = expand3(posed, b);
-        let rendered = self.renderer.render(cameras, &self.scene(0, posed.clone(), out.final_texture.clone(), None), None);
+        let rendered =
+            self.renderer.render(cameras, &self.scene(0, posed.clone(), out.final_texture.clone(), None), None);
         (posed, out, rendered)
     }
 

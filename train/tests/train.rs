@@ -239,15 +239,15 @@ fn batches_have_the_manifest_shapes_and_face_keypoints_move() {
     let batcher = TwoLayerBatcher { shapes: train.shapes() };
     let b = batcher.batch(items, &Device::flex());
     let (g, t, a) = (m.geometry_size, m.texture_size, m.ao_size);
-    assert_eq!(b.body.geometry.dims(), [3, 3, g, g]);
-    assert_eq!(b.clothing.vertices.dims(), [3, m.layers["clothing"].vertices, 3]);
-    assert_eq!(b.body.texture.dims(), [3, 3, t, t]);
-    assert_eq!(b.clothing.visibility.dims(), [3, 1, t, t]);
-    assert_eq!(b.body.ao.dims(), [3, 1, a, a]);
+    assert_eq!(b.body().geometry.dims(), [3, 3, g, g]);
+    assert_eq!(b.clothing().vertices.dims(), [3, m.layers["clothing"].vertices, 3]);
+    assert_eq!(b.body().texture.dims(), [3, 3, t, t]);
+    assert_eq!(b.clothing().visibility.dims(), [3, 1, t, t]);
+    assert_eq!(b.body().ao.dims(), [3, 1, a, a]);
     assert_eq!(b.joint_transforms.dims(), [3, 31, 3, 4]);
     assert_eq!(b.cameras, vec![0, 1, 2]);
     // View directions are unit vectors on every covered texel.
-    let v: Vec<f32> = b.clothing.view_dir.clone().slice([0..1, 0..3, 0..t, 0..t]).into_data().try_to_vec().unwrap();
+    let v: Vec<f32> = b.clothing().view_dir.clone().slice([0..1, 0..3, 0..t, 0..t]).into_data().try_to_vec().unwrap();
     let n = t * t;
     let covered = &ds.constants["clothing.texture_mask"].bytes;
     let worst = (0..n)
@@ -265,4 +265,65 @@ fn batches_have_the_manifest_shapes_and_face_keypoints_move() {
         .fold(0.0, f32::max);
     println!("largest face keypoint std over frames: {spread:.2} mm");
     assert!(spread > 1.0, "face keypoints do not move ({spread} mm)");
+}
+
+/// The single-layer baseline through the same loop: resumed, it repeats an uninterrupted run bit
+/// for bit, and its temporal CNN trains. Its dataset is built from a registered sequence whose
+/// `tracked/` surfaces are stand-ins — the capture's true body meshes (body topology, as a
+/// registration's tracked surfaces have); what the surface is does not matter to the trainer.
+#[test]
+fn the_single_layer_baseline_resumes_bit_for_bit_and_its_temporal_cnn_trains() {
+    let dir = tempfile::tempdir().unwrap();
+    let (capture, _) = tiny_capture(dir.path(), "20..26", false);
+    let gt = capture.join("gt");
+    let seq = data::registered::RegisteredSequence::open(&gt).unwrap();
+    for f in 0..seq.num_frames() {
+        let to = data::registered::RegisteredSequence::tracked_path(&gt, f);
+        std::fs::create_dir_all(to.parent().unwrap()).unwrap();
+        std::fs::copy(data::registered::RegisteredSequence::body_path(&gt, f), to).unwrap();
+    }
+    let opts_ds = data::dataset::DatasetOptions {
+        geometry_size: 16,
+        texture_size: 16,
+        ao_size: 16,
+        ao_rays: 8,
+        validation_fraction: 0.5,
+        layers: data::dataset::DatasetLayers::Single,
+        ..data::dataset::DatasetOptions::default()
+    };
+    let ds = dir.path().join("single");
+    let cap = data::capture::Capture::open(&capture).unwrap();
+    let m = data::dataset::build_dataset(&cap, &seq, "stand-in", &opts_ds, &ds, &|_, _| {}).unwrap();
+    assert_eq!(m.layer_names(), ["single"]);
+    assert_eq!(m.layers["single"].vertices, seq.body.mesh.num_vertices());
+    let mut cfg = tiny_config();
+    // The two-layer config refuses the single-layer dataset.
+    let e = train(&cfg, &ds, &dir.path().join("x"), &opts(2, false), &|_, _, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("single-layer dataset"), "{e}");
+    cfg.model.layers = models::config::ModelLayers::Single;
+    cfg.model.body.use_latent = true;
+    cfg.model.clothing = cfg.model.body.layer.clone();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    train(&cfg, &ds, &a, &opts(6, false), &|_, _, _, _| {}).unwrap();
+    train(&cfg, &ds, &b, &opts(3, false), &|_, _, _, _| {}).unwrap();
+    assert_eq!(train(&cfg, &ds, &b, &opts(6, true), &|_, _, _, _| {}).unwrap().resumed_from, Some(3));
+    let (ra, rb) = (rows_without_time(&a), rows_without_time(&b));
+    assert_eq!(ra[0], "iteration,total,geometry,laplacian,texture,kl");
+    assert_eq!(ra.len(), 7);
+    assert_eq!(ra, rb, "losses differ after resume");
+    let outputs = |run: &Path| -> Vec<f32> {
+        let device = Device::flex();
+        let (_, model, ds, ctx) = train::tcn::DrivenAvatar::load(run, &device).unwrap();
+        let set = TwoLayerDataset::new(Arc::new(ds), Split::Validation);
+        let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(vec![set.get(0).unwrap()], &device);
+        let z = model.encode(&batch);
+        model.decode_geometry(&batch, z).into_data().try_to_vec().unwrap()
+    };
+    let (oa, ob) = (outputs(&a), outputs(&b));
+    assert!(oa.iter().zip(&ob).all(|(x, y)| x.to_bits() == y.to_bits()), "weights differ after resume");
+    // Commands that need a two-layer run say so.
+    let e = train::trainer::load_trained(&a, &Device::flex()).err().unwrap().to_string();
+    assert!(e.contains("single-layer run"), "{e}");
+    let s = train::tcn::train_tcn(&a, 3, &tcn_opts(4, None), &Device::flex()).unwrap();
+    assert!(s.final_loss.is_finite() && s.clothing_error_mm.mean.is_finite(), "{s:?}");
 }

@@ -8,12 +8,12 @@ use crate::error::{DataError, Result};
 use crate::hash::sha256_file;
 use crate::image::Image8;
 use crate::registered::{RegisteredSequence, Template};
-use geometry::rig::SkinWeights;
 use crate::tensors::{HostTensor, TensorMap, write_tensors};
 use crate::unwrap::{seen_colour, texel_points};
 use geometry::lbs::{inverse_lbs, skinning_transforms, transforms_3x4};
 use geometry::mesh::TriMesh;
 use geometry::raster::{Fragments, rasterize};
+use geometry::rig::SkinWeights;
 use geometry::skeleton::forward_kinematics;
 use geometry::spatial::{TriangleBvh, ambient_occlusion};
 use geometry::uv::{UvMapping, to_uv, to_uv_vec3};
@@ -313,14 +313,16 @@ impl Unposed {
             })
             .collect();
         let frames: Vec<(Vec<Vec<Vec3>>, Vec<Vec3>)> = frames.into_iter().collect::<Result<_>>()?;
-        let means: Vec<Vec<Vec3>> = (0..layers.len()).map(|l| {
-            let nv = frames[0].0[l].len();
-            let mut m = vec![Vec3::ZERO; nv];
-            for (v, _) in &frames {
-                m.iter_mut().zip(&v[l]).for_each(|(a, b)| *a += *b);
-            }
-            m.iter().map(|s| *s / n as f32).collect()
-        }).collect();
+        let means: Vec<Vec<Vec3>> = (0..layers.len())
+            .map(|l| {
+                let nv = frames[0].0[l].len();
+                let mut m = vec![Vec3::ZERO; nv];
+                for (v, _) in &frames {
+                    m.iter_mut().zip(&v[l]).for_each(|(a, b)| *a += *b);
+                }
+                m.iter().map(|s| *s / n as f32).collect()
+            })
+            .collect();
         let face_mean: Vec<Vec3> =
             (0..face_keypoints.len()).map(|k| frames.iter().map(|(_, f)| f[k]).sum::<Vec3>() / n as f32).collect();
         Ok(Unposed { frames, means, face_mean, face_keypoints })

@@ -242,27 +242,36 @@ impl TwoLayerAvatar {
         targets: [&LayerTargets; 2],
         weights: &LossConfig,
     ) -> AvatarLoss {
-        let layer = |out: &LayerOutput, geo: &LayerGeometry, t: &LayerTargets| {
-            let vertices = match &transforms {
-                Some(tr) => geo.posed(out.decoded.geometry.clone(), tr.clone()),
-                None => geo.unposed(out.decoded.geometry.clone()),
-            };
-            layer_loss(
-                weights,
-                &geo.laplacian,
-                vertices,
-                t.vertices.clone(),
-                out.normalised_texture(),
-                t.texture.clone(),
-                t.visible.clone(),
-                out.code.as_ref(),
-            )
-        };
-        let body = layer(&output.body, geometry[0], targets[0]);
-        let clothing = layer(&output.clothing, geometry[1], targets[1]);
+        let body = output_loss(weights, &output.body, geometry[0], transforms.clone(), targets[0]);
+        let clothing = output_loss(weights, &output.clothing, geometry[1], transforms, targets[1]);
         let total = body.total.clone() + clothing.total.clone();
         AvatarLoss { body, clothing, total }
     }
+}
+
+/// One layer's Eq. (1) or (2) (with its latent code): vertices compared posed with `transforms`,
+/// unposed without.
+pub(crate) fn output_loss(
+    weights: &LossConfig,
+    out: &LayerOutput,
+    geo: &LayerGeometry,
+    transforms: Option<Tensor<4>>,
+    t: &LayerTargets,
+) -> LossTerms {
+    let vertices = match transforms {
+        Some(tr) => geo.posed(out.decoded.geometry.clone(), tr),
+        None => geo.unposed(out.decoded.geometry.clone()),
+    };
+    layer_loss(
+        weights,
+        &geo.laplacian,
+        vertices,
+        t.vertices.clone(),
+        out.normalised_texture(),
+        t.texture.clone(),
+        t.visible.clone(),
+        out.code.as_ref(),
+    )
 }
 
 #[cfg(test)]

@@ -6,11 +6,11 @@
 //! has it. Its loss is Eq. (2)'s form on the one layer (geometry, Laplacian, texture, KL). Driven
 //! by pose, its latent comes from a temporal CNN over the same pose window as the clothing's.
 
-use crate::avatar::{LayerInput, LayerOutput, LayerTargets, TextureNormalisation, finish};
+use crate::avatar::{LayerInput, LayerOutput, LayerTargets, TextureNormalisation, finish, output_loss};
 use crate::body_network::{BodyNetwork, BodyNetworkConfig};
 use crate::latent::sample;
 use crate::layer_geometry::LayerGeometry;
-use crate::loss::{LossConfig, LossTerms, layer_loss};
+use crate::loss::{LossConfig, LossTerms};
 use crate::masks::ConditioningMasks;
 use crate::shadow::{ShadowUNet, ShadowUNetConfig};
 use burn::config::Config;
@@ -55,7 +55,13 @@ impl SingleLayerAvatar {
     }
 
     /// Encodes the layer's geometry and mean-view texture, samples `z` (ε = `noise`, or μ), decodes.
-    pub fn forward(&self, pose: Tensor<2>, face: Tensor<2>, layer: LayerInput, noise: Option<Tensor<4>>) -> LayerOutput {
+    pub fn forward(
+        &self,
+        pose: Tensor<2>,
+        face: Tensor<2>,
+        layer: LayerInput,
+        noise: Option<Tensor<4>>,
+    ) -> LayerOutput {
         let code = self.encode(&layer);
         let z = sample(&code, noise, self.network.noise_std);
         let mut out = self.decode(pose, face, z, layer.rays, layer.ao);
@@ -70,7 +76,14 @@ impl SingleLayerAvatar {
     }
 
     /// The decoder and shadow from a given latent (a temporal CNN's, or an encoder's μ).
-    pub fn decode(&self, pose: Tensor<2>, face: Tensor<2>, z: Tensor<4>, rays: Tensor<4>, ao: Tensor<4>) -> LayerOutput {
+    pub fn decode(
+        &self,
+        pose: Tensor<2>,
+        face: Tensor<2>,
+        z: Tensor<4>,
+        rays: Tensor<4>,
+        ao: Tensor<4>,
+    ) -> LayerOutput {
         let decoded = self.network.decoder.forward(pose, face, Some(z), rays);
         finish(decoded, self.shadow.forward(ao), None, self.texture)
     }
@@ -84,19 +97,6 @@ impl SingleLayerAvatar {
         targets: &LayerTargets,
         weights: &LossConfig,
     ) -> LossTerms {
-        let vertices = match transforms {
-            Some(tr) => geometry.posed(output.decoded.geometry.clone(), tr),
-            None => geometry.unposed(output.decoded.geometry.clone()),
-        };
-        layer_loss(
-            weights,
-            &geometry.laplacian,
-            vertices,
-            targets.vertices.clone(),
-            output.normalised_texture(),
-            targets.texture.clone(),
-            targets.visible.clone(),
-            output.code.as_ref(),
-        )
+        output_loss(weights, output, geometry, transforms, targets)
     }
 }
