@@ -130,62 +130,46 @@ fn predict(run: &Path, window: Option<usize>, capture: &Capture, device: &Device
     region.sort_unstable();
     region.dedup();
     let pick = |v: Vec<Vec3>| region.iter().map(|&i| v[i]).collect::<Vec<_>>();
+    let kind = match &model {
+        DrivenAvatar::TwoLayer(_) => "two-layer",
+        DrivenAvatar::SingleLayer(_) => "single-layer",
+    };
     let mut p = Predicted {
         capture_frames: vec![],
         clothing: vec![],
         clothing_unposed: vec![],
         body: vec![],
-        kind: "two-layer",
+        kind,
         window,
         images: vec![],
     };
+    let first = |t: Tensor<3>| host(t.narrow(0, 0, 1));
     for &f in &ds.manifest.validation_frames {
         let b = batcher.batch(vec![all.get(camera0[&f]).map_err(TrainError::sample)?], device);
         let z = tcn.forward(windows(&poses, &[f], window, poses[0].len(), device));
-        let posed =
-            |li: usize, unposed: Tensor<3>| host(ctx.geometry[li].lbs.forward(unposed, b.joint_transforms.clone()));
         let root_t = forward_kinematics(&reg.rig, &reg.poses[f]).rotations[0].transpose();
         let cf = reg.capture_frames[f];
-        let rendered: Rendered = match &model {
+        let (pose, face, tr, cameras) = (b.pose.clone(), b.face.clone(), b.joint_transforms.clone(), &capture.cameras);
+        // Decoded once for every camera (the geometry does not depend on the view).
+        let rendered = match &model {
             DrivenAvatar::TwoLayer(m) => {
-                let d = views.decode(
-                    m,
-                    &ctx,
-                    b.pose.clone(),
-                    b.face.clone(),
-                    None,
-                    z.clone(),
-                    b.joint_transforms.clone(),
-                    root_t,
-                    &capture.cameras,
-                );
-                views.render(&capture.cameras, &d)
+                let d = views.decode(m, &ctx, pose, face, None, z, tr, root_t, cameras);
+                let geometry = d.output.clothing.decoded.geometry.clone().narrow(0, 0, 1);
+                p.clothing.push(first(d.posed[1].clone()));
+                p.clothing_unposed.push(host(ctx.geometry[1].unposed(geometry)));
+                p.body.push(pick(first(d.posed[0].clone())));
+                views.render(cameras, &d)
             }
             DrivenAvatar::SingleLayer(m) => {
-                let (pose, face, tr) = (b.pose.clone(), b.face.clone(), b.joint_transforms.clone());
-                views.render_single_layer(m, &ctx, pose, face, z.clone(), tr, root_t, &capture.cameras).2
+                let (posed, out, rendered) = views.render_single_layer(m, &ctx, pose, face, z, tr, root_t, cameras);
+                let surface = pick(first(posed));
+                p.clothing.push(surface.clone());
+                p.clothing_unposed.push(pick(host(ctx.geometry[0].unposed(out.decoded.geometry.narrow(0, 0, 1)))));
+                p.body.push(surface);
+                rendered
             }
         };
         p.images.extend(image_scores(capture, cf, &rendered)?);
-        match &model {
-            DrivenAvatar::TwoLayer(m) => {
-                let (lb, lc) = (b.body(), b.clothing());
-                let rays = [lb.view_dir.clone(), lc.view_dir.clone()];
-                let out = m.decode(b.pose.clone(), b.face.clone(), None, z, rays, [lb.ao.clone(), lc.ao.clone()]);
-                let clothing = ctx.geometry[1].unposed(out.clothing.decoded.geometry);
-                p.clothing.push(posed(1, clothing.clone()));
-                p.clothing_unposed.push(host(clothing));
-                p.body.push(pick(posed(0, ctx.geometry[0].unposed(out.body.decoded.geometry))));
-            }
-            DrivenAvatar::SingleLayer(_) => {
-                let surface = ctx.geometry[0].unposed(model.decode_geometry(&b, z));
-                let posed = pick(posed(0, surface.clone()));
-                p.clothing.push(posed.clone());
-                p.clothing_unposed.push(pick(host(surface)));
-                p.body.push(posed);
-                p.kind = "single-layer";
-            }
-        }
         p.capture_frames.push(cf);
     }
     Ok(p)
