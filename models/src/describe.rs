@@ -38,20 +38,30 @@ pub fn summaries(config: &ModelConfig) -> Vec<NetworkSummary> {
         inputs: body_inputs,
         outputs: maps(sb),
     });
+    let single = config.is_single_layer();
     let vae = config.clothing_vae();
-    out.push(NetworkSummary {
-        name: "clothing encoder".into(),
-        params: vae.encoder.num_params(),
-        inputs: vec![("geometry".into(), vec![3, sc, sc]), ("texture".into(), vec![3, sc, sc])],
-        outputs: vec![("mu".into(), latent()), ("logvar".into(), latent())],
-    });
-    out.push(NetworkSummary {
-        name: "clothing decoder".into(),
-        params: vae.decoder.num_params(),
-        inputs: vec![("latent".into(), latent()), ("rays".into(), vec![3, sc, sc])],
-        outputs: maps(sc),
-    });
-    for (layer, name, s) in [(Layer::Body, "body shadow U-Net", sb), (Layer::Clothing, "clothing shadow U-Net", sc)] {
+    // A single-layer model (the baseline) has no clothing networks.
+    let clothing = if single {
+        vec![]
+    } else {
+        vec![
+            NetworkSummary {
+                name: "clothing encoder".into(),
+                params: vae.encoder.num_params(),
+                inputs: vec![("geometry".into(), vec![3, sc, sc]), ("texture".into(), vec![3, sc, sc])],
+                outputs: vec![("mu".into(), latent()), ("logvar".into(), latent())],
+            },
+            NetworkSummary {
+                name: "clothing decoder".into(),
+                params: vae.decoder.num_params(),
+                inputs: vec![("latent".into(), latent()), ("rays".into(), vec![3, sc, sc])],
+                outputs: maps(sc),
+            },
+        ]
+    };
+    out.extend(clothing);
+    let shadows = [(Layer::Body, "body shadow U-Net", sb), (Layer::Clothing, "clothing shadow U-Net", sc)];
+    for (layer, name, s) in shadows.into_iter().take(if single { 1 } else { 2 }) {
         out.push(NetworkSummary {
             name: name.into(),
             params: config.shadow(layer).num_params(),
@@ -65,6 +75,15 @@ pub fn summaries(config: &ModelConfig) -> Vec<NetworkSummary> {
         inputs: vec![(format!("poses (L ≤ {})", config.max_window()), vec![config.max_window(), p])],
         outputs: vec![("latent".into(), latent())],
     });
+    if single {
+        out.push(NetworkSummary {
+            name: "single-layer avatar".into(),
+            params: config.single_layer_avatar().num_params(),
+            inputs: vec![("pose".into(), vec![p]), ("face".into(), vec![f]), ("latent".into(), latent())],
+            outputs: vec![("final texture".into(), vec![3, sb, sb])],
+        });
+        return out;
+    }
     out.push(NetworkSummary {
         name: format!("two-layer avatar ({})", if config.grouped { "grouped" } else { "separate" }),
         params: config.avatar().num_params(),
@@ -97,16 +116,19 @@ fn thousands(n: usize) -> String {
 /// A human-readable table of [`summaries`] (for `twolayer info --config FILE`).
 pub fn describe(config: &ModelConfig) -> String {
     let mut s = String::new();
+    let layers = if config.is_single_layer() {
+        format!("single layer, UV {}", config.uv_size(Layer::Body))
+    } else {
+        format!("two layers, body UV {} · clothing UV {}", config.uv_size(Layer::Body), config.uv_size(Layer::Clothing))
+    };
     s.push_str(&format!(
-        "model: pose {} · face {} · grid {} · latent {}×{}×{} · body UV {} · clothing UV {} · AO {} · TCN window ≤ {}\n",
+        "model: {layers} · pose {} · face {} · grid {} · latent {}×{}×{} · AO {} · TCN window ≤ {}\n",
         config.pose_dim,
         config.face_dim,
         config.grid_size,
         config.latent.channels,
         config.latent.size,
         config.latent.size,
-        config.uv_size(Layer::Body),
-        config.uv_size(Layer::Clothing),
         config.shadow.ao_size,
         config.max_window()
     ));

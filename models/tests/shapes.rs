@@ -186,6 +186,8 @@ fn the_single_layer_avatar_is_the_body_vae_with_a_shadow_and_its_loss_is_eq_2() 
     let body = summary(&all, "body network");
     assert!(c.body_network().encoder.is_some());
     assert_eq!(avatar.num_params(), body.params + summary(&all, "body shadow").params);
+    assert_eq!(summary(&all, "single-layer avatar").params, avatar.num_params());
+    assert!(all.iter().all(|s| !s.name.contains("clothing") && !s.name.contains("two-layer")), "{all:?}");
     let b = 2;
     let input = avatar_input(&c, b, 5, &device);
     let out = avatar.forward(input.pose.clone(), input.face.clone(), input.body.clone(), None);
