@@ -8,7 +8,7 @@
 use crate::batcher::pose_window;
 use crate::context::AvatarContext;
 use crate::render::all_u8;
-use crate::tcn::{load_tcn, tcn_dir};
+use crate::tcn::load_tcn;
 use crate::trainer::{TrainError, load_trained};
 use crate::views::{AvatarViews, DecodedViews};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -130,15 +130,6 @@ impl PoseDriven {
         let bvh_path = bvh.as_path();
         let (cfg, model, ds, ctx) = load_trained(run, device)?;
         let window = window.unwrap_or(cfg.train.tcn.window);
-        if !tcn_dir(run, window).join("model.bpk").is_file() {
-            return Err(TrainError::invalid(
-                run,
-                format!(
-                    "no temporal CNN of window {window} (train it first: twolayer train-tcn --run {} --window {window})",
-                    run.display()
-                ),
-            ));
-        }
         let tcn = load_tcn(run, window, &cfg, device)?;
         let rig = &ds.registration.rig;
         let bvh = Bvh::read(bvh_path)?;

@@ -105,16 +105,6 @@ fn predict(run: &Path, window: Option<usize>, capture: &Capture, device: &Device
             "its body network takes a latent (model.body.use_latent): compare drives the body by pose alone",
         ));
     }
-    let tcn_path = crate::tcn::tcn_dir(run, window).join("model.bpk");
-    if !tcn_path.is_file() {
-        return Err(TrainError::invalid(
-            &tcn_path,
-            format!(
-                "no temporal CNN for window {window}: run `twolayer train-tcn --run {} --window {window}`",
-                run.display()
-            ),
-        ));
-    }
     let tcn = load_tcn(run, window, &cfg, device)?;
     crate::render::check_capture(&ds, capture)?;
     let views = AvatarViews::new(&ds, &RendererConfig::new(), device)?;

@@ -19,7 +19,7 @@
 use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
 use crate::context::AvatarContext;
 use crate::image_metrics::{psnr, ssim};
-use crate::tcn::{dataset_poses, load_tcn, tcn_dir};
+use crate::tcn::{dataset_poses, load_tcn};
 use crate::trainer::{TrainError, load_trained};
 use crate::views::AvatarViews;
 use burn::data::dataloader::batcher::Batcher;
@@ -372,16 +372,6 @@ fn pose_driver(
                 return Err(TrainError::invalid(
                     &run.join("config.json"),
                     "the body decoder takes a latent; driving by pose only needs a pose-only body",
-                ));
-            }
-            let path = tcn_dir(run, window).join("model.bpk");
-            if !path.is_file() {
-                return Err(TrainError::invalid(
-                    &path,
-                    format!(
-                        "no temporal CNN for window {window} (run `twolayer train-tcn --run {} --window {window}`)",
-                        run.display()
-                    ),
                 ));
             }
             Some(load_tcn(run, window, cfg, device)?)

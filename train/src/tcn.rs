@@ -329,7 +329,17 @@ pub fn load_tcn(
     cfg: &crate::config::TrainingConfig,
     device: &Device,
 ) -> Result<TemporalCnn, TrainError> {
-    load_module(cfg.model.tcn().init(device), &tcn_dir(run, window).join("model.bpk"))
+    let path = tcn_dir(run, window).join("model.bpk");
+    if !path.is_file() {
+        return Err(TrainError::invalid(
+            &path,
+            format!(
+                "no temporal CNN of window {window} (train it first: twolayer train-tcn --run {} --window {window})",
+                run.display()
+            ),
+        ));
+    }
+    load_module(cfg.model.tcn().init(device), &path)
 }
 
 /// Mean and sample standard deviation (0 for one value).
