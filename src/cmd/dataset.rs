@@ -31,7 +31,7 @@ pub struct DatasetArgs {
     pub camera_stride: usize,
     /// The single-layer baseline's dataset: one layer, the registration's tracked single-layer
     /// surfaces (`--registered DIR/tracked/`), for `configs/single-layer.toml`.
-    #[arg(long, requires = "registered")]
+    #[arg(long, conflicts_with = "from_gt")]
     pub single_layer: bool,
     /// Fraction of frames (the last ones) held out for validation.
     #[arg(long, default_value_t = 0.2)]
