@@ -178,6 +178,10 @@ pub struct TrackingConfig {
     pub rest_robust_scale_mm: f32,
     /// IRLS iterations of that robust mean.
     pub rest_robust_iterations: usize,
+    /// Make the rest shape's displacement from the template left-right symmetric (each vertex
+    /// averaged with its mirror's, mirrored across the template's x = 0 plane), so that a turn
+    /// of the tracked chest in the peak frames does not become a twist of the rest shape.
+    pub rest_symmetric: bool,
 }
 
 impl Default for TrackingConfig {
@@ -219,6 +223,7 @@ impl Default for TrackingConfig {
             rest_smoothing_mm: 15.0,
             rest_robust_scale_mm: 5.0,
             rest_robust_iterations: 3,
+            rest_symmetric: false,
         }
     }
 }

@@ -79,6 +79,56 @@ pub(super) fn personalise_with(
         .unzip();
     let t: Vec<DVec3> = template.positions.iter().map(|p| p.as_dvec3()).collect();
     let b: Vec<DVec3> = mean.iter().zip(&t).map(|(m, t)| *m - *t).collect();
-    let x = solver.solve(&solver.operator(&template.positions), &conf, &b, cfg.rest_smoothing_mm as f64, 1e-6);
+    let mut x = solver.solve(&solver.operator(&template.positions), &conf, &b, cfg.rest_smoothing_mm as f64, 1e-6);
+    if cfg.rest_symmetric {
+        x = symmetric(&template.positions, &x);
+    }
     t.iter().zip(&x).map(|(t, x)| (*t + *x).as_vec3()).collect()
+}
+
+/// A displacement field made left-right symmetric: each vertex's averaged with its mirror
+/// vertex's mirrored displacement (the template vertex nearest the mirrored position, within
+/// 1 mm; others keep theirs).
+fn symmetric(template: &[Vec3], x: &[DVec3]) -> Vec<DVec3> {
+    let tree = geometry::spatial::PointKdTree::new(template);
+    let flip = |v: DVec3| DVec3::new(-v.x, v.y, v.z);
+    template
+        .iter()
+        .enumerate()
+        .map(|(v, p)| match tree.nearest(Vec3::new(-p.x, p.y, p.z)) {
+            Some((m, d)) if d < 1.0 => 0.5 * (x[v] + flip(x[m as usize])),
+            _ => x[v],
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_symmetric_displacement_is_its_own_mirror() {
+        // Two mirror vertices, one on the plane, one without a mirror.
+        let t = [
+            Vec3::new(-10.0, 0.0, 0.0),
+            Vec3::new(10.0, 0.0, 0.0),
+            Vec3::new(0.0, 5.0, 0.0),
+            Vec3::new(30.0, 1.0, 0.0),
+        ];
+        let x = [
+            DVec3::new(1.0, 2.0, 3.0),
+            DVec3::new(3.0, 0.0, 1.0),
+            DVec3::new(2.0, 1.0, 0.0),
+            DVec3::new(4.0, 4.0, 4.0),
+        ];
+        let s = symmetric(&t, &x);
+        // (1, 2, 3) and the mirror of (3, 0, 1), (−3, 0, 1), average to (−1, 1, 2); its mirror (1, 1, 2).
+        assert_eq!(s[0], DVec3::new(-1.0, 1.0, 2.0));
+        assert_eq!(s[1], DVec3::new(1.0, 1.0, 2.0));
+        // On the plane the sideways part cancels; without a mirror nothing changes.
+        assert_eq!(s[2], DVec3::new(0.0, 1.0, 0.0));
+        assert_eq!(s[3], x[3]);
+        // A symmetric field is unchanged.
+        assert_eq!(symmetric(&t, &s), s);
+    }
 }
