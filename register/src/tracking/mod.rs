@@ -57,7 +57,9 @@
 //! * [`personalise_rest_shape`]: each frame's tracked surface unposed by inverse LBS, a robust
 //!   per-vertex mean (coordinate-wise median, then Cauchy-weighted IRLS, frames down-weighted
 //!   where the blended skinning matrix collapses), and the displacement from the template
-//!   smoothed by the same solve (`rest_smoothing_mm`).
+//!   smoothed by the same solve (`rest_smoothing_mm`), then made left-right symmetric
+//!   (`rest_symmetric`, the project's addition: averaged with its mirror across the template's
+//!   x = 0 plane, so that a chest the peak frames tracked turned does not twist the rest shape).
 
 use geometry::lbs::{lbs, skinning_transforms};
 use geometry::mesh::TriMesh;
@@ -180,7 +182,9 @@ pub struct TrackingConfig {
     pub rest_robust_iterations: usize,
     /// Make the rest shape's displacement from the template left-right symmetric (each vertex
     /// averaged with its mirror's, mirrored across the template's x = 0 plane), so that a turn
-    /// of the tracked chest in the peak frames does not become a twist of the rest shape.
+    /// of the tracked chest in the peak frames does not become a twist of the rest shape, which
+    /// then biases every frame's chest (not in the paper; measured in BENCHMARKS.md). Turn it
+    /// off for a garment or subject that is not left-right symmetric.
     pub rest_symmetric: bool,
 }
 
@@ -223,7 +227,7 @@ impl Default for TrackingConfig {
             rest_smoothing_mm: 15.0,
             rest_robust_scale_mm: 5.0,
             rest_robust_iterations: 3,
-            rest_symmetric: false,
+            rest_symmetric: true,
         }
     }
 }
