@@ -102,6 +102,11 @@ impl TwoLayerDataset {
         &self.items
     }
 
+    /// Per frame, the index of its first camera's item (one sample per frame).
+    pub fn first_camera_items(&self) -> std::collections::HashMap<usize, usize> {
+        (0..self.items.len()).filter(|&i| self.items[i].1 == 0).map(|i| (self.items[i].0, i)).collect()
+    }
+
     fn frame(&self, f: usize) -> Result<Arc<TensorMap>, DataError> {
         let mut c = self.cache.lock().expect("cache lock");
         if let Some((cf, t)) = c.as_ref() {

@@ -111,8 +111,7 @@ fn predict(run: &Path, window: Option<usize>, capture: &Capture, device: &Device
     let ds = Arc::new(ds);
     let poses = dataset_poses(&ds)?;
     let all = TwoLayerDataset::new(ds.clone(), Split::All);
-    let camera0: std::collections::HashMap<usize, usize> =
-        (0..all.len()).filter(|&i| all.items()[i].1 == 0).map(|i| (all.items()[i].0, i)).collect();
+    let camera0 = all.first_camera_items();
     let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
     let reg = &ds.registration;
     // The body vertices the clothing covers: where the registration cut its clothing template.

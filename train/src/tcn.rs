@@ -185,8 +185,7 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
         }
         _ => None,
     };
-    let camera0: std::collections::HashMap<usize, usize> =
-        (0..all.len()).filter(|&i| all.items()[i].1 == 0).map(|i| (all.items()[i].0, i)).collect();
+    let camera0 = all.first_camera_items();
     let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
     let mut tcn_cfg = cfg.model.tcn();
     let mut order_seed = cfg.train.seed;
