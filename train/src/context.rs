@@ -140,8 +140,7 @@ impl AvatarContext {
 
     /// Targets: unposed vertices (the dataset stores them mean-subtracted; the mean is added back
     /// because [`LayerGeometry::unposed`] predicts absolute unposed positions), and the sample
-    /// camera's unwrapped texture and visibility.
-    /// Per layer of the batch.
+    /// camera's unwrapped texture and visibility; one per layer of the batch.
     pub fn targets(&self, batch: &TwoLayerBatch) -> Vec<LayerTargets> {
         let layer = |l: &crate::batcher::LayerBatch, g: &LayerGeometry| LayerTargets {
             vertices: l.vertices.clone() + g.mean.clone().unsqueeze_dim(0),

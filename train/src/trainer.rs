@@ -184,27 +184,28 @@ pub fn train(
         resume: opts.resume,
         inject_nan_at: opts.inject_nan_at.clone(),
     };
+    // Iteration `it`'s batch and latent-noise stream: functions of (seed, iteration) only.
+    let batch_of = |it: usize| -> Result<crate::batcher::TwoLayerBatch, TrainError> {
+        let items = batch_indices(t.seed, train_set.len(), b, it)
+            .into_iter()
+            .map(|i| train_set.get(i).map_err(TrainError::sample))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(batcher.batch(items, &ad))
+    };
+    let noise_rng = |it: usize| Rng::new(derive_seed(t.seed ^ 0x5EED, it as u64));
     if cfg.model.is_single_layer() {
         let settings = LoopSettings { columns: &crate::single_layer::COLUMNS, ..settings };
         let init = || Ok(ctx.init_single_layer(&cfg, &ad));
         let mut step = |model: &models::single_layer::SingleLayerAvatar, it: usize| {
-            let items = batch_indices(t.seed, train_set.len(), b, it)
-                .into_iter()
-                .map(|i| train_set.get(i).map_err(TrainError::sample))
-                .collect::<Result<Vec<_>, _>>()?;
-            let noise = standard_normal([b, lc, ls, ls], &mut Rng::new(derive_seed(t.seed ^ 0x5EED, it as u64)), &ad);
-            Ok(crate::single_layer::step(model, &batcher.batch(items, &ad), &ctx, &cfg.model.loss, noise))
+            let (batch, mut rng) = (batch_of(it)?, noise_rng(it));
+            let noise = standard_normal([b, lc, ls, ls], &mut rng, &ad);
+            Ok(crate::single_layer::step(model, &batch, &ctx, &cfg.model.loss, noise))
         };
         return Ok(optimise(settings, &init, &mut step, progress)?.1);
     }
     let init = || Ok(ctx.init_avatar(&cfg, &ad)?);
     let mut step = |model: &TwoLayerAvatar, it: usize| -> Result<StepLoss, TrainError> {
-        let items = batch_indices(t.seed, train_set.len(), b, it)
-            .into_iter()
-            .map(|i| train_set.get(i).map_err(TrainError::sample))
-            .collect::<Result<Vec<_>, _>>()?;
-        let batch = batcher.batch(items, &ad);
-        let mut rng = Rng::new(derive_seed(t.seed ^ 0x5EED, it as u64));
+        let (batch, mut rng) = (batch_of(it)?, noise_rng(it));
         let noise = LatentNoise {
             body: model.body_encoder.as_ref().map(|_| standard_normal([b, lc, ls, ls], &mut rng, &ad)),
             clothing: Some(standard_normal([b, lc, ls, ls], &mut rng, &ad)),
