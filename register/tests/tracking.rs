@@ -10,13 +10,13 @@ use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::lbs::pose_vertices;
 use geometry::mesh::TriMesh;
-use register::tracking::{
-    FrameObservation, TrackingConfig, fit_offsets, fit_pose, initial_pose, personalise_rest_shape, select_peak_frames,
-    track_sequence,
-};
 use geometry::retarget::{JointMap, Retarget, resample_frames};
 use geometry::skeleton::{Pose, forward_kinematics};
 use geometry::spatial::TriangleBvh;
+use register::tracking::{
+    FrameObservation, TrackingConfig, fit_offsets, fit_pose, initial_pose, personalise_rest_shape, refit_body_pose,
+    select_peak_frames, track_sequence,
+};
 use std::sync::OnceLock;
 use std::time::Instant;
 
@@ -548,4 +548,50 @@ fn fixed_hip_joints_keep_their_rotation_and_the_pelvis_turns() {
     .to_cols_array();
     let angle = ((err[0] + err[4] + err[8] - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
     assert!(angle < 2.0, "pelvis {angle}° from the truth");
+}
+
+#[test]
+fn the_body_pose_refit_lets_a_sliding_garment_slide() {
+    // A clothed rest shape (the torso 15 mm out, as a personalised rest shape is), posed; then
+    // the garment — every vertex the torso carries — hung 20 mm low and 6 mm forward, as a hem
+    // lags a jump. Fitted to that scan from the true pose, the plain pose fit explains the lag by
+    // moving the spine; the body-pose refit explains it by the garment's translation.
+    let b = model();
+    let cfg = config();
+    let truth = test_pose(b);
+    let torso = torso_weight(b);
+    let rest_normals = b.mesh.vertex_normals();
+    let clothed: Vec<Vec3> =
+        b.mesh.positions.iter().zip(&rest_normals).zip(&torso).map(|((p, n), w)| *p + *n * 15.0 * *w).collect();
+    let clothing: Vec<bool> = torso.iter().map(|&w| w > 0.5).collect();
+    let lag = Vec3::new(0.0, -20.0, 6.0);
+    let posed = pose_vertices(&b.rig, &b.weights, &clothed, &truth);
+    let scanned = TriMesh::new(
+        posed.iter().zip(&clothing).map(|(p, &c)| if c { *p + lag } else { *p }).collect(),
+        b.mesh.faces.clone(),
+    );
+    let mut rng = Rng(11);
+    let hole = holes(b, &truth);
+    let (pts, nrm) = sample_scan(&scanned, 20_000, 1.0, &mut rng, &hole);
+    let kp = keypoints(b, &truth, 5.0, &[], &mut rng);
+    let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
+    let rest = TriMesh::new(clothed.clone(), b.mesh.faces.clone());
+    let spine: Vec<usize> = ["LowerBack", "Spine", "Spine1", "Neck"].iter().map(|n| joint(b, n)).collect();
+    let spine_error = |p: &Pose| max(spine.iter().map(|&j| joint_errors(b, p, &truth)[j]));
+    let torso_error = |p: &Pose| {
+        let v = pose_vertices(&b.rig, &b.weights, &clothed, p);
+        mean((0..v.len()).filter(|&i| clothing[i]).map(|i| v[i].distance(posed[i])))
+    };
+    let plain = fit_pose(&b.rig, &b.weights, &clothed, &b.mesh.faces, &obs, &truth, &cfg.refit());
+    let refit = refit_body_pose(&b.rig, &b.weights, &rest, &obs, &truth, &clothing, &cfg);
+    println!(
+        "garment hung {lag}: spine joints' max error plain {:.2} mm, refit {:.2} mm; torso vertices plain {:.2}, refit {:.2} mm",
+        spine_error(&plain),
+        spine_error(&refit),
+        torso_error(&plain),
+        torso_error(&refit)
+    );
+    assert!(spine_error(&refit) < 4.0, "refit: spine joint error {}", spine_error(&refit));
+    assert!(torso_error(&refit) < 2.5, "refit: torso vertex error {}", torso_error(&refit));
+    assert!(spine_error(&plain) > spine_error(&refit) + 3.0, "the plain fit does not follow the garment here");
 }

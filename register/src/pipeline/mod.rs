@@ -1,9 +1,10 @@
 //! The stages in order over a capture folder ([`register`]): this crate's stage solvers run over
 //! a capture's scans, 3-D keypoints, cameras and part-label images — one function per stage,
 //! each reading the common [`Inputs`] and returning a named output, in `stage_body.rs` (loading,
-//! stages 0–1), `stage_clothing.rs` (2–5) and `stage_inner.rs` (6–7) — written as a
-//! [`RegisteredSequence`] (the layout the dataset builder reads) with per-frame labels, the
-//! tracked single-layer surfaces and a report. Lengths in millimetres throughout.
+//! stages 0–1, the body-pose refit after stage 2), `stage_clothing.rs` (2–5) and
+//! `stage_inner.rs` (6–7) — written as a [`RegisteredSequence`] (the layout the dataset builder
+//! reads) with per-frame labels, the tracked single-layer surfaces and a report. Lengths in
+//! millimetres throughout.
 //!
 //! ```text
 //! REGISTERED/
@@ -19,7 +20,7 @@ mod stage_body;
 mod stage_clothing;
 mod stage_inner;
 
-pub use stage_body::{Observations, TrackedBody, body_shape, observe, shape_space, track_body};
+pub use stage_body::{Observations, TrackedBody, body_shape, observe, refit_body_poses, shape_space, track_body};
 pub use stage_clothing::{Segmented, cut_clothing_template, register_clothing, segment_frames};
 pub use stage_inner::{InnerFrames, inner_frames, inner_layer_template};
 
@@ -149,15 +150,22 @@ pub fn register(
     let observed = stage_body::observe(&inputs)?;
     lap("load", &mut seconds);
     // Stages 0–1.
-    let tracked = stage_body::track_body(&inputs, &observed, shared);
-    drop(observed);
+    let mut tracked = stage_body::track_body(&inputs, &observed, shared);
     lap("tracking", &mut seconds);
+
+    let seg = stage_clothing::segment_frames(&inputs, &seg_cfg, &tracked.tracking)?;
+    lap("segmentation", &mut seconds);
+
+    // The body's pose refitted with the garment free to slide over it; every later stage
+    // poses its layer with it.
+    if cfg.tracking.garment_refit {
+        tracked.tracking.poses = stage_body::refit_body_poses(&inputs, &observed, &tracked, &seg.labels);
+        lap("body pose", &mut seconds);
+    }
+    drop(observed);
     let (rig, tracking) = (&tracked.rig, &tracked.tracking);
     let transforms: Vec<_> =
         tracking.poses.iter().map(|p| skinning_transforms(rig, &forward_kinematics(rig, p))).collect();
-
-    let seg = stage_clothing::segment_frames(&inputs, &seg_cfg, tracking)?;
-    lap("segmentation", &mut seconds);
 
     // Stage 3: the clothing template from one frame, unposed (or the shared one).
     let (template, template_frame) = match shared {

@@ -7,13 +7,14 @@ use crate::config::RegisterConfig;
 use crate::shape_prior::ShapeSpace;
 use crate::shared::SharedTemplates;
 use crate::skeleton_fit::{BoneEstimate, follow_rig, personalise_rig};
-use crate::tracking::{FrameObservation, TrackingResult, track_sequence, track_sequence_with_rest};
+use crate::tracking::{FrameObservation, TrackingResult, refit_body_pose, track_sequence, track_sequence_with_rest};
 use data::error::{DataError, Result};
 use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::mesh::TriMesh;
 use geometry::ply::PlyData;
 use geometry::rig::Rig;
+use geometry::skeleton::Pose;
 use geometry::targets::Target;
 use std::path::Path;
 
@@ -22,6 +23,21 @@ use std::path::Path;
 pub struct Observations {
     pub scans: Vec<PlyData>,
     pub keypoints: Vec<Vec<Option<Vec3>>>,
+}
+
+impl Observations {
+    /// Each frame's observation, borrowed.
+    pub fn frames(&self) -> Vec<FrameObservation<'_>> {
+        self.scans
+            .iter()
+            .zip(&self.keypoints)
+            .map(|(s, kp)| FrameObservation {
+                scan_points: &s.positions,
+                scan_normals: s.normals.as_deref(),
+                joint_keypoints: kp,
+            })
+            .collect()
+    }
 }
 
 /// Reads the observations of the capture frames `frames`.
@@ -117,16 +133,7 @@ pub struct TrackedBody {
 pub fn track_body(inputs: &Inputs, observed: &Observations, shared: Option<&SharedTemplates>) -> TrackedBody {
     let Inputs { body, shape, cfg, progress, .. } = *inputs;
     let faces = &body.mesh.faces;
-    let observations: Vec<FrameObservation> = observed
-        .scans
-        .iter()
-        .zip(&observed.keypoints)
-        .map(|(s, kp)| FrameObservation {
-            scan_points: &s.positions,
-            scan_normals: s.normals.as_deref(),
-            joint_keypoints: kp,
-        })
-        .collect();
+    let observations = observed.frames();
     match shared {
         Some(t) => {
             let rest = TriMesh::new(t.rest.clone(), faces.clone());
@@ -143,4 +150,29 @@ pub fn track_body(inputs: &Inputs, observed: &Observations, shared: Option<&Shar
             TrackedBody { rig, bones, body_shape, carried: Some(carried.positions), tracking }
         }
     }
+}
+
+/// Every frame's pose refitted with the personalised rest shape and a translation of the
+/// vertices its segmentation `labels` clothing (per body vertex, true: clothing) over the body
+/// ([`crate::tracking::refit_body_pose`]; frames in parallel).
+pub fn refit_body_poses(
+    inputs: &Inputs,
+    observed: &Observations,
+    tracked: &TrackedBody,
+    labels: &[Vec<bool>],
+) -> Vec<Pose> {
+    let Inputs { body, cfg, progress, .. } = *inputs;
+    let rest = TriMesh::new(tracked.tracking.rest.clone(), body.mesh.faces.clone());
+    let observations = observed.frames();
+    per_frame("body pose", observations.len(), progress, |i| {
+        refit_body_pose(
+            &tracked.rig,
+            &body.weights,
+            &rest,
+            &observations[i],
+            &tracked.tracking.poses[i],
+            &labels[i],
+            &cfg.tracking,
+        )
+    })
 }

@@ -54,6 +54,11 @@
 //!   Laplace–Beltrami operator of the skinned surface with barycentric areas, so the smoothing
 //!   length `ℓ = offset_smoothing_mm` means the same everywhere on the irregular body mesh; the
 //!   sparse SPD system is factorised by faer's Cholesky (one symbolic analysis per topology).
+//! * [`refit_body_pose`] (after the segmentation, the project's addition): the pose refitted
+//!   with more unknowns, a translation `g_p` per part of the garment over the body (the torso,
+//!   each sleeve) — a vertex the frame's segmentation labels clothing is posed at
+//!   `W(V, θ)_v + g_p(v)` — each with a prior `w_g |g_p|²`: the garment's lag is explained by the
+//!   `g_p` instead of a bent spine and twisted arms.
 //! * [`personalise_rest_shape`]: each frame's tracked surface unposed by inverse LBS, a robust
 //!   per-vertex mean (coordinate-wise median, then Cauchy-weighted IRLS, frames down-weighted
 //!   where the blended skinning matrix collapses), and the displacement from the template
@@ -77,7 +82,7 @@ mod rest_shape;
 
 pub use offsets::fit_offsets;
 use offsets::{LaplacianSolver, fit_offsets_with};
-use pose::fit_pose_with_tree;
+use pose::{GarmentTranslation, fit_pose_with_tree};
 
 pub use pose::{fit_pose, initial_pose};
 pub use rest_shape::personalise_rest_shape;
@@ -186,6 +191,17 @@ pub struct TrackingConfig {
     /// then biases every frame's chest (not in the paper; measured in BENCHMARKS.md). Turn it
     /// off for a garment or subject that is not left-right symmetric.
     pub rest_symmetric: bool,
+    /// Refit the body's pose after the segmentation with translations of the garment's parts
+    /// over the body ([`refit_body_pose`]); every layer then takes that pose. Off: the tracked
+    /// poses.
+    pub garment_refit: bool,
+    /// The prior weight of that translation toward zero, per mm² (the ICP term is a mean of
+    /// squared mm, so 1e-4 lets 25 mm of lag cost what 0.25 mm of misfit on every vertex does).
+    pub garment_translation_prior: f32,
+    /// Joints whose subtree's part of the garment (a sleeve: "LeftArm") slides with its own
+    /// translation in that refit; the rest of the garment has one (by default, all of it: the
+    /// sleeves apart measured worse, BENCHMARKS.md).
+    pub garment_parts: Vec<String>,
 }
 
 impl Default for TrackingConfig {
@@ -228,6 +244,9 @@ impl Default for TrackingConfig {
             rest_robust_scale_mm: 5.0,
             rest_robust_iterations: 3,
             rest_symmetric: true,
+            garment_refit: true,
+            garment_translation_prior: 1e-4,
+            garment_parts: Vec::new(),
         }
     }
 }
@@ -273,9 +292,11 @@ impl FrameObservation<'_> {
 pub struct TrackingResult {
     /// Personalised rest shape (body topology, mm).
     pub rest: Vec<Vec3>,
-    /// Per-frame pose fitted with the personalised rest shape.
+    /// Per-frame pose fitted with the personalised rest shape (in a registration, then refitted
+    /// with the garment's translation: `refit_body_pose`, which every layer is posed with).
     pub poses: Vec<Pose>,
-    /// Tracked posed surfaces (body topology, mm): `W(rest, θ_i)` plus the frame's offsets.
+    /// Tracked posed surfaces (body topology, mm): `W(rest, θ_i)` plus the frame's offsets (θ_i
+    /// of the tracking, before any refit).
     pub tracked: Vec<Vec<Vec3>>,
 }
 
@@ -385,6 +406,56 @@ pub fn track_sequence_with_rest(
     TrackingResult { rest: rest.positions.clone(), poses, tracked }
 }
 
+/// The body-pose refit after the segmentation (the project's; not in the paper): each frame's
+/// pose refitted from its tracked pose with the personalised `rest` shape, as the second pass
+/// refits it ([`TrackingConfig::refit`]), but with the vertices `clothing[v]` that the frame's
+/// segmentation labels clothing moved by more unknowns, a translation per part of the garment
+/// over the body (the torso; each `garment_parts` sleeve; prior `garment_translation_prior`
+/// toward zero). The garment lags the body (its hem by 25 mm after a jump, its sleeves more), and
+/// a pose fitted to the clothed surface follows it: the spine bends forward when the garment
+/// hangs low. Joints no keypoint observes keep their tracked rotation (refitted again, the
+/// fingers drift).
+pub fn refit_body_pose(
+    rig: &Rig,
+    weights: &SkinWeights,
+    rest: &TriMesh,
+    obs: &FrameObservation,
+    pose: &Pose,
+    clothing: &[bool],
+    cfg: &TrackingConfig,
+) -> Pose {
+    let tree = PointKdTree::new(obs.scan_points);
+    let part = garment_parts(rig, weights, clothing, &cfg.garment_parts);
+    let garment = GarmentTranslation { part: &part, prior: cfg.garment_translation_prior };
+    let cfg = TrackingConfig { pose_frozen_iterations: usize::MAX, ..cfg.refit() };
+    fit_pose_with_tree(rig, weights, &rest.positions, &rest.faces, obs, &tree, pose, Some(&garment), &cfg)
+}
+
+/// Per body vertex, its garment part for [`refit_body_pose`]: 0 off the clothing, else 2 + k
+/// where the joint carrying most of its skinning weight lies in the subtree of `parts[k]` (a
+/// sleeve), 1 elsewhere (the torso).
+fn garment_parts(rig: &Rig, weights: &SkinWeights, clothing: &[bool], parts: &[String]) -> Vec<u8> {
+    let roots: Vec<Option<usize>> = parts.iter().map(|n| rig.index(n)).collect();
+    let part_of_joint: Vec<u8> = (0..rig.len())
+        .map(|j| {
+            let mut k = Some(j);
+            while let Some(a) = k {
+                if let Some(i) = roots.iter().position(|r| *r == Some(a)) {
+                    return 2 + i as u8;
+                }
+                k = rig.parents[a];
+            }
+            1
+        })
+        .collect();
+    (0..clothing.len())
+        .map(|v| match clothing[v] {
+            true => weights.of(v).max_by(|a, b| a.1.total_cmp(&b.1)).map_or(1, |(j, _)| part_of_joint[j]),
+            false => 0,
+        })
+        .collect()
+}
+
 /// Poses frame by frame, each from the previous one (the first from [`initial_pose`]).
 fn sequential_poses(
     rig: &Rig,
@@ -400,7 +471,7 @@ fn sequential_poses(
     progress("pose", 0, n);
     for (i, obs) in observations.iter().enumerate() {
         let init = poses.last().cloned().unwrap_or_else(|| initial_pose(rig, obs));
-        poses.push(fit_pose_with_tree(rig, weights, &shape.positions, &shape.faces, obs, &trees[i], &init, cfg));
+        poses.push(fit_pose_with_tree(rig, weights, &shape.positions, &shape.faces, obs, &trees[i], &init, None, cfg));
         progress("pose", i + 1, n);
     }
     poses
@@ -427,7 +498,8 @@ fn refit_and_offsets(
         .into_par_iter()
         .map(|i| {
             let obs = &observations[i];
-            let pose = fit_pose_with_tree(rig, weights, &rest.positions, &rest.faces, obs, &trees[i], &poses[i], cfg);
+            let pose =
+                fit_pose_with_tree(rig, weights, &rest.positions, &rest.faces, obs, &trees[i], &poses[i], None, cfg);
             let skinned = TriMesh::new(
                 lbs(&rest.positions, weights, &skinning_transforms(rig, &forward_kinematics(rig, &pose))),
                 rest.faces.clone(),

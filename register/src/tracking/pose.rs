@@ -75,6 +75,15 @@ pub fn initial_pose(rig: &Rig, obs: &FrameObservation) -> Pose {
     pose
 }
 
+/// Translations of the garment's parts over the body, fitted with the pose (the body-pose refit
+/// after the segmentation, `super::refit_body_pose`): vertex v moves with part `part[v]`'s
+/// (0: none; parts 1, 2, …).
+pub(super) struct GarmentTranslation<'a> {
+    pub part: &'a [u8],
+    /// Weight of each translation's prior toward zero, per mm².
+    pub prior: f32,
+}
+
 /// One ICP pair of the pose fit.
 #[derive(Clone, Copy, Debug)]
 struct PosePair {
@@ -88,6 +97,8 @@ struct PosePair {
 /// Skinning transforms and joint positions of one pose, in f64.
 struct PoseState {
     pose: Pose,
+    /// The garment parts' translations over the body (mm; empty unless the fit has garment parts).
+    garment: Vec<DVec3>,
     fk: JointTransforms,
     transforms: Vec<(DMat3, DVec3)>,
     joints: Vec<DVec3>,
@@ -108,7 +119,7 @@ impl PoseState {
             })
             .collect();
         let joints = fk.positions.iter().map(|p| p.as_dvec3()).collect();
-        PoseState { pose, fk, transforms, joints }
+        PoseState { pose, garment: Vec::new(), fk, transforms, joints }
     }
 }
 
@@ -130,6 +141,13 @@ struct PoseProblem<'a> {
     max_step: f64,
     /// Joints held fixed (their rotation updates zeroed).
     frozen: Vec<bool>,
+    /// Per vertex, the garment part whose translation moves it (0: none; part p's three
+    /// parameters come after the joints', in part order); `None`: no garment translation.
+    garment: Option<&'a [u8]>,
+    /// Garment parts (the largest part index).
+    garment_parts: usize,
+    /// Weight of the garment translation's prior toward zero, per mm².
+    w_garment: f64,
     num_params: usize,
 }
 
@@ -178,6 +196,9 @@ impl<'a> PoseProblem<'a> {
             w_twist: cfg.pose_twist_weight as f64,
             max_step: (cfg.pose_max_step_deg as f64).to_radians().max(1e-6),
             frozen: vec![false; rig.len()],
+            garment: None,
+            garment_parts: 0,
+            w_garment: 0.0,
             num_params: 3 + 3 * rig.len(),
         }
     }
@@ -192,7 +213,21 @@ impl<'a> PoseProblem<'a> {
             t += *tj * w as f64;
         }
         let m = m + DMat3::IDENTITY;
-        (m * self.rest[v] + t, (m * self.rest_normals[v]).normalize_or_zero())
+        (m * self.rest[v] + t + self.garment_offset(st, v), (m * self.rest_normals[v]).normalize_or_zero())
+    }
+
+    /// The garment part moving the vertex (0-based), if any.
+    fn garment_part(&self, v: usize) -> Option<usize> {
+        self.garment.and_then(|g| (g[v] > 0).then(|| g[v] as usize - 1))
+    }
+
+    fn garment_offset(&self, st: &PoseState, v: usize) -> DVec3 {
+        self.garment_part(v).map_or(DVec3::ZERO, |p| st.garment[p])
+    }
+
+    /// The first of part p's three parameters.
+    fn garment_param(&self, p: usize) -> usize {
+        3 + 3 * self.rig.len() + 3 * p
     }
 
     /// Posed position of a vertex, and in `out` its derivative directions `(k, a_k, ·)` such
@@ -219,7 +254,7 @@ impl<'a> PoseProblem<'a> {
         for (k, a, w) in out.iter_mut() {
             *a -= st.joints[*k] * *w;
         }
-        p
+        p + self.garment_offset(st, v)
     }
 
     /// Point-to-plane ICP pairs at the current pose, both ways: used mesh vertex → nearest scan
@@ -315,7 +350,8 @@ impl<'a> PoseProblem<'a> {
         let prior: f64 = (0..self.rig.len()).map(|k| self.w_prior * self.prior_residual(st, k).length_squared()).sum();
         let twist: f64 =
             (0..self.rig.len()).filter_map(|k| self.twist_residual(st, k)).map(|(r, _)| self.w_twist * r * r).sum();
-        icp + kp + prior + twist
+        let garment: f64 = st.garment.iter().map(|g| self.w_garment * g.length_squared()).sum();
+        icp + kp + prior + twist + garment
     }
 
     fn normal_equations(&self, st: &PoseState) -> NormalEquations {
@@ -336,6 +372,10 @@ impl<'a> PoseProblem<'a> {
                         for &(k, a, _) in &aff {
                             let c = a.cross(q.normal);
                             cols.extend([(3 + 3 * k, c.x), (4 + 3 * k, c.y), (5 + 3 * k, c.z)]);
+                        }
+                        if let Some(part) = self.garment_part(q.vertex as usize) {
+                            let g = self.garment_param(part);
+                            cols.extend([(g, q.normal.x), (g + 1, q.normal.y), (g + 2, q.normal.z)]);
                         }
                         ne.add_row(&cols, r, q.weight);
                     }
@@ -369,6 +409,11 @@ impl<'a> PoseProblem<'a> {
                 ne.add_row(&[(3 + 3 * k, a.x), (4 + 3 * k, a.y), (5 + 3 * k, a.z)], r, self.w_twist);
             }
         }
+        for (part, g) in st.garment.iter().enumerate() {
+            for axis in 0..3 {
+                ne.add_row(&[(self.garment_param(part) + axis, 1.0)], g[axis], self.w_garment);
+            }
+        }
         for k in (0..self.rig.len()).filter(|&k| self.frozen[k]) {
             for a in 3 + 3 * k..6 + 3 * k {
                 for b in 0..np {
@@ -380,6 +425,18 @@ impl<'a> PoseProblem<'a> {
             }
         }
         ne
+    }
+
+    /// The state after the update δ = (δ_t, δ_0, …, δ_{J−1}, δ_garment parts…).
+    fn step(&self, st: &PoseState, delta: &[f64]) -> PoseState {
+        let mut next = PoseState::new(self.rig, self.apply(st, delta));
+        next.garment = (0..st.garment.len())
+            .map(|p| {
+                let g = self.garment_param(p);
+                st.garment[p] + DVec3::new(delta[g], delta[g + 1], delta[g + 2])
+            })
+            .collect();
+        next
     }
 
     /// The pose after the update δ = (δ_t, δ_0, …, δ_{J−1}).
@@ -425,7 +482,7 @@ impl<'a> PoseProblem<'a> {
                         d.iter_mut().for_each(|x| *x *= self.max_step / len);
                     }
                 }
-                let cand = PoseState::new(self.rig, self.apply(&st, &delta));
+                let cand = self.step(&st, &delta);
                 if self.energy(&cand) < ne.energy {
                     st = cand;
                     *lambda = (*lambda / 3.0).max(1e-9);
@@ -455,7 +512,7 @@ pub fn fit_pose(
     cfg: &TrackingConfig,
 ) -> Pose {
     let tree = PointKdTree::new(obs.scan_points);
-    fit_pose_with_tree(rig, weights, rest, faces, obs, &tree, init, cfg)
+    fit_pose_with_tree(rig, weights, rest, faces, obs, &tree, init, None, cfg)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -467,15 +524,26 @@ pub(super) fn fit_pose_with_tree(
     obs: &FrameObservation,
     tree: &PointKdTree,
     init: &Pose,
+    garment: Option<&GarmentTranslation>,
     cfg: &TrackingConfig,
 ) -> Pose {
     assert_eq!(rest.len(), weights.num_vertices(), "rest shape and skinning weights differ in vertex count");
+    assert!(garment.is_none_or(|g| g.part.len() == rest.len()), "one garment part per vertex");
     assert_eq!(init.rotations.len(), rig.len(), "initial pose and rig differ in joint count");
     let mut problem = PoseProblem::new(rig, weights, rest, faces, init, obs, cfg);
+    let mut garment_parts = 0;
+    if let Some(g) = garment {
+        garment_parts = g.part.iter().copied().max().unwrap_or(0) as usize;
+        problem.garment = Some(g.part);
+        problem.garment_parts = garment_parts;
+        problem.w_garment = g.prior as f64;
+        problem.num_params += 3 * garment_parts;
+    }
     // `pose_fixed_joints` keep their start rotation throughout.
     let fixed: Vec<bool> = rig.names.iter().map(|n| cfg.pose_fixed_joints.iter().any(|f| f == n)).collect();
     problem.frozen = fixed.clone();
     let mut st = PoseState::new(rig, init.clone());
+    st.garment = vec![DVec3::ZERO; garment_parts];
     let mut lambda = cfg.lm_initial_damping as f64;
     let per_joint = 1.0 / rig.len().max(1) as f64;
     let (w_start, w_end) = (cfg.keypoint_weight_start as f64 * per_joint, cfg.keypoint_weight as f64 * per_joint);
@@ -564,7 +632,24 @@ mod tests {
                 weight: 0.1,
             })
             .collect();
-        let st = PoseState::new(&rig, pose.clone());
+        // Two garment parts' translations (every third vertex, every fifth), with their prior.
+        let part: Vec<u8> = (0..rest.len())
+            .map(|v| {
+                if v % 3 == 0 {
+                    1
+                } else if v % 5 == 0 {
+                    2
+                } else {
+                    0
+                }
+            })
+            .collect();
+        problem.garment = Some(&part);
+        problem.garment_parts = 2;
+        problem.w_garment = 0.01;
+        problem.num_params += 6;
+        let mut st = PoseState::new(&rig, pose.clone());
+        st.garment = vec![DVec3::new(1.0, -2.0, 0.5), DVec3::new(-0.5, 0.3, 2.0)];
         let ne = problem.normal_equations(&st);
         assert!((ne.energy - problem.energy(&st)).abs() < 1e-9 * ne.energy.max(1.0));
         let np = problem.num_params;
@@ -572,9 +657,9 @@ mod tests {
             let h = 1e-3;
             let mut d = vec![0.0; np];
             d[i] = h;
-            let ep = problem.energy(&PoseState::new(&rig, problem.apply(&st, &d)));
+            let ep = problem.energy(&problem.step(&st, &d));
             d[i] = -h;
-            let em = problem.energy(&PoseState::new(&rig, problem.apply(&st, &d)));
+            let em = problem.energy(&problem.step(&st, &d));
             let fd = (ep - em) / (2.0 * h);
             let an = 2.0 * ne.g[i];
             assert!((fd - an).abs() < 1e-3 * (1.0 + an.abs()), "param {i}: finite difference {fd}, analytic {an}");
