@@ -56,7 +56,7 @@ pub struct ShapeFitConfig {
 
 impl Default for ShapeFitConfig {
     fn default() -> Self {
-        ShapeFitConfig { robust_mm: 10.0, iterations: 5, ridge: 1.0 }
+        ShapeFitConfig { robust_mm: 10.0, iterations: 5, ridge: 0.1 }
     }
 }
 

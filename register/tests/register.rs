@@ -1,17 +1,17 @@
-//! The whole two-layer registration (supplementary §1.2–1.4) on a short synthetic clip, scored
-//! against its ground truth (`gt/`), then fed to the dataset builder; and bad capture folders.
+//! The whole two-layer registration (supplementary §1.2–1.4) on short synthetic clips, scored
+//! against their ground truth (`gt/`), then fed to the dataset builder; and bad capture folders.
 //! Run with `--nocapture` for the report.
 
 use data::AssetPaths;
 use data::capture::Capture;
 use data::dataset::{DatasetOptions, build_dataset};
-use register::{
-    RegisterConfig, Registration, RegistrationReport, SharedTemplates, WholeBody, merge, register, shape_space,
-};
 use data::registered::RegisteredSequence;
 use data::synth::config::SynthConfig;
 use data::synth::synthesize;
 use geometry::body::BodyModel;
+use register::{
+    RegisterConfig, Registration, RegistrationReport, SharedTemplates, WholeBody, merge, register, shape_space,
+};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -24,34 +24,74 @@ struct Shared {
     report: RegistrationReport,
 }
 
+/// A short clip of the default config at preview size: `frames` in 24 cameras at 160².
+fn preview_synth(frames: &str) -> SynthConfig {
+    let mut c = SynthConfig::default();
+    c.motion.frames = frames.into();
+    c.cameras.width = 160;
+    c.cameras.height = 160;
+    c.render.texture_size = 128;
+    c.render.ao_rays = 8;
+    c
+}
+
+/// `c` synthesised into a temporary folder and its `frames` registered with
+/// configs/register.toml: (folder, capture, body, config, registration, report).
+fn synth_and_register(
+    c: &SynthConfig,
+    frames: &[usize],
+) -> (tempfile::TempDir, PathBuf, BodyModel, RegisterConfig, Registration, RegistrationReport) {
+    let dir = tempfile::tempdir().unwrap();
+    let capture = dir.path().join("capture");
+    let assets = AssetPaths::default();
+    synthesize(c, &assets, &capture, &|_, _| {}).unwrap();
+    let body = assets.body().unwrap();
+    let cfg = RegisterConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/register.toml")).unwrap();
+    let cap = Capture::open(&capture).unwrap();
+    let space = shape_space(&body, &assets.targets_dir, &assets.rig, &cfg).unwrap();
+    let reg = register(&cap, &body, Some(&space), &cfg, frames, None, &|_, _, _| {}).unwrap();
+    let report = RegistrationReport::new(&cap, &body, &reg, &cfg).unwrap();
+    println!("{}", report.markdown());
+    (dir, capture, body, cfg, reg, report)
+}
+
 /// Four frames of the default clip, 12 cameras at 160², registered once.
 fn shared() -> &'static Shared {
     static S: OnceLock<Shared> = OnceLock::new();
     S.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let mut c = SynthConfig::default();
-        c.motion.frames = "1..5".into();
+        let mut c = preview_synth("1..5");
         c.cameras.per_ring = 4;
-        c.cameras.width = 160;
-        c.cameras.height = 160;
-        c.render.texture_size = 128;
-        c.render.ao_rays = 8;
-        let capture = dir.path().join("capture");
-        let assets = AssetPaths::default();
-        synthesize(&c, &assets, &capture, &|_, _| {}).unwrap();
-        let body = assets.body().unwrap();
-        let cfg =
-            RegisterConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/register.toml")).unwrap();
-        let cap = Capture::open(&capture).unwrap();
-        let space = shape_space(&body, &assets.targets_dir, &assets.rig, &cfg).unwrap();
-        let reg = register(&cap, &body, Some(&space), &cfg, &[0, 1, 2, 3], None, &|_, _, _| {}).unwrap();
+        let (dir, capture, body, cfg, reg, report) = synth_and_register(&c, &[0, 1, 2, 3]);
         let out = dir.path().join("registered");
         reg.write(&body, &cfg, &out, &|_, _, _| {}).unwrap();
-        let report = RegistrationReport::new(&cap, &body, &reg, &cfg).unwrap();
         report.write(&out).unwrap();
-        println!("{}", report.markdown());
         Shared { _dir: dir, capture, out, body, reg, report }
     })
+}
+
+/// A capture other than the default (the suite's slim, taller subject of
+/// `scripts/bench-register-suite.sh`: 12 frames of the default clip in 24 cameras at 160²)
+/// meets the seed's targets — clothing ≤ 3 mm from the true garment, the inner layer ≤ 5 mm
+/// from the true body under the clothing, no clothing vertex within ε — with a margin.
+#[test]
+fn a_slim_taller_subject_meets_the_seed_targets_with_a_margin() {
+    let mut c = preview_synth("1..13");
+    c.subject.shape = [
+        ("universal-male-young-averagemuscle-minweight", 0.7),
+        ("male-young-averagemuscle-averageweight-maxheight", 0.5),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    let frames: Vec<usize> = (0..12).collect();
+    let (_dir, _, _, _, reg, report) = synth_and_register(&c, &frames);
+    let a = report.accuracy.as_ref().expect("a synthetic capture is scored");
+    // Stage 0 found the subject's height (truth 0.5) from the bone lengths.
+    let height = reg.body_shape.iter().find(|(n, _)| n.ends_with("maxheight")).map(|(_, w)| *w).unwrap();
+    assert!((height - 0.5).abs() < 0.15, "height weight {height}");
+    assert!(a.clothing_surface_error_mm.mean <= 2.6, "clothing {:?} (target 3)", a.clothing_surface_error_mm);
+    assert!(a.inner_under_clothing_error_mm.mean <= 4.5, "inner {:?} (target 5)", a.inner_under_clothing_error_mm);
+    assert_eq!(report.penetrating_vertices, 0, "{:?}", report.per_frame_penetrating_vertices);
 }
 
 #[test]
@@ -164,8 +204,7 @@ fn skeleton_is_personalised_from_the_keypoints() {
         })
         .collect();
     let refs: Vec<&[Option<geometry::Vec3>]> = kp.iter().map(|k| k.as_slice()).collect();
-    let any =
-        register::skeleton_fit::SkeletonConfig { min_frames: 3, significance: 0.0, ..Default::default() };
+    let any = register::skeleton_fit::SkeletonConfig { min_frames: 3, significance: 0.0, ..Default::default() };
     let (rig, bones) = register::skeleton_fit::personalise_rig(&s.body.rig, &refs, &any);
     for j in ["LeftArm", "RightArm"] {
         let b = bones.iter().find(|b| b.joint == j).unwrap();
