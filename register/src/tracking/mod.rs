@@ -55,10 +55,10 @@
 //!   length `ℓ = offset_smoothing_mm` means the same everywhere on the irregular body mesh; the
 //!   sparse SPD system is factorised by faer's Cholesky (one symbolic analysis per topology).
 //! * [`refit_body_pose`] (after the segmentation, the project's addition): the pose refitted
-//!   with more unknowns, a translation `g_p` per part of the garment over the body (the torso,
-//!   each sleeve) — a vertex the frame's segmentation labels clothing is posed at
-//!   `W(V, θ)_v + g_p(v)` — each with a prior `w_g |g_p|²`: the garment's lag is explained by the
-//!   `g_p` instead of a bent spine and twisted arms.
+//!   with more unknowns, a translation `g_p` per part of the garment over the body (by default
+//!   one part, the whole garment; `garment_parts` splits off sleeves) — a vertex the frame's
+//!   segmentation labels clothing is posed at `W(V, θ)_v + g_p(v)` — each with a prior
+//!   `w_g |g_p|²`: the garment's lag is explained by the `g_p` instead of a bent spine.
 //! * [`personalise_rest_shape`]: each frame's tracked surface unposed by inverse LBS, a robust
 //!   per-vertex mean (coordinate-wise median, then Cauchy-weighted IRLS, frames down-weighted
 //!   where the blended skinning matrix collapses), and the displacement from the template
@@ -410,8 +410,8 @@ pub fn track_sequence_with_rest(
 /// pose refitted from its tracked pose with the personalised `rest` shape, as the second pass
 /// refits it ([`TrackingConfig::refit`]), but with the vertices `clothing[v]` that the frame's
 /// segmentation labels clothing moved by more unknowns, a translation per part of the garment
-/// over the body (the torso; each `garment_parts` sleeve; prior `garment_translation_prior`
-/// toward zero). The garment lags the body (its hem by 25 mm after a jump, its sleeves more), and
+/// over the body (the whole garment, or the rest of it and each `garment_parts` subtree: an
+/// unknown joint name there splits nothing off; prior `garment_translation_prior` toward zero). The garment lags the body (its hem by 25 mm after a jump, its sleeves more), and
 /// a pose fitted to the clothed surface follows it: the spine bends forward when the garment
 /// hangs low. Joints no keypoint observes keep their tracked rotation (refitted again, the
 /// fingers drift).

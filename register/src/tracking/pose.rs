@@ -144,8 +144,6 @@ struct PoseProblem<'a> {
     /// Per vertex, the garment part whose translation moves it (0: none; part p's three
     /// parameters come after the joints', in part order); `None`: no garment translation.
     garment: Option<&'a [u8]>,
-    /// Garment parts (the largest part index).
-    garment_parts: usize,
     /// Weight of the garment translation's prior toward zero, per mm².
     w_garment: f64,
     num_params: usize,
@@ -197,7 +195,6 @@ impl<'a> PoseProblem<'a> {
             max_step: (cfg.pose_max_step_deg as f64).to_radians().max(1e-6),
             frozen: vec![false; rig.len()],
             garment: None,
-            garment_parts: 0,
             w_garment: 0.0,
             num_params: 3 + 3 * rig.len(),
         }
@@ -535,7 +532,6 @@ pub(super) fn fit_pose_with_tree(
     if let Some(g) = garment {
         garment_parts = g.part.iter().copied().max().unwrap_or(0) as usize;
         problem.garment = Some(g.part);
-        problem.garment_parts = garment_parts;
         problem.w_garment = g.prior as f64;
         problem.num_params += 3 * garment_parts;
     }
@@ -645,7 +641,6 @@ mod tests {
             })
             .collect();
         problem.garment = Some(&part);
-        problem.garment_parts = 2;
         problem.w_garment = 0.01;
         problem.num_params += 6;
         let mut st = PoseState::new(&rig, pose.clone());
