@@ -577,7 +577,10 @@ fn the_body_pose_refit_lets_a_sliding_garment_slide() {
     let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
     let rest = TriMesh::new(clothed.clone(), b.mesh.faces.clone());
     let spine: Vec<usize> = ["LowerBack", "Spine", "Spine1", "Neck"].iter().map(|n| joint(b, n)).collect();
-    let spine_error = |p: &Pose| max(spine.iter().map(|&j| joint_errors(b, p, &truth)[j]));
+    let spine_error = |p: &Pose| {
+        let e = joint_errors(b, p, &truth);
+        max(spine.iter().map(|&j| e[j]))
+    };
     let torso_error = |p: &Pose| {
         let v = pose_vertices(&b.rig, &b.weights, &clothed, p);
         mean((0..v.len()).filter(|&i| clothing[i]).map(|i| v[i].distance(posed[i])))
