@@ -1,16 +1,16 @@
 //! The registration report (`report.json`, `report.md`): timings and layer penetration for every
 //! capture, and for a synthetic capture every stage scored against its `gt/` (mm).
 
-use data::drift::DriftReference;
+use crate::inner::SolveReport;
+use crate::skeleton_fit::BoneEstimate;
 use crate::{RegisterConfig, Registration};
 use data::capture::{Capture, read_json, write_json};
+use data::drift::DriftReference;
 use data::error::{DataError, Result};
 use data::registered::RegisteredSequence;
 use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::mesh::TriMesh;
-use crate::inner::SolveReport;
-use crate::skeleton_fit::BoneEstimate;
 use geometry::spatial::TriangleBvh;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -85,6 +85,10 @@ pub struct RegistrationReport {
     pub solved_penetrating_vertices: usize,
     /// Per frame: unobserved clothing vertices, those closer than ε after the solve, those moved.
     pub per_frame_clearance: Vec<crate::ClearanceCounts>,
+    /// Per frame: vertices labelled clothing that the rim trim left out of the clothing
+    /// registration's region (`clothing.rim_rings`).
+    #[serde(default)]
+    pub per_frame_rim_trimmed: Vec<usize>,
     /// Stage 0: shape-target weights fitted to the measured bone lengths (empty: not run).
     #[serde(default)]
     pub body_shape: Vec<(String, f32)>,
@@ -128,6 +132,12 @@ impl RegistrationReport {
             per_frame_penetrating_vertices: penetrating,
             solved_penetrating_vertices: reg.clearance.iter().map(|c| c.solved_penetrating).sum(),
             per_frame_clearance: reg.clearance.clone(),
+            per_frame_rim_trimmed: reg
+                .labels
+                .iter()
+                .zip(&reg.regions)
+                .map(|(l, r)| l.iter().zip(r).filter(|(l, r)| **l && !**r).count())
+                .collect(),
             body_shape: reg.body_shape.clone(),
             bones: reg.bones.clone(),
             shape_weights: reg
@@ -200,6 +210,14 @@ impl RegistrationReport {
             );
         } else {
             s += "No ground truth (`gt/`) in the capture: accuracy not scored.\n";
+        }
+        if !self.per_frame_rim_trimmed.is_empty() {
+            let t = &self.per_frame_rim_trimmed;
+            s += &format!(
+                "\nRim trim: {:.1} vertices labelled clothing per frame left out of the clothing region (at most {}).\n",
+                t.iter().sum::<usize>() as f64 / t.len() as f64,
+                t.iter().max().unwrap_or(&0)
+            );
         }
         if !self.body_shape.is_empty() {
             let w: Vec<String> = self.body_shape.iter().map(|(n, w)| format!("{n} {w:.2}")).collect();

@@ -9,6 +9,7 @@ use data::registered::RegisteredSequence;
 use data::synth::config::SynthConfig;
 use data::synth::synthesize;
 use geometry::body::BodyModel;
+use geometry::spatial::TriangleBvh;
 use register::{
     RegisterConfig, Registration, RegistrationReport, SharedTemplates, WholeBody, merge, register, shape_space,
 };
@@ -91,6 +92,57 @@ fn a_slim_taller_subject_meets_the_seed_targets_with_a_margin() {
     assert!((height - 0.5).abs() < 0.15, "height weight {height}");
     assert!(a.clothing_surface_error_mm.mean <= 2.6, "clothing {:?} (target 3)", a.clothing_surface_error_mm);
     assert!(a.inner_under_clothing_error_mm.mean <= 4.5, "inner {:?} (target 5)", a.inner_under_clothing_error_mm);
+    assert_eq!(report.penetrating_vertices, 0, "{:?}", report.per_frame_penetrating_vertices);
+}
+
+/// Mean distance (mm) of the clothing layer's boundary vertices to the true garment over the
+/// registered frames.
+fn rim_distance(reg: &Registration, gt: &RegisteredSequence) -> f32 {
+    let boundary: Vec<usize> = reg.clothing_template.boundary_loops.iter().flatten().map(|&v| v as usize).collect();
+    let mut d = Vec::new();
+    for (i, &f) in reg.frames.iter().enumerate() {
+        let [_, garment] = gt.frame_meshes(f).unwrap();
+        let points: Vec<_> = boundary.iter().map(|&v| reg.clothing[i][v]).collect();
+        d.extend(TriangleBvh::new(&garment).closest_points(&points).iter().map(|h| h.distance));
+    }
+    d.iter().sum::<f32>() / d.len() as f32
+}
+
+/// A garment 30 mm loose stands off the body at its hem, cuffs and collar, where the
+/// single-layer surface ramps down under it and is labelled clothing there too: the clothing
+/// registration's region is trimmed at the rim (`clothing.rim_rings`), so the clothing layer's
+/// boundary comes off the body under the rim onto the garment (on a 40-frame capture 26 mm from
+/// the garment without the trim, BENCHMARKS.md). Registered with and without the trim.
+#[test]
+fn a_loose_garments_rim_is_registered_on_the_garment() {
+    let mut c = preview_synth("1..5");
+    c.cameras.per_ring = 4;
+    c.garment.looseness_mm = 30.0;
+    let frames = [0, 1, 2, 3];
+    let (_dir, capture, body, cfg, reg, report) = synth_and_register(&c, &frames);
+    assert!(cfg.clothing.rim_rings > 0);
+    // The region is the labels less a rim.
+    for (labels, region) in reg.labels.iter().zip(&reg.regions) {
+        assert!(labels.iter().zip(region).all(|(l, r)| *l || !*r), "the region reaches past the labels");
+    }
+    assert!(report.per_frame_rim_trimmed.iter().all(|&t| t > 0), "{:?}", report.per_frame_rim_trimmed);
+    // The same capture without the trim.
+    let mut off = cfg.clone();
+    off.clothing.rim_rings = 0;
+    let assets = AssetPaths::default();
+    let cap = Capture::open(&capture).unwrap();
+    let space = shape_space(&body, &assets.targets_dir, &assets.rig, &off).unwrap();
+    let untrimmed = register(&cap, &body, Some(&space), &off, &frames, None, &|_, _, _| {}).unwrap();
+    assert_eq!(untrimmed.regions, untrimmed.labels);
+    let untrimmed_report = RegistrationReport::new(&cap, &body, &untrimmed, &off).unwrap();
+    // Against the true garment: the boundary, and every clothing vertex.
+    let gt = RegisteredSequence::open_header(&capture.join("gt")).unwrap();
+    let (rim, rim0) = (rim_distance(&reg, &gt), rim_distance(&untrimmed, &gt));
+    let surface = |r: &RegistrationReport| r.accuracy.as_ref().unwrap().clothing_surface_error_mm.mean;
+    let (cloth, cloth0) = (surface(&report), surface(&untrimmed_report));
+    println!("boundary {rim0:.2} → {rim:.2} mm from the garment, clothing {cloth0:.2} → {cloth:.2} mm");
+    assert!(rim <= 20.0 && rim <= rim0 - 5.0, "the trim left the boundary {rim:.2} mm from the garment ({rim0:.2} without it)");
+    assert!(cloth <= cloth0 - 0.3, "clothing {cloth:.2} mm with the trim, {cloth0:.2} without");
     assert_eq!(report.penetrating_vertices, 0, "{:?}", report.per_frame_penetrating_vertices);
 }
 

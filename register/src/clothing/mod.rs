@@ -39,14 +39,20 @@
 //!
 //! All lengths are millimetres.
 //!
+//! Before the template is cut and each frame's target chosen, the clothing region is trimmed at
+//! the garment's rim where the single-layer surface ramps down under it (`rim.rs`, the
+//! project's addition).
+//!
 //! Files: this one (config, template, target region), `biharmonic.rs` (the initialisation and
-//! the boundary loops' matching), `nicp.rs` (the ICP).
+//! the boundary loops' matching), `nicp.rs` (the ICP), `rim.rs` (the rim trim).
 
 mod biharmonic;
 mod nicp;
+mod rim;
 
 pub use biharmonic::{biharmonic_deform, biharmonic_init};
 pub use nicp::boundary_aware_nicp;
+pub use rim::{RimView, SurfaceEvidence, scan_depth_map, surface_evidence, trim_rims};
 
 use geometry::mesh::{SubMesh, TriMesh};
 use geometry::rig::SkinWeights;
@@ -81,6 +87,18 @@ pub struct ClothingConfig {
     /// Stop once the Laplacian weight has reached its final value and no vertex moved more than
     /// this (mm) in an iteration.
     pub tolerance_mm: f32,
+    /// Most rings of the clothing region peeled at a boundary loop where, over the sequence, the
+    /// views do not see the tracked surface there on the garment (under a loose garment's rim;
+    /// `rim.rs`). 0: the segmentation's region.
+    pub rim_rings: usize,
+    /// A vertex within this depth (mm) of the scan at its pixel is on the observed surface.
+    pub rim_tolerance_mm: f32,
+    /// Radius (mm) of the disc each scan point covers in the views' depth maps (about the scan's
+    /// point spacing).
+    pub rim_splat_mm: f32,
+    /// A view counts for the rim only where the cosine between the vertex normal and the
+    /// direction to the camera is at least this.
+    pub rim_min_view_cos: f32,
 }
 
 impl Default for ClothingConfig {
@@ -95,6 +113,10 @@ impl Default for ClothingConfig {
             min_normal_cos: 0.5,
             reject_boundary_matches: true,
             tolerance_mm: 0.01,
+            rim_rings: 4,
+            rim_tolerance_mm: 8.0,
+            rim_splat_mm: 6.0,
+            rim_min_view_cos: 0.5,
         }
     }
 }

@@ -11,7 +11,8 @@
 //!   (the registered-sequence layout of `data::registered`, plus)
 //!   register.json          the resolved RegisterConfig
 //!   tracked/<frame>.ply    stage 1: tracked single-layer surface (body topology), mm
-//!   labels/<frame>.json    stage 2: per body vertex, vote (1 outer, 0 inner, -1 undetermined) and MRF label
+//!   labels/<frame>.json    stage 2: per body vertex, vote (1 outer, 0 inner, -1 undetermined), MRF
+//!                          label and the clothing registration's region (the MRF's trimmed at the rim)
 //!   inner_template.obj     stage 6: V^t, rest pose, mm
 //!   report.json, report.md timings, penetration and, for synthetic captures, accuracy vs gt/
 //! ```
@@ -21,7 +22,7 @@ mod stage_clothing;
 mod stage_inner;
 
 pub use stage_body::{Observations, TrackedBody, body_shape, observe, refit_body_poses, shape_space, track_body};
-pub use stage_clothing::{Segmented, cut_clothing_template, register_clothing, segment_frames};
+pub use stage_clothing::{Segmented, cut_clothing_template, garment_regions, register_clothing, segment_frames};
 pub use stage_inner::{InnerFrames, inner_frames, inner_layer_template};
 
 use crate::clothing::ClothingTemplate;
@@ -77,6 +78,8 @@ pub struct Registration {
     pub tracking: TrackingResult,
     pub votes: Vec<VoteResult>,
     pub labels: Vec<Vec<bool>>,
+    /// Per frame: the clothing registration's region, the labels trimmed at the garment's rim.
+    pub regions: Vec<Vec<bool>>,
     /// Registered frame the clothing template was cut from (`None`: the templates were shared).
     pub template_frame: Option<usize>,
     /// Where the shared templates came from (`--templates`).
@@ -162,6 +165,9 @@ pub fn register(
         tracked.tracking.poses = stage_body::refit_body_poses(&inputs, &observed, &tracked, &seg.labels);
         lap("body pose", &mut seconds);
     }
+    // The clothing region trimmed at a loose garment's rim (the inner layer keeps the labels).
+    let regions = stage_clothing::garment_regions(&inputs, &seg_cfg, &tracked.tracking, &observed, &seg.labels)?;
+    lap("rim", &mut seconds);
     drop(observed);
     let (rig, tracking) = (&tracked.rig, &tracked.tracking);
     let transforms: Vec<_> =
@@ -172,13 +178,13 @@ pub fn register(
         Some(t) => (t.clothing.clone(), None),
         None => {
             let (template, frame) =
-                stage_clothing::cut_clothing_template(&inputs, tracking, &transforms, &seg.labels, &seg_cfg)?;
+                stage_clothing::cut_clothing_template(&inputs, tracking, &transforms, &regions, &seg_cfg)?;
             (template, Some(frame))
         }
     };
     lap("clothing template", &mut seconds);
 
-    let clothing = stage_clothing::register_clothing(&inputs, rig, &template, tracking, &seg.labels);
+    let clothing = stage_clothing::register_clothing(&inputs, rig, &template, tracking, &regions);
     lap("clothing registration", &mut seconds);
 
     // Stage 6: inner-layer template from the fused rest-pose surfaces of evenly spaced frames,
@@ -208,6 +214,7 @@ pub fn register(
         tracking: tracked.tracking,
         votes: seg.votes,
         labels: seg.labels,
+        regions,
         template_frame,
         templates_from: shared.map(|t| t.source.clone()),
         clothing_template: template,
@@ -276,9 +283,10 @@ impl Registration {
             )?;
             let vote: Vec<i8> = self.votes[i].labels.iter().map(|l| l.map_or(-1, i8::from)).collect();
             let mrf: Vec<u8> = self.labels[i].iter().map(|&l| u8::from(l)).collect();
+            let garment: Vec<u8> = self.regions[i].iter().map(|&l| u8::from(l)).collect();
             write_json(
                 &out.join("labels").join(format!("{}.json", frame_name(i))),
-                &serde_json::json!({ "capture_frame": self.frames[i], "vote": vote, "mrf": mrf }),
+                &serde_json::json!({ "capture_frame": self.frames[i], "vote": vote, "mrf": mrf, "garment": garment }),
             )?;
             Ok(())
         })

@@ -1,12 +1,16 @@
 //! Stage 2 (mesh segmentation per frame), stage 3 (the clothing template) and stages 4–5 (the
 //! clothing registered per frame).
 
-use super::{Inputs, per_frame};
-use crate::clothing::{ClothingTemplate, biharmonic_init, boundary_aware_nicp, clothing_template, target_region};
+use super::{Inputs, Observations, per_frame};
+use crate::clothing::{
+    ClothingTemplate, RimView, SurfaceEvidence, biharmonic_init, boundary_aware_nicp, clothing_template,
+    surface_evidence, target_region, trim_rims,
+};
 use crate::segmentation::{LabelView, SegmentationConfig, VoteResult, segment};
 use crate::tracking::TrackingResult;
 use data::capture::{Capture, frame_name};
 use data::error::{DataError, Result};
+use data::image::Image8;
 use geometry::Vec3;
 use geometry::lbs::{inverse_lbs, pose_vertices};
 use geometry::mesh::TriMesh;
@@ -26,20 +30,7 @@ pub fn segment_frames(inputs: &Inputs, cfg: &SegmentationConfig, tracking: &Trac
     let Inputs { capture, body, frames, progress, .. } = *inputs;
     check_cameras_see_the_subject(capture, &tracking.tracked[0])?;
     let segmented: Vec<Result<(VoteResult, Vec<bool>)>> = per_frame("segmentation", frames.len(), progress, |i| {
-        let f = frames[i];
-        let images = (0..capture.cameras.len())
-            .map(|c| {
-                let im = capture.read_segmentation(c, f)?;
-                let cam = &capture.cameras[c];
-                if im.width != cam.width as usize || im.height != cam.height as usize {
-                    return Err(DataError::invalid(
-                        &capture.segmentation_path(c, f),
-                        format!("{}×{} labels for a {}×{} camera", im.width, im.height, cam.width, cam.height),
-                    ));
-                }
-                Ok(im)
-            })
-            .collect::<Result<Vec<_>>>()?;
+        let images = read_label_images(capture, frames[i])?;
         let views: Vec<LabelView> =
             capture.cameras.iter().zip(&images).map(|(camera, im)| LabelView { camera, labels: &im.data }).collect();
         let mesh = TriMesh::new(tracking.tracked[i].clone(), body.mesh.faces.clone());
@@ -49,12 +40,49 @@ pub fn segment_frames(inputs: &Inputs, cfg: &SegmentationConfig, tracking: &Trac
     Ok(Segmented { votes, labels })
 }
 
-/// Stage 3 from the labels of the chosen frame: the template and the registered frame it is from.
+/// Per frame: the region the clothing registration takes (template and targets) — the
+/// segmentation's clothing labels trimmed at the garment's rim where the tracked surface ramps
+/// down under it, one decision per boundary loop for the sequence (`clothing.rim_rings`; see
+/// `crate::clothing::trim_rims`).
+pub fn garment_regions(
+    inputs: &Inputs,
+    seg_cfg: &SegmentationConfig,
+    tracking: &TrackingResult,
+    observed: &Observations,
+    labels: &[Vec<bool>],
+) -> Result<Vec<Vec<bool>>> {
+    let Inputs { capture, body, cfg, frames, progress, .. } = *inputs;
+    if cfg.clothing.rim_rings == 0 {
+        return Ok(labels.to_vec());
+    }
+    let evidence = per_frame("rim", labels.len(), progress, |i| -> Result<SurfaceEvidence> {
+        let images = read_label_images(capture, frames[i])?;
+        let views: Vec<RimView> = capture
+            .cameras
+            .iter()
+            .zip(&images)
+            .map(|(camera, im)| RimView {
+                camera,
+                labels: &im.data,
+                garment_label: seg_cfg.outer_label,
+                background_label: seg_cfg.background_label,
+            })
+            .collect();
+        let mesh = TriMesh::new(tracking.tracked[i].clone(), body.mesh.faces.clone());
+        Ok(surface_evidence(&mesh, &views, &observed.scans[i].positions, &cfg.clothing))
+    })
+    .into_iter()
+    .collect::<Result<Vec<_>>>()?;
+    Ok(trim_rims(&body.mesh.faces, &body.weights, labels, &evidence, cfg.clothing.rim_rings))
+}
+
+/// Stage 3 from the clothing region of the chosen frame (`regions`, see [`garment_regions`]):
+/// the template and the registered frame it is from.
 pub fn cut_clothing_template(
     inputs: &Inputs,
     tracking: &TrackingResult,
     transforms: &[Vec<glam::Affine3A>],
-    labels: &[Vec<bool>],
+    regions: &[Vec<bool>],
     seg_cfg: &SegmentationConfig,
 ) -> Result<(ClothingTemplate, usize)> {
     let Inputs { capture, body, cfg, frames, .. } = *inputs;
@@ -69,7 +97,8 @@ pub fn cut_clothing_template(
         None => nearest_rest_pose(&tracking.poses),
     };
     let rest_surface = inverse_lbs(&tracking.tracked[template_frame], &body.weights, &transforms[template_frame]);
-    let template = clothing_template(&rest_surface, &body.mesh.faces, &body.uv, &body.weights, &labels[template_frame]);
+    let template =
+        clothing_template(&rest_surface, &body.mesh.faces, &body.uv, &body.weights, &regions[template_frame]);
     if template.mesh.faces.is_empty() {
         return Err(DataError::invalid(
             &capture.segmentation_path(0, frames[template_frame]),
@@ -84,18 +113,19 @@ pub fn cut_clothing_template(
 }
 
 /// Stages 4–5 per frame: the clothing template posed, biharmonic initialisation onto the frame's
-/// clothing region, then boundary-aware non-rigid ICP (template topology, posed, mm).
+/// clothing region (`regions`, see [`garment_regions`]), then boundary-aware non-rigid ICP
+/// (template topology, posed, mm).
 pub fn register_clothing(
     inputs: &Inputs,
     rig: &Rig,
     template: &ClothingTemplate,
     tracking: &TrackingResult,
-    labels: &[Vec<bool>],
+    regions: &[Vec<bool>],
 ) -> Vec<Vec<Vec3>> {
     let Inputs { body, cfg, progress, .. } = *inputs;
-    per_frame("clothing", labels.len(), progress, |i| {
+    per_frame("clothing", regions.len(), progress, |i| {
         let tracked = TriMesh::new(tracking.tracked[i].clone(), body.mesh.faces.clone());
-        let (target, loops) = target_region(&tracked, &labels[i]);
+        let (target, loops) = target_region(&tracked, &regions[i]);
         let init = pose_vertices(rig, &template.weights, &template.mesh.positions, &tracking.poses[i]);
         if target.mesh.faces.is_empty() {
             init
@@ -104,6 +134,23 @@ pub fn register_clothing(
             boundary_aware_nicp(&init, template, &target.mesh, &loops, &cfg.clothing)
         }
     })
+}
+
+/// Every camera's part-label image of capture frame `f`, checked against the camera's size.
+fn read_label_images(capture: &Capture, f: usize) -> Result<Vec<Image8>> {
+    (0..capture.cameras.len())
+        .map(|c| {
+            let im = capture.read_segmentation(c, f)?;
+            let cam = &capture.cameras[c];
+            if im.width != cam.width as usize || im.height != cam.height as usize {
+                return Err(DataError::invalid(
+                    &capture.segmentation_path(c, f),
+                    format!("{}×{} labels for a {}×{} camera", im.width, im.height, cam.width, cam.height),
+                ));
+            }
+            Ok(im)
+        })
+        .collect()
 }
 
 /// A camera that sees none of the subject would cast no vote: almost always a calibration error.

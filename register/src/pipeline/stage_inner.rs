@@ -67,7 +67,8 @@ pub struct InnerFrames {
 /// Stage 7 per frame. The clothing vertices of the whole-body surface V̂_i are those of the
 /// registered clothing layer (its vertices map to body vertices), so the ε clearance is kept
 /// from the mesh that is rendered above the inner layer. Those no scan observed and those on
-/// the clothing's boundary rings do not push; the clothing gives way afterwards (see
+/// the clothing's boundary rings do not push, nor do the vertices labelled clothing that the
+/// clothing layer leaves uncovered; the clothing gives way afterwards (see
 /// `crate::inner`, "Unobserved clothing").
 pub fn inner_frames(
     inputs: &Inputs,
@@ -104,7 +105,9 @@ pub fn inner_frames(
         };
         // They and the boundary's rings push nothing; they give way afterwards.
         let free: Vec<bool> = unobserved.iter().zip(&near_boundary).map(|(u, b)| *u || *b).collect();
-        let mut ignored = vec![false; surface.len()];
+        // So do the vertices labelled clothing that the clothing layer does not cover: the
+        // single-layer surface where it ramps down under the garment's rim (the rim trim).
+        let mut ignored: Vec<bool> = labels[i].iter().zip(&in_template).map(|(l, t)| *l && !*t).collect();
         template.to_body.iter().zip(&free).for_each(|(&b, &u)| ignored[b as usize] = u);
         let (rest, report) = solver.solve(rig, &body.weights, &tracking.poses[i], &surface, &s, Some(&ignored), None);
         let inner = pose_vertices(rig, &body.weights, &rest, &tracking.poses[i]);
