@@ -23,6 +23,7 @@
 //! labels, so the body under the rim stays free to lie inside the garment.
 
 use super::ClothingConfig;
+use crate::segmentation::{LabelView, SegmentationConfig};
 use geometry::camera::Camera;
 use geometry::mesh::TriMesh;
 use geometry::raster::{rasterize, vertex_visibility};
@@ -50,16 +51,6 @@ impl SurfaceEvidence {
     }
 }
 
-/// One camera with its part-label image (row-major, `width × height`) and the labels that mean
-/// garment and background.
-#[derive(Clone, Copy, Debug)]
-pub struct RimView<'a> {
-    pub camera: &'a Camera,
-    pub labels: &'a [u8],
-    pub garment_label: u8,
-    pub background_label: u8,
-}
-
 /// The scan's depth in `camera`: every point splatted as a disc of `radius_mm` (at least half a
 /// pixel), the nearest depth kept per pixel; `f32::INFINITY` where no point falls.
 pub fn scan_depth_map(camera: &Camera, scan: &[Vec3], radius_mm: f32) -> Vec<f32> {
@@ -84,10 +75,17 @@ pub fn scan_depth_map(camera: &Camera, scan: &[Vec3], radius_mm: f32) -> Vec<f32
 }
 
 /// The counts of the module doc for every vertex of `mesh` over `views`, against the scan points
-/// `scan` (mm). Background pixels count for neither label. Views in parallel.
+/// `scan` (mm); the garment's and the background's labels are the segmentation's (`labels`),
+/// and background pixels count for neither. Views in parallel.
 ///
 /// Panics when a label image's size does not match its camera.
-pub fn surface_evidence(mesh: &TriMesh, views: &[RimView], scan: &[Vec3], cfg: &ClothingConfig) -> SurfaceEvidence {
+pub fn surface_evidence(
+    mesh: &TriMesh,
+    views: &[LabelView],
+    scan: &[Vec3],
+    labels: &SegmentationConfig,
+    cfg: &ClothingConfig,
+) -> SurfaceEvidence {
     let n = mesh.num_vertices();
     let normals = mesh.vertex_normals();
     if scan.is_empty() {
@@ -129,9 +127,9 @@ pub fn surface_evidence(mesh: &TriMesh, views: &[RimView], scan: &[Vec3], cfg: &
                 let label = view.labels[pixel];
                 if (z - s).abs() > cfg.rim_tolerance_mm {
                     e.off[v] += 1;
-                } else if label == view.garment_label {
+                } else if label == labels.outer_label {
                     e.garment[v] += 1;
-                } else if label != view.background_label {
+                } else if label != labels.background_label {
                     e.other[v] += 1;
                 }
             }
@@ -359,7 +357,8 @@ mod tests {
         }
         // Labels: garment (1) in the image's left half, another part (2) in its right half.
         let labels: Vec<u8> = (0..64 * 64).map(|i| if i % 64 < 32 { 1 } else { 2 }).collect();
-        let views = [RimView { camera: &cam, labels: &labels, garment_label: 1, background_label: 0 }];
+        let views = [LabelView { camera: &cam, labels: &labels }];
+        let seg = SegmentationConfig { outer_label: 1, background_label: 0, ..SegmentationConfig::default() };
         // The scan: an 8 mm grid over the plate, `dz` nearer the camera than the plate where
         // |x|, |y| < 40 (around the centre vertex), on the plate elsewhere.
         let scan = |dz: f32| -> Vec<Vec3> {
@@ -372,7 +371,7 @@ mod tests {
         let counts = |ev: &SurfaceEvidence, v: usize| (ev.garment[v], ev.other[v], ev.off[v]);
         // 30 mm of garment in front of the centre: off. The corners lie on the scan, on the
         // garment's half of the image or the other part's (the image's right is the world's −x).
-        let ev = surface_evidence(&mesh, &views, &scan(30.0), &cfg);
+        let ev = surface_evidence(&mesh, &views, &scan(30.0), &seg, &cfg);
         assert_eq!(counts(&ev, 4), (0, 0, 1));
         let side = |v: usize| match cam.project(mesh.positions[v]) {
             Some((px, _)) if px.x < 32.0 => (1, 0, 0),
@@ -382,8 +381,8 @@ mod tests {
             assert_eq!(counts(&ev, v), side(v), "corner {v} at {}", mesh.positions[v]);
         }
         // The scan 30 mm behind the centre: it floats in front of it — off as well.
-        assert_eq!(counts(&surface_evidence(&mesh, &views, &scan(-30.0), &cfg), 4), (0, 0, 1));
+        assert_eq!(counts(&surface_evidence(&mesh, &views, &scan(-30.0), &seg, &cfg), 4), (0, 0, 1));
         // Within the tolerance: on, and its pixel (the image centre, the right half) is the other part's.
-        assert_eq!(counts(&surface_evidence(&mesh, &views, &scan(4.0), &cfg), 4), (0, 1, 0));
+        assert_eq!(counts(&surface_evidence(&mesh, &views, &scan(4.0), &seg, &cfg), 4), (0, 1, 0));
     }
 }

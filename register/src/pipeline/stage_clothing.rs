@@ -3,8 +3,8 @@
 
 use super::{Inputs, Observations, per_frame};
 use crate::clothing::{
-    ClothingTemplate, RimView, SurfaceEvidence, biharmonic_init, boundary_aware_nicp, clothing_template,
-    surface_evidence, target_region, trim_rims,
+    ClothingTemplate, SurfaceEvidence, biharmonic_init, boundary_aware_nicp, clothing_template, surface_evidence,
+    target_region, trim_rims,
 };
 use crate::segmentation::{LabelView, SegmentationConfig, VoteResult, segment};
 use crate::tracking::TrackingResult;
@@ -31,8 +31,7 @@ pub fn segment_frames(inputs: &Inputs, cfg: &SegmentationConfig, tracking: &Trac
     check_cameras_see_the_subject(capture, &tracking.tracked[0])?;
     let segmented: Vec<Result<(VoteResult, Vec<bool>)>> = per_frame("segmentation", frames.len(), progress, |i| {
         let images = read_label_images(capture, frames[i])?;
-        let views: Vec<LabelView> =
-            capture.cameras.iter().zip(&images).map(|(camera, im)| LabelView { camera, labels: &im.data }).collect();
+        let views = label_views(capture, &images);
         let mesh = TriMesh::new(tracking.tracked[i].clone(), body.mesh.faces.clone());
         Ok(segment(&mesh, &views, cfg))
     });
@@ -57,19 +56,9 @@ pub fn garment_regions(
     }
     let evidence = per_frame("rim", labels.len(), progress, |i| -> Result<SurfaceEvidence> {
         let images = read_label_images(capture, frames[i])?;
-        let views: Vec<RimView> = capture
-            .cameras
-            .iter()
-            .zip(&images)
-            .map(|(camera, im)| RimView {
-                camera,
-                labels: &im.data,
-                garment_label: seg_cfg.outer_label,
-                background_label: seg_cfg.background_label,
-            })
-            .collect();
+        let views = label_views(capture, &images);
         let mesh = TriMesh::new(tracking.tracked[i].clone(), body.mesh.faces.clone());
-        Ok(surface_evidence(&mesh, &views, &observed.scans[i].positions, &cfg.clothing))
+        Ok(surface_evidence(&mesh, &views, &observed.scans[i].positions, seg_cfg, &cfg.clothing))
     })
     .into_iter()
     .collect::<Result<Vec<_>>>()?;
@@ -151,6 +140,11 @@ fn read_label_images(capture: &Capture, f: usize) -> Result<Vec<Image8>> {
             Ok(im)
         })
         .collect()
+}
+
+/// Every camera with its part-label image.
+fn label_views<'a>(capture: &'a Capture, images: &'a [Image8]) -> Vec<LabelView<'a>> {
+    capture.cameras.iter().zip(images).map(|(camera, im)| LabelView { camera, labels: &im.data }).collect()
 }
 
 /// A camera that sees none of the subject would cast no vote: almost always a calibration error.
