@@ -157,7 +157,7 @@ pub fn surface_evidence(
 /// the observed surface or on another part ([`SurfaceEvidence::not_garment`]; a vertex no view
 /// sees counts as garment). One decision per loop for the sequence keeps the boundary as smooth
 /// as the segmentation's and the same ring from frame to frame: decided vertex by vertex the
-/// boundary zig-zagged, decided per frame the collar's ring came and went, and the boundary-aware
+/// boundary zig-zagged, decided per frame a loop's ring came and went, and the boundary-aware
 /// ICP, which pulls the template's boundary onto the frame's, slid the whole garment along the
 /// body with it (its correspondence error up by a fifth to a half, BENCHMARKS.md).
 pub fn trim_rims(
