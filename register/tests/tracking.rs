@@ -127,6 +127,21 @@ fn keypoints(b: &BodyModel, pose: &Pose, noise_mm: f32, missing: &[&str], rng: &
 
 /// Hole regions of a posed body: under both arms and between the legs (spheres around points
 /// derived from the posed joints).
+/// The scan of `surface` (20 000 points, 1 mm noise, the holes of `pose`) and the keypoints of
+/// `pose` (5 mm noise, `missing` undetected): points, normals, keypoints.
+fn scan_and_keypoints(
+    b: &BodyModel,
+    surface: &TriMesh,
+    pose: &Pose,
+    missing: &[&str],
+    rng: &mut Rng,
+) -> (Vec<Vec3>, Vec<Vec3>, Vec<Option<Vec3>>) {
+    let hole = holes(b, pose);
+    let (pts, nrm) = sample_scan(surface, 20_000, 1.0, rng, &hole);
+    let kp = keypoints(b, pose, 5.0, missing, rng);
+    (pts, nrm, kp)
+}
+
 fn holes(b: &BodyModel, pose: &Pose) -> impl Fn(Vec3) -> bool + use<> {
     let fk = forward_kinematics(&b.rig, pose);
     let at = |n: &str| fk.positions[joint(b, n)];
@@ -171,9 +186,7 @@ fn fit_pose_recovers_a_known_pose_from_rest_and_from_a_perturbed_start() {
     let truth = test_pose(b);
     let posed = TriMesh::new(pose_vertices(&b.rig, &b.weights, &b.mesh.positions, &truth), b.mesh.faces.clone());
     let mut rng = Rng(1);
-    let hole = holes(b, &truth);
-    let (pts, nrm) = sample_scan(&posed, 20_000, 1.0, &mut rng, &hole);
-    let kp = keypoints(b, &truth, 5.0, &["LeftHand", "RightToeBase"], &mut rng);
+    let (pts, nrm, kp) = scan_and_keypoints(b, &posed, &truth, &["LeftHand", "RightToeBase"], &mut rng);
     let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
     // Joints that no detected keypoint below them observes, and `pose_fixed_joints`, are held at
     // their start by design (`pose_frozen_iterations`), so only the other ones are perturbed.
@@ -317,9 +330,7 @@ fn clothed_like_scan_is_followed_by_pose_and_offsets() {
         b.mesh.faces.clone(),
     );
     let mut rng = Rng(3);
-    let hole = holes(b, &pose);
-    let (pts, nrm) = sample_scan(&garment, 20_000, 1.0, &mut rng, &hole);
-    let kp = keypoints(b, &pose, 5.0, &[], &mut rng);
+    let (pts, nrm, kp) = scan_and_keypoints(b, &garment, &pose, &[], &mut rng);
     let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
     // Tracking from a nearby pose (the previous frame's).
     let mut init = pose.clone();
@@ -571,9 +582,7 @@ fn the_body_pose_refit_lets_a_sliding_garment_slide() {
         b.mesh.faces.clone(),
     );
     let mut rng = Rng(11);
-    let hole = holes(b, &truth);
-    let (pts, nrm) = sample_scan(&scanned, 20_000, 1.0, &mut rng, &hole);
-    let kp = keypoints(b, &truth, 5.0, &[], &mut rng);
+    let (pts, nrm, kp) = scan_and_keypoints(b, &scanned, &truth, &[], &mut rng);
     let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
     let rest = TriMesh::new(clothed.clone(), b.mesh.faces.clone());
     let spine: Vec<usize> = ["LowerBack", "Spine", "Spine1", "Neck"].iter().map(|n| joint(b, n)).collect();
