@@ -13,10 +13,13 @@ fn json(p: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
-#[test]
-fn pose_writes_meshes_and_joints_that_match_the_reference() {
+/// The largest coordinate difference (mm) of `twolayer pose`'s joints from the reference's over
+/// its four frames, among the joints `keep` accepts by name.
+fn pose_vs_reference(extra: &[&str], keep: impl Fn(&str) -> bool) -> f64 {
     let out = tempfile::tempdir().unwrap();
-    let o = twolayer(&["pose", "--frames", "0..751:250", "--out", out.path().to_str().unwrap()]);
+    let mut args = vec!["pose", "--frames", "0..751:250", "--out", out.path().to_str().unwrap()];
+    args.extend(extra);
+    let o = twolayer(&args);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     for f in [0, 250, 500, 750] {
         let obj = std::fs::read_to_string(out.path().join(format!("frame_{f:05}.obj"))).unwrap();
@@ -30,7 +33,11 @@ fn pose_writes_meshes_and_joints_that_match_the_reference() {
     let mut worst = 0.0f64;
     for k in 0..4 {
         for (ri, rname) in reference["joint_names"].as_array().unwrap().iter().enumerate() {
-            let oi = names.iter().position(|n| n == &rname.as_str().unwrap()).unwrap();
+            let rname = rname.as_str().unwrap();
+            if !keep(rname) {
+                continue;
+            }
+            let oi = names.iter().position(|n| *n == rname).unwrap();
             for d in 0..3 {
                 let a = ours["frames"][k][oi][d].as_f64().unwrap();
                 let b = reference["joints"][k][ri][d].as_f64().unwrap();
@@ -38,7 +45,19 @@ fn pose_writes_meshes_and_joints_that_match_the_reference() {
             }
         }
     }
+    worst
+}
+
+#[test]
+fn pose_writes_meshes_and_joints_that_match_the_reference() {
+    // The reference implements the minimal alignment.
+    let worst = pose_vs_reference(&["--minimal-alignment"], |_| true);
     assert!(worst < 0.5, "joints differ from the reference by {worst} mm");
+    // The default (hinged) alignment rolls the arms about their bones: the joints at the bones'
+    // ends stay; the hands' thumbs and fingers follow the hands' roll.
+    let in_hand = |n: &str| ["Thumb", "Finger"].iter().any(|h| n.contains(h));
+    let worst = pose_vs_reference(&[], |n| !in_hand(n));
+    assert!(worst < 0.5, "hinged: joints differ from the reference by {worst} mm");
 }
 
 #[test]

@@ -6,7 +6,7 @@ mod common;
 use common::{asset, body, bvh};
 use geometry::Vec3;
 use geometry::lbs::{inverse_lbs, lbs, pose_vertices, pose_vertices_batch, skinning_transforms, unpose_vertices_batch};
-use geometry::retarget::{JointMap, Retarget};
+use geometry::retarget::{JointMap, RestAlignment, Retarget};
 use geometry::skeleton::{Pose, forward_kinematics};
 use serde_json::Value;
 
@@ -48,7 +48,9 @@ fn rest_pose_lbs_reproduces_the_template_exactly() {
 #[test]
 fn joints_and_posed_body_match_the_independent_reference() {
     let (b, m, r) = (body(), bvh(), reference());
-    let rt = Retarget::new(&b.rig, &m, &JointMap::cmu_mb(), &asset("cmu/01_01.bvh")).unwrap();
+    // The reference implements the notes' alignment (minimal rotations).
+    let rt = Retarget::with_alignment(&b.rig, &m, &JointMap::cmu_mb(), &asset("cmu/01_01.bvh"), RestAlignment::Minimal)
+        .unwrap();
     // Leg-length scale ≈ 0.548 dm (54.8 mm) per BVH unit, as the notes measured.
     assert!((rt.scale - 54.8).abs() < 0.5, "scale {}", rt.scale);
     let names: Vec<&str> = r["joint_names"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
@@ -71,6 +73,63 @@ fn joints_and_posed_body_match_the_independent_reference() {
     let (max, mean) = (errs.iter().cloned().fold(0.0, f32::max), errs.iter().sum::<f32>() / errs.len() as f32);
     println!("frame {f} body vertices vs reference: mean {mean:.4} mm, max {max:.4} mm");
     assert!(max < 0.01 && mean < 0.005, "mean {mean} max {max}");
+}
+
+/// The elbows' out-of-plane angle over the clip (degrees, per frame and arm): the forearm's
+/// direction in its upper arm's frame against the rig's rest elbow plane.
+fn elbow_off_rest_plane(b: &geometry::body::BodyModel, m: &geometry::bvh::Bvh, rt: &Retarget) -> Vec<f32> {
+    let mut off = Vec::new();
+    for side in ["Left", "Right"] {
+        let [a, e, h] = ["Arm", "ForeArm", "Hand"].map(|n| b.rig.index(&format!("{side}{n}")).unwrap());
+        let (u, v) = ((b.rig.rest[e] - b.rig.rest[a]).normalize(), (b.rig.rest[h] - b.rig.rest[e]).normalize());
+        let normal = u.cross(v).normalize();
+        for f in (0..m.num_frames()).step_by(7) {
+            let fk = forward_kinematics(&b.rig, &rt.pose(&b.rig, m, f));
+            let d = (fk.rotations[a].transpose() * (fk.positions[h] - fk.positions[e])).normalize();
+            off.push(normal.dot(d).clamp(-1.0, 1.0).asin().to_degrees());
+        }
+    }
+    off
+}
+
+#[test]
+fn the_hinged_alignment_bends_the_elbows_in_the_meshs_rest_plane() {
+    let (b, m) = (body(), bvh());
+    let path = asset("cmu/01_01.bvh");
+    let hinged = Retarget::new(&b.rig, &m, &JointMap::cmu_mb(), &path).unwrap();
+    let minimal = Retarget::with_alignment(&b.rig, &m, &JointMap::cmu_mb(), &path, RestAlignment::Minimal).unwrap();
+    let names: Vec<&str> = hinged.hinges.iter().map(|&j| b.rig.names[j].as_str()).collect();
+    assert_eq!(names, ["LeftArm", "RightArm"], "the elbows are the clip's hinges (knees straight at rest)");
+    // Same bone directions, so the same joints at the bones' ends; only the joints the hands carry
+    // besides their bone (thumbs, fingers) follow the hands' roll.
+    let carried = |mut j: usize| {
+        while let Some(p) = b.rig.parents[j] {
+            if b.rig.names[p].ends_with("Hand") {
+                return true;
+            }
+            j = p;
+        }
+        false
+    };
+    let (mut worst, mut carried_worst) = (0.0f32, 0.0f32);
+    for f in (0..m.num_frames()).step_by(97) {
+        let (p, q) = (
+            forward_kinematics(&b.rig, &hinged.pose(&b.rig, &m, f)),
+            forward_kinematics(&b.rig, &minimal.pose(&b.rig, &m, f)),
+        );
+        for j in 0..b.rig.len() {
+            let d = (p.positions[j] - q.positions[j]).length();
+            if carried(j) { carried_worst = carried_worst.max(d) } else { worst = worst.max(d) }
+        }
+    }
+    println!("joint positions: bone ends {worst:.4} mm apart, the hands' other joints {carried_worst:.2} mm");
+    assert!(worst < 1e-2, "joint positions differ by {worst} mm");
+    let rms = |v: &[f32]| (v.iter().map(|x| x * x).sum::<f32>() / v.len() as f32).sqrt();
+    let (h, n) = (elbow_off_rest_plane(&b, &m, &hinged), elbow_off_rest_plane(&b, &m, &minimal));
+    let h_max = h.iter().fold(0.0f32, |a, x| a.max(x.abs()));
+    println!("elbow out of the rest plane: hinged rms {:.3}° max {h_max:.3}°, minimal rms {:.2}°", rms(&h), rms(&n));
+    assert!(h_max < 1.0, "the hinged elbow leaves the rest plane by {h_max}°");
+    assert!(rms(&n) > 10.0, "the minimal alignment's elbow was expected sideways: {}°", rms(&n));
 }
 
 #[test]

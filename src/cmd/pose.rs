@@ -4,7 +4,7 @@ use data::frames::FrameRange;
 use geometry::bvh::Bvh;
 use geometry::lbs::pose_vertices;
 use geometry::obj::write_obj;
-use geometry::retarget::{JointMap, Retarget};
+use geometry::retarget::{JointMap, RestAlignment, Retarget};
 use geometry::skeleton::forward_kinematics;
 use rayon::prelude::*;
 use std::path::PathBuf;
@@ -19,6 +19,10 @@ pub struct PoseArgs {
     pub frames: FrameRange,
     #[arg(long)]
     pub out: PathBuf,
+    /// Align the rest poses by minimal rotations only (the reference retargeting), not rolling
+    /// the upper arms onto the BVH's elbow hinge.
+    #[arg(long)]
+    pub minimal_alignment: bool,
     #[command(flatten)]
     pub body: BodyArgs,
 }
@@ -32,7 +36,8 @@ pub fn run(a: PoseArgs) -> anyhow::Result<()> {
         .frames(bvh.num_frames())
         .map_err(anyhow::Error::msg)
         .with_context(|| format!("{}", bvh_path.display()))?;
-    let retarget = Retarget::new(&body.rig, &bvh, &JointMap::cmu_mb(), &bvh_path)?;
+    let alignment = if a.minimal_alignment { RestAlignment::Minimal } else { RestAlignment::Hinged };
+    let retarget = Retarget::with_alignment(&body.rig, &bvh, &JointMap::cmu_mb(), &bvh_path, alignment)?;
     let poses = retarget.poses(&body.rig, &bvh, &frames);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let uv = Some((body.uv.uvs.as_slice(), body.uv.face_uvs.as_slice()));
