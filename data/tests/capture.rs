@@ -284,6 +284,41 @@ fn garment_keeps_clearance_and_its_lag_follows_acceleration() {
     assert!(r > 0.6, "correlation {r}");
 }
 
+#[test]
+fn a_capture_starting_mid_clip_starts_with_the_garments_lag_built_up() {
+    // Three tiny captures (one camera, 32²): A from the clip's frame 1, B from frame 5 with the
+    // pre-roll (which reaches back to frame 1, so it replays A's first four frames unrecorded),
+    // C from frame 5 without it.
+    let tiny = |frames: &str, preroll: usize| {
+        let mut c = SynthConfig::default();
+        c.motion.frames = frames.into();
+        c.dynamics.preroll_frames = preroll;
+        c.cameras.rings = vec![[200.0, 2600.0]];
+        c.cameras.per_ring = 1;
+        (c.cameras.width, c.cameras.height) = (32, 32);
+        (c.render.texture_size, c.render.ao_rays) = (64, 4);
+        c
+    };
+    let (dir, assets) = (tempfile::tempdir().unwrap(), AssetPaths::default());
+    let garment = |frames: &str, preroll: usize, name: &str| {
+        let out = dir.path().join(name);
+        synthesize(&tiny(frames, preroll), &assets, &out, &|_, _| {}).unwrap();
+        let seq = RegisteredSequence::open(&out.join("gt")).unwrap();
+        (0..seq.num_frames()).map(|f| seq.garment_vertices(f).unwrap()).collect::<Vec<_>>()
+    };
+    let (a, b, c) = (garment("1..7", 0, "a"), garment("5..7", 30, "b"), garment("5..7", 0, "c"));
+    let mean_distance =
+        |p: &[Vec3], q: &[Vec3]| p.iter().zip(q).map(|(x, y)| (*x - *y).length()).sum::<f32>() / p.len() as f32;
+    for f in 0..2 {
+        assert_eq!(b[f], a[f + 4], "frame {f}: the pre-rolled garment is the one captured from frame 1");
+    }
+    let (late, next) = (mean_distance(&c[0], &a[4]), mean_distance(&c[1], &a[5]));
+    println!(
+        "garment started at rest on frame 5 vs. moving since frame 1: {late:.2} mm, a frame later {next:.2} mm"
+    );
+    assert!(late > 1.0, "starting at rest should lag the moving garment: {late} mm");
+}
+
 /// Reads a [C, S, S] tensor as a UV map for from_uv.
 fn planar_map(values: &[f32], channels: usize, size: usize) -> UvMap {
     UvMap::from_planar(values, channels, size, vec![true; size * size])

@@ -76,6 +76,11 @@ pub struct DynamicsConfig {
     pub substeps: usize,
     /// Minimum distance kept between garment vertices and the body surface.
     pub min_clearance_mm: f32,
+    /// Frames of the resampled clip before the first captured one over which the garment is
+    /// simulated unrecorded, so that a capture starting mid-motion starts with the garment's lag
+    /// built up as a real garment's would be (never the clip's frame 0, which CMU's conversions
+    /// hold as a T-pose reference); 0: the garment starts at rest on the first captured frame.
+    pub preroll_frames: usize,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -215,7 +220,7 @@ impl Default for GarmentConfig {
 impl Default for DynamicsConfig {
     fn default() -> Self {
         // ≈ 5 Hz natural frequency (√k / 2π), damping ratio c / (2√k) ≈ 0.32.
-        DynamicsConfig { stiffness: 1000.0, damping: 20.0, substeps: 8, min_clearance_mm: 10.0 }
+        DynamicsConfig { stiffness: 1000.0, damping: 20.0, substeps: 8, min_clearance_mm: 10.0, preroll_frames: 30 }
     }
 }
 

@@ -55,6 +55,21 @@ pub struct SynthSummary {
 
 /// The resampled clip's poses for the configured frames (in place if configured).
 pub fn clip_poses(cfg: &SynthConfig, subject: &Subject, assets: &AssetPaths) -> Result<(Vec<usize>, Vec<Pose>)> {
+    let clip = clip(cfg, subject, assets)?;
+    Ok((clip.source_frames, clip.poses))
+}
+
+/// The configured frames of the resampled clip and the garment's pre-roll before them.
+struct Clip {
+    /// BVH frame of each captured frame.
+    source_frames: Vec<usize>,
+    poses: Vec<Pose>,
+    /// BVH frame of each pre-roll frame, and its pose.
+    preroll_frames: Vec<usize>,
+    preroll: Vec<Pose>,
+}
+
+fn clip(cfg: &SynthConfig, subject: &Subject, assets: &AssetPaths) -> Result<Clip> {
     let bvh_path = cfg.motion.bvh.clone().unwrap_or_else(|| assets.bvh.clone());
     let bvh = Bvh::read(&bvh_path)?;
     let rt = Retarget::new(&subject.body.rig, &bvh, &JointMap::cmu_mb(), &bvh_path)?;
@@ -63,15 +78,23 @@ pub fn clip_poses(cfg: &SynthConfig, subject: &Subject, assets: &AssetPaths) -> 
     let picked = range
         .frames(resampled.len())
         .map_err(|m| DataError::invalid(&bvh_path, format!("at {} fps: {m}", cfg.motion.fps)))?;
+    // The pre-roll: up to `preroll_frames` resampled frames before the first, never frame 0.
+    let first = picked.first().copied().unwrap_or(0);
+    let preroll_indices = first.saturating_sub(cfg.dynamics.preroll_frames).max(1)..first.max(1);
     let source: Vec<usize> = picked.iter().map(|&i| resampled[i]).collect();
-    let mut poses = rt.poses(&subject.body.rig, &bvh, &source);
-    if cfg.motion.in_place {
-        for p in &mut poses {
-            p.translation.x = 0.0;
-            p.translation.z = 0.0;
+    let preroll_frames: Vec<usize> = preroll_indices.map(|i| resampled[i]).collect();
+    let in_place = |mut poses: Vec<Pose>| {
+        if cfg.motion.in_place {
+            for p in &mut poses {
+                p.translation.x = 0.0;
+                p.translation.z = 0.0;
+            }
         }
-    }
-    Ok((source, poses))
+        poses
+    };
+    let poses = in_place(rt.poses(&subject.body.rig, &bvh, &source));
+    let preroll = in_place(rt.poses(&subject.body.rig, &bvh, &preroll_frames));
+    Ok(Clip { source_frames: source, poses, preroll_frames, preroll })
 }
 
 /// The capture's cameras: rings around the vertical axis through the subject's rest root.
@@ -113,12 +136,15 @@ fn synthesize_into(
 ) -> Result<SynthSummary> {
     let start = std::time::Instant::now();
     let subject = Subject::build(cfg, assets)?;
-    let (source_frames, poses) = clip_poses(cfg, &subject, assets)?;
+    let Clip { source_frames, poses, preroll_frames, preroll } = clip(cfg, &subject, assets)?;
     let studio = Studio::new(cfg, assets, &subject, out)?;
     std::fs::create_dir_all(out).map_err(|e| DataError::io(out, e))?;
     studio.write_header(assets, &poses)?;
     let dt = 1.0 / cfg.motion.fps;
     let mut dynamics: Option<GarmentDynamics> = None;
+    for pose in &preroll {
+        studio.step_garment(pose, &subject.expression_weights(0.0), &mut dynamics);
+    }
     let mut expressions = Vec::with_capacity(poses.len());
     let mut scan_points = 0usize;
     for (f, pose) in poses.iter().enumerate() {
@@ -129,7 +155,7 @@ fn synthesize_into(
     }
     write_json(
         &out.join("gt/motion.json"),
-        &serde_json::json!({ "source_frames": source_frames, "expression_units": cfg.subject.expression_units, "expression_weights": expressions }),
+        &serde_json::json!({ "source_frames": source_frames, "preroll_source_frames": preroll_frames, "expression_units": cfg.subject.expression_units, "expression_weights": expressions }),
     )?;
     let summary = SynthSummary {
         frames: poses.len(),
@@ -264,6 +290,25 @@ impl<'a> Studio<'a> {
         .write_header(&gt)
     }
 
+    /// The body posed with its expression (and its BVH), and the garment after its dynamics
+    /// stepped one frame towards its skinned target on it (started at rest on the first frame).
+    fn step_garment(
+        &self,
+        pose: &Pose,
+        expression: &[f32],
+        dynamics: &mut Option<GarmentDynamics>,
+    ) -> (TriMesh, TriangleBvh, TriMesh) {
+        let (body, garment) = (&self.subject.body, &self.subject.garment);
+        let rest = self.subject.rest_body(expression);
+        let posed_body = TriMesh::new(pose_vertices(&body.rig, &body.weights, &rest, pose), body.mesh.faces.clone());
+        let target = pose_vertices(&body.rig, &garment.weights, &garment.mesh.positions, pose);
+        let body_bvh = TriangleBvh::new(&posed_body);
+        let dynamics =
+            dynamics.get_or_insert_with(|| GarmentDynamics::new(&target, &garment.mesh.faces, &self.cfg.dynamics));
+        dynamics.step(&target, 1.0 / self.cfg.motion.fps, &posed_body, &body_bvh);
+        (posed_body, body_bvh, TriMesh::new(dynamics.positions.clone(), garment.mesh.faces.clone()))
+    }
+
     /// Frame `f`: the body posed with its expression, the garment stepped by its dynamics (the
     /// state carried from frame to frame in `dynamics`), every camera's photo and labels, the 2-D
     /// and 3-D keypoints with detector noise, the fused scan and the ground-truth meshes. Returns
@@ -277,15 +322,7 @@ impl<'a> Studio<'a> {
     ) -> Result<usize> {
         let (cfg, out) = (self.cfg, self.out);
         let (body, garment) = (&self.subject.body, &self.subject.garment);
-        let dt = 1.0 / cfg.motion.fps;
-        let rest = self.subject.rest_body(expression);
-        let posed_body = TriMesh::new(pose_vertices(&body.rig, &body.weights, &rest, pose), body.mesh.faces.clone());
-        let target = pose_vertices(&body.rig, &garment.weights, &garment.mesh.positions, pose);
-        let body_bvh = TriangleBvh::new(&posed_body);
-        let dynamics =
-            dynamics.get_or_insert_with(|| GarmentDynamics::new(&target, &garment.mesh.faces, &cfg.dynamics));
-        dynamics.step(&target, dt, &posed_body, &body_bvh);
-        let posed_garment = TriMesh::new(dynamics.positions.clone(), garment.mesh.faces.clone());
+        let (posed_body, body_bvh, posed_garment) = self.step_garment(pose, expression, dynamics);
         let garment_bvh = TriangleBvh::new(&posed_garment);
         let (bn, gn) = (posed_body.vertex_normals(), posed_garment.vertex_normals());
         let occluders = [&body_bvh, &garment_bvh];
