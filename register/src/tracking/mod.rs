@@ -6,7 +6,8 @@
 //! * [`fit_pose`]: joint angles θ (local axis-angle per joint) and the root translation of the
 //!   skinned mesh `W(V, θ)`, by Levenberg–Marquardt over
 //!   `E(θ) = w_icp/N Σ ω_i (n_i·(p_i − c_i))² + w_scan/M Σ ω_k (n_k·(p_k − s_k))²
-//!         + w_kp/J Σ_j |x_j − k_j|² + w_prior Σ_j |log(L_j L⁰_jᵀ)|² + w_tw Σ_j (a_j · log L_j)²`:
+//!         + w_kp/J Σ_j |x_j − k_j|² + w_prior Σ_j |log(L_j L⁰_jᵀ)|² + w_tw Σ_j (a_j · log L_j)²
+//!         + w_h Σ_j (h_j · L_j b_j)²`:
 //!   point-to-plane ICP both ways — every `pose_vertex_stride`-th posed vertex `p_i` to its
 //!   nearest scan point `c_i`, and up to `pose_scan_points` scan points `s_k` to their nearest
 //!   used vertex — with the scan point's normal (the vertex's when the scan has none); pairs
@@ -15,7 +16,9 @@
 //!   `pose_inside_weight` where the vertex lies inside the scan (a garment makes the scan an
 //!   outer bound of the body); keypoint residuals on the forward-kinematics joints `x_j`; a
 //!   prior towards the initial pose's local rotations `L⁰_j`; a twist prior on the rotation of
-//!   each single-child joint about its rest bone direction `a_j`. `N`, `M` and `J` (vertices used,
+//!   each single-child joint about its rest bone direction `a_j`; a hinge prior
+//!   `w_h Σ_j (h_j · L_j b_j)²` keeping each elbow's bone `b_j` in its rest bend plane (normal
+//!   `h_j`), so that the elbow bends as a hinge and the upper arm takes the twist a sleeve hides. `N`, `M` and `J` (vertices used,
 //!   scan points used, rig joints) normalise the terms, so the weights do not depend on the
 //!   sampling or on how many keypoints were detected.
 //!
@@ -124,6 +127,13 @@ pub struct TrackingConfig {
     pub pose_twist_weight: f32,
     /// Joint names of the twist prior (the arms' and legs' twist is real motion and stays free).
     pub pose_twist_joints: Vec<String>,
+    /// Weight of the hinge prior (per squared sine): each joint of `pose_hinge_joints` — the
+    /// elbows — keeps its bone in the plane of its rest bend (the rig's rest upper arm and forearm),
+    /// so the elbow bends as a hinge and the upper arm's twist, which a sleeve hides, follows the
+    /// forearm's direction (the project's addition; module doc, BENCHMARKS.md). 0: off.
+    pub pose_hinge_weight: f32,
+    /// Joint names of the hinge prior (each needs a parent, one child and a rest bend of ≥ 10°).
+    pub pose_hinge_joints: Vec<String>,
     /// Factor on the pairs whose vertex lies inside (behind) the scan surface: a garment makes
     /// the scan an outer bound of the body, so the body inside it is expected, outside it wrong
     /// (as in Zhang et al. 2017). 1 makes the term symmetric.
@@ -221,6 +231,8 @@ impl Default for TrackingConfig {
             pose_twist_joints: ["LowerBack", "Spine", "Neck", "Neck1", "LeftShoulder", "RightShoulder"]
                 .map(String::from)
                 .to_vec(),
+            pose_hinge_weight: 10.0,
+            pose_hinge_joints: ["LeftForeArm", "RightForeArm"].map(String::from).to_vec(),
             pose_inside_weight: 0.2,
             pose_max_distance_mm: 50.0,
             pose_robust_scale_mm: 10.0,

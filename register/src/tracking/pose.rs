@@ -123,6 +123,22 @@ impl PoseState {
     }
 }
 
+/// A hinge joint's rest bend plane normal and rest bone direction: `j` in `pose_hinge_joints`,
+/// with a parent and one child, and a rest bend of at least 10° (below it the plane is not
+/// defined).
+fn hinge_frame(rig: &Rig, j: usize, cfg: &TrackingConfig) -> Option<(DVec3, DVec3)> {
+    if !cfg.pose_hinge_joints.contains(&rig.names[j]) {
+        return None;
+    }
+    let p = rig.parents[j]?;
+    let mut children = (0..rig.len()).filter(|&c| rig.parents[c] == Some(j));
+    let (Some(c), None) = (children.next(), children.next()) else { return None };
+    let u = (rig.rest[j] - rig.rest[p]).as_dvec3().try_normalize()?;
+    let b = (rig.rest[c] - rig.rest[j]).as_dvec3().try_normalize()?;
+    let h = u.cross(b);
+    (h.length() >= 10f64.to_radians().sin()).then(|| (h.normalize(), b))
+}
+
 struct PoseProblem<'a> {
     rig: &'a Rig,
     weights: &'a SkinWeights,
@@ -138,6 +154,10 @@ struct PoseProblem<'a> {
     /// Per joint with exactly one child, its rest bone direction (unit).
     twist_axes: Vec<Option<DVec3>>,
     w_twist: f64,
+    /// Per hinge joint (an elbow), the normal of its rest bend plane and its rest bone direction
+    /// (unit, in the parent's rest frame).
+    hinges: Vec<Option<(DVec3, DVec3)>>,
+    w_hinge: f64,
     max_step: f64,
     /// Joints held fixed (their rotation updates zeroed).
     frozen: Vec<bool>,
@@ -192,6 +212,8 @@ impl<'a> PoseProblem<'a> {
                 })
                 .collect(),
             w_twist: cfg.pose_twist_weight as f64,
+            hinges: (0..rig.len()).map(|j| hinge_frame(rig, j, cfg)).collect(),
+            w_hinge: cfg.pose_hinge_weight as f64,
             max_step: (cfg.pose_max_step_deg as f64).to_radians().max(1e-6),
             frozen: vec![false; rig.len()],
             garment: None,
@@ -333,6 +355,16 @@ impl<'a> PoseProblem<'a> {
         Some((st.pose.rotations[k].as_dvec3().dot(a), world_axis))
     }
 
+    /// Hinge residual of joint k: the sine of its bone's angle out of its rest bend plane, with its
+    /// gradient for the world update of k (`h·(δ' × L b) = δ · R_parent (L b × h)`).
+    fn hinge_residual(&self, st: &PoseState, k: usize) -> Option<(f64, DVec3)> {
+        let (h, b) = self.hinges[k]?;
+        let lb = axis_angle_to_mat3(st.pose.rotations[k]).as_dmat3() * b;
+        let g = lb.cross(h);
+        let world = self.rig.parents[k].map_or(g, |p| st.fk.rotations[p].as_dmat3() * g);
+        Some((h.dot(lb), world))
+    }
+
     fn energy(&self, st: &PoseState) -> f64 {
         let icp: f64 = self
             .pairs
@@ -347,8 +379,10 @@ impl<'a> PoseProblem<'a> {
         let prior: f64 = (0..self.rig.len()).map(|k| self.w_prior * self.prior_residual(st, k).length_squared()).sum();
         let twist: f64 =
             (0..self.rig.len()).filter_map(|k| self.twist_residual(st, k)).map(|(r, _)| self.w_twist * r * r).sum();
+        let hinge: f64 =
+            (0..self.rig.len()).filter_map(|k| self.hinge_residual(st, k)).map(|(r, _)| self.w_hinge * r * r).sum();
         let garment: f64 = st.garment.iter().map(|g| self.w_garment * g.length_squared()).sum();
-        icp + kp + prior + twist + garment
+        icp + kp + prior + twist + hinge + garment
     }
 
     fn normal_equations(&self, st: &PoseState) -> NormalEquations {
@@ -404,6 +438,9 @@ impl<'a> PoseProblem<'a> {
         for k in 0..self.rig.len() {
             if let Some((r, a)) = self.twist_residual(st, k) {
                 ne.add_row(&[(3 + 3 * k, a.x), (4 + 3 * k, a.y), (5 + 3 * k, a.z)], r, self.w_twist);
+            }
+            if let Some((r, a)) = self.hinge_residual(st, k) {
+                ne.add_row(&[(3 + 3 * k, a.x), (4 + 3 * k, a.y), (5 + 3 * k, a.z)], r, self.w_hinge);
             }
         }
         for (part, g) in st.garment.iter().enumerate() {
@@ -642,6 +679,9 @@ mod tests {
             .collect();
         problem.garment = Some(&part);
         problem.w_garment = 0.01;
+        // A hinge on joint b (any plane: the gradient does not care whether the rest bends).
+        problem.hinges[1] = Some((DVec3::new(0.0, 0.6, 0.8), DVec3::new(1.0, 0.0, 0.0)));
+        problem.w_hinge = 0.5;
         problem.num_params += 6;
         let mut st = PoseState::new(&rig, pose.clone());
         st.garment = vec![DVec3::new(1.0, -2.0, 0.5), DVec3::new(-0.5, 0.3, 2.0)];
