@@ -313,9 +313,7 @@ fn a_capture_starting_mid_clip_starts_with_the_garments_lag_built_up() {
         assert_eq!(b[f], a[f + 4], "frame {f}: the pre-rolled garment is the one captured from frame 1");
     }
     let (late, next) = (mean_distance(&c[0], &a[4]), mean_distance(&c[1], &a[5]));
-    println!(
-        "garment started at rest on frame 5 vs. moving since frame 1: {late:.2} mm, a frame later {next:.2} mm"
-    );
+    println!("garment started at rest on frame 5 vs. moving since frame 1: {late:.2} mm, a frame later {next:.2} mm");
     assert!(late > 1.0, "starting at rest should lag the moving garment: {late} mm");
 }
 
@@ -356,8 +354,16 @@ fn geometry_maps_decode_back_to_the_posed_ground_truth() {
         }
         let mean_e = errs.iter().sum::<f32>() / errs.len() as f32;
         let max_e = errs.iter().cloned().fold(0.0, f32::max);
-        println!("{layer}: from_uv + mean + LBS vs ground truth at {g}²: mean {mean_e:.3} mm, max {max_e:.3} mm");
-        assert!(mean_e < 1.0 && max_e < 10.0, "{layer}: mean {mean_e} max {max_e}");
+        let far = errs.iter().filter(|e| **e > 5.0).count() as f32 / errs.len() as f32;
+        println!(
+            "{layer}: from_uv + mean + LBS vs ground truth at {g}²: mean {mean_e:.3} mm, max {max_e:.3} mm, \
+             {:.2} % beyond 5 mm",
+            100.0 * far
+        );
+        // The lagging garment's unposed offsets change faster than a texel where the push-out
+        // holds it off a crease (the capture starts mid-clip with its lag built up: 13 of its
+        // 2157 vertices beyond 5 mm in frame 0, the worst 12.8 mm).
+        assert!(mean_e < 1.0 && far < 0.01 && max_e < 15.0, "{layer}: mean {mean_e} max {max_e} beyond 5 mm {far}");
     }
 }
 

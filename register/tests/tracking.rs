@@ -6,13 +6,13 @@
 mod common;
 
 use common::{asset, body, bvh};
-use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::lbs::pose_vertices;
 use geometry::mesh::TriMesh;
 use geometry::retarget::{JointMap, Retarget, resample_frames};
-use geometry::skeleton::{Pose, forward_kinematics};
+use geometry::skeleton::{Pose, forward_kinematics, mat3_to_axis_angle};
 use geometry::spatial::TriangleBvh;
+use geometry::{Mat3, Vec3};
 use register::tracking::{
     FrameObservation, TrackingConfig, fit_offsets, fit_pose, initial_pose, personalise_rest_shape, refit_body_pose,
     select_peak_frames, track_sequence,
@@ -104,14 +104,23 @@ fn test_pose(b: &BodyModel) -> Pose {
     p.rotations[0] = Vec3::new(0.0, deg(15.0), 0.0);
     p.rotations[joint(b, "LeftArm")] = Vec3::new(deg(10.0), 0.0, deg(-40.0));
     p.rotations[joint(b, "RightArm")] = Vec3::new(deg(-20.0), deg(10.0), deg(30.0));
-    p.rotations[joint(b, "LeftForeArm")] = Vec3::new(0.0, deg(30.0), deg(-15.0));
-    p.rotations[joint(b, "RightForeArm")] = Vec3::new(0.0, deg(-25.0), 0.0);
+    // Elbows as hinges (flexion about the rest bend's normal, then a twist about the forearm).
+    p.rotations[joint(b, "LeftForeArm")] = elbow(b, "Left", deg(30.0), deg(-15.0));
+    p.rotations[joint(b, "RightForeArm")] = elbow(b, "Right", deg(25.0), 0.0);
     p.rotations[joint(b, "LeftUpLeg")] = Vec3::new(deg(-30.0), 0.0, deg(5.0));
     p.rotations[joint(b, "RightUpLeg")] = Vec3::new(deg(15.0), 0.0, deg(-10.0));
     p.rotations[joint(b, "LeftLeg")] = Vec3::new(deg(35.0), 0.0, 0.0);
     p.rotations[joint(b, "Spine1")] = Vec3::new(deg(10.0), deg(10.0), 0.0);
     p.rotations[joint(b, "Neck")] = Vec3::new(deg(-15.0), deg(10.0), 0.0);
     p
+}
+
+/// An elbow's local rotation: `flex` about the normal of the rig's rest bend (upper arm × forearm,
+/// more bent for positive angles) after `twist` about the rest forearm.
+fn elbow(b: &BodyModel, side: &str, flex: f32, twist: f32) -> Vec3 {
+    let [a, e, h] = ["Arm", "ForeArm", "Hand"].map(|n| joint(b, &format!("{side}{n}")));
+    let (u, f) = ((b.rig.rest[e] - b.rig.rest[a]).normalize(), (b.rig.rest[h] - b.rig.rest[e]).normalize());
+    mat3_to_axis_angle(Mat3::from_axis_angle(u.cross(f).normalize(), flex) * Mat3::from_axis_angle(f, twist))
 }
 
 /// True joints plus isotropic Gaussian noise; the listed joints left undetected.
