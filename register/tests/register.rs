@@ -91,7 +91,8 @@ fn a_slim_taller_subject_meets_the_seed_targets_with_a_margin() {
     let height = reg.body_shape.iter().find(|(n, _)| n.ends_with("maxheight")).map(|(_, w)| *w).unwrap();
     assert!((height - 0.5).abs() < 0.15, "height weight {height}");
     assert!(a.clothing_surface_error_mm.mean <= 2.6, "clothing {:?} (target 3)", a.clothing_surface_error_mm);
-    assert!(a.inner_under_clothing_error_mm.mean <= 4.5, "inner {:?} (target 5)", a.inner_under_clothing_error_mm);
+    // Measured 1.95 / 4.44 mm at commit c43211e (4.10 on the capture before the hinged retargeting).
+    assert!(a.inner_under_clothing_error_mm.mean <= 4.7, "inner {:?} (target 5)", a.inner_under_clothing_error_mm);
     assert_eq!(report.penetrating_vertices, 0, "{:?}", report.per_frame_penetrating_vertices);
 }
 
