@@ -3,7 +3,6 @@
 //! `deny_unknown_fields` and its defaults in `Default` (the committed file states them, held by
 //! a test).
 
-use data::error::{DataError, Result};
 use crate::body_shape::BodyShapeConfig;
 use crate::clothing::ClothingConfig;
 use crate::inner::{FrameWeights, InnerConfig};
@@ -11,6 +10,7 @@ use crate::segmentation::SegmentationConfig;
 use crate::shape_prior::ShapeFitConfig;
 use crate::skeleton_fit::SkeletonConfig;
 use crate::tracking::TrackingConfig;
+use data::error::{DataError, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -22,6 +22,12 @@ pub struct RegisterConfig {
     /// clothing template (seed §1.3: "we manually select one frame"). Absent: the frame whose
     /// tracked pose is nearest the rest pose, where unposing distorts the garment least.
     pub template_frame: Option<usize>,
+    /// Absent `template_frame`: only the frames whose garment the body-pose refit
+    /// (`tracking.garment_refit`) found at most this quantile of the sequence's distances from its
+    /// rest place on the body are candidates (the project's addition: a template cut from a frame
+    /// where the garment rode 31 mm up the body doubled the middle segment's correspondence error;
+    /// BENCHMARKS.md). 1: every frame.
+    pub template_lag_quantile: f32,
     /// Frames, evenly spaced, fused into the inner-layer template (seed §1.4: 30).
     pub inner_template_frames: usize,
     /// Stage 0 (the project's, before §1.2's personalised skeleton): the shape targets fitted to
@@ -72,6 +78,7 @@ impl Default for RegisterConfig {
     fn default() -> Self {
         RegisterConfig {
             template_frame: None,
+            template_lag_quantile: 0.5,
             inner_template_frames: 30,
             body_shape: BodyShapeConfig::default(),
             skeleton: SkeletonConfig::default(),
@@ -115,6 +122,9 @@ impl RegisterConfig {
     }
 
     pub fn validate(&self) -> std::result::Result<(), String> {
+        if !(0.0..=1.0).contains(&self.template_lag_quantile) {
+            return Err(format!("template_lag_quantile must be in [0, 1], got {}", self.template_lag_quantile));
+        }
         if self.inner_template_frames == 0 {
             return Err("inner_template_frames must be ≥ 1".into());
         }

@@ -604,7 +604,7 @@ fn the_body_pose_refit_lets_a_sliding_garment_slide() {
         mean((0..v.len()).filter(|&i| clothing[i]).map(|i| v[i].distance(posed[i])))
     };
     let plain = fit_pose(&b.rig, &b.weights, &clothed, &b.mesh.faces, &obs, &truth, &cfg.refit());
-    let refit = refit_body_pose(&b.rig, &b.weights, &rest, &obs, &truth, &clothing, &cfg);
+    let (refit, _) = refit_body_pose(&b.rig, &b.weights, &rest, &obs, &truth, &clothing, &cfg);
     println!(
         "garment hung {lag}: spine joints' max error plain {:.2} mm, refit {:.2} mm; torso vertices plain {:.2}, refit {:.2} mm",
         spine_error(&plain),

@@ -161,8 +161,11 @@ pub fn register(
 
     // The body's pose refitted with the garment free to slide over it; every later stage
     // poses its layer with it.
+    let mut garment_lag: Option<Vec<f32>> = None;
     if cfg.tracking.garment_refit {
-        tracked.tracking.poses = stage_body::refit_body_poses(&inputs, &observed, &tracked, &seg.labels);
+        let (poses, lag) = stage_body::refit_body_poses(&inputs, &observed, &tracked, &seg.labels).into_iter().unzip();
+        tracked.tracking.poses = poses;
+        garment_lag = Some(lag);
         lap("body pose", &mut seconds);
     }
     // The clothing region trimmed at a loose garment's rim (the inner layer keeps the labels).
@@ -177,8 +180,14 @@ pub fn register(
     let (template, template_frame) = match shared {
         Some(t) => (t.clothing.clone(), None),
         None => {
-            let (template, frame) =
-                stage_clothing::cut_clothing_template(&inputs, tracking, &transforms, &regions, &seg_cfg)?;
+            let (template, frame) = stage_clothing::cut_clothing_template(
+                &inputs,
+                tracking,
+                &transforms,
+                &regions,
+                garment_lag.as_deref(),
+                &seg_cfg,
+            )?;
             (template, Some(frame))
         }
     };

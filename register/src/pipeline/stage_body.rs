@@ -154,13 +154,14 @@ pub fn track_body(inputs: &Inputs, observed: &Observations, shared: Option<&Shar
 
 /// Every frame's pose refitted with the personalised rest shape and a translation of the
 /// vertices its segmentation `labels` clothing (per body vertex, true: clothing) over the body
-/// ([`crate::tracking::refit_body_pose`]; frames in parallel).
+/// ([`crate::tracking::refit_body_pose`]; frames in parallel), with the length of the largest
+/// garment translation (mm): how far the frame's garment sits from its rest place on the body.
 pub fn refit_body_poses(
     inputs: &Inputs,
     observed: &Observations,
     tracked: &TrackedBody,
     labels: &[Vec<bool>],
-) -> Vec<Pose> {
+) -> Vec<(Pose, f32)> {
     let Inputs { body, cfg, progress, .. } = *inputs;
     let rest = TriMesh::new(tracked.tracking.rest.clone(), body.mesh.faces.clone());
     let observations = observed.frames();
@@ -175,4 +176,7 @@ pub fn refit_body_poses(
             &cfg.tracking,
         )
     })
+    .into_iter()
+    .map(|(pose, g)| (pose, g.iter().map(|t| t.length()).fold(0.0, f32::max)))
+    .collect()
 }

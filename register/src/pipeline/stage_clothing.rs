@@ -66,12 +66,14 @@ pub fn garment_regions(
 }
 
 /// Stage 3 from the clothing region of the chosen frame (`regions`, see [`garment_regions`]):
-/// the template and the registered frame it is from.
+/// the template and the registered frame it is from. `garment_lag`: per frame, how far the body
+/// pose refit found the garment from its rest place on the body (mm), if it ran.
 pub fn cut_clothing_template(
     inputs: &Inputs,
     tracking: &TrackingResult,
     transforms: &[Vec<glam::Affine3A>],
     regions: &[Vec<bool>],
+    garment_lag: Option<&[f32]>,
     seg_cfg: &SegmentationConfig,
 ) -> Result<(ClothingTemplate, usize)> {
     let Inputs { capture, body, cfg, frames, .. } = *inputs;
@@ -83,7 +85,7 @@ pub fn cut_clothing_template(
             ));
         }
         Some(t) => t,
-        None => nearest_rest_pose(&tracking.poses),
+        None => template_frame_choice(&tracking.poses, garment_lag, cfg.template_lag_quantile),
     };
     let rest_surface = inverse_lbs(&tracking.tracked[template_frame], &body.weights, &transforms[template_frame]);
     let template =
@@ -162,7 +164,11 @@ fn check_cameras_see_the_subject(capture: &Capture, surface: &[Vec3]) -> Result<
 }
 
 /// The frame whose non-root joint rotations are nearest the rest pose (sum of squared angles).
-fn nearest_rest_pose(poses: &[Pose]) -> usize {
+/// The clothing template's frame: the frame whose pose is nearest the rest pose (where unposing
+/// distorts the garment least), among the frames whose garment lag is at most the `quantile` of
+/// the sequence's (all frames without lags): a template cut where the garment has slid over the
+/// body starts its vertices from the wrong places on the garment, and every frame inherits that.
+fn template_frame_choice(poses: &[Pose], garment_lag: Option<&[f32]>, quantile: f32) -> usize {
     let cost = |p: &Pose| -> f32 {
         p.rotations
             .iter()
@@ -171,5 +177,42 @@ fn nearest_rest_pose(poses: &[Pose]) -> usize {
             .map(|m| 3.0 - m[0] - m[4] - m[8])
             .sum()
     };
-    (0..poses.len()).min_by(|&a, &b| cost(&poses[a]).total_cmp(&cost(&poses[b]))).unwrap_or(0)
+    let bound = garment_lag.filter(|l| l.len() == poses.len() && !l.is_empty()).map(|lag| {
+        let mut sorted = lag.to_vec();
+        sorted.sort_by(f32::total_cmp);
+        let k = ((quantile.clamp(0.0, 1.0) * sorted.len() as f32).ceil() as usize).clamp(1, sorted.len());
+        (lag, sorted[k - 1])
+    });
+    (0..poses.len())
+        .filter(|&i| bound.is_none_or(|(lag, b)| lag[i] <= b))
+        .min_by(|&a, &b| cost(&poses[a]).total_cmp(&cost(&poses[b])))
+        .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Poses of two joints bent by the given angles (radians) about x.
+    fn pose(bend: f32) -> Pose {
+        let mut p = Pose::rest(2);
+        p.rotations[1] = Vec3::new(bend, 0.0, 0.0);
+        p
+    }
+
+    #[test]
+    fn the_template_frame_is_nearest_the_rest_pose_among_the_frames_whose_garment_sits_in_place() {
+        let poses: Vec<Pose> = [0.5, 0.1, 0.3, 0.05, 0.4].map(pose).to_vec();
+        // Without lags: the least bent frame.
+        assert_eq!(template_frame_choice(&poses, None, 0.5), 3);
+        // Frame 3's garment has slid (30 mm): the median lag is 6, so frames 1 (5 mm), 2 (4) and
+        // 4 (6) qualify, and frame 1 is the nearest the rest pose of them.
+        let lag = [8.0, 5.0, 4.0, 30.0, 6.0];
+        assert_eq!(template_frame_choice(&poses, Some(&lag), 0.5), 1);
+        // Quantile 1 lets every frame in; 0 only the least displaced one.
+        assert_eq!(template_frame_choice(&poses, Some(&lag), 1.0), 3);
+        assert_eq!(template_frame_choice(&poses, Some(&lag), 0.0), 2);
+        // Lags of another length (a refit that did not run on these frames) are ignored.
+        assert_eq!(template_frame_choice(&poses, Some(&lag[..2]), 0.5), 3);
+    }
 }

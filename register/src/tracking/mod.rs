@@ -426,7 +426,7 @@ pub fn track_sequence_with_rest(
 /// unknown joint name there splits nothing off; prior `garment_translation_prior` toward zero). The garment lags the body (its hem by 25 mm after a jump, its sleeves more), and
 /// a pose fitted to the clothed surface follows it: the spine bends forward when the garment
 /// hangs low. Joints no keypoint observes keep their tracked rotation (refitted again, the
-/// fingers drift).
+/// fingers drift). Returns the pose and each part's translation (mm; the torso's first).
 pub fn refit_body_pose(
     rig: &Rig,
     weights: &SkinWeights,
@@ -435,7 +435,7 @@ pub fn refit_body_pose(
     pose: &Pose,
     clothing: &[bool],
     cfg: &TrackingConfig,
-) -> Pose {
+) -> (Pose, Vec<Vec3>) {
     let tree = PointKdTree::new(obs.scan_points);
     let part = garment_parts(rig, weights, clothing, &cfg.garment_parts);
     let garment = GarmentTranslation { part: &part, prior: cfg.garment_translation_prior };
@@ -483,7 +483,8 @@ fn sequential_poses(
     progress("pose", 0, n);
     for (i, obs) in observations.iter().enumerate() {
         let init = poses.last().cloned().unwrap_or_else(|| initial_pose(rig, obs));
-        poses.push(fit_pose_with_tree(rig, weights, &shape.positions, &shape.faces, obs, &trees[i], &init, None, cfg));
+        poses
+            .push(fit_pose_with_tree(rig, weights, &shape.positions, &shape.faces, obs, &trees[i], &init, None, cfg).0);
         progress("pose", i + 1, n);
     }
     poses
@@ -511,7 +512,7 @@ fn refit_and_offsets(
         .map(|i| {
             let obs = &observations[i];
             let pose =
-                fit_pose_with_tree(rig, weights, &rest.positions, &rest.faces, obs, &trees[i], &poses[i], None, cfg);
+                fit_pose_with_tree(rig, weights, &rest.positions, &rest.faces, obs, &trees[i], &poses[i], None, cfg).0;
             let skinned = TriMesh::new(
                 lbs(&rest.positions, weights, &skinning_transforms(rig, &forward_kinematics(rig, &pose))),
                 rest.faces.clone(),

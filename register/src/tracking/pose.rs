@@ -546,9 +546,11 @@ pub fn fit_pose(
     cfg: &TrackingConfig,
 ) -> Pose {
     let tree = PointKdTree::new(obs.scan_points);
-    fit_pose_with_tree(rig, weights, rest, faces, obs, &tree, init, None, cfg)
+    fit_pose_with_tree(rig, weights, rest, faces, obs, &tree, init, None, cfg).0
 }
 
+/// [`fit_pose`] with the scan's k-d tree and, optionally, garment translations (returned, one per
+/// part, mm).
 #[allow(clippy::too_many_arguments)]
 pub(super) fn fit_pose_with_tree(
     rig: &Rig,
@@ -560,7 +562,7 @@ pub(super) fn fit_pose_with_tree(
     init: &Pose,
     garment: Option<&GarmentTranslation>,
     cfg: &TrackingConfig,
-) -> Pose {
+) -> (Pose, Vec<Vec3>) {
     assert_eq!(rest.len(), weights.num_vertices(), "rest shape and skinning weights differ in vertex count");
     assert!(garment.is_none_or(|g| g.part.len() == rest.len()), "one garment part per vertex");
     assert_eq!(init.rotations.len(), rig.len(), "initial pose and rig differ in joint count");
@@ -618,7 +620,7 @@ pub(super) fn fit_pose_with_tree(
             st = problem.levenberg_marquardt(st, cfg.pose_lm_steps, &mut lambda);
         }
     }
-    st.pose
+    (st.pose, st.garment.iter().map(|g| g.as_vec3()).collect())
 }
 
 #[cfg(test)]
