@@ -199,5 +199,7 @@ mod tests {
         assert!(err.contains("inner_template_frames must be ≥ 1") && err.contains("register.toml"), "{err}");
         let err = RegisterConfig::from_toml("[inner]\nepsilon_mm = -1.0\n", p).unwrap_err().to_string();
         assert!(err.contains("inner.epsilon_mm must be > 0"), "{err}");
+        let err = RegisterConfig::from_toml("template_lag_quantile = 1.5\n", p).unwrap_err().to_string();
+        assert!(err.contains("template_lag_quantile must be in [0, 1]") && err.contains("register.toml"), "{err}");
     }
 }

@@ -163,9 +163,8 @@ fn check_cameras_see_the_subject(capture: &Capture, surface: &[Vec3]) -> Result<
     Ok(())
 }
 
-/// The frame whose non-root joint rotations are nearest the rest pose (sum of squared angles).
-/// The clothing template's frame: the frame whose pose is nearest the rest pose (where unposing
-/// distorts the garment least), among the frames whose garment lag is at most the `quantile` of
+/// The clothing template's frame: the frame whose non-root joint rotations are nearest the rest
+/// pose (sum of `2 (1 − cos θ)`; where unposing distorts the garment least), among the frames whose garment lag is at most the `quantile` of
 /// the sequence's (all frames without lags): a template cut where the garment has slid over the
 /// body starts its vertices from the wrong places on the garment, and every frame inherits that.
 fn template_frame_choice(poses: &[Pose], garment_lag: Option<&[f32]>, quantile: f32) -> usize {
