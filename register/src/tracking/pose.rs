@@ -131,12 +131,17 @@ fn hinge_frame(rig: &Rig, j: usize, cfg: &TrackingConfig) -> Option<(DVec3, DVec
         return None;
     }
     let p = rig.parents[j]?;
-    let mut children = (0..rig.len()).filter(|&c| rig.parents[c] == Some(j));
-    let (Some(c), None) = (children.next(), children.next()) else { return None };
     let u = (rig.rest[j] - rig.rest[p]).as_dvec3().try_normalize()?;
-    let b = (rig.rest[c] - rig.rest[j]).as_dvec3().try_normalize()?;
+    let b = single_child_bone(rig, j)?;
     let h = u.cross(b);
     (h.length() >= 10f64.to_radians().sin()).then(|| (h.normalize(), b))
+}
+
+/// The rest bone direction (unit) of a joint with exactly one child.
+fn single_child_bone(rig: &Rig, j: usize) -> Option<DVec3> {
+    let mut children = (0..rig.len()).filter(|&c| rig.parents[c] == Some(j));
+    let (Some(c), None) = (children.next(), children.next()) else { return None };
+    (rig.rest[c] - rig.rest[j]).as_dvec3().try_normalize()
 }
 
 struct PoseProblem<'a> {
@@ -201,15 +206,7 @@ impl<'a> PoseProblem<'a> {
             w_kp: cfg.keypoint_weight as f64 / rig.len().max(1) as f64,
             w_prior: cfg.pose_prior_weight as f64,
             twist_axes: (0..rig.len())
-                .map(|j| {
-                    let mut children = (0..rig.len()).filter(|&c| rig.parents[c] == Some(j));
-                    match (children.next(), children.next()) {
-                        (Some(c), None) if cfg.pose_twist_joints.contains(&rig.names[j]) => {
-                            (rig.rest[c] - rig.rest[j]).as_dvec3().try_normalize()
-                        }
-                        _ => None,
-                    }
-                })
+                .map(|j| cfg.pose_twist_joints.contains(&rig.names[j]).then(|| single_child_bone(rig, j)).flatten())
                 .collect(),
             w_twist: cfg.pose_twist_weight as f64,
             hinges: (0..rig.len()).map(|j| hinge_frame(rig, j, cfg)).collect(),
