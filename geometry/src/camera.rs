@@ -95,6 +95,21 @@ impl Camera {
     }
 
     /// `R` as a matrix (world → camera).
+    /// The same view with `n × n` pixels for each pixel (focal lengths and principal point × `n`):
+    /// pixel `(x, y)` covers the finer pixels `n x .. n x + n − 1`, `n y .. n y + n − 1`.
+    pub fn finer(&self, n: u32) -> Camera {
+        let s = n as f32;
+        Camera {
+            width: self.width * n,
+            height: self.height * n,
+            fx: self.fx * s,
+            fy: self.fy * s,
+            cx: self.cx * s,
+            cy: self.cy * s,
+            ..self.clone()
+        }
+    }
+
     pub fn rotation_matrix(&self) -> Mat3 {
         Mat3::from_cols_array_2d(&self.rotation).transpose()
     }

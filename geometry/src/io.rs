@@ -24,8 +24,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| GeometryError::io(dir, e))?;
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let mut f = std::fs::File::create(&tmp).map_err(|e| GeometryError::io(&tmp, e))?;
-    f.write_all(bytes).and_then(|_| f.sync_all()).map_err(|e| GeometryError::io(&tmp, e))?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(|e| GeometryError::io(path, e))
+    let written = std::fs::File::create(&tmp)
+        .and_then(|mut f| f.write_all(bytes).and_then(|_| f.sync_all()))
+        .map_err(|e| GeometryError::io(path, e))
+        .and_then(|_| std::fs::rename(&tmp, path).map_err(|e| GeometryError::io(path, e)));
+    if written.is_err() {
+        // Nothing left behind: a full disk or a read-only folder leaves no temporary file.
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
 }

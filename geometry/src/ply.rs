@@ -164,6 +164,11 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
             }
         }
     };
+    // Where an item is, for messages: ASCII PLY has one item per line after the header.
+    let header_lines = bytes[..body_start].iter().filter(|&&b| b == b'\n').count();
+    let mut items_before = 0usize;
+    let mut face_start = 0usize;
+    let mut face_item = Vec::new(); // the face item (counted over all elements) of each triangle
     for e in &elements {
         let is_vertex = e.name == "vertex";
         let is_face = e.name == "face";
@@ -185,22 +190,40 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
             out.normals = Some(Vec::with_capacity(e.count));
         }
         let mut vals = vec![0.0f64; e.props.len()];
-        for _ in 0..e.count {
+        for item in 0..e.count {
+            let at = || item_at(&e.name, item, items_before, header_lines, binary);
             for (k, p) in e.props.iter().enumerate() {
                 match p {
                     Property::Scalar(_, s) => vals[k] = next(*s, &e.name)?,
                     Property::List(name, c, v) => {
-                        let n = next(*c, &e.name)? as usize;
+                        let count = next(*c, &e.name)?;
+                        if !(count >= 0.0 && count.fract() == 0.0) {
+                            return Err(GeometryError::invalid(path, format!("{}: list length {count}", at())));
+                        }
+                        let n = count as usize;
+                        let indices = is_face && (name == "vertex_indices" || name == "vertex_index");
                         let mut poly = Vec::with_capacity(n.min(64));
                         for _ in 0..n {
-                            poly.push(next(*v, &e.name)? as u32);
+                            let x = next(*v, &e.name)?;
+                            // A vertex index is a whole number in 0..2³²; `as u32` would make −1 or NaN vertex 0.
+                            if indices && !(x >= 0.0 && x.fract() == 0.0 && x <= u32::MAX as f64) {
+                                return Err(GeometryError::invalid(
+                                    path,
+                                    format!("{}: vertex index {x} is not a whole number ≥ 0", at()),
+                                ));
+                            }
+                            poly.push(x as u32);
                         }
-                        if is_face && (name == "vertex_indices" || name == "vertex_index") {
+                        if indices {
                             if n < 3 {
-                                return Err(GeometryError::invalid(path, format!("a face with {n} vertices")));
+                                return Err(GeometryError::invalid(
+                                    path,
+                                    format!("{}: a face with {n} vertices", at()),
+                                ));
                             }
                             for j in 1..n - 1 {
                                 out.faces.push([poly[0], poly[j], poly[j + 1]]);
+                                face_item.push(item + items_before);
                             }
                         }
                     }
@@ -220,12 +243,26 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
                 }
             }
         }
+        if is_face {
+            face_start = items_before;
+        }
+        items_before += e.count;
     }
     let nv = out.positions.len() as u32;
-    if let Some(f) = out.faces.iter().find(|f| f.iter().any(|&i| i >= nv)) {
-        return Err(GeometryError::invalid(path, format!("face {f:?} indexes past the {nv} vertices")));
+    if let Some(k) = out.faces.iter().position(|f| f.iter().any(|&i| i >= nv)) {
+        let f = out.faces[k];
+        let at = item_at("face", face_item[k] - face_start, face_start, header_lines, binary);
+        return Err(GeometryError::invalid(path, format!("{at}: {f:?} indexes past the {nv} vertices")));
     }
     Ok(out)
+}
+
+/// An item for messages: `face 12`, and its line in an ASCII file (one item per line).
+fn item_at(element: &str, item: usize, items_before: usize, header_lines: usize, binary: bool) -> String {
+    match binary {
+        true => format!("{element} {item}"),
+        false => format!("{element} {item} (line {})", header_lines + items_before + item + 1),
+    }
 }
 
 /// Writes vertices (mm), optional per-vertex normals and optional triangles as binary PLY.
@@ -300,5 +337,29 @@ mod tests {
         std::fs::write(&p, "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1 0\n").unwrap();
         let e = read_ply(&p).unwrap_err().to_string();
         assert!(e.contains("s.ply") && e.contains("truncated"), "{e}");
+    }
+
+    #[test]
+    fn face_indices_that_are_negative_fractional_nan_or_past_the_vertices_name_their_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("f.ply");
+        let header = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n\
+                      element face 2\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+        // The header is 9 lines, the vertices lines 10–12, the faces lines 13–14.
+        for (face, what) in [("3 0 -1 2", "-1"), ("3 0 1.5 2", "1.5"), ("3 0 nan 2", "NaN"), ("3 0 1 3", "past the 3")]
+        {
+            std::fs::write(&p, format!("{header}{face}\n")).unwrap();
+            let e = read_ply(&p).unwrap_err().to_string();
+            assert!(e.contains("f.ply") && e.contains("face 1 (line 14)") && e.contains(what), "{face}: {e}");
+        }
+        // Binary: −1 as a signed int names the face.
+        let b = dir.path().join("b.ply");
+        write_ply(&b, &[Vec3::ZERO, Vec3::X, Vec3::Y], None, &[[0, 1, 2]]).unwrap();
+        let mut bytes = std::fs::read(&b).unwrap();
+        let n = bytes.len();
+        bytes[n - 4..].copy_from_slice(&(-1i32).to_le_bytes());
+        std::fs::write(&b, &bytes).unwrap();
+        let e = read_ply(&b).unwrap_err().to_string();
+        assert!(e.contains("face 0") && e.contains("-1"), "{e}");
     }
 }

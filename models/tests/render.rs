@@ -216,6 +216,44 @@ fn antialiased_coverage_follows_the_exact_pixel_coverage() {
     assert!(err[1] < 0.25 * err[0], "antialiasing should cut the per-pixel coverage error by 4: {err:?}");
 }
 
+#[test]
+fn supersampled_coverage_is_the_mean_of_its_samples_and_follows_the_exact_coverage() {
+    let device = Device::flex();
+    let cam = camera(40, 40);
+    let p = vec![Vec3::new(-93.1, -71.7, 0.0), Vec3::new(104.3, -40.2, 0.0), Vec3::new(-20.6, 98.8, 0.0)];
+    let uv = UvLayout { uvs: vec![Vec2::ZERO, Vec2::X, Vec2::Y], face_uvs: vec![[0, 1, 2]] };
+    let mesh = RenderMesh::new(3, &[[0, 1, 2]], &uv);
+    let tex = texture(|u, v| [200.0 * u, 200.0 * v, 50.0], &device);
+    let scene = LayerScene { mesh: &mesh, vertices: vertices(&p, &device), texture: tex, texel_mask: None };
+    let s: Vec<Vec2> = p.iter().map(|&v| cam.project(v).unwrap().0).collect();
+    let tri = [s[0], s[1], s[2]];
+    let error = |aa: bool, n: usize| -> (f32, Tensor<4>) {
+        let r =
+            RendererConfig::new().with_antialias(aa).with_supersample(n).init().render(&[cam.clone()], &scene, None);
+        let cov = host(r.coverage.clone());
+        assert_eq!(r.image.dims(), [1, 3, 40, 40]);
+        let e = (0..40 * 40).map(|i| (cov[i] - pixel_overlap(&tri, (i % 40) as f32, (i / 40) as f32)).abs()).sum();
+        (e, r.image)
+    };
+    let (hard, _) = error(false, 1);
+    let (hard4, image4) = error(false, 4);
+    let (aa, _) = error(true, 1);
+    let (aa3, _) = error(true, 3);
+    println!("coverage L1 error: hard {hard:.2}, hard ×4² {hard4:.2}, antialiased {aa:.2}, antialiased ×3² {aa3:.2}");
+    assert!(hard4 < 0.4 * hard, "16 samples per pixel should cut the hard coverage error: {hard4} vs {hard}");
+    assert!(aa3 < aa, "supersampling the antialiased render: {aa3} vs {aa}");
+    // Each pixel is the mean of the finer render's 4 × 4 block.
+    let fine = RendererConfig::new().with_antialias(false).init().render(&[cam.finer(4)], &scene, None).image;
+    let (f, c) = (host(fine), host(image4));
+    for (y, x) in [(20, 20), (5, 30), (33, 12)] {
+        for k in 0..3 {
+            let mean: f32 =
+                (0..16).map(|j| f[k * 160 * 160 + (4 * y + j / 4) * 160 + 4 * x + j % 4]).sum::<f32>() / 16.0;
+            assert!((c[k * 1600 + y * 40 + x] - mean).abs() < 1e-3, "pixel ({x}, {y}) channel {k}");
+        }
+    }
+}
+
 /// A scene with a silhouette over a second surface: a small tilted quad in front of a larger one,
 /// both in one layer, with a smooth texture.
 fn scene(device: &Device) -> (RenderMesh, Vec<Vec3>, Tensor<4>) {

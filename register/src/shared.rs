@@ -11,13 +11,14 @@
 //!   `garment_to_body`);
 //! * the inner-layer template `V^t` of stage 6 (`body_rest.obj`).
 
+use crate::clothing::{ClothingTemplate, template_from_faces};
 use data::capture::{frame_name, write_json};
 use data::error::{DataError, Result};
 use data::registered::RegisteredSequence;
+use data::staging::OutputPath;
 use geometry::Vec3;
 use geometry::body::BodyModel;
 use geometry::ply::read_ply;
-use crate::clothing::{ClothingTemplate, template_from_faces};
 use geometry::rig::Rig;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -125,10 +126,17 @@ pub struct MergedPart {
 /// registered with `--templates`, or shards of `twolayer align`) into one registered sequence
 /// in `out`, parts ordered by their first capture frame: frames, poses, tracked surfaces and
 /// labels; the templates once. Returns the frame count.
-pub fn merge(parts: &[PathBuf], out: &Path) -> Result<usize> {
+pub fn merge(parts: &[PathBuf], out: impl Into<OutputPath>) -> Result<usize> {
+    let out = out.into();
     let Some(first_dir) = parts.first() else {
-        return Err(DataError::invalid(out, "nothing to merge: no registration given"));
+        return Err(DataError::invalid(&out.path, "nothing to merge: no registration given"));
     };
+    let inputs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
+    // Whole or not at all, never over a folder that is not an earlier merge.
+    data::staging::write_folder(&out, "merge", &inputs, |dir| merge_into(parts, first_dir, dir))
+}
+
+fn merge_into(parts: &[PathBuf], first_dir: &Path, out: &Path) -> Result<usize> {
     let first = RegisteredSequence::open(first_dir)?;
     let mut seqs = vec![first.clone()];
     for dir in &parts[1..] {

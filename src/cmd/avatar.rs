@@ -133,6 +133,10 @@ pub struct CompareArgs {
     /// Where compare.md / .json / .png go (default: FIRST_RUN/compare).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Write into --out even when it holds files that are not an earlier output of this command.
+    #[arg(long)]
+    pub force: bool,
+
     #[arg(long, default_value = "flex")]
     pub device: Backend,
 }
@@ -140,6 +144,8 @@ pub struct CompareArgs {
 pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
     let device = a.device.device().map_err(anyhow::Error::msg)?;
     let out = a.out.clone().unwrap_or_else(|| a.runs[0].join("compare"));
+    let inputs: Vec<&std::path::Path> = a.runs.iter().map(PathBuf::as_path).chain([a.capture.as_path()]).collect();
+    data::staging::claim_folder(&data::staging::OutputPath::new(&out, a.force), "compare", &inputs)?;
     let c = train::compare::compare(&a.runs, &a.capture, a.window, &out, &device)?;
     println!("{}", train::compare::markdown(&c));
     println!("→ {} (compare.md, compare.json, compare.png)", out.display());
@@ -163,6 +169,9 @@ pub struct AnimateArgs {
     /// Temporal CNN window (default: the run config's).
     #[arg(long)]
     pub window: Option<usize>,
+    /// Write into --out even when it holds files that are not an earlier output of this command.
+    #[arg(long)]
+    pub force: bool,
     #[arg(long, default_value = "flex")]
     pub device: Backend,
 }
@@ -170,6 +179,7 @@ pub struct AnimateArgs {
 pub fn animate(a: AnimateArgs) -> anyhow::Result<()> {
     let device = a.device.device().map_err(anyhow::Error::msg)?;
     let bvh = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
+    data::staging::claim_folder(&data::staging::OutputPath::new(&a.out, a.force), "animate", &[&a.run, &bvh])?;
     let s = train::animate::animate(
         &a.run,
         &train::animate::Drive { bvh, frames: a.frames, fps: a.fps, window: a.window },

@@ -3,6 +3,7 @@ use anyhow::bail;
 use data::capture::Capture;
 use data::dataset::{DatasetLayers, DatasetOptions, build_dataset};
 use data::registered::RegisteredSequence;
+use data::staging::OutputPath;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -36,9 +37,17 @@ pub struct DatasetArgs {
     /// Fraction of frames (the last ones) held out for validation.
     #[arg(long, default_value_t = 0.2)]
     pub validation_fraction: f32,
+    /// Replace --out even when it holds files that are not an earlier output of this command
+    /// (never the current folder, the home folder or an input).
+    #[arg(long)]
+    pub force: bool,
 }
 
 pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
+    let out = OutputPath::new(&a.out, a.force);
+    let inputs = [Some(a.capture.as_path()), a.registered.as_deref()];
+    // Refused before the work starts (`build_dataset` checks again when it writes).
+    data::staging::check_replaceable(&out, "dataset", &inputs.into_iter().flatten().collect::<Vec<_>>())?;
     let capture = Capture::open(&a.capture)?;
     let (reg_dir, label) = match (&a.registered, a.from_gt) {
         (Some(r), _) => (r.clone(), format!("registration {}", r.display())),
@@ -62,7 +71,7 @@ pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
     };
     let start = std::time::Instant::now();
     let bar = progress_bar(capture.meta.num_frames as u64, "dataset");
-    let m = build_dataset(&capture, &seq, &label, &opts, &a.out, &|done, _| bar.set_position(done as u64))?;
+    let m = build_dataset(&capture, &seq, &label, &opts, out, &|done, _| bar.set_position(done as u64))?;
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
     println!(

@@ -30,10 +30,14 @@ pub struct DemoArgs {
     /// Go on with inverse-render → align → slide → dataset → retrain → render, and print before / after.
     #[arg(long)]
     pub full: bool,
+    /// Use --out even when it holds files that are not an earlier demo's (its stages' folders
+    /// are then replaced too; never the current folder or the home folder).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// The dataset settings of the demo (64² maps, every 3rd camera, the last 20 % held out).
-fn dataset_args(capture: &Path, registered: Option<PathBuf>, out: &Path) -> dataset::DatasetArgs {
+fn dataset_args(capture: &Path, registered: Option<PathBuf>, out: &Path, force: bool) -> dataset::DatasetArgs {
     dataset::DatasetArgs {
         capture: capture.to_path_buf(),
         out: out.to_path_buf(),
@@ -46,6 +50,7 @@ fn dataset_args(capture: &Path, registered: Option<PathBuf>, out: &Path) -> data
         camera_stride: 3,
         single_layer: false,
         validation_fraction: 0.2,
+        force,
     }
 }
 
@@ -63,7 +68,7 @@ fn train_args(ds: &Path, run: &Path, iterations: Option<usize>) -> train::TrainA
 }
 
 /// Renders every 5th held-out frame of `ds` into every capture camera.
-fn render_held_out(run: &Path, capture: &Path, ds: &Path, out: &Path) -> anyhow::Result<RenderReport> {
+fn render_held_out(run: &Path, capture: &Path, ds: &Path, out: &Path, force: bool) -> anyhow::Result<RenderReport> {
     let held_out = data::dataset::UvDataset::open(ds)?.manifest.validation_frames;
     let (first, last) = (held_out[0], held_out[held_out.len() - 1]);
     super::render::run(super::render::RenderArgs {
@@ -74,8 +79,12 @@ fn render_held_out(run: &Path, capture: &Path, ds: &Path, out: &Path) -> anyhow:
         driver: ::train::render::Driver::Encoder,
         window: None,
         depth_falloff_mm: 10.0,
+        supersample: 1,
         no_images: false,
+        no_ceiling: false,
+        ceiling_size: None,
         out: out.to_path_buf(),
+        force,
         device: Backend::Flex,
     })
 }
@@ -86,6 +95,8 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let (capture, ds, run, anim) =
         (a.out.join("capture"), a.out.join("dataset"), a.out.join("run"), a.out.join("animation"));
     let registered = a.out.join("registered");
+    // The demo's own folder: refused when it holds a user's files (`data::staging`).
+    data::staging::claim_folder(&data::staging::OutputPath::new(&a.out, a.force), "demo", &[])?;
     let step = |name: &str| println!("[{:6.1} s] {name}", start.elapsed().as_secs_f64());
     step("synth: synthetic multi-view capture");
     synth::run(synth::SynthArgs {
@@ -95,6 +106,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         frames: Some(a.frames.parse().map_err(anyhow::Error::msg)?),
         cameras: None,
         resolution: None,
+        force: a.force,
     })?;
     let register = !a.from_gt;
     if register {
@@ -106,6 +118,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             config: "configs/register.toml".into(),
             templates: None,
             body: super::BodyArgs::default(),
+            force: a.force,
         })?;
     }
     step(if register {
@@ -113,7 +126,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     } else {
         "dataset: two-layer UV dataset from the ground truth"
     });
-    dataset::run(dataset_args(&capture, register.then(|| registered.clone()), &ds))?;
+    dataset::run(dataset_args(&capture, register.then(|| registered.clone()), &ds, a.force))?;
     step("train: body network + clothing VAE (configs/small.toml)");
     if run.exists() {
         std::fs::remove_dir_all(&run)?;
@@ -137,6 +150,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         frames: Some("300..360".parse().map_err(anyhow::Error::msg)?),
         fps: 30.0,
         window: None,
+        force: a.force,
         device: ::train::backend::Backend::Flex,
     })?;
     step("export: the animation as glTF (avatar.glb) and its viewer page (avatar.html)");
@@ -150,12 +164,13 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         window: None,
         out: glb.clone(),
         obj: None,
+        force: a.force,
         device: ::train::backend::Backend::Flex,
     })?;
     super::export::view(super::export::ViewArgs { glb: glb.clone(), out: None, serve: None })?;
     step("render: textured renders of held-out frames into every capture camera");
     let renders = a.out.join("renders");
-    let rendered = render_held_out(&run, &capture, &ds, &renders)?;
+    let rendered = render_held_out(&run, &capture, &ds, &renders, a.force)?;
     let full = if a.full { Some(full(&a, &capture, &ds, &run, &rendered, &step)?) } else { None };
     step("done");
     println!("\noutputs:");
@@ -178,7 +193,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             a.out.display()
         );
         println!("\n{table}");
-        std::fs::write(a.out.join("before_after.md"), &table)?;
+        geometry::io::write_atomic(&a.out.join("before_after.md"), table.as_bytes())?;
     }
     println!(
         "\nthe avatar in a browser: open {} (or `twolayer view {} --serve 8000`, then http://127.0.0.1:8000/)",
@@ -212,7 +227,7 @@ fn full(
         resume: false,
         device: Backend::Flex,
     })?;
-    let inverse_render = render_held_out(&inverse, capture, ds, &a.out.join("renders_inverse"))?;
+    let inverse_render = render_held_out(&inverse, capture, ds, &a.out.join("renders_inverse"), a.force)?;
     step("align: photometric texture alignment per chunk, anchored on the inverse-rendered avatar");
     let aligned = a.out.join("aligned");
     let _ = std::fs::remove_dir_all(a.out.join("aligned.work"));
@@ -225,13 +240,15 @@ fn full(
         iterations: None,
         batch_size: None,
         texture: None,
+        force: a.force,
         device: Backend::Flex,
     })?;
     step("slide: the sliding correction of the aligned clothing (the slid registration)");
     let slid = a.out.join("slid");
     // After `align` a smoother flow slides further (BENCHMARKS.md, "slide after align").
     let slide_cfg = data::slide::SlideConfig { smoothness: 0.3, ..Default::default() };
-    let slide = data::slide::slide_sequence(&aligned, capture, &slid, &slide_cfg)?;
+    let slide =
+        data::slide::slide_sequence(&aligned, capture, data::staging::OutputPath::new(&slid, a.force), &slide_cfg)?;
     println!("slid in {:.1} s → {}", slide.report.seconds, slid.display());
     super::inverse::print_drift(&slide.before, &slide.after);
     let mut rows = vec![
@@ -244,13 +261,13 @@ fn full(
     ] {
         step(&format!("dataset, train, render: the avatar retrained on the {tag} registration"));
         let ds = a.out.join(format!("dataset_{tag}"));
-        dataset::run(dataset_args(capture, Some(registered.clone()), &ds))?;
+        dataset::run(dataset_args(capture, Some(registered.clone()), &ds, a.force))?;
         let run = a.out.join(format!("run_{tag}"));
         if run.exists() {
             std::fs::remove_dir_all(&run)?;
         }
         train::run(train_args(&ds, &run, a.iterations))?;
-        let rendered = render_held_out(&run, capture, &ds, &a.out.join(format!("renders_{tag}")))?;
+        let rendered = render_held_out(&run, capture, &ds, &a.out.join(format!("renders_{tag}")), a.force)?;
         rows.push((name, drift, rendered));
     }
     let mut t = String::from(

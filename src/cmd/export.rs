@@ -35,6 +35,9 @@ pub struct ExportArgs {
     /// Also write per frame and layer OBJ + MTL + PNG into this folder (default: none).
     #[arg(long)]
     pub obj: Option<PathBuf>,
+    /// Write into --obj even when it holds files that are not an earlier export's.
+    #[arg(long)]
+    pub force: bool,
     #[arg(long, default_value = "flex")]
     pub device: Backend,
 }
@@ -45,6 +48,9 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
     }
     let device = a.device.device().map_err(anyhow::Error::msg)?;
     let bvh = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
+    if let Some(dir) = &a.obj {
+        data::staging::claim_folder(&data::staging::OutputPath::new(dir, a.force), "export", &[&a.run])?;
+    }
     let bar = progress_bar(0, "export");
     let s = train::export::export(
         &a.run,
@@ -120,19 +126,31 @@ pub fn view(a: ViewArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Serves `page` to every GET on 127.0.0.1:`port` until the process is interrupted.
+/// How long one client may take to send its request or to take the page.
+const CLIENT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// Serves `page` to every GET on 127.0.0.1:`port` until the process is interrupted; each client
+/// on its own thread with read and write timeouts, so one idle client blocks nobody.
 fn serve(page: &[u8], port: u16) -> anyhow::Result<()> {
     let listener = std::net::TcpListener::bind(("127.0.0.1", port)).with_context(|| format!("127.0.0.1:{port}"))?;
     println!("serving on http://127.0.0.1:{port}/ (Ctrl-C to stop)");
+    let page: std::sync::Arc<[u8]> = page.into();
     for stream in listener.incoming() {
         let Ok(mut stream) = stream else { continue };
-        let mut request = [0u8; 4096];
-        let _ = stream.read(&mut request);
-        let head = format!(
-            "HTTP/1.1 200 OK\r\nContent-Type: text/html; charset=utf-8\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
-            page.len()
-        );
-        let _ = stream.write_all(head.as_bytes()).and_then(|_| stream.write_all(page));
+        let page = page.clone();
+        std::thread::spawn(move || {
+            let _ = stream.set_read_timeout(Some(CLIENT_TIMEOUT));
+            let _ = stream.set_write_timeout(Some(CLIENT_TIMEOUT));
+            let mut request = [0u8; 4096];
+            if stream.read(&mut request).is_err() {
+                return; // timed out or gone
+            }
+            let head = format!(
+                "HTTP/1.1 200 OK\r\nContent-Type: text/html; charset=utf-8\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+                page.len()
+            );
+            let _ = stream.write_all(head.as_bytes()).and_then(|_| stream.write_all(&page));
+        });
     }
     Ok(())
 }

@@ -82,6 +82,10 @@ pub struct AlignArgs {
     /// `inverse_rendering.align.texture`).
     #[arg(long)]
     pub texture: Option<String>,
+    /// Replace --out even when it holds files that are not an earlier output of this command
+    /// (never the current folder, the home folder or an input).
+    #[arg(long)]
+    pub force: bool,
     #[arg(long, default_value = "flex")]
     pub device: Backend,
 }
@@ -128,7 +132,7 @@ pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
     };
     let bars = super::StageBars::default();
     let progress = |stage: &str, done: usize, total: usize| bars.update(stage, done, total);
-    let r = train::align::align(&a.run, &a.capture, &a.out, &opts, &progress)?;
+    let r = train::align::align(&a.run, &a.capture, data::staging::OutputPath::new(&a.out, a.force), &opts, &progress)?;
     bars.finish();
     let frames: usize = r.chunks.iter().map(|c| c.frames.len()).sum();
     println!(
@@ -196,6 +200,10 @@ pub struct SlideArgs {
     /// Weight of the flow's smoothness term (overrides the config's; 0.3 after `align`).
     #[arg(long)]
     pub smoothness: Option<f64>,
+    /// Replace --out even when it holds files that are not an earlier output of this command
+    /// (never the current folder, the home folder or an input).
+    #[arg(long)]
+    pub force: bool,
 }
 
 pub fn slide(a: SlideArgs) -> anyhow::Result<()> {
@@ -210,7 +218,8 @@ pub fn slide(a: SlideArgs) -> anyhow::Result<()> {
         cfg.smoothness = w;
     }
     cfg.validate().map_err(|e| anyhow::anyhow!("--smoothness / --rounds: {e}"))?;
-    let s = data::slide::slide_sequence(&a.registered, &a.capture, &a.out, &cfg)?;
+    let s =
+        data::slide::slide_sequence(&a.registered, &a.capture, data::staging::OutputPath::new(&a.out, a.force), &cfg)?;
     let list = |v: &[f64]| v.iter().map(|m| format!("{m:.2}")).collect::<Vec<_>>().join(", ");
     println!(
         "sliding correction: {} rounds in {:.1} s, mean move per round {} mm, colour difference to the reference {} → {}",

@@ -25,6 +25,9 @@ pub struct PoseArgs {
     pub minimal_alignment: bool,
     #[command(flatten)]
     pub body: BodyArgs,
+    /// Write into --out even when it holds files that are not an earlier output of this command.
+    #[arg(long)]
+    pub force: bool,
 }
 
 pub fn run(a: PoseArgs) -> anyhow::Result<()> {
@@ -39,7 +42,7 @@ pub fn run(a: PoseArgs) -> anyhow::Result<()> {
     let alignment = if a.minimal_alignment { RestAlignment::Minimal } else { RestAlignment::Hinged };
     let retarget = Retarget::with_alignment(&body.rig, &bvh, &JointMap::cmu_mb(), &bvh_path, alignment)?;
     let poses = retarget.poses(&body.rig, &bvh, &frames);
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    data::staging::claim_folder(&data::staging::OutputPath::new(&a.out, a.force), "pose", &[&bvh_path])?;
     let uv = Some((body.uv.uvs.as_slice(), body.uv.face_uvs.as_slice()));
     let joints: Vec<Vec<[f64; 3]>> = frames
         .par_iter()

@@ -1,7 +1,8 @@
 use data::capture::Capture;
 use data::frames::FrameRange;
+use data::staging::OutputPath;
 use register::{RegisterConfig, RegistrationReport, SharedTemplates, WholeBody, register, shape_space};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct RegisterArgs {
@@ -25,9 +26,16 @@ pub struct RegisterArgs {
     pub config: PathBuf,
     #[command(flatten)]
     pub body: super::BodyArgs,
+    /// Replace --out even when it holds files that are not an earlier registration.
+    #[arg(long)]
+    pub force: bool,
 }
 
 pub fn run(a: RegisterArgs) -> anyhow::Result<()> {
+    let out = OutputPath::new(&a.out, a.force);
+    let inputs: Vec<&Path> = [Some(a.capture.as_path()), a.templates.as_deref()].into_iter().flatten().collect();
+    // Refused before the work starts, not after it.
+    data::staging::check_replaceable(&out, "register", &inputs)?;
     let cfg = RegisterConfig::from_toml(&super::config_text(&a.config)?, &a.config)?;
     let capture = Capture::open(&a.capture)?;
     let body = a.body.load()?;
@@ -38,7 +46,7 @@ pub fn run(a: RegisterArgs) -> anyhow::Result<()> {
     let shared = a.templates.as_deref().map(|d| SharedTemplates::read(d, &body)).transpose()?;
     // The rig JSON the body was loaded with: stage 0 re-reads its joints on each shaped mesh.
     let rig = a.body.rig.clone().unwrap_or_else(|| data::AssetPaths::default().rig);
-    let report = run_registration(&capture, &body, &rig, &cfg, &frames, shared.as_ref(), &a.out)?;
+    let report = run_registration(&capture, &body, &rig, &cfg, &frames, shared.as_ref(), &out, &inputs)?;
     println!("{}", report.markdown());
     println!("registered {} frames into {}", frames.len(), a.out.display());
     Ok(())
@@ -52,10 +60,13 @@ pub struct MergeArgs {
     /// Registration folders of parts of one capture sharing their templates.
     #[arg(required = true)]
     pub parts: Vec<PathBuf>,
+    /// Replace --out even when it holds files that are not an earlier merge.
+    #[arg(long)]
+    pub force: bool,
 }
 
 pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
-    let n = register::merge(&a.parts, &a.out)?;
+    let n = register::merge(&a.parts, OutputPath::new(&a.out, a.force))?;
     println!("merged {} parts ({n} frames) into {}", a.parts.len(), a.out.display());
     Ok(())
 }
@@ -68,9 +79,10 @@ pub fn run_registration(
     cfg: &RegisterConfig,
     frames: &[usize],
     shared: Option<&SharedTemplates>,
-    out: &std::path::Path,
+    out: &OutputPath,
+    inputs: &[&Path],
 ) -> anyhow::Result<RegistrationReport> {
-    let _lock = data::lock::FolderLock::acquire(&data::lock::beside(out), out)?;
+    let _lock = data::lock::FolderLock::acquire(&data::lock::beside(&out.path), &out.path)?;
     let bars = super::StageBars::default();
     let progress = |stage: &str, done: usize, total: usize| bars.update(stage, done, total);
     let space = match cfg.whole_body {
@@ -81,7 +93,7 @@ pub fn run_registration(
     };
     let reg = register(capture, body, space.as_ref(), cfg, frames, shared, &progress)?;
     // The sequence and its report appear together, when both are complete.
-    let report = data::staging::write_folder(out, |dir| {
+    let report = data::staging::write_folder(out, "register", inputs, |dir| {
         reg.write(body, cfg, dir, &progress)?;
         let report = RegistrationReport::new(capture, body, &reg, cfg)?;
         report.write(dir)?;

@@ -28,11 +28,25 @@ pub struct RenderArgs {
     /// Eq. 4's depth falloff c (mm).
     #[arg(long, default_value_t = 10.0)]
     pub depth_falloff_mm: f64,
+    /// Samples per pixel side: draw at N × the cameras' resolution and average (as a camera's
+    /// pixel integrates over its area; match the capture's `render.supersample`).
+    #[arg(long, default_value_t = 1)]
+    pub supersample: usize,
     /// Write only the report, no per-view images.
     #[arg(long)]
     pub no_images: bool,
+    /// Skip the ceiling (a synthetic capture's true geometry and textures drawn by the same renderer).
+    #[arg(long)]
+    pub no_ceiling: bool,
+    /// Texels per side of the ceiling's true textures (default: the dataset's texture size).
+    #[arg(long)]
+    pub ceiling_size: Option<usize>,
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace --out even when it holds files that are not an earlier output of this command
+    /// (never the current folder, the home folder or an input).
+    #[arg(long)]
+    pub force: bool,
     #[arg(long, default_value = "flex")]
     pub device: Backend,
 }
@@ -45,16 +59,28 @@ pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
         cameras,
         driver: a.driver,
         window: a.window,
-        renderer: RendererConfig::new().with_depth_falloff_mm(a.depth_falloff_mm),
+        renderer: RendererConfig::new().with_depth_falloff_mm(a.depth_falloff_mm).with_supersample(a.supersample),
         images: !a.no_images,
+        ceiling: !a.no_ceiling,
+        ceiling_size: a.ceiling_size,
     };
-    let r = train::render::render_run(&a.run, &a.capture, &a.out, &opts, &device)?;
+    let r =
+        train::render::render_run(&a.run, &a.capture, data::staging::OutputPath::new(&a.out, a.force), &opts, &device)?;
     for (name, s) in
         [("training", &r.training), ("held-out", &r.held_out)].into_iter().filter(|(_, s)| s.avatar.views > 0)
     {
         println!(
-            "{name:>9} frames {:?}: avatar PSNR {:.2} dB, SSIM {:.4}; baseline (registered geometry, mean-view texture) {:.2} dB, {:.4} ({} views)",
-            s.frames, s.avatar.psnr_db, s.avatar.ssim, s.baseline.psnr_db, s.baseline.ssim, s.avatar.views
+            "{name:>9} frames {:?}: avatar PSNR {:.2} dB, SSIM {:.4}; baseline (registered geometry, mean-view texture) {:.2} dB, {:.4}{} ({} views)",
+            s.frames,
+            s.avatar.psnr_db,
+            s.avatar.ssim,
+            s.baseline.psnr_db,
+            s.baseline.ssim,
+            s.ceiling.as_ref().zip(r.ceiling_size).map_or(String::new(), |(c, size)| format!(
+                "; ceiling (true geometry and textures at {size}²) {:.2} dB, {:.4}",
+                c.psnr_db, c.ssim
+            )),
+            s.avatar.views
         );
     }
     println!("{:.1} s → {} (report.md, <frame>_<camera>.png: captured | rendered | error)", r.seconds, a.out.display());

@@ -10,6 +10,9 @@ pub struct ShowArgs {
     /// Where the PNGs go (default: DATASET/show/<frame>).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Write into --out even when it holds files that are not an earlier output of this command.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// A `[C, S, S]` slice of a tensor as a UV map with the given coverage.
@@ -25,6 +28,7 @@ pub fn run(a: ShowArgs) -> anyhow::Result<()> {
     }
     let t = ds.read_frame(a.frame)?;
     let out = a.out.unwrap_or_else(|| a.dataset.join("show").join(format!("{:06}", a.frame)));
+    data::staging::claim_folder(&data::staging::OutputPath::new(&out, a.force), "show", &[&a.dataset])?;
     let mask = |name: &str| -> Vec<bool> { ds.constants[name].bytes.iter().map(|&b| b != 0).collect() };
     let mut written = 0;
     for l in LAYERS {

@@ -1,4 +1,5 @@
 use super::progress_bar;
+use data::staging::OutputPath;
 use data::synth::config::SynthConfig;
 use std::path::PathBuf;
 
@@ -21,6 +22,10 @@ pub struct SynthArgs {
     /// Image size `WxH`.
     #[arg(long, value_parser = parse_resolution)]
     pub resolution: Option<(u32, u32)>,
+    /// Replace --out even when it holds files that are not an earlier output of this command
+    /// (never the current folder, the home folder or an input).
+    #[arg(long)]
+    pub force: bool,
 }
 
 fn parse_resolution(s: &str) -> Result<(u32, u32), String> {
@@ -53,10 +58,15 @@ pub fn run(a: SynthArgs) -> anyhow::Result<()> {
     }
     cfg.validate().map_err(|m| anyhow::anyhow!("{}: {m}", a.config.display()))?;
     let bar = progress_bar(0, "synth");
-    let s = data::synth::synthesize(&cfg, &data::AssetPaths::default(), &a.out, &|done, total| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-    })?;
+    let s = data::synth::synthesize(
+        &cfg,
+        &data::AssetPaths::default(),
+        OutputPath::new(&a.out, a.force),
+        &|done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        },
+    )?;
     bar.finish_and_clear();
     println!(
         "capture: {} frames × {} cameras at {}×{}, body {} / garment {} vertices, {:.0} scan points per frame, {:.1} MB, {:.1} s ({:.2} s/frame) → {}",

@@ -37,6 +37,7 @@ use burn::data::dataset::Dataset;
 use burn::module::Module;
 use data::drift::{ClothingDrift, DriftReference};
 use data::registered::RegisteredSequence;
+use data::staging::{OutputPath, Staged};
 use geometry::Vec3;
 use geometry::mesh::TriMesh;
 use geometry::uv::UvMapping;
@@ -251,11 +252,14 @@ fn photo_texture(
 pub fn align(
     run: &Path,
     capture: &Path,
-    out: &Path,
+    out: impl Into<OutputPath>,
     opts: &AlignOptions,
     progress: &(dyn Fn(&str, usize, usize) + Sync),
 ) -> Result<AlignReport, TrainError> {
     let timer = std::time::Instant::now();
+    let out = out.into();
+    // Refused before the work starts, and written whole or not at all (`data::staging`).
+    data::staging::check_replaceable(&out, "align", &[run, capture])?;
     // Decoding without gradients runs on the plain device (`decode`): an autodiff forward
     // without a backward keeps its graph's memory.
     let decode = opts.backend.device().map_err(TrainError::Device)?;
@@ -295,11 +299,9 @@ pub fn align(
             ));
         }
     };
-    let work = crate::sibling(out, "work");
-    let staging = crate::sibling(out, "partial");
-    if staging.exists() {
-        std::fs::remove_dir_all(&staging).map_err(|e| TrainError::io(&staging, e))?;
-    }
+    let work = crate::sibling(&out.path, "work");
+    let staged = Staged::begin(&out, "align", &[run, capture])?;
+    let staging = staged.dir().to_path_buf();
     let reg = &ds.registration;
     let mine_frames: Vec<usize> = mine.iter().flat_map(|&k| chunks[k].iter().copied()).collect();
     let mut seq = reg.clone();
@@ -364,10 +366,7 @@ pub fn align(
         seconds: timer.elapsed().as_secs_f64(),
     };
     crate::write_json(&staging.join("align.json"), &report)?;
-    if out.exists() {
-        std::fs::remove_dir_all(out).map_err(|e| TrainError::io(&out, e))?;
-    }
-    std::fs::rename(&staging, out).map_err(|e| TrainError::io(&out, e))?;
+    staged.commit()?;
     Ok(report)
 }
 

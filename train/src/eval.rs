@@ -234,6 +234,8 @@ fn image_scores(
                 window: Some(window),
                 renderer: RendererConfig::new(),
                 images: false,
+                ceiling: false,
+                ceiling_size: None,
             };
             let name = if driver == Driver::Encoder { "encoder" } else { "tcn" };
             let r = render_run(run, capture, &out_dir.join(format!("render_{name}")), &opts, device)?;

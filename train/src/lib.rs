@@ -7,6 +7,7 @@ pub mod animate;
 pub mod backend;
 pub mod batcher;
 pub mod bench_step;
+pub mod ceiling;
 pub mod checkpoint;
 pub mod compare;
 pub mod config;

@@ -82,11 +82,7 @@ pub fn optimise<M: Module>(
         ));
     }
     geometry::io::write_atomic(&run.join("config.json"), s.config_json.as_bytes())?;
-    let save = |model: &M,
-                optim: &burn::optim::ModuleOptimizer,
-                it: usize,
-                recent: &[f64]|
-     -> Result<(), TrainError> {
+    let save = |model: &M, optim: &burn::optim::ModuleOptimizer, it: usize, recent: &[f64]| -> Result<(), TrainError> {
         let state = TrainState {
             iteration: it,
             seed: s.seed,

@@ -17,6 +17,7 @@
 //! avatar and for the baseline.
 
 use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
+use crate::ceiling::Ceiling;
 use crate::context::AvatarContext;
 use crate::image_metrics::{psnr, ssim};
 use crate::tcn::{dataset_poses, load_tcn};
@@ -29,6 +30,7 @@ use data::capture::Capture;
 use data::dataset::UvDataset;
 use data::frames::FrameRange;
 use data::image::Image8;
+use data::staging::{OutputPath, Staged};
 use geometry::camera::Camera;
 use models::render::{Rendered, RendererConfig};
 use rayon::prelude::*;
@@ -70,6 +72,10 @@ pub struct RenderOptions {
     pub renderer: RendererConfig,
     /// Write the per-view PNG strips (the report is always written).
     pub images: bool,
+    /// Also score the ceiling ([`crate::ceiling`]) when the capture has a ground truth.
+    pub ceiling: bool,
+    /// Texels per side of the ceiling's true textures (default: the dataset's texture size).
+    pub ceiling_size: Option<usize>,
 }
 
 #[derive(Clone, Debug, Default, Serialize)]
@@ -86,9 +92,12 @@ pub struct SplitReport {
     pub frames: Vec<usize>,
     pub avatar: Scores,
     pub baseline: Scores,
+    /// The true geometry and true textures drawn by the same renderer (synthetic captures only).
+    pub ceiling: Option<Scores>,
     /// Per camera name.
     pub avatar_per_camera: BTreeMap<String, Scores>,
     pub baseline_per_camera: BTreeMap<String, Scores>,
+    pub ceiling_per_camera: BTreeMap<String, Scores>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -99,6 +108,8 @@ pub struct RenderReport {
     /// views).
     pub trained_cameras: Vec<String>,
     pub depth_falloff_mm: f64,
+    /// Texels per side of the ceiling's textures (none without a ground truth).
+    pub ceiling_size: Option<usize>,
     pub training: SplitReport,
     pub held_out: SplitReport,
     pub seconds: f64,
@@ -132,11 +143,11 @@ fn iou(coverage: &[f32], mask: &[bool]) -> f64 {
     if union == 0 { 1.0 } else { inter as f64 / union as f64 }
 }
 
-/// Per split (training, held-out), per method (avatar, baseline): overall and per camera.
+/// Per split (training, held-out), per method (avatar, baseline, ceiling): overall and per camera.
 #[derive(Default)]
 struct Tally {
-    all: [[Acc; 2]; 2],
-    per_camera: [[BTreeMap<String, Acc>; 2]; 2],
+    all: [[Acc; 3]; 2],
+    per_camera: [[BTreeMap<String, Acc>; 3]; 2],
 }
 
 /// The frames to render: the requested dataset frames, each marked held out or not.
@@ -247,11 +258,14 @@ fn strip(captured: &Image8, rendered: &[u8]) -> Image8 {
 pub fn render_run(
     run: &Path,
     capture_dir: &Path,
-    out: &Path,
+    out: impl Into<OutputPath>,
     opts: &RenderOptions,
     device: &Device,
 ) -> Result<RenderReport, TrainError> {
     let timer = std::time::Instant::now();
+    let out = out.into();
+    // Refused before the work starts, and written whole or not at all (`data::staging`).
+    data::staging::check_replaceable(&out, "render", &[run, capture_dir])?;
     let (cfg, model, ds, ctx) = load_trained(run, device)?;
     let capture = Capture::open(capture_dir)?;
     check_capture(&ds, &capture)?;
@@ -272,12 +286,14 @@ pub fn render_run(
     let poses = if tcn.is_some() { dataset_poses(&ds)? } else { Vec::new() };
     let views = AvatarViews::new(&ds, &opts.renderer, device)?;
     let cameras: Vec<Camera> = cams.iter().map(|&c| capture.cameras[c].clone()).collect();
+    let ceiling_size = opts.ceiling_size.unwrap_or(m.texture_size);
+    let ceiling = match opts.ceiling {
+        true => Ceiling::open(&capture, ceiling_size, &opts.renderer, device)?,
+        false => None,
+    };
     let mut tally = Tally::default();
-    let staging = crate::sibling(out, "partial");
-    if staging.exists() {
-        std::fs::remove_dir_all(&staging).map_err(|e| TrainError::io(&staging, e))?;
-    }
-    std::fs::create_dir_all(&staging).map_err(|e| TrainError::io(&staging, e))?;
+    let staged = Staged::begin(&out, "render", &[run, capture_dir])?;
+    let staging = staged.dir();
     for &(f, held_out) in &frames {
         let cf = reg.capture_frames.get(f).copied().unwrap_or(f);
         let item = item_of(f)?;
@@ -320,39 +336,46 @@ pub fn render_run(
             views.scene(li, posed, texture, Some(seen))
         };
         let baseline: Rendered = views.renderer.render(&cameras, &layer(0), Some(&layer(1)));
-        let images = [&avatar, &baseline].map(|r| (all_u8(r.image.clone()), host(r.coverage.clone())));
+        let ceiling = ceiling.as_ref().map(|c| c.render(cf, &cameras, device)).transpose()?;
+        let images: Vec<_> = [Some(&avatar), Some(&baseline), ceiling.as_ref()]
+            .into_iter()
+            .flatten()
+            .map(|r| (all_u8(r.image.clone()), host(r.coverage.clone())))
+            .collect();
         let split = held_out as usize;
-        let scored = score_views(&capture, &cams, &cameras, (f, cf), &images, opts.images, &staging)?;
+        let scored = score_views(&capture, &cams, &cameras, (f, cf), &images, opts.images, staging)?;
         for (cam, v) in cameras.iter().zip(scored) {
-            for method in 0..2 {
+            for method in 0..v.len() {
                 tally.all[split][method].add(v[method]);
                 tally.per_camera[split][method].entry(cam.name.clone()).or_default().add(v[method]);
             }
         }
     }
+    let per_camera = |s: usize, method: usize| -> BTreeMap<String, Scores> {
+        tally.per_camera[s][method].iter().map(|(k, a)| (k.clone(), a.scores())).collect()
+    };
     let split = |s: usize| SplitReport {
         frames: frames.iter().filter(|(_, h)| *h as usize == s).map(|(f, _)| *f).collect(),
         avatar: tally.all[s][0].scores(),
         baseline: tally.all[s][1].scores(),
-        avatar_per_camera: tally.per_camera[s][0].iter().map(|(k, a)| (k.clone(), a.scores())).collect(),
-        baseline_per_camera: tally.per_camera[s][1].iter().map(|(k, a)| (k.clone(), a.scores())).collect(),
+        ceiling: ceiling.is_some().then(|| tally.all[s][2].scores()),
+        avatar_per_camera: per_camera(s, 0),
+        baseline_per_camera: per_camera(s, 1),
+        ceiling_per_camera: per_camera(s, 2),
     };
     let report = RenderReport {
         driver: opts.driver,
         cameras: cameras.iter().map(|c| c.name.clone()).collect(),
         trained_cameras: m.cameras.clone(),
         depth_falloff_mm: opts.renderer.depth_falloff_mm,
+        ceiling_size: ceiling.is_some().then_some(ceiling_size),
         training: split(0),
         held_out: split(1),
         seconds: timer.elapsed().as_secs_f64(),
     };
     crate::write_json(&staging.join("report.json"), &report)?;
     geometry::io::write_atomic(&staging.join("report.md"), report_md(&report).as_bytes())?;
-    // Nothing half-written: the folder appears complete or not at all.
-    if out.exists() {
-        std::fs::remove_dir_all(out).map_err(|e| TrainError::io(&out, e))?;
-    }
-    std::fs::rename(&staging, out).map_err(|e| TrainError::io(&out, e))?;
+    staged.commit()?;
     Ok(report)
 }
 
@@ -379,22 +402,23 @@ fn pose_driver(
     })
 }
 
-/// PSNR, SSIM and mask IoU of the avatar's and the baseline's renders (`images`: per method the
-/// cameras' RGB and coverage) against frame `cf`'s photos in every camera, in the subject mask;
-/// with `write_images`, the strips (photo | render | error) of dataset frame `f` into `staging`.
+/// PSNR, SSIM and mask IoU of the avatar's, the baseline's and the ceiling's renders (`images`:
+/// per method the cameras' RGB and coverage) against frame `cf`'s photos in every camera, in the
+/// subject mask; with `write_images`, the strips (photo | render | error) of dataset frame `f`
+/// into `staging`.
 fn score_views(
     capture: &Capture,
     cams: &[usize],
     cameras: &[Camera],
     (f, cf): (usize, usize),
-    images: &[(Vec<u8>, Vec<f32>); 2],
+    images: &[(Vec<u8>, Vec<f32>)],
     write_images: bool,
     staging: &Path,
-) -> Result<Vec<[[f64; 3]; 2]>, TrainError> {
+) -> Result<Vec<Vec<[f64; 3]>>, TrainError> {
     cams.par_iter()
         .zip(cameras)
         .enumerate()
-        .map(|(k, (&c, cam))| -> Result<[[f64; 3]; 2], TrainError> {
+        .map(|(k, (&c, cam))| -> Result<Vec<[f64; 3]>, TrainError> {
             let photo = capture.read_image(c, cf)?;
             let seg = capture.read_segmentation(c, cf)?;
             let (w, h) = (cam.width as usize, cam.height as usize);
@@ -405,12 +429,12 @@ fn score_views(
                 ));
             }
             let mask: Vec<bool> = seg.data.iter().step_by(seg.channels).map(|&l| l != 0).collect();
-            let mut v = [[0.0; 3]; 2];
+            let mut v = vec![[0.0; 3]; images.len()];
             for (method, (rgb, cov)) in images.iter().enumerate() {
                 let (rgb, cov) = (&rgb[k * 3 * w * h..(k + 1) * 3 * w * h], &cov[k * w * h..(k + 1) * w * h]);
                 v[method] = [psnr(&photo.data, rgb, &mask), ssim(&photo.data, rgb, w, h, &mask), iou(cov, &mask)];
                 if write_images {
-                    let name = format!("{f:06}_{}{}.png", cam.name, ["", "_baseline"][method]);
+                    let name = format!("{f:06}_{}{}.png", cam.name, ["", "_baseline", "_ceiling"][method]);
                     strip(&photo, rgb).write(&staging.join(name))?;
                 }
             }
@@ -421,16 +445,19 @@ fn score_views(
 
 fn report_md(r: &RenderReport) -> String {
     let mut md = format!(
-        "# Renders of the avatar (clothing from the {})\n\nPSNR (dB) and SSIM inside the subject mask; baseline: the registered geometry with the frame's mean-view texture. Depth falloff c = {} mm.\n\n| frames | views | avatar PSNR | avatar SSIM | avatar mask IoU | baseline PSNR | baseline SSIM | baseline mask IoU |\n|---|---|---|---|---|---|---|---|\n",
+        "# Renders of the avatar (clothing from the {})\n\nPSNR (dB) and SSIM inside the subject mask; baseline: the registered geometry with the frame's mean-view texture. Depth falloff c = {} mm.\n\n| frames | views | avatar PSNR | avatar SSIM | avatar mask IoU | baseline PSNR | baseline SSIM | baseline mask IoU |{}\n|---|---|---|---|---|---|---|---|{}\n",
         if r.driver == Driver::Encoder { "encoder" } else { "temporal CNN" },
-        r.depth_falloff_mm
+        r.depth_falloff_mm,
+        r.ceiling_size.map_or(String::new(), |_| " ceiling PSNR | ceiling SSIM | ceiling mask IoU |".into()),
+        if r.ceiling_size.is_some() { "---|---|---|" } else { "" }
     );
+
     for (name, s) in [("training", &r.training), ("held-out", &r.held_out)] {
         if s.avatar.views == 0 {
             continue;
         }
         md.push_str(&format!(
-            "| {name} ({} frames) | {} | {:.2} | {:.4} | {:.4} | {:.2} | {:.4} | {:.4} |\n",
+            "| {name} ({} frames) | {} | {:.2} | {:.4} | {:.4} | {:.2} | {:.4} | {:.4} |{}\n",
             s.frames.len(),
             s.avatar.views,
             s.avatar.psnr_db,
@@ -438,7 +465,10 @@ fn report_md(r: &RenderReport) -> String {
             s.avatar.mask_iou,
             s.baseline.psnr_db,
             s.baseline.ssim,
-            s.baseline.mask_iou
+            s.baseline.mask_iou,
+            s.ceiling
+                .as_ref()
+                .map_or(String::new(), |c| format!(" {:.2} | {:.4} | {:.4} |", c.psnr_db, c.ssim, c.mask_iou))
         ));
     }
     for (name, s) in [("training", &r.training), ("held-out", &r.held_out)] {
@@ -456,6 +486,11 @@ fn report_md(r: &RenderReport) -> String {
                 a.psnr_db, a.ssim, b.psnr_db, b.ssim
             ));
         }
+    }
+    if let Some(s) = r.ceiling_size {
+        md.push_str(&format!(
+            "\nCeiling: the capture's true geometry with its true per-camera textures at {s}² (the synthetic image model evaluated per texel), drawn by the same renderer.\n"
+        ));
     }
     md.push_str(&format!("\nCameras: {}. {:.1} s.\n", r.cameras.join(", "), r.seconds));
     md

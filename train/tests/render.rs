@@ -55,7 +55,34 @@ fn options(driver: Driver) -> RenderOptions {
         window: Some(3),
         renderer: RendererConfig::new(),
         images: true,
+        ceiling: true,
+        ceiling_size: None,
     }
+}
+
+#[test]
+fn the_ceiling_drawn_like_the_capture_reproduces_its_photos() {
+    let s = shared();
+    let ceiling = |renderer: RendererConfig, size: usize| {
+        let o = RenderOptions { renderer, images: false, ceiling_size: Some(size), ..options(Driver::Encoder) };
+        let r = render_run(&s.run, &s.capture, &s.dir.path().join(format!("ceiling_{size}")), &o, &Device::flex());
+        let r = r.unwrap();
+        assert_eq!(r.ceiling_size, Some(size));
+        (r.held_out.ceiling.clone().expect("a synthetic capture has a ceiling"), r.held_out.baseline.clone())
+    };
+    // Drawn as the synthetic camera draws (one sample per pixel, the front surface only), the true
+    // geometry and textures give the photos back up to the texture resampling.
+    let (hard, _) = ceiling(RendererConfig::new().with_antialias(false).with_depth_falloff_mm(0.01), 512);
+    // The renderer's defaults (antialiased edges, Eq. 4's c = 10 mm), and at the dataset's size.
+    let (soft, _) = ceiling(RendererConfig::new(), 512);
+    let (small, baseline) = ceiling(RendererConfig::new(), 16);
+    println!(
+        "ceiling: {:.2} dB drawn like the capture, {:.2} dB antialiased with c = 10 mm; at 16²: {:.2} dB (baseline {:.2})",
+        hard.psnr_db, soft.psnr_db, small.psnr_db, baseline.psnr_db
+    );
+    assert!(hard.psnr_db > 40.0 && hard.mask_iou > 0.99, "{hard:?}");
+    assert!(soft.psnr_db < hard.psnr_db - 3.0, "{soft:?}");
+    assert!(small.psnr_db > baseline.psnr_db, "the true view-dependent texture beats the mean-view one");
 }
 
 #[test]

@@ -143,10 +143,13 @@ pub fn build_dataset(
     seq: &RegisteredSequence,
     registered_label: &str,
     opts: &DatasetOptions,
-    out: &Path,
+    out: impl Into<crate::staging::OutputPath>,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Manifest> {
-    crate::staging::write_folder(out, |dir| build_into(capture, seq, registered_label, opts, dir, progress))
+    let inputs = [capture.root.as_path(), seq.root.as_path()];
+    crate::staging::write_folder(&out.into(), "dataset", &inputs, |dir| {
+        build_into(capture, seq, registered_label, opts, dir, progress)
+    })
 }
 
 fn build_into(

@@ -216,10 +216,12 @@ pub struct SlideSummary {
 pub fn slide_sequence(
     registered: &std::path::Path,
     capture: &std::path::Path,
-    out: &std::path::Path,
+    out: impl Into<crate::staging::OutputPath>,
     cfg: &SlideConfig,
 ) -> Result<SlideSummary> {
     use crate::registered::RegisteredSequence;
+    let out = out.into();
+    crate::staging::check_replaceable(&out, "slide", &[registered, capture])?;
     let seq = RegisteredSequence::open(registered)?;
     let cap = Capture::open(capture)?;
     let mut frames = (0..seq.num_frames())
@@ -243,7 +245,7 @@ pub fn slide_sequence(
         before,
         after: score(&frames)?,
     };
-    crate::staging::write_folder(out, |tmp| {
+    crate::staging::write_folder(&out, "slide", &[registered, capture], |tmp| {
         let mut header = seq.clone();
         header.root = tmp.to_path_buf();
         header.write_header(tmp)?;

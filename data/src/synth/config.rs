@@ -114,6 +114,10 @@ pub struct RenderConfig {
     pub shininess: f32,
     /// The garment's printed pattern (`texture::garment_texture`).
     pub garment_print: GarmentPrint,
+    /// Colour samples per pixel side (1–8): each photo pixel averages `n × n` samples of linear
+    /// colour, as a camera's pixel integrates over its area; 1 is one sample at the pixel centre
+    /// (aliased edges). Labels, keypoints and scans keep the one centre sample.
+    pub supersample: usize,
 }
 
 /// The printed pattern of the synthetic garment, in its UV space.
@@ -248,6 +252,7 @@ impl Default for RenderConfig {
             specular: 0.25,
             shininess: 32.0,
             garment_print: GarmentPrint::Stripes,
+            supersample: 1,
         }
     }
 }
@@ -338,6 +343,9 @@ impl SynthConfig {
         prob("render.ambient", self.render.ambient)?;
         prob("render.specular", self.render.specular)?;
         pos("render.shininess", self.render.shininess)?;
+        if !(1..=8).contains(&self.render.supersample) {
+            return Err(format!("render.supersample must be in 1..=8, got {}", self.render.supersample));
+        }
         nonneg("scan.noise_mm", self.scan.noise_mm)?;
         pos("scan.voxel_mm", self.scan.voxel_mm)?;
         if self.scan.pixel_stride == 0 {

@@ -4,6 +4,7 @@
 //! The detectors of the paper (segmentation, keypoints) and its multi-view stereo scans are
 //! simulated: labels, keypoints and scans come from the renderer with configurable corruption.
 
+pub mod appearance;
 pub mod config;
 pub mod dynamics;
 pub mod garment;
@@ -121,11 +122,14 @@ fn label_of_part(parts: &PartSegmentation, part: usize) -> u8 {
 pub fn synthesize(
     cfg: &SynthConfig,
     assets: &AssetPaths,
-    out: &Path,
+    out: impl Into<crate::staging::OutputPath>,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<SynthSummary> {
-    cfg.validate().map_err(|m| DataError::invalid(out, format!("synth config: {m}")))?;
-    crate::staging::write_folder(out, |dir| synthesize_into(cfg, assets, dir, progress))
+    let out = out.into();
+    cfg.validate().map_err(|m| DataError::invalid(&out.path, format!("synth config: {m}")))?;
+    let bvh = cfg.motion.bvh.clone().unwrap_or_else(|| assets.bvh.clone());
+    let inputs = [bvh.as_path(), assets.base_obj.as_path()];
+    crate::staging::write_folder(&out, "synth", &inputs, |dir| synthesize_into(cfg, assets, dir, progress))
 }
 
 fn synthesize_into(

@@ -49,37 +49,63 @@ pub fn shade(n: Vec3, light: Vec3, view: Vec3, albedo: Vec3, ao: f32, cfg: &Rend
     (albedo * diffuse + Vec3::splat(specular)) * ao
 }
 
-/// Renders the layers (body first, garment second) as seen by `camera`.
+/// Linear colour (clamped to [0, 1]) of every pixel of `frags` seen from `eye`; black where
+/// nothing is hit.
+fn shade_fragments(frags: &Fragments, eye: Vec3, layers: &[Layer], cfg: &RenderConfig) -> Vec<Vec3> {
+    let light = Vec3::from_array(cfg.light_direction).normalize();
+    (0..frags.width * frags.height)
+        .map(|i| {
+            let m = frags.mesh[i];
+            if m == NO_HIT {
+                return Vec3::ZERO;
+            }
+            let l = &layers[m as usize];
+            let (f, b) = (frags.face[i] as usize, frags.bary[i]);
+            let face = l.mesh.faces[f];
+            let tuv = l.uv.face_uvs[f];
+            let uv: Vec2 = (0..3).map(|k| l.uv.uvs[tuv[k] as usize] * b[k]).sum();
+            let mut n: Vec3 = (0..3).map(|k| l.normals[face[k] as usize] * b[k]).sum::<Vec3>().normalize_or_zero();
+            let p: Vec3 = (0..3).map(|k| l.mesh.positions[face[k] as usize] * b[k]).sum();
+            if n.dot(eye - p) < 0.0 {
+                n = -n; // seen from behind (inside of a sleeve)
+            }
+            let ao: f32 = (0..3).map(|k| l.ao[face[k] as usize] * b[k]).sum();
+            shade(n, light, (eye - p).normalize_or_zero(), l.texture.sample(uv), ao, cfg).clamp(Vec3::ZERO, Vec3::ONE)
+        })
+        .collect()
+}
+
+/// Renders the layers (body first, garment second) as seen by `camera`: the colour of each pixel
+/// the mean of `cfg.supersample²` samples of linear colour over its area, then display gamma.
 pub fn render_view(camera: &Camera, layers: &[Layer], cfg: &RenderConfig) -> View {
     let meshes: Vec<&TriMesh> = layers.iter().map(|l| l.mesh).collect();
     let frags = rasterize(camera, &meshes, false);
     let (w, h) = (frags.width, frags.height);
-    let light = Vec3::from_array(cfg.light_direction).normalize();
+    let eye = camera.centre();
+    let n = cfg.supersample.max(1);
+    let linear = match n {
+        1 => shade_fragments(&frags, eye, layers, cfg),
+        _ => {
+            let fine = shade_fragments(&rasterize(&camera.finer(n as u32), &meshes, false), eye, layers, cfg);
+            (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    let sum: Vec3 = (0..n * n).map(|k| fine[(y * n + k / n) * w * n + x * n + k % n]).sum();
+                    sum / (n * n) as f32
+                })
+                .collect()
+        }
+    };
     let mut rgb = Image8::new(w, h, 3);
     let mut labels = Image8::new(w, h, 1);
-    let eye = camera.centre();
     for i in 0..w * h {
-        let m = frags.mesh[i];
-        if m == NO_HIT {
-            continue;
-        }
-        let l = &layers[m as usize];
-        let (f, b) = (frags.face[i] as usize, frags.bary[i]);
-        let face = l.mesh.faces[f];
-        let tuv = l.uv.face_uvs[f];
-        let uv: Vec2 = (0..3).map(|k| l.uv.uvs[tuv[k] as usize] * b[k]).sum();
-        let mut n: Vec3 = (0..3).map(|k| l.normals[face[k] as usize] * b[k]).sum::<Vec3>().normalize_or_zero();
-        let p: Vec3 = (0..3).map(|k| l.mesh.positions[face[k] as usize] * b[k]).sum();
-        if n.dot(eye - p) < 0.0 {
-            n = -n; // seen from behind (inside of a sleeve)
-        }
-        let ao: f32 = (0..3).map(|k| l.ao[face[k] as usize] * b[k]).sum();
-        let c = shade(n, light, (eye - p).normalize_or_zero(), l.texture.sample(uv), ao, cfg);
         for k in 0..3 {
             // Display gamma.
-            rgb.data[3 * i + k] = (c[k].clamp(0.0, 1.0).powf(1.0 / 2.2) * 255.0).round() as u8;
+            rgb.data[3 * i + k] = (linear[i][k].powf(1.0 / 2.2) * 255.0).round() as u8;
         }
-        labels.data[i] = l.face_labels[f];
+        if frags.mesh[i] != NO_HIT {
+            labels.data[i] = layers[frags.mesh[i] as usize].face_labels[frags.face[i] as usize];
+        }
     }
     View { rgb, labels, frags }
 }

@@ -71,6 +71,11 @@ pub struct RendererConfig {
     /// Background colour, one value per texture channel, in the textures' units.
     #[config(default = "vec![0.0, 0.0, 0.0]")]
     pub background: Vec<f32>,
+    /// Samples per pixel side: drawn at `n ×` the cameras' resolution, then each pixel the mean
+    /// of its `n × n` samples (a camera's pixel integrates over its area; the texture is then
+    /// filtered over the pixel too). 1 draws at the cameras' resolution.
+    #[config(default = 1)]
+    pub supersample: usize,
 }
 
 impl RendererConfig {
@@ -112,6 +117,13 @@ pub struct Rendered {
     pub coverage: Tensor<4>,
     /// Body, then clothing when it was drawn.
     pub layers: Vec<LayerImage>,
+}
+
+/// `[B, C, n H, n W]` → `[B, C, H, W]`: each pixel the mean of its `n × n` block.
+fn box_filter(x: Tensor<4>, n: usize) -> Tensor<4> {
+    let [b, c, hn, wn] = x.dims();
+    let (h, w) = (hn / n, wn / n);
+    x.reshape([b * c * h, n, w, n]).mean_dim(3).mean_dim(1).reshape([b, c, h, w])
 }
 
 /// `(b − a) × (p − a)` of `[N, 2]` points, `[N, 1]`.
@@ -259,11 +271,26 @@ impl Renderer {
         Rendered { image, coverage, layers }
     }
 
-    /// Both layers (or the body alone) drawn and composited.
+    /// Both layers (or the body alone) drawn and composited (`supersample²` samples per pixel).
     pub fn render(&self, cameras: &[Camera], body: &LayerScene, clothing: Option<&LayerScene>) -> Rendered {
-        let b = self.render_layer(cameras, body);
-        let c = clothing.map(|l| self.render_layer(cameras, l));
-        self.composite(b, c)
+        let n = self.config.supersample.max(1);
+        if n == 1 {
+            let b = self.render_layer(cameras, body);
+            let c = clothing.map(|l| self.render_layer(cameras, l));
+            return self.composite(b, c);
+        }
+        let fine: Vec<Camera> = cameras.iter().map(|c| c.finer(n as u32)).collect();
+        let r = Renderer { config: self.config.clone().with_supersample(1) }.render(&fine, body, clothing);
+        let layers = r
+            .layers
+            .into_iter()
+            .map(|l| {
+                let coverage = box_filter(l.coverage.clone(), n);
+                let depth = box_filter(l.depth * l.coverage, n) / coverage.clone().clamp_min(1e-6);
+                LayerImage { colour: box_filter(l.colour, n), coverage, depth }
+            })
+            .collect();
+        Rendered { image: box_filter(r.image, n), coverage: box_filter(r.coverage, n), layers }
     }
 }
 
