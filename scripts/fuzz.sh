@@ -22,7 +22,8 @@ echo "| reader | cases | seconds | slowest case (s) | peak RSS (MB) | result |"
 echo "|---|---|---|---|---|---|"
 status=0
 for r in "${readers[@]}"; do
-  if out=$("$bin" fuzz "$r" --seconds "$seconds" --found fuzz-found 2>&1); then
+  # The per-case watchdog catches a hung reader; `timeout` bounds the whole run besides.
+  if out=$(timeout $(( ${seconds%.*} + 120 )) "$bin" fuzz "$r" --seconds "$seconds" --found fuzz-found 2>&1); then
     result="no panic, hang or OOM"
   else
     # A reader that aborted the process (an allocation failure) leaves its input in .current/.

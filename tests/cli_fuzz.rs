@@ -27,4 +27,13 @@ fn saved_inputs_replay_cleanly_and_every_reader_survives_a_short_run() {
     let o = bin().args(["fuzz", "nope", "--found", f]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("no reader 'nope'"), "{err}");
+    // A reader that never returns is caught by the per-case watchdog: a finding, its input saved.
+    let o = bin()
+        .args(["fuzz", "obj", "--inject-hang", "--hang-seconds", "0.5", "--seconds", "600", "--found", f])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(out.contains("obj: hung: still running after") && out.contains("input saved to"), "{out}");
+    assert_eq!(std::fs::read_dir(found.path().join("obj")).unwrap().count(), 1);
 }

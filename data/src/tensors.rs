@@ -175,4 +175,35 @@ mod tests {
         assert_eq!(back["b"].to_f32(), vec![0.5, -1.0, 1024.0]);
         assert!(expect(&back, "a", &[4], &p).unwrap_err().to_string().contains("shape [2, 2]"));
     }
+
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        /// A tensor of a random dtype (f32, f16, u8) and shape (rank 0–4, up to 6 per axis).
+        fn tensors() -> impl Strategy<Value = HostTensor> {
+            (prop::collection::vec(0usize..6, 0..4), 0u8..3).prop_flat_map(|(shape, kind)| {
+                let n: usize = shape.iter().product();
+                prop::collection::vec(-1e4f32..1e4, n).prop_map(move |v| match kind {
+                    0 => HostTensor::f32(&shape, &v),
+                    1 => HostTensor::f16(&shape, &v),
+                    _ => HostTensor::u8(&shape, v.iter().map(|x| x.abs() as u8).collect()),
+                })
+            })
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(48))]
+
+            /// Named tensors read back from their safetensors file as written, byte for byte.
+            #[test]
+            fn safetensors_frames_round_trip(map in prop::collection::btree_map("[a-z_.]{1,12}", tensors(), 0..8)) {
+                let dir = tempfile::tempdir().unwrap();
+                let p = dir.path().join("frame.safetensors");
+                write_tensors(&p, &map).unwrap();
+                check_header(&p).unwrap();
+                prop_assert_eq!(read_tensors(&p).unwrap(), map);
+            }
+        }
+    }
 }

@@ -43,7 +43,8 @@ fn ints(v: &[i64]) -> toml::Value {
 #[test]
 fn the_three_configs_parse_with_their_values() {
     let p = ModelConfig::from_toml_str(PAPER).unwrap();
-    assert_eq!((p.pose_dim, p.face_dim, p.grid_size), (94, 60, 32));
+    // The pose follows the bundled cmu_mb rig (3 × 30 non-root joints), as in the other configs.
+    assert_eq!((p.pose_dim, p.face_dim, p.grid_size), (90, 60, 32));
     assert_eq!((p.latent.channels, p.latent.size), (128, 8));
     assert_eq!(p.tcn.widths, vec![128, 128, 256, 512, 1024, 8192]);
     assert_eq!((p.uv_size(Layer::Body), p.uv_size(Layer::Clothing), p.shadow.ao_size), (1024, 1024, 256));

@@ -80,6 +80,7 @@ fn render_held_out(run: &Path, capture: &Path, ds: &Path, out: &Path, force: boo
         window: None,
         depth_falloff_mm: 10.0,
         supersample: 1,
+        no_antialias: false,
         no_images: false,
         no_ceiling: false,
         ceiling_size: None,

@@ -2,7 +2,8 @@
 //! committed assets and configs, and files the project itself writes). Each case mutates a seed
 //! (bit flips, interesting bytes, deleted / duplicated / inserted ranges, truncation, numbers
 //! replaced by extreme ones), writes it to disk and runs the reader on it. A reader may refuse
-//! any input with an error; a panic, a case slower than `--hang-seconds`, or a process whose
+//! any input with an error; a panic, a case slower than `--hang-seconds` (a watchdog thread
+//! catches one that never returns, saves its input and ends the run), or a process whose
 //! peak memory passes `--max-rss-mb` is a finding: the input is saved under `--found` and the
 //! command exits non-zero; a process that dies instead (an allocation failure aborts) leaves its
 //! last input in `--found/.current/<reader>/`. `--replay DIR` runs every saved input (`DIR/<reader>/*`) once — the
@@ -31,8 +32,13 @@ pub struct FuzzArgs {
     /// Run each saved input under DIR/<reader>/ once instead of fuzzing.
     #[arg(long)]
     pub replay: Option<PathBuf>,
+    /// A case running longer is a hang: a finding (one that never returns stops the run there,
+    /// its input saved).
     #[arg(long, default_value_t = 5.0)]
     pub hang_seconds: f64,
+    /// Testing: every case of the chosen readers hangs (never returns), to exercise the watchdog.
+    #[arg(long, hide = true)]
+    pub inject_hang: bool,
     #[arg(long, default_value_t = 4096)]
     pub max_rss_mb: u64,
 }
@@ -392,10 +398,45 @@ fn peak_rss_mb() -> u64 {
 
 static PANIC_AT: std::sync::Mutex<String> = std::sync::Mutex::new(String::new());
 
-/// Runs a reader on one input; `Some(problem)` for a panic or a hang.
-fn case(r: &Reader, path: &Path, hang: Duration) -> Option<String> {
+/// `--inject-hang`.
+static INJECT_HANG: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// The case being run: when it started, its reader and where its input is.
+static RUNNING: std::sync::Mutex<Option<(Instant, &'static str, PathBuf)>> = std::sync::Mutex::new(None);
+
+/// A thread that ends the process when a case runs past `hang` (a reader that never returns
+/// cannot be timed after it returns): the input is saved under `found` as a finding, exit 1.
+fn watchdog(found: PathBuf, hang: Duration) {
+    std::thread::spawn(move || {
+        loop {
+            std::thread::sleep(Duration::from_millis(50));
+            let running = RUNNING.lock().unwrap().clone();
+            if let Some((start, reader, input)) = running.filter(|(s, _, _)| s.elapsed() > hang) {
+                let saved = std::fs::read(&input).ok().and_then(|b| save(&found, reader, &b).ok());
+                println!(
+                    "{reader}: hung: still running after {:.1} s (input saved to {})",
+                    start.elapsed().as_secs_f64(),
+                    saved.map_or("nowhere: unreadable".into(), |p| p.display().to_string())
+                );
+                std::process::exit(1);
+            }
+        }
+    });
+}
+
+/// Runs a reader on one input (`input`: the file that holds it, `path`: what the reader reads);
+/// `Some(problem)` for a panic or a slow case (a case past `hang` that never returns ends the
+/// process from [`watchdog`]).
+fn case(r: &Reader, path: &Path, input: &Path, hang: Duration) -> Option<String> {
     let t = Instant::now();
+    *RUNNING.lock().unwrap() = Some((t, r.name, input.to_path_buf()));
+    if INJECT_HANG.load(std::sync::atomic::Ordering::Relaxed) {
+        loop {
+            std::thread::park();
+        }
+    }
     let outcome = catch_unwind(AssertUnwindSafe(|| (r.run)(path)));
+    *RUNNING.lock().unwrap() = None;
     let took = t.elapsed();
     match outcome {
         Err(p) => {
@@ -450,6 +491,8 @@ fn fuzz(a: &FuzzArgs, work: &Path) -> anyhow::Result<()> {
         }
     }));
     let hang = Duration::from_secs_f64(a.hang_seconds);
+    watchdog(a.found.clone(), hang);
+    INJECT_HANG.store(a.inject_hang, std::sync::atomic::Ordering::Relaxed);
     let mut findings = 0;
     for r in chosen {
         // The case's file lies under `--found`: after a crash that no unwinding catches (an
@@ -468,7 +511,7 @@ fn fuzz(a: &FuzzArgs, work: &Path) -> anyhow::Result<()> {
                 .unwrap_or_default();
             for input in &inputs {
                 std::fs::write(&path, read(input)?)?;
-                if let Some(problem) = case(r, &target, hang) {
+                if let Some(problem) = case(r, &target, &path, hang) {
                     println!("{} {}: {problem}", r.name, input.display());
                     findings += 1;
                 }
@@ -485,7 +528,7 @@ fn fuzz(a: &FuzzArgs, work: &Path) -> anyhow::Result<()> {
             let input = mutate(seed, &mut rng);
             std::fs::write(&path, &input)?;
             let t = Instant::now();
-            let problem = case(r, &target, hang);
+            let problem = case(r, &target, &path, hang);
             slowest = slowest.max(t.elapsed());
             cases += 1;
             if let Some(problem) = problem {

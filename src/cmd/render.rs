@@ -32,6 +32,10 @@ pub struct RenderArgs {
     /// pixel integrates over its area; match the capture's `render.supersample`).
     #[arg(long, default_value_t = 1)]
     pub supersample: usize,
+    /// Hard silhouettes (one sample per pixel centre, as the synthetic camera's at
+    /// `render.supersample = 1`) instead of the antialiased ones.
+    #[arg(long)]
+    pub no_antialias: bool,
     /// Write only the report, no per-view images.
     #[arg(long)]
     pub no_images: bool,
@@ -59,7 +63,8 @@ pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
         cameras,
         driver: a.driver,
         window: a.window,
-        renderer: RendererConfig::new().with_depth_falloff_mm(a.depth_falloff_mm).with_supersample(a.supersample),
+        renderer: RendererConfig::new().with_depth_falloff_mm(a.depth_falloff_mm).with_supersample(a.supersample)
+            .with_antialias(!a.no_antialias),
         images: !a.no_images,
         ceiling: !a.no_ceiling,
         ceiling_size: a.ceiling_size,

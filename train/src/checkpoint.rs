@@ -268,4 +268,38 @@ mod tests {
         // A run without checkpoints has nothing to resume, and that is no error.
         assert!(latest_intact(tempfile::tempdir().unwrap().path(), "h").unwrap().is_none());
     }
+
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(32))]
+
+            /// A checkpoint reads back as written: the state (every loss to the bit, so that a
+            /// resumed run's explosion detector sees the same window), the records byte for byte,
+            /// and a manifest that verifies.
+            #[test]
+            fn a_checkpoint_reads_back_as_written(
+                iteration in 0usize..1_000_000, seed in any::<u64>(), epoch_len in 1usize..100_000,
+                losses in prop::collection::vec(any::<f64>().prop_filter("finite", |x| x.is_finite()), 0..60),
+                hash in "[0-9a-f]{64}", record in prop::collection::vec(any::<u8>(), 0..5000),
+            ) {
+                let run = tempfile::tempdir().unwrap();
+                let state = TrainState { iteration, seed, epoch_len, recent_losses: losses, config_hash: hash.clone() };
+                let dir = save(run.path(), &state, "{\"k\": 1}", 3, |d| {
+                    std::fs::write(d.join("model.bpk"), &record).map_err(|e| e.to_string())
+                })
+                .unwrap();
+                verify(&dir).unwrap();
+                let back = read_state(&dir, &hash).unwrap();
+                prop_assert_eq!(back.recent_losses.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                    state.recent_losses.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+                prop_assert_eq!(back, state);
+                prop_assert_eq!(std::fs::read(dir.join("model.bpk")).unwrap(), record);
+                let (it, latest_dir, _) = latest_intact(run.path(), &hash).unwrap().unwrap();
+                prop_assert_eq!((it, latest_dir), (iteration, dir));
+            }
+        }
+    }
 }

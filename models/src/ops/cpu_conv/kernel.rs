@@ -527,4 +527,82 @@ mod tests {
             assert!((0..n).all(|i| (gb[i] - (r[i] + r[n + i])).abs() <= 1e-6));
         }
     }
+
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        /// A convolution shape the kernels accept: groups, strides, paddings, 1×1 to 5×5, odd
+        /// and even sizes.
+        fn shapes() -> impl Strategy<Value = ConvShape> {
+            (1usize..=2, 1usize..=3, 1usize..=3, 1usize..=3, prop_oneof![Just(1usize), Just(3), Just(5)], 1usize..=2)
+                .prop_flat_map(|(batch, groups, cig, cog, k, stride)| {
+                    (Just((batch, groups, cig, cog, k, stride)), 0..=k / 2 + 1, 1usize..=11, 1usize..=11)
+                })
+                .prop_filter_map("too small for the kernel", |((b, g, cig, cog, k, st), p, h, w)| {
+                    (h + 2 * p >= k && w + 2 * p >= k)
+                        .then(|| ConvShape::new([b, g * cig, h, w], [g * cog, cig, k, k], st, p, g))
+                })
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(64))]
+
+            /// The AVX2 `a · bᵀ` against the scalar dot products over random sizes (block edges,
+            /// column tails, more than one column pass), row strides and unaligned starts.
+            #[test]
+            fn gemm_nt_matches_the_scalar_reference(
+                m in 0usize..20, n in 0usize..20, k in 0usize..2200,
+                pad in (0usize..9, 0usize..9), offset in (0usize..8, 0usize..8), seed in 0u32..1000,
+            ) {
+                let (lda, ldb) = (k + pad.0, k + pad.1);
+                let a = vals(offset.0 + m * lda, seed);
+                let b = vals(offset.1 + n * ldb, seed + 1);
+                let (a, b) = (&a[offset.0..], &b[offset.1..]);
+                let mut fast = vals(m * n, seed + 2);
+                let mut want = fast.clone();
+                gemm_nt([m, n, k], a, lda, b, ldb, &mut fast);
+                gemm_nt_body([m, n, k], a, lda, b, ldb, &mut want);
+                let e = fast.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+                prop_assert!(e <= 1e-5 * (k.max(1) as f32).sqrt(), "{m}×{n}×{k} strides {lda}, {ldb}: {e}");
+            }
+
+            /// The fused forward against the definition, with and without the LeakyReLU.
+            #[test]
+            fn forward_matches_the_definition(s in shapes(), seed in 0u32..1000, leaky in any::<bool>()) {
+                let x = vals(s.batch * s.channels * s.height * s.width, seed);
+                let w = vals(s.out_channels * s.cig() * s.kernel * s.kernel, seed + 1);
+                let bias = vals(s.out_channels * s.n(), seed + 2);
+                let slope = if leaky { 0.2 } else { 1.0 };
+                let (a, b) = (forward(&s, &x, &w, &bias, slope), direct(&s, &x, &w, &bias, slope));
+                let e = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+                prop_assert!(e <= 1e-5 * (s.cig() * s.kernel * s.kernel) as f32, "{s:?}: {e}");
+            }
+
+            /// The backward is the adjoint of the (linear) forward for the input and the weight,
+            /// and the bias gradient the output gradient summed over the batch.
+            #[test]
+            fn backward_is_the_adjoint_of_the_forward(s in shapes(), seed in 0u32..1000) {
+                let x = vals(s.batch * s.channels * s.height * s.width, seed);
+                let w = vals(s.out_channels * s.cig() * s.kernel * s.kernel, seed + 1);
+                let zero = vec![0.0; s.out_channels * s.n()];
+                let r = vals(s.batch * s.out_channels * s.n(), seed + 2);
+                let (dx, dw) = (vals(x.len(), seed + 3), vals(w.len(), seed + 4));
+                let y = forward(&s, &x, &w, &zero, 1.0);
+                let g = backward(&s, &x, &w, &y, &r, 1.0, [true, true, true]);
+                let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(p, q)| (p * q) as f64).sum::<f64>();
+                let ly_x = dot(&r, &forward(&s, &dx, &w, &zero, 1.0));
+                let ly_w = dot(&r, &forward(&s, &x, &dw, &zero, 1.0));
+                let scale = (r.len() * s.cig() * s.kernel * s.kernel) as f64;
+                prop_assert!((dot(g.x.as_ref().unwrap(), &dx) - ly_x).abs() <= 1e-5 * scale, "{s:?} input");
+                prop_assert!((dot(g.weight.as_ref().unwrap(), &dw) - ly_w).abs() <= 1e-5 * scale, "{s:?} weight");
+                let n = s.out_channels * s.n();
+                let gb = g.bias.unwrap();
+                for i in 0..n {
+                    let want: f32 = (0..s.batch).map(|b| r[b * n + i]).sum();
+                    prop_assert!((gb[i] - want).abs() <= 1e-5, "{s:?} bias");
+                }
+            }
+        }
+    }
 }
