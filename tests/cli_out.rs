@@ -67,6 +67,16 @@ fn a_users_folder_survives_every_command_and_inputs_and_the_current_folder_are_r
         assert_eq!(std::fs::read_dir(&mine).unwrap().count(), 2, "{args:?} added to the folder");
         assert!(!d.join("mywork.partial").exists(), "{args:?}");
     }
+    // Single-file outputs: a user's file is not a GLB or a viewer page.
+    let thesis = s(&mine.join("thesis.tex"));
+    refused(&strs(&["export", "--run", &run, "--out", &thesis]), &mine.join("thesis.tex"), &["--force"]);
+    let glb = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/glb/triangle.glb");
+    refused(&strs(&["view", &s(&glb), "--out", &thesis]), &mine.join("thesis.tex"), &["--force"]);
+    refused(&strs(&["view", &s(&glb), "--out", &m]), &mine, &["is a folder"]);
+    assert_eq!(std::fs::read_to_string(mine.join("thesis.tex")).unwrap(), "years of work");
+    let page = d.join("a.html");
+    ok(bin().args(["view", &s(&glb), "--out", &s(&page)]));
+    ok(bin().args(["view", &s(&glb), "--out", &s(&page)])); // its own earlier page: replaced
     // Another command's output is not this one's.
     refused(&strs(&["dataset", "--capture", &c, "--from-gt", "--out", &c]), &cap, &["input"]);
     refused(&strs(&["register", "--capture", &s(&ds), "--out", &s(&ds)]), &ds, &["input"]);

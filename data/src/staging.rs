@@ -208,6 +208,28 @@ pub fn write_folder<T>(
     Ok(value)
 }
 
+/// For a command whose output is one file (`export --out A.glb`, `view --out A.html`): an
+/// existing `path` is replaced only when `is_own` recognises it as this command's earlier
+/// output, or with `--force`; never when it is a folder.
+pub fn check_file_replaceable(path: &Path, command: &str, force: bool, is_own: impl Fn(&[u8]) -> bool) -> Result<()> {
+    match std::fs::symlink_metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(DataError::io(path, e)),
+        Ok(m) if m.is_dir() => Err(DataError::invalid(path, "is a folder; name a file")),
+        Ok(_) if force => Ok(()),
+        Ok(_) => {
+            let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+            if is_own(&bytes) {
+                return Ok(());
+            }
+            Err(DataError::invalid(
+                path,
+                format!("exists and is not an earlier output of `twolayer {command}`; pass --force to replace it, or choose another path"),
+            ))
+        }
+    }
+}
+
 /// For a command that adds files to its folder instead of replacing it (`animate`, `pose`,
 /// `demo`, …): the same check, then the folder created and stamped.
 pub fn claim_folder(out: &OutputPath, command: &str, inputs: &[&Path]) -> Result<()> {

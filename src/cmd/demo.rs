@@ -168,7 +168,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         force: a.force,
         device: ::train::backend::Backend::Flex,
     })?;
-    super::export::view(super::export::ViewArgs { glb: glb.clone(), out: None, serve: None })?;
+    super::export::view(super::export::ViewArgs { glb: glb.clone(), out: None, serve: None, force: a.force })?;
     step("render: textured renders of held-out frames into every capture camera");
     let renders = a.out.join("renders");
     let rendered = render_held_out(&run, &capture, &ds, &renders, a.force)?;

@@ -35,7 +35,8 @@ pub struct ExportArgs {
     /// Also write per frame and layer OBJ + MTL + PNG into this folder (default: none).
     #[arg(long)]
     pub obj: Option<PathBuf>,
-    /// Write into --obj even when it holds files that are not an earlier export's.
+    /// Replace --out and write into --obj even when they hold files that are not an earlier
+    /// export's.
     #[arg(long)]
     pub force: bool,
     #[arg(long, default_value = "flex")]
@@ -48,6 +49,8 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
     }
     let device = a.device.device().map_err(anyhow::Error::msg)?;
     let bvh = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
+    let own_glb = |b: &[u8]| geometry::gltf::Glb::parse(b, &a.out).is_ok();
+    data::staging::check_file_replaceable(&a.out, "export", a.force, own_glb)?;
     if let Some(dir) = &a.obj {
         data::staging::claim_folder(&data::staging::OutputPath::new(dir, a.force), "export", &[&a.run])?;
     }
@@ -87,7 +90,13 @@ pub struct ViewArgs {
     /// Also serve the page on 127.0.0.1:PORT until interrupted.
     #[arg(long)]
     pub serve: Option<u16>,
+    /// Replace --out even when it is not an earlier viewer page.
+    #[arg(long)]
+    pub force: bool,
 }
+
+/// What every viewer page starts its title with (how `view` knows its own earlier page).
+const PAGE_TITLE: &str = "<title>twolayer avatar — ";
 
 const PAGE: &str = include_str!("../../viewer/page.html");
 const BUNDLE: &str = include_str!("../../viewer/dist/viewer.bundle.js");
@@ -116,6 +125,8 @@ pub fn view(a: ViewArgs) -> anyhow::Result<()> {
     if !parent.is_dir() {
         anyhow::bail!("{}: the output's folder {} does not exist", out.display(), parent.display());
     }
+    let own_page = |b: &[u8]| b.windows(PAGE_TITLE.len()).any(|w| w == PAGE_TITLE.as_bytes());
+    data::staging::check_file_replaceable(&out, "view", a.force, own_page)?;
     let title = a.glb.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let html = page(&bytes, &title);
     geometry::io::write_atomic(&out, html.as_bytes())?;
