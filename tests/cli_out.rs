@@ -130,3 +130,39 @@ fn a_full_disk_names_the_file_and_leaves_the_earlier_output_whole() {
     let left: Vec<_> = std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name()).collect();
     assert_eq!(left.len(), 2, "nothing but the config and the capture: {left:?}");
 }
+
+#[test]
+fn an_idle_client_does_not_block_the_viewer_server() {
+    use std::io::{Read, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let glb = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/glb/triangle.glb");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut child = bin()
+        .args(["view", &s(&glb), "--out", &s(&dir.path().join("a.html")), "--serve", &port.to_string()])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t = std::time::Instant::now();
+    let idle = loop {
+        match std::net::TcpStream::connect(("127.0.0.1", port)) {
+            Ok(c) => break c,
+            Err(_) if t.elapsed().as_secs() < 60 => std::thread::sleep(std::time::Duration::from_millis(50)),
+            Err(e) => panic!("the server never listened: {e}"),
+        }
+    };
+    // The idle client sends nothing; a second one is answered at once, long before its timeout.
+    let asked = std::time::Instant::now();
+    let mut c = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+    c.set_read_timeout(Some(std::time::Duration::from_secs(8))).unwrap();
+    c.write_all(b"GET / HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    let mut page = Vec::new();
+    let got = c.read_to_end(&mut page);
+    let waited = asked.elapsed();
+    child.kill().unwrap();
+    child.wait().unwrap();
+    drop(idle);
+    got.unwrap();
+    let text = String::from_utf8_lossy(&page);
+    assert!(text.starts_with("HTTP/1.1 200 OK") && text.contains("twolayer avatar"), "{}", &text[..text.len().min(200)]);
+    assert!(waited.as_secs_f64() < 5.0, "answered after {waited:?} beside an idle client");
+}

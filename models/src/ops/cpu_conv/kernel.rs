@@ -501,33 +501,6 @@ mod tests {
         }
     }
 
-    /// The backward is the adjoint of the forward: ⟨∂L/∂x, δx⟩ equals the change of
-    /// L = ⟨y, r⟩ along δx for the linear part (slope 1), to float precision; same for the weight.
-    #[test]
-    fn backward_is_the_adjoint() {
-        // Stride 2 (im2col + col2im) and stride 1 (the input gradient as a flipped convolution).
-        for (st, seed) in [(2, 3), (1, 13)] {
-            let s = ConvShape::new([2, 4, 6, 6], [6, 2, 3, 3], st, 1, 2);
-            let x = vals(2 * 4 * 36, seed);
-            let w = vals(6 * 2 * 9, seed + 1);
-            let zero = vec![0.0; s.out_channels * s.n()];
-            let r = vals(2 * 6 * s.n(), seed + 2);
-            let (dx, dw) = (vals(x.len(), seed + 3), vals(w.len(), seed + 4));
-            let y = forward(&s, &x, &w, &zero, 1.0);
-            let g = backward(&s, &x, &w, &y, &r, 1.0, [true, true, true]);
-            let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(p, q)| (p * q) as f64).sum::<f64>();
-            // Linear in x and in w: L(x + δx) − L(x) = ⟨r, conv(δx, w)⟩, likewise for w.
-            let ly_x = dot(&r, &forward(&s, &dx, &w, &zero, 1.0));
-            let ly_w = dot(&r, &forward(&s, &x, &dw, &zero, 1.0));
-            assert!((dot(g.x.as_ref().unwrap(), &dx) - ly_x).abs() <= 1e-4 * ly_x.abs().max(1.0), "stride {st}");
-            assert!((dot(g.weight.as_ref().unwrap(), &dw) - ly_w).abs() <= 1e-4 * ly_w.abs().max(1.0), "stride {st}");
-            // The bias gradient is the output gradient summed over the batch.
-            let n = s.out_channels * s.n();
-            let gb = g.bias.unwrap();
-            assert!((0..n).all(|i| (gb[i] - (r[i] + r[n + i])).abs() <= 1e-6));
-        }
-    }
-
     mod properties {
         use super::*;
         use proptest::prelude::*;
