@@ -86,6 +86,10 @@ fn a_users_folder_survives_every_command_and_inputs_and_the_current_folder_are_r
         refused(&strs(&["dataset", "--capture", &c, "--from-gt", "--force", "--out", &s(out)]), out, &["input"]);
         refused(&strs(&["align", "--run", &run, "--capture", &c, "--force", "--out", &s(out)]), out, &["input"]);
     }
+    // The run itself (an input of render and align), even with --force.
+    for cmd in ["render", "align"] {
+        refused(&strs(&[cmd, "--run", &run, "--capture", &c, "--force", "--out", &run]), Path::new(&run), &["input"]);
+    }
     assert!(cap.join("capture.json").is_file() && ds.join("manifest.json").is_file());
     // The current folder (the tests run in the repository root), even with --force.
     for out in [".", "./", ".."] {
@@ -163,6 +167,10 @@ fn an_idle_client_does_not_block_the_viewer_server() {
     drop(idle);
     got.unwrap();
     let text = String::from_utf8_lossy(&page);
-    assert!(text.starts_with("HTTP/1.1 200 OK") && text.contains("twolayer avatar"), "{}", &text[..text.len().min(200)]);
+    assert!(
+        text.starts_with("HTTP/1.1 200 OK") && text.contains("twolayer avatar"),
+        "{}",
+        &text[..text.len().min(200)]
+    );
     assert!(waited.as_secs_f64() < 5.0, "answered after {waited:?} beside an idle client");
 }

@@ -224,7 +224,9 @@ pub fn check_file_replaceable(path: &Path, command: &str, force: bool, is_own: i
             }
             Err(DataError::invalid(
                 path,
-                format!("exists and is not an earlier output of `twolayer {command}`; pass --force to replace it, or choose another path"),
+                format!(
+                    "exists and is not an earlier output of `twolayer {command}`; pass --force to replace it, or choose another path"
+                ),
             ))
         }
     }

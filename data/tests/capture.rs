@@ -499,7 +499,8 @@ fn broken_capture_folders_give_clear_errors() {
     v[0][1] = serde_json::json!(1e39);
     std::fs::write(&k3, v.to_string()).unwrap();
     let e = cap.read_keypoints3d(1).unwrap_err().to_string();
-    assert!(e.contains("000001.json") && e.contains("not finite"), "{e}");
+    // Refused as it is read (serde_json with float_roundtrip: an f32 past its range).
+    assert!(e.contains("000001.json") && e.contains("number out of range"), "{e}");
     let k2 = cap.keypoints2d_path(2);
     let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&k2).unwrap()).unwrap();
     v["cam03"].as_array_mut().unwrap().pop();

@@ -18,7 +18,12 @@ fn meshes() -> impl Strategy<Value = (Vec<Vec3>, Vec<[u32; 3]>, Vec<Vec2>, Vec<[
         let uvs = prop::collection::vec(prop::array::uniform2(0.0f32..1.0), t);
         let face_uvs = prop::collection::vec(prop::array::uniform3(0..t as u32), f);
         (p, faces, uvs, face_uvs).prop_map(|(p, faces, uvs, face_uvs)| {
-            (p.into_iter().map(Vec3::from_array).collect(), faces, uvs.into_iter().map(Vec2::from_array).collect(), face_uvs)
+            (
+                p.into_iter().map(Vec3::from_array).collect(),
+                faces,
+                uvs.into_iter().map(Vec2::from_array).collect(),
+                face_uvs,
+            )
         })
     })
 }

@@ -128,19 +128,18 @@ fn paper_sub_networks_at_batch_one() {
     let code = enc
         .forward(randn([1, 3, 1024, 1024], 10.0, &mut rng, &device), randn([1, 3, 1024, 1024], 1.0, &mut rng, &device));
     assert_eq!(code.mu.dims(), [1, 128, 8, 8]);
-    // The paper's pose vector has 94 values, the bundled rig gives 90: unlocalised (all-ones)
-    // masks stand in for this shape check only.
-    let g = c.grid_size;
+    // Unlocalised (all-ones) masks stand in for the rig's, for this shape check only.
+    let (g, p) = (c.grid_size, c.pose_dim);
     let ones = ConditioningMasks {
         grid: g,
-        pose_dim: 94,
+        pose_dim: p,
         face_dim: 60,
-        pose: vec![1.0; 94 * g * g],
+        pose: vec![1.0; p * g * g],
         face: vec![1.0; 60 * g * g],
     };
     let bd = c.body_decoder();
     let cond = bd.init_conditioning(&ones, &device);
-    let x = cond.forward(randn([1, 94], 0.3, &mut rng, &device), randn([1, 60], 1.0, &mut rng, &device), None);
+    let x = cond.forward(randn([1, p], 0.3, &mut rng, &device), randn([1, 60], 1.0, &mut rng, &device), None);
     assert_eq!(x.dims(), [1, 256, 32, 32]);
     let cd = c.clothing_decoder().init_conditioning(&device);
     assert_eq!(cd.forward(code.mu).dims(), [1, 256, 32, 32]);

@@ -63,7 +63,9 @@ pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
         cameras,
         driver: a.driver,
         window: a.window,
-        renderer: RendererConfig::new().with_depth_falloff_mm(a.depth_falloff_mm).with_supersample(a.supersample)
+        renderer: RendererConfig::new()
+            .with_depth_falloff_mm(a.depth_falloff_mm)
+            .with_supersample(a.supersample)
             .with_antialias(!a.no_antialias),
         images: !a.no_images,
         ceiling: !a.no_ceiling,
