@@ -128,8 +128,8 @@ fn remove_own(dir: &Path, command: &str) -> Result<()> {
         return Ok(());
     }
     let mut names = std::fs::read_dir(dir).map_err(|e| DataError::io(dir, e))?;
-    let only_stamp = names
-        .all(|e| e.is_ok_and(|e| e.file_name().to_string_lossy().trim_start_matches('.').starts_with(&STAMP[1..])));
+    // The stamp, or `write_atomic`'s temporary file of it (`..twolayer-output.<pid>.tmp`).
+    let only_stamp = names.all(|e| e.is_ok_and(|e| e.file_name().to_string_lossy().contains(&STAMP[1..])));
     if !only_stamp && stamp_of(dir).as_deref() != Some(command) {
         return Err(DataError::invalid(
             dir,

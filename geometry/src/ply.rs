@@ -168,7 +168,7 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
     let header_lines = bytes[..body_start].iter().filter(|&&b| b == b'\n').count();
     let mut items_before = 0usize;
     let mut face_start = 0usize;
-    let mut face_item = Vec::new(); // the face item (counted over all elements) of each triangle
+    let mut face_item = Vec::new(); // the face item of each triangle
     for e in &elements {
         let is_vertex = e.name == "vertex";
         let is_face = e.name == "face";
@@ -223,7 +223,7 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
                             }
                             for j in 1..n - 1 {
                                 out.faces.push([poly[0], poly[j], poly[j + 1]]);
-                                face_item.push(item + items_before);
+                                face_item.push(item);
                             }
                         }
                     }
@@ -251,7 +251,7 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
     let nv = out.positions.len() as u32;
     if let Some(k) = out.faces.iter().position(|f| f.iter().any(|&i| i >= nv)) {
         let f = out.faces[k];
-        let at = item_at("face", face_item[k] - face_start, face_start, header_lines, binary);
+        let at = item_at("face", face_item[k], face_start, header_lines, binary);
         return Err(GeometryError::invalid(path, format!("{at}: {f:?} indexes past the {nv} vertices")));
     }
     Ok(out)

@@ -10,7 +10,6 @@ use super::render::shade;
 use super::texture::Texture;
 use crate::capture::{Capture, read_json};
 use crate::error::{DataError, Result};
-use crate::image::Image8;
 use crate::registered::RegisteredSequence;
 use geometry::Vec3;
 use geometry::camera::Camera;
@@ -37,15 +36,6 @@ pub struct TrueFrame {
     pub textures: [Vec<f32>; 2],
 }
 
-fn read_texture(path: &std::path::Path) -> Result<Texture> {
-    let im = Image8::read(path)?.into_rgb();
-    if im.width != im.height {
-        return Err(DataError::invalid(path, format!("a {}×{} texture is not square", im.width, im.height)));
-    }
-    let data = im.data.chunks(3).map(|c| Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32) / 255.0).collect();
-    Ok(Texture { size: im.width, data })
-}
-
 impl TrueAppearance {
     /// `None` when the capture has no ground truth (a real capture).
     pub fn open(capture: &Capture, size: usize) -> Result<Option<TrueAppearance>> {
@@ -55,7 +45,8 @@ impl TrueAppearance {
         }
         let config: SynthConfig = read_json(&gt.join("synth.json"))?;
         let truth = RegisteredSequence::open(&gt)?;
-        let textures = [read_texture(&gt.join("textures/body.png"))?, read_texture(&gt.join("textures/garment.png"))?];
+        let textures =
+            [Texture::read(&gt.join("textures/body.png"))?, Texture::read(&gt.join("textures/garment.png"))?];
         let map = |t: &crate::registered::Template| {
             UvMapping::new(&t.mesh.faces, t.mesh.num_vertices(), &t.uv, size, size).map_err(DataError::from)
         };

@@ -31,6 +31,16 @@ impl Texture {
         t(x0, y0).lerp(t(x1, y0), fx).lerp(t(x0, y1).lerp(t(x1, y1), fx), fy)
     }
 
+    /// A texture [`Texture::to_image`] wrote (square, 8-bit; back to 0–1).
+    pub fn read(path: &Path) -> Result<Texture> {
+        let im = Image8::read(path)?.into_rgb();
+        if im.width != im.height {
+            return Err(DataError::invalid(path, format!("a {}×{} texture is not square", im.width, im.height)));
+        }
+        let data = im.data.chunks(3).map(|c| Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32) / 255.0).collect();
+        Ok(Texture { size: im.width, data })
+    }
+
     pub fn to_image(&self) -> Image8 {
         let mut im = Image8::new(self.size, self.size, 3);
         for (i, c) in self.data.iter().enumerate() {
