@@ -63,7 +63,7 @@ fn the_single_layer_baseline_trains_and_compare_scores_both_against_the_truth() 
         ok(bin().args(["train-tcn", "--run", &s(&run), "--iterations", "10", "--quiet"]));
     }
     let header = std::fs::read_to_string(d.join("one/metrics.csv")).unwrap();
-    assert!(header.starts_with("iteration,total,geometry,laplacian,texture,kl,seconds"), "{header}");
+    assert!(header.starts_with("iteration,total,geometry,laplacian,texture,kl,validation,seconds"), "{header}");
 
     let out = d.join("cmp");
     let runs = [s(&d.join("two")), s(&d.join("one"))];

@@ -12,7 +12,9 @@
 //! [model.masks]      # weight_threshold, dilation, cell_threshold, face_joints
 //! [model.body]       # uv_size, use_latent, pose_channels, face_channels, encoder_channels,
 //!                    # noise_std, channels, view_size, view_features, view_channels,
-//!                    # geometry_unit_mm, texture_unit, residual_scale
+//!                    # geometry_unit_mm, texture_unit, residual_scale; optional: texture_size
+//!                    # (default uv_size) and texture_channels (log2(texture_size / uv_size)
+//!                    # entries: the texture branch's widths past the geometry)
 //! [model.clothing]   # the same minus use_latent / pose_channels / face_channels (one `LayerSection`)
 //! [model.shadow]     # ao_size, channels
 //! [model.tcn]        # widths, kernel_size
@@ -56,7 +58,14 @@ pub struct LatentConfig {
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LayerSection {
+    /// The geometry map's size (and the textures' unless `texture_size` is set).
     pub uv_size: usize,
+    /// The texture's size (`uv_size · 2^k`); absent: `uv_size`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub texture_size: Option<usize>,
+    /// The texture branch's widths from `2 · uv_size` to `texture_size`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub texture_channels: Vec<usize>,
     /// The clothing's always; the body's only with `use_latent`.
     pub encoder_channels: Vec<usize>,
     pub noise_std: f64,
@@ -333,6 +342,21 @@ impl ModelConfig {
                 return bad(&key("noise_std"), format!("must be a non-negative number, is {}", s.noise_std));
             }
             widths(&key("channels"), &s.channels, log2(uv / g) + 1, format!("log2(uv_size {uv} / grid_size {g}) + 1"))?;
+            let t = s.texture_size.unwrap_or(uv);
+            if !pow2(t) || t < uv {
+                return bad(
+                    &key("texture_size"),
+                    format!("{t} is not uv_size {uv} × a power of two (the texture branch doubles from the geometry's size)"),
+                );
+            }
+            if log2(t / uv) > 0 || !s.texture_channels.is_empty() {
+                widths(
+                    &key("texture_channels"),
+                    &s.texture_channels,
+                    log2(t / uv),
+                    format!("log2(texture_size {t} / uv_size {uv})"),
+                )?;
+            }
             let v = s.view_size;
             if !pow2(v) || v < g || v > uv {
                 return bad(
@@ -344,8 +368,8 @@ impl ModelConfig {
             widths(
                 &key("view_channels"),
                 &s.view_channels,
-                log2(uv / v) + 1,
-                format!("log2(uv_size {uv} / view_size {v}) + 1"),
+                log2(t / v) + 1,
+                format!("log2(texture_size {t} / view_size {v}) + 1"),
             )?;
             positive_f(&key("geometry_unit_mm"), s.geometry_unit_mm)?;
             positive_f(&key("texture_unit"), s.texture_unit)?;
@@ -355,6 +379,8 @@ impl ModelConfig {
             let (b, c) = (&self.body.layer, &self.clothing);
             let differ = [
                 ("uv_size", b.uv_size != c.uv_size),
+                ("texture_size", b.texture_size.unwrap_or(b.uv_size) != c.texture_size.unwrap_or(c.uv_size)),
+                ("texture_channels", b.texture_channels != c.texture_channels),
                 ("channels", b.channels != c.channels),
                 ("view_size", b.view_size != c.view_size),
                 ("view_features", b.view_features != c.view_features),
@@ -424,8 +450,15 @@ impl ModelConfig {
         derive_seed(self.seed, component)
     }
 
+    /// The layer's geometry map size.
     pub fn uv_size(&self, layer: Layer) -> usize {
         self.layer(layer).1.uv_size
+    }
+
+    /// The layer's texture size (its decoded textures, shadow and the dataset's unwrapped photos).
+    pub fn texture_size(&self, layer: Layer) -> usize {
+        let s = self.layer(layer).1;
+        s.texture_size.unwrap_or(s.uv_size)
     }
 
     /// The longest pose window the temporal CNN accepts (`2^blocks`).
@@ -446,6 +479,8 @@ impl ModelConfig {
             s.residual_scale,
         )
         .with_view_features(s.view_features)
+        .with_texture_size(s.texture_size)
+        .with_texture_channels(s.texture_channels.clone())
         .with_seed(self.seed_of(if layer == Layer::Body { 10 } else { 20 }))
     }
 
@@ -485,7 +520,7 @@ impl ModelConfig {
     }
 
     pub fn shadow(&self, layer: Layer) -> ShadowUNetConfig {
-        ShadowUNetConfig::new(self.shadow.ao_size, self.layer(layer).1.uv_size, self.shadow.channels.clone())
+        ShadowUNetConfig::new(self.shadow.ao_size, self.texture_size(layer), self.shadow.channels.clone())
             .with_seed(self.seed_of(if layer == Layer::Body { 13 } else { 23 }))
     }
 

@@ -14,8 +14,9 @@ pub struct NetworkSummary {
     pub outputs: Vec<(String, Vec<usize>)>,
 }
 
-fn maps(s: usize) -> Vec<(String, Vec<usize>)> {
-    vec![("geometry".into(), vec![3, s, s]), ("texture".into(), vec![3, s, s]), ("residual".into(), vec![3, s, s])]
+/// A decoder's maps: geometry at `s`, both textures at `t`.
+fn maps(s: usize, t: usize) -> Vec<(String, Vec<usize>)> {
+    vec![("geometry".into(), vec![3, s, s]), ("texture".into(), vec![3, t, t]), ("residual".into(), vec![3, t, t])]
 }
 
 /// Summaries of every network of the config.
@@ -23,20 +24,21 @@ pub fn summaries(config: &ModelConfig) -> Vec<NetworkSummary> {
     let (p, f) = (config.pose_dim, config.face_dim);
     let (lc, ls) = (config.latent.channels, config.latent.size);
     let (sb, sc) = (config.uv_size(Layer::Body), config.uv_size(Layer::Clothing));
+    let (tb, tc) = (config.texture_size(Layer::Body), config.texture_size(Layer::Clothing));
     let a = config.shadow.ao_size;
     let latent = || vec![lc, ls, ls];
     let mut out = Vec::new();
     let mut body_inputs =
-        vec![("pose".to_string(), vec![p]), ("face".into(), vec![f]), ("rays".into(), vec![3, sb, sb])];
+        vec![("pose".to_string(), vec![p]), ("face".into(), vec![f]), ("rays".into(), vec![3, tb, tb])];
     if config.body.use_latent {
         body_inputs.push(("geometry".into(), vec![3, sb, sb]));
-        body_inputs.push(("texture".into(), vec![3, sb, sb]));
+        body_inputs.push(("texture".into(), vec![3, tb, tb]));
     }
     out.push(NetworkSummary {
         name: "body network".into(),
         params: config.body_network().num_params(),
         inputs: body_inputs,
-        outputs: maps(sb),
+        outputs: maps(sb, tb),
     });
     let single = config.is_single_layer();
     let vae = config.clothing_vae();
@@ -48,19 +50,19 @@ pub fn summaries(config: &ModelConfig) -> Vec<NetworkSummary> {
             NetworkSummary {
                 name: "clothing encoder".into(),
                 params: vae.encoder.num_params(),
-                inputs: vec![("geometry".into(), vec![3, sc, sc]), ("texture".into(), vec![3, sc, sc])],
+                inputs: vec![("geometry".into(), vec![3, sc, sc]), ("texture".into(), vec![3, tc, tc])],
                 outputs: vec![("mu".into(), latent()), ("logvar".into(), latent())],
             },
             NetworkSummary {
                 name: "clothing decoder".into(),
                 params: vae.decoder.num_params(),
-                inputs: vec![("latent".into(), latent()), ("rays".into(), vec![3, sc, sc])],
-                outputs: maps(sc),
+                inputs: vec![("latent".into(), latent()), ("rays".into(), vec![3, tc, tc])],
+                outputs: maps(sc, tc),
             },
         ]
     };
     out.extend(clothing);
-    let shadows = [(Layer::Body, "body shadow U-Net", sb), (Layer::Clothing, "clothing shadow U-Net", sc)];
+    let shadows = [(Layer::Body, "body shadow U-Net", tb), (Layer::Clothing, "clothing shadow U-Net", tc)];
     for (layer, name, s) in shadows.into_iter().take(if single { 1 } else { 2 }) {
         out.push(NetworkSummary {
             name: name.into(),
@@ -80,7 +82,7 @@ pub fn summaries(config: &ModelConfig) -> Vec<NetworkSummary> {
             name: "single-layer avatar".into(),
             params: config.single_layer_avatar().num_params(),
             inputs: vec![("pose".into(), vec![p]), ("face".into(), vec![f]), ("latent".into(), latent())],
-            outputs: vec![("final texture".into(), vec![3, sb, sb])],
+            outputs: vec![("final texture".into(), vec![3, tb, tb])],
         });
         return out;
     }
@@ -89,8 +91,8 @@ pub fn summaries(config: &ModelConfig) -> Vec<NetworkSummary> {
         params: config.avatar().num_params(),
         inputs: vec![("pose".into(), vec![p]), ("face".into(), vec![f])],
         outputs: vec![
-            ("body final texture".into(), vec![3, sb, sb]),
-            ("clothing final texture".into(), vec![3, sc, sc]),
+            ("body final texture".into(), vec![3, tb, tb]),
+            ("clothing final texture".into(), vec![3, tc, tc]),
         ],
     });
     out
@@ -116,10 +118,14 @@ fn thousands(n: usize) -> String {
 /// A human-readable table of [`summaries`] (for `twolayer info --config FILE`).
 pub fn describe(config: &ModelConfig) -> String {
     let mut s = String::new();
+    let uv = |layer| match (config.uv_size(layer), config.texture_size(layer)) {
+        (s, t) if s == t => format!("UV {s}"),
+        (s, t) => format!("UV {s} (texture {t})"),
+    };
     let layers = if config.is_single_layer() {
-        format!("single layer, UV {}", config.uv_size(Layer::Body))
+        format!("single layer, {}", uv(Layer::Body))
     } else {
-        format!("two layers, body UV {} · clothing UV {}", config.uv_size(Layer::Body), config.uv_size(Layer::Clothing))
+        format!("two layers, body {} · clothing {}", uv(Layer::Body), uv(Layer::Clothing))
     };
     s.push_str(&format!(
         "model: {layers} · pose {} · face {} · grid {} · latent {}×{}×{} · AO {} · TCN window ≤ {}\n",

@@ -86,11 +86,11 @@ pub fn rand01<const D: usize>(shape: [usize; D], rng: &mut Rng, device: &Device)
 
 /// One layer's encoder inputs: geometry (σ 10 mm), texture, unit-ish rays, AO.
 pub fn layer_input(c: &ModelConfig, layer: Layer, b: usize, rng: &mut Rng, d: &Device) -> LayerInput {
-    let (s, a) = (c.uv_size(layer), c.shadow.ao_size);
+    let (s, t, a) = (c.uv_size(layer), c.texture_size(layer), c.shadow.ao_size);
     LayerInput {
         geometry: randn([b, 3, s, s], 10.0, rng, d),
-        texture: rand01([b, 3, s, s], rng, d),
-        rays: randn([b, 3, s, s], 0.577, rng, d),
+        texture: rand01([b, 3, t, t], rng, d),
+        rays: randn([b, 3, t, t], 0.577, rng, d),
         ao: rand01([b, 1, a, a], rng, d),
     }
 }
@@ -152,7 +152,7 @@ impl SyntheticStep {
     pub fn targets(&self, rng: &mut Rng, d: &Device) -> [LayerTargets; 2] {
         let b = self.batch;
         let mut t = |layer: Layer, g: &LayerGeometry| {
-            let s = self.config.uv_size(layer);
+            let s = self.config.texture_size(layer);
             let v = g.from_uv.num_vertices;
             LayerTargets {
                 vertices: g.mean.clone().unsqueeze_dim::<3>(0).expand([b, v, 3]) + randn([b, v, 3], 5.0, rng, d),

@@ -91,6 +91,26 @@ fn every_avatar_parameter_gets_a_gradient() {
     }
 }
 
+/// The texture branch past the geometry's size (16² → 256²) is trained: every parameter of the
+/// avatar gets a gradient from Eq. 1 + 2 when the textures are decoded at 256².
+#[test]
+fn every_parameter_gets_a_gradient_with_textures_at_256() {
+    let device = Device::flex().autodiff();
+    let c = config(&common::tiny_fine_texture());
+    let avatar = c.avatar().init(&masks(&c), &device).unwrap();
+    let geo = layer_geometry(&c, &device);
+    let b = 1;
+    let input = avatar_input(&c, b, 31, &device);
+    let t = targets(&c, &geo, b, 32, &device);
+    let shape = [b, c.latent.channels, c.latent.size, c.latent.size];
+    let noise = LatentNoise { body: None, clothing: Some(standard_normal(shape, &mut Rng::new(33), &device)) };
+    let out = avatar.forward(input, Some(noise));
+    assert_eq!(out.clothing.final_texture.dims(), [1, 3, 256, 256]);
+    assert_eq!(out.clothing.decoded.geometry.dims(), [1, 3, 16, 16]);
+    let loss = avatar.loss(&out, [&geo[0], &geo[1]], None, [&t[0], &t[1]], &c.loss);
+    check(&avatar, &loss.total.backward(), "two-layer avatar, textures at 256²");
+}
+
 #[test]
 fn every_tcn_parameter_gets_a_gradient() {
     let device = Device::flex().autodiff();

@@ -11,7 +11,7 @@ mod common;
 
 use burn::module::Module;
 use burn::tensor::Device;
-use common::{PAPER, SMALL, TINY, avatar_input, config, masks, randn};
+use common::{PAPER, QUALITY, SMALL, TINY, avatar_input, config, masks, randn, tiny_fine_texture};
 use models::config::{Layer, ModelConfig};
 use models::describe::{NetworkSummary, describe, summaries};
 use models::masks::ConditioningMasks;
@@ -110,6 +110,27 @@ fn tiny_shapes_and_params() {
 #[test]
 fn small_shapes_and_params() {
     check_config(SMALL, 1);
+}
+
+/// Geometry at 16², textures (and residuals, shadows, final textures) at 256²: every network
+/// runs and matches the analytic summary; the texture branch's extra levels are real parameters.
+#[test]
+fn textures_decoded_finer_than_the_geometry() {
+    let text = tiny_fine_texture();
+    check_config(&text, 2);
+    let (fine, plain) = (config(&text), config(TINY));
+    assert_eq!((fine.uv_size(Layer::Body), fine.texture_size(Layer::Clothing)), (16, 256));
+    let trunk = |c: &ModelConfig| c.trunk(Layer::Clothing).num_params();
+    // Four ConvUpBlocks 16 → 256 and the texture and residual heads' untied biases at 256²
+    // instead of 16²: at least 3 × (256² − 16²) more for each head.
+    assert!(trunk(&fine) > trunk(&plain) + 2 * 3 * (256 * 256 - 16 * 16), "{} vs {}", trunk(&fine), trunk(&plain));
+}
+
+#[test]
+fn quality_preset_shapes_at_batch_one() {
+    let c = config(QUALITY);
+    assert_eq!((c.uv_size(Layer::Body), c.texture_size(Layer::Body), c.texture_size(Layer::Clothing)), (64, 256, 256));
+    check_config(QUALITY, 1);
 }
 
 #[test]

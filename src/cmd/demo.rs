@@ -3,7 +3,11 @@
 //! (`twolayer render`). With `--full` it goes on with the
 //! appearance stages: inverse rendering (Eq. 3), photometric texture alignment (§5.4), the
 //! sliding correction (`twolayer slide`), datasets from the aligned and the slid registrations,
-//! retraining on each, and a table of before / after.
+//! retraining on each, and a table of before / after. With `--quality` it trains
+//! `configs/quality.toml` instead (textures decoded at the photos' 256², geometry at 64²; its
+//! held-out loss logged as it goes), fine-tunes the avatar against the photos by Eq. 3 inverse
+//! rendering, trains the temporal CNN of the fine-tuned avatar and renders held-out frames driven
+//! by the encoder and by pose alone (`quality.md`).
 
 use super::{dataset, synth, train};
 use ::train::backend::Backend;
@@ -30,21 +34,41 @@ pub struct DemoArgs {
     /// Go on with inverse-render → align → slide → dataset → retrain → render, and print before / after.
     #[arg(long)]
     pub full: bool,
+    /// The quality pipeline: configs/quality.toml (textures at 256²), Eq. 3 inverse rendering,
+    /// the temporal CNN, renders driven by the encoder and by pose (about an hour on 2 cores).
+    #[arg(long, conflicts_with = "full")]
+    pub quality: bool,
     /// Use --out even when it holds files that are not an earlier demo's (its stages' folders
     /// are then replaced too; never the current folder or the home folder).
     #[arg(long)]
     pub force: bool,
 }
 
-/// The dataset settings of the demo (64² maps, every 3rd camera, the last 20 % held out).
-fn dataset_args(capture: &Path, registered: Option<PathBuf>, out: &Path, force: bool) -> dataset::DatasetArgs {
+/// What the plain and the quality demo train: the config and its dataset's texture size.
+struct Preset {
+    config: &'static str,
+    texture_size: usize,
+}
+
+const PLAIN: Preset = Preset { config: "configs/small.toml", texture_size: 64 };
+const QUALITY: Preset = Preset { config: "configs/quality.toml", texture_size: 256 };
+
+/// The dataset settings of the demo (64² geometry, the preset's textures, every 3rd camera, the
+/// last 20 % held out).
+fn dataset_args(
+    preset: &Preset,
+    capture: &Path,
+    registered: Option<PathBuf>,
+    out: &Path,
+    force: bool,
+) -> dataset::DatasetArgs {
     dataset::DatasetArgs {
         capture: capture.to_path_buf(),
         out: out.to_path_buf(),
         from_gt: registered.is_none(),
         registered,
         geometry_size: 64,
-        texture_size: 64,
+        texture_size: preset.texture_size,
         ao_size: 32,
         cameras: None,
         camera_stride: 3,
@@ -54,9 +78,9 @@ fn dataset_args(capture: &Path, registered: Option<PathBuf>, out: &Path, force: 
     }
 }
 
-fn train_args(ds: &Path, run: &Path, iterations: Option<usize>) -> train::TrainArgs {
+fn train_args(preset: &Preset, ds: &Path, run: &Path, iterations: Option<usize>) -> train::TrainArgs {
     train::TrainArgs {
-        config: "configs/small.toml".into(),
+        config: preset.config.into(),
         data: ds.to_path_buf(),
         run: run.to_path_buf(),
         device: Backend::Flex,
@@ -67,8 +91,20 @@ fn train_args(ds: &Path, run: &Path, iterations: Option<usize>) -> train::TrainA
     }
 }
 
-/// Renders every 5th held-out frame of `ds` into every capture camera.
+/// Renders every 5th held-out frame of `ds` into every capture camera, the clothing driven by the
+/// encoder.
 fn render_held_out(run: &Path, capture: &Path, ds: &Path, out: &Path, force: bool) -> anyhow::Result<RenderReport> {
+    render_driven(run, capture, ds, out, ::train::render::Driver::Encoder, force)
+}
+
+fn render_driven(
+    run: &Path,
+    capture: &Path,
+    ds: &Path,
+    out: &Path,
+    driver: ::train::render::Driver,
+    force: bool,
+) -> anyhow::Result<RenderReport> {
     let held_out = data::dataset::UvDataset::open(ds)?.manifest.validation_frames;
     let (first, last) = (held_out[0], held_out[held_out.len() - 1]);
     super::render::run(super::render::RenderArgs {
@@ -76,7 +112,7 @@ fn render_held_out(run: &Path, capture: &Path, ds: &Path, out: &Path, force: boo
         capture: capture.to_path_buf(),
         frames: Some(data::frames::FrameRange { start: first, end: Some(last + 1), step: 5 }),
         cameras: "all".into(),
-        driver: ::train::render::Driver::Encoder,
+        driver,
         window: None,
         depth_falloff_mm: 10.0,
         supersample: 1,
@@ -122,30 +158,34 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             force: a.force,
         })?;
     }
+    let preset = if a.quality { &QUALITY } else { &PLAIN };
     step(if register {
         "dataset: two-layer UV dataset from the registration"
     } else {
         "dataset: two-layer UV dataset from the ground truth"
     });
-    dataset::run(dataset_args(&capture, register.then(|| registered.clone()), &ds, a.force))?;
-    step("train: body network + clothing VAE (configs/small.toml)");
+    dataset::run(dataset_args(preset, &capture, register.then(|| registered.clone()), &ds, a.force))?;
+    step(&format!("train: body network + clothing VAE ({})", preset.config));
     if run.exists() {
         std::fs::remove_dir_all(&run)?;
     }
-    train::run(train_args(&ds, &run, a.iterations))?;
+    train::run(train_args(preset, &ds, &run, a.iterations))?;
+    // The quality pipeline fine-tunes the avatar against the photos first; every later stage
+    // uses the fine-tuned one.
+    let avatar = if a.quality { inverse_render(&run, &capture, &step)? } else { run.clone() };
     step("train-tcn: temporal CNN");
     super::avatar::train_tcn(super::avatar::TrainTcnArgs {
-        run: run.clone(),
+        run: avatar.clone(),
         window: None,
         iterations: a.tcn_iterations,
         loss: None,
         device: ::train::backend::Backend::Flex,
     })?;
     step("eval: held-out frames, clothing from the encoder and from the temporal CNN");
-    super::avatar::eval(super::avatar::EvalArgs { run: run.clone(), device: ::train::backend::Backend::Flex })?;
+    super::avatar::eval(super::avatar::EvalArgs { run: avatar.clone(), device: ::train::backend::Backend::Flex })?;
     step("animate: pose-driven avatar on CMU 01_01");
     super::avatar::animate(super::avatar::AnimateArgs {
-        run: run.clone(),
+        run: avatar.clone(),
         bvh: None,
         out: anim.clone(),
         frames: Some("300..360".parse().map_err(anyhow::Error::msg)?),
@@ -157,7 +197,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     step("export: the animation as glTF (avatar.glb) and its viewer page (avatar.html)");
     let glb = a.out.join("avatar.glb");
     super::export::export(super::export::ExportArgs {
-        run: run.clone(),
+        run: avatar.clone(),
         bvh: None,
         frames: Some("300..360".parse().map_err(anyhow::Error::msg)?),
         fps: 30.0,
@@ -171,7 +211,8 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     super::export::view(super::export::ViewArgs { glb: glb.clone(), out: None, serve: None, force: a.force })?;
     step("render: textured renders of held-out frames into every capture camera");
     let renders = a.out.join("renders");
-    let rendered = render_held_out(&run, &capture, &ds, &renders, a.force)?;
+    let rendered = render_held_out(&avatar, &capture, &ds, &renders, a.force)?;
+    let quality = if a.quality { Some(quality_table(&a.out, &run, &capture, &ds, &rendered, a.force, &step)?) } else { None };
     let full = if a.full { Some(full(&a, &capture, &ds, &run, &rendered, &step)?) } else { None };
     step("done");
     println!("\noutputs:");
@@ -187,6 +228,12 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     }
     if register {
         println!("  registration (report.md, body/, garment/, labels/, tracked/): {}", registered.display());
+    }
+    if let Some(table) = quality {
+        println!("  the trained avatar before inverse rendering, its renders: {}, {}", run.display(), a.out.join("renders_trained").display());
+        println!("  renders driven by pose alone (the temporal CNN): {}", a.out.join("renders_pose").display());
+        println!("\n{table}");
+        geometry::io::write_atomic(&a.out.join("quality.md"), table.as_bytes())?;
     }
     if let Some(table) = full {
         println!(
@@ -204,17 +251,9 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `--full`: inverse rendering of the trained avatar, alignment with it as the anchor, a
-/// dataset from the aligned registration and the avatar retrained on it; returns the before /
-/// after table (Markdown).
-fn full(
-    a: &DemoArgs,
-    capture: &Path,
-    ds: &Path,
-    run: &Path,
-    rendered: &RenderReport,
-    step: &dyn Fn(&str),
-) -> anyhow::Result<String> {
+/// Eq. 3 inverse rendering of `run` against the capture's photos (its config's
+/// `[inverse_rendering]`); returns the fine-tuned run folder (`RUN/inverse`).
+fn inverse_render(run: &Path, capture: &Path, step: &dyn Fn(&str)) -> anyhow::Result<PathBuf> {
     step("inverse-render: Eq. 3 through the two-layer renderer (run/inverse)");
     let inverse = ::train::inverse::inverse_dir(run);
     if inverse.exists() {
@@ -228,6 +267,60 @@ fn full(
         resume: false,
         device: Backend::Flex,
     })?;
+    Ok(inverse)
+}
+
+/// `--quality`'s table (Markdown): held-out PSNR / SSIM in the subject mask of the trained
+/// avatar, the fine-tuned one driven by the encoder and by pose alone, the baseline and the
+/// ceiling at the same texture size.
+fn quality_table(
+    out: &Path,
+    run: &Path,
+    capture: &Path,
+    ds: &Path,
+    fine_tuned: &RenderReport,
+    force: bool,
+    step: &dyn Fn(&str),
+) -> anyhow::Result<String> {
+    step("render: the trained avatar before inverse rendering, and the fine-tuned one driven by pose");
+    let trained = render_held_out(run, capture, ds, &out.join("renders_trained"), force)?;
+    let inverse = ::train::inverse::inverse_dir(run);
+    let pose = render_driven(&inverse, capture, ds, &out.join("renders_pose"), ::train::render::Driver::Tcn, force)?;
+    let h = &fine_tuned.held_out;
+    let mut rows = vec![
+        ("avatar, trained (encoder-driven)", trained.held_out.avatar.clone()),
+        ("avatar, after Eq. 3 inverse rendering (encoder-driven)", h.avatar.clone()),
+        ("avatar, after Eq. 3 inverse rendering (pose-driven, temporal CNN)", pose.held_out.avatar.clone()),
+        ("baseline: registered geometry, the frame's mean-view texture", h.baseline.clone()),
+    ];
+    if let Some(c) = &h.ceiling {
+        rows.push(("ceiling: true geometry and textures, same renderer", c.clone()));
+    }
+    let mut t = format!(
+        "held-out frames {:?}, {} views each, texture size {}², Eq. 4's c = {} mm\n\n| what | PSNR (dB) | SSIM |\n|---|---|---|\n",
+        h.frames,
+        h.avatar.views / h.frames.len().max(1),
+        fine_tuned.ceiling_size.unwrap_or(QUALITY.texture_size),
+        fine_tuned.depth_falloff_mm
+    );
+    for (name, s) in rows {
+        t.push_str(&format!("| {name} | {:.2} | {:.4} |\n", s.psnr_db, s.ssim));
+    }
+    Ok(t)
+}
+
+/// `--full`: inverse rendering of the trained avatar, alignment with it as the anchor, a
+/// dataset from the aligned registration and the avatar retrained on it; returns the before /
+/// after table (Markdown).
+fn full(
+    a: &DemoArgs,
+    capture: &Path,
+    ds: &Path,
+    run: &Path,
+    rendered: &RenderReport,
+    step: &dyn Fn(&str),
+) -> anyhow::Result<String> {
+    let inverse = inverse_render(run, capture, step)?;
     let inverse_render = render_held_out(&inverse, capture, ds, &a.out.join("renders_inverse"), a.force)?;
     step("align: photometric texture alignment per chunk, anchored on the inverse-rendered avatar");
     let aligned = a.out.join("aligned");
@@ -262,12 +355,12 @@ fn full(
     ] {
         step(&format!("dataset, train, render: the avatar retrained on the {tag} registration"));
         let ds = a.out.join(format!("dataset_{tag}"));
-        dataset::run(dataset_args(capture, Some(registered.clone()), &ds, a.force))?;
+        dataset::run(dataset_args(&PLAIN, capture, Some(registered.clone()), &ds, a.force))?;
         let run = a.out.join(format!("run_{tag}"));
         if run.exists() {
             std::fs::remove_dir_all(&run)?;
         }
-        train::run(train_args(&ds, &run, a.iterations))?;
+        train::run(train_args(&PLAIN, &ds, &run, a.iterations))?;
         let rendered = render_held_out(&run, capture, &ds, &a.out.join(format!("renders_{tag}")), a.force)?;
         rows.push((name, drift, rendered));
     }

@@ -49,9 +49,11 @@ impl StageBars {
 use std::path::{Path, PathBuf};
 
 /// The default configs, carried by the binary so that `configs/NAME.toml` works from any folder.
-const BUNDLED_CONFIGS: [(&str, &str); 6] = [
+const BUNDLED_CONFIGS: [(&str, &str); 8] = [
     ("configs/tiny.toml", include_str!("../../configs/tiny.toml")),
     ("configs/small.toml", include_str!("../../configs/small.toml")),
+    ("configs/quality.toml", include_str!("../../configs/quality.toml")),
+    ("configs/single-layer.toml", include_str!("../../configs/single-layer.toml")),
     ("configs/paper.toml", include_str!("../../configs/paper.toml")),
     ("configs/align.toml", include_str!("../../configs/align.toml")),
     ("configs/synth.toml", include_str!("../../configs/synth.toml")),

@@ -87,6 +87,13 @@ pub struct TrainConfig {
     pub explode_factor: f64,
     /// Give up after this many rolled-back batches in a row.
     pub max_bad_steps: usize,
+    /// The held-out loss (Eq. 1 + 2 at z = μ) every N iterations in metrics.csv's `validation`
+    /// column (0: never).
+    #[serde(default)]
+    pub validate_every: usize,
+    /// Validation samples scored each time, evenly spaced over the held-out (frame, camera) pairs.
+    #[serde(default = "default_validation_samples")]
+    pub validation_samples: usize,
     pub tcn: TcnTrainConfig,
 }
 
@@ -113,6 +120,10 @@ pub struct AlignConfig {
     /// that the printed pattern survives (the network's maps are coarser).
     #[serde(default = "default_photo_texture_size")]
     pub photo_texture_size: usize,
+}
+
+fn default_validation_samples() -> usize {
+    16
 }
 
 fn default_photo_texture_size() -> usize {
@@ -233,6 +244,7 @@ impl TrainingConfig {
             ("train.checkpoint_every", t.checkpoint_every),
             ("train.keep_checkpoints", t.keep_checkpoints),
             ("train.max_bad_steps", t.max_bad_steps),
+            ("train.validation_samples", t.validation_samples),
             ("train.tcn.iterations", t.tcn.iterations),
             ("train.tcn.batch_size", t.tcn.batch_size),
             ("train.tcn.window", t.tcn.window),

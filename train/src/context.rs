@@ -10,6 +10,7 @@ use data::dataset::UvDataset;
 use geometry::Vec3;
 use geometry::uv::UvMapping;
 use models::avatar::{AvatarInput, LayerInput, LayerTargets, TextureNormalisation, TwoLayerAvatar};
+use models::config::Layer;
 use models::layer_geometry::LayerGeometry;
 use models::masks::ConditioningMasks;
 use models::single_layer::SingleLayerAvatar;
@@ -44,10 +45,11 @@ impl AvatarContext {
             (false, true) => return Err(bad("the model is single-layer (model.layers = \"single\"), the dataset two-layer (build it with `twolayer dataset --single-layer`)".into())),
             _ => {}
         }
-        for (layer, uv) in [("body", c.body.layer.uv_size), ("clothing", c.clothing.uv_size)] {
-            if m.geometry_size != uv || m.texture_size != uv {
+        for (name, layer) in [("body", Layer::Body), ("clothing", Layer::Clothing)] {
+            let (uv, tex) = (c.uv_size(layer), c.texture_size(layer));
+            if m.geometry_size != uv || m.texture_size != tex {
                 return Err(bad(format!(
-                    "model.{layer}.uv_size is {uv}, the dataset's geometry / texture maps are {}² / {}² (rebuild it with --geometry-size {uv} --texture-size {uv})",
+                    "model.{name}.uv_size / texture_size are {uv} / {tex}, the dataset's geometry / texture maps are {}² / {}² (rebuild it with --geometry-size {uv} --texture-size {tex})",
                     m.geometry_size, m.texture_size
                 )));
             }

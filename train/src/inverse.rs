@@ -393,7 +393,7 @@ pub fn fit(
     };
     let init = || Ok(anchor.clone());
     let mut step = |m: &TwoLayerAvatar, it: usize| problem.step(m, cfg, seed, batch_size, it, device);
-    optimise(settings, &init, &mut step, progress)
+    optimise(settings, &init, &mut step, None, progress)
 }
 
 /// `twolayer inverse-render`: fine-tunes the run's avatar on the capture's photos into

@@ -2,11 +2,13 @@
 //! and flushed as training goes; on resume, rows past the checkpoint are dropped first. The
 //! two-layer training writes [`COLUMNS`]; inverse rendering its own terms
 //! ([`crate::inverse::COLUMNS`]); every file starts with `iteration,total` and ends with `seconds`.
+//! Training's `validation` column holds the held-out loss every `train.validate_every`
+//! iterations ([`crate::optimise::Validation`]) and `NaN` on the rows between.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-pub const COLUMNS: [&str; 11] = [
+pub const COLUMNS: [&str; 12] = [
     "iteration",
     "total",
     "body_geometry",
@@ -17,6 +19,7 @@ pub const COLUMNS: [&str; 11] = [
     "clothing_texture",
     "clothing_kl",
     "body_kl",
+    "validation",
     "seconds",
 ];
 

@@ -36,6 +36,14 @@ pub struct LoopSettings<'a> {
     pub inject_nan_at: Vec<usize>,
 }
 
+/// The held-out loss logged beside the training loss: every `every` iterations, `score(model)`
+/// in metrics.csv's `validation` column (NaN on other rows). It reads the model only and its
+/// rows do not depend on the run's length, so a resumed run logs the same values.
+pub struct Validation<'a, M> {
+    pub every: usize,
+    pub score: &'a dyn Fn(&M) -> Result<f64, TrainError>,
+}
+
 /// One step's loss: the total to differentiate and the logged terms, each with its metrics
 /// column (the columns between `total` and `seconds`, in order).
 pub struct StepLoss {
@@ -53,6 +61,7 @@ pub fn optimise<M: Module>(
     s: LoopSettings,
     init: &dyn Fn() -> Result<M, TrainError>,
     step: &mut dyn FnMut(&M, usize) -> Result<StepLoss, TrainError>,
+    validation: Option<Validation<M>>,
     progress: Progress,
 ) -> Result<(M, TrainSummary), TrainError> {
     let run = s.run;
@@ -168,6 +177,10 @@ pub fn optimise<M: Module>(
         it += 1;
         let mut row = vec![("iteration", it as f64), ("total", total)];
         row.extend(&loss.terms);
+        if let Some(v) = &validation {
+            let due = v.every > 0 && it % v.every == 0;
+            row.push(("validation", if due { (v.score)(&model)? } else { f64::NAN }));
+        }
         row.push(("seconds", step_timer.elapsed().as_secs_f64()));
         metrics.row(&row).map_err(|e| TrainError::io(&run.join("metrics.csv"), e))?;
         recent.push(total);

@@ -13,7 +13,8 @@ use models::loss::LossConfig;
 use models::single_layer::SingleLayerAvatar;
 
 /// The baseline's metrics columns.
-pub const COLUMNS: [&str; 7] = ["iteration", "total", "geometry", "laplacian", "texture", "kl", "seconds"];
+pub const COLUMNS: [&str; 8] =
+    ["iteration", "total", "geometry", "laplacian", "texture", "kl", "validation", "seconds"];
 
 /// One training step's loss: encode, sample `z` with ε = `noise`, decode, Eq. (2)'s terms.
 pub fn step(

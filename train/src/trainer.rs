@@ -10,7 +10,7 @@ use crate::checkpoint;
 use crate::config::TrainingConfig;
 use crate::context::AvatarContext;
 use crate::metrics::COLUMNS;
-use crate::optimise::{LoopSettings, StepLoss, optimise};
+use crate::optimise::{LoopSettings, StepLoss, Validation, optimise};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::module::Module;
@@ -137,6 +137,14 @@ pub fn load_module<M: Module>(model: M, path: &Path) -> Result<M, TrainError> {
         .map_err(|e| TrainError::invalid(&path, format!("cannot load (corrupt, or from another config): {e}")))
 }
 
+/// `n` indices spread evenly over `0..len` (all of them when `n ≥ len`).
+pub fn spread(len: usize, n: usize) -> Vec<usize> {
+    if n >= len {
+        return (0..len).collect();
+    }
+    (0..n).map(|k| k * len / n).collect()
+}
+
 /// Trains (or resumes) a run. `RUN/config.json`, `RUN/metrics.csv`, `RUN/checkpoints/`.
 pub fn train(
     cfg: &TrainingConfig,
@@ -193,6 +201,29 @@ pub fn train(
         Ok(batcher.batch(items, &ad))
     };
     let noise_rng = |it: usize| Rng::new(derive_seed(t.seed ^ 0x5EED, it as u64));
+    // The held-out batches the validation loss is scored on: fixed samples, loaded once.
+    let held_out = if t.validate_every > 0 {
+        let set = TwoLayerDataset::new(ds.clone(), Split::Validation);
+        let items = spread(set.len(), t.validation_samples)
+            .into_iter()
+            .map(|i| set.get(i).map_err(TrainError::sample))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut items = items.into_iter().peekable();
+        let mut batches = Vec::new();
+        while items.peek().is_some() {
+            let chunk: Vec<_> = items.by_ref().take(b).collect();
+            batches.push((chunk.len() as f64, batcher.batch(chunk, &ad)));
+        }
+        batches
+    } else {
+        Vec::new()
+    };
+    // The sample-weighted mean of a batch loss over the held-out batches.
+    let mean_over_held_out = |loss: &dyn Fn(&crate::batcher::TwoLayerBatch) -> f64| {
+        let n: f64 = held_out.iter().map(|(k, _)| k).sum();
+        Ok(held_out.iter().map(|(k, batch)| k * loss(batch)).sum::<f64>() / n)
+    };
+    let scalar = |x: &burn::tensor::Tensor<1>| x.clone().into_scalar::<f32>() as f64;
     if cfg.model.is_single_layer() {
         let settings = LoopSettings { columns: &crate::single_layer::COLUMNS, ..settings };
         let init = || Ok(ctx.init_single_layer(&cfg, &ad));
@@ -201,7 +232,15 @@ pub fn train(
             let noise = standard_normal([b, lc, ls, ls], &mut rng, &ad);
             Ok(crate::single_layer::step(model, &batch, &ctx, &cfg.model.loss, noise))
         };
-        return Ok(optimise(settings, &init, &mut step, progress)?.1);
+        let score = |model: &models::single_layer::SingleLayerAvatar| {
+            mean_over_held_out(&|batch| {
+                let input = AvatarContext::layer_input(batch.body());
+                let out = model.forward(batch.pose.clone(), batch.face.clone(), input, None);
+                scalar(&model.loss(&out, &ctx.geometry[0], None, &ctx.targets(batch)[0], &cfg.model.loss).total)
+            })
+        };
+        let validation = (!held_out.is_empty()).then(|| Validation { every: t.validate_every, score: &score });
+        return Ok(optimise(settings, &init, &mut step, validation, progress)?.1);
     }
     let init = || Ok(ctx.init_avatar(&cfg, &ad)?);
     let mut step = |model: &TwoLayerAvatar, it: usize| -> Result<StepLoss, TrainError> {
@@ -214,7 +253,6 @@ pub fn train(
         let targets = ctx.targets(&batch);
         let loss =
             model.loss(&out, [&ctx.geometry[0], &ctx.geometry[1]], None, [&targets[0], &targets[1]], &cfg.model.loss);
-        let scalar = |x: &burn::tensor::Tensor<1>| x.clone().into_scalar::<f32>() as f64;
         let terms = vec![
             ("body_geometry", scalar(&loss.body.geometry)),
             ("body_laplacian", scalar(&loss.body.laplacian)),
@@ -227,7 +265,16 @@ pub fn train(
         ];
         Ok(StepLoss { total: loss.total, terms })
     };
-    let (_, summary) = optimise(settings, &init, &mut step, progress)?;
+    let score = |model: &TwoLayerAvatar| {
+        mean_over_held_out(&|batch| {
+            let out = model.forward(AvatarContext::input(batch), None);
+            let t = ctx.targets(batch);
+            let g = &ctx.geometry;
+            scalar(&model.loss(&out, [&g[0], &g[1]], None, [&t[0], &t[1]], &cfg.model.loss).total)
+        })
+    };
+    let validation = (!held_out.is_empty()).then(|| Validation { every: t.validate_every, score: &score });
+    let (_, summary) = optimise(settings, &init, &mut step, validation, progress)?;
     Ok(summary)
 }
 

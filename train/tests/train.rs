@@ -18,6 +18,7 @@ use common::{tiny_capture, tiny_config};
 
 struct Shared {
     _dir: tempfile::TempDir,
+    capture: PathBuf,
     dataset: PathBuf,
 }
 
@@ -26,8 +27,8 @@ fn shared() -> &'static Shared {
     static S: OnceLock<Shared> = OnceLock::new();
     S.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let (_, dataset) = tiny_capture(dir.path(), "20..30", false);
-        Shared { _dir: dir, dataset }
+        let (capture, dataset) = tiny_capture(dir.path(), "20..30", false);
+        Shared { _dir: dir, capture, dataset }
     })
 }
 
@@ -104,10 +105,12 @@ fn a_bad_loss_rolls_back_and_too_many_give_up() {
     let r = train(&cfg, &s.dataset, &run, &o, &|_, _, _, _| {}).unwrap();
     assert_eq!(r.rolled_back, 1);
     let rows = rows_without_time(&run);
-    // Row of iteration 4 (batch index 3) skipped; every other row present and finite.
+    // Row of iteration 4 (batch index 3) skipped; every other row present and its losses finite
+    // (the validation loss, the last column, is logged every other iteration).
     let its: Vec<usize> = rows[1..].iter().map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
     assert_eq!(its, vec![1, 2, 3, 5, 6]);
-    assert!(rows[1..].iter().all(|l| l.split(',').skip(1).all(|v| v.parse::<f64>().unwrap().is_finite())));
+    let losses = |l: &String| l.rsplit_once(',').unwrap().0.split(',').skip(1).map(|v| v.parse::<f64>().unwrap()).collect::<Vec<_>>();
+    assert!(rows[1..].iter().all(|l| losses(l).iter().all(|v| v.is_finite())));
     let mut o = opts(12, false);
     // Every batch from the third on is bad: each is skipped after a roll-back, none succeeds.
     o.inject_nan_at = (2..12).collect();
@@ -308,8 +311,11 @@ fn the_single_layer_baseline_resumes_bit_for_bit_and_its_temporal_cnn_trains() {
     train(&cfg, &ds, &b, &opts(3, false), &|_, _, _, _| {}).unwrap();
     assert_eq!(train(&cfg, &ds, &b, &opts(6, true), &|_, _, _, _| {}).unwrap().resumed_from, Some(3));
     let (ra, rb) = (rows_without_time(&a), rows_without_time(&b));
-    assert_eq!(ra[0], "iteration,total,geometry,laplacian,texture,kl");
+    assert_eq!(ra[0], "iteration,total,geometry,laplacian,texture,kl,validation");
     assert_eq!(ra.len(), 7);
+    // The held-out loss every other iteration (tiny.toml's validate_every = 2), resumed alike.
+    let validation: Vec<bool> = ra[1..].iter().map(|l| l.rsplit(',').next().unwrap() != "NaN").collect();
+    assert_eq!(validation, [false, true, false, true, false, true]);
     assert_eq!(ra, rb, "losses differ after resume");
     let outputs = |run: &Path| -> Vec<f32> {
         let device = Device::flex();
@@ -326,4 +332,50 @@ fn the_single_layer_baseline_resumes_bit_for_bit_and_its_temporal_cnn_trains() {
     assert!(e.contains("single-layer run"), "{e}");
     let s = train::tcn::train_tcn(&a, 3, &tcn_opts(4, None), &Device::flex()).unwrap();
     assert!(s.final_loss.is_finite() && s.clothing_error_mm.mean.is_finite(), "{s:?}");
+}
+
+/// Textures decoded finer than the geometry (16² geometry, 32² textures): the dataset unwrapped
+/// at 32² trains, its validation loss is logged every `validate_every` iterations (NaN between),
+/// the trained avatar renders; a dataset unwrapped at the geometry's size is refused naming both.
+#[test]
+fn textures_finer_than_the_geometry_train_and_log_a_validation_loss() {
+    let s = shared();
+    let dir = tempfile::tempdir().unwrap();
+    let cap = data::capture::Capture::open(&s.capture).unwrap();
+    let seq = data::registered::RegisteredSequence::open(&s.capture.join("gt")).unwrap();
+    let opts_ds = data::dataset::DatasetOptions {
+        geometry_size: 16,
+        texture_size: 32,
+        ao_size: 16,
+        ao_rays: 8,
+        validation_fraction: 0.4,
+        ..data::dataset::DatasetOptions::default()
+    };
+    let ds = dir.path().join("dataset32");
+    data::dataset::build_dataset(&cap, &seq, "ground truth", &opts_ds, &ds, &|_, _| {}).unwrap();
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tiny.toml")).unwrap();
+    let fine = text
+        .replace("uv_size = 16", "uv_size = 16\ntexture_size = 32\ntexture_channels = [4]")
+        .replace("view_channels = [8, 4]", "view_channels = [8, 4, 4]");
+    let cfg = train::config::TrainingConfig::from_toml_str(&fine, Path::new("fine.toml")).unwrap();
+    assert_eq!((cfg.train.validate_every, cfg.model.texture_size(models::config::Layer::Clothing)), (2, 32));
+    // The tiny capture's 16² dataset does not fit: both sizes named.
+    let e = train(&cfg, &s.dataset, &dir.path().join("refused"), &opts(1, false), &|_, _, _, _| {}).unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.contains("texture_size are 16 / 32") && msg.contains("16² / 16²"), "{msg}");
+    assert!(!dir.path().join("refused/metrics.csv").exists());
+    let run = dir.path().join("run");
+    train(&cfg, &ds, &run, &opts(4, false), &|_, _, _, _| {}).unwrap();
+    let cols = train::metrics::read(&run.join("metrics.csv")).unwrap();
+    let col = |n: &str| cols.iter().find(|(c, _)| c == n).unwrap().1.clone();
+    let (v, total) = (col("validation"), col("total"));
+    assert!(v[0].is_nan() && v[2].is_nan(), "{v:?}");
+    assert!(v[1].is_finite() && v[3].is_finite() && v[1] > 0.0, "{v:?}");
+    // The held-out loss is of the training loss's kind (same terms, z = μ), not another scale.
+    assert!(v[3] < 10.0 * total[3] && v[3] > 0.1 * total[3], "validation {} vs training {}", v[3], total[3]);
+    let device = Device::flex();
+    let (_, model, _, _) = train::trainer::load_trained(&run, &device).unwrap();
+    assert_eq!(model.clothing_shadow.texture_size, 32);
+    let report = train::eval::evaluate(&run, &device).unwrap();
+    assert!(report.layers["clothing"].texture_error.is_finite());
 }

@@ -3,13 +3,16 @@
 //! part which outputs the per-view residual texture").
 //!
 //! * View-independent part: from the conditioning features `[B, c₀, G, G]`, ConvUpBlocks double
-//!   the resolution up to the UV size `S` (`channels[k]` at `G·2^k`); two 3×3 heads (gain 1) give
-//!   the geometry UV map (unposed, mean subtracted, × `geometry_unit_mm`, so the network works in
-//!   units of `geometry_unit_mm` and its outputs are millimetres) and the view-independent texture
-//!   (× `texture_unit`).
+//!   the resolution up to the geometry's UV size `S` (`channels[k]` at `G·2^k`); a 3×3 head
+//!   (gain 1) gives the geometry UV map (unposed, mean subtracted, × `geometry_unit_mm`, so the
+//!   network works in units of `geometry_unit_mm` and its outputs are millimetres). The texture
+//!   branch goes on from `S` to the texture size `T ≥ S` (`texture_channels[k]` at `S·2^(k+1)`,
+//!   none when `T = S`), where a 3×3 head gives the view-independent texture (× `texture_unit`):
+//!   geometry is smooth at 64–128², a photo's detail needs 256² or more (the lineage decodes
+//!   geometry at 256² and textures at 1024²).
 //! * View-dependent part: at `view_size` the trunk's features are concatenated with the view
 //!   conditioning (ray directions → 64 channels, [`ViewConditioning`]); a ConvBlock and
-//!   ConvUpBlocks (`view_channels`) reach `S`; a 3×3 head gives the residual texture
+//!   ConvUpBlocks (`view_channels`) reach `T`; a 3×3 head gives the residual texture
 //!   (× `residual_scale · texture_unit`, the lineage's small ×0.1 start for the view residual).
 //!
 //! `groups` runs several trunks side by side in group convolution (seed §2.1): every channel
@@ -31,8 +34,14 @@ use burn::tensor::{Device, Tensor};
 pub struct DecoderTrunkConfig {
     /// Conditioning grid size `G`.
     pub grid_size: usize,
-    /// Output UV size `S` (geometry and textures).
+    /// Geometry UV size `S` (and the textures' when `texture_size` is unset).
     pub uv_size: usize,
+    /// Texture size `T` (`S · 2^k`, `k ≥ 0`); `None`: `S`.
+    #[config(default = "None")]
+    pub texture_size: Option<usize>,
+    /// Texture branch widths from `2S` to `T`: `log2(T / S)` entries.
+    #[config(default = "Vec::new()")]
+    pub texture_channels: Vec<usize>,
     /// Widths per level: `channels[0]` at `G` (the conditioning features), `channels[k]` at
     /// `G · 2^k`; `log2(S / G) + 1` entries.
     pub channels: Vec<usize>,
@@ -41,7 +50,7 @@ pub struct DecoderTrunkConfig {
     /// View feature channels (64 in the seed).
     #[config(default = 64)]
     pub view_features: usize,
-    /// View branch widths from `view_size` to `S`: `log2(S / view_size) + 1` entries.
+    /// View branch widths from `view_size` to `T`: `log2(T / view_size) + 1` entries.
     pub view_channels: Vec<usize>,
     pub geometry_unit_mm: f64,
     pub texture_unit: f64,
@@ -57,9 +66,9 @@ pub struct DecoderTrunkConfig {
 pub struct DecoderOutput {
     /// Unposed, mean-subtracted geometry, mm: `[B, 3, S, S]`.
     pub geometry: Tensor<4>,
-    /// View-independent (mean-view) texture: `[B, 3, S, S]`.
+    /// View-independent (mean-view) texture: `[B, 3, T, T]`.
     pub texture: Tensor<4>,
-    /// Per-view residual texture: `[B, 3, S, S]`.
+    /// Per-view residual texture: `[B, 3, T, T]`.
     pub residual: Tensor<4>,
 }
 
@@ -67,6 +76,8 @@ pub struct DecoderOutput {
 pub struct DecoderTrunk {
     pub ups: Vec<ConvUpBlock>,
     pub geometry_head: WnConv2d,
+    /// The texture branch from `S` to `T` (empty when `T = S`).
+    pub texture_ups: Vec<ConvUpBlock>,
     pub texture_head: WnConv2d,
     pub view: ViewConditioning,
     pub view_input: ConvBlock,
@@ -88,6 +99,7 @@ pub(crate) fn log2(n: usize) -> usize {
 struct Parts {
     ups: Vec<ConvUpBlockConfig>,
     geometry_head: WnConv2dConfig,
+    texture_ups: Vec<ConvUpBlockConfig>,
     texture_head: WnConv2dConfig,
     view: ViewConditioningConfig,
     view_input: ConvBlockConfig,
@@ -97,9 +109,21 @@ struct Parts {
 }
 
 impl DecoderTrunkConfig {
+    /// The texture size `T`.
+    pub fn texture_size(&self) -> usize {
+        self.texture_size.unwrap_or(self.uv_size)
+    }
+
     fn parts(&self) -> Parts {
         let (gs, s, v, g) = (self.grid_size, self.uv_size, self.view_size, self.groups);
+        let t = self.texture_size();
         assert!(s % gs == 0 && (s / gs).is_power_of_two(), "DecoderTrunk: uv_size {s} is not grid_size {gs} · 2^k");
+        assert!(t % s == 0 && (t / s).is_power_of_two(), "DecoderTrunk: texture_size {t} is not uv_size {s} · 2^k");
+        assert_eq!(
+            self.texture_channels.len(),
+            log2(t / s),
+            "DecoderTrunk: texture_channels needs log2({t}/{s}) entries"
+        );
         assert!(
             v % gs == 0 && (v / gs).is_power_of_two() && v <= s,
             "DecoderTrunk: view_size {v} not in grid·2^k ≤ {s}"
@@ -109,8 +133,8 @@ impl DecoderTrunkConfig {
         let view_level = log2(v / gs);
         assert_eq!(
             self.view_channels.len(),
-            log2(s / v) + 1,
-            "DecoderTrunk: view_channels needs log2({s}/{v}) + 1 entries"
+            log2(t / v) + 1,
+            "DecoderTrunk: view_channels needs log2({t}/{v}) + 1 entries"
         );
         let seed = |i| derive_seed(self.seed, i);
         let c = &self.channels;
@@ -118,9 +142,16 @@ impl DecoderTrunkConfig {
             .map(|k| ConvUpBlockConfig::new(c[k - 1] * g, c[k] * g, gs << k).with_groups(g).with_seed(seed(k as u64)))
             .collect();
         let last = *c.last().unwrap();
-        let head = |ci: usize, i: u64| {
-            WnConv2dConfig::new([ci * g, 3 * g], 3, s).with_groups(g).with_gain(LINEAR_GAIN).with_seed(seed(i))
+        let head = |ci: usize, size: usize, i: u64| {
+            WnConv2dConfig::new([ci * g, 3 * g], 3, size).with_groups(g).with_gain(LINEAR_GAIN).with_seed(seed(i))
         };
+        let tc = &self.texture_channels;
+        let texture_ups = (0..tc.len())
+            .map(|k| {
+                let ci = if k == 0 { last } else { tc[k - 1] };
+                ConvUpBlockConfig::new(ci * g, tc[k] * g, s << (k + 1)).with_groups(g).with_seed(seed(300 + k as u64))
+            })
+            .collect();
         let vc = &self.view_channels;
         let view_ups = (1..vc.len())
             .map(|k| {
@@ -129,14 +160,15 @@ impl DecoderTrunkConfig {
             .collect();
         Parts {
             ups,
-            geometry_head: head(last, 100),
-            texture_head: head(last, 101),
+            geometry_head: head(last, s, 100),
+            texture_ups,
+            texture_head: head(tc.last().copied().unwrap_or(last), t, 101),
             view: ViewConditioningConfig::new(v).with_features(self.view_features).with_groups(g).with_seed(seed(102)),
             view_input: ConvBlockConfig::new((c[view_level] + self.view_features) * g, vc[0] * g, v)
                 .with_groups(g)
                 .with_seed(seed(103)),
             view_ups,
-            residual_head: head(*vc.last().unwrap(), 104),
+            residual_head: head(*vc.last().unwrap(), t, 104),
             view_level,
         }
     }
@@ -145,6 +177,7 @@ impl DecoderTrunkConfig {
         let p = self.parts();
         p.ups.iter().map(|u| u.num_params()).sum::<usize>()
             + p.geometry_head.num_params()
+            + p.texture_ups.iter().map(|u| u.num_params()).sum::<usize>()
             + p.texture_head.num_params()
             + p.view.num_params()
             + p.view_input.num_params()
@@ -157,6 +190,7 @@ impl DecoderTrunkConfig {
         DecoderTrunk {
             ups: p.ups.iter().map(|u| u.init(device)).collect(),
             geometry_head: p.geometry_head.init(device),
+            texture_ups: p.texture_ups.iter().map(|u| u.init(device)).collect(),
             texture_head: p.texture_head.init(device),
             view: p.view.init(device),
             view_input: p.view_input.init(device),
@@ -181,7 +215,8 @@ fn interleave(a: Tensor<4>, b: Tensor<4>, groups: usize) -> Tensor<4> {
 }
 
 impl DecoderTrunk {
-    /// `x: [B, c₀·groups, G, G]` conditioning features, `rays: [B, 3·groups, S, S]` view ray map.
+    /// `x: [B, c₀·groups, G, G]` conditioning features, `rays: [B, 3·groups, R, R]` view ray map
+    /// (any `R`: resized to `view_size`).
     pub fn forward(&self, x: Tensor<4>, rays: Tensor<4>) -> DecoderOutput {
         let mut h = x;
         let mut at_view = (self.view_level == 0).then(|| h.clone());
@@ -192,6 +227,9 @@ impl DecoderTrunk {
             }
         }
         let geometry = self.geometry_head.forward(h.clone()) * self.geometry_unit_mm;
+        for up in &self.texture_ups {
+            h = up.forward(h);
+        }
         let texture = self.texture_head.forward(h) * self.texture_unit;
         let view = self.view.forward(rays);
         let mut r =
@@ -208,12 +246,17 @@ impl DecoderTrunk {
         let f = parts[0];
         for t in parts {
             let same = t.ups.len() == f.ups.len()
+                && t.texture_ups.len() == f.texture_ups.len()
                 && t.view_ups.len() == f.view_ups.len()
                 && t.view_level == f.view_level
                 && t.geometry_unit_mm == f.geometry_unit_mm
                 && t.texture_unit == f.texture_unit
                 && t.residual_scale == f.residual_scale
                 && t.ups.iter().zip(&f.ups).all(|(a, b)| a.block.conv_b.v.dims() == b.block.conv_b.v.dims())
+                && t.texture_ups
+                    .iter()
+                    .zip(&f.texture_ups)
+                    .all(|(a, b)| a.block.conv_b.v.dims() == b.block.conv_b.v.dims())
                 && t.view_ups.iter().zip(&f.view_ups).all(|(a, b)| a.block.conv_b.v.dims() == b.block.conv_b.v.dims())
                 && t.view_input.conv_b.v.dims() == f.view_input.conv_b.v.dims()
                 && t.geometry_head.v.dims() == f.geometry_head.v.dims()
@@ -222,17 +265,18 @@ impl DecoderTrunk {
                 return Err(GroupError("the decoder trunks differ in architecture or output scales".into()));
             }
         }
-        let ups = (0..f.ups.len())
-            .map(|k| ConvUpBlock::concat(&parts.iter().map(|t| &t.ups[k]).collect::<Vec<_>>()))
-            .collect();
-        let view_ups = (0..f.view_ups.len())
-            .map(|k| ConvUpBlock::concat(&parts.iter().map(|t| &t.view_ups[k]).collect::<Vec<_>>()))
-            .collect();
+        let stack = |pick: fn(&DecoderTrunk) -> &Vec<ConvUpBlock>| -> Vec<ConvUpBlock> {
+            (0..pick(f).len())
+                .map(|k| ConvUpBlock::concat(&parts.iter().map(|t| &pick(t)[k]).collect::<Vec<_>>()))
+                .collect()
+        };
+        let (ups, texture_ups, view_ups) = (stack(|t| &t.ups), stack(|t| &t.texture_ups), stack(|t| &t.view_ups));
         let conv =
             |pick: fn(&DecoderTrunk) -> &WnConv2d| WnConv2d::concat(&parts.iter().map(|t| pick(t)).collect::<Vec<_>>());
         Ok(DecoderTrunk {
             ups,
             geometry_head: conv(|t| &t.geometry_head),
+            texture_ups,
             texture_head: conv(|t| &t.texture_head),
             view: ViewConditioning::concat(&parts.iter().map(|t| &t.view).collect::<Vec<_>>()),
             view_input: ConvBlock::concat(&parts.iter().map(|t| &t.view_input).collect::<Vec<_>>()),
@@ -248,18 +292,17 @@ impl DecoderTrunk {
 
     /// Inverse of [`concat`](Self::concat).
     pub fn split(&self, n: usize) -> Vec<DecoderTrunk> {
-        let mut ups: Vec<Vec<ConvUpBlock>> = (0..n).map(|_| Vec::new()).collect();
-        for u in &self.ups {
-            for (i, p) in u.split(n).into_iter().enumerate() {
-                ups[i].push(p);
+        let unstack = |blocks: &[ConvUpBlock]| {
+            let mut out: Vec<Vec<ConvUpBlock>> = (0..n).map(|_| Vec::new()).collect();
+            for u in blocks {
+                for (i, p) in u.split(n).into_iter().enumerate() {
+                    out[i].push(p);
+                }
             }
-        }
-        let mut view_ups: Vec<Vec<ConvUpBlock>> = (0..n).map(|_| Vec::new()).collect();
-        for u in &self.view_ups {
-            for (i, p) in u.split(n).into_iter().enumerate() {
-                view_ups[i].push(p);
-            }
-        }
+            out
+        };
+        let (ups, mut texture_ups, view_ups) =
+            (unstack(&self.ups), unstack(&self.texture_ups).into_iter(), unstack(&self.view_ups));
         let mut gh = self.geometry_head.split(n).into_iter();
         let mut th = self.texture_head.split(n).into_iter();
         let mut rh = self.residual_head.split(n).into_iter();
@@ -270,6 +313,7 @@ impl DecoderTrunk {
             .map(|(ups, view_ups)| DecoderTrunk {
                 ups,
                 geometry_head: gh.next().unwrap(),
+                texture_ups: texture_ups.next().unwrap(),
                 texture_head: th.next().unwrap(),
                 view: vw.next().unwrap(),
                 view_input: vi.next().unwrap(),

@@ -3,9 +3,12 @@
 //! `geometry_unit_mm` and `texture_unit` (the decoder's output units), concatenated to 6
 //! channels and reduced by ConvDownBlocks from `S` to the latent grid `s` (`log2(S / s)` blocks,
 //! widths `channels`); two 3×3 heads (gain 1) give μ and log σ² with `latent_channels` each.
+//! `S` is the geometry's UV size: a texture decoded finer (`T > S`) enters area-averaged to `S`
+//! (the latent summarises the frame's state; the texture's detail is the decoder's to add).
 
 use crate::conv_down_block::{ConvDownBlock, ConvDownBlockConfig};
 use crate::init::LINEAR_GAIN;
+use crate::resize::area;
 use crate::rng::derive_seed;
 use crate::wn_conv2d::{WnConv2d, WnConv2dConfig};
 use burn::config::Config;
@@ -79,8 +82,10 @@ impl EncoderConfig {
 }
 
 impl Encoder {
-    /// `geometry: [B, 3, S, S]` (mm), `texture: [B, 3, S, S]` → μ, log σ² `[B, C, s, s]`.
+    /// `geometry: [B, 3, S, S]` (mm), `texture: [B, 3, T, T]` (`T ≥ S`) → μ, log σ² `[B, C, s, s]`.
     pub fn forward(&self, geometry: Tensor<4>, texture: Tensor<4>) -> LatentCode {
+        let s = geometry.dims()[2];
+        let texture = if texture.dims()[2] == s { texture } else { area(texture, s) };
         let mut h = Tensor::cat(vec![geometry / self.geometry_unit_mm, texture / self.texture_unit], 1);
         for b in &self.blocks {
             h = b.forward(h);

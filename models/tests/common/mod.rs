@@ -19,6 +19,22 @@ use std::sync::OnceLock;
 pub const TINY: &str = include_str!("../../../configs/tiny.toml");
 pub const SMALL: &str = include_str!("../../../configs/small.toml");
 pub const PAPER: &str = include_str!("../../../configs/paper.toml");
+pub const QUALITY: &str = include_str!("../../../configs/quality.toml");
+
+/// `configs/tiny.toml` with each layer's texture branch going on to 256² (geometry stays 16²):
+/// the quality preset's shape at the tiny widths.
+pub fn tiny_fine_texture() -> String {
+    let mut doc: toml::Table = TINY.parse().unwrap();
+    let model = doc.get_mut("model").and_then(|m| m.as_table_mut()).unwrap();
+    for layer in ["body", "clothing"] {
+        let t = model.get_mut(layer).and_then(|l| l.as_table_mut()).unwrap();
+        let ints = |v: &[i64]| toml::Value::Array(v.iter().map(|&x| toml::Value::Integer(x)).collect());
+        t.insert("texture_size".into(), toml::Value::Integer(256));
+        t.insert("texture_channels".into(), ints(&[4, 4, 4, 4]));
+        t.insert("view_channels".into(), ints(&[8, 4, 4, 4, 4, 4]));
+    }
+    toml::to_string(&doc).unwrap()
+}
 
 pub fn config(text: &str) -> ModelConfig {
     ModelConfig::from_toml_str(text).expect("config parses")
@@ -137,12 +153,12 @@ pub fn rays(b: usize, s: usize, rng: &mut Rng, device: &Device) -> Tensor<4> {
 }
 
 pub fn layer_input(config: &ModelConfig, layer: Layer, b: usize, rng: &mut Rng, device: &Device) -> LayerInput {
-    let s = config.uv_size(layer);
+    let (s, t) = (config.uv_size(layer), config.texture_size(layer));
     let a = config.shadow.ao_size;
     LayerInput {
         geometry: randn([b, 3, s, s], 10.0, rng, device),
-        texture: rand01([b, 3, s, s], rng, device),
-        rays: rays(b, s, rng, device),
+        texture: rand01([b, 3, t, t], rng, device),
+        rays: rays(b, t, rng, device),
         ao: rand01([b, 1, a, a], rng, device),
     }
 }
@@ -167,7 +183,7 @@ pub fn targets(
 ) -> [LayerTargets; 2] {
     let mut rng = Rng::new(seed);
     let mut t = |layer: Layer, g: &LayerGeometry| {
-        let s = config.uv_size(layer);
+        let s = config.texture_size(layer);
         let v = g.from_uv.num_vertices;
         let vertices = g.mean.clone().unsqueeze_dim::<3>(0).expand([b, v, 3]) + randn([b, v, 3], 5.0, &mut rng, device);
         let visible = rand01::<4>([b, 1, s, s], &mut rng, device).greater_elem(0.3).float();
