@@ -62,6 +62,17 @@ pub fn run(a: BenchStepArgs) -> anyhow::Result<()> {
     );
     let [f, b, u] = r.phase_median_ms();
     println!("medians by phase: random batch + forward + loss {f:.1} ms, backward {b:.1} ms, AdamW update {u:.1} ms");
+    if r.conv_macs > 0 {
+        // The peak, measured now on the same threads: 1024² × 1024² SGEMM by the `gemm` crate.
+        let peak = models::cpu_conv::sgemm_peak_gflops(1024, 5);
+        let rate = r.conv_gflops();
+        println!(
+            "convolutions: {:.2} GFLOP per step (forward + backward), {rate:.1} GFLOP/s over the fastest step; SGEMM peak {peak:.1} GFLOP/s on {} threads (1024³, gemm crate): {:.0} %",
+            2.0 * r.conv_macs as f64 / 1e9,
+            rayon::current_num_threads(),
+            100.0 * rate / peak
+        );
+    }
     println!("step_ms_median={:.1} step_ms_min={:.1}", r.median_ms(), r.min_ms());
     Ok(())
 }

@@ -37,6 +37,9 @@ pub struct StepBench {
     pub cpu_ms: f64,
     /// Peak resident set of the process (`VmHWM`), MB.
     pub peak_rss_mb: f64,
+    /// Convolution multiply-adds per timed step (forward and backward) by the fused Flex kernels
+    /// (0 where they do not run: another backend or `--conv im2col / native`).
+    pub conv_macs: u64,
 }
 
 impl StepBench {
@@ -46,6 +49,12 @@ impl StepBench {
 
     pub fn min_ms(&self) -> f64 {
         self.step_ms.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+
+    /// The fused convolutions' rate over the fastest step, GFLOP/s (2 FLOPs per multiply-add,
+    /// the whole step's time in the denominator).
+    pub fn conv_gflops(&self) -> f64 {
+        2.0 * self.conv_macs as f64 / (self.min_ms() * 1e-3) / 1e9
     }
 
     /// Median of each phase (forward, backward, update), ms.
@@ -93,6 +102,7 @@ pub fn bench_step(
     for i in 0..total {
         if i == opts.warmup {
             cpu0 = process_cpu_ms();
+            models::cpu_conv::kernel::take_macs();
         }
         let t = Instant::now();
         let model = net.take().expect("model");
@@ -112,5 +122,6 @@ pub fn bench_step(
         progress(i + 1, total);
     }
     let cpu_ms = (process_cpu_ms() - cpu0) / opts.iterations as f64;
-    Ok(StepBench { parameters, step_ms, phase_ms, cpu_ms, peak_rss_mb: peak_rss_mb() })
+    let conv_macs = models::cpu_conv::kernel::take_macs() / opts.iterations as u64;
+    Ok(StepBench { parameters, step_ms, phase_ms, cpu_ms, peak_rss_mb: peak_rss_mb(), conv_macs })
 }

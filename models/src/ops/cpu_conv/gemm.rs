@@ -45,6 +45,46 @@ pub(super) fn matmul(
     }
 }
 
+/// The machine's single-precision GEMM rate, GFLOP/s: the best of `reps` products of two
+/// `size × size` row-major matrices by the `gemm` crate (the library the kernels call) on the
+/// rayon pool's threads — the peak the convolutions' rate is compared with.
+pub fn sgemm_peak_gflops(size: usize, reps: usize) -> f64 {
+    let a: Vec<f32> = (0..size * size).map(|i| ((i * 7919) % 1000) as f32 * 1e-3).collect();
+    let b = a.clone();
+    let mut dst = vec![0.0f32; size * size];
+    let mut best = f64::INFINITY;
+    for _ in 0..reps.max(1) {
+        let t = std::time::Instant::now();
+        // SAFETY: the three buffers are `size × size`, row-major, and do not alias.
+        unsafe {
+            gemm::gemm(
+                size,
+                size,
+                size,
+                dst.as_mut_ptr(),
+                1,
+                size as isize,
+                false,
+                a.as_ptr(),
+                1,
+                size as isize,
+                b.as_ptr(),
+                1,
+                size as isize,
+                0.0f32,
+                1.0f32,
+                false,
+                false,
+                false,
+                Parallelism::Rayon(rayon::current_num_threads()),
+            );
+        }
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    std::hint::black_box(&dst);
+    2.0 * (size as f64).powi(3) / best / 1e9
+}
+
 /// `dst [m × n] += a [m × k] · bᵀ` for `a` and `b [n × k]` row-major with row strides `lda`,
 /// `ldb`: every output is a dot product of two contiguous rows. This is the weight gradient's
 /// shape (`k` = output pixels, `m`, `n` = channels × taps), where a GEMM library would first

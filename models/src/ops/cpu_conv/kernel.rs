@@ -79,6 +79,25 @@ impl ConvShape {
     pub fn output_dims(&self) -> [usize; 4] {
         [self.batch, self.out_channels, self.out_height(), self.out_width()]
     }
+
+    /// Multiply-adds of the forward convolution: `B · Co · (C/g · k²) · output pixels`.
+    pub fn macs(&self) -> u64 {
+        (self.batch * self.out_channels * self.rows() * self.n()) as u64
+    }
+}
+
+/// Multiply-adds the kernels have done since the last [`take_macs`] (forward: one convolution's
+/// [`ConvShape::macs`]; backward: that again for each of the input and weight gradients asked
+/// for), so a benchmark can put its convolutions' FLOP rate beside the GEMM peak.
+static MACS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// The multiply-adds counted since the last call (and resets the count).
+pub fn take_macs() -> u64 {
+    MACS.swap(0, std::sync::atomic::Ordering::Relaxed)
+}
+
+fn count_macs(n: u64) {
+    MACS.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
 }
 
 thread_local! {
@@ -240,6 +259,7 @@ pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) ->
     assert_eq!(x.len(), s.batch * s.channels * hw, "cpu_conv: input size");
     assert_eq!(w.len(), s.out_channels * rows, "cpu_conv: weight size");
     assert_eq!(bias.len(), s.out_channels * n, "cpu_conv: bias size");
+    count_macs(s.macs());
     let bias_of = |t: usize| &bias[(t % g) * cog * n..][..cog * n];
     par_from(s.batch * s.out_channels * n, cog * n, bias_of, |t, dst| {
         let (b, gi) = (t / g, t % g);
@@ -292,6 +312,7 @@ pub fn backward(
     let (n, cog, rows, cig) = (s.n(), s.cog(), s.rows(), s.cig());
     let (g, hw, co, wo) = (s.groups, s.height * s.width, s.out_channels, s.out_width());
     assert!(slope > 0.0, "cpu_conv: the backward reads the activation off the output's sign");
+    count_macs(s.macs() * (need_x as u64 + need_w as u64));
     assert_eq!(out.len(), s.batch * co * n);
     assert_eq!(grad_out.len(), out.len());
     // Gradient before the activation.
@@ -461,6 +482,15 @@ mod tests {
             }
         }
         out
+    }
+
+    #[test]
+    fn multiply_adds_are_counted_per_output_tap() {
+        // 2 samples, 6 channels in 2 groups, 4 outputs, 3×3, padding 1 on 5×5: every output
+        // pixel of every output channel sums 3 channels × 9 taps.
+        assert_eq!(ConvShape::new([2, 6, 5, 5], [4, 3, 3, 3], 1, 1, 2).macs(), 2 * 4 * 27 * 25);
+        // Stride 2 without padding: 2×2 output pixels.
+        assert_eq!(ConvShape::new([1, 1, 5, 5], [1, 1, 3, 3], 2, 0, 1).macs(), 9 * 4);
     }
 
     #[test]

@@ -11,6 +11,8 @@
 mod gemm;
 pub mod kernel;
 
+pub use gemm::sgemm_peak_gflops;
+
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
