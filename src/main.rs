@@ -51,6 +51,8 @@ enum Command {
     View(cmd::export::ViewArgs),
     /// Render the trained avatar's textured layers into the capture's cameras; PSNR / SSIM against the photos.
     Render(cmd::render::RenderArgs),
+    /// Lay out views (rows) × panels of `render` folders (columns) as one PNG.
+    ContactSheet(cmd::render::ContactSheetArgs),
     /// Fine-tune the trained avatar through the renderer on the captured photos (Eq. 3) into RUN/inverse.
     InverseRender(cmd::inverse::InverseRenderArgs),
     /// Photometric texture alignment (§5.4): per temporal chunk, inverse rendering of the anchor; writes an aligned registered sequence.
@@ -88,6 +90,7 @@ fn main() -> ExitCode {
         Command::Export(a) => cmd::export::export(a),
         Command::View(a) => cmd::export::view(a),
         Command::Render(a) => cmd::render::run(a).map(|_| ()),
+        Command::ContactSheet(a) => cmd::render::contact_sheet(a),
         Command::InverseRender(a) => cmd::inverse::inverse_render(a),
         Command::Align(a) => cmd::inverse::align(a).map(|_| ()),
         Command::Drift(a) => cmd::inverse::drift(a),

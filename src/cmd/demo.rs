@@ -306,6 +306,37 @@ fn quality_table(
     for (name, s) in rows {
         t.push_str(&format!("| {name} | {:.2} | {:.4} |\n", s.psnr_db, s.ssim));
     }
+    // The contact sheet: the first and last rendered held-out frames in a trained camera and in
+    // a novel one (cam05, the back view, when it is novel).
+    let trained_cam = fine_tuned.trained_cameras.first().cloned().unwrap_or_default();
+    let novel = |c: &String| !fine_tuned.trained_cameras.contains(c);
+    let novel_cam = fine_tuned
+        .cameras
+        .iter()
+        .find(|c| c.as_str() == "cam05" && novel(c))
+        .or_else(|| fine_tuned.cameras.iter().find(|c| novel(c)))
+        .cloned()
+        .unwrap_or_default();
+    let (first, last) = (h.frames[0], h.frames[h.frames.len() - 1]);
+    let views: Vec<(usize, String)> = [first, last]
+        .into_iter()
+        .flat_map(|f| [(f, trained_cam.clone()), (f, novel_cam.clone())])
+        .collect();
+    let (enc, pose_dir) = (out.join("renders"), out.join("renders_pose"));
+    use ::train::contact::{Column, contact_sheet};
+    let columns = [
+        Column::new(&enc, false, 0),
+        Column::new(&enc, false, 1),
+        Column::new(&pose_dir, false, 1),
+        Column::new(&enc, true, 1),
+        Column::new(&enc, false, 2),
+    ];
+    let sheet = out.join("contact_sheet.png");
+    contact_sheet(&views, &columns)?.write(&sheet)?;
+    t.push_str(&format!(
+        "\ncontact sheet {}: rows {views:?} ({trained_cam} trained, {novel_cam} novel); columns captured | avatar, encoder-driven | avatar, pose-driven | baseline | the encoder-driven avatar's error (black 0 → red → yellow → white ≥ 64 of 255)\n",
+        sheet.display()
+    ));
     Ok(t)
 }
 

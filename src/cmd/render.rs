@@ -93,3 +93,52 @@ pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
     println!("{:.1} s → {} (report.md, <frame>_<camera>.png: captured | rendered | error)", r.seconds, a.out.display());
     Ok(r)
 }
+
+/// `twolayer contact-sheet`: views × panels of `render` folders as one PNG.
+#[derive(clap::Args)]
+pub struct ContactSheetArgs {
+    /// A row: dataset frame and camera, `FRAME:CAMERA` (repeat for more rows).
+    #[arg(long = "view", required = true)]
+    pub views: Vec<String>,
+    /// A column: a `render` folder and a panel of its strips, `DIR:PANEL` or `DIR:baseline:PANEL`
+    /// (PANEL: captured, rendered or error; repeat for more columns).
+    #[arg(long = "column", required = true)]
+    pub columns: Vec<String>,
+    /// The PNG to write (an existing file is replaced only when it is a PNG, or with --force).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub force: bool,
+}
+
+pub fn contact_sheet(a: ContactSheetArgs) -> anyhow::Result<()> {
+    let views = a
+        .views
+        .iter()
+        .map(|v| {
+            let (f, c) = v.split_once(':').ok_or_else(|| anyhow::anyhow!("--view {v}: expected FRAME:CAMERA"))?;
+            Ok((f.parse::<usize>().map_err(|e| anyhow::anyhow!("--view {v}: frame {f}: {e}"))?, c.to_string()))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let columns = a
+        .columns
+        .iter()
+        .map(|c| {
+            let (rest, panel) = c.rsplit_once(':').ok_or_else(|| anyhow::anyhow!("--column {c}: expected DIR:PANEL"))?;
+            let panel = ["captured", "rendered", "error"]
+                .iter()
+                .position(|p| *p == panel)
+                .ok_or_else(|| anyhow::anyhow!("--column {c}: panel {panel} is not captured, rendered or error"))?;
+            let (dir, baseline) = match rest.strip_suffix(":baseline") {
+                Some(d) => (d, true),
+                None => (rest, false),
+            };
+            Ok(train::contact::Column::new(std::path::Path::new(dir), baseline, panel))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    data::staging::check_file_replaceable(&a.out, "contact-sheet", a.force, |b| b.starts_with(b"\x89PNG"))?;
+    let sheet = train::contact::contact_sheet(&views, &columns)?;
+    sheet.write(&a.out)?;
+    println!("{} views × {} panels ({}×{} px) → {}", views.len(), columns.len(), sheet.width, sheet.height, a.out.display());
+    Ok(())
+}

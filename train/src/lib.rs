@@ -11,6 +11,7 @@ pub mod ceiling;
 pub mod checkpoint;
 pub mod compare;
 pub mod config;
+pub mod contact;
 pub mod context;
 pub mod error;
 pub mod eval;
