@@ -45,6 +45,8 @@ enum Command {
     Compare(cmd::avatar::CompareArgs),
     /// Drive the avatar by pose only and write both layers per frame.
     Animate(cmd::avatar::AnimateArgs),
+    /// Drive the avatar live: poses (BVH or stdin lines) → temporal CNN → decoders → LBS → one camera's render, per frame, timed.
+    Drive(cmd::drive::DriveArgs),
     /// The pose-driven avatar as one glTF 2.0 binary (body and clothing nodes, animated), and per-frame OBJ.
     Export(cmd::export::ExportArgs),
     /// Write a self-contained HTML page (three.js) that plays an exported avatar; optionally serve it.
@@ -87,6 +89,7 @@ fn main() -> ExitCode {
         Command::AblateWindow(a) => cmd::avatar::ablate(a),
         Command::Compare(a) => cmd::avatar::compare(a),
         Command::Animate(a) => cmd::avatar::animate(a),
+        Command::Drive(a) => cmd::drive::run(a),
         Command::Export(a) => cmd::export::export(a),
         Command::View(a) => cmd::export::view(a),
         Command::Render(a) => cmd::render::run(a).map(|_| ()),

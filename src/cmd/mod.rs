@@ -2,6 +2,7 @@ pub mod avatar;
 pub mod bench;
 pub mod dataset;
 pub mod demo;
+pub mod drive;
 pub mod export;
 pub mod fuzz;
 pub mod info;

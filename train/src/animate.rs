@@ -43,7 +43,7 @@ fn transforms(rig: &geometry::rig::Rig, pose: &geometry::skeleton::Pose, device:
 }
 
 /// The orbiting camera of frame `t` of `n`: 3.2 m from the root, one turn over the clip.
-fn orbit(root: Vec3, t: usize, n: usize) -> Camera {
+pub fn orbit(root: Vec3, t: usize, n: usize) -> Camera {
     let a = t as f32 / n.max(1) as f32 * std::f32::consts::TAU;
     let eye = root + Vec3::new(3200.0 * a.sin(), 100.0, 3200.0 * a.cos());
     Camera::look_at("orbit", eye, root + Vec3::new(0.0, 50.0, 0.0), Vec3::Y, 256, 256, 40.0)
@@ -128,19 +128,43 @@ impl PoseDriven {
     pub fn open(run: &Path, drive: &Drive, device: &Device) -> Result<PoseDriven, TrainError> {
         let &Drive { ref bvh, frames, fps, window } = drive;
         let bvh_path = bvh.as_path();
-        let (cfg, model, ds, ctx) = load_trained(run, device)?;
-        let window = window.unwrap_or(cfg.train.tcn.window);
-        let tcn = load_tcn(run, window, &cfg, device)?;
-        let rig = &ds.registration.rig;
+        let mut driven = PoseDriven::open_stream(run, window, device)?;
+        let rig = &driven.ds.registration.rig;
         let bvh = Bvh::read(bvh_path)?;
         let rt = Retarget::new(rig, &bvh, &JointMap::cmu_mb(), bvh_path)?;
         let resampled = resample_frames(bvh.num_frames(), bvh.fps(), fps);
         let range = frames.unwrap_or(FrameRange { start: 0, end: Some(resampled.len().min(60)), step: 1 });
         let picked = range.frames(resampled.len()).map_err(|m| TrainError::invalid(bvh_path, m))?;
-        let poses = rt.poses(rig, &bvh, &picked.iter().map(|&i| resampled[i]).collect::<Vec<_>>());
-        let vectors: Vec<Vec<f32>> = poses.iter().map(|p| p.pose_vector()).collect();
+        for pose in rt.poses(rig, &bvh, &picked.iter().map(|&i| resampled[i]).collect::<Vec<_>>()) {
+            driven.push(pose);
+        }
+        Ok(driven)
+    }
+
+    /// The run's avatar and temporal CNN with no poses yet ([`push`](Self::push) adds them).
+    pub fn open_stream(run: &Path, window: Option<usize>, device: &Device) -> Result<PoseDriven, TrainError> {
+        let (cfg, model, ds, ctx) = load_trained(run, device)?;
+        let window = window.unwrap_or(cfg.train.tcn.window);
+        let tcn = load_tcn(run, window, &cfg, device)?;
         let views = AvatarViews::new(&ds, &RendererConfig::new(), device)?;
+        let (poses, vectors) = (Vec::new(), Vec::new());
         Ok(PoseDriven { model, ds, ctx, views, tcn, poses, vectors, window, device: device.clone() })
+    }
+
+    /// Appends the next frame's pose (the rig's joints, root displacement in mm).
+    pub fn push(&mut self, pose: Pose) {
+        self.vectors.push(pose.pose_vector());
+        self.poses.push(pose);
+    }
+
+    /// Frame `t`'s pose.
+    pub fn pose(&self, t: usize) -> &Pose {
+        &self.poses[t]
+    }
+
+    /// The rig the poses are of.
+    pub fn rig(&self) -> &geometry::rig::Rig {
+        &self.ds.registration.rig
     }
 
     pub fn len(&self) -> usize {
@@ -159,10 +183,21 @@ impl PoseDriven {
 
     /// Frame `t` decoded for `cameras` at once (batch = cameras).
     pub fn decode_for(&self, t: usize, cameras: &[Camera]) -> DecodedViews {
+        self.decode_latent(t, self.clothing_latent(t), cameras)
+    }
+
+    /// The temporal CNN's clothing latent of frame `t` (from the window of poses ending there).
+    pub fn clothing_latent(&self, t: usize) -> Tensor<4> {
+        let p = self.ds.manifest.pose_dim;
+        let w = pose_window(&self.vectors, t, self.window);
+        self.tcn.forward(Tensor::from_data(TensorData::new(w, [1, self.window, p]), &self.device))
+    }
+
+    /// Frame `t` decoded with clothing latent `z` for `cameras`: both decoders (face at its
+    /// mean), LBS, each camera's view rays and the AO of the posed layers.
+    pub fn decode_latent(&self, t: usize, z: Tensor<4>, cameras: &[Camera]) -> DecodedViews {
         let device = &self.device;
         let (p, f) = (self.ds.manifest.pose_dim, self.ds.manifest.face_dim);
-        let w = pose_window(&self.vectors, t, self.window);
-        let z = self.tcn.forward(Tensor::from_data(TensorData::new(w, [1, self.window, p]), device));
         let pv = Tensor::<2>::from_data(TensorData::new(self.vectors[t].clone(), [1, p]), device);
         let face = Tensor::<2>::zeros([1, f], device);
         let rig = &self.ds.registration.rig;

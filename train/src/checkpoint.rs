@@ -185,6 +185,33 @@ pub fn latest_intact(run: &Path, config_hash: &str) -> Result<Option<(usize, Pat
     })
 }
 
+/// The leaves where two configs (JSON) differ, as `key: A in the checkpoint, B now` (at most
+/// `max`, in key order), so a refused resume names what changed.
+pub fn config_differences(checkpoint: &str, now: &str, max: usize) -> Vec<String> {
+    fn walk(a: &serde_json::Value, b: &serde_json::Value, key: &str, out: &mut Vec<String>) {
+        use serde_json::Value::Object;
+        match (a, b) {
+            (Object(x), Object(y)) => {
+                let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+                keys.sort();
+                keys.dedup();
+                for k in keys {
+                    let sub = if key.is_empty() { k.clone() } else { format!("{key}.{k}") };
+                    let none = serde_json::Value::Null;
+                    walk(x.get(k).unwrap_or(&none), y.get(k).unwrap_or(&none), &sub, out);
+                }
+            }
+            _ if a != b => out.push(format!("{key}: {a} in the checkpoint, {b} now")),
+            _ => {}
+        }
+    }
+    let parse = |t: &str| serde_json::from_str::<serde_json::Value>(t).unwrap_or(serde_json::Value::Null);
+    let mut out = Vec::new();
+    walk(&parse(checkpoint), &parse(now), "", &mut out);
+    out.truncate(max);
+    out
+}
+
 /// Reads a checkpoint's state, refusing one written under another config.
 pub fn read_state(dir: &Path, config_hash: &str) -> Result<TrainState, CheckpointError> {
     let p = dir.join("state.json");
@@ -203,6 +230,18 @@ pub fn read_state(dir: &Path, config_hash: &str) -> Result<TrainState, Checkpoin
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn config_differences_name_each_changed_leaf_with_both_values() {
+        let a = r#"{"model": {"body": {"texture_size": 256, "channels": [8, 4]}, "seed": 1}, "train": {"lr": 0.001}}"#;
+        let b = r#"{"model": {"body": {"texture_size": 128, "channels": [8, 4]}, "seed": 1}, "train": {"lr": 0.001, "new": 2}}"#;
+        assert_eq!(
+            config_differences(a, b, 4),
+            ["model.body.texture_size: 256 in the checkpoint, 128 now", "train.new: null in the checkpoint, 2 now"]
+        );
+        assert_eq!(config_differences(a, b, 1).len(), 1);
+        assert!(config_differences(a, a, 4).is_empty());
+    }
 
     fn state(i: usize) -> TrainState {
         TrainState { iteration: i, seed: 1, epoch_len: 10, recent_losses: vec![1.0], config_hash: "h".into() }

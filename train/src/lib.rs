@@ -13,6 +13,7 @@ pub mod compare;
 pub mod config;
 pub mod contact;
 pub mod context;
+pub mod drive;
 pub mod error;
 pub mod eval;
 pub mod export;

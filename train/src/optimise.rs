@@ -51,6 +51,18 @@ pub struct StepLoss {
     pub terms: Vec<(&'static str, f64)>,
 }
 
+/// A resume refused for another config, with the keys that differ from the newest checkpoint's.
+fn explain_config(e: checkpoint::CheckpointError, run: &Path, now: &str) -> TrainError {
+    let saved = checkpoint::latest(run).and_then(|(_, dir)| std::fs::read_to_string(dir.join("config.json")).ok());
+    match (&e, saved) {
+        (checkpoint::CheckpointError::Invalid { path, msg }, Some(saved)) if msg.contains("another config") => {
+            let diff = checkpoint::config_differences(&saved, now, 4);
+            TrainError::invalid(path, format!("{msg}: {}", diff.join("; ")))
+        }
+        _ => e.into(),
+    }
+}
+
 /// Runs (or resumes) the loop: `init()` gives the starting model (also the fallback of a
 /// roll-back before the first checkpoint), `step(model, iteration)` the loss of one iteration,
 /// a function of the iteration only so that a resumed run repeats the same steps.
@@ -75,7 +87,8 @@ pub fn optimise<M: Module>(
     let mut resumed_from = None;
     if s.resume {
         checkpoint::clean_partial(run);
-        if let Some((it, dir, state)) = checkpoint::latest_intact(run, s.config_hash)? {
+        let latest = checkpoint::latest_intact(run, s.config_hash).map_err(|e| explain_config(e, run, s.config_json))?;
+        if let Some((it, dir, state)) = latest {
             model = load_module(model, &dir.join("model.bpk"))?;
             optim = optim
                 .load(dir.join("optim.bpk"))

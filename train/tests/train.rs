@@ -128,7 +128,8 @@ fn foreign_or_corrupt_checkpoints_give_clear_errors() {
     let mut other = cfg.clone();
     other.train.optimizer.learning_rate = 5e-4;
     let e = train(&other, &s.dataset, &run, &opts(4, true), &|_, _, _, _| {}).unwrap_err().to_string();
-    assert!(e.contains("another config"), "{e}");
+    // The key that changed is named with both values.
+    assert!(e.contains("another config") && e.contains("train.optimizer.learning_rate: 0.001 in the checkpoint, 0.0005 now"), "{e}");
     // A run folder another writer holds is refused, and left as it was.
     let held = data::lock::FolderLock::acquire(&run.join(".lock"), &run).unwrap();
     let e = train(&cfg, &s.dataset, &run, &opts(4, true), &|_, _, _, _| {}).unwrap_err().to_string();
@@ -209,6 +210,38 @@ fn the_tiny_pipeline_runs_end_to_end() {
     // Textured, not blank: the subject covers part of the orbiting camera's view.
     let lit = frame.data.chunks(3).filter(|p| p.iter().any(|&c| c > 0)).count();
     assert!(lit > 500 && lit < 256 * 256 / 2, "{lit} lit pixels");
+    // `drive` draws the same frames, from the clip and from pose lines of the same poses.
+    let driven = train::animate::PoseDriven::open(&run, &drive, &device).unwrap();
+    let lines: String = (0..driven.len())
+        .map(|t| {
+            let p = driven.pose(t);
+            let v: Vec<String> = std::iter::once(p.translation)
+                .chain(p.rotations.iter().copied())
+                .flat_map(|r| r.to_array())
+                .map(|x| x.to_string())
+                .collect();
+            format!("{}\n", v.join(" "))
+        })
+        .collect();
+    let opts = train::drive::DriveOptions { window: Some(3), orbit_frames: None };
+    let bvh_dir = dir.path().join("drive_bvh");
+    let source = train::drive::PoseSource::Bvh(drive.clone());
+    let r = train::drive::drive(&run, source, train::drive::FrameSink::Pngs(bvh_dir.clone()), &opts, &device).unwrap();
+    assert_eq!((r.frames, r.width, r.height, r.times.total.len()), (3, 256, 256, 3));
+    let mut raw = Vec::new();
+    let source = train::drive::PoseSource::Lines(Box::new(std::io::Cursor::new(format!("# header\n\n{lines}"))));
+    let opts3 = train::drive::DriveOptions { orbit_frames: Some(3), ..opts };
+    train::drive::drive(&run, source, train::drive::FrameSink::Raw(Box::new(&mut raw)), &opts3, &device).unwrap();
+    assert_eq!(raw.len(), 3 * 256 * 256 * 3);
+    for t in 0..3 {
+        let animated = data::image::Image8::read(&out.join(format!("frame_{t:05}.png"))).unwrap();
+        let from_bvh = data::image::Image8::read(&bvh_dir.join(format!("frame_{t:05}.png"))).unwrap();
+        assert!(animated.data == from_bvh.data, "frame {t}: drive differs from animate");
+        assert!(raw[t * 256 * 256 * 3..][..256 * 256 * 3] == animated.data[..], "frame {t}: pose lines differ");
+    }
+    let bad = train::drive::PoseSource::Lines(Box::new(std::io::Cursor::new("1 2 3\n")));
+    let e = train::drive::drive(&run, bad, train::drive::FrameSink::Discard, &opts, &device).unwrap_err().to_string();
+    assert!(e.contains("line 1: 3 numbers, expected 3 + 3 × 31 = 96"), "{e}");
     let gif = std::fs::read(out.join("animation.gif")).unwrap();
     assert!(gif.starts_with(b"GIF89a"), "not a GIF");
     // An MP4 exactly when ffmpeg is on PATH (otherwise a note says why there is none).
@@ -373,6 +406,12 @@ fn textures_finer_than_the_geometry_train_and_log_a_validation_loss() {
     assert!(v[1].is_finite() && v[3].is_finite() && v[1] > 0.0, "{v:?}");
     // The held-out loss is of the training loss's kind (same terms, z = μ), not another scale.
     assert!(v[3] < 10.0 * total[3] && v[3] > 0.1 * total[3], "validation {} vs training {}", v[3], total[3]);
+    // Resumed with another texture branch: refused, naming the key and both values.
+    let mut wider = cfg.clone();
+    wider.model.clothing.texture_channels = vec![8];
+    wider.model.body.layer.texture_channels = vec![8];
+    let e = train(&wider, &ds, &run, &opts(6, true), &|_, _, _, _| {}).unwrap_err().to_string();
+    assert!(e.contains("model.body.texture_channels: [4] in the checkpoint, [8] now"), "{e}");
     let device = Device::flex();
     let (_, model, _, _) = train::trainer::load_trained(&run, &device).unwrap();
     assert_eq!(model.clothing_shadow.texture_size, 32);

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# The training step at photo-resolution textures, side by side in one run (release build):
+# - `configs/quality.toml` (64² geometry, 256² textures) in twolayer, batch 4 and 8 (the PyTorch
+#   reference has no texture branch past the geometry, so this row has no PyTorch column);
+# - `small` with both maps at 256² (generated below from configs/small.toml: every width list
+#   extended at the small config's narrowest width), in twolayer and in the PyTorch reference of
+#   the same networks (../shared/bench/torch_small_step.py), batch 4 and 8;
+# each with the fused convolutions' GFLOP/s beside the machine's SGEMM peak (`bench-step`).
+# Usage: PYTHON=/path/to/venv/bin/python scripts/bench-step-quality.sh [ITERATIONS]
+# (the venv has torch==2.11.0; without it the PyTorch column says "n/a").
+set -euo pipefail
+cd "$(dirname "$0")/.."
+iters=${1:-10}
+py=${PYTHON:-python3}
+ref=${TORCH_REFERENCE:-../shared/bench/torch_small_step.py}
+cargo build --release --locked -q
+bin=target/release/twolayer
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+sed -e 's/^uv_size = 64/uv_size = 256/' \
+    -e 's/^encoder_channels = \[16, 32, 32\].*/encoder_channels = [16, 32, 32, 32, 32]/' \
+    -e 's/^channels = \[32, 16, 8\].*/channels = [32, 16, 8, 8, 8]/' \
+    -e 's/^view_channels = \[16, 8\].*/view_channels = [16, 8, 8, 8]/' \
+    configs/small.toml > "$tmp/small-256.toml"
+echo "$(lscpu | sed -n 's/^Model name: *//p'), $(nproc) CPUs; commit $(git rev-parse --short HEAD); $iters steps after 2 warm-ups"
+echo
+echo "| config | batch | parameters | twolayer: median / min ms | fused convolutions GFLOP/s (% of SGEMM peak) | PyTorch 2.11: mean / min ms | twolayer / PyTorch (min) |"
+echo "|---|---|---|---|---|---|---|"
+field() { sed -n "s/.*$1=\([0-9.]*\).*/\1/p"; }
+for case in "configs/quality.toml 4" "configs/quality.toml 8" "$tmp/small-256.toml 4" "$tmp/small-256.toml 8"; do
+  read -r cfg batch <<<"$case"
+  out=$($bin bench-step --config "$cfg" --batch "$batch" --iterations "$iters" --quiet 2>/dev/null)
+  last=$(tail -1 <<<"$out")
+  fm=$(field step_ms_median <<<"$last"); fn=$(field step_ms_min <<<"$last")
+  params=$(sed -n 's/.*, \([0-9]*\) parameters,.*/\1/p' <<<"$out")
+  rate=$(sed -n 's/.* \([0-9.]*\) GFLOP\/s over the fastest step.*: \([0-9]*\) %$/\1 (\2 %)/p' <<<"$out")
+  torch="n/a"; ratio="n/a"
+  if [[ "$cfg" != configs/quality.toml ]] && row=$("$py" "$ref" --config "$cfg" --threads 2 --batch "$batch" --iters "$iters" \
+      --trunks grouped --modes fwd+bwd+adamw 2>/dev/null | grep "avatar-grouped | fwd+bwd+adamw"); then
+    tmean=$(awk -F'|' '{gsub(/ /,"",$4); print $4}' <<<"$row"); tmin=$(awk -F'|' '{gsub(/ /,"",$5); print $5}' <<<"$row")
+    torch="$tmean / $tmin"; ratio=$(awk -v a="$fn" -v b="$tmin" 'BEGIN { printf "%.2f", a / b }')
+  fi
+  name=$(basename "$cfg" .toml)
+  echo "| $name | $batch | $params | $fm / $fn | $rate | $torch | $ratio |"
+done

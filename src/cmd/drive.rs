@@ -1,0 +1,65 @@
+//! `twolayer drive`: a thin wrapper over `train::drive`.
+
+use data::frames::FrameRange;
+use std::path::PathBuf;
+use train::backend::Backend;
+use train::drive::{DriveOptions, FrameSink, PoseSource};
+
+#[derive(clap::Args)]
+pub struct DriveArgs {
+    #[arg(long)]
+    pub run: PathBuf,
+    /// BVH clip (default: the committed CMU 01_01); ignored with --stdin.
+    #[arg(long)]
+    pub bvh: Option<PathBuf>,
+    /// Frames of the clip resampled to --fps (default: the first 60).
+    #[arg(long)]
+    pub frames: Option<FrameRange>,
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f32,
+    /// Read poses from stdin, one frame per line: the root's displacement (mm), then each joint's
+    /// axis-angle (radians) in rig order — 3 + 3 × joints numbers (96 for the cmu_mb rig).
+    #[arg(long, conflicts_with_all = ["bvh", "frames"])]
+    pub stdin: bool,
+    /// Temporal CNN window (default: the run config's).
+    #[arg(long)]
+    pub window: Option<usize>,
+    /// Frames per turn of the orbiting camera (default: the clip's length, 120 with --stdin; 0: fixed).
+    #[arg(long)]
+    pub orbit_frames: Option<usize>,
+    /// Write raw RGB frames (width × height × 3 bytes each) to stdout, e.g. for
+    /// `ffmpeg -f rawvideo -pix_fmt rgb24 -s 256x256 -i -`.
+    #[arg(long, conflicts_with = "out")]
+    pub raw: bool,
+    /// Write frame_%05d.png into this folder (without --raw or --out: frames are timed, not kept).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write into --out even when it holds files that are not an earlier output of this command.
+    #[arg(long)]
+    pub force: bool,
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+}
+
+pub fn run(a: DriveArgs) -> anyhow::Result<()> {
+    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let source = if a.stdin {
+        PoseSource::Lines(Box::new(std::io::stdin().lock()))
+    } else {
+        let bvh = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
+        PoseSource::Bvh(train::animate::Drive { bvh, frames: a.frames, fps: a.fps, window: a.window })
+    };
+    let sink = match (&a.out, a.raw) {
+        (Some(out), _) => {
+            data::staging::claim_folder(&data::staging::OutputPath::new(out, a.force), "drive", &[&a.run])?;
+            FrameSink::Pngs(out.clone())
+        }
+        (None, true) => FrameSink::Raw(Box::new(std::io::BufWriter::new(std::io::stdout().lock()))),
+        (None, false) => FrameSink::Discard,
+    };
+    let opts = DriveOptions { window: a.window, orbit_frames: a.orbit_frames };
+    let report = train::drive::drive(&a.run, source, sink, &opts, &device)?;
+    // The summary goes to stderr: stdout may carry the frames.
+    eprint!("{}", report.summary());
+    Ok(())
+}
