@@ -98,3 +98,27 @@ impl BodyArgs {
         Ok(geometry::body::BodyModel::load(&mesh, &rig, &weights)?)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every file in `configs/` is carried by the binary, byte for byte.
+    #[test]
+    fn every_config_is_bundled() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let mut files: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.ends_with(".toml"))
+            .collect();
+        files.sort();
+        let mut bundled: Vec<String> =
+            BUNDLED_CONFIGS.iter().map(|(n, _)| n.trim_start_matches("configs/").to_string()).collect();
+        bundled.sort();
+        assert_eq!(files, bundled);
+        for (name, text) in BUNDLED_CONFIGS {
+            assert_eq!(std::fs::read_to_string(dir.join(name.trim_start_matches("configs/"))).unwrap(), text, "{name}");
+        }
+    }
+}

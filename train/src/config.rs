@@ -287,7 +287,7 @@ mod tests {
 
     #[test]
     fn every_config_loads_with_the_seeds_inverse_rendering_weights() {
-        for name in ["paper.toml", "small.toml", "tiny.toml"] {
+        for name in ["paper.toml", "quality.toml", "small.toml", "tiny.toml"] {
             let (p, _) = config(name);
             let c = TrainingConfig::load(&p).unwrap_or_else(|e| panic!("{e}"));
             let ir = &c.inverse_rendering;
@@ -363,6 +363,15 @@ mod tests {
         let mut d = a.clone();
         d.model.loss.lambda_kl = 2.0;
         assert_ne!(train_hash(&a), train_hash(&d));
+        // The validation settings change nothing of the training: runs from before they existed,
+        // and runs validated more or less often, share the hash.
+        let mut e = a.clone();
+        (e.train.validate_every, e.train.validation_samples) = (0, 1);
+        assert_eq!(train_hash(&a), train_hash(&e));
+        assert_eq!(crate::inverse::inverse_config_hash(&a), crate::inverse::inverse_config_hash(&e));
+        // A texture branch past the geometry counts; its absence hashes as before it existed.
+        let json = crate::trainer::config_json(&a).0;
+        assert!(!json.contains("texture_size") && !json.contains("texture_channels"), "{json}");
     }
 
     #[test]

@@ -61,7 +61,9 @@ pub fn inverse_config_hash(cfg: &TrainingConfig) -> String {
     ir.checkpoint_every = 0;
     ir.keep_checkpoints = 0;
     ir.align.iterations = 0;
-    fnv1a(&serde_json::to_value(&c).expect("config serialises").to_string())
+    let mut value = serde_json::to_value(&c).expect("config serialises");
+    crate::trainer::without_validation(&mut value);
+    fnv1a(&value.to_string())
 }
 
 /// The capture's photos and segmentations for the dataset's cameras, at an image scale.

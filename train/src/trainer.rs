@@ -87,8 +87,19 @@ pub fn config_json(cfg: &TrainingConfig) -> (String, String) {
     if !cfg.model.is_single_layer() {
         value["model"].as_object_mut().expect("model is a table").remove("layers");
     }
+    without_validation(&mut value);
     let text = value.to_string();
     (json, fnv1a(&text))
+}
+
+/// Removes the validation settings from a config's JSON before it is hashed: the held-out loss
+/// reads the weights and changes nothing of the training, and runs from before the settings
+/// existed load.
+pub fn without_validation(config: &mut serde_json::Value) {
+    if let Some(t) = config.get_mut("train").and_then(|t| t.as_object_mut()) {
+        t.remove("validate_every");
+        t.remove("validation_samples");
+    }
 }
 
 /// FNV-1a over a text, as 16 hex digits: stable across runs and platforms.
