@@ -1,7 +1,6 @@
 //! eval, train-tcn, ablate-window, compare and animate: thin wrappers over `train`.
 
 use super::progress_bar;
-use data::frames::FrameRange;
 use std::path::PathBuf;
 use train::backend::Backend;
 
@@ -156,19 +155,10 @@ pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
 pub struct AnimateArgs {
     #[arg(long)]
     pub run: PathBuf,
-    /// BVH clip (default: the committed CMU 01_01).
-    #[arg(long)]
-    pub bvh: Option<PathBuf>,
+    #[command(flatten)]
+    pub clip: super::ClipArgs,
     #[arg(long)]
     pub out: PathBuf,
-    /// Frames of the clip resampled to --fps (default: the first 60).
-    #[arg(long)]
-    pub frames: Option<FrameRange>,
-    #[arg(long, default_value_t = 30.0)]
-    pub fps: f32,
-    /// Temporal CNN window (default: the run config's).
-    #[arg(long)]
-    pub window: Option<usize>,
     /// Write into --out even when it holds files that are not an earlier output of this command.
     #[arg(long)]
     pub force: bool,
@@ -178,11 +168,11 @@ pub struct AnimateArgs {
 
 pub fn animate(a: AnimateArgs) -> anyhow::Result<()> {
     let device = a.device.device().map_err(anyhow::Error::msg)?;
-    let bvh = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
-    data::staging::claim_folder(&data::staging::OutputPath::new(&a.out, a.force), "animate", &[&a.run, &bvh])?;
+    let drive = a.clip.drive();
+    data::staging::claim_folder(&data::staging::OutputPath::new(&a.out, a.force), "animate", &[&a.run, &drive.bvh])?;
     let s = train::animate::animate(
         &a.run,
-        &train::animate::Drive { bvh, frames: a.frames, fps: a.fps, window: a.window },
+        &drive,
         &a.out,
         &device,
     )?;

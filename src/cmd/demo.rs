@@ -186,11 +186,8 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     step("animate: pose-driven avatar on CMU 01_01");
     super::avatar::animate(super::avatar::AnimateArgs {
         run: avatar.clone(),
-        bvh: None,
+        clip: super::ClipArgs::frames("300..360")?,
         out: anim.clone(),
-        frames: Some("300..360".parse().map_err(anyhow::Error::msg)?),
-        fps: 30.0,
-        window: None,
         force: a.force,
         device: ::train::backend::Backend::Flex,
     })?;
@@ -198,11 +195,8 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let glb = a.out.join("avatar.glb");
     super::export::export(super::export::ExportArgs {
         run: avatar.clone(),
-        bvh: None,
-        frames: Some("300..360".parse().map_err(anyhow::Error::msg)?),
-        fps: 30.0,
+        clip: super::ClipArgs::frames("300..360")?,
         driver: ::train::render::Driver::Tcn,
-        window: None,
         out: glb.clone(),
         obj: None,
         force: a.force,

@@ -1,6 +1,5 @@
 //! `twolayer drive`: a thin wrapper over `train::drive`.
 
-use data::frames::FrameRange;
 use std::path::PathBuf;
 use train::backend::Backend;
 use train::drive::{DriveOptions, FrameSink, PoseSource};
@@ -9,21 +8,13 @@ use train::drive::{DriveOptions, FrameSink, PoseSource};
 pub struct DriveArgs {
     #[arg(long)]
     pub run: PathBuf,
-    /// BVH clip (default: the committed CMU 01_01); ignored with --stdin.
-    #[arg(long)]
-    pub bvh: Option<PathBuf>,
-    /// Frames of the clip resampled to --fps (default: the first 60).
-    #[arg(long)]
-    pub frames: Option<FrameRange>,
-    #[arg(long, default_value_t = 30.0)]
-    pub fps: f32,
-    /// Read poses from stdin, one frame per line: the root's displacement (mm), then each joint's
-    /// axis-angle (radians) in rig order — 3 + 3 × joints numbers (96 for the cmu_mb rig).
+    #[command(flatten)]
+    pub clip: super::ClipArgs,
+    /// Read poses from stdin instead of --bvh, one frame per line: the root's displacement (mm),
+    /// then each joint's axis-angle (radians) in rig order — 3 + 3 × joints numbers (96 for the
+    /// cmu_mb rig).
     #[arg(long, conflicts_with_all = ["bvh", "frames"])]
     pub stdin: bool,
-    /// Temporal CNN window (default: the run config's).
-    #[arg(long)]
-    pub window: Option<usize>,
     /// Frames per turn of the orbiting camera (default: the clip's length, 120 with --stdin; 0: fixed).
     #[arg(long)]
     pub orbit_frames: Option<usize>,
@@ -46,8 +37,7 @@ pub fn run(a: DriveArgs) -> anyhow::Result<()> {
     let source = if a.stdin {
         PoseSource::Lines(Box::new(std::io::stdin().lock()))
     } else {
-        let bvh = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
-        PoseSource::Bvh(train::animate::Drive { bvh, frames: a.frames, fps: a.fps, window: a.window })
+        PoseSource::Bvh(a.clip.drive())
     };
     let sink = match (&a.out, a.raw) {
         (Some(out), _) => {
@@ -57,7 +47,7 @@ pub fn run(a: DriveArgs) -> anyhow::Result<()> {
         (None, true) => FrameSink::Raw(Box::new(std::io::BufWriter::new(std::io::stdout().lock()))),
         (None, false) => FrameSink::Discard,
     };
-    let opts = DriveOptions { window: a.window, orbit_frames: a.orbit_frames };
+    let opts = DriveOptions { window: a.clip.window, orbit_frames: a.orbit_frames };
     let report = train::drive::drive(&a.run, source, sink, &opts, &device)?;
     // The summary goes to stderr: stdout may carry the frames.
     eprint!("{}", report.summary());

@@ -4,7 +4,6 @@
 use super::progress_bar;
 use anyhow::Context;
 use base64::Engine;
-use data::frames::FrameRange;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use train::backend::Backend;
@@ -14,21 +13,12 @@ use train::render::Driver;
 pub struct ExportArgs {
     #[arg(long)]
     pub run: PathBuf,
-    /// BVH clip (default: the committed CMU 01_01).
-    #[arg(long)]
-    pub bvh: Option<PathBuf>,
-    /// Frames of the clip resampled to --fps (default: the first 60).
-    #[arg(long)]
-    pub frames: Option<FrameRange>,
-    #[arg(long, default_value_t = 30.0)]
-    pub fps: f32,
+    #[command(flatten)]
+    pub clip: super::ClipArgs,
     /// What drives the clothing: `tcn` (the temporal CNN from the poses; the only driver a
     /// clip without photos has).
     #[arg(long, default_value = "tcn")]
     pub driver: Driver,
-    /// Temporal CNN window (default: the run config's).
-    #[arg(long)]
-    pub window: Option<usize>,
     /// The glTF binary (`.glb`); its folder must exist.
     #[arg(long)]
     pub out: PathBuf,
@@ -48,7 +38,7 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
         anyhow::bail!("--driver {:?}: an exported clip is driven by pose only; use --driver tcn", a.driver);
     }
     let device = a.device.device().map_err(anyhow::Error::msg)?;
-    let bvh = a.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
+    let drive = a.clip.drive();
     let own_glb = |b: &[u8]| geometry::gltf::Glb::parse(b, &a.out).is_ok();
     data::staging::check_file_replaceable(&a.out, "export", a.force, own_glb)?;
     if let Some(dir) = &a.obj {
@@ -57,7 +47,7 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
     let bar = progress_bar(0, "export");
     let s = train::export::export(
         &a.run,
-        &train::animate::Drive { bvh, frames: a.frames, fps: a.fps, window: a.window },
+        &drive,
         &a.out,
         a.obj.as_deref(),
         &device,

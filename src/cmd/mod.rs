@@ -75,6 +75,34 @@ pub fn config_text(path: &Path) -> anyhow::Result<String> {
     }
 }
 
+/// The clip that drives an avatar by pose (`animate`, `export`, `drive`).
+#[derive(clap::Args, Clone, Debug)]
+pub struct ClipArgs {
+    /// BVH clip (default: the committed CMU 01_01).
+    #[arg(long)]
+    pub bvh: Option<PathBuf>,
+    /// Frames of the clip resampled to --fps (default: the first 60).
+    #[arg(long)]
+    pub frames: Option<data::frames::FrameRange>,
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f32,
+    /// Temporal CNN window (default: the run config's).
+    #[arg(long)]
+    pub window: Option<usize>,
+}
+
+impl ClipArgs {
+    /// The committed CMU 01_01 clip's first `frames` (`A..B`) at 30 fps, the run's window.
+    pub fn frames(frames: &str) -> anyhow::Result<ClipArgs> {
+        Ok(ClipArgs { bvh: None, frames: Some(frames.parse().map_err(anyhow::Error::msg)?), fps: 30.0, window: None })
+    }
+
+    pub fn drive(&self) -> ::train::animate::Drive {
+        let bvh = self.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
+        ::train::animate::Drive { bvh, frames: self.frames, fps: self.fps, window: self.window }
+    }
+}
+
 /// Body asset overrides shared by the commands (defaults: the committed MakeHuman assets).
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct BodyArgs {

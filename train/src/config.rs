@@ -371,7 +371,7 @@ mod tests {
         assert_eq!(crate::inverse::inverse_config_hash(&a), crate::inverse::inverse_config_hash(&e));
         // A texture branch past the geometry counts; its absence hashes as before it existed.
         let json = crate::trainer::config_json(&a).0;
-        assert!(!json.contains("texture_size") && !json.contains("texture_channels"), "{json}");
+        assert!(!json.contains("\"texture_size\"") && !json.contains("\"texture_channels\""), "{json}");
     }
 
     #[test]
