@@ -346,7 +346,9 @@ impl ModelConfig {
             if !pow2(t) || t < uv {
                 return bad(
                     &key("texture_size"),
-                    format!("{t} is not uv_size {uv} × a power of two (the texture branch doubles from the geometry's size)"),
+                    format!(
+                        "{t} is not uv_size {uv} × a power of two (the texture branch doubles from the geometry's size)"
+                    ),
                 );
             }
             if log2(t / uv) > 0 || !s.texture_channels.is_empty() {

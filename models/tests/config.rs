@@ -124,21 +124,37 @@ fn invalid_values_name_their_key() {
             "positive",
         ),
         (edit(TINY, &["model", "body", "uv_sise"], int(16)), "model.body.uv_sise", "unknown field"),
-        (edit(TINY, &["model", "body", "texture_size"], int(48)), "model.body.texture_size", "not uv_size 16 × a power of two"),
-        (edit(TINY, &["model", "body", "texture_size"], int(8)), "model.body.texture_size", "not uv_size 16 × a power of two"),
+        (
+            edit(TINY, &["model", "body", "texture_size"], int(48)),
+            "model.body.texture_size",
+            "not uv_size 16 × a power of two",
+        ),
+        (
+            edit(TINY, &["model", "body", "texture_size"], int(8)),
+            "model.body.texture_size",
+            "not uv_size 16 × a power of two",
+        ),
         (
             edit(TINY, &["model", "body", "texture_size"], int(32)),
             "model.body.texture_channels",
             "needs 1 entries (log2(texture_size 32 / uv_size 16))",
         ),
         (
-            edit(&edit(TINY, &["model", "body", "texture_size"], int(32)), &["model", "body", "texture_channels"], ints(&[4])),
+            edit(
+                &edit(TINY, &["model", "body", "texture_size"], int(32)),
+                &["model", "body", "texture_channels"],
+                ints(&[4]),
+            ),
             "model.body.view_channels",
             "needs 3 entries (log2(texture_size 32 / view_size 8) + 1)",
         ),
         (
             edit(
-                &edit(&edit(TINY, &["model", "body", "texture_size"], int(32)), &["model", "body", "texture_channels"], ints(&[4])),
+                &edit(
+                    &edit(TINY, &["model", "body", "texture_size"], int(32)),
+                    &["model", "body", "texture_channels"],
+                    ints(&[4]),
+                ),
                 &["model", "body", "view_channels"],
                 ints(&[8, 4, 4]),
             ),

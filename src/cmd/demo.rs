@@ -206,7 +206,8 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     step("render: textured renders of held-out frames into every capture camera");
     let renders = a.out.join("renders");
     let rendered = render_held_out(&avatar, &capture, &ds, &renders, a.force)?;
-    let quality = if a.quality { Some(quality_table(&a.out, &run, &capture, &ds, &rendered, a.force, &step)?) } else { None };
+    let quality =
+        if a.quality { Some(quality_table(&a.out, &run, &capture, &ds, &rendered, a.force, &step)?) } else { None };
     let full = if a.full { Some(full(&a, &capture, &ds, &run, &rendered, &step)?) } else { None };
     step("done");
     println!("\noutputs:");
@@ -224,7 +225,11 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         println!("  registration (report.md, body/, garment/, labels/, tracked/): {}", registered.display());
     }
     if let Some(table) = quality {
-        println!("  the trained avatar before inverse rendering, its renders: {}, {}", run.display(), a.out.join("renders_trained").display());
+        println!(
+            "  the trained avatar before inverse rendering, its renders: {}, {}",
+            run.display(),
+            a.out.join("renders_trained").display()
+        );
         println!("  renders driven by pose alone (the temporal CNN): {}", a.out.join("renders_pose").display());
         println!("\n{table}");
         geometry::io::write_atomic(&a.out.join("quality.md"), table.as_bytes())?;
@@ -312,10 +317,8 @@ fn quality_table(
         .cloned()
         .unwrap_or_default();
     let (first, last) = (h.frames[0], h.frames[h.frames.len() - 1]);
-    let views: Vec<(usize, String)> = [first, last]
-        .into_iter()
-        .flat_map(|f| [(f, trained_cam.clone()), (f, novel_cam.clone())])
-        .collect();
+    let views: Vec<(usize, String)> =
+        [first, last].into_iter().flat_map(|f| [(f, trained_cam.clone()), (f, novel_cam.clone())]).collect();
     let (enc, pose_dir) = (out.join("renders"), out.join("renders_pose"));
     use ::train::contact::{Column, contact_sheet};
     let columns = [

@@ -34,11 +34,8 @@ pub struct DriveArgs {
 
 pub fn run(a: DriveArgs) -> anyhow::Result<()> {
     let device = a.device.device().map_err(anyhow::Error::msg)?;
-    let source = if a.stdin {
-        PoseSource::Lines(Box::new(std::io::stdin().lock()))
-    } else {
-        PoseSource::Bvh(a.clip.drive())
-    };
+    let source =
+        if a.stdin { PoseSource::Lines(Box::new(std::io::stdin().lock())) } else { PoseSource::Bvh(a.clip.drive()) };
     let sink = match (&a.out, a.raw) {
         (Some(out), _) => {
             data::staging::claim_folder(&data::staging::OutputPath::new(out, a.force), "drive", &[&a.run])?;

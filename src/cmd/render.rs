@@ -124,7 +124,8 @@ pub fn contact_sheet(a: ContactSheetArgs) -> anyhow::Result<()> {
         .columns
         .iter()
         .map(|c| {
-            let (rest, panel) = c.rsplit_once(':').ok_or_else(|| anyhow::anyhow!("--column {c}: expected DIR:PANEL"))?;
+            let (rest, panel) =
+                c.rsplit_once(':').ok_or_else(|| anyhow::anyhow!("--column {c}: expected DIR:PANEL"))?;
             let panel = ["captured", "rendered", "error"]
                 .iter()
                 .position(|p| *p == panel)
@@ -139,6 +140,13 @@ pub fn contact_sheet(a: ContactSheetArgs) -> anyhow::Result<()> {
     data::staging::check_file_replaceable(&a.out, "contact-sheet", a.force, |b| b.starts_with(b"\x89PNG"))?;
     let sheet = train::contact::contact_sheet(&views, &columns)?;
     sheet.write(&a.out)?;
-    println!("{} views × {} panels ({}×{} px) → {}", views.len(), columns.len(), sheet.width, sheet.height, a.out.display());
+    println!(
+        "{} views × {} panels ({}×{} px) → {}",
+        views.len(),
+        columns.len(),
+        sheet.width,
+        sheet.height,
+        a.out.display()
+    );
     Ok(())
 }

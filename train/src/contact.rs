@@ -31,7 +31,10 @@ pub fn contact_sheet(views: &[(usize, String)], columns: &[Column]) -> Result<Im
             let path = c.dir.join(format!("{f:06}_{cam}{}.png", if c.baseline { "_baseline" } else { "" }));
             let strip = Image8::read(&path)?.into_rgb();
             if strip.width % 3 != 0 || c.panel > 2 {
-                return Err(TrainError::invalid(&path, format!("{} px wide: not a strip of three panels", strip.width)));
+                return Err(TrainError::invalid(
+                    &path,
+                    format!("{} px wide: not a strip of three panels", strip.width),
+                ));
             }
             panels.push((path, strip));
         }
@@ -81,7 +84,8 @@ mod tests {
         strip(&a.join("000009_cam02.png"), 4, 2, 40);
         strip(&a.join("000009_cam02_baseline.png"), 4, 2, 50);
         strip(&b.join("000009_cam02.png"), 4, 2, 60);
-        let cols = [Column::new(&a, false, 0), Column::new(&b, false, 1), Column::new(&a, true, 1), Column::new(&a, false, 2)];
+        let cols =
+            [Column::new(&a, false, 0), Column::new(&b, false, 1), Column::new(&a, true, 1), Column::new(&a, false, 2)];
         let views = [(7, "cam01".to_string()), (9, "cam02".to_string())];
         let sheet = contact_sheet(&views, &cols).unwrap();
         assert_eq!((sheet.width, sheet.height), (16, 4));

@@ -171,7 +171,8 @@ pub fn drive(
                     Some(Ok(l)) if l.trim().is_empty() || l.trim_start().starts_with('#') => continue,
                     Some(Ok(l)) => {
                         break Some(
-                            parse_pose_line(&l, joints, line_no).map_err(|m| TrainError::value("drive: pose input", m))?,
+                            parse_pose_line(&l, joints, line_no)
+                                .map_err(|m| TrainError::value("drive: pose input", m))?,
                         );
                     }
                 }
@@ -199,7 +200,9 @@ pub fn drive(
         let s = Instant::now();
         (width, height) = (w, h);
         match &mut sink {
-            FrameSink::Raw(out) => out.write_all(&rgb).map_err(|e| TrainError::value("drive: frame output", e.to_string()))?,
+            FrameSink::Raw(out) => {
+                out.write_all(&rgb).map_err(|e| TrainError::value("drive: frame output", e.to_string()))?
+            }
             FrameSink::Pngs(dir) => {
                 Image8 { width: w, height: h, channels: 3, data: rgb }.write(&dir.join(format!("frame_{t:05}.png")))?
             }
@@ -235,7 +238,10 @@ mod tests {
     #[test]
     fn quantiles_by_nearest_rank() {
         let v: Vec<f64> = (1..=100).map(f64::from).collect();
-        assert_eq!((quantile(&v, 0.5), quantile(&v, 0.95), quantile(&v, 0.99), quantile(&v, 1.0)), (50.0, 95.0, 99.0, 100.0));
+        assert_eq!(
+            (quantile(&v, 0.5), quantile(&v, 0.95), quantile(&v, 0.99), quantile(&v, 1.0)),
+            (50.0, 95.0, 99.0, 100.0)
+        );
         assert_eq!(quantile(&[3.0], 0.99), 3.0);
         assert!(quantile(&[], 0.5).is_nan());
     }

@@ -87,7 +87,8 @@ pub fn optimise<M: Module>(
     let mut resumed_from = None;
     if s.resume {
         checkpoint::clean_partial(run);
-        let latest = checkpoint::latest_intact(run, s.config_hash).map_err(|e| explain_config(e, run, s.config_json))?;
+        let latest =
+            checkpoint::latest_intact(run, s.config_hash).map_err(|e| explain_config(e, run, s.config_json))?;
         if let Some((it, dir, state)) = latest {
             model = load_module(model, &dir.join("model.bpk"))?;
             optim = optim

@@ -109,7 +109,9 @@ fn a_bad_loss_rolls_back_and_too_many_give_up() {
     // (the validation loss, the last column, is logged every other iteration).
     let its: Vec<usize> = rows[1..].iter().map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
     assert_eq!(its, vec![1, 2, 3, 5, 6]);
-    let losses = |l: &String| l.rsplit_once(',').unwrap().0.split(',').skip(1).map(|v| v.parse::<f64>().unwrap()).collect::<Vec<_>>();
+    let losses = |l: &String| {
+        l.rsplit_once(',').unwrap().0.split(',').skip(1).map(|v| v.parse::<f64>().unwrap()).collect::<Vec<_>>()
+    };
     assert!(rows[1..].iter().all(|l| losses(l).iter().all(|v| v.is_finite())));
     let mut o = opts(12, false);
     // Every batch from the third on is bad: each is skipped after a roll-back, none succeeds.
@@ -129,7 +131,11 @@ fn foreign_or_corrupt_checkpoints_give_clear_errors() {
     other.train.optimizer.learning_rate = 5e-4;
     let e = train(&other, &s.dataset, &run, &opts(4, true), &|_, _, _, _| {}).unwrap_err().to_string();
     // The key that changed is named with both values.
-    assert!(e.contains("another config") && e.contains("train.optimizer.learning_rate: 0.001 in the checkpoint, 0.0005 now"), "{e}");
+    assert!(
+        e.contains("another config")
+            && e.contains("train.optimizer.learning_rate: 0.001 in the checkpoint, 0.0005 now"),
+        "{e}"
+    );
     // A run folder another writer holds is refused, and left as it was.
     let held = data::lock::FolderLock::acquire(&run.join(".lock"), &run).unwrap();
     let e = train(&cfg, &s.dataset, &run, &opts(4, true), &|_, _, _, _| {}).unwrap_err().to_string();
