@@ -55,8 +55,14 @@ pub struct DriveTimes {
     /// Reading and retargeting (BVH) or parsing (lines) the pose.
     pub pose: Vec<f64>,
     pub temporal_cnn: Vec<f64>,
-    /// Both decoders, LBS, the view rays and AO.
+    /// Both decoders, LBS, the view rays and AO (the sum of the next three).
     pub decode: Vec<f64>,
+    /// The geometry decode (both decoders, zero rays) and LBS.
+    pub decode_geometry: Vec<f64>,
+    /// The posed layers' view rays and ambient occlusion (ray-cast on the CPU).
+    pub view_rays_and_ao: Vec<f64>,
+    /// The view-dependent decode (both decoders again, with the rays) and the shadows.
+    pub decode_views: Vec<f64>,
     pub render: Vec<f64>,
     pub output: Vec<f64>,
     pub total: Vec<f64>,
@@ -100,6 +106,9 @@ impl DriveReport {
             ("pose", &t.pose),
             ("temporal CNN", &t.temporal_cnn),
             ("decoders + LBS + view rays + AO", &t.decode),
+            ("  geometry decode + LBS", &t.decode_geometry),
+            ("  view rays + AO", &t.view_rays_and_ao),
+            ("  view-dependent decode + shadow", &t.decode_views),
             ("render", &t.render),
             ("output", &t.output),
             ("frame", &t.total),
@@ -192,6 +201,10 @@ pub fn drive(
         let cam = orbit(driven.root(t), if period == 0 { 0 } else { t % period }, period.max(1));
         let decoded = driven.decode_latent(t, z, std::slice::from_ref(&cam));
         times.decode.push(ms(s));
+        let [g, r, v] = decoded.stage_ms;
+        times.decode_geometry.push(g);
+        times.view_rays_and_ao.push(r);
+        times.decode_views.push(v);
         let s = Instant::now();
         let image = driven.views.render(std::slice::from_ref(&cam), &decoded).image;
         let [_, _, h, w] = image.dims();

@@ -50,6 +50,9 @@ pub fn view_rays(raster: &UvRaster, faces: &[[u32; 3]], posed: &[Vec3], root_t: 
 pub struct DecodedViews {
     pub output: AvatarOutput,
     pub posed: [Tensor<3>; 2],
+    /// Milliseconds of [`AvatarViews::decode`]'s steps: the geometry decode with LBS, the view
+    /// rays and AO of the posed layers, the view-dependent decode.
+    pub stage_ms: [f64; 3],
 }
 
 /// The constants of a dataset's layers (two, or the single layer) for decoding and drawing views.
@@ -115,6 +118,7 @@ impl AvatarViews {
         let t = self.rasters[0].raster.width;
         // Geometry does not depend on the view: decode it once (rays are only an input of the
         // view-dependent branch).
+        let clock = std::time::Instant::now();
         let rays0 = Tensor::<4>::zeros([1, 3, t, t], &device);
         let first = model.decoder.forward(
             pose.clone(),
@@ -129,8 +133,10 @@ impl AvatarViews {
             lg.lbs.forward(lg.unposed(g), transforms.clone())
         };
         let posed = [pose_layer(0, first.body.geometry), pose_layer(1, first.clothing.geometry)];
+        let geometry_ms = clock.elapsed().as_secs_f64() * 1e3;
         let [(rb, ab), (rc, ac)]: [_; 2] =
             self.view_inputs(&posed, root_t, cameras).try_into().ok().expect("two layers");
+        let inputs_ms = clock.elapsed().as_secs_f64() * 1e3 - geometry_ms;
         let output = model.decode(
             expand2(pose, b),
             expand2(face, b),
@@ -139,7 +145,9 @@ impl AvatarViews {
             [rb, rc],
             [ab, ac],
         );
-        DecodedViews { output, posed: posed.map(|p| expand3(p, b)) }
+        let posed = posed.map(|p| expand3(p, b));
+        let total_ms = clock.elapsed().as_secs_f64() * 1e3;
+        DecodedViews { output, posed, stage_ms: [geometry_ms, inputs_ms, total_ms - geometry_ms - inputs_ms] }
     }
 
     /// Per layer of the posed surfaces `[1, V, 3]`, each camera's view rays `[B, 3, T, T]` and
