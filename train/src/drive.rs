@@ -78,14 +78,13 @@ pub struct DriveReport {
     pub seconds: f64,
 }
 
-/// The `q`-quantile (0…1) of `v`, by the nearest rank.
+/// The `q`-quantile (0…1) of `v`, by the nearest rank ([`geometry::stats::nearest_rank`]);
+/// NaN for no values.
 pub fn quantile(v: &[f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    s[((q * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1]
+    geometry::stats::nearest_rank(&mut v.to_vec(), q)
 }
 
 impl DriveReport {

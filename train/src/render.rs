@@ -168,7 +168,7 @@ fn pick_frames(ds: &UvDataset, range: Option<&FrameRange>) -> Result<Vec<(usize,
             let v = &m.validation_frames;
             let t = &m.train_frames;
             let k = v.len().min(t.len()).max(1);
-            let train: Vec<usize> = (0..k).map(|i| t[i * t.len() / k]).collect();
+            let train: Vec<usize> = crate::trainer::spread(t.len(), k).into_iter().map(|i| t[i]).collect();
             Ok(train.into_iter().map(|f| (f, false)).chain(v.iter().map(|&f| (f, true))).collect())
         }
     }
