@@ -49,6 +49,10 @@ enum Command {
     Drive(cmd::drive::DriveArgs),
     /// The pose-driven avatar as one glTF 2.0 binary (body and clothing nodes, animated), and per-frame OBJ.
     Export(cmd::export::ExportArgs),
+    /// Write `model.safetensors` (the weights for Python, PyTorch and other tools) into a run's checkpoints that lack it.
+    ExportWeights(cmd::weights::ExportWeightsArgs),
+    /// Decode one dataset sample with a run's avatar and write its inputs and maps as safetensors.
+    Decode(cmd::weights::DecodeArgs),
     /// Write a self-contained HTML page (three.js) that plays an exported avatar; optionally serve it.
     View(cmd::export::ViewArgs),
     /// Render the trained avatar's textured layers into the capture's cameras; PSNR / SSIM against the photos.
@@ -92,6 +96,8 @@ fn main() -> ExitCode {
         Command::Drive(a) => cmd::drive::run(a),
         Command::Export(a) => cmd::export::export(a),
         Command::View(a) => cmd::export::view(a),
+        Command::ExportWeights(a) => cmd::weights::export_weights(a),
+        Command::Decode(a) => cmd::weights::decode(a),
         Command::Render(a) => cmd::render::run(a).map(|_| ()),
         Command::ContactSheet(a) => cmd::render::contact_sheet(a),
         Command::InverseRender(a) => cmd::inverse::inverse_render(a),

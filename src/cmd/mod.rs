@@ -14,6 +14,7 @@ pub mod render;
 pub mod show;
 pub mod synth;
 pub mod train;
+pub mod weights;
 
 pub use progress::Progress;
 

@@ -155,6 +155,23 @@ pub fn verify(dir: &Path) -> Result<(), CheckpointError> {
     Ok(())
 }
 
+/// Adds a file written into a finished checkpoint (`dir/name`) to its manifest, rewritten
+/// atomically; a checkpoint without a manifest is left without one.
+pub fn add_to_manifest(dir: &Path, name: &str) -> Result<(), CheckpointError> {
+    let bad = |msg: String| CheckpointError::Invalid { path: dir.to_path_buf(), msg };
+    let p = dir.join(MANIFEST);
+    if !p.exists() {
+        return Ok(());
+    }
+    let text = std::fs::read_to_string(&p).map_err(|e| bad(format!("unreadable {MANIFEST} ({e})")))?;
+    let mut manifest: BTreeMap<String, String> =
+        serde_json::from_str(&text).map_err(|e| bad(format!("corrupt {MANIFEST}: {e}")))?;
+    let sha = data::hash::sha256_file(&dir.join(name)).map_err(|e| bad(format!("{name}: {e}")))?;
+    manifest.insert(name.to_string(), sha);
+    let json = serde_json::to_string_pretty(&manifest).expect("manifest serialises");
+    geometry::io::write_atomic(&p, json.as_bytes()).map_err(|e| bad(e.to_string()))
+}
+
 /// The newest checkpoint that is intact ([`verify`]) and of this config, with its state; the
 /// damaged ones newer than it are named on stderr. `None` when the run has no checkpoint; an
 /// error when every checkpoint is damaged, or the newest intact one is of another config.

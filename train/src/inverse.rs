@@ -377,10 +377,12 @@ pub fn fit(
     std::fs::create_dir_all(out).map_err(|e| TrainError::io(&out, e))?;
     let ds_abs = std::fs::canonicalize(&problem.ds.root).unwrap_or_else(|_| problem.ds.root.clone());
     geometry::io::write_atomic(&out.join("dataset.txt"), ds_abs.display().to_string().as_bytes())?;
+    let network = crate::weights::network_json(&cfg.model.avatar());
     let settings = LoopSettings {
         run: out,
         config_json: &json,
         config_hash: &hash,
+        network_json: &network,
         iterations,
         checkpoint_every: ir.checkpoint_every,
         keep_checkpoints: ir.keep_checkpoints,

@@ -17,6 +17,7 @@ pub mod drive;
 pub mod error;
 pub mod eval;
 pub mod export;
+pub mod export_weights;
 pub mod image_metrics;
 pub mod inverse;
 pub mod metrics;
@@ -27,6 +28,7 @@ pub mod single_layer;
 pub mod tcn;
 pub mod trainer;
 pub mod views;
+pub mod weights;
 
 /// Writes JSON atomically, mapping errors into the trainer's.
 pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<(), trainer::TrainError> {

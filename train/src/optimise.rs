@@ -8,7 +8,7 @@ use crate::checkpoint::{self, TrainState};
 use crate::config::OptimizerConfig;
 use crate::metrics::MetricsWriter;
 use crate::trainer::{Progress, TrainError, TrainSummary, adamw, load_module};
-use burn::module::Module;
+use crate::weights::Exportable;
 use burn::optim::GradientsParams;
 use burn::tensor::Tensor;
 use std::path::Path;
@@ -19,6 +19,8 @@ pub struct LoopSettings<'a> {
     /// Saved as `RUN/config.json` and in every checkpoint; its hash must match on resume.
     pub config_json: &'a str,
     pub config_hash: &'a str,
+    /// The network config as JSON, recorded in every checkpoint's `model.safetensors`.
+    pub network_json: &'a str,
     pub iterations: usize,
     pub checkpoint_every: usize,
     pub keep_checkpoints: usize,
@@ -69,7 +71,7 @@ fn explain_config(e: checkpoint::CheckpointError, run: &Path, now: &str) -> Trai
 ///
 /// One function on purpose (~145 lines): the iteration, its roll-back to the last checkpoint on a
 /// non-finite or exploding loss, and the atomic checkpoints share the model and optimiser state.
-pub fn optimise<M: Module>(
+pub fn optimise<M: Exportable>(
     s: LoopSettings,
     init: &dyn Fn() -> Result<M, TrainError>,
     step: &mut dyn FnMut(&M, usize) -> Result<StepLoss, TrainError>,
@@ -115,6 +117,7 @@ pub fn optimise<M: Module>(
         };
         checkpoint::save(run, &state, s.config_json, s.keep_checkpoints, |dir| {
             model.clone().save_file(dir.join("model.bpk")).map_err(|e| e.to_string())?;
+            crate::weights::save(model, s.network_json, &dir.join(crate::weights::FILE)).map_err(|e| e.to_string())?;
             optim.save(dir.join("optim.bpk")).map_err(|e| e.to_string())
         })?;
         Ok(())

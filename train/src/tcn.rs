@@ -242,6 +242,7 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
     tcn.clone()
         .save_file(dir.join("model.bpk"))
         .map_err(|e| TrainError::invalid(&dir.join("model.bpk"), e.to_string()))?;
+    crate::weights::save(&tcn, &crate::weights::network_json(&tcn_cfg), &dir.join(crate::weights::FILE))?;
     let held_out =
         score_held_out(&model, &tcn, &ctx, &all, &camera0, &frames.poses, &m.validation_frames, window, device)?;
     let summary = TcnSummary {

@@ -187,10 +187,15 @@ pub fn train(
     let ds_abs = std::fs::canonicalize(dataset).unwrap_or_else(|_| dataset.to_path_buf());
     geometry::io::write_atomic(&run.join("dataset.txt"), ds_abs.display().to_string().as_bytes())?;
     let (b, lc, ls) = (t.batch_size, cfg.model.latent.channels, cfg.model.latent.size);
+    let network = match cfg.model.is_single_layer() {
+        true => crate::weights::network_json(&cfg.model.single_layer_avatar()),
+        false => crate::weights::network_json(&cfg.model.avatar()),
+    };
     let settings = LoopSettings {
         run,
         config_json: &json,
         config_hash: &hash,
+        network_json: &network,
         iterations: t.iterations,
         checkpoint_every: t.checkpoint_every,
         keep_checkpoints: t.keep_checkpoints,
@@ -342,10 +347,16 @@ pub fn load_run<M: Module>(
     if checkpoint::read_state(&dir, &hash).is_err() {
         checkpoint::read_state(&dir, &crate::inverse::inverse_config_hash(&cfg))?;
     }
+    let (ds, ctx) = run_dataset(run, &cfg, device)?;
+    let model = load_module(init(&cfg, &ctx)?, &dir.join("model.bpk"))?;
+    Ok((cfg, model, ds, ctx))
+}
+
+/// A run's dataset (`RUN/dataset.txt`) and the context built from it and the run's config.
+pub fn run_dataset(run: &Path, cfg: &TrainingConfig, device: &Device) -> Result<(UvDataset, AvatarContext), TrainError> {
     let dataset_path = run.join("dataset.txt");
     let ds_root = std::fs::read_to_string(&dataset_path).map_err(|e| TrainError::io(&dataset_path, e))?;
     let ds = UvDataset::open(Path::new(ds_root.trim()))?;
-    let ctx = AvatarContext::new(&cfg, &ds, device)?;
-    let model = load_module(init(&cfg, &ctx)?, &dir.join("model.bpk"))?;
-    Ok((cfg, model, ds, ctx))
+    let ctx = AvatarContext::new(cfg, &ds, device)?;
+    Ok((ds, ctx))
 }

@@ -1,0 +1,56 @@
+//! export-weights and decode: what other tools read — `model.safetensors` for runs trained before
+//! checkpoints carried one, and one sample's decoded maps (the Python package compares with them).
+
+use std::path::PathBuf;
+use train::backend::Backend;
+
+#[derive(clap::Args)]
+pub struct ExportWeightsArgs {
+    /// The run whose checkpoints (and `inverse/` checkpoints, and temporal CNNs) get a
+    /// `model.safetensors` where they lack one.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Compute device the weights are loaded on.
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+}
+
+pub fn export_weights(a: ExportWeightsArgs) -> anyhow::Result<()> {
+    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let s = ::train::export_weights::export_run(&a.run, &device)?;
+    for p in &s.written {
+        println!("wrote {}", p.display());
+    }
+    println!("{} model.safetensors written, {} already present", s.written.len(), s.present);
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct DecodeArgs {
+    /// The trained run (its last checkpoint).
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Dataset frame number.
+    #[arg(long)]
+    pub frame: usize,
+    /// Camera index into the dataset's cameras (the view rays' camera).
+    #[arg(long, default_value_t = 0)]
+    pub camera: usize,
+    /// The safetensors file to write (inputs `in.*`, maps `out.body.*`, `out.clothing.*`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace --out even when it is not an earlier decode's file.
+    #[arg(long)]
+    pub force: bool,
+    /// Compute device.
+    #[arg(long, default_value = "flex")]
+    pub device: Backend,
+}
+
+pub fn decode(a: DecodeArgs) -> anyhow::Result<()> {
+    data::staging::check_file_replaceable(&a.out, "decode", a.force, ::train::export_weights::is_decoded_sample)?;
+    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let s = ::train::export_weights::decode_sample(&a.run, a.frame, a.camera, &a.out, &device)?;
+    println!("decoded frame {} from camera {} → {} ({} tensors)", s.frame, s.camera, s.out.display(), s.tensors.len());
+    Ok(())
+}

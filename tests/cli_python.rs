@@ -1,0 +1,87 @@
+//! The Python package on a real run: `train` writes `model.safetensors` in every checkpoint,
+//! `export-weights` restores one that is missing (the checkpoint still verifies and resumes),
+//! `decode` writes a frame's inputs and maps, and `python -m twolayer.parity run` rebuilds the
+//! inputs from the dataset with `twolayer.Dataset`, decodes them with `twolayer.Run(...).avatar()`
+//! and matches both within 1e-4 (relative). Needs a Python with numpy, safetensors and torch
+//! (`TWOLAYER_PYTHON`, default `python3`); skipped without one unless `TWOLAYER_REQUIRE_PYTHON=1`.
+
+mod common;
+use common::{SMALL_CAPTURE, SMALL_MAPS, bin, ok, s};
+use std::process::Command;
+
+fn python() -> Option<String> {
+    let python = std::env::var("TWOLAYER_PYTHON").unwrap_or_else(|_| "python3".into());
+    let found = Command::new(&python).args(["-c", "import numpy, safetensors, torch"]).output();
+    if found.is_ok_and(|o| o.status.success()) {
+        return Some(python);
+    }
+    let required = std::env::var("TWOLAYER_REQUIRE_PYTHON").is_ok_and(|v| v == "1");
+    assert!(!required, "{python} cannot import numpy, safetensors and torch, and TWOLAYER_REQUIRE_PYTHON=1");
+    eprintln!("skipped: {python} cannot import numpy, safetensors and torch (set TWOLAYER_PYTHON)");
+    None
+}
+
+#[test]
+fn a_trained_run_decodes_in_python_as_in_rust() {
+    let Some(python) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("synth.toml"), SMALL_CAPTURE).unwrap();
+    ok(bin().args(["synth", "--config", &s(&d.join("synth.toml")), "--out", &s(&d.join("cap"))]));
+    ok(bin().args(["dataset", "--capture", &s(&d.join("cap")), "--from-gt", "--out", &s(&d.join("ds"))]).args(SMALL_MAPS));
+    let run = d.join("run");
+    let train = |iterations: &str, resume: bool| {
+        let mut c = bin();
+        c.args(["train", "--config", "configs/tiny.toml", "--data", &s(&d.join("ds")), "--run", &s(&run)])
+            .args(["--iterations", iterations, "--checkpoint-every", "2"]);
+        if resume {
+            c.arg("--resume");
+        }
+        ok(&mut c);
+    };
+    train("4", false);
+    let checkpoints = train::checkpoint::list(&run);
+    assert_eq!(checkpoints.len(), 2);
+    let weights = |c: usize| checkpoints[c].1.join("model.safetensors");
+    assert!(weights(0).is_file() && weights(1).is_file());
+    // A checkpoint from before weights were exported: export-weights writes it again from model.bpk.
+    let written = std::fs::read(weights(1)).unwrap();
+    std::fs::remove_file(weights(1)).unwrap();
+    let manifest = checkpoints[1].1.join("manifest.json");
+    let mut listed: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    listed.remove("model.safetensors").unwrap();
+    std::fs::write(&manifest, serde_json::to_string(&listed).unwrap()).unwrap();
+    let out = bin().args(["export-weights", "--run", &s(&run)]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("1 model.safetensors written, 1 already present"));
+    let again = std::fs::read(weights(1)).unwrap();
+    let tensors = |b: &[u8]| {
+        let t = safetensors::SafeTensors::deserialize(b).unwrap();
+        let mut v: Vec<(String, Vec<u8>)> = t.tensors().into_iter().map(|(n, v)| (n, v.data().to_vec())).collect();
+        v.sort();
+        v
+    };
+    assert_eq!(tensors(&again), tensors(&written));
+    train::checkpoint::verify(&checkpoints[1].1).unwrap();
+    train("6", true);
+
+    let decoded = d.join("decoded.safetensors");
+    ok(bin().args(["decode", "--run", &s(&run), "--frame", "13", "--camera", "1", "--out", &s(&decoded)]));
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new(&python)
+        .args(["-m", "twolayer.parity", "run", &s(&run), &s(&decoded), "--frame", "13", "--camera", "1"])
+        .env("PYTHONPATH", root.join("python"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let diffs: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    // 10 maps and 10 inputs.
+    assert_eq!(diffs.as_object().unwrap().len(), 20, "{diffs}");
+    // A frame the dataset does not have is refused with its number.
+    let bad = bin().args(["decode", "--run", &s(&run), "--frame", "999", "--out", &s(&d.join("x.st"))]).output().unwrap();
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("--frame") && err.contains("999"), "{err}");
+    assert!(!d.join("x.st").exists());
+}
