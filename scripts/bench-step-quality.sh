@@ -26,14 +26,14 @@ echo "$(lscpu | sed -n 's/^Model name: *//p'), $(nproc) CPUs; commit $(git rev-p
 echo
 echo "| config | batch | parameters | twolayer: median / min ms | fused convolutions GFLOP/s (% of SGEMM peak) | PyTorch 2.11: mean / min ms | twolayer / PyTorch (min) |"
 echo "|---|---|---|---|---|---|---|"
-field() { sed -n "s/.*$1=\([0-9.]*\).*/\1/p"; }
+# A field of the one JSON object `bench-step --json` prints (Python expression on `d`).
+field() { python3 -c "import json, sys; d = json.load(sys.stdin); print($1)"; }
 for case in "configs/quality.toml 4" "configs/quality.toml 8" "$tmp/small-256.toml 4" "$tmp/small-256.toml 8"; do
   read -r cfg batch <<<"$case"
-  out=$($bin bench-step --config "$cfg" --batch "$batch" --iterations "$iters" --quiet 2>/dev/null)
-  last=$(tail -1 <<<"$out")
-  fm=$(field step_ms_median <<<"$last"); fn=$(field step_ms_min <<<"$last")
-  params=$(sed -n 's/.*, \([0-9]*\) parameters,.*/\1/p' <<<"$out")
-  rate=$(sed -n 's/.* \([0-9.]*\) GFLOP\/s over the fastest step.*: \([0-9]*\) %$/\1 (\2 %)/p' <<<"$out")
+  out=$($bin bench-step --config "$cfg" --batch "$batch" --iterations "$iters" --quiet --json 2>/dev/null)
+  fm=$(field "round(d['step_ms_median'], 1)" <<<"$out"); fn=$(field "round(d['step_ms_min'], 1)" <<<"$out")
+  params=$(field "d['parameters']" <<<"$out")
+  rate=$(field "'%.1f (%.0f %%)' % (d['conv_gflops'], 100 * d['conv_gflops'] / d['sgemm_peak_gflops'])" <<<"$out")
   torch="n/a"; ratio="n/a"
   if [[ "$cfg" != configs/quality.toml ]] && row=$("$py" "$ref" --config "$cfg" --threads 2 --batch "$batch" --iters "$iters" \
       --trunks grouped --modes fwd+bwd+adamw 2>/dev/null | grep "avatar-grouped | fwd+bwd+adamw"); then

@@ -16,11 +16,12 @@ echo "$(lscpu | sed -n 's/^Model name: *//p'), $(nproc) CPUs; commit $(git rev-p
 echo
 echo "| config | batch | twolayer, fused: median / min ms | twolayer, Burn im2col: median / min ms | PyTorch 2.11: mean / min ms | twolayer / PyTorch (min) |"
 echo "|---|---|---|---|---|---|"
-field() { sed -n "s/.*$1=\([0-9.]*\).*/\1/p"; }
+# A field of the one JSON object `bench-step --json` prints.
+field() { python3 -c "import json, sys; print(round(json.load(sys.stdin)['$1'], 1))"; }
 for case in "configs/small.toml 4" "configs/small.toml 8" "configs/tiny.toml 4"; do
   read -r cfg batch <<<"$case"
-  fused=$($bin bench-step --config "$cfg" --batch "$batch" --iterations "$iters" 2>/dev/null | tail -1)
-  im2col=$($bin bench-step --config "$cfg" --batch "$batch" --iterations "$iters" --conv im2col 2>/dev/null | tail -1)
+  fused=$($bin bench-step --config "$cfg" --batch "$batch" --iterations "$iters" --json 2>/dev/null)
+  im2col=$($bin bench-step --config "$cfg" --batch "$batch" --iterations "$iters" --conv im2col --json 2>/dev/null)
   fm=$(field step_ms_median <<<"$fused"); fn=$(field step_ms_min <<<"$fused")
   im=$(field step_ms_median <<<"$im2col"); in=$(field step_ms_min <<<"$im2col")
   torch="n/a"; ratio="n/a"

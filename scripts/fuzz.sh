@@ -23,16 +23,16 @@ echo "|---|---|---|---|---|---|"
 status=0
 for r in "${readers[@]}"; do
   # The per-case watchdog catches a hung reader; `timeout` bounds the whole run besides.
-  if out=$(timeout $(( ${seconds%.*} + 120 )) "$bin" fuzz "$r" --seconds "$seconds" --found fuzz-found 2>&1); then
+  cases="?" secs="?" slow="?" rss="?"
+  if out=$(timeout $(( ${seconds%.*} + 120 )) "$bin" fuzz "$r" --seconds "$seconds" --found fuzz-found --json 2>"$bin.err"); then
     result="no panic, hang or OOM"
+    # `fuzz --json`: one object per reader, [{"reader", "cases", "seconds", "slowest_s", "peak_rss_mb"}].
+    read -r cases secs slow rss < <(python3 -c "import json, sys; d = json.load(sys.stdin)[0]; print(d['cases'], '%.1f' % d['seconds'], '%.3f' % d['slowest_s'], d['peak_rss_mb'])" <<<"$out")
   else
     # A reader that aborted the process (an allocation failure) leaves its input in .current/.
-    result="FOUND: $(echo "$out" | grep -v ' cases in ' | head -1) (input in fuzz-found/)"
+    result="FOUND: $(grep -v ' cases in ' "$bin.err" | head -1) (input in fuzz-found/)"
     status=1
   fi
-  line=$(echo "$out" | grep " cases in " | tail -1 || true)
-  # "<reader>: N cases in S s, slowest T s, peak RSS M MB"
-  read -r cases secs slow rss < <(echo "$line" | sed -E 's/^[^:]+: ([0-9]+) cases in ([0-9.]+) s, slowest ([0-9.]+) s, peak RSS ([0-9]+) MB/\1 \2 \3 \4/')
-  echo "| $r | ${cases:-?} | ${secs:-?} | ${slow:-?} | ${rss:-?} | $result |"
+  echo "| $r | $cases | $secs | $slow | $rss | $result |"
 done
 exit $status

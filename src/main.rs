@@ -2,7 +2,7 @@
 
 mod cmd;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -13,6 +13,14 @@ struct Cli {
     /// No progress bars or progress lines (on a terminal: bars; otherwise a line every 10 s).
     #[arg(long, global = true)]
     quiet: bool,
+    /// Print the command's summary as one JSON object on stdout (prose and progress on stderr).
+    #[arg(long, global = true)]
+    json: bool,
+    /// Compute device: flex (CPU), wgpu (a GPU, or Mesa's lavapipe; cargo feature `wgpu`),
+    /// ndarray (cargo feature `ndarray`).
+    #[arg(long, global = true, env = "TWOLAYER_DEVICE", default_value = "flex",
+          value_parser = cmd::choices::<train::backend::Backend>(&train::backend::NAMES))]
+    device: train::backend::Backend,
 }
 
 #[derive(Subcommand)]
@@ -71,6 +79,11 @@ enum Command {
     BenchStep(cmd::bench::BenchStepArgs),
     /// Mutation-fuzz every file reader from real seed files (panics, hangs and memory are findings).
     Fuzz(cmd::fuzz::FuzzArgs),
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell) on stdout.
+    Completions {
+        /// The shell.
+        shell: clap_complete::Shell,
+    },
     /// The whole pipeline on the embedded defaults: synth → register → dataset → train → train-tcn → eval → animate → export → render.
     Demo(cmd::demo::DemoArgs),
 }
@@ -78,6 +91,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     cmd::progress::set_quiet(cli.quiet);
+    cmd::output::set(cli.json, cli.device);
     let result = match cli.command {
         Command::Pose(a) => cmd::pose::run(a),
         Command::Info(a) => cmd::info::run(a),
@@ -107,6 +121,10 @@ fn main() -> ExitCode {
         Command::BenchStep(a) => cmd::bench::run(a),
         Command::Fuzz(a) => cmd::fuzz::run(a),
         Command::Demo(a) => cmd::demo::run(a),
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut Cli::command(), "twolayer", &mut std::io::stdout());
+            Ok(())
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -114,5 +132,45 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `--help` explains every option of every command (hidden test-only flags aside).
+    #[test]
+    fn every_argument_has_a_help_line() {
+        let cli = Cli::command();
+        let mut missing = Vec::new();
+        let mut check = |command: &clap::Command, prefix: &str| {
+            for arg in command.get_arguments().filter(|a| !a.is_hide_set() && a.get_id() != "help" && a.get_id() != "version") {
+                if arg.get_help().is_none() && arg.get_long_help().is_none() {
+                    missing.push(format!("{prefix}{} {}", command.get_name(), arg.get_id()));
+                }
+            }
+        };
+        check(&cli, "");
+        for sub in cli.get_subcommands() {
+            check(sub, "twolayer ");
+        }
+        assert!(missing.is_empty(), "arguments without a help line: {missing:?}");
+    }
+
+    /// The choice-valued options list their values (`--help`, shell completions).
+    #[test]
+    fn choices_list_their_values() {
+        let cli = Cli::command();
+        let values = |command: &clap::Command, id: &str| -> Vec<String> {
+            let arg = command.get_arguments().find(|a| a.get_id() == id).unwrap_or_else(|| panic!("no --{id}"));
+            arg.get_possible_values().iter().map(|v| v.get_name().to_string()).collect()
+        };
+        assert_eq!(values(&cli, "device"), ["flex", "wgpu", "ndarray"]);
+        let sub = |name: &str| cli.find_subcommand(name).unwrap();
+        assert_eq!(values(sub("render"), "driver"), ["encoder", "tcn"]);
+        assert_eq!(values(sub("export"), "driver"), ["encoder", "tcn"]);
+        assert_eq!(values(sub("train-tcn"), "loss"), ["latent", "geometry"]);
+        assert_eq!(values(sub("bench-step"), "conv"), ["fused", "im2col", "native"]);
     }
 }

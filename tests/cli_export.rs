@@ -131,7 +131,7 @@ fn the_export_validates_matches_the_animation_and_plays_in_the_viewer() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains(&s(&missing)) && err.contains("does not exist"), "{err}");
     std::fs::write(d.join("bad.glb"), b"not a glb at all").unwrap();
-    let o = bin().args(["view", &s(&d.join("bad.glb"))]).output().unwrap();
+    let o = bin().args(["view", "--glb", &s(&d.join("bad.glb"))]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("bad.glb") && err.contains("not a glTF binary"), "{err}");
 
@@ -147,7 +147,7 @@ fn the_export_validates_matches_the_animation_and_plays_in_the_viewer() {
 
     // The viewer page: the GLB embedded, drawn by three.js in headless Chromium.
     let html = d.join("avatar.html");
-    ok(bin().args(["view", &s(&glb_path), "--out", &s(&html)]));
+    ok(bin().args(["view", "--glb", &s(&glb_path), "--out", &s(&html)]));
     let page = std::fs::read_to_string(&html).unwrap();
     assert!(page.contains("id=\"avatar-glb\"") && !page.contains("{{"), "placeholders left in the page");
     if Command::new("chromium").arg("--version").output().is_err() {

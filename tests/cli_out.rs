@@ -56,7 +56,7 @@ fn a_users_folder_survives_every_command_and_inputs_and_the_current_folder_are_r
         strs(&["pose", "--frames", "0..2", "--out", &m]),
         strs(&["animate", "--run", &run, "--out", &m]),
         strs(&["compare", "--runs", &run, &run, "--capture", &c, "--out", &m]),
-        strs(&["show", &s(&ds), "--out", &m]),
+        strs(&["show", "--data", &s(&ds), "--out", &m]),
         strs(&["export", "--run", &run, "--out", &s(&d.join("a.glb")), "--obj", &m]),
         strs(&["demo", "--out", &m]),
     ];
@@ -71,12 +71,12 @@ fn a_users_folder_survives_every_command_and_inputs_and_the_current_folder_are_r
     let thesis = s(&mine.join("thesis.tex"));
     refused(&strs(&["export", "--run", &run, "--out", &thesis]), &mine.join("thesis.tex"), &["--force"]);
     let glb = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/glb/triangle.glb");
-    refused(&strs(&["view", &s(&glb), "--out", &thesis]), &mine.join("thesis.tex"), &["--force"]);
-    refused(&strs(&["view", &s(&glb), "--out", &m]), &mine, &["is a folder"]);
+    refused(&strs(&["view", "--glb", &s(&glb), "--out", &thesis]), &mine.join("thesis.tex"), &["--force"]);
+    refused(&strs(&["view", "--glb", &s(&glb), "--out", &m]), &mine, &["is a folder"]);
     assert_eq!(std::fs::read_to_string(mine.join("thesis.tex")).unwrap(), "years of work");
     let page = d.join("a.html");
-    ok(bin().args(["view", &s(&glb), "--out", &s(&page)]));
-    ok(bin().args(["view", &s(&glb), "--out", &s(&page)])); // its own earlier page: replaced
+    ok(bin().args(["view", "--glb", &s(&glb), "--out", &s(&page)]));
+    ok(bin().args(["view", "--glb", &s(&glb), "--out", &s(&page)])); // its own earlier page: replaced
     // Another command's output is not this one's.
     refused(&strs(&["dataset", "--capture", &c, "--from-gt", "--out", &c]), &cap, &["input"]);
     refused(&strs(&["register", "--capture", &s(&ds), "--out", &s(&ds)]), &ds, &["input"]);
@@ -142,7 +142,7 @@ fn an_idle_client_does_not_block_the_viewer_server() {
     let glb = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/glb/triangle.glb");
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let mut child = bin()
-        .args(["view", &s(&glb), "--out", &s(&dir.path().join("a.html")), "--serve", &port.to_string()])
+        .args(["view", "--glb", &s(&glb), "--out", &s(&dir.path().join("a.html")), "--serve", &port.to_string()])
         .stdout(std::process::Stdio::null())
         .spawn()
         .unwrap();

@@ -148,7 +148,7 @@ fn render_names_a_bad_run_or_driver() {
     assert!(!dir.path().join("out").exists());
     let r = twolayer(&["render", "--run", d, "--capture", d, "--out", o, "--driver", "pose"]);
     let err = String::from_utf8_lossy(&r.stderr);
-    assert!(!r.status.success() && err.contains("unknown driver 'pose'"), "{err}");
+    assert!(!r.status.success() && err.contains("invalid value 'pose'") && err.contains("encoder, tcn"), "{err}");
 }
 
 /// A binary moved to another folder finds the assets that travel beside it (`assets/`), before

@@ -6,7 +6,7 @@
 //! (`TWOLAYER_PYTHON`, default `python3`); skipped without one unless `TWOLAYER_REQUIRE_PYTHON=1`.
 
 mod common;
-use common::{SMALL_CAPTURE, SMALL_MAPS, bin, ok, s};
+use common::{SMALL_CAPTURE, SMALL_MAPS, bin, s};
 use std::process::Command;
 
 fn python() -> Option<String> {
@@ -27,8 +27,16 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     std::fs::write(d.join("synth.toml"), SMALL_CAPTURE).unwrap();
-    ok(bin().args(["synth", "--config", &s(&d.join("synth.toml")), "--out", &s(&d.join("cap"))]));
-    ok(bin().args(["dataset", "--capture", &s(&d.join("cap")), "--from-gt", "--out", &s(&d.join("ds"))]).args(SMALL_MAPS));
+    // With --json every command prints one JSON object on stdout, its summary.
+    let json = |c: &mut Command| -> serde_json::Value {
+        let o = c.arg("--json").output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stdout)))
+    };
+    let synth = json(bin().args(["synth", "--config", &s(&d.join("synth.toml")), "--out", &s(&d.join("cap"))]));
+    assert_eq!(synth["frames"], 16);
+    let ds = json(bin().args(["dataset", "--capture", &s(&d.join("cap")), "--from-gt", "--out", &s(&d.join("ds"))]).args(SMALL_MAPS));
+    assert_eq!(ds["format"], "twolayer-uv-dataset");
     let run = d.join("run");
     let train = |iterations: &str, resume: bool| {
         let mut c = bin();
@@ -37,9 +45,28 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
         if resume {
             c.arg("--resume");
         }
-        ok(&mut c);
+        json(&mut c)
     };
-    train("4", false);
+    assert_eq!(train("4", false)["iterations"], 4);
+    // A run's config.json (or its folder) is a config: the same run trained again from it.
+    let again = d.join("again");
+    let from_run = |config: &std::path::Path, to: &std::path::Path| {
+        let mut c = bin();
+        c.args(["train", "--config", &s(config), "--data", &s(&d.join("ds")), "--run", &s(to), "--iterations", "4"]);
+        json(&mut c);
+    };
+    from_run(&run, &again);
+    from_run(&run.join("config.json"), &d.join("again2"));
+    let metrics = |r: &std::path::Path| -> Vec<String> {
+        std::fs::read_to_string(r.join("metrics.csv")).unwrap().lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect()
+    };
+    assert_eq!(metrics(&again), metrics(&run));
+    assert_eq!(metrics(&d.join("again2")), metrics(&run));
+    // An unknown device, named on the command line or in TWOLAYER_DEVICE, is refused with the choices.
+    for c in [bin().args(["info", "--device", "tpu"]).output().unwrap(), bin().arg("info").env("TWOLAYER_DEVICE", "tpu").output().unwrap()] {
+        let err = String::from_utf8_lossy(&c.stderr);
+        assert!(!c.status.success() && err.contains("tpu") && err.contains("flex, wgpu, ndarray"), "{err}");
+    }
     let checkpoints = train::checkpoint::list(&run);
     assert_eq!(checkpoints.len(), 2);
     let weights = |c: usize| checkpoints[c].1.join("model.safetensors");
@@ -52,9 +79,8 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
         serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
     listed.remove("model.safetensors").unwrap();
     std::fs::write(&manifest, serde_json::to_string(&listed).unwrap()).unwrap();
-    let out = bin().args(["export-weights", "--run", &s(&run)]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("1 model.safetensors written, 1 already present"));
+    let exported = json(bin().args(["export-weights", "--run", &s(&run)]));
+    assert_eq!((exported["written"].as_array().unwrap().len(), &exported["present"]), (1, &serde_json::json!(1)));
     let again = std::fs::read(weights(1)).unwrap();
     let tensors = |b: &[u8]| {
         let t = safetensors::SafeTensors::deserialize(b).unwrap();
@@ -67,7 +93,8 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
     train("6", true);
 
     let decoded = d.join("decoded.safetensors");
-    ok(bin().args(["decode", "--run", &s(&run), "--frame", "13", "--camera", "1", "--out", &s(&decoded)]));
+    let d13 = json(bin().args(["decode", "--run", &s(&run), "--frame", "13", "--camera", "1", "--out", &s(&decoded)]));
+    assert_eq!(d13["tensors"].as_array().unwrap().len(), 20);
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let out = Command::new(&python)
         .args(["-m", "twolayer.parity", "run", &s(&run), &s(&decoded), "--frame", "13", "--camera", "1"])

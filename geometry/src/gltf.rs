@@ -2,7 +2,11 @@
 //! can hide a layer), each with its texture as an embedded PNG and an unlit material
 //! (`KHR_materials_unlit`: the textures already hold the capture's shading), and the animation as
 //! **morph targets, one per frame after the first, with one-hot weights keyed per frame** (LINEAR
-//! interpolation blends neighbouring frames). Morph targets rather than the skeleton with skinning:
+//! interpolation blends neighbouring frames). The `n · (n − 1)` weights of `n` frames are a
+//! sparse accessor (zeros, and the `n − 1` ones with their indices), so the file grows linearly
+//! with the clip: per frame one target of the split vertices' offsets (12 bytes each), 8 bytes of
+//! weights and 4 of time. A clip whose file would pass the 4 GiB a GLB's 32-bit lengths can hold
+//! is refused, naming its size and the most frames that fit. Morph targets rather than the skeleton with skinning:
 //! the decoded geometry of each frame is the network's, not a function of the pose alone, so a
 //! skinned rig would need a corrective target per frame anyway; targets alone reproduce every
 //! decoded vertex exactly and play in every glTF viewer.
@@ -83,6 +87,22 @@ impl Builder {
         self.accessors.len() - 1
     }
 
+    /// A SCALAR float accessor of `count` zeros but `values` at the (increasing) `at`.
+    fn sparse(&mut self, count: usize, at: &[u32], values: &[f32]) -> usize {
+        let at_bytes: Vec<u8> = at.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let value_bytes: Vec<u8> = values.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let (at_view, value_view) = (self.view(&at_bytes, None), self.view(&value_bytes, None));
+        self.accessors.push(json!({
+            "componentType": FLOAT, "count": count, "type": "SCALAR",
+            "sparse": {
+                "count": at.len(),
+                "indices": {"bufferView": at_view, "componentType": UNSIGNED_INT},
+                "values": {"bufferView": value_view},
+            },
+        }));
+        self.accessors.len() - 1
+    }
+
     fn indices(&mut self, data: &[u32], max: u32) -> usize {
         let bytes: Vec<u8> = data.iter().flat_map(|x| x.to_le_bytes()).collect();
         let view = self.view(&bytes, Some(ELEMENT_ARRAY_BUFFER));
@@ -108,6 +128,7 @@ pub fn glb_bytes(layers: &[GltfLayer], fps: f32) -> Result<Vec<u8>> {
         return Err(invalid(format!("fps must be positive, got {fps}")));
     }
     let mut b = Builder::default();
+    check_size(layers, n)?;
     let (mut meshes, mut nodes, mut materials, mut textures, mut images) = (vec![], vec![], vec![], vec![], vec![]);
     let mut channels = vec![];
     let mut samplers = vec![];
@@ -196,12 +217,9 @@ pub fn glb_bytes(layers: &[GltfLayer], fps: f32) -> Result<Vec<u8>> {
         meshes.push(mesh);
         nodes.push(json!({"name": layer.name, "mesh": li}));
         if let Some(input) = time_accessor {
-            // Key i: all weights 0 but target i − 1's (frame 0: all 0).
-            let mut w = vec![0.0f32; n * (n - 1)];
-            for i in 1..n {
-                w[i * (n - 1) + i - 1] = 1.0;
-            }
-            let output = b.floats(&w, "SCALAR", 1, None, false);
+            // Key i: all weights 0 but target i − 1's (frame 0: all 0), stored sparse.
+            let at: Vec<u32> = (1..n).map(|i| (i * (n - 1) + i - 1) as u32).collect();
+            let output = b.sparse(n * (n - 1), &at, &vec![1.0; n - 1]);
             samplers.push(json!({"input": input, "output": output, "interpolation": "LINEAR"}));
             channels.push(json!({"sampler": samplers.len() - 1, "target": {"node": li, "path": "weights"}}));
         }
@@ -243,6 +261,31 @@ pub fn glb_bytes(layers: &[GltfLayer], fps: f32) -> Result<Vec<u8>> {
     out.extend_from_slice(&CHUNK_BIN.to_le_bytes());
     out.extend_from_slice(&bin);
     Ok(out)
+}
+
+/// Refuses a clip of `frames` frames whose GLB would pass the 4 GiB its 32-bit lengths hold,
+/// naming its size and the most frames that fit (`layers`' own frames are not read: a caller can
+/// check before decoding the clip).
+pub fn check_size(layers: &[GltfLayer], frames: usize) -> Result<()> {
+    // Per frame: one target of the split vertices' offsets, a sparse weight (index + value), a time.
+    let per_frame: usize = layers.iter().map(|l| 12 * split_vertices(l) + 8).sum::<usize>() + 4;
+    let fixed: usize = layers.iter().map(|l| 20 * split_vertices(l) + 12 * l.faces.len() + l.texture_png.len()).sum();
+    let limit = u32::MAX as usize - (1 << 20) * (1 + layers.len()); // room for the JSON
+    if fixed + per_frame * frames > limit {
+        return Err(GeometryError::Other(format!(
+            "glTF export: {frames} frames make a {:.2} GB file, over the 4 GiB a GLB can hold: export at most {} frames per file (--frames)",
+            (fixed + per_frame * frames) as f64 / 1e9,
+            limit.saturating_sub(fixed) / per_frame
+        )));
+    }
+    Ok(())
+}
+
+/// The glTF vertices of a layer: its distinct (vertex, UV) corners.
+fn split_vertices(layer: &GltfLayer) -> usize {
+    let corners: std::collections::HashSet<(u32, u32)> =
+        layer.faces.iter().zip(&layer.uv.face_uvs).flat_map(|(f, t)| (0..3).map(move |k| (f[k], t[k]))).collect();
+    corners.len()
 }
 
 /// Writes [`glb_bytes`] atomically.
@@ -296,19 +339,40 @@ impl Glb {
         Glb::parse(&bytes, path)
     }
 
-    /// The floats of accessor `i` of a file [`glb_bytes`] wrote (FLOAT, tightly packed); panics on others.
+    /// The bytes of buffer view `view` from `offset`, `len` of them.
+    fn bytes(&self, view: &Value, offset: &Value, len: usize) -> &[u8] {
+        let v = &self.json["bufferViews"][view.as_u64().unwrap() as usize];
+        let start = v["byteOffset"].as_u64().unwrap_or(0) as usize + offset.as_u64().unwrap_or(0) as usize;
+        &self.bin[start..start + len]
+    }
+
+    /// The floats of accessor `i` of a file [`glb_bytes`] wrote (FLOAT, tightly packed, or sparse
+    /// over zeros with UNSIGNED_INT indices); panics on others.
     pub fn floats(&self, i: usize) -> Vec<f32> {
         let a = &self.json["accessors"][i];
-        let v = &self.json["bufferViews"][a["bufferView"].as_u64().unwrap() as usize];
         let width = match a["type"].as_str().unwrap() {
             "SCALAR" => 1,
             "VEC2" => 2,
             "VEC3" => 3,
             t => panic!("accessor type {t}"),
         };
-        let start = v["byteOffset"].as_u64().unwrap_or(0) as usize + a["byteOffset"].as_u64().unwrap_or(0) as usize;
         let n = a["count"].as_u64().unwrap() as usize * width;
-        self.bin[start..start + 4 * n].chunks(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect()
+        let words = |b: &[u8]| b.chunks(4).map(|c| c.try_into().unwrap()).collect::<Vec<[u8; 4]>>();
+        let mut out = match a.get("bufferView") {
+            Some(view) => words(self.bytes(view, &a["byteOffset"], 4 * n)).into_iter().map(f32::from_le_bytes).collect(),
+            None => vec![0.0; n],
+        };
+        if let Some(sp) = a.get("sparse") {
+            let k = sp["count"].as_u64().unwrap() as usize;
+            let at = words(self.bytes(&sp["indices"]["bufferView"], &sp["indices"]["byteOffset"], 4 * k));
+            let values = words(self.bytes(&sp["values"]["bufferView"], &sp["values"]["byteOffset"], 4 * k * width));
+            for (j, idx) in at.into_iter().map(u32::from_le_bytes).enumerate() {
+                for c in 0..width {
+                    out[idx as usize * width + c] = f32::from_le_bytes(values[j * width + c]);
+                }
+            }
+        }
+        out
     }
 }
 
@@ -369,8 +433,12 @@ mod tests {
         let sampler = &glb.json["animations"][0]["samplers"][0];
         let times = glb.floats(sampler["input"].as_u64().unwrap() as usize);
         assert_eq!(times, vec![0.0, 0.1, 0.2]);
-        let w = glb.floats(sampler["output"].as_u64().unwrap() as usize);
+        let output = sampler["output"].as_u64().unwrap() as usize;
+        let w = glb.floats(output);
         assert_eq!(w, vec![0.0, 0.0, 1.0, 0.0, 0.0, 1.0]);
+        // Only the ones are stored: the weights grow with the frames, not their square.
+        assert!(glb.json["accessors"][output].get("bufferView").is_none());
+        assert_eq!(glb.json["accessors"][output]["sparse"]["count"], 2);
         let img = &glb.json["images"][0];
         let view = &glb.json["bufferViews"][img["bufferView"].as_u64().unwrap() as usize];
         let at = view["byteOffset"].as_u64().unwrap() as usize;
@@ -390,6 +458,13 @@ mod tests {
         let two = vec![vec![Vec3::ZERO; 4], vec![Vec3::ZERO; 4]];
         let e = glb_bytes(&[layer(&good), layer(&two)], 30.0).err().unwrap().to_string();
         assert!(e.contains("same number of frames"), "{e}");
+        // A clip whose file would pass 4 GiB, with its size and the most frames that fit.
+        let big = UvLayout { uvs: vec![glam::Vec2::ZERO; 3], face_uvs: (0..300_000).map(|i| [i * 3, i * 3 + 1, i * 3 + 2]).collect() };
+        let big_faces: Vec<[u32; 3]> = (0..300_000).map(|i| [i * 3, i * 3 + 1, i * 3 + 2]).collect();
+        let frames = vec![Vec::new(); 1300];
+        let layer = GltfLayer { name: "body", faces: &big_faces, uv: &big, frames: &frames, texture_png: &[], double_sided: false };
+        let e = glb_bytes(&[layer], 30.0).err().unwrap().to_string();
+        assert!(e.contains("1300 frames make a 14.06 GB file") && e.contains("at most 395 frames"), "{e}");
         let e = Glb::parse(b"GLTF....", Path::new("x.glb")).err().unwrap().to_string();
         assert!(e.contains("x.glb") && e.contains("magic"), "{e}");
     }

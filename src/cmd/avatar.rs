@@ -2,18 +2,16 @@
 
 use super::progress_bar;
 use std::path::PathBuf;
-use train::backend::Backend;
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
+    /// The trained run (its last checkpoint); the report goes to RUN/eval.
     #[arg(long)]
     pub run: PathBuf,
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
 }
 
 pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
-    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let device = super::device()?;
     let r = train::eval::evaluate(&a.run, &device)?;
     let mut rows = vec![("encoder", &r.layers)];
     if let Some((_, l)) = &r.pose_driven {
@@ -21,57 +19,52 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     }
     for (driver, layers) in rows {
         for (l, x) in layers {
-            println!(
+            crate::say!(
                 "{driver:>7} {l:>9}: geometry error mean {:.2} mm, p95 {:.2} mm; texture L1 {:.2} (0–255) on visible texels",
                 x.geometry_error_mm.mean, x.geometry_error_mm.p95, x.texture_error
             );
         }
     }
     for (driver, s) in &r.images {
-        println!(
+        crate::say!(
             "{driver:>7} renders: PSNR {:.2} dB, SSIM {:.4}, mask IoU {:.4} in the subject mask ({} held-out views)",
             s.psnr_db, s.ssim, s.mask_iou, s.views
         );
     }
     for n in &r.notes {
-        println!("{n}");
+        crate::say!("{n}");
     }
-    println!("held-out frames {:?} → {}", r.frames, a.run.join("eval").display());
+    crate::say!("held-out frames {:?} → {}", r.frames, a.run.join("eval").display());
+    super::report(&r)?;
     Ok(())
 }
 
 #[derive(clap::Args)]
 pub struct TrainTcnArgs {
+    /// The trained run whose temporal CNN is trained (into RUN/tcn/LNN).
     #[arg(long)]
     pub run: PathBuf,
     /// Window length L (default: the run config's train.tcn.window).
     #[arg(long)]
     pub window: Option<usize>,
+    /// Iterations (default: the run config's train.tcn.iterations).
     #[arg(long)]
     pub iterations: Option<usize>,
     /// `latent` (MSE to the clothing encoder's μ) or `geometry` (MSE of the decoded clothing
     /// vertices, mm²); default: the run config's train.tcn.loss.
-    #[arg(long)]
+    #[arg(long, value_parser = super::choices::<train::config::TcnLoss>(&["latent", "geometry"]))]
     pub loss: Option<train::config::TcnLoss>,
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
-}
-
-fn run_config(run: &std::path::Path) -> anyhow::Result<train::config::TrainingConfig> {
-    let p = run.join("config.json");
-    let text = std::fs::read_to_string(&p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-    Ok(serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?)
 }
 
 pub fn train_tcn(a: TrainTcnArgs) -> anyhow::Result<()> {
-    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let device = super::device()?;
     let window = match a.window {
         Some(w) => w,
-        None => run_config(&a.run)?.train.tcn.window,
+        None => train::trainer::run_config(&a.run)?.train.tcn.window,
     };
     let opts = train::tcn::TcnOptions { iterations: a.iterations, loss: a.loss, seed: 0 };
     let s = train::tcn::train_tcn(&a.run, window, &opts, &device)?;
-    println!(
+    crate::say!(
         "temporal CNN L = {}: {} iterations in {:.1} s, latent MSE {:.4}; held-out clothing error {:.2} mm (p95 {:.2}), jitter {:.3} mm unposed (ground truth {:.3}), {:.3} posed ({:.3}) → {}",
         s.window,
         s.iterations,
@@ -85,26 +78,28 @@ pub fn train_tcn(a: TrainTcnArgs) -> anyhow::Result<()> {
         s.ground_truth_jitter_mm,
         train::tcn::tcn_dir(&a.run, s.window).display()
     );
+    super::report(&s)?;
     Ok(())
 }
 
 #[derive(clap::Args)]
 pub struct AblateArgs {
+    /// The trained run (its temporal CNNs go to RUN/tcn/, the table to RUN/ablation.md).
     #[arg(long)]
     pub run: PathBuf,
+    /// Window lengths L to train and score, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "1,3,8,15,30,60")]
     pub windows: Vec<usize>,
     /// Seeds per window (initialisation and sample order); the table gives mean ± sd.
     #[arg(long, default_value_t = 1)]
     pub seeds: usize,
+    /// Iterations per temporal CNN (default: the run config's train.tcn.iterations).
     #[arg(long)]
     pub iterations: Option<usize>,
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
 }
 
 pub fn ablate(a: AblateArgs) -> anyhow::Result<()> {
-    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let device = super::device()?;
     let bar = progress_bar((a.windows.len() * a.seeds) as u64, "ablate");
     let done = std::cell::Cell::new(0u64);
     let rows = train::tcn::ablate(&a.run, &a.windows, a.seeds, a.iterations, &device, &|l, seed| {
@@ -113,8 +108,9 @@ pub fn ablate(a: AblateArgs) -> anyhow::Result<()> {
         bar.set_message(format!("L = {l} seed {seed} done"));
     })?;
     bar.finish_and_clear();
-    println!("{}", std::fs::read_to_string(a.run.join("ablation.md"))?);
-    println!("{} trained temporal CNNs → {} (ablation.md, ablation.csv, ablation.png)", rows.len(), a.run.display());
+    crate::say!("{}", std::fs::read_to_string(a.run.join("ablation.md"))?);
+    crate::say!("{} trained temporal CNNs → {} (ablation.md, ablation.csv, ablation.png)", rows.len(), a.run.display());
+    super::report(&rows)?;
     Ok(())
 }
 
@@ -136,38 +132,37 @@ pub struct CompareArgs {
     #[arg(long)]
     pub force: bool,
 
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
 }
 
 pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
-    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let device = super::device()?;
     let out = a.out.clone().unwrap_or_else(|| a.runs[0].join("compare"));
     let inputs: Vec<&std::path::Path> = a.runs.iter().map(PathBuf::as_path).chain([a.capture.as_path()]).collect();
     data::staging::claim_folder(&data::staging::OutputPath::new(&out, a.force), "compare", &inputs)?;
     let c = train::compare::compare(&a.runs, &a.capture, a.window, &out, &device)?;
-    println!("{}", train::compare::markdown(&c));
-    println!("→ {} (compare.md, compare.json, compare.png)", out.display());
+    crate::say!("{}", train::compare::markdown(&c));
+    crate::say!("→ {} (compare.md, compare.json, compare.png)", out.display());
+    super::report(&c)?;
     Ok(())
 }
 
 #[derive(clap::Args)]
 pub struct AnimateArgs {
+    /// The trained run, with its temporal CNN of the window.
     #[arg(long)]
     pub run: PathBuf,
     #[command(flatten)]
     pub clip: super::ClipArgs,
+    /// Output folder (an OBJ per frame and layer, textured PNGs, animation.gif).
     #[arg(long)]
     pub out: PathBuf,
     /// Write into --out even when it holds files that are not an earlier output of this command.
     #[arg(long)]
     pub force: bool,
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
 }
 
 pub fn animate(a: AnimateArgs) -> anyhow::Result<()> {
-    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let device = super::device()?;
     let drive = a.clip.drive();
     data::staging::claim_folder(&data::staging::OutputPath::new(&a.out, a.force), "animate", &[&a.run, &drive.bvh])?;
     let s = train::animate::animate(
@@ -176,7 +171,7 @@ pub fn animate(a: AnimateArgs) -> anyhow::Result<()> {
         &a.out,
         &device,
     )?;
-    println!(
+    crate::say!(
         "animated {} frames (window {}) in {:.1} s → {} (body_*.obj, clothing_*.obj, textured frame_*.png, animation.gif{})",
         s.frames,
         s.window,
@@ -185,7 +180,8 @@ pub fn animate(a: AnimateArgs) -> anyhow::Result<()> {
         if s.mp4.is_some() { ", animation.mp4" } else { "" }
     );
     if let Some(note) = &s.mp4_note {
-        println!("{note}");
+        crate::say!("{note}");
     }
+    super::report(&s)?;
     Ok(())
 }

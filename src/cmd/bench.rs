@@ -1,24 +1,22 @@
 use super::{BodyArgs, progress_bar};
 use models::wn_conv2d::ConvMethod;
 use std::path::PathBuf;
-use train::backend::Backend;
 use train::bench_step::{StepBenchOptions, bench_step};
-use train::config::TrainingConfig;
 
 #[derive(clap::Args)]
 pub struct BenchStepArgs {
+    /// Training config whose networks are timed: TOML, or a run's config.json (or its folder).
     #[arg(long, default_value = "configs/small.toml")]
     pub config: PathBuf,
+    /// Batch size.
     #[arg(long, default_value_t = 4)]
     pub batch: usize,
     /// Timed steps (after `--warmup` untimed ones).
     #[arg(long, default_value_t = 10)]
     pub iterations: usize,
+    /// Untimed steps before the timed ones.
     #[arg(long, default_value_t = 2)]
     pub warmup: usize,
-    /// flex (CPU, default), wgpu (feature `wgpu`), ndarray (feature `ndarray`).
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
     /// How Flex computes the convolutions: fused (default), im2col or native (Burn's ops; for comparison).
     #[arg(long, default_value = "fused", value_parser = ["fused", "im2col", "native"])]
     pub conv: String,
@@ -27,14 +25,14 @@ pub struct BenchStepArgs {
 }
 
 pub fn run(a: BenchStepArgs) -> anyhow::Result<()> {
-    let cfg = TrainingConfig::from_toml_str(&super::config_text(&a.config)?, &a.config)?;
+    let cfg = super::training_config(&a.config)?;
     let body = a.body.load()?;
     let conv = match a.conv.as_str() {
         "im2col" => ConvMethod::Im2col,
         "native" => ConvMethod::Native,
         _ => ConvMethod::Fused,
     };
-    let opts = StepBenchOptions { batch: a.batch, iterations: a.iterations, warmup: a.warmup, backend: a.device, conv };
+    let opts = StepBenchOptions { batch: a.batch, iterations: a.iterations, warmup: a.warmup, backend: super::backend(), conv };
     let bar = progress_bar(0, "bench-step");
     let r = bench_step(&cfg, &body, &opts, &|done, total| {
         bar.set_length(total as u64);
@@ -42,16 +40,16 @@ pub fn run(a: BenchStepArgs) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     let threads = std::thread::available_parallelism().map_or(0, |n| n.get());
-    println!(
+    crate::say!(
         "{}: two-layer training step (Eq. 1 + 2, backward, AdamW), {} parameters, batch {}, {:?} ({} convolutions), {} threads",
         a.config.display(),
         r.parameters,
         a.batch,
-        a.device,
+        super::backend(),
         a.conv,
         threads
     );
-    println!(
+    crate::say!(
         "{} steps after {} warm-ups: median {:.1} ms, min {:.1} ms, CPU {:.1} ms per step, peak RSS {:.0} MB",
         a.iterations,
         a.warmup,
@@ -61,18 +59,27 @@ pub fn run(a: BenchStepArgs) -> anyhow::Result<()> {
         r.peak_rss_mb
     );
     let [f, b, u] = r.phase_median_ms();
-    println!("medians by phase: random batch + forward + loss {f:.1} ms, backward {b:.1} ms, AdamW update {u:.1} ms");
+    crate::say!("medians by phase: random batch + forward + loss {f:.1} ms, backward {b:.1} ms, AdamW update {u:.1} ms");
+    let mut conv_rates = None;
     if r.conv_macs > 0 {
         // The peak, measured now on the same threads: 1024² × 1024² SGEMM by the `gemm` crate.
         let peak = models::cpu_conv::sgemm_peak_gflops(1024, 5);
         let rate = r.conv_gflops();
-        println!(
+        conv_rates = Some((rate, peak));
+        crate::say!(
             "convolutions: {:.2} GFLOP per step (forward + backward), {rate:.1} GFLOP/s over the fastest step; SGEMM peak {peak:.1} GFLOP/s on {} threads (1024³, gemm crate): {:.0} %",
             2.0 * r.conv_macs as f64 / 1e9,
             rayon::current_num_threads(),
             100.0 * rate / peak
         );
     }
-    println!("step_ms_median={:.1} step_ms_min={:.1}", r.median_ms(), r.min_ms());
+    super::report(&serde_json::json!({
+        "config": a.config, "parameters": r.parameters, "batch": a.batch, "device": super::backend(),
+        "conv": a.conv, "threads": threads, "steps": a.iterations, "warmup": a.warmup,
+        "step_ms_median": r.median_ms(), "step_ms_min": r.min_ms(), "cpu_ms": r.cpu_ms, "peak_rss_mb": r.peak_rss_mb,
+        "phase_median_ms": {"forward": f, "backward": b, "update": u},
+        "conv_gflop_per_step": 2.0 * r.conv_macs as f64 / 1e9,
+        "conv_gflops": conv_rates.map(|c| c.0), "sgemm_peak_gflops": conv_rates.map(|c| c.1),
+    }))?;
     Ok(())
 }

@@ -8,8 +8,10 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct DatasetArgs {
+    /// The capture folder (`synth` writes one; real captures in the same layout load too).
     #[arg(long)]
     pub capture: PathBuf,
+    /// The dataset folder to write.
     #[arg(long)]
     pub out: PathBuf,
     /// Use the synthetic capture's ground-truth two-layer meshes (CAPTURE/gt).
@@ -18,10 +20,13 @@ pub struct DatasetArgs {
     /// Registered two-layer meshes (the output of `twolayer register`).
     #[arg(long)]
     pub registered: Option<PathBuf>,
+    /// Geometry UV map size (square, texels).
     #[arg(long, default_value_t = 64)]
     pub geometry_size: usize,
+    /// Texture size (square, texels).
     #[arg(long, default_value_t = 64)]
     pub texture_size: usize,
+    /// Ambient-occlusion map size (square, texels).
     #[arg(long, default_value_t = 32)]
     pub ao_size: usize,
     /// Cameras whose textures are stored, comma separated (default: all).
@@ -74,7 +79,7 @@ pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
     let m = build_dataset(&capture, &seq, &label, &opts, out, &|done, _| bar.set_position(done as u64))?;
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
-    println!(
+    crate::say!(
         "dataset: {} frames ({} train / {} validation) × {} cameras, geometry {}², texture {}², AO {}², pose {} / face {} values, {:.1} MB, {:.1} s ({:.2} s/frame) → {}",
         m.frames.len(),
         m.train_frames.len(),
@@ -90,5 +95,6 @@ pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
         secs / m.frames.len().max(1) as f64,
         a.out.display()
     );
+    super::report(&m)?;
     Ok(())
 }

@@ -10,12 +10,12 @@
 //! by the encoder and by pose alone (`quality.md`).
 
 use super::{dataset, synth, train};
-use ::train::backend::Backend;
 use ::train::render::RenderReport;
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct DemoArgs {
+    /// Folder for every stage's output.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
     /// Frames of the 30 fps clip to capture.
@@ -83,7 +83,6 @@ fn train_args(preset: &Preset, ds: &Path, run: &Path, iterations: Option<usize>)
         config: preset.config.into(),
         data: ds.to_path_buf(),
         run: run.to_path_buf(),
-        device: Backend::Flex,
         iterations,
         checkpoint_every: None,
         resume: false,
@@ -122,7 +121,6 @@ fn render_driven(
         ceiling_size: None,
         out: out.to_path_buf(),
         force,
-        device: Backend::Flex,
     })
 }
 
@@ -134,7 +132,8 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let registered = a.out.join("registered");
     // The demo's own folder: refused when it holds a user's files (`data::staging`).
     data::staging::claim_folder(&data::staging::OutputPath::new(&a.out, a.force), "demo", &[])?;
-    let step = |name: &str| println!("[{:6.1} s] {name}", start.elapsed().as_secs_f64());
+    let step = |name: &str| crate::say!("[{:6.1} s] {name}", start.elapsed().as_secs_f64());
+    super::output::hold_reports(true);
     step("synth: synthetic multi-view capture");
     synth::run(synth::SynthArgs {
         config: "configs/synth.toml".into(),
@@ -179,17 +178,15 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         window: None,
         iterations: a.tcn_iterations,
         loss: None,
-        device: ::train::backend::Backend::Flex,
     })?;
     step("eval: held-out frames, clothing from the encoder and from the temporal CNN");
-    super::avatar::eval(super::avatar::EvalArgs { run: avatar.clone(), device: ::train::backend::Backend::Flex })?;
+    super::avatar::eval(super::avatar::EvalArgs { run: avatar.clone() })?;
     step("animate: pose-driven avatar on CMU 01_01");
     super::avatar::animate(super::avatar::AnimateArgs {
         run: avatar.clone(),
         clip: super::ClipArgs::frames("300..360")?,
         out: anim.clone(),
         force: a.force,
-        device: ::train::backend::Backend::Flex,
     })?;
     step("export: the animation as glTF (avatar.glb) and its viewer page (avatar.html)");
     let glb = a.out.join("avatar.glb");
@@ -200,7 +197,6 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         out: glb.clone(),
         obj: None,
         force: a.force,
-        device: ::train::backend::Backend::Flex,
     })?;
     super::export::view(super::export::ViewArgs { glb: glb.clone(), out: None, serve: None, force: a.force })?;
     step("render: textured renders of held-out frames into every capture camera");
@@ -210,7 +206,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         if a.quality { Some(quality_table(&a.out, &run, &capture, &ds, &rendered, a.force, &step)?) } else { None };
     let full = if a.full { Some(full(&a, &capture, &ds, &run, &rendered, &step)?) } else { None };
     step("done");
-    println!("\noutputs:");
+    crate::say!("\noutputs:");
     for (what, p) in [
         ("capture (images, segmentation, keypoints, scans, gt/)", &capture),
         ("UV dataset (manifest.json, frames/*.safetensors)", &ds),
@@ -219,34 +215,40 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         ("renders (report.md; <frame>_<camera>.png: captured | rendered | error)", &renders),
         ("glTF 2.0 of the animation (body and clothing nodes)", &glb),
     ] {
-        println!("  {what}: {}", p.display());
+        crate::say!("  {what}: {}", p.display());
     }
     if register {
-        println!("  registration (report.md, body/, garment/, labels/, tracked/): {}", registered.display());
+        crate::say!("  registration (report.md, body/, garment/, labels/, tracked/): {}", registered.display());
     }
-    if let Some(table) = quality {
-        println!(
+    if let Some(table) = &quality {
+        crate::say!(
             "  the trained avatar before inverse rendering, its renders: {}, {}",
             run.display(),
             a.out.join("renders_trained").display()
         );
-        println!("  renders driven by pose alone (the temporal CNN): {}", a.out.join("renders_pose").display());
-        println!("\n{table}");
+        crate::say!("  renders driven by pose alone (the temporal CNN): {}", a.out.join("renders_pose").display());
+        crate::say!("\n{table}");
         geometry::io::write_atomic(&a.out.join("quality.md"), table.as_bytes())?;
     }
-    if let Some(table) = full {
-        println!(
+    if let Some(table) = &full {
+        crate::say!(
             "  appearance stages (run/inverse/, aligned/, slid/, dataset_*/, run_*/, renders_*/): {}",
             a.out.display()
         );
-        println!("\n{table}");
+        crate::say!("\n{table}");
         geometry::io::write_atomic(&a.out.join("before_after.md"), table.as_bytes())?;
     }
-    println!(
-        "\nthe avatar in a browser: open {} (or `twolayer view {} --serve 8000`, then http://127.0.0.1:8000/)",
+    crate::say!(
+        "\nthe avatar in a browser: open {} (or `twolayer view --glb {} --serve 8000`, then http://127.0.0.1:8000/)",
         glb.with_extension("html").display(),
         glb.display()
     );
+    super::output::hold_reports(false);
+    super::report(&serde_json::json!({
+        "seconds": start.elapsed().as_secs_f64(), "capture": capture, "dataset": ds, "run": run,
+        "animation": anim, "renders": renders, "glb": glb, "registered": register.then_some(&registered),
+        "quality": quality, "full": full,
+    }))?;
     Ok(())
 }
 
@@ -264,7 +266,6 @@ fn inverse_render(run: &Path, capture: &Path, step: &dyn Fn(&str)) -> anyhow::Re
         iterations: None,
         batch_size: None,
         resume: false,
-        device: Backend::Flex,
     })?;
     Ok(inverse)
 }
@@ -363,7 +364,6 @@ fn full(
         batch_size: None,
         texture: None,
         force: a.force,
-        device: Backend::Flex,
     })?;
     step("slide: the sliding correction of the aligned clothing (the slid registration)");
     let slid = a.out.join("slid");
@@ -371,7 +371,7 @@ fn full(
     let slide_cfg = data::slide::SlideConfig { smoothness: 0.3, ..Default::default() };
     let slide =
         data::slide::slide_sequence(&aligned, capture, data::staging::OutputPath::new(&slid, a.force), &slide_cfg)?;
-    println!("slid in {:.1} s → {}", slide.report.seconds, slid.display());
+    crate::say!("slid in {:.1} s → {}", slide.report.seconds, slid.display());
     super::inverse::print_drift(&slide.before, &slide.after);
     let mut rows = vec![
         ("trained on the registration", report.before.clone(), rendered.clone()),

@@ -1,11 +1,11 @@
 //! `twolayer drive`: a thin wrapper over `train::drive`.
 
 use std::path::PathBuf;
-use train::backend::Backend;
 use train::drive::{DriveOptions, FrameSink, PoseSource};
 
 #[derive(clap::Args)]
 pub struct DriveArgs {
+    /// The trained run, with its temporal CNN of the window.
     #[arg(long)]
     pub run: PathBuf,
     #[command(flatten)]
@@ -28,18 +28,19 @@ pub struct DriveArgs {
     /// Write into --out even when it holds files that are not an earlier output of this command.
     #[arg(long)]
     pub force: bool,
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
 }
 
 pub fn run(a: DriveArgs) -> anyhow::Result<()> {
-    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let device = super::device()?;
     let source =
         if a.stdin { PoseSource::Lines(Box::new(std::io::stdin().lock())) } else { PoseSource::Bvh(a.clip.drive()) };
     let sink = match (&a.out, a.raw) {
         (Some(out), _) => {
             data::staging::claim_folder(&data::staging::OutputPath::new(out, a.force), "drive", &[&a.run])?;
             FrameSink::Pngs(out.clone())
+        }
+        (None, true) if super::output::json() => {
+            anyhow::bail!("--raw writes the frames to stdout, where --json would write the summary: use --out DIR or leave out --json")
         }
         (None, true) => FrameSink::Raw(Box::new(std::io::BufWriter::new(std::io::stdout().lock()))),
         (None, false) => FrameSink::Discard,
@@ -48,5 +49,6 @@ pub fn run(a: DriveArgs) -> anyhow::Result<()> {
     let report = train::drive::drive(&a.run, source, sink, &opts, &device)?;
     // The summary goes to stderr: stdout may carry the frames.
     eprint!("{}", report.summary());
+    super::report(&report)?;
     Ok(())
 }

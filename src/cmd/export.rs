@@ -6,18 +6,18 @@ use anyhow::Context;
 use base64::Engine;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use train::backend::Backend;
 use train::render::Driver;
 
 #[derive(clap::Args)]
 pub struct ExportArgs {
+    /// The trained run, with its temporal CNN of the window.
     #[arg(long)]
     pub run: PathBuf,
     #[command(flatten)]
     pub clip: super::ClipArgs,
     /// What drives the clothing: `tcn` (the temporal CNN from the poses; the only driver a
     /// clip without photos has).
-    #[arg(long, default_value = "tcn")]
+    #[arg(long, default_value = "tcn", value_parser = super::choices::<Driver>(&["encoder", "tcn"]))]
     pub driver: Driver,
     /// The glTF binary (`.glb`); its folder must exist.
     #[arg(long)]
@@ -29,15 +29,13 @@ pub struct ExportArgs {
     /// export's.
     #[arg(long)]
     pub force: bool,
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
 }
 
 pub fn export(a: ExportArgs) -> anyhow::Result<()> {
     if a.driver != Driver::Tcn {
         anyhow::bail!("--driver {:?}: an exported clip is driven by pose only; use --driver tcn", a.driver);
     }
-    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let device = super::device()?;
     let drive = a.clip.drive();
     let own_glb = |b: &[u8]| geometry::gltf::Glb::parse(b, &a.out).is_ok();
     data::staging::check_file_replaceable(&a.out, "export", a.force, own_glb)?;
@@ -57,22 +55,24 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
         },
     )?;
     bar.finish_and_clear();
-    println!(
+    crate::say!(
         "exported {} frames (temporal CNN window {}) in {:.1} s → {} ({:.1} MB, glTF 2.0: body and clothing nodes, morph-target animation){}",
         s.frames,
         s.window,
         s.seconds,
         s.glb.display(),
         s.glb_bytes as f64 / 1e6,
-        s.obj_dir.map(|d| format!("; per-frame OBJ + MTL + PNG in {}", d.display())).unwrap_or_default()
+        s.obj_dir.as_ref().map(|d| format!("; per-frame OBJ + MTL + PNG in {}", d.display())).unwrap_or_default()
     );
-    println!("view it: twolayer view {}", a.out.display());
+    crate::say!("view it: twolayer view --glb {}", a.out.display());
+    super::report(&s)?;
     Ok(())
 }
 
 #[derive(clap::Args)]
 pub struct ViewArgs {
     /// The glTF binary of `twolayer export`.
+    #[arg(long)]
     pub glb: PathBuf,
     /// The HTML page (default: the GLB's path with `.html`).
     #[arg(long)]
@@ -120,7 +120,8 @@ pub fn view(a: ViewArgs) -> anyhow::Result<()> {
     let title = a.glb.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let html = page(&bytes, &title);
     geometry::io::write_atomic(&out, html.as_bytes())?;
-    println!("viewer page → {} (open it in a browser: drag to orbit, the checkbox hides the clothing)", out.display());
+    crate::say!("viewer page → {} (open it in a browser: drag to orbit, the checkbox hides the clothing)", out.display());
+    super::report(&serde_json::json!({"page": out, "bytes": html.len()}))?;
     if let Some(port) = a.serve {
         serve(html.as_bytes(), port)?;
     }
@@ -134,7 +135,7 @@ const CLIENT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
 /// on its own thread with read and write timeouts, so one idle client blocks nobody.
 fn serve(page: &[u8], port: u16) -> anyhow::Result<()> {
     let listener = std::net::TcpListener::bind(("127.0.0.1", port)).with_context(|| format!("127.0.0.1:{port}"))?;
-    println!("serving on http://127.0.0.1:{port}/ (Ctrl-C to stop)");
+    crate::say!("serving on http://127.0.0.1:{port}/ (Ctrl-C to stop)");
     let page: std::sync::Arc<[u8]> = page.into();
     for stream in listener.incoming() {
         let Ok(mut stream) = stream else { continue };

@@ -24,6 +24,7 @@ pub struct FuzzArgs {
     /// Seconds per reader.
     #[arg(long, default_value_t = 10.0)]
     pub seconds: f64,
+    /// Seed of the mutations.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Where inputs that found a problem are saved (`<dir>/<reader>/`).
@@ -39,6 +40,7 @@ pub struct FuzzArgs {
     /// Testing: every case of the chosen readers hangs (never returns), to exercise the watchdog.
     #[arg(long, hide = true)]
     pub inject_hang: bool,
+    /// Peak memory (MB) beyond which an input counts as a finding.
     #[arg(long, default_value_t = 4096)]
     pub max_rss_mb: u64,
 }
@@ -413,7 +415,7 @@ fn watchdog(found: PathBuf, hang: Duration) {
             let running = RUNNING.lock().unwrap().clone();
             if let Some((start, reader, input)) = running.filter(|(s, _, _)| s.elapsed() > hang) {
                 let saved = std::fs::read(&input).ok().and_then(|b| save(&found, reader, &b).ok());
-                println!(
+                crate::say!(
                     "{reader}: hung: still running after {:.1} s (input saved to {})",
                     start.elapsed().as_secs_f64(),
                     saved.map_or("nowhere: unreadable".into(), |p| p.display().to_string())
@@ -494,6 +496,7 @@ fn fuzz(a: &FuzzArgs, work: &Path) -> anyhow::Result<()> {
     watchdog(a.found.clone(), hang);
     INJECT_HANG.store(a.inject_hang, std::sync::atomic::Ordering::Relaxed);
     let mut findings = 0;
+    let mut rows = Vec::new();
     for r in chosen {
         // The case's file lies under `--found`: after a crash that no unwinding catches (an
         // allocation failure aborts), the input that caused it is still there.
@@ -512,12 +515,13 @@ fn fuzz(a: &FuzzArgs, work: &Path) -> anyhow::Result<()> {
             for input in &inputs {
                 std::fs::write(&path, read(input)?)?;
                 if let Some(problem) = case(r, &target, &path, hang) {
-                    println!("{} {}: {problem}", r.name, input.display());
+                    crate::say!("{} {}: {problem}", r.name, input.display());
                     findings += 1;
                 }
             }
             let _ = std::fs::remove_dir_all(a.found.join(".current").join(r.name));
-            println!("{}: {} saved inputs replayed", r.name, inputs.len());
+            crate::say!("{}: {} saved inputs replayed", r.name, inputs.len());
+            rows.push(serde_json::json!({"reader": r.name, "replayed": inputs.len()}));
             continue;
         }
         let mut rng = Rng(a.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
@@ -533,28 +537,33 @@ fn fuzz(a: &FuzzArgs, work: &Path) -> anyhow::Result<()> {
             cases += 1;
             if let Some(problem) = problem {
                 let saved = save(&a.found, r.name, &input)?;
-                println!("{}: {problem} (input saved to {})", r.name, saved.display());
+                crate::say!("{}: {problem} (input saved to {})", r.name, saved.display());
                 findings += 1;
             }
             if peak_rss_mb() > a.max_rss_mb {
                 let saved = save(&a.found, r.name, &input)?;
-                println!("{}: peak memory {} MB (input saved to {})", r.name, peak_rss_mb(), saved.display());
+                crate::say!("{}: peak memory {} MB (input saved to {})", r.name, peak_rss_mb(), saved.display());
                 findings += 1;
                 break;
             }
         }
         let _ = std::fs::remove_dir_all(a.found.join(".current").join(r.name));
-        println!(
+        crate::say!(
             "{}: {cases} cases in {:.1} s, slowest {:.3} s, peak RSS {} MB",
             r.name,
             start.elapsed().as_secs_f64(),
             slowest.as_secs_f64(),
             peak_rss_mb()
         );
+        rows.push(serde_json::json!({
+            "reader": r.name, "cases": cases, "seconds": start.elapsed().as_secs_f64(),
+            "slowest_s": slowest.as_secs_f64(), "peak_rss_mb": peak_rss_mb(),
+        }));
     }
     let _ = std::fs::remove_dir(a.found.join(".current"));
     if findings > 0 {
         bail!("{findings} inputs panicked, hung or ran out of memory");
     }
+    super::report(&rows)?;
     Ok(())
 }

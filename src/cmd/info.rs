@@ -14,16 +14,22 @@ pub fn run(a: InfoArgs) -> anyhow::Result<()> {
         let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let cfg = models::config::ModelConfig::from_toml_str(&text)
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        print!("{}", models::describe::describe(&cfg));
+        let description = models::describe::describe(&cfg);
+        crate::say!("{}", description.trim_end());
+        super::report(&serde_json::json!({"config": path, "description": description}))?;
         return Ok(());
     }
     let body = a.body.load()?;
-    println!("body model");
-    println!("  vertices        {}", body.mesh.num_vertices());
-    println!("  faces           {} triangles", body.mesh.faces.len());
-    println!("  uv coordinates  {}", body.uv.uvs.len());
-    println!("  joints          {} (root {})", body.rig.len(), body.rig.names[0]);
-    println!("  pose dimension  {} (local rotations of the non-root joints)", body.pose_dim());
-    println!("  height          {:.1} mm", body.height_mm());
+    crate::say!("body model");
+    crate::say!("  vertices        {}", body.mesh.num_vertices());
+    crate::say!("  faces           {} triangles", body.mesh.faces.len());
+    crate::say!("  uv coordinates  {}", body.uv.uvs.len());
+    crate::say!("  joints          {} (root {})", body.rig.len(), body.rig.names[0]);
+    crate::say!("  pose dimension  {} (local rotations of the non-root joints)", body.pose_dim());
+    crate::say!("  height          {:.1} mm", body.height_mm());
+    super::report(&serde_json::json!({
+        "vertices": body.mesh.num_vertices(), "faces": body.mesh.faces.len(), "uv_coordinates": body.uv.uvs.len(),
+        "joints": body.rig.len(), "root": body.rig.names[0], "pose_dim": body.pose_dim(), "height_mm": body.height_mm(),
+    }))?;
     Ok(())
 }

@@ -5,11 +5,11 @@ use super::progress_bar;
 use data::drift::ClothingDrift;
 use std::path::PathBuf;
 use train::align::{AlignOptions, AlignReport, Shard};
-use train::backend::Backend;
 use train::inverse::{InverseOptions, inverse_dir};
 
 #[derive(clap::Args)]
 pub struct InverseRenderArgs {
+    /// The trained run to fine-tune (into RUN/inverse).
     #[arg(long)]
     pub run: PathBuf,
     /// The capture the run's dataset was built from.
@@ -18,18 +18,17 @@ pub struct InverseRenderArgs {
     /// Default: the run config's `inverse_rendering.iterations`.
     #[arg(long)]
     pub iterations: Option<usize>,
+    /// Views per step (default: the run config's `inverse_rendering.batch_size`).
     #[arg(long)]
     pub batch_size: Option<usize>,
     /// Continue `RUN/inverse` from its last complete checkpoint.
     #[arg(long)]
     pub resume: bool,
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
 }
 
 pub fn inverse_render(a: InverseRenderArgs) -> anyhow::Result<()> {
     let opts = InverseOptions {
-        backend: a.device,
+        backend: super::backend(),
         iterations: a.iterations,
         batch_size: a.batch_size,
         resume: a.resume,
@@ -44,7 +43,7 @@ pub fn inverse_render(a: InverseRenderArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let out = inverse_dir(&a.run);
     let curves = train::plot::plot_run(&out)?;
-    println!(
+    crate::say!(
         "inverse rendering: {} iterations{} in {:.1} s, final loss {:.4}, {} rolled back → {} (metrics.csv, {curves} loss curves; score it with `twolayer render --run {}`)",
         s.iterations,
         s.resumed_from.map(|r| format!(" (resumed from {r})")).unwrap_or_default(),
@@ -54,6 +53,7 @@ pub fn inverse_render(a: InverseRenderArgs) -> anyhow::Result<()> {
         out.display(),
         out.display()
     );
+    super::report(&s)?;
     Ok(())
 }
 
@@ -62,6 +62,7 @@ pub struct AlignArgs {
     /// The trained run whose avatar is the anchor.
     #[arg(long)]
     pub run: PathBuf,
+    /// The capture whose photos the textures are aligned to.
     #[arg(long)]
     pub capture: PathBuf,
     /// The aligned registered sequence (for `twolayer dataset --registered`).
@@ -76,6 +77,7 @@ pub struct AlignArgs {
     /// Inverse-rendering iterations per chunk (default: `inverse_rendering.align.iterations`).
     #[arg(long)]
     pub iterations: Option<usize>,
+    /// Views per step (default: the run config's `inverse_rendering.batch_size`).
     #[arg(long)]
     pub batch_size: Option<usize>,
     /// The clothing texture while fitting: decoded, frozen, shared or photo (default: the config's
@@ -86,14 +88,12 @@ pub struct AlignArgs {
     /// (never the current folder, the home folder or an input).
     #[arg(long)]
     pub force: bool,
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
 }
 
 /// The clothing drift before → after, when the capture has a ground truth.
 pub(super) fn print_drift(before: &Option<ClothingDrift>, after: &Option<ClothingDrift>) {
     if let (Some(b), Some(a)) = (before, after) {
-        println!(
+        crate::say!(
             "clothing correspondence error {:.2} → {:.2} mm (p95 {:.2} → {:.2}; to the garment surface {:.2} → {:.2}); texture drift {:.2} → {:.2} texels of {}² (p95 {:.2} → {:.2})",
             b.correspondence_error_mm.mean,
             a.correspondence_error_mm.mean,
@@ -107,7 +107,7 @@ pub(super) fn print_drift(before: &Option<ClothingDrift>, after: &Option<Clothin
             b.texture_drift_texels.p95,
             a.texture_drift_texels.p95
         );
-        println!(
+        crate::say!(
             "frame-to-frame part: correspondence {:.2} → {:.2} mm (sliding {:.2} → {:.2}), texture drift {:.2} → {:.2} texels, texture flow {:.2} → {:.2} texels",
             b.temporal_correspondence_error_mm.mean,
             a.temporal_correspondence_error_mm.mean,
@@ -123,7 +123,7 @@ pub(super) fn print_drift(before: &Option<ClothingDrift>, after: &Option<Clothin
 
 pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
     let opts = AlignOptions {
-        backend: a.device,
+        backend: super::backend(),
         chunk: a.chunk,
         shard: a.chunks,
         iterations: a.iterations,
@@ -135,7 +135,7 @@ pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
     let r = train::align::align(&a.run, &a.capture, data::staging::OutputPath::new(&a.out, a.force), &opts, &progress)?;
     bars.finish();
     let frames: usize = r.chunks.iter().map(|c| c.frames.len()).sum();
-    println!(
+    crate::say!(
         "aligned {} chunks of {} ({frames} frames{}) in {:.1} s → {} (align.json)",
         r.chunks.len(),
         r.chunk,
@@ -144,6 +144,7 @@ pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
         a.out.display()
     );
     print_drift(&r.before, &r.after);
+    super::report(&r)?;
     Ok(r)
 }
 
@@ -176,7 +177,10 @@ pub fn drift(a: DriftArgs) -> anyhow::Result<()> {
         false => None,
     };
     let d = reference.score_seen(&seq.garment_to_body, &frames, seen.as_deref())?;
-    println!("{}", serde_json::to_string_pretty(&d)?);
+    match super::output::json() {
+        true => super::report(&d)?,
+        false => crate::say!("{}", serde_json::to_string_pretty(&d)?),
+    }
     Ok(())
 }
 
@@ -221,7 +225,7 @@ pub fn slide(a: SlideArgs) -> anyhow::Result<()> {
     let s =
         data::slide::slide_sequence(&a.registered, &a.capture, data::staging::OutputPath::new(&a.out, a.force), &cfg)?;
     let list = |v: &[f64]| v.iter().map(|m| format!("{m:.2}")).collect::<Vec<_>>().join(", ");
-    println!(
+    crate::say!(
         "sliding correction: {} rounds in {:.1} s, mean move per round {} mm, colour difference to the reference {} → {}",
         cfg.rounds,
         s.report.seconds,
@@ -230,5 +234,6 @@ pub fn slide(a: SlideArgs) -> anyhow::Result<()> {
         a.out.display()
     );
     print_drift(&s.before, &s.after);
+    super::report(&s)?;
     Ok(())
 }

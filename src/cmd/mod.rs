@@ -7,6 +7,7 @@ pub mod export;
 pub mod fuzz;
 pub mod info;
 pub mod inverse;
+pub mod output;
 pub mod pose;
 pub mod progress;
 pub mod register;
@@ -16,7 +17,17 @@ pub mod synth;
 pub mod train;
 pub mod weights;
 
+pub use output::{backend, device, report};
 pub use progress::Progress;
+
+/// A clap parser for a `FromStr` type whose values `--help` lists.
+pub fn choices<T>(names: &'static [&'static str]) -> impl clap::builder::TypedValueParser<Value = T>
+where
+    T: std::str::FromStr<Err = String> + Clone + Send + Sync + 'static,
+{
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(names).try_map(|s| s.parse::<T>())
+}
 
 /// A progress display in the project's style (see [`progress`]).
 pub fn progress_bar(total: u64, what: &str) -> Progress {
@@ -76,6 +87,19 @@ pub fn config_text(path: &Path) -> anyhow::Result<String> {
     }
 }
 
+/// A training config: a TOML file (or one of the bundled `configs/NAME.toml`), or a run's
+/// resolved `config.json`, or the run folder that holds it.
+pub fn training_config(path: &Path) -> anyhow::Result<::train::config::TrainingConfig> {
+    let json = match path.is_dir() {
+        true => Some(path.join("config.json")),
+        false => (path.extension().is_some_and(|e| e == "json")).then(|| path.to_path_buf()),
+    };
+    match json {
+        Some(p) => Ok(::train::trainer::config_from_json(&p)?),
+        None => Ok(::train::config::TrainingConfig::from_toml_str(&config_text(path)?, path)?),
+    }
+}
+
 /// The clip that drives an avatar by pose (`animate`, `export`, `drive`).
 #[derive(clap::Args, Clone, Debug)]
 pub struct ClipArgs {
@@ -85,6 +109,7 @@ pub struct ClipArgs {
     /// Frames of the clip resampled to --fps (default: the first 60).
     #[arg(long)]
     pub frames: Option<data::frames::FrameRange>,
+    /// Frame rate the clip is resampled to (frames per second).
     #[arg(long, default_value_t = 30.0)]
     pub fps: f32,
     /// Temporal CNN window (default: the run config's).

@@ -17,6 +17,7 @@ pub struct PoseArgs {
     /// Frames `A..B[:STEP]` (half-open; `A..` runs to the end).
     #[arg(long, default_value = "0..2752:250")]
     pub frames: FrameRange,
+    /// Output folder (one OBJ per frame, mm; joints.json).
     #[arg(long)]
     pub out: PathBuf,
     /// Align the rest poses by minimal rotations only (the reference retargeting), not rolling
@@ -63,11 +64,12 @@ pub fn run(a: PoseArgs) -> anyhow::Result<()> {
         "frames": joints,
     });
     geometry::io::write_atomic(&a.out.join("joints.json"), serde_json::to_string(&json)?.as_bytes())?;
-    println!(
+    crate::say!(
         "posed {} frames of {} into {} (OBJ in mm, joints.json)",
         frames.len(),
         bvh_path.display(),
         a.out.display()
     );
+    super::report(&serde_json::json!({"frames": frames.len(), "bvh": bvh_path, "out": a.out}))?;
     Ok(())
 }

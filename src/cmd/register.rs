@@ -47,8 +47,9 @@ pub fn run(a: RegisterArgs) -> anyhow::Result<()> {
     // The rig JSON the body was loaded with: stage 0 re-reads its joints on each shaped mesh.
     let rig = a.body.rig.clone().unwrap_or_else(|| data::AssetPaths::default().rig);
     let report = run_registration(&capture, &body, &rig, &cfg, &frames, shared.as_ref(), &out, &inputs)?;
-    println!("{}", report.markdown());
-    println!("registered {} frames into {}", frames.len(), a.out.display());
+    crate::say!("{}", report.markdown());
+    crate::say!("registered {} frames into {}", frames.len(), a.out.display());
+    super::report(&report)?;
     Ok(())
 }
 
@@ -67,7 +68,8 @@ pub struct MergeArgs {
 
 pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
     let n = register::merge(&a.parts, OutputPath::new(&a.out, a.force))?;
-    println!("merged {} parts ({n} frames) into {}", a.parts.len(), a.out.display());
+    crate::say!("merged {} parts ({n} frames) into {}", a.parts.len(), a.out.display());
+    super::report(&serde_json::json!({"parts": a.parts, "frames": n, "out": a.out}))?;
     Ok(())
 }
 

@@ -3,11 +3,11 @@
 use data::frames::FrameRange;
 use models::render::RendererConfig;
 use std::path::PathBuf;
-use train::backend::Backend;
 use train::render::{Driver, RenderOptions, RenderReport};
 
 #[derive(clap::Args)]
 pub struct RenderArgs {
+    /// The trained run (or RUN/inverse) to render.
     #[arg(long)]
     pub run: PathBuf,
     /// The capture the run's dataset was built from.
@@ -20,7 +20,7 @@ pub struct RenderArgs {
     #[arg(long, default_value = "all")]
     pub cameras: String,
     /// What drives the clothing: `encoder` (reconstruction) or `tcn` (pose only).
-    #[arg(long, default_value = "encoder")]
+    #[arg(long, default_value = "encoder", value_parser = super::choices::<Driver>(&["encoder", "tcn"]))]
     pub driver: Driver,
     /// Temporal CNN window for `--driver tcn` (default: the run config's).
     #[arg(long)]
@@ -45,18 +45,17 @@ pub struct RenderArgs {
     /// Texels per side of the ceiling's true textures (default: the dataset's texture size).
     #[arg(long)]
     pub ceiling_size: Option<usize>,
+    /// Output folder (report.md; one PNG per view: captured | rendered | error).
     #[arg(long)]
     pub out: PathBuf,
     /// Replace --out even when it holds files that are not an earlier output of this command
     /// (never the current folder, the home folder or an input).
     #[arg(long)]
     pub force: bool,
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
 }
 
 pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
-    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let device = super::device()?;
     let cameras = (a.cameras != "all").then(|| a.cameras.split(',').map(|s| s.trim().to_string()).collect());
     let opts = RenderOptions {
         frames: a.frames,
@@ -76,7 +75,7 @@ pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
     for (name, s) in
         [("training", &r.training), ("held-out", &r.held_out)].into_iter().filter(|(_, s)| s.avatar.views > 0)
     {
-        println!(
+        crate::say!(
             "{name:>9} frames {:?}: avatar PSNR {:.2} dB, SSIM {:.4}; baseline (registered geometry, mean-view texture) {:.2} dB, {:.4}{} ({} views)",
             s.frames,
             s.avatar.psnr_db,
@@ -90,7 +89,8 @@ pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
             s.avatar.views
         );
     }
-    println!("{:.1} s → {} (report.md, <frame>_<camera>.png: captured | rendered | error)", r.seconds, a.out.display());
+    crate::say!("{:.1} s → {} (report.md, <frame>_<camera>.png: captured | rendered | error)", r.seconds, a.out.display());
+    super::report(&r)?;
     Ok(r)
 }
 
@@ -107,6 +107,7 @@ pub struct ContactSheetArgs {
     /// The PNG to write (an existing file is replaced only when it is a PNG, or with --force).
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace --out even when it is not a PNG.
     #[arg(long)]
     pub force: bool,
 }
@@ -140,7 +141,7 @@ pub fn contact_sheet(a: ContactSheetArgs) -> anyhow::Result<()> {
     data::staging::check_file_replaceable(&a.out, "contact-sheet", a.force, |b| b.starts_with(b"\x89PNG"))?;
     let sheet = train::contact::contact_sheet(&views, &columns)?;
     sheet.write(&a.out)?;
-    println!(
+    crate::say!(
         "{} views × {} panels ({}×{} px) → {}",
         views.len(),
         columns.len(),
@@ -148,5 +149,6 @@ pub fn contact_sheet(a: ContactSheetArgs) -> anyhow::Result<()> {
         sheet.height,
         a.out.display()
     );
+    super::report(&serde_json::json!({"views": views.len(), "panels": columns.len(), "width": sheet.width, "height": sheet.height, "out": a.out}))?;
     Ok(())
 }

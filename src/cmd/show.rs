@@ -4,7 +4,10 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct ShowArgs {
-    pub dataset: PathBuf,
+    /// The dataset folder.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Dataset frame number.
     #[arg(long, default_value_t = 0)]
     pub frame: usize,
     /// Where the PNGs go (default: DATASET/show/<frame>).
@@ -21,14 +24,14 @@ fn planar(values: &[f32], channels: usize, size: usize, mask: Vec<bool>) -> UvMa
 }
 
 pub fn run(a: ShowArgs) -> anyhow::Result<()> {
-    let ds = UvDataset::open(&a.dataset)?;
+    let ds = UvDataset::open(&a.data)?;
     let m = &ds.manifest;
     if !m.frames.contains(&a.frame) {
-        anyhow::bail!("{}: frame {} is not in the dataset ({} frames)", a.dataset.display(), a.frame, m.frames.len());
+        anyhow::bail!("{}: frame {} is not in the dataset ({} frames)", a.data.display(), a.frame, m.frames.len());
     }
     let t = ds.read_frame(a.frame)?;
-    let out = a.out.unwrap_or_else(|| a.dataset.join("show").join(format!("{:06}", a.frame)));
-    data::staging::claim_folder(&data::staging::OutputPath::new(&out, a.force), "show", &[&a.dataset])?;
+    let out = a.out.unwrap_or_else(|| a.data.join("show").join(format!("{:06}", a.frame)));
+    data::staging::claim_folder(&data::staging::OutputPath::new(&out, a.force), "show", &[&a.data])?;
     let mask = |name: &str| -> Vec<bool> { ds.constants[name].bytes.iter().map(|&b| b != 0).collect() };
     let mut written = 0;
     for l in LAYERS {
@@ -69,6 +72,7 @@ pub fn run(a: ShowArgs) -> anyhow::Result<()> {
             written += 3;
         }
     }
-    println!("wrote {written} PNGs of frame {} to {}", a.frame, out.display());
+    crate::say!("wrote {written} PNGs of frame {} to {}", a.frame, out.display());
+    super::report(&serde_json::json!({"frame": a.frame, "pngs": written, "out": out}))?;
     Ok(())
 }

@@ -8,6 +8,7 @@ pub struct SynthArgs {
     /// Synthetic capture settings (TOML); absent keys take the defaults.
     #[arg(long, default_value = "configs/synth.toml")]
     pub config: PathBuf,
+    /// The capture folder to write.
     #[arg(long)]
     pub out: PathBuf,
     /// BVH clip (default: the committed CMU 01_01).
@@ -68,7 +69,7 @@ pub fn run(a: SynthArgs) -> anyhow::Result<()> {
         },
     )?;
     bar.finish_and_clear();
-    println!(
+    crate::say!(
         "capture: {} frames × {} cameras at {}×{}, body {} / garment {} vertices, {:.0} scan points per frame, {:.1} MB, {:.1} s ({:.2} s/frame) → {}",
         s.frames,
         s.cameras,
@@ -82,5 +83,6 @@ pub fn run(a: SynthArgs) -> anyhow::Result<()> {
         s.seconds / s.frames.max(1) as f64,
         a.out.display()
     );
+    super::report(&s)?;
     Ok(())
 }

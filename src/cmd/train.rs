@@ -1,22 +1,22 @@
 use super::progress_bar;
 use std::path::PathBuf;
-use train::backend::Backend;
-use train::config::TrainingConfig;
 use train::trainer::{TrainOptions, train};
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
+    /// Training config: TOML (`configs/*.toml`, carried by the binary too), or a run's config.json (or its folder).
     #[arg(long, default_value = "configs/small.toml")]
     pub config: PathBuf,
+    /// The UV dataset (`twolayer dataset`).
     #[arg(long)]
     pub data: PathBuf,
+    /// The run folder (config.json, metrics.csv, checkpoints/).
     #[arg(long)]
     pub run: PathBuf,
-    /// flex (CPU, default), wgpu (GPU or lavapipe; feature `wgpu`), ndarray (feature `ndarray`).
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
+    /// Iterations (default: the config's train.iterations).
     #[arg(long)]
     pub iterations: Option<usize>,
+    /// Iterations between checkpoints (default: the config's train.checkpoint_every).
     #[arg(long)]
     pub checkpoint_every: Option<usize>,
     /// Continue from the run's last complete checkpoint.
@@ -29,9 +29,9 @@ pub struct TrainArgs {
 }
 
 pub fn run(a: TrainArgs) -> anyhow::Result<()> {
-    let cfg = TrainingConfig::from_toml_str(&super::config_text(&a.config)?, &a.config)?;
+    let cfg = super::training_config(&a.config)?;
     let opts = TrainOptions {
-        backend: a.device,
+        backend: super::backend(),
         iterations: a.iterations,
         checkpoint_every: a.checkpoint_every,
         resume: a.resume,
@@ -46,7 +46,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     let curves = train::plot::plot_run(&a.run)?;
-    println!(
+    crate::say!(
         "trained {} iterations{} in {:.1} s, final loss {:.4}, {} rolled back → {} (metrics.csv, {} loss curves)",
         s.iterations,
         s.resumed_from.map(|r| format!(" (resumed from {r})")).unwrap_or_default(),
@@ -56,16 +56,20 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         a.run.display(),
         curves
     );
+    super::report(&s)?;
     Ok(())
 }
 
 #[derive(clap::Args)]
 pub struct PlotArgs {
+    /// The run whose metrics.csv is plotted (into RUN/plots).
+    #[arg(long)]
     pub run: PathBuf,
 }
 
 pub fn plot(a: PlotArgs) -> anyhow::Result<()> {
     let n = train::plot::plot_run(&a.run)?;
-    println!("wrote {n} loss curves to {}", a.run.join("plots").display());
+    crate::say!("wrote {n} loss curves to {}", a.run.join("plots").display());
+    super::report(&serde_json::json!({"curves": n, "plots": a.run.join("plots")}))?;
     Ok(())
 }

@@ -2,7 +2,6 @@
 //! checkpoints carried one, and one sample's decoded maps (the Python package compares with them).
 
 use std::path::PathBuf;
-use train::backend::Backend;
 
 #[derive(clap::Args)]
 pub struct ExportWeightsArgs {
@@ -10,18 +9,16 @@ pub struct ExportWeightsArgs {
     /// `model.safetensors` where they lack one.
     #[arg(long)]
     pub run: PathBuf,
-    /// Compute device the weights are loaded on.
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
 }
 
 pub fn export_weights(a: ExportWeightsArgs) -> anyhow::Result<()> {
-    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let device = super::device()?;
     let s = ::train::export_weights::export_run(&a.run, &device)?;
     for p in &s.written {
-        println!("wrote {}", p.display());
+        crate::say!("wrote {}", p.display());
     }
-    println!("{} model.safetensors written, {} already present", s.written.len(), s.present);
+    crate::say!("{} model.safetensors written, {} already present", s.written.len(), s.present);
+    super::report(&s)?;
     Ok(())
 }
 
@@ -42,15 +39,13 @@ pub struct DecodeArgs {
     /// Replace --out even when it is not an earlier decode's file.
     #[arg(long)]
     pub force: bool,
-    /// Compute device.
-    #[arg(long, default_value = "flex")]
-    pub device: Backend,
 }
 
 pub fn decode(a: DecodeArgs) -> anyhow::Result<()> {
     data::staging::check_file_replaceable(&a.out, "decode", a.force, ::train::export_weights::is_decoded_sample)?;
-    let device = a.device.device().map_err(anyhow::Error::msg)?;
+    let device = super::device()?;
     let s = ::train::export_weights::decode_sample(&a.run, a.frame, a.camera, &a.out, &device)?;
-    println!("decoded frame {} from camera {} → {} ({} tensors)", s.frame, s.camera, s.out.display(), s.tensors.len());
+    crate::say!("decoded frame {} from camera {} → {} ({} tensors)", s.frame, s.camera, s.out.display(), s.tensors.len());
+    super::report(&s)?;
     Ok(())
 }

@@ -1,6 +1,6 @@
 //! The backends a run can use, chosen at run time (Burn 0.22 has no backend type parameter).
 
-use burn::tensor::Device;
+pub use burn::tensor::Device;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -24,6 +24,9 @@ impl std::str::FromStr for Backend {
         }
     }
 }
+
+/// The names `--device` takes (`FromStr`).
+pub const NAMES: [&str; 3] = ["flex", "wgpu", "ndarray"];
 
 impl Backend {
     /// The device, or a message saying which cargo feature the binary lacks.

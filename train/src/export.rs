@@ -20,7 +20,7 @@ use crate::animate::{Drive, PoseDriven, to_vec3};
 use crate::trainer::TrainError;
 use burn::tensor::{Device, Tensor};
 use data::image::Image8;
-use geometry::gltf::{GltfLayer, write_glb};
+use geometry::gltf::{GltfLayer, check_size, write_glb};
 use geometry::obj::{write_mtl, write_textured_obj};
 use std::path::{Path, PathBuf};
 
@@ -113,6 +113,19 @@ pub fn export(
     let size = driven.ds.manifest.texture_size;
     let inside: Vec<Vec<bool>> =
         (0..2).map(|li| host(driven.views.uv_masks[li].clone()).iter().map(|&m| m > 0.5).collect()).collect();
+    // A clip too long for one GLB is refused before it is decoded (PNGs of at most 3 bytes a texel).
+    let png = vec![0u8; 3 * size * size];
+    let sized: Vec<GltfLayer> = (0..2)
+        .map(|li| GltfLayer {
+            name: LAYERS[li],
+            faces: &templates[li].mesh.faces,
+            uv: &templates[li].uv,
+            frames: &[],
+            texture_png: &png,
+            double_sided: li == 1,
+        })
+        .collect();
+    check_size(&sized, driven.len()).map_err(|e| TrainError::invalid(glb, e.to_string()))?;
     if let Some(dir) = obj_dir {
         std::fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
     }

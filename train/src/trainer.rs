@@ -313,7 +313,13 @@ pub fn load_trained(
 
 /// The resolved config a run was trained with (`RUN/config.json`).
 pub fn run_config(run: &Path) -> Result<TrainingConfig, TrainError> {
-    let cfg_path = run.join("config.json");
+    config_from_json(&run.join("config.json"))
+}
+
+/// A resolved training config written as JSON (a run's `config.json`), migrated from older
+/// layouts.
+pub fn config_from_json(cfg_path: &Path) -> Result<TrainingConfig, TrainError> {
+    let cfg_path = cfg_path.to_path_buf();
     let text = std::fs::read_to_string(&cfg_path).map_err(|e| TrainError::io(&cfg_path, e))?;
     let mut value: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| TrainError::invalid(&cfg_path, format!("invalid run config: {e}")))?;
