@@ -16,10 +16,11 @@ $B synth --config "$out/ss3.toml" --frames 120..126 --out "$out/capture_ss3" --f
 $B dataset --capture "$out/capture" --from-gt --out "$out/dataset" --camera-stride 3 --validation-fraction 0.34 --force
 rm -rf "$out/run"
 $B train --config configs/small.toml --data "$out/dataset" --run "$out/run" --iterations 2 > /dev/null
-row() { # capture, texture size, render flags...
+row() { # capture, texture size, render flags... (the held-out ceiling of `render --json`)
   local cap=$1 size=$2; shift 2
   $B render --run "$out/run" --capture "$out/$cap" --cameras cam00,cam05,cam10,cam17 --ceiling-size "$size" \
-    --no-images --out "$out/render" --force "$@" | grep held-out | sed "s/.*ceiling/| $cap | $size | $* | ceiling/"
+    --no-images --out "$out/render" --force --json "$@" 2>/dev/null |
+    python3 -c "import json, sys; c = json.load(sys.stdin)['held_out']['ceiling']; print('| $cap | $size | $* | ceiling %.2f dB, %.4f |' % (c['psnr_db'], c['ssim']))"
 }
 for size in 64 256 512 2048; do
   row capture "$size"

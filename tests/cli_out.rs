@@ -49,7 +49,7 @@ fn a_users_folder_survives_every_command_and_inputs_and_the_current_folder_are_r
         strs(&["synth", "--config", &s(&cfg), "--out", &m]),
         strs(&["dataset", "--capture", &c, "--from-gt", "--out", &m]),
         strs(&["register", "--capture", &c, "--out", &m]),
-        strs(&["merge", "--out", &m, &g]),
+        strs(&["merge", "--out", &m, "--parts", &g]),
         strs(&["render", "--run", &run, "--capture", &c, "--out", &m]),
         strs(&["align", "--run", &run, "--capture", &c, "--out", &m]),
         strs(&["slide", "--registered", &g, "--capture", &c, "--out", &m]),

@@ -110,7 +110,7 @@ fn templates_and_merge_name_a_bad_registration() {
     let r = twolayer(&["register", "--capture", d, "--out", o, "--templates", d]);
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success() && !err.contains("panicked"), "{err}");
-    let r = twolayer(&["merge", "--out", o, d]);
+    let r = twolayer(&["merge", "--out", o, "--parts", d]);
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(r.status.code() == Some(1) && err.contains("registration.json") && !err.contains("panicked"), "{err}");
 }

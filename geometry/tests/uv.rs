@@ -401,9 +401,9 @@ fn write_png_decodes_with_black_uncovered_pixels() {
     for (map, colors, name) in maps {
         let path = dir.path().join("sub").join(name);
         write_png(&map, &path).unwrap();
-        let decoder = png::Decoder::new(std::fs::File::open(&path).unwrap());
+        let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&path).unwrap()));
         let mut reader = decoder.read_info().unwrap();
-        let mut buf = vec![0u8; reader.output_buffer_size()];
+        let mut buf = vec![0u8; reader.output_buffer_size().unwrap()];
         let info = reader.next_frame(&mut buf).unwrap();
         assert_eq!((info.width as usize, info.height as usize), (w, h));
         assert_eq!(info.bit_depth, png::BitDepth::Eight);
@@ -434,8 +434,8 @@ fn write_png_decodes_with_black_uncovered_pixels() {
     let m2 = UvMap { width: 2, height: 1, channels: 2, data: vec![1.0, 5.0, 3.0, 6.0], mask: vec![true, true] };
     let p2 = dir.path().join("two.png");
     write_png(&m2, &p2).unwrap();
-    let mut r = png::Decoder::new(std::fs::File::open(&p2).unwrap()).read_info().unwrap();
-    let mut buf = vec![0u8; r.output_buffer_size()];
+    let mut r = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&p2).unwrap())).read_info().unwrap();
+    let mut buf = vec![0u8; r.output_buffer_size().unwrap()];
     let info = r.next_frame(&mut buf).unwrap();
     assert_eq!(info.color_type, png::ColorType::Grayscale);
     assert_eq!(&buf[..2], &[0, 255]);

@@ -4,16 +4,19 @@ use super::BodyArgs;
 pub struct InfoArgs {
     #[command(flatten)]
     pub body: BodyArgs,
-    /// A model config (configs/*.toml): print each network's parameter count and output shapes.
+    /// A training config (configs/*.toml, or a run's config.json or folder): print each network's
+    /// parameter count and output shapes.
     #[arg(long)]
     pub config: Option<std::path::PathBuf>,
 }
 
 pub fn run(a: InfoArgs) -> anyhow::Result<()> {
     if let Some(path) = &a.config {
-        let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let cfg = models::config::ModelConfig::from_toml_str(&text)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let cfg = match path.is_dir() || path.extension().is_some_and(|e| e == "json") {
+            true => super::training_config(path)?.model,
+            false => models::config::ModelConfig::from_toml_str(&super::config_text(path)?)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
+        };
         let description = models::describe::describe(&cfg);
         crate::say!("{}", description.trim_end());
         super::report(&serde_json::json!({"config": path, "description": description}))?;

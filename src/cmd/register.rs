@@ -58,8 +58,8 @@ pub struct MergeArgs {
     /// Output folder: one registered sequence, the parts' frames in the order given.
     #[arg(long)]
     pub out: PathBuf,
-    /// Registration folders of parts of one capture sharing their templates.
-    #[arg(required = true)]
+    /// Registration folders of parts of one capture sharing their templates (or `align` shards).
+    #[arg(long, required = true, num_args = 1..)]
     pub parts: Vec<PathBuf>,
     /// Replace --out even when it holds files that are not an earlier merge.
     #[arg(long)]
