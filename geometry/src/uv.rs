@@ -361,6 +361,19 @@ impl UvMapping {
     pub fn coverage(&self) -> Vec<bool> {
         self.raster.coverage()
     }
+
+    /// The vertices [`to_uv`] reads (those of the triangles holding a texel centre), sorted and
+    /// distinct: a per-vertex quantity needed only in UV space (the AO map) can be computed at
+    /// these alone.
+    pub fn read_vertices(&self) -> Vec<u32> {
+        let mut read = vec![false; self.num_vertices];
+        for &f in self.raster.texel_face.iter().filter(|&&f| f != NO_FACE) {
+            for v in self.faces[f as usize] {
+                read[v as usize] = true;
+            }
+        }
+        (0..self.num_vertices as u32).filter(|&v| read[v as usize]).collect()
+    }
 }
 
 /// A multi-channel map in UV space, row-major, row 0 = top of the image (v = 1).

@@ -442,3 +442,28 @@ fn write_png_decodes_with_black_uncovered_pixels() {
     let m0 = UvMap { width: 2, height: 1, channels: 0, data: vec![], mask: vec![true, true] };
     assert!(write_png(&m0, &dir.path().join("zero.png")).is_err());
 }
+
+/// At the AO map's 32², the body's map reads only some of its vertices: set every other vertex
+/// to NaN and the map is the same, bit for bit; each vertex it lists is read by some texel.
+#[test]
+fn a_map_reads_only_the_vertices_it_lists() {
+    let b = body();
+    let mapping = UvMapping::new(&b.faces, b.positions.len(), &b.layout, 32, 32).unwrap();
+    let read = mapping.read_vertices();
+    assert!(read.windows(2).all(|w| w[0] < w[1]));
+    println!("32²: {} of {} vertices read", read.len(), b.positions.len());
+    assert!(read.len() < b.positions.len() / 2, "{} of {}", read.len(), b.positions.len());
+    let values: Vec<f32> = b.positions.iter().map(|p| p.x + 2.0 * p.y - p.z).collect();
+    let mut only = vec![f32::NAN; values.len()];
+    for &v in &read {
+        only[v as usize] = values[v as usize];
+    }
+    let (full, partial) = (to_uv(&mapping, &values, 1), to_uv(&mapping, &only, 1));
+    assert!(full.data.iter().zip(&partial.data).all(|(a, b)| a.to_bits() == b.to_bits()));
+    // Each listed vertex matters: perturbing it changes the map.
+    for &v in read.iter().step_by(97) {
+        let mut moved = values.clone();
+        moved[v as usize] += 1000.0;
+        assert_ne!(to_uv(&mapping, &moved, 1).data, full.data, "vertex {v}");
+    }
+}

@@ -6,7 +6,7 @@
 //! then, per camera, the view rays are computed like the dataset's (per texel, the ray from the
 //! camera centre to the decoded posed surface, in the root joint's frame) and the shadow input
 //! from the ambient occlusion of the decoded geometry (every layer occluding, the dataset
-//! builder's default 24 rays within 300 mm); the decoders give each view its final texture
+//! builder's default 24 rays within 300 mm, ray-cast at the vertices the AO map reads only); the decoders give each view its final texture
 //! `denorm(texture + residual) × shadow`, drawn on the texels inside the UV layout.
 
 use crate::context::AvatarContext;
@@ -61,6 +61,8 @@ pub struct AvatarViews {
     /// At the texture and at the AO size.
     rasters: Vec<UvMapping>,
     ao_maps: Vec<UvMapping>,
+    /// Per layer the vertices the AO map reads: the ambient occlusion is ray-cast at these only.
+    ao_vertices: Vec<Vec<u32>>,
     pub meshes: Vec<RenderMesh>,
     /// The texels inside each UV layout, `[1, 1, T, T]`.
     pub uv_masks: Vec<Tensor<4>>,
@@ -88,10 +90,12 @@ impl AvatarViews {
                 Tensor::<4>::from_data(TensorData::new(v, [1, 1, m.texture_size, m.texture_size]), device)
             })
             .collect();
+        let ao_maps = mapping(m.ao_size)?;
         Ok(AvatarViews {
             faces: templates.iter().map(|t| t.mesh.faces.clone()).collect(),
             rasters: mapping(m.texture_size)?,
-            ao_maps: mapping(m.ao_size)?,
+            ao_vertices: ao_maps.iter().map(UvMapping::read_vertices).collect(),
+            ao_maps,
             meshes: templates.iter().map(|t| RenderMesh::new(t.mesh.num_vertices(), &t.mesh.faces, &t.uv)).collect(),
             uv_masks,
             renderer: renderer.init(),
@@ -168,15 +172,18 @@ impl AvatarViews {
                     .iter()
                     .flat_map(|c| view_rays(raster, &self.faces[li], &meshes[li].positions, root_t, c))
                     .collect();
+                // The AO of a vertex depends on its position and normal only: ray-cast at the
+                // vertices the AO map reads, the map is the one of every vertex's AO.
                 let normals = meshes[li].vertex_normals();
-                let ao = ambient_occlusion(
-                    &occluders,
-                    &meshes[li].positions,
-                    &normals,
-                    opts.ao_rays,
-                    opts.ao_distance_mm,
-                    0.5,
-                );
+                let read = &self.ao_vertices[li];
+                let at = |v: &[Vec3]| read.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
+                let (points, normals) = (at(&meshes[li].positions), at(&normals));
+                let occlusion =
+                    ambient_occlusion(&occluders, &points, &normals, opts.ao_rays, opts.ao_distance_mm, 0.5);
+                let mut ao = vec![0.0f32; meshes[li].positions.len()];
+                for (&i, a) in read.iter().zip(occlusion) {
+                    ao[i as usize] = a;
+                }
                 let map = to_uv(&self.ao_maps[li], &ao, 1);
                 let a = self.ao_maps[li].raster.width;
                 let ao: Vec<f32> = (0..b).flat_map(|_| map.data.iter().copied()).collect();
