@@ -385,7 +385,9 @@ fn refit_follows_a_deformed_mesh_like_a_rebuild() {
     for v in [i, j, k] {
         moved.positions[v as usize] = centre;
     }
+    let mut boxes_only = bvh.clone();
     bvh.refit(&moved.positions);
+    boxes_only.refit_boxes(&moved.positions);
     let fresh = TriangleBvh::new(&moved);
     let mut rng = Rng(9);
     let pts: Vec<Vec3> = (0..1000).map(|_| rng.in_box(Vec3::new(5.0, -3.0, 2.0), 150.0)).collect();
@@ -404,6 +406,10 @@ fn refit_follows_a_deformed_mesh_like_a_rebuild() {
         let d = rng.unit().as_vec3();
         let (ra, rb) = (bvh.intersect_ray(o, d, 0.0, 1e3), fresh.intersect_ray(o, d, 0.0, 1e3));
         assert_eq!(ra.is_some(), rb.is_some());
+        // A refit of the boxes alone answers rays as the rebuild does.
+        for t_max in [20.0, 80.0, 1e3] {
+            assert_eq!(boxes_only.occluded(o, d, 0.0, t_max), fresh.occluded(o, d, 0.0, t_max), "{o} {d} {t_max}");
+        }
         if let (Some(ra), Some(rb)) = (ra, rb) {
             assert!((ra.t - rb.t).abs() <= 1e-4);
         }

@@ -18,6 +18,10 @@ pub struct DriveArgs {
     /// Frames per turn of the orbiting camera (default: the clip's length, 120 with --stdin; 0: fixed).
     #[arg(long)]
     pub orbit_frames: Option<usize>,
+    /// Rays per vertex of the shadow's ambient occlusion (default: the dataset's 24); fewer are
+    /// faster and approximate the occlusion the avatar was trained with (BENCHMARKS.md).
+    #[arg(long)]
+    pub ao_rays: Option<usize>,
     /// Write raw RGB frames (width × height × 3 bytes each) to stdout, e.g. for
     /// `ffmpeg -f rawvideo -pix_fmt rgb24 -s 256x256 -i -`.
     #[arg(long, conflicts_with = "out")]
@@ -45,7 +49,7 @@ pub fn run(a: DriveArgs) -> anyhow::Result<()> {
         (None, true) => FrameSink::Raw(Box::new(std::io::BufWriter::new(std::io::stdout().lock()))),
         (None, false) => FrameSink::Discard,
     };
-    let opts = DriveOptions { window: a.clip.window, orbit_frames: a.orbit_frames };
+    let opts = DriveOptions { window: a.clip.window, orbit_frames: a.orbit_frames, ao_rays: a.ao_rays };
     let report = train::drive::drive(&a.run, source, sink, &opts, &device)?;
     // The summary goes to stderr: stdout may carry the frames.
     eprint!("{}", report.summary());

@@ -47,6 +47,9 @@ pub struct DriveOptions {
     pub window: Option<usize>,
     /// Frames per turn of the orbiting camera (`None`: the clip's length, 120 for lines; 0: fixed).
     pub orbit_frames: Option<usize>,
+    /// Rays per vertex of the shadow's ambient occlusion (`None`: the dataset's 24). Fewer are
+    /// faster and approximate the occlusion the avatar was trained with.
+    pub ao_rays: Option<usize>,
 }
 
 /// Per-frame milliseconds of each stage.
@@ -157,6 +160,12 @@ pub fn drive(
         PoseSource::Bvh(d) => (PoseDriven::open(run, &Drive { window: opts.window, ..d }, device)?, None),
         PoseSource::Lines(r) => (PoseDriven::open_stream(run, opts.window, device)?, Some(r.lines())),
     };
+    if let Some(rays) = opts.ao_rays {
+        if rays == 0 {
+            return Err(TrainError::value("--ao-rays", "must be at least 1"));
+        }
+        driven.views.ao_rays = rays;
+    }
     let clip = driven.len();
     let period = opts.orbit_frames.unwrap_or(if lines.is_some() { 120 } else { clip });
     if let FrameSink::Pngs(dir) = &sink {

@@ -20,6 +20,7 @@ use geometry::spatial::{TriangleBvh, ambient_occlusion};
 use geometry::uv::{UvMapping, UvRaster, to_uv};
 use glam::Mat3;
 use models::avatar::{AvatarOutput, LayerOutput, TwoLayerAvatar};
+use models::two_layer::TwoLayerDecoder;
 use models::render::{LayerScene, RenderMesh, Rendered, Renderer, RendererConfig, host_vertices};
 use models::single_layer::SingleLayerAvatar;
 
@@ -63,6 +64,11 @@ pub struct AvatarViews {
     ao_maps: Vec<UvMapping>,
     /// Per layer the vertices the AO map reads: the ambient occlusion is ray-cast at these only.
     ao_vertices: Vec<Vec<u32>>,
+    /// Per layer the ray-cast tree of the last decoded surface, refitted to the next one (the
+    /// topology is the template's; a refit is exact for rays and O(n), a rebuild O(n log n)).
+    occluders: std::sync::Mutex<Vec<TriangleBvh>>,
+    /// Rays per vertex of the ambient occlusion (the dataset builder's default unless set).
+    pub ao_rays: usize,
     pub meshes: Vec<RenderMesh>,
     /// The texels inside each UV layout, `[1, 1, T, T]`.
     pub uv_masks: Vec<Tensor<4>>,
@@ -95,6 +101,8 @@ impl AvatarViews {
             faces: templates.iter().map(|t| t.mesh.faces.clone()).collect(),
             rasters: mapping(m.texture_size)?,
             ao_vertices: ao_maps.iter().map(UvMapping::read_vertices).collect(),
+            occluders: std::sync::Mutex::new(Vec::new()),
+            ao_rays: DatasetOptions::default().ao_rays,
             ao_maps,
             meshes: templates.iter().map(|t| RenderMesh::new(t.mesh.num_vertices(), &t.mesh.faces, &t.uv)).collect(),
             uv_masks,
@@ -117,38 +125,22 @@ impl AvatarViews {
         root_t: Mat3,
         cameras: &[Camera],
     ) -> DecodedViews {
-        let device = pose.device();
         let b = cameras.len();
-        let t = self.rasters[0].raster.width;
-        // Geometry does not depend on the view: decode it once (rays are only an input of the
-        // view-dependent branch).
+        // The view-independent part (geometry, mean-view texture) once for all views; the rays
+        // need the posed geometry, and only the view-dependent part runs per view.
         let clock = std::time::Instant::now();
-        let rays0 = Tensor::<4>::zeros([1, 3, t, t], &device);
-        let first = model.decoder.forward(
-            pose.clone(),
-            face.clone(),
-            body_latent.clone(),
-            clothing_latent.clone(),
-            rays0.clone(),
-            rays0,
-        );
+        let features = model.decoder.view_independent(pose, face, body_latent, clothing_latent);
         let pose_layer = |li: usize, g: Tensor<4>| {
             let lg = &ctx.geometry[li];
             lg.lbs.forward(lg.unposed(g), transforms.clone())
         };
-        let posed = [pose_layer(0, first.body.geometry), pose_layer(1, first.clothing.geometry)];
+        let [body, clothing] = TwoLayerDecoder::geometry(&features);
+        let posed = [pose_layer(0, body), pose_layer(1, clothing)];
         let geometry_ms = clock.elapsed().as_secs_f64() * 1e3;
         let [(rb, ab), (rc, ac)]: [_; 2] =
             self.view_inputs(&posed, root_t, cameras).try_into().ok().expect("two layers");
         let inputs_ms = clock.elapsed().as_secs_f64() * 1e3 - geometry_ms;
-        let output = model.decode(
-            expand2(pose, b),
-            expand2(face, b),
-            body_latent.map(|z| expand4(z, b)),
-            expand4(clothing_latent, b),
-            [rb, rc],
-            [ab, ac],
-        );
+        let output = model.decode_features(features.iter().map(|f| f.repeat(b)).collect(), [rb, rc], [ab, ac]);
         let posed = posed.map(|p| expand3(p, b));
         let total_ms = clock.elapsed().as_secs_f64() * 1e3;
         DecodedViews { output, posed, stage_ms: [geometry_ms, inputs_ms, total_ms - geometry_ms - inputs_ms] }
@@ -162,7 +154,12 @@ impl AvatarViews {
         let meshes: Vec<TriMesh> = (0..posed.len())
             .map(|li| TriMesh::new(host_vertices(&posed[li]).remove(0), self.faces[li].clone()))
             .collect();
-        let bvhs: Vec<TriangleBvh> = meshes.iter().map(TriangleBvh::new).collect();
+        let mut bvhs = self.occluders.lock().expect("occluder lock");
+        if bvhs.len() == meshes.len() {
+            bvhs.iter_mut().zip(&meshes).for_each(|(b, m)| b.refit_boxes(&m.positions));
+        } else {
+            *bvhs = meshes.iter().map(TriangleBvh::new).collect();
+        }
         let occluders: Vec<&TriangleBvh> = bvhs.iter().collect();
         let opts = DatasetOptions::default();
         (0..posed.len())
@@ -179,7 +176,7 @@ impl AvatarViews {
                 let at = |v: &[Vec3]| read.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
                 let (points, normals) = (at(&meshes[li].positions), at(&normals));
                 let occlusion =
-                    ambient_occlusion(&occluders, &points, &normals, opts.ao_rays, opts.ao_distance_mm, 0.5);
+                    ambient_occlusion(&occluders, &points, &normals, self.ao_rays, opts.ao_distance_mm, 0.5);
                 let mut ao = vec![0.0f32; meshes[li].positions.len()];
                 for (&i, a) in read.iter().zip(occlusion) {
                     ao[i as usize] = a;

@@ -229,7 +229,7 @@ fn the_tiny_pipeline_runs_end_to_end() {
             format!("{}\n", v.join(" "))
         })
         .collect();
-    let opts = train::drive::DriveOptions { window: Some(3), orbit_frames: None };
+    let opts = train::drive::DriveOptions { window: Some(3), orbit_frames: None, ao_rays: None };
     let bvh_dir = dir.path().join("drive_bvh");
     let source = train::drive::PoseSource::Bvh(drive.clone());
     let r = train::drive::drive(&run, source, train::drive::FrameSink::Pngs(bvh_dir.clone()), &opts, &device).unwrap();
@@ -245,6 +245,17 @@ fn the_tiny_pipeline_runs_end_to_end() {
         assert!(animated.data == from_bvh.data, "frame {t}: drive differs from animate");
         assert!(raw[t * 256 * 256 * 3..][..256 * 256 * 3] == animated.data[..], "frame {t}: pose lines differ");
     }
+    // Fewer AO rays approximate the shadows: the frames move a little, not much.
+    let mut few = Vec::new();
+    let source = train::drive::PoseSource::Lines(Box::new(std::io::Cursor::new(lines.clone())));
+    let opts_few = train::drive::DriveOptions { ao_rays: Some(6), ..opts3 };
+    train::drive::drive(&run, source, train::drive::FrameSink::Raw(Box::new(&mut few)), &opts_few, &device).unwrap();
+    let mse = few.iter().zip(&raw).map(|(&a, &b)| (a as f64 - b as f64).powi(2)).sum::<f64>() / raw.len() as f64;
+    assert!(mse > 0.0 && 10.0 * (255.0f64.powi(2) / mse).log10() > 35.0, "6 rays: MSE {mse} against 24");
+    let zero = train::drive::DriveOptions { ao_rays: Some(0), ..opts3 };
+    let source = train::drive::PoseSource::Lines(Box::new(std::io::Cursor::new(lines.clone())));
+    let e = train::drive::drive(&run, source, train::drive::FrameSink::Discard, &zero, &device).unwrap_err();
+    assert!(e.to_string().contains("--ao-rays"), "{e}");
     let bad = train::drive::PoseSource::Lines(Box::new(std::io::Cursor::new("1 2 3\n")));
     let e = train::drive::drive(&run, bad, train::drive::FrameSink::Discard, &opts, &device).unwrap_err().to_string();
     assert!(e.contains("line 1: 3 numbers, expected 3 + 3 × 31 = 96"), "{e}");

@@ -113,6 +113,15 @@ impl TriangleBvh {
     /// points are still found (on their edges), but with no normal of their own they sign a
     /// point nearest to their interior as outside.
     pub fn refit(&mut self, positions: &[Vec3]) {
+        self.refit_boxes(positions);
+        self.update_normals(positions);
+    }
+
+    /// [`refit`](Self::refit) without the pseudo-normals: enough for ray queries
+    /// ([`occluded`](Self::occluded), [`intersect_ray`](Self::intersect_ray)), which read only the
+    /// boxes and triangles; closest points stay right too, but the signs of signed distances
+    /// keep the normals of the build (or of the last full refit).
+    pub fn refit_boxes(&mut self, positions: &[Vec3]) {
         assert_eq!(positions.len(), self.num_vertices, "refit with the vertex count of the build");
         for (t, &fi) in self.tris.iter_mut().zip(&self.tri_face) {
             *t = self.faces[fi as usize].map(|i| positions[i as usize]);
@@ -133,7 +142,6 @@ impl TriangleBvh {
             self.nodes[ni].lo = bb.lo;
             self.nodes[ni].hi = bb.hi;
         }
-        self.update_normals(positions);
     }
 
     /// Pseudo-normals (Bærentzen & Aanæs 2005) of the faces in the tree. Edge: the sum of the

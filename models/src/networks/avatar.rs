@@ -8,7 +8,7 @@
 //! is for the loss only ([`LayerOutput::normalised_texture`]).
 //! [`TwoLayerAvatar::loss`] is Eq. (1) for the body plus Eq. (2) for the clothing.
 
-use crate::decoder_trunk::DecoderOutput;
+use crate::decoder_trunk::{DecoderOutput, TrunkFeatures};
 use crate::encoder::{Encoder, EncoderConfig, LatentCode};
 use crate::error::GroupError;
 use crate::latent::sample;
@@ -223,9 +223,15 @@ impl TwoLayerAvatar {
         rays: [Tensor<4>; 2],
         ao: [Tensor<4>; 2],
     ) -> AvatarOutput {
+        self.decode_features(self.decoder.view_independent(pose, face, body_latent, clothing_latent), rays, ao)
+    }
+
+    /// [`decode`](Self::decode) from the decoders' view-independent features (a frame's,
+    /// [`TrunkFeatures::repeat`]ed for its views): the view-dependent part and the shadows.
+    pub fn decode_features(&self, features: Vec<TrunkFeatures>, rays: [Tensor<4>; 2], ao: [Tensor<4>; 2]) -> AvatarOutput {
         let [body_rays, clothing_rays] = rays;
         let [body_ao, clothing_ao] = ao;
-        let out = self.decoder.forward(pose, face, body_latent, clothing_latent, body_rays, clothing_rays);
+        let out = self.decoder.with_views(features, body_rays, clothing_rays);
         AvatarOutput {
             body: finish(out.body, self.body_shadow.forward(body_ao), None, self.body_texture),
             clothing: finish(out.clothing, self.clothing_shadow.forward(clothing_ao), None, self.clothing_texture),

@@ -205,6 +205,29 @@ impl DecoderTrunkConfig {
     }
 }
 
+/// The view-independent part's outputs ([`DecoderTrunk::view_independent`]): what a decoder
+/// computes once per frame however many views it is seen from.
+#[derive(Clone, Debug)]
+pub struct TrunkFeatures {
+    /// The trunk's features where the view conditioning enters, `[B, c·groups, view_size²]`.
+    pub at_view: Tensor<4>,
+    /// Geometry (mm) and view-independent texture, as in [`DecoderOutput`].
+    pub geometry: Tensor<4>,
+    pub texture: Tensor<4>,
+}
+
+impl TrunkFeatures {
+    /// Each sample repeated `n` times along the batch (a frame seen from `n` views).
+    pub fn repeat(&self, n: usize) -> TrunkFeatures {
+        let rep = |t: &Tensor<4>| {
+            let [b, c, h, w] = t.dims();
+            assert_eq!(b, 1, "TrunkFeatures::repeat: a batch of one frame");
+            t.clone().expand([n, c, h, w])
+        };
+        TrunkFeatures { at_view: rep(&self.at_view), geometry: rep(&self.geometry), texture: rep(&self.texture) }
+    }
+}
+
 /// Concatenates `a` and `b` group by group: `[a₀, b₀, a₁, b₁, …]` along channels.
 fn interleave(a: Tensor<4>, b: Tensor<4>, groups: usize) -> Tensor<4> {
     if groups == 1 {
@@ -218,6 +241,14 @@ impl DecoderTrunk {
     /// `x: [B, c₀·groups, G, G]` conditioning features, `rays: [B, 3·groups, R, R]` view ray map
     /// (any `R`: resized to `view_size`).
     pub fn forward(&self, x: Tensor<4>, rays: Tensor<4>) -> DecoderOutput {
+        let f = self.view_independent(x);
+        let residual = self.residual(f.at_view, rays);
+        DecoderOutput { geometry: f.geometry, texture: f.texture, residual }
+    }
+
+    /// The view-independent part (seed Fig. 3): geometry, mean-view texture, and the features
+    /// the view-dependent part starts from.
+    pub fn view_independent(&self, x: Tensor<4>) -> TrunkFeatures {
         let mut h = x;
         let mut at_view = (self.view_level == 0).then(|| h.clone());
         for (k, up) in self.ups.iter().enumerate() {
@@ -231,14 +262,18 @@ impl DecoderTrunk {
             h = up.forward(h);
         }
         let texture = self.texture_head.forward(h) * self.texture_unit;
+        TrunkFeatures { at_view: at_view.expect("view level within the trunk"), geometry, texture }
+    }
+
+    /// The view-dependent part: the residual texture from the features at the view level and
+    /// the view rays `[B, 3·groups, R, R]`.
+    pub fn residual(&self, at_view: Tensor<4>, rays: Tensor<4>) -> Tensor<4> {
         let view = self.view.forward(rays);
-        let mut r =
-            self.view_input.forward(interleave(at_view.expect("view level within the trunk"), view, self.groups));
+        let mut r = self.view_input.forward(interleave(at_view, view, self.groups));
         for up in &self.view_ups {
             r = up.forward(r);
         }
-        let residual = self.residual_head.forward(r) * (self.residual_scale * self.texture_unit);
-        DecoderOutput { geometry, texture, residual }
+        self.residual_head.forward(r) * (self.residual_scale * self.texture_unit)
     }
 
     /// Separate trunks of one architecture as one grouped trunk (their weights copied).

@@ -13,7 +13,7 @@
 
 use crate::body_decoder::{BodyConditioning, BodyDecoder, BodyDecoderConfig};
 use crate::clothing_decoder::{ClothingConditioning, ClothingDecoder, ClothingDecoderConfig};
-use crate::decoder_trunk::{DecoderOutput, DecoderTrunk};
+use crate::decoder_trunk::{DecoderOutput, DecoderTrunk, TrunkFeatures};
 use crate::error::GroupError;
 use crate::masks::ConditioningMasks;
 use burn::config::Config;
@@ -107,22 +107,54 @@ impl TwoLayerDecoder {
         body_rays: Tensor<4>,
         clothing_rays: Tensor<4>,
     ) -> TwoLayerOutput {
+        let features = self.view_independent(pose, face, body_latent, clothing_latent);
+        self.with_views(features, body_rays, clothing_rays)
+    }
+
+    /// The view-independent part of both decoders, one [`TrunkFeatures`] per trunk (the grouped
+    /// one, or body and clothing): what a frame needs once however many views see it.
+    pub fn view_independent(
+        &self,
+        pose: Tensor<2>,
+        face: Tensor<2>,
+        body_latent: Option<Tensor<4>>,
+        clothing_latent: Tensor<4>,
+    ) -> Vec<TrunkFeatures> {
         let xb = self.body.forward(pose, face, body_latent);
         let xc = self.clothing.forward(clothing_latent);
+        match self.trunks.as_slice() {
+            [trunk] => vec![trunk.view_independent(Tensor::cat(vec![xb, xc], 1))],
+            trunks => vec![trunks[0].view_independent(xb), trunks[1].view_independent(xc)],
+        }
+    }
+
+    /// Both layers' geometry (mm) from [`view_independent`](Self::view_independent)'s features.
+    pub fn geometry(features: &[TrunkFeatures]) -> [Tensor<4>; 2] {
+        match features {
+            [f] => split_channels(f.geometry.clone()).into(),
+            fs => [fs[0].geometry.clone(), fs[1].geometry.clone()],
+        }
+    }
+
+    /// The decoders' outputs from the view-independent features and each layer's view rays.
+    pub fn with_views(&self, features: Vec<TrunkFeatures>, body_rays: Tensor<4>, clothing_rays: Tensor<4>) -> TwoLayerOutput {
+        let mut features = features.into_iter();
         if let [trunk] = self.trunks.as_slice() {
-            let out = trunk.forward(Tensor::cat(vec![xb, xc], 1), Tensor::cat(vec![body_rays, clothing_rays], 1));
-            let (gb, gc) = split_channels(out.geometry);
-            let (tb, tc) = split_channels(out.texture);
-            let (rb, rc) = split_channels(out.residual);
+            let f = features.next().expect("the grouped trunk's features");
+            let residual = trunk.residual(f.at_view, Tensor::cat(vec![body_rays, clothing_rays], 1));
+            let (gb, gc) = split_channels(f.geometry);
+            let (tb, tc) = split_channels(f.texture);
+            let (rb, rc) = split_channels(residual);
             TwoLayerOutput {
                 body: DecoderOutput { geometry: gb, texture: tb, residual: rb },
                 clothing: DecoderOutput { geometry: gc, texture: tc, residual: rc },
             }
         } else {
-            TwoLayerOutput {
-                body: self.trunks[0].forward(xb, body_rays),
-                clothing: self.trunks[1].forward(xc, clothing_rays),
-            }
+            let mut layer = |trunk: &DecoderTrunk, rays: Tensor<4>| {
+                let f = features.next().expect("one trunk's features per layer");
+                DecoderOutput { residual: trunk.residual(f.at_view, rays), geometry: f.geometry, texture: f.texture }
+            };
+            TwoLayerOutput { body: layer(&self.trunks[0], body_rays), clothing: layer(&self.trunks[1], clothing_rays) }
         }
     }
 }
