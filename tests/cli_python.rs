@@ -35,13 +35,21 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
     };
     let synth = json(bin().args(["synth", "--config", &s(&d.join("synth.toml")), "--out", &s(&d.join("cap"))]));
     assert_eq!(synth["frames"], 16);
-    let ds = json(bin().args(["dataset", "--capture", &s(&d.join("cap")), "--from-gt", "--out", &s(&d.join("ds"))]).args(SMALL_MAPS));
+    let ds = json(
+        bin()
+            .args(["dataset", "--capture", &s(&d.join("cap")), "--from-gt", "--out", &s(&d.join("ds"))])
+            .args(SMALL_MAPS),
+    );
     assert_eq!(ds["format"], "twolayer-uv-dataset");
     let run = d.join("run");
     let train = |iterations: &str, resume: bool| {
         let mut c = bin();
-        c.args(["train", "--config", "configs/tiny.toml", "--data", &s(&d.join("ds")), "--run", &s(&run)])
-            .args(["--iterations", iterations, "--checkpoint-every", "2"]);
+        c.args(["train", "--config", "configs/tiny.toml", "--data", &s(&d.join("ds")), "--run", &s(&run)]).args([
+            "--iterations",
+            iterations,
+            "--checkpoint-every",
+            "2",
+        ]);
         if resume {
             c.arg("--resume");
         }
@@ -58,12 +66,19 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
     from_run(&run, &again);
     from_run(&run.join("config.json"), &d.join("again2"));
     let metrics = |r: &std::path::Path| -> Vec<String> {
-        std::fs::read_to_string(r.join("metrics.csv")).unwrap().lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect()
+        std::fs::read_to_string(r.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect()
     };
     assert_eq!(metrics(&again), metrics(&run));
     assert_eq!(metrics(&d.join("again2")), metrics(&run));
     // An unknown device, named on the command line or in TWOLAYER_DEVICE, is refused with the choices.
-    for c in [bin().args(["info", "--device", "tpu"]).output().unwrap(), bin().arg("info").env("TWOLAYER_DEVICE", "tpu").output().unwrap()] {
+    for c in [
+        bin().args(["info", "--device", "tpu"]).output().unwrap(),
+        bin().arg("info").env("TWOLAYER_DEVICE", "tpu").output().unwrap(),
+    ] {
         let err = String::from_utf8_lossy(&c.stderr);
         assert!(!c.status.success() && err.contains("tpu") && err.contains("flex, wgpu, ndarray"), "{err}");
     }
@@ -107,7 +122,8 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
     // 10 maps and 10 inputs.
     assert_eq!(diffs.as_object().unwrap().len(), 20, "{diffs}");
     // A frame the dataset does not have is refused with its number.
-    let bad = bin().args(["decode", "--run", &s(&run), "--frame", "999", "--out", &s(&d.join("x.st"))]).output().unwrap();
+    let bad =
+        bin().args(["decode", "--run", &s(&run), "--frame", "999", "--out", &s(&d.join("x.st"))]).output().unwrap();
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success() && err.contains("--frame") && err.contains("999"), "{err}");
     assert!(!d.join("x.st").exists());

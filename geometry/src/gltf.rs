@@ -359,7 +359,9 @@ impl Glb {
         let n = a["count"].as_u64().unwrap() as usize * width;
         let words = |b: &[u8]| b.chunks(4).map(|c| c.try_into().unwrap()).collect::<Vec<[u8; 4]>>();
         let mut out = match a.get("bufferView") {
-            Some(view) => words(self.bytes(view, &a["byteOffset"], 4 * n)).into_iter().map(f32::from_le_bytes).collect(),
+            Some(view) => {
+                words(self.bytes(view, &a["byteOffset"], 4 * n)).into_iter().map(f32::from_le_bytes).collect()
+            }
             None => vec![0.0; n],
         };
         if let Some(sp) = a.get("sparse") {
@@ -459,10 +461,20 @@ mod tests {
         let e = glb_bytes(&[layer(&good), layer(&two)], 30.0).err().unwrap().to_string();
         assert!(e.contains("same number of frames"), "{e}");
         // A clip whose file would pass 4 GiB, with its size and the most frames that fit.
-        let big = UvLayout { uvs: vec![glam::Vec2::ZERO; 3], face_uvs: (0..300_000).map(|i| [i * 3, i * 3 + 1, i * 3 + 2]).collect() };
+        let big = UvLayout {
+            uvs: vec![glam::Vec2::ZERO; 3],
+            face_uvs: (0..300_000).map(|i| [i * 3, i * 3 + 1, i * 3 + 2]).collect(),
+        };
         let big_faces: Vec<[u32; 3]> = (0..300_000).map(|i| [i * 3, i * 3 + 1, i * 3 + 2]).collect();
         let frames = vec![Vec::new(); 1300];
-        let layer = GltfLayer { name: "body", faces: &big_faces, uv: &big, frames: &frames, texture_png: &[], double_sided: false };
+        let layer = GltfLayer {
+            name: "body",
+            faces: &big_faces,
+            uv: &big,
+            frames: &frames,
+            texture_png: &[],
+            double_sided: false,
+        };
         let e = glb_bytes(&[layer], 30.0).err().unwrap().to_string();
         assert!(e.contains("1300 frames make a 14.06 GB file") && e.contains("at most 395 frames"), "{e}");
         let e = Glb::parse(b"GLTF....", Path::new("x.glb")).err().unwrap().to_string();

@@ -32,7 +32,13 @@ pub fn run(a: BenchStepArgs) -> anyhow::Result<()> {
         "native" => ConvMethod::Native,
         _ => ConvMethod::Fused,
     };
-    let opts = StepBenchOptions { batch: a.batch, iterations: a.iterations, warmup: a.warmup, backend: super::backend(), conv };
+    let opts = StepBenchOptions {
+        batch: a.batch,
+        iterations: a.iterations,
+        warmup: a.warmup,
+        backend: super::backend(),
+        conv,
+    };
     let bar = progress_bar(0, "bench-step");
     let r = bench_step(&cfg, &body, &opts, &|done, total| {
         bar.set_length(total as u64);
@@ -59,7 +65,9 @@ pub fn run(a: BenchStepArgs) -> anyhow::Result<()> {
         r.peak_rss_mb
     );
     let [f, b, u] = r.phase_median_ms();
-    crate::say!("medians by phase: random batch + forward + loss {f:.1} ms, backward {b:.1} ms, AdamW update {u:.1} ms");
+    crate::say!(
+        "medians by phase: random batch + forward + loss {f:.1} ms, backward {b:.1} ms, AdamW update {u:.1} ms"
+    );
     let mut conv_rates = None;
     if r.conv_macs > 0 {
         // The peak, measured now on the same threads: 1024² × 1024² SGEMM by the `gemm` crate.

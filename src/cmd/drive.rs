@@ -44,7 +44,9 @@ pub fn run(a: DriveArgs) -> anyhow::Result<()> {
             FrameSink::Pngs(out.clone())
         }
         (None, true) if super::output::json() => {
-            anyhow::bail!("--raw writes the frames to stdout, where --json would write the summary: use --out DIR or leave out --json")
+            anyhow::bail!(
+                "--raw writes the frames to stdout, where --json would write the summary: use --out DIR or leave out --json"
+            )
         }
         (None, true) => FrameSink::Raw(Box::new(std::io::BufWriter::new(std::io::stdout().lock()))),
         (None, false) => FrameSink::Discard,

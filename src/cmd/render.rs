@@ -89,7 +89,11 @@ pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
             s.avatar.views
         );
     }
-    crate::say!("{:.1} s → {} (report.md, <frame>_<camera>.png: captured | rendered | error)", r.seconds, a.out.display());
+    crate::say!(
+        "{:.1} s → {} (report.md, <frame>_<camera>.png: captured | rendered | error)",
+        r.seconds,
+        a.out.display()
+    );
     super::report(&r)?;
     Ok(r)
 }
@@ -149,6 +153,8 @@ pub fn contact_sheet(a: ContactSheetArgs) -> anyhow::Result<()> {
         sheet.height,
         a.out.display()
     );
-    super::report(&serde_json::json!({"views": views.len(), "panels": columns.len(), "width": sheet.width, "height": sheet.height, "out": a.out}))?;
+    super::report(
+        &serde_json::json!({"views": views.len(), "panels": columns.len(), "width": sheet.width, "height": sheet.height, "out": a.out}),
+    )?;
     Ok(())
 }

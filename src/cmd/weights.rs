@@ -45,7 +45,13 @@ pub fn decode(a: DecodeArgs) -> anyhow::Result<()> {
     data::staging::check_file_replaceable(&a.out, "decode", a.force, ::train::export_weights::is_decoded_sample)?;
     let device = super::device()?;
     let s = ::train::export_weights::decode_sample(&a.run, a.frame, a.camera, &a.out, &device)?;
-    crate::say!("decoded frame {} from camera {} → {} ({} tensors)", s.frame, s.camera, s.out.display(), s.tensors.len());
+    crate::say!(
+        "decoded frame {} from camera {} → {} ({} tensors)",
+        s.frame,
+        s.camera,
+        s.out.display(),
+        s.tensors.len()
+    );
     super::report(&s)?;
     Ok(())
 }

@@ -55,7 +55,11 @@ pub fn export_run(run: &Path, device: &Device) -> Result<ExportSummary, TrainErr
         export_checkpoints(&run.join("inverse"), device, &mut s)?;
     }
     let cfg = run_config(run)?;
-    let tcns = std::fs::read_dir(run.join("tcn")).into_iter().flatten().flatten().filter(|e| e.path().join("model.bpk").is_file());
+    let tcns = std::fs::read_dir(run.join("tcn"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| e.path().join("model.bpk").is_file());
     for e in tcns {
         let name = e.file_name().to_string_lossy().into_owned();
         // `LNN` (seed 0) or `LNN-seedK` (tcn::seeded_dir).
@@ -112,16 +116,22 @@ pub fn decode_sample(
     let (_, model, ds, ctx) = load_trained(run, device)?;
     let (m, root) = (ds.manifest.clone(), ds.root.clone());
     let frame_index = m.frames.iter().position(|&f| f == frame).ok_or_else(|| {
-        TrainError::value("--frame", format!(
+        TrainError::value(
+            "--frame",
+            format!(
                 "{frame} is not a frame of {} ({} frames, {}…{})",
                 root.display(),
                 m.frames.len(),
                 m.frames.first().unwrap_or(&0),
                 m.frames.last().unwrap_or(&0)
-            ))
+            ),
+        )
     })?;
     let camera_name = m.cameras.get(camera).cloned().ok_or_else(|| {
-        TrainError::value("--camera", format!("{camera} is not a camera index of {} (0..{})", root.display(), m.cameras.len()))
+        TrainError::value(
+            "--camera",
+            format!("{camera} is not a camera index of {} (0..{})", root.display(), m.cameras.len()),
+        )
     })?;
     let cameras = m.cameras.len();
     let all = TwoLayerDataset::new(std::sync::Arc::new(ds), Split::All);
@@ -156,7 +166,12 @@ pub fn decode_sample(
         .map_err(|e| TrainError::invalid(out, e.to_string()))?;
     let file = safetensors::serialize(views, None).map_err(|e| TrainError::invalid(out, e.to_string()))?;
     geometry::io::write_atomic(out, &file)?;
-    Ok(DecodeSummary { frame, camera: camera_name, out: out.to_path_buf(), tensors: named.into_iter().map(|n| n.0).collect() })
+    Ok(DecodeSummary {
+        frame,
+        camera: camera_name,
+        out: out.to_path_buf(),
+        tensors: named.into_iter().map(|n| n.0).collect(),
+    })
 }
 
 /// Whether `bytes` are a file [`decode_sample`] wrote (so `decode --out` may replace it).

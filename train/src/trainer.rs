@@ -359,7 +359,11 @@ pub fn load_run<M: Module>(
 }
 
 /// A run's dataset (`RUN/dataset.txt`) and the context built from it and the run's config.
-pub fn run_dataset(run: &Path, cfg: &TrainingConfig, device: &Device) -> Result<(UvDataset, AvatarContext), TrainError> {
+pub fn run_dataset(
+    run: &Path,
+    cfg: &TrainingConfig,
+    device: &Device,
+) -> Result<(UvDataset, AvatarContext), TrainError> {
     let dataset_path = run.join("dataset.txt");
     let ds_root = std::fs::read_to_string(&dataset_path).map_err(|e| TrainError::io(&dataset_path, e))?;
     let ds = UvDataset::open(Path::new(ds_root.trim()))?;

@@ -20,9 +20,9 @@ use geometry::spatial::{TriangleBvh, ambient_occlusion};
 use geometry::uv::{UvMapping, UvRaster, to_uv};
 use glam::Mat3;
 use models::avatar::{AvatarOutput, LayerOutput, TwoLayerAvatar};
-use models::two_layer::TwoLayerDecoder;
 use models::render::{LayerScene, RenderMesh, Rendered, Renderer, RendererConfig, host_vertices};
 use models::single_layer::SingleLayerAvatar;
+use models::two_layer::TwoLayerDecoder;
 
 /// Per texel of a `T × T` raster, the unit ray from the camera centre to the posed surface, in
 /// the root joint's frame (`root_t` = the root's world rotation transposed): `[3, T, T]` planar,

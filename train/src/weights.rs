@@ -48,10 +48,8 @@ impl Exportable for TwoLayerAvatar {
     const KIND: &'static str = "two-layer";
     fn constants(&self) -> Vec<(String, Vec<usize>, Vec<f32>)> {
         let body = &self.decoder.body;
-        let mut c = vec![
-            tensor("decoder.body.pose.mask", &body.pose.mask),
-            tensor("decoder.body.face.mask", &body.face.mask),
-        ];
+        let mut c =
+            vec![tensor("decoder.body.pose.mask", &body.pose.mask), tensor("decoder.body.face.mask", &body.face.mask)];
         c.extend(statistics("body_texture", &self.body_texture));
         c.extend(statistics("clothing_texture", &self.clothing_texture));
         c
@@ -100,7 +98,9 @@ pub fn save<M: Exportable>(model: &M, network: &str, path: &Path) -> Result<(), 
     let views = tensors
         .iter()
         .map(|(name, shape, bytes)| {
-            TensorView::new(Dtype::F32, shape.clone(), bytes).map(|v| (name.clone(), v)).map_err(|e| invalid(e.to_string()))
+            TensorView::new(Dtype::F32, shape.clone(), bytes)
+                .map(|v| (name.clone(), v))
+                .map_err(|e| invalid(e.to_string()))
         })
         .collect::<Result<Vec<_>, _>>()?;
     let metadata = HashMap::from([
@@ -134,7 +134,11 @@ mod tests {
         st.names()
             .iter()
             .map(|n| {
-                let n = n.split('.').map(|p| if p.parse::<usize>().is_ok() { "N" } else { p }).collect::<Vec<_>>().join(".");
+                let n = n
+                    .split('.')
+                    .map(|p| if p.parse::<usize>().is_ok() { "N" } else { p })
+                    .collect::<Vec<_>>()
+                    .join(".");
                 match n.rsplit_once('.') {
                     Some((head, "v" | "g" | "bias")) => format!("{head}.{{v,g,bias}}"),
                     _ => n,

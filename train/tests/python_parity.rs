@@ -9,8 +9,8 @@
 
 use burn::module::{Module, ModuleMapper, Param};
 use burn::tensor::{Device, Tensor, TensorData};
-use models::config::Layer;
 use models::avatar::{AvatarInput, LayerInput, LayerOutput, TextureNormalisation};
+use models::config::Layer;
 use models::masks::ConditioningMasks;
 use models::rng::Rng;
 use safetensors::tensor::{Dtype, TensorView};
@@ -174,8 +174,12 @@ fn two_layer(name: &str) {
     io.add("out.clothing.mu", &code.mu);
     io.add("out.clothing.logvar", &code.logvar);
     let dir = tempfile::tempdir().unwrap();
-    train::weights::save(&avatar, &train::weights::network_json(&cfg.model.avatar()), &dir.path().join(train::weights::FILE))
-        .unwrap();
+    train::weights::save(
+        &avatar,
+        &train::weights::network_json(&cfg.model.avatar()),
+        &dir.path().join(train::weights::FILE),
+    )
+    .unwrap();
     io.write(&dir.path().join("io.safetensors"));
     let worst = compare(&python, dir.path(), 12);
     eprintln!("{name}: largest relative difference {worst:.2e}");
@@ -223,7 +227,8 @@ fn the_pytorch_port_decodes_the_single_layer_baseline_and_the_temporal_cnn_as_bu
     io.add("out.mu", &code.mu);
     io.add("out.logvar", &code.logvar);
     let dir = tempfile::tempdir().unwrap();
-    train::weights::save(&avatar, &train::weights::network_json(&single), &dir.path().join(train::weights::FILE)).unwrap();
+    train::weights::save(&avatar, &train::weights::network_json(&single), &dir.path().join(train::weights::FILE))
+        .unwrap();
     io.write(&dir.path().join("io.safetensors"));
     eprintln!("single layer: largest relative difference {:.2e}", compare(&python, dir.path(), 7));
 
@@ -236,7 +241,8 @@ fn the_pytorch_port_decodes_the_single_layer_baseline_and_the_temporal_cnn_as_bu
     io.add("in.poses", &poses);
     io.add("out.latent", &tcn.forward(poses));
     let dir = tempfile::tempdir().unwrap();
-    train::weights::save(&tcn, &train::weights::network_json(&tcn_cfg), &dir.path().join(train::weights::FILE)).unwrap();
+    train::weights::save(&tcn, &train::weights::network_json(&tcn_cfg), &dir.path().join(train::weights::FILE))
+        .unwrap();
     io.write(&dir.path().join("io.safetensors"));
     eprintln!("temporal CNN: relative difference {:.2e}", compare(&python, dir.path(), 1));
 }

@@ -228,7 +228,12 @@ impl TwoLayerAvatar {
 
     /// [`decode`](Self::decode) from the decoders' view-independent features (a frame's,
     /// [`TrunkFeatures::repeat`]ed for its views): the view-dependent part and the shadows.
-    pub fn decode_features(&self, features: Vec<TrunkFeatures>, rays: [Tensor<4>; 2], ao: [Tensor<4>; 2]) -> AvatarOutput {
+    pub fn decode_features(
+        &self,
+        features: Vec<TrunkFeatures>,
+        rays: [Tensor<4>; 2],
+        ao: [Tensor<4>; 2],
+    ) -> AvatarOutput {
         let [body_rays, clothing_rays] = rays;
         let [body_ao, clothing_ao] = ao;
         let out = self.decoder.with_views(features, body_rays, clothing_rays);

@@ -137,7 +137,12 @@ impl TwoLayerDecoder {
     }
 
     /// The decoders' outputs from the view-independent features and each layer's view rays.
-    pub fn with_views(&self, features: Vec<TrunkFeatures>, body_rays: Tensor<4>, clothing_rays: Tensor<4>) -> TwoLayerOutput {
+    pub fn with_views(
+        &self,
+        features: Vec<TrunkFeatures>,
+        body_rays: Tensor<4>,
+        clothing_rays: Tensor<4>,
+    ) -> TwoLayerOutput {
         let mut features = features.into_iter();
         if let [trunk] = self.trunks.as_slice() {
             let f = features.next().expect("the grouped trunk's features");
