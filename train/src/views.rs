@@ -160,7 +160,9 @@ impl AvatarViews {
         } else {
             *bvhs = meshes.iter().map(TriangleBvh::new).collect();
         }
-        let occluders: Vec<&TriangleBvh> = bvhs.iter().collect();
+        // The outer layer's tree first: a ray from the body under the garment ends there sooner
+        // (any order gives the same answer).
+        let occluders: Vec<&TriangleBvh> = bvhs.iter().rev().collect();
         let opts = DatasetOptions::default();
         (0..posed.len())
             .map(|li| {
