@@ -72,10 +72,10 @@ fn shared() -> &'static Shared {
 
 /// A capture other than the default (the suite's slim, taller subject of
 /// `scripts/bench-register-suite.sh`: 12 frames of the default clip in 24 cameras at 160²)
-/// meets the seed's targets — clothing ≤ 3 mm from the true garment, the inner layer ≤ 5 mm
+/// meets the project's targets (the seed states no accuracy targets) — clothing ≤ 3 mm from the true garment, the inner layer ≤ 5 mm
 /// from the true body under the clothing, no clothing vertex within ε — with a margin.
 #[test]
-fn a_slim_taller_subject_meets_the_seed_targets_with_a_margin() {
+fn a_slim_taller_subject_meets_the_project_targets_with_a_margin() {
     let mut c = preview_synth("1..13");
     c.subject.shape = [
         ("universal-male-young-averagemuscle-minweight", 0.7),
@@ -177,7 +177,7 @@ fn registration_is_scored_against_the_ground_truth() {
     let (inner, single) = (a.inner_under_clothing_error_mm.mean, a.single_layer_as_inner_under_clothing_mm.mean);
     assert!(inner <= 12.0 && inner < single - 6.0, "inner {inner} vs single layer {single}");
     assert!(a.inner_visible_error_mm.mean <= a.single_layer_vs_visible_body_mm.mean + 3.0, "{a:?}");
-    // The ε clearance holds for every clothing vertex (the seed's target): the inner layer gave
+    // The ε clearance holds for every clothing vertex (the project's target): the inner layer gave
     // way to the observed clothing, the clothing to the inner layer where it is unobserved or
     // on its boundary rings, or where the solve left it closer.
     assert_eq!(s.report.penetrating_vertices, 0, "{:?}", s.report.per_frame_penetrating_vertices);

@@ -6,7 +6,8 @@ use crate::rng::Rng;
 use burn::tensor::Tensor;
 use burn::tensor::activation::leaky_relu;
 
-/// LeakyReLU negative slope used everywhere (seed Fig. 2).
+/// LeakyReLU negative slope used everywhere (the lineage's 0.2; the seed names LeakyReLU in Fig. 2
+/// but gives no slope).
 pub const LRELU_SLOPE: f64 = 0.2;
 
 /// Gain for weights followed by LeakyReLU(0.2): `sqrt(2 / (1 + 0.2²))`.
