@@ -186,3 +186,29 @@ fn a_moved_binary_reads_the_assets_beside_it() {
     let moved = height(Command::new(bin.join("twolayer")).arg("info").current_dir(dir.path()).output().unwrap());
     assert!((moved / built - 1.1).abs() < 1e-3, "height {moved} mm beside the moved binary, {built} mm built");
 }
+
+/// `align`'s shard comes from `--shard` (or its former name `--chunks`), else from a scheduler's
+/// array index; one out of range is refused naming the value, before any work or output.
+#[test]
+fn align_names_a_bad_shard_from_the_flag_or_the_environment() {
+    let dir = tempfile::tempdir().unwrap();
+    let (d, o) = (dir.path().to_str().unwrap(), dir.path().join("out"));
+    let o = o.to_str().unwrap();
+    for flag in ["--shard", "--chunks"] {
+        let r = twolayer(&["align", "--run", d, "--capture", d, "--out", o, flag, "3/2"]);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!r.status.success() && err.contains("3/2") && err.contains("1 ≤ I ≤ N"), "{flag}: {err}");
+    }
+    let r = std::process::Command::new(env!("CARGO_BIN_EXE_twolayer"))
+        .args(["align", "--run", d, "--capture", d, "--out", o])
+        .env("SLURM_ARRAY_TASK_ID", "5")
+        .env("SLURM_ARRAY_TASK_COUNT", "2")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        r.status.code() == Some(1) && err.contains("SLURM_ARRAY_TASK_ID=5") && err.contains("outside 2 shards"),
+        "{err}"
+    );
+    assert!(!dir.path().join("out").exists());
+}

@@ -12,6 +12,7 @@ pub mod image;
 pub mod lock;
 pub mod slide;
 pub mod registered;
+pub mod shard;
 pub mod staging;
 pub mod synth;
 pub mod tensors;

@@ -359,7 +359,7 @@ fn full(
         capture: capture.to_path_buf(),
         out: aligned.clone(),
         chunk: None,
-        chunks: None,
+        shard: None,
         iterations: None,
         batch_size: None,
         texture: None,

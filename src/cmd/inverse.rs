@@ -72,8 +72,10 @@ pub struct AlignArgs {
     #[arg(long)]
     pub chunk: Option<usize>,
     /// Run shard I of N (a contiguous block of chunks); join the shards with `twolayer merge`.
-    #[arg(long)]
-    pub chunks: Option<Shard>,
+    /// Without it, a Slurm, Kubernetes or AWS Batch array task takes the shard of its index
+    /// (docs/guide.md). `--chunks` is its former name.
+    #[arg(long, visible_alias = "chunks")]
+    pub shard: Option<Shard>,
     /// Inverse-rendering iterations per chunk (default: `inverse_rendering.align.iterations`).
     #[arg(long)]
     pub iterations: Option<usize>,
@@ -122,10 +124,14 @@ pub(super) fn print_drift(before: &Option<ClothingDrift>, after: &Option<Clothin
 }
 
 pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
+    let shard = data::shard::resolve(a.shard).map_err(anyhow::Error::msg)?;
+    if let Some((_, why)) = &shard {
+        eprintln!("align: {why}");
+    }
     let opts = AlignOptions {
         backend: super::backend(),
         chunk: a.chunk,
-        shard: a.chunks,
+        shard: shard.map(|(s, _)| s),
         iterations: a.iterations,
         batch_size: a.batch_size,
         texture: a.texture,

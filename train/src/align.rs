@@ -18,7 +18,8 @@
 //!
 //! Chunks are the dataset's frames in order, `chunk` at a time (the last may be shorter). Each
 //! chunk's fit depends on the chunk alone (its samples, and a seed derived from its index), so
-//! `--chunks I/N` — shard I of N, a contiguous block of chunks — can run in another process or
+//! `--shard I/N` — shard I of N, a contiguous block of chunks ([`Shard::block`]; or the array index
+//! of a Slurm, Kubernetes or AWS Batch task, [`data::shard::from_env`]) — can run in another process or
 //! on another machine, and `twolayer merge` joins the shards into what one unsharded run writes.
 //!
 //! Layout: each chunk's fit is a run folder `OUT.work/chunk-<k>/` (metrics, its last checkpoint;
@@ -48,32 +49,7 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-/// Shard `index` (1-based) of `count`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-pub struct Shard {
-    pub index: usize,
-    pub count: usize,
-}
-
-impl std::str::FromStr for Shard {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("--chunks {s}: expected I/N with 1 ≤ I ≤ N (shard I of N)");
-        let (i, n) = s.split_once('/').ok_or_else(bad)?;
-        let (index, count) =
-            (i.trim().parse::<usize>().map_err(|_| bad())?, n.trim().parse::<usize>().map_err(|_| bad())?);
-        if index == 0 || index > count {
-            return Err(bad());
-        }
-        Ok(Shard { index, count })
-    }
-}
-
-impl std::fmt::Display for Shard {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}/{}", self.index, self.count)
-    }
-}
+pub use data::shard::Shard;
 
 #[derive(Clone, Debug)]
 pub struct AlignOptions {
@@ -141,9 +117,9 @@ pub fn plan(frames: &[usize], chunk: usize, shard: Option<Shard>) -> Result<(Vec
         None => (0..n).collect(),
         Some(s) => {
             if s.count > n {
-                return Err(format!("--chunks {s}: {} shards for {n} chunks of {chunk} frames", s.count));
+                return Err(format!("--shard {s}: {} shards for {n} chunks of {chunk} frames", s.count));
             }
-            (n * (s.index - 1) / s.count..n * s.index / s.count).collect()
+            s.block(n).collect()
         }
     };
     Ok((chunks, mine))

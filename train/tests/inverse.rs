@@ -200,7 +200,7 @@ fn bad_input_gets_one_line_errors() {
     let e = err(align(&s.run, &s.capture, &dir.join("bad2"), &many, &|_, _, _| {}));
     assert!(e.contains("3 shards for 2 chunks"), "{e}");
     let e = "3/2".parse::<Shard>().unwrap_err();
-    assert!(e.contains("--chunks 3/2"), "{e}");
+    assert!(e.contains("--shard 3/2"), "{e}");
     assert!(!dir.join("bad1").exists() && !dir.join("bad2").exists());
     // A capture whose image is missing, or of another size than cameras.json says.
     let broken = dir.join("broken_capture");

@@ -1,0 +1,161 @@
+//! Shards of a job split over processes or machines: `--shard I/N` (1-based), or the array index
+//! a scheduler gives each task. The parts of a job (chunks, frames, …) go to shards as contiguous
+//! blocks, [`Shard::block`]: shard `i` of `n` over `p` parts takes `p·(i−1)/n .. p·i/n`, so every
+//! part is in exactly one shard and the assignment depends on `(i, n, p)` alone.
+//!
+//! Without `--shard`, [`from_env`] reads the scheduler's environment:
+//! - Slurm job arrays: `SLURM_ARRAY_TASK_ID` − `SLURM_ARRAY_TASK_MIN` (0 if unset) + 1 of
+//!   `SLURM_ARRAY_TASK_COUNT`;
+//! - Kubernetes Indexed Jobs: `JOB_COMPLETION_INDEX` + 1 of `TWOLAYER_SHARDS` (the Job's
+//!   `completions`, which Kubernetes does not put in the environment: the manifest sets it);
+//! - AWS Batch array jobs: `AWS_BATCH_JOB_ARRAY_INDEX` + 1 of `TWOLAYER_SHARDS` (the array size).
+
+use serde::Serialize;
+use std::ops::Range;
+
+/// Shard `index` (1-based) of `count`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("--shard {s}: expected I/N with 1 ≤ I ≤ N (shard I of N)");
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let (index, count) =
+            (i.trim().parse::<usize>().map_err(|_| bad())?, n.trim().parse::<usize>().map_err(|_| bad())?);
+        if index == 0 || index > count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+impl Shard {
+    /// This shard's contiguous block of `parts` parts (empty when there are fewer parts than
+    /// shards and this one gets none).
+    pub fn block(&self, parts: usize) -> Range<usize> {
+        parts * (self.index - 1) / self.count..parts * self.index / self.count
+    }
+}
+
+/// The shard a scheduler's environment names (`var` looks a variable up), with a sentence saying
+/// where it came from; `None` outside any array job. A malformed or out-of-range value is an
+/// error naming the variable.
+pub fn from_env(var: &dyn Fn(&str) -> Option<String>) -> Result<Option<(Shard, String)>, String> {
+    let number = |name: &str| -> Result<Option<usize>, String> {
+        var(name)
+            .map(|v| v.trim().parse::<usize>().map_err(|_| format!("{name}={v}: not a non-negative integer")))
+            .transpose()
+    };
+    let shard = |zero_based: usize, count: usize, why: String| -> Result<Option<(Shard, String)>, String> {
+        if count == 0 || zero_based >= count {
+            return Err(format!("{why}: index {zero_based} (from 0) is outside {count} shards"));
+        }
+        let s = Shard { index: zero_based + 1, count };
+        Ok(Some((s, format!("shard {s} from {why}"))))
+    };
+    if let Some(id) = number("SLURM_ARRAY_TASK_ID")? {
+        let min = number("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
+        let count =
+            number("SLURM_ARRAY_TASK_COUNT")?.ok_or("SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not")?;
+        if id < min {
+            return Err(format!("SLURM_ARRAY_TASK_ID={id} is below SLURM_ARRAY_TASK_MIN={min}"));
+        }
+        let why = format!("SLURM_ARRAY_TASK_ID={id} (SLURM_ARRAY_TASK_MIN={min}, SLURM_ARRAY_TASK_COUNT={count})");
+        return shard(id - min, count, why);
+    }
+    for name in ["JOB_COMPLETION_INDEX", "AWS_BATCH_JOB_ARRAY_INDEX"] {
+        if let Some(i) = number(name)? {
+            let count = number("TWOLAYER_SHARDS")?
+                .ok_or_else(|| format!("{name}={i} is set but TWOLAYER_SHARDS (the number of tasks) is not"))?;
+            return shard(i, count, format!("{name}={i} (TWOLAYER_SHARDS={count})"));
+        }
+    }
+    Ok(None)
+}
+
+/// `--shard` when given, else the scheduler's (see [`from_env`] on the process environment),
+/// with the sentence saying which and why.
+pub fn resolve(flag: Option<Shard>) -> Result<Option<(Shard, String)>, String> {
+    match flag {
+        Some(s) => Ok(Some((s, format!("shard {s} from --shard")))),
+        None => from_env(&|name| std::env::var(name).ok()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    fn env(pairs: &[(&str, &str)]) -> impl Fn(&str) -> Option<String> {
+        let map: HashMap<String, String> = pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        move |name| map.get(name).cloned()
+    }
+
+    #[test]
+    fn shards_come_from_the_flag_or_the_schedulers_environment() {
+        assert_eq!("2/3".parse::<Shard>().unwrap(), Shard { index: 2, count: 3 });
+        for bad in ["3/2", "0/0", "0/3", "2", "a/b", "1/-1"] {
+            let e = bad.parse::<Shard>().unwrap_err();
+            assert!(e.contains(&format!("--shard {bad}")), "{e}");
+        }
+        assert_eq!(from_env(&env(&[])).unwrap(), None);
+        // Slurm numbers tasks from SLURM_ARRAY_TASK_MIN (`--array=1-4`: 1…4).
+        let (s, why) = from_env(&env(&[
+            ("SLURM_ARRAY_TASK_ID", "3"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+        ]))
+        .unwrap()
+        .unwrap();
+        assert_eq!(s, Shard { index: 3, count: 4 });
+        assert!(why.contains("SLURM_ARRAY_TASK_ID=3"), "{why}");
+        let (s, _) = from_env(&env(&[("SLURM_ARRAY_TASK_ID", "0"), ("SLURM_ARRAY_TASK_COUNT", "2")])).unwrap().unwrap();
+        assert_eq!(s, Shard { index: 1, count: 2 });
+        let (s, why) = from_env(&env(&[("JOB_COMPLETION_INDEX", "1"), ("TWOLAYER_SHARDS", "2")])).unwrap().unwrap();
+        assert_eq!((s, why.contains("JOB_COMPLETION_INDEX=1")), (Shard { index: 2, count: 2 }, true));
+        let (s, _) = from_env(&env(&[("AWS_BATCH_JOB_ARRAY_INDEX", "0"), ("TWOLAYER_SHARDS", "5")])).unwrap().unwrap();
+        assert_eq!(s, Shard { index: 1, count: 5 });
+        // Out of range, malformed, or without its count: an error naming the variable.
+        for (pairs, needle) in [
+            (vec![("SLURM_ARRAY_TASK_ID", "4"), ("SLURM_ARRAY_TASK_COUNT", "4")], "outside 4 shards"),
+            (vec![("SLURM_ARRAY_TASK_ID", "x"), ("SLURM_ARRAY_TASK_COUNT", "4")], "SLURM_ARRAY_TASK_ID=x"),
+            (vec![("SLURM_ARRAY_TASK_ID", "1")], "SLURM_ARRAY_TASK_COUNT is not"),
+            (
+                vec![("SLURM_ARRAY_TASK_ID", "0"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_COUNT", "2")],
+                "below SLURM_ARRAY_TASK_MIN=1",
+            ),
+            (vec![("JOB_COMPLETION_INDEX", "2")], "TWOLAYER_SHARDS"),
+            (vec![("JOB_COMPLETION_INDEX", "2"), ("TWOLAYER_SHARDS", "2")], "outside 2 shards"),
+            (vec![("AWS_BATCH_JOB_ARRAY_INDEX", "0"), ("TWOLAYER_SHARDS", "0")], "outside 0 shards"),
+        ] {
+            let e = from_env(&env(&pairs)).unwrap_err();
+            assert!(e.contains(needle), "{pairs:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn blocks_cover_every_part_once_in_order() {
+        for parts in 0..12 {
+            for count in 1..6 {
+                let blocks: Vec<Range<usize>> = (1..=count).map(|index| Shard { index, count }.block(parts)).collect();
+                let all: Vec<usize> = blocks.iter().flat_map(|b| b.clone()).collect();
+                assert_eq!(all, (0..parts).collect::<Vec<_>>(), "{parts} parts over {count} shards");
+                // Sizes differ by one at most.
+                let sizes: Vec<usize> = blocks.iter().map(|b| b.len()).collect();
+                assert!(sizes.iter().max().unwrap() - sizes.iter().min().unwrap() <= 1, "{sizes:?}");
+            }
+        }
+    }
+}
