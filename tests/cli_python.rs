@@ -87,7 +87,8 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
     let weights = |c: usize| checkpoints[c].1.join("model.safetensors");
     assert!(weights(0).is_file() && weights(1).is_file());
     // A checkpoint from before weights were exported: export-weights writes it again from model.bpk.
-    let written = std::fs::read(weights(1)).unwrap();
+    let written = d.join("written.safetensors");
+    std::fs::copy(weights(1), &written).unwrap();
     std::fs::remove_file(weights(1)).unwrap();
     let manifest = checkpoints[1].1.join("manifest.json");
     let mut listed: serde_json::Map<String, serde_json::Value> =
@@ -96,14 +97,8 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
     std::fs::write(&manifest, serde_json::to_string(&listed).unwrap()).unwrap();
     let exported = json(bin().args(["export-weights", "--run", &s(&run)]));
     assert_eq!((exported["written"].as_array().unwrap().len(), &exported["present"]), (1, &serde_json::json!(1)));
-    let again = std::fs::read(weights(1)).unwrap();
-    let tensors = |b: &[u8]| {
-        let t = safetensors::SafeTensors::deserialize(b).unwrap();
-        let mut v: Vec<(String, Vec<u8>)> = t.tensors().into_iter().map(|(n, v)| (n, v.data().to_vec())).collect();
-        v.sort();
-        v
-    };
-    assert_eq!(tensors(&again), tensors(&written));
+    let tensors = |p: &std::path::Path| data::tensors::read_tensors(p).unwrap();
+    assert_eq!(tensors(&weights(1)), tensors(&written));
     train::checkpoint::verify(&checkpoints[1].1).unwrap();
     train("6", true);
 

@@ -50,6 +50,15 @@ impl HostTensor {
 pub type TensorMap = BTreeMap<String, HostTensor>;
 
 pub fn write_tensors(path: &Path, tensors: &TensorMap) -> Result<()> {
+    write_tensors_with_metadata(path, tensors, None)
+}
+
+/// [`write_tensors`] with the file's string metadata (`__metadata__`).
+pub fn write_tensors_with_metadata(
+    path: &Path,
+    tensors: &TensorMap,
+    metadata: Option<std::collections::HashMap<String, String>>,
+) -> Result<()> {
     let views: Vec<(&str, TensorView)> = tensors
         .iter()
         .map(|(k, t)| {
@@ -57,7 +66,7 @@ pub fn write_tensors(path: &Path, tensors: &TensorMap) -> Result<()> {
         })
         .collect();
     let bytes =
-        safetensors::serialize(views, None).map_err(|e| DataError::invalid(path, format!("safetensors: {e}")))?;
+        safetensors::serialize(views, metadata).map_err(|e| DataError::invalid(path, format!("safetensors: {e}")))?;
     Ok(geometry::io::write_atomic(path, &bytes)?)
 }
 

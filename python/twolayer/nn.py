@@ -132,27 +132,22 @@ class ConvUpBlock(nn.Module):
 class ConvDownBlock(nn.Module):
     """`conv_a` at the input size, `conv_b` and the 1×1 `skip` with stride 2."""
 
+    conv = WnConv2d
+
     def __init__(self, shapes, prefix):
         super().__init__()
-        self.conv_a = WnConv2d(shapes, f"{prefix}.conv_a", 1)
-        self.conv_b = WnConv2d(shapes, f"{prefix}.conv_b", 2)
-        self.skip = WnConv2d(shapes, f"{prefix}.skip", 2)
+        self.conv_a = self.conv(shapes, f"{prefix}.conv_a", 1)
+        self.conv_b = self.conv(shapes, f"{prefix}.conv_b", 2)
+        self.skip = self.conv(shapes, f"{prefix}.skip", 2)
 
     def forward(self, x):
         return lrelu(self.conv_b(lrelu(self.conv_a(x)))) + self.skip(x)
 
 
-class ConvDownBlock1d(nn.Module):
+class ConvDownBlock1d(ConvDownBlock):
     """ConvDownBlock with Conv1d along time (the temporal CNN's)."""
 
-    def __init__(self, shapes, prefix):
-        super().__init__()
-        self.conv_a = WnConv1d(shapes, f"{prefix}.conv_a", 1)
-        self.conv_b = WnConv1d(shapes, f"{prefix}.conv_b", 2)
-        self.skip = WnConv1d(shapes, f"{prefix}.skip", 2)
-
-    def forward(self, x):
-        return lrelu(self.conv_b(lrelu(self.conv_a(x)))) + self.skip(x)
+    conv = WnConv1d
 
 
 class MaskedConditioning(nn.Module):

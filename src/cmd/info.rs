@@ -12,9 +12,9 @@ pub struct InfoArgs {
 
 pub fn run(a: InfoArgs) -> anyhow::Result<()> {
     if let Some(path) = &a.config {
-        let cfg = match path.is_dir() || path.extension().is_some_and(|e| e == "json") {
-            true => super::training_config(path)?.model,
-            false => models::config::ModelConfig::from_toml_str(&super::config_text(path)?)
+        let cfg = match super::run_config_json(path) {
+            Some(json) => ::train::trainer::config_from_json(&json)?.model,
+            None => models::config::ModelConfig::from_toml_str(&super::config_text(path)?)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
         };
         let description = models::describe::describe(&cfg);

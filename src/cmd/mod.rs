@@ -90,13 +90,18 @@ pub fn config_text(path: &Path) -> anyhow::Result<String> {
 /// A training config: a TOML file (or one of the bundled `configs/NAME.toml`), or a run's
 /// resolved `config.json`, or the run folder that holds it.
 pub fn training_config(path: &Path) -> anyhow::Result<::train::config::TrainingConfig> {
-    let json = match path.is_dir() {
-        true => Some(path.join("config.json")),
-        false => (path.extension().is_some_and(|e| e == "json")).then(|| path.to_path_buf()),
-    };
-    match json {
+    match run_config_json(path) {
         Some(p) => Ok(::train::trainer::config_from_json(&p)?),
         None => Ok(::train::config::TrainingConfig::from_toml_str(&config_text(path)?, path)?),
+    }
+}
+
+/// The resolved `config.json` that `path` names (a run folder or the file itself), or `None`
+/// for a TOML config.
+pub fn run_config_json(path: &Path) -> Option<PathBuf> {
+    match path.is_dir() {
+        true => Some(path.join("config.json")),
+        false => path.extension().is_some_and(|e| e == "json").then(|| path.to_path_buf()),
     }
 }
 

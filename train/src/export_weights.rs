@@ -12,8 +12,8 @@ use crate::weights::{self, Exportable};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor};
+use data::tensors::{HostTensor, TensorMap, write_tensors};
 use models::rng::derive_seed;
-use safetensors::tensor::{Dtype, TensorView};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -138,9 +138,11 @@ pub fn decode_sample(
     let item = all.get(frame_index * cameras + camera).map_err(TrainError::sample)?;
     let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(vec![item], device);
     let input = AvatarContext::input(&batch);
-    let mut named: Vec<(String, Vec<usize>, Vec<f32>)> = Vec::new();
+    let (mut names, mut tensors) = (Vec::new(), TensorMap::new());
     let mut add = |name: String, t: &Tensor<4>| {
-        named.push((name, t.dims().to_vec(), t.clone().into_data().convert::<f32>().try_into_vec().expect("f32")));
+        let (name, shape, values) = weights::tensor(&name, t);
+        tensors.insert(name.clone(), HostTensor::f32(&shape, &values));
+        names.push(name);
     };
     add("in.pose".into(), &input.pose.clone().unsqueeze_dims(&[2, 3]));
     add("in.face".into(), &input.face.clone().unsqueeze_dims(&[2, 3]));
@@ -157,21 +159,8 @@ pub fn decode_sample(
             add(format!("out.{layer}.{k}"), t);
         }
     }
-    let bytes: Vec<Vec<u8>> = named.iter().map(|(_, _, v)| v.iter().flat_map(|x| x.to_le_bytes()).collect()).collect();
-    let views = named
-        .iter()
-        .zip(&bytes)
-        .map(|((n, shape, _), b)| TensorView::new(Dtype::F32, shape.clone(), b).map(|v| (n.clone(), v)))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| TrainError::invalid(out, e.to_string()))?;
-    let file = safetensors::serialize(views, None).map_err(|e| TrainError::invalid(out, e.to_string()))?;
-    geometry::io::write_atomic(out, &file)?;
-    Ok(DecodeSummary {
-        frame,
-        camera: camera_name,
-        out: out.to_path_buf(),
-        tensors: named.into_iter().map(|n| n.0).collect(),
-    })
+    write_tensors(out, &tensors)?;
+    Ok(DecodeSummary { frame, camera: camera_name, out: out.to_path_buf(), tensors: names })
 }
 
 /// Whether `bytes` are a file [`decode_sample`] wrote (so `decode --out` may replace it).

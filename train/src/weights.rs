@@ -15,10 +15,11 @@ use crate::error::TrainError;
 use burn::module::Module;
 use burn::store::ModuleSnapshot;
 use burn::tensor::Tensor;
+use data::tensors::{HostTensor, TensorMap, write_tensors_with_metadata};
 use models::avatar::{TextureNormalisation, TwoLayerAvatar};
 use models::single_layer::SingleLayerAvatar;
 use models::tcn::TemporalCnn;
-use safetensors::tensor::{Dtype, TensorView};
+use safetensors::Dtype;
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -35,7 +36,8 @@ pub trait Exportable: Module {
     fn constants(&self) -> Vec<(String, Vec<usize>, Vec<f32>)>;
 }
 
-fn tensor<const D: usize>(name: &str, t: &Tensor<D>) -> (String, Vec<usize>, Vec<f32>) {
+/// A tensor's name, shape and values (f32) on the host.
+pub(crate) fn tensor<const D: usize>(name: &str, t: &Tensor<D>) -> (String, Vec<usize>, Vec<f32>) {
     let values: Vec<f32> = t.clone().into_data().convert::<f32>().try_into_vec().expect("an f32 tensor");
     (name.to_string(), t.dims().to_vec(), values)
 }
@@ -80,36 +82,26 @@ impl Exportable for TemporalCnn {
 /// network config as JSON) in the metadata.
 pub fn save<M: Exportable>(model: &M, network: &str, path: &Path) -> Result<(), TrainError> {
     let invalid = |m: String| TrainError::invalid(path, m);
-    let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    let mut tensors = TensorMap::new();
     for t in model.collect(None, None, false) {
-        let (name, dtype, shape) = (t.name.clone(), t.dtype, t.shape.to_vec());
-        if dtype != burn::tensor::DType::F32 {
-            return Err(invalid(format!("{name} is {dtype:?}: only f32 weights are exported")));
+        if t.dtype != burn::tensor::DType::F32 {
+            return Err(invalid(format!("{} is {:?}: only f32 weights are exported", t.name, t.dtype)));
         }
-        let bytes = t.to_bytes().map_err(|e| invalid(format!("{name}: {e}")))?;
-        tensors.push((name, shape, bytes.to_vec()));
+        let bytes = t.to_bytes().map_err(|e| invalid(format!("{}: {e}", t.name)))?;
+        tensors
+            .insert(t.name.clone(), HostTensor { dtype: Dtype::F32, shape: t.shape.to_vec(), bytes: bytes.to_vec() });
     }
     for (name, shape, values) in model.constants() {
-        if tensors.iter().any(|(n, ..)| *n == name) {
+        if tensors.insert(name.clone(), HostTensor::f32(&shape, &values)).is_some() {
             return Err(invalid(format!("constant {name} has a parameter's name")));
         }
-        tensors.push((name, shape, values.iter().flat_map(|v| v.to_le_bytes()).collect()));
     }
-    let views = tensors
-        .iter()
-        .map(|(name, shape, bytes)| {
-            TensorView::new(Dtype::F32, shape.clone(), bytes)
-                .map(|v| (name.clone(), v))
-                .map_err(|e| invalid(e.to_string()))
-        })
-        .collect::<Result<Vec<_>, _>>()?;
     let metadata = HashMap::from([
         ("twolayer.kind".to_string(), M::KIND.to_string()),
         ("twolayer.network".to_string(), network.to_string()),
         ("twolayer.weights_version".to_string(), VERSION.to_string()),
     ]);
-    let bytes = safetensors::serialize(views, Some(metadata)).map_err(|e| invalid(e.to_string()))?;
-    Ok(geometry::io::write_atomic(path, &bytes)?)
+    Ok(write_tensors_with_metadata(path, &tensors, Some(metadata))?)
 }
 
 /// The network config JSON of a Burn config (what [`save`] records).

@@ -9,11 +9,11 @@
 
 use burn::module::{Module, ModuleMapper, Param};
 use burn::tensor::{Device, Tensor, TensorData};
+use data::tensors::{HostTensor, TensorMap, write_tensors};
 use models::avatar::{AvatarInput, LayerInput, LayerOutput, TextureNormalisation};
 use models::config::Layer;
 use models::masks::ConditioningMasks;
 use models::rng::Rng;
-use safetensors::tensor::{Dtype, TensorView};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use train::config::TrainingConfig;
@@ -57,11 +57,12 @@ impl ModuleMapper for Perturb {
 
 /// Named tensors for the io file.
 #[derive(Default)]
-struct Io(Vec<(String, Vec<usize>, Vec<f32>)>);
+struct Io(TensorMap);
 
 impl Io {
     fn add<const D: usize>(&mut self, name: &str, t: &Tensor<D>) {
-        self.0.push((name.into(), t.dims().to_vec(), t.clone().into_data().try_into_vec().unwrap()));
+        let values: Vec<f32> = t.clone().into_data().try_into_vec().unwrap();
+        self.0.insert(name.into(), HostTensor::f32(&t.dims(), &values));
     }
 
     fn layer_out(&mut self, prefix: &str, out: &LayerOutput) {
@@ -80,15 +81,7 @@ impl Io {
     }
 
     fn write(&self, path: &Path) {
-        let bytes: Vec<Vec<u8>> =
-            self.0.iter().map(|(_, _, v)| v.iter().flat_map(|x| x.to_le_bytes()).collect()).collect();
-        let views: Vec<(String, TensorView)> = self
-            .0
-            .iter()
-            .zip(&bytes)
-            .map(|((n, s, _), b)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), b).unwrap()))
-            .collect();
-        std::fs::write(path, safetensors::serialize(views, None).unwrap()).unwrap();
+        write_tensors(path, &self.0).unwrap();
     }
 }
 
