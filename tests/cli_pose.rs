@@ -212,3 +212,27 @@ fn align_names_a_bad_shard_from_the_flag_or_the_environment() {
     );
     assert!(!dir.path().join("out").exists());
 }
+
+/// `register`'s shard: from `--shard` or a scheduler's array index, and only with the templates
+/// of an earlier registration; refused before any work or output.
+#[test]
+fn register_names_a_bad_shard_or_a_shard_without_templates() {
+    let dir = tempfile::tempdir().unwrap();
+    let (d, o) = (dir.path().to_str().unwrap(), dir.path().join("out"));
+    let o = o.to_str().unwrap();
+    let r = twolayer(&["register", "--capture", d, "--out", o, "--shard", "0/0"]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success() && err.contains("0/0") && err.contains("1 ≤ I ≤ N"), "{err}");
+    let r = twolayer(&["register", "--capture", d, "--out", o, "--shard", "2/3"]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.code() == Some(1) && err.contains("--shard 2/3") && err.contains("--templates"), "{err}");
+    let r = std::process::Command::new(env!("CARGO_BIN_EXE_twolayer"))
+        .args(["register", "--capture", d, "--out", o, "--templates", d])
+        .env("JOB_COMPLETION_INDEX", "3")
+        .env("TWOLAYER_SHARDS", "3")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.code() == Some(1) && err.contains("JOB_COMPLETION_INDEX=3") && err.contains("outside 3 shards"), "{err}");
+    assert!(!dir.path().join("out").exists());
+}

@@ -9,12 +9,34 @@
 //! - Kubernetes Indexed Jobs: `JOB_COMPLETION_INDEX` + 1 of `TWOLAYER_SHARDS` (the Job's
 //!   `completions`, which Kubernetes does not put in the environment: the manifest sets it);
 //! - AWS Batch array jobs: `AWS_BATCH_JOB_ARRAY_INDEX` + 1 of `TWOLAYER_SHARDS` (the array size).
+//!
+//! A shard's output folder records the task it completed ([`TASK`], written by [`record`] once
+//! the folder is complete): a task rerun on it ([`completed`]) is skipped, a task killed half-way
+//! left only `OUT.partial` (`crate::staging`) and starts again, and two tasks given the same
+//! folder are refused by its lock (`crate::lock`).
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::ops::Range;
+use std::path::Path;
+
+/// The file in a shard's output folder naming the task it completed.
+pub const TASK: &str = "shard.json";
+
+/// Records `task` (what the shard was asked: command, shard, inputs, settings) in its complete
+/// output folder `dir` (or in the staged folder about to be renamed into place).
+pub fn record(dir: &Path, task: &serde_json::Value) -> crate::error::Result<()> {
+    crate::capture::write_json(&dir.join(TASK), task)
+}
+
+/// Whether `out` is a complete output of `command` (stamped: the folder was renamed into place
+/// whole) for the very same `task`.
+pub fn completed(out: &Path, command: &str, task: &serde_json::Value) -> bool {
+    let recorded = std::fs::read_to_string(out.join(TASK)).ok().and_then(|t| serde_json::from_str(&t).ok());
+    crate::staging::stamp_of(out).as_deref() == Some(command) && recorded.as_ref() == Some(task)
+}
 
 /// Shard `index` (1-based) of `count`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Shard {
     pub index: usize,
     pub count: usize,
@@ -157,5 +179,27 @@ mod tests {
                 assert!(sizes.iter().max().unwrap() - sizes.iter().min().unwrap() <= 1, "{sizes:?}");
             }
         }
+    }
+
+    #[test]
+    fn a_shard_is_complete_when_its_folder_was_committed_for_the_same_task() {
+        use crate::staging::{OutputPath, write_folder};
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("s2");
+        let task = serde_json::json!({"command": "register", "shard": "2/4", "frames": [3, 4]});
+        assert!(!completed(&out, "register", &task));
+        // Killed before the commit: only OUT.partial, not complete.
+        let err = write_folder(&OutputPath::new(&out, false), "register", &[], |d| -> crate::error::Result<()> {
+            record(d, &task)?;
+            Err(crate::error::DataError::invalid(d, "killed"))
+        });
+        assert!(err.is_err() && !completed(&out, "register", &task));
+        write_folder(&OutputPath::new(&out, false), "register", &[], |d| record(d, &task)).unwrap();
+        assert!(completed(&out, "register", &task));
+        // Another task, or another command's folder: not this task's output.
+        assert!(!completed(&out, "register", &serde_json::json!({"command": "register", "shard": "3/4"})));
+        assert!(!completed(&out, "align", &task));
+        std::fs::remove_file(out.join(crate::staging::STAMP)).unwrap();
+        assert!(!completed(&out, "register", &task));
     }
 }

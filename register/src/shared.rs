@@ -9,12 +9,17 @@
 //!   (`tracked_rest.ply`) of stage 1;
 //! * the clothing template of stage 3 (`garment_rest.obj`, its faces mapped to the body's by
 //!   `garment_to_body`);
-//! * the inner-layer template `V^t` of stage 6 (`body_rest.obj`).
+//! * the inner-layer template `V^t` of stage 6 (`body_rest.obj`);
+//! * the rings peeled from each of the garment's boundary loops (`rims.json`), which stages
+//!   4–5 decide once for a sequence (`crate::clothing::trim_rims`): a part takes the first
+//!   part's, so that every part's clothing region ends at the same ring (registrations written
+//!   before `rims.json` existed leave each part to decide on its own frames).
 
-use crate::clothing::{ClothingTemplate, template_from_faces};
+use crate::clothing::{ClothingTemplate, RimDepths, template_from_faces};
 use data::capture::{frame_name, write_json};
 use data::error::{DataError, Result};
 use data::registered::RegisteredSequence;
+use data::shard::Shard;
 use data::staging::OutputPath;
 use geometry::Vec3;
 use geometry::body::BodyModel;
@@ -26,6 +31,56 @@ use std::path::{Path, PathBuf};
 
 /// File of the personalised rest shape (stage 1) in a registration's folder.
 pub const TRACKED_REST: &str = "tracked_rest.ply";
+
+/// File of the rings peeled per boundary loop of the clothing region.
+pub const RIMS: &str = "rims.json";
+
+/// `rims.json`: per boundary loop (keyed by the joint carrying most of its skinning weight),
+/// the rings peeled from it, decided with `clothing.rim_rings` = `rim_rings`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+struct RimsJson {
+    rim_rings: usize,
+    loops: Vec<RimLoop>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+struct RimLoop {
+    joint: String,
+    rings: usize,
+}
+
+/// Writes a registration's rim decision (`rims.json`) atomically.
+pub fn write_rims(dir: &Path, rig: &Rig, rim_rings: usize, depths: &RimDepths) -> Result<()> {
+    let loops = depths.iter().map(|(&j, &rings)| RimLoop { joint: rig.names[j].clone(), rings }).collect();
+    write_json(&dir.join(RIMS), &RimsJson { rim_rings, loops })
+}
+
+/// A registration's rim decision, `None` when it has no `rims.json`; `rim_rings` is the config's,
+/// which must be the one the decision was made with.
+fn read_rims(dir: &Path, rig: &Rig, rim_rings: usize) -> Result<Option<RimDepths>> {
+    let path = dir.join(RIMS);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path).map_err(|e| DataError::io(&path, e))?;
+    let rims: RimsJson = serde_json::from_str(&text).map_err(|e| DataError::invalid(&path, e.to_string()))?;
+    if rims.rim_rings != rim_rings {
+        return Err(DataError::invalid(
+            &path,
+            format!("decided with clothing.rim_rings = {}, this registration's config has {rim_rings}", rims.rim_rings),
+        ));
+    }
+    let mut depths = RimDepths::new();
+    for l in rims.loops {
+        let j = rig
+            .index(&l.joint)
+            .ok_or_else(|| DataError::invalid(&path, format!("no joint '{}' in the rig", l.joint)))?;
+        depths.insert(j, l.rings);
+    }
+    Ok(Some(depths))
+}
 
 /// Positions read back from an OBJ are rounded to 0.1 µm: templates within this are the same.
 const SAME_MM: f32 = 1e-3;
@@ -41,11 +96,14 @@ pub struct SharedTemplates {
     pub clothing: ClothingTemplate,
     /// `V^t` (body topology, rest pose).
     pub inner_template: Vec<Vec3>,
+    /// The rings peeled per boundary loop (`None`: a registration without `rims.json`).
+    pub rim_depths: Option<RimDepths>,
 }
 
 impl SharedTemplates {
-    /// Reads them from a registration folder, checked against `body` (the same body model).
-    pub fn read(dir: &Path, body: &BodyModel) -> Result<SharedTemplates> {
+    /// Reads them from a registration folder, checked against `body` (the same body model);
+    /// `rim_rings` is the registering config's `clothing.rim_rings`.
+    pub fn read(dir: &Path, body: &BodyModel, rim_rings: usize) -> Result<SharedTemplates> {
         let seq = RegisteredSequence::open_header(dir)?;
         let reg_json = dir.join("registration.json");
         let n = body.mesh.num_vertices();
@@ -97,14 +155,37 @@ impl SharedTemplates {
                 "the garment template is not a clothing region of the body in stage 3's order",
             ));
         }
+        let rim_depths = read_rims(dir, &seq.rig, rim_rings)?;
         Ok(SharedTemplates {
             source: dir.to_path_buf(),
+            rim_depths,
             rig: seq.rig,
             rest,
             clothing,
             inner_template: seq.body.mesh.positions,
         })
     }
+}
+
+/// The frames shard `shard` of the registered `frames` takes (`twolayer register --shard`): a
+/// contiguous block ([`Shard::block`]) of the pose tracking's chains
+/// (`tracking.chain_frames`, [`crate::tracking::chain_starts`]), or of single frames when
+/// `chain_frames` is 0; so with chains, every shard starts where the unsplit registration
+/// starts a chain. An error when there are fewer chains than shards.
+pub fn shard_frames(frames: &[usize], chain_frames: usize, shard: Shard) -> std::result::Result<Vec<usize>, String> {
+    let starts = crate::tracking::chain_starts(frames, chain_frames);
+    let mut parts: Vec<Vec<usize>> = Vec::new();
+    for (i, &f) in frames.iter().enumerate() {
+        match parts.last_mut() {
+            Some(p) if !(starts[i] || chain_frames == 0) => p.push(f),
+            _ => parts.push(vec![f]),
+        }
+    }
+    let what = if chain_frames == 0 { "frames".to_string() } else { format!("chains of {chain_frames} frames") };
+    if parts.len() < shard.count {
+        return Err(format!("--shard {shard}: {} shards for {} {what}", shard.count, parts.len()));
+    }
+    Ok(parts[shard.block(parts.len())].concat())
 }
 
 /// How a merged sequence was put together (`merge.json`).
@@ -182,7 +263,7 @@ fn merge_into(parts: &[PathBuf], first_dir: &Path, out: &Path) -> Result<usize> 
         });
         next += s.num_frames();
     }
-    for name in [TRACKED_REST, "inner_template.obj", "register.json"] {
+    for name in [TRACKED_REST, RIMS, "inner_template.obj", "register.json"] {
         copy_if_present(&first_dir.join(name), &out.join(name))?;
     }
     write_json(&out.join("merge.json"), &record)?;
@@ -224,5 +305,28 @@ fn same_templates(a: &RegisteredSequence, b: &RegisteredSequence, dir: &Path) ->
             ),
         )),
         None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_take_whole_chains_or_single_frames() {
+        let frames: Vec<usize> = (10..20).collect();
+        let s = |index, count| Shard { index, count };
+        // Chains of 4 capture frames: 10–11, 12–15, 16–19; three shards take one each.
+        assert_eq!(shard_frames(&frames, 4, s(1, 3)).unwrap(), vec![10, 11]);
+        assert_eq!(shard_frames(&frames, 4, s(2, 3)).unwrap(), vec![12, 13, 14, 15]);
+        assert_eq!(shard_frames(&frames, 4, s(1, 2)).unwrap(), vec![10, 11]);
+        assert_eq!(shard_frames(&frames, 4, s(2, 2)).unwrap(), (12..20).collect::<Vec<_>>());
+        let e = shard_frames(&frames, 4, s(1, 4)).unwrap_err();
+        assert!(e.contains("4 shards for 3 chains of 4 frames"), "{e}");
+        // Without chains, blocks of frames; every frame in one shard.
+        let all: Vec<usize> = (1..=3).flat_map(|i| shard_frames(&frames, 0, s(i, 3)).unwrap()).collect();
+        assert_eq!(all, frames);
+        assert_eq!(shard_frames(&frames, 0, s(1, 3)).unwrap(), vec![10, 11, 12]);
+        assert!(shard_frames(&frames, 0, s(1, 11)).unwrap_err().contains("11 shards for 10 frames"));
     }
 }

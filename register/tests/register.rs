@@ -273,8 +273,11 @@ fn parts_share_templates_and_merge_into_one_sequence() {
     let s = shared();
     let dir = tempfile::tempdir().unwrap();
     let cap = Capture::open(&s.capture).unwrap();
-    let cfg = RegisterConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/register.toml")).unwrap();
-    let t = SharedTemplates::read(&s.out, &s.body).unwrap();
+    let mut cfg = RegisterConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/register.toml")).unwrap();
+    // Chains of 2 capture frames: the parts below start where chains do.
+    cfg.tracking.chain_frames = 2;
+    let t = SharedTemplates::read(&s.out, &s.body, cfg.clothing.rim_rings).unwrap();
+    assert_eq!(t.rim_depths.as_ref(), Some(&s.reg.rim_depths));
     // Read back exactly as stage 3 and 6 made them.
     assert_eq!(t.clothing.to_body, s.reg.clothing_template.to_body);
     assert_eq!(t.clothing.mesh.faces, s.reg.clothing_template.mesh.faces);
@@ -327,11 +330,37 @@ fn parts_share_templates_and_merge_into_one_sequence() {
     assert_eq!(seq.body_vertices(2).unwrap(), b.body_vertices(0).unwrap());
     assert_eq!(seq.poses[3], b.poses[1]);
     assert!(merged.join("labels/000003.json").is_file() && merged.join("merge.json").is_file());
+    // The merged parts are the registration of all four frames with the same templates in one
+    // process, byte for byte (but for its report, which has timings, and merge.json).
+    let whole = register(&cap, &s.body, None, &cfg, &[0, 1, 2, 3], Some(&t), &|_, _, _| {}).unwrap();
+    assert_eq!(whole.rim_depths, s.reg.rim_depths);
+    whole.write(&s.body, &cfg, &dir.path().join("whole"), &|_, _, _| {}).unwrap();
+    let files = |root: &Path| -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
+        walk(root).into_iter().filter(|p| !["merge.json", data::staging::STAMP].contains(&p.file_name().unwrap().to_str().unwrap())).map(|p| {
+            let bytes = std::fs::read(&p).unwrap();
+            (p.strip_prefix(root).unwrap().to_path_buf(), bytes)
+        }).collect()
+    };
+    let (a, b) = (files(&merged), files(&dir.path().join("whole")));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (name, bytes) in &a {
+        assert!(bytes == &b[name], "{} differs from the unsplit registration's", name.display());
+    }
     // …and builds one dataset.
     let opts =
         DatasetOptions { geometry_size: 32, texture_size: 32, ao_size: 16, ao_rays: 4, ..DatasetOptions::default() };
     let m = build_dataset(&cap, &seq, "registration", &opts, &merged.join("dataset"), &|_, _| {}).unwrap();
     assert_eq!(m.frames.len(), 4);
+}
+
+/// Every file under `root`.
+fn walk(root: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(root).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() { out.extend(walk(&p)) } else { out.push(p) }
+    }
+    out
 }
 
 fn copy_dir(from: &Path, to: &Path) {

@@ -521,7 +521,7 @@ fn track_sequence_follows_real_motion_of_a_reshaped_clothed_subject() {
         .map(|((p, nrm), k)| FrameObservation { scan_points: p, scan_normals: Some(nrm), joint_keypoints: k })
         .collect();
     let t = Instant::now();
-    let out = track_sequence(&b.rig, &b.weights, &b.mesh, &obs, &cfg, &|_, _, _| {});
+    let out = track_sequence(&b.rig, &b.weights, &b.mesh, &obs, &[], &cfg, &|_, _, _| {});
     let secs = t.elapsed().as_secs_f64();
     assert_eq!(out.poses.len(), obs.len());
     assert_eq!(out.tracked.len(), obs.len());

@@ -153,6 +153,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             frames: None,
             config: "configs/register.toml".into(),
             templates: None,
+            shard: None,
             body: super::BodyArgs::default(),
             force: a.force,
         })?;

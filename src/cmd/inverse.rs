@@ -124,14 +124,32 @@ pub(super) fn print_drift(before: &Option<ClothingDrift>, after: &Option<Clothin
 }
 
 pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
-    let shard = data::shard::resolve(a.shard).map_err(anyhow::Error::msg)?;
-    if let Some((_, why)) = &shard {
-        eprintln!("align: {why}");
+    let shard = super::shard::resolve("align", a.shard)?;
+    let task = shard.map(|s| {
+        serde_json::json!({
+            "command": "align",
+            "shard": s.to_string(),
+            "run": a.run,
+            "capture": a.capture,
+            "chunk": a.chunk,
+            "iterations": a.iterations,
+            "batch_size": a.batch_size,
+            "texture": a.texture,
+        })
+    });
+    if let Some(t) = &task
+        && super::shard::done("align", &a.out, t)
+    {
+        let text = std::fs::read_to_string(a.out.join("align.json"))?;
+        let r: AlignReport = serde_json::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", a.out.join("align.json").display()))?;
+        super::report(&r)?;
+        return Ok(r);
     }
     let opts = AlignOptions {
         backend: super::backend(),
         chunk: a.chunk,
-        shard: shard.map(|(s, _)| s),
+        shard,
         iterations: a.iterations,
         batch_size: a.batch_size,
         texture: a.texture,
@@ -140,6 +158,9 @@ pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
     let progress = |stage: &str, done: usize, total: usize| bars.update(stage, done, total);
     let r = train::align::align(&a.run, &a.capture, data::staging::OutputPath::new(&a.out, a.force), &opts, &progress)?;
     bars.finish();
+    if let Some(t) = &task {
+        super::shard::finish(&a.out, t)?;
+    }
     let frames: usize = r.chunks.iter().map(|c| c.frames.len()).sum();
     crate::say!(
         "aligned {} chunks of {} ({frames} frames{}) in {:.1} s → {} (align.json)",

@@ -12,6 +12,7 @@ pub mod pose;
 pub mod progress;
 pub mod register;
 pub mod render;
+pub mod shard;
 pub mod show;
 pub mod synth;
 pub mod train;

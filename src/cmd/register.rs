@@ -1,6 +1,8 @@
 use data::capture::Capture;
 use data::frames::FrameRange;
 use data::staging::OutputPath;
+use data::shard::Shard;
+use register::shared::shard_frames;
 use register::{RegisterConfig, RegistrationReport, SharedTemplates, WholeBody, register, shape_space};
 use std::path::{Path, PathBuf};
 
@@ -21,6 +23,13 @@ pub struct RegisterArgs {
     /// the parts into one sequence).
     #[arg(long)]
     pub templates: Option<PathBuf>,
+    /// Register shard I of N of the frames, with --templates: a contiguous block of the pose
+    /// tracking's chains (`tracking.chain_frames` capture frames each; single frames when 0);
+    /// join the shards with `twolayer merge`. Without it, a Slurm, Kubernetes or AWS Batch array
+    /// task takes the shard of its index (docs/scale.md). A shard whose --out is complete is
+    /// skipped.
+    #[arg(long)]
+    pub shard: Option<Shard>,
     /// Registration settings (TOML); absent keys take the defaults.
     #[arg(long, default_value = "configs/register.toml")]
     pub config: PathBuf,
@@ -37,16 +46,49 @@ pub fn run(a: RegisterArgs) -> anyhow::Result<()> {
     // Refused before the work starts, not after it.
     data::staging::check_replaceable(&out, "register", &inputs)?;
     let cfg = RegisterConfig::from_toml(&super::config_text(&a.config)?, &a.config)?;
+    let shard = super::shard::resolve("register", a.shard)?;
+    if let (Some(s), None) = (shard, &a.templates) {
+        anyhow::bail!(
+            "register --shard {s}: a shard registers with the templates of a registration made before it: give \
+             --templates (register some frames first; docs/scale.md)"
+        );
+    }
     let capture = Capture::open(&a.capture)?;
     let body = a.body.load()?;
-    let frames = match &a.frames {
+    let mut frames = match &a.frames {
         None => (0..capture.meta.num_frames).collect(),
         Some(r) => r.frames(capture.meta.num_frames).map_err(|m| anyhow::anyhow!("--frames {r}: {m}"))?,
     };
-    let shared = a.templates.as_deref().map(|d| SharedTemplates::read(d, &body)).transpose()?;
+    let mut task = None;
+    if let Some(s) = shard {
+        frames = shard_frames(&frames, cfg.tracking.chain_frames, s).map_err(anyhow::Error::msg)?;
+        if cfg.tracking.chain_frames == 0 && s.count > 1 {
+            eprintln!(
+                "register: tracking.chain_frames is 0, so this shard's pose tracking starts afresh at its first \
+                 frame where an unsplit registration would go on from the frame before; set it (e.g. 30) for \
+                 shards that merge into the unsplit registration"
+            );
+        }
+        let t = serde_json::json!({
+            "command": "register",
+            "shard": s.to_string(),
+            "capture": a.capture,
+            "templates": a.templates,
+            "frames": frames,
+            "config": cfg,
+        });
+        if super::shard::done("register", &a.out, &t) {
+            return super::report(&serde_json::json!({"shard": s, "frames": frames, "out": a.out, "skipped": true}));
+        }
+        task = Some(t);
+    }
+    let shared = a.templates.as_deref().map(|d| SharedTemplates::read(d, &body, cfg.clothing.rim_rings)).transpose()?;
     // The rig JSON the body was loaded with: stage 0 re-reads its joints on each shaped mesh.
     let rig = a.body.rig.clone().unwrap_or_else(|| data::AssetPaths::default().rig);
     let report = run_registration(&capture, &body, &rig, &cfg, &frames, shared.as_ref(), &out, &inputs)?;
+    if let Some(t) = &task {
+        super::shard::finish(&a.out, t)?;
+    }
     crate::say!("{}", report.markdown());
     crate::say!("registered {} frames into {}", frames.len(), a.out.display());
     super::report(&report)?;

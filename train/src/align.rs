@@ -45,7 +45,7 @@ use geometry::uv::UvMapping;
 use models::avatar::TwoLayerAvatar;
 use models::render::host_vertices;
 use models::rng::derive_seed;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -77,7 +77,7 @@ impl Default for AlignOptions {
     }
 }
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ChunkReport {
     pub index: usize,
     /// Dataset (registration) frames.
@@ -87,7 +87,7 @@ pub struct ChunkReport {
     pub seconds: f64,
 }
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct AlignReport {
     pub run: PathBuf,
     pub capture: PathBuf,

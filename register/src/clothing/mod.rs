@@ -52,7 +52,7 @@ mod rim;
 
 pub use biharmonic::{biharmonic_deform, biharmonic_init};
 pub use nicp::boundary_aware_nicp;
-pub use rim::{SurfaceEvidence, scan_depth_map, surface_evidence, trim_rims};
+pub use rim::{RimDepths, SurfaceEvidence, peel_rims, rim_depths, scan_depth_map, surface_evidence, trim_rims};
 
 use geometry::mesh::{SubMesh, TriMesh};
 use geometry::rig::SkinWeights;

@@ -167,6 +167,24 @@ pub fn trim_rims(
     evidence: &[SurfaceEvidence],
     rings: usize,
 ) -> Vec<Vec<bool>> {
+    let depths = rim_depths(faces, weights, regions, evidence, rings);
+    peel_rims(faces, weights, regions, &depths, rings)
+}
+
+/// Per boundary loop's key (the joint carrying most of its skinning weight), the rings
+/// [`trim_rims`] peels from it: the decision it makes once for a sequence, which a part of a
+/// capture registered with another part's templates takes from that part (`rims.json`).
+pub type RimDepths = std::collections::BTreeMap<usize, usize>;
+
+/// [`trim_rims`]'s decision over the sequence's frames: per loop key, how many of its rings,
+/// from ring 0 inward, more than half of whose vertices are not seen on the garment.
+pub fn rim_depths(
+    faces: &[[u32; 3]],
+    weights: &SkinWeights,
+    regions: &[Vec<bool>],
+    evidence: &[SurfaceEvidence],
+    rings: usize,
+) -> RimDepths {
     assert_eq!(
         regions.len(),
         evidence.len(),
@@ -184,22 +202,11 @@ pub fn trim_rims(
         );
     }
     if rings == 0 {
-        return regions.to_vec();
+        return RimDepths::new();
     }
-    let mut neighbours: Vec<Vec<u32>> = vec![Vec::new(); n];
-    for f in faces {
-        for k in 0..3 {
-            let (a, b) = (f[k], f[(k + 1) % 3]);
-            neighbours[a as usize].push(b);
-            neighbours[b as usize].push(a);
-        }
-    }
-    // Per frame and vertex: (ring, loop key) within `rings` of the boundary.
-    let rings_of: Vec<Vec<Option<(usize, usize)>>> =
-        regions.iter().map(|region| loop_rings(&neighbours, weights, region, rings)).collect();
     // Pooled over the frames: per key and ring, (vertices, those not seen on the garment).
     let mut pooled: std::collections::HashMap<usize, Vec<(usize, usize)>> = std::collections::HashMap::new();
-    for (rr, e) in rings_of.iter().zip(evidence) {
+    for (rr, e) in region_rings(faces, weights, regions, rings).iter().zip(evidence) {
         for (v, r) in rr.iter().enumerate() {
             if let Some((ring, key)) = *r {
                 let c = &mut pooled.entry(key).or_insert_with(|| vec![(0, 0); rings])[ring];
@@ -208,13 +215,47 @@ pub fn trim_rims(
             }
         }
     }
-    let depth: std::collections::HashMap<usize, usize> =
-        pooled.iter().map(|(&key, c)| (key, c.iter().take_while(|(all, off)| 2 * off > *all).count())).collect();
+    pooled.iter().map(|(&key, c)| (key, c.iter().take_while(|(all, off)| 2 * off > *all).count())).collect()
+}
+
+/// Every frame's region peeled at each boundary loop by the rings `depths` gives its key (none
+/// for a key it does not name), up to `rings`.
+pub fn peel_rims(
+    faces: &[[u32; 3]],
+    weights: &SkinWeights,
+    regions: &[Vec<bool>],
+    depths: &RimDepths,
+    rings: usize,
+) -> Vec<Vec<bool>> {
+    if rings == 0 {
+        return regions.to_vec();
+    }
+    let depth = |key: usize| depths.get(&key).copied().unwrap_or(0);
     regions
         .iter()
-        .zip(&rings_of)
-        .map(|(region, rr)| (0..n).map(|v| region[v] && !rr[v].is_some_and(|(ring, key)| ring < depth[&key])).collect())
+        .zip(region_rings(faces, weights, regions, rings))
+        .map(|(region, rr)| {
+            (0..region.len()).map(|v| region[v] && !rr[v].is_some_and(|(ring, key)| ring < depth(key))).collect()
+        })
         .collect()
+}
+
+/// Per frame and vertex of its region: (ring, loop key) within `rings` of the boundary.
+fn region_rings(
+    faces: &[[u32; 3]],
+    weights: &SkinWeights,
+    regions: &[Vec<bool>],
+    rings: usize,
+) -> Vec<Vec<Option<(usize, usize)>>> {
+    let mut neighbours: Vec<Vec<u32>> = vec![Vec::new(); weights.num_vertices()];
+    for f in faces {
+        for k in 0..3 {
+            let (a, b) = (f[k], f[(k + 1) % 3]);
+            neighbours[a as usize].push(b);
+            neighbours[b as usize].push(a);
+        }
+    }
+    regions.iter().map(|region| loop_rings(&neighbours, weights, region, rings)).collect()
 }
 
 /// Per vertex of `region`: its ring (0: a neighbour outside the region) and the key of its

@@ -80,6 +80,9 @@ pub struct Registration {
     pub labels: Vec<Vec<bool>>,
     /// Per frame: the clothing registration's region, the labels trimmed at the garment's rim.
     pub regions: Vec<Vec<bool>>,
+    /// The rings peeled per boundary loop for the whole sequence (`rims.json`; the shared
+    /// templates' with `--templates`).
+    pub rim_depths: crate::clothing::RimDepths,
     /// Registered frame the clothing template was cut from (`None`: the templates were shared).
     pub template_frame: Option<usize>,
     /// Where the shared templates came from (`--templates`).
@@ -169,7 +172,9 @@ pub fn register(
         lap("body pose", &mut seconds);
     }
     // The clothing region trimmed at a loose garment's rim (the inner layer keeps the labels).
-    let regions = stage_clothing::garment_regions(&inputs, &seg_cfg, &tracked.tracking, &observed, &seg.labels)?;
+    let shared_rims = shared.and_then(|t| t.rim_depths.as_ref());
+    let (regions, rim_depths) =
+        stage_clothing::garment_regions(&inputs, &seg_cfg, &tracked.tracking, &observed, &seg.labels, shared_rims)?;
     lap("rim", &mut seconds);
     drop(observed);
     let (rig, tracking) = (&tracked.rig, &tracked.tracking);
@@ -224,6 +229,7 @@ pub fn register(
         votes: seg.votes,
         labels: seg.labels,
         regions,
+        rim_depths,
         template_frame,
         templates_from: shared.map(|t| t.source.clone()),
         clothing_template: template,
@@ -258,6 +264,7 @@ impl Registration {
     pub fn write(&self, body: &BodyModel, cfg: &RegisterConfig, out: &Path, progress: Progress) -> Result<()> {
         write_json(&out.join("register.json"), cfg)?;
         write_ply(&out.join(shared::TRACKED_REST), &self.tracking.rest, None, &body.mesh.faces)?;
+        shared::write_rims(out, &self.rig, cfg.clothing.rim_rings, &self.rim_depths)?;
         let t = &self.clothing_template;
         let seq = RegisteredSequence {
             root: out.to_path_buf(),

@@ -7,7 +7,9 @@ use crate::config::RegisterConfig;
 use crate::shape_prior::ShapeSpace;
 use crate::shared::SharedTemplates;
 use crate::skeleton_fit::{BoneEstimate, follow_rig, personalise_rig};
-use crate::tracking::{FrameObservation, TrackingResult, refit_body_pose, track_sequence, track_sequence_with_rest};
+use crate::tracking::{
+    FrameObservation, TrackingResult, chain_starts, refit_body_pose, track_sequence, track_sequence_with_rest,
+};
 use data::error::{DataError, Result};
 use geometry::Vec3;
 use geometry::body::BodyModel;
@@ -134,11 +136,12 @@ pub fn track_body(inputs: &Inputs, observed: &Observations, shared: Option<&Shar
     let Inputs { body, shape, cfg, progress, .. } = *inputs;
     let faces = &body.mesh.faces;
     let observations = observed.frames();
+    let starts = chain_starts(inputs.frames, cfg.tracking.chain_frames);
     match shared {
         Some(t) => {
             let rest = TriMesh::new(t.rest.clone(), faces.clone());
             let tracking =
-                track_sequence_with_rest(&t.rig, &body.weights, &rest, &observations, &cfg.tracking, progress);
+                track_sequence_with_rest(&t.rig, &body.weights, &rest, &observations, &starts, &cfg.tracking, progress);
             TrackedBody { rig: t.rig.clone(), bones: Vec::new(), body_shape: Vec::new(), carried: None, tracking }
         }
         None => {
@@ -146,7 +149,8 @@ pub fn track_body(inputs: &Inputs, observed: &Observations, shared: Option<&Shar
             let (shaped_rig, shaped, body_shape) = self::body_shape(body, shape, &keypoints, cfg);
             let (rig, bones) = personalise_rig(&shaped_rig, &keypoints, &cfg.skeleton);
             let carried = TriMesh::new(follow_rig(&shaped, &body.weights, &shaped_rig, &rig), faces.clone());
-            let tracking = track_sequence(&rig, &body.weights, &carried, &observations, &cfg.tracking, progress);
+            let tracking =
+                track_sequence(&rig, &body.weights, &carried, &observations, &starts, &cfg.tracking, progress);
             TrackedBody { rig, bones, body_shape, carried: Some(carried.positions), tracking }
         }
     }

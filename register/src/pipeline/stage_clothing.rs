@@ -3,8 +3,8 @@
 
 use super::{Inputs, Observations, per_frame};
 use crate::clothing::{
-    ClothingTemplate, SurfaceEvidence, biharmonic_init, boundary_aware_nicp, clothing_template, surface_evidence,
-    target_region, trim_rims,
+    ClothingTemplate, RimDepths, SurfaceEvidence, biharmonic_init, boundary_aware_nicp, clothing_template, peel_rims,
+    rim_depths, surface_evidence, target_region,
 };
 use crate::segmentation::{LabelView, SegmentationConfig, VoteResult, segment};
 use crate::tracking::TrackingResult;
@@ -42,27 +42,34 @@ pub fn segment_frames(inputs: &Inputs, cfg: &SegmentationConfig, tracking: &Trac
 /// Per frame: the region the clothing registration takes (template and targets) — the
 /// segmentation's clothing labels trimmed at the garment's rim where the tracked surface ramps
 /// down under it, one decision per boundary loop for the sequence (`clothing.rim_rings`; see
-/// `crate::clothing::trim_rims`).
+/// `crate::clothing::trim_rims`) — and that decision: made over these frames, or `shared`'s
+/// (another part's, with its templates; no evidence gathered then).
 pub fn garment_regions(
     inputs: &Inputs,
     seg_cfg: &SegmentationConfig,
     tracking: &TrackingResult,
     observed: &Observations,
     labels: &[Vec<bool>],
-) -> Result<Vec<Vec<bool>>> {
+    shared: Option<&RimDepths>,
+) -> Result<(Vec<Vec<bool>>, RimDepths)> {
     let Inputs { capture, body, cfg, frames, progress, .. } = *inputs;
-    if cfg.clothing.rim_rings == 0 {
-        return Ok(labels.to_vec());
-    }
-    let evidence = per_frame("rim", labels.len(), progress, |i| -> Result<SurfaceEvidence> {
-        let images = read_label_images(capture, frames[i])?;
-        let views = label_views(capture, &images);
-        let mesh = TriMesh::new(tracking.tracked[i].clone(), body.mesh.faces.clone());
-        Ok(surface_evidence(&mesh, &views, &observed.scans[i].positions, seg_cfg, &cfg.clothing))
-    })
-    .into_iter()
-    .collect::<Result<Vec<_>>>()?;
-    Ok(trim_rims(&body.mesh.faces, &body.weights, labels, &evidence, cfg.clothing.rim_rings))
+    let rings = cfg.clothing.rim_rings;
+    let depths = match shared {
+        _ if rings == 0 => RimDepths::new(),
+        Some(d) => d.clone(),
+        None => {
+            let evidence = per_frame("rim", labels.len(), progress, |i| -> Result<SurfaceEvidence> {
+                let images = read_label_images(capture, frames[i])?;
+                let views = label_views(capture, &images);
+                let mesh = TriMesh::new(tracking.tracked[i].clone(), body.mesh.faces.clone());
+                Ok(surface_evidence(&mesh, &views, &observed.scans[i].positions, seg_cfg, &cfg.clothing))
+            })
+            .into_iter()
+            .collect::<Result<Vec<_>>>()?;
+            rim_depths(&body.mesh.faces, &body.weights, labels, &evidence, rings)
+        }
+    };
+    Ok((peel_rims(&body.mesh.faces, &body.weights, labels, &depths, rings), depths))
 }
 
 /// Stage 3 from the clothing region of the chosen frame (`regions`, see [`garment_regions`]):

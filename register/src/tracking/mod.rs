@@ -186,6 +186,13 @@ pub struct TrackingConfig {
     /// `pose_prior_weight` of that refit: its prior pulls toward the first pass's pose, which
     /// the sequential first pass needed (frame to frame) but the refit does not.
     pub refit_prior_weight: f32,
+    /// Capture frames per chain of the sequential pose tracking (0: one chain over the
+    /// registered frames). Each frame's pose fit starts from the previous frame's pose, except
+    /// the first of a chain, which starts from its keypoints ([`initial_pose`]); a chain starts at
+    /// every multiple of this capture frame. With it set, a registration split at chain starts
+    /// (`twolayer register --shard`, whose shards are whole chains) equals the unsplit one
+    /// (the project's, for array jobs; docs/scale.md).
+    pub chain_frames: usize,
     /// Peak-pose frames used for the personalised rest shape.
     pub peak_frames: usize,
     /// Smoothing length (mm) of the rest shape's displacement from the template (as
@@ -251,6 +258,7 @@ impl Default for TrackingConfig {
             template_keypoint_weight: 0.2,
             refit_pose_iterations: 32,
             refit_prior_weight: 0.1,
+            chain_frames: 0,
             peak_frames: 5,
             rest_smoothing_mm: 15.0,
             rest_robust_scale_mm: 5.0,
@@ -352,8 +360,8 @@ pub fn select_peak_frames(poses: &[Pose], count: usize) -> Vec<usize> {
     picked
 }
 
-/// The whole stage over a sequence: poses fitted frame by frame with the template (frame 0 from
-/// [`initial_pose`], later frames from the previous one), the `peak_frames` peak poses' surfaces
+/// The whole stage over a sequence: poses fitted frame by frame with the template (frame 0, and
+/// every frame `chain_starts` marks, from [`initial_pose`], later frames from the previous one), the `peak_frames` peak poses' surfaces
 /// tracked with offsets and combined into the personalised rest shape, then every frame's pose
 /// refitted with that shape (from its first-pass pose, with [`TrackingConfig::refit`]'s
 /// iterations and prior; frames in parallel) and its offsets
@@ -363,6 +371,7 @@ pub fn track_sequence(
     weights: &SkinWeights,
     template: &TriMesh,
     observations: &[FrameObservation],
+    chain_starts: &[bool],
     cfg: &TrackingConfig,
     progress: &(dyn Fn(&str, usize, usize) + Sync),
 ) -> TrackingResult {
@@ -371,7 +380,7 @@ pub fn track_sequence(
     // Pass 1: sequential pose tracking with the template.
     // The template is not the subject's shape, so the scan's pull is biased: keypoints weigh more.
     let first_cfg = TrackingConfig { keypoint_weight: cfg.template_keypoint_weight, ..cfg.clone() };
-    let first = sequential_poses(rig, weights, template, observations, &trees, &first_cfg, progress);
+    let first = sequential_poses(rig, weights, template, observations, chain_starts, &trees, &first_cfg, progress);
     // Peak frames → tracked surfaces → personalised rest shape.
     let peaks = select_peak_frames(&first, cfg.peak_frames);
     let done = std::sync::atomic::AtomicUsize::new(0);
@@ -401,17 +410,18 @@ pub fn track_sequence(
 /// [`track_sequence`] with the personalised rest shape already known (another part of the same
 /// capture, registered before): poses fitted frame by frame with `rest`, then, frames in
 /// parallel, refitted with the second pass's settings ([`TrackingConfig::refit`]) and their
-/// offsets fitted.
+/// offsets fitted (`chain_starts` as in [`track_sequence`]).
 pub fn track_sequence_with_rest(
     rig: &Rig,
     weights: &SkinWeights,
     rest: &TriMesh,
     observations: &[FrameObservation],
+    chain_starts: &[bool],
     cfg: &TrackingConfig,
     progress: &(dyn Fn(&str, usize, usize) + Sync),
 ) -> TrackingResult {
     let trees: Vec<PointKdTree> = observations.par_iter().map(|o| PointKdTree::new(o.scan_points)).collect();
-    let poses = sequential_poses(rig, weights, rest, observations, &trees, cfg, progress);
+    let poses = sequential_poses(rig, weights, rest, observations, chain_starts, &trees, cfg, progress);
     let solver = LaplacianSolver::new(rest);
     let (poses, tracked) =
         refit_and_offsets(&solver, rig, weights, rest, observations, &trees, &poses, &cfg.refit(), progress);
@@ -468,12 +478,22 @@ fn garment_parts(rig: &Rig, weights: &SkinWeights, clothing: &[bool], parts: &[S
         .collect()
 }
 
-/// Poses frame by frame, each from the previous one (the first from [`initial_pose`]).
+/// Per registered capture frame, whether the sequential pose tracking starts a chain there
+/// ([`TrackingConfig::chain_frames`]): at the first frame, and at the first frame past every
+/// multiple of `chain_frames` capture frames (never again when it is 0).
+pub fn chain_starts(frames: &[usize], chain_frames: usize) -> Vec<bool> {
+    (0..frames.len()).map(|i| i == 0 || (chain_frames > 0 && frames[i] / chain_frames != frames[i - 1] / chain_frames)).collect()
+}
+
+/// Poses frame by frame, each from the previous one (the first, and every one `starts` marks,
+/// from [`initial_pose`]; `starts` may be empty).
+#[allow(clippy::too_many_arguments)]
 fn sequential_poses(
     rig: &Rig,
     weights: &SkinWeights,
     shape: &TriMesh,
     observations: &[FrameObservation],
+    starts: &[bool],
     trees: &[PointKdTree],
     cfg: &TrackingConfig,
     progress: &(dyn Fn(&str, usize, usize) + Sync),
@@ -482,7 +502,8 @@ fn sequential_poses(
     let mut poses: Vec<Pose> = Vec::with_capacity(n);
     progress("pose", 0, n);
     for (i, obs) in observations.iter().enumerate() {
-        let init = poses.last().cloned().unwrap_or_else(|| initial_pose(rig, obs));
+        let chained = if starts.get(i).copied().unwrap_or(false) { None } else { poses.last().cloned() };
+        let init = chained.unwrap_or_else(|| initial_pose(rig, obs));
         poses
             .push(fit_pose_with_tree(rig, weights, &shape.positions, &shape.faces, obs, &trees[i], &init, None, cfg).0);
         progress("pose", i + 1, n);
@@ -523,4 +544,26 @@ fn refit_and_offsets(
             (pose, tracked)
         })
         .unzip()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::chain_starts;
+
+    #[test]
+    fn chains_start_at_the_first_frame_and_past_every_multiple_of_chain_frames() {
+        let t = |frames: &[usize], k| -> Vec<usize> {
+            chain_starts(frames, k).iter().enumerate().filter(|(_, s)| **s).map(|(i, _)| i).collect()
+        };
+        assert_eq!(t(&[0, 1, 2, 3, 4], 0), vec![0]);
+        assert_eq!(t(&[0, 1, 2, 3, 4], 2), vec![0, 2, 4]);
+        // A part that begins mid-chain starts one there too; a stride over the boundary.
+        assert_eq!(t(&[3, 4, 5, 6], 4), vec![0, 1]);
+        assert_eq!(t(&[1, 4, 7, 10, 13], 6), vec![0, 2, 4]);
+        // A split at chain starts gives each part the chains of the whole.
+        let whole: Vec<usize> = (10..30).collect();
+        let all = chain_starts(&whole, 5);
+        let (a, b) = whole.split_at(10);
+        assert_eq!([chain_starts(a, 5), chain_starts(b, 5)].concat(), all);
+    }
 }
