@@ -115,6 +115,85 @@ pub fn resolve(flag: Option<Shard>) -> Result<Option<(Shard, String)>, String> {
     }
 }
 
+/// The keys of a task record that differ from shard to shard of one task.
+const PER_SHARD: [&str; 2] = ["shard", "frames"];
+
+/// Checks that the output folders `parts` are the shards of one task, each shard of its count
+/// once: their records ([`TASK`]) equal but for the shard and what follows from it. Parts without
+/// a record (split by hand, `register --frames`) are not checked, but may not be mixed with
+/// shards. The error names the folder, the differing setting or the missing shard.
+pub fn check_shards(parts: &[std::path::PathBuf]) -> crate::error::Result<()> {
+    use crate::error::DataError;
+    let mut tasks = Vec::new();
+    for p in parts {
+        let path = p.join(TASK);
+        let task: Option<serde_json::Map<String, serde_json::Value>> = match std::fs::read_to_string(&path) {
+            Ok(text) => Some(serde_json::from_str(&text).map_err(|e| DataError::invalid(&path, e.to_string()))?),
+            Err(_) => None,
+        };
+        tasks.push(task);
+    }
+    let Some(first) = tasks.iter().position(Option::is_some) else { return Ok(()) };
+    if let Some(k) = tasks.iter().position(Option::is_none) {
+        return Err(DataError::invalid(
+            &parts[k],
+            format!(
+                "is not a shard of a task (no {TASK}), but {} is: merge the shards of one task",
+                parts[first].display()
+            ),
+        ));
+    }
+    let shard_of = |k: usize| -> crate::error::Result<Shard> {
+        let t = tasks[k].as_ref().expect("checked");
+        t.get("shard")
+            .and_then(|v| v.as_str())
+            .and_then(|v| v.parse().ok())
+            .ok_or_else(|| DataError::invalid(&parts[k].join(TASK), "no shard I/N recorded"))
+    };
+    let common = |k: usize| {
+        let mut t = tasks[k].clone().expect("checked");
+        PER_SHARD.iter().for_each(|key| {
+            t.remove(*key);
+        });
+        t
+    };
+    let (reference, count) = (common(first), shard_of(first)?.count);
+    let mut seen: Vec<Option<usize>> = vec![None; count];
+    for k in 0..parts.len() {
+        let s = shard_of(k)?;
+        let t = common(k);
+        if t != reference {
+            let key = reference.keys().chain(t.keys()).find(|key| reference.get(*key) != t.get(*key)).cloned();
+            return Err(DataError::invalid(
+                &parts[k],
+                format!(
+                    "is a shard of another task than {} (its {} differs)",
+                    parts[first].display(),
+                    key.unwrap_or_default()
+                ),
+            ));
+        }
+        if s.count != count {
+            return Err(DataError::invalid(
+                &parts[k],
+                format!("is shard {s}, {} is of {count} shards", parts[first].display()),
+            ));
+        }
+        if let Some(other) = seen[s.index - 1].replace(k) {
+            return Err(DataError::invalid(&parts[k], format!("is shard {s}, and so is {}", parts[other].display())));
+        }
+    }
+    let missing: Vec<String> =
+        (0..count).filter(|&i| seen[i].is_none()).map(|i| Shard { index: i + 1, count }.to_string()).collect();
+    if !missing.is_empty() {
+        return Err(DataError::invalid(
+            &parts[first],
+            format!("the shards given lack shard {} (of this task's {count})", missing.join(", ")),
+        ));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -201,5 +280,37 @@ mod tests {
         assert!(!completed(&out, "align", &task));
         std::fs::remove_file(out.join(crate::staging::STAMP)).unwrap();
         assert!(!completed(&out, "register", &task));
+    }
+
+    #[test]
+    fn merged_shards_are_one_task_each_shard_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let part = |name: &str, task: Option<serde_json::Value>| {
+            let p = dir.path().join(name);
+            std::fs::create_dir_all(&p).unwrap();
+            if let Some(t) = task {
+                record(&p, &t).unwrap();
+            }
+            p
+        };
+        let task = |shard: &str, capture: &str| {
+            Some(serde_json::json!({"command": "register", "shard": shard, "capture": capture, "frames": [shard]}))
+        };
+        let (a, b, c) = (part("a", task("1/3", "cap")), part("b", task("2/3", "cap")), part("c", task("3/3", "cap")));
+        check_shards(&[c.clone(), a.clone(), b.clone()]).unwrap();
+        let msg = |parts: &[std::path::PathBuf]| check_shards(parts).unwrap_err().to_string();
+        assert!(msg(&[a.clone(), c.clone()]).contains("lack shard 2/3"), "{}", msg(&[a.clone(), c.clone()]));
+        let b2 = part("b2", task("2/3", "cap"));
+        let e = msg(&[a.clone(), b.clone(), b2.clone(), c.clone()]);
+        assert!(e.contains("b2") && e.contains("is shard 2/3, and so is"), "{e}");
+        let other = part("other", task("2/3", "another capture"));
+        let e = msg(&[a.clone(), other, c.clone()]);
+        assert!(e.contains("another task") && e.contains("its capture differs"), "{e}");
+        let e = msg(&[a.clone(), part("four", task("2/4", "cap")), c.clone()]);
+        assert!(e.contains("is shard 2/4") && e.contains("of 3 shards"), "{e}");
+        let e = msg(&[a.clone(), part("hand", None)]);
+        assert!(e.contains("hand") && e.contains("no shard.json"), "{e}");
+        // Parts split by hand are not checked.
+        check_shards(&[part("x", None), part("y", None)]).unwrap();
     }
 }

@@ -12,7 +12,9 @@ conf="$dir/slurm.conf"
 case "$cmd" in
 stop)
     for p in slurmd slurmctld; do
-        [ -f "$dir/$p.pid" ] && kill "$(cat "$dir/$p.pid")" 2>/dev/null || true
+        if [ -f "$dir/$p.pid" ]; then
+            kill "$(cat "$dir/$p.pid")" 2>/dev/null || true
+        fi
     done
     exit 0
     ;;
@@ -22,6 +24,12 @@ esac
 for b in munged slurmctld slurmd sbatch; do
     command -v "$b" >/dev/null || { echo "local-cluster.sh: $b not found (apt-get install slurm-wlm munge)" >&2; exit 1; }
 done
+export SLURM_CONF="$conf"
+# Already up (an earlier start): reuse it.
+if [ -f "$conf" ] && sinfo -h -o '%T' 2>/dev/null | grep -qE '^(idle|mixed|allocated)'; then
+    echo "export SLURM_CONF=$conf"
+    exit 0
+fi
 mkdir -p "$dir/state" "$dir/spool" "$dir/log"
 host=$(hostname -s)
 # The node as slurmd sees it (CPUs, memory), less a margin for the daemons.
@@ -67,7 +75,6 @@ mkdir -p /run/munge /var/log/munge /var/lib/munge
 if ! munge -n >/dev/null 2>&1; then
     munged --force
 fi
-export SLURM_CONF="$conf"
 slurmctld -f "$conf"
 slurmd -f "$conf"
 # Wait for the node to take jobs.

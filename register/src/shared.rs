@@ -218,6 +218,7 @@ pub fn merge(parts: &[PathBuf], out: impl Into<OutputPath>) -> Result<usize> {
 }
 
 fn merge_into(parts: &[PathBuf], first_dir: &Path, out: &Path) -> Result<usize> {
+    data::shard::check_shards(parts)?;
     let first = RegisteredSequence::open(first_dir)?;
     let mut seqs = vec![first.clone()];
     for dir in &parts[1..] {

@@ -63,7 +63,7 @@ impl StageBars {
 use std::path::{Path, PathBuf};
 
 /// The default configs, carried by the binary so that `configs/NAME.toml` works from any folder.
-const BUNDLED_CONFIGS: [(&str, &str); 8] = [
+const BUNDLED_CONFIGS: [(&str, &str); 9] = [
     ("configs/tiny.toml", include_str!("../../configs/tiny.toml")),
     ("configs/small.toml", include_str!("../../configs/small.toml")),
     ("configs/quality.toml", include_str!("../../configs/quality.toml")),
@@ -72,6 +72,7 @@ const BUNDLED_CONFIGS: [(&str, &str); 8] = [
     ("configs/align.toml", include_str!("../../configs/align.toml")),
     ("configs/synth.toml", include_str!("../../configs/synth.toml")),
     ("configs/register.toml", include_str!("../../configs/register.toml")),
+    ("configs/register-array.toml", include_str!("../../configs/register-array.toml")),
 ];
 
 /// A config file's text: the file when it exists, otherwise — for one of the default names
