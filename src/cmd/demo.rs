@@ -119,6 +119,7 @@ fn render_driven(
         no_images: false,
         no_ceiling: false,
         ceiling_size: None,
+        shard: None,
         out: out.to_path_buf(),
         force,
     })

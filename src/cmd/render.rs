@@ -45,6 +45,11 @@ pub struct RenderArgs {
     /// Texels per side of the ceiling's true textures (default: the dataset's texture size).
     #[arg(long)]
     pub ceiling_size: Option<usize>,
+    /// Render shard I of N: a contiguous block of the (frame, camera) views, frame by frame; join
+    /// the shards with `twolayer merge`. Without it, a Slurm, Kubernetes or AWS Batch array task
+    /// takes the shard of its index (docs/scale.md). A shard whose --out is complete is skipped.
+    #[arg(long)]
+    pub shard: Option<data::shard::Shard>,
     /// Output folder (report.md; one PNG per view: captured | rendered | error).
     #[arg(long)]
     pub out: PathBuf,
@@ -55,6 +60,25 @@ pub struct RenderArgs {
 }
 
 pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
+    let shard = super::shard::resolve("render", a.shard)?;
+    let task = shard.map(|s| {
+        serde_json::json!({
+            "command": "render", "shard": s.to_string(), "run": a.run, "capture": a.capture,
+            "frames": a.frames.as_ref().map(|f| f.to_string()), "cameras": a.cameras, "driver": a.driver,
+            "window": a.window, "depth_falloff_mm": a.depth_falloff_mm, "supersample": a.supersample,
+            "no_antialias": a.no_antialias, "no_images": a.no_images, "no_ceiling": a.no_ceiling,
+            "ceiling_size": a.ceiling_size,
+        })
+    });
+    if let Some(t) = &task
+        && super::shard::done("render", &a.out, t)
+    {
+        let path = a.out.join("report.json");
+        let r: RenderReport = serde_json::from_str(&std::fs::read_to_string(&path)?)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        super::report(&r)?;
+        return Ok(r);
+    }
     let device = super::device()?;
     let cameras = (a.cameras != "all").then(|| a.cameras.split(',').map(|s| s.trim().to_string()).collect());
     let opts = RenderOptions {
@@ -69,9 +93,25 @@ pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
         images: !a.no_images,
         ceiling: !a.no_ceiling,
         ceiling_size: a.ceiling_size,
+        shard,
     };
     let r =
         train::render::render_run(&a.run, &a.capture, data::staging::OutputPath::new(&a.out, a.force), &opts, &device)?;
+    if let Some(t) = &task {
+        super::shard::finish(&a.out, t)?;
+    }
+    print_scores(&r);
+    crate::say!(
+        "{:.1} s → {} (report.md, <frame>_<camera>.png: captured | rendered | error)",
+        r.seconds,
+        a.out.display()
+    );
+    super::report(&r)?;
+    Ok(r)
+}
+
+/// The report's summary lines, per split.
+pub fn print_scores(r: &RenderReport) {
     for (name, s) in
         [("training", &r.training), ("held-out", &r.held_out)].into_iter().filter(|(_, s)| s.avatar.views > 0)
     {
@@ -89,13 +129,6 @@ pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
             s.avatar.views
         );
     }
-    crate::say!(
-        "{:.1} s → {} (report.md, <frame>_<camera>.png: captured | rendered | error)",
-        r.seconds,
-        a.out.display()
-    );
-    super::report(&r)?;
-    Ok(r)
 }
 
 /// `twolayer contact-sheet`: views × panels of `render` folders as one PNG.

@@ -236,6 +236,7 @@ fn image_scores(
                 images: false,
                 ceiling: false,
                 ceiling_size: None,
+                shard: None,
             };
             let name = if driver == Driver::Encoder { "encoder" } else { "tcn" };
             let r = render_run(run, capture, &out_dir.join(format!("render_{name}")), &opts, device)?;

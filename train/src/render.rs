@@ -14,7 +14,12 @@
 //! the baseline, `DIR/<frame>_<camera>_baseline.png`; and `DIR/report.{json,md}`:
 //! PSNR and SSIM ([`crate::image_metrics`]) inside the subject mask (the capture's segmentation,
 //! any label but background), per camera and overall, for training and held-out frames, for the
-//! avatar and for the baseline.
+//! avatar and for the baseline; the report keeps every view's scores, from which the summaries
+//! are made ([`summarise`]).
+//!
+//! Shard I of N (`twolayer render --shard`, docs/scale.md) renders a contiguous block
+//! ([`Shard::block`]) of the (frame, camera) views in frame-major order; [`merge`] joins the
+//! shards' folders into the report (and strips) the unsplit command writes.
 
 use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
 use crate::ceiling::Ceiling;
@@ -34,13 +39,14 @@ use data::staging::{OutputPath, Staged};
 use geometry::camera::Camera;
 use models::render::{Rendered, RendererConfig};
 use rayon::prelude::*;
-use serde::Serialize;
+use data::shard::Shard;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// What drives the clothing layer.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Driver {
     /// The clothing encoder's μ of the frame (reconstruction).
@@ -76,18 +82,29 @@ pub struct RenderOptions {
     pub ceiling: bool,
     /// Texels per side of the ceiling's true textures (default: the dataset's texture size).
     pub ceiling_size: Option<usize>,
+    /// Render only this shard's block of the (frame, camera) views.
+    pub shard: Option<Shard>,
 }
 
-#[derive(Clone, Debug, Default, Serialize)]
+/// Means over `views` views (NaN, written `null`, over none).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct Scores {
     pub views: usize,
+    #[serde(deserialize_with = "null_as_nan")]
     pub psnr_db: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub ssim: f64,
     /// Intersection over union of the rendered coverage (> ½) and the subject mask.
+    #[serde(deserialize_with = "null_as_nan")]
     pub mask_iou: f64,
 }
 
-#[derive(Clone, Debug, Serialize)]
+/// A number, or NaN where JSON has `null` (serde_json writes NaN so).
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SplitReport {
     pub frames: Vec<usize>,
     pub avatar: Scores,
@@ -100,7 +117,18 @@ pub struct SplitReport {
     pub ceiling_per_camera: BTreeMap<String, Scores>,
 }
 
-#[derive(Clone, Debug, Serialize)]
+/// One view's scores: `[PSNR, SSIM, mask IoU]` of the avatar, the baseline and (with a ground
+/// truth) the ceiling.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct ViewScores {
+    /// Dataset frame.
+    pub frame: usize,
+    pub held_out: bool,
+    pub camera: String,
+    pub scores: Vec<[f64; 3]>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RenderReport {
     pub driver: Driver,
     pub cameras: Vec<String>,
@@ -112,6 +140,12 @@ pub struct RenderReport {
     pub ceiling_size: Option<usize>,
     pub training: SplitReport,
     pub held_out: SplitReport,
+    /// The shard rendered (none: every view).
+    pub shard: Option<Shard>,
+    /// Views of the whole command, every shard's.
+    pub total_views: usize,
+    /// Every view rendered, in frame-major order.
+    pub views: Vec<ViewScores>,
     pub seconds: f64,
 }
 
@@ -143,11 +177,34 @@ fn iou(coverage: &[f32], mask: &[bool]) -> f64 {
     if union == 0 { 1.0 } else { inter as f64 / union as f64 }
 }
 
-/// Per split (training, held-out), per method (avatar, baseline, ceiling): overall and per camera.
-#[derive(Default)]
-struct Tally {
-    all: [[Acc; 3]; 2],
-    per_camera: [[BTreeMap<String, Acc>; 3]; 2],
+/// The training and held-out summaries of `views` (in their order: the running means are
+/// summed in it), with the ceiling's when `ceiling`.
+pub fn summarise(views: &[ViewScores], ceiling: bool) -> [SplitReport; 2] {
+    let mut all: [[Acc; 3]; 2] = Default::default();
+    let mut per_camera: [[BTreeMap<String, Acc>; 3]; 2] = Default::default();
+    let mut frames: [Vec<usize>; 2] = Default::default();
+    for v in views {
+        let s = v.held_out as usize;
+        if frames[s].last() != Some(&v.frame) {
+            frames[s].push(v.frame);
+        }
+        for (method, score) in v.scores.iter().enumerate() {
+            all[s][method].add(*score);
+            per_camera[s][method].entry(v.camera.clone()).or_default().add(*score);
+        }
+    }
+    let cams = |s: usize, method: usize| -> BTreeMap<String, Scores> {
+        per_camera[s][method].iter().map(|(k, a)| (k.clone(), a.scores())).collect()
+    };
+    [0, 1].map(|s| SplitReport {
+        frames: std::mem::take(&mut frames[s]),
+        avatar: all[s][0].scores(),
+        baseline: all[s][1].scores(),
+        ceiling: ceiling.then(|| all[s][2].scores()),
+        avatar_per_camera: cams(s, 0),
+        baseline_per_camera: cams(s, 1),
+        ceiling_per_camera: cams(s, 2),
+    })
 }
 
 /// The frames to render: the requested dataset frames, each marked held out or not.
@@ -291,10 +348,25 @@ pub fn render_run(
         true => Ceiling::open(&capture, ceiling_size, &opts.renderer, device)?,
         false => None,
     };
-    let mut tally = Tally::default();
+    // This shard's views: a block of (frame, camera) in frame-major order.
+    let total_views = frames.len() * cams.len();
+    let mine = match opts.shard {
+        Some(s) if s.count > total_views => {
+            return Err(TrainError::value("--shard", format!("{s}: {} shards for {total_views} views", s.count)));
+        }
+        Some(s) => s.block(total_views),
+        None => 0..total_views,
+    };
+    let mut rows = Vec::new();
     let staged = Staged::begin(&out, "render", &[run, capture_dir])?;
     let staging = staged.dir();
-    for &(f, held_out) in &frames {
+    for (fi, &(f, held_out)) in frames.iter().enumerate() {
+        let here: Vec<usize> = (0..cams.len()).filter(|&k| mine.contains(&(fi * cams.len() + k))).collect();
+        if here.is_empty() {
+            continue;
+        }
+        let cams: Vec<usize> = here.iter().map(|&k| cams[k]).collect();
+        let cameras: Vec<Camera> = here.iter().map(|&k| cameras[k].clone()).collect();
         let cf = reg.capture_frames.get(f).copied().unwrap_or(f);
         let item = item_of(f)?;
         // The dataset's sample, once per camera (the baseline draws its registered geometry).
@@ -342,40 +414,85 @@ pub fn render_run(
             .flatten()
             .map(|r| (all_u8(r.image.clone()), host(r.coverage.clone())))
             .collect();
-        let split = held_out as usize;
         let scored = score_views(&capture, &cams, &cameras, (f, cf), &images, opts.images, staging)?;
-        for (cam, v) in cameras.iter().zip(scored) {
-            for method in 0..v.len() {
-                tally.all[split][method].add(v[method]);
-                tally.per_camera[split][method].entry(cam.name.clone()).or_default().add(v[method]);
-            }
+        for (cam, scores) in cameras.iter().zip(scored) {
+            rows.push(ViewScores { frame: f, held_out, camera: cam.name.clone(), scores });
         }
     }
-    let per_camera = |s: usize, method: usize| -> BTreeMap<String, Scores> {
-        tally.per_camera[s][method].iter().map(|(k, a)| (k.clone(), a.scores())).collect()
-    };
-    let split = |s: usize| SplitReport {
-        frames: frames.iter().filter(|(_, h)| *h as usize == s).map(|(f, _)| *f).collect(),
-        avatar: tally.all[s][0].scores(),
-        baseline: tally.all[s][1].scores(),
-        ceiling: ceiling.is_some().then(|| tally.all[s][2].scores()),
-        avatar_per_camera: per_camera(s, 0),
-        baseline_per_camera: per_camera(s, 1),
-        ceiling_per_camera: per_camera(s, 2),
-    };
+    let [training, held_out] = summarise(&rows, ceiling.is_some());
     let report = RenderReport {
         driver: opts.driver,
         cameras: cameras.iter().map(|c| c.name.clone()).collect(),
         trained_cameras: m.cameras.clone(),
         depth_falloff_mm: opts.renderer.depth_falloff_mm,
         ceiling_size: ceiling.is_some().then_some(ceiling_size),
-        training: split(0),
-        held_out: split(1),
+        training,
+        held_out,
+        shard: opts.shard,
+        total_views,
+        views: rows,
         seconds: timer.elapsed().as_secs_f64(),
     };
-    crate::write_json(&staging.join("report.json"), &report)?;
-    geometry::io::write_atomic(&staging.join("report.md"), report_md(&report).as_bytes())?;
+    write_report(staging, &report)?;
     staged.commit()?;
+    Ok(report)
+}
+
+fn write_report(dir: &Path, report: &RenderReport) -> Result<(), TrainError> {
+    crate::write_json(&dir.join("report.json"), report)?;
+    geometry::io::write_atomic(&dir.join("report.md"), report_md(report).as_bytes())?;
+    Ok(())
+}
+
+/// Joins the folders of `render --shard` (every shard of one task once, `data::shard::check_shards`)
+/// into `out`: every view's strips, and the report the unsplit command writes (its views in the
+/// same order, so the same means; `seconds` the shards' sum). Returns it.
+pub fn merge(parts: &[PathBuf], out: impl Into<OutputPath>) -> Result<RenderReport, TrainError> {
+    let out = out.into();
+    let inputs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
+    data::staging::check_replaceable(&out, "merge", &inputs)?;
+    data::shard::check_shards(parts)?;
+    let mut reports = Vec::new();
+    for p in parts {
+        let path = p.join("report.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
+        let r: RenderReport = serde_json::from_str(&text).map_err(|e| TrainError::invalid(&path, e.to_string()))?;
+        let shard = r.shard.ok_or_else(|| TrainError::invalid(&path, "not the report of a shard (no shard)"))?;
+        reports.push((shard.index, p, r));
+    }
+    if reports.is_empty() {
+        return Err(TrainError::invalid(&out.path, "nothing to merge: no render folder given"));
+    }
+    reports.sort_by_key(|(i, _, _)| *i);
+    let (_, _, first) = &reports[0];
+    let views: Vec<ViewScores> = reports.iter().flat_map(|(_, _, r)| r.views.clone()).collect();
+    if views.len() != first.total_views {
+        return Err(TrainError::invalid(
+            reports[0].1,
+            format!("the shards hold {} views of the task's {}", views.len(), first.total_views),
+        ));
+    }
+    let [training, held_out] = summarise(&views, first.ceiling_size.is_some());
+    let report = RenderReport {
+        training,
+        held_out,
+        shard: None,
+        views,
+        seconds: reports.iter().map(|(_, _, r)| r.seconds).sum(),
+        ..first.clone()
+    };
+    data::staging::write_folder(&out, "merge", &inputs, |dir| {
+        for (_, part, _) in &reports {
+            for e in std::fs::read_dir(part).map_err(|e| data::error::DataError::io(part, e))? {
+                let path = e.map_err(|e| data::error::DataError::io(part, e))?.path();
+                if path.extension().is_some_and(|x| x == "png") {
+                    let bytes = std::fs::read(&path).map_err(|e| data::error::DataError::io(&path, e))?;
+                    geometry::io::write_atomic(&dir.join(path.file_name().expect("a file")), &bytes)?;
+                }
+            }
+        }
+        write_report(dir, &report).map_err(|e| data::error::DataError::invalid(dir, e.to_string()))
+    })?;
     Ok(report)
 }
 

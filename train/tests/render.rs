@@ -6,6 +6,7 @@ use burn::tensor::Device;
 use data::capture::Capture;
 use data::dataset::UvDataset;
 use data::registered::RegisteredSequence;
+use data::shard::Shard;
 use geometry::uv::UvMapping;
 use models::render::RendererConfig;
 use std::path::{Path, PathBuf};
@@ -57,6 +58,7 @@ fn options(driver: Driver) -> RenderOptions {
         images: true,
         ceiling: true,
         ceiling_size: None,
+        shard: None,
     }
 }
 
@@ -187,6 +189,55 @@ fn bad_input_is_refused_and_nothing_is_written() {
     std::fs::write(&cams, text).unwrap();
     let e = err(&options(Driver::Encoder), &other);
     assert!(e.contains("cameras.json") && e.contains("does not match the dataset"), "{e}");
+}
+
+/// Shards of (frame, camera) views, the last one splitting a frame's cameras, merge into the
+/// unsplit render: the same report (but for its time) and the same strips, byte for byte.
+#[test]
+fn render_shards_merge_into_the_unsplit_render() {
+    let s = shared();
+    let d = s.dir.path();
+    let device = Device::flex();
+    let opts = |shard| RenderOptions { shard, ..options(Driver::Tcn) };
+    let whole = render_run(&s.run, &s.capture, &d.join("r_whole"), &opts(None), &device).unwrap();
+    // 6 frames (3 held out, 3 trained) × 3 cameras in 5 shards: blocks of 3 or 4 views.
+    assert_eq!(whole.total_views, 18);
+    let parts: Vec<PathBuf> = (1..=5).rev().map(|i| d.join(format!("r_{i}"))).collect();
+    for (k, p) in parts.iter().enumerate() {
+        let r = render_run(&s.run, &s.capture, p, &opts(Some(Shard { index: 5 - k, count: 5 })), &device).unwrap();
+        assert_eq!(r.views.len(), Shard { index: 5 - k, count: 5 }.block(18).len());
+    }
+    let merged = train::render::merge(&parts, &d.join("r_merged")).unwrap();
+    let json = |r: &train::render::RenderReport| {
+        let mut v = serde_json::to_value(r).unwrap();
+        v.as_object_mut().unwrap().remove("seconds");
+        v
+    };
+    assert_eq!(json(&merged), json(&whole));
+    let pngs = |dir: &Path| -> Vec<(std::ffi::OsString, Vec<u8>)> {
+        let mut v: Vec<_> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "png"))
+            .map(|p| (p.file_name().unwrap().to_owned(), std::fs::read(&p).unwrap()))
+            .collect();
+        v.sort();
+        v
+    };
+    let (a, b) = (pngs(&d.join("r_merged")), pngs(&d.join("r_whole")));
+    assert_eq!(a.len(), 18 * 3);
+    assert!(a == b, "the merged strips differ from the unsplit render's");
+    // A shard short, or one twice: the views do not add up, nothing is written.
+    for (bad, set) in [("r_bad1", &parts[1..]), ("r_bad2", &[parts.clone(), vec![parts[0].clone()]].concat()[..])] {
+        let e = train::render::merge(set, &d.join(bad)).unwrap_err().to_string();
+        assert!(e.contains("views of the task's 18"), "{e}");
+        assert!(!d.join(bad).exists());
+    }
+    // More shards than views.
+    let e = render_run(&s.run, &s.capture, &d.join("r_many"), &opts(Some(Shard { index: 1, count: 19 })), &device)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("19 shards for 18 views"), "{e}");
 }
 
 fn copy_dir(from: &Path, to: &Path) {
