@@ -37,3 +37,32 @@ fn saved_inputs_replay_cleanly_and_every_reader_survives_a_short_run() {
     assert!(out.contains("obj: hung: still running after") && out.contains("input saved to"), "{out}");
     assert_eq!(std::fs::read_dir(found.path().join("obj")).unwrap().count(), 1);
 }
+
+/// `fuzz --shard I/N` fuzzes its block of the chosen readers (from the flag or a scheduler's
+/// array index); more shards than readers are refused.
+#[test]
+fn a_fuzz_shard_takes_its_block_of_the_readers() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().to_str().unwrap();
+    let run = |args: &[&str], env: &[(&str, &str)]| {
+        let o = bin()
+            .args(["fuzz", "obj", "ply", "bvh", "--seconds", "0.2", "--found", f])
+            .args(args)
+            .envs(env.iter().copied())
+            .output()
+            .unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr))
+    };
+    let (code, out) = run(&["--shard", "2/2"], &[]);
+    assert!(code == Some(0) && out.contains("ply:") && out.contains("bvh:") && !out.contains("obj:"), "{out}");
+    let (code, out) = run(&[], &[("JOB_COMPLETION_INDEX", "0"), ("TWOLAYER_SHARDS", "3")]);
+    assert!(
+        code == Some(0)
+            && out.contains("shard 1/3 from JOB_COMPLETION_INDEX=0")
+            && out.contains("obj:")
+            && !out.contains("ply:"),
+        "{out}"
+    );
+    let (code, out) = run(&["--shard", "1/4"], &[]);
+    assert!(code == Some(1) && out.contains("4 shards for 3 readers"), "{out}");
+}

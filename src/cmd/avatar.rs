@@ -21,14 +21,19 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         for (l, x) in layers {
             crate::say!(
                 "{driver:>7} {l:>9}: geometry error mean {:.2} mm, p95 {:.2} mm; texture L1 {:.2} (0–255) on visible texels",
-                x.geometry_error_mm.mean, x.geometry_error_mm.p95, x.texture_error
+                x.geometry_error_mm.mean,
+                x.geometry_error_mm.p95,
+                x.texture_error
             );
         }
     }
     for (driver, s) in &r.images {
         crate::say!(
             "{driver:>7} renders: PSNR {:.2} dB, SSIM {:.4}, mask IoU {:.4} in the subject mask ({} held-out views)",
-            s.psnr_db, s.ssim, s.mask_iou, s.views
+            s.psnr_db,
+            s.ssim,
+            s.mask_iou,
+            s.views
         );
     }
     for n in &r.notes {
@@ -96,21 +101,71 @@ pub struct AblateArgs {
     /// Iterations per temporal CNN (default: the run config's train.tcn.iterations).
     #[arg(long)]
     pub iterations: Option<usize>,
+    /// Train shard I of N: a contiguous block of the (window, seed) pairs, windows outer; its
+    /// summaries go to --out, and `twolayer merge` makes the tables from the shards. Without it,
+    /// a Slurm, Kubernetes or AWS Batch array task takes the shard of its index (docs/scale.md).
+    #[arg(long)]
+    pub shard: Option<data::shard::Shard>,
+    /// Where ablation.{md,csv,png,json} go (default: the run folder); a shard's own folder
+    /// (required with a shard; a complete one is skipped).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Replace a shard's --out even when it holds files that are not an earlier output of this
+    /// command.
+    #[arg(long)]
+    pub force: bool,
 }
 
 pub fn ablate(a: AblateArgs) -> anyhow::Result<()> {
+    let shard = super::shard::resolve("ablate-window", a.shard)?;
+    let out = match (&a.out, shard) {
+        (Some(o), _) => o.clone(),
+        (None, None) => a.run.clone(),
+        (None, Some(s)) => anyhow::bail!("ablate-window --shard {s}: give each shard its own --out folder"),
+    };
+    let opts =
+        train::tcn::AblationOptions { windows: a.windows.clone(), seeds: a.seeds, iterations: a.iterations, shard };
+    let task = shard.map(|s| {
+        serde_json::json!({"command": "ablate-window", "shard": s.to_string(), "run": a.run,
+            "windows": a.windows, "seeds": a.seeds, "iterations": a.iterations})
+    });
+    if let Some(t) = &task
+        && super::shard::done("ablate-window", &out, t)
+    {
+        return super::report(&serde_json::json!({"shard": shard, "out": out, "skipped": true}));
+    }
     let device = super::device()?;
     let bar = progress_bar((a.windows.len() * a.seeds) as u64, "ablate");
     let done = std::cell::Cell::new(0u64);
-    let rows = train::tcn::ablate(&a.run, &a.windows, a.seeds, a.iterations, &device, &|l, seed| {
+    let progress = |l: usize, seed: u64| {
         done.set(done.get() + 1);
         bar.set_position(done.get());
         bar.set_message(format!("L = {l} seed {seed} done"));
-    })?;
+    };
+    let ablation = match &task {
+        None => train::tcn::ablate(&a.run, &out, &opts, &device, &progress)?,
+        // A shard's folder appears whole, or not at all (`data::staging`).
+        Some(t) => {
+            let staged_out = data::staging::OutputPath::new(&out, a.force);
+            data::staging::check_replaceable(&staged_out, "ablate-window", &[&a.run])?;
+            let staged = data::staging::Staged::begin(&staged_out, "ablate-window", &[&a.run])?;
+            let ablation = train::tcn::ablate(&a.run, staged.dir(), &opts, &device, &progress)?;
+            staged.commit()?;
+            super::shard::finish(&out, t)?;
+            ablation
+        }
+    };
     bar.finish_and_clear();
-    crate::say!("{}", std::fs::read_to_string(a.run.join("ablation.md"))?);
-    crate::say!("{} trained temporal CNNs → {} (ablation.md, ablation.csv, ablation.png)", rows.len(), a.run.display());
-    super::report(&rows)?;
+    if shard.is_none() {
+        crate::say!("{}", std::fs::read_to_string(out.join("ablation.md"))?);
+    }
+    crate::say!(
+        "{} trained temporal CNNs → {} (ablation.json{})",
+        ablation.rows.len(),
+        out.display(),
+        if shard.is_none() { ", ablation.md, ablation.csv, ablation.png" } else { "; merge the shards" }
+    );
+    super::report(&ablation)?;
     Ok(())
 }
 
@@ -131,7 +186,6 @@ pub struct CompareArgs {
     /// Write into --out even when it holds files that are not an earlier output of this command.
     #[arg(long)]
     pub force: bool,
-
 }
 
 pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
@@ -165,12 +219,7 @@ pub fn animate(a: AnimateArgs) -> anyhow::Result<()> {
     let device = super::device()?;
     let drive = a.clip.drive();
     data::staging::claim_folder(&data::staging::OutputPath::new(&a.out, a.force), "animate", &[&a.run, &drive.bvh])?;
-    let s = train::animate::animate(
-        &a.run,
-        &drive,
-        &a.out,
-        &device,
-    )?;
+    let s = train::animate::animate(&a.run, &drive, &a.out, &device)?;
     crate::say!(
         "animated {} frames (window {}) in {:.1} s → {} (body_*.obj, clothing_*.obj, textured frame_*.png, animation.gif{})",
         s.frames,

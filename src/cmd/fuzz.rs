@@ -43,6 +43,11 @@ pub struct FuzzArgs {
     /// Peak memory (MB) beyond which an input counts as a finding.
     #[arg(long, default_value_t = 4096)]
     pub max_rss_mb: u64,
+    /// Fuzz shard I of N: a contiguous block of the chosen readers (their findings go to
+    /// --found/<reader>/ as without it, so the shards may share one --found). Without it, a
+    /// Slurm, Kubernetes or AWS Batch array task takes the shard of its index (docs/scale.md).
+    #[arg(long)]
+    pub shard: Option<data::shard::Shard>,
 }
 
 /// A reader under test: the file name its input gets, and what reads it. A folder reader's
@@ -484,6 +489,13 @@ fn fuzz(a: &FuzzArgs, work: &Path) -> anyhow::Result<()> {
                 })
             })
             .collect::<anyhow::Result<_>>()?
+    };
+    let chosen = match super::shard::resolve("fuzz", a.shard)? {
+        Some(s) if s.count > chosen.len() => {
+            anyhow::bail!("fuzz --shard {s}: {} shards for {} readers", s.count, chosen.len())
+        }
+        Some(s) => chosen[s.block(chosen.len())].to_vec(),
+        None => chosen,
     };
     // Panics are findings, reported once per case with where they happened, not printed by the
     // default hook.

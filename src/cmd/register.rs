@@ -98,11 +98,11 @@ pub fn run(a: RegisterArgs) -> anyhow::Result<()> {
 #[derive(clap::Args)]
 pub struct MergeArgs {
     /// Output folder: one registered sequence, the parts' frames in capture order (or one render
-    /// folder).
+    /// folder, or the ablation's tables).
     #[arg(long)]
     pub out: PathBuf,
     /// Registration folders of parts of one capture sharing their templates, or the shards of
-    /// `align` or of `render`.
+    /// `align`, `render` or `ablate-window`.
     #[arg(long, required = true, num_args = 1..)]
     pub parts: Vec<PathBuf>,
     /// Replace --out even when it holds files that are not an earlier merge.
@@ -111,12 +111,19 @@ pub struct MergeArgs {
 }
 
 pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
-    // Render shards by their stamp; registrations, alignments and earlier merges otherwise.
+    // Render and ablation shards by their stamp; registrations, alignments and earlier merges
+    // otherwise.
     if a.parts.first().and_then(|p| data::staging::stamp_of(p)).as_deref() == Some("render") {
         let r = ::train::render::merge(&a.parts, OutputPath::new(&a.out, a.force))?;
         super::render::print_scores(&r);
         crate::say!("merged {} render shards ({} views) into {}", a.parts.len(), r.views.len(), a.out.display());
         return super::report(&r);
+    }
+    if a.parts.first().and_then(|p| data::staging::stamp_of(p)).as_deref() == Some("ablate-window") {
+        let ab = ::train::tcn::merge_ablation(&a.parts, OutputPath::new(&a.out, a.force))?;
+        crate::say!("{}", std::fs::read_to_string(a.out.join("ablation.md"))?);
+        crate::say!("merged {} ablation shards ({} temporal CNNs) into {}", a.parts.len(), ab.rows.len(), a.out.display());
+        return super::report(&ab);
     }
     let n = register::merge(&a.parts, OutputPath::new(&a.out, a.force))?;
     crate::say!("merged {} parts ({n} frames) into {}", a.parts.len(), a.out.display());

@@ -20,11 +20,12 @@ use models::avatar::TwoLayerAvatar;
 use models::rng::derive_seed;
 use models::single_layer::SingleLayerAvatar;
 use models::tcn::TemporalCnn;
-use serde::Serialize;
+use data::shard::Shard;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TcnSummary {
     pub window: usize,
     pub iterations: usize,
@@ -350,27 +351,108 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
+/// What `ablate-window` trains and where its tables go.
+#[derive(Clone, Debug)]
+pub struct AblationOptions {
+    /// Window lengths L.
+    pub windows: Vec<usize>,
+    /// Seeds per window.
+    pub seeds: usize,
+    /// Iterations per temporal CNN (default: `train.tcn.iterations`).
+    pub iterations: Option<usize>,
+    /// Train only this shard's contiguous block of the (window, seed) pairs (windows outer).
+    pub shard: Option<Shard>,
+}
+
+/// `ablate-window`'s record of what it trained (`ablation.json`), from which its tables are made.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Ablation {
+    pub windows: Vec<usize>,
+    pub seeds: usize,
+    /// The shard trained (none: every pair).
+    pub shard: Option<Shard>,
+    /// One summary per (window, seed) trained, windows outer.
+    pub rows: Vec<TcnSummary>,
+}
+
 /// `twolayer ablate-window`: every window trained with `seeds` seeds (the same iteration budget
-/// each); writes `RUN/ablation.{md,csv}` (mean ± standard deviation over the seeds) and
-/// `RUN/ablation.png` (bars with ±1 standard deviation). Returns every (window, seed) summary.
+/// each; the temporal CNNs into `RUN/tcn/`), or with a shard only its block of the pairs. Writes
+/// `OUT/ablation.json` ([`Ablation`]) and, when every pair is there (no shard), the tables
+/// ([`write_tables`]). Returns it.
 pub fn ablate(
     run: &Path,
-    windows: &[usize],
-    seeds: usize,
-    iterations: Option<usize>,
+    out: &Path,
+    opts: &AblationOptions,
     device: &Device,
     progress: &dyn Fn(usize, u64),
-) -> Result<Vec<TcnSummary>, TrainError> {
-    if seeds == 0 {
+) -> Result<Ablation, TrainError> {
+    if opts.seeds == 0 {
         return Err(TrainError::value("--seeds", "must be at least 1"));
     }
-    let mut out = Vec::new();
-    for &l in windows {
-        for seed in 0..seeds as u64 {
-            out.push(train_tcn(run, l, &TcnOptions { iterations, loss: None, seed }, device)?);
-            progress(l, seed);
+    let pairs: Vec<(usize, u64)> =
+        opts.windows.iter().flat_map(|&l| (0..opts.seeds as u64).map(move |seed| (l, seed))).collect();
+    let mine = match opts.shard {
+        Some(s) if s.count > pairs.len() => {
+            return Err(TrainError::value("--shard", format!("{s}: {} shards for {} (window, seed) pairs", s.count, pairs.len())));
         }
+        Some(s) => s.block(pairs.len()),
+        None => 0..pairs.len(),
+    };
+    let mut rows = Vec::new();
+    for &(l, seed) in &pairs[mine] {
+        rows.push(train_tcn(run, l, &TcnOptions { iterations: opts.iterations, loss: None, seed }, device)?);
+        progress(l, seed);
     }
+    let ablation = Ablation { windows: opts.windows.clone(), seeds: opts.seeds, shard: opts.shard, rows };
+    std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
+    crate::write_json(&out.join("ablation.json"), &ablation)?;
+    if opts.shard.is_none() {
+        write_tables(&ablation, out)?;
+    }
+    Ok(ablation)
+}
+
+/// Joins the output folders of `ablate-window --shard` (every shard of one task once,
+/// `data::shard::check_shards`) into `out`: `ablation.json` and the tables the unsplit command
+/// writes.
+pub fn merge_ablation(parts: &[PathBuf], out: impl Into<data::staging::OutputPath>) -> Result<Ablation, TrainError> {
+    let out = out.into();
+    let inputs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
+    data::staging::check_replaceable(&out, "merge", &inputs)?;
+    data::shard::check_shards(parts)?;
+    let mut shards = Vec::new();
+    for p in parts {
+        let path = p.join("ablation.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
+        let a: Ablation = serde_json::from_str(&text).map_err(|e| TrainError::invalid(&path, e.to_string()))?;
+        let shard = a.shard.ok_or_else(|| TrainError::invalid(&path, "not the record of a shard (no shard)"))?;
+        shards.push((shard.index, a));
+    }
+    shards.sort_by_key(|(i, _)| *i);
+    let Some((_, first)) = shards.first() else {
+        return Err(TrainError::invalid(&out.path, "nothing to merge: no ablation folder given"));
+    };
+    let rows: Vec<TcnSummary> = shards.iter().flat_map(|(_, a)| a.rows.clone()).collect();
+    let expected = first.windows.len() * first.seeds;
+    if rows.len() != expected {
+        return Err(TrainError::invalid(
+            &parts[0],
+            format!("the shards hold {} of the task's {expected} (window, seed) pairs", rows.len()),
+        ));
+    }
+    let ablation = Ablation { shard: None, rows, ..first.clone() };
+    data::staging::write_folder(&out, "merge", &inputs, |dir| {
+        crate::write_json(&dir.join("ablation.json"), &ablation)
+            .and_then(|()| write_tables(&ablation, dir))
+            .map_err(|e| data::error::DataError::invalid(dir, e.to_string()))
+    })?;
+    Ok(ablation)
+}
+
+/// `DIR/ablation.{md,csv}` (mean ± standard deviation over the seeds) and `DIR/ablation.png`
+/// (bars with ±1 standard deviation) of every (window, seed) pair.
+pub fn write_tables(a: &Ablation, dir: &Path) -> Result<(), TrainError> {
+    let (windows, seeds, out) = (&a.windows, a.seeds, &a.rows);
     let mut md = format!(
         "# Temporal window ablation (seed §3)\n\nHeld-out frames, clothing driven by pose; mean ± standard deviation over {seeds} seed(s), the same iteration budget each. Jitter: mean second difference of the clothing vertices over consecutive frames, posed and unposed (the clothing's motion relative to the body), next to the same of the targets (the dataset's clothing: the registration, or the capture's truth for a `--from-gt` dataset).\n\n| L | clothing error mean (mm) | p95 (mm) | unposed jitter (mm) | targets' (mm) | posed jitter (mm) | targets' (mm) | final loss |\n|---|---|---|---|---|---|---|---|\n",
     );
@@ -410,8 +492,8 @@ pub fn ablate(
         }
     }
     let w = |p: &Path, t: &str| geometry::io::write_atomic(p, t.as_bytes());
-    w(&run.join("ablation.md"), &md)?;
-    w(&run.join("ablation.csv"), &csv)?;
+    w(&dir.join("ablation.md"), &md)?;
+    w(&dir.join("ablation.csv"), &csv)?;
     let labels: Vec<String> = windows.iter().map(|l| l.to_string()).collect();
     let names = ["clothing error (mm)", "unposed jitter (mm)", "posed jitter (mm)", "targets' unposed jitter (mm)"];
     let series: Vec<(&str, Vec<f64>)> =
@@ -424,9 +506,9 @@ pub fn ablate(
         &series,
         Some(&errors),
         "mm",
-        &run.join("ablation.png"),
+        &dir.join("ablation.png"),
     )?;
-    Ok(out)
+    Ok(())
 }
 
 #[cfg(test)]

@@ -266,7 +266,8 @@ fn the_tiny_pipeline_runs_end_to_end() {
     if let Some(mp4) = &a.mp4 {
         assert_eq!(&std::fs::read(mp4).unwrap()[4..8], b"ftyp", "not an MP4");
     }
-    let rows = train::tcn::ablate(&run, &[1, 3], 2, Some(2), &device, &|_, _| {}).unwrap();
+    let opts = |shard| train::tcn::AblationOptions { windows: vec![1, 3], seeds: 2, iterations: Some(2), shard };
+    let rows = train::tcn::ablate(&run, &run, &opts(None), &device, &|_, _| {}).unwrap().rows;
     assert_eq!(rows.len(), 4);
     // Two seeds of one window: other initialisations, other losses; their models kept apart.
     assert_ne!(rows[2].final_loss, rows[3].final_loss);
@@ -276,6 +277,21 @@ fn the_tiny_pipeline_runs_end_to_end() {
     assert!(md.contains("| 1 |") && md.contains("| 3 |") && md.contains(" ± "), "{md}");
     assert_eq!(std::fs::read_to_string(run.join("ablation.csv")).unwrap().lines().count(), 5);
     assert!(run.join("ablation.csv").is_file() && run.join("ablation.png").is_file());
+    // Three shards of the 4 (window, seed) pairs, merged: the same tables, byte for byte.
+    let parts: Vec<std::path::PathBuf> = (1..=3).map(|i| dir.path().join(format!("ablation_{i}"))).collect();
+    for (i, p) in parts.iter().enumerate() {
+        let shard = data::shard::Shard { index: i + 1, count: 3 };
+        let a = train::tcn::ablate(&run, p, &opts(Some(shard)), &device, &|_, _| {}).unwrap();
+        assert_eq!(a.rows.len(), shard.block(4).len());
+        assert!(!p.join("ablation.md").exists());
+    }
+    let merged = dir.path().join("ablation_merged");
+    train::tcn::merge_ablation(&parts, &merged).unwrap();
+    for name in ["ablation.md", "ablation.csv", "ablation.png"] {
+        assert!(std::fs::read(merged.join(name)).unwrap() == std::fs::read(run.join(name)).unwrap(), "{name} differs");
+    }
+    let e = train::tcn::merge_ablation(&parts[..2], &dir.path().join("ablation_bad")).unwrap_err().to_string();
+    assert!(e.contains("the shards hold 2 of the task's 4"), "{e}");
 }
 
 /// The Burn `Dataset` / `Batcher` over the UV dataset (`train::batcher`; `data` knows no Burn).
