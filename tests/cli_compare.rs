@@ -109,6 +109,22 @@ fn the_single_layer_baseline_trains_and_compare_scores_both_against_the_truth() 
     let md = std::fs::read_to_string(out.join("compare.md")).unwrap();
     assert!(md.contains("| two-layer (L = 3) | single-layer (L = 3) | ground truth |"), "{md}");
 
+    // One run per shard, given to merge in reverse: the unsplit tables, byte for byte.
+    let shard = |i: usize| {
+        let o = d.join(format!("cmp_{i}"));
+        let shard = format!("{i}/2");
+        ok(bin()
+            .args(["compare", "--runs", &runs[0], &runs[1], "--capture", &s(&cap), "--out", &s(&o)])
+            .args(["--shard", &shard, "--quiet"]));
+        s(&o)
+    };
+    let parts = [shard(2), shard(1)];
+    let merged = d.join("cmp_merged");
+    ok(bin().args(["merge", "--parts", &parts[0], &parts[1], "--out", &s(&merged), "--quiet"]));
+    for f in ["compare.md", "compare.json", "compare.png"] {
+        assert!(std::fs::read(merged.join(f)).unwrap() == std::fs::read(out.join(f)).unwrap(), "{f} differs");
+    }
+
     // A capture without ground truth is refused with the folder named.
     let no_gt = bin()
         .args(["compare", "--runs", &runs[0], &runs[1], "--capture", &s(&d.join("ds2")), "--out", &s(&out)])

@@ -186,16 +186,46 @@ pub struct CompareArgs {
     /// Write into --out even when it holds files that are not an earlier output of this command.
     #[arg(long)]
     pub force: bool,
+    /// Score shard I of N: a contiguous block of the runs (seeds of each kind), into --out's
+    /// compare.json; `twolayer merge` makes the tables from the shards. Without it, a Slurm,
+    /// Kubernetes or AWS Batch array task takes the shard of its index (docs/scale.md).
+    #[arg(long)]
+    pub shard: Option<data::shard::Shard>,
 }
 
 pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
+    let shard = super::shard::resolve("compare", a.shard)?;
+    let out = match (&a.out, shard) {
+        (Some(o), _) => o.clone(),
+        (None, None) => a.runs[0].join("compare"),
+        (None, Some(s)) => anyhow::bail!("compare --shard {s}: give each shard its own --out folder"),
+    };
+    let task = shard.map(|s| {
+        serde_json::json!({"command": "compare", "shard": s.to_string(), "runs": a.runs, "capture": a.capture,
+            "window": a.window})
+    });
+    if let Some(t) = &task
+        && super::shard::done("compare", &out, t)
+    {
+        return super::report(&serde_json::json!({"shard": shard, "out": out, "skipped": true}));
+    }
     let device = super::device()?;
-    let out = a.out.clone().unwrap_or_else(|| a.runs[0].join("compare"));
     let inputs: Vec<&std::path::Path> = a.runs.iter().map(PathBuf::as_path).chain([a.capture.as_path()]).collect();
     data::staging::claim_folder(&data::staging::OutputPath::new(&out, a.force), "compare", &inputs)?;
-    let c = train::compare::compare(&a.runs, &a.capture, a.window, &out, &device)?;
-    crate::say!("{}", train::compare::markdown(&c));
-    crate::say!("→ {} (compare.md, compare.json, compare.png)", out.display());
+    let c = train::compare::compare(&a.runs, &a.capture, a.window, shard, &out, &device)?;
+    if let Some(t) = &task {
+        super::shard::finish(&out, t)?;
+        crate::say!(
+            "shard {}: {} of {} runs scored → {} (compare.json; merge the shards)",
+            t["shard"],
+            c.runs.len(),
+            c.total_runs,
+            out.display()
+        );
+    } else {
+        crate::say!("{}", train::compare::markdown(&c));
+        crate::say!("→ {} (compare.md, compare.json, compare.png)", out.display());
+    }
     super::report(&c)?;
     Ok(())
 }

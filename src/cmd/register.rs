@@ -1,7 +1,7 @@
 use data::capture::Capture;
 use data::frames::FrameRange;
-use data::staging::OutputPath;
 use data::shard::Shard;
+use data::staging::OutputPath;
 use register::shared::shard_frames;
 use register::{RegisterConfig, RegistrationReport, SharedTemplates, WholeBody, register, shape_space};
 use std::path::{Path, PathBuf};
@@ -98,11 +98,11 @@ pub fn run(a: RegisterArgs) -> anyhow::Result<()> {
 #[derive(clap::Args)]
 pub struct MergeArgs {
     /// Output folder: one registered sequence, the parts' frames in capture order (or one render
-    /// folder, or the ablation's tables).
+    /// folder, or the ablation's or comparison's tables).
     #[arg(long)]
     pub out: PathBuf,
     /// Registration folders of parts of one capture sharing their templates, or the shards of
-    /// `align`, `render` or `ablate-window`.
+    /// `align`, `render`, `ablate-window` or `compare`.
     #[arg(long, required = true, num_args = 1..)]
     pub parts: Vec<PathBuf>,
     /// Replace --out even when it holds files that are not an earlier merge.
@@ -111,8 +111,8 @@ pub struct MergeArgs {
 }
 
 pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
-    // Render and ablation shards by their stamp; registrations, alignments and earlier merges
-    // otherwise.
+    // Render, ablation and comparison shards by their stamp; registrations, alignments and
+    // earlier merges otherwise.
     if a.parts.first().and_then(|p| data::staging::stamp_of(p)).as_deref() == Some("render") {
         let r = ::train::render::merge(&a.parts, OutputPath::new(&a.out, a.force))?;
         super::render::print_scores(&r);
@@ -122,8 +122,19 @@ pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
     if a.parts.first().and_then(|p| data::staging::stamp_of(p)).as_deref() == Some("ablate-window") {
         let ab = ::train::tcn::merge_ablation(&a.parts, OutputPath::new(&a.out, a.force))?;
         crate::say!("{}", std::fs::read_to_string(a.out.join("ablation.md"))?);
-        crate::say!("merged {} ablation shards ({} temporal CNNs) into {}", a.parts.len(), ab.rows.len(), a.out.display());
+        crate::say!(
+            "merged {} ablation shards ({} temporal CNNs) into {}",
+            a.parts.len(),
+            ab.rows.len(),
+            a.out.display()
+        );
         return super::report(&ab);
+    }
+    if a.parts.first().and_then(|p| data::staging::stamp_of(p)).as_deref() == Some("compare") {
+        let c = ::train::compare::merge_comparison(&a.parts, OutputPath::new(&a.out, a.force))?;
+        crate::say!("{}", ::train::compare::markdown(&c));
+        crate::say!("merged {} comparison shards ({} runs) into {}", a.parts.len(), c.runs.len(), a.out.display());
+        return super::report(&c);
     }
     let n = register::merge(&a.parts, OutputPath::new(&a.out, a.force))?;
     crate::say!("merged {} parts ({n} frames) into {}", a.parts.len(), a.out.display());

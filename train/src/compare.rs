@@ -16,7 +16,9 @@
 //! * **images**: each avatar rendered into every camera of the capture ([`crate::views`], the
 //!   renderer's default depth falloff), PSNR and SSIM against the photos in the subject mask.
 //!
-//! Writes `OUT/compare.{md,json,png}`.
+//! Writes `OUT/compare.{md,json,png}`. Shard I of N (`twolayer compare --shard`: several seeds'
+//! runs of each kind) scores a contiguous block of the runs into `OUT/compare.json`;
+//! [`merge_comparison`] joins the shards into the tables the unsplit command writes.
 
 use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
 use crate::eval::Stat;
@@ -36,16 +38,17 @@ use geometry::mesh::TriMesh;
 use geometry::skeleton::forward_kinematics;
 use geometry::spatial::TriangleBvh;
 use models::render::{Rendered, RendererConfig};
-use serde::Serialize;
+use data::shard::Shard;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// One run's scores on the held-out frames.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct RunScores {
     pub run: PathBuf,
     /// "two-layer" or "single-layer".
-    pub kind: &'static str,
+    pub kind: String,
     /// The temporal CNN's window L.
     pub window: usize,
     /// Clothing-region vertices → the true garment surface (mm).
@@ -61,7 +64,7 @@ pub struct RunScores {
     pub views: usize,
 }
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Comparison {
     /// The held-out capture frames.
     pub frames: Vec<usize>,
@@ -69,6 +72,11 @@ pub struct Comparison {
     /// The true garment's jitter over the same frames, posed and unposed.
     pub ground_truth_jitter_mm: f64,
     pub ground_truth_unposed_jitter_mm: f64,
+    /// The shard scored (none: every run) and the runs of the whole command.
+    #[serde(default)]
+    pub shard: Option<Shard>,
+    #[serde(default)]
+    pub total_runs: usize,
 }
 
 /// The held-out clothing region of a run, posed and unposed per frame, and the inner layer there.
@@ -190,14 +198,24 @@ fn distances(frames: &[Vec<Vec3>], truth: &[TriangleBvh]) -> Stat {
 }
 
 /// Scores `runs` (two-layer or single-layer, in any order) on their held-out frames against
-/// `CAPTURE/gt`; writes `out/compare.{md,json,png}`.
+/// `CAPTURE/gt`, or with `shard` only its contiguous block of them; writes
+/// `out/compare.json`, and without a shard `out/compare.{md,png}` ([`write_comparison`]).
 pub fn compare(
     runs: &[PathBuf],
     capture: &Path,
     window: Option<usize>,
+    shard: Option<Shard>,
     out: &Path,
     device: &Device,
 ) -> Result<Comparison, TrainError> {
+    let total_runs = runs.len();
+    let runs = match shard {
+        Some(s) if s.count > runs.len() => {
+            return Err(TrainError::value("--shard", format!("{s}: {} shards for {} runs", s.count, runs.len())));
+        }
+        Some(s) => &runs[s.block(runs.len())],
+        None => runs,
+    };
     let gt_dir = capture.join("gt");
     if !gt_dir.join("registration.json").is_file() {
         return Err(TrainError::invalid(
@@ -249,7 +267,7 @@ pub fn compare(
         .zip(&predicted)
         .map(|(run, p)| RunScores {
             run: run.clone(),
-            kind: p.kind,
+            kind: p.kind.to_string(),
             window: p.window,
             clothing_error_mm: distances(&p.clothing, &garment),
             body_under_clothing_mm: distances(&p.body, &body),
@@ -265,10 +283,63 @@ pub fn compare(
         runs: scores,
         ground_truth_jitter_mm: jitter(&flat(&truth_posed)),
         ground_truth_unposed_jitter_mm: jitter(&flat(&truth_unposed)),
+        shard,
+        total_runs,
     };
-    std::fs::create_dir_all(out).map_err(|e| TrainError::io(&out, e))?;
+    std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
     crate::write_json(&out.join("compare.json"), &c)?;
-    geometry::io::write_atomic(&out.join("compare.md"), markdown(&c).as_bytes())?;
+    if shard.is_none() {
+        write_comparison(&c, out)?;
+    }
+    Ok(c)
+}
+
+/// Joins the output folders of `compare --shard` (every shard of one task once,
+/// `data::shard::check_shards`) into `out`: what the unsplit command writes.
+pub fn merge_comparison(parts: &[PathBuf], out: impl Into<data::staging::OutputPath>) -> Result<Comparison, TrainError> {
+    let out = out.into();
+    let inputs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
+    data::staging::check_replaceable(&out, "merge", &inputs)?;
+    data::shard::check_shards(parts)?;
+    let mut shards = Vec::new();
+    for p in parts {
+        let path = p.join("compare.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
+        let c: Comparison = serde_json::from_str(&text).map_err(|e| TrainError::invalid(&path, e.to_string()))?;
+        let shard = c.shard.ok_or_else(|| TrainError::invalid(&path, "not the comparison of a shard (no shard)"))?;
+        shards.push((shard.index, p, c));
+    }
+    shards.sort_by_key(|(i, _, _)| *i);
+    let Some((_, first_dir, first)) = shards.first() else {
+        return Err(TrainError::invalid(&out.path, "nothing to merge: no comparison folder given"));
+    };
+    for (_, dir, c) in &shards {
+        if c.frames != first.frames {
+            return Err(TrainError::invalid(
+                dir,
+                format!("its held-out frames differ from {}'s", first_dir.display()),
+            ));
+        }
+    }
+    let runs: Vec<RunScores> = shards.iter().flat_map(|(_, _, c)| c.runs.clone()).collect();
+    if runs.len() != first.total_runs {
+        return Err(TrainError::invalid(
+            first_dir,
+            format!("the shards hold {} of the task's {} runs", runs.len(), first.total_runs),
+        ));
+    }
+    let c = Comparison { runs, shard: None, ..first.clone() };
+    data::staging::write_folder(&out, "merge", &inputs, |dir| {
+        crate::write_json(&dir.join("compare.json"), &c)
+            .and_then(|()| write_comparison(&c, dir))
+            .map_err(|e| data::error::DataError::invalid(dir, e.to_string()))
+    })?;
+    Ok(c)
+}
+
+/// `out/compare.md` (the table) and `out/compare.png` (bars).
+pub fn write_comparison(c: &Comparison, out: &Path) -> Result<(), TrainError> {
+    geometry::io::write_atomic(&out.join("compare.md"), markdown(c).as_bytes())?;
     let names = ["clothing error", "body under clothing", "posed jitter", "unposed jitter"];
     let series: Vec<(String, Vec<f64>)> = c
         .runs
@@ -293,7 +364,7 @@ pub fn compare(
         "mm",
         &out.join("compare.png"),
     )?;
-    Ok(c)
+    Ok(())
 }
 
 /// The comparison as a Markdown table, one column per run.
