@@ -180,6 +180,17 @@ fn the_pipeline_runs_as_slurm_array_jobs_and_merges_into_the_unsplit_outputs() {
         .args(["align", "--run", &s(&work.join("run")), "--capture", &s(&cap), "--out", &s(&aligned), "--quiet"])
         .args(align_args));
     assert_same(&work.join("align.merged"), &aligned);
+    // …and its align.json the unsplit one's but for the timings.
+    let untimed = |dir: &Path| {
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("align.json")).unwrap()).unwrap();
+        v.as_object_mut().unwrap().remove("seconds");
+        v["chunks"].as_array_mut().unwrap().iter_mut().for_each(|c| {
+            c.as_object_mut().unwrap().remove("seconds");
+        });
+        v
+    };
+    assert_eq!(untimed(&work.join("align.merged")), untimed(&aligned));
     assert!(work.join("run-aligned/metrics.csv").is_file());
 
     // A task rerun on its complete output is skipped; a merge missing a shard is refused.

@@ -30,7 +30,7 @@ pub mod tracking;
 pub use config::{RegisterConfig, WholeBody};
 pub use pipeline::*;
 pub use report::{RegistrationReport, Stat};
-pub use shared::{SharedTemplates, merge};
+pub use shared::{SharedTemplates, merge, merge_with};
 
 /// Median of the values (the mean of the middle two for an even count).
 ///

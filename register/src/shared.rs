@@ -208,13 +208,26 @@ pub struct MergedPart {
 /// in `out`, parts ordered by their first capture frame: frames, poses, tracked surfaces and
 /// labels; the templates once. Returns the frame count.
 pub fn merge(parts: &[PathBuf], out: impl Into<OutputPath>) -> Result<usize> {
+    merge_with(parts, out, |_| Ok(()))
+}
+
+/// [`merge`], with `extra` writing more files into the merged folder before it is put in place.
+pub fn merge_with(
+    parts: &[PathBuf],
+    out: impl Into<OutputPath>,
+    extra: impl FnOnce(&Path) -> Result<()>,
+) -> Result<usize> {
     let out = out.into();
     let Some(first_dir) = parts.first() else {
         return Err(DataError::invalid(&out.path, "nothing to merge: no registration given"));
     };
     let inputs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
     // Whole or not at all, never over a folder that is not an earlier merge.
-    data::staging::write_folder(&out, "merge", &inputs, |dir| merge_into(parts, first_dir, dir))
+    data::staging::write_folder(&out, "merge", &inputs, |dir| {
+        let n = merge_into(parts, first_dir, dir)?;
+        extra(dir)?;
+        Ok(n)
+    })
 }
 
 fn merge_into(parts: &[PathBuf], first_dir: &Path, out: &Path) -> Result<usize> {

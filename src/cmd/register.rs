@@ -136,6 +136,17 @@ pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
         crate::say!("merged {} comparison shards ({} runs) into {}", a.parts.len(), c.runs.len(), a.out.display());
         return super::report(&c);
     }
+    // Alignment shards: the sequence, and the align.json of the unsplit alignment.
+    if a.parts.first().and_then(|p| data::staging::stamp_of(p)).as_deref() == Some("align") {
+        let r = ::train::align::merged_report(&a.parts, super::backend())?;
+        let text = serde_json::to_string_pretty(&r)?;
+        let n = register::merge_with(&a.parts, OutputPath::new(&a.out, a.force), |dir| {
+            Ok(geometry::io::write_atomic(&dir.join("align.json"), text.as_bytes())?)
+        })?;
+        super::inverse::print_drift(&r.before, &r.after);
+        crate::say!("merged {} alignment shards ({n} frames) into {}", a.parts.len(), a.out.display());
+        return super::report(&r);
+    }
     let n = register::merge(&a.parts, OutputPath::new(&a.out, a.force))?;
     crate::say!("merged {} parts ({n} frames) into {}", a.parts.len(), a.out.display());
     super::report(&serde_json::json!({"parts": a.parts, "frames": n, "out": a.out}))?;

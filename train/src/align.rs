@@ -346,6 +346,83 @@ pub fn align(
     Ok(report)
 }
 
+/// The `align.json` of the alignment that the shards `parts` (every shard of one task once,
+/// `data::shard::check_shards`) make together: their chunks in order, and the clothing drift
+/// before and after over all their frames, scored as the unsplit `align` scores it (the
+/// registered clothing of each chunk posed like the fit's, the aligned clothing from the
+/// shards' frames). `seconds` is the shards' sum. The sequence itself is joined by
+/// `register::merge` (`twolayer merge` writes both).
+pub fn merged_report(parts: &[PathBuf], backend: Backend) -> Result<AlignReport, TrainError> {
+    data::shard::check_shards(parts)?;
+    let mut shards = Vec::new();
+    for p in parts {
+        let path = p.join("align.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
+        let r: AlignReport = serde_json::from_str(&text).map_err(|e| TrainError::invalid(&path, e.to_string()))?;
+        let seq = RegisteredSequence::open(p)?;
+        shards.push((r, seq));
+    }
+    shards.sort_by_key(|(r, _)| r.chunks.first().map_or(usize::MAX, |c| c.index));
+    let Some((first, _)) = shards.first() else {
+        return Err(TrainError::invalid(Path::new("."), "nothing to merge: no alignment given"));
+    };
+    let chunks: Vec<ChunkReport> = shards.iter().flat_map(|(r, _)| r.chunks.clone()).collect();
+    if chunks.iter().map(|c| c.index).ne(0..first.total_chunks) {
+        return Err(TrainError::invalid(
+            &parts[0],
+            format!(
+                "the shards hold chunks {:?} of the task's {}",
+                chunks.iter().map(|c| c.index).collect::<Vec<_>>(),
+                first.total_chunks
+            ),
+        ));
+    }
+    let decode = backend.device().map_err(TrainError::Device)?;
+    let (cfg, _, ds, _) = load_trained(&first.run, &decode)?;
+    let reg = ds.registration.clone();
+    let ds = Arc::new(ds);
+    let set = TwoLayerDataset::new(ds.clone(), Split::All);
+    let ctx = AvatarContext::new(&cfg, &ds, &decode)?;
+    let (mut before, mut after) = (Vec::new(), Vec::new());
+    let mut aligned = shards.iter().flat_map(|(_, seq)| (0..seq.num_frames()).map(move |i| seq.garment_vertices(i)));
+    for c in &chunks {
+        let registered = registered_clothing(&ctx, &set, &c.frames, &decode)?;
+        for (&f, v) in c.frames.iter().zip(registered) {
+            let cf = reg.capture_frames.get(f).copied().unwrap_or(f);
+            let a = aligned.next().ok_or_else(|| TrainError::invalid(&parts[0], "fewer frames than chunks"))??;
+            before.push((cf, v));
+            after.push((cf, a));
+        }
+    }
+    let reference = DriftReference::open(&first.capture)?;
+    let score = |frames: &[(usize, Vec<Vec3>)]| -> Result<Option<ClothingDrift>, TrainError> {
+        Ok(match &reference {
+            Some(r) => Some(r.score(&reg.garment_to_body, frames)?),
+            None => None,
+        })
+    };
+    Ok(AlignReport {
+        shard: None,
+        before: score(&before)?,
+        after: score(&after)?,
+        seconds: shards.iter().map(|(r, _)| r.seconds).sum(),
+        chunks,
+        ..first.clone()
+    })
+}
+
+/// Per frame of `frames` (batched as [`layers`] batches them): the posed registered clothing.
+fn registered_clothing(
+    ctx: &AvatarContext,
+    set: &TwoLayerDataset,
+    frames: &[usize],
+    device: &burn::tensor::Device,
+) -> Result<Vec<Vec<Vec3>>, TrainError> {
+    let batch = frame_batch(ctx, set, frames, device)?;
+    let targets = ctx.targets(&batch);
+    Ok(host_vertices(&ctx.geometry[1].lbs.forward(targets[1].vertices.clone(), batch.joint_transforms.clone())))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

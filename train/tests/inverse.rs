@@ -127,6 +127,19 @@ fn alignment_shards_merged_equal_the_unsharded_run() {
     parts.reverse();
     let merged = dir.join("aligned_merged");
     assert_eq!(register::merge(&parts, &merged).unwrap(), 6);
+    // The shards' report is the unsplit one but for its timings: chunks, drift before and after.
+    let report = train::align::merged_report(&parts, train::backend::Backend::Flex).unwrap();
+    let untimed = |r: &train::align::AlignReport| {
+        let mut v = serde_json::to_value(r).unwrap();
+        v.as_object_mut().unwrap().remove("seconds");
+        v["chunks"].as_array_mut().unwrap().iter_mut().for_each(|c| {
+            c.as_object_mut().unwrap().remove("seconds");
+        });
+        v
+    };
+    assert_eq!(untimed(&report), untimed(&whole));
+    let e = train::align::merged_report(&parts[..1], train::backend::Backend::Flex).unwrap_err().to_string();
+    assert!(e.contains("the shards hold chunks [1, 2] of the task's 3"), "{e}");
     let a = data::registered::RegisteredSequence::open(&dir.join("aligned")).unwrap();
     let m = data::registered::RegisteredSequence::open(&merged).unwrap();
     assert_eq!(a.capture_frames, m.capture_frames);
