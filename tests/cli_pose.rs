@@ -233,6 +233,31 @@ fn register_names_a_bad_shard_or_a_shard_without_templates() {
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&r.stderr);
-    assert!(r.status.code() == Some(1) && err.contains("JOB_COMPLETION_INDEX=3") && err.contains("outside 3 shards"), "{err}");
+    assert!(
+        r.status.code() == Some(1) && err.contains("JOB_COMPLETION_INDEX=3") && err.contains("outside 3 shards"),
+        "{err}"
+    );
     assert!(!dir.path().join("out").exists());
+}
+
+/// Two tasks given one output folder: while one holds it, another `align` or `render` is refused
+/// by the folder's lock, naming the holder, before any work.
+#[test]
+fn a_second_task_on_the_same_output_folder_is_refused_by_its_lock() {
+    let dir = tempfile::tempdir().unwrap();
+    let (d, out) = (dir.path().to_str().unwrap(), dir.path().join("out"));
+    let held = data::lock::FolderLock::acquire(&data::lock::beside(&out), &out).unwrap();
+    let o = out.to_str().unwrap();
+    for args in [["align", "--run", d, "--capture", d, "--out", o], ["render", "--run", d, "--capture", d, "--out", o]]
+    {
+        let r = twolayer(&[&args[..], &["--shard", "1/2"]].concat());
+        let err = String::from_utf8_lossy(&r.stderr);
+        let pid = std::process::id().to_string();
+        assert!(
+            r.status.code() == Some(1) && err.contains("in use by process") && err.contains(&pid),
+            "{args:?}: {err}"
+        );
+    }
+    drop(held);
+    assert!(!out.exists());
 }

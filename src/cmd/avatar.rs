@@ -125,6 +125,7 @@ pub fn ablate(a: AblateArgs) -> anyhow::Result<()> {
     };
     let opts =
         train::tcn::AblationOptions { windows: a.windows.clone(), seeds: a.seeds, iterations: a.iterations, shard };
+    let _lock = shard.map(|_| super::shard::lock(&out)).transpose()?;
     let task = shard.map(|s| {
         serde_json::json!({"command": "ablate-window", "shard": s.to_string(), "run": a.run,
             "windows": a.windows, "seeds": a.seeds, "iterations": a.iterations})
@@ -200,6 +201,7 @@ pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
         (None, None) => a.runs[0].join("compare"),
         (None, Some(s)) => anyhow::bail!("compare --shard {s}: give each shard its own --out folder"),
     };
+    let _lock = super::shard::lock(&out)?;
     let task = shard.map(|s| {
         serde_json::json!({"command": "compare", "shard": s.to_string(), "runs": a.runs, "capture": a.capture,
             "window": a.window})

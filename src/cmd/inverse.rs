@@ -125,6 +125,7 @@ pub(super) fn print_drift(before: &Option<ClothingDrift>, after: &Option<Clothin
 
 pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
     let shard = super::shard::resolve("align", a.shard)?;
+    let _lock = super::shard::lock(&a.out)?;
     let task = shard.map(|s| {
         serde_json::json!({
             "command": "align",

@@ -61,6 +61,7 @@ pub struct RenderArgs {
 
 pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
     let shard = super::shard::resolve("render", a.shard)?;
+    let _lock = super::shard::lock(&a.out)?;
     let task = shard.map(|s| {
         serde_json::json!({
             "command": "render", "shard": s.to_string(), "run": a.run, "capture": a.capture,

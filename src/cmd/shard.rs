@@ -2,7 +2,8 @@
 //! `data::shard`): its shard said on stderr, skipped when its output folder already holds the
 //! complete output of the same task, recorded in that folder (`shard.json`) once it is complete.
 //! The record is written after the folder is renamed into place, so a task killed between the
-//! two does its work again; a task killed before left only `OUT.partial` and starts afresh.
+//! two does its work again; a task killed before left only `OUT.partial` and starts afresh. Two
+//! tasks given one output folder: the second is refused by its lock ([`lock`]).
 
 use data::shard::Shard;
 use serde_json::Value;
@@ -29,4 +30,10 @@ pub fn done(command: &str, out: &Path, task: &Value) -> bool {
 /// Records `task` in its completed output folder `out`.
 pub fn finish(out: &Path, task: &Value) -> anyhow::Result<()> {
     Ok(data::shard::record(out, task)?)
+}
+
+/// The lock of the output folder `out` (`OUT.lock`, `data::lock`), held while a command writes
+/// it: a second command given the same folder is refused, naming the holder.
+pub fn lock(out: &Path) -> anyhow::Result<data::lock::FolderLock> {
+    Ok(data::lock::FolderLock::acquire(&data::lock::beside(out), out)?)
 }
