@@ -353,19 +353,11 @@ pub fn align(
 /// shards' frames). `seconds` is the shards' sum. The sequence itself is joined by
 /// `register::merge` (`twolayer merge` writes both).
 pub fn merged_report(parts: &[PathBuf], backend: Backend) -> Result<AlignReport, TrainError> {
-    data::shard::check_shards(parts)?;
-    let mut shards = Vec::new();
-    for p in parts {
-        let path = p.join("align.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
-        let r: AlignReport = serde_json::from_str(&text).map_err(|e| TrainError::invalid(&path, e.to_string()))?;
-        let seq = RegisteredSequence::open(p)?;
-        shards.push((r, seq));
-    }
-    shards.sort_by_key(|(r, _)| r.chunks.first().map_or(usize::MAX, |c| c.index));
-    let Some((first, _)) = shards.first() else {
-        return Err(TrainError::invalid(Path::new("."), "nothing to merge: no alignment given"));
-    };
+    let shards = crate::shards::read_shards(parts, "align.json", |r: &AlignReport| r.shard)?
+        .into_iter()
+        .map(|(p, r)| Ok((r, RegisteredSequence::open(p)?)))
+        .collect::<Result<Vec<_>, TrainError>>()?;
+    let (first, _) = &shards[0];
     let chunks: Vec<ChunkReport> = shards.iter().flat_map(|(r, _)| r.chunks.clone()).collect();
     if chunks.iter().map(|c| c.index).ne(0..first.total_chunks) {
         return Err(TrainError::invalid(

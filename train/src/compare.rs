@@ -32,13 +32,13 @@ use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor};
 use data::capture::Capture;
 use data::registered::RegisteredSequence;
+use data::shard::Shard;
 use geometry::Vec3;
 use geometry::lbs::{inverse_lbs, skinning_transforms};
 use geometry::mesh::TriMesh;
 use geometry::skeleton::forward_kinematics;
 use geometry::spatial::TriangleBvh;
 use models::render::{Rendered, RendererConfig};
-use data::shard::Shard;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -296,32 +296,21 @@ pub fn compare(
 
 /// Joins the output folders of `compare --shard` (every shard of one task once,
 /// `data::shard::check_shards`) into `out`: what the unsplit command writes.
-pub fn merge_comparison(parts: &[PathBuf], out: impl Into<data::staging::OutputPath>) -> Result<Comparison, TrainError> {
+pub fn merge_comparison(
+    parts: &[PathBuf],
+    out: impl Into<data::staging::OutputPath>,
+) -> Result<Comparison, TrainError> {
     let out = out.into();
     let inputs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
     data::staging::check_replaceable(&out, "merge", &inputs)?;
-    data::shard::check_shards(parts)?;
-    let mut shards = Vec::new();
-    for p in parts {
-        let path = p.join("compare.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
-        let c: Comparison = serde_json::from_str(&text).map_err(|e| TrainError::invalid(&path, e.to_string()))?;
-        let shard = c.shard.ok_or_else(|| TrainError::invalid(&path, "not the comparison of a shard (no shard)"))?;
-        shards.push((shard.index, p, c));
-    }
-    shards.sort_by_key(|(i, _, _)| *i);
-    let Some((_, first_dir, first)) = shards.first() else {
-        return Err(TrainError::invalid(&out.path, "nothing to merge: no comparison folder given"));
-    };
-    for (_, dir, c) in &shards {
+    let shards = crate::shards::read_shards(parts, "compare.json", |c: &Comparison| c.shard)?;
+    let (first_dir, first) = &shards[0];
+    for (dir, c) in &shards {
         if c.frames != first.frames {
-            return Err(TrainError::invalid(
-                dir,
-                format!("its held-out frames differ from {}'s", first_dir.display()),
-            ));
+            return Err(TrainError::invalid(dir, format!("its held-out frames differ from {}'s", first_dir.display())));
         }
     }
-    let runs: Vec<RunScores> = shards.iter().flat_map(|(_, _, c)| c.runs.clone()).collect();
+    let runs: Vec<RunScores> = shards.iter().flat_map(|(_, c)| c.runs.clone()).collect();
     if runs.len() != first.total_runs {
         return Err(TrainError::invalid(
             first_dir,

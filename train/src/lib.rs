@@ -24,6 +24,7 @@ pub mod metrics;
 pub mod optimise;
 pub mod plot;
 pub mod render;
+mod shards;
 pub mod single_layer;
 pub mod tcn;
 pub mod trainer;

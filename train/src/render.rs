@@ -35,11 +35,11 @@ use data::capture::Capture;
 use data::dataset::UvDataset;
 use data::frames::FrameRange;
 use data::image::Image8;
+use data::shard::Shard;
 use data::staging::{OutputPath, Staged};
 use geometry::camera::Camera;
 use models::render::{Rendered, RendererConfig};
 use rayon::prelude::*;
-use data::shard::Shard;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -451,24 +451,12 @@ pub fn merge(parts: &[PathBuf], out: impl Into<OutputPath>) -> Result<RenderRepo
     let out = out.into();
     let inputs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
     data::staging::check_replaceable(&out, "merge", &inputs)?;
-    data::shard::check_shards(parts)?;
-    let mut reports = Vec::new();
-    for p in parts {
-        let path = p.join("report.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
-        let r: RenderReport = serde_json::from_str(&text).map_err(|e| TrainError::invalid(&path, e.to_string()))?;
-        let shard = r.shard.ok_or_else(|| TrainError::invalid(&path, "not the report of a shard (no shard)"))?;
-        reports.push((shard.index, p, r));
-    }
-    if reports.is_empty() {
-        return Err(TrainError::invalid(&out.path, "nothing to merge: no render folder given"));
-    }
-    reports.sort_by_key(|(i, _, _)| *i);
-    let (_, _, first) = &reports[0];
-    let views: Vec<ViewScores> = reports.iter().flat_map(|(_, _, r)| r.views.clone()).collect();
+    let reports = crate::shards::read_shards(parts, "report.json", |r: &RenderReport| r.shard)?;
+    let (first_dir, first) = &reports[0];
+    let views: Vec<ViewScores> = reports.iter().flat_map(|(_, r)| r.views.clone()).collect();
     if views.len() != first.total_views {
         return Err(TrainError::invalid(
-            reports[0].1,
+            first_dir,
             format!("the shards hold {} views of the task's {}", views.len(), first.total_views),
         ));
     }
@@ -478,11 +466,11 @@ pub fn merge(parts: &[PathBuf], out: impl Into<OutputPath>) -> Result<RenderRepo
         held_out,
         shard: None,
         views,
-        seconds: reports.iter().map(|(_, _, r)| r.seconds).sum(),
+        seconds: reports.iter().map(|(_, r)| r.seconds).sum(),
         ..first.clone()
     };
     data::staging::write_folder(&out, "merge", &inputs, |dir| {
-        for (_, part, _) in &reports {
+        for (part, _) in &reports {
             for e in std::fs::read_dir(part).map_err(|e| data::error::DataError::io(part, e))? {
                 let path = e.map_err(|e| data::error::DataError::io(part, e))?.path();
                 if path.extension().is_some_and(|x| x == "png") {

@@ -16,11 +16,11 @@ use burn::data::dataset::Dataset;
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
+use data::shard::Shard;
 use models::avatar::TwoLayerAvatar;
 use models::rng::derive_seed;
 use models::single_layer::SingleLayerAvatar;
 use models::tcn::TemporalCnn;
-use data::shard::Shard;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -393,7 +393,10 @@ pub fn ablate(
         opts.windows.iter().flat_map(|&l| (0..opts.seeds as u64).map(move |seed| (l, seed))).collect();
     let mine = match opts.shard {
         Some(s) if s.count > pairs.len() => {
-            return Err(TrainError::value("--shard", format!("{s}: {} shards for {} (window, seed) pairs", s.count, pairs.len())));
+            return Err(TrainError::value(
+                "--shard",
+                format!("{s}: {} shards for {} (window, seed) pairs", s.count, pairs.len()),
+            ));
         }
         Some(s) => s.block(pairs.len()),
         None => 0..pairs.len(),
@@ -419,19 +422,8 @@ pub fn merge_ablation(parts: &[PathBuf], out: impl Into<data::staging::OutputPat
     let out = out.into();
     let inputs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
     data::staging::check_replaceable(&out, "merge", &inputs)?;
-    data::shard::check_shards(parts)?;
-    let mut shards = Vec::new();
-    for p in parts {
-        let path = p.join("ablation.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))?;
-        let a: Ablation = serde_json::from_str(&text).map_err(|e| TrainError::invalid(&path, e.to_string()))?;
-        let shard = a.shard.ok_or_else(|| TrainError::invalid(&path, "not the record of a shard (no shard)"))?;
-        shards.push((shard.index, a));
-    }
-    shards.sort_by_key(|(i, _)| *i);
-    let Some((_, first)) = shards.first() else {
-        return Err(TrainError::invalid(&out.path, "nothing to merge: no ablation folder given"));
-    };
+    let shards = crate::shards::read_shards(parts, "ablation.json", |a: &Ablation| a.shard)?;
+    let (_, first) = &shards[0];
     let rows: Vec<TcnSummary> = shards.iter().flat_map(|(_, a)| a.rows.clone()).collect();
     let expected = first.windows.len() * first.seeds;
     if rows.len() != expected {
