@@ -33,7 +33,7 @@ enum Command {
     Synth(cmd::synth::SynthArgs),
     /// Register two-layer meshes (inner body + upper clothing) per frame from a capture (supplementary §1).
     Register(cmd::register::RegisterArgs),
-    /// Join registrations of parts of one capture (the later parts registered with --templates, or `align --chunks` shards).
+    /// Join the shards of a sharded command (register, align, render, ablate-window, compare), or parts of a capture registered with --templates.
     Merge(cmd::register::MergeArgs),
     /// Build the two-layer UV dataset from a capture and its registered (or ground-truth) meshes.
     Dataset(cmd::dataset::DatasetArgs),

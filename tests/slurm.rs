@@ -38,7 +38,12 @@ fn cluster() -> Option<String> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/slurm/local-cluster.sh");
     let o = Command::new(&script).arg("start").output().unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "local-cluster.sh start: {}{}", out, String::from_utf8_lossy(&o.stderr));
+    if !o.status.success() {
+        let why = format!("local-cluster.sh start failed: {}{}", out, String::from_utf8_lossy(&o.stderr));
+        assert!(!required, "TWOLAYER_REQUIRE_SLURM=1 but {why}");
+        eprintln!("skipped: {why}");
+        return None;
+    }
     let conf = out.lines().find_map(|l| l.strip_prefix("export SLURM_CONF=")).expect("SLURM_CONF printed");
     Some(conf.trim().to_string())
 }
