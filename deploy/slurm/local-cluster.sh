@@ -13,7 +13,10 @@ case "$cmd" in
 stop)
     for p in slurmd slurmctld; do
         if [ -f "$dir/$p.pid" ]; then
-            kill "$(cat "$dir/$p.pid")" 2>/dev/null || true
+            pid=$(cat "$dir/$p.pid")
+            kill "$pid" 2>/dev/null || true
+            # Gone before this returns, so that a start right after talks to its own daemons.
+            for _ in $(seq 1 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.2; done
         fi
     done
     exit 0
