@@ -12,11 +12,7 @@ pub struct InfoArgs {
 
 pub fn run(a: InfoArgs) -> anyhow::Result<()> {
     if let Some(path) = &a.config {
-        let cfg = match super::run_config_json(path) {
-            Some(json) => ::train::trainer::config_from_json(&json)?.model,
-            None => models::config::ModelConfig::from_toml_str(&super::config_text(path)?)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
-        };
+        let cfg = super::training_config(path)?.model;
         let description = models::describe::describe(&cfg);
         crate::say!("{}", description.trim_end());
         super::report(&serde_json::json!({"config": path, "description": description}))?;

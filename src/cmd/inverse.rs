@@ -142,8 +142,8 @@ pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
         && super::shard::done("align", &a.out, t)
     {
         let text = std::fs::read_to_string(a.out.join("align.json"))?;
-        let r: AlignReport = serde_json::from_str(&text)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", a.out.join("align.json").display()))?;
+        let r: AlignReport =
+            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", a.out.join("align.json").display()))?;
         super::report(&r)?;
         return Ok(r);
     }

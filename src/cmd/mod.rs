@@ -78,14 +78,15 @@ const BUNDLED_CONFIGS: [(&str, &str); 9] = [
 /// A config file's text: the file when it exists, otherwise — for one of the default names
 /// `configs/NAME.toml` — the copy the binary carries.
 pub fn config_text(path: &Path) -> anyhow::Result<String> {
+    read_config(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+fn read_config(path: &Path) -> std::io::Result<String> {
     match std::fs::read_to_string(path) {
-        Ok(text) => Ok(text),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => BUNDLED_CONFIGS
-            .iter()
-            .find(|(name, _)| Path::new(name) == path)
-            .map(|(_, text)| text.to_string())
-            .ok_or_else(|| anyhow::anyhow!("{}: {e}", path.display())),
-        Err(e) => Err(anyhow::anyhow!("{}: {e}", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            BUNDLED_CONFIGS.iter().find(|(name, _)| Path::new(name) == path).map(|(_, text)| text.to_string()).ok_or(e)
+        }
+        r => r,
     }
 }
 
@@ -94,7 +95,16 @@ pub fn config_text(path: &Path) -> anyhow::Result<String> {
 pub fn training_config(path: &Path) -> anyhow::Result<::train::config::TrainingConfig> {
     match run_config_json(path) {
         Some(p) => Ok(::train::trainer::config_from_json(&p)?),
-        None => Ok(::train::config::TrainingConfig::from_toml_str(&config_text(path)?, path)?),
+        None => {
+            // A base config (`extends`) may be one the binary carries, as the config itself.
+            let read = |p: &Path| {
+                read_config(p).map_err(|e| ::train::config::ConfigLoadError::Invalid {
+                    path: p.to_path_buf(),
+                    msg: e.to_string(),
+                })
+            };
+            Ok(::train::config::TrainingConfig::from_toml_str_with(&config_text(path)?, path, &read)?)
+        }
     }
 }
 

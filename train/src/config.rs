@@ -169,8 +169,72 @@ pub struct TrainingConfig {
     pub inverse_rendering: InverseRenderingConfig,
 }
 
+/// A config's TOML with `extends = "BASE.toml"` resolved (the project's, so that a preset holds
+/// only what it changes): the base's tables (its own `extends` resolved first) with this file's
+/// keys laid over them, table by table; the base's path is relative to this file's folder, and
+/// `read` reads a config's text (the binary's also finds the configs it carries). A text without
+/// `extends` comes back unchanged.
+pub fn resolve_extends(
+    text: &str,
+    path: &Path,
+    read: &dyn Fn(&Path) -> Result<String, ConfigLoadError>,
+) -> Result<String, ConfigLoadError> {
+    fn resolve(
+        text: &str,
+        path: &Path,
+        read: &dyn Fn(&Path) -> Result<String, ConfigLoadError>,
+        depth: usize,
+    ) -> Result<Option<toml::Table>, ConfigLoadError> {
+        let mut doc: toml::Table = text.parse().map_err(|e: toml::de::Error| invalid(path, e.to_string()))?;
+        let Some(base) = doc.remove("extends") else { return Ok(None) };
+        let base = base.as_str().ok_or_else(|| invalid(path, "extends: expected the path of a config"))?;
+        if depth >= 8 {
+            return Err(invalid(path, format!("extends = \"{base}\": more than 8 configs deep (a cycle?)")));
+        }
+        let base_path = path.parent().unwrap_or(Path::new("")).join(base);
+        let base_text = read(&base_path)?;
+        let mut merged = match resolve(&base_text, &base_path, read, depth + 1)? {
+            Some(t) => t,
+            None => base_text.parse().map_err(|e: toml::de::Error| invalid(&base_path, e.to_string()))?,
+        };
+        overlay(&mut merged, doc);
+        Ok(Some(merged))
+    }
+    /// `over`'s keys into `base`, tables merged key by key.
+    fn overlay(base: &mut toml::Table, over: toml::Table) {
+        for (k, v) in over {
+            match (base.get_mut(&k), v) {
+                (Some(toml::Value::Table(b)), toml::Value::Table(o)) => overlay(b, o),
+                (_, v) => {
+                    base.insert(k, v);
+                }
+            }
+        }
+    }
+    match resolve(text, path, read, 0)? {
+        None => Ok(text.to_string()),
+        Some(t) => toml::to_string(&t).map_err(|e| invalid(path, e.to_string())),
+    }
+}
+
+/// Reads a config file (for [`resolve_extends`]).
+pub fn read_config_file(path: &Path) -> Result<String, ConfigLoadError> {
+    std::fs::read_to_string(path).map_err(|e| invalid(path, e.to_string()))
+}
+
 impl TrainingConfig {
+    /// The config of a TOML text (`path` names it in errors; an `extends` is read from disk).
     pub fn from_toml_str(text: &str, path: &Path) -> Result<TrainingConfig, ConfigLoadError> {
+        Self::from_toml_str_with(text, path, &read_config_file)
+    }
+
+    /// [`Self::from_toml_str`], its `extends` read with `read` ([`resolve_extends`]).
+    pub fn from_toml_str_with(
+        text: &str,
+        path: &Path,
+        read: &dyn Fn(&Path) -> Result<String, ConfigLoadError>,
+    ) -> Result<TrainingConfig, ConfigLoadError> {
+        let text = &resolve_extends(text, path, read)?;
         let model = ModelConfig::from_toml_str(text).map_err(|e| invalid(path, e.to_string()))?;
         let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| invalid(path, e.to_string()))?;
         let t = doc.get("train").cloned().ok_or_else(|| invalid(path, "missing table [train]"))?;
@@ -187,8 +251,7 @@ impl TrainingConfig {
     }
 
     pub fn load(path: &Path) -> Result<TrainingConfig, ConfigLoadError> {
-        let text = std::fs::read_to_string(path).map_err(|e| invalid(path, e.to_string()))?;
-        Self::from_toml_str(&text, path)
+        Self::from_toml_str(&read_config_file(path)?, path)
     }
 
     pub fn validate(&self) -> Result<(), String> {
@@ -339,6 +402,32 @@ mod tests {
         assert_eq!(align.train, expected.train);
         assert_eq!(align.model, expected.model);
         assert_eq!(align.inverse_rendering, expected.inverse_rendering);
+    }
+
+    #[test]
+    fn extends_lays_a_configs_keys_over_its_base_table_by_table() {
+        let dir = tempfile::tempdir().unwrap();
+        let w = |name: &str, text: &str| std::fs::write(dir.path().join(name), text).unwrap();
+        w("base.toml", "top = 1\n[a]\nx = 1\ny = 2\n[a.b]\nz = 3\n");
+        w("mid.toml", "extends = \"base.toml\"\n[a]\ny = 20\n");
+        let text = "extends = \"mid.toml\"\n[a.b]\nw = 4\n";
+        let out = resolve_extends(text, &dir.path().join("top.toml"), &read_config_file).unwrap();
+        let t: toml::Table = out.parse().unwrap();
+        assert_eq!(t["top"].as_integer(), Some(1));
+        assert_eq!((t["a"]["x"].as_integer(), t["a"]["y"].as_integer()), (Some(1), Some(20)));
+        assert_eq!((t["a"]["b"]["z"].as_integer(), t["a"]["b"]["w"].as_integer()), (Some(3), Some(4)));
+        assert!(!t.contains_key("extends"));
+        // Without `extends` the text is unchanged; a missing base and a cycle are named.
+        assert_eq!(resolve_extends("a = 1 # x\n", Path::new("c.toml"), &read_config_file).unwrap(), "a = 1 # x\n");
+        let e = resolve_extends("extends = \"nope.toml\"\n", &dir.path().join("c.toml"), &read_config_file)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("nope.toml"), "{e}");
+        w("loop.toml", "extends = \"loop.toml\"\n");
+        let e = resolve_extends("extends = \"loop.toml\"\n", &dir.path().join("c.toml"), &read_config_file)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a cycle"), "{e}");
     }
 
     #[test]
