@@ -30,6 +30,7 @@
 
 use crate::backend::Backend;
 use crate::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset};
+use crate::config::AlignTexture;
 use crate::context::AvatarContext;
 use crate::inverse::{InverseOptions, InverseProblem, Photos, TextureMode, fit};
 use crate::trainer::{TrainError, load_trained};
@@ -61,7 +62,7 @@ pub struct AlignOptions {
     pub iterations: Option<usize>,
     pub batch_size: Option<usize>,
     /// Default: `inverse_rendering.align.texture`.
-    pub texture: Option<String>,
+    pub texture: Option<AlignTexture>,
 }
 
 impl Default for AlignOptions {
@@ -251,15 +252,14 @@ pub fn align(
     let reference = DriftReference::open(capture)?;
     let decode_ctx = AvatarContext::new(&cfg, &ds, &decode)?;
     let mut problem = InverseProblem::new(&cfg, ds.clone(), ctx, capture, Some(&chunks[mine[0]]), &device)?;
-    let mode = opts.texture.clone().unwrap_or_else(|| ir.align.texture.clone());
-    problem.texture = match mode.as_str() {
-        "decoded" => TextureMode::Decoded,
-        "frozen" => TextureMode::Frozen,
-        "shared" => {
+    problem.texture = match opts.texture.unwrap_or(ir.align.texture) {
+        AlignTexture::Decoded => TextureMode::Decoded,
+        AlignTexture::Frozen => TextureMode::Frozen,
+        AlignTexture::Shared => {
             let mean = mean_clothing_texture(&anchor.valid(), &decode_ctx, &set, &frames, &decode)?;
             TextureMode::Shared(burn::tensor::Tensor::from_data(mean.into_data(), &device))
         }
-        "photo" => {
+        AlignTexture::Photo => {
             // Unwrapped from the photos at full size, whatever `image_scale` the fit uses.
             let photos = Photos::open(&ds, capture, 1)?;
             let size = ir.align.photo_texture_size;
@@ -267,12 +267,6 @@ pub fn align(
                 photo_texture(&anchor.valid(), &decode_ctx, &set, &photos, &ds.registration, &frames, size, &decode)?;
             let move_to = |t: burn::tensor::Tensor<4>| burn::tensor::Tensor::from_data(t.into_data(), &device);
             TextureMode::Photo { texture: move_to(texture), mask: move_to(mask) }
-        }
-        other => {
-            return Err(TrainError::value(
-                "--texture",
-                format!("'{other}' is not one of {:?}", crate::inverse::TEXTURE_MODES),
-            ));
         }
     };
     let work = crate::sibling(&out.path, "work");

@@ -97,6 +97,39 @@ pub struct TrainConfig {
     pub tcn: TcnTrainConfig,
 }
 
+/// The clothing texture `align` draws while fitting a chunk ([`crate::inverse::TextureMode`]),
+/// `inverse_rendering.align.texture` / `--texture`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AlignTexture {
+    /// The network's, fitted along.
+    Decoded,
+    /// The network's, held.
+    Frozen,
+    /// The anchor's view-independent texture averaged over every frame, held.
+    Shared,
+    /// The photos unwrapped onto the anchor's clothing of every frame and averaged, held.
+    Photo,
+}
+
+impl AlignTexture {
+    /// The values, as written in configs and on the command line.
+    pub const NAMES: [&'static str; 4] = ["decoded", "frozen", "shared", "photo"];
+}
+
+impl std::str::FromStr for AlignTexture {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "decoded" => Ok(AlignTexture::Decoded),
+            "frozen" => Ok(AlignTexture::Frozen),
+            "shared" => Ok(AlignTexture::Shared),
+            "photo" => Ok(AlignTexture::Photo),
+            _ => Err(format!("'{s}' is not one of {}", AlignTexture::NAMES.join(", "))),
+        }
+    }
+}
+
 /// Photometric texture alignment (Section 5.4, seed §2.1): the anchor avatar fine-tuned by
 /// inverse rendering on each temporal chunk of the sequence.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -108,18 +141,24 @@ pub struct AlignConfig {
     pub iterations: usize,
     /// The seed's 1e-4 (the other AdamW settings are `inverse_rendering.optimizer`'s).
     pub learning_rate: f64,
-    /// The clothing texture drawn while fitting a chunk ([`crate::inverse::TextureMode`]):
-    /// `"decoded"` (the network's, fitted along), `"frozen"` (the network's, held), `"shared"`
-    /// (the anchor's view-independent texture averaged over every frame, held, with each view's
-    /// residual and shadow) or `"photo"` (the photos themselves unwrapped onto the anchor's
-    /// clothing of every frame and averaged, at `photo_texture_size`, held). `shared` and
-    /// `photo` are one printed pattern for the whole sequence, onto which the photos can only
-    /// move the geometry.
-    pub texture: String,
+    /// The clothing texture drawn while fitting a chunk: `"decoded"` (the network's, fitted
+    /// along), `"frozen"` (the network's, held), `"shared"` (the anchor's view-independent
+    /// texture averaged over every frame, held, with each view's residual and shadow) or
+    /// `"photo"` (the photos themselves unwrapped onto the anchor's clothing of every frame and
+    /// averaged, at `photo_texture_size`, held). `shared` and `photo` are one printed pattern for
+    /// the whole sequence, onto which the photos can only move the geometry.
+    #[serde(deserialize_with = "align_texture")]
+    pub texture: AlignTexture,
     /// Texels per side of the `"photo"` texture: near the photos' resolution of the garment, so
     /// that the printed pattern survives (the network's maps are coarser).
     #[serde(default = "default_photo_texture_size")]
     pub photo_texture_size: usize,
+}
+
+/// `texture`, refused naming its key and the values (serde's own message names neither).
+fn align_texture<'de, D: serde::Deserializer<'de>>(d: D) -> Result<AlignTexture, D::Error> {
+    let s = String::deserialize(d)?;
+    s.parse().map_err(|e| serde::de::Error::custom(format!("inverse_rendering.align.texture: {e}")))
 }
 
 fn default_validation_samples() -> usize {
@@ -290,13 +329,6 @@ impl TrainingConfig {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(format!("inverse_rendering.{k} must be ≥ 0, got {v}"));
             }
-        }
-        if !crate::inverse::TEXTURE_MODES.contains(&ir.align.texture.as_str()) {
-            return Err(format!(
-                "inverse_rendering.align.texture must be one of {:?}, got \"{}\"",
-                crate::inverse::TEXTURE_MODES,
-                ir.align.texture
-            ));
         }
         if !(ir.depth_falloff_mm > 0.0) {
             return Err(format!("inverse_rendering.depth_falloff_mm must be > 0, got {}", ir.depth_falloff_mm));

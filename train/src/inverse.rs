@@ -184,9 +184,6 @@ pub struct InverseProblem {
     pub texture: TextureMode,
 }
 
-/// The values of `inverse_rendering.align.texture`.
-pub const TEXTURE_MODES: [&str; 4] = ["decoded", "frozen", "shared", "photo"];
-
 /// Which clothing texture the photos are compared with.
 #[derive(Clone, Debug)]
 pub enum TextureMode {
