@@ -145,7 +145,9 @@ mod tests {
         let cli = Cli::command();
         let mut missing = Vec::new();
         let mut check = |command: &clap::Command, prefix: &str| {
-            for arg in command.get_arguments().filter(|a| !a.is_hide_set() && a.get_id() != "help" && a.get_id() != "version") {
+            for arg in
+                command.get_arguments().filter(|a| !a.is_hide_set() && a.get_id() != "help" && a.get_id() != "version")
+            {
                 if arg.get_help().is_none() && arg.get_long_help().is_none() {
                     missing.push(format!("{prefix}{} {}", command.get_name(), arg.get_id()));
                 }

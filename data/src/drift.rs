@@ -22,11 +22,11 @@
 //! the direction to a fixed neighbour projected on the tangent plane), so that the body's motion
 //! does not count, and its tangential part, the **sliding**; the temporal texture drift is `|δ_t − δ̄| · S` with `δ_t = u_hit − u*`.
 
-use geometry::stats::Stat;
 use crate::error::{DataError, Result};
 use crate::registered::RegisteredSequence;
 use geometry::mesh::TriMesh;
 use geometry::spatial::TriangleBvh;
+use geometry::stats::Stat;
 use geometry::{Vec2, Vec3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

@@ -6,9 +6,9 @@
 
 use data::AssetPaths;
 use data::capture::Capture;
-use register::{RegisterConfig, WholeBody, register};
 use data::synth::config::SynthConfig;
 use data::synth::synthesize;
+use register::{RegisterConfig, WholeBody, register};
 use std::time::Instant;
 
 fn main() {

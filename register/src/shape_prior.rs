@@ -13,9 +13,9 @@
 //! The fitted shape `m + Σ w B + t` is the whole body under the clothing as far as the shape
 //! space can tell it from the rest. Lengths in mm.
 
-use geometry::mesh::TriMesh;
 use faer::Mat;
 use faer::prelude::Solve;
+use geometry::mesh::TriMesh;
 use glam::{DVec3, Vec3};
 
 /// A linear body-shape space on a fixed topology.

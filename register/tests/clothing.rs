@@ -7,11 +7,11 @@
 mod common;
 
 use geometry::mesh::TriMesh;
+use geometry::spatial::TriangleBvh;
+use glam::Vec3;
 use register::clothing::{
     ClothingConfig, biharmonic_deform, biharmonic_init, boundary_aware_nicp, clothing_template, target_region,
 };
-use geometry::spatial::TriangleBvh;
-use glam::Vec3;
 use std::collections::HashMap;
 use std::time::Instant;
 

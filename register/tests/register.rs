@@ -142,7 +142,10 @@ fn a_loose_garments_rim_is_registered_on_the_garment() {
     let surface = |r: &RegistrationReport| r.accuracy.as_ref().unwrap().clothing_surface_error_mm.mean;
     let (cloth, cloth0) = (surface(&report), surface(&untrimmed_report));
     println!("boundary {rim0:.2} → {rim:.2} mm from the garment, clothing {cloth0:.2} → {cloth:.2} mm");
-    assert!(rim <= 20.0 && rim <= rim0 - 5.0, "the trim left the boundary {rim:.2} mm from the garment ({rim0:.2} without it)");
+    assert!(
+        rim <= 20.0 && rim <= rim0 - 5.0,
+        "the trim left the boundary {rim:.2} mm from the garment ({rim0:.2} without it)"
+    );
     assert!(cloth <= cloth0 - 0.3, "clothing {cloth:.2} mm with the trim, {cloth0:.2} without");
     assert_eq!(report.penetrating_vertices, 0, "{:?}", report.per_frame_penetrating_vertices);
 }
@@ -273,7 +276,8 @@ fn parts_share_templates_and_merge_into_one_sequence() {
     let s = shared();
     let dir = tempfile::tempdir().unwrap();
     let cap = Capture::open(&s.capture).unwrap();
-    let mut cfg = RegisterConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/register.toml")).unwrap();
+    let mut cfg =
+        RegisterConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/register.toml")).unwrap();
     // Chains of 2 capture frames: the parts below start where chains do.
     cfg.tracking.chain_frames = 2;
     let t = SharedTemplates::read(&s.out, &s.body, cfg.clothing.rim_rings).unwrap();
@@ -336,10 +340,14 @@ fn parts_share_templates_and_merge_into_one_sequence() {
     assert_eq!(whole.rim_depths, s.reg.rim_depths);
     whole.write(&s.body, &cfg, &dir.path().join("whole"), &|_, _, _| {}).unwrap();
     let files = |root: &Path| -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
-        walk(root).into_iter().filter(|p| !["merge.json", data::staging::STAMP].contains(&p.file_name().unwrap().to_str().unwrap())).map(|p| {
-            let bytes = std::fs::read(&p).unwrap();
-            (p.strip_prefix(root).unwrap().to_path_buf(), bytes)
-        }).collect()
+        walk(root)
+            .into_iter()
+            .filter(|p| !["merge.json", data::staging::STAMP].contains(&p.file_name().unwrap().to_str().unwrap()))
+            .map(|p| {
+                let bytes = std::fs::read(&p).unwrap();
+                (p.strip_prefix(root).unwrap().to_path_buf(), bytes)
+            })
+            .collect()
     };
     let (a, b) = (files(&merged), files(&dir.path().join("whole")));
     assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());

@@ -8,8 +8,8 @@ mod common;
 use geometry::camera::Camera;
 use geometry::mesh::TriMesh;
 use geometry::raster::{NO_HIT, rasterize};
-use register::segmentation::{LabelView, SegmentationConfig, VoteResult, min_cut, mrf_labels, segment, vote};
 use glam::Vec3;
+use register::segmentation::{LabelView, SegmentationConfig, VoteResult, min_cut, mrf_labels, segment, vote};
 use std::time::Instant;
 
 /// SplitMix64: a small deterministic generator (the crate has no `rand` dependency).

@@ -43,17 +43,10 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
         data::staging::claim_folder(&data::staging::OutputPath::new(dir, a.force), "export", &[&a.run])?;
     }
     let bar = progress_bar(0, "export");
-    let s = train::export::export(
-        &a.run,
-        &drive,
-        &a.out,
-        a.obj.as_deref(),
-        &device,
-        &|done, total| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-        },
-    )?;
+    let s = train::export::export(&a.run, &drive, &a.out, a.obj.as_deref(), &device, &|done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
     bar.finish_and_clear();
     crate::say!(
         "exported {} frames (temporal CNN window {}) in {:.1} s → {} ({:.1} MB, glTF 2.0: body and clothing nodes, morph-target animation){}",
@@ -120,7 +113,10 @@ pub fn view(a: ViewArgs) -> anyhow::Result<()> {
     let title = a.glb.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let html = page(&bytes, &title);
     geometry::io::write_atomic(&out, html.as_bytes())?;
-    crate::say!("viewer page → {} (open it in a browser: drag to orbit, the checkbox hides the clothing)", out.display());
+    crate::say!(
+        "viewer page → {} (open it in a browser: drag to orbit, the checkbox hides the clothing)",
+        out.display()
+    );
     super::report(&serde_json::json!({"page": out, "bytes": html.len()}))?;
     if let Some(port) = a.serve {
         serve(html.as_bytes(), port)?;

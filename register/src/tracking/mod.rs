@@ -482,7 +482,9 @@ fn garment_parts(rig: &Rig, weights: &SkinWeights, clothing: &[bool], parts: &[S
 /// ([`TrackingConfig::chain_frames`]): at the first frame, and at the first frame past every
 /// multiple of `chain_frames` capture frames (never again when it is 0).
 pub fn chain_starts(frames: &[usize], chain_frames: usize) -> Vec<bool> {
-    (0..frames.len()).map(|i| i == 0 || (chain_frames > 0 && frames[i] / chain_frames != frames[i - 1] / chain_frames)).collect()
+    (0..frames.len())
+        .map(|i| i == 0 || (chain_frames > 0 && frames[i] / chain_frames != frames[i - 1] / chain_frames))
+        .collect()
 }
 
 /// Poses frame by frame, each from the previous one (the first, and every one `starts` marks,
