@@ -146,16 +146,16 @@ impl Capture {
                 if !dir.is_dir() {
                     return Err(DataError::invalid(&dir, format!("{kind} of camera '{name}' are missing")));
                 }
-                if kind == "images" {
-                    if let Some(other) = READ_EXTENSIONS.iter().find(|&&e| e != ext && first_frame(&dir, e).is_file()) {
-                        return Err(DataError::invalid(
-                            &first_frame(&dir, other),
-                            format!(
-                                "the images of camera '{}' are .{ext}; a capture's images use one extension",
-                                cap.meta.cameras[0]
-                            ),
-                        ));
-                    }
+                if kind == "images"
+                    && let Some(other) = READ_EXTENSIONS.iter().find(|&&e| e != ext && first_frame(&dir, e).is_file())
+                {
+                    return Err(DataError::invalid(
+                        &first_frame(&dir, other),
+                        format!(
+                            "the images of camera '{}' are .{ext}; a capture's images use one extension",
+                            cap.meta.cameras[0]
+                        ),
+                    ));
                 }
                 check_frames(&dir, ext, cap.meta.num_frames)?;
                 for f in 0..cap.meta.num_frames {

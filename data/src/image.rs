@@ -56,10 +56,10 @@ impl Image8 {
         let mut r = ImageReader::new(std::io::Cursor::new(&bytes[..]))
             .with_guessed_format()
             .map_err(|e| DataError::io(path, e))?;
-        if r.format().is_none() {
-            if let Some(f) = path.extension().and_then(ImageFormat::from_extension) {
-                r.set_format(f);
-            }
+        if r.format().is_none()
+            && let Some(f) = path.extension().and_then(ImageFormat::from_extension)
+        {
+            r.set_format(f);
         }
         let kind = format_name(r.format());
         let im = r.decode().map_err(|e| DataError::invalid(path, format!("cannot decode the image ({kind}): {e}")))?;

@@ -82,12 +82,12 @@ pub fn check_replaceable(out: &OutputPath, command: &str, inputs: &[&Path]) -> R
     let p = &out.path;
     let here = resolved(p);
     let refuse = |why: String| Err(DataError::invalid(p, why));
-    if let Ok(cwd) = std::env::current_dir().map(|d| resolved(&d)) {
-        if cwd.starts_with(&here) {
-            return refuse(format!(
-                "is the current folder or holds it; {command} replaces its output folder whole: choose a new folder"
-            ));
-        }
+    if let Ok(cwd) = std::env::current_dir().map(|d| resolved(&d))
+        && cwd.starts_with(&here)
+    {
+        return refuse(format!(
+            "is the current folder or holds it; {command} replaces its output folder whole: choose a new folder"
+        ));
     }
     if std::env::var_os("HOME").is_some_and(|h| resolved(Path::new(&h)) == here) {
         return refuse(format!("is the home folder; {command} replaces its output folder whole: choose a new folder"));
@@ -139,7 +139,7 @@ fn remove_own(dir: &Path, command: &str) -> Result<()> {
     std::fs::remove_dir_all(dir).map_err(|e| DataError::io(dir, e))
 }
 
-/// An output folder being written: `OUT.partial`, stamped, renamed to `OUT` by [`commit`]
+/// An output folder being written: `OUT.partial`, stamped, renamed to `OUT` by [`commit`](Staged::commit)
 /// (`Staged::commit`); dropped without a commit, the partial folder is removed.
 #[derive(Debug)]
 pub struct Staged {
@@ -280,7 +280,11 @@ mod tests {
         write_folder(&out(&o), "synth", &[], |_| Ok(())).unwrap();
         std::fs::write(o.join("a"), "1").unwrap();
         // Its own earlier output is replaced, nothing of the old one is left.
-        write_folder(&out(&o), "synth", &[], |d| Ok(std::fs::write(d.join("b"), "2").unwrap())).unwrap();
+        write_folder(&out(&o), "synth", &[], |d| {
+            let _: () = std::fs::write(d.join("b"), "2").unwrap();
+            Ok(())
+        })
+        .unwrap();
         assert!(!o.join("a").exists() && o.join("b").exists() && !sibling(&o, "replaced").exists());
     }
 
@@ -296,7 +300,11 @@ mod tests {
         assert!(!sibling(&mine, "partial").exists(), "refused before anything is written");
         // Another command's output.
         let cap = dir.path().join("capture");
-        write_folder(&out(&cap), "synth", &[], |d| Ok(std::fs::write(d.join("capture.json"), "{}").unwrap())).unwrap();
+        write_folder(&out(&cap), "synth", &[], |d| {
+            let _: () = std::fs::write(d.join("capture.json"), "{}").unwrap();
+            Ok(())
+        })
+        .unwrap();
         let e = check_replaceable(&out(&cap), "dataset", &[]).unwrap_err().to_string();
         assert!(e.contains("`twolayer synth`") && e.contains("--force"), "{e}");
         // A file where the folder would go.
@@ -307,8 +315,11 @@ mod tests {
         let empty = dir.path().join("empty");
         std::fs::create_dir_all(&empty).unwrap();
         check_replaceable(&out(&empty), "synth", &[]).unwrap();
-        write_folder(&OutputPath::new(&mine, true), "synth", &[], |d| Ok(std::fs::write(d.join("c"), "").unwrap()))
-            .unwrap();
+        write_folder(&OutputPath::new(&mine, true), "synth", &[], |d| {
+            let _: () = std::fs::write(d.join("c"), "").unwrap();
+            Ok(())
+        })
+        .unwrap();
         assert!(!mine.join("thesis.tex").exists() && mine.join("c").exists());
         // Never the input itself or a folder holding it, even with --force.
         for o in [cap.clone(), dir.path().to_path_buf()] {

@@ -690,6 +690,6 @@ fn a_face_unit_moving_a_vertex_past_the_mesh_is_refused_naming_it() {
     text.push_str("99999999 0.01 0 0\n");
     std::fs::write(&path, text).unwrap();
     assets.faceunits_dir = units;
-    let err = Subject::build(&cfg, &assets).err().expect("an index past the mesh is refused").to_string();
+    let err = Subject::build(&cfg, &assets).expect_err("an index past the mesh is refused").to_string();
     assert!(err.contains(&format!("{name}.target")) && err.contains("moves vertex 99999999"), "{err}");
 }

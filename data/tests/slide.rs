@@ -54,7 +54,7 @@ fn a_known_frame_to_frame_slide_of_the_true_garment_is_corrected() {
     let x: Vec<_> = frames.iter().map(|f| (f.capture_frame, f.meshes[1].positions.clone())).collect();
     let all = vec![vec![true; g.mesh.num_vertices()]; x.len()];
     let seen = reference.score_seen(&gt.garment_to_body, &x, Some(&all)).unwrap().seen.unwrap();
-    assert_eq!((seen.fraction, seen.temporal_sliding_mm.clone()), (1.0, before.temporal_sliding_mm.clone()));
+    assert_eq!((seen.fraction, seen.temporal_sliding_mm), (1.0, before.temporal_sliding_mm));
     assert!(
         reference.score_seen(&gt.garment_to_body, &x, Some(&all[1..])).unwrap_err().to_string().contains("3 frames")
     );

@@ -3,7 +3,7 @@
 
 use crate::rig::{Rig, SkinWeights};
 use crate::skeleton::{JointTransforms, Pose, forward_kinematics};
-use glam::{Affine3A, DMat3, DVec3, Mat3, Mat3A, Vec3, Vec3A};
+use glam::{Affine3A, DMat3, Mat3, Mat3A, Vec3, Vec3A};
 use rayon::prelude::*;
 
 /// Per-joint skinning transforms `v ↦ R_j (v − p_j) + x_j` of a posed skeleton.
@@ -62,7 +62,7 @@ pub fn inverse_lbs(posed: &[Vec3], weights: &SkinWeights, transforms: &[Affine3A
             let a = blend(weights, v, transforms);
             let m =
                 DMat3::from_cols(a.matrix3.x_axis.as_dvec3(), a.matrix3.y_axis.as_dvec3(), a.matrix3.z_axis.as_dvec3());
-            (m.inverse() * (p.as_dvec3() - DVec3::from(a.translation.as_dvec3()))).as_vec3()
+            (m.inverse() * (p.as_dvec3() - a.translation.as_dvec3())).as_vec3()
         })
         .collect()
 }

@@ -144,8 +144,7 @@ impl TriMesh {
             while next.get(&s).is_some_and(|v| !v.is_empty()) {
                 let mut lp = vec![s];
                 let mut cur = s;
-                loop {
-                    let Some(b) = next.get_mut(&cur).and_then(|v| v.pop()) else { break };
+                while let Some(b) = next.get_mut(&cur).and_then(|v| v.pop()) {
                     if b == s {
                         break;
                     }

@@ -140,14 +140,14 @@ impl ObjMesh {
                         format!("vertex index {} out of range (file has {nv} vertices)", v + 1),
                     ));
                 }
-                if let Some(t) = vt {
-                    if t < 0 || t >= nt {
-                        return Err(GeometryError::parse(
-                            path,
-                            *line_no,
-                            format!("texture index {} out of range (file has {nt} texture coordinates)", t + 1),
-                        ));
-                    }
+                if let Some(t) = vt
+                    && (t < 0 || t >= nt)
+                {
+                    return Err(GeometryError::parse(
+                        path,
+                        *line_no,
+                        format!("texture index {} out of range (file has {nt} texture coordinates)", t + 1),
+                    ));
                 }
             }
             let has_uv = poly.iter().all(|c| c.1.is_some());

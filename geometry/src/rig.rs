@@ -64,10 +64,10 @@ impl Rig {
         // Order parents first: depth-first from the roots, children by name.
         let mut children: HashMap<Option<&str>, Vec<&str>> = HashMap::new();
         for (&n, &p) in &parent_name {
-            if let Some(p) = p {
-                if !parent_name.contains_key(p) {
-                    return Err(bad(n, format!("parent '{p}' is not a bone of the rig")));
-                }
+            if let Some(p) = p
+                && !parent_name.contains_key(p)
+            {
+                return Err(bad(n, format!("parent '{p}' is not a bone of the rig")));
             }
             children.entry(p).or_default().push(n);
         }

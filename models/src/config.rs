@@ -436,7 +436,7 @@ impl ModelConfig {
                 ),
             );
         }
-        if t.kernel_size % 2 == 0 {
+        if t.kernel_size.is_multiple_of(2) {
             return bad("tcn.kernel_size", format!("{} must be odd", t.kernel_size));
         }
         let w = &self.loss;

@@ -77,7 +77,7 @@ fn different_architectures_cannot_be_grouped() {
     let m = masks(&c);
     let r =
         TwoLayerDecoder::from_decoders(c.body_decoder().init(&m, &device), c.clothing_decoder().init(&device), true);
-    let e = r.err().expect("must refuse");
+    let e = r.expect_err("must refuse");
     assert!(e.to_string().contains("differ"), "{e}");
     // ... but run side by side as two trunks.
     let sep =

@@ -66,7 +66,7 @@ fn tilted_textured_quad_matches_the_analytic_image() {
     let tex = texture(|u, v| [u, v, 0.5], &device);
     let r = RendererConfig::new().with_antialias(false).init();
     let out = r.render(
-        &[cam.clone()],
+        std::slice::from_ref(&cam),
         &LayerScene { mesh: &mesh, vertices: vertices(&p, &device), texture: tex, texel_mask: None },
         None,
     );
@@ -127,8 +127,8 @@ fn masked_texels_do_not_bleed_into_the_valid_ones() {
     let mask = Tensor::<4>::from_data(TensorData::new(m, [1, 1, T, T]), &device);
     let r = RendererConfig::new().with_antialias(false).init();
     let scene = LayerScene { mesh: &mesh, vertices: vertices(&p, &device), texture: tex, texel_mask: Some(mask) };
-    let img = host(r.render_layer(&[cam.clone()], &scene).colour);
-    let cov = host(r.render_layer(&[cam.clone()], &scene).coverage);
+    let img = host(r.render_layer(std::slice::from_ref(&cam), &scene).colour);
+    let cov = host(r.render_layer(std::slice::from_ref(&cam), &scene).coverage);
     let (lo, last_valid) = (0.5 / T as f32, (T as f32 / 2.0 - 0.5) / T as f32);
     let (mut left, mut right) = (0, 0);
     for y in 0..48 {
@@ -199,7 +199,9 @@ fn antialiased_coverage_follows_the_exact_pixel_coverage() {
     let mut err = [0.0f32; 2];
     let mut total = [0.0f32; 2];
     for (k, aa) in [false, true].into_iter().enumerate() {
-        let cov = host(RendererConfig::new().with_antialias(aa).init().render_layer(&[cam.clone()], &scene).coverage);
+        let cov = host(
+            RendererConfig::new().with_antialias(aa).init().render_layer(std::slice::from_ref(&cam), &scene).coverage,
+        );
         for y in 0..40 {
             for x in 0..40 {
                 let exact = pixel_overlap(&tri, x as f32, y as f32);
@@ -228,8 +230,11 @@ fn supersampled_coverage_is_the_mean_of_its_samples_and_follows_the_exact_covera
     let s: Vec<Vec2> = p.iter().map(|&v| cam.project(v).unwrap().0).collect();
     let tri = [s[0], s[1], s[2]];
     let error = |aa: bool, n: usize| -> (f32, Tensor<4>) {
-        let r =
-            RendererConfig::new().with_antialias(aa).with_supersample(n).init().render(&[cam.clone()], &scene, None);
+        let r = RendererConfig::new().with_antialias(aa).with_supersample(n).init().render(
+            std::slice::from_ref(&cam),
+            &scene,
+            None,
+        );
         let cov = host(r.coverage.clone());
         assert_eq!(r.image.dims(), [1, 3, 40, 40]);
         let e = (0..40 * 40).map(|i| (cov[i] - pixel_overlap(&tri, (i % 40) as f32, (i / 40) as f32)).abs()).sum();

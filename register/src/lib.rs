@@ -5,7 +5,7 @@
 //!
 //! | stage | module |
 //! |---|---|
-//! | 0 body shape from the bone lengths | [`body_shape`], [`shape_prior`] |
+//! | 0 body shape from the bone lengths | [`body_shape`](mod@body_shape), [`shape_prior`] |
 //! | skeleton personalisation | [`skeleton_fit`] |
 //! | 1 single-layer tracking (pose LM, offsets, rest shape) | [`tracking`] |
 //! | 2 mesh segmentation (vote + MRF) | [`segmentation`] |

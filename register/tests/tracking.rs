@@ -553,7 +553,7 @@ fn fixed_hip_joints_keep_their_rotation_and_the_pelvis_turns() {
     let truth = test_pose(b);
     let posed = TriMesh::new(pose_vertices(&b.rig, &b.weights, &b.mesh.positions, &truth), b.mesh.faces.clone());
     let mut rng = Rng(5);
-    let (pts, nrm) = sample_scan(&posed, 20_000, 1.0, &mut rng, &|_| false);
+    let (pts, nrm) = sample_scan(&posed, 20_000, 1.0, &mut rng, |_| false);
     let kp = keypoints(b, &truth, 5.0, &[], &mut rng);
     let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
     let mut start = initial_pose(&b.rig, &obs);

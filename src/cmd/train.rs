@@ -36,7 +36,6 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         checkpoint_every: a.checkpoint_every,
         resume: a.resume,
         inject_nan_at: a.inject_nan_at.clone(),
-        ..TrainOptions::default()
     };
     let bar = progress_bar(0, "train");
     let s = train(&cfg, &a.data, &a.run, &opts, &|it, total, loss, rate| {

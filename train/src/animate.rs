@@ -227,7 +227,7 @@ pub fn animate(run: &Path, drive: &Drive, out: &Path, device: &Device) -> Result
     let driven = PoseDriven::open(run, drive, device)?;
     let reg = &driven.ds.registration;
     let mut frames_rgb = Vec::new();
-    std::fs::create_dir_all(out).map_err(|e| TrainError::io(&out, e))?;
+    std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
     let faces = [&reg.body.mesh.faces, &reg.garment.mesh.faces];
     let uvs = [&reg.body.uv, &reg.garment.uv];
     for t in 0..driven.len() {

@@ -109,10 +109,10 @@ impl TwoLayerDataset {
 
     fn frame(&self, f: usize) -> Result<Arc<TensorMap>, DataError> {
         let mut c = self.cache.lock().expect("cache lock");
-        if let Some((cf, t)) = c.as_ref() {
-            if *cf == f {
-                return Ok(t.clone());
-            }
+        if let Some((cf, t)) = c.as_ref()
+            && *cf == f
+        {
+            return Ok(t.clone());
         }
         let t = Arc::new(self.ds.read_frame(f)?);
         *c = Some((f, t.clone()));

@@ -165,5 +165,5 @@ pub fn decode_sample(
 
 /// Whether `bytes` are a file [`decode_sample`] wrote (so `decode --out` may replace it).
 pub fn is_decoded_sample(bytes: &[u8]) -> bool {
-    safetensors::SafeTensors::deserialize(bytes).is_ok_and(|t| t.names().iter().any(|n| *n == "out.body.final_texture"))
+    safetensors::SafeTensors::deserialize(bytes).is_ok_and(|t| t.names().contains(&"out.body.final_texture"))
 }

@@ -90,7 +90,7 @@ impl Photos {
                 .position(|c| &c.name == name)
                 .ok_or_else(|| TrainError::invalid(&cams_path, format!("no camera '{name}' (the dataset's)")))?;
             let mut c = capture.cameras[i].clone();
-            if c.width as usize % scale != 0 || c.height as usize % scale != 0 {
+            if !(c.width as usize).is_multiple_of(scale) || !(c.height as usize).is_multiple_of(scale) {
                 return Err(TrainError::value(
                     "inverse_rendering.image_scale",
                     format!("{scale} does not divide camera {name}'s {}×{} image", c.width, c.height),
@@ -371,7 +371,7 @@ pub fn fit(
     let batch_size = opts.batch_size.unwrap_or(ir.batch_size);
     let (json, _) = config_json(cfg);
     let hash = inverse_config_hash(cfg);
-    std::fs::create_dir_all(out).map_err(|e| TrainError::io(&out, e))?;
+    std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
     let ds_abs = std::fs::canonicalize(&problem.ds.root).unwrap_or_else(|_| problem.ds.root.clone());
     geometry::io::write_atomic(&out.join("dataset.txt"), ds_abs.display().to_string().as_bytes())?;
     let network = crate::weights::network_json(&cfg.model.avatar());

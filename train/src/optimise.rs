@@ -79,7 +79,7 @@ pub fn optimise<M: Exportable>(
     progress: Progress,
 ) -> Result<(M, TrainSummary), TrainError> {
     let run = s.run;
-    std::fs::create_dir_all(run).map_err(|e| TrainError::io(&run, e))?;
+    std::fs::create_dir_all(run).map_err(|e| TrainError::io(run, e))?;
     // One writer per run folder.
     let _lock = data::lock::FolderLock::acquire(&run.join(".lock"), run)?;
     let mut model = init()?;

@@ -141,11 +141,11 @@ pub fn adamw(o: &crate::config::OptimizerConfig) -> AdamWConfig {
 /// Loads a model from a burnpack file, with a clear error for a missing, corrupt or mismatched one.
 pub fn load_module<M: Module>(model: M, path: &Path) -> Result<M, TrainError> {
     if !path.is_file() {
-        return Err(TrainError::invalid(&path, format!("checkpoint file is missing")));
+        return Err(TrainError::invalid(path, "checkpoint file is missing".to_string()));
     }
     model
         .try_load_file(path)
-        .map_err(|e| TrainError::invalid(&path, format!("cannot load (corrupt, or from another config): {e}")))
+        .map_err(|e| TrainError::invalid(path, format!("cannot load (corrupt, or from another config): {e}")))
 }
 
 /// `n` indices spread evenly over `0..len` (all of them when `n ≥ len`).
@@ -178,12 +178,12 @@ pub fn train(
     let ctx = AvatarContext::new(&cfg, &ds, &ad)?;
     let train_set = TwoLayerDataset::new(ds.clone(), Split::Train);
     if train_set.is_empty() {
-        return Err(TrainError::invalid(&dataset, format!("no training samples")));
+        return Err(TrainError::invalid(dataset, "no training samples".to_string()));
     }
     let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
     let (json, hash) = config_json(&cfg);
     let t = &cfg.train;
-    std::fs::create_dir_all(run).map_err(|e| TrainError::io(&run, e))?;
+    std::fs::create_dir_all(run).map_err(|e| TrainError::io(run, e))?;
     let ds_abs = std::fs::canonicalize(dataset).unwrap_or_else(|_| dataset.to_path_buf());
     geometry::io::write_atomic(&run.join("dataset.txt"), ds_abs.display().to_string().as_bytes())?;
     let (b, lc, ls) = (t.batch_size, cfg.model.latent.channels, cfg.model.latent.size);
@@ -255,7 +255,7 @@ pub fn train(
                 scalar(&model.loss(&out, &ctx.geometry[0], None, &ctx.targets(batch)[0], &cfg.model.loss).total)
             })
         };
-        let validation = (!held_out.is_empty()).then(|| Validation { every: t.validate_every, score: &score });
+        let validation = (!held_out.is_empty()).then_some(Validation { every: t.validate_every, score: &score });
         return Ok(optimise(settings, &init, &mut step, validation, progress)?.1);
     }
     let init = || Ok(ctx.init_avatar(&cfg, &ad)?);
@@ -289,7 +289,7 @@ pub fn train(
             scalar(&model.loss(&out, [&g[0], &g[1]], None, [&t[0], &t[1]], &cfg.model.loss).total)
         })
     };
-    let validation = (!held_out.is_empty()).then(|| Validation { every: t.validate_every, score: &score });
+    let validation = (!held_out.is_empty()).then_some(Validation { every: t.validate_every, score: &score });
     let (_, summary) = optimise(settings, &init, &mut step, validation, progress)?;
     Ok(summary)
 }
@@ -347,7 +347,7 @@ pub fn load_run<M: Module>(
     let cfg = run_config(run)?;
     let (_, hash) = config_json(&cfg);
     let (_, dir) =
-        checkpoint::latest(run).ok_or_else(|| TrainError::invalid(&run, format!("no complete checkpoint")))?;
+        checkpoint::latest(run).ok_or_else(|| TrainError::invalid(run, "no complete checkpoint".to_string()))?;
     checkpoint::verify(&dir)?;
     // A training checkpoint, or one of inverse rendering (`RUN/inverse`, an alignment chunk).
     if checkpoint::read_state(&dir, &hash).is_err() {

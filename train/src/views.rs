@@ -137,8 +137,7 @@ impl AvatarViews {
         let [body, clothing] = TwoLayerDecoder::geometry(&features);
         let posed = [pose_layer(0, body), pose_layer(1, clothing)];
         let geometry_ms = clock.elapsed().as_secs_f64() * 1e3;
-        let [(rb, ab), (rc, ac)]: [_; 2] =
-            self.view_inputs(&posed, root_t, cameras).try_into().ok().expect("two layers");
+        let [(rb, ab), (rc, ac)]: [_; 2] = self.view_inputs(&posed, root_t, cameras).try_into().expect("two layers");
         let inputs_ms = clock.elapsed().as_secs_f64() * 1e3 - geometry_ms;
         let output = model.decode_features(features.iter().map(|f| f.repeat(b)).collect(), [rb, rc], [ab, ac]);
         let posed = posed.map(|p| expand3(p, b));

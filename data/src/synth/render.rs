@@ -135,10 +135,10 @@ pub fn corrupt_labels(labels: &Image8, cfg: &DetectorConfig, rng: &mut impl Rng)
                     }
                 }
             }
-            if let Some(l) = other {
-                if rng.random::<f32>() < cfg.label_flip_probability {
-                    out.data[y as usize * w + x as usize] = l;
-                }
+            if let Some(l) = other
+                && rng.random::<f32>() < cfg.label_flip_probability
+            {
+                out.data[y as usize * w + x as usize] = l;
             }
         }
     }

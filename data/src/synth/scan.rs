@@ -42,7 +42,7 @@ pub fn depth_points(camera: &Camera, frags: &Fragments, cfg: &ScanConfig, rng: &
                 continue;
             }
             let ray = (p - eye).normalize();
-            out.push((p + ray * noise.sample(rng) as f32, n));
+            out.push((p + ray * noise.sample(rng), n));
         }
     }
     out

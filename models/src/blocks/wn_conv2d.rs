@@ -248,7 +248,7 @@ impl WnConv2d {
 
     /// Inverse of [`concat`](Self::concat): `n` layers of `groups / n` groups each.
     pub fn split(&self, n: usize) -> Vec<WnConv2d> {
-        assert!(self.groups % n == 0, "WnConv2d::split: {} groups into {n}", self.groups);
+        assert!(self.groups.is_multiple_of(n), "WnConv2d::split: {} groups into {n}", self.groups);
         let co = self.out_channels() / n;
         (0..n)
             .map(|i| WnConv2d {

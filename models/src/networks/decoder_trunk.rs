@@ -118,7 +118,10 @@ impl DecoderTrunkConfig {
         let (gs, s, v, g) = (self.grid_size, self.uv_size, self.view_size, self.groups);
         let t = self.texture_size();
         assert!(s % gs == 0 && (s / gs).is_power_of_two(), "DecoderTrunk: uv_size {s} is not grid_size {gs} · 2^k");
-        assert!(t % s == 0 && (t / s).is_power_of_two(), "DecoderTrunk: texture_size {t} is not uv_size {s} · 2^k");
+        assert!(
+            t.is_multiple_of(s) && (t / s).is_power_of_two(),
+            "DecoderTrunk: texture_size {t} is not uv_size {s} · 2^k"
+        );
         assert_eq!(
             self.texture_channels.len(),
             log2(t / s),

@@ -61,7 +61,7 @@ impl ConditioningMasks {
         if r.width != r.height {
             return Err(MaskError(format!("the UV raster is {}×{}, not square", r.width, r.height)));
         }
-        if grid == 0 || r.width % grid != 0 {
+        if grid == 0 || !r.width.is_multiple_of(grid) {
             return Err(MaskError(format!(
                 "the UV raster width {} is not a multiple of the grid size {grid}",
                 r.width

@@ -118,5 +118,5 @@ pub fn area(x: Tensor<4>, size: usize) -> Tensor<4> {
 /// Resize to `size`: area average when shrinking by an integer factor, bilinear otherwise.
 pub fn resize(x: Tensor<4>, size: usize) -> Tensor<4> {
     let h = x.dims()[2];
-    if size < h && h % size == 0 { area(x, size) } else { bilinear(x, size) }
+    if size < h && h.is_multiple_of(size) { area(x, size) } else { bilinear(x, size) }
 }

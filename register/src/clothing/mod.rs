@@ -20,7 +20,7 @@
 //!   limit is the *clamped* biharmonic problem `Δ²d = 0`, `d = g` and `∂d/∂n = 0` on the boundary.
 //!   Constant displacements (translations) are reproduced exactly.
 //! * **Boundary-aware non-rigid ICP** ([`boundary_aware_nicp`]): per iteration, closest points on
-//!   the target surface (a [`TriangleBvh`]) for every template vertex, trimmed by distance, by
+//!   the target surface (a [`TriangleBvh`](geometry::spatial::TriangleBvh)) for every template vertex, trimmed by distance, by
 //!   normal agreement and (optionally) when the closest point lies on the target's boundary; then
 //!   the sparse linear least squares
 //!

@@ -235,7 +235,7 @@ pub fn peel_rims(
         .iter()
         .zip(region_rings(faces, weights, regions, rings))
         .map(|(region, rr)| {
-            (0..region.len()).map(|v| region[v] && !rr[v].is_some_and(|(ring, key)| ring < depth(key))).collect()
+            (0..region.len()).map(|v| region[v] && rr[v].is_none_or(|(ring, key)| ring >= depth(key))).collect()
         })
         .collect()
 }

@@ -25,7 +25,7 @@ pub fn within_epsilon(inner_posed: &TriMesh, clothing_vertices: &[Vec3], epsilon
 /// it, to the nearest point that keeps the clearance, searched on rings of 2 mm); returns how
 /// many moved.
 /// The per-frame counterpart of E_out for clothing vertices no scan observed
-/// ([`InnerConfig::unobserved_mm`]): there the inner layer stays and the clothing gives way.
+/// ([`InnerConfig::unobserved_mm`](super::InnerConfig::unobserved_mm)): there the inner layer stays and the clothing gives way.
 pub fn keep_clear(
     inner_posed: &TriMesh,
     clothing: &mut [Vec3],

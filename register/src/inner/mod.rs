@@ -5,7 +5,7 @@
 //! # Energies
 //!
 //! `d(v, S)` is the signed distance from a point to a closed surface, positive outside
-//! ([`TriangleBvh::signed_distance`]); `s_j = 1` marks an upper-clothing vertex.
+//! ([`TriangleBvh::signed_distance`](geometry::spatial::TriangleBvh::signed_distance)); `s_j = 1` marks an upper-clothing vertex.
 //!
 //! Template (Eq. 1–4), unknown `X = V^t` (rest pose, the body topology):
 //! ```text
@@ -37,7 +37,7 @@
 //! damping toward the current iterate, so the fixed point is unbiased and the per-frame system
 //! stays positive definite even when the data terms vanish and edge coupling leaves a free
 //! translation). Each iteration finds every target vertex's closest point on the current surface
-//! (a [`TriangleBvh`] over it: face and barycentrics `b`) and linearises the signed distance
+//! (a [`TriangleBvh`](geometry::spatial::TriangleBvh) over it: face and barycentrics `b`) and linearises the signed distance
 //! with the closest point's barycentrics held fixed:
 //! `d ≈ n · (v − Σ_k b_k (A_k y_k + t_k))`, where `A_k, t_k` are vertex k's blended skinning
 //! transform (identity for the template) and `n` the unit direction from the closest point to

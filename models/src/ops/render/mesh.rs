@@ -1,6 +1,6 @@
 //! A layer's topology as the renderer needs it: triangles, the UV coordinate of each triangle
 //! corner (UV seams have separate indices), and each triangle's neighbour across each edge (for
-//! the silhouette test of the antialiasing, [`super::antialias`]).
+//! the silhouette test of the antialiasing, [`super::visibility`](mod@super::visibility)).
 
 use geometry::Vec2;
 use geometry::uv::UvLayout;

@@ -4,7 +4,7 @@
 //! visibility is computed on the host.
 //!
 //! # Pipeline (per layer, nvdiffrast's decomposition)
-//! 1. **Visibility** ([`visibility`]): the geometry crate's z-buffer rasteriser gives the triangle
+//! 1. **Visibility** ([`visibility`](mod@visibility)): the geometry crate's z-buffer rasteriser gives the triangle
 //!    each pixel sees — no gradient, like any rasteriser.
 //! 2. **Barycentrics** recomputed in Burn from the projected vertices: screen-space `l_k` of the
 //!    pixel centre (edge functions over the signed area), then perspective-correct
@@ -17,7 +17,7 @@
 //!    (the UV layout's covered texels: an atlas has empty space around its islands, which a
 //!    decoder never learns and an unwrapped photo never fills) the four weights are renormalised
 //!    over the valid texels, so that an island's border does not bleed the empty texels' values.
-//! 4. **Antialiasing** ([`visibility`] picks the pairs): nvdiffrast's analytic method, chosen
+//! 4. **Antialiasing** ([`visibility`](mod@visibility) picks the pairs): nvdiffrast's analytic method, chosen
 //!    over DRTK's edge-gradient estimator because it changes the forward image too (the
 //!    silhouette is antialiased, the gradient is the gradient of what is drawn, so a finite
 //!    difference can check it) and needs nothing but gathers. For each pair of neighbouring pixels
