@@ -164,7 +164,7 @@ pub fn run_registration(
     out: &OutputPath,
     inputs: &[&Path],
 ) -> anyhow::Result<RegistrationReport> {
-    let _lock = data::lock::FolderLock::acquire(&data::lock::beside(&out.path), &out.path)?;
+    let _lock = super::shard::lock(&out.path)?;
     let bars = super::StageBars::default();
     let progress = |stage: &str, done: usize, total: usize| bars.update(stage, done, total);
     let space = match cfg.whole_body {

@@ -300,9 +300,6 @@ pub fn merge_comparison(
     parts: &[PathBuf],
     out: impl Into<data::staging::OutputPath>,
 ) -> Result<Comparison, TrainError> {
-    let out = out.into();
-    let inputs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
-    data::staging::check_replaceable(&out, "merge", &inputs)?;
     let shards = crate::shards::read_shards(parts, "compare.json", |c: &Comparison| c.shard)?;
     let (first_dir, first) = &shards[0];
     for (dir, c) in &shards {
@@ -318,10 +315,9 @@ pub fn merge_comparison(
         ));
     }
     let c = Comparison { runs, shard: None, ..first.clone() };
-    data::staging::write_folder(&out, "merge", &inputs, |dir| {
-        crate::write_json(&dir.join("compare.json"), &c)
-            .and_then(|()| write_comparison(&c, dir))
-            .map_err(|e| data::error::DataError::invalid(dir, e.to_string()))
+    crate::shards::write_merged(parts, &out.into(), |dir| {
+        crate::write_json(&dir.join("compare.json"), &c)?;
+        write_comparison(&c, dir)
     })?;
     Ok(c)
 }

@@ -448,9 +448,6 @@ fn write_report(dir: &Path, report: &RenderReport) -> Result<(), TrainError> {
 /// into `out`: every view's strips, and the report the unsplit command writes (its views in the
 /// same order, so the same means; `seconds` the shards' sum). Returns it.
 pub fn merge(parts: &[PathBuf], out: impl Into<OutputPath>) -> Result<RenderReport, TrainError> {
-    let out = out.into();
-    let inputs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
-    data::staging::check_replaceable(&out, "merge", &inputs)?;
     let reports = crate::shards::read_shards(parts, "report.json", |r: &RenderReport| r.shard)?;
     let (first_dir, first) = &reports[0];
     let views: Vec<ViewScores> = reports.iter().flat_map(|(_, r)| r.views.clone()).collect();
@@ -469,17 +466,17 @@ pub fn merge(parts: &[PathBuf], out: impl Into<OutputPath>) -> Result<RenderRepo
         seconds: reports.iter().map(|(_, r)| r.seconds).sum(),
         ..first.clone()
     };
-    data::staging::write_folder(&out, "merge", &inputs, |dir| {
+    crate::shards::write_merged(parts, &out.into(), |dir| {
         for (part, _) in &reports {
-            for e in std::fs::read_dir(part).map_err(|e| data::error::DataError::io(part, e))? {
-                let path = e.map_err(|e| data::error::DataError::io(part, e))?.path();
+            for e in std::fs::read_dir(part).map_err(|e| TrainError::io(part, e))? {
+                let path = e.map_err(|e| TrainError::io(part, e))?.path();
                 if path.extension().is_some_and(|x| x == "png") {
-                    let bytes = std::fs::read(&path).map_err(|e| data::error::DataError::io(&path, e))?;
+                    let bytes = std::fs::read(&path).map_err(|e| TrainError::io(&path, e))?;
                     geometry::io::write_atomic(&dir.join(path.file_name().expect("a file")), &bytes)?;
                 }
             }
         }
-        write_report(dir, &report).map_err(|e| data::error::DataError::invalid(dir, e.to_string()))
+        write_report(dir, &report)
     })?;
     Ok(report)
 }

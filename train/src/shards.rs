@@ -1,9 +1,10 @@
 //! What the merges of sharded outputs share (`twolayer merge`, docs/scale.md): each shard's
 //! record read from its folder, the set checked to be one task's, each shard once
-//! (`data::shard::check_shards`), in shard order.
+//! (`data::shard::check_shards`), in shard order; the merged folder written whole.
 
 use crate::trainer::TrainError;
 use data::shard::Shard;
+use data::staging::{OutputPath, Staged};
 use serde::de::DeserializeOwned;
 use std::path::{Path, PathBuf};
 
@@ -29,4 +30,18 @@ pub(crate) fn read_shards<'a, T: DeserializeOwned>(
     }
     shards.sort_by_key(|(i, _, _)| *i);
     Ok(shards.into_iter().map(|(_, p, r)| (p, r)).collect())
+}
+
+/// Writes the merged folder `out` of `parts` with `write`: stamped `merge`, replacing only an
+/// earlier merge (`data::staging`), put in place when `write` succeeds.
+pub(crate) fn write_merged<T>(
+    parts: &[PathBuf],
+    out: &OutputPath,
+    write: impl FnOnce(&Path) -> Result<T, TrainError>,
+) -> Result<T, TrainError> {
+    let inputs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
+    let staged = Staged::begin(out, "merge", &inputs)?;
+    let value = write(staged.dir())?;
+    staged.commit()?;
+    Ok(value)
 }

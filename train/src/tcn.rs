@@ -419,9 +419,6 @@ pub fn ablate(
 /// `data::shard::check_shards`) into `out`: `ablation.json` and the tables the unsplit command
 /// writes.
 pub fn merge_ablation(parts: &[PathBuf], out: impl Into<data::staging::OutputPath>) -> Result<Ablation, TrainError> {
-    let out = out.into();
-    let inputs: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
-    data::staging::check_replaceable(&out, "merge", &inputs)?;
     let shards = crate::shards::read_shards(parts, "ablation.json", |a: &Ablation| a.shard)?;
     let (_, first) = &shards[0];
     let rows: Vec<TcnSummary> = shards.iter().flat_map(|(_, a)| a.rows.clone()).collect();
@@ -433,10 +430,9 @@ pub fn merge_ablation(parts: &[PathBuf], out: impl Into<data::staging::OutputPat
         ));
     }
     let ablation = Ablation { shard: None, rows, ..first.clone() };
-    data::staging::write_folder(&out, "merge", &inputs, |dir| {
-        crate::write_json(&dir.join("ablation.json"), &ablation)
-            .and_then(|()| write_tables(&ablation, dir))
-            .map_err(|e| data::error::DataError::invalid(dir, e.to_string()))
+    crate::shards::write_merged(parts, &out.into(), |dir| {
+        crate::write_json(&dir.join("ablation.json"), &ablation)?;
+        write_tables(&ablation, dir)
     })?;
     Ok(ablation)
 }
