@@ -95,6 +95,16 @@ pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
         secs / m.frames.len().max(1) as f64,
         a.out.display()
     );
+    for (name, layer) in &m.layers {
+        if let Some(f) = layer.geometry_floor_mm {
+            crate::say!(
+                "  {name}: the {}² geometry map holds the vertices to {:.2} mm (mean; RMS {:.2}) — no decoder does better",
+                m.geometry_size,
+                f.mean,
+                f.rms
+            );
+        }
+    }
     super::report(&m)?;
     Ok(())
 }

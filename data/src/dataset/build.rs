@@ -2,7 +2,7 @@
 //! single-layer baseline, from the registration's tracked single-layer surfaces alone
 //! ([`DatasetLayers::Single`]: one layer, body topology, body UVs and skinning).
 
-use super::manifest::{FORMAT, LAYERS, LayerInfo, Manifest, SINGLE_LAYER, tensor_docs};
+use super::manifest::{FORMAT, GeometryFloor, LAYERS, LayerInfo, Manifest, SINGLE_LAYER, tensor_docs};
 use crate::capture::{Capture, frame_name};
 use crate::error::{DataError, Result};
 use crate::hash::sha256_file;
@@ -16,7 +16,7 @@ use geometry::raster::{Fragments, rasterize};
 use geometry::rig::SkinWeights;
 use geometry::skeleton::forward_kinematics;
 use geometry::spatial::{TriangleBvh, ambient_occlusion};
-use geometry::uv::{UvMapping, to_uv, to_uv_vec3};
+use geometry::uv::{UvMap, UvMapping, from_uv_vec3, to_uv, to_uv_vec3};
 use geometry::{Mat3, Vec3};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -96,11 +96,14 @@ impl<'a> LayerData<'a> {
     }
 }
 
-/// Statistics a training frame contributes, per layer and channel: (count, Σx, Σx²).
+/// Statistics a training frame contributes, per layer and channel: (count, Σx, Σx²); and per
+/// layer the geometry map's floor: (vertices, Σ distance, Σ distance²) between each vertex and
+/// the map's reading of it (mm).
 #[derive(Clone)]
 struct Sums {
     geo: Vec<[[f64; 3]; 3]>,
     tex: Vec<[[f64; 3]; 3]>,
+    floor: Vec<[f64; 3]>,
 }
 
 impl Sums {
@@ -110,10 +113,11 @@ impl Sums {
         acc[channel][2] += v * v;
     }
     fn new(layers: usize) -> Sums {
-        Sums { geo: vec![[[0.0; 3]; 3]; layers], tex: vec![[[0.0; 3]; 3]; layers] }
+        Sums { geo: vec![[[0.0; 3]; 3]; layers], tex: vec![[[0.0; 3]; 3]; layers], floor: vec![[0.0; 3]; layers] }
     }
     fn merge(&mut self, o: &Sums) {
         for l in 0..self.geo.len() {
+            (0..3).for_each(|m| self.floor[l][m] += o.floor[l][m]);
             for k in 0..3 {
                 for m in 0..3 {
                     self.geo[l][k][m] += o.geo[l][k][m];
@@ -201,10 +205,15 @@ fn build_into(
         let t = l.template;
         let (_, geometry_std) = Sums::stats(&total.geo[li]);
         let (texture_mean, texture_std) = Sums::stats(&total.tex[li]);
+        let [count, sum, sum_sq] = total.floor[li];
         let info = LayerInfo {
             vertices: t.mesh.num_vertices(),
             faces: t.mesh.faces.len(),
             geometry_std,
+            geometry_floor_mm: Some(GeometryFloor {
+                mean: (sum / count.max(1.0)) as f32,
+                rms: (sum_sq / count.max(1.0)).sqrt() as f32,
+            }),
             texture_mean,
             texture_std,
         };
@@ -389,6 +398,8 @@ impl FrameContext<'_> {
         for i in (0..gsz * gsz).filter(|&i| geo.mask[i]) {
             (0..3).for_each(|k| Sums::add(&mut sums.geo[li], k, geo.data[3 * i + k] as f64));
         }
+        let floor = map_floor(&ld.geo, &geo, &unposed);
+        (0..3).for_each(|m| sums.floor[li][m] += floor[m]);
         t.insert(format!("{name}.geometry"), HostTensor::f32(&[3, gsz, gsz], &geo.to_planar()));
         t.insert(format!("{name}.vertices"), HostTensor::f32(&[unposed.len(), 3], &flat(&unposed)));
         // Textures: unwrap each camera's image onto the texels it sees.
@@ -508,10 +519,70 @@ fn tensor_descriptions(layers: &[LayerData]) -> BTreeMap<String, String> {
     tensors
 }
 
+/// What a geometry map holds of the vertices it was made from (the floor of any decoder that
+/// reproduces maps): (vertices, Σ distance, Σ distance²) between each vertex and its reading.
+fn map_floor(mapping: &UvMapping, map: &UvMap, vertices: &[Vec3]) -> [f64; 3] {
+    from_uv_vec3(mapping, map).iter().zip(vertices).fold([0.0; 3], |[n, s, s2], (p, q)| {
+        let d = (*p - *q).length() as f64;
+        [n + 1.0, s + d, s2 + d * d]
+    })
+}
+
 fn flat(v: &[Vec3]) -> Vec<f32> {
     v.iter().flat_map(|p| p.to_array()).collect()
 }
 
 fn mat_rows(m: Mat3) -> Vec<f32> {
     (0..3).flat_map(|r| m.row(r).to_array()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use geometry::Vec2;
+    use geometry::uv::UvLayout;
+
+    /// An `n × n` vertex grid over [0.05, 0.95]² in UV (one chart), two triangles per cell.
+    fn grid(n: usize) -> (Vec<[u32; 3]>, UvLayout) {
+        let uvs: Vec<Vec2> = (0..n * n)
+            .map(|i| Vec2::new((i % n) as f32, (i / n) as f32) * (0.9 / (n - 1) as f32) + Vec2::splat(0.05))
+            .collect();
+        let mut faces = Vec::new();
+        for y in 0..n - 1 {
+            for x in 0..n - 1 {
+                let v = (y * n + x) as u32;
+                let (r, d, rd) = (v + 1, v + n as u32, v + n as u32 + 1);
+                faces.extend([[v, r, rd], [v, rd, d]]);
+            }
+        }
+        (faces.clone(), UvLayout { uvs, face_uvs: faces })
+    }
+
+    fn floor_mean(n: usize, size: usize, value: impl Fn(usize, usize) -> Vec3) -> f64 {
+        let (faces, layout) = grid(n);
+        let mapping = UvMapping::new(&faces, n * n, &layout, size, size).unwrap();
+        let vertices: Vec<Vec3> = (0..n * n).map(|i| value(i % n, i / n)).collect();
+        let [count, sum, _] = map_floor(&mapping, &to_uv_vec3(&mapping, &vertices), &vertices);
+        assert_eq!(count as usize, n * n);
+        sum / count
+    }
+
+    #[test]
+    fn the_geometry_floor_is_what_the_map_cannot_hold() {
+        // A field linear over the chart is held exactly inside it (bilinear reads of linearly
+        // interpolated texel centres); only the vertices on the chart's rim, which read texels up
+        // to half a texel inwards, miss: at most ½ texel × the gradient (30 mm per unit UV).
+        let linear = |x: usize, y: usize| Vec3::new(x as f32 * 0.3, y as f32 * 0.3, 0.0);
+        let rim_bound = 0.5 / 64.0 * 30.0 * 2.0_f64.sqrt();
+        assert!(floor_mean(101, 64, linear) < 0.1 * rim_bound, "{}", floor_mean(101, 64, linear));
+        // ±1 mm from vertex to vertex, two vertices per texel: a 64² map cannot hold it (its reads
+        // mix both signs: the error is of the order of the amplitude) …
+        let checker = |x: usize, y: usize| Vec3::new(0.0, 0.0, if (x + y) % 2 == 0 { 1.0 } else { -1.0 });
+        let coarse = floor_mean(129, 64, checker);
+        assert!(coarse > 0.6, "64²: {coarse}");
+        // … one with 8 texels per vertex spacing nearly does (a vertex reads texels within half a
+        // texel, over which the field changes by 2 mm / 8 × ½ ≈ 0.13 mm).
+        let fine = floor_mean(129, 1024, checker);
+        assert!(fine < 0.2, "1024²: {fine}");
+    }
 }

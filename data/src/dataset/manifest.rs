@@ -18,9 +18,21 @@ pub struct LayerInfo {
     pub faces: usize,
     /// Per-channel standard deviation of the mean-subtracted geometry UV maps (mm).
     pub geometry_std: [f32; 3],
+    /// How far the geometry UV map at the dataset's size puts the vertices from where they are
+    /// (unposed, training frames): the error a decoder that reproduced every map exactly would
+    /// still make. Absent in datasets built before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub geometry_floor_mm: Option<GeometryFloor>,
     /// Per-channel mean and standard deviation of the mean-view textures (0…255).
     pub texture_mean: [f32; 3],
     pub texture_std: [f32; 3],
+}
+
+/// Distances between vertices and their reading from a UV map (mm).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct GeometryFloor {
+    pub mean: f32,
+    pub rms: f32,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
