@@ -1,7 +1,8 @@
 //! The pose fit's dense Gauss–Newton system: its normal equations, accumulated row by row,
 //! and their Cholesky solve.
 
-/// Normal equations `H δ = −g` (H row-major, full) and the energy at the linearisation point.
+/// Normal equations `H δ = −g` and the energy at the linearisation point. `H` is row-major and
+/// holds its lower triangle only (row ≥ column; the upper is zero): all [`cholesky_solve`] reads.
 pub(super) struct NormalEquations {
     pub(super) h: Vec<f64>,
     pub(super) g: Vec<f64>,
@@ -20,22 +21,41 @@ impl NormalEquations {
         self
     }
 
-    /// Adds `w (jᵀ δ + r)²` for a sparse row `j` given as (column, value).
+    /// Adds `w (jᵀ δ + r)²` for a sparse row `j` given as (column, value), distinct columns.
     pub(super) fn add_row(&mut self, cols: &[(usize, f64)], r: f64, w: f64) {
         let n = self.g.len();
         for &(a, va) in cols {
-            self.g[a] += w * va * r;
+            let wa = w * va;
+            self.g[a] += wa * r;
             let row = &mut self.h[a * n..(a + 1) * n];
             for &(b, vb) in cols {
-                row[b] += w * va * vb;
+                if b <= a {
+                    row[b] += wa * vb;
+                }
+            }
+        }
+        self.energy += w * r * r;
+    }
+
+    /// [`add_row`](Self::add_row) for columns in ascending order (the ICP rows, tens of
+    /// columns): each column meets only those before it.
+    pub(super) fn add_sorted_row(&mut self, cols: &[(usize, f64)], r: f64, w: f64) {
+        debug_assert!(cols.windows(2).all(|c| c[0].0 < c[1].0), "add_sorted_row: columns not ascending");
+        let n = self.g.len();
+        for (i, &(a, va)) in cols.iter().enumerate() {
+            let wa = w * va;
+            self.g[a] += wa * r;
+            let row = &mut self.h[a * n..(a + 1) * n];
+            for &(b, vb) in &cols[..=i] {
+                row[b] += wa * vb;
             }
         }
         self.energy += w * r * r;
     }
 }
 
-/// In-place Cholesky solve of the dense SPD system `a x = b` (row-major n×n); false if `a` is
-/// not positive definite.
+/// In-place Cholesky solve of the dense SPD system `a x = b` (row-major n×n, only the lower
+/// triangle read); false if `a` is not positive definite.
 pub(super) fn cholesky_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> bool {
     for j in 0..n {
         let mut d = a[j * n + j];
@@ -70,4 +90,52 @@ pub(super) fn cholesky_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> bool {
         b[i] = s / a[i * n + i];
     }
     true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rows of a small least-squares problem, accumulated either way, solve it like the dense
+    /// `JᵀWJ δ = −JᵀW r` computed directly (the reference, full matrices).
+    #[test]
+    fn lower_triangle_normal_equations_solve_the_least_squares_problem() {
+        let n = 7;
+        let rows: Vec<(Vec<(usize, f64)>, f64, f64)> = (0..40)
+            .map(|i| {
+                let cols: Vec<(usize, f64)> =
+                    (0..n).filter(|c| (i + c) % 3 != 0).map(|c| (c, ((i * 7 + c * 13) % 11) as f64 - 5.0)).collect();
+                (cols, (i % 5) as f64 - 2.0, 1.0 + (i % 4) as f64)
+            })
+            .collect();
+        let mut sorted = NormalEquations::zero(n);
+        let mut general = NormalEquations::zero(n);
+        let (mut h, mut g) = (vec![0.0; n * n], vec![0.0; n]);
+        for (cols, r, w) in &rows {
+            sorted.add_sorted_row(cols, *r, *w);
+            let reversed: Vec<_> = cols.iter().rev().copied().collect();
+            general.add_row(&reversed, *r, *w);
+            for &(a, va) in cols {
+                g[a] += w * va * r;
+                for &(b, vb) in cols {
+                    h[a * n + b] += w * va * vb;
+                }
+            }
+        }
+        for a in 0..n {
+            for b in 0..n {
+                let want = if b <= a { h[a * n + b] } else { 0.0 };
+                assert_eq!(sorted.h[a * n + b], want, "({a}, {b})");
+                assert_eq!(general.h[a * n + b], want, "({a}, {b})");
+            }
+        }
+        assert_eq!(sorted.g, g);
+        let mut x: Vec<f64> = g.iter().map(|v| -v).collect();
+        assert!(cholesky_solve(&mut sorted.h.clone(), n, &mut x));
+        // The full system's residual at the solution.
+        for a in 0..n {
+            let lhs: f64 = (0..n).map(|b| h[a * n + b] * x[b]).sum();
+            assert!((lhs + g[a]).abs() < 1e-9 * (1.0 + g[a].abs()), "row {a}: {lhs} vs {}", -g[a]);
+        }
+    }
 }

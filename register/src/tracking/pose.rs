@@ -394,6 +394,7 @@ impl<'a> PoseProblem<'a> {
                     let mut cols: Vec<(usize, f64)> = Vec::with_capacity(3 + 3 * self.rig.len());
                     for q in chunk {
                         let p = self.vertex_jacobian(st, q.vertex as usize, &mut aff);
+                        aff.sort_unstable_by_key(|e| e.0);
                         let r = q.normal.dot(p - q.target);
                         cols.clear();
                         cols.extend([(0, q.normal.x), (1, q.normal.y), (2, q.normal.z)]);
@@ -405,7 +406,7 @@ impl<'a> PoseProblem<'a> {
                             let g = self.garment_param(part);
                             cols.extend([(g, q.normal.x), (g + 1, q.normal.y), (g + 2, q.normal.z)]);
                         }
-                        ne.add_row(&cols, r, q.weight);
+                        ne.add_sorted_row(&cols, r, q.weight);
                     }
                     ne
                 },
