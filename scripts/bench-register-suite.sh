@@ -75,4 +75,4 @@ print(f"| {sys.argv[2]} | {r['frames']} | {r['clothing_surface_error_mm']['mean'
 EOF
 done
 echo
-echo "Targets (seed): clothing ≤ 3 mm, inner layer ≤ 5 mm, 0 clothing vertices within ε."
+echo "Targets (the project's): clothing ≤ 3 mm, inner layer ≤ 5 mm, 0 clothing vertices within ε."
