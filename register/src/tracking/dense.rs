@@ -37,17 +37,28 @@ impl NormalEquations {
         self.energy += w * r * r;
     }
 
-    /// [`add_row`](Self::add_row) for columns in ascending order (the ICP rows, tens of
-    /// columns): each column meets only those before it.
-    pub(super) fn add_sorted_row(&mut self, cols: &[(usize, f64)], r: f64, w: f64) {
-        debug_assert!(cols.windows(2).all(|c| c[0].0 < c[1].0), "add_sorted_row: columns not ascending");
+    /// [`add_row`](Self::add_row) for a row made of blocks of three consecutive columns
+    /// `(first column, values)`, in ascending order (the ICP rows: translation, each moving
+    /// joint's rotation, the garment's translation): each block meets only the blocks before it
+    /// and its own lower triangle, three columns at a time.
+    pub(super) fn add_block_row(&mut self, blocks: &[(usize, [f64; 3])], r: f64, w: f64) {
+        debug_assert!(blocks.windows(2).all(|b| b[0].0 + 3 <= b[1].0), "add_block_row: blocks overlap or descend");
         let n = self.g.len();
-        for (i, &(a, va)) in cols.iter().enumerate() {
-            let wa = w * va;
-            self.g[a] += wa * r;
-            let row = &mut self.h[a * n..(a + 1) * n];
-            for &(b, vb) in &cols[..=i] {
-                row[b] += wa * vb;
+        for (i, &(a0, va)) in blocks.iter().enumerate() {
+            for p in 0..3 {
+                let a = a0 + p;
+                let wa = w * va[p];
+                self.g[a] += wa * r;
+                let row = &mut self.h[a * n..(a + 1) * n];
+                for &(b0, vb) in &blocks[..i] {
+                    let dst = &mut row[b0..b0 + 3];
+                    dst[0] += wa * vb[0];
+                    dst[1] += wa * vb[1];
+                    dst[2] += wa * vb[2];
+                }
+                for q in 0..=p {
+                    row[a0 + q] += wa * va[q];
+                }
             }
         }
         self.energy += w * r * r;
@@ -100,11 +111,14 @@ mod tests {
     /// `JᵀWJ δ = −JᵀW r` computed directly (the reference, full matrices).
     #[test]
     fn lower_triangle_normal_equations_solve_the_least_squares_problem() {
-        let n = 7;
+        let n = 9;
+        // Rows of whole 3-column blocks (of three), some blocks left out.
         let rows: Vec<(Vec<(usize, f64)>, f64, f64)> = (0..40)
             .map(|i| {
-                let cols: Vec<(usize, f64)> =
-                    (0..n).filter(|c| (i + c) % 3 != 0).map(|c| (c, ((i * 7 + c * 13) % 11) as f64 - 5.0)).collect();
+                let cols: Vec<(usize, f64)> = (0..n)
+                    .filter(|c| (i + c / 3) % 3 != 0)
+                    .map(|c| (c, ((i * 7 + c * 13) % 11) as f64 - 5.0))
+                    .collect();
                 (cols, (i % 5) as f64 - 2.0, 1.0 + (i % 4) as f64)
             })
             .collect();
@@ -112,7 +126,8 @@ mod tests {
         let mut general = NormalEquations::zero(n);
         let (mut h, mut g) = (vec![0.0; n * n], vec![0.0; n]);
         for (cols, r, w) in &rows {
-            sorted.add_sorted_row(cols, *r, *w);
+            let blocks: Vec<(usize, [f64; 3])> = cols.chunks(3).map(|b| (b[0].0, [b[0].1, b[1].1, b[2].1])).collect();
+            sorted.add_block_row(&blocks, *r, *w);
             let reversed: Vec<_> = cols.iter().rev().copied().collect();
             general.add_row(&reversed, *r, *w);
             for &(a, va) in cols {

@@ -391,22 +391,19 @@ impl<'a> PoseProblem<'a> {
                 || NormalEquations::zero(np),
                 |mut ne, chunk| {
                     let mut aff: Vec<(usize, DVec3, f64)> = Vec::with_capacity(self.rig.len());
-                    let mut cols: Vec<(usize, f64)> = Vec::with_capacity(3 + 3 * self.rig.len());
+                    let mut blocks: Vec<(usize, [f64; 3])> = Vec::with_capacity(2 + self.rig.len());
                     for q in chunk {
                         let p = self.vertex_jacobian(st, q.vertex as usize, &mut aff);
                         aff.sort_unstable_by_key(|e| e.0);
                         let r = q.normal.dot(p - q.target);
-                        cols.clear();
-                        cols.extend([(0, q.normal.x), (1, q.normal.y), (2, q.normal.z)]);
-                        for &(k, a, _) in &aff {
-                            let c = a.cross(q.normal);
-                            cols.extend([(3 + 3 * k, c.x), (4 + 3 * k, c.y), (5 + 3 * k, c.z)]);
-                        }
+                        let normal = q.normal.to_array();
+                        blocks.clear();
+                        blocks.push((0, normal));
+                        blocks.extend(aff.iter().map(|&(k, a, _)| (3 + 3 * k, a.cross(q.normal).to_array())));
                         if let Some(part) = self.garment_part(q.vertex as usize) {
-                            let g = self.garment_param(part);
-                            cols.extend([(g, q.normal.x), (g + 1, q.normal.y), (g + 2, q.normal.z)]);
+                            blocks.push((self.garment_param(part), normal));
                         }
-                        ne.add_sorted_row(&cols, r, q.weight);
+                        ne.add_block_row(&blocks, r, q.weight);
                     }
                     ne
                 },
