@@ -122,12 +122,12 @@ mod tests {
                 (cols, (i % 5) as f64 - 2.0, 1.0 + (i % 4) as f64)
             })
             .collect();
-        let mut sorted = NormalEquations::zero(n);
+        let mut blocked = NormalEquations::zero(n);
         let mut general = NormalEquations::zero(n);
         let (mut h, mut g) = (vec![0.0; n * n], vec![0.0; n]);
         for (cols, r, w) in &rows {
             let blocks: Vec<(usize, [f64; 3])> = cols.chunks(3).map(|b| (b[0].0, [b[0].1, b[1].1, b[2].1])).collect();
-            sorted.add_block_row(&blocks, *r, *w);
+            blocked.add_block_row(&blocks, *r, *w);
             let reversed: Vec<_> = cols.iter().rev().copied().collect();
             general.add_row(&reversed, *r, *w);
             for &(a, va) in cols {
@@ -140,13 +140,13 @@ mod tests {
         for a in 0..n {
             for b in 0..n {
                 let want = if b <= a { h[a * n + b] } else { 0.0 };
-                assert_eq!(sorted.h[a * n + b], want, "({a}, {b})");
+                assert_eq!(blocked.h[a * n + b], want, "({a}, {b})");
                 assert_eq!(general.h[a * n + b], want, "({a}, {b})");
             }
         }
-        assert_eq!(sorted.g, g);
+        assert_eq!(blocked.g, g);
         let mut x: Vec<f64> = g.iter().map(|v| -v).collect();
-        assert!(cholesky_solve(&mut sorted.h.clone(), n, &mut x));
+        assert!(cholesky_solve(&mut blocked.h.clone(), n, &mut x));
         // The full system's residual at the solution.
         for a in 0..n {
             let lhs: f64 = (0..n).map(|b| h[a * n + b] * x[b]).sum();
