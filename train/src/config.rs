@@ -106,9 +106,12 @@ pub enum AlignTexture {
     Decoded,
     /// The network's, held.
     Frozen,
-    /// The anchor's view-independent texture averaged over every frame, held.
+    /// The anchor's view-independent texture averaged over every frame, held (with each view's
+    /// residual and shadow): one printed pattern for the whole sequence, onto which the photos
+    /// can only move the geometry.
     Shared,
-    /// The photos unwrapped onto the anchor's clothing of every frame and averaged, held.
+    /// The photos themselves unwrapped onto the anchor's clothing of every frame and averaged (at
+    /// `photo_texture_size`), held: one printed pattern too.
     Photo,
 }
 
@@ -141,12 +144,8 @@ pub struct AlignConfig {
     pub iterations: usize,
     /// The seed's 1e-4 (the other AdamW settings are `inverse_rendering.optimizer`'s).
     pub learning_rate: f64,
-    /// The clothing texture drawn while fitting a chunk: `"decoded"` (the network's, fitted
-    /// along), `"frozen"` (the network's, held), `"shared"` (the anchor's view-independent
-    /// texture averaged over every frame, held, with each view's residual and shadow) or
-    /// `"photo"` (the photos themselves unwrapped onto the anchor's clothing of every frame and
-    /// averaged, at `photo_texture_size`, held). `shared` and `photo` are one printed pattern for
-    /// the whole sequence, onto which the photos can only move the geometry.
+    /// The clothing texture drawn while fitting a chunk (`"decoded"`, `"frozen"`, `"shared"` or
+    /// `"photo"`: [`AlignTexture`]).
     #[serde(deserialize_with = "align_texture")]
     pub texture: AlignTexture,
     /// Texels per side of the `"photo"` texture: near the photos' resolution of the garment, so
@@ -218,26 +217,23 @@ pub fn resolve_extends(
     path: &Path,
     read: &dyn Fn(&Path) -> Result<String, ConfigLoadError>,
 ) -> Result<String, ConfigLoadError> {
+    /// The table of `text` with its `extends` resolved, and whether it had one.
     fn resolve(
         text: &str,
         path: &Path,
         read: &dyn Fn(&Path) -> Result<String, ConfigLoadError>,
         depth: usize,
-    ) -> Result<Option<toml::Table>, ConfigLoadError> {
+    ) -> Result<(toml::Table, bool), ConfigLoadError> {
         let mut doc: toml::Table = text.parse().map_err(|e: toml::de::Error| invalid(path, e.to_string()))?;
-        let Some(base) = doc.remove("extends") else { return Ok(None) };
+        let Some(base) = doc.remove("extends") else { return Ok((doc, false)) };
         let base = base.as_str().ok_or_else(|| invalid(path, "extends: expected the path of a config"))?;
         if depth >= 8 {
             return Err(invalid(path, format!("extends = \"{base}\": more than 8 configs deep (a cycle?)")));
         }
         let base_path = path.parent().unwrap_or(Path::new("")).join(base);
-        let base_text = read(&base_path)?;
-        let mut merged = match resolve(&base_text, &base_path, read, depth + 1)? {
-            Some(t) => t,
-            None => base_text.parse().map_err(|e: toml::de::Error| invalid(&base_path, e.to_string()))?,
-        };
+        let (mut merged, _) = resolve(&read(&base_path)?, &base_path, read, depth + 1)?;
         overlay(&mut merged, doc);
-        Ok(Some(merged))
+        Ok((merged, true))
     }
     /// `over`'s keys into `base`, tables merged key by key.
     fn overlay(base: &mut toml::Table, over: toml::Table) {
@@ -251,8 +247,8 @@ pub fn resolve_extends(
         }
     }
     match resolve(text, path, read, 0)? {
-        None => Ok(text.to_string()),
-        Some(t) => toml::to_string(&t).map_err(|e| invalid(path, e.to_string())),
+        (_, false) => Ok(text.to_string()),
+        (t, true) => toml::to_string(&t).map_err(|e| invalid(path, e.to_string())),
     }
 }
 
