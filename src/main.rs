@@ -1,6 +1,7 @@
 //! `twolayer`: the command line. Each subcommand is a thin wrapper over the library crates.
 
 mod cmd;
+mod malloc;
 
 use clap::{CommandFactory, Parser, Subcommand};
 use std::process::ExitCode;
@@ -89,6 +90,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    malloc::tune();
     let cli = Cli::parse();
     cmd::progress::set_quiet(cli.quiet);
     cmd::output::set(cli.json, cli.device);
