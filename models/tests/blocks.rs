@@ -196,8 +196,8 @@ fn bilinear_matmul_equals_interpolate() {
     for (from, to) in [(2usize, 4usize), (8, 32), (16, 8), (5, 7), (32, 12)] {
         let x = randn([2, 3, from, from], 1.0, &mut rng, &d).require_grad();
         let weights = randn([2, 3, to, to], 1.0, &mut rng, &d);
-        // `bilinear` on Flex is the fused gather; `bilinear_matmul` what other backends run.
-        for (name, ours) in [("gather", bilinear(x.clone(), to)), ("matmul", bilinear_matmul(x.clone(), to))] {
+        // `bilinear` on Flex is `cpu_resize`'s operation; `bilinear_matmul` what other backends run.
+        for (name, ours) in [("separable", bilinear(x.clone(), to)), ("matmul", bilinear_matmul(x.clone(), to))] {
             let reference = bilinear_interpolate(x.clone(), to);
             let forward = max_abs_diff(ours.clone(), reference.clone());
             let g_ours = (ours * weights.clone()).sum().backward();

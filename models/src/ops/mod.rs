@@ -2,6 +2,7 @@
 
 pub mod cpu_conv;
 pub mod cpu_gather;
+pub mod cpu_resize;
 pub mod from_uv;
 pub mod laplacian;
 pub mod layer_geometry;

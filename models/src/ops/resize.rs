@@ -5,7 +5,6 @@
 //! the texture it multiplies. Borders clamp (PyTorch's `align_corners=False` convention).
 //! Down-sampling by an integer factor is an area average (for ×½ that equals half-pixel bilinear).
 
-use crate::cpu_gather::{GatherTable, weighted_gather};
 use burn::tensor::module::{avg_pool2d, interpolate};
 use burn::tensor::ops::{AvgPoolOptions, InterpolateMode, InterpolateOptions};
 use burn::tensor::{Tensor, TensorData};
@@ -15,21 +14,20 @@ pub const ALIGN_CORNERS: bool = false;
 
 /// Bilinear resize of `[B, C, H, W]` to `[B, C, size, size]` with half-pixel mapping.
 ///
-/// A bilinear resize is separable and linear, so it is applied as two constant matrices,
-/// `Y = R_h · X · R_wᵀ`, built on the host: plain matmuls, whose backward every backend has
-/// (Burn 0.22.1's CubeCL backends have no backward for `interpolate`'s bilinear mode, so this
-/// keeps `--device wgpu` trainable). It equals Burn's `interpolate` with
-/// `align_corners = false` (a test in `models/tests/blocks.rs`).
+/// A bilinear resize is separable and linear: on Flex it runs as one operation of two-tap passes
+/// ([`crate::cpu_resize`]); elsewhere as two constant matrices, `Y = R_h · X · R_wᵀ`, built on
+/// the host: plain matmuls, whose backward every backend has (Burn 0.22.1's CubeCL backends have
+/// no backward for `interpolate`'s bilinear mode, so this keeps `--device wgpu` trainable). Both
+/// equal Burn's `interpolate` with `align_corners = false` (a test in `models/tests/blocks.rs`).
 pub fn bilinear(x: Tensor<4>, size: usize) -> Tensor<4> {
-    let [b, c, h, w] = x.dims();
+    let [_, _, h, w] = x.dims();
     if h == size && w == size {
         return x;
     }
     let device = x.device();
     if crate::cpu_conv::available(&device) {
-        // On Flex: the same taps as one weighted gather, split over the cores by plane.
-        let table = std::sync::Arc::new(bilinear_table(h, w, size));
-        return weighted_gather(x.reshape([b * c, h * w, 1]), &table).reshape([b, c, size, size]);
+        // On Flex: the same taps, separable, as one operation split over the cores by plane.
+        return crate::cpu_resize::bilinear(x, size);
     }
     bilinear_matmul(x, size)
 }
@@ -46,54 +44,16 @@ pub fn bilinear_matmul(x: Tensor<4>, size: usize) -> Tensor<4> {
     x.swap_dims(2, 3).reshape([b * c * size, h]).matmul(rh.transpose()).reshape([b, c, size, size]).swap_dims(2, 3)
 }
 
-/// The `[n_out, n_in]` row-major matrix of a 1-D half-pixel linear resize: output sample `i`
-/// reads the input at `(i + ½)·n_in/n_out − ½`, clamped to `[0, n_in − 1]`, between its two
-/// neighbouring texels.
+/// The `[n_out, n_in]` row-major matrix of a 1-D half-pixel linear resize (the taps of
+/// [`crate::cpu_resize::taps`]).
 pub fn bilinear_matrix(n_in: usize, n_out: usize) -> Vec<f32> {
     let mut m = vec![0.0f32; n_out * n_in];
-    let scale = n_in as f64 / n_out as f64;
-    for i in 0..n_out {
-        let src = ((i as f64 + 0.5) * scale - 0.5).clamp(0.0, (n_in - 1) as f64);
-        let i0 = src.floor() as usize;
-        let i1 = (i0 + 1).min(n_in - 1);
-        let t = (src - i0 as f64) as f32;
-        m[i * n_in + i0] += 1.0 - t;
-        m[i * n_in + i1] += t;
-    }
-    m
-}
-
-/// The non-zero entries of each row of a [`bilinear_matrix`], two per row (a zero weight pads).
-fn taps(n_in: usize, n_out: usize) -> Vec<[(u32, f32); 2]> {
-    let m = bilinear_matrix(n_in, n_out);
-    (0..n_out)
-        .map(|i| {
-            let mut t = [(0u32, 0.0f32); 2];
-            let nz = (0..n_in).filter(|&j| m[i * n_in + j] != 0.0);
-            for (slot, j) in t.iter_mut().zip(nz) {
-                *slot = (j as u32, m[i * n_in + j]);
-            }
-            t
-        })
-        .collect()
-}
-
-/// [`bilinear`]'s `[H·W] → [size²]` resize as a gather table: four taps per output texel, the
-/// products of the row's and the column's two.
-pub fn bilinear_table(h: usize, w: usize, size: usize) -> GatherTable {
-    let (rows, cols) = (taps(h, size), taps(w, size));
-    let (mut index, mut weight) = (Vec::with_capacity(size * size * 4), Vec::with_capacity(size * size * 4));
-    for r in &rows {
-        for c in &cols {
-            for &(i, wi) in r {
-                for &(j, wj) in c {
-                    index.push(i * w as u32 + j);
-                    weight.push(wi * wj);
-                }
-            }
+    for (i, t) in crate::cpu_resize::taps(n_in, n_out).iter().enumerate() {
+        for &(j, w) in t {
+            m[i * n_in + j] += w;
         }
     }
-    GatherTable::new(size * size, 4, h * w, index, weight)
+    m
 }
 
 /// Burn's own bilinear `interpolate` (half-pixel); forward only on CubeCL backends. Kept as the

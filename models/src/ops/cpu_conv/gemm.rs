@@ -1,5 +1,5 @@
 //! The matrix products of the convolution kernels: a strided GEMM (the `gemm` crate, as Flex's
-//! matmul) and `a · bᵀ` as AVX2 dot products of rows (`gemm_nt`, the weight gradient).
+//! matmul) and `a · bᵀ` as AVX-512 or AVX2 dot products of rows (`gemm_nt`, the weight gradient).
 
 use gemm::Parallelism;
 
@@ -93,11 +93,39 @@ pub(super) fn gemm_nt([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], l
     assert!(m == 0 || n == 0 || k == 0 || (a.len() >= (m - 1) * lda + k && b.len() >= (n - 1) * ldb + k));
     assert!(dst.len() >= m * n && lda >= k && ldb >= k);
     #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has the feature the function is compiled for.
+        return unsafe { gemm_nt_avx512([m, n, k], a, lda, b, ldb, dst) };
+    }
+    #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has the features the function is compiled for.
         return unsafe { gemm_nt_avx2([m, n, k], a, lda, b, ldb, dst) };
     }
     gemm_nt_body([m, n, k], a, lda, b, ldb, dst)
+}
+
+/// A [`gemm_nt`] kernel.
+#[cfg(test)]
+pub(super) type GemmNt = fn([usize; 3], &[f32], usize, &[f32], usize, &mut [f32]);
+
+/// The SIMD [`gemm_nt`] kernels this CPU runs, by name (the tests hold each to the portable one).
+#[cfg(test)]
+pub(super) fn simd_gemm_nt_kernels() -> Vec<(&'static str, GemmNt)> {
+    #[allow(unused_mut)]
+    let mut kernels: Vec<(&'static str, GemmNt)> = Vec::new();
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has the feature (checked above); the sizes are asserted inside.
+            kernels.push(("avx512", |s, a, lda, b, ldb, d| unsafe { gemm_nt_avx512(s, a, lda, b, ldb, d) }));
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: as above.
+            kernels.push(("avx2", |s, a, lda, b, ldb, d| unsafe { gemm_nt_avx2(s, a, lda, b, ldb, d) }));
+        }
+    }
+    kernels
 }
 
 /// Portable [`gemm_nt`]: one dot product per output.
@@ -112,11 +140,114 @@ pub(super) fn gemm_nt_body([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f3
 /// Columns per pass, so that the rows of one pass stay in the L2 cache.
 const KC: usize = 1024;
 
+/// AVX-512 [`gemm_nt`]: blocks of 4 rows of `a` × 4 rows of `b` in 16 accumulator registers
+/// (of 32), sixteen columns per step and the last ones by a masked load, in passes of [`KC`]
+/// columns.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn gemm_nt_avx512(
+    [m, n, k]: [usize; 3],
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    dst: &mut [f32],
+) {
+    assert!(m == 0 || n == 0 || k == 0 || (a.len() >= (m - 1) * lda + k && b.len() >= (n - 1) * ldb + k));
+    assert!(dst.len() >= m * n && lda >= k && ldb >= k);
+    for k0 in (0..k).step_by(KC) {
+        let kc = KC.min(k - k0);
+        // As in the AVX2 version: blocks of `b` outermost, `a` re-read from the caches.
+        for j in (0..n).step_by(4) {
+            for i in (0..m).step_by(4) {
+                let at = [n, lda, ldb, i, j, k0, kc];
+                macro_rules! dispatch {
+                    ($(($r:literal, $c:literal)),*) => {
+                        match ((m - i).min(4), (n - j).min(4)) {
+                            // SAFETY: i + R ≤ m, j + C ≤ n, k0 + kc ≤ k, sizes asserted above.
+                            $(($r, $c) => unsafe { nt_block512::<$r, $c>(a, b, dst, at) },)*
+                            _ => unreachable!(),
+                        }
+                    };
+                }
+                dispatch!(
+                    (4, 4),
+                    (4, 3),
+                    (4, 2),
+                    (4, 1),
+                    (3, 4),
+                    (3, 3),
+                    (3, 2),
+                    (3, 1),
+                    (2, 4),
+                    (2, 3),
+                    (2, 2),
+                    (2, 1),
+                    (1, 4),
+                    (1, 3),
+                    (1, 2),
+                    (1, 1)
+                );
+            }
+        }
+    }
+}
+
+/// `dst[i + r][j + c] += Σ_{p < kc} a[i + r][k0 + p] · b[j + c][k0 + p]` for `r < R`, `c < C`,
+/// sixteen lanes at a time, the last `kc mod 16` by a masked load (no scalar tail).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn nt_block512<const R: usize, const C: usize>(a: &[f32], b: &[f32], dst: &mut [f32], at: [usize; 7]) {
+    use std::arch::x86_64::*;
+    let [n, lda, ldb, i, j, k0, kc] = at;
+    let pa: [*const f32; R] = std::array::from_fn(|r| a[(i + r) * lda + k0..][..kc].as_ptr());
+    let pb: [*const f32; C] = std::array::from_fn(|c| b[(j + c) * ldb + k0..][..kc].as_ptr());
+    let mut acc = [[_mm512_setzero_ps(); C]; R];
+    let kv = kc / 16 * 16;
+    let mut p = 0;
+    while p < kv {
+        // SAFETY: p + 16 ≤ kc, and each row slice above holds kc values.
+        let av: [__m512; R] = std::array::from_fn(|r| unsafe { _mm512_loadu_ps(pa[r].add(p)) });
+        for c in 0..C {
+            let bv = unsafe { _mm512_loadu_ps(pb[c].add(p)) };
+            for r in 0..R {
+                acc[r][c] = _mm512_fmadd_ps(av[r], bv, acc[r][c]);
+            }
+        }
+        p += 16;
+    }
+    if kv < kc {
+        let mask: __mmask16 = ((1u32 << (kc - kv)) - 1) as u16;
+        // SAFETY: the mask keeps the loads within the kc values of each row.
+        let av: [__m512; R] = std::array::from_fn(|r| unsafe { _mm512_maskz_loadu_ps(mask, pa[r].add(kv)) });
+        for c in 0..C {
+            let bv = unsafe { _mm512_maskz_loadu_ps(mask, pb[c].add(kv)) };
+            for r in 0..R {
+                acc[r][c] = _mm512_fmadd_ps(av[r], bv, acc[r][c]);
+            }
+        }
+    }
+    for r in 0..R {
+        for c in 0..C {
+            dst[(i + r) * n + j + c] += _mm512_reduce_add_ps(acc[r][c]);
+        }
+    }
+}
+
 /// AVX2 [`gemm_nt`]: blocks of 3 rows of `a` × 3 rows of `b` in 9 accumulator registers,
 /// eight columns per step, in passes of [`KC`] columns.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn gemm_nt_avx2([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], ldb: usize, dst: &mut [f32]) {
+pub(super) unsafe fn gemm_nt_avx2(
+    [m, n, k]: [usize; 3],
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    dst: &mut [f32],
+) {
+    assert!(m == 0 || n == 0 || k == 0 || (a.len() >= (m - 1) * lda + k && b.len() >= (n - 1) * ldb + k));
+    assert!(dst.len() >= m * n && lda >= k && ldb >= k);
     for k0 in (0..k).step_by(KC) {
         let kc = KC.min(k - k0);
         // Blocks of `b` outermost: in the weight gradient `b` is the band's columns (hundreds

@@ -277,10 +277,9 @@ pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) ->
             });
         }
         if slope != 1.0 {
+            // Branch-free (the signs are data: a branch per value mispredicts), so it vectorises.
             for v in dst.iter_mut() {
-                if *v < 0.0 {
-                    *v *= slope;
-                }
+                *v *= if *v < 0.0 { slope } else { 1.0 };
             }
         }
     })
@@ -322,9 +321,7 @@ pub fn backward(
         |i| &grad_out[i * n..][..n],
         |i, gc| {
             for (gv, &ov) in gc.iter_mut().zip(&out[i * n..][..n]) {
-                if ov <= 0.0 {
-                    *gv *= slope;
-                }
+                *gv *= if ov <= 0.0 { slope } else { 1.0 };
             }
         },
     );
@@ -436,7 +433,7 @@ pub fn backward(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cpu_conv::gemm::gemm_nt_body;
+    use crate::cpu_conv::gemm::{gemm_nt_body, simd_gemm_nt_kernels};
 
     /// Deterministic values in [−1, 1).
     fn vals(n: usize, seed: u32) -> Vec<f32> {
@@ -516,18 +513,23 @@ mod tests {
         }
     }
 
-    /// The weight-gradient product against plain dot products, over block edges (m, n not
-    /// multiples of 3 and 4), a column tail (k mod 8) and two column passes (k > 1024).
+    /// The weight-gradient product (the dispatching one and every SIMD kernel the CPU has)
+    /// against plain dot products, over block edges (m, n not multiples of 3 and 4), column
+    /// tails (k mod 8, k mod 16) and two column passes (k > 1024).
     #[test]
     fn gemm_nt_equals_dot_products() {
-        for [m, n, k] in [[5, 7, 1030], [3, 4, 8], [1, 1, 3], [16, 144, 4096]] {
-            let (a, b) = (vals(m * k, 1), vals(n * k, 2));
-            let mut fast = vec![0.5; m * n];
-            gemm_nt([m, n, k], &a, k, &b, k, &mut fast);
-            let mut want = vec![0.5; m * n];
-            gemm_nt_body([m, n, k], &a, k, &b, k, &mut want);
-            let e = fast.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
-            assert!(e <= 1e-5 * (k as f32).sqrt(), "{m}×{n}×{k}: {e}");
+        let mut kernels = simd_gemm_nt_kernels();
+        kernels.push(("dispatch", gemm_nt));
+        for (name, kernel) in kernels {
+            for [m, n, k] in [[5, 7, 1030], [3, 4, 8], [1, 1, 3], [16, 144, 4096], [9, 6, 37]] {
+                let (a, b) = (vals(m * k, 1), vals(n * k, 2));
+                let mut fast = vec![0.5; m * n];
+                kernel([m, n, k], &a, k, &b, k, &mut fast);
+                let mut want = vec![0.5; m * n];
+                gemm_nt_body([m, n, k], &a, k, &b, k, &mut want);
+                let e = fast.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+                assert!(e <= 1e-5 * (k as f32).sqrt(), "{name} {m}×{n}×{k}: {e}");
+            }
         }
     }
 
@@ -551,8 +553,8 @@ mod tests {
         proptest! {
             #![proptest_config(ProptestConfig::with_cases(64))]
 
-            /// The AVX2 `a · bᵀ` against the scalar dot products over random sizes (block edges,
-            /// column tails, more than one column pass), row strides and unaligned starts.
+            /// Every SIMD `a · bᵀ` against the scalar dot products over random sizes (block
+            /// edges, column tails, more than one column pass), row strides and unaligned starts.
             #[test]
             fn gemm_nt_matches_the_scalar_reference(
                 m in 0usize..20, n in 0usize..20, k in 0usize..2200,
@@ -562,12 +564,15 @@ mod tests {
                 let a = vals(offset.0 + m * lda, seed);
                 let b = vals(offset.1 + n * ldb, seed + 1);
                 let (a, b) = (&a[offset.0..], &b[offset.1..]);
-                let mut fast = vals(m * n, seed + 2);
-                let mut want = fast.clone();
-                gemm_nt([m, n, k], a, lda, b, ldb, &mut fast);
+                let mut want = vals(m * n, seed + 2);
+                let start = want.clone();
                 gemm_nt_body([m, n, k], a, lda, b, ldb, &mut want);
-                let e = fast.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
-                prop_assert!(e <= 1e-5 * (k.max(1) as f32).sqrt(), "{m}×{n}×{k} strides {lda}, {ldb}: {e}");
+                for (name, kernel) in simd_gemm_nt_kernels() {
+                    let mut fast = start.clone();
+                    kernel([m, n, k], a, lda, b, ldb, &mut fast);
+                    let e = fast.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+                    prop_assert!(e <= 1e-5 * (k.max(1) as f32).sqrt(), "{name} {m}×{n}×{k} strides {lda}, {ldb}: {e}");
+                }
             }
 
             /// The fused forward against the definition, with and without the LeakyReLU.
