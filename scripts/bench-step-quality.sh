@@ -1,18 +1,17 @@
 #!/usr/bin/env bash
 # The training step at photo-resolution textures, side by side in one run (release build):
-# - `configs/quality.toml` (64² geometry, 256² textures) in twolayer, batch 4 and 8 (the PyTorch
-#   reference has no texture branch past the geometry, so this row has no PyTorch column);
+# - `configs/quality.toml` (64² geometry, 256² textures) at batch 4 and 8;
 # - `small` with both maps at 256² (generated below from configs/small.toml: every width list
-#   extended at the small config's narrowest width), in twolayer and in the PyTorch reference of
-#   the same networks (../shared/bench/torch_small_step.py), batch 4 and 8;
-# each with the fused convolutions' GFLOP/s beside the machine's SGEMM peak (`bench-step`).
+#   extended at the small config's narrowest width) at batch 4 and 8;
+# each in twolayer (`bench-step`, with the fused convolutions' GFLOP/s beside the machine's SGEMM
+# peak) and in PyTorch on the project's port of the same networks (`python -m twolayer.bench` on
+# what `bench-step --export` wrote: the same parameters, tables and batch distributions).
 # Usage: PYTHON=/path/to/venv/bin/python scripts/bench-step-quality.sh [ITERATIONS]
-# (the venv has torch==2.11.0; without it the PyTorch column says "n/a").
+# (the venv has torch==2.11.0, numpy and safetensors; without them the PyTorch column says "n/a").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 iters=${1:-10}
 py=${PYTHON:-python3}
-ref=${TORCH_REFERENCE:-../shared/bench/torch_small_step.py}
 cargo build --release --locked -q
 bin=target/release/twolayer
 tmp=$(mktemp -d)
@@ -24,21 +23,23 @@ sed -e 's/^uv_size = 64/uv_size = 256/' \
     configs/small.toml > "$tmp/small-256.toml"
 echo "$(lscpu | sed -n 's/^Model name: *//p'), $(nproc) CPUs; commit $(git rev-parse --short HEAD); $iters steps after 2 warm-ups"
 echo
-echo "| config | batch | parameters | twolayer: median / min ms | fused convolutions GFLOP/s (% of SGEMM peak) | PyTorch 2.11: mean / min ms | twolayer / PyTorch (min) |"
+echo "| config | batch | parameters | twolayer: median / min ms | fused convolutions GFLOP/s (% of SGEMM peak) | PyTorch 2.11: median / min ms | twolayer / PyTorch (min) |"
 echo "|---|---|---|---|---|---|---|"
 # A field of the one JSON object `bench-step --json` prints (Python expression on `d`).
 field() { python3 -c "import json, sys; d = json.load(sys.stdin); print($1)"; }
 for case in "configs/quality.toml 4" "configs/quality.toml 8" "$tmp/small-256.toml 4" "$tmp/small-256.toml 8"; do
   read -r cfg batch <<<"$case"
-  out=$($bin bench-step --config "$cfg" --batch "$batch" --iterations "$iters" --quiet --json 2>/dev/null)
+  rm -rf "$tmp/export"
+  out=$($bin bench-step --config "$cfg" --batch "$batch" --iterations "$iters" --export "$tmp/export" --quiet --json 2>/dev/null)
   fm=$(field "round(d['step_ms_median'], 1)" <<<"$out"); fn=$(field "round(d['step_ms_min'], 1)" <<<"$out")
   params=$(field "d['parameters']" <<<"$out")
   rate=$(field "'%.1f (%.0f %%)' % (d['conv_gflops'], 100 * d['conv_gflops'] / d['sgemm_peak_gflops'])" <<<"$out")
   torch="n/a"; ratio="n/a"
-  if [[ "$cfg" != configs/quality.toml ]] && row=$("$py" "$ref" --config "$cfg" --threads 2 --batch "$batch" --iters "$iters" \
-      --trunks grouped --modes fwd+bwd+adamw 2>/dev/null | grep "avatar-grouped | fwd+bwd+adamw"); then
-    tmean=$(awk -F'|' '{gsub(/ /,"",$4); print $4}' <<<"$row"); tmin=$(awk -F'|' '{gsub(/ /,"",$5); print $5}' <<<"$row")
-    torch="$tmean / $tmin"; ratio=$(awk -v a="$fn" -v b="$tmin" 'BEGIN { printf "%.2f", a / b }')
+  if t=$(PYTHONPATH=python "$py" -m twolayer.bench "$tmp/export" --threads 2 --iters "$iters" --json 2>/dev/null); then
+    tmed=$(field "round(d['step_ms_median'], 1)" <<<"$t"); tmin=$(field "round(d['step_ms_min'], 1)" <<<"$t")
+    tparams=$(field "d['parameters']" <<<"$t")
+    [[ "$tparams" == "$params" ]] || { echo "parameter counts differ: $params vs $tparams" >&2; exit 1; }
+    torch="$tmed / $tmin"; ratio=$(awk -v a="$fn" -v b="$tmin" 'BEGIN { printf "%.2f", a / b }')
   fi
   name=$(basename "$cfg" .toml)
   echo "| $name | $batch | $params | $fm / $fn | $rate | $torch | $ratio |"

@@ -6,7 +6,7 @@
 //! (> 0.5) to the torso and the upper arms, with the body's UVs and weights (1,904 vertices on
 //! the MakeHuman body, against 1,904 in the demo's registered clothing template).
 
-use crate::avatar::{AvatarInput, LayerInput, LayerTargets, TwoLayerAvatar};
+use crate::avatar::{AvatarInput, LayerInput, LayerTargets, TwoLayerAvatar, TwoLayerAvatarConfig};
 use crate::config::{Layer, ModelConfig};
 use crate::layer_geometry::LayerGeometry;
 use crate::masks::ConditioningMasks;
@@ -141,11 +141,16 @@ impl SyntheticStep {
         Ok(SyntheticStep { config: c.clone(), masks, geometry, batch })
     }
 
-    /// The avatar of the config (grouped or not as `grouped` says).
-    pub fn avatar(&self, grouped: bool, device: &Device) -> Result<TwoLayerAvatar, String> {
+    /// The avatar's network config (grouped or not as `grouped` says).
+    pub fn avatar_config(&self, grouped: bool) -> TwoLayerAvatarConfig {
         let mut cfg = self.config.avatar();
         cfg.decoder.grouped = grouped;
-        cfg.init(&self.masks, device).map_err(|e| e.to_string())
+        cfg
+    }
+
+    /// The avatar of [`avatar_config`](Self::avatar_config).
+    pub fn avatar(&self, grouped: bool, device: &Device) -> Result<TwoLayerAvatar, String> {
+        self.avatar_config(grouped).init(&self.masks, device).map_err(|e| e.to_string())
     }
 
     /// Targets: the mean vertices + N(0, 5 mm), random textures, 70 % of texels visible.

@@ -20,6 +20,10 @@ pub struct BenchStepArgs {
     /// How Flex computes the convolutions: fused (default), im2col or native (Burn's ops; for comparison).
     #[arg(long, default_value = "fused", value_parser = ["fused", "im2col", "native"])]
     pub conv: String,
+    /// Write the step's networks, gather tables and sizes into this folder before timing, for
+    /// the PyTorch port's step of the same networks (`python -m twolayer.bench DIR`).
+    #[arg(long)]
+    pub export: Option<PathBuf>,
     #[command(flatten)]
     pub body: BodyArgs,
 }
@@ -38,6 +42,7 @@ pub fn run(a: BenchStepArgs) -> anyhow::Result<()> {
         warmup: a.warmup,
         backend: super::backend(),
         conv,
+        export: a.export.clone(),
     };
     let bar = progress_bar(0, "bench-step");
     let r = bench_step(&cfg, &body, &opts, &|done, total| {

@@ -24,6 +24,9 @@ pub struct StepBenchOptions {
     pub backend: Backend,
     /// How Flex computes the weight-normalised convolutions (`Auto`: the fused operation).
     pub conv: ConvMethod,
+    /// A folder to write the step's networks and tables into before timing ([`export`]), for
+    /// the PyTorch port's step of the same networks (`python -m twolayer.bench`).
+    pub export: Option<std::path::PathBuf>,
 }
 
 /// Times of the timed steps.
@@ -63,6 +66,60 @@ impl StepBench {
     }
 }
 
+/// Writes what the PyTorch port needs to time the same step into `dir`: `model.safetensors` (the
+/// initial networks, [`crate::weights`]), `geometry.safetensors` (each layer's `from_uv` and
+/// Laplacian gather tables, `{layer}.{uv,laplacian}.{index,weight}` as `[rows, k]`, and its mean
+/// vertices in mm) and `bench.json` (batch, sizes, loss weights, the AdamW settings).
+pub fn export(
+    cfg: &TrainingConfig,
+    step: &SyntheticStep,
+    avatar: &models::avatar::TwoLayerAvatar,
+    batch: usize,
+    dir: &std::path::Path,
+) -> Result<(), TrainError> {
+    use data::tensors::{HostTensor, TensorMap, write_tensors_with_metadata};
+    use models::config::Layer;
+    std::fs::create_dir_all(dir).map_err(|e| TrainError::invalid(dir, e.to_string()))?;
+    let network = crate::weights::network_json(&step.avatar_config(cfg.model.grouped));
+    crate::weights::save(avatar, &network, &dir.join(crate::weights::FILE))?;
+    let mut tensors = TensorMap::new();
+    for (name, g) in ["body", "clothing"].into_iter().zip(&step.geometry) {
+        for (part, t) in [("uv", &g.from_uv.table), ("laplacian", &g.laplacian.table)] {
+            let index: Vec<u8> = t.index.iter().flat_map(|&i| (i as i64).to_le_bytes()).collect();
+            let shape = vec![t.rows, t.k];
+            let i = HostTensor { dtype: safetensors::Dtype::I64, shape: shape.clone(), bytes: index };
+            tensors.insert(format!("{name}.{part}.index"), i);
+            tensors.insert(format!("{name}.{part}.weight"), HostTensor::f32(&shape, &t.weight));
+        }
+        let mean =
+            g.mean.clone().into_data().try_to_vec::<f32>().map_err(|e| TrainError::invalid(dir, format!("{e:?}")))?;
+        tensors.insert(format!("{name}.mean"), HostTensor::f32(&[mean.len() / 3, 3], &mean));
+    }
+    write_tensors_with_metadata(&dir.join("geometry.safetensors"), &tensors, None)?;
+    let m = &cfg.model;
+    let layer = |l: Layer| {
+        serde_json::json!({
+            "uv_size": m.uv_size(l), "texture_size": m.texture_size(l), "ao_size": m.shadow.ao_size,
+        })
+    };
+    let o = &cfg.train.optimizer;
+    let json = serde_json::json!({
+        "batch": batch,
+        "pose_dim": m.pose_dim,
+        "face_dim": m.face_dim,
+        "body": layer(Layer::Body),
+        "clothing": layer(Layer::Clothing),
+        "loss": m.loss,
+        "optimizer": {
+            "learning_rate": o.learning_rate, "beta_1": o.beta_1, "beta_2": o.beta_2,
+            "epsilon": o.epsilon, "weight_decay": o.weight_decay,
+        },
+    });
+    let text = serde_json::to_string_pretty(&json).expect("JSON");
+    geometry::io::write_atomic(&dir.join("bench.json"), text.as_bytes())?;
+    Ok(())
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
@@ -91,6 +148,9 @@ pub fn bench_step(
     let step = SyntheticStep::new(&cfg.model, body, opts.batch, &device).map_err(TrainError::Model)?;
     let avatar = step.avatar(cfg.model.grouped, &device).map_err(TrainError::Model)?;
     let parameters = avatar.num_params();
+    if let Some(dir) = &opts.export {
+        export(cfg, &step, &avatar, opts.batch, dir)?;
+    }
     let mut net = Some(avatar);
     let o = &cfg.train.optimizer;
     let mut optim = adamw(o).init();

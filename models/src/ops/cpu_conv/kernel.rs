@@ -177,12 +177,13 @@ fn im2col(s: &ConvShape, x: &[f32], cols: &mut [f32], [oy0, oy1]: [usize; 2]) {
     let (k, h, w, st, p) = (s.kernel, s.height, s.width, s.stride, s.padding);
     let wo = s.out_width();
     let t = (oy1 - oy0) * wo;
+    let ranges: Vec<(usize, usize)> = (0..k).map(|dx| valid_range(s, dx, wo)).collect();
     for c in 0..s.cig() {
         let plane = &x[c * h * w..(c + 1) * h * w];
         for dy in 0..k {
             for dx in 0..k {
                 let row = &mut cols[((c * k + dy) * k + dx) * t..][..t];
-                let (lo, hi) = valid_range(s, dx, wo);
+                let (lo, hi) = ranges[dx];
                 for oy in oy0..oy1 {
                     let dst = &mut row[(oy - oy0) * wo..(oy - oy0 + 1) * wo];
                     let iy = (oy * st + dy) as isize - p as isize;
@@ -213,12 +214,13 @@ fn col2im(s: &ConvShape, cols: &[f32], x: &mut [f32], [oy0, oy1]: [usize; 2]) {
     let (k, h, w, st, p) = (s.kernel, s.height, s.width, s.stride, s.padding);
     let wo = s.out_width();
     let t = (oy1 - oy0) * wo;
+    let ranges: Vec<(usize, usize)> = (0..k).map(|dx| valid_range(s, dx, wo)).collect();
     for c in 0..s.cig() {
         let plane = &mut x[c * h * w..(c + 1) * h * w];
         for dy in 0..k {
             for dx in 0..k {
                 let row = &cols[((c * k + dy) * k + dx) * t..][..t];
-                let (lo, hi) = valid_range(s, dx, wo);
+                let (lo, hi) = ranges[dx];
                 if lo == hi {
                     continue;
                 }
