@@ -123,3 +123,40 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
     assert!(!bad.status.success() && err.contains("--frame") && err.contains("999"), "{err}");
     assert!(!d.join("x.st").exists());
 }
+
+/// `bench-step --export` and the PyTorch port's training step (`python -m twolayer.bench`): the
+/// port builds the same networks from the exported file (parameter counts equal) and times a
+/// step of them with a finite loss.
+#[test]
+fn the_pytorch_step_times_the_exported_networks() {
+    let Some(python) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let export = dir.path().join("export");
+    let json = |c: &mut Command| -> serde_json::Value {
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stdout)))
+    };
+    let rust = json(bin().args(["bench-step", "--config", "configs/tiny.toml", "--batch", "2"]).args([
+        "--iterations",
+        "1",
+        "--warmup",
+        "0",
+        "--export",
+        &s(&export),
+        "--json",
+    ]));
+    for f in ["model.safetensors", "geometry.safetensors", "bench.json"] {
+        assert!(export.join(f).is_file(), "--export wrote no {f}");
+    }
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let torch = json(
+        Command::new(&python)
+            .args(["-m", "twolayer.bench", &s(&export), "--iters", "2", "--warmup", "0", "--json"])
+            .env("PYTHONPATH", root.join("python")),
+    );
+    assert_eq!(torch["parameters"], rust["parameters"]);
+    assert_eq!(torch["batch"], 2);
+    assert!(torch["step_ms_min"].as_f64().unwrap() > 0.0, "{torch}");
+    assert!(torch["loss"].as_f64().is_some_and(f64::is_finite), "{torch}");
+}

@@ -130,12 +130,13 @@ def main(argv=None):
         weight_decay=o["weight_decay"],
     )
     gen = torch.Generator().manual_seed(7)
-    steps, phases = [], []
+    steps, phases, losses = [], [], []
     for i in range(a.warmup + a.iters):
         t0 = time.perf_counter()
         inputs, targets = batch(spec, gen)
         loss = step_loss(net, geometry, spec, inputs, targets, gen)
         t1 = time.perf_counter()
+        losses.append(float(loss.detach()))
         optim.zero_grad(set_to_none=True)
         loss.backward()
         t2 = time.perf_counter()
@@ -154,6 +155,7 @@ def main(argv=None):
         "step_ms_min": min(steps),
         "phase_ms_median": [median([p[k] for p in phases]) for k in range(3)],
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "loss": losses[-1],
     }
     if a.json:
         print(json.dumps(result))
