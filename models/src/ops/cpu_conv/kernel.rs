@@ -3,10 +3,11 @@
 //! slope `slope` (`slope = 1` is the identity), and its backward. Each (sample, group) pair is
 //! one task for rayon, worked through in bands of output rows whose im2col columns stay in the
 //! L2 cache: forward, one GEMM per band (the `gemm` crate, as Flex's matmul), `[Co/g, C/g·k²] ×
-//! [C/g·k², band]`; the weight gradient, AVX2 dot products of the output gradient's rows with the
+//! [C/g·k², band]`; the weight gradient, SIMD dot products of the output gradient's rows with the
 //! columns' rows (`gemm_nt`); the input gradient, for stride 1 a forward convolution of the
 //! output gradient with the flipped kernel, else a GEMM and a col2im. 1×1 stride-1 layers use the
-//! input itself as the columns.
+//! input itself as the columns. Stride-1 layers copy only the horizontal taps ([`im2row`]) and run
+//! one GEMM per vertical tap on row offsets of that buffer: a `k`-th of im2col's copies.
 
 use super::gemm::{gemm_nt, matmul};
 use rayon::prelude::*;
@@ -208,6 +209,74 @@ fn im2col(s: &ConvShape, x: &[f32], cols: &mut [f32], [oy0, oy1]: [usize; 2]) {
     }
 }
 
+/// Whether the layer takes the row-tap path: stride 1 and a kernel wider than 1, so that the `k`
+/// vertical taps of a band are the same rows of one buffer at `k` row offsets ([`im2row`]).
+fn row_taps(s: &ConvShape) -> bool {
+    s.stride == 1 && s.kernel > 1
+}
+
+/// Output rows per band on the row-tap path: the buffer (`C/g · k` rows × `band + k − 1` input
+/// rows of `Wo`) fills about 256 KB, like [`band_rows`]' columns.
+fn tap_band_rows(s: &ConvShape) -> usize {
+    let wo = s.out_width();
+    ((65536 / (s.cig() * s.kernel)).max(wo) / wo).saturating_sub(s.kernel - 1).clamp(1, s.out_height())
+}
+
+/// Bands of output rows on the row-tap path.
+fn tap_bands(s: &ConvShape) -> impl Iterator<Item = [usize; 2]> {
+    let (ho, br) = (s.out_height(), tap_band_rows(s));
+    (0..ho).step_by(br).map(move |oy0| [oy0, (oy0 + br).min(ho)])
+}
+
+/// Stride 1: output rows `oy0..oy1` of one group's input `[C/g, H, W]` → the horizontal taps
+/// only, `[C/g · k, (oy1 − oy0 + k − 1) · Wo]`: row `(c, dx)` holds input rows
+/// `oy0 − p .. oy1 − p + k − 1` shifted by `dx − p` (zero outside the image). The im2col columns
+/// of vertical tap `dy` are this buffer from offset `dy · Wo` on (a third of the copies at 3×3).
+fn im2row(s: &ConvShape, x: &[f32], buf: &mut [f32], [oy0, oy1]: [usize; 2]) {
+    let (k, h, w, p) = (s.kernel, s.height, s.width, s.padding);
+    let wo = s.out_width();
+    let rows = oy1 - oy0 + k - 1;
+    let t = rows * wo;
+    let ranges: Vec<(usize, usize)> = (0..k).map(|dx| valid_range(s, dx, wo)).collect();
+    for c in 0..s.cig() {
+        let plane = &x[c * h * w..(c + 1) * h * w];
+        for dx in 0..k {
+            let row = &mut buf[(c * k + dx) * t..][..t];
+            let (lo, hi) = ranges[dx];
+            for r in 0..rows {
+                let dst = &mut row[r * wo..(r + 1) * wo];
+                let iy = (oy0 + r) as isize - p as isize;
+                if iy < 0 || iy >= h as isize || lo == hi {
+                    dst.fill(0.0);
+                    continue;
+                }
+                let src = &plane[iy as usize * w..(iy as usize + 1) * w];
+                dst[..lo].fill(0.0);
+                dst[hi..].fill(0.0);
+                let start = lo + dx - p;
+                dst[lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
+            }
+        }
+    }
+}
+
+/// The weight `[Co, C/g, k, k]` regrouped by vertical tap for [`im2row`]'s buffer:
+/// `[k, Co, C/g · k]`, entry `(dy, o, c · k + dx)`.
+fn by_vertical_tap(s: &ConvShape, w: &[f32]) -> Vec<f32> {
+    let (k, co, cig) = (s.kernel, s.out_channels, s.cig());
+    let mut out = vec![0.0f32; w.len()];
+    for o in 0..co {
+        for c in 0..cig {
+            for dy in 0..k {
+                for dx in 0..k {
+                    out[((dy * co + o) * cig + c) * k + dx] = w[((o * cig + c) * k + dy) * k + dx];
+                }
+            }
+        }
+    }
+    out
+}
+
 /// Adjoint of [`im2col`]: the columns of output rows `oy0..oy1` summed into one group's
 /// `[C/g, H, W]`.
 fn col2im(s: &ConvShape, cols: &[f32], x: &mut [f32], [oy0, oy1]: [usize; 2]) {
@@ -262,6 +331,7 @@ pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) ->
     assert_eq!(w.len(), s.out_channels * rows, "cpu_conv: weight size");
     assert_eq!(bias.len(), s.out_channels * n, "cpu_conv: bias size");
     count_macs(s.macs());
+    let wd = row_taps(s).then(|| by_vertical_tap(s, w));
     let bias_of = |t: usize| &bias[(t % g) * cog * n..][..cog * n];
     par_from(s.batch * s.out_channels * n, cog * n, bias_of, |t, dst| {
         let (b, gi) = (t / g, t % g);
@@ -269,6 +339,19 @@ pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) ->
         let wg = &w[gi * cog * rows..][..cog * rows];
         if s.identity_cols() {
             matmul([cog, n, rows], dst, n, true, wg, [rows, 1], xg, [n, 1]);
+        } else if let Some(wd) = wd.as_deref() {
+            // One GEMM per vertical tap: [Co/g, C/g·k] × the buffer's rows from dy·Wo.
+            let kr = cig * s.kernel;
+            with_buffer(&COLS, kr * (tap_band_rows(s) + s.kernel - 1) * wo, |buf| {
+                for [oy0, oy1] in tap_bands(s) {
+                    let (px, t) = ((oy1 - oy0) * wo, (oy1 - oy0 + s.kernel - 1) * wo);
+                    im2row(s, xg, buf, [oy0, oy1]);
+                    for dy in 0..s.kernel {
+                        let a = &wd[(dy * s.out_channels + gi * cog) * kr..][..cog * kr];
+                        matmul([cog, px, kr], &mut dst[oy0 * wo..], n, true, a, [kr, 1], &buf[dy * wo..], [t, 1]);
+                    }
+                }
+            });
         } else {
             with_buffer(&COLS, rows * band_rows(s) * wo, |cols| {
                 for [oy0, oy1] in bands(s) {
@@ -386,6 +469,36 @@ pub fn backward(
                 matmul([rows, n, cog], gxg, n, false, wg, [1, rows], gpg, [n, 1]);
             }
             return gw;
+        }
+        if let (false, Some(gw)) = (need_x, gw.as_mut().filter(|_| row_taps(s))) {
+            // Stride 1, the weight gradient only: per vertical tap dy, [Co/g, px] × the row-tap
+            // buffer's rows from dy·Wo (transposed), into `[k, Co/g, C/g·k]`.
+            let (k, kr) = (s.kernel, cig * s.kernel);
+            let mut gd = vec![0.0f32; k * cog * kr];
+            with_buffer(&COLS, kr * (tap_band_rows(s) + k - 1) * wo, |buf| {
+                for [oy0, oy1] in tap_bands(s) {
+                    let (px, t) = ((oy1 - oy0) * wo, (oy1 - oy0 + k - 1) * wo);
+                    im2row(s, xg, buf, [oy0, oy1]);
+                    with_buffer(&BAND, cog * px, |a| {
+                        for (o, dst) in a.chunks_exact_mut(px).enumerate() {
+                            dst.copy_from_slice(&gpg[oy0 * wo + o * n..][..px]);
+                        }
+                        for (dy, gdy) in gd.chunks_exact_mut(cog * kr).enumerate() {
+                            gemm_nt([cog, kr, px], a, px, &buf[dy * wo..], t, gdy);
+                        }
+                    });
+                }
+            });
+            for o in 0..cog {
+                for c in 0..cig {
+                    for dy in 0..k {
+                        for dx in 0..k {
+                            gw[((o * cig + c) * k + dy) * k + dx] = gd[((dy * cog + o) * cig + c) * k + dx];
+                        }
+                    }
+                }
+            }
+            return Some(std::mem::take(gw));
         }
         let cap = rows * band_rows(s) * wo;
         with_buffer(&COLS, cap, |cols| {
