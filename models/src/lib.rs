@@ -73,7 +73,9 @@ pub use networks::{
     avatar, body_decoder, body_network, clothing_decoder, clothing_vae, decoder_trunk, encoder, latent, shadow,
     single_layer, tcn, two_layer,
 };
-pub use ops::{cpu_conv, cpu_gather, cpu_resize, from_uv, laplacian, layer_geometry, lbs, masks, render, resize};
+pub use ops::{
+    cpu_adamw, cpu_conv, cpu_gather, cpu_resize, from_uv, laplacian, layer_geometry, lbs, masks, render, resize,
+};
 
 use burn::module::Param;
 use burn::tensor::Tensor;

@@ -153,7 +153,7 @@ pub fn bench_step(
     }
     let mut net = Some(avatar);
     let o = &cfg.train.optimizer;
-    let mut optim = adamw(o).init();
+    let mut optim = adamw(o);
     let mut rng = Rng::new(cfg.train.seed);
     let total = opts.warmup + opts.iterations;
     let (mut step_ms, mut phase_ms, mut cpu0) = (Vec::new(), Vec::new(), 0.0);

@@ -83,7 +83,7 @@ pub fn optimise<M: Exportable>(
     // One writer per run folder.
     let _lock = data::lock::FolderLock::acquire(&run.join(".lock"), run)?;
     let mut model = init()?;
-    let mut optim = adamw(s.optimizer).init();
+    let mut optim = adamw(s.optimizer);
     let mut start = 0;
     let mut recent: Vec<f64> = Vec::new();
     let mut resumed_from = None;
@@ -170,7 +170,6 @@ pub fn optimise<M: Exportable>(
                 Some((ci, dir, state)) => {
                     model = load_module(init()?, &dir.join("model.bpk"))?;
                     optim = adamw(s.optimizer)
-                        .init()
                         .load(dir.join("optim.bpk"))
                         .map_err(|e| TrainError::invalid(&dir.join("optim.bpk"), e.to_string()))?;
                     recent = state.recent_losses;
@@ -179,7 +178,7 @@ pub fn optimise<M: Exportable>(
                 None => {
                     // No checkpoint yet: start again from the initial weights.
                     model = init()?;
-                    optim = adamw(s.optimizer).init();
+                    optim = adamw(s.optimizer);
                     recent.clear();
                     it = 0;
                 }

@@ -195,7 +195,7 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
         order_seed = derive_seed(order_seed, opts.seed);
     }
     let mut tcn: TemporalCnn = tcn_cfg.init(&ad);
-    let mut optim = adamw(&t.optimizer).init();
+    let mut optim = adamw(&t.optimizer);
     let iterations = opts.iterations.unwrap_or(t.iterations);
     let timer = std::time::Instant::now();
     let dir = seeded_dir(run, window, opts.seed);

@@ -14,10 +14,11 @@ use crate::optimise::{LoopSettings, StepLoss, Validation, optimise};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::module::Module;
-use burn::optim::AdamWConfig;
+use burn::optim::ModuleOptimizer;
 use burn::tensor::Device;
 use data::dataset::UvDataset;
 use models::avatar::{LatentNoise, TwoLayerAvatar};
+use models::cpu_adamw::FusedAdamW;
 use models::latent::standard_normal;
 use models::rng::{Rng, derive_seed};
 use rand::SeedableRng;
@@ -130,12 +131,10 @@ pub fn batch_indices(seed: u64, len: usize, batch: usize, iteration: usize) -> V
     out
 }
 
-pub fn adamw(o: &crate::config::OptimizerConfig) -> AdamWConfig {
-    AdamWConfig::new()
-        .with_beta_1(o.beta_1)
-        .with_beta_2(o.beta_2)
-        .with_epsilon(o.epsilon)
-        .with_weight_decay(o.weight_decay)
+/// AdamW of the config's settings for a whole module: Burn's arithmetic and state, one fused
+/// pass per parameter on Flex (`models::cpu_adamw`), Burn's own `AdamW` elsewhere.
+pub fn adamw(o: &crate::config::OptimizerConfig) -> ModuleOptimizer {
+    FusedAdamW::new(o.beta_1, o.beta_2, o.epsilon, o.weight_decay).init()
 }
 
 /// Loads a model from a burnpack file, with a clear error for a missing, corrupt or mismatched one.

@@ -159,7 +159,7 @@ fn one_step_lowers_the_loss_on_a_fixed_batch() {
     let batch =
         TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch((0..4).map(|i| set.get(i).unwrap()).collect(), &ad);
     let mut model = ctx.init_avatar(&cfg, &ad).unwrap();
-    let mut optim = adamw(&cfg.train.optimizer).init();
+    let mut optim = adamw(&cfg.train.optimizer);
     let loss_of = |m: &models::avatar::TwoLayerAvatar| {
         let out = m.forward(AvatarContext::input(&batch), None);
         let t = ctx.targets(&batch);

@@ -1,5 +1,6 @@
 //! Operations on tensors and meshes: UV → vertices, LBS, Laplacian, masks, resizing, the renderer, the fused Flex kernels.
 
+pub mod cpu_adamw;
 pub mod cpu_conv;
 pub mod cpu_gather;
 pub mod cpu_resize;
