@@ -218,6 +218,7 @@ impl Optimizer for FusedAdamW {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cpu_conv::kernel::tests::vals;
     use burn::module::{Module, Param};
     use burn::optim::GradientsParams;
 
@@ -225,19 +226,6 @@ mod tests {
     struct Two {
         a: Param<Tensor<2>>,
         b: Param<Tensor<1>>,
-    }
-
-    /// Values in [−1, 1) (a xorshift).
-    fn vals(n: usize, seed: u32) -> Vec<f32> {
-        let mut z = seed.wrapping_mul(2654435761).wrapping_add(1);
-        (0..n)
-            .map(|_| {
-                z ^= z << 13;
-                z ^= z >> 17;
-                z ^= z << 5;
-                (z as f32 / u32::MAX as f32) * 2.0 - 1.0
-            })
-            .collect()
     }
 
     /// Every compiled variant of the per-chunk loop the CPU can run gives the plain loop's bits
@@ -270,7 +258,8 @@ mod tests {
         }
         for first in [true, false] {
             let run = |f: &dyn Fn(&mut [f32], &mut [f32], &mut [f32])| {
-                let (mut p, mut a, mut b) = (vals(n, 1), vals(n, 2), vals(n, 3).iter().map(|v| v.abs()).collect::<Vec<f32>>());
+                let (mut p, mut a, mut b) =
+                    (vals(n, 1), vals(n, 2), vals(n, 3).iter().map(|v| v.abs()).collect::<Vec<f32>>());
                 f(&mut p, &mut a, &mut b);
                 [p, a, b].concat().iter().map(|v| v.to_bits()).collect::<Vec<u32>>()
             };

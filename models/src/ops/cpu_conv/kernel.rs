@@ -172,6 +172,27 @@ fn band_rows(s: &ConvShape) -> usize {
     ((65536 / s.rows()).max(wo) / wo).clamp(1, s.out_height())
 }
 
+/// One output row's values of horizontal tap `dx` from input row `iy` of a channel's `plane`
+/// (zero outside the image; `(lo, hi)`: the output columns whose input column is inside).
+fn column_row(s: &ConvShape, plane: &[f32], dst: &mut [f32], iy: isize, dx: usize, (lo, hi): (usize, usize)) {
+    let (h, w, st) = (s.height, s.width, s.stride);
+    if iy < 0 || iy >= h as isize || lo == hi {
+        dst.fill(0.0);
+        return;
+    }
+    let src = &plane[iy as usize * w..(iy as usize + 1) * w];
+    dst[..lo].fill(0.0);
+    dst[hi..].fill(0.0);
+    let start = lo * st + dx - s.padding;
+    if st == 1 {
+        dst[lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
+    } else {
+        for (j, d) in dst[lo..hi].iter_mut().enumerate() {
+            *d = src[start + j * st];
+        }
+    }
+}
+
 /// Output rows `oy0..oy1` of one group's input `[C/g, H, W]` → columns
 /// `[C/g · k², (oy1 − oy0) · Wo]` (zero outside the image).
 fn im2col(s: &ConvShape, x: &[f32], cols: &mut [f32], [oy0, oy1]: [usize; 2]) {
@@ -184,25 +205,9 @@ fn im2col(s: &ConvShape, x: &[f32], cols: &mut [f32], [oy0, oy1]: [usize; 2]) {
         for dy in 0..k {
             for dx in 0..k {
                 let row = &mut cols[((c * k + dy) * k + dx) * t..][..t];
-                let (lo, hi) = ranges[dx];
                 for oy in oy0..oy1 {
                     let dst = &mut row[(oy - oy0) * wo..(oy - oy0 + 1) * wo];
-                    let iy = (oy * st + dy) as isize - p as isize;
-                    if iy < 0 || iy >= h as isize || lo == hi {
-                        dst.fill(0.0);
-                        continue;
-                    }
-                    let src = &plane[iy as usize * w..(iy as usize + 1) * w];
-                    dst[..lo].fill(0.0);
-                    dst[hi..].fill(0.0);
-                    let start = lo * st + dx - p;
-                    if st == 1 {
-                        dst[lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
-                    } else {
-                        for (j, d) in dst[lo..hi].iter_mut().enumerate() {
-                            *d = src[start + j * st];
-                        }
-                    }
+                    column_row(s, plane, dst, (oy * st + dy) as isize - p as isize, dx, ranges[dx]);
                 }
             }
         }
@@ -242,19 +247,8 @@ fn im2row(s: &ConvShape, x: &[f32], buf: &mut [f32], [oy0, oy1]: [usize; 2]) {
         let plane = &x[c * h * w..(c + 1) * h * w];
         for dx in 0..k {
             let row = &mut buf[(c * k + dx) * t..][..t];
-            let (lo, hi) = ranges[dx];
             for r in 0..rows {
-                let dst = &mut row[r * wo..(r + 1) * wo];
-                let iy = (oy0 + r) as isize - p as isize;
-                if iy < 0 || iy >= h as isize || lo == hi {
-                    dst.fill(0.0);
-                    continue;
-                }
-                let src = &plane[iy as usize * w..(iy as usize + 1) * w];
-                dst[..lo].fill(0.0);
-                dst[hi..].fill(0.0);
-                let start = lo + dx - p;
-                dst[lo..hi].copy_from_slice(&src[start..start + (hi - lo)]);
+                column_row(s, plane, &mut row[r * wo..(r + 1) * wo], (oy0 + r) as isize - p as isize, dx, ranges[dx]);
             }
         }
     }
@@ -546,12 +540,12 @@ pub fn backward(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::cpu_conv::gemm::{gemm_nt_body, simd_gemm_nt_kernels};
 
-    /// Deterministic values in [−1, 1).
-    fn vals(n: usize, seed: u32) -> Vec<f32> {
+    /// Deterministic values in [−1, 1) (a xorshift; the other Flex kernels' tests use it too).
+    pub(crate) fn vals(n: usize, seed: u32) -> Vec<f32> {
         let mut z = seed.wrapping_mul(2654435761).wrapping_add(1);
         (0..n)
             .map(|_| {
