@@ -13,8 +13,9 @@
 //! [model.body]       # uv_size, use_latent, pose_channels, face_channels, encoder_channels,
 //!                    # noise_std, channels, view_size, view_features, view_channels,
 //!                    # geometry_unit_mm, texture_unit, residual_scale; optional: texture_size
-//!                    # (default uv_size) and texture_channels (log2(texture_size / uv_size)
-//!                    # entries: the texture branch's widths past the geometry)
+//!                    # (default uv_size), texture_channels (log2(texture_size / uv_size)
+//!                    # entries: the texture branch's widths past the geometry) and
+//!                    # encoder_head_gain (default 1)
 //! [model.clothing]   # the same minus use_latent / pose_channels / face_channels (one `LayerSection`)
 //! [model.shadow]     # ao_size, channels
 //! [model.tcn]        # widths, kernel_size
@@ -68,6 +69,11 @@ pub struct LayerSection {
     pub texture_channels: Vec<usize>,
     /// The clothing's always; the body's only with `use_latent`.
     pub encoder_channels: Vec<usize>,
+    /// Initial gain of the encoder's μ and log σ² heads (absent: 1, the lineage's output-head
+    /// gain). A deep encoder (the paper's seven down blocks) grows its activations level by
+    /// level, and a log σ² of 30 at initialisation samples latents of 10⁶: `paper.toml` sets 0.1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub encoder_head_gain: Option<f64>,
     pub noise_std: f64,
     pub channels: Vec<usize>,
     pub view_size: usize,
@@ -338,6 +344,9 @@ impl ModelConfig {
                     format!("log2(uv_size {uv} / latent.size {})", l.size),
                 )?;
             }
+            if let Some(g) = s.encoder_head_gain {
+                positive_f(&key("encoder_head_gain"), g)?;
+            }
             if !(s.noise_std.is_finite() && s.noise_std >= 0.0) {
                 return bad(&key("noise_std"), format!("must be a non-negative number, is {}", s.noise_std));
             }
@@ -496,6 +505,7 @@ impl ModelConfig {
             s.geometry_unit_mm,
             s.texture_unit,
         )
+        .with_head_gain(s.encoder_head_gain.unwrap_or(1.0))
         .with_seed(self.seed_of(if layer == Layer::Body { 11 } else { 21 }))
     }
 

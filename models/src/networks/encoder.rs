@@ -24,6 +24,9 @@ pub struct EncoderConfig {
     pub latent_size: usize,
     pub geometry_unit_mm: f64,
     pub texture_unit: f64,
+    /// Initial gain of the μ and log σ² heads (1: the lineage's output-head gain).
+    #[config(default = 1.0)]
+    pub head_gain: f64,
     #[config(default = 0)]
     pub seed: u64,
 }
@@ -58,7 +61,7 @@ impl EncoderConfig {
         }
         let head = |i| {
             WnConv2dConfig::new([c_in, self.latent_channels], 3, l)
-                .with_gain(LINEAR_GAIN)
+                .with_gain(LINEAR_GAIN * self.head_gain)
                 .with_seed(derive_seed(self.seed, i))
         };
         (blocks, head(100), head(101))
@@ -91,5 +94,28 @@ impl Encoder {
             h = b.forward(h);
         }
         LatentCode { mu: self.mu.forward(h.clone()), logvar: self.logvar.forward(h) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::{Distribution, Tensor};
+
+    /// `head_gain` scales the initial heads' weights, so μ and log σ² at initialisation are the
+    /// gain-1 encoder's times the gain (the heads are linear, their untied biases start at zero).
+    #[test]
+    fn head_gain_scales_the_initial_mean_and_log_variance() {
+        let device = Device::flex();
+        let cfg = EncoderConfig::new(16, vec![8, 8], 4, 4, 10.0, 1.0).with_seed(3);
+        let (a, b) = (cfg.init(&device), cfg.clone().with_head_gain(0.1).init(&device));
+        let g = Tensor::<4>::random([2, 3, 16, 16], Distribution::Normal(0.0, 30.0), &device);
+        let t = Tensor::<4>::random([2, 3, 16, 16], Distribution::Normal(0.0, 1.0), &device);
+        let (ca, cb) = (a.forward(g.clone(), t.clone()), b.forward(g, t));
+        for (x, y) in [(ca.mu, cb.mu), (ca.logvar, cb.logvar)] {
+            let scale: f32 = x.clone().abs().max().into_scalar();
+            let e: f32 = (x * 0.1 - y).abs().max().into_scalar();
+            assert!(scale > 0.1 && e <= 1e-5 * scale, "{e} against {scale}");
+        }
     }
 }
