@@ -15,7 +15,7 @@ use rayon::prelude::*;
 #[backend_extension(Flex)]
 pub trait AdamWOps: Backend {
     /// One AdamW step of `param` given `grad` and the moments `m1`, `m2` (ignored when `first`:
-    /// the moments start from the gradient). `c1`, `c2`: the bias corrections `1 − βᵗ`; `keep`:
+    /// the moments start from the gradient). `corrections`: `1 − βᵗ` of both betas; `keep`:
     /// `1 − lr · weight decay` (1: no decay).
     #[allow(clippy::too_many_arguments)]
     fn adamw_update(
@@ -153,8 +153,8 @@ pub struct FusedAdamW {
 }
 
 impl FusedAdamW {
-    /// From Burn's config (its AMSGrad, cautious weight decay and gradient clipping are not
-    /// taken: a config that sets them is refused).
+    /// AdamW of these settings (Burn's AMSGrad, cautious weight decay and gradient clipping are
+    /// not offered: the project's optimizer configs have no keys for them).
     pub fn new(beta_1: f32, beta_2: f32, epsilon: f32, weight_decay: f32) -> FusedAdamW {
         let fallback = AdamWConfig::new()
             .with_beta_1(beta_1)
