@@ -90,8 +90,7 @@ pub fn sgemm_peak_gflops(size: usize, reps: usize) -> f64 {
 /// shape (`k` = output pixels, `m`, `n` = channels × taps), where a GEMM library would first
 /// repack the large operand by a strided transpose costing more than the product.
 pub(super) fn gemm_nt([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], ldb: usize, dst: &mut [f32]) {
-    assert!(m == 0 || n == 0 || k == 0 || (a.len() >= (m - 1) * lda + k && b.len() >= (n - 1) * ldb + k));
-    assert!(dst.len() >= m * n && lda >= k && ldb >= k);
+    check_nt([m, n, k], a, lda, b, ldb, dst);
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has the feature the function is compiled for.
@@ -140,6 +139,43 @@ pub(super) fn gemm_nt_body([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f3
 /// Columns per pass, so that the rows of one pass stay in the L2 cache.
 const KC: usize = 1024;
 
+/// The operands' sizes [`gemm_nt`] and its SIMD kernels rely on (they index raw pointers).
+fn check_nt([m, n, k]: [usize; 3], a: &[f32], lda: usize, b: &[f32], ldb: usize, dst: &[f32]) {
+    assert!(m == 0 || n == 0 || k == 0 || (a.len() >= (m - 1) * lda + k && b.len() >= (n - 1) * ldb + k));
+    assert!(dst.len() >= m * n && lda >= k && ldb >= k);
+}
+
+/// Calls `kernel::<R, C>(a, b, dst, at)` for the block shape `(R, C)` that `(rows, cols)` is.
+macro_rules! dispatch {
+    ($kernel:ident, $shape:expr, ($a:expr, $b:expr, $dst:expr, $at:expr); $(($r:literal, $c:literal)),* $(,)?) => {
+        match $shape {
+            // SAFETY: i + R ≤ m, j + C ≤ n, k0 + kc ≤ k (nt_blocks), sizes checked by check_nt.
+            $(($r, $c) => unsafe { $kernel::<$r, $c>($a, $b, $dst, $at) },)*
+            _ => unreachable!(),
+        }
+    };
+}
+
+/// The SIMD kernels' walk: passes of [`KC`] columns; in each, blocks of `size` rows of `b`
+/// outermost (in the weight gradient `b` is the band's columns, hundreds of KB, and `a` the
+/// output gradient, tens of KB: `b` is read once, `a` from L1/L2) and `size` rows of `a` inside.
+/// `block([n, lda, ldb, i, j, k0, kc], rows, cols)` adds one block of `rows × cols` outputs.
+fn nt_blocks(
+    [m, n, k]: [usize; 3],
+    [lda, ldb]: [usize; 2],
+    size: usize,
+    mut block: impl FnMut([usize; 7], usize, usize),
+) {
+    for k0 in (0..k).step_by(KC) {
+        let kc = KC.min(k - k0);
+        for j in (0..n).step_by(size) {
+            for i in (0..m).step_by(size) {
+                block([n, lda, ldb, i, j, k0, kc], (m - i).min(size), (n - j).min(size));
+            }
+        }
+    }
+}
+
 /// AVX-512 [`gemm_nt`]: blocks of 4 rows of `a` × 4 rows of `b` in 16 accumulator registers
 /// (of 32), sixteen columns per step and the last ones by a masked load, in passes of [`KC`]
 /// columns.
@@ -153,44 +189,27 @@ pub(super) unsafe fn gemm_nt_avx512(
     ldb: usize,
     dst: &mut [f32],
 ) {
-    assert!(m == 0 || n == 0 || k == 0 || (a.len() >= (m - 1) * lda + k && b.len() >= (n - 1) * ldb + k));
-    assert!(dst.len() >= m * n && lda >= k && ldb >= k);
-    for k0 in (0..k).step_by(KC) {
-        let kc = KC.min(k - k0);
-        // As in the AVX2 version: blocks of `b` outermost, `a` re-read from the caches.
-        for j in (0..n).step_by(4) {
-            for i in (0..m).step_by(4) {
-                let at = [n, lda, ldb, i, j, k0, kc];
-                macro_rules! dispatch {
-                    ($(($r:literal, $c:literal)),*) => {
-                        match ((m - i).min(4), (n - j).min(4)) {
-                            // SAFETY: i + R ≤ m, j + C ≤ n, k0 + kc ≤ k, sizes asserted above.
-                            $(($r, $c) => unsafe { nt_block512::<$r, $c>(a, b, dst, at) },)*
-                            _ => unreachable!(),
-                        }
-                    };
-                }
-                dispatch!(
-                    (4, 4),
-                    (4, 3),
-                    (4, 2),
-                    (4, 1),
-                    (3, 4),
-                    (3, 3),
-                    (3, 2),
-                    (3, 1),
-                    (2, 4),
-                    (2, 3),
-                    (2, 2),
-                    (2, 1),
-                    (1, 4),
-                    (1, 3),
-                    (1, 2),
-                    (1, 1)
-                );
-            }
-        }
-    }
+    check_nt([m, n, k], a, lda, b, ldb, dst);
+    nt_blocks([m, n, k], [lda, ldb], 4, |at, rows, cols| {
+        dispatch!(nt_block512, (rows, cols), (a, b, dst, at);
+            (4, 4),
+            (4, 3),
+            (4, 2),
+            (4, 1),
+            (3, 4),
+            (3, 3),
+            (3, 2),
+            (3, 1),
+            (2, 4),
+            (2, 3),
+            (2, 2),
+            (2, 1),
+            (1, 4),
+            (1, 3),
+            (1, 2),
+            (1, 1)
+        );
+    });
 }
 
 /// `dst[i + r][j + c] += Σ_{p < kc} a[i + r][k0 + p] · b[j + c][k0 + p]` for `r < R`, `c < C`,
@@ -246,34 +265,15 @@ pub(super) unsafe fn gemm_nt_avx2(
     ldb: usize,
     dst: &mut [f32],
 ) {
-    assert!(m == 0 || n == 0 || k == 0 || (a.len() >= (m - 1) * lda + k && b.len() >= (n - 1) * ldb + k));
-    assert!(dst.len() >= m * n && lda >= k && ldb >= k);
-    for k0 in (0..k).step_by(KC) {
-        let kc = KC.min(k - k0);
-        // Blocks of `b` outermost: in the weight gradient `b` is the band's columns (hundreds
-        // of KB) and `a` the output gradient (tens of KB), so `b` is read once, `a` from L1/L2.
-        for j in (0..n).step_by(3) {
-            for i in (0..m).step_by(3) {
-                let (bm, bn) = ((m - i).min(3), (n - j).min(3));
-                let at = [n, lda, ldb, i, j, k0, kc];
-                macro_rules! dispatch {
-                    ($(($r:literal, $c:literal)),*) => {
-                        match (bm, bn) {
-                            // SAFETY: i + R ≤ m, j + C ≤ n, k0 + kc ≤ k, sizes asserted by gemm_nt.
-                            $(($r, $c) => unsafe { nt_block::<$r, $c>(a, b, dst, at) },)*
-                            _ => unreachable!(),
-                        }
-                    };
-                }
-                if (bm, bn) == (3, 3) {
-                    // SAFETY: as for the edge blocks below.
-                    unsafe { nt_block_3x3(a, b, dst, at) };
-                    continue;
-                }
-                dispatch!((3, 2), (3, 1), (2, 3), (2, 2), (2, 1), (1, 3), (1, 2), (1, 1));
-            }
+    check_nt([m, n, k], a, lda, b, ldb, dst);
+    nt_blocks([m, n, k], [lda, ldb], 3, |at, rows, cols| {
+        if (rows, cols) == (3, 3) {
+            // SAFETY: as for the edge blocks below.
+            unsafe { nt_block_3x3(a, b, dst, at) };
+            return;
         }
-    }
+        dispatch!(nt_block, (rows, cols), (a, b, dst, at); (3, 2), (3, 1), (2, 3), (2, 2), (2, 1), (1, 3), (1, 2), (1, 1));
+    });
 }
 
 /// Horizontal sum of the eight lanes.
