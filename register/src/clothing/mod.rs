@@ -43,10 +43,11 @@
 //! the garment's rim where the single-layer surface ramps down under it (`rim.rs`, the
 //! project's addition).
 //!
-//! Files: this one (config, template, target region), `biharmonic.rs` (the initialisation and
-//! the boundary loops' matching), `nicp.rs` (the ICP), `rim.rs` (the rim trim).
+//! Files: this one (config, template, target region), `biharmonic.rs` (the initialisation),
+//! `loops.rs` (the boundary loops' matching), `nicp.rs` (the ICP), `rim.rs` (the rim trim).
 
 mod biharmonic;
+mod loops;
 mod nicp;
 mod rim;
 

@@ -1,6 +1,6 @@
 //! Stage 5: boundary-aware non-rigid ICP.
 
-use super::biharmonic::{closest_on_polyline, match_loops};
+use super::loops::{closest_on_polyline, match_loops};
 use super::*;
 use faer::Mat;
 use faer::Side;
