@@ -18,7 +18,7 @@
 #      CMU: "free for use in research and commercial projects"; acknowledgment in README.
 #   3. Debian `fonts-dejavu-core` 2.37-6 (all), .deb
 #        sha256 8892669e51aab4dc56682c8e39d8ddb7d70fad83c369344e1e240bf3ca22bb76
-#      usr/share/fonts/truetype/dejavu/DejaVuSans.ttf   the plots' text (train::plot)
+#      usr/share/fonts/truetype/dejavu/DejaVuSans.ttf   the plots' text (train::score::plot)
 #        sha256 abdc775b21b1bc470d50c97e790d276f2054b7504e56e5bd3e64f48d68582322
 #      Bitstream Vera licence, DejaVu changes public domain (fonts/LICENSE: the package's copyright)
 #

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Reference SSIM for train/src/image_metrics.rs's `ssim_matches_scikit_image` test.
+"""Reference SSIM for train/src/score/image_metrics.rs's `ssim_matches_scikit_image` test.
 
 Builds the test's two deterministic 40 x 30 RGB images and prints scikit-image's SSIM.
     python3 -m venv venv && venv/bin/pip install scikit-image==0.25.2

@@ -20,8 +20,8 @@ struct Cli {
     /// Compute device: flex (CPU), wgpu (a GPU, or Mesa's lavapipe; cargo feature `wgpu`),
     /// ndarray (cargo feature `ndarray`).
     #[arg(long, global = true, env = "TWOLAYER_DEVICE", default_value = "flex",
-          value_parser = cmd::choices::<train::backend::Backend>(&train::backend::NAMES))]
-    device: train::backend::Backend,
+          value_parser = cmd::choices::<train::run::backend::Backend>(&train::run::backend::NAMES))]
+    device: train::run::backend::Backend,
 }
 
 #[derive(Subcommand)]

@@ -82,7 +82,7 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
         let err = String::from_utf8_lossy(&c.stderr);
         assert!(!c.status.success() && err.contains("tpu") && err.contains("flex, wgpu, ndarray"), "{err}");
     }
-    let checkpoints = train::checkpoint::list(&run);
+    let checkpoints = train::run::checkpoint::list(&run);
     assert_eq!(checkpoints.len(), 2);
     let weights = |c: usize| checkpoints[c].1.join("model.safetensors");
     assert!(weights(0).is_file() && weights(1).is_file());
@@ -99,7 +99,7 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
     assert_eq!((exported["written"].as_array().unwrap().len(), &exported["present"]), (1, &serde_json::json!(1)));
     let tensors = |p: &std::path::Path| data::tensors::read_tensors(p).unwrap();
     assert_eq!(tensors(&weights(1)), tensors(&written));
-    train::checkpoint::verify(&checkpoints[1].1).unwrap();
+    train::run::checkpoint::verify(&checkpoints[1].1).unwrap();
     train("6", true);
 
     let decoded = d.join("decoded.safetensors");

@@ -45,7 +45,7 @@ fn a_killed_run_resumes_and_matches_an_uninterrupted_one() {
             .unwrap();
         let ck = d.join("killed/checkpoints");
         let t = Instant::now();
-        while train::checkpoint::list(&d.join("killed")).last().is_none_or(|c| c.0 < checkpoint) {
+        while train::run::checkpoint::list(&d.join("killed")).last().is_none_or(|c| c.0 < checkpoint) {
             assert!(t.elapsed() < Duration::from_secs(120), "no checkpoint {checkpoint} appeared in {}", ck.display());
             if let Ok(Some(status)) = child.try_wait() {
                 panic!("training ended before it could be killed: {status}");
@@ -54,7 +54,7 @@ fn a_killed_run_resumes_and_matches_an_uninterrupted_one() {
         }
         child.kill().unwrap(); // SIGKILL
         child.wait().unwrap();
-        let at_kill = train::checkpoint::latest(&d.join("killed")).unwrap().0;
+        let at_kill = train::run::checkpoint::latest(&d.join("killed")).unwrap().0;
         assert!(at_kill < 30, "the run finished before the kill");
         at_kill
     };
@@ -68,7 +68,7 @@ fn a_killed_run_resumes_and_matches_an_uninterrupted_one() {
     );
     // Resuming a finished run whose newest optimizer state is garbage: that checkpoint is named
     // and passed over, and the run continues from the one before.
-    let (_, last) = train::checkpoint::latest(&d.join("killed")).unwrap();
+    let (_, last) = train::run::checkpoint::latest(&d.join("killed")).unwrap();
     std::fs::write(last.join("optim.bpk"), b"garbage").unwrap();
     let o = train_for("killed", "31", &["--resume"]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
@@ -92,9 +92,9 @@ fn a_killed_run_resumes_and_matches_an_uninterrupted_one() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("checkpoints") && err.contains("File too large") && !err.contains("panicked"), "{err}");
-    let (it, last) = train::checkpoint::latest(&d.join("full")).unwrap();
+    let (it, last) = train::run::checkpoint::latest(&d.join("full")).unwrap();
     assert_eq!(it, 2);
-    train::checkpoint::verify(&last).unwrap();
+    train::run::checkpoint::verify(&last).unwrap();
     ok(&mut train_for("full", "4", &["--resume"]));
-    assert_eq!(train::checkpoint::latest(&d.join("full")).unwrap().0, 4);
+    assert_eq!(train::run::checkpoint::latest(&d.join("full")).unwrap().0, 4);
 }

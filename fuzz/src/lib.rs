@@ -114,7 +114,7 @@ pub fn toml_config(data: &[u8]) {
     let p = Path::new("fuzz.toml");
     let _ = data::synth::config::SynthConfig::from_toml(text, p);
     let _ = register::config::RegisterConfig::from_toml(text, p);
-    let _ = train::config::TrainingConfig::from_toml_str(text, p);
+    let _ = train::run::config::TrainingConfig::from_toml_str(text, p);
     let _ = data::slide::SlideConfig::from_file(&input("slide.toml", data));
 }
 
@@ -130,14 +130,14 @@ pub fn checkpoint_manifest(data: &[u8]) {
     static CKPT: OnceLock<PathBuf> = OnceLock::new();
     let dir = CKPT.get_or_init(|| {
         let run = work().join("run");
-        let state = train::checkpoint::TrainState {
+        let state = train::run::checkpoint::TrainState {
             iteration: 7,
             seed: 3,
             epoch_len: 12,
             recent_losses: vec![1.5, 2.5],
             config_hash: "abc".into(),
         };
-        train::checkpoint::save(&run, &state, "{}", 1, |d| {
+        train::run::checkpoint::save(&run, &state, "{}", 1, |d| {
             for f in ["model.bpk", "optim.bpk"] {
                 std::fs::write(d.join(f), b"records").map_err(|e| e.to_string())?;
             }
@@ -148,8 +148,8 @@ pub fn checkpoint_manifest(data: &[u8]) {
     let manifest = dir.join("manifest.json");
     let keep = std::fs::read(&manifest).expect("fixture manifest");
     std::fs::write(&manifest, data).expect("write the input");
-    if train::checkpoint::verify(dir).is_ok() {
-        let _ = train::checkpoint::read_state(dir, "abc");
+    if train::run::checkpoint::verify(dir).is_ok() {
+        let _ = train::run::checkpoint::read_state(dir, "abc");
     }
     std::fs::write(&manifest, keep).expect("restore the fixture");
 }

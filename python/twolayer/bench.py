@@ -1,5 +1,5 @@
 """The two-layer training step in PyTorch, on the project's port of the networks, for timing beside
-`twolayer bench-step` (train/src/bench_step.rs) on the same networks.
+`twolayer bench-step` (train/src/fit/bench_step.rs) on the same networks.
 
     twolayer bench-step --config configs/quality.toml --batch 4 --export DIR
     python -m twolayer.bench DIR --threads 2 --iters 10 [--json]

@@ -43,7 +43,7 @@ class Dataset:
 
     def sample(self, frame, camera=0):
         """The networks' inputs for one frame seen from camera index `camera`, as the Rust batcher
-        builds them (train/src/batcher.rs): a dict of float32 arrays with a batch axis of 1 —
+        builds them (train/src/run/batcher.rs): a dict of float32 arrays with a batch axis of 1 —
         `pose`, `face`, and per layer `geometry` (mm, unposed, mean subtracted), `texture` (the
         mean-view texture z-scored with the manifest's statistics), `rays` (the camera's view
         directions), `ao`."""

@@ -1,4 +1,4 @@
-"""Reading `model.safetensors` (train/src/weights.rs writes it; docs/weights.md lists its names)."""
+"""Reading `model.safetensors` (train/src/run/weights.rs writes it; docs/weights.md lists its names)."""
 
 import json
 

@@ -12,7 +12,7 @@ pub struct EvalArgs {
 
 pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let device = super::device()?;
-    let r = train::eval::evaluate(&a.run, &device)?;
+    let r = train::score::eval::evaluate(&a.run, &device)?;
     let mut rows = vec![("encoder", &r.layers)];
     if let Some((_, l)) = &r.pose_driven {
         rows.push(("tcn", l));
@@ -57,18 +57,18 @@ pub struct TrainTcnArgs {
     pub iterations: Option<usize>,
     /// `latent` (MSE to the clothing encoder's μ) or `geometry` (MSE of the decoded clothing
     /// vertices, mm²); default: the run config's train.tcn.loss.
-    #[arg(long, value_parser = super::choices::<train::config::TcnLoss>(&["latent", "geometry"]))]
-    pub loss: Option<train::config::TcnLoss>,
+    #[arg(long, value_parser = super::choices::<train::run::config::TcnLoss>(&["latent", "geometry"]))]
+    pub loss: Option<train::run::config::TcnLoss>,
 }
 
 pub fn train_tcn(a: TrainTcnArgs) -> anyhow::Result<()> {
     let device = super::device()?;
     let window = match a.window {
         Some(w) => w,
-        None => train::trainer::run_config(&a.run)?.train.tcn.window,
+        None => train::run::folder::run_config(&a.run)?.train.tcn.window,
     };
-    let opts = train::tcn::TcnOptions { iterations: a.iterations, loss: a.loss, seed: 0 };
-    let s = train::tcn::train_tcn(&a.run, window, &opts, &device)?;
+    let opts = train::fit::tcn::TcnOptions { iterations: a.iterations, loss: a.loss, seed: 0 };
+    let s = train::fit::tcn::train_tcn(&a.run, window, &opts, &device)?;
     crate::say!(
         "temporal CNN L = {}: {} iterations in {:.1} s, latent MSE {:.4}; held-out clothing error {:.2} mm (p95 {:.2}), jitter {:.3} mm unposed (ground truth {:.3}), {:.3} posed ({:.3}) → {}",
         s.window,
@@ -81,7 +81,7 @@ pub fn train_tcn(a: TrainTcnArgs) -> anyhow::Result<()> {
         s.ground_truth_unposed_jitter_mm,
         s.jitter_mm,
         s.ground_truth_jitter_mm,
-        train::tcn::tcn_dir(&a.run, s.window).display()
+        train::fit::tcn::tcn_dir(&a.run, s.window).display()
     );
     super::report(&s)?;
     Ok(())
@@ -123,8 +123,12 @@ pub fn ablate(a: AblateArgs) -> anyhow::Result<()> {
         (None, None) => a.run.clone(),
         (None, Some(s)) => anyhow::bail!("ablate-window --shard {s}: give each shard its own --out folder"),
     };
-    let opts =
-        train::tcn::AblationOptions { windows: a.windows.clone(), seeds: a.seeds, iterations: a.iterations, shard };
+    let opts = train::score::ablation::AblationOptions {
+        windows: a.windows.clone(),
+        seeds: a.seeds,
+        iterations: a.iterations,
+        shard,
+    };
     let _lock = shard.map(|_| super::shard::lock(&out)).transpose()?;
     let task = shard.map(|s| {
         serde_json::json!({"command": "ablate-window", "shard": s.to_string(), "run": a.run,
@@ -144,13 +148,13 @@ pub fn ablate(a: AblateArgs) -> anyhow::Result<()> {
         bar.set_message(format!("L = {l} seed {seed} done"));
     };
     let ablation = match &task {
-        None => train::tcn::ablate(&a.run, &out, &opts, &device, &progress)?,
+        None => train::score::ablation::ablate(&a.run, &out, &opts, &device, &progress)?,
         // A shard's folder appears whole, or not at all (`data::staging`).
         Some(t) => {
             let staged_out = data::staging::OutputPath::new(&out, a.force);
             data::staging::check_replaceable(&staged_out, "ablate-window", &[&a.run])?;
             let staged = data::staging::Staged::begin(&staged_out, "ablate-window", &[&a.run])?;
-            let ablation = train::tcn::ablate(&a.run, staged.dir(), &opts, &device, &progress)?;
+            let ablation = train::score::ablation::ablate(&a.run, staged.dir(), &opts, &device, &progress)?;
             staged.commit()?;
             super::shard::finish(&out, t)?;
             ablation
@@ -214,7 +218,7 @@ pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
     let device = super::device()?;
     let inputs: Vec<&std::path::Path> = a.runs.iter().map(PathBuf::as_path).chain([a.capture.as_path()]).collect();
     data::staging::claim_folder(&data::staging::OutputPath::new(&out, a.force), "compare", &inputs)?;
-    let c = train::compare::compare(&a.runs, &a.capture, a.window, shard, &out, &device)?;
+    let c = train::score::compare::compare(&a.runs, &a.capture, a.window, shard, &out, &device)?;
     if let Some(t) = &task {
         super::shard::finish(&out, t)?;
         crate::say!(
@@ -225,7 +229,7 @@ pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
             out.display()
         );
     } else {
-        crate::say!("{}", train::compare::markdown(&c));
+        crate::say!("{}", train::score::compare::markdown(&c));
         crate::say!("→ {} (compare.md, compare.json, compare.png)", out.display());
     }
     super::report(&c)?;
@@ -251,7 +255,7 @@ pub fn animate(a: AnimateArgs) -> anyhow::Result<()> {
     let device = super::device()?;
     let drive = a.clip.drive();
     data::staging::claim_folder(&data::staging::OutputPath::new(&a.out, a.force), "animate", &[&a.run, &drive.bvh])?;
-    let s = train::animate::animate(&a.run, &drive, &a.out, &device)?;
+    let s = train::drive::animate::animate(&a.run, &drive, &a.out, &device)?;
     crate::say!(
         "animated {} frames (window {}) in {:.1} s → {} (body_*.obj, clothing_*.obj, textured frame_*.png, animation.gif{})",
         s.frames,

@@ -1,7 +1,7 @@
 use super::{BodyArgs, progress_bar};
 use models::wn_conv2d::ConvMethod;
 use std::path::PathBuf;
-use train::bench_step::{StepBenchOptions, bench_step};
+use train::fit::bench_step::{StepBenchOptions, bench_step};
 
 #[derive(clap::Args)]
 pub struct BenchStepArgs {

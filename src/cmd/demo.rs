@@ -10,7 +10,7 @@
 //! by the encoder and by pose alone (`quality.md`).
 
 use super::{dataset, synth, train};
-use ::train::render::RenderReport;
+use ::train::score::render::RenderReport;
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
@@ -93,7 +93,7 @@ fn train_args(preset: &Preset, ds: &Path, run: &Path, iterations: Option<usize>)
 /// Renders every 5th held-out frame of `ds` into every capture camera, the clothing driven by the
 /// encoder.
 fn render_held_out(run: &Path, capture: &Path, ds: &Path, out: &Path, force: bool) -> anyhow::Result<RenderReport> {
-    render_driven(run, capture, ds, out, ::train::render::Driver::Encoder, force)
+    render_driven(run, capture, ds, out, ::train::score::render::Driver::Encoder, force)
 }
 
 fn render_driven(
@@ -101,7 +101,7 @@ fn render_driven(
     capture: &Path,
     ds: &Path,
     out: &Path,
-    driver: ::train::render::Driver,
+    driver: ::train::score::render::Driver,
     force: bool,
 ) -> anyhow::Result<RenderReport> {
     let held_out = data::dataset::UvDataset::open(ds)?.manifest.validation_frames;
@@ -195,7 +195,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     super::export::export(super::export::ExportArgs {
         run: avatar.clone(),
         clip: super::ClipArgs::frames("300..360")?,
-        driver: ::train::render::Driver::Tcn,
+        driver: ::train::score::render::Driver::Tcn,
         out: glb.clone(),
         obj: None,
         force: a.force,
@@ -258,7 +258,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
 /// `[inverse_rendering]`); returns the fine-tuned run folder (`RUN/inverse`).
 fn inverse_render(run: &Path, capture: &Path, step: &dyn Fn(&str)) -> anyhow::Result<PathBuf> {
     step("inverse-render: Eq. 3 through the two-layer renderer (run/inverse)");
-    let inverse = ::train::inverse::inverse_dir(run);
+    let inverse = ::train::fit::inverse::inverse_dir(run);
     if inverse.exists() {
         std::fs::remove_dir_all(&inverse)?;
     }
@@ -286,8 +286,9 @@ fn quality_table(
 ) -> anyhow::Result<String> {
     step("render: the trained avatar before inverse rendering, and the fine-tuned one driven by pose");
     let trained = render_held_out(run, capture, ds, &out.join("renders_trained"), force)?;
-    let inverse = ::train::inverse::inverse_dir(run);
-    let pose = render_driven(&inverse, capture, ds, &out.join("renders_pose"), ::train::render::Driver::Tcn, force)?;
+    let inverse = ::train::fit::inverse::inverse_dir(run);
+    let pose =
+        render_driven(&inverse, capture, ds, &out.join("renders_pose"), ::train::score::render::Driver::Tcn, force)?;
     let h = &fine_tuned.held_out;
     let mut rows = vec![
         ("avatar, trained (encoder-driven)", trained.held_out.avatar.clone()),
@@ -323,7 +324,7 @@ fn quality_table(
     let views: Vec<(usize, String)> =
         [first, last].into_iter().flat_map(|f| [(f, trained_cam.clone()), (f, novel_cam.clone())]).collect();
     let (enc, pose_dir) = (out.join("renders"), out.join("renders_pose"));
-    use ::train::contact::{Column, contact_sheet};
+    use ::train::score::contact::{Column, contact_sheet};
     let columns = [
         Column::new(&enc, false, 0),
         Column::new(&enc, false, 1),

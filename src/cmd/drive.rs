@@ -1,7 +1,7 @@
-//! `twolayer drive`: a thin wrapper over `train::drive`.
+//! `twolayer drive`: a thin wrapper over `train::drive::stream`.
 
 use std::path::PathBuf;
-use train::drive::{DriveOptions, FrameSink, PoseSource};
+use train::drive::stream::{DriveOptions, FrameSink, PoseSource};
 
 #[derive(clap::Args)]
 pub struct DriveArgs {
@@ -52,7 +52,7 @@ pub fn run(a: DriveArgs) -> anyhow::Result<()> {
         (None, false) => FrameSink::Discard,
     };
     let opts = DriveOptions { window: a.clip.window, orbit_frames: a.orbit_frames, ao_rays: a.ao_rays };
-    let report = train::drive::drive(&a.run, source, sink, &opts, &device)?;
+    let report = train::drive::stream::drive(&a.run, source, sink, &opts, &device)?;
     // The summary goes to stderr: stdout may carry the frames.
     eprint!("{}", report.summary());
     super::report(&report)?;

@@ -6,7 +6,7 @@ use anyhow::Context;
 use base64::Engine;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use train::render::Driver;
+use train::score::render::Driver;
 
 #[derive(clap::Args)]
 pub struct ExportArgs {
@@ -43,7 +43,7 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
         data::staging::claim_folder(&data::staging::OutputPath::new(dir, a.force), "export", &[&a.run])?;
     }
     let bar = progress_bar(0, "export");
-    let s = train::export::export(&a.run, &drive, &a.out, a.obj.as_deref(), &device, &|done, total| {
+    let s = train::drive::export::export(&a.run, &drive, &a.out, a.obj.as_deref(), &device, &|done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     })?;

@@ -172,7 +172,7 @@ fn readers(work: &Path) -> anyhow::Result<Vec<Reader>> {
     m.insert("a".into(), data::tensors::HostTensor::f32(&[2, 3], &[1.0; 6]));
     m.insert("b".into(), data::tensors::HostTensor::u8(&[4], vec![7; 4]));
     data::tensors::write_tensors(&st, &m)?;
-    let state = train::checkpoint::TrainState {
+    let state = train::run::checkpoint::TrainState {
         iteration: 7,
         seed: 3,
         epoch_len: 12,
@@ -310,14 +310,14 @@ fn readers(work: &Path) -> anyhow::Result<Vec<Reader>> {
             file: "train.toml".into(),
             seeds: train_configs,
             folder: None,
-            run: Box::new(|p| train::config::TrainingConfig::load(p).map(|_| ()).map_err(err)),
+            run: Box::new(|p| train::run::config::TrainingConfig::load(p).map(|_| ()).map_err(err)),
         },
         Reader {
             name: "checkpoint-state",
             file: "state.json".into(),
             seeds: vec![state_json],
             folder: None,
-            run: Box::new(|p| train::checkpoint::read_state(p.parent().unwrap(), "abc").map(|_| ()).map_err(err)),
+            run: Box::new(|p| train::run::checkpoint::read_state(p.parent().unwrap(), "abc").map(|_| ()).map_err(err)),
         },
     ];
     readers.extend(folder_readers);

@@ -1,11 +1,11 @@
 //! `twolayer inverse-render`, `twolayer align`, `twolayer slide`, `twolayer drift`: thin wrappers
-//! over `train::inverse`, `train::align`, `data::slide` and `data::drift`.
+//! over `train::fit::inverse`, `train::fit::align`, `data::slide` and `data::drift`.
 
 use super::progress_bar;
 use data::drift::ClothingDrift;
 use std::path::PathBuf;
-use train::align::{AlignOptions, AlignReport, Shard};
-use train::inverse::{InverseOptions, inverse_dir};
+use train::fit::align::{AlignOptions, AlignReport, Shard};
+use train::fit::inverse::{InverseOptions, inverse_dir};
 
 #[derive(clap::Args)]
 pub struct InverseRenderArgs {
@@ -35,14 +35,14 @@ pub fn inverse_render(a: InverseRenderArgs) -> anyhow::Result<()> {
         ..InverseOptions::default()
     };
     let bar = progress_bar(0, "inverse");
-    let s = train::inverse::inverse_render(&a.run, &a.capture, &opts, &|it, total, loss, rate| {
+    let s = train::fit::inverse::inverse_render(&a.run, &a.capture, &opts, &|it, total, loss, rate| {
         bar.set_length(total as u64);
         bar.set_position(it as u64);
         bar.set_message(format!("loss {loss:.3} ({rate:.2} it/s)"));
     })?;
     bar.finish_and_clear();
     let out = inverse_dir(&a.run);
-    let curves = train::plot::plot_run(&out)?;
+    let curves = train::score::plot::plot_run(&out)?;
     crate::say!(
         "inverse rendering: {} iterations{} in {:.1} s, final loss {:.4}, {} rolled back → {} (metrics.csv, {curves} loss curves; score it with `twolayer render --run {}`)",
         s.iterations,
@@ -84,8 +84,8 @@ pub struct AlignArgs {
     pub batch_size: Option<usize>,
     /// The clothing texture while fitting: decoded, frozen, shared or photo (default: the config's
     /// `inverse_rendering.align.texture`).
-    #[arg(long, value_parser = super::choices::<::train::config::AlignTexture>(&::train::config::AlignTexture::NAMES))]
-    pub texture: Option<::train::config::AlignTexture>,
+    #[arg(long, value_parser = super::choices::<::train::run::config::AlignTexture>(&::train::run::config::AlignTexture::NAMES))]
+    pub texture: Option<::train::run::config::AlignTexture>,
     /// Replace --out even when it holds files that are not an earlier output of this command
     /// (never the current folder, the home folder or an input).
     #[arg(long)]
@@ -157,7 +157,13 @@ pub fn align(a: AlignArgs) -> anyhow::Result<AlignReport> {
     };
     let bars = super::StageBars::default();
     let progress = |stage: &str, done: usize, total: usize| bars.update(stage, done, total);
-    let r = train::align::align(&a.run, &a.capture, data::staging::OutputPath::new(&a.out, a.force), &opts, &progress)?;
+    let r = train::fit::align::align(
+        &a.run,
+        &a.capture,
+        data::staging::OutputPath::new(&a.out, a.force),
+        &opts,
+        &progress,
+    )?;
     bars.finish();
     if let Some(t) = &task {
         super::shard::finish(&a.out, t)?;

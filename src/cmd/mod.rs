@@ -92,18 +92,18 @@ fn read_config(path: &Path) -> std::io::Result<String> {
 
 /// A training config: a TOML file (or one of the bundled `configs/NAME.toml`), or a run's
 /// resolved `config.json`, or the run folder that holds it.
-pub fn training_config(path: &Path) -> anyhow::Result<::train::config::TrainingConfig> {
+pub fn training_config(path: &Path) -> anyhow::Result<::train::run::config::TrainingConfig> {
     match run_config_json(path) {
-        Some(p) => Ok(::train::trainer::config_from_json(&p)?),
+        Some(p) => Ok(::train::run::folder::config_from_json(&p)?),
         None => {
             // A base config (`extends`) may be one the binary carries, as the config itself.
             let read = |p: &Path| {
-                read_config(p).map_err(|e| ::train::config::ConfigLoadError::Invalid {
+                read_config(p).map_err(|e| ::train::run::config::ConfigLoadError::Invalid {
                     path: p.to_path_buf(),
                     msg: e.to_string(),
                 })
             };
-            Ok(::train::config::TrainingConfig::from_toml_str_with(&config_text(path)?, path, &read)?)
+            Ok(::train::run::config::TrainingConfig::from_toml_str_with(&config_text(path)?, path, &read)?)
         }
     }
 }
@@ -140,9 +140,9 @@ impl ClipArgs {
         Ok(ClipArgs { bvh: None, frames: Some(frames.parse().map_err(anyhow::Error::msg)?), fps: 30.0, window: None })
     }
 
-    pub fn drive(&self) -> ::train::animate::Drive {
+    pub fn drive(&self) -> ::train::drive::animate::Drive {
         let bvh = self.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
-        ::train::animate::Drive { bvh, frames: self.frames, fps: self.fps, window: self.window }
+        ::train::drive::animate::Drive { bvh, frames: self.frames, fps: self.fps, window: self.window }
     }
 }
 

@@ -7,7 +7,7 @@
 
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
-use train::backend::Backend;
+use train::run::backend::Backend;
 
 struct Globals {
     json: bool,
@@ -36,7 +36,7 @@ pub fn backend() -> Backend {
 }
 
 /// The compute device of `--device`.
-pub fn device() -> anyhow::Result<train::backend::Device> {
+pub fn device() -> anyhow::Result<train::run::backend::Device> {
     backend().device().map_err(anyhow::Error::msg)
 }
 

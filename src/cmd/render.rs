@@ -1,9 +1,9 @@
-//! `twolayer render`: a thin wrapper over `train::render`.
+//! `twolayer render`: a thin wrapper over `train::score::render`.
 
 use data::frames::FrameRange;
 use models::render::RendererConfig;
 use std::path::PathBuf;
-use train::render::{Driver, RenderOptions, RenderReport};
+use train::score::render::{Driver, RenderOptions, RenderReport};
 
 #[derive(clap::Args)]
 pub struct RenderArgs {
@@ -96,8 +96,13 @@ pub fn run(a: RenderArgs) -> anyhow::Result<RenderReport> {
         ceiling_size: a.ceiling_size,
         shard,
     };
-    let r =
-        train::render::render_run(&a.run, &a.capture, data::staging::OutputPath::new(&a.out, a.force), &opts, &device)?;
+    let r = train::score::render::render_run(
+        &a.run,
+        &a.capture,
+        data::staging::OutputPath::new(&a.out, a.force),
+        &opts,
+        &device,
+    )?;
     if let Some(t) = &task {
         super::shard::finish(&a.out, t)?;
     }
@@ -173,11 +178,11 @@ pub fn contact_sheet(a: ContactSheetArgs) -> anyhow::Result<()> {
                 Some(d) => (d, true),
                 None => (rest, false),
             };
-            Ok(train::contact::Column::new(std::path::Path::new(dir), baseline, panel))
+            Ok(train::score::contact::Column::new(std::path::Path::new(dir), baseline, panel))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
     data::staging::check_file_replaceable(&a.out, "contact-sheet", a.force, |b| b.starts_with(b"\x89PNG"))?;
-    let sheet = train::contact::contact_sheet(&views, &columns)?;
+    let sheet = train::score::contact::contact_sheet(&views, &columns)?;
     sheet.write(&a.out)?;
     crate::say!(
         "{} views × {} panels ({}×{} px) → {}",

@@ -1,6 +1,6 @@
 use super::progress_bar;
 use std::path::PathBuf;
-use train::trainer::{TrainOptions, train};
+use train::fit::trainer::{TrainOptions, train};
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
@@ -44,7 +44,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         bar.set_message(format!("loss {loss:.4} ({rate:.2} it/s)"));
     })?;
     bar.finish_and_clear();
-    let curves = train::plot::plot_run(&a.run)?;
+    let curves = train::score::plot::plot_run(&a.run)?;
     crate::say!(
         "trained {} iterations{} in {:.1} s, final loss {:.4}, {} rolled back → {} (metrics.csv, {} loss curves)",
         s.iterations,
@@ -67,7 +67,7 @@ pub struct PlotArgs {
 }
 
 pub fn plot(a: PlotArgs) -> anyhow::Result<()> {
-    let n = train::plot::plot_run(&a.run)?;
+    let n = train::score::plot::plot_run(&a.run)?;
     crate::say!("wrote {n} loss curves to {}", a.run.join("plots").display());
     super::report(&serde_json::json!({"curves": n, "plots": a.run.join("plots")}))?;
     Ok(())

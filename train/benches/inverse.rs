@@ -10,9 +10,9 @@ use data::dataset::{DatasetOptions, build_dataset};
 use data::registered::RegisteredSequence;
 use data::synth::config::SynthConfig;
 use std::path::Path;
-use train::config::TrainingConfig;
-use train::inverse::{InverseOptions, inverse_dir, inverse_render};
-use train::trainer::{TrainOptions, train};
+use train::fit::inverse::{InverseOptions, inverse_dir, inverse_render};
+use train::fit::trainer::{TrainOptions, train};
+use train::run::config::TrainingConfig;
 
 fn main() {
     let iterations: usize = std::env::args().skip(1).find_map(|a| a.parse().ok()).unwrap_or(8);
@@ -48,7 +48,7 @@ fn main() {
         let o =
             InverseOptions { iterations: Some(iterations + 1), batch_size: Some(batch), ..InverseOptions::default() };
         inverse_render(&run, &capture, &o, &|_, _, _, _| {}).expect("inverse rendering");
-        let cols = train::metrics::read(&inverse_dir(&run).join("metrics.csv")).expect("metrics");
+        let cols = train::run::metrics::read(&inverse_dir(&run).join("metrics.csv")).expect("metrics");
         let mut s: Vec<f64> = cols.iter().find(|(n, _)| n == "seconds").expect("seconds column").1[1..].to_vec();
         s.sort_by(f64::total_cmp);
         let median = s[s.len() / 2];

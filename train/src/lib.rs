@@ -1,40 +1,18 @@
 //! `train`: training the two-layer avatar (seed §2.1) on a UV dataset, checkpoints and exact
 //! resume, evaluation, the temporal CNN and its window ablation (seed §2.2.2, §3), and
 //! pose-driven animation. Builds on `data` and `models`.
+//!
+//! Four folders, each leaning only on those above it in this list (`tests/module_graph.rs`
+//! checks that no `use crate::` path closes a circle, between folders or between files):
+//!
+//! | folder | holds |
+//! |---|---|
+//! | [`run`] | a run folder: configs, errors, checkpoints, the networks' files, the batcher, the avatar's context and its views, metrics, shards |
+//! | [`fit`] | the optimisation: the trainer, its loop, the single-layer baseline, inverse rendering and alignment, the temporal CNN, the step benchmark |
+//! | [`score`] | what a run is worth: evaluation, rendered reports and the ceiling, image metrics, comparisons, the window ablation, plots |
+//! | [`drive`] | the avatar in use: pose-driven animation, the streaming drive loop, glTF and weight export |
 
-pub mod align;
-pub mod animate;
-pub mod backend;
-pub mod batcher;
-pub mod bench_step;
-pub mod ceiling;
-pub mod checkpoint;
-pub mod compare;
-pub mod config;
-pub mod contact;
-pub mod context;
 pub mod drive;
-pub mod error;
-pub mod eval;
-pub mod export;
-pub mod export_weights;
-pub mod image_metrics;
-pub mod inverse;
-pub mod metrics;
-pub mod optimise;
-pub mod plot;
-pub mod render;
-mod shards;
-pub mod single_layer;
-pub mod tcn;
-pub mod trainer;
-pub mod views;
-pub mod weights;
-
-/// Writes JSON atomically, mapping errors into the trainer's.
-pub(crate) fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<(), trainer::TrainError> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| error::TrainError::invalid(path, e.to_string()))?;
-    Ok(geometry::io::write_atomic(path, text.as_bytes())?)
-}
-
-pub(crate) use data::staging::sibling;
+pub mod fit;
+pub mod run;
+pub mod score;

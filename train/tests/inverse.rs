@@ -1,4 +1,4 @@
-//! Inverse rendering (`train::inverse`) and photometric texture alignment (`train::align`) on a
+//! Inverse rendering (`train::fit::inverse`) and photometric texture alignment (`train::fit::align`) on a
 //! real (tiny) synthetic capture: resume is bit-identical and a bad loss rolls back, the
 //! fine-tuned run is a run that `load_trained` reads, photos and cameras downsample together,
 //! alignment's shards merged equal the unsharded run and build a dataset, the ground truth has
@@ -7,9 +7,9 @@
 use burn::tensor::Device;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
-use train::align::{AlignOptions, Shard, align};
-use train::inverse::{InverseOptions, inverse_dir, inverse_render};
-use train::trainer::{TrainOptions, train};
+use train::fit::align::{AlignOptions, Shard, align};
+use train::fit::inverse::{InverseOptions, inverse_dir, inverse_render};
+use train::fit::trainer::{TrainOptions, train};
 
 mod common;
 use common::{tiny_capture, tiny_config};
@@ -80,8 +80,8 @@ fn inverse_rendering_resumes_bit_identically() {
     let header = metrics_without_seconds(&inverse_dir(&a)).remove(0);
     assert_eq!(header, "iteration,total,image,clothing_mask,subject_mask,vertex,laplacian,clothing_kl");
     // The fine-tuned avatar is a run in its own right, and differs from the anchor.
-    let (_, tuned, _, _) = train::trainer::load_trained(&inverse_dir(&a), &Device::flex()).unwrap();
-    let (_, anchor, _, _) = train::trainer::load_trained(&a, &Device::flex()).unwrap();
+    let (_, tuned, _, _) = train::run::folder::load_trained(&inverse_dir(&a), &Device::flex()).unwrap();
+    let (_, anchor, _, _) = train::run::folder::load_trained(&a, &Device::flex()).unwrap();
     let flat = |m: &models::avatar::TwoLayerAvatar| -> Vec<f32> {
         m.clothing_encoder.mu.v.val().into_data().try_into_vec::<f32>().unwrap()
     };
@@ -128,8 +128,8 @@ fn alignment_shards_merged_equal_the_unsharded_run() {
     let merged = dir.join("aligned_merged");
     assert_eq!(register::merge(&parts, &merged).unwrap(), 6);
     // The shards' report is the unsplit one but for its timings: chunks, drift before and after.
-    let report = train::align::merged_report(&parts, train::backend::Backend::Flex).unwrap();
-    let untimed = |r: &train::align::AlignReport| {
+    let report = train::fit::align::merged_report(&parts, train::run::backend::Backend::Flex).unwrap();
+    let untimed = |r: &train::fit::align::AlignReport| {
         let mut v = serde_json::to_value(r).unwrap();
         v.as_object_mut().unwrap().remove("seconds");
         v["chunks"].as_array_mut().unwrap().iter_mut().for_each(|c| {
@@ -138,7 +138,7 @@ fn alignment_shards_merged_equal_the_unsharded_run() {
         v
     };
     assert_eq!(untimed(&report), untimed(&whole));
-    let e = train::align::merged_report(&parts[..1], train::backend::Backend::Flex).unwrap_err().to_string();
+    let e = train::fit::align::merged_report(&parts[..1], train::run::backend::Backend::Flex).unwrap_err().to_string();
     assert!(e.contains("the shards hold chunks [1, 2] of the task's 3"), "{e}");
     let a = data::registered::RegisteredSequence::open(&dir.join("aligned")).unwrap();
     let m = data::registered::RegisteredSequence::open(&merged).unwrap();
@@ -203,7 +203,7 @@ fn the_drift_of_the_ground_truth_is_zero() {
 fn bad_input_gets_one_line_errors() {
     let s = shared();
     let dir = s.dir.path();
-    let err = |r: Result<train::align::AlignReport, train::trainer::TrainError>| r.unwrap_err().to_string();
+    let err = |r: Result<train::fit::align::AlignReport, train::run::error::TrainError>| r.unwrap_err().to_string();
     // A chunk longer than the sequence.
     let long = AlignOptions { chunk: Some(7), ..AlignOptions::default() };
     let e = err(align(&s.run, &s.capture, &dir.join("bad1"), &long, &|_, _, _| {}));
@@ -265,7 +265,7 @@ fn photos_and_cameras_downsample_together() {
     let s = shared();
     let device = Device::flex();
     let ds = data::dataset::UvDataset::open(&s.dir.path().join("dataset")).unwrap();
-    let photos = train::inverse::Photos::open(&ds, &s.capture, 2).unwrap();
+    let photos = train::fit::inverse::Photos::open(&ds, &s.capture, 2).unwrap();
     let cam = &photos.cameras[0];
     let full = photos.capture.cameras.iter().find(|c| c.name == cam.name).unwrap();
     assert_eq!(
@@ -299,7 +299,7 @@ fn photos_and_cameras_downsample_together() {
     let (bm, bv) = layer(&gt.body, gt.body_vertices(0).unwrap());
     let (gm, gv) = layer(&gt.garment, gt.garment_vertices(0).unwrap());
     let tex = Tensor::<4>::ones([1, 3, 8, 8], &device);
-    let silhouettes = |photos: &train::inverse::Photos| {
+    let silhouettes = |photos: &train::fit::inverse::Photos| {
         let scene = |mesh, vertices| LayerScene { mesh, vertices, texture: tex.clone(), texel_mask: None };
         let r = RendererConfig::new().init().render(
             &photos.cameras[..1],
@@ -323,7 +323,7 @@ fn photos_and_cameras_downsample_together() {
     // At 64² the centroids agree to 0.1 px; at 32² the subject is ~8 px wide and the antialiased
     // silhouette of so small a figure is off by up to a third of a pixel (on the demo's 256²
     // capture, scales 1, 2 and 4 agree to 0.1 full-size pixel).
-    let whole = train::inverse::Photos::open(&ds, &s.capture, 1).unwrap();
+    let whole = train::fit::inverse::Photos::open(&ds, &s.capture, 1).unwrap();
     for (scale, tolerance, (ours, mask)) in [(1, 0.1, silhouettes(&whole)), (2, 0.4, silhouettes(&photos))] {
         println!("scale {scale}: rendered area, centroid {ours:?}; subject mask {mask:?}");
         assert!((ours[0] / mask[0] - 1.0).abs() < 0.05, "scale {scale}: area {ours:?} vs {mask:?}");

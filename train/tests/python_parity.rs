@@ -1,5 +1,5 @@
 //! The PyTorch port (`python/twolayer`) against the Burn networks: the same weights (written by
-//! `train::weights::save`, perturbed from their initialisation so that biases and gains are not
+//! `train::run::weights::save`, perturbed from their initialisation so that biases and gains are not
 //! their start values) and the same random inputs, decoded by both; every output's relative
 //! difference `max|torch − rust| / max|rust|` must be ≤ 1e-4. For `tiny` and `small`, the
 //! single-layer baseline and the temporal CNN.
@@ -16,7 +16,7 @@ use models::masks::ConditioningMasks;
 use models::rng::Rng;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use train::config::TrainingConfig;
+use train::run::config::TrainingConfig;
 
 const BATCH: usize = 2;
 
@@ -121,7 +121,7 @@ fn layer_input(rng: &mut Rng, s: usize, t: usize, a: usize, device: &Device) -> 
 fn compare(python: &str, dir: &Path, outputs: usize) -> f64 {
     let out = Command::new(python)
         .args(["-m", "twolayer.parity", "weights"])
-        .arg(dir.join(train::weights::FILE))
+        .arg(dir.join(train::run::weights::FILE))
         .arg(dir.join("io.safetensors"))
         .env("PYTHONPATH", root().join("python"))
         .output()
@@ -167,10 +167,10 @@ fn two_layer(name: &str) {
     io.add("out.clothing.mu", &code.mu);
     io.add("out.clothing.logvar", &code.logvar);
     let dir = tempfile::tempdir().unwrap();
-    train::weights::save(
+    train::run::weights::save(
         &avatar,
-        &train::weights::network_json(&cfg.model.avatar()),
-        &dir.path().join(train::weights::FILE),
+        &train::run::weights::network_json(&cfg.model.avatar()),
+        &dir.path().join(train::run::weights::FILE),
     )
     .unwrap();
     io.write(&dir.path().join("io.safetensors"));
@@ -220,8 +220,12 @@ fn the_pytorch_port_decodes_the_single_layer_baseline_and_the_temporal_cnn_as_bu
     io.add("out.mu", &code.mu);
     io.add("out.logvar", &code.logvar);
     let dir = tempfile::tempdir().unwrap();
-    train::weights::save(&avatar, &train::weights::network_json(&single), &dir.path().join(train::weights::FILE))
-        .unwrap();
+    train::run::weights::save(
+        &avatar,
+        &train::run::weights::network_json(&single),
+        &dir.path().join(train::run::weights::FILE),
+    )
+    .unwrap();
     io.write(&dir.path().join("io.safetensors"));
     eprintln!("single layer: largest relative difference {:.2e}", compare(&python, dir.path(), 7));
 
@@ -234,8 +238,12 @@ fn the_pytorch_port_decodes_the_single_layer_baseline_and_the_temporal_cnn_as_bu
     io.add("in.poses", &poses);
     io.add("out.latent", &tcn.forward(poses));
     let dir = tempfile::tempdir().unwrap();
-    train::weights::save(&tcn, &train::weights::network_json(&tcn_cfg), &dir.path().join(train::weights::FILE))
-        .unwrap();
+    train::run::weights::save(
+        &tcn,
+        &train::run::weights::network_json(&tcn_cfg),
+        &dir.path().join(train::run::weights::FILE),
+    )
+    .unwrap();
     io.write(&dir.path().join("io.safetensors"));
     eprintln!("temporal CNN: relative difference {:.2e}", compare(&python, dir.path(), 1));
 }

@@ -1,4 +1,4 @@
-//! `train::render` on a real (tiny) synthetic capture: the renders line up with the capture (the
+//! `train::score::render` on a real (tiny) synthetic capture: the renders line up with the capture (the
 //! baseline's silhouettes against the capture's segmentation; the view rays against the
 //! dataset's), the report and images are written, and bad input is refused with nothing written.
 
@@ -11,9 +11,9 @@ use geometry::uv::UvMapping;
 use models::render::RendererConfig;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
-use train::render::{Driver, RenderOptions, render_run};
-use train::trainer::{TrainOptions, train};
-use train::views::view_rays;
+use train::fit::trainer::{TrainOptions, train};
+use train::run::views::view_rays;
+use train::score::render::{Driver, RenderOptions, render_run};
 
 mod common;
 use common::{tiny_capture, tiny_config};
@@ -37,10 +37,10 @@ fn shared() -> &'static Shared {
         let run = dir.path().join("run");
         let o = TrainOptions { iterations: Some(3), ..TrainOptions::default() };
         train(&cfg, &dataset, &run, &o, &|_, _, _, _| {}).unwrap();
-        train::tcn::train_tcn(
+        train::fit::tcn::train_tcn(
             &run,
             3,
-            &train::tcn::TcnOptions { iterations: Some(2), ..Default::default() },
+            &train::fit::tcn::TcnOptions { iterations: Some(2), ..Default::default() },
             &Device::flex(),
         )
         .unwrap();
@@ -100,7 +100,7 @@ fn renders_line_up_with_the_capture_and_are_scored() {
     let cap = Capture::open(&s.capture).unwrap();
     let (photo, seg) = (cap.read_image(0, 5).unwrap(), cap.read_segmentation(0, 5).unwrap());
     let mask: Vec<bool> = seg.data.iter().map(|&l| l != 0).collect();
-    let black = train::image_metrics::psnr(&photo.data, &vec![0; photo.data.len()], &mask);
+    let black = train::score::image_metrics::psnr(&photo.data, &vec![0; photo.data.len()], &mask);
     // The baseline is the capture's own (ground-truth) geometry: its silhouettes must be the
     // capture's exact segmentation up to the antialiased outline.
     for split in [&r.training, &r.held_out] {
@@ -118,7 +118,7 @@ fn renders_line_up_with_the_capture_and_are_scored() {
         .unwrap();
     assert!(tcn.held_out.avatar.psnr_db.is_finite() && tcn.held_out.avatar.mask_iou > 0.5);
     // `eval` scores both drivers, in geometry and in renders.
-    let e = train::eval::evaluate(&s.run, &Device::flex()).unwrap();
+    let e = train::score::eval::evaluate(&s.run, &Device::flex()).unwrap();
     let (window, pose_driven) = e.pose_driven.as_ref().expect("pose-driven scores");
     assert_eq!(*window, 3);
     for l in ["body", "clothing"] {
@@ -207,8 +207,8 @@ fn render_shards_merge_into_the_unsplit_render() {
         let r = render_run(&s.run, &s.capture, p, &opts(Some(Shard { index: 5 - k, count: 5 })), &device).unwrap();
         assert_eq!(r.views.len(), Shard { index: 5 - k, count: 5 }.block(18).len());
     }
-    let merged = train::render::merge(&parts, &d.join("r_merged")).unwrap();
-    let json = |r: &train::render::RenderReport| {
+    let merged = train::score::render::merge(&parts, &d.join("r_merged")).unwrap();
+    let json = |r: &train::score::render::RenderReport| {
         let mut v = serde_json::to_value(r).unwrap();
         v.as_object_mut().unwrap().remove("seconds");
         v
@@ -229,7 +229,7 @@ fn render_shards_merge_into_the_unsplit_render() {
     assert!(a == b, "the merged strips differ from the unsplit render's");
     // A shard short, or one twice: the views do not add up, nothing is written.
     for (bad, set) in [("r_bad1", &parts[1..]), ("r_bad2", &[parts.clone(), vec![parts[0].clone()]].concat()[..])] {
-        let e = train::render::merge(set, &d.join(bad)).unwrap_err().to_string();
+        let e = train::score::render::merge(set, &d.join(bad)).unwrap_err().to_string();
         assert!(e.contains("views of the task's 18"), "{e}");
         assert!(!d.join(bad).exists());
     }

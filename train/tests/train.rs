@@ -8,10 +8,11 @@ use burn::tensor::Device;
 use data::dataset::UvDataset;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
-use train::animate::Drive;
-use train::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
-use train::context::AvatarContext;
-use train::trainer::{TrainOptions, adamw, train};
+use train::drive::animate::Drive;
+use train::fit::optimise::adamw;
+use train::fit::trainer::{TrainOptions, train};
+use train::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use train::run::context::AvatarContext;
 
 mod common;
 use common::{tiny_capture, tiny_config};
@@ -44,7 +45,7 @@ fn rows_without_time(run: &Path) -> Vec<String> {
 /// (burnpack files also hold random parameter ids, so the bytes differ between runs).
 fn final_outputs(run: &Path) -> Vec<f32> {
     let device = Device::flex();
-    let (_, model, ds, ctx) = train::trainer::load_trained(run, &device).unwrap();
+    let (_, model, ds, ctx) = train::run::folder::load_trained(run, &device).unwrap();
     let set = TwoLayerDataset::new(Arc::new(ds), Split::Validation);
     let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(vec![set.get(0).unwrap()], &device);
     let out = model.forward(AvatarContext::input(&batch), None);
@@ -53,8 +54,8 @@ fn final_outputs(run: &Path) -> Vec<f32> {
     v
 }
 
-fn tcn_opts(iterations: usize, loss: Option<&str>) -> train::tcn::TcnOptions {
-    train::tcn::TcnOptions { iterations: Some(iterations), loss: loss.map(|l| l.parse().unwrap()), seed: 0 }
+fn tcn_opts(iterations: usize, loss: Option<&str>) -> train::fit::tcn::TcnOptions {
+    train::fit::tcn::TcnOptions { iterations: Some(iterations), loss: loss.map(|l| l.parse().unwrap()), seed: 0 }
 }
 
 fn opts(iterations: usize, resume: bool) -> TrainOptions {
@@ -141,8 +142,8 @@ fn foreign_or_corrupt_checkpoints_give_clear_errors() {
     let e = train(&cfg, &s.dataset, &run, &opts(4, true), &|_, _, _, _| {}).unwrap_err().to_string();
     assert!(e.contains("in use by process") && e.contains(&run.display().to_string()), "{e}");
     drop(held);
-    assert_eq!(train::checkpoint::latest(&run).unwrap().0, 2);
-    let (_, ck) = train::checkpoint::latest(&run).unwrap();
+    assert_eq!(train::run::checkpoint::latest(&run).unwrap().0, 2);
+    let (_, ck) = train::run::checkpoint::latest(&run).unwrap();
     std::fs::write(ck.join("model.bpk"), b"not a burnpack").unwrap();
     let e = train(&cfg, &s.dataset, &run, &opts(4, true), &|_, _, _, _| {}).unwrap_err().to_string();
     assert!(e.contains("model.bpk is damaged") && e.contains("every checkpoint is damaged"), "{e}");
@@ -182,9 +183,9 @@ fn the_tiny_pipeline_runs_end_to_end() {
     let run = dir.path().join("run");
     train(&cfg, &s.dataset, &run, &opts(4, false), &|_, _, _, _| {}).unwrap();
     assert!(run.join("config.json").is_file() && run.join("metrics.csv").is_file());
-    assert!(train::plot::plot_run(&run).unwrap() >= 7);
+    assert!(train::score::plot::plot_run(&run).unwrap() >= 7);
     let device = Device::flex();
-    let report = train::eval::evaluate(&run, &device).unwrap();
+    let report = train::score::eval::evaluate(&run, &device).unwrap();
     assert_eq!(report.frames, vec![6, 7, 8, 9]);
     for l in ["body", "clothing"] {
         let r = &report.layers[l];
@@ -192,21 +193,21 @@ fn the_tiny_pipeline_runs_end_to_end() {
         assert!(r.texture_error.is_finite());
     }
     assert!(run.join("eval/report.md").is_file() && run.join("eval/clothing_pred.obj").is_file());
-    let t = train::tcn::train_tcn(&run, 3, &tcn_opts(3, None), &device).unwrap();
+    let t = train::fit::tcn::train_tcn(&run, 3, &tcn_opts(3, None), &device).unwrap();
     assert!(t.final_loss.is_finite() && t.jitter_mm.is_finite() && t.ground_truth_jitter_mm > 0.0);
     // The decoded-geometry loss (mm²) trains through the frozen decoder and lowers itself.
-    let g = train::tcn::train_tcn(&run, 3, &tcn_opts(12, Some("geometry")), &device).unwrap();
-    let csv = std::fs::read_to_string(train::tcn::tcn_dir(&run, 3).join("metrics.csv")).unwrap();
+    let g = train::fit::tcn::train_tcn(&run, 3, &tcn_opts(12, Some("geometry")), &device).unwrap();
+    let csv = std::fs::read_to_string(train::fit::tcn::tcn_dir(&run, 3).join("metrics.csv")).unwrap();
     let losses: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
     assert!(csv.starts_with("iteration,geometry_mse") && losses.len() == 12, "{csv}");
     assert!(losses[11] < 0.2 * losses[0] && (g.final_loss - losses[11]).abs() <= 1e-5 * losses[11], "{losses:?}");
-    let e = "chamfer".parse::<train::config::TcnLoss>().unwrap_err();
+    let e = "chamfer".parse::<train::run::config::TcnLoss>().unwrap_err();
     assert!(e.contains("\"latent\" or \"geometry\""), "{e}");
     let out = dir.path().join("anim");
     let bvh = data::AssetPaths::default().bvh;
     let drive =
-        train::animate::Drive { frames: Some("100..103".parse().unwrap()), window: Some(3), ..Drive::new(&bvh) };
-    let a = train::animate::animate(&run, &drive, &out, &device).unwrap();
+        train::drive::animate::Drive { frames: Some("100..103".parse().unwrap()), window: Some(3), ..Drive::new(&bvh) };
+    let a = train::drive::animate::animate(&run, &drive, &out, &device).unwrap();
     assert_eq!(a.frames, 3);
     let obj = std::fs::read_to_string(out.join("clothing_00002.obj")).unwrap();
     let garment_vertices = UvDataset::open(&s.dataset).unwrap().manifest.layers["clothing"].vertices;
@@ -217,7 +218,7 @@ fn the_tiny_pipeline_runs_end_to_end() {
     let lit = frame.data.chunks(3).filter(|p| p.iter().any(|&c| c > 0)).count();
     assert!(lit > 500 && lit < 256 * 256 / 2, "{lit} lit pixels");
     // `drive` draws the same frames, from the clip and from pose lines of the same poses.
-    let driven = train::animate::PoseDriven::open(&run, &drive, &device).unwrap();
+    let driven = train::drive::animate::PoseDriven::open(&run, &drive, &device).unwrap();
     let lines: String = (0..driven.len())
         .map(|t| {
             let p = driven.pose(t);
@@ -229,15 +230,30 @@ fn the_tiny_pipeline_runs_end_to_end() {
             format!("{}\n", v.join(" "))
         })
         .collect();
-    let opts = train::drive::DriveOptions { window: Some(3), orbit_frames: None, ao_rays: None };
+    let opts = train::drive::stream::DriveOptions { window: Some(3), orbit_frames: None, ao_rays: None };
     let bvh_dir = dir.path().join("drive_bvh");
-    let source = train::drive::PoseSource::Bvh(drive.clone());
-    let r = train::drive::drive(&run, source, train::drive::FrameSink::Pngs(bvh_dir.clone()), &opts, &device).unwrap();
+    let source = train::drive::stream::PoseSource::Bvh(drive.clone());
+    let r = train::drive::stream::drive(
+        &run,
+        source,
+        train::drive::stream::FrameSink::Pngs(bvh_dir.clone()),
+        &opts,
+        &device,
+    )
+    .unwrap();
     assert_eq!((r.frames, r.width, r.height, r.times.total.len()), (3, 256, 256, 3));
     let mut raw = Vec::new();
-    let source = train::drive::PoseSource::Lines(Box::new(std::io::Cursor::new(format!("# header\n\n{lines}"))));
-    let opts3 = train::drive::DriveOptions { orbit_frames: Some(3), ..opts };
-    train::drive::drive(&run, source, train::drive::FrameSink::Raw(Box::new(&mut raw)), &opts3, &device).unwrap();
+    let source =
+        train::drive::stream::PoseSource::Lines(Box::new(std::io::Cursor::new(format!("# header\n\n{lines}"))));
+    let opts3 = train::drive::stream::DriveOptions { orbit_frames: Some(3), ..opts };
+    train::drive::stream::drive(
+        &run,
+        source,
+        train::drive::stream::FrameSink::Raw(Box::new(&mut raw)),
+        &opts3,
+        &device,
+    )
+    .unwrap();
     assert_eq!(raw.len(), 3 * 256 * 256 * 3);
     for t in 0..3 {
         let animated = data::image::Image8::read(&out.join(format!("frame_{t:05}.png"))).unwrap();
@@ -247,17 +263,27 @@ fn the_tiny_pipeline_runs_end_to_end() {
     }
     // Fewer AO rays approximate the shadows: the frames move a little, not much.
     let mut few = Vec::new();
-    let source = train::drive::PoseSource::Lines(Box::new(std::io::Cursor::new(lines.clone())));
-    let opts_few = train::drive::DriveOptions { ao_rays: Some(6), ..opts3 };
-    train::drive::drive(&run, source, train::drive::FrameSink::Raw(Box::new(&mut few)), &opts_few, &device).unwrap();
+    let source = train::drive::stream::PoseSource::Lines(Box::new(std::io::Cursor::new(lines.clone())));
+    let opts_few = train::drive::stream::DriveOptions { ao_rays: Some(6), ..opts3 };
+    train::drive::stream::drive(
+        &run,
+        source,
+        train::drive::stream::FrameSink::Raw(Box::new(&mut few)),
+        &opts_few,
+        &device,
+    )
+    .unwrap();
     let mse = few.iter().zip(&raw).map(|(&a, &b)| (a as f64 - b as f64).powi(2)).sum::<f64>() / raw.len() as f64;
     assert!(mse > 0.0 && 10.0 * (255.0f64.powi(2) / mse).log10() > 35.0, "6 rays: MSE {mse} against 24");
-    let zero = train::drive::DriveOptions { ao_rays: Some(0), ..opts3 };
-    let source = train::drive::PoseSource::Lines(Box::new(std::io::Cursor::new(lines.clone())));
-    let e = train::drive::drive(&run, source, train::drive::FrameSink::Discard, &zero, &device).unwrap_err();
+    let zero = train::drive::stream::DriveOptions { ao_rays: Some(0), ..opts3 };
+    let source = train::drive::stream::PoseSource::Lines(Box::new(std::io::Cursor::new(lines.clone())));
+    let e = train::drive::stream::drive(&run, source, train::drive::stream::FrameSink::Discard, &zero, &device)
+        .unwrap_err();
     assert!(e.to_string().contains("--ao-rays"), "{e}");
-    let bad = train::drive::PoseSource::Lines(Box::new(std::io::Cursor::new("1 2 3\n")));
-    let e = train::drive::drive(&run, bad, train::drive::FrameSink::Discard, &opts, &device).unwrap_err().to_string();
+    let bad = train::drive::stream::PoseSource::Lines(Box::new(std::io::Cursor::new("1 2 3\n")));
+    let e = train::drive::stream::drive(&run, bad, train::drive::stream::FrameSink::Discard, &opts, &device)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("line 1: 3 numbers, expected 3 + 3 × 31 = 96"), "{e}");
     let gif = std::fs::read(out.join("animation.gif")).unwrap();
     assert!(gif.starts_with(b"GIF89a"), "not a GIF");
@@ -266,12 +292,15 @@ fn the_tiny_pipeline_runs_end_to_end() {
     if let Some(mp4) = &a.mp4 {
         assert_eq!(&std::fs::read(mp4).unwrap()[4..8], b"ftyp", "not an MP4");
     }
-    let opts = |shard| train::tcn::AblationOptions { windows: vec![1, 3], seeds: 2, iterations: Some(2), shard };
-    let rows = train::tcn::ablate(&run, &run, &opts(None), &device, &|_, _| {}).unwrap().rows;
+    let opts =
+        |shard| train::score::ablation::AblationOptions { windows: vec![1, 3], seeds: 2, iterations: Some(2), shard };
+    let rows = train::score::ablation::ablate(&run, &run, &opts(None), &device, &|_, _| {}).unwrap().rows;
     assert_eq!(rows.len(), 4);
     // Two seeds of one window: other initialisations, other losses; their models kept apart.
     assert_ne!(rows[2].final_loss, rows[3].final_loss);
-    assert!(train::tcn::tcn_dir(&run, 3).join("model.bpk").is_file() && run.join("tcn/L03-seed1/model.bpk").is_file());
+    assert!(
+        train::fit::tcn::tcn_dir(&run, 3).join("model.bpk").is_file() && run.join("tcn/L03-seed1/model.bpk").is_file()
+    );
     assert!(rows.iter().all(|r| r.unposed_jitter_mm.is_finite() && r.ground_truth_unposed_jitter_mm > 0.0));
     let md = std::fs::read_to_string(run.join("ablation.md")).unwrap();
     assert!(md.contains("| 1 |") && md.contains("| 3 |") && md.contains(" ± "), "{md}");
@@ -281,20 +310,21 @@ fn the_tiny_pipeline_runs_end_to_end() {
     let parts: Vec<std::path::PathBuf> = (1..=3).map(|i| dir.path().join(format!("ablation_{i}"))).collect();
     for (i, p) in parts.iter().enumerate() {
         let shard = data::shard::Shard { index: i + 1, count: 3 };
-        let a = train::tcn::ablate(&run, p, &opts(Some(shard)), &device, &|_, _| {}).unwrap();
+        let a = train::score::ablation::ablate(&run, p, &opts(Some(shard)), &device, &|_, _| {}).unwrap();
         assert_eq!(a.rows.len(), shard.block(4).len());
         assert!(!p.join("ablation.md").exists());
     }
     let merged = dir.path().join("ablation_merged");
-    train::tcn::merge_ablation(&parts, &merged).unwrap();
+    train::score::ablation::merge_ablation(&parts, &merged).unwrap();
     for name in ["ablation.md", "ablation.csv", "ablation.png"] {
         assert!(std::fs::read(merged.join(name)).unwrap() == std::fs::read(run.join(name)).unwrap(), "{name} differs");
     }
-    let e = train::tcn::merge_ablation(&parts[..2], &dir.path().join("ablation_bad")).unwrap_err().to_string();
+    let e =
+        train::score::ablation::merge_ablation(&parts[..2], &dir.path().join("ablation_bad")).unwrap_err().to_string();
     assert!(e.contains("the shards hold 2 of the task's 4"), "{e}");
 }
 
-/// The Burn `Dataset` / `Batcher` over the UV dataset (`train::batcher`; `data` knows no Burn).
+/// The Burn `Dataset` / `Batcher` over the UV dataset (`train::run::batcher`; `data` knows no Burn).
 #[test]
 fn batches_have_the_manifest_shapes_and_face_keypoints_move() {
     let ds = Arc::new(UvDataset::open(&shared().dataset).unwrap());
@@ -385,7 +415,7 @@ fn the_single_layer_baseline_resumes_bit_for_bit_and_its_temporal_cnn_trains() {
     assert_eq!(ra, rb, "losses differ after resume");
     let outputs = |run: &Path| -> Vec<f32> {
         let device = Device::flex();
-        let (_, model, ds, ctx) = train::tcn::DrivenAvatar::load(run, &device).unwrap();
+        let (_, model, ds, ctx) = train::fit::tcn::DrivenAvatar::load(run, &device).unwrap();
         let set = TwoLayerDataset::new(Arc::new(ds), Split::Validation);
         let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(vec![set.get(0).unwrap()], &device);
         let z = model.encode(&batch);
@@ -394,9 +424,9 @@ fn the_single_layer_baseline_resumes_bit_for_bit_and_its_temporal_cnn_trains() {
     let (oa, ob) = (outputs(&a), outputs(&b));
     assert!(oa.iter().zip(&ob).all(|(x, y)| x.to_bits() == y.to_bits()), "weights differ after resume");
     // Commands that need a two-layer run say so.
-    let e = train::trainer::load_trained(&a, &Device::flex()).err().unwrap().to_string();
+    let e = train::run::folder::load_trained(&a, &Device::flex()).err().unwrap().to_string();
     assert!(e.contains("single-layer run"), "{e}");
-    let s = train::tcn::train_tcn(&a, 3, &tcn_opts(4, None), &Device::flex()).unwrap();
+    let s = train::fit::tcn::train_tcn(&a, 3, &tcn_opts(4, None), &Device::flex()).unwrap();
     assert!(s.final_loss.is_finite() && s.clothing_error_mm.mean.is_finite(), "{s:?}");
 }
 
@@ -423,7 +453,7 @@ fn textures_finer_than_the_geometry_train_and_log_a_validation_loss() {
     let fine = text
         .replace("uv_size = 16", "uv_size = 16\ntexture_size = 32\ntexture_channels = [4]")
         .replace("view_channels = [8, 4]", "view_channels = [8, 4, 4]");
-    let cfg = train::config::TrainingConfig::from_toml_str(&fine, Path::new("fine.toml")).unwrap();
+    let cfg = train::run::config::TrainingConfig::from_toml_str(&fine, Path::new("fine.toml")).unwrap();
     assert_eq!((cfg.train.validate_every, cfg.model.texture_size(models::config::Layer::Clothing)), (2, 32));
     // The tiny capture's 16² dataset does not fit: both sizes named.
     let e = train(&cfg, &s.dataset, &dir.path().join("refused"), &opts(1, false), &|_, _, _, _| {}).unwrap_err();
@@ -432,7 +462,7 @@ fn textures_finer_than_the_geometry_train_and_log_a_validation_loss() {
     assert!(!dir.path().join("refused/metrics.csv").exists());
     let run = dir.path().join("run");
     train(&cfg, &ds, &run, &opts(4, false), &|_, _, _, _| {}).unwrap();
-    let cols = train::metrics::read(&run.join("metrics.csv")).unwrap();
+    let cols = train::run::metrics::read(&run.join("metrics.csv")).unwrap();
     let col = |n: &str| cols.iter().find(|(c, _)| c == n).unwrap().1.clone();
     let (v, total) = (col("validation"), col("total"));
     assert!(v[0].is_nan() && v[2].is_nan(), "{v:?}");
@@ -446,8 +476,8 @@ fn textures_finer_than_the_geometry_train_and_log_a_validation_loss() {
     let e = train(&wider, &ds, &run, &opts(6, true), &|_, _, _, _| {}).unwrap_err().to_string();
     assert!(e.contains("model.body.texture_channels: [4] in the checkpoint, [8] now"), "{e}");
     let device = Device::flex();
-    let (_, model, _, _) = train::trainer::load_trained(&run, &device).unwrap();
+    let (_, model, _, _) = train::run::folder::load_trained(&run, &device).unwrap();
     assert_eq!(model.clothing_shadow.texture_size, 32);
-    let report = train::eval::evaluate(&run, &device).unwrap();
+    let report = train::score::eval::evaluate(&run, &device).unwrap();
     assert!(report.layers["clothing"].texture_error.is_finite());
 }

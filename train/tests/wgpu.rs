@@ -9,9 +9,9 @@ use data::registered::RegisteredSequence;
 use data::synth::config::SynthConfig;
 use data::synth::synthesize;
 use std::path::Path;
-use train::backend::Backend;
-use train::config::TrainingConfig;
-use train::trainer::{TrainOptions, train};
+use train::fit::trainer::{TrainOptions, train};
+use train::run::backend::Backend;
+use train::run::config::TrainingConfig;
 
 fn losses(run: &Path) -> Vec<f64> {
     std::fs::read_to_string(run.join("metrics.csv"))

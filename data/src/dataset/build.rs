@@ -577,7 +577,7 @@ mod tests {
         assert!(floor_mean(101, 64, linear) < 0.1 * rim_bound, "{}", floor_mean(101, 64, linear));
         // ±1 mm from vertex to vertex, two vertices per texel: a 64² map cannot hold it (its reads
         // mix both signs: the error is of the order of the amplitude) …
-        let checker = |x: usize, y: usize| Vec3::new(0.0, 0.0, if (x + y) % 2 == 0 { 1.0 } else { -1.0 });
+        let checker = |x: usize, y: usize| Vec3::new(0.0, 0.0, if (x + y).is_multiple_of(2) { 1.0 } else { -1.0 });
         let coarse = floor_mean(129, 64, checker);
         assert!(coarse > 0.6, "64²: {coarse}");
         // … one with 8 texels per vertex spacing nearly does (a vertex reads texels within half a

@@ -2,7 +2,7 @@
 //! until the photos unwrapped onto it agree with one texture for the whole sequence — the
 //! frame-to-frame sliding that no surface distance sees and that blurs the decoded texture
 //! (docs/appearance.md). The project's addition after §5.4's per-chunk fine-tuning
-//! (`train::align`); it knows no networks and can run on any registered sequence.
+//! (`train::fit::align`); it knows no networks and can run on any registered sequence.
 //!
 //! Per round:
 //! 1. every frame's photos are unwrapped onto its clothing (`unwrap::frame_texture`, all

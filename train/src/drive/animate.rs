@@ -2,15 +2,16 @@
 //! temporal CNN maps the window of recent poses to the clothing latent, the clothing decoder
 //! decodes it, the body decoder decodes pose (face at its mean); both layers are posed by LBS
 //! and written as per-frame OBJ meshes, and rendered with their view-dependent textures
-//! ([`crate::views`]) from a camera that orbits the subject once over the clip: `frame_*.png`,
+//! ([`crate::run::views`]) from a camera that orbits the subject once over the clip: `frame_*.png`,
 //! `animation.gif`, and `animation.mp4` when `ffmpeg` is on PATH.
 
-use crate::batcher::pose_window;
-use crate::context::AvatarContext;
-use crate::render::all_u8;
-use crate::tcn::load_tcn;
-use crate::trainer::{TrainError, load_trained};
-use crate::views::{AvatarViews, DecodedViews};
+use crate::fit::tcn::load_tcn;
+use crate::run::batcher::pose_window;
+use crate::run::context::AvatarContext;
+use crate::run::error::TrainError;
+use crate::run::folder::load_trained;
+use crate::run::views::{AvatarViews, DecodedViews};
+use crate::score::render::all_u8;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::dataset::UvDataset;
 use data::frames::FrameRange;

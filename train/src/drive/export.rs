@@ -16,8 +16,8 @@
 //! lookups at chart borders do not bleed the background into the seams. Units: the OBJs are in
 //! millimetres, the GLB in metres (glTF's).
 
-use crate::animate::{Drive, PoseDriven, to_vec3};
-use crate::trainer::TrainError;
+use crate::drive::animate::{Drive, PoseDriven, to_vec3};
+use crate::run::error::TrainError;
 use burn::tensor::{Device, Tensor};
 use data::image::Image8;
 use geometry::gltf::{GltfLayer, check_size, write_glb};

@@ -1,14 +1,16 @@
-//! `twolayer export-weights`: `model.safetensors` ([`crate::weights`]) for the checkpoints and
+//! `twolayer export-weights`: `model.safetensors` ([`crate::run::weights`]) for the checkpoints and
 //! temporal CNNs of a run trained before checkpoints carried one, and `twolayer decode`: one
 //! dataset sample decoded by a run's avatar, its maps written as safetensors (for comparing
 //! another implementation, such as the Python package's, with the Rust one).
 
-use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
-use crate::checkpoint;
-use crate::context::AvatarContext;
-use crate::error::TrainError;
-use crate::trainer::{load_module, load_trained, run_config, run_dataset};
-use crate::weights::{self, Exportable};
+use crate::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::run::checkpoint;
+use crate::run::context::AvatarContext;
+use crate::run::error::TrainError;
+use crate::run::folder::run_dataset;
+use crate::run::folder::{load_module, load_trained, run_config};
+use crate::run::weights;
+use crate::run::weights::Exportable;
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor};

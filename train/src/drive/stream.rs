@@ -1,7 +1,7 @@
 //! `twolayer drive`: the avatar driven live, one frame at a time — a pose arrives (from a BVH
 //! clip, or a line of text on a reader such as stdin), the temporal CNN maps the window of recent
 //! poses to the clothing latent, both decoders, LBS, the view rays and AO of the posed layers
-//! ([`crate::animate::PoseDriven`]), the textured two-layer render into one camera, and the frame
+//! ([`crate::drive::animate::PoseDriven`]), the textured two-layer render into one camera, and the frame
 //! goes out (raw RGB to a writer such as stdout, for ffmpeg or a viewer, or PNGs), with every
 //! stage timed per frame.
 //!
@@ -13,9 +13,9 @@
 //! The camera orbits the subject (3.2 m from its root) once every `orbit_frames` frames (the
 //! clip's length for a BVH, as `animate` does; 0: fixed in front).
 
-use crate::animate::{Drive, PoseDriven, orbit};
-use crate::render::all_u8;
-use crate::trainer::TrainError;
+use crate::drive::animate::{Drive, PoseDriven, orbit};
+use crate::run::error::TrainError;
+use crate::score::render::all_u8;
 use burn::tensor::Device;
 use data::image::Image8;
 use geometry::Vec3;

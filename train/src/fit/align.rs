@@ -1,5 +1,5 @@
 //! Photometric texture alignment (the main paper's §5.4; seed §2.1): the **anchor** — the
-//! avatar trained on all frames — is fine-tuned by inverse rendering ([`crate::inverse`], Eq. 3)
+//! avatar trained on all frames — is fine-tuned by inverse rendering ([`crate::fit::inverse`], Eq. 3)
 //! separately on each temporal chunk of the sequence, at the seed's learning rate 1e-4; the
 //! chunk's fine-tuned clothing VAE then decodes each of its frames (the encoder's μ of the frame),
 //! and that clothing, posed by LBS, becomes the frame's aligned clothing registration (the
@@ -28,12 +28,13 @@
 //! synthetic capture the clothing drift ([`data::drift`]) of the input registration and
 //! of the aligned one.
 
-use crate::backend::Backend;
-use crate::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset};
-use crate::config::AlignTexture;
-use crate::context::AvatarContext;
-use crate::inverse::{InverseOptions, InverseProblem, Photos, TextureMode, fit};
-use crate::trainer::{TrainError, load_trained};
+use crate::fit::inverse::{InverseOptions, InverseProblem, Photos, TextureMode, fit};
+use crate::run::backend::Backend;
+use crate::run::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset};
+use crate::run::config::AlignTexture;
+use crate::run::context::AvatarContext;
+use crate::run::error::TrainError;
+use crate::run::folder::load_trained;
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::module::Module;
@@ -269,7 +270,7 @@ pub fn align(
             TextureMode::Photo { texture: move_to(texture), mask: move_to(mask) }
         }
     };
-    let work = crate::sibling(&out.path, "work");
+    let work = crate::run::folder::sibling(&out.path, "work");
     let staged = Staged::begin(&out, "align", &[run, capture])?;
     let staging = staged.dir().to_path_buf();
     let reg = &ds.registration;
@@ -335,7 +336,7 @@ pub fn align(
         after: score(&after)?,
         seconds: timer.elapsed().as_secs_f64(),
     };
-    crate::write_json(&staging.join("align.json"), &report)?;
+    crate::run::folder::write_json(&staging.join("align.json"), &report)?;
     staged.commit()?;
     Ok(report)
 }
@@ -347,7 +348,7 @@ pub fn align(
 /// shards' frames). `seconds` is the shards' sum. The sequence itself is joined by
 /// `register::merge` (`twolayer merge` writes both).
 pub fn merged_report(parts: &[PathBuf], backend: Backend) -> Result<AlignReport, TrainError> {
-    let shards = crate::shards::read_shards(parts, "align.json", |r: &AlignReport| r.shard)?
+    let shards = crate::run::shards::read_shards(parts, "align.json", |r: &AlignReport| r.shard)?
         .into_iter()
         .map(|(p, r)| Ok((r, RegisteredSequence::open(p)?)))
         .collect::<Result<Vec<_>, TrainError>>()?;
@@ -435,6 +436,6 @@ mod tests {
             assert!(bad.parse::<Shard>().is_err(), "{bad}");
         }
         assert_eq!("2/3".parse::<Shard>().unwrap(), Shard { index: 2, count: 3 });
-        assert_eq!(crate::sibling(Path::new("/x/out.v2"), "work"), Path::new("/x/out.v2.work"));
+        assert_eq!(crate::run::folder::sibling(Path::new("/x/out.v2"), "work"), Path::new("/x/out.v2.work"));
     }
 }

@@ -3,9 +3,10 @@
 //! config's real sizes ([`models::synthetic::SyntheticStep`]: the real MakeHuman body, the
 //! clothing stand-in). What `../shared/bench/torch_small_step.py` times in PyTorch.
 
-use crate::backend::Backend;
-use crate::config::TrainingConfig;
-use crate::trainer::{TrainError, adamw};
+use crate::fit::optimise::adamw;
+use crate::run::backend::Backend;
+use crate::run::config::TrainingConfig;
+use crate::run::error::TrainError;
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use geometry::body::BodyModel;
@@ -67,7 +68,7 @@ impl StepBench {
 }
 
 /// Writes what the PyTorch port needs to time the same step into `dir`: `model.safetensors` (the
-/// initial networks, [`crate::weights`]), `geometry.safetensors` (each layer's `from_uv` and
+/// initial networks, [`crate::run::weights`]), `geometry.safetensors` (each layer's `from_uv` and
 /// Laplacian gather tables, `{layer}.{uv,laplacian}.{index,weight}` as `[rows, k]`, and its mean
 /// vertices in mm) and `bench.json` (batch, sizes, loss weights, the AdamW settings).
 pub fn export(
@@ -80,8 +81,8 @@ pub fn export(
     use data::tensors::{HostTensor, TensorMap, write_tensors_with_metadata};
     use models::config::Layer;
     std::fs::create_dir_all(dir).map_err(|e| TrainError::invalid(dir, e.to_string()))?;
-    let network = crate::weights::network_json(&step.avatar_config(cfg.model.grouped));
-    crate::weights::save(avatar, &network, &dir.join(crate::weights::FILE))?;
+    let network = crate::run::weights::network_json(&step.avatar_config(cfg.model.grouped));
+    crate::run::weights::save(avatar, &network, &dir.join(crate::run::weights::FILE))?;
     let mut tensors = TensorMap::new();
     for (name, g) in ["body", "clothing"].into_iter().zip(&step.geometry) {
         for (part, t) in [("uv", &g.from_uv.table), ("laplacian", &g.laplacian.table)] {

@@ -15,14 +15,17 @@
 //! `RUN/inverse/` is a run folder in its own right (config.json, dataset.txt, metrics.csv,
 //! plots, checkpoints), so `twolayer render --run RUN/inverse` scores the fine-tuned avatar.
 
-use crate::backend::Backend;
-use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
-use crate::config::{InverseRenderingConfig, OptimizerConfig, TrainingConfig};
-use crate::context::AvatarContext;
-use crate::optimise::{LoopSettings, StepLoss, optimise};
-use crate::render::check_capture;
-use crate::trainer::{Progress, TrainError, TrainSummary, batch_indices, config_json, fnv1a, load_trained};
-use crate::views::AvatarViews;
+use crate::fit::optimise::{LoopSettings, StepLoss, optimise};
+use crate::fit::optimise::{Progress, TrainSummary};
+use crate::fit::trainer::batch_indices;
+use crate::run::backend::Backend;
+use crate::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::run::config::{InverseRenderingConfig, OptimizerConfig, TrainingConfig};
+use crate::run::context::AvatarContext;
+use crate::run::error::TrainError;
+use crate::run::folder::{config_json, inverse_config_hash, load_trained};
+use crate::run::views::AvatarViews;
+use crate::run::views::check_capture;
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -47,23 +50,6 @@ pub const CLOTHING_LABEL: &str = "upper_clothing";
 
 pub fn inverse_dir(run: &Path) -> PathBuf {
     run.join("inverse")
-}
-
-/// The hash inverse-rendering checkpoints carry: the whole config (with the
-/// `[inverse_rendering]` table) less how long the run is and how often it checkpoints.
-pub fn inverse_config_hash(cfg: &TrainingConfig) -> String {
-    let mut c = cfg.clone();
-    c.train.iterations = 0;
-    c.train.checkpoint_every = 0;
-    c.train.keep_checkpoints = 0;
-    let ir = &mut c.inverse_rendering;
-    ir.iterations = 0;
-    ir.checkpoint_every = 0;
-    ir.keep_checkpoints = 0;
-    ir.align.iterations = 0;
-    let mut value = serde_json::to_value(&c).expect("config serialises");
-    crate::trainer::without_validation(&mut value);
-    fnv1a(&value.to_string())
 }
 
 /// The capture's photos and segmentations for the dataset's cameras, at an image scale.
@@ -374,7 +360,7 @@ pub fn fit(
     std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
     let ds_abs = std::fs::canonicalize(&problem.ds.root).unwrap_or_else(|_| problem.ds.root.clone());
     geometry::io::write_atomic(&out.join("dataset.txt"), ds_abs.display().to_string().as_bytes())?;
-    let network = crate::weights::network_json(&cfg.model.avatar());
+    let network = crate::run::weights::network_json(&cfg.model.avatar());
     let settings = LoopSettings {
         run: out,
         config_json: &json,

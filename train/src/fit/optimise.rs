@@ -4,14 +4,17 @@
 //! optimizer, [`TrainState`]), bit-exact resume, and roll-back of a non-finite or exploding loss
 //! to the last checkpoint (skipping that batch).
 
-use crate::checkpoint::{self, TrainState};
-use crate::config::OptimizerConfig;
-use crate::metrics::MetricsWriter;
-use crate::trainer::{Progress, TrainError, TrainSummary, adamw, load_module};
-use crate::weights::Exportable;
-use burn::optim::GradientsParams;
+use crate::run::checkpoint;
+use crate::run::checkpoint::TrainState;
+use crate::run::config::OptimizerConfig;
+use crate::run::error::TrainError;
+use crate::run::folder::load_module;
+use crate::run::metrics::MetricsWriter;
+use crate::run::weights::Exportable;
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::Tensor;
-use std::path::Path;
+use models::cpu_adamw::FusedAdamW;
+use std::path::{Path, PathBuf};
 
 /// What the loop needs besides the model and the step.
 pub struct LoopSettings<'a> {
@@ -117,7 +120,8 @@ pub fn optimise<M: Exportable>(
         };
         checkpoint::save(run, &state, s.config_json, s.keep_checkpoints, |dir| {
             model.clone().save_file(dir.join("model.bpk")).map_err(|e| e.to_string())?;
-            crate::weights::save(model, s.network_json, &dir.join(crate::weights::FILE)).map_err(|e| e.to_string())?;
+            crate::run::weights::save(model, s.network_json, &dir.join(crate::run::weights::FILE))
+                .map_err(|e| e.to_string())?;
             optim.save(dir.join("optim.bpk")).map_err(|e| e.to_string())
         })?;
         Ok(())
@@ -219,4 +223,23 @@ pub fn optimise<M: Exportable>(
         run: run.to_path_buf(),
     };
     Ok((model, summary))
+}
+
+/// Progress after each iteration: (iteration done, total, total loss, iterations per second).
+pub type Progress<'a> = &'a (dyn Fn(usize, usize, f64, f64) + Sync);
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TrainSummary {
+    pub iterations: usize,
+    pub resumed_from: Option<usize>,
+    pub final_loss: f64,
+    pub seconds: f64,
+    pub rolled_back: usize,
+    pub run: PathBuf,
+}
+
+/// AdamW of the config's settings for a whole module: Burn's arithmetic and state, one fused
+/// pass per parameter on Flex (`models::cpu_adamw`), Burn's own `AdamW` elsewhere.
+pub fn adamw(o: &crate::run::config::OptimizerConfig) -> ModuleOptimizer {
+    FusedAdamW::new(o.beta_1, o.beta_2, o.epsilon, o.weight_decay).init()
 }

@@ -5,9 +5,9 @@
 //! configs/single-layer.toml`). The loss is Eq. (2)'s form on the one layer, geometry compared
 //! unposed (mm).
 
-use crate::batcher::TwoLayerBatch;
-use crate::context::AvatarContext;
-use crate::optimise::StepLoss;
+use crate::fit::optimise::StepLoss;
+use crate::run::batcher::TwoLayerBatch;
+use crate::run::context::AvatarContext;
 use burn::tensor::Tensor;
 use models::loss::LossConfig;
 use models::single_layer::SingleLayerAvatar;

@@ -97,7 +97,7 @@ pub struct TrainConfig {
     pub tcn: TcnTrainConfig,
 }
 
-/// The clothing texture `align` draws while fitting a chunk ([`crate::inverse::TextureMode`]),
+/// The clothing texture `align` draws while fitting a chunk ([`crate::fit::inverse::TextureMode`]),
 /// `inverse_rendering.align.texture` / `--texture`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -169,7 +169,7 @@ fn default_photo_texture_size() -> usize {
 }
 
 /// Inverse rendering with the two-layer representation (Section 5.3, Eq. 3 and 4; seed §2.1).
-/// The terms are the project's reading of Eq. 3, written in [`crate::inverse`].
+/// The terms are the project's reading of Eq. 3, written in [`crate::fit::inverse`].
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct InverseRenderingConfig {
@@ -463,12 +463,12 @@ mod tests {
         let a = TrainingConfig::load(&config("tiny.toml").0).unwrap();
         let mut b = a.clone();
         b.inverse_rendering.lambda_mask = 10.0;
-        let train_hash = |c: &TrainingConfig| crate::trainer::config_json(c).1;
+        let train_hash = |c: &TrainingConfig| crate::run::folder::config_json(c).1;
         assert_eq!(train_hash(&a), train_hash(&b));
-        assert_ne!(crate::inverse::inverse_config_hash(&a), crate::inverse::inverse_config_hash(&b));
+        assert_ne!(crate::run::folder::inverse_config_hash(&a), crate::run::folder::inverse_config_hash(&b));
         // `model.layers` is left out of a two-layer config's hash (runs from before it load) and
         // counts for a single-layer one.
-        let json = crate::trainer::config_json(&a).0;
+        let json = crate::run::folder::config_json(&a).0;
         assert!(json.contains("\"layers\": \"two\""), "{json}");
         let mut single = a.clone();
         single.model.layers = models::config::ModelLayers::Single;
@@ -476,7 +476,7 @@ mod tests {
         // How long inverse rendering runs is not part of it (a run can be extended and resumed).
         let mut c = a.clone();
         c.inverse_rendering.iterations += 10;
-        assert_eq!(crate::inverse::inverse_config_hash(&a), crate::inverse::inverse_config_hash(&c));
+        assert_eq!(crate::run::folder::inverse_config_hash(&a), crate::run::folder::inverse_config_hash(&c));
         let mut d = a.clone();
         d.model.loss.lambda_kl = 2.0;
         assert_ne!(train_hash(&a), train_hash(&d));
@@ -485,9 +485,9 @@ mod tests {
         let mut e = a.clone();
         (e.train.validate_every, e.train.validation_samples) = (0, 1);
         assert_eq!(train_hash(&a), train_hash(&e));
-        assert_eq!(crate::inverse::inverse_config_hash(&a), crate::inverse::inverse_config_hash(&e));
+        assert_eq!(crate::run::folder::inverse_config_hash(&a), crate::run::folder::inverse_config_hash(&e));
         // A texture branch past the geometry counts; its absence hashes as before it existed.
-        let json = crate::trainer::config_json(&a).0;
+        let json = crate::run::folder::config_json(&a).0;
         assert!(!json.contains("\"texture_size\"") && !json.contains("\"texture_channels\""), "{json}");
     }
 

@@ -3,8 +3,8 @@
 //! the mapping from a data batch to the networks' inputs and targets. A single-layer dataset
 //! (the baseline's) has one layer, in body topology; the config must say `layers = "single"`.
 
-use crate::batcher::{Shapes, TwoLayerBatch};
-use crate::config::TrainingConfig;
+use crate::run::batcher::{Shapes, TwoLayerBatch};
+use crate::run::config::TrainingConfig;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::dataset::UvDataset;
 use geometry::Vec3;
@@ -120,7 +120,7 @@ impl AvatarContext {
 
     /// One layer's network input: the encoder's geometry and mean-view texture, the sample
     /// camera's view rays, the AO map.
-    pub fn layer_input(l: &crate::batcher::LayerBatch) -> LayerInput {
+    pub fn layer_input(l: &crate::run::batcher::LayerBatch) -> LayerInput {
         LayerInput {
             geometry: l.geometry.clone(),
             texture: l.texture_mean.clone(),
@@ -144,7 +144,7 @@ impl AvatarContext {
     /// because [`LayerGeometry::unposed`] predicts absolute unposed positions), and the sample
     /// camera's unwrapped texture and visibility; one per layer of the batch.
     pub fn targets(&self, batch: &TwoLayerBatch) -> Vec<LayerTargets> {
-        let layer = |l: &crate::batcher::LayerBatch, g: &LayerGeometry| LayerTargets {
+        let layer = |l: &crate::run::batcher::LayerBatch, g: &LayerGeometry| LayerTargets {
             vertices: l.vertices.clone() + g.mean.clone().unsqueeze_dim(0),
             texture: l.texture.clone(),
             visible: l.visibility.clone(),

@@ -8,12 +8,12 @@ pub enum TrainError {
     #[error(transparent)]
     Data(#[from] data::DataError),
     #[error(transparent)]
-    Checkpoint(#[from] crate::checkpoint::CheckpointError),
+    Checkpoint(#[from] crate::run::checkpoint::CheckpointError),
     #[error(transparent)]
     Geometry(#[from] geometry::GeometryError),
     /// A dataset that does not fit the run's config (layers, sizes, vertex counts).
     #[error(transparent)]
-    Context(#[from] crate::context::ContextError),
+    Context(#[from] crate::run::context::ContextError),
     /// A file or folder that could not be read, written, created or removed.
     #[error("{}: {error}", path.display())]
     Io { path: PathBuf, error: std::io::Error },

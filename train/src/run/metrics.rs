@@ -1,9 +1,9 @@
 //! `RUN/metrics.csv`: one row per iteration, a header naming every loss term. Rows are appended
 //! and flushed as training goes; on resume, rows past the checkpoint are dropped first. The
 //! two-layer training writes [`COLUMNS`]; inverse rendering its own terms
-//! ([`crate::inverse::COLUMNS`]); every file starts with `iteration,total` and ends with `seconds`.
+//! ([`crate::fit::inverse::COLUMNS`]); every file starts with `iteration,total` and ends with `seconds`.
 //! Training's `validation` column holds the held-out loss every `train.validate_every`
-//! iterations ([`crate::optimise::Validation`]) and `NaN` on the rows between.
+//! iterations ([`crate::fit::optimise::Validation`]) and `NaN` on the rows between.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};

@@ -2,7 +2,7 @@
 //! record read from its folder, the set checked to be one task's, each shard once
 //! (`data::shard::check_shards`), in shard order; the merged folder written whole.
 
-use crate::trainer::TrainError;
+use crate::run::error::TrainError;
 use data::shard::Shard;
 use data::staging::{OutputPath, Staged};
 use serde::de::DeserializeOwned;

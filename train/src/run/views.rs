@@ -9,9 +9,10 @@
 //! builder's default 24 rays within 300 mm, ray-cast at the vertices the AO map reads only); the decoders give each view its final texture
 //! `denorm(texture + residual) × shadow`, drawn on the texels inside the UV layout.
 
-use crate::context::AvatarContext;
-use crate::trainer::TrainError;
+use crate::run::context::AvatarContext;
+use crate::run::error::TrainError;
 use burn::tensor::{Device, Tensor, TensorData};
+use data::capture::Capture;
 use data::dataset::{DatasetOptions, UvDataset};
 use geometry::Vec3;
 use geometry::camera::Camera;
@@ -249,4 +250,20 @@ fn expand3(x: Tensor<3>, b: usize) -> Tensor<3> {
 fn expand4(x: Tensor<4>, b: usize) -> Tensor<4> {
     let [_, c, h, w] = x.dims();
     x.expand([b, c, h, w])
+}
+
+/// The capture must be the one the dataset was built from: same cameras.json (sha256).
+pub(crate) fn check_capture(ds: &UvDataset, capture: &Capture) -> Result<(), TrainError> {
+    let path = capture.root.join("cameras.json");
+    let ours = data::hash::sha256_file(&path)?;
+    match ds.manifest.hashes.get("cameras.json") {
+        Some(h) if *h != ours => Err(TrainError::invalid(
+            &path,
+            format!(
+                "does not match the dataset {} (its cameras.json had sha256 {h}, this one {ours})",
+                ds.root.display()
+            ),
+        )),
+        _ => Ok(()),
+    }
 }

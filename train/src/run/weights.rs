@@ -11,7 +11,7 @@
 //! `twolayer.network` (the network config as JSON, e.g. `TwoLayerAvatarConfig`), and
 //! `twolayer.weights_version` ([`VERSION`]). The file is written atomically.
 
-use crate::error::TrainError;
+use crate::run::error::TrainError;
 use burn::module::Module;
 use burn::store::ModuleSnapshot;
 use burn::tensor::Tensor;
@@ -152,7 +152,7 @@ mod tests {
         }
         let device = Device::flex();
         let dir = tempfile::tempdir().unwrap();
-        let load = |name: &str| crate::config::TrainingConfig::load(&root.join("configs").join(name)).unwrap();
+        let load = |name: &str| crate::run::config::TrainingConfig::load(&root.join("configs").join(name)).unwrap();
         let masks = |m: &models::config::ModelConfig| ConditioningMasks {
             grid: m.grid_size,
             pose_dim: m.pose_dim,

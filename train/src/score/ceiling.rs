@@ -4,7 +4,7 @@
 //! renderer with `size`² textures can score above it; far under ~35 dB at a large `size`, the
 //! renderer and the capture's image model disagree.
 
-use crate::trainer::TrainError;
+use crate::run::error::TrainError;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::capture::Capture;
 use data::synth::appearance::TrueAppearance;

@@ -13,20 +13,19 @@
 //!   compared with is what it offers there — its own (clothed) surface.
 //! * **jitter**: mean ‖x_{t+1} − 2x_t + x_{t−1}‖ of the clothing region over consecutive
 //!   held-out frames, posed and unposed (relative to the body), next to the true garment's.
-//! * **images**: each avatar rendered into every camera of the capture ([`crate::views`], the
+//! * **images**: each avatar rendered into every camera of the capture ([`crate::run::views`], the
 //!   renderer's default depth falloff), PSNR and SSIM against the photos in the subject mask.
 //!
 //! Writes `OUT/compare.{md,json,png}`. Shard I of N (`twolayer compare --shard`: several seeds'
 //! runs of each kind) scores a contiguous block of the runs into `OUT/compare.json`;
 //! [`merge_comparison`] joins the shards into the tables the unsplit command writes.
 
-use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
-use crate::eval::Stat;
-use crate::image_metrics::{psnr, ssim};
-use crate::render::all_u8;
-use crate::tcn::{DrivenAvatar, dataset_poses, jitter, load_tcn, windows};
-use crate::trainer::TrainError;
-use crate::views::AvatarViews;
+use crate::fit::tcn::{DrivenAvatar, dataset_poses, jitter, load_tcn, windows};
+use crate::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::run::error::TrainError;
+use crate::run::views::AvatarViews;
+use crate::score::image_metrics::{psnr, ssim};
+use crate::score::render::all_u8;
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor};
@@ -38,6 +37,7 @@ use geometry::lbs::{inverse_lbs, skinning_transforms};
 use geometry::mesh::TriMesh;
 use geometry::skeleton::forward_kinematics;
 use geometry::spatial::TriangleBvh;
+use geometry::stats::Stat;
 use models::render::{Rendered, RendererConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -114,7 +114,7 @@ fn predict(run: &Path, window: Option<usize>, capture: &Capture, device: &Device
         ));
     }
     let tcn = load_tcn(run, window, &cfg, device)?;
-    crate::render::check_capture(&ds, capture)?;
+    crate::run::views::check_capture(&ds, capture)?;
     let views = AvatarViews::new(&ds, &RendererConfig::new(), device)?;
     let ds = Arc::new(ds);
     let poses = dataset_poses(&ds)?;
@@ -287,7 +287,7 @@ pub fn compare(
         total_runs,
     };
     std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
-    crate::write_json(&out.join("compare.json"), &c)?;
+    crate::run::folder::write_json(&out.join("compare.json"), &c)?;
     if shard.is_none() {
         write_comparison(&c, out)?;
     }
@@ -300,7 +300,7 @@ pub fn merge_comparison(
     parts: &[PathBuf],
     out: impl Into<data::staging::OutputPath>,
 ) -> Result<Comparison, TrainError> {
-    let shards = crate::shards::read_shards(parts, "compare.json", |c: &Comparison| c.shard)?;
+    let shards = crate::run::shards::read_shards(parts, "compare.json", |c: &Comparison| c.shard)?;
     let (first_dir, first) = &shards[0];
     for (dir, c) in &shards {
         if c.frames != first.frames {
@@ -315,8 +315,8 @@ pub fn merge_comparison(
         ));
     }
     let c = Comparison { runs, shard: None, ..first.clone() };
-    crate::shards::write_merged(parts, &out.into(), |dir| {
-        crate::write_json(&dir.join("compare.json"), &c)?;
+    crate::run::shards::write_merged(parts, &out.into(), |dir| {
+        crate::run::folder::write_json(&dir.join("compare.json"), &c)?;
         write_comparison(&c, dir)
     })?;
     Ok(c)
@@ -340,7 +340,7 @@ pub fn write_comparison(c: &Comparison, out: &Path) -> Result<(), TrainError> {
         )])
         .collect();
     let series: Vec<(&str, Vec<f64>)> = series.iter().map(|(n, v)| (n.as_str(), v.clone())).collect();
-    crate::plot::plot_bars(
+    crate::score::plot::plot_bars(
         &format!("two layers vs one: {} held-out frames, driven by pose", c.frames.len()),
         &names.map(String::from),
         "measure (vs the capture's ground truth)",

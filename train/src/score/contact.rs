@@ -2,7 +2,7 @@
 //! panel cut from the render folders' strips (`<frame>_<camera>[_baseline].png`: captured |
 //! rendered | error), so renders of several runs or drivers of the same views sit side by side.
 
-use crate::trainer::TrainError;
+use crate::run::error::TrainError;
 use data::image::Image8;
 use std::path::{Path, PathBuf};
 

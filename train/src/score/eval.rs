@@ -4,15 +4,16 @@
 //! CNN (for the config's window): with the clothing latent from the encoder (reconstruction)
 //! and from the temporal CNN (driven by pose only). When the dataset's capture is on disk, also
 //! the image metrics of textured renders of every 5th held-out frame in every capture camera
-//! (PSNR / SSIM / mask IoU in the subject mask, [`crate::render`]), per driver, in
+//! (PSNR / SSIM / mask IoU in the subject mask, [`crate::score::render`]), per driver, in
 //! `RUN/eval/render_<driver>/`.
 
-use crate::batcher::pose_window;
-use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
-use crate::context::AvatarContext;
-use crate::render::{Driver, RenderOptions, render_run};
-use crate::tcn::{dataset_poses, load_tcn, tcn_dir};
-use crate::trainer::{TrainError, load_trained};
+use crate::fit::tcn::{dataset_poses, load_tcn, tcn_dir, vertex_errors};
+use crate::run::batcher::pose_window;
+use crate::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::run::context::AvatarContext;
+use crate::run::error::TrainError;
+use crate::run::folder::load_trained;
+use crate::score::render::{Driver, RenderOptions, render_run};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -42,15 +43,9 @@ pub struct EvalReport {
     /// The temporal CNN's window and its pose-driven scores, when one is trained.
     pub pose_driven: Option<(usize, BTreeMap<String, LayerReport>)>,
     /// Held-out render scores per driver ("encoder", "tcn"), when the capture is on disk.
-    pub images: BTreeMap<String, crate::render::Scores>,
+    pub images: BTreeMap<String, crate::score::render::Scores>,
     /// Why a part is missing (no temporal CNN, no capture).
     pub notes: Vec<String>,
-}
-
-/// Per-vertex distances between two `[B, V, 3]` tensors.
-pub fn vertex_errors(a: Tensor<3>, b: Tensor<3>) -> Vec<f64> {
-    let d: Vec<f32> = (a - b).square().sum_dim(2).sqrt().into_data().try_to_vec().expect("f32");
-    d.into_iter().map(f64::from).collect()
 }
 
 fn planar_png(t: Tensor<4>, index: usize, mask: &[u8], path: &Path) -> Result<(), TrainError> {
@@ -170,7 +165,7 @@ pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
         images,
         notes,
     };
-    crate::write_json(&out_dir.join("report.json"), &report)?;
+    crate::run::folder::write_json(&out_dir.join("report.json"), &report)?;
     let md = report_md(&report);
     geometry::io::write_atomic(&out_dir.join("report.md"), md.as_bytes())?;
     Ok(report)
@@ -221,7 +216,7 @@ fn image_scores(
     out_dir: &Path,
     notes: &mut Vec<String>,
     device: &Device,
-) -> Result<BTreeMap<String, crate::render::Scores>, TrainError> {
+) -> Result<BTreeMap<String, crate::score::render::Scores>, TrainError> {
     let mut images = BTreeMap::new();
     let capture = Path::new(&m.capture);
     if capture.join("capture.json").is_file() {
@@ -248,6 +243,6 @@ fn image_scores(
     Ok(images)
 }
 
-fn batch_layer(b: &crate::batcher::TwoLayerBatch, li: usize) -> &crate::batcher::LayerBatch {
+fn batch_layer(b: &crate::run::batcher::TwoLayerBatch, li: usize) -> &crate::run::batcher::LayerBatch {
     &b.layers[li]
 }

@@ -12,7 +12,7 @@ pub const HEIGHT: usize = 480;
 /// The plot area: left, top, right, bottom margins in pixels.
 pub const MARGINS: (usize, usize, usize, usize) = (84, 44, 24, 56);
 
-const FONT: &[u8] = include_bytes!("../../data/assets/fonts/DejaVuSans.ttf");
+const FONT: &[u8] = include_bytes!("../../../data/assets/fonts/DejaVuSans.ttf");
 const BLACK: [u8; 3] = [0, 0, 0];
 const GRID: [u8; 3] = [225, 225, 225];
 const RAW: [u8; 3] = [150, 180, 230];
@@ -211,7 +211,7 @@ pub fn plot_curve(values: &[f64], title: &str, y_label: &str, path: &Path) -> da
 /// Writes `RUN/plots/<metric>.png` for every loss column of `RUN/metrics.csv`; returns the count.
 pub fn plot_run(run: &Path) -> data::Result<usize> {
     let path = run.join("metrics.csv");
-    let cols = crate::metrics::read(&path).map_err(|e| data::DataError::io(&path, e))?;
+    let cols = crate::run::metrics::read(&path).map_err(|e| data::DataError::io(&path, e))?;
     let name = run.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let mut n = 0;
     for (metric, values) in cols.iter().filter(|(n, _)| n != "iteration" && n != "seconds") {

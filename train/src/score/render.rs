@@ -5,14 +5,14 @@
 //! the frame's geometry and mean-view texture: reconstruction) or from the temporal CNN (the
 //! window of poses only); both layers are posed by LBS with the frame's joint transforms, each
 //! camera gets its own view-dependent texture and shadow, and [`models::render`] draws both
-//! layers (Eq. 4, depth falloff `c`) into the camera ([`crate::views`]). The **baseline** renders
+//! layers (Eq. 4, depth falloff `c`) into the camera ([`crate::run::views`]). The **baseline** renders
 //! the frame's registered geometry with its mean-view unwrapped texture, so the numbers have
 //! a reference.
 //!
 //! Writes, per frame and camera, `DIR/<frame>_<camera>.png`: captured | rendered | |error| heat
 //! map (mean over channels, black 0 → red → yellow → white ≥ 64 of 255), and the same strip of
 //! the baseline, `DIR/<frame>_<camera>_baseline.png`; and `DIR/report.{json,md}`:
-//! PSNR and SSIM ([`crate::image_metrics`]) inside the subject mask (the capture's segmentation,
+//! PSNR and SSIM ([`crate::score::image_metrics`]) inside the subject mask (the capture's segmentation,
 //! any label but background), per camera and overall, for training and held-out frames, for the
 //! avatar and for the baseline; the report keeps every view's scores, from which the summaries
 //! are made ([`summarise`]).
@@ -21,13 +21,14 @@
 //! ([`Shard::block`]) of the (frame, camera) views in frame-major order; [`merge`] joins the
 //! shards' folders into the report (and strips) the unsplit command writes.
 
-use crate::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
-use crate::ceiling::Ceiling;
-use crate::context::AvatarContext;
-use crate::image_metrics::{psnr, ssim};
-use crate::tcn::{dataset_poses, load_tcn};
-use crate::trainer::{TrainError, load_trained};
-use crate::views::AvatarViews;
+use crate::fit::tcn::{dataset_poses, load_tcn};
+use crate::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
+use crate::run::context::AvatarContext;
+use crate::run::error::TrainError;
+use crate::run::folder::load_trained;
+use crate::run::views::{AvatarViews, check_capture};
+use crate::score::ceiling::Ceiling;
+use crate::score::image_metrics::{psnr, ssim};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -78,7 +79,7 @@ pub struct RenderOptions {
     pub renderer: RendererConfig,
     /// Write the per-view PNG strips (the report is always written).
     pub images: bool,
-    /// Also score the ceiling ([`crate::ceiling`]) when the capture has a ground truth.
+    /// Also score the ceiling ([`crate::score::ceiling`]) when the capture has a ground truth.
     pub ceiling: bool,
     /// Texels per side of the ceiling's true textures (default: the dataset's texture size).
     pub ceiling_size: Option<usize>,
@@ -225,7 +226,7 @@ fn pick_frames(ds: &UvDataset, range: Option<&FrameRange>) -> Result<Vec<(usize,
             let v = &m.validation_frames;
             let t = &m.train_frames;
             let k = v.len().min(t.len()).max(1);
-            let train: Vec<usize> = crate::trainer::spread(t.len(), k).into_iter().map(|i| t[i]).collect();
+            let train: Vec<usize> = crate::fit::trainer::spread(t.len(), k).into_iter().map(|i| t[i]).collect();
             Ok(train.into_iter().map(|f| (f, false)).chain(v.iter().map(|&f| (f, true))).collect())
         }
     }
@@ -250,22 +251,6 @@ fn pick_cameras(capture: &Capture, names: Option<&[String]>) -> Result<Vec<usize
                 })
             })
             .collect(),
-    }
-}
-
-/// The capture must be the one the dataset was built from: same cameras.json (sha256).
-pub(crate) fn check_capture(ds: &UvDataset, capture: &Capture) -> Result<(), TrainError> {
-    let path = capture.root.join("cameras.json");
-    let ours = data::hash::sha256_file(&path)?;
-    match ds.manifest.hashes.get("cameras.json") {
-        Some(h) if *h != ours => Err(TrainError::invalid(
-            &path,
-            format!(
-                "does not match the dataset {} (its cameras.json had sha256 {h}, this one {ours})",
-                ds.root.display()
-            ),
-        )),
-        _ => Ok(()),
     }
 }
 
@@ -439,7 +424,7 @@ pub fn render_run(
 }
 
 fn write_report(dir: &Path, report: &RenderReport) -> Result<(), TrainError> {
-    crate::write_json(&dir.join("report.json"), report)?;
+    crate::run::folder::write_json(&dir.join("report.json"), report)?;
     geometry::io::write_atomic(&dir.join("report.md"), report_md(report).as_bytes())?;
     Ok(())
 }
@@ -448,7 +433,7 @@ fn write_report(dir: &Path, report: &RenderReport) -> Result<(), TrainError> {
 /// into `out`: every view's strips, and the report the unsplit command writes (its views in the
 /// same order, so the same means; `seconds` the shards' sum). Returns it.
 pub fn merge(parts: &[PathBuf], out: impl Into<OutputPath>) -> Result<RenderReport, TrainError> {
-    let reports = crate::shards::read_shards(parts, "report.json", |r: &RenderReport| r.shard)?;
+    let reports = crate::run::shards::read_shards(parts, "report.json", |r: &RenderReport| r.shard)?;
     let (first_dir, first) = &reports[0];
     let views: Vec<ViewScores> = reports.iter().flat_map(|(_, r)| r.views.clone()).collect();
     if views.len() != first.total_views {
@@ -466,7 +451,7 @@ pub fn merge(parts: &[PathBuf], out: impl Into<OutputPath>) -> Result<RenderRepo
         seconds: reports.iter().map(|(_, r)| r.seconds).sum(),
         ..first.clone()
     };
-    crate::shards::write_merged(parts, &out.into(), |dir| {
+    crate::run::shards::write_merged(parts, &out.into(), |dir| {
         for (part, _) in &reports {
             for e in std::fs::read_dir(part).map_err(|e| TrainError::io(part, e))? {
                 let path = e.map_err(|e| TrainError::io(part, e))?.path();
@@ -484,7 +469,7 @@ pub fn merge(parts: &[PathBuf], out: impl Into<OutputPath>) -> Result<RenderRepo
 /// The temporal CNN that drives the clothing by pose (`Driver::Tcn`), or none (`Driver::Encoder`).
 fn pose_driver(
     run: &Path,
-    cfg: &crate::config::TrainingConfig,
+    cfg: &crate::run::config::TrainingConfig,
     model: &models::avatar::TwoLayerAvatar,
     driver: Driver,
     window: usize,

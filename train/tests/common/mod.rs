@@ -7,7 +7,7 @@ use data::registered::RegisteredSequence;
 use data::synth::config::SynthConfig;
 use data::synth::synthesize;
 use std::path::{Path, PathBuf};
-use train::config::TrainingConfig;
+use train::run::config::TrainingConfig;
 
 pub fn tiny_config() -> TrainingConfig {
     TrainingConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/tiny.toml")).unwrap()

@@ -6,7 +6,7 @@
 //! [C/g·k², band]`; the weight gradient, SIMD dot products of the output gradient's rows with the
 //! columns' rows (`gemm_nt`); the input gradient, for stride 1 a forward convolution of the
 //! output gradient with the flipped kernel, else a GEMM and a col2im. 1×1 stride-1 layers use the
-//! input itself as the columns. Stride-1 layers copy only the horizontal taps ([`im2row`]) and run
+//! input itself as the columns. Stride-1 layers copy only the horizontal taps (`im2row`) and run
 //! one GEMM per vertical tap on row offsets of that buffer: a `k`-th of im2col's copies.
 
 use super::gemm::{gemm_nt, matmul};
