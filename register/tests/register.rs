@@ -156,7 +156,8 @@ fn registration_is_scored_against_the_ground_truth() {
     let a = s.report.accuracy.as_ref().expect("a synthetic capture is scored");
     // The bounds below are what the pipeline reaches on this small clip (12 cameras at 160²;
     // measured 2.3, 0.985, 3.4, 8.4 vs 20.3) with a margin, so that a regression fails; the
-    // seed's accuracy targets are reported (README), not asserted — its clearance target is.
+    // project's accuracy targets (the seed states none) are reported (README), not asserted —
+    // its clearance target is.
     // Stage 1: the tracked surface lies on the observed outer surface.
     assert!(a.single_layer_error_mm.mean <= 3.0, "single layer {:?}", a.single_layer_error_mm);
     // Stage 2: the MRF fills the undetermined vertices and cleans the vote.
