@@ -97,12 +97,41 @@ impl BodyModel {
 }
 
 impl BodyModel {
-    /// The body with every triangle split into four at its edge midpoints (vertices ×≈4): new
-    /// vertices at midpoints, their UVs at the UV edge midpoints (seams kept), their skinning
-    /// weights the mean of the two ends' (at most 8 influences, renormalised), and their source
-    /// vertex the first end's. The rig is unchanged. For scaling measurements of the
-    /// registration (`twolayer` benches); mm.
+    /// The body with every triangle split into four at its edge midpoints (vertices ×≈4), as
+    /// [`BodyModel::split_edges`] with every edge. For scaling measurements of the registration
+    /// (`twolayer` benches); mm.
     pub fn subdivided(&self) -> BodyModel {
+        self.split_edges(&self.mesh.edges().into_iter().map(|[a, b]| (a.min(b), a.max(b))).collect())
+    }
+
+    /// The body with about twice the vertices: longest-edge bisection, conforming. Faces in
+    /// order, each that has no split edge yet gets its longest one split (ties: the first), then
+    /// [`BodyModel::split_edges`]; every face has one to three split edges. For scaling
+    /// measurements of the registration between [`BodyModel::subdivided`]'s ×4 and the body; mm.
+    pub fn bisected(&self) -> BodyModel {
+        let p = &self.mesh.positions;
+        let key = |a: u32, b: u32| (a.min(b), a.max(b));
+        let mut split = std::collections::HashSet::new();
+        for f in &self.mesh.faces {
+            let edges = [0, 1, 2].map(|k| key(f[k], f[(k + 1) % 3]));
+            if edges.iter().all(|e| !split.contains(e)) {
+                let len = |e: &(u32, u32)| p[e.0 as usize].distance_squared(p[e.1 as usize]);
+                let longest = (0..3).fold(0, |best, k| if len(&edges[k]) > len(&edges[best]) { k } else { best });
+                split.insert(edges[longest]);
+            }
+        }
+        self.split_edges(&split)
+    }
+
+    /// The body with the given edges (vertex pairs, smaller index first) split at their
+    /// midpoints and every face re-triangulated to match — conforming, no T-junctions: a face
+    /// with one split edge becomes two triangles, with two three (the corner between the split
+    /// edges cut off, the remaining quad cut from the unsplit edge's first vertex), with three
+    /// four. New vertices come after
+    /// the old ones in the order faces meet them; their UVs are at the UV edge midpoints (seams
+    /// kept), their skinning weights the mean of the two ends' (at most 8 influences,
+    /// renormalised), their source vertex the first end's. The rig is unchanged; mm.
+    pub fn split_edges(&self, split: &std::collections::HashSet<(u32, u32)>) -> BodyModel {
         let n = self.mesh.num_vertices();
         let mut positions = self.mesh.positions.clone();
         let mut ends: Vec<[u32; 2]> = (0..n as u32).map(|v| [v, v]).collect();
@@ -112,27 +141,48 @@ impl BodyModel {
         let mut faces = Vec::with_capacity(self.mesh.faces.len() * 4);
         let mut face_uvs = Vec::with_capacity(self.mesh.faces.len() * 4);
         for (f, tf) in self.mesh.faces.iter().zip(&self.uv.face_uvs) {
-            let mut mid = [0u32; 3];
+            let mut mid = [None; 3];
             let mut mid_uv = [0u32; 3];
             for k in 0..3 {
                 let (a, b) = (f[k], f[(k + 1) % 3]);
-                mid[k] = *edge_vertex.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                if !split.contains(&(a.min(b), a.max(b))) {
+                    continue;
+                }
+                mid[k] = Some(*edge_vertex.entry((a.min(b), a.max(b))).or_insert_with(|| {
                     positions.push((self.mesh.positions[a as usize] + self.mesh.positions[b as usize]) * 0.5);
                     ends.push([a, b]);
                     positions.len() as u32 - 1
-                });
+                }));
                 let (ta, tb) = (tf[k], tf[(k + 1) % 3]);
                 mid_uv[k] = *uv_edge.entry((ta.min(tb), ta.max(tb))).or_insert_with(|| {
                     uvs.push((self.uv.uvs[ta as usize] + self.uv.uvs[tb as usize]) * 0.5);
                     uvs.len() as u32 - 1
                 });
             }
-            let [a, b, c] = *f;
-            let [ab, bc, ca] = mid;
-            faces.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
-            let [ta, tb, tc] = *tf;
-            let [tab, tbc, tca] = mid_uv;
-            face_uvs.extend([[ta, tab, tca], [tab, tb, tbc], [tca, tbc, tc], [tab, tbc, tca]]);
+            // The same cut of the face's vertices and of its UV corners.
+            let cut = |v: [u32; 3], m: [u32; 3]| -> Vec<[u32; 3]> {
+                match mid.map(|x| x.is_some()) {
+                    [false, false, false] => vec![v],
+                    [true, true, true] => {
+                        let ([a, b, c], [ab, bc, ca]) = (v, m);
+                        vec![[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]
+                    }
+                    marks => {
+                        let count = marks.iter().filter(|&&x| x).count();
+                        // Rotate so that edge 0 is split and, with two, edge 2 is not.
+                        let r = (0..3).find(|&r| marks[r] && (count == 1 || !marks[(r + 2) % 3])).unwrap();
+                        let [a, b, c] = [v[r], v[(r + 1) % 3], v[(r + 2) % 3]];
+                        let [ab, bc] = [m[r], m[(r + 1) % 3]];
+                        if count == 1 {
+                            vec![[a, ab, c], [ab, b, c]]
+                        } else {
+                            vec![[ab, b, bc], [a, ab, bc], [a, bc, c]]
+                        }
+                    }
+                }
+            };
+            faces.extend(cut(*f, mid.map(|x| x.unwrap_or(0))));
+            face_uvs.extend(cut(*tf, mid_uv));
         }
         let mut weights = SkinWeights { offsets: vec![0], joints: Vec::new(), weights: Vec::new() };
         for &[a, b] in &ends {

@@ -221,3 +221,45 @@ fn a_bvh_whose_joints_do_not_map_onto_the_rig_is_refused_naming_them() {
         "{e}"
     );
 }
+
+/// Longest-edge bisection: one new vertex per split edge, about twice the vertices, every face
+/// with a split edge, the surface area kept, and conforming — a T-junction would add boundary
+/// edges beyond the two halves of each split boundary edge.
+#[test]
+fn bisected_body_is_conforming_with_about_twice_the_vertices() {
+    let b = common::body();
+    let s = b.bisected();
+    let (v, nv) = (b.mesh.num_vertices(), s.mesh.num_vertices());
+    assert!(nv as f64 > 1.8 * v as f64 && (nv as f64) < 2.3 * v as f64, "{v} → {nv} vertices");
+    let area = |m: &geometry::mesh::TriMesh| -> f64 {
+        m.faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = f.map(|i| m.positions[i as usize].as_dvec3());
+                0.5 * (b - a).cross(c - a).length()
+            })
+            .sum()
+    };
+    assert!((area(&s.mesh) / area(&b.mesh) - 1.0).abs() < 1e-6);
+    let boundary = |m: &geometry::mesh::TriMesh| {
+        let mut count = std::collections::HashMap::new();
+        for f in &m.faces {
+            for k in 0..3 {
+                let (a, b) = (f[k], f[(k + 1) % 3]);
+                *count.entry((a.min(b), a.max(b))).or_insert(0) += 1;
+            }
+        }
+        count.into_iter().filter(|(_, c)| *c == 1).map(|(e, _)| e).collect::<Vec<_>>()
+    };
+    let before = boundary(&b.mesh);
+    // New vertices are the split edges' midpoints: a split boundary edge has one on it.
+    let on_edge = |e: &(u32, u32)| {
+        let m = (b.mesh.positions[e.0 as usize] + b.mesh.positions[e.1 as usize]) * 0.5;
+        s.mesh.positions[v..].iter().any(|p| (*p - m).length() < 1e-5)
+    };
+    let split_boundary = before.iter().filter(|e| on_edge(e)).count();
+    assert_eq!(boundary(&s.mesh).len(), before.len() + split_boundary);
+    assert!(s.mesh.faces.len() > b.mesh.faces.len() * 2 - 1);
+    assert!(s.uv.face_uvs.iter().flatten().all(|&t| (t as usize) < s.uv.uvs.len()));
+    assert_eq!(s.weights.num_vertices(), nv);
+}

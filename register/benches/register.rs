@@ -1,6 +1,6 @@
 //! Registration benchmark: seconds per frame of every stage of `register` on a short
 //! default synthetic capture (24 cameras, 256²), with the 13,380-vertex MakeHuman body as the
-//! template and with its midpoint subdivision (~53k vertices). Both use the tracked
+//! template, with its longest-edge bisection (~26k) and with its midpoint subdivision (~53k vertices). Both use the tracked
 //! personalised shape as the inner layer's whole-body template (the shape space is defined on
 //! the original topology). Prints a Markdown table. `cargo bench -p twolayer-register --bench register [FRAMES]`.
 
@@ -22,7 +22,7 @@ fn main() {
     let capture = Capture::open(&cap).expect("capture");
     let cfg = RegisterConfig { whole_body: WholeBody::Tracked, ..RegisterConfig::default() };
     let body = assets.body().expect("body");
-    let bodies = [("13k", body.clone()), ("53k (subdivided)", body.subdivided())];
+    let bodies = [("13k", body.clone()), ("26k (bisected)", body.bisected()), ("53k (subdivided)", body.subdivided())];
     let ids: Vec<usize> = (0..frames).collect();
     let mut columns = Vec::new();
     for (name, b) in &bodies {
@@ -32,13 +32,31 @@ fn main() {
         columns.push((format!("{name}: {} vertices", b.mesh.num_vertices()), reg.seconds, total));
     }
     println!("{frames} frames, {} cameras; seconds per frame\n", capture.cameras.len());
-    println!("| stage | {} | {} | ratio |", columns[0].0, columns[1].0);
-    println!("|---|---|---|---|");
+    // Each body's time as a multiple of the 13k body's, beside n log n's multiple.
+    let n: Vec<f64> = bodies.iter().map(|(_, b)| b.mesh.num_vertices() as f64).collect();
+    let nlogn = |k: usize| n[k] * n[k].ln() / (n[0] * n[0].ln());
+    println!(
+        "| stage | {} | {} | {} | ratios (n log n: {:.1}×, {:.1}×) |",
+        columns[0].0,
+        columns[1].0,
+        columns[2].0,
+        nlogn(1),
+        nlogn(2)
+    );
+    println!("|---|---|---|---|---|");
+    let row = |name: &str, s: [f64; 3]| {
+        let s = s.map(|x| x / frames as f64);
+        println!(
+            "| {name} | {:.2} | {:.2} | {:.2} | {:.1}×, {:.1}× |",
+            s[0],
+            s[1],
+            s[2],
+            s[1] / s[0].max(1e-9),
+            s[2] / s[0].max(1e-9)
+        );
+    };
     for (i, (stage, s0)) in columns[0].1.iter().enumerate() {
-        let s1 = columns[1].1[i].1;
-        let (a, b) = (s0 / frames as f64, s1 / frames as f64);
-        println!("| {stage} | {a:.2} | {b:.2} | {:.1}× |", b / a.max(1e-9));
+        row(stage, [*s0, columns[1].1[i].1, columns[2].1[i].1]);
     }
-    let (a, b) = (columns[0].2 / frames as f64, columns[1].2 / frames as f64);
-    println!("| **total** | **{a:.2}** | **{b:.2}** | {:.1}× |", b / a);
+    row("**total**", [columns[0].2, columns[1].2, columns[2].2]);
 }
