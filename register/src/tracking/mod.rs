@@ -256,7 +256,7 @@ impl Default for TrackingConfig {
             offset_tangential_weight: 0.0,
             offset_damping: 1e-4,
             template_keypoint_weight: 0.2,
-            refit_pose_iterations: 32,
+            refit_pose_iterations: 20,
             refit_prior_weight: 0.1,
             chain_frames: 0,
             peak_frames: 5,
