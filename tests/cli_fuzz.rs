@@ -26,7 +26,7 @@ fn saved_inputs_replay_cleanly_and_every_reader_survives_a_short_run() {
     assert!(std::fs::read_dir(found.path()).unwrap().next().is_none(), "nothing found, nothing left behind");
     let o = bin().args(["fuzz", "nope", "--found", f]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.contains("no reader 'nope'"), "{err}");
+    assert!(!o.status.success() && err.contains("invalid value 'nope'") && err.contains("dataset-manifest"), "{err}");
     // A reader that never returns is caught by the per-case watchdog: a finding, its input saved.
     let o = bin()
         .args(["fuzz", "obj", "--inject-hang", "--hang-seconds", "0.5", "--seconds", "600", "--found", f])
