@@ -41,9 +41,9 @@ enum Command {
     /// Write PNGs of every map of one dataset frame.
     Show(cmd::show::ShowArgs),
     /// Train the body network and clothing VAE together — or the single-layer baseline (checkpoints, exact resume).
-    Train(cmd::train::TrainArgs),
+    Train(cmd::fit::TrainArgs),
     /// Write the loss curves of a run as PNG.
-    Plot(cmd::train::PlotArgs),
+    Plot(cmd::fit::PlotArgs),
     /// Evaluate a trained run on the held-out frames.
     Eval(cmd::avatar::EvalArgs),
     /// Train the temporal CNN (pose window → clothing latent, or the single layer's) of a trained run.
@@ -102,8 +102,8 @@ fn main() -> ExitCode {
         Command::Merge(a) => cmd::register::merge(a),
         Command::Dataset(a) => cmd::dataset::run(a),
         Command::Show(a) => cmd::show::run(a),
-        Command::Train(a) => cmd::train::run(a),
-        Command::Plot(a) => cmd::train::plot(a),
+        Command::Train(a) => cmd::fit::run(a),
+        Command::Plot(a) => cmd::fit::plot(a),
         Command::Eval(a) => cmd::avatar::eval(a),
         Command::TrainTcn(a) => cmd::avatar::train_tcn(a),
         Command::AblateWindow(a) => cmd::avatar::ablate(a),

@@ -9,9 +9,9 @@
 //! rendering, trains the temporal CNN of the fine-tuned avatar and renders held-out frames driven
 //! by the encoder and by pose alone (`quality.md`).
 
-use super::{dataset, synth, train};
-use ::train::score::render::RenderReport;
+use super::{dataset, fit, synth};
 use std::path::{Path, PathBuf};
+use train::score::render::RenderReport;
 
 #[derive(clap::Args)]
 pub struct DemoArgs {
@@ -78,8 +78,8 @@ fn dataset_args(
     }
 }
 
-fn train_args(preset: &Preset, ds: &Path, run: &Path, iterations: Option<usize>) -> train::TrainArgs {
-    train::TrainArgs {
+fn train_args(preset: &Preset, ds: &Path, run: &Path, iterations: Option<usize>) -> fit::TrainArgs {
+    fit::TrainArgs {
         config: preset.config.into(),
         data: ds.to_path_buf(),
         run: run.to_path_buf(),
@@ -93,7 +93,7 @@ fn train_args(preset: &Preset, ds: &Path, run: &Path, iterations: Option<usize>)
 /// Renders every 5th held-out frame of `ds` into every capture camera, the clothing driven by the
 /// encoder.
 fn render_held_out(run: &Path, capture: &Path, ds: &Path, out: &Path, force: bool) -> anyhow::Result<RenderReport> {
-    render_driven(run, capture, ds, out, ::train::score::render::Driver::Encoder, force)
+    render_driven(run, capture, ds, out, train::score::render::LatentSource::Encoder, force)
 }
 
 fn render_driven(
@@ -101,7 +101,7 @@ fn render_driven(
     capture: &Path,
     ds: &Path,
     out: &Path,
-    driver: ::train::score::render::Driver,
+    driver: train::score::render::LatentSource,
     force: bool,
 ) -> anyhow::Result<RenderReport> {
     let held_out = data::dataset::UvDataset::open(ds)?.manifest.validation_frames;
@@ -170,7 +170,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     if run.exists() {
         std::fs::remove_dir_all(&run)?;
     }
-    train::run(train_args(preset, &ds, &run, a.iterations))?;
+    fit::run(train_args(preset, &ds, &run, a.iterations))?;
     // The quality pipeline fine-tunes the avatar against the photos first; every later stage
     // uses the fine-tuned one.
     let avatar = if a.quality { inverse_render(&run, &capture, &step)? } else { run.clone() };
@@ -195,7 +195,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     super::export::export(super::export::ExportArgs {
         run: avatar.clone(),
         clip: super::ClipArgs::frames("300..360")?,
-        driver: ::train::score::render::Driver::Tcn,
+        driver: train::score::render::LatentSource::Tcn,
         out: glb.clone(),
         obj: None,
         force: a.force,
@@ -258,7 +258,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
 /// `[inverse_rendering]`); returns the fine-tuned run folder (`RUN/inverse`).
 fn inverse_render(run: &Path, capture: &Path, step: &dyn Fn(&str)) -> anyhow::Result<PathBuf> {
     step("inverse-render: Eq. 3 through the two-layer renderer (run/inverse)");
-    let inverse = ::train::fit::inverse::inverse_dir(run);
+    let inverse = train::fit::inverse::inverse_dir(run);
     if inverse.exists() {
         std::fs::remove_dir_all(&inverse)?;
     }
@@ -286,9 +286,15 @@ fn quality_table(
 ) -> anyhow::Result<String> {
     step("render: the trained avatar before inverse rendering, and the fine-tuned one driven by pose");
     let trained = render_held_out(run, capture, ds, &out.join("renders_trained"), force)?;
-    let inverse = ::train::fit::inverse::inverse_dir(run);
-    let pose =
-        render_driven(&inverse, capture, ds, &out.join("renders_pose"), ::train::score::render::Driver::Tcn, force)?;
+    let inverse = train::fit::inverse::inverse_dir(run);
+    let pose = render_driven(
+        &inverse,
+        capture,
+        ds,
+        &out.join("renders_pose"),
+        train::score::render::LatentSource::Tcn,
+        force,
+    )?;
     let h = &fine_tuned.held_out;
     let mut rows = vec![
         ("avatar, trained (encoder-driven)", trained.held_out.avatar.clone()),
@@ -324,7 +330,7 @@ fn quality_table(
     let views: Vec<(usize, String)> =
         [first, last].into_iter().flat_map(|f| [(f, trained_cam.clone()), (f, novel_cam.clone())]).collect();
     let (enc, pose_dir) = (out.join("renders"), out.join("renders_pose"));
-    use ::train::score::contact::{Column, contact_sheet};
+    use train::score::contact::{Column, contact_sheet};
     let columns = [
         Column::new(&enc, false, 0),
         Column::new(&enc, false, 1),
@@ -391,7 +397,7 @@ fn full(
         if run.exists() {
             std::fs::remove_dir_all(&run)?;
         }
-        train::run(train_args(&PLAIN, &ds, &run, a.iterations))?;
+        fit::run(train_args(&PLAIN, &ds, &run, a.iterations))?;
         let rendered = render_held_out(&run, capture, &ds, &a.out.join(format!("renders_{tag}")), a.force)?;
         rows.push((name, drift, rendered));
     }

@@ -6,7 +6,7 @@ use anyhow::Context;
 use base64::Engine;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use train::score::render::Driver;
+use train::score::render::LatentSource;
 
 #[derive(clap::Args)]
 pub struct ExportArgs {
@@ -17,8 +17,8 @@ pub struct ExportArgs {
     pub clip: super::ClipArgs,
     /// What drives the clothing: `tcn` (the temporal CNN from the poses; the only driver a
     /// clip without photos has).
-    #[arg(long, default_value = "tcn", value_parser = super::choices::<Driver>(&["encoder", "tcn"]))]
-    pub driver: Driver,
+    #[arg(long, default_value = "tcn", value_parser = super::choices::<LatentSource>(&["encoder", "tcn"]))]
+    pub driver: LatentSource,
     /// The glTF binary (`.glb`); its folder must exist.
     #[arg(long)]
     pub out: PathBuf,
@@ -32,7 +32,7 @@ pub struct ExportArgs {
 }
 
 pub fn export(a: ExportArgs) -> anyhow::Result<()> {
-    if a.driver != Driver::Tcn {
+    if a.driver != LatentSource::Tcn {
         anyhow::bail!("--driver {:?}: an exported clip is driven by pose only; use --driver tcn", a.driver);
     }
     let device = super::device()?;

@@ -1,3 +1,6 @@
+//! `twolayer train` and `twolayer plot`: a training run (or its resume) and its loss curves
+//! (`train::fit::trainer`, `train::score::plot`).
+
 use super::progress_bar;
 use std::path::PathBuf;
 use train::fit::trainer::{TrainOptions, train};

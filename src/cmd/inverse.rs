@@ -84,8 +84,8 @@ pub struct AlignArgs {
     pub batch_size: Option<usize>,
     /// The clothing texture while fitting: decoded, frozen, shared or photo (default: the config's
     /// `inverse_rendering.align.texture`).
-    #[arg(long, value_parser = super::choices::<::train::run::config::AlignTexture>(&::train::run::config::AlignTexture::NAMES))]
-    pub texture: Option<::train::run::config::AlignTexture>,
+    #[arg(long, value_parser = super::choices::<train::run::config::AlignTexture>(&train::run::config::AlignTexture::NAMES))]
+    pub texture: Option<train::run::config::AlignTexture>,
     /// Replace --out even when it holds files that are not an earlier output of this command
     /// (never the current folder, the home folder or an input).
     #[arg(long)]

@@ -4,6 +4,7 @@ pub mod dataset;
 pub mod demo;
 pub mod drive;
 pub mod export;
+pub mod fit;
 pub mod fuzz;
 pub mod info;
 pub mod inverse;
@@ -15,7 +16,6 @@ pub mod render;
 pub mod shard;
 pub mod show;
 pub mod synth;
-pub mod train;
 pub mod weights;
 
 pub use output::{backend, device, report};
@@ -92,18 +92,18 @@ fn read_config(path: &Path) -> std::io::Result<String> {
 
 /// A training config: a TOML file (or one of the bundled `configs/NAME.toml`), or a run's
 /// resolved `config.json`, or the run folder that holds it.
-pub fn training_config(path: &Path) -> anyhow::Result<::train::run::config::TrainingConfig> {
+pub fn training_config(path: &Path) -> anyhow::Result<train::run::config::TrainingConfig> {
     match run_config_json(path) {
-        Some(p) => Ok(::train::run::folder::config_from_json(&p)?),
+        Some(p) => Ok(train::run::folder::config_from_json(&p)?),
         None => {
             // A base config (`extends`) may be one the binary carries, as the config itself.
             let read = |p: &Path| {
-                read_config(p).map_err(|e| ::train::run::config::ConfigLoadError::Invalid {
+                read_config(p).map_err(|e| train::run::config::ConfigLoadError::Invalid {
                     path: p.to_path_buf(),
                     msg: e.to_string(),
                 })
             };
-            Ok(::train::run::config::TrainingConfig::from_toml_str_with(&config_text(path)?, path, &read)?)
+            Ok(train::run::config::TrainingConfig::from_toml_str_with(&config_text(path)?, path, &read)?)
         }
     }
 }
@@ -140,9 +140,9 @@ impl ClipArgs {
         Ok(ClipArgs { bvh: None, frames: Some(frames.parse().map_err(anyhow::Error::msg)?), fps: 30.0, window: None })
     }
 
-    pub fn drive(&self) -> ::train::drive::animate::Drive {
+    pub fn drive(&self) -> train::drive::animate::PoseClip {
         let bvh = self.bvh.clone().unwrap_or(data::AssetPaths::default().bvh);
-        ::train::drive::animate::Drive { bvh, frames: self.frames, fps: self.fps, window: self.window }
+        train::drive::animate::PoseClip { bvh, frames: self.frames, fps: self.fps, window: self.window }
     }
 }
 
@@ -190,6 +190,29 @@ mod tests {
         assert_eq!(files, bundled);
         for (name, text) in BUNDLED_CONFIGS {
             assert_eq!(std::fs::read_to_string(dir.join(name.trim_start_matches("configs/"))).unwrap(), text, "{name}");
+        }
+    }
+
+    /// Every bundled config loads with its reader and validates: the bundled texts written to a
+    /// folder of their own (the training configs' `extends` bases beside them), synth and
+    /// registration configs by theirs, training configs as the commands read them.
+    #[test]
+    fn every_bundled_config_loads() {
+        let elsewhere = tempfile::tempdir().unwrap();
+        let file = |name: &str| elsewhere.path().join(Path::new(name).file_name().unwrap());
+        for (name, text) in BUNDLED_CONFIGS {
+            std::fs::write(file(name), text).unwrap();
+        }
+        for (name, _) in BUNDLED_CONFIGS {
+            let path = file(name);
+            let loaded = match path.file_name().unwrap().to_str().unwrap() {
+                "synth.toml" => data::synth::config::SynthConfig::load(&path).map(drop).map_err(|e| e.to_string()),
+                f if f.starts_with("register") => {
+                    ::register::config::RegisterConfig::load(&path).map(drop).map_err(|e| e.to_string())
+                }
+                _ => training_config(&path).map(drop).map_err(|e| e.to_string()),
+            };
+            assert!(loaded.is_ok(), "{name}: {:?}", loaded.err());
         }
     }
 }

@@ -114,13 +114,13 @@ pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
     // Render, ablation and comparison shards by their stamp; registrations, alignments and
     // earlier merges otherwise.
     if a.parts.first().and_then(|p| data::staging::stamp_of(p)).as_deref() == Some("render") {
-        let r = ::train::score::render::merge(&a.parts, OutputPath::new(&a.out, a.force))?;
+        let r = train::score::render::merge(&a.parts, OutputPath::new(&a.out, a.force))?;
         super::render::print_scores(&r);
         crate::say!("merged {} render shards ({} views) into {}", a.parts.len(), r.views.len(), a.out.display());
         return super::report(&r);
     }
     if a.parts.first().and_then(|p| data::staging::stamp_of(p)).as_deref() == Some("ablate-window") {
-        let ab = ::train::score::ablation::merge_ablation(&a.parts, OutputPath::new(&a.out, a.force))?;
+        let ab = train::score::ablation::merge_ablation(&a.parts, OutputPath::new(&a.out, a.force))?;
         crate::say!("{}", std::fs::read_to_string(a.out.join("ablation.md"))?);
         crate::say!(
             "merged {} ablation shards ({} temporal CNNs) into {}",
@@ -131,14 +131,14 @@ pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
         return super::report(&ab);
     }
     if a.parts.first().and_then(|p| data::staging::stamp_of(p)).as_deref() == Some("compare") {
-        let c = ::train::score::compare::merge_comparison(&a.parts, OutputPath::new(&a.out, a.force))?;
-        crate::say!("{}", ::train::score::compare::markdown(&c));
+        let c = train::score::compare::merge_comparison(&a.parts, OutputPath::new(&a.out, a.force))?;
+        crate::say!("{}", train::score::compare::markdown(&c));
         crate::say!("merged {} comparison shards ({} runs) into {}", a.parts.len(), c.runs.len(), a.out.display());
         return super::report(&c);
     }
     // Alignment shards: the sequence, and the align.json of the unsplit alignment.
     if a.parts.first().and_then(|p| data::staging::stamp_of(p)).as_deref() == Some("align") {
-        let r = ::train::fit::align::merged_report(&a.parts, super::backend())?;
+        let r = train::fit::align::merged_report(&a.parts, super::backend())?;
         let text = serde_json::to_string_pretty(&r)?;
         let n = register::merge_with(&a.parts, OutputPath::new(&a.out, a.force), |dir| {
             Ok(geometry::io::write_atomic(&dir.join("align.json"), text.as_bytes())?)

@@ -3,7 +3,7 @@
 use data::frames::FrameRange;
 use models::render::RendererConfig;
 use std::path::PathBuf;
-use train::score::render::{Driver, RenderOptions, RenderReport};
+use train::score::render::{LatentSource, RenderOptions, RenderReport};
 
 #[derive(clap::Args)]
 pub struct RenderArgs {
@@ -20,8 +20,8 @@ pub struct RenderArgs {
     #[arg(long, default_value = "all")]
     pub cameras: String,
     /// What drives the clothing: `encoder` (reconstruction) or `tcn` (pose only).
-    #[arg(long, default_value = "encoder", value_parser = super::choices::<Driver>(&["encoder", "tcn"]))]
-    pub driver: Driver,
+    #[arg(long, default_value = "encoder", value_parser = super::choices::<LatentSource>(&["encoder", "tcn"]))]
+    pub driver: LatentSource,
     /// Temporal CNN window for `--driver tcn` (default: the run config's).
     #[arg(long)]
     pub window: Option<usize>,

@@ -13,7 +13,7 @@ pub struct ExportWeightsArgs {
 
 pub fn export_weights(a: ExportWeightsArgs) -> anyhow::Result<()> {
     let device = super::device()?;
-    let s = ::train::drive::export_weights::export_run(&a.run, &device)?;
+    let s = train::drive::export_weights::export_run(&a.run, &device)?;
     for p in &s.written {
         crate::say!("wrote {}", p.display());
     }
@@ -42,14 +42,9 @@ pub struct DecodeArgs {
 }
 
 pub fn decode(a: DecodeArgs) -> anyhow::Result<()> {
-    data::staging::check_file_replaceable(
-        &a.out,
-        "decode",
-        a.force,
-        ::train::drive::export_weights::is_decoded_sample,
-    )?;
+    data::staging::check_file_replaceable(&a.out, "decode", a.force, train::drive::export_weights::is_decoded_sample)?;
     let device = super::device()?;
-    let s = ::train::drive::export_weights::decode_sample(&a.run, a.frame, a.camera, &a.out, &device)?;
+    let s = train::drive::export_weights::decode_sample(&a.run, a.frame, a.camera, &a.out, &device)?;
     crate::say!(
         "decoded frame {} from camera {} → {} ({} tensors)",
         s.frame,

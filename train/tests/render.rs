@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use train::fit::trainer::{TrainOptions, train};
 use train::run::views::view_rays;
-use train::score::render::{Driver, RenderOptions, render_run};
+use train::score::render::{LatentSource, RenderOptions, render_run};
 
 mod common;
 use common::{tiny_capture, tiny_config};
@@ -48,7 +48,7 @@ fn shared() -> &'static Shared {
     })
 }
 
-fn options(driver: Driver) -> RenderOptions {
+fn options(driver: LatentSource) -> RenderOptions {
     RenderOptions {
         frames: None,
         cameras: None,
@@ -66,7 +66,7 @@ fn options(driver: Driver) -> RenderOptions {
 fn the_ceiling_drawn_like_the_capture_reproduces_its_photos() {
     let s = shared();
     let ceiling = |renderer: RendererConfig, size: usize| {
-        let o = RenderOptions { renderer, images: false, ceiling_size: Some(size), ..options(Driver::Encoder) };
+        let o = RenderOptions { renderer, images: false, ceiling_size: Some(size), ..options(LatentSource::Encoder) };
         let r = render_run(&s.run, &s.capture, &s.dir.path().join(format!("ceiling_{size}")), &o, &Device::flex());
         let r = r.unwrap();
         assert_eq!(r.ceiling_size, Some(size));
@@ -91,7 +91,7 @@ fn the_ceiling_drawn_like_the_capture_reproduces_its_photos() {
 fn renders_line_up_with_the_capture_and_are_scored() {
     let s = shared();
     let out = s.dir.path().join("render_encoder");
-    let r = render_run(&s.run, &s.capture, &out, &options(Driver::Encoder), &Device::flex()).unwrap();
+    let r = render_run(&s.run, &s.capture, &out, &options(LatentSource::Encoder), &Device::flex()).unwrap();
     println!("{}", std::fs::read_to_string(out.join("report.md")).unwrap());
     // Default frames: the 3 held-out ones and 3 training frames, every camera.
     assert_eq!(r.held_out.frames, vec![5, 6, 7]);
@@ -114,8 +114,9 @@ fn renders_line_up_with_the_capture_and_are_scored() {
     assert_eq!((strip.width, strip.height, strip.channels), (192, 64, 3));
     assert!(out.join("report.json").is_file());
     // Driven by pose only, from the temporal CNN.
-    let tcn = render_run(&s.run, &s.capture, &s.dir.path().join("render_tcn"), &options(Driver::Tcn), &Device::flex())
-        .unwrap();
+    let tcn =
+        render_run(&s.run, &s.capture, &s.dir.path().join("render_tcn"), &options(LatentSource::Tcn), &Device::flex())
+            .unwrap();
     assert!(tcn.held_out.avatar.psnr_db.is_finite() && tcn.held_out.avatar.mask_iou > 0.5);
     // `eval` scores both drivers, in geometry and in renders.
     let e = train::score::eval::evaluate(&s.run, &Device::flex()).unwrap();
@@ -169,15 +170,15 @@ fn bad_input_is_refused_and_nothing_is_written() {
         assert!(!out.exists() && !out.with_extension("partial").exists(), "{e}: something was written");
         e
     };
-    let mut o = options(Driver::Encoder);
+    let mut o = options(LatentSource::Encoder);
     o.cameras = Some(vec!["cam00".into(), "nope".into()]);
     let e = err(&o, &s.capture);
     assert!(e.contains("'nope'") && e.contains("cameras.json"), "{e}");
-    let mut o = options(Driver::Encoder);
+    let mut o = options(LatentSource::Encoder);
     o.frames = Some("6..12".parse().unwrap());
     let e = err(&o, &s.capture);
     assert!(e.contains("--frames 6..12") && e.contains("0..8"), "{e}");
-    let mut o = options(Driver::Tcn);
+    let mut o = options(LatentSource::Tcn);
     o.window = Some(5);
     let e = err(&o, &s.capture);
     assert!(e.contains("L05") && e.contains("train-tcn"), "{e}");
@@ -187,7 +188,7 @@ fn bad_input_is_refused_and_nothing_is_written() {
     let cams = other.join("cameras.json");
     let text = std::fs::read_to_string(&cams).unwrap().replacen("\"fx\":", "\"fx\":1", 1);
     std::fs::write(&cams, text).unwrap();
-    let e = err(&options(Driver::Encoder), &other);
+    let e = err(&options(LatentSource::Encoder), &other);
     assert!(e.contains("cameras.json") && e.contains("does not match the dataset"), "{e}");
 }
 
@@ -198,7 +199,7 @@ fn render_shards_merge_into_the_unsplit_render() {
     let s = shared();
     let d = s.dir.path();
     let device = Device::flex();
-    let opts = |shard| RenderOptions { shard, ..options(Driver::Tcn) };
+    let opts = |shard| RenderOptions { shard, ..options(LatentSource::Tcn) };
     let whole = render_run(&s.run, &s.capture, &d.join("r_whole"), &opts(None), &device).unwrap();
     // 6 frames (3 held out, 3 trained) × 3 cameras in 5 shards: blocks of 3 or 4 views.
     assert_eq!(whole.total_views, 18);

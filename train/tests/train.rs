@@ -8,10 +8,10 @@ use burn::tensor::Device;
 use data::dataset::UvDataset;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
-use train::drive::animate::Drive;
+use train::drive::animate::PoseClip;
 use train::fit::optimise::adamw;
 use train::fit::trainer::{TrainOptions, train};
-use train::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use train::run::batcher::{AvatarBatcher, AvatarDataset, Split};
 use train::run::context::AvatarContext;
 
 mod common;
@@ -46,8 +46,8 @@ fn rows_without_time(run: &Path) -> Vec<String> {
 fn final_outputs(run: &Path) -> Vec<f32> {
     let device = Device::flex();
     let (_, model, ds, ctx) = train::run::folder::load_trained(run, &device).unwrap();
-    let set = TwoLayerDataset::new(Arc::new(ds), Split::Validation);
-    let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(vec![set.get(0).unwrap()], &device);
+    let set = AvatarDataset::new(Arc::new(ds), Split::Validation);
+    let batch = AvatarBatcher { shapes: ctx.shapes.clone() }.batch(vec![set.get(0).unwrap()], &device);
     let out = model.forward(AvatarContext::input(&batch), None);
     let mut v: Vec<f32> = out.body.decoded.geometry.into_data().try_to_vec().unwrap();
     v.extend(out.clothing.final_texture.into_data().try_to_vec::<f32>().unwrap());
@@ -156,9 +156,8 @@ fn one_step_lowers_the_loss_on_a_fixed_batch() {
     let ad = Device::flex().autodiff();
     let ds = Arc::new(UvDataset::open(&s.dataset).unwrap());
     let ctx = AvatarContext::new(&cfg, &ds, &ad).unwrap();
-    let set = TwoLayerDataset::new(ds.clone(), Split::Train);
-    let batch =
-        TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch((0..4).map(|i| set.get(i).unwrap()).collect(), &ad);
+    let set = AvatarDataset::new(ds.clone(), Split::Train);
+    let batch = AvatarBatcher { shapes: ctx.shapes.clone() }.batch((0..4).map(|i| set.get(i).unwrap()).collect(), &ad);
     let mut model = ctx.init_avatar(&cfg, &ad).unwrap();
     let mut optim = adamw(&cfg.train.optimizer);
     let loss_of = |m: &models::avatar::TwoLayerAvatar| {
@@ -205,8 +204,11 @@ fn the_tiny_pipeline_runs_end_to_end() {
     assert!(e.contains("\"latent\" or \"geometry\""), "{e}");
     let out = dir.path().join("anim");
     let bvh = data::AssetPaths::default().bvh;
-    let drive =
-        train::drive::animate::Drive { frames: Some("100..103".parse().unwrap()), window: Some(3), ..Drive::new(&bvh) };
+    let drive = train::drive::animate::PoseClip {
+        frames: Some("100..103".parse().unwrap()),
+        window: Some(3),
+        ..PoseClip::new(&bvh)
+    };
     let a = train::drive::animate::animate(&run, &drive, &out, &device).unwrap();
     assert_eq!(a.frames, 3);
     let obj = std::fs::read_to_string(out.join("clothing_00002.obj")).unwrap();
@@ -218,7 +220,7 @@ fn the_tiny_pipeline_runs_end_to_end() {
     let lit = frame.data.chunks(3).filter(|p| p.iter().any(|&c| c > 0)).count();
     assert!(lit > 500 && lit < 256 * 256 / 2, "{lit} lit pixels");
     // `drive` draws the same frames, from the clip and from pose lines of the same poses.
-    let driven = train::drive::animate::PoseDriven::open(&run, &drive, &device).unwrap();
+    let driven = train::drive::animate::PoseDrivenAvatar::open(&run, &drive, &device).unwrap();
     let lines: String = (0..driven.len())
         .map(|t| {
             let p = driven.pose(t);
@@ -332,10 +334,10 @@ fn batches_have_the_manifest_shapes_and_face_keypoints_move() {
     assert_eq!((m.frames.len(), m.train_frames.len(), m.validation_frames.len()), (10, 6, 4));
     assert_eq!((m.pose_dim, m.face_dim, m.num_joints), (90, 60, 31));
     assert!(m.hashes.contains_key("asset:base.obj") && m.hashes.contains_key("registration.json"));
-    let train = TwoLayerDataset::new(ds.clone(), Split::Train);
+    let train = AvatarDataset::new(ds.clone(), Split::Train);
     assert_eq!(train.len(), m.train_frames.len() * m.cameras.len());
     let items: Vec<_> = (0..3).map(|i| train.get(i).unwrap()).collect();
-    let batcher = TwoLayerBatcher { shapes: train.shapes() };
+    let batcher = AvatarBatcher { shapes: train.shapes() };
     let b = batcher.batch(items, &Device::flex());
     let (g, t, a) = (m.geometry_size, m.texture_size, m.ao_size);
     assert_eq!(b.body().geometry.dims(), [3, 3, g, g]);
@@ -415,9 +417,9 @@ fn the_single_layer_baseline_resumes_bit_for_bit_and_its_temporal_cnn_trains() {
     assert_eq!(ra, rb, "losses differ after resume");
     let outputs = |run: &Path| -> Vec<f32> {
         let device = Device::flex();
-        let (_, model, ds, ctx) = train::fit::tcn::DrivenAvatar::load(run, &device).unwrap();
-        let set = TwoLayerDataset::new(Arc::new(ds), Split::Validation);
-        let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(vec![set.get(0).unwrap()], &device);
+        let (_, model, ds, ctx) = train::fit::tcn::TcnAvatar::load(run, &device).unwrap();
+        let set = AvatarDataset::new(Arc::new(ds), Split::Validation);
+        let batch = AvatarBatcher { shapes: ctx.shapes.clone() }.batch(vec![set.get(0).unwrap()], &device);
         let z = model.encode(&batch);
         model.decode_geometry(&batch, z).into_data().try_to_vec().unwrap()
     };

@@ -21,19 +21,20 @@
 //! by a query and add nothing to the pseudo-normals. [`TriangleBvh::num_skipped_faces`] counts
 //! them. [`TriangleBvh::refit`] follows a deforming mesh (same faces) without a rebuild.
 //!
-//! Files: `bvh.rs` (the triangle tree and its queries), `build.rs` (its SAH build),
-//! `triangle.rs` (closest point on a triangle, the watertight ray test), `kdtree.rs` (the point
-//! tree), `surface.rs` (pushing points out of a closed surface, ambient occlusion).
+//! Files: `triangle_bvh.rs` (the triangle tree and its queries; `geometry::bvh` is the motion
+//! format), `build.rs` (its SAH build), `triangle.rs` (closest point on a triangle, the watertight
+//! ray test), `kdtree.rs` (the point tree), `surface.rs` (pushing points out of a closed surface,
+//! ambient occlusion).
 
 mod build;
-mod bvh;
 mod kdtree;
 mod surface;
 mod triangle;
+mod triangle_bvh;
 
-pub use bvh::TriangleBvh;
 pub use kdtree::PointKdTree;
 pub use surface::{ambient_occlusion, outward_direction, push_outside};
+pub use triangle_bvh::TriangleBvh;
 
 use crate::mesh::NONE;
 use glam::Vec3;

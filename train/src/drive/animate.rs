@@ -94,7 +94,7 @@ fn write_mp4(dir: &Path, fps: f32) -> Result<Option<PathBuf>, String> {
 /// A BVH clip retargeted onto a run's rig, decoded frame by frame: the temporal CNN maps the
 /// window of recent poses to the clothing latent, the body decoder decodes the pose (face at its
 /// mean). What `animate` draws and `export` writes.
-pub struct PoseDriven {
+pub struct PoseDrivenAvatar {
     pub model: TwoLayerAvatar,
     pub ds: UvDataset,
     pub ctx: AvatarContext,
@@ -108,7 +108,7 @@ pub struct PoseDriven {
 
 /// The clip that drives a trained avatar by pose, and the temporal CNN that reads it.
 #[derive(Clone, Debug)]
-pub struct Drive {
+pub struct PoseClip {
     /// A BVH the rig's joint map covers (CMU's naming).
     pub bvh: PathBuf,
     /// Frames of the clip resampled to `fps` (default: the first 60).
@@ -118,18 +118,18 @@ pub struct Drive {
     pub window: Option<usize>,
 }
 
-impl Drive {
+impl PoseClip {
     /// The first 60 frames of `bvh` at 30 fps, the run's window.
-    pub fn new(bvh: &Path) -> Drive {
-        Drive { bvh: bvh.to_path_buf(), frames: None, fps: 30.0, window: None }
+    pub fn new(bvh: &Path) -> PoseClip {
+        PoseClip { bvh: bvh.to_path_buf(), frames: None, fps: 30.0, window: None }
     }
 }
 
-impl PoseDriven {
-    pub fn open(run: &Path, drive: &Drive, device: &Device) -> Result<PoseDriven, TrainError> {
-        let &Drive { ref bvh, frames, fps, window } = drive;
+impl PoseDrivenAvatar {
+    pub fn open(run: &Path, drive: &PoseClip, device: &Device) -> Result<PoseDrivenAvatar, TrainError> {
+        let &PoseClip { ref bvh, frames, fps, window } = drive;
         let bvh_path = bvh.as_path();
-        let mut driven = PoseDriven::open_stream(run, window, device)?;
+        let mut driven = PoseDrivenAvatar::open_stream(run, window, device)?;
         let rig = &driven.ds.registration.rig;
         let bvh = Bvh::read(bvh_path)?;
         let rt = Retarget::new(rig, &bvh, &JointMap::cmu_mb(), bvh_path)?;
@@ -143,13 +143,13 @@ impl PoseDriven {
     }
 
     /// The run's avatar and temporal CNN with no poses yet ([`push`](Self::push) adds them).
-    pub fn open_stream(run: &Path, window: Option<usize>, device: &Device) -> Result<PoseDriven, TrainError> {
+    pub fn open_stream(run: &Path, window: Option<usize>, device: &Device) -> Result<PoseDrivenAvatar, TrainError> {
         let (cfg, model, ds, ctx) = load_trained(run, device)?;
         let window = window.unwrap_or(cfg.train.tcn.window);
         let tcn = load_tcn(run, window, &cfg, device)?;
         let views = AvatarViews::new(&ds, &RendererConfig::new(), device)?;
         let (poses, vectors) = (Vec::new(), Vec::new());
-        Ok(PoseDriven { model, ds, ctx, views, tcn, poses, vectors, window, device: device.clone() })
+        Ok(PoseDrivenAvatar { model, ds, ctx, views, tcn, poses, vectors, window, device: device.clone() })
     }
 
     /// Appends the next frame's pose (the rig's joints, root displacement in mm).
@@ -223,9 +223,9 @@ pub(crate) fn to_vec3(t: Tensor<3>) -> Vec<Vec3> {
     v.chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
 }
 
-pub fn animate(run: &Path, drive: &Drive, out: &Path, device: &Device) -> Result<AnimateSummary, TrainError> {
+pub fn animate(run: &Path, drive: &PoseClip, out: &Path, device: &Device) -> Result<AnimateSummary, TrainError> {
     let timer = std::time::Instant::now();
-    let driven = PoseDriven::open(run, drive, device)?;
+    let driven = PoseDrivenAvatar::open(run, drive, device)?;
     let reg = &driven.ds.registration;
     let mut frames_rgb = Vec::new();
     std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;

@@ -1,4 +1,4 @@
-//! `twolayer export`: the pose-driven avatar ([`PoseDriven`]: a BVH clip, the temporal CNN) as
+//! `twolayer export`: the pose-driven avatar ([`PoseDrivenAvatar`]: a BVH clip, the temporal CNN) as
 //! one glTF 2.0 binary — body and clothing as separate nodes, the animation as per-frame morph
 //! targets ([`geometry::gltf`] says why) — and, for tools that want OBJ, per frame and layer an
 //! OBJ + MTL + PNG texture.
@@ -16,7 +16,7 @@
 //! lookups at chart borders do not bleed the background into the seams. Units: the OBJs are in
 //! millimetres, the GLB in metres (glTF's).
 
-use crate::drive::animate::{Drive, PoseDriven, to_vec3};
+use crate::drive::animate::{PoseClip, PoseDrivenAvatar, to_vec3};
 use crate::run::error::TrainError;
 use burn::tensor::{Device, Tensor};
 use data::image::Image8;
@@ -96,7 +96,7 @@ pub fn padded_texture(values: &[f32], inside: &[bool], size: usize) -> Image8 {
 #[allow(clippy::too_many_arguments)]
 pub fn export(
     run: &Path,
-    drive: &Drive,
+    drive: &PoseClip,
     glb: &Path,
     obj_dir: Option<&Path>,
     device: &Device,
@@ -107,7 +107,7 @@ pub fn export(
     if !parent.is_dir() {
         return Err(TrainError::invalid(glb, format!("the output's folder {} does not exist", parent.display())));
     }
-    let driven = PoseDriven::open(run, drive, device)?;
+    let driven = PoseDrivenAvatar::open(run, drive, device)?;
     let reg = &driven.ds.registration;
     let templates = [&reg.body, &reg.garment];
     let size = driven.ds.manifest.texture_size;

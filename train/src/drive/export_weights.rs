@@ -3,7 +3,7 @@
 //! dataset sample decoded by a run's avatar, its maps written as safetensors (for comparing
 //! another implementation, such as the Python package's, with the Rust one).
 
-use crate::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::run::batcher::{AvatarBatcher, AvatarDataset, Split};
 use crate::run::checkpoint;
 use crate::run::context::AvatarContext;
 use crate::run::error::TrainError;
@@ -136,9 +136,9 @@ pub fn decode_sample(
         )
     })?;
     let cameras = m.cameras.len();
-    let all = TwoLayerDataset::new(std::sync::Arc::new(ds), Split::All);
+    let all = AvatarDataset::new(std::sync::Arc::new(ds), Split::All);
     let item = all.get(frame_index * cameras + camera).map_err(TrainError::sample)?;
-    let batch = TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(vec![item], device);
+    let batch = AvatarBatcher { shapes: ctx.shapes.clone() }.batch(vec![item], device);
     let input = AvatarContext::input(&batch);
     let (mut names, mut tensors) = (Vec::new(), TensorMap::new());
     let mut add = |name: String, t: &Tensor<4>| {

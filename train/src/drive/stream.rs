@@ -1,7 +1,7 @@
 //! `twolayer drive`: the avatar driven live, one frame at a time — a pose arrives (from a BVH
 //! clip, or a line of text on a reader such as stdin), the temporal CNN maps the window of recent
 //! poses to the clothing latent, both decoders, LBS, the view rays and AO of the posed layers
-//! ([`crate::drive::animate::PoseDriven`]), the textured two-layer render into one camera, and the frame
+//! ([`crate::drive::animate::PoseDrivenAvatar`]), the textured two-layer render into one camera, and the frame
 //! goes out (raw RGB to a writer such as stdout, for ffmpeg or a viewer, or PNGs), with every
 //! stage timed per frame.
 //!
@@ -13,7 +13,7 @@
 //! The camera orbits the subject (3.2 m from its root) once every `orbit_frames` frames (the
 //! clip's length for a BVH, as `animate` does; 0: fixed in front).
 
-use crate::drive::animate::{Drive, PoseDriven, orbit};
+use crate::drive::animate::{PoseClip, PoseDrivenAvatar, orbit};
 use crate::run::error::TrainError;
 use crate::score::render::all_u8;
 use burn::tensor::Device;
@@ -27,7 +27,7 @@ use std::time::Instant;
 /// Where the poses come from.
 pub enum PoseSource {
     /// A BVH clip retargeted onto the run's rig.
-    Bvh(Drive),
+    Bvh(PoseClip),
     /// Pose lines (see the module doc), e.g. stdin.
     Lines(Box<dyn BufRead>),
 }
@@ -157,8 +157,8 @@ pub fn drive(
 ) -> Result<DriveReport, TrainError> {
     let timer = Instant::now();
     let (mut driven, mut lines) = match source {
-        PoseSource::Bvh(d) => (PoseDriven::open(run, &Drive { window: opts.window, ..d }, device)?, None),
-        PoseSource::Lines(r) => (PoseDriven::open_stream(run, opts.window, device)?, Some(r.lines())),
+        PoseSource::Bvh(d) => (PoseDrivenAvatar::open(run, &PoseClip { window: opts.window, ..d }, device)?, None),
+        PoseSource::Lines(r) => (PoseDrivenAvatar::open_stream(run, opts.window, device)?, Some(r.lines())),
     };
     if let Some(rays) = opts.ao_rays {
         if rays == 0 {

@@ -30,7 +30,7 @@
 
 use crate::fit::inverse::{InverseOptions, InverseProblem, Photos, TextureMode, fit};
 use crate::run::backend::Backend;
-use crate::run::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset};
+use crate::run::batcher::{AvatarBatch, AvatarBatcher, AvatarDataset, Split};
 use crate::run::config::AlignTexture;
 use crate::run::context::AvatarContext;
 use crate::run::error::TrainError;
@@ -130,10 +130,10 @@ pub fn plan(frames: &[usize], chunk: usize, shard: Option<Shard>) -> Result<(Vec
 /// Camera 0's sample of each of `frames`, as one batch.
 fn frame_batch(
     ctx: &AvatarContext,
-    set: &TwoLayerDataset,
+    set: &AvatarDataset,
     frames: &[usize],
     device: &burn::tensor::Device,
-) -> Result<TwoLayerBatch, TrainError> {
+) -> Result<AvatarBatch, TrainError> {
     let items = frames
         .iter()
         .map(|&f| {
@@ -142,7 +142,7 @@ fn frame_batch(
             set.get(i).map_err(TrainError::sample)
         })
         .collect::<Result<Vec<_>, _>>()?;
-    Ok(TwoLayerBatcher { shapes: ctx.shapes.clone() }.batch(items, device))
+    Ok(AvatarBatcher { shapes: ctx.shapes.clone() }.batch(items, device))
 }
 
 /// Per frame of `frames` (batched together, camera 0's sample): the posed registered body and
@@ -150,7 +150,7 @@ fn frame_batch(
 fn layers(
     model: &TwoLayerAvatar,
     ctx: &AvatarContext,
-    set: &TwoLayerDataset,
+    set: &AvatarDataset,
     frames: &[usize],
     device: &burn::tensor::Device,
 ) -> Result<[Vec<Vec<Vec3>>; 3], TrainError> {
@@ -171,7 +171,7 @@ fn layers(
 fn mean_clothing_texture(
     model: &TwoLayerAvatar,
     ctx: &AvatarContext,
-    set: &TwoLayerDataset,
+    set: &AvatarDataset,
     frames: &[usize],
     device: &burn::tensor::Device,
 ) -> Result<burn::tensor::Tensor<4>, TrainError> {
@@ -193,7 +193,7 @@ fn mean_clothing_texture(
 fn photo_texture(
     model: &TwoLayerAvatar,
     ctx: &AvatarContext,
-    set: &TwoLayerDataset,
+    set: &AvatarDataset,
     photos: &Photos,
     reg: &RegisteredSequence,
     frames: &[usize],
@@ -249,7 +249,7 @@ pub fn align(
     let frames = ds.manifest.frames.clone();
     let (chunks, mine) = plan(&frames, chunk, opts.shard).map_err(|e| TrainError::invalid(&ds.root, e))?;
     let ds = Arc::new(ds);
-    let set = TwoLayerDataset::new(ds.clone(), Split::All);
+    let set = AvatarDataset::new(ds.clone(), Split::All);
     let reference = DriftReference::open(capture)?;
     let decode_ctx = AvatarContext::new(&cfg, &ds, &decode)?;
     let mut problem = InverseProblem::new(&cfg, ds.clone(), ctx, capture, Some(&chunks[mine[0]]), &device)?;
@@ -368,7 +368,7 @@ pub fn merged_report(parts: &[PathBuf], backend: Backend) -> Result<AlignReport,
     let (cfg, _, ds, _) = load_trained(&first.run, &decode)?;
     let reg = ds.registration.clone();
     let ds = Arc::new(ds);
-    let set = TwoLayerDataset::new(ds.clone(), Split::All);
+    let set = AvatarDataset::new(ds.clone(), Split::All);
     let ctx = AvatarContext::new(&cfg, &ds, &decode)?;
     let (mut before, mut after) = (Vec::new(), Vec::new());
     let mut aligned = shards.iter().flat_map(|(_, seq)| (0..seq.num_frames()).map(move |i| seq.garment_vertices(i)));
@@ -401,7 +401,7 @@ pub fn merged_report(parts: &[PathBuf], backend: Backend) -> Result<AlignReport,
 /// Per frame of `frames` (batched as [`layers`] batches them): the posed registered clothing.
 fn registered_clothing(
     ctx: &AvatarContext,
-    set: &TwoLayerDataset,
+    set: &AvatarDataset,
     frames: &[usize],
     device: &burn::tensor::Device,
 ) -> Result<Vec<Vec<Vec3>>, TrainError> {

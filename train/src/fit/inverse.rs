@@ -19,7 +19,7 @@ use crate::fit::optimise::{LoopSettings, StepLoss, optimise};
 use crate::fit::optimise::{Progress, TrainSummary};
 use crate::fit::trainer::batch_indices;
 use crate::run::backend::Backend;
-use crate::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::run::batcher::{AvatarBatcher, AvatarDataset, Split};
 use crate::run::config::{InverseRenderingConfig, OptimizerConfig, TrainingConfig};
 use crate::run::context::AvatarContext;
 use crate::run::error::TrainError;
@@ -161,10 +161,10 @@ pub struct InverseProblem {
     pub ctx: AvatarContext,
     pub photos: Photos,
     pub views: AvatarViews,
-    set: TwoLayerDataset,
+    set: AvatarDataset,
     /// Indices into `set` of the samples this problem draws from.
     samples: Vec<usize>,
-    batcher: TwoLayerBatcher,
+    batcher: AvatarBatcher,
     weights: InverseRenderingWeights,
     /// The clothing texture drawn (alignment's `texture`; inverse rendering fits the decoded one).
     pub texture: TextureMode,
@@ -200,9 +200,9 @@ impl InverseProblem {
         let photos = Photos::open(&ds, capture, ir.image_scale)?;
         let renderer = RendererConfig::new().with_depth_falloff_mm(ir.depth_falloff_mm);
         let views = AvatarViews::new(&ds, &renderer, device)?;
-        let set = TwoLayerDataset::new(ds.clone(), Split::All);
+        let set = AvatarDataset::new(ds.clone(), Split::All);
         let wanted = frames.map(<[usize]>::to_vec).unwrap_or_else(|| ds.manifest.train_frames.clone());
-        let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
+        let batcher = AvatarBatcher { shapes: ctx.shapes.clone() };
         let weights = InverseRenderingWeights::new(
             ir.lambda_image,
             ir.lambda_mask,

@@ -6,7 +6,7 @@
 //! unposed (mm).
 
 use crate::fit::optimise::StepLoss;
-use crate::run::batcher::TwoLayerBatch;
+use crate::run::batcher::AvatarBatch;
 use crate::run::context::AvatarContext;
 use burn::tensor::Tensor;
 use models::loss::LossConfig;
@@ -19,7 +19,7 @@ pub const COLUMNS: [&str; 8] =
 /// One training step's loss: encode, sample `z` with ε = `noise`, decode, Eq. (2)'s terms.
 pub fn step(
     model: &SingleLayerAvatar,
-    batch: &TwoLayerBatch,
+    batch: &AvatarBatch,
     ctx: &AvatarContext,
     weights: &LossConfig,
     noise: Tensor<4>,

@@ -1,6 +1,6 @@
 //! The temporal CNN for clothing animation (seed §2.2.2) and the temporal-window ablation (§3).
 //! Every frame is encoded by the trained clothing encoder (its μ) — or, for the single-layer
-//! baseline, by its one VAE's encoder ([`DrivenAvatar`]); the TCN learns the window of
+//! baseline, by its one VAE's encoder ([`TcnAvatar`]); the TCN learns the window of
 //! the L most recent pose vectors → that latent, with latent MSE (the baseline loss) or the MSE
 //! of the clothing vertices decoded from it (the option, `train.tcn.loss = "geometry"`), AdamW.
 //! Held-out frames are scored by decoding the predicted latent: clothing vertex error (mm,
@@ -8,7 +8,7 @@
 
 use crate::fit::optimise::adamw;
 use crate::fit::trainer::batch_indices;
-use crate::run::batcher::{Split, TwoLayerBatch, TwoLayerBatcher, TwoLayerDataset, pose_window};
+use crate::run::batcher::{AvatarBatch, AvatarBatcher, AvatarDataset, Split, pose_window};
 use crate::run::config::TcnLoss;
 use crate::run::context::AvatarContext;
 use crate::run::error::TrainError;
@@ -72,54 +72,54 @@ fn seeded_dir(run: &Path, window: usize, seed: u64) -> PathBuf {
 /// The trained avatar whose latent a temporal CNN predicts from pose: the two-layer avatar's
 /// clothing VAE, or the single-layer baseline's one VAE.
 #[derive(Module, Debug)]
-pub enum DrivenAvatar {
+pub enum TcnAvatar {
     TwoLayer(TwoLayerAvatar),
     SingleLayer(SingleLayerAvatar),
 }
 
-impl DrivenAvatar {
+impl TcnAvatar {
     /// A run's trained avatar, either kind, as its config says.
     pub fn load(
         run: &Path,
         device: &Device,
-    ) -> Result<(crate::run::config::TrainingConfig, DrivenAvatar, data::dataset::UvDataset, AvatarContext), TrainError>
+    ) -> Result<(crate::run::config::TrainingConfig, TcnAvatar, data::dataset::UvDataset, AvatarContext), TrainError>
     {
         // Loaded as the concrete module (the enum's record would name its variant).
         if run_config(run)?.model.is_single_layer() {
             let (cfg, m, ds, ctx) = load_run(run, device, &|cfg, ctx| Ok(ctx.init_single_layer(cfg, device)))?;
-            Ok((cfg, DrivenAvatar::SingleLayer(m), ds, ctx))
+            Ok((cfg, TcnAvatar::SingleLayer(m), ds, ctx))
         } else {
             let (cfg, m, ds, ctx) = crate::run::folder::load_trained(run, device)?;
-            Ok((cfg, DrivenAvatar::TwoLayer(m), ds, ctx))
+            Ok((cfg, TcnAvatar::TwoLayer(m), ds, ctx))
         }
     }
 
     /// The layer the latent drives (the context's and the batch's index): clothing, or the one layer.
     pub fn layer(&self) -> usize {
         match self {
-            DrivenAvatar::TwoLayer(_) => 1,
-            DrivenAvatar::SingleLayer(_) => 0,
+            TcnAvatar::TwoLayer(_) => 1,
+            TcnAvatar::SingleLayer(_) => 0,
         }
     }
 
     /// The encoder's μ for a batch.
-    pub fn encode(&self, b: &TwoLayerBatch) -> Tensor<4> {
+    pub fn encode(&self, b: &AvatarBatch) -> Tensor<4> {
         let l = b.layers[self.layer()].clone();
         match self {
-            DrivenAvatar::TwoLayer(m) => m.clothing_encoder.forward(l.geometry, l.texture_mean).mu,
-            DrivenAvatar::SingleLayer(m) => m.encode(&AvatarContext::layer_input(&l)).mu,
+            TcnAvatar::TwoLayer(m) => m.clothing_encoder.forward(l.geometry, l.texture_mean).mu,
+            TcnAvatar::SingleLayer(m) => m.encode(&AvatarContext::layer_input(&l)).mu,
         }
     }
 
     /// The driven layer's geometry UV map decoded from latent `z` for the batch's pose, face and
     /// views (the two-layer body's latent off, as in the paper's body network).
-    pub fn decode_geometry(&self, b: &TwoLayerBatch, z: Tensor<4>) -> Tensor<4> {
+    pub fn decode_geometry(&self, b: &AvatarBatch, z: Tensor<4>) -> Tensor<4> {
         match self {
-            DrivenAvatar::TwoLayer(m) => {
+            TcnAvatar::TwoLayer(m) => {
                 let (body_view, clothing_view) = (b.body().view_dir.clone(), b.clothing().view_dir.clone());
                 m.decoder.forward(b.pose.clone(), b.face.clone(), None, z, body_view, clothing_view).clothing.geometry
             }
-            DrivenAvatar::SingleLayer(m) => {
+            TcnAvatar::SingleLayer(m) => {
                 let l = b.body();
                 m.decode(b.pose.clone(), b.face.clone(), z, l.view_dir.clone(), l.ao.clone()).decoded.geometry
             }
@@ -134,12 +134,12 @@ struct FrameData {
 }
 
 fn encode_frames(
-    model: &DrivenAvatar,
-    set: &TwoLayerDataset,
+    model: &TcnAvatar,
+    set: &AvatarDataset,
     ctx: &AvatarContext,
     device: &Device,
 ) -> Result<FrameData, TrainError> {
-    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
+    let batcher = AvatarBatcher { shapes: ctx.shapes.clone() };
     let mut poses = Vec::new();
     let mut latents = Vec::new();
     for i in (0..set.len()).filter(|&i| set.items()[i].1 == 0) {
@@ -153,7 +153,7 @@ fn encode_frames(
 
 /// The pose vector of every dataset frame, in frame order (the temporal CNN's windows read them).
 pub fn dataset_poses(ds: &Arc<data::dataset::UvDataset>) -> Result<Vec<Vec<f32>>, TrainError> {
-    let all = TwoLayerDataset::new(ds.clone(), Split::All);
+    let all = AvatarDataset::new(ds.clone(), Split::All);
     (0..all.len())
         .filter(|&i| all.items()[i].1 == 0)
         .map(|i| all.get(i).map(|it| it.pose).map_err(TrainError::sample))
@@ -168,14 +168,14 @@ pub(crate) fn windows(poses: &[Vec<f32>], frames: &[usize], window: usize, p: us
 /// Trains the TCN for window `window` as `opts` say, saves it under `RUN/tcn/L<window>/`
 /// (`-seed<k>` for seed k > 0), scores it on the held-out frames.
 pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) -> Result<TcnSummary, TrainError> {
-    let (cfg, model, ds, ctx) = DrivenAvatar::load(run, device)?;
+    let (cfg, model, ds, ctx) = TcnAvatar::load(run, device)?;
     let t = &cfg.train.tcn;
     let loss_kind = opts.loss.unwrap_or(t.loss);
     if window == 0 || window > cfg.model.max_window() {
         return Err(TrainError::value("window", format!("{window} must be in 1..={}", cfg.model.max_window())));
     }
     let ds = Arc::new(ds);
-    let all = TwoLayerDataset::new(ds.clone(), Split::All);
+    let all = AvatarDataset::new(ds.clone(), Split::All);
     let frames = encode_frames(&model, &all, &ctx, device)?;
     let m = ds.manifest.clone();
     let (p, lc, ls) = (m.pose_dim, cfg.model.latent.channels, cfg.model.latent.size);
@@ -183,13 +183,13 @@ pub fn train_tcn(run: &Path, window: usize, opts: &TcnOptions, device: &Device) 
     // The geometry loss backpropagates through the trained decoder, frozen, on the autodiff device.
     let decoded = match loss_kind {
         TcnLoss::Geometry => {
-            let (_, m, _, c) = DrivenAvatar::load(run, &ad)?;
+            let (_, m, _, c) = TcnAvatar::load(run, &ad)?;
             Some((m.no_grad(), c))
         }
         _ => None,
     };
     let camera0 = all.first_camera_items();
-    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
+    let batcher = AvatarBatcher { shapes: ctx.shapes.clone() };
     let mut tcn_cfg = cfg.model.tcn();
     let mut order_seed = cfg.train.seed;
     if opts.seed > 0 {
@@ -278,17 +278,17 @@ struct HeldOut {
 /// Decodes `frames` in order from the temporal CNN's latent of each frame's pose window.
 #[allow(clippy::too_many_arguments)]
 fn score_held_out(
-    model: &DrivenAvatar,
+    model: &TcnAvatar,
     tcn: &TemporalCnn,
     ctx: &AvatarContext,
-    all: &TwoLayerDataset,
+    all: &AvatarDataset,
     camera0: &std::collections::HashMap<usize, usize>,
     poses: &[Vec<f32>],
     frames: &[usize],
     window: usize,
     device: &Device,
 ) -> Result<HeldOut, TrainError> {
-    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
+    let batcher = AvatarBatcher { shapes: ctx.shapes.clone() };
     let p = poses[0].len();
     let g = &ctx.geometry[model.layer()];
     let host = |t: Tensor<3>| t.into_data().try_to_vec::<f32>().expect("f32");

@@ -6,7 +6,7 @@
 
 use crate::fit::optimise::{LoopSettings, Progress, StepLoss, TrainSummary, Validation, optimise};
 use crate::run::backend::Backend;
-use crate::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::run::batcher::{AvatarBatcher, AvatarDataset, Split};
 use crate::run::config::TrainingConfig;
 use crate::run::context::AvatarContext;
 use crate::run::folder::config_json;
@@ -94,11 +94,11 @@ pub fn train(
     let ad = device.clone().autodiff();
     let ds = Arc::new(UvDataset::open(dataset)?);
     let ctx = AvatarContext::new(&cfg, &ds, &ad)?;
-    let train_set = TwoLayerDataset::new(ds.clone(), Split::Train);
+    let train_set = AvatarDataset::new(ds.clone(), Split::Train);
     if train_set.is_empty() {
         return Err(TrainError::invalid(dataset, "no training samples".to_string()));
     }
-    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
+    let batcher = AvatarBatcher { shapes: ctx.shapes.clone() };
     let (json, hash) = config_json(&cfg);
     let t = &cfg.train;
     std::fs::create_dir_all(run).map_err(|e| TrainError::io(run, e))?;
@@ -127,7 +127,7 @@ pub fn train(
         inject_nan_at: opts.inject_nan_at.clone(),
     };
     // Iteration `it`'s batch and latent-noise stream: functions of (seed, iteration) only.
-    let batch_of = |it: usize| -> Result<crate::run::batcher::TwoLayerBatch, TrainError> {
+    let batch_of = |it: usize| -> Result<crate::run::batcher::AvatarBatch, TrainError> {
         let items = batch_indices(t.seed, train_set.len(), b, it)
             .into_iter()
             .map(|i| train_set.get(i).map_err(TrainError::sample))
@@ -137,7 +137,7 @@ pub fn train(
     let noise_rng = |it: usize| Rng::new(derive_seed(t.seed ^ 0x5EED, it as u64));
     // The held-out batches the validation loss is scored on: fixed samples, loaded once.
     let held_out = if t.validate_every > 0 {
-        let set = TwoLayerDataset::new(ds.clone(), Split::Validation);
+        let set = AvatarDataset::new(ds.clone(), Split::Validation);
         let items = spread(set.len(), t.validation_samples)
             .into_iter()
             .map(|i| set.get(i).map_err(TrainError::sample))
@@ -153,7 +153,7 @@ pub fn train(
         Vec::new()
     };
     // The sample-weighted mean of a batch loss over the held-out batches.
-    let mean_over_held_out = |loss: &dyn Fn(&crate::run::batcher::TwoLayerBatch) -> f64| {
+    let mean_over_held_out = |loss: &dyn Fn(&crate::run::batcher::AvatarBatch) -> f64| {
         let n: f64 = held_out.iter().map(|(k, _)| k).sum();
         Ok(held_out.iter().map(|(k, batch)| k * loss(batch)).sum::<f64>() / n)
     };

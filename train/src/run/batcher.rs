@@ -75,13 +75,13 @@ impl Shapes {
 
 /// (frame, camera) samples of one split; the last frame read is cached (samples of a frame are
 /// consecutive in the item order).
-pub struct TwoLayerDataset {
+pub struct AvatarDataset {
     ds: Arc<UvDataset>,
     items: Vec<(usize, usize)>,
     cache: Mutex<Option<(usize, Arc<TensorMap>)>>,
 }
 
-impl TwoLayerDataset {
+impl AvatarDataset {
     pub fn new(ds: Arc<UvDataset>, split: Split) -> Self {
         let m = &ds.manifest;
         let frames = match split {
@@ -90,7 +90,7 @@ impl TwoLayerDataset {
             Split::All => &m.frames,
         };
         let items = frames.iter().flat_map(|&f| (0..m.cameras.len()).map(move |c| (f, c))).collect();
-        TwoLayerDataset { ds, items, cache: Mutex::new(None) }
+        AvatarDataset { ds, items, cache: Mutex::new(None) }
     }
 
     pub fn shapes(&self) -> Shapes {
@@ -159,7 +159,7 @@ impl TwoLayerDataset {
     }
 }
 
-impl Dataset<TwoLayerItem> for TwoLayerDataset {
+impl Dataset<TwoLayerItem> for AvatarDataset {
     fn get(&self, index: usize) -> Result<TwoLayerItem, DatasetError> {
         self.item(index).map_err(DatasetError::new)
     }
@@ -187,8 +187,10 @@ pub struct LayerBatch {
     pub ao: Tensor<4>,
 }
 
+/// A batch of (frame, camera) samples: per layer (two, or the single-layer baseline's one) its
+/// maps, and each frame's pose, face and skinning transforms.
 #[derive(Clone, Debug)]
-pub struct TwoLayerBatch {
+pub struct AvatarBatch {
     pub frames: Vec<usize>,
     pub cameras: Vec<usize>,
     /// Body, clothing — or the single layer alone.
@@ -201,8 +203,9 @@ pub struct TwoLayerBatch {
     pub joint_transforms: Tensor<4>,
 }
 
+/// Stacks samples of an [`AvatarDataset`] into an [`AvatarBatch`] on a device.
 #[derive(Clone, Debug)]
-pub struct TwoLayerBatcher {
+pub struct AvatarBatcher {
     pub shapes: Shapes,
 }
 
@@ -211,8 +214,8 @@ fn stack<const D: usize>(items: impl Iterator<Item = Vec<f32>>, shape: [usize; D
     Tensor::from_data(TensorData::new(data, shape), device)
 }
 
-impl Batcher<TwoLayerItem, TwoLayerBatch> for TwoLayerBatcher {
-    fn batch(&self, items: Vec<TwoLayerItem>, device: &Device) -> TwoLayerBatch {
+impl Batcher<TwoLayerItem, AvatarBatch> for AvatarBatcher {
+    fn batch(&self, items: Vec<TwoLayerItem>, device: &Device) -> AvatarBatch {
         let s = &self.shapes;
         let b = items.len();
         let (g, t, a) = (s.geometry, s.texture, s.ao);
@@ -228,7 +231,7 @@ impl Batcher<TwoLayerItem, TwoLayerBatch> for TwoLayerBatcher {
                 ao: stack(pick(|l| &l.ao), [b, 1, a, a], device),
             }
         };
-        TwoLayerBatch {
+        AvatarBatch {
             frames: items.iter().map(|i| i.frame).collect(),
             cameras: items.iter().map(|i| i.camera).collect(),
             layers: (0..s.vertices.len()).map(layer).collect(),
@@ -239,7 +242,7 @@ impl Batcher<TwoLayerItem, TwoLayerBatch> for TwoLayerBatcher {
     }
 }
 
-impl TwoLayerBatch {
+impl AvatarBatch {
     /// The inner layer (the first layer: the single layer of a single-layer batch).
     pub fn body(&self) -> &LayerBatch {
         &self.layers[0]

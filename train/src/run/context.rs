@@ -3,7 +3,7 @@
 //! the mapping from a data batch to the networks' inputs and targets. A single-layer dataset
 //! (the baseline's) has one layer, in body topology; the config must say `layers = "single"`.
 
-use crate::run::batcher::{Shapes, TwoLayerBatch};
+use crate::run::batcher::{AvatarBatch, Shapes};
 use crate::run::config::TrainingConfig;
 use burn::tensor::{Device, Tensor, TensorData};
 use data::dataset::UvDataset;
@@ -131,7 +131,7 @@ impl AvatarContext {
 
     /// The networks' inputs for a batch: pose, face, and per layer the encoder's geometry and
     /// mean-view texture, the sample camera's view rays and the AO map.
-    pub fn input(batch: &TwoLayerBatch) -> AvatarInput {
+    pub fn input(batch: &AvatarBatch) -> AvatarInput {
         AvatarInput {
             pose: batch.pose.clone(),
             face: batch.face.clone(),
@@ -143,7 +143,7 @@ impl AvatarContext {
     /// Targets: unposed vertices (the dataset stores them mean-subtracted; the mean is added back
     /// because [`LayerGeometry::unposed`] predicts absolute unposed positions), and the sample
     /// camera's unwrapped texture and visibility; one per layer of the batch.
-    pub fn targets(&self, batch: &TwoLayerBatch) -> Vec<LayerTargets> {
+    pub fn targets(&self, batch: &AvatarBatch) -> Vec<LayerTargets> {
         let layer = |l: &crate::run::batcher::LayerBatch, g: &LayerGeometry| LayerTargets {
             vertices: l.vertices.clone() + g.mean.clone().unsqueeze_dim(0),
             texture: l.texture.clone(),

@@ -20,8 +20,8 @@
 //! runs of each kind) scores a contiguous block of the runs into `OUT/compare.json`;
 //! [`merge_comparison`] joins the shards into the tables the unsplit command writes.
 
-use crate::fit::tcn::{DrivenAvatar, dataset_poses, jitter, load_tcn, windows};
-use crate::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::fit::tcn::{TcnAvatar, dataset_poses, jitter, load_tcn, windows};
+use crate::run::batcher::{AvatarBatcher, AvatarDataset, Split};
 use crate::run::error::TrainError;
 use crate::run::views::AvatarViews;
 use crate::score::image_metrics::{psnr, ssim};
@@ -103,9 +103,9 @@ fn flat(v: &[Vec<Vec3>]) -> Vec<Vec<f32>> {
 /// Decodes a run's held-out frames from its temporal CNN's latents (window `window`, default the
 /// run's `train.tcn.window`).
 fn predict(run: &Path, window: Option<usize>, capture: &Capture, device: &Device) -> Result<Predicted, TrainError> {
-    let (cfg, model, ds, ctx) = DrivenAvatar::load(run, device)?;
+    let (cfg, model, ds, ctx) = TcnAvatar::load(run, device)?;
     let window = window.unwrap_or(cfg.train.tcn.window);
-    if let DrivenAvatar::TwoLayer(m) = &model
+    if let TcnAvatar::TwoLayer(m) = &model
         && m.body_encoder.is_some()
     {
         return Err(TrainError::invalid(
@@ -118,9 +118,9 @@ fn predict(run: &Path, window: Option<usize>, capture: &Capture, device: &Device
     let views = AvatarViews::new(&ds, &RendererConfig::new(), device)?;
     let ds = Arc::new(ds);
     let poses = dataset_poses(&ds)?;
-    let all = TwoLayerDataset::new(ds.clone(), Split::All);
+    let all = AvatarDataset::new(ds.clone(), Split::All);
     let camera0 = all.first_camera_items();
-    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
+    let batcher = AvatarBatcher { shapes: ctx.shapes.clone() };
     let reg = &ds.registration;
     // The body vertices the clothing covers: where the registration cut its clothing template.
     let mut region: Vec<usize> = reg.garment_to_body.iter().map(|&b| b as usize).collect();
@@ -128,8 +128,8 @@ fn predict(run: &Path, window: Option<usize>, capture: &Capture, device: &Device
     region.dedup();
     let pick = |v: Vec<Vec3>| region.iter().map(|&i| v[i]).collect::<Vec<_>>();
     let kind = match &model {
-        DrivenAvatar::TwoLayer(_) => "two-layer",
-        DrivenAvatar::SingleLayer(_) => "single-layer",
+        TcnAvatar::TwoLayer(_) => "two-layer",
+        TcnAvatar::SingleLayer(_) => "single-layer",
     };
     let mut p = Predicted {
         capture_frames: vec![],
@@ -149,7 +149,7 @@ fn predict(run: &Path, window: Option<usize>, capture: &Capture, device: &Device
         let (pose, face, tr, cameras) = (b.pose.clone(), b.face.clone(), b.joint_transforms.clone(), &capture.cameras);
         // Decoded once for every camera (the geometry does not depend on the view).
         let rendered = match &model {
-            DrivenAvatar::TwoLayer(m) => {
+            TcnAvatar::TwoLayer(m) => {
                 let d = views.decode(m, &ctx, pose, face, None, z, tr, root_t, cameras);
                 let geometry = d.output.clothing.decoded.geometry.clone().narrow(0, 0, 1);
                 p.clothing.push(first(d.posed[1].clone()));
@@ -157,7 +157,7 @@ fn predict(run: &Path, window: Option<usize>, capture: &Capture, device: &Device
                 p.body.push(pick(first(d.posed[0].clone())));
                 views.render(cameras, &d)
             }
-            DrivenAvatar::SingleLayer(m) => {
+            TcnAvatar::SingleLayer(m) => {
                 let (posed, out, rendered) = views.render_single_layer(m, &ctx, pose, face, z, tr, root_t, cameras);
                 let surface = pick(first(posed));
                 p.clothing.push(surface.clone());

@@ -9,11 +9,11 @@
 
 use crate::fit::tcn::{dataset_poses, load_tcn, tcn_dir, vertex_errors};
 use crate::run::batcher::pose_window;
-use crate::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset};
+use crate::run::batcher::{AvatarBatcher, AvatarDataset, Split};
 use crate::run::context::AvatarContext;
 use crate::run::error::TrainError;
 use crate::run::folder::load_trained;
-use crate::score::render::{Driver, RenderOptions, render_run};
+use crate::score::render::{LatentSource, RenderOptions, render_run};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -69,11 +69,11 @@ fn write_mesh(v: Tensor<3>, index: usize, faces: &[[u32; 3]], path: &Path) -> Re
 pub fn evaluate(run: &Path, device: &Device) -> Result<EvalReport, TrainError> {
     let (cfg, model, ds, ctx) = load_trained(run, device)?;
     let ds = Arc::new(ds);
-    let set = TwoLayerDataset::new(ds.clone(), Split::Validation);
+    let set = AvatarDataset::new(ds.clone(), Split::Validation);
     if set.is_empty() {
         return Err(TrainError::invalid(&ds.root, "the dataset has no validation frames"));
     }
-    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
+    let batcher = AvatarBatcher { shapes: ctx.shapes.clone() };
     let out_dir = run.join("eval");
     let m = ds.manifest.clone();
     let mut notes = Vec::new();
@@ -220,7 +220,8 @@ fn image_scores(
     let mut images = BTreeMap::new();
     let capture = Path::new(&m.capture);
     if capture.join("capture.json").is_file() {
-        let drivers: &[Driver] = if has_tcn { &[Driver::Encoder, Driver::Tcn] } else { &[Driver::Encoder] };
+        let drivers: &[LatentSource] =
+            if has_tcn { &[LatentSource::Encoder, LatentSource::Tcn] } else { &[LatentSource::Encoder] };
         for &driver in drivers {
             let opts = RenderOptions {
                 frames: Some(FrameRange { start: frames[0], end: Some(frames[frames.len() - 1] + 1), step: 5 }),
@@ -233,7 +234,7 @@ fn image_scores(
                 ceiling_size: None,
                 shard: None,
             };
-            let name = if driver == Driver::Encoder { "encoder" } else { "tcn" };
+            let name = if driver == LatentSource::Encoder { "encoder" } else { "tcn" };
             let r = render_run(run, capture, &out_dir.join(format!("render_{name}")), &opts, device)?;
             images.insert(name.to_string(), r.held_out.avatar);
         }
@@ -243,6 +244,6 @@ fn image_scores(
     Ok(images)
 }
 
-fn batch_layer(b: &crate::run::batcher::TwoLayerBatch, li: usize) -> &crate::run::batcher::LayerBatch {
+fn batch_layer(b: &crate::run::batcher::AvatarBatch, li: usize) -> &crate::run::batcher::LayerBatch {
     &b.layers[li]
 }

@@ -22,7 +22,7 @@
 //! shards' folders into the report (and strips) the unsplit command writes.
 
 use crate::fit::tcn::{dataset_poses, load_tcn};
-use crate::run::batcher::{Split, TwoLayerBatcher, TwoLayerDataset, pose_window};
+use crate::run::batcher::{AvatarBatcher, AvatarDataset, Split, pose_window};
 use crate::run::context::AvatarContext;
 use crate::run::error::TrainError;
 use crate::run::folder::load_trained;
@@ -49,19 +49,19 @@ use std::sync::Arc;
 /// What drives the clothing layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Driver {
+pub enum LatentSource {
     /// The clothing encoder's μ of the frame (reconstruction).
     Encoder,
     /// The temporal CNN from the window of recent poses (animation by pose only).
     Tcn,
 }
 
-impl std::str::FromStr for Driver {
+impl std::str::FromStr for LatentSource {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
-            "encoder" => Ok(Driver::Encoder),
-            "tcn" => Ok(Driver::Tcn),
+            "encoder" => Ok(LatentSource::Encoder),
+            "tcn" => Ok(LatentSource::Tcn),
             _ => Err(format!("unknown driver '{s}': use encoder or tcn")),
         }
     }
@@ -73,7 +73,7 @@ pub struct RenderOptions {
     pub frames: Option<FrameRange>,
     /// Capture camera names (default: all).
     pub cameras: Option<Vec<String>>,
-    pub driver: Driver,
+    pub driver: LatentSource,
     /// Temporal CNN window (default: the run config's `train.tcn.window`).
     pub window: Option<usize>,
     pub renderer: RendererConfig,
@@ -131,7 +131,7 @@ pub struct ViewScores {
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RenderReport {
-    pub driver: Driver,
+    pub driver: LatentSource,
     pub cameras: Vec<String>,
     /// The cameras whose unwrapped textures the networks were trained on (the others are novel
     /// views).
@@ -318,8 +318,8 @@ pub fn render_run(
     let ds = Arc::new(ds);
     let reg = &ds.registration;
     let m = &ds.manifest;
-    let set = TwoLayerDataset::new(ds.clone(), Split::All);
-    let batcher = TwoLayerBatcher { shapes: ctx.shapes.clone() };
+    let set = AvatarDataset::new(ds.clone(), Split::All);
+    let batcher = AvatarBatcher { shapes: ctx.shapes.clone() };
     let item_of = |f: usize| -> Result<_, TrainError> {
         let i = set.items().iter().position(|&(ff, c)| ff == f && c == 0).expect("every dataset frame has camera 0");
         set.get(i).map_err(TrainError::sample)
@@ -466,18 +466,18 @@ pub fn merge(parts: &[PathBuf], out: impl Into<OutputPath>) -> Result<RenderRepo
     Ok(report)
 }
 
-/// The temporal CNN that drives the clothing by pose (`Driver::Tcn`), or none (`Driver::Encoder`).
+/// The temporal CNN that drives the clothing by pose (`LatentSource::Tcn`), or none (`LatentSource::Encoder`).
 fn pose_driver(
     run: &Path,
     cfg: &crate::run::config::TrainingConfig,
     model: &models::avatar::TwoLayerAvatar,
-    driver: Driver,
+    driver: LatentSource,
     window: usize,
     device: &Device,
 ) -> Result<Option<models::tcn::TemporalCnn>, TrainError> {
     Ok(match driver {
-        Driver::Encoder => None,
-        Driver::Tcn => {
+        LatentSource::Encoder => None,
+        LatentSource::Tcn => {
             if model.body_encoder.is_some() {
                 return Err(TrainError::invalid(
                     &run.join("config.json"),
@@ -533,7 +533,7 @@ fn score_views(
 fn report_md(r: &RenderReport) -> String {
     let mut md = format!(
         "# Renders of the avatar (clothing from the {})\n\nPSNR (dB) and SSIM inside the subject mask; baseline: the registered geometry with the frame's mean-view texture. Depth falloff c = {} mm.\n\n| frames | views | avatar PSNR | avatar SSIM | avatar mask IoU | baseline PSNR | baseline SSIM | baseline mask IoU |{}\n|---|---|---|---|---|---|---|---|{}\n",
-        if r.driver == Driver::Encoder { "encoder" } else { "temporal CNN" },
+        if r.driver == LatentSource::Encoder { "encoder" } else { "temporal CNN" },
         r.depth_falloff_mm,
         r.ceiling_size.map_or(String::new(), |_| " ceiling PSNR | ceiling SSIM | ceiling mask IoU |".into()),
         if r.ceiling_size.is_some() { "---|---|---|" } else { "" }
