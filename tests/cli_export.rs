@@ -77,6 +77,7 @@ fn dist(p: &[u8], c: [f32; 3]) -> f32 {
 }
 
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn the_export_validates_matches_the_animation_and_plays_in_the_viewer() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

@@ -6,6 +6,7 @@ mod common;
 use common::bin;
 
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn saved_inputs_replay_cleanly_and_every_reader_survives_a_short_run() {
     let found = tempfile::tempdir().unwrap();
     let f = found.path().to_str().unwrap();

@@ -89,6 +89,7 @@ fn kill_twice_and_rerun(what: &str, command: &dyn Fn(&Path) -> Command, referenc
 }
 
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn killed_synth_dataset_and_render_runs_rerun_to_the_uninterrupted_output() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
@@ -121,6 +122,7 @@ fn killed_synth_dataset_and_render_runs_rerun_to_the_uninterrupted_output() {
 /// took its folder lock) and while it writes (the first file in `OUT.partial`), then run again
 /// (taking over the dead process's lock), it writes what an uninterrupted run writes.
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn a_killed_register_reruns_to_the_uninterrupted_output() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

@@ -25,6 +25,7 @@ fn strs(a: &[&str]) -> Vec<String> {
 }
 
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn a_users_folder_survives_every_command_and_inputs_and_the_current_folder_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

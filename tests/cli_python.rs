@@ -22,6 +22,7 @@ fn python() -> Option<String> {
 }
 
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn a_trained_run_decodes_in_python_as_in_rust() {
     let Some(python) = python() else { return };
     let dir = tempfile::tempdir().unwrap();

@@ -82,6 +82,7 @@ fn assert_same(merged: &Path, whole: &Path) {
 }
 
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn the_pipeline_runs_as_slurm_array_jobs_and_merges_into_the_unsplit_outputs() {
     let Some(conf) = cluster() else { return };
     let dir = tempfile::tempdir().unwrap();

@@ -209,6 +209,7 @@ fn segmentation_labels_agree_with_ground_truth_visibility() {
 }
 
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn garment_keeps_clearance_and_its_lag_follows_acceleration() {
     // Dynamics alone over 4 s of the default clip (no rendering).
     let mut cfg = SynthConfig::default();
@@ -537,6 +538,7 @@ fn a_truncated_dataset_frame_is_refused_when_the_dataset_opens() {
 /// capture images: capture frames 3 and 4 of the ground truth, registered alone, unwrap exactly
 /// the textures and visibilities that the whole sequence's dataset has at frames 3 and 4.
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn a_registered_frame_subset_reads_its_capture_frames() {
     let s = shared();
     let dir = tempfile::tempdir().unwrap();
@@ -612,6 +614,7 @@ fn jpeg_copy(from: &Path, to: &Path, ext: &str, cameras: &[&str]) {
 }
 
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn a_capture_with_jpeg_images_opens_and_reads_close_to_the_png_one() {
     let s = shared();
     let dir = tempfile::tempdir().unwrap();

@@ -75,6 +75,7 @@ fn shared() -> &'static Shared {
 /// meets the project's targets (the seed states no accuracy targets) — clothing ≤ 3 mm from the true garment, the inner layer ≤ 5 mm
 /// from the true body under the clothing, no clothing vertex within ε — with a margin.
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn a_slim_taller_subject_meets_the_project_targets_with_a_margin() {
     let mut c = preview_synth("1..13");
     c.subject.shape = [
@@ -115,6 +116,7 @@ fn rim_distance(reg: &Registration, gt: &RegisteredSequence) -> f32 {
 /// boundary comes off the body under the rim onto the garment (on a 40-frame capture 26 mm from
 /// the garment without the trim, BENCHMARKS.md). Registered with and without the trim.
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn a_loose_garments_rim_is_registered_on_the_garment() {
     let mut c = preview_synth("1..5");
     c.cameras.per_ring = 4;
@@ -273,6 +275,7 @@ fn skeleton_is_personalised_from_the_keypoints() {
 }
 
 #[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn parts_share_templates_and_merge_into_one_sequence() {
     let s = shared();
     let dir = tempfile::tempdir().unwrap();
