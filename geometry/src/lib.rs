@@ -5,6 +5,7 @@
 pub mod body;
 pub mod bvh;
 pub mod camera;
+pub mod config;
 pub mod error;
 pub mod gltf;
 pub mod io;

@@ -11,6 +11,7 @@ use crate::shape_prior::ShapeFitConfig;
 use crate::skeleton_fit::SkeletonConfig;
 use crate::tracking::TrackingConfig;
 use data::error::{DataError, Result};
+use geometry::config::ConfigError;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -117,19 +118,22 @@ impl RegisterConfig {
     /// section denies unknown fields: a typo would otherwise silently fall back to the default).
     pub fn from_toml(text: &str, path: &Path) -> Result<RegisterConfig> {
         let cfg: RegisterConfig = toml::from_str(text).map_err(|e| DataError::invalid(path, e.to_string()))?;
-        cfg.validate().map_err(|m| DataError::invalid(path, m))?;
+        cfg.validate().map_err(|m| DataError::invalid(path, m.to_string()))?;
         Ok(cfg)
     }
 
-    pub fn validate(&self) -> std::result::Result<(), String> {
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         if !(0.0..=1.0).contains(&self.template_lag_quantile) {
-            return Err(format!("template_lag_quantile must be in [0, 1], got {}", self.template_lag_quantile));
+            return Err(ConfigError::invalid(
+                "template_lag_quantile",
+                format!("must be in [0, 1], got {}", self.template_lag_quantile),
+            ));
         }
         if self.inner_template_frames == 0 {
-            return Err("inner_template_frames must be ≥ 1".into());
+            return Err(ConfigError::invalid("inner_template_frames", "must be ≥ 1"));
         }
         if self.segmentation.min_views == 0 {
-            return Err("segmentation.min_views must be ≥ 1".into());
+            return Err(ConfigError::invalid("segmentation.min_views", "must be ≥ 1"));
         }
         let positive = [
             ("inner.epsilon_mm", self.inner.epsilon_mm),
@@ -140,7 +144,7 @@ impl RegisterConfig {
         ];
         for (k, v) in positive {
             if !(v > 0.0 && v.is_finite()) {
-                return Err(format!("{k} must be > 0, got {v}"));
+                return Err(ConfigError::invalid(k, format!("must be > 0, got {v}")));
             }
         }
         let weights = [
@@ -161,7 +165,7 @@ impl RegisterConfig {
         ];
         for (k, v) in weights {
             if !(v >= 0.0 && v.is_finite()) {
-                return Err(format!("{k} must be ≥ 0, got {v}"));
+                return Err(ConfigError::invalid(k, format!("must be ≥ 0, got {v}")));
             }
         }
         Ok(())
@@ -196,10 +200,10 @@ mod tests {
             assert!(err.contains("unknown field") && err.contains("register.toml"), "{text}: {err}");
         }
         let err = RegisterConfig::from_toml("inner_template_frames = 0\n", p).unwrap_err().to_string();
-        assert!(err.contains("inner_template_frames must be ≥ 1") && err.contains("register.toml"), "{err}");
+        assert!(err.contains("config key `inner_template_frames`: must be ≥ 1") && err.contains("register.toml"), "{err}");
         let err = RegisterConfig::from_toml("[inner]\nepsilon_mm = -1.0\n", p).unwrap_err().to_string();
-        assert!(err.contains("inner.epsilon_mm must be > 0"), "{err}");
+        assert!(err.contains("config key `inner.epsilon_mm`: must be > 0"), "{err}");
         let err = RegisterConfig::from_toml("template_lag_quantile = 1.5\n", p).unwrap_err().to_string();
-        assert!(err.contains("template_lag_quantile must be in [0, 1]") && err.contains("register.toml"), "{err}");
+        assert!(err.contains("config key `template_lag_quantile`: must be in [0, 1]") && err.contains("register.toml"), "{err}");
     }
 }

@@ -34,6 +34,7 @@ mod texture;
 pub use flow::SlideLayout;
 pub use texture::{Texture, mean_of};
 
+use geometry::config::ConfigError;
 use texture::with_fallback;
 
 use crate::capture::Capture;
@@ -100,26 +101,35 @@ impl SlideConfig {
     pub fn from_file(path: &std::path::Path) -> Result<SlideConfig> {
         let text = geometry::io::read_text(path)?;
         let cfg: SlideConfig = toml::from_str(&text).map_err(|e| DataError::invalid(path, e.message().to_string()))?;
-        cfg.validate().map_err(|e| DataError::invalid(path, e))?;
+        cfg.validate().map_err(|e| DataError::invalid(path, e.to_string()))?;
         Ok(cfg)
     }
 
-    pub fn validate(&self) -> std::result::Result<(), String> {
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
         if self.texture_size < 8 || self.texture_size > 4096 {
-            return Err(format!("texture_size = {}: expected 8..=4096", self.texture_size));
+            return Err(ConfigError::invalid("texture_size", format!("{}: expected 8..=4096", self.texture_size)));
         }
         if self.levels.iter().any(|s| !(s.is_finite() && *s >= 0.0 && *s <= 64.0)) {
-            return Err(format!("levels = {:?}: each σ must be in 0..=64 texels", self.levels));
+            return Err(ConfigError::invalid(
+                "levels",
+                format!("= {:?}: each σ must be in 0..=64 texels", self.levels),
+            ));
         }
         let finite = [self.smoothness, self.damping, self.robust_scale].iter().all(|w| w.is_finite() && *w >= 0.0);
         if !finite || self.damping <= 0.0 {
-            return Err("smoothness and robust_scale must be ≥ 0 and damping > 0 (finite)".into());
+            return Err(ConfigError::invalid(
+                "damping",
+                "smoothness and robust_scale must be ≥ 0 and damping > 0 (finite)",
+            ));
         }
         if !(self.max_step_texels.is_finite() && self.max_step_texels > 0.0) {
-            return Err(format!("max_step_texels = {}: expected > 0", self.max_step_texels));
+            return Err(ConfigError::invalid("max_step_texels", format!("{}: expected > 0", self.max_step_texels)));
         }
         if !(self.highpass_sigma.is_finite() && (0.0..=256.0).contains(&self.highpass_sigma)) {
-            return Err(format!("highpass_sigma = {}: expected 0..=256 texels", self.highpass_sigma));
+            return Err(ConfigError::invalid(
+                "highpass_sigma",
+                format!("{}: expected 0..=256 texels", self.highpass_sigma),
+            ));
         }
         Ok(())
     }
@@ -340,8 +350,8 @@ mod tests {
     #[test]
     fn a_bad_setting_is_named() {
         let bad = SlideConfig { damping: 0.0, ..SlideConfig::default() };
-        assert!(bad.validate().unwrap_err().contains("damping"));
+        assert!(bad.validate().unwrap_err().to_string().contains("damping"));
         let bad = SlideConfig { levels: vec![f32::NAN], ..SlideConfig::default() };
-        assert!(bad.validate().unwrap_err().contains("levels"));
+        assert!(bad.validate().unwrap_err().to_string().contains("levels"));
     }
 }

@@ -2,6 +2,7 @@
 //! is absent. Lengths in millimetres, times in seconds.
 
 use crate::error::{DataError, Result};
+use geometry::config::ConfigError;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -278,7 +279,7 @@ impl Default for DetectorConfig {
 impl SynthConfig {
     pub fn from_toml(text: &str, path: &Path) -> Result<SynthConfig> {
         let c: SynthConfig = toml::from_str(text).map_err(|e| DataError::invalid(path, format!("{e}")))?;
-        c.validate().map_err(|m| DataError::invalid(path, m))?;
+        c.validate().map_err(|m| DataError::invalid(path, m.to_string()))?;
         Ok(c)
     }
 
@@ -288,68 +289,99 @@ impl SynthConfig {
     }
 
     /// Every value checked, with the key named.
-    pub fn validate(&self) -> std::result::Result<(), String> {
-        let pos =
-            |k: &str, v: f32| if v > 0.0 && v.is_finite() { Ok(()) } else { Err(format!("{k} must be > 0, got {v}")) };
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
+        let pos = |k: &str, v: f32| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(ConfigError::invalid(k, format!("must be > 0, got {v}")))
+            }
+        };
         let nonneg = |k: &str, v: f32| {
-            if v >= 0.0 && v.is_finite() { Ok(()) } else { Err(format!("{k} must be ≥ 0, got {v}")) }
+            if v >= 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(ConfigError::invalid(k, format!("must be ≥ 0, got {v}")))
+            }
         };
         let prob = |k: &str, v: f32| {
-            if (0.0..=1.0).contains(&v) { Ok(()) } else { Err(format!("{k} must be in [0, 1], got {v}")) }
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(ConfigError::invalid(k, format!("must be in [0, 1], got {v}")))
+            }
         };
         pos("motion.fps", self.motion.fps)?;
-        self.motion.frames.parse::<crate::frames::FrameRange>().map_err(|m| format!("motion.frames: {m}"))?;
+        self.motion
+            .frames
+            .parse::<crate::frames::FrameRange>()
+            .map_err(|m| ConfigError::invalid("motion.frames", m))?;
         pos("garment.looseness_mm", self.garment.looseness_mm)?;
         pos("garment.max_tights_distance_mm", self.garment.max_tights_distance_mm)?;
         if !(0.1..=1.0).contains(&self.garment.sleeve_end) {
-            return Err(format!("garment.sleeve_end must be in [0.1, 1], got {}", self.garment.sleeve_end));
+            return Err(ConfigError::invalid(
+                "garment.sleeve_end",
+                format!("must be in [0.1, 1], got {}", self.garment.sleeve_end),
+            ));
         }
         pos("dynamics.stiffness", self.dynamics.stiffness)?;
         nonneg("dynamics.damping", self.dynamics.damping)?;
         nonneg("dynamics.min_clearance_mm", self.dynamics.min_clearance_mm)?;
         if self.dynamics.substeps == 0 {
-            return Err("dynamics.substeps must be ≥ 1".into());
+            return Err(ConfigError::invalid("dynamics.substeps", "must be ≥ 1"));
         }
         // Semi-implicit Euler is stable for ω·dt < 2.
         let dt = 1.0 / (self.motion.fps * self.dynamics.substeps as f32);
         if self.dynamics.stiffness.sqrt() * dt >= 1.0 {
-            return Err(format!(
-                "dynamics.substeps too few for stiffness {} at {} fps",
-                self.dynamics.stiffness, self.motion.fps
+            return Err(ConfigError::invalid(
+                "dynamics.substeps",
+                format!("too few for stiffness {} at {} fps", self.dynamics.stiffness, self.motion.fps),
             ));
         }
         if self.cameras.rings.is_empty() || self.cameras.per_ring == 0 {
-            return Err("cameras.rings and cameras.per_ring must give at least one camera".into());
+            return Err(ConfigError::invalid(
+                "cameras.per_ring",
+                "cameras.rings and cameras.per_ring must give at least one camera",
+            ));
         }
         for r in &self.cameras.rings {
             pos("cameras.rings radius", r[1])?;
         }
         if self.cameras.width < 8 || self.cameras.height < 8 {
-            return Err(format!(
-                "cameras.width/height must be ≥ 8, got {}×{}",
-                self.cameras.width, self.cameras.height
+            return Err(ConfigError::invalid(
+                "cameras.width",
+                format!("cameras.width/height must be ≥ 8, got {}×{}", self.cameras.width, self.cameras.height),
             ));
         }
         if !(1.0..170.0).contains(&self.cameras.vertical_fov_deg) {
-            return Err(format!("cameras.vertical_fov_deg must be in [1, 170), got {}", self.cameras.vertical_fov_deg));
+            return Err(ConfigError::invalid(
+                "cameras.vertical_fov_deg",
+                format!("must be in [1, 170), got {}", self.cameras.vertical_fov_deg),
+            ));
         }
         if self.render.texture_size < 16 {
-            return Err(format!("render.texture_size must be ≥ 16, got {}", self.render.texture_size));
+            return Err(ConfigError::invalid(
+                "render.texture_size",
+                format!("must be ≥ 16, got {}", self.render.texture_size),
+            ));
         }
         if self.render.ao_rays == 0 {
-            return Err("render.ao_rays must be ≥ 1".into());
+            return Err(ConfigError::invalid("render.ao_rays", "must be ≥ 1"));
         }
         pos("render.ao_distance_mm", self.render.ao_distance_mm)?;
         prob("render.ambient", self.render.ambient)?;
         prob("render.specular", self.render.specular)?;
         pos("render.shininess", self.render.shininess)?;
         if !(1..=8).contains(&self.render.supersample) {
-            return Err(format!("render.supersample must be in 1..=8, got {}", self.render.supersample));
+            return Err(ConfigError::invalid(
+                "render.supersample",
+                format!("must be in 1..=8, got {}", self.render.supersample),
+            ));
         }
         nonneg("scan.noise_mm", self.scan.noise_mm)?;
         pos("scan.voxel_mm", self.scan.voxel_mm)?;
         if self.scan.pixel_stride == 0 {
-            return Err("scan.pixel_stride must be ≥ 1".into());
+            return Err(ConfigError::invalid("scan.pixel_stride", "must be ≥ 1"));
         }
         prob("scan.min_view_cos", self.scan.min_view_cos)?;
         nonneg("detector.keypoint_3d_noise_mm", self.detector.keypoint_3d_noise_mm)?;
@@ -359,10 +391,13 @@ impl SynthConfig {
         prob("subject.expression_max_weight", self.subject.expression_max_weight)?;
         let [a, b] = self.subject.expression_period_s;
         if !(a > 0.0 && b >= a) {
-            return Err(format!("subject.expression_period_s must be [min, max] with 0 < min ≤ max, got [{a}, {b}]"));
+            return Err(ConfigError::invalid(
+                "subject.expression_period_s",
+                format!("must be [min, max] with 0 < min ≤ max, got [{a}, {b}]"),
+            ));
         }
         if self.subject.face_landmarks == 0 {
-            return Err("subject.face_landmarks must be ≥ 1".into());
+            return Err(ConfigError::invalid("subject.face_landmarks", "must be ≥ 1"));
         }
         Ok(())
     }
@@ -395,14 +430,17 @@ mod tests {
         assert_eq!((c.render.specular, c.render.shininess), (0.0, 5.5));
         assert_eq!(parse("[render]\nspecular = 1.0\n").unwrap().render.specular, 1.0);
         for (text, want) in [
-            ("[render]\nspecular = 1.5\n", "render.specular must be in [0, 1], got 1.5"),
-            ("[render]\nspecular = -0.1\n", "render.specular must be in [0, 1], got -0.1"),
-            ("[render]\nspecular = nan\n", "render.specular must be in [0, 1], got NaN"),
-            ("[render]\nshininess = 0.0\n", "render.shininess must be > 0, got 0"),
-            ("[render]\nshininess = -3.0\n", "render.shininess must be > 0, got -3"),
-            ("[render]\nshininess = inf\n", "render.shininess must be > 0, got inf"),
+            ("[render]\nspecular = 1.5\n", "config key `render.specular`: must be in [0, 1], got 1.5"),
+            ("[render]\nspecular = -0.1\n", "config key `render.specular`: must be in [0, 1], got -0.1"),
+            ("[render]\nspecular = nan\n", "config key `render.specular`: must be in [0, 1], got NaN"),
+            ("[render]\nshininess = 0.0\n", "config key `render.shininess`: must be > 0, got 0"),
+            ("[render]\nshininess = -3.0\n", "config key `render.shininess`: must be > 0, got -3"),
+            ("[render]\nshininess = inf\n", "config key `render.shininess`: must be > 0, got inf"),
             ("[render]\nspecularity = 0.5\n", "unknown field `specularity`"),
-            ("[motion]\nframes = \"5..2\"\n", "motion.frames: frames must look like A..B or A..B:STEP, got '5..2'"),
+            (
+                "[motion]\nframes = \"5..2\"\n",
+                "config key `motion.frames`: frames must look like A..B or A..B:STEP, got '5..2'",
+            ),
         ] {
             let e = parse(text).unwrap_err();
             assert!(e.contains("synth.toml") && e.contains(want), "{text:?}: {e}");

@@ -399,7 +399,7 @@ pub fn inverse_render(
     if let Some(b) = opts.batch_size {
         cfg.inverse_rendering.batch_size = b;
     }
-    cfg.validate().map_err(|e| TrainError::invalid(&run.join("config.json"), e))?;
+    cfg.validate().map_err(|e| TrainError::invalid(&run.join("config.json"), e.to_string()))?;
     let problem = InverseProblem::new(&cfg, Arc::new(ds), ctx, capture, None, &device)?;
     let ir = cfg.inverse_rendering.clone();
     let (_, summary) = fit(

@@ -3,6 +3,7 @@
 //! `RUN/config.json`.
 
 use burn::config::Config;
+use geometry::config::ConfigError;
 use models::config::ModelConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -281,7 +282,7 @@ impl TrainingConfig {
             .try_into()
             .map_err(|e: toml::de::Error| invalid(path, format!("[inverse_rendering]: {}", e.message())))?;
         let c = TrainingConfig { model, train, inverse_rendering };
-        c.validate().map_err(|m| invalid(path, m))?;
+        c.validate().map_err(|m| invalid(path, m.to_string()))?;
         Ok(c)
     }
 
@@ -289,22 +290,28 @@ impl TrainingConfig {
         Self::from_toml_str(&read_config_file(path)?, path)
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let t = &self.train;
-        let opt = |k: &str, o: &OptimizerConfig| -> Result<(), String> {
+        let opt = |k: &str, o: &OptimizerConfig| -> Result<(), ConfigError> {
             if !(o.learning_rate > 0.0 && o.learning_rate.is_finite()) {
-                return Err(format!("{k}.learning_rate must be > 0, got {}", o.learning_rate));
+                return Err(ConfigError::invalid(
+                    format!("{k}.learning_rate"),
+                    format!("must be > 0, got {}", o.learning_rate),
+                ));
             }
             for (name, b) in [("beta_1", o.beta_1), ("beta_2", o.beta_2)] {
                 if !(0.0..1.0).contains(&b) {
-                    return Err(format!("{k}.{name} must be in [0, 1), got {b}"));
+                    return Err(ConfigError::invalid(format!("{k}.{name}"), format!("must be in [0, 1), got {b}")));
                 }
             }
             if !(o.epsilon > 0.0) {
-                return Err(format!("{k}.epsilon must be > 0, got {}", o.epsilon));
+                return Err(ConfigError::invalid(format!("{k}.epsilon"), format!("must be > 0, got {}", o.epsilon)));
             }
             if !(o.weight_decay >= 0.0) {
-                return Err(format!("{k}.weight_decay must be ≥ 0, got {}", o.weight_decay));
+                return Err(ConfigError::invalid(
+                    format!("{k}.weight_decay"),
+                    format!("must be ≥ 0, got {}", o.weight_decay),
+                ));
             }
             Ok(())
         };
@@ -313,7 +320,10 @@ impl TrainingConfig {
         let ir = &self.inverse_rendering;
         opt("inverse_rendering.optimizer", &ir.optimizer)?;
         if !(ir.align.learning_rate > 0.0 && ir.align.learning_rate.is_finite()) {
-            return Err(format!("inverse_rendering.align.learning_rate must be > 0, got {}", ir.align.learning_rate));
+            return Err(ConfigError::invalid(
+                "inverse_rendering.align.learning_rate",
+                format!("must be > 0, got {}", ir.align.learning_rate),
+            ));
         }
         for (k, v) in [
             ("lambda_image", ir.lambda_image),
@@ -323,11 +333,14 @@ impl TrainingConfig {
             ("lambda_kl", ir.lambda_kl),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
-                return Err(format!("inverse_rendering.{k} must be ≥ 0, got {v}"));
+                return Err(ConfigError::invalid(format!("inverse_rendering.{k}"), format!("must be ≥ 0, got {v}")));
             }
         }
         if !(ir.depth_falloff_mm > 0.0) {
-            return Err(format!("inverse_rendering.depth_falloff_mm must be > 0, got {}", ir.depth_falloff_mm));
+            return Err(ConfigError::invalid(
+                "inverse_rendering.depth_falloff_mm",
+                format!("must be > 0, got {}", ir.depth_falloff_mm),
+            ));
         }
         for (k, v) in [
             ("train.iterations", t.iterations),
@@ -349,17 +362,16 @@ impl TrainingConfig {
             ("inverse_rendering.align.photo_texture_size", ir.align.photo_texture_size),
         ] {
             if v == 0 {
-                return Err(format!("{k} must be ≥ 1"));
+                return Err(ConfigError::invalid(k, "must be ≥ 1"));
             }
         }
         if !(t.explode_factor > 1.0) {
-            return Err(format!("train.explode_factor must be > 1, got {}", t.explode_factor));
+            return Err(ConfigError::invalid("train.explode_factor", format!("must be > 1, got {}", t.explode_factor)));
         }
         if t.tcn.window > self.model.max_window() {
-            return Err(format!(
-                "train.tcn.window {} exceeds the temporal CNN's maximum window {}",
-                t.tcn.window,
-                self.model.max_window()
+            return Err(ConfigError::invalid(
+                "train.tcn.window",
+                format!("{} exceeds the temporal CNN's maximum window {}", t.tcn.window, self.model.max_window()),
             ));
         }
         Ok(())

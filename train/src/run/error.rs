@@ -23,9 +23,9 @@ pub enum TrainError {
     /// A command-line option or config value out of its range.
     #[error("{name} {message}")]
     Value { name: String, message: String },
-    /// A config that does not validate (the message names the key).
-    #[error("invalid config: {0}")]
-    Config(String),
+    /// A config that does not validate (it names the key).
+    #[error("{0}")]
+    Config(#[from] geometry::config::ConfigError),
     /// A training loop whose loss went bad (NaN, or exploding) beyond what roll-back repairs.
     #[error("{0}")]
     Diverged(String),
