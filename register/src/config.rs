@@ -200,10 +200,16 @@ mod tests {
             assert!(err.contains("unknown field") && err.contains("register.toml"), "{text}: {err}");
         }
         let err = RegisterConfig::from_toml("inner_template_frames = 0\n", p).unwrap_err().to_string();
-        assert!(err.contains("config key `inner_template_frames`: must be ≥ 1") && err.contains("register.toml"), "{err}");
+        assert!(
+            err.contains("config key `inner_template_frames`: must be ≥ 1") && err.contains("register.toml"),
+            "{err}"
+        );
         let err = RegisterConfig::from_toml("[inner]\nepsilon_mm = -1.0\n", p).unwrap_err().to_string();
         assert!(err.contains("config key `inner.epsilon_mm`: must be > 0"), "{err}");
         let err = RegisterConfig::from_toml("template_lag_quantile = 1.5\n", p).unwrap_err().to_string();
-        assert!(err.contains("config key `template_lag_quantile`: must be in [0, 1]") && err.contains("register.toml"), "{err}");
+        assert!(
+            err.contains("config key `template_lag_quantile`: must be in [0, 1]") && err.contains("register.toml"),
+            "{err}"
+        );
     }
 }
