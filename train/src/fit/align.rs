@@ -270,7 +270,7 @@ pub fn align(
             TextureMode::Photo { texture: move_to(texture), mask: move_to(mask) }
         }
     };
-    let work = crate::run::folder::sibling(&out.path, "work");
+    let work = data::staging::sibling(&out.path, "work");
     let staged = Staged::begin(&out, "align", &[run, capture])?;
     let staging = staged.dir().to_path_buf();
     let reg = &ds.registration;
@@ -436,6 +436,6 @@ mod tests {
             assert!(bad.parse::<Shard>().is_err(), "{bad}");
         }
         assert_eq!("2/3".parse::<Shard>().unwrap(), Shard { index: 2, count: 3 });
-        assert_eq!(crate::run::folder::sibling(Path::new("/x/out.v2"), "work"), Path::new("/x/out.v2.work"));
+        assert_eq!(data::staging::sibling(Path::new("/x/out.v2"), "work"), Path::new("/x/out.v2.work"));
     }
 }

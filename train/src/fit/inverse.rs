@@ -15,8 +15,7 @@
 //! `RUN/inverse/` is a run folder in its own right (config.json, dataset.txt, metrics.csv,
 //! plots, checkpoints), so `twolayer render --run RUN/inverse` scores the fine-tuned avatar.
 
-use crate::fit::optimise::{LoopSettings, StepLoss, optimise};
-use crate::fit::optimise::{Progress, TrainSummary};
+use crate::fit::optimise::{LoopSettings, Progress, StepLoss, TrainSummary, optimise};
 use crate::fit::trainer::batch_indices;
 use crate::run::backend::Backend;
 use crate::run::batcher::{AvatarBatcher, AvatarDataset, Split};
@@ -24,8 +23,7 @@ use crate::run::config::{InverseRenderingConfig, OptimizerConfig, TrainingConfig
 use crate::run::context::AvatarContext;
 use crate::run::error::TrainError;
 use crate::run::folder::{config_json, inverse_config_hash, load_trained};
-use crate::run::views::AvatarViews;
-use crate::run::views::check_capture;
+use crate::run::views::{AvatarViews, check_capture};
 use burn::data::dataloader::batcher::Batcher;
 use burn::data::dataset::Dataset;
 use burn::tensor::{Device, Tensor, TensorData};

@@ -4,8 +4,7 @@
 //! optimizer, [`TrainState`]), bit-exact resume, and roll-back of a non-finite or exploding loss
 //! to the last checkpoint (skipping that batch).
 
-use crate::run::checkpoint;
-use crate::run::checkpoint::TrainState;
+use crate::run::checkpoint::{self, TrainState};
 use crate::run::config::OptimizerConfig;
 use crate::run::error::TrainError;
 use crate::run::folder::load_module;

@@ -12,8 +12,6 @@ use data::dataset::UvDataset;
 use models::avatar::TwoLayerAvatar;
 use std::path::Path;
 
-pub(crate) use data::staging::sibling;
-
 /// Writes JSON atomically, mapping errors into the trainer's.
 pub(crate) fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), TrainError> {
     let text = serde_json::to_string_pretty(value).map_err(|e| TrainError::invalid(path, e.to_string()))?;

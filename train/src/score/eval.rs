@@ -8,8 +8,7 @@
 //! `RUN/eval/render_<driver>/`.
 
 use crate::fit::tcn::{dataset_poses, load_tcn, tcn_dir, vertex_errors};
-use crate::run::batcher::pose_window;
-use crate::run::batcher::{AvatarBatcher, AvatarDataset, Split};
+use crate::run::batcher::{AvatarBatcher, AvatarDataset, Split, pose_window};
 use crate::run::context::AvatarContext;
 use crate::run::error::TrainError;
 use crate::run::folder::load_trained;
