@@ -42,6 +42,10 @@ pub struct DatasetArgs {
     /// Fraction of frames (the last ones) held out for validation.
     #[arg(long, default_value_t = 0.2)]
     pub validation_fraction: f32,
+    /// Registered frames held out for validation instead, `A..B[:STEP]` (e.g. a motion segment
+    /// in the middle of a long capture; the frames on both sides train).
+    #[arg(long, conflicts_with = "validation_fraction")]
+    pub validation_frames: Option<data::frames::FrameRange>,
     /// Replace --out even when it holds files that are not an earlier output of this command
     /// (never the current folder, the home folder or an input).
     #[arg(long)]
@@ -71,6 +75,7 @@ pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
         ao_size: a.ao_size,
         cameras: Some(cameras),
         validation_fraction: a.validation_fraction,
+        validation_frames: a.validation_frames,
         layers: if a.single_layer { DatasetLayers::Single } else { DatasetLayers::Two },
         ..DatasetOptions::default()
     };

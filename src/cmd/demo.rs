@@ -74,6 +74,7 @@ fn dataset_args(
         camera_stride: 3,
         single_layer: false,
         validation_fraction: 0.2,
+        validation_frames: None,
         force,
     }
 }

@@ -5,6 +5,7 @@
 use super::manifest::{FORMAT, GeometryFloor, LAYERS, LayerInfo, Manifest, SINGLE_LAYER, tensor_docs};
 use crate::capture::{Capture, frame_name};
 use crate::error::{DataError, Result};
+use crate::frames::FrameRange;
 use crate::hash::sha256_file;
 use crate::image::Image8;
 use crate::registered::{RegisteredSequence, Template};
@@ -36,6 +37,9 @@ pub struct DatasetOptions {
     pub visibility_tolerance_mm: f32,
     /// The last fraction of the frames is held out for validation.
     pub validation_fraction: f32,
+    /// The registered frames held out for validation instead of the last fraction (e.g. a
+    /// motion segment in the middle of a long capture; the frames on both sides train).
+    pub validation_frames: Option<FrameRange>,
     pub layers: DatasetLayers,
 }
 
@@ -60,6 +64,7 @@ impl Default for DatasetOptions {
             ao_distance_mm: 300.0,
             visibility_tolerance_mm: 8.0,
             validation_fraction: 0.2,
+            validation_frames: None,
             layers: DatasetLayers::Two,
         }
     }
@@ -167,6 +172,7 @@ fn build_into(
     let n = seq.num_frames();
     check_inputs(capture, seq, opts, out)?;
     let cams = camera_indices(capture, opts)?;
+    let (train_frames, validation_frames) = split_frames(n, opts).map_err(|e| DataError::invalid(out, e))?;
     let layer = |name, template, weights, read| LayerData::new(name, template, weights, read, opts);
     let layers = match opts.layers {
         DatasetLayers::Two => vec![
@@ -182,7 +188,6 @@ fn build_into(
     let frames_dir = out.join("frames");
     std::fs::create_dir_all(&frames_dir).map_err(|e| DataError::io(&frames_dir, e))?;
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let n_val = ((n as f32 * opts.validation_fraction).round() as usize).min(n.saturating_sub(1));
     let ctx = FrameContext { capture, seq, opts, cams: &cams, layers: &layers, unposed: &unposed };
     let sums: Vec<Result<Sums>> = (0..n)
         .into_par_iter()
@@ -191,7 +196,7 @@ fn build_into(
             write_tensors(&frames_dir.join(format!("{}.safetensors", frame_name(f))), &t)?;
             progress(done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1, n);
             // Normalisation statistics come from the training frames only.
-            Ok(if f < n - n_val { sums } else { Sums::new(layers.len()) })
+            Ok(if validation_frames.binary_search(&f).is_err() { sums } else { Sums::new(layers.len()) })
         })
         .collect();
     let mut total = Sums::new(layers.len());
@@ -226,8 +231,8 @@ fn build_into(
         capture: capture.root.display().to_string(),
         registered: registered_label.to_string(),
         frames: (0..n).collect(),
-        train_frames: (0..n - n_val).collect(),
-        validation_frames: (n - n_val..n).collect(),
+        train_frames,
+        validation_frames,
         cameras: cams.iter().map(|&c| capture.meta.cameras[c].clone()).collect(),
         geometry_size: opts.geometry_size,
         texture_size: opts.texture_size,
@@ -265,6 +270,23 @@ fn check_inputs(capture: &Capture, seq: &RegisteredSequence, opts: &DatasetOptio
         }
     }
     Ok(())
+}
+
+/// The training and the held-out registered frames (each ascending): `opts.validation_frames`,
+/// or the last `opts.validation_fraction` of the `n` frames. At least one frame trains.
+fn split_frames(n: usize, opts: &DatasetOptions) -> std::result::Result<(Vec<usize>, Vec<usize>), String> {
+    let held: Vec<usize> = match &opts.validation_frames {
+        Some(r) => r.frames(n).map_err(|e| format!("validation frames {r}: {e}"))?,
+        None => {
+            let n_val = ((n as f32 * opts.validation_fraction).round() as usize).min(n.saturating_sub(1));
+            (n - n_val..n).collect()
+        }
+    };
+    let train: Vec<usize> = (0..n).filter(|f| held.binary_search(f).is_err()).collect();
+    if train.is_empty() {
+        return Err(format!("validation frames hold out all {n} registered frames: none is left to train on"));
+    }
+    Ok((train, held))
 }
 
 /// The capture cameras whose textures are stored (`opts.cameras` by name, or all).
@@ -541,6 +563,29 @@ mod tests {
     use super::*;
     use geometry::Vec2;
     use geometry::uv::UvLayout;
+
+    #[test]
+    fn held_out_frames_are_the_last_fraction_or_the_named_range() {
+        let opts = |fraction: f32, range: Option<&str>| DatasetOptions {
+            validation_fraction: fraction,
+            validation_frames: range.map(|r| r.parse().unwrap()),
+            ..DatasetOptions::default()
+        };
+        let (train, held) = split_frames(10, &opts(0.2, None)).unwrap();
+        assert_eq!((train, held), ((0..8).collect(), vec![8, 9]));
+        // A segment in the middle: the frames on both sides train.
+        let (train, held) = split_frames(10, &opts(0.2, Some("3..6"))).unwrap();
+        assert_eq!(held, vec![3, 4, 5]);
+        assert_eq!(train, vec![0, 1, 2, 6, 7, 8, 9]);
+        let (train, held) = split_frames(10, &opts(0.2, Some("0..10:3"))).unwrap();
+        assert_eq!((train, held), (vec![1, 2, 4, 5, 7, 8], vec![0, 3, 6, 9]));
+        // Even a fraction of 1 leaves one frame to train on.
+        assert_eq!(split_frames(4, &opts(1.0, None)).unwrap().0, vec![0]);
+        let e = split_frames(10, &opts(0.2, Some("8..12"))).unwrap_err();
+        assert!(e.contains("8..12") && e.contains("10 frames"), "{e}");
+        let e = split_frames(4, &opts(0.2, Some("0..4"))).unwrap_err();
+        assert!(e.contains("all 4") && e.contains("none is left"), "{e}");
+    }
 
     /// An `n × n` vertex grid over [0.05, 0.95]² in UV (one chart), two triangles per cell.
     fn grid(n: usize) -> (Vec<[u32; 3]>, UvLayout) {
