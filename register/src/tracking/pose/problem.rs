@@ -1,88 +1,16 @@
-//! The pose fit of stage 1 (see the parent module's notes): Levenberg–Marquardt over the joint
-//! angles and root translation, and the rigid initial pose.
+//! The pose fit's energy (see the tracking module's notes): ICP pairs to the scan, keypoints,
+//! the pose prior, twist and hinge terms and the garment parts' translations; its analytic
+//! Jacobians, the normal equations and the Levenberg–Marquardt loop.
 
-use super::dense::{NormalEquations, cholesky_solve};
-use super::{FrameObservation, TrackingConfig};
+use crate::tracking::dense::{NormalEquations, cholesky_solve};
+use crate::tracking::{FrameObservation, TrackingConfig};
 use geometry::lbs::skinning_transforms;
 use geometry::mesh::TriMesh;
 use geometry::rig::{Rig, SkinWeights};
 use geometry::skeleton::{JointTransforms, Pose, axis_angle_to_mat3, forward_kinematics, mat3_to_axis_angle};
 use geometry::spatial::PointKdTree;
-use glam::{DMat3, DQuat, DVec3, Mat3, Vec3};
+use glam::{DMat3, DVec3, Mat3, Vec3};
 use rayon::prelude::*;
-
-/// The rest pose rigidly aligned to the detected keypoints (Horn's closed-form absolute
-/// orientation on the rig's rest joints); only a translation with fewer than three keypoints,
-/// the rest pose with none.
-pub fn initial_pose(rig: &Rig, obs: &FrameObservation) -> Pose {
-    let kp = obs.keypoints(rig.len());
-    let mut pose = Pose::rest(rig.len());
-    if kp.is_empty() {
-        return pose;
-    }
-    let a_mean = kp.iter().map(|(j, _)| rig.rest[*j].as_dvec3()).sum::<DVec3>() / kp.len() as f64;
-    let b_mean = kp.iter().map(|(_, k)| *k).sum::<DVec3>() / kp.len() as f64;
-    let mut r = DMat3::IDENTITY;
-    if kp.len() >= 3 {
-        // S_ab = Σ a_a b_b over the centred pairs.
-        let mut s = [[0.0f64; 3]; 3];
-        for (j, k) in &kp {
-            let a = (rig.rest[*j].as_dvec3() - a_mean).to_array();
-            let b = (*k - b_mean).to_array();
-            for (x, row) in s.iter_mut().enumerate() {
-                for (y, v) in row.iter_mut().enumerate() {
-                    *v += a[x] * b[y];
-                }
-            }
-        }
-        let [[sxx, sxy, sxz], [syx, syy, syz], [szx, szy, szz]] = s;
-        let n = [
-            [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
-            [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
-            [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
-            [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
-        ];
-        // Largest eigenvector: repeated squaring of the shifted matrix (the shift makes the
-        // spectrum positive), whose columns all converge to it; take the longest column.
-        let shift: f64 = n.iter().flatten().map(|v| v.abs()).sum::<f64>() + 1e-9;
-        let mut m = n;
-        (0..4).for_each(|i| m[i][i] += shift);
-        for _ in 0..60 {
-            let mut sq = [[0.0f64; 4]; 4];
-            for i in 0..4 {
-                for j in 0..4 {
-                    sq[i][j] = (0..4).map(|k| m[i][k] * m[k][j]).sum();
-                }
-            }
-            let norm = sq.iter().flatten().map(|v| v * v).sum::<f64>().sqrt().max(1e-300);
-            m = sq.map(|row| row.map(|v| v / norm));
-        }
-        let col = (0..4)
-            .max_by(|&a, &b| {
-                (0..4)
-                    .map(|i| m[i][a] * m[i][a])
-                    .sum::<f64>()
-                    .total_cmp(&(0..4).map(|i| m[i][b] * m[i][b]).sum::<f64>())
-            })
-            .unwrap();
-        let q: [f64; 4] = std::array::from_fn(|i| m[i][col]);
-        r = DMat3::from_quat(DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize());
-    }
-    let root = rig.rest[0].as_dvec3();
-    let x0 = r * (root - a_mean) + b_mean;
-    pose.translation = (x0 - root).as_vec3();
-    pose.rotations[0] = mat3_to_axis_angle(r.as_mat3());
-    pose
-}
-
-/// Translations of the garment's parts over the body, fitted with the pose (the body-pose refit
-/// after the segmentation, `super::refit_body_pose`): vertex v moves with part `part[v]`'s
-/// (0: none; parts 1, 2, …).
-pub(super) struct GarmentTranslation<'a> {
-    pub part: &'a [u8],
-    /// Weight of each translation's prior toward zero, per mm².
-    pub prior: f32,
-}
 
 /// One ICP pair of the pose fit.
 #[derive(Clone, Copy, Debug)]
@@ -95,17 +23,17 @@ struct PosePair {
 }
 
 /// Skinning transforms and joint positions of one pose, in f64.
-struct PoseState {
-    pose: Pose,
+pub(super) struct PoseState {
+    pub(super) pose: Pose,
     /// The garment parts' translations over the body (mm; empty unless the fit has garment parts).
-    garment: Vec<DVec3>,
+    pub(super) garment: Vec<DVec3>,
     fk: JointTransforms,
     transforms: Vec<(DMat3, DVec3)>,
     joints: Vec<DVec3>,
 }
 
 impl PoseState {
-    fn new(rig: &Rig, pose: Pose) -> Self {
+    pub(super) fn new(rig: &Rig, pose: Pose) -> Self {
         let fk = forward_kinematics(rig, &pose);
         let transforms = skinning_transforms(rig, &fk)
             .iter()
@@ -144,17 +72,17 @@ fn single_child_bone(rig: &Rig, j: usize) -> Option<DVec3> {
     (rig.rest[c] - rig.rest[j]).as_dvec3().try_normalize()
 }
 
-struct PoseProblem<'a> {
+pub(super) struct PoseProblem<'a> {
     rig: &'a Rig,
     weights: &'a SkinWeights,
     rest: Vec<DVec3>,
     rest_normals: Vec<DVec3>,
     /// Per joint: itself, its parent, …, the root.
-    chains: Vec<Vec<usize>>,
+    pub(super) chains: Vec<Vec<usize>>,
     init: Vec<Mat3>,
-    keypoints: Vec<(usize, DVec3)>,
+    pub(super) keypoints: Vec<(usize, DVec3)>,
     pairs: Vec<PosePair>,
-    w_kp: f64,
+    pub(super) w_kp: f64,
     w_prior: f64,
     /// Per joint with exactly one child, its rest bone direction (unit).
     twist_axes: Vec<Option<DVec3>>,
@@ -163,19 +91,19 @@ struct PoseProblem<'a> {
     /// (unit, in the parent's rest frame).
     hinges: Vec<Option<(DVec3, DVec3)>>,
     w_hinge: f64,
-    max_step: f64,
+    pub(super) max_step: f64,
     /// Joints held fixed (their rotation updates zeroed).
-    frozen: Vec<bool>,
+    pub(super) frozen: Vec<bool>,
     /// Per vertex, the garment part whose translation moves it (0: none; part p's three
     /// parameters come after the joints', in part order); `None`: no garment translation.
-    garment: Option<&'a [u8]>,
+    pub(super) garment: Option<&'a [u8]>,
     /// Weight of the garment translation's prior toward zero, per mm².
-    w_garment: f64,
-    num_params: usize,
+    pub(super) w_garment: f64,
+    pub(super) num_params: usize,
 }
 
 impl<'a> PoseProblem<'a> {
-    fn new(
+    pub(super) fn new(
         rig: &'a Rig,
         weights: &'a SkinWeights,
         rest: &[Vec3],
@@ -275,7 +203,13 @@ impl<'a> PoseProblem<'a> {
 
     /// Point-to-plane ICP pairs at the current pose, both ways: used mesh vertex → nearest scan
     /// point, and (sub-sampled) scan point → nearest used mesh vertex.
-    fn correspond(&mut self, st: &PoseState, tree: &PointKdTree, obs: &FrameObservation, cfg: &TrackingConfig) {
+    pub(super) fn correspond(
+        &mut self,
+        st: &PoseState,
+        tree: &PointKdTree,
+        obs: &FrameObservation,
+        cfg: &TrackingConfig,
+    ) {
         let n = self.rest.len();
         let used: Vec<usize> = (0..n).step_by(cfg.pose_vertex_stride.max(1)).collect();
         let posed: Vec<(DVec3, DVec3)> = used.par_iter().map(|&v| self.vertex(st, v)).collect();
@@ -488,7 +422,7 @@ impl<'a> PoseProblem<'a> {
     }
 
     /// Up to `steps` accepted LM steps from `st` with the current pairs; `lambda` is carried over.
-    fn levenberg_marquardt(&self, mut st: PoseState, steps: usize, lambda: &mut f64) -> PoseState {
+    pub(super) fn levenberg_marquardt(&self, mut st: PoseState, steps: usize, lambda: &mut f64) -> PoseState {
         let np = self.num_params;
         for _ in 0..steps {
             let ne = self.normal_equations(&st);
@@ -526,96 +460,6 @@ impl<'a> PoseProblem<'a> {
         }
         st
     }
-}
-
-/// Joint angles (+ root translation) fitting the scan and keypoints, starting from `init` (the
-/// previous frame's pose, or [`initial_pose`]). See the module notes for the energy and the
-/// analytic Jacobians; `rest` and `faces` are the body model's rest shape (mm) and topology.
-pub fn fit_pose(
-    rig: &Rig,
-    weights: &SkinWeights,
-    rest: &[Vec3],
-    faces: &[[u32; 3]],
-    obs: &FrameObservation,
-    init: &Pose,
-    cfg: &TrackingConfig,
-) -> Pose {
-    let tree = PointKdTree::new(obs.scan_points);
-    fit_pose_with_tree(rig, weights, rest, faces, obs, &tree, init, None, cfg).0
-}
-
-/// [`fit_pose`] with the scan's k-d tree and, optionally, garment translations (returned, one per
-/// part, mm).
-#[allow(clippy::too_many_arguments)]
-pub(super) fn fit_pose_with_tree(
-    rig: &Rig,
-    weights: &SkinWeights,
-    rest: &[Vec3],
-    faces: &[[u32; 3]],
-    obs: &FrameObservation,
-    tree: &PointKdTree,
-    init: &Pose,
-    garment: Option<&GarmentTranslation>,
-    cfg: &TrackingConfig,
-) -> (Pose, Vec<Vec3>) {
-    assert_eq!(rest.len(), weights.num_vertices(), "rest shape and skinning weights differ in vertex count");
-    assert!(garment.is_none_or(|g| g.part.len() == rest.len()), "one garment part per vertex");
-    assert_eq!(init.rotations.len(), rig.len(), "initial pose and rig differ in joint count");
-    let mut problem = PoseProblem::new(rig, weights, rest, faces, init, obs, cfg);
-    let mut garment_parts = 0;
-    if let Some(g) = garment {
-        garment_parts = g.part.iter().copied().max().unwrap_or(0) as usize;
-        problem.garment = Some(g.part);
-        problem.w_garment = g.prior as f64;
-        problem.num_params += 3 * garment_parts;
-    }
-    // `pose_fixed_joints` keep their start rotation throughout.
-    let fixed: Vec<bool> = rig.names.iter().map(|n| cfg.pose_fixed_joints.iter().any(|f| f == n)).collect();
-    problem.frozen = fixed.clone();
-    let mut st = PoseState::new(rig, init.clone());
-    st.garment = vec![DVec3::ZERO; garment_parts];
-    let mut lambda = cfg.lm_initial_damping as f64;
-    let per_joint = 1.0 / rig.len().max(1) as f64;
-    let (w_start, w_end) = (cfg.keypoint_weight_start as f64 * per_joint, cfg.keypoint_weight as f64 * per_joint);
-    problem.w_kp = w_start;
-    if !problem.keypoints.is_empty() {
-        // Keypoints only: no trust region (the keypoints are never wrong by much), and with no
-        // scan to follow, as many steps as the whole fit would take.
-        let steps = if tree.is_empty() {
-            cfg.pose_keypoint_steps + cfg.pose_iterations * cfg.pose_lm_steps
-        } else {
-            cfg.pose_keypoint_steps
-        };
-        let max_step = std::mem::replace(&mut problem.max_step, f64::INFINITY);
-        st = problem.levenberg_marquardt(st, steps, &mut lambda);
-        problem.max_step = max_step;
-    }
-    if !tree.is_empty() {
-        // Joints whose rotation no keypoint below them observes (hand and foot ends, the head,
-        // joints whose children were not detected) wait for the first `pose_frozen_iterations`
-        // ICP iterations: their early correspondences are wrong while their parents move.
-        let mut observed = vec![false; rig.len()];
-        for &(j, _) in &problem.keypoints {
-            for &k in &problem.chains[j][1..] {
-                observed[k] = true;
-            }
-        }
-        for it in 0..cfg.pose_iterations {
-            for (k, frozen) in problem.frozen.iter_mut().enumerate() {
-                *frozen = (fixed[k] || !observed[k] && it < cfg.pose_frozen_iterations) && rig.parents[k].is_some();
-            }
-            let t = if cfg.pose_iterations > 1 { it as f64 / (cfg.pose_iterations - 1) as f64 } else { 1.0 };
-            problem.w_kp = if w_start > 0.0 && w_end > 0.0 {
-                w_start * (w_end / w_start).powf(t)
-            } else {
-                w_start + (w_end - w_start) * t
-            };
-            problem.correspond(&st, tree, obs, cfg);
-            lambda = lambda.max(cfg.lm_initial_damping as f64);
-            st = problem.levenberg_marquardt(st, cfg.pose_lm_steps, &mut lambda);
-        }
-    }
-    (st.pose, st.garment.iter().map(|g| g.as_vec3()).collect())
 }
 
 #[cfg(test)]
@@ -695,28 +539,6 @@ mod tests {
             let fd = (ep - em) / (2.0 * h);
             let an = 2.0 * ne.g[i];
             assert!((fd - an).abs() < 1e-3 * (1.0 + an.abs()), "param {i}: finite difference {fd}, analytic {an}");
-        }
-    }
-
-    #[test]
-    fn initial_pose_aligns_the_rest_joints_to_rigidly_moved_keypoints() {
-        let rig = Rig {
-            names: vec!["a".into(), "b".into(), "c".into(), "d".into()],
-            parents: vec![None, Some(0), Some(1), Some(0)],
-            rest: vec![
-                Vec3::new(10.0, 900.0, 0.0),
-                Vec3::new(10.0, 1200.0, 20.0),
-                Vec3::new(200.0, 1300.0, 0.0),
-                Vec3::new(-100.0, 850.0, 30.0),
-            ],
-        };
-        let r = Mat3::from_axis_angle(Vec3::new(0.3, 1.0, -0.2).normalize(), 2.5);
-        let t = Vec3::new(100.0, -50.0, 300.0);
-        let kp: Vec<Option<Vec3>> = rig.rest.iter().map(|p| Some(r * *p + t)).collect();
-        let obs = FrameObservation { scan_points: &[], scan_normals: None, joint_keypoints: &kp };
-        let fk = forward_kinematics(&rig, &initial_pose(&rig, &obs));
-        for (x, k) in fk.positions.iter().zip(&kp) {
-            assert!((*x - k.unwrap()).length() < 1e-2, "{x} vs {k:?}");
         }
     }
 }
