@@ -16,6 +16,7 @@ pub mod ply;
 pub mod raster;
 pub mod retarget;
 pub mod rig;
+pub mod rng;
 pub mod skeleton;
 pub mod sparse;
 pub mod spatial;

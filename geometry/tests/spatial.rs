@@ -6,6 +6,8 @@
 
 mod common;
 
+use geometry::rng::Rng;
+
 use geometry::mesh::{NONE, TriMesh};
 use geometry::spatial::{PointKdTree, TriangleBvh, ambient_occlusion};
 use glam::{DVec3, Vec3};
@@ -15,19 +17,13 @@ use std::time::Instant;
 // ---------------------------------------------------------------------------------------------
 // Test scaffolding: a seeded generator, brute-force references, test meshes.
 
-struct Rng(u64);
+/// The draws these tests make from the project's generator.
+trait Draws {
+    fn in_box(&mut self, c: Vec3, half: f32) -> Vec3;
+    fn unit(&mut self) -> DVec3;
+}
 
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        common::splitmix64(&mut self.0)
-    }
-    /// Uniform in [0, 1).
-    fn f(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.f()
-    }
+impl Draws for Rng {
     fn in_box(&mut self, c: Vec3, half: f32) -> Vec3 {
         let h = half as f64;
         c + DVec3::new(self.range(-h, h), self.range(-h, h), self.range(-h, h)).as_vec3()
@@ -40,9 +36,6 @@ impl Rng {
                 return v / l;
             }
         }
-    }
-    fn index(&mut self, n: usize) -> usize {
-        (self.next_u64() % n as u64) as usize
     }
 }
 
@@ -227,7 +220,7 @@ fn closest_points_match_brute_force_and_the_sphere() {
     let mesh = TriMesh::icosphere(c, r, 4);
     let bvh = TriangleBvh::new(&mesh);
     let delta = chord_error(&mesh, r as f64);
-    let mut rng = Rng(1);
+    let mut rng = Rng::new(1);
     let points: Vec<Vec3> = (0..2000).map(|_| c + (rng.unit() * rng.range(0.0, 250.0)).as_vec3()).collect();
     let hits = bvh.closest_points(&points);
     let (mut worst_brute, mut worst_sphere, mut worst_point, mut inside_n) = (0f64, 0f64, 0f64, 0);
@@ -299,8 +292,8 @@ fn near_feature_points(mesh: &TriMesh, eps: f32, rng: &mut Rng) -> Vec<Vec3> {
     }
     let edges = mesh.edges();
     for _ in 0..400 {
-        let [a, b] = edges[rng.index(edges.len())].map(|i| mesh.positions[i as usize]);
-        let on = if rng.f() < 0.3 { a } else { a + (b - a) * rng.f() as f32 };
+        let [a, b] = edges[rng.below(edges.len())].map(|i| mesh.positions[i as usize]);
+        let on = if rng.uniform() < 0.3 { a } else { a + (b - a) * rng.uniform() as f32 };
         pts.push(on + (rng.unit() * eps as f64).as_vec3());
     }
     pts
@@ -319,7 +312,7 @@ fn signed_distance_signs_are_right_inside_outside_and_near_edges_and_vertices() 
         ("L prism", l_prism()),
         ("sharp tetrahedron", sharp_tetrahedron()),
     ];
-    let mut rng = Rng(2);
+    let mut rng = Rng::new(2);
     for (name, mesh) in &meshes {
         assert!(mesh.boundary_loops().is_empty(), "{name} is closed");
         let bvh = TriangleBvh::new(mesh);
@@ -389,7 +382,7 @@ fn refit_follows_a_deformed_mesh_like_a_rebuild() {
     bvh.refit(&moved.positions);
     boxes_only.refit_boxes(&moved.positions);
     let fresh = TriangleBvh::new(&moved);
-    let mut rng = Rng(9);
+    let mut rng = Rng::new(9);
     let pts: Vec<Vec3> = (0..1000).map(|_| rng.in_box(Vec3::new(5.0, -3.0, 2.0), 150.0)).collect();
     let (a, b) = (bvh.closest_points(&pts), fresh.closest_points(&pts));
     let (sa, sb) = (bvh.signed_distances(&pts), fresh.signed_distances(&pts));
@@ -451,7 +444,7 @@ fn rays_hit_a_sphere_at_distance_minus_radius() {
     let mesh = TriMesh::icosphere(c, r, 4);
     let bvh = TriangleBvh::new(&mesh);
     let delta = chord_error(&mesh, r as f64);
-    let mut rng = Rng(3);
+    let mut rng = Rng::new(3);
     let mut worst = 0f64;
     for _ in 0..500 {
         let u = rng.unit().as_vec3();
@@ -506,7 +499,7 @@ fn rays_hit_a_hand_made_cube_exactly_and_watertight() {
         assert!(n.dot(mid - centre) > 0.0, "face {f:?} faces outward");
     }
     let bvh = TriangleBvh::new(&cube);
-    let mut rng = Rng(4);
+    let mut rng = Rng::new(4);
     let mut worst = 0f64;
     // Through the centre from random outside points.
     for _ in 0..1000 {
@@ -538,13 +531,13 @@ fn rays_hit_a_hand_made_cube_exactly_and_watertight() {
     // No leaks through the face diagonals: rays aimed at random diagonal points from outside.
     let mut leaks = 0;
     for _ in 0..3000 {
-        let s = rng.f() as f32;
-        let axis = rng.index(3);
-        let side = rng.index(2) as f32;
+        let s = rng.uniform() as f32;
+        let axis = rng.below(3);
+        let side = rng.below(2) as f32;
         let (i, j) = ((axis + 1) % 3, (axis + 2) % 3);
         let mut target = Vec3::ZERO;
         target[i] = s;
-        target[j] = if rng.f() < 0.5 { s } else { 1.0 - s };
+        target[j] = if rng.uniform() < 0.5 { s } else { 1.0 - s };
         target[axis] = side;
         let mut d = rng.unit().as_vec3();
         // From the outside of that face.
@@ -565,7 +558,7 @@ fn rays_hit_a_hand_made_cube_exactly_and_watertight() {
 
 #[test]
 fn occluded_agrees_with_intersect_ray_and_brute_force() {
-    let mut rng = Rng(5);
+    let mut rng = Rng::new(5);
     for (name, mesh) in [("bumpy sphere", bumpy_sphere(3)), ("L prism", l_prism())] {
         let bvh = TriangleBvh::new(&mesh);
         let (lo, hi) = mesh.bounds();
@@ -574,8 +567,8 @@ fn occluded_agrees_with_intersect_ray_and_brute_force() {
         for _ in 0..1000 {
             let o = rng.in_box(c, half);
             // Half aimed near a random vertex, half anywhere.
-            let d = if rng.f() < 0.5 {
-                let v = mesh.positions[rng.index(mesh.positions.len())];
+            let d = if rng.uniform() < 0.5 {
+                let v = mesh.positions[rng.below(mesh.positions.len())];
                 (v + (rng.unit() * 2.0).as_vec3() - o) * rng.range(0.005, 0.02) as f32
             } else {
                 (rng.unit() * rng.range(0.5, 2.0)).as_vec3()
@@ -604,7 +597,7 @@ fn occluded_agrees_with_intersect_ray_and_brute_force() {
 
 #[test]
 fn kd_tree_nearest_and_within_match_brute_force() {
-    let mut rng = Rng(6);
+    let mut rng = Rng::new(6);
     let mut pts: Vec<Vec3> = (0..5000).map(|_| rng.in_box(Vec3::ZERO, 100.0)).collect();
     // Duplicates and a flat cluster.
     for i in 0..50 {
@@ -741,7 +734,7 @@ fn degenerate_triangles_break_nothing() {
     let (cb, db) = (TriangleBvh::new(&clean), TriangleBvh::new(&dirty));
     assert_eq!(db.num_triangles(), clean.faces.len());
     assert_eq!(db.num_skipped_faces(), 6);
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     let pts: Vec<Vec3> = (0..500).map(|_| rng.in_box(Vec3::ZERO, 80.0)).collect();
     let (sc, sd) = (cb.signed_distances(&pts), db.signed_distances(&pts));
     for (p, (a, b)) in pts.iter().zip(sc.iter().zip(&sd)) {
@@ -798,7 +791,7 @@ fn bvh_timing_on_a_large_icosphere() {
     let t = Instant::now();
     let bvh = TriangleBvh::new(&mesh);
     let build = t.elapsed();
-    let mut rng = Rng(8);
+    let mut rng = Rng::new(8);
     let n = 100_000;
     let queries: Vec<Vec3> = (0..n).map(|_| rng.in_box(Vec3::ZERO, 1.5 * r)).collect();
 

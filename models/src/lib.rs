@@ -61,7 +61,7 @@ pub mod inverse_loss;
 pub mod loss;
 pub mod networks;
 pub mod ops;
-pub mod rng;
+pub use geometry::rng;
 pub mod synthetic;
 
 // The grouped modules under their short paths (`models::avatar`, `models::conv_block`, …).

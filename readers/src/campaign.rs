@@ -3,8 +3,9 @@
 //! and read; panics, slow cases, hangs and memory past the limit are findings, their inputs
 //! saved under the findings folder.
 
-use crate::mutate::{Rng, mutate};
+use crate::mutate::mutate;
 use crate::table::{Reader, copy_dir, read, readers};
+use geometry::rng::Rng;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -2,28 +2,7 @@
 //! interesting value, a range deleted, duplicated elsewhere or inserted at random, the file
 //! truncated, a run of digits replaced by an extreme number.
 
-/// xorshift64*: the cases are a function of the campaign's seed.
-pub struct Rng(u64);
-
-impl Rng {
-    /// A generator from a seed (any value; never the all-zero state).
-    pub fn new(seed: u64) -> Rng {
-        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
-    }
-
-    /// The next 64 random bits.
-    #[allow(clippy::should_implement_trait)]
-    pub fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    /// Uniform in `0..n` (0 for `n = 0`).
-    pub fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
+use geometry::rng::Rng;
 
 const INTERESTING: [&[u8]; 14] = [
     b"0",
@@ -62,7 +41,7 @@ pub fn mutate(seed: &[u8], rng: &mut Rng) -> Vec<u8> {
                 v.splice(to..to, chunk);
             }
             4 => {
-                let bytes: Vec<u8> = (0..1 + rng.below(8)).map(|_| rng.next() as u8).collect();
+                let bytes: Vec<u8> = (0..1 + rng.below(8)).map(|_| rng.next_u64() as u8).collect();
                 v.splice(at..at, bytes);
             }
             5 => v.truncate(at),

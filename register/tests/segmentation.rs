@@ -5,28 +5,14 @@
 #[path = "../../geometry/tests/common/mod.rs"]
 mod common;
 
+use geometry::rng::Rng;
+
 use geometry::camera::Camera;
 use geometry::mesh::TriMesh;
 use geometry::raster::{NO_HIT, rasterize};
 use glam::Vec3;
 use register::segmentation::{LabelView, SegmentationConfig, VoteResult, min_cut, mrf_labels, segment, vote};
 use std::time::Instant;
-
-/// SplitMix64: a small deterministic generator (the crate has no `rand` dependency).
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        common::splitmix64(&mut self.0)
-    }
-    /// Uniform in [0, 1).
-    fn f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next_u64() % n
-    }
-}
 
 /// The cut value of a partition (true = source side), by the definition of [`min_cut`].
 fn cut_value(side: &[bool], src: &[f64], snk: &[f64], edges: &[(u32, u32, f64)]) -> f64 {
@@ -44,24 +30,24 @@ fn cut_value(side: &[bool], src: &[f64], snk: &[f64], edges: &[(u32, u32, f64)])
 
 #[test]
 fn min_cut_equals_brute_force_on_random_graphs() {
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     let mut worst = 0.0f64;
     let mut nontrivial = 0;
     for g in 0..200 {
-        let n = 1 + rng.below(10) as usize;
+        let n = 1 + rng.below(10);
         // A mix of zero, integer and real capacities, sparse and dense graphs.
         let cap = |rng: &mut Rng| match rng.below(4) {
             0 => 0.0,
             1 => rng.below(5) as f64,
-            _ => rng.f64() * 3.0,
+            _ => rng.uniform() * 3.0,
         };
         let src: Vec<f64> = (0..n).map(|_| cap(&mut rng)).collect();
         let snk: Vec<f64> = (0..n).map(|_| cap(&mut rng)).collect();
-        let m = if n > 1 { rng.below(3 * n as u64 + 1) as usize } else { 0 };
+        let m = if n > 1 { rng.below(3 * n + 1) } else { 0 };
         let edges: Vec<(u32, u32, f64)> = (0..m)
             .map(|_| {
-                let u = rng.below(n as u64) as u32;
-                let mut v = rng.below(n as u64) as u32;
+                let u = rng.below(n) as u32;
+                let mut v = rng.below(n) as u32;
                 if v == u {
                     v = (u + 1) % n as u32;
                 }
@@ -130,7 +116,7 @@ fn mrf_recovers_a_noisy_two_region_sphere() {
     let mesh = TriMesh::icosphere(Vec3::ZERO, 100.0, 4);
     let n = mesh.num_vertices();
     let truth: Vec<bool> = mesh.positions.iter().map(|p| p.y > 0.0).collect();
-    let mut rng = Rng(2021);
+    let mut rng = Rng::new(2021);
     // Undetermined: a contiguous patch straddling the boundary (an "armpit", ~5 %) and ~10 % of
     // the vertices at random; they get 0–2 votes. The others get 3–8 votes, each flipped with
     // probability 0.2.
@@ -139,11 +125,11 @@ fn mrf_recovers_a_noisy_two_region_sphere() {
     let mut outer = vec![0u32; n];
     let mut views = vec![0u32; n];
     for v in 0..n {
-        let undetermined = patch[v] || rng.f64() < 0.10;
+        let undetermined = patch[v] || rng.uniform() < 0.10;
         let k = if undetermined { rng.below(3) } else { 3 + rng.below(6) } as u32;
         views[v] = k;
         for _ in 0..k {
-            let flip = rng.f64() < 0.2;
+            let flip = rng.uniform() < 0.2;
             outer[v] += (truth[v] != flip) as u32;
         }
     }
@@ -282,10 +268,12 @@ fn vote_on_a_sphere_seen_by_eight_cameras() {
 
     // End to end with label noise (12 % of the pixels replaced by a random label): the MRF fills
     // the undetermined poles and cleans the noise.
-    let mut rng = Rng(99);
+    let mut rng = Rng::new(99);
     let noisy: Vec<Vec<u8>> = images
         .iter()
-        .map(|img| img.iter().map(|&l| if l != 0 && rng.f64() < 0.12 { 1 + rng.below(3) as u8 } else { l }).collect())
+        .map(|img| {
+            img.iter().map(|&l| if l != 0 && rng.uniform() < 0.12 { 1 + rng.below(3) as u8 } else { l }).collect()
+        })
         .collect();
     let views: Vec<LabelView> = cams.iter().zip(&noisy).map(|(c, l)| LabelView { camera: c, labels: l }).collect();
     let (votes, labels) = segment(&mesh, &views, &cfg);

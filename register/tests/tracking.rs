@@ -5,6 +5,8 @@
 #[path = "../../geometry/tests/common/mod.rs"]
 mod common;
 
+use geometry::rng::Rng;
+
 use common::{asset, body, bvh};
 use geometry::body::BodyModel;
 use geometry::lbs::pose_vertices;
@@ -33,25 +35,9 @@ fn model() -> &'static BodyModel {
     BODY.get_or_init(body)
 }
 
-/// SplitMix64: deterministic test randomness without a dependency.
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        common::splitmix64(&mut self.0)
-    }
-    /// Uniform in [0, 1).
-    fn uniform(&mut self) -> f32 {
-        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
-    }
-    fn gaussian(&mut self) -> f32 {
-        let u = self.uniform().max(1e-7);
-        let v = self.uniform();
-        (-2.0 * u.ln()).sqrt() * (std::f32::consts::TAU * v).cos()
-    }
-    fn gaussian3(&mut self) -> Vec3 {
-        Vec3::new(self.gaussian(), self.gaussian(), self.gaussian())
-    }
+/// Three standard normal draws of the project's generator.
+fn gaussian3(rng: &mut Rng) -> Vec3 {
+    Vec3::new(rng.normal() as f32, rng.normal() as f32, rng.normal() as f32)
 }
 
 /// A synthetic scan of `mesh`: `count` area-uniform random surface points (random faces, random
@@ -73,10 +59,10 @@ fn sample_scan(
     }
     let (mut pts, mut nrm) = (Vec::new(), Vec::new());
     for _ in 0..count {
-        let r = rng.uniform() as f64 * total;
+        let r = (rng.uniform() as f32) as f64 * total;
         let f = cum.partition_point(|&c| c < r).min(mesh.faces.len() - 1);
         let [a, b, c] = mesh.faces[f].map(|i| i as usize);
-        let (mut u, mut v) = (rng.uniform(), rng.uniform());
+        let (mut u, mut v) = ((rng.uniform() as f32), (rng.uniform() as f32));
         if u + v > 1.0 {
             (u, v) = (1.0 - u, 1.0 - v);
         }
@@ -86,7 +72,7 @@ fn sample_scan(
         if hole(p) || n == Vec3::ZERO {
             continue;
         }
-        pts.push(p + n * noise_mm * rng.gaussian());
+        pts.push(p + n * noise_mm * (rng.normal() as f32));
         nrm.push(n);
     }
     (pts, nrm)
@@ -130,7 +116,7 @@ fn keypoints(b: &BodyModel, pose: &Pose, noise_mm: f32, missing: &[&str], rng: &
     fk.positions
         .iter()
         .enumerate()
-        .map(|(j, p)| (!missing.contains(&j)).then(|| *p + rng.gaussian3() * noise_mm))
+        .map(|(j, p)| (!missing.contains(&j)).then(|| *p + gaussian3(rng) * noise_mm))
         .collect()
 }
 
@@ -194,7 +180,7 @@ fn fit_pose_recovers_a_known_pose_from_rest_and_from_a_perturbed_start() {
     let cfg = config();
     let truth = test_pose(b);
     let posed = TriMesh::new(pose_vertices(&b.rig, &b.weights, &b.mesh.positions, &truth), b.mesh.faces.clone());
-    let mut rng = Rng(1);
+    let mut rng = Rng::new(1);
     let (pts, nrm, kp) = scan_and_keypoints(b, &posed, &truth, &["LeftHand", "RightToeBase"], &mut rng);
     let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
     // Joints that no detected keypoint below them observes, and `pose_fixed_joints`, are held at
@@ -212,7 +198,7 @@ fn fit_pose_recovers_a_known_pose_from_rest_and_from_a_perturbed_start() {
     }
     let mut perturbed = truth.clone();
     for (r, _) in perturbed.rotations.iter_mut().zip(&observed).filter(|(_, o)| **o) {
-        *r += rng.gaussian3().normalize() * 10f32.to_radians();
+        *r += gaussian3(&mut rng).normalize() * 10f32.to_radians();
     }
     perturbed.translation += Vec3::new(15.0, -10.0, 10.0);
     let starts = [
@@ -277,7 +263,7 @@ fn fit_offsets_recovers_a_bump_and_stays_smooth_in_a_hole() {
         skinned.positions.iter().zip(&normals).zip(&bump).map(|((p, n), h)| *p + *n * *h).collect(),
         b.mesh.faces.clone(),
     );
-    let mut rng = Rng(2);
+    let mut rng = Rng::new(2);
     let hole = holes(b, &pose);
     let (pts, nrm) = sample_scan(&truth, 20_000, 1.0, &mut rng, &hole);
     let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &[] };
@@ -338,13 +324,13 @@ fn clothed_like_scan_is_followed_by_pose_and_offsets() {
         skin.positions.iter().zip(&normals).zip(&torso).map(|((p, n), w)| *p + *n * 20.0 * *w).collect(),
         b.mesh.faces.clone(),
     );
-    let mut rng = Rng(3);
+    let mut rng = Rng::new(3);
     let (pts, nrm, kp) = scan_and_keypoints(b, &garment, &pose, &[], &mut rng);
     let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
     // Tracking from a nearby pose (the previous frame's).
     let mut init = pose.clone();
     for r in &mut init.rotations {
-        *r += rng.gaussian3().normalize() * 5f32.to_radians();
+        *r += gaussian3(&mut rng).normalize() * 5f32.to_radians();
     }
     let t = Instant::now();
     let fit = fit_pose(&b.rig, &b.weights, &b.mesh.positions, &b.mesh.faces, &obs, &init, &cfg);
@@ -377,12 +363,12 @@ fn personalised_rest_shape_recovers_a_reshaped_body() {
     let n = b.mesh.num_vertices();
     let centre = b.mesh.positions.iter().copied().sum::<Vec3>() / n as f32;
     let reshaped: Vec<Vec3> = b.mesh.positions.iter().map(|p| centre + (*p - centre) * 1.03).collect();
-    let mut rng = Rng(4);
+    let mut rng = Rng::new(4);
     let mut poses = vec![test_pose(b)];
     for _ in 0..2 {
         let mut p = Pose::rest(b.rig.len());
         for r in p.rotations.iter_mut().skip(1) {
-            *r = rng.gaussian3() * 0.25;
+            *r = gaussian3(&mut rng) * 0.25;
         }
         poses.push(p);
     }
@@ -390,7 +376,7 @@ fn personalised_rest_shape_recovers_a_reshaped_body() {
         .iter()
         .map(|p| {
             let v = pose_vertices(&b.rig, &b.weights, &reshaped, p);
-            (p.clone(), v.into_iter().map(|x| x + rng.gaussian3()).collect())
+            (p.clone(), v.into_iter().map(|x| x + gaussian3(&mut rng)).collect())
         })
         .collect();
     // One frame tracked badly on a patch: 30 mm off on ~150 vertices.
@@ -454,7 +440,7 @@ fn empty_scan_and_missing_keypoints_degrade_gracefully() {
     let b = model();
     let cfg = config();
     let truth = test_pose(b);
-    let mut rng = Rng(5);
+    let mut rng = Rng::new(5);
     let kp = keypoints(b, &truth, 0.0, &[], &mut rng);
     let obs = FrameObservation { scan_points: &[], scan_normals: None, joint_keypoints: &kp };
     let fit = fit_pose(&b.rig, &b.weights, &b.mesh.positions, &b.mesh.faces, &obs, &initial_pose(&b.rig, &obs), &cfg);
@@ -500,7 +486,7 @@ fn track_sequence_follows_real_motion_of_a_reshaped_clothed_subject() {
         })
         .collect();
     let torso = torso_weight(b);
-    let mut rng = Rng(6);
+    let mut rng = Rng::new(6);
     let mut truths = Vec::new();
     let mut scans = Vec::new();
     let mut kps = Vec::new();
@@ -552,7 +538,7 @@ fn fixed_hip_joints_keep_their_rotation_and_the_pelvis_turns() {
     assert_eq!(cfg.pose_fixed_joints, ["LHipJoint", "RHipJoint"]);
     let truth = test_pose(b);
     let posed = TriMesh::new(pose_vertices(&b.rig, &b.weights, &b.mesh.positions, &truth), b.mesh.faces.clone());
-    let mut rng = Rng(5);
+    let mut rng = Rng::new(5);
     let (pts, nrm) = sample_scan(&posed, 20_000, 1.0, &mut rng, |_| false);
     let kp = keypoints(b, &truth, 5.0, &[], &mut rng);
     let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
@@ -590,7 +576,7 @@ fn the_body_pose_refit_lets_a_sliding_garment_slide() {
         posed.iter().zip(&clothing).map(|(p, &c)| if c { *p + lag } else { *p }).collect(),
         b.mesh.faces.clone(),
     );
-    let mut rng = Rng(11);
+    let mut rng = Rng::new(11);
     let (pts, nrm, kp) = scan_and_keypoints(b, &scanned, &truth, &[], &mut rng);
     let obs = FrameObservation { scan_points: &pts, scan_normals: Some(&nrm), joint_keypoints: &kp };
     let rest = TriMesh::new(clothed.clone(), b.mesh.faces.clone());

@@ -71,9 +71,10 @@ fn ao_at(occluders: &[&TriangleBvh], p: Vec3, n: Vec3, rays: usize, max_distance
     }
     let (t, b) = n.any_orthonormal_pair();
     let origin = p + n * bias;
-    let h = splitmix64(
+    let h = crate::rng::Rng::new(
         (p.x.to_bits() as u64) ^ ((p.y.to_bits() as u64) << 21) ^ ((p.z.to_bits() as u64) << 42) ^ 0x5eed_a0a0,
-    );
+    )
+    .next_u64();
     let shift1 = (h >> 40) as f64 / (1u64 << 24) as f64;
     let shift2 = ((h >> 8) & 0xff_ffff) as f64 / (1u64 << 24) as f64;
     let mut open = 0usize;
@@ -97,13 +98,6 @@ fn fract(x: f64) -> f64 {
 /// Van der Corput radical inverse in base 2: the bits of `i` mirrored about the binary point.
 fn radical_inverse_2(i: u64) -> f64 {
     i.reverse_bits() as f64 * (1.0 / 18446744073709551616.0)
-}
-
-fn splitmix64(mut x: u64) -> u64 {
-    x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    x ^ (x >> 31)
 }
 
 #[cfg(test)]

@@ -1,7 +1,10 @@
-//! A small deterministic random number generator (SplitMix64) for parameter initialisation and
-//! the VAE's sampling noise. Host-side on purpose: initial values are built from host data (Burn's
-//! `Param::from_tensor` refuses tensors derived from tracked ones), every network is reproducible
-//! from its config's `seed` alone, and the state is one `u64` a trainer can checkpoint.
+//! The project's one deterministic random number generator (SplitMix64): the networks' parameter
+//! initialisation and the VAE's sampling noise (`models`), the ambient-occlusion rays' per-point
+//! rotation ([`crate::spatial::ambient_occlusion`]) and the tests' random inputs. Host-side on
+//! purpose: initial values are built from host data (Burn's `Param::from_tensor` refuses tensors
+//! derived from tracked ones), every network is reproducible from its config's `seed` alone, and
+//! the state is one `u64` a trainer can checkpoint. (The synthetic capture and the trainer's
+//! epoch shuffles use `rand`'s ChaCha8, whose streams their outputs are defined by.)
 
 /// SplitMix64 (Steele, Lea & Flood 2014): a 64-bit state advanced by the golden-ratio increment,
 /// output through a bijective mixer.
@@ -12,7 +15,9 @@ pub struct Rng {
 
 const GOLDEN: u64 = 0x9E37_79B9_7F4A_7C15;
 
-fn mix(mut z: u64) -> u64 {
+/// SplitMix64's output mixer: a bijection of 64-bit words (`Rng::new(x).next_u64()` is
+/// `mix(x + golden ratio)`), also a hash of one word.
+pub fn mix(mut z: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -37,6 +42,16 @@ impl Rng {
     /// Uniform in [0, 1) with 53 random bits.
     pub fn uniform(&mut self) -> f64 {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Uniform in `0..n`, 0 for `n` = 0 (the modulo bias is below 2⁻³² for `n` < 2³²).
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n.max(1) as u64) as usize
+    }
+
+    /// Uniform in [lo, hi).
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.uniform()
     }
 
     /// Standard normal (Box–Muller; one value per call).
