@@ -436,26 +436,13 @@ fn unwrapped_texels_equal_the_rendered_colour_and_ao_is_plausible() {
     assert!(left < chest - 0.1 && right < chest - 0.1);
 }
 
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let t = to.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &t);
-        } else {
-            std::fs::copy(e.path(), t).unwrap();
-        }
-    }
-}
-
 #[test]
 fn broken_capture_folders_give_clear_errors() {
     let s = shared();
     let dir = tempfile::tempdir().unwrap();
     let fresh = |name: &str| {
         let p = dir.path().join(name);
-        copy_dir(&s.clean, &p);
+        geometry::io::copy_dir(&s.clean, &p).unwrap();
         p
     };
     let err = |p: &Path| Capture::open(p).unwrap_err().to_string();
@@ -526,7 +513,7 @@ fn a_truncated_dataset_frame_is_refused_when_the_dataset_opens() {
     let s = shared();
     let dir = tempfile::tempdir().unwrap();
     let ds = dir.path().join("ds");
-    copy_dir(&s.dataset, &ds);
+    geometry::io::copy_dir(&s.dataset, &ds).unwrap();
     let frame = UvDataset::open(&ds).unwrap().frame_path(3);
     let bytes = std::fs::read(&frame).unwrap();
     std::fs::write(&frame, &bytes[..bytes.len() - 100]).unwrap();
@@ -595,7 +582,7 @@ fn a_registered_frame_subset_reads_its_capture_frames() {
 /// cameras in `cameras` only (all when empty), as `.{ext}`.
 fn jpeg_copy(from: &Path, to: &Path, ext: &str, cameras: &[&str]) {
     use image::ImageEncoder;
-    copy_dir(from, to);
+    geometry::io::copy_dir(from, to).unwrap();
     for cam in std::fs::read_dir(to.join("images")).unwrap() {
         let cam = cam.unwrap().path();
         if !cameras.is_empty() && !cameras.contains(&cam.file_name().unwrap().to_str().unwrap()) {
@@ -685,7 +672,7 @@ fn a_face_unit_moving_a_vertex_past_the_mesh_is_refused_naming_it() {
     let dir = tempfile::tempdir().unwrap();
     let mut assets = AssetPaths::default();
     let units = dir.path().join("faceunits");
-    copy_dir(&assets.faceunits_dir, &units);
+    geometry::io::copy_dir(&assets.faceunits_dir, &units).unwrap();
     let cfg = SynthConfig::default();
     let name = &cfg.subject.expression_units[0];
     let path = units.join(format!("{name}.target"));

@@ -1,5 +1,6 @@
-//! File I/O shared by every reader and writer: text (gunzipped when the name ends in `.gz`) and
-//! atomic writes (temporary file + rename, so a killed process never leaves a half-written file).
+//! File I/O shared by every reader and writer: text (gunzipped when the name ends in `.gz`),
+//! atomic writes (temporary file + rename, so a killed process never leaves a half-written file)
+//! and folder copies.
 
 use crate::error::{GeometryError, Result};
 use std::path::Path;
@@ -33,4 +34,41 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         let _ = std::fs::remove_file(&tmp);
     }
     written
+}
+
+/// Copies the folder `from` into `to` (created), sub-folders recursively; the error names the
+/// file that failed.
+pub fn copy_dir(from: &Path, to: &Path) -> Result<()> {
+    std::fs::create_dir_all(to).map_err(|e| GeometryError::io(to, e))?;
+    for e in std::fs::read_dir(from).map_err(|e| GeometryError::io(from, e))? {
+        let e = e.map_err(|e| GeometryError::io(from, e))?;
+        let (src, dst) = (e.path(), to.join(e.file_name()));
+        if e.file_type().map_err(|e| GeometryError::io(&src, e))?.is_dir() {
+            copy_dir(&src, &dst)?;
+        } else {
+            std::fs::copy(&src, &dst).map_err(|e| GeometryError::io(&src, e))?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn copy_dir_copies_nested_folders_and_names_what_is_missing() {
+        let dir = tempfile::tempdir().unwrap();
+        let from = dir.path().join("a");
+        std::fs::create_dir_all(from.join("b/c")).unwrap();
+        std::fs::write(from.join("x.txt"), "one").unwrap();
+        std::fs::write(from.join("b/c/y.bin"), [0u8, 255, 7]).unwrap();
+        let to = dir.path().join("copy");
+        copy_dir(&from, &to).unwrap();
+        assert_eq!(std::fs::read_to_string(to.join("x.txt")).unwrap(), "one");
+        assert_eq!(std::fs::read(to.join("b/c/y.bin")).unwrap(), [0u8, 255, 7]);
+        let missing = dir.path().join("nothing");
+        let e = copy_dir(&missing, &dir.path().join("other")).unwrap_err().to_string();
+        assert!(e.contains("nothing"), "{e}");
+    }
 }

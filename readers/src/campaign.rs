@@ -4,7 +4,8 @@
 //! saved under the findings folder.
 
 use crate::mutate::mutate;
-use crate::table::{Reader, copy_dir, read, readers};
+use crate::table::{Reader, read, readers};
+use geometry::io::copy_dir;
 use geometry::rng::Rng;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};

@@ -40,15 +40,6 @@ pub struct Reader {
     pub run: Box<dyn Fn(&Path) -> Result<(), String>>,
 }
 
-pub(crate) fn copy_dir(from: &Path, to: &Path) -> std::io::Result<()> {
-    std::fs::create_dir_all(to)?;
-    for e in std::fs::read_dir(from)?.flatten() {
-        let dst = to.join(e.file_name());
-        if e.path().is_dir() { copy_dir(&e.path(), &dst)? } else { std::fs::copy(e.path(), dst).map(|_| ())? }
-    }
-    Ok(())
-}
-
 /// A GLB as `twolayer export` writes them: a textured two-frame quad.
 fn glb_seed() -> anyhow::Result<Vec<u8>> {
     use geometry::{Vec2, Vec3};

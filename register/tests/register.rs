@@ -375,18 +375,6 @@ fn walk(root: &Path) -> Vec<PathBuf> {
     out
 }
 
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &to.join(e.file_name()));
-        } else {
-            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-        }
-    }
-}
-
 #[test]
 fn bad_captures_give_clear_errors() {
     let s = shared();
@@ -401,13 +389,13 @@ fn bad_captures_give_clear_errors() {
     assert!(err.contains("capture.json") && err.contains("frame 4 is past the capture's 4 frames"), "{err}");
     // A scan with no points.
     let broken = dir.path().join("empty-scan");
-    copy_dir(&s.capture, &broken);
+    geometry::io::copy_dir(&s.capture, &broken).unwrap();
     geometry::ply::write_ply(&broken.join("scans/000001.ply"), &[], None, &[]).unwrap();
     let err = run(&broken, &[0, 1]).unwrap_err();
     assert!(err.contains("scans/000001.ply") && err.contains("no points"), "{err}");
     // A camera that sees nothing: cam00 turned to look away from the subject.
     let broken = dir.path().join("blind-camera");
-    copy_dir(&s.capture, &broken);
+    geometry::io::copy_dir(&s.capture, &broken).unwrap();
     let path = broken.join("cameras.json");
     let mut cams: Vec<geometry::camera::Camera> =
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
@@ -426,7 +414,7 @@ fn bad_captures_give_clear_errors() {
     assert!(err.contains("cameras.json") && err.contains("camera 'cam00' sees none"), "{err}");
     // Mismatched frame counts: a keypoint file missing.
     let broken = dir.path().join("missing-keypoints");
-    copy_dir(&s.capture, &broken);
+    geometry::io::copy_dir(&s.capture, &broken).unwrap();
     std::fs::remove_file(broken.join("keypoints3d/000002.json")).unwrap();
     let err = run(&broken, &[0, 1]).unwrap_err();
     assert!(err.contains("keypoints3d") && err.contains("000002"), "{err}");

@@ -33,23 +33,11 @@ fn shared() -> &'static Shared {
     })
 }
 
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap().flatten() {
-        let dst = to.join(e.file_name());
-        if e.path().is_dir() {
-            copy_dir(&e.path(), &dst);
-        } else {
-            std::fs::copy(e.path(), dst).unwrap();
-        }
-    }
-}
-
 /// A private copy of the trained run (tests write into it).
 fn run_copy(name: &str) -> PathBuf {
     let s = shared();
     let run = s.dir.path().join(name);
-    copy_dir(&s.run, &run);
+    geometry::io::copy_dir(&s.run, &run).unwrap();
     run
 }
 
@@ -217,7 +205,7 @@ fn bad_input_gets_one_line_errors() {
     assert!(!dir.join("bad1").exists() && !dir.join("bad2").exists());
     // A capture whose image is missing, or of another size than cameras.json says.
     let broken = dir.join("broken_capture");
-    copy_dir(&s.capture, &broken);
+    geometry::io::copy_dir(&s.capture, &broken).unwrap();
     let cap = data::capture::Capture::open(&broken).unwrap();
     let photo = cap.image_path(0, 0);
     std::fs::remove_file(&photo).unwrap();
@@ -229,7 +217,7 @@ fn bad_input_gets_one_line_errors() {
     assert!(e.contains(&photo.display().to_string()) && e.contains("32×32"), "{e}");
     // A capture of another set of cameras than the dataset's.
     let other = dir.join("other_capture");
-    copy_dir(&s.capture, &other);
+    geometry::io::copy_dir(&s.capture, &other).unwrap();
     let cams = other.join("cameras.json");
     let text = std::fs::read_to_string(&cams).unwrap();
     std::fs::write(&cams, text.replacen("\"fx\":", "\"fx\":1", 1)).unwrap();

@@ -184,7 +184,7 @@ fn bad_input_is_refused_and_nothing_is_written() {
     assert!(e.contains("L05") && e.contains("train-tcn"), "{e}");
     // A capture whose cameras differ from the dataset's.
     let other = s.dir.path().join("other_capture");
-    copy_dir(&s.capture, &other);
+    geometry::io::copy_dir(&s.capture, &other).unwrap();
     let cams = other.join("cameras.json");
     let text = std::fs::read_to_string(&cams).unwrap().replacen("\"fx\":", "\"fx\":1", 1);
     std::fs::write(&cams, text).unwrap();
@@ -239,17 +239,4 @@ fn render_shards_merge_into_the_unsplit_render() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("19 shards for 18 views"), "{e}");
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let p = to.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &p);
-        } else {
-            std::fs::copy(e.path(), p).unwrap();
-        }
-    }
 }
