@@ -25,7 +25,7 @@ fn the_single_layer_baseline_trains_and_compare_scores_both_against_the_truth() 
     let d = dir.path();
     // Five frames in 12 cameras at 160² (a registration needs the clothing label); 3 held out.
     let synth = d.join("synth.toml");
-    std::fs::write(&synth, "[motion]\nframes = \"1..6\"\n[cameras]\nper_ring = 4\nwidth = 160\nheight = 160\n[render]\ntexture_size = 128\nao_rays = 8\n").unwrap();
+    std::fs::write(&synth, testkit::CapturePreset::Preview.toml("1..6")).unwrap();
     let (cap, reg) = (d.join("cap"), d.join("reg"));
     ok(bin().args(["synth", "--config", &s(&synth), "--out", &s(&cap), "--quiet"]));
     ok(bin().args(["register", "--capture", &s(&cap), "--out", &s(&reg), "--quiet"]));

@@ -12,7 +12,7 @@ use std::path::Path;
 use std::process::Command;
 
 mod common;
-use common::{SMALL_CAPTURE, SMALL_MAPS, bin, ok, s};
+use common::{SMALL_MAPS, bin, ok, s, small_capture};
 
 fn tool_missing(what: &str) {
     let required = std::env::var("TWOLAYER_REQUIRE_VIEWER_TOOLS").is_ok_and(|v| v == "1");
@@ -81,7 +81,7 @@ fn dist(p: &[u8], c: [f32; 3]) -> f32 {
 fn the_export_validates_matches_the_animation_and_plays_in_the_viewer() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    std::fs::write(d.join("synth.toml"), SMALL_CAPTURE).unwrap();
+    std::fs::write(d.join("synth.toml"), small_capture()).unwrap();
     ok(bin().args(["synth", "--config", &s(&d.join("synth.toml")), "--out", &s(&d.join("cap"))]));
     ok(bin()
         .args(["dataset", "--capture", &s(&d.join("cap")), "--from-gt", "--out", &s(&d.join("ds"))])

@@ -7,7 +7,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{SMALL_CAPTURE, SMALL_MAPS, bin, ok, s};
+use common::{SMALL_MAPS, bin, ok, s, small_capture};
 
 /// Every file under `root` (relative path, bytes), but the timings, which differ from run to run:
 /// `summary.json` and `report.json` left out, `report.md`'s closing "… 2.2 s." cut and its table
@@ -94,7 +94,7 @@ fn killed_synth_dataset_and_render_runs_rerun_to_the_uninterrupted_output() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let cfg = d.join("synth.toml");
-    std::fs::write(&cfg, SMALL_CAPTURE).unwrap();
+    std::fs::write(&cfg, small_capture()).unwrap();
     let synth = |out: &Path| {
         let mut c = bin();
         c.args(["synth", "--config", &s(&cfg), "--out", &s(out)]);
@@ -128,7 +128,7 @@ fn a_killed_register_reruns_to_the_uninterrupted_output() {
     let d = dir.path();
     // Three frames in 12 cameras at 160²: large enough for the clothing label (64² has none).
     let cfg = d.join("synth.toml");
-    let capture = "[motion]\nframes = \"1..4\"\n[cameras]\nper_ring = 4\nwidth = 160\nheight = 160\n[render]\ntexture_size = 128\nao_rays = 8\n";
+    let capture = testkit::CapturePreset::Preview.toml("1..4");
     std::fs::write(&cfg, capture).unwrap();
     let cap = d.join("capture");
     ok(bin().args(["synth", "--config", &s(&cfg), "--out", &s(&cap)]));

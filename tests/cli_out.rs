@@ -6,8 +6,6 @@ mod common;
 use common::{bin, ok, s};
 use std::path::Path;
 
-const TINY_CAPTURE: &str = "[motion]\nframes = \"20..22\"\n[cameras]\nper_ring = 1\nwidth = 32\nheight = 32\n[render]\ntexture_size = 64\nao_rays = 4\n";
-
 fn refused(args: &[String], folder: &Path, says: &[&str]) {
     let o = bin().args(args).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
@@ -30,7 +28,7 @@ fn a_users_folder_survives_every_command_and_inputs_and_the_current_folder_are_r
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let cfg = d.join("synth.toml");
-    std::fs::write(&cfg, TINY_CAPTURE).unwrap();
+    std::fs::write(&cfg, testkit::CapturePreset::Micro.toml("20..22")).unwrap();
     // Real inputs: a capture (into an empty folder that exists: allowed) and its dataset.
     let cap = d.join("capture");
     std::fs::create_dir_all(&cap).unwrap();
@@ -109,7 +107,7 @@ fn a_full_disk_names_the_file_and_leaves_the_earlier_output_whole() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let cfg = d.join("synth.toml");
-    std::fs::write(&cfg, TINY_CAPTURE).unwrap();
+    std::fs::write(&cfg, testkit::CapturePreset::Micro.toml("20..22")).unwrap();
     let out = d.join("capture");
     ok(bin().args(["synth", "--config", &s(&cfg), "--out", &s(&out)]));
     let before = std::fs::read(out.join("capture.json")).unwrap();

@@ -6,7 +6,7 @@
 //! (`TWOLAYER_PYTHON`, default `python3`); skipped without one unless `TWOLAYER_REQUIRE_PYTHON=1`.
 
 mod common;
-use common::{SMALL_CAPTURE, SMALL_MAPS, bin, s};
+use common::{SMALL_MAPS, bin, s, small_capture};
 use std::process::Command;
 
 fn python() -> Option<String> {
@@ -27,7 +27,7 @@ fn a_trained_run_decodes_in_python_as_in_rust() {
     let Some(python) = python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    std::fs::write(d.join("synth.toml"), SMALL_CAPTURE).unwrap();
+    std::fs::write(d.join("synth.toml"), small_capture()).unwrap();
     // With --json every command prints one JSON object on stdout, its summary.
     let json = |c: &mut Command| -> serde_json::Value {
         let o = c.arg("--json").output().unwrap();

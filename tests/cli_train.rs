@@ -21,7 +21,7 @@ fn a_killed_run_resumes_and_matches_an_uninterrupted_one() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let synth = d.join("synth.toml");
-    std::fs::write(&synth, "[motion]\nframes = \"20..30\"\n[cameras]\nper_ring = 1\nwidth = 64\nheight = 64\n[render]\ntexture_size = 128\nao_rays = 8\n").unwrap();
+    std::fs::write(&synth, testkit::CapturePreset::Tiny.toml("20..30")).unwrap();
     let s = |p: &Path| p.to_str().unwrap().to_string();
     ok(bin().args(["synth", "--config", &s(&synth), "--out", &s(&d.join("cap"))]));
     ok(bin()

@@ -89,7 +89,7 @@ fn the_pipeline_runs_as_slurm_array_jobs_and_merges_into_the_unsplit_outputs() {
     let d = dir.path();
     // Eight frames in 12 cameras at 160² (a registration needs the clothing label); chains of 4.
     let synth = d.join("synth.toml");
-    std::fs::write(&synth, "[motion]\nframes = \"1..9\"\n[cameras]\nper_ring = 4\nwidth = 160\nheight = 160\n[render]\ntexture_size = 128\nao_rays = 8\n").unwrap();
+    std::fs::write(&synth, testkit::CapturePreset::Preview.toml("1..9")).unwrap();
     let reg_cfg = d.join("register.toml");
     std::fs::write(&reg_cfg, "[tracking]\nchain_frames = 4\n").unwrap();
     let (cap, work) = (d.join("cap"), d.join("work"));

@@ -15,6 +15,7 @@ use register::{
 };
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
+use testkit::CapturePreset;
 
 struct Shared {
     _dir: tempfile::TempDir,
@@ -23,17 +24,6 @@ struct Shared {
     body: BodyModel,
     reg: Registration,
     report: RegistrationReport,
-}
-
-/// A short clip of the default config at preview size: `frames` in 24 cameras at 160².
-fn preview_synth(frames: &str) -> SynthConfig {
-    let mut c = SynthConfig::default();
-    c.motion.frames = frames.into();
-    c.cameras.width = 160;
-    c.cameras.height = 160;
-    c.render.texture_size = 128;
-    c.render.ao_rays = 8;
-    c
 }
 
 /// `c` synthesised into a temporary folder and its `frames` registered with
@@ -60,8 +50,7 @@ fn synth_and_register(
 fn shared() -> &'static Shared {
     static S: OnceLock<Shared> = OnceLock::new();
     S.get_or_init(|| {
-        let mut c = preview_synth("1..5");
-        c.cameras.per_ring = 4;
+        let c = CapturePreset::Preview.config("1..5");
         let (dir, capture, body, cfg, reg, report) = synth_and_register(&c, &[0, 1, 2, 3]);
         let out = dir.path().join("registered");
         reg.write(&body, &cfg, &out, &|_, _, _| {}).unwrap();
@@ -77,7 +66,8 @@ fn shared() -> &'static Shared {
 #[test]
 #[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn a_slim_taller_subject_meets_the_project_targets_with_a_margin() {
-    let mut c = preview_synth("1..13");
+    let mut c = CapturePreset::Preview.config("1..13");
+    c.cameras.per_ring = 8; // 24 cameras
     c.subject.shape = [
         ("universal-male-young-averagemuscle-minweight", 0.7),
         ("male-young-averagemuscle-averageweight-maxheight", 0.5),
@@ -118,8 +108,7 @@ fn rim_distance(reg: &Registration, gt: &RegisteredSequence) -> f32 {
 #[test]
 #[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn a_loose_garments_rim_is_registered_on_the_garment() {
-    let mut c = preview_synth("1..5");
-    c.cameras.per_ring = 4;
+    let mut c = CapturePreset::Preview.config("1..5");
     c.garment.looseness_mm = 30.0;
     let frames = [0, 1, 2, 3];
     let (_dir, capture, body, cfg, reg, report) = synth_and_register(&c, &frames);

@@ -4,8 +4,10 @@
 use std::path::Path;
 use std::process::Command;
 
-/// A small synthetic capture's config: 16 frames, 3 cameras at 64².
-pub const SMALL_CAPTURE: &str = "[motion]\nframes = \"20..36\"\n[cameras]\nper_ring = 1\nwidth = 64\nheight = 64\n[render]\ntexture_size = 128\nao_rays = 8\n";
+/// A small synthetic capture's `twolayer synth --config` file: 16 frames, 3 cameras at 64².
+pub fn small_capture() -> String {
+    testkit::CapturePreset::Tiny.toml("20..36")
+}
 
 /// `twolayer dataset`'s map sizes for the small captures: 16² geometry, texture and AO.
 pub const SMALL_MAPS: [&str; 6] = ["--geometry-size", "16", "--texture-size", "16", "--ao-size", "16"];

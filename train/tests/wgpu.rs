@@ -6,8 +6,6 @@
 use data::capture::Capture;
 use data::dataset::{DatasetOptions, build_dataset};
 use data::registered::RegisteredSequence;
-use data::synth::config::SynthConfig;
-use data::synth::synthesize;
 use std::path::Path;
 use train::fit::trainer::{TrainOptions, train};
 use train::run::backend::Backend;
@@ -25,15 +23,7 @@ fn losses(run: &Path) -> Vec<f64> {
 #[test]
 fn wgpu_trains_like_flex() {
     let dir = tempfile::tempdir().unwrap();
-    let mut c = SynthConfig::default();
-    c.motion.frames = "20..26".into();
-    c.cameras.per_ring = 1;
-    c.cameras.width = 64;
-    c.cameras.height = 64;
-    c.render.texture_size = 128;
-    c.render.ao_rays = 8;
-    let cap = dir.path().join("capture");
-    synthesize(&c, &data::AssetPaths::default(), &cap, &|_, _| {}).unwrap();
+    let cap = testkit::synthesize(&testkit::CapturePreset::Tiny.config("20..26"), dir.path());
     let opts =
         DatasetOptions { geometry_size: 16, texture_size: 16, ao_size: 16, ao_rays: 8, ..DatasetOptions::default() };
     let ds = dir.path().join("dataset");

@@ -4,9 +4,8 @@
 use data::capture::Capture;
 use data::dataset::{DatasetOptions, build_dataset};
 use data::registered::RegisteredSequence;
-use data::synth::config::SynthConfig;
-use data::synth::synthesize;
 use std::path::{Path, PathBuf};
+use testkit::CapturePreset;
 use train::run::config::TrainingConfig;
 
 pub fn tiny_config() -> TrainingConfig {
@@ -16,18 +15,11 @@ pub fn tiny_config() -> TrainingConfig {
 /// Synthesises `frames` of the bundled clip into `dir/capture` (with the detector's label noise
 /// unless `exact_labels`) and builds `dir/dataset`; returns both paths.
 pub fn tiny_capture(dir: &Path, frames: &str, exact_labels: bool) -> (PathBuf, PathBuf) {
-    let mut c = SynthConfig::default();
-    c.motion.frames = frames.into();
-    c.cameras.per_ring = 1;
-    c.cameras.width = 64;
-    c.cameras.height = 64;
-    c.render.texture_size = 128;
-    c.render.ao_rays = 8;
+    let mut c = CapturePreset::Tiny.config(frames);
     if exact_labels {
         c.detector.label_flip_probability = 0.0;
     }
-    let capture = dir.join("capture");
-    synthesize(&c, &data::AssetPaths::default(), &capture, &|_, _| {}).unwrap();
+    let capture = testkit::synthesize(&c, dir);
     let cap = Capture::open(&capture).unwrap();
     let seq = RegisteredSequence::open(&capture.join("gt")).unwrap();
     let opts = DatasetOptions {
