@@ -46,6 +46,7 @@ use crate::tcn::TemporalCnnConfig;
 use crate::two_layer::TwoLayerDecoderConfig;
 use burn::config::Config;
 
+/// `[model.latent]`: the spatial latent code (the clothing's; the body's too with `use_latent`).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LatentConfig {
@@ -74,22 +75,41 @@ pub struct LayerSection {
     /// level, and a log σ² of 30 at initialisation samples latents of 10⁶: `paper.toml` sets 0.1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub encoder_head_gain: Option<f64>,
+    /// Scale of the reparameterisation noise when the latent is sampled (1: samples the posterior
+    /// the KL term measures).
     pub noise_std: f64,
+    /// Decoder trunk widths: `channels[k]` at `grid_size · 2^k` up to `uv_size`;
+    /// `log2(uv_size / grid_size) + 1` entries.
     pub channels: Vec<usize>,
+    /// Resolution where the view conditioning enters the view-dependent branch
+    /// (`grid_size ≤ view_size ≤ uv_size`).
     pub view_size: usize,
+    /// Channels the ray direction map is mapped to (64 in the seed).
     pub view_features: usize,
+    /// View branch widths from `view_size` to the texture size;
+    /// `log2(texture_size / view_size) + 1` entries.
     pub view_channels: Vec<usize>,
+    /// The network's geometry unit, mm: decoder geometry heads are multiplied by it, encoder
+    /// geometry inputs divided by it.
     pub geometry_unit_mm: f64,
+    /// The network's texture unit: texture and residual heads are multiplied by it, encoder
+    /// texture inputs divided by it.
     pub texture_unit: f64,
+    /// Extra multiplier of the residual texture head, on top of `texture_unit` (lineage: 0.1).
     pub residual_scale: f64,
 }
 
 /// `[model.body]`: the layer's keys (one table in the file) and the body's conditioning.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BodySection {
+    /// The body decoder also takes a latent from a body encoder (Eq. (1) has none; the
+    /// single-layer baseline requires it).
     pub use_latent: bool,
+    /// Channels per texel of the masked pose conditioning.
     pub pose_channels: usize,
+    /// Channels per texel of the masked face-keypoint conditioning.
     pub face_channels: usize,
+    /// The keys the body shares with the clothing layer (in the same table).
     #[serde(flatten)]
     pub layer: LayerSection,
 }
@@ -97,17 +117,24 @@ pub struct BodySection {
 /// The keys of `[model.body]` that are the body's alone.
 const BODY_KEYS: [&str; 3] = ["use_latent", "pose_channels", "face_channels"];
 
+/// `[model.shadow]`: the shadow U-Nets (one per layer).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ShadowSection {
+    /// Size `A` of the ambient-occlusion UV map the U-Net takes (power of two).
     pub ao_size: usize,
+    /// U-Net widths per level, level `i` at `ao_size / 2^i` (one level per entry).
     pub channels: Vec<usize>,
 }
 
+/// `[model.tcn]`: the temporal CNN (seed §2.2.2).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TcnSection {
+    /// Output widths of its Conv1d ConvDownBlocks; the last equals the latent's
+    /// `channels × size²`, and `n` widths take windows of up to `2^n` frames.
     pub widths: Vec<usize>,
+    /// Kernel size along time (odd).
     pub kernel_size: usize,
 }
 
@@ -115,11 +142,14 @@ pub struct TcnSection {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ModelLayers {
+    /// The two-layer avatar: body and clothing, each with its own mesh and networks.
     #[default]
     Two,
+    /// The single-layer baseline: one mesh, one pose-conditioned VAE.
     Single,
 }
 
+/// The `[model]` table: every network's hyper-parameters ([`ModelConfig::from_toml_str`]).
 #[derive(Config, Debug, PartialEq)]
 pub struct ModelConfig {
     /// Two layers, or the single-layer baseline (its one layer is `body`'s section).
@@ -133,20 +163,30 @@ pub struct ModelConfig {
     pub grid_size: usize,
     /// Body and clothing decoder trunks in group convolution (seed §2.1).
     pub grouped: bool,
+    /// Seed of the initialisation; each component derives its own from it.
     pub seed: u64,
+    /// The spatial latent (`[model.latent]`).
     pub latent: LatentConfig,
+    /// The per-parameter UV masks of the body's conditioning (`[model.masks]`).
     pub masks: MaskConfig,
+    /// The body layer (`[model.body]`).
     pub body: BodySection,
+    /// The clothing layer (`[model.clothing]`; with `layers = "single"`, the body's layer keys).
     pub clothing: LayerSection,
+    /// The shadow U-Nets (`[model.shadow]`).
     pub shadow: ShadowSection,
+    /// The temporal CNN (`[model.tcn]`).
     pub tcn: TcnSection,
+    /// The loss weights of Eq. (1) and (2) (`[model.loss]`).
     pub loss: LossConfig,
 }
 
 /// Which layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Layer {
+    /// The body (inner) layer.
     Body,
+    /// The clothing (outer) layer.
     Clothing,
 }
 
@@ -477,6 +517,7 @@ impl ModelConfig {
         1 << self.tcn.widths.len()
     }
 
+    /// The layer's decoder trunk.
     pub fn trunk(&self, layer: Layer) -> DecoderTrunkConfig {
         let (_, s) = self.layer(layer);
         DecoderTrunkConfig::new(
@@ -495,6 +536,7 @@ impl ModelConfig {
         .with_seed(self.seed_of(if layer == Layer::Body { 10 } else { 20 }))
     }
 
+    /// The layer's encoder (its latent as `[model.latent]` says).
     pub fn encoder(&self, layer: Layer) -> EncoderConfig {
         let (_, s) = self.layer(layer);
         EncoderConfig::new(
@@ -509,6 +551,7 @@ impl ModelConfig {
         .with_seed(self.seed_of(if layer == Layer::Body { 11 } else { 21 }))
     }
 
+    /// The body decoder (with a latent input iff `use_latent`).
     pub fn body_decoder(&self) -> BodyDecoderConfig {
         let b = &self.body;
         BodyDecoderConfig::new(self.pose_dim, self.face_dim, b.pose_channels, b.face_channels, self.trunk(Layer::Body))
@@ -516,26 +559,31 @@ impl ModelConfig {
             .with_seed(self.seed_of(12))
     }
 
+    /// The clothing decoder.
     pub fn clothing_decoder(&self) -> ClothingDecoderConfig {
         ClothingDecoderConfig::new(self.latent.channels, self.trunk(Layer::Clothing)).with_seed(self.seed_of(22))
     }
 
+    /// The body network (with an encoder iff `use_latent`).
     pub fn body_network(&self) -> BodyNetworkConfig {
         BodyNetworkConfig::new(self.body_decoder())
             .with_encoder(self.body.use_latent.then(|| self.encoder(Layer::Body)))
             .with_noise_std(self.body.layer.noise_std)
     }
 
+    /// The clothing VAE.
     pub fn clothing_vae(&self) -> ClothingVaeConfig {
         ClothingVaeConfig::new(self.encoder(Layer::Clothing), self.clothing_decoder())
             .with_noise_std(self.clothing.noise_std)
     }
 
+    /// The layer's shadow U-Net (its output at the layer's texture size).
     pub fn shadow(&self, layer: Layer) -> ShadowUNetConfig {
         ShadowUNetConfig::new(self.shadow.ao_size, self.texture_size(layer), self.shadow.channels.clone())
             .with_seed(self.seed_of(if layer == Layer::Body { 13 } else { 23 }))
     }
 
+    /// The temporal CNN (pose window → clothing latent).
     pub fn tcn(&self) -> TemporalCnnConfig {
         TemporalCnnConfig::new(self.pose_dim, self.tcn.widths.clone(), self.latent.channels, self.latent.size)
             .with_kernel_size(self.tcn.kernel_size)
@@ -547,6 +595,7 @@ impl ModelConfig {
         TwoLayerDecoderConfig::new(self.body_decoder(), self.clothing_decoder()).with_grouped(self.grouped)
     }
 
+    /// Whether the model is the single-layer baseline (`layers = "single"`).
     pub fn is_single_layer(&self) -> bool {
         self.layers == ModelLayers::Single
     }
@@ -556,6 +605,7 @@ impl ModelConfig {
         SingleLayerAvatarConfig::new(self.body_network(), self.shadow(Layer::Body))
     }
 
+    /// The two-layer avatar: its encoders, both decoders and both shadow U-Nets.
     pub fn avatar(&self) -> TwoLayerAvatarConfig {
         TwoLayerAvatarConfig::new(
             self.encoder(Layer::Clothing),

@@ -8,9 +8,13 @@ use crate::config::{Layer, ModelConfig};
 /// One network's summary; shapes exclude the batch dimension `B`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NetworkSummary {
+    /// The network's name as printed (e.g. "body network").
     pub name: String,
+    /// Trainable parameter count.
     pub params: usize,
+    /// Named input shapes.
     pub inputs: Vec<(String, Vec<usize>)>,
+    /// Named output shapes.
     pub outputs: Vec<(String, Vec<usize>)>,
 }
 

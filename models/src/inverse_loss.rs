@@ -32,10 +32,15 @@ use burn::tensor::Tensor;
 /// Eq. 3's weights.
 #[derive(Config, Debug, PartialEq)]
 pub struct InverseRenderingWeights {
+    /// λ_i: weight of the L1 of the composite against the photo in the subject mask (0–255 units).
     pub lambda_image: f64,
+    /// λ_m: weight of the clothing and subject coverage L1s against the segmentation.
     pub lambda_mask: f64,
+    /// λ_v: weight of the mean squared distance to the registration (mm²).
     pub lambda_vertex: f64,
+    /// λ_lap: weight of the mean squared Laplacian difference to the registration (mm²).
     pub lambda_laplacian: f64,
+    /// λ_kl: weight of the clothing VAE's KL (Eq. 2's λ_kl).
     pub lambda_kl: f64,
 }
 
@@ -52,20 +57,30 @@ pub struct PhotoTargets {
 
 /// One layer's decoded and registered vertices `[B, V, 3]` (mm) and its Laplacian.
 pub struct LayerVertices<'a> {
+    /// The layer's uniform Laplacian.
     pub laplacian: &'a UniformLaplacian,
+    /// Decoded vertices `[B, V, 3]`, mm.
     pub decoded: Tensor<3>,
+    /// Registered vertices `[B, V, 3]`, mm.
     pub registered: Tensor<3>,
 }
 
 /// Each term's raw value and the weighted total, all `[1]`.
 #[derive(Clone, Debug)]
 pub struct InverseRenderingTerms {
+    /// `L_image`: mean absolute error per masked pixel and channel (0–255 units).
     pub image: Tensor<1>,
+    /// `L_mask,clothing`: mean L1 of the clothing coverage against the clothing label.
     pub clothing_mask: Tensor<1>,
+    /// `L_mask,subject`: mean L1 of the composite coverage against the subject mask.
     pub subject_mask: Tensor<1>,
+    /// `L_vertex`: mean squared distance to the registration, summed over the layers (mm²).
     pub vertex: Tensor<1>,
+    /// `L_lap`: mean squared Laplacian difference to the registration, summed over layers (mm²).
     pub laplacian: Tensor<1>,
+    /// `L_kl`: the clothing VAE's KL, when given.
     pub kl: Option<Tensor<1>>,
+    /// The weighted sum of the terms.
     pub total: Tensor<1>,
 }
 

@@ -53,6 +53,7 @@
 //!   every L ≤ 64 works with one frame per time step ([`tcn`]).
 //! * **Losses**: means over elements; the texture L1 is normalised by the visible-texel count.
 //! * **Convolution on Flex**: im2col + matmul when training ([`wn_conv2d`]).
+#![warn(missing_docs)]
 pub mod blocks;
 pub mod config;
 pub mod describe;

@@ -25,20 +25,28 @@ use burn::tensor::Tensor;
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LossConfig {
+    /// λ_g: weight of the mean squared vertex error (mm²).
     pub lambda_geometry: f64,
+    /// λ_lap: weight of the mean squared Laplacian difference (mm²).
     pub lambda_laplacian: f64,
+    /// λ_t: weight of the texture L1 on visible texels.
     pub lambda_texture: f64,
+    /// λ_kl: weight of the KL term (Eq. (2); the body's with `use_latent`).
     pub lambda_kl: f64,
 }
 
 /// Each weighted term's raw value and the weighted total, all `[1]`.
 #[derive(Clone, Debug)]
 pub struct LossTerms {
+    /// `L_geo`: mean squared vertex error (mm²).
     pub geometry: Tensor<1>,
+    /// `L_lap`: mean squared difference of the uniform Laplacians (mm²).
     pub laplacian: Tensor<1>,
+    /// `L_tex`: L1 of the final texture on visible texels, per visible texel and channel.
     pub texture: Tensor<1>,
     /// Present for VAEs (Eq. 2; the body only with `use_latent`).
     pub kl: Option<Tensor<1>>,
+    /// The weighted sum of the terms.
     pub total: Tensor<1>,
 }
 

@@ -23,12 +23,17 @@ const UPPER_BODY: [&str; 7] = ["LowerBack", "Spine", "Spine1", "LeftShoulder", "
 
 /// The clothing stand-in: a sub-mesh of the body with its weights and UV layout.
 pub struct StandInClothing {
+    /// The part of the body mesh kept, with the maps between its and the body's indices.
     pub sub: SubMesh,
+    /// The kept vertices' skinning weights.
     pub weights: SkinWeights,
+    /// The body's UVs with the kept faces' UV indices.
     pub layout: UvLayout,
 }
 
 impl StandInClothing {
+    /// The stand-in of `body`: its vertices skinned more than half to the upper-body joints;
+    /// errors name a joint the rig lacks.
     pub fn new(body: &BodyModel) -> Result<StandInClothing, String> {
         let joints = UPPER_BODY
             .iter()
@@ -107,9 +112,13 @@ pub fn avatar_input(c: &ModelConfig, b: usize, rng: &mut Rng, d: &Device) -> Ava
 
 /// The two-layer step's fixed parts: masks, both layers' geometry, the avatar.
 pub struct SyntheticStep {
+    /// The model config the step was built from.
     pub config: ModelConfig,
+    /// The body conditioning's UV masks (from the body's skinning weights).
     pub masks: ConditioningMasks,
+    /// Body and clothing stand-in geometry (UV → vertices, LBS, Laplacian).
     pub geometry: [LayerGeometry; 2],
+    /// Samples per batch.
     pub batch: usize,
 }
 

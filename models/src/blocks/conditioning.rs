@@ -16,6 +16,7 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 
+/// Configuration of a [`MaskedConditioning`] (pose or face vector through per-parameter UV masks).
 #[derive(Config, Debug)]
 pub struct MaskedConditioningConfig {
     /// Length `P` of the conditioning vector.
@@ -24,14 +25,17 @@ pub struct MaskedConditioningConfig {
     pub out_channels: usize,
     /// Grid size `G`.
     pub grid: usize,
+    /// Seed of the 1×1 block's Glorot initialisation.
     #[config(default = 0)]
     pub seed: u64,
 }
 
+/// A conditioning vector tiled over the `G × G` grid, masked per parameter, then a 1×1 ConvBlock.
 #[derive(Module, Debug)]
 pub struct MaskedConditioning {
     /// Constant `[P, G, G]` mask.
     pub mask: Tensor<3>,
+    /// The 1×1 block compressing `P` masked channels to `out_channels` per texel.
     pub block: ConvBlock,
 }
 
@@ -40,6 +44,7 @@ impl MaskedConditioningConfig {
         ConvBlockConfig::new(self.params, self.out_channels, self.grid).with_kernel_size(1).with_seed(self.seed)
     }
 
+    /// Trainable parameters of the block (the mask is a constant, not counted).
     pub fn num_params(&self) -> usize {
         self.block().num_params()
     }
@@ -64,21 +69,28 @@ impl MaskedConditioning {
     }
 }
 
+/// Configuration of a [`ViewConditioning`] (ray direction map → view features).
 #[derive(Config, Debug)]
 pub struct ViewConditioningConfig {
     /// Resolution where the view enters the view-dependent branch.
     pub size: usize,
+    /// Output channels per group (the paper's 64 view features).
     #[config(default = 64)]
     pub features: usize,
+    /// Independent conditionings side by side (one per layer in the two-layer group convolution).
     #[config(default = 1)]
     pub groups: usize,
+    /// Seed of the 1×1 convolution's Glorot initialisation.
     #[config(default = 0)]
     pub seed: u64,
 }
 
+/// The view ray direction map, area-resized to `size`, through a 1×1 conv and LeakyReLU(0.2).
 #[derive(Module, Debug)]
 pub struct ViewConditioning {
+    /// The 1×1 convolution `3·groups → features·groups` at `size`, followed by LeakyReLU.
     pub fc: WnConv2d,
+    /// Resolution the ray map is resized to before the convolution.
     pub size: usize,
 }
 
@@ -91,10 +103,12 @@ impl ViewConditioningConfig {
             .with_seed(self.seed)
     }
 
+    /// Trainable parameters of the 1×1 convolution.
     pub fn num_params(&self) -> usize {
         self.fc().num_params()
     }
 
+    /// A freshly initialised conditioning.
     pub fn init(&self, device: &Device) -> ViewConditioning {
         ViewConditioning { fc: self.fc().init(device), size: self.size }
     }
@@ -106,10 +120,12 @@ impl ViewConditioning {
         self.fc.forward_lrelu(resize(rays, self.size))
     }
 
+    /// Several conditionings side by side as one grouped conditioning (see [`WnConv2d::concat`]).
     pub fn concat(parts: &[&ViewConditioning]) -> ViewConditioning {
         ViewConditioning { fc: WnConv2d::concat(&parts.iter().map(|v| &v.fc).collect::<Vec<_>>()), size: parts[0].size }
     }
 
+    /// Inverse of [`concat`](Self::concat): `n` conditionings of `groups / n` groups each.
     pub fn split(&self, n: usize) -> Vec<ViewConditioning> {
         self.fc.split(n).into_iter().map(|fc| ViewConditioning { fc, size: self.size }).collect()
     }

@@ -11,24 +11,34 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`ConvBlock`].
 #[derive(Config, Debug)]
 pub struct ConvBlockConfig {
+    /// Input channels (total over all groups).
     pub in_channels: usize,
+    /// Output channels (total over all groups).
     pub out_channels: usize,
     /// Spatial size (square) of input and output.
     pub size: usize,
+    /// Kernel size of `conv_a` and `conv_b` (odd; 1 for per-texel blocks).
     #[config(default = 3)]
     pub kernel_size: usize,
+    /// Blocks run side by side as one grouped block.
     #[config(default = 1)]
     pub groups: usize,
+    /// Seed of the Glorot initialisation (each convolution derives its own from it).
     #[config(default = 0)]
     pub seed: u64,
 }
 
+/// Same-size residual block `lrelu(conv_b(lrelu(conv_a(x)))) + skip(x)`.
 #[derive(Module, Debug)]
 pub struct ConvBlock {
+    /// First convolution, `in → in`, followed by LeakyReLU.
     pub conv_a: WnConv2d,
+    /// Second convolution, `in → out`, followed by LeakyReLU.
     pub conv_b: WnConv2d,
+    /// 1×1 linear skip, `in → out` (gain 1).
     pub skip: WnConv2d,
 }
 
@@ -45,10 +55,12 @@ impl ConvBlockConfig {
         ]
     }
 
+    /// Trainable parameters of the three convolutions.
     pub fn num_params(&self) -> usize {
         self.convs().iter().map(|c| c.num_params()).sum()
     }
 
+    /// A freshly initialised block.
     pub fn init(&self, device: &Device) -> ConvBlock {
         let [a, b, skip] = self.convs();
         ConvBlock { conv_a: a.init(device), conv_b: b.init(device), skip: skip.init(device) }
@@ -62,6 +74,7 @@ impl ConvBlock {
         y + self.skip.forward(x)
     }
 
+    /// Output channels (total over all groups).
     pub fn out_channels(&self) -> usize {
         self.conv_b.out_channels()
     }
@@ -72,6 +85,7 @@ impl ConvBlock {
         ConvBlock { conv_a: pick(|b| &b.conv_a), conv_b: pick(|b| &b.conv_b), skip: pick(|b| &b.skip) }
     }
 
+    /// Inverse of [`concat`](Self::concat): `n` blocks of `groups / n` groups each.
     pub fn split(&self, n: usize) -> Vec<ConvBlock> {
         let (a, b, s) = (self.conv_a.split(n), self.conv_b.split(n), self.skip.split(n));
         a.into_iter().zip(b).zip(s).map(|((conv_a, conv_b), skip)| ConvBlock { conv_a, conv_b, skip }).collect()

@@ -9,24 +9,34 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`ConvDownBlock`].
 #[derive(Config, Debug)]
 pub struct ConvDownBlockConfig {
+    /// Input channels (total over all groups).
     pub in_channels: usize,
+    /// Output channels (total over all groups).
     pub out_channels: usize,
     /// Input size (square, even); the output is `size / 2`.
     pub size: usize,
+    /// Kernel size of `conv_a` and `conv_b` (odd).
     #[config(default = 3)]
     pub kernel_size: usize,
+    /// Blocks run side by side as one grouped block.
     #[config(default = 1)]
     pub groups: usize,
+    /// Seed of the Glorot initialisation (each convolution derives its own from it).
     #[config(default = 0)]
     pub seed: u64,
 }
 
+/// Down-sampling residual block `lrelu(conv_b(lrelu(conv_a(x)))) + skip(x)`, halving the size.
 #[derive(Module, Debug)]
 pub struct ConvDownBlock {
+    /// First convolution, `in → in` at `size`, followed by LeakyReLU.
     pub conv_a: WnConv2d,
+    /// Second convolution, stride 2, `in → out` at `size / 2`, followed by LeakyReLU.
     pub conv_b: WnConv2d,
+    /// 1×1 stride-2 linear skip, `in → out` (gain 1).
     pub skip: WnConv2d,
 }
 
@@ -49,10 +59,12 @@ impl ConvDownBlockConfig {
         ]
     }
 
+    /// Trainable parameters of the three convolutions.
     pub fn num_params(&self) -> usize {
         self.convs().iter().map(|c| c.num_params()).sum()
     }
 
+    /// A freshly initialised block.
     pub fn init(&self, device: &Device) -> ConvDownBlock {
         let [a, b, skip] = self.convs();
         ConvDownBlock { conv_a: a.init(device), conv_b: b.init(device), skip: skip.init(device) }

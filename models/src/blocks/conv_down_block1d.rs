@@ -9,22 +9,31 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`ConvDownBlock1d`].
 #[derive(Config, Debug)]
 pub struct ConvDownBlock1dConfig {
+    /// Input channels.
     pub in_channels: usize,
+    /// Output channels.
     pub out_channels: usize,
     /// Input length (even); the output is `length / 2`.
     pub length: usize,
+    /// Kernel size of `conv_a` and `conv_b` along time (odd).
     #[config(default = 3)]
     pub kernel_size: usize,
+    /// Seed of the Glorot initialisation (each convolution derives its own from it).
     #[config(default = 0)]
     pub seed: u64,
 }
 
+/// Residual block along time, `lrelu(conv_b(lrelu(conv_a(x)))) + skip(x)`, halving the length.
 #[derive(Module, Debug)]
 pub struct ConvDownBlock1d {
+    /// First convolution, `in → in` at `length`, followed by LeakyReLU.
     pub conv_a: WnConv1d,
+    /// Second convolution, stride 2, `in → out` at `length / 2`, followed by LeakyReLU.
     pub conv_b: WnConv1d,
+    /// 1×1 stride-2 linear skip, `in → out` (gain 1).
     pub skip: WnConv1d,
 }
 
@@ -45,10 +54,12 @@ impl ConvDownBlock1dConfig {
         ]
     }
 
+    /// Trainable parameters of the three convolutions.
     pub fn num_params(&self) -> usize {
         self.convs().iter().map(|c| c.num_params()).sum()
     }
 
+    /// A freshly initialised block.
     pub fn init(&self, device: &Device) -> ConvDownBlock1d {
         let [a, b, skip] = self.convs();
         ConvDownBlock1d { conv_a: a.init(device), conv_b: b.init(device), skip: skip.init(device) }

@@ -11,23 +11,30 @@ use burn::tensor::module::conv1d;
 use burn::tensor::ops::ConvOptions;
 use burn::tensor::{Device, Tensor, TensorData};
 
+/// Configuration of a [`WnConv1d`].
 #[derive(Config, Debug)]
 pub struct WnConv1dConfig {
     /// `[in, out]` channels.
     pub channels: [usize; 2],
+    /// Kernel size along time (odd).
     pub kernel_size: usize,
     /// Output length: the untied bias is `[out, length]`.
     pub length: usize,
+    /// Stride along time.
     #[config(default = 1)]
     pub stride: usize,
+    /// Channel groups (the weight norm is taken per group).
     #[config(default = 1)]
     pub groups: usize,
+    /// Glorot gain (LeakyReLU gain by default; 1 for heads and skips).
     #[config(default = "crate::init::LRELU_GAIN")]
     pub gain: f64,
+    /// Seed of the Glorot initialisation.
     #[config(default = 0)]
     pub seed: u64,
 }
 
+/// Weight-normalised 1-D convolution with an untied `[out, length]` bias.
 #[derive(Module, Debug)]
 pub struct WnConv1d {
     /// `[out, in / groups, k]`.
@@ -36,17 +43,22 @@ pub struct WnConv1d {
     pub g: Param<Tensor<1>>,
     /// `[out, length]`.
     pub bias: Param<Tensor<2>>,
+    /// Stride along time.
     pub stride: usize,
+    /// Channel groups (one weight norm per group).
     pub groups: usize,
+    /// Zero padding `(k − 1) / 2` on each side.
     pub padding: usize,
 }
 
 impl WnConv1dConfig {
+    /// Trainable parameters: `V`, `g` and the untied bias.
     pub fn num_params(&self) -> usize {
         let [ci, co] = self.channels;
         co * (ci / self.groups) * self.kernel_size + co + co * self.length
     }
 
+    /// A freshly initialised layer (`W = V`, bias zero).
     pub fn init(&self, device: &Device) -> WnConv1d {
         let [ci, co] = self.channels;
         let (g, k) = (self.groups, self.kernel_size);
@@ -63,6 +75,7 @@ impl WnConv1dConfig {
 }
 
 impl WnConv1d {
+    /// The effective weight `W = g · V / ‖V‖_F` (per group): `[out, in / groups, k]`.
     pub fn weight(&self) -> Tensor<3> {
         let [co, ci, k] = self.v.dims();
         let w = normalise(self.v.val().reshape([co, ci, k, 1]), self.g.val(), self.groups, [co, 1, 1, 1]);

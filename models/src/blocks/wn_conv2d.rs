@@ -105,24 +105,30 @@ pub fn conv2d_im2col(x: Tensor<4>, w: Tensor<4>, stride: usize, padding: usize, 
     wm.matmul(cols).reshape([b, co, ho, wo])
 }
 
+/// Configuration of a [`WnConv2d`].
 #[derive(Config, Debug)]
 pub struct WnConv2dConfig {
     /// `[in, out]` channels (totals over all groups).
     pub channels: [usize; 2],
+    /// Kernel size (odd, square).
     pub kernel_size: usize,
     /// Output spatial size (square): the untied bias is `[out, size, size]`.
     pub size: usize,
+    /// Stride (2 halves an even size).
     #[config(default = 1)]
     pub stride: usize,
+    /// Channel groups (the weight norm is taken per group).
     #[config(default = 1)]
     pub groups: usize,
     /// Glorot gain (LeakyReLU gain by default; 1 for heads and skips).
     #[config(default = "crate::init::LRELU_GAIN")]
     pub gain: f64,
+    /// Seed of the Glorot initialisation.
     #[config(default = 0)]
     pub seed: u64,
 }
 
+/// Weight-normalised 2-D convolution with an untied `[out, size, size]` bias.
 #[derive(Module, Debug)]
 pub struct WnConv2d {
     /// Direction `V`: `[out, in / groups, k, k]`.
@@ -131,8 +137,11 @@ pub struct WnConv2d {
     pub g: Param<Tensor<1>>,
     /// Untied bias `[out, size, size]`.
     pub bias: Param<Tensor<3>>,
+    /// Stride.
     pub stride: usize,
+    /// Channel groups (one weight norm per group).
     pub groups: usize,
+    /// Zero padding `(k − 1) / 2` on every side.
     pub padding: usize,
 }
 
@@ -143,6 +152,7 @@ impl WnConv2dConfig {
         co * (ci / self.groups) * self.kernel_size * self.kernel_size + co + co * self.size * self.size
     }
 
+    /// A freshly initialised layer (`W = V`, bias zero).
     pub fn init(&self, device: &Device) -> WnConv2d {
         let [ci, co] = self.channels;
         let (g, k) = (self.groups, self.kernel_size);
@@ -178,10 +188,12 @@ impl WnConv2d {
         normalise(self.v.val(), self.g.val(), self.groups, [co, 1, 1, 1])
     }
 
+    /// Output channels (total over all groups).
     pub fn out_channels(&self) -> usize {
         self.v.dims()[0]
     }
 
+    /// Input channels (total over all groups).
     pub fn in_channels(&self) -> usize {
         self.v.dims()[1] * self.groups
     }

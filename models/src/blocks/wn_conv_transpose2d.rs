@@ -15,23 +15,30 @@ use burn::tensor::module::conv_transpose2d;
 use burn::tensor::ops::ConvTransposeOptions;
 use burn::tensor::{Device, Tensor, TensorData};
 
+/// Configuration of a [`WnConvTranspose2d`].
 #[derive(Config, Debug)]
 pub struct WnConvTranspose2dConfig {
     /// `[in, out]` channels.
     pub channels: [usize; 2],
+    /// Kernel size (odd, square).
     pub kernel_size: usize,
     /// Output size (square): the untied bias is `[out, size, size]`.
     pub size: usize,
+    /// Stride (the up-sampling factor).
     #[config(default = 2)]
     pub stride: usize,
+    /// Channel groups (the weight norm is taken per group).
     #[config(default = 1)]
     pub groups: usize,
+    /// Glorot gain (LeakyReLU gain by default; 1 for heads).
     #[config(default = "crate::init::LRELU_GAIN")]
     pub gain: f64,
+    /// Seed of the Glorot initialisation.
     #[config(default = 0)]
     pub seed: u64,
 }
 
+/// Weight-normalised transposed 2-D convolution with an untied `[out, size, size]` bias.
 #[derive(Module, Debug)]
 pub struct WnConvTranspose2d {
     /// `[in, out / groups, k, k]`.
@@ -40,17 +47,22 @@ pub struct WnConvTranspose2d {
     pub g: Param<Tensor<1>>,
     /// `[out, size, size]`.
     pub bias: Param<Tensor<3>>,
+    /// Stride (the up-sampling factor).
     pub stride: usize,
+    /// Channel groups (one weight norm per group).
     pub groups: usize,
+    /// Padding `(k − 1) / 2` (output padding `stride − 1`).
     pub padding: usize,
 }
 
 impl WnConvTranspose2dConfig {
+    /// Trainable parameters: `V`, `g` and the untied bias.
     pub fn num_params(&self) -> usize {
         let [ci, co] = self.channels;
         ci * (co / self.groups) * self.kernel_size * self.kernel_size + co + co * self.size * self.size
     }
 
+    /// A freshly initialised layer (`W = V`, bias zero).
     pub fn init(&self, device: &Device) -> WnConvTranspose2d {
         let [ci, co] = self.channels;
         let (g, k) = (self.groups, self.kernel_size);

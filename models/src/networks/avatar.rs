@@ -21,43 +21,62 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`TwoLayerAvatar`].
 #[derive(Config, Debug, PartialEq)]
 pub struct TwoLayerAvatarConfig {
     /// `Some` iff the body decoder takes a latent.
     pub body_encoder: Option<EncoderConfig>,
+    /// The clothing encoder.
     pub clothing_encoder: EncoderConfig,
+    /// Both decoders.
     pub decoder: TwoLayerDecoderConfig,
+    /// The body's shadow U-Net.
     pub body_shadow: ShadowUNetConfig,
+    /// The clothing's shadow U-Net.
     pub clothing_shadow: ShadowUNetConfig,
+    /// Noise scale when the body latent is sampled.
     #[config(default = 1.0)]
     pub body_noise_std: f64,
+    /// Noise scale when the clothing latent is sampled.
     #[config(default = 1.0)]
     pub clothing_noise_std: f64,
 }
 
+/// The whole two-layer avatar (seed Fig. 4): encoders, both decoders, one shadow U-Net per layer.
 #[derive(Module, Debug)]
 pub struct TwoLayerAvatar {
+    /// The body encoder, present iff the body decoder takes a latent.
     pub body_encoder: Option<Encoder>,
+    /// The clothing encoder.
     pub clothing_encoder: Encoder,
+    /// Both decoders (grouped trunks when configured).
     pub decoder: TwoLayerDecoder,
+    /// The body's shadow U-Net.
     pub body_shadow: ShadowUNet,
+    /// The clothing's shadow U-Net.
     pub clothing_shadow: ShadowUNet,
+    /// Noise scale when the body latent is sampled.
     pub body_noise_std: f64,
+    /// Noise scale when the clothing latent is sampled.
     pub clothing_noise_std: f64,
     /// The dataset's texture statistics per layer (constants; identity until
     /// [`TwoLayerAvatar::with_texture_statistics`]).
     pub body_texture: TextureNormalisation,
+    /// The clothing layer's texture statistics.
     pub clothing_texture: TextureNormalisation,
 }
 
 /// Per-channel texture statistics (the dataset's, 0–255 units): `normalised = (x − mean) / std`.
 #[derive(Module, Copy, Debug, PartialEq)]
 pub struct TextureNormalisation {
+    /// Per-channel mean (0–255 units).
     pub mean: [f32; 3],
+    /// Per-channel standard deviation (0–255 units).
     pub std: [f32; 3],
 }
 
 impl TextureNormalisation {
+    /// No normalisation: mean 0, standard deviation 1.
     pub const IDENTITY: TextureNormalisation = TextureNormalisation { mean: [0.0; 3], std: [1.0; 3] };
 
     /// From a dataset's statistics; the standard deviation floored at 1e-3 as the batcher does.
@@ -95,32 +114,41 @@ pub struct LayerInput {
     pub ao: Tensor<4>,
 }
 
+/// The avatar's inputs for a batch of `B` samples.
 #[derive(Clone, Debug)]
 pub struct AvatarInput {
     /// `[B, P]` local joint rotations.
     pub pose: Tensor<2>,
     /// `[B, F]` face keypoints.
     pub face: Tensor<2>,
+    /// The body layer's maps.
     pub body: LayerInput,
+    /// The clothing layer's maps.
     pub clothing: LayerInput,
 }
 
 /// ε for the reparameterisation (training); `None` fields or no noise at all decode `z = μ`.
 #[derive(Clone, Debug, Default)]
 pub struct LatentNoise {
+    /// ε of the body latent, `[B, C, s, s]`.
     pub body: Option<Tensor<4>>,
+    /// ε of the clothing latent, `[B, C, s, s]`.
     pub clothing: Option<Tensor<4>>,
 }
 
+/// One layer's outputs.
 #[derive(Clone, Debug)]
 pub struct LayerOutput {
+    /// The decoder's geometry, texture and residual maps.
     pub decoded: DecoderOutput,
     /// `[B, 1, S, S]` in (0, 1).
     pub shadow: Tensor<4>,
     /// `denorm(texture + residual) × shadow`, `[B, 3, S, S]`, in the dataset's texture units
     /// (0–255).
     pub final_texture: Tensor<4>,
+    /// The encoder's μ and log σ² (none when decoded from a given latent or without an encoder).
     pub code: Option<LatentCode>,
+    /// The texture statistics the decoded textures were de-normalised with.
     pub normalisation: TextureNormalisation,
 }
 
@@ -131,9 +159,12 @@ impl LayerOutput {
     }
 }
 
+/// The avatar's outputs, one per layer.
 #[derive(Clone, Debug)]
 pub struct AvatarOutput {
+    /// The body layer's outputs.
     pub body: LayerOutput,
+    /// The clothing layer's outputs.
     pub clothing: LayerOutput,
 }
 
@@ -148,15 +179,19 @@ pub struct LayerTargets {
     pub visible: Tensor<4>,
 }
 
+/// The loss terms of both layers and their sum.
 #[derive(Clone, Debug)]
 pub struct AvatarLoss {
+    /// Eq. (1), the body's terms.
     pub body: LossTerms,
+    /// Eq. (2), the clothing's terms.
     pub clothing: LossTerms,
     /// Eq. (1) + Eq. (2).
     pub total: Tensor<1>,
 }
 
 impl TwoLayerAvatarConfig {
+    /// Trainable parameters of all its networks.
     pub fn num_params(&self) -> usize {
         self.body_encoder.as_ref().map_or(0, |e| e.num_params())
             + self.clothing_encoder.num_params()
@@ -165,6 +200,7 @@ impl TwoLayerAvatarConfig {
             + self.clothing_shadow.num_params()
     }
 
+    /// A freshly initialised avatar with the body conditioning's `masks` (identity statistics).
     pub fn init(&self, masks: &ConditioningMasks, device: &Device) -> Result<TwoLayerAvatar, GroupError> {
         Ok(TwoLayerAvatar {
             body_encoder: self.body_encoder.as_ref().map(|e| e.init(device)),
@@ -198,6 +234,7 @@ impl TwoLayerAvatar {
         self
     }
 
+    /// Encodes, samples the latents with `noise` (`None`: `z = μ`), then decodes both layers.
     pub fn forward(&self, input: AvatarInput, noise: Option<LatentNoise>) -> AvatarOutput {
         let noise = noise.unwrap_or_default();
         let AvatarInput { pose, face, body, clothing } = input;

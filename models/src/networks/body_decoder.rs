@@ -15,9 +15,12 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`BodyDecoder`].
 #[derive(Config, Debug, PartialEq)]
 pub struct BodyDecoderConfig {
+    /// Pose vector length `P`.
     pub pose_dim: usize,
+    /// Face keypoint vector length `F`.
     pub face_dim: usize,
     /// Channels per texel of the pose encoding.
     pub pose_channels: usize,
@@ -26,7 +29,9 @@ pub struct BodyDecoderConfig {
     /// Latent channels (0: no latent input).
     #[config(default = 0)]
     pub latent_channels: usize,
+    /// The shared decoder trunk.
     pub trunk: DecoderTrunkConfig,
+    /// Seed of the Glorot initialisation; each conditioning part derives its own from it.
     #[config(default = 0)]
     pub seed: u64,
 }
@@ -34,16 +39,24 @@ pub struct BodyDecoderConfig {
 /// The body's conditioning features at the grid: pose, face and optional latent.
 #[derive(Module, Debug)]
 pub struct BodyConditioning {
+    /// Masked pose conditioning.
     pub pose: MaskedConditioning,
+    /// Masked face-keypoint conditioning.
     pub face: MaskedConditioning,
+    /// 3×3 ConvBlock from the concatenated conditioning to the trunk's first width at `G`.
     pub input: ConvBlock,
+    /// Latent channels (0: no latent input).
     pub latent_channels: usize,
+    /// Conditioning grid size `G`.
     pub grid: usize,
 }
 
+/// Body decoder: pose, face keypoints, optional latent and view → the body's UV maps.
 #[derive(Module, Debug)]
 pub struct BodyDecoder {
+    /// Pose, face and latent conditioning at the grid.
     pub conditioning: BodyConditioning,
+    /// The shared decoder trunk.
     pub trunk: DecoderTrunk,
 }
 
@@ -64,10 +77,12 @@ impl BodyDecoderConfig {
         p.num_params() + f.num_params() + i.num_params()
     }
 
+    /// Trainable parameters of the conditioning and the trunk.
     pub fn num_params(&self) -> usize {
         self.conditioning_params() + self.trunk.num_params()
     }
 
+    /// The conditioning part alone, with the pose and face `masks`.
     pub fn init_conditioning(&self, masks: &ConditioningMasks, device: &Device) -> BodyConditioning {
         let g = self.trunk.grid_size;
         assert_eq!(

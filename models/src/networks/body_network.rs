@@ -10,34 +10,45 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`BodyNetwork`].
 #[derive(Config, Debug, PartialEq)]
 pub struct BodyNetworkConfig {
     /// `Some` iff the body decoder takes a latent code (`use_latent`).
     pub encoder: Option<EncoderConfig>,
+    /// The body decoder.
     pub decoder: BodyDecoderConfig,
+    /// Noise scale when the latent is sampled.
     #[config(default = 1.0)]
     pub noise_std: f64,
 }
 
+/// The body network: optional encoder and the body decoder.
 #[derive(Module, Debug)]
 pub struct BodyNetwork {
+    /// The encoder, present iff the decoder takes a latent.
     pub encoder: Option<Encoder>,
+    /// The body decoder.
     pub decoder: BodyDecoder,
+    /// Noise scale when the latent is sampled.
     pub noise_std: f64,
 }
 
 /// A network's decoded maps and, for VAEs, its latent code.
 #[derive(Clone, Debug)]
 pub struct NetworkOutput {
+    /// Geometry, texture and residual maps.
     pub decoded: DecoderOutput,
+    /// The encoder's μ and log σ² (none without an encoder).
     pub code: Option<LatentCode>,
 }
 
 impl BodyNetworkConfig {
+    /// Trainable parameters of the encoder (if any) and the decoder.
     pub fn num_params(&self) -> usize {
         self.encoder.as_ref().map_or(0, |e| e.num_params()) + self.decoder.num_params()
     }
 
+    /// A freshly initialised network with the body conditioning's `masks`.
     pub fn init(&self, masks: &ConditioningMasks, device: &Device) -> BodyNetwork {
         assert_eq!(
             self.encoder.as_ref().map_or(0, |e| e.latent_channels),

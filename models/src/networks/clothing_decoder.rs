@@ -11,23 +11,33 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`ClothingDecoder`].
 #[derive(Config, Debug, PartialEq)]
 pub struct ClothingDecoderConfig {
+    /// Channels `C` of the clothing latent.
     pub latent_channels: usize,
+    /// The shared decoder trunk.
     pub trunk: DecoderTrunkConfig,
+    /// Seed of the Glorot initialisation.
     #[config(default = 0)]
     pub seed: u64,
 }
 
+/// The clothing's conditioning: the latent bilinearly up-sampled to `G × G`, then a 3×3 ConvBlock.
 #[derive(Module, Debug)]
 pub struct ClothingConditioning {
+    /// 3×3 ConvBlock from the latent's channels to the trunk's first width at `G`.
     pub input: ConvBlock,
+    /// Conditioning grid size `G`.
     pub grid: usize,
 }
 
+/// Clothing decoder: latent and view → the clothing's UV maps.
 #[derive(Module, Debug)]
 pub struct ClothingDecoder {
+    /// The latent's conditioning at the grid.
     pub conditioning: ClothingConditioning,
+    /// The shared decoder trunk.
     pub trunk: DecoderTrunk,
 }
 
@@ -37,18 +47,22 @@ impl ClothingDecoderConfig {
             .with_seed(derive_seed(self.seed, 0))
     }
 
+    /// Trainable parameters of the conditioning part.
     pub fn conditioning_params(&self) -> usize {
         self.input().num_params()
     }
 
+    /// Trainable parameters of the conditioning and the trunk.
     pub fn num_params(&self) -> usize {
         self.conditioning_params() + self.trunk.num_params()
     }
 
+    /// The conditioning part alone.
     pub fn init_conditioning(&self, device: &Device) -> ClothingConditioning {
         ClothingConditioning { input: self.input().init(device), grid: self.trunk.grid_size }
     }
 
+    /// A freshly initialised decoder.
     pub fn init(&self, device: &Device) -> ClothingDecoder {
         ClothingDecoder { conditioning: self.init_conditioning(device), trunk: self.trunk.init(device) }
     }

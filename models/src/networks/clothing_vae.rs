@@ -13,26 +13,36 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`ClothingVae`].
 #[derive(Config, Debug, PartialEq)]
 pub struct ClothingVaeConfig {
+    /// The clothing encoder.
     pub encoder: EncoderConfig,
+    /// The clothing decoder.
     pub decoder: ClothingDecoderConfig,
+    /// Noise scale when the latent is sampled.
     #[config(default = 1.0)]
     pub noise_std: f64,
 }
 
+/// The clothing VAE: encoder and decoder.
 #[derive(Module, Debug)]
 pub struct ClothingVae {
+    /// The clothing encoder.
     pub encoder: Encoder,
+    /// The clothing decoder.
     pub decoder: ClothingDecoder,
+    /// Noise scale when the latent is sampled.
     pub noise_std: f64,
 }
 
 impl ClothingVaeConfig {
+    /// Trainable parameters of the encoder and the decoder.
     pub fn num_params(&self) -> usize {
         self.encoder.num_params() + self.decoder.num_params()
     }
 
+    /// A freshly initialised VAE.
     pub fn init(&self, device: &Device) -> ClothingVae {
         assert_eq!(self.encoder.latent_channels, self.decoder.latent_channels, "ClothingVae: latent channels differ");
         ClothingVae {

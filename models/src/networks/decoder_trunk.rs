@@ -30,6 +30,7 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`DecoderTrunk`].
 #[derive(Config, Debug, PartialEq)]
 pub struct DecoderTrunkConfig {
     /// Conditioning grid size `G`.
@@ -52,11 +53,16 @@ pub struct DecoderTrunkConfig {
     pub view_features: usize,
     /// View branch widths from `view_size` to `T`: `log2(T / view_size) + 1` entries.
     pub view_channels: Vec<usize>,
+    /// Multiplier of the geometry head, mm (the network's geometry unit).
     pub geometry_unit_mm: f64,
+    /// Multiplier of the texture and residual heads (the network's texture unit).
     pub texture_unit: f64,
+    /// Extra multiplier of the residual head (the lineage's 0.1).
     pub residual_scale: f64,
+    /// Trunks run side by side in group convolution (seed §2.1).
     #[config(default = 1)]
     pub groups: usize,
+    /// Seed of the Glorot initialisation; each part derives its own from it.
     #[config(default = 0)]
     pub seed: u64,
 }
@@ -72,22 +78,34 @@ pub struct DecoderOutput {
     pub residual: Tensor<4>,
 }
 
+/// The decoder trunk: view-independent geometry and texture, view-dependent residual texture.
 #[derive(Module, Debug)]
 pub struct DecoderTrunk {
+    /// ConvUpBlocks from `G` to the geometry size `S`.
     pub ups: Vec<ConvUpBlock>,
+    /// 3×3 head (gain 1) giving the geometry UV map at `S`.
     pub geometry_head: WnConv2d,
     /// The texture branch from `S` to `T` (empty when `T = S`).
     pub texture_ups: Vec<ConvUpBlock>,
+    /// 3×3 head (gain 1) giving the view-independent texture at `T`.
     pub texture_head: WnConv2d,
+    /// The view conditioning (ray directions → view features at `view_size`).
     pub view: ViewConditioning,
+    /// ConvBlock at `view_size` on the trunk's features concatenated with the view features.
     pub view_input: ConvBlock,
+    /// ConvUpBlocks of the view branch from `view_size` to `T`.
     pub view_ups: Vec<ConvUpBlock>,
+    /// 3×3 head (gain 1) giving the residual texture at `T`.
     pub residual_head: WnConv2d,
     /// Trunk level (index into `ups` outputs, 0 = the input) where the view enters.
     pub view_level: usize,
+    /// Trunks side by side in group convolution.
     pub groups: usize,
+    /// Multiplier of the geometry head, mm.
     pub geometry_unit_mm: f64,
+    /// Multiplier of the texture and residual heads.
     pub texture_unit: f64,
+    /// Extra multiplier of the residual head.
     pub residual_scale: f64,
 }
 
@@ -176,6 +194,7 @@ impl DecoderTrunkConfig {
         }
     }
 
+    /// Trainable parameters of the trunk.
     pub fn num_params(&self) -> usize {
         let p = self.parts();
         p.ups.iter().map(|u| u.num_params()).sum::<usize>()
@@ -188,6 +207,7 @@ impl DecoderTrunkConfig {
             + p.residual_head.num_params()
     }
 
+    /// A freshly initialised trunk.
     pub fn init(&self, device: &Device) -> DecoderTrunk {
         let p = self.parts();
         DecoderTrunk {
@@ -216,6 +236,7 @@ pub struct TrunkFeatures {
     pub at_view: Tensor<4>,
     /// Geometry (mm) and view-independent texture, as in [`DecoderOutput`].
     pub geometry: Tensor<4>,
+    /// View-independent (mean-view) texture, as in [`DecoderOutput`].
     pub texture: Tensor<4>,
 }
 

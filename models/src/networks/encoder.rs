@@ -15,35 +15,50 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of an [`Encoder`].
 #[derive(Config, Debug, PartialEq)]
 pub struct EncoderConfig {
+    /// Input UV size `S` (the geometry's; a finer texture is area-averaged to it).
     pub uv_size: usize,
     /// Output widths of the down blocks; `log2(uv_size / latent_size)` entries.
     pub channels: Vec<usize>,
+    /// Latent channels `C` (of μ and of log σ² each).
     pub latent_channels: usize,
+    /// Latent spatial size `s`.
     pub latent_size: usize,
+    /// Divisor of the geometry input, mm (the decoder's geometry unit).
     pub geometry_unit_mm: f64,
+    /// Divisor of the texture input (the decoder's texture unit).
     pub texture_unit: f64,
     /// Initial gain of the μ and log σ² heads (1: the lineage's output-head gain).
     #[config(default = 1.0)]
     pub head_gain: f64,
+    /// Seed of the Glorot initialisation; each block and head derives its own from it.
     #[config(default = 0)]
     pub seed: u64,
 }
 
+/// Encoder: geometry and mean-view texture UV maps → spatial latent (μ, log σ²).
 #[derive(Module, Debug)]
 pub struct Encoder {
+    /// ConvDownBlocks from `S` to `s`.
     pub blocks: Vec<ConvDownBlock>,
+    /// 3×3 head (gain `head_gain`) giving μ.
     pub mu: WnConv2d,
+    /// 3×3 head (gain `head_gain`) giving log σ².
     pub logvar: WnConv2d,
+    /// Divisor of the geometry input, mm.
     pub geometry_unit_mm: f64,
+    /// Divisor of the texture input.
     pub texture_unit: f64,
 }
 
 /// The encoder's two outputs, `[B, C, s, s]` each.
 #[derive(Clone, Debug)]
 pub struct LatentCode {
+    /// Mean μ.
     pub mu: Tensor<4>,
+    /// Log-variance log σ².
     pub logvar: Tensor<4>,
 }
 
@@ -67,11 +82,13 @@ impl EncoderConfig {
         (blocks, head(100), head(101))
     }
 
+    /// Trainable parameters of the encoder.
     pub fn num_params(&self) -> usize {
         let (b, m, v) = self.parts();
         b.iter().map(|b| b.num_params()).sum::<usize>() + m.num_params() + v.num_params()
     }
 
+    /// A freshly initialised encoder.
     pub fn init(&self, device: &Device) -> Encoder {
         let (b, m, v) = self.parts();
         Encoder {

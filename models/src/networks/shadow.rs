@@ -19,6 +19,7 @@ use burn::module::Module;
 use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`ShadowUNet`].
 #[derive(Config, Debug, PartialEq)]
 pub struct ShadowUNetConfig {
     /// AO map size `A` (power of two, divisible by `2^(levels − 1)`).
@@ -27,16 +28,21 @@ pub struct ShadowUNetConfig {
     pub texture_size: usize,
     /// Widths per level (`levels` entries, ≥ 1).
     pub channels: Vec<usize>,
+    /// Seed of the Glorot initialisation; each convolution derives its own from it.
     #[config(default = 0)]
     pub seed: u64,
 }
 
+/// U-Net from the ambient-occlusion UV map to a multiplicative shadow map in (0, 1).
 #[derive(Module, Debug)]
 pub struct ShadowUNet {
+    /// Encoder convolutions, `down[i]` at level `i` (3×3, LeakyReLU).
     pub down: Vec<WnConv2d>,
     /// `up[i]` produces level `i` (i = 0…n−2).
     pub up: Vec<WnConv2d>,
+    /// 3×3 head (gain 1) to one channel, before the sigmoid.
     pub head: WnConv2d,
+    /// Size the shadow map is resized to (the layer's texture size).
     pub texture_size: usize,
 }
 
@@ -62,11 +68,13 @@ impl ShadowUNetConfig {
         (down, up, WnConv2dConfig::new([c[0], 1], 3, a).with_gain(LINEAR_GAIN).with_seed(seed(200)))
     }
 
+    /// Trainable parameters of the U-Net.
     pub fn num_params(&self) -> usize {
         let (d, u, h) = self.parts();
         d.iter().chain(&u).map(|c| c.num_params()).sum::<usize>() + h.num_params()
     }
 
+    /// A freshly initialised U-Net.
     pub fn init(&self, device: &Device) -> ShadowUNet {
         let (d, u, h) = self.parts();
         ShadowUNet {

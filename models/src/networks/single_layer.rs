@@ -17,22 +17,28 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`SingleLayerAvatar`].
 #[derive(Config, Debug, PartialEq)]
 pub struct SingleLayerAvatarConfig {
     /// With an encoder (the latent is what a temporal CNN predicts from pose).
     pub network: BodyNetworkConfig,
+    /// The layer's shadow U-Net.
     pub shadow: ShadowUNetConfig,
 }
 
+/// The single-layer baseline: one pose-conditioned VAE with its own shadow U-Net.
 #[derive(Module, Debug)]
 pub struct SingleLayerAvatar {
+    /// The body network (encoder and decoder) of the one layer.
     pub network: BodyNetwork,
+    /// The layer's shadow U-Net.
     pub shadow: ShadowUNet,
     /// The dataset's texture statistics (identity until [`SingleLayerAvatar::with_texture_statistics`]).
     pub texture: TextureNormalisation,
 }
 
 impl SingleLayerAvatarConfig {
+    /// Trainable parameters of the network and the shadow U-Net.
     pub fn num_params(&self) -> usize {
         self.network.num_params() + self.shadow.num_params()
     }
@@ -49,6 +55,7 @@ impl SingleLayerAvatarConfig {
 }
 
 impl SingleLayerAvatar {
+    /// Sets the dataset's texture statistics.
     pub fn with_texture_statistics(mut self, statistics: TextureNormalisation) -> Self {
         self.texture = statistics;
         self

@@ -16,25 +16,35 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`TemporalCnn`].
 #[derive(Config, Debug, PartialEq)]
 pub struct TemporalCnnConfig {
+    /// Pose vector length `P` (input channels).
     pub pose_dim: usize,
     /// Output widths of the ConvDownBlocks (the last = latent_channels · latent_size²).
     pub widths: Vec<usize>,
+    /// Kernel size along time (odd).
     #[config(default = 3)]
     pub kernel_size: usize,
+    /// Channels `C` of the clothing latent.
     pub latent_channels: usize,
+    /// Spatial size `s` of the clothing latent.
     pub latent_size: usize,
+    /// Seed of the Glorot initialisation; each block derives its own from it.
     #[config(default = 0)]
     pub seed: u64,
 }
 
+/// Temporal CNN: a window of poses → the clothing latent code.
 #[derive(Module, Debug)]
 pub struct TemporalCnn {
+    /// The Conv1d ConvDownBlocks, each halving the time axis.
     pub blocks: Vec<ConvDownBlock1d>,
     /// Internal window length `T = 2^blocks`.
     pub length: usize,
+    /// Channels `C` of the output latent.
     pub latent_channels: usize,
+    /// Spatial size `s` of the output latent.
     pub latent_size: usize,
 }
 
@@ -61,10 +71,12 @@ impl TemporalCnnConfig {
             .collect()
     }
 
+    /// Trainable parameters of the blocks.
     pub fn num_params(&self) -> usize {
         self.blocks().iter().map(|b| b.num_params()).sum()
     }
 
+    /// A freshly initialised temporal CNN.
     pub fn init(&self, device: &Device) -> TemporalCnn {
         assert!(!self.widths.is_empty(), "TemporalCnn: no blocks");
         assert_eq!(

@@ -20,17 +20,24 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`TwoLayerDecoder`].
 #[derive(Config, Debug, PartialEq)]
 pub struct TwoLayerDecoderConfig {
+    /// The body decoder.
     pub body: BodyDecoderConfig,
+    /// The clothing decoder.
     pub clothing: ClothingDecoderConfig,
+    /// Run the two trunks as one grouped trunk (`groups = 2`).
     #[config(default = true)]
     pub grouped: bool,
 }
 
+/// Both decoders: separate conditioning parts, trunks grouped or separate.
 #[derive(Module, Debug)]
 pub struct TwoLayerDecoder {
+    /// The body's pose, face and latent conditioning.
     pub body: BodyConditioning,
+    /// The clothing's latent conditioning.
     pub clothing: ClothingConditioning,
     /// One grouped trunk (`groups = 2`, body first) or two separate ones `[body, clothing]`.
     pub trunks: Vec<DecoderTrunk>,
@@ -39,11 +46,14 @@ pub struct TwoLayerDecoder {
 /// Both layers' decoded maps.
 #[derive(Clone, Debug)]
 pub struct TwoLayerOutput {
+    /// The body's maps.
     pub body: DecoderOutput,
+    /// The clothing's maps.
     pub clothing: DecoderOutput,
 }
 
 impl TwoLayerDecoderConfig {
+    /// Trainable parameters of both decoders.
     pub fn num_params(&self) -> usize {
         self.body.num_params() + self.clothing.num_params()
     }
@@ -81,6 +91,7 @@ impl TwoLayerDecoder {
         Ok(TwoLayerDecoder { body: body.conditioning, clothing: clothing.conditioning, trunks })
     }
 
+    /// Whether the trunks run as one grouped trunk.
     pub fn is_grouped(&self) -> bool {
         self.trunks.len() == 1
     }

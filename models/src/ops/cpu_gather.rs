@@ -20,15 +20,21 @@ use std::sync::Arc;
 /// The gather's table: `k` (source index, weight) pairs per output row, padded with weight 0.
 #[derive(Debug)]
 pub struct GatherTable {
+    /// Output rows (e.g. vertices).
     pub rows: usize,
+    /// Pairs per output row.
     pub k: usize,
     /// Rows of the source the indices point into.
     pub source_rows: usize,
+    /// Source row of each pair, `[rows × k]` row-major.
     pub index: Vec<u32>,
+    /// Weight of each pair, `[rows × k]` row-major (0 for padding).
     pub weight: Vec<f32>,
 }
 
 impl GatherTable {
+    /// A table from its `rows × k` indices and weights; panics on wrong lengths or an index out
+    /// of range.
     pub fn new(rows: usize, k: usize, source_rows: usize, index: Vec<u32>, weight: Vec<f32>) -> GatherTable {
         assert!(index.len() == rows * k && weight.len() == rows * k, "GatherTable: {rows} × {k} entries expected");
         assert!(index.iter().all(|&i| (i as usize) < source_rows), "GatherTable: index out of range");

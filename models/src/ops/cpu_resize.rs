@@ -45,6 +45,7 @@ pub struct BilinearResize {
 }
 
 impl BilinearResize {
+    /// The resize of an `[h, w]` plane to `[size, size]`.
     pub fn new(h: usize, w: usize, size: usize) -> BilinearResize {
         assert!(h > 0 && w > 0 && size > 0, "bilinear resize of {h}×{w} to {size}²");
         BilinearResize { h, w, size, rows: taps(h, size), cols: taps(w, size) }

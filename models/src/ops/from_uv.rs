@@ -11,14 +11,18 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use geometry::uv::UvMapping;
 use std::sync::Arc;
 
+/// A decoded UV map → per-vertex values, as constant padded gathers of the mapping's texel samples.
 #[derive(Module, Debug)]
 pub struct UvToVertices {
     /// `[V · K]` texel indices (row-major texel order, as the mapping's raster).
     pub index: Tensor<1, Int>,
     /// `[V, K]` weights.
     pub weight: Tensor<2>,
+    /// Vertices `V`.
     pub num_vertices: usize,
+    /// Samples per vertex `K` (the largest count; shorter lists padded with weight 0).
     pub samples: usize,
+    /// Side of the square UV map `S` the mapping was built for.
     pub size: usize,
     /// The same samples as one weighted gather, for Flex ([`crate::cpu_gather`]).
     #[module(skip)]
@@ -26,6 +30,7 @@ pub struct UvToVertices {
 }
 
 impl UvToVertices {
+    /// The gather of `mapping`'s texel samples (square maps only).
     pub fn new(mapping: &UvMapping, device: &Device) -> UvToVertices {
         let v = mapping.num_vertices;
         let k = (0..v).map(|i| mapping.sample_offsets[i + 1] - mapping.sample_offsets[i]).max().unwrap_or(0).max(1);

@@ -10,6 +10,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use geometry::mesh::TriMesh;
 use std::sync::Arc;
 
+/// The uniform mesh Laplacian `(L x)_i = mean_{j ∈ N(i)} x_j − x_i` as a constant padded gather.
 #[derive(Module, Debug)]
 pub struct UniformLaplacian {
     /// `[V · K]` neighbour indices.
@@ -18,7 +19,9 @@ pub struct UniformLaplacian {
     pub weight: Tensor<2>,
     /// `[V]`: 1 for vertices with neighbours, 0 for isolated ones.
     pub connected: Tensor<1>,
+    /// Vertices `V`.
     pub num_vertices: usize,
+    /// Neighbours per vertex `K` (the largest degree).
     pub degree: usize,
     /// The same operator as one weighted gather (neighbours at `1 / deg`, the vertex itself at
     /// −1), for Flex ([`crate::cpu_gather`]).
@@ -27,10 +30,12 @@ pub struct UniformLaplacian {
 }
 
 impl UniformLaplacian {
+    /// The Laplacian of `mesh`'s one-ring neighbourhoods.
     pub fn new(mesh: &TriMesh, device: &Device) -> UniformLaplacian {
         Self::from_neighbours(&mesh.neighbours(), device)
     }
 
+    /// The Laplacian from each vertex's neighbour list.
     pub fn from_neighbours(neighbours: &[Vec<u32>], device: &Device) -> UniformLaplacian {
         let v = neighbours.len();
         let k = neighbours.iter().map(|n| n.len()).max().unwrap_or(0).max(1);

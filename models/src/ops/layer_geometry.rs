@@ -14,12 +14,16 @@ use geometry::mesh::TriMesh;
 use geometry::rig::SkinWeights;
 use geometry::uv::UvMapping;
 
+/// One layer's constants from geometry map to vertices: UV → vertices, mean shape, LBS, Laplacian.
 #[derive(Module, Debug)]
 pub struct LayerGeometry {
+    /// UV map → per-vertex offsets.
     pub from_uv: UvToVertices,
     /// `[V, 3]` mean unposed vertices, mm.
     pub mean: Tensor<2>,
+    /// Skinning of the unposed vertices.
     pub lbs: Lbs,
+    /// The layer's uniform Laplacian (for the loss).
     pub laplacian: UniformLaplacian,
 }
 

@@ -10,6 +10,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use geometry::rig::SkinWeights;
 use glam::Affine3A;
 
+/// Linear blend skinning with constant skinning weights.
 #[derive(Module, Debug)]
 pub struct Lbs {
     /// Dense `[V, J]` weights.
@@ -17,6 +18,7 @@ pub struct Lbs {
 }
 
 impl Lbs {
+    /// Skinning of `weights` over `num_joints` joints.
     pub fn new(weights: &SkinWeights, num_joints: usize, device: &Device) -> Lbs {
         let v = weights.num_vertices();
         Lbs { weights: Tensor::from_data(TensorData::new(weights.dense(num_joints), [v, num_joints]), device) }

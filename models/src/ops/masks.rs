@@ -22,6 +22,7 @@ use crate::error::MaskError;
 use geometry::rig::{Rig, SkinWeights};
 use geometry::uv::{NO_FACE, UvMapping};
 
+/// `[model.masks]`: how the per-parameter UV masks of the body's conditioning are built.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MaskConfig {
@@ -38,10 +39,15 @@ pub struct MaskConfig {
 /// Per-parameter binary masks on the conditioning grid, row-major `[P, G, G]` and `[F, G, G]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ConditioningMasks {
+    /// Conditioning grid size `G`.
     pub grid: usize,
+    /// Pose parameters `P`.
     pub pose_dim: usize,
+    /// Face keypoint parameters `F`.
     pub face_dim: usize,
+    /// Pose masks, row-major `[P, G, G]`, 1 on and 0 off.
     pub pose: Vec<f32>,
+    /// Face masks, row-major `[F, G, G]` (one shared mask repeated), 1 on and 0 off.
     pub face: Vec<f32>,
 }
 

@@ -27,13 +27,18 @@ use models::render::RendererConfig;
 use models::tcn::TemporalCnn;
 use std::path::{Path, PathBuf};
 
+/// What `twolayer animate` wrote.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct AnimateSummary {
+    /// Frames of the clip decoded and drawn.
     pub frames: usize,
+    /// The temporal CNN's pose window length L (frames).
     pub window: usize,
+    /// Wall-clock seconds of the whole animation.
     pub seconds: f64,
     /// The MP4, or why there is none (no ffmpeg on PATH).
     pub mp4: Option<PathBuf>,
+    /// Why there is no MP4 (`None` when it was written).
     pub mp4_note: Option<String>,
 }
 
@@ -95,13 +100,18 @@ fn write_mp4(dir: &Path, fps: f32) -> Result<Option<PathBuf>, String> {
 /// window of recent poses to the clothing latent, the body decoder decodes the pose (face at its
 /// mean). What `animate` draws and `export` writes.
 pub struct PoseDrivenAvatar {
+    /// The run's trained two-layer avatar.
     pub model: TwoLayerAvatar,
+    /// The run's UV dataset (its rig, registration and manifest).
     pub ds: UvDataset,
+    /// The dataset's constants for the networks.
     pub ctx: AvatarContext,
+    /// The layers' constants for decoding and drawing views.
     pub views: AvatarViews,
     tcn: TemporalCnn,
     poses: Vec<Pose>,
     vectors: Vec<Vec<f32>>,
+    /// The temporal CNN's pose window length L (frames).
     pub window: usize,
     device: Device,
 }
@@ -113,6 +123,7 @@ pub struct PoseClip {
     pub bvh: PathBuf,
     /// Frames of the clip resampled to `fps` (default: the first 60).
     pub frames: Option<FrameRange>,
+    /// Frame rate the clip is resampled to (frames per second; default 30).
     pub fps: f32,
     /// The temporal CNN's window (default: the run config's; its `RUN/tcn/` must exist).
     pub window: Option<usize>,
@@ -126,6 +137,7 @@ impl PoseClip {
 }
 
 impl PoseDrivenAvatar {
+    /// The run's avatar and temporal CNN driven by `drive`'s clip, retargeted onto the run's rig.
     pub fn open(run: &Path, drive: &PoseClip, device: &Device) -> Result<PoseDrivenAvatar, TrainError> {
         let &PoseClip { ref bvh, frames, fps, window } = drive;
         let bvh_path = bvh.as_path();
@@ -168,10 +180,12 @@ impl PoseDrivenAvatar {
         &self.ds.registration.rig
     }
 
+    /// Frames pushed so far.
     pub fn len(&self) -> usize {
         self.poses.len()
     }
 
+    /// Whether no frame has been pushed.
     pub fn is_empty(&self) -> bool {
         self.poses.is_empty()
     }
@@ -223,6 +237,8 @@ pub(crate) fn to_vec3(t: Tensor<3>) -> Vec<Vec3> {
     v.chunks(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
 }
 
+/// `twolayer animate`: drives the run's avatar by `drive`'s clip and writes per-frame OBJ meshes of
+/// both layers, `frame_*.png`, `animation.gif` and, with ffmpeg, `animation.mp4` into `out`.
 pub fn animate(run: &Path, drive: &PoseClip, out: &Path, device: &Device) -> Result<AnimateSummary, TrainError> {
     let timer = std::time::Instant::now();
     let driven = PoseDrivenAvatar::open(run, drive, device)?;

@@ -24,19 +24,26 @@ use geometry::gltf::{GltfLayer, check_size, write_glb};
 use geometry::obj::{write_mtl, write_textured_obj};
 use std::path::{Path, PathBuf};
 
+/// The layers' names: of the GLB's nodes and the OBJ files.
 pub const LAYERS: [&str; 2] = ["body", "clothing"];
 
 /// Views around the subject whose decoded textures are averaged into a frame's texture.
 pub const VIEWS: usize = 8;
 
+/// What `twolayer export` wrote.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct ExportSummary {
+    /// Frames of the clip exported.
     pub frames: usize,
+    /// The temporal CNN's pose window length L (frames).
     pub window: usize,
+    /// The glTF binary written.
     pub glb: PathBuf,
+    /// Size of the GLB (bytes).
     pub glb_bytes: u64,
     /// The per-frame OBJ + MTL + PNG files, when asked for.
     pub obj_dir: Option<PathBuf>,
+    /// Wall-clock seconds of the export.
     pub seconds: f64,
 }
 

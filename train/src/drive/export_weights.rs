@@ -17,6 +17,7 @@ use models::rng::derive_seed;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
+/// What `twolayer export-weights` wrote.
 #[derive(Debug, Serialize)]
 pub struct ExportSummary {
     /// Files written.
@@ -93,10 +94,14 @@ fn export_checkpoints(run: &Path, device: &Device, s: &mut ExportSummary) -> Res
     Ok(())
 }
 
+/// What `twolayer decode` wrote.
 #[derive(Debug, Serialize)]
 pub struct DecodeSummary {
+    /// The dataset frame decoded.
     pub frame: usize,
+    /// The dataset camera's name.
     pub camera: String,
+    /// The safetensors file written.
     pub out: PathBuf,
     /// The tensors written, by name.
     pub tensors: Vec<String>,

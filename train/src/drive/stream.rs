@@ -42,6 +42,7 @@ pub enum FrameSink<'a> {
     Discard,
 }
 
+/// How `twolayer drive` runs, beyond the run config.
 pub struct DriveOptions {
     /// The temporal CNN's window (default: the run config's).
     pub window: Option<usize>,
@@ -57,6 +58,7 @@ pub struct DriveOptions {
 pub struct DriveTimes {
     /// Reading and retargeting (BVH) or parsing (lines) the pose.
     pub pose: Vec<f64>,
+    /// The temporal CNN: pose window → clothing latent.
     pub temporal_cnn: Vec<f64>,
     /// Both decoders, LBS, the view rays and AO (the sum of the next three).
     pub decode: Vec<f64>,
@@ -66,18 +68,28 @@ pub struct DriveTimes {
     pub view_rays_and_ao: Vec<f64>,
     /// The view-dependent decode (both decoders again, with the rays) and the shadows.
     pub decode_views: Vec<f64>,
+    /// The two-layer render into the camera.
     pub render: Vec<f64>,
+    /// Writing the frame to the sink.
     pub output: Vec<f64>,
+    /// The whole frame, pose to output.
     pub total: Vec<f64>,
 }
 
+/// What `twolayer drive` did: the frames, their size and each stage's per-frame times.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct DriveReport {
+    /// Frames driven.
     pub frames: usize,
+    /// Frame width (pixels).
     pub width: usize,
+    /// Frame height (pixels).
     pub height: usize,
+    /// The temporal CNN's pose window length L (frames).
     pub window: usize,
+    /// Per-frame milliseconds of each stage.
     pub times: DriveTimes,
+    /// Wall-clock seconds of the whole drive, loading included.
     pub seconds: f64,
 }
 

@@ -53,14 +53,18 @@ use std::sync::Arc;
 
 pub use data::shard::Shard;
 
+/// How `twolayer align` runs, beyond the run config: command-line overrides.
 #[derive(Clone, Debug)]
 pub struct AlignOptions {
+    /// The backend to fit and decode on.
     pub backend: Backend,
     /// Frames per chunk (default: the config's `inverse_rendering.align.chunk`).
     pub chunk: Option<usize>,
+    /// Which block of chunks this process fits (`--shard I/N`; `None`: every chunk).
     pub shard: Option<Shard>,
     /// Iterations per chunk (default: `inverse_rendering.align.iterations`).
     pub iterations: Option<usize>,
+    /// (frame, camera) samples per iteration (default: `inverse_rendering.batch_size`).
     pub batch_size: Option<usize>,
     /// Default: `inverse_rendering.align.texture`.
     pub texture: Option<AlignTexture>,
@@ -79,29 +83,43 @@ impl Default for AlignOptions {
     }
 }
 
+/// One chunk's fit, in `align.json`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ChunkReport {
+    /// The chunk's index in the whole sequence (from 0).
     pub index: usize,
     /// Dataset (registration) frames.
     pub frames: Vec<usize>,
+    /// Inverse-rendering iterations completed on the chunk.
     pub iterations: usize,
+    /// The chunk's last iteration's total loss (Eq. 3).
     pub final_loss: f64,
+    /// Wall-clock seconds of the chunk's fit and decode.
     pub seconds: f64,
 }
 
+/// `OUT/align.json`: what an alignment did and, for a synthetic capture, how far the clothing
+/// drifts before and after.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct AlignReport {
+    /// The anchor's run folder.
     pub run: PathBuf,
+    /// The capture folder whose photos were fitted.
     pub capture: PathBuf,
+    /// Frames per chunk.
     pub chunk: usize,
     /// Chunks of the whole sequence.
     pub total_chunks: usize,
+    /// The shard that wrote this (`None`: every chunk, or shards merged).
     pub shard: Option<Shard>,
+    /// The chunks fitted, in order.
     pub chunks: Vec<ChunkReport>,
     /// The input registration's clothing and the aligned clothing, against the ground truth
     /// (synthetic captures only).
     pub before: Option<ClothingDrift>,
+    /// The aligned clothing against the ground truth (synthetic captures only).
     pub after: Option<ClothingDrift>,
+    /// Wall-clock seconds of the alignment (the shards' sum when merged).
     pub seconds: f64,
 }
 

@@ -15,13 +15,17 @@ use models::synthetic::{SyntheticStep, peak_rss_mb, process_cpu_ms};
 use models::wn_conv2d::{ConvMethod, set_flex_method};
 use std::time::Instant;
 
+/// How `twolayer bench-step` runs: the batch, the step counts, the backend and the convolution
+/// method.
 #[derive(Clone, Debug)]
 pub struct StepBenchOptions {
+    /// Samples per batch.
     pub batch: usize,
     /// Timed steps.
     pub iterations: usize,
     /// Untimed steps before them.
     pub warmup: usize,
+    /// The backend to time.
     pub backend: Backend,
     /// How Flex computes the weight-normalised convolutions (`Auto`: the fused operation).
     pub conv: ConvMethod,
@@ -33,7 +37,10 @@ pub struct StepBenchOptions {
 /// Times of the timed steps.
 #[derive(Clone, Debug)]
 pub struct StepBench {
+    /// Trainable parameters of the two-layer avatar.
     pub parameters: usize,
+    /// Wall-clock time of each timed step (ms): random batch, forward, loss, backward and AdamW
+    /// update.
     pub step_ms: Vec<f64>,
     /// Per timed step: [random batch + forward + loss, backward, AdamW update] ms.
     pub phase_ms: Vec<[f64; 3]>,
@@ -47,10 +54,12 @@ pub struct StepBench {
 }
 
 impl StepBench {
+    /// Median of the timed steps (ms).
     pub fn median_ms(&self) -> f64 {
         median(self.step_ms.clone())
     }
 
+    /// Fastest timed step (ms).
     pub fn min_ms(&self) -> f64 {
         self.step_ms.iter().copied().fold(f64::INFINITY, f64::min)
     }

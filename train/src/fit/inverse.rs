@@ -46,12 +46,14 @@ pub const COLUMNS: [&str; 9] =
 /// The segmentation label of the clothing layer.
 pub const CLOTHING_LABEL: &str = "upper_clothing";
 
+/// `RUN/inverse`, the fine-tuned avatar's run folder.
 pub fn inverse_dir(run: &Path) -> PathBuf {
     run.join("inverse")
 }
 
 /// The capture's photos and segmentations for the dataset's cameras, at an image scale.
 pub struct Photos {
+    /// The capture the dataset was built from.
     pub capture: Capture,
     /// Per dataset camera: the capture camera, scaled.
     pub cameras: Vec<Camera>,
@@ -61,6 +63,9 @@ pub struct Photos {
 }
 
 impl Photos {
+    /// The capture at `capture_dir` for the dataset's cameras, downsampled by `scale`; refuses
+    /// another capture (cameras.json's sha256), a scale that does not divide an image, and a
+    /// capture without the clothing label.
     pub fn open(ds: &UvDataset, capture_dir: &Path, scale: usize) -> Result<Photos, TrainError> {
         let capture = Capture::open(capture_dir)?;
         check_capture(ds, &capture)?;
@@ -155,9 +160,13 @@ impl Photos {
 /// Everything one Eq. 3 step needs: the dataset's samples of some frames, the photos, the
 /// renderer.
 pub struct InverseProblem {
+    /// The UV dataset.
     pub ds: Arc<UvDataset>,
+    /// The dataset's constants for the networks.
     pub ctx: AvatarContext,
+    /// The photos and segmentations.
     pub photos: Photos,
+    /// The layers' constants for decoding and drawing views.
     pub views: AvatarViews,
     set: AvatarDataset,
     /// Indices into `set` of the samples this problem draws from.
@@ -181,7 +190,12 @@ pub enum TextureMode {
     Shared(Tensor<4>),
     /// A texture of the photos themselves, `[1, 3, T, T]` (0–255), drawn on the texels of `mask`
     /// (`[1, 1, T, T]`, those some photo saw), held; no shadow (the photos have it).
-    Photo { texture: Tensor<4>, mask: Tensor<4> },
+    Photo {
+        /// The photos' mean texture `[1, 3, T, T]` (0–255).
+        texture: Tensor<4>,
+        /// The texels some photo saw, `[1, 1, T, T]` (1 seen, 0 not).
+        mask: Tensor<4>,
+    },
 }
 
 impl InverseProblem {
@@ -233,10 +247,12 @@ impl InverseProblem {
         Ok(())
     }
 
+    /// Samples drawn from.
     pub fn len(&self) -> usize {
         self.samples.len()
     }
 
+    /// Whether there are no samples to draw from.
     pub fn is_empty(&self) -> bool {
         self.samples.is_empty()
     }
@@ -318,10 +334,15 @@ impl InverseProblem {
 /// Command-line overrides and test hooks.
 #[derive(Clone, Debug)]
 pub struct InverseOptions {
+    /// The backend to fit on.
     pub backend: Backend,
+    /// Iterations (default: `inverse_rendering.iterations`).
     pub iterations: Option<usize>,
+    /// (frame, camera) samples per iteration (default: `inverse_rendering.batch_size`).
     pub batch_size: Option<usize>,
+    /// Continue from the newest intact checkpoint.
     pub resume: bool,
+    /// Iterations whose loss is replaced by NaN (exercises the roll-back path in tests).
     pub inject_nan_at: Vec<usize>,
 }
 

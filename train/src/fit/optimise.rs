@@ -17,24 +17,34 @@ use std::path::{Path, PathBuf};
 
 /// What the loop needs besides the model and the step.
 pub struct LoopSettings<'a> {
+    /// The run folder.
     pub run: &'a Path,
     /// Saved as `RUN/config.json` and in every checkpoint; its hash must match on resume.
     pub config_json: &'a str,
+    /// Hash of `config_json`, recorded in every checkpoint's state.
     pub config_hash: &'a str,
     /// The network config as JSON, recorded in every checkpoint's `model.safetensors`.
     pub network_json: &'a str,
+    /// Iterations to run in all (a resumed run continues up to this).
     pub iterations: usize,
+    /// A checkpoint every this many iterations (and at the last).
     pub checkpoint_every: usize,
+    /// Complete checkpoints kept (the oldest are deleted).
     pub keep_checkpoints: usize,
     /// Recorded in the checkpoint state (the step derives its data order and noise from it).
     pub seed: u64,
     /// Samples per epoch (recorded in the checkpoint state).
     pub epoch_len: usize,
+    /// A loss above `explode_factor ×` the median of the last 50 is rolled back like a non-finite
+    /// one.
     pub explode_factor: f64,
+    /// Give up after this many rolled-back batches in a row.
     pub max_bad_steps: usize,
+    /// AdamW settings.
     pub optimizer: &'a OptimizerConfig,
     /// Metrics columns: `iteration`, `total`, the step's terms, `seconds`.
     pub columns: &'a [&'a str],
+    /// Continue from the newest intact checkpoint instead of starting afresh.
     pub resume: bool,
     /// Iterations whose loss is replaced by NaN (exercises the roll-back path in tests).
     pub inject_nan_at: Vec<usize>,
@@ -44,14 +54,18 @@ pub struct LoopSettings<'a> {
 /// in metrics.csv's `validation` column (NaN on other rows). It reads the model only and its
 /// rows do not depend on the run's length, so a resumed run logs the same values.
 pub struct Validation<'a, M> {
+    /// Validate every this many iterations (0: never).
     pub every: usize,
+    /// The held-out loss of a model.
     pub score: &'a dyn Fn(&M) -> Result<f64, TrainError>,
 }
 
 /// One step's loss: the total to differentiate and the logged terms, each with its metrics
 /// column (the columns between `total` and `seconds`, in order).
 pub struct StepLoss {
+    /// The total loss to differentiate, `[1]`.
     pub total: Tensor<1>,
+    /// The logged terms: (metrics column, value).
     pub terms: Vec<(&'static str, f64)>,
 }
 
@@ -227,13 +241,21 @@ pub fn optimise<M: Exportable>(
 /// Progress after each iteration: (iteration done, total, total loss, iterations per second).
 pub type Progress<'a> = &'a (dyn Fn(usize, usize, f64, f64) + Sync);
 
+/// How a training loop went, returned by [`optimise`].
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct TrainSummary {
+    /// Iterations completed at the end.
     pub iterations: usize,
+    /// The iteration a resumed run continued from (`None`: started afresh or no checkpoint to
+    /// resume).
     pub resumed_from: Option<usize>,
+    /// The last iteration's total loss (NaN when no step ran).
     pub final_loss: f64,
+    /// Wall-clock seconds of this call's loop.
     pub seconds: f64,
+    /// Batches rolled back (non-finite or exploding loss) and skipped.
     pub rolled_back: usize,
+    /// The run folder.
     pub run: PathBuf,
 }
 

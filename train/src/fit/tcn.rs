@@ -27,20 +27,28 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+/// A trained temporal CNN and its held-out scores, written as `RUN/tcn/L<window>/summary.json`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TcnSummary {
+    /// Pose window length L (frames).
     pub window: usize,
+    /// Training iterations run.
     pub iterations: usize,
+    /// The last iteration's training loss: latent MSE, or the decoded clothing vertices' MSE (mm²)
+    /// with the geometry loss.
     pub final_loss: f64,
+    /// Wall-clock seconds of the training loop.
     pub seconds: f64,
     /// Decoded clothing vertices on held-out frames vs ground truth (mm).
     pub clothing_error_mm: Stat,
     /// Mean second difference of predicted / ground-truth clothing vertices over consecutive held-out frames (mm).
     pub jitter_mm: f64,
+    /// The same for the ground-truth (registered) clothing vertices (mm).
     pub ground_truth_jitter_mm: f64,
     /// The same in the unposed space (before LBS), where the body's own acceleration does not
     /// count: the clothing's motion relative to the body.
     pub unposed_jitter_mm: f64,
+    /// The same for the ground-truth (registered) clothing vertices, unposed (mm).
     pub ground_truth_unposed_jitter_mm: f64,
     /// The seed index (0: the run config's seeds; k > 0: seeds derived from them).
     pub seed: u64,
@@ -58,6 +66,7 @@ pub struct TcnOptions {
     pub seed: u64,
 }
 
+/// `RUN/tcn/L<window>`, the folder of window `window`'s temporal CNN (seed index 0).
 pub fn tcn_dir(run: &Path, window: usize) -> PathBuf {
     run.join("tcn").join(format!("L{window:02}"))
 }
@@ -73,7 +82,9 @@ fn seeded_dir(run: &Path, window: usize, seed: u64) -> PathBuf {
 /// clothing VAE, or the single-layer baseline's one VAE.
 #[derive(Module, Debug)]
 pub enum TcnAvatar {
+    /// The two-layer avatar: the temporal CNN predicts its clothing latent.
     TwoLayer(TwoLayerAvatar),
+    /// The single-layer baseline: the temporal CNN predicts its one layer's latent.
     SingleLayer(SingleLayerAvatar),
 }
 

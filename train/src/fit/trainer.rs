@@ -28,9 +28,13 @@ pub use crate::run::error::TrainError;
 /// Command-line overrides and test hooks.
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
+    /// The backend to train on.
     pub backend: Backend,
+    /// Iterations in all (default: `train.iterations`).
     pub iterations: Option<usize>,
+    /// A checkpoint every this many iterations (default: `train.checkpoint_every`).
     pub checkpoint_every: Option<usize>,
+    /// Continue from the newest intact checkpoint.
     pub resume: bool,
     /// Iterations whose loss is replaced by NaN (exercises the roll-back path in tests).
     pub inject_nan_at: Vec<usize>,

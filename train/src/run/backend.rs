@@ -2,6 +2,7 @@
 
 pub use burn::tensor::Device;
 
+/// The compute backend of a run (`--device`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {

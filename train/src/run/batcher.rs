@@ -17,49 +17,75 @@ use std::sync::{Arc, Mutex};
 /// Which frames of the manifest's split.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Split {
+    /// The manifest's training frames.
     Train,
+    /// The manifest's held-out validation frames.
     Validation,
+    /// Every frame of the dataset.
     All,
 }
 
 /// One layer of one (frame, camera) sample, on the host.
 #[derive(Clone, Debug)]
 pub struct LayerItem {
+    /// Geometry map `[3, G, G]`, flattened: unposed, mean-subtracted vertex positions in UV space
+    /// (mm).
     pub geometry: Vec<f32>,
+    /// Unposed, mean-subtracted vertices `[V, 3]` (mm), the geometry target.
     pub vertices: Vec<f32>,
+    /// The visibility-weighted mean over cameras of the unwrapped textures `[3, T, T]`, normalised
+    /// (the encoder's input).
     pub texture_mean: Vec<f32>,
+    /// The sample camera's unwrapped texture `[3, T, T]`, normalised.
     pub texture: Vec<f32>,
+    /// The sample camera's visibility `[1, T, T]`: 1 where the texel is seen, else 0.
     pub visibility: Vec<f32>,
+    /// The sample camera's view rays `[3, T, T]`: unit rays from the camera centre to each texel's
+    /// surface point, in the root joint's frame.
     pub view_dir: Vec<f32>,
+    /// Ambient-occlusion map `[1, A, A]` in [0, 1] (1 = open), cast from every layer.
     pub ao: Vec<f32>,
 }
 
+/// One (frame, camera) sample, on the host, as [`AvatarDataset`] reads it.
 #[derive(Clone, Debug)]
 pub struct TwoLayerItem {
+    /// Dataset (registration) frame.
     pub frame: usize,
     /// Index into the manifest's cameras.
     pub camera: usize,
     /// The manifest's layers in order: body, clothing (or the single layer).
     pub layers: Vec<LayerItem>,
+    /// The frame's pose vector `[P]`: local axis-angle rotations (rad) of the non-root joints.
     pub pose: Vec<f32>,
+    /// The frame's face keypoints `[F]` in the head joint's frame minus their mean over frames
+    /// (mm).
     pub face: Vec<f32>,
+    /// The frame's LBS transforms `[J, 3, 4]` (`[R | t]`, mm).
     pub joint_transforms: Vec<f32>,
 }
 
 /// Sizes the batcher needs to shape tensors.
 #[derive(Clone, Debug)]
 pub struct Shapes {
+    /// Geometry map side G (texels).
     pub geometry: usize,
+    /// Texture map side T (texels).
     pub texture: usize,
+    /// Ambient-occlusion map side A (texels).
     pub ao: usize,
     /// Per layer (the manifest's order).
     pub vertices: Vec<usize>,
+    /// Pose vector length P.
     pub pose: usize,
+    /// Face vector length F.
     pub face: usize,
+    /// Joints J of the rig.
     pub joints: usize,
 }
 
 impl Shapes {
+    /// The sizes of a dataset's manifest.
     pub fn of(m: &data::dataset::Manifest) -> Shapes {
         Shapes {
             geometry: m.geometry_size,
@@ -82,6 +108,7 @@ pub struct AvatarDataset {
 }
 
 impl AvatarDataset {
+    /// The (frame, camera) samples of `split`'s frames, every camera of each frame in turn.
     pub fn new(ds: Arc<UvDataset>, split: Split) -> Self {
         let m = &ds.manifest;
         let frames = match split {
@@ -93,6 +120,7 @@ impl AvatarDataset {
         AvatarDataset { ds, items, cache: Mutex::new(None) }
     }
 
+    /// The tensor sizes of the dataset's manifest.
     pub fn shapes(&self) -> Shapes {
         Shapes::of(&self.ds.manifest)
     }
@@ -191,7 +219,9 @@ pub struct LayerBatch {
 /// maps, and each frame's pose, face and skinning transforms.
 #[derive(Clone, Debug)]
 pub struct AvatarBatch {
+    /// Dataset (registration) frame of each sample.
     pub frames: Vec<usize>,
+    /// Index into the manifest's cameras of each sample.
     pub cameras: Vec<usize>,
     /// Body, clothing — or the single layer alone.
     pub layers: Vec<LayerBatch>,
@@ -206,6 +236,7 @@ pub struct AvatarBatch {
 /// Stacks samples of an [`AvatarDataset`] into an [`AvatarBatch`] on a device.
 #[derive(Clone, Debug)]
 pub struct AvatarBatcher {
+    /// The tensor sizes of the dataset.
     pub shapes: Shapes,
 }
 

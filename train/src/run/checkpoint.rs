@@ -14,12 +14,26 @@ pub const MANIFEST: &str = "manifest.json";
 /// Files every checkpoint has.
 const REQUIRED: [&str; 3] = ["model.bpk", "state.json", "config.json"];
 
+/// A checkpoint that could not be written, read or verified.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
+    /// A checkpoint whose content is wrong (a damaged file, another config, records that failed to
+    /// save).
     #[error("{}: {msg}", path.display())]
-    Invalid { path: PathBuf, msg: String },
+    Invalid {
+        /// The checkpoint folder or file.
+        path: PathBuf,
+        /// What is wrong with it.
+        msg: String,
+    },
+    /// A checkpoint file or folder that could not be read, written or removed.
     #[error("{}: {error}", path.display())]
-    Io { path: PathBuf, error: std::io::Error },
+    Io {
+        /// The checkpoint folder or file.
+        path: PathBuf,
+        /// What the operating system said.
+        error: std::io::Error,
+    },
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
@@ -41,6 +55,7 @@ pub struct TrainState {
     pub config_hash: String,
 }
 
+/// `RUN/checkpoints`, the folder holding a run's checkpoints.
 pub fn checkpoints_dir(run: &Path) -> PathBuf {
     run.join("checkpoints")
 }
@@ -67,6 +82,7 @@ pub fn list(run: &Path) -> Vec<(usize, PathBuf)> {
     out
 }
 
+/// The newest complete checkpoint (iteration, folder), unverified; `None` without one.
 pub fn latest(run: &Path) -> Option<(usize, PathBuf)> {
     list(run).pop()
 }

@@ -8,10 +8,17 @@ use models::config::ModelConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// A training config that could not be read or parsed, or does not validate.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigLoadError {
+    /// A config file that cannot be read, parsed or validated.
     #[error("{}: {msg}", path.display())]
-    Invalid { path: std::path::PathBuf, msg: String },
+    Invalid {
+        /// The config file (or a base it extends).
+        path: std::path::PathBuf,
+        /// What is wrong with it (the key, where there is one).
+        msg: String,
+    },
 }
 
 fn invalid(path: &Path, msg: impl Into<String>) -> ConfigLoadError {
@@ -23,9 +30,13 @@ fn invalid(path: &Path, msg: impl Into<String>) -> ConfigLoadError {
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct OptimizerConfig {
+    /// Step size α (the seed's 1e-3).
     pub learning_rate: f64,
+    /// First-moment decay β₁ (the seed's 0.9).
     pub beta_1: f32,
+    /// Second-moment decay β₂ (the seed's 0.999).
     pub beta_2: f32,
+    /// ε of the update's denominator (the seed's 1e-8).
     pub epsilon: f32,
     /// Decoupled weight decay (the seed does not state it; PyTorch's AdamW default is 0.01).
     pub weight_decay: f32,
@@ -37,11 +48,15 @@ pub struct OptimizerConfig {
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
 pub enum TcnLoss {
+    /// MSE to the clothing encoder's μ.
     Latent,
+    /// MSE (mm²) of the clothing vertices decoded from the predicted latent against the registered
+    /// ones, unposed.
     Geometry,
 }
 
 impl TcnLoss {
+    /// The value as written in configs (`"latent"` or `"geometry"`).
     pub fn name(self) -> &'static str {
         match self {
             TcnLoss::Latent => "latent",
@@ -65,20 +80,30 @@ impl std::str::FromStr for TcnLoss {
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct TcnTrainConfig {
+    /// Optimisation iterations.
     pub iterations: usize,
+    /// Pose windows per batch.
     pub batch_size: usize,
     /// Default window length L (15 or 30 in the paper).
     pub window: usize,
+    /// The training loss.
     pub loss: TcnLoss,
+    /// AdamW settings of the temporal CNN.
     pub optimizer: OptimizerConfig,
 }
 
+/// The `[train]` table: optimisation of the two-layer networks (Eq. 1 + 2), checkpoints, validation
+/// and the temporal CNN.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
+    /// Optimisation iterations.
     pub iterations: usize,
+    /// (frame, camera) samples per batch.
     pub batch_size: usize,
+    /// AdamW settings (`[train.optimizer]`).
     pub optimizer: OptimizerConfig,
+    /// A checkpoint every this many iterations (and at the last).
     pub checkpoint_every: usize,
     /// Complete checkpoints kept (the oldest are deleted).
     pub keep_checkpoints: usize,
@@ -95,6 +120,7 @@ pub struct TrainConfig {
     /// Validation samples scored each time, evenly spaced over the held-out (frame, camera) pairs.
     #[serde(default = "default_validation_samples")]
     pub validation_samples: usize,
+    /// The temporal CNN's training (`[train.tcn]`).
     pub tcn: TcnTrainConfig,
 }
 
@@ -178,7 +204,9 @@ pub struct InverseRenderingConfig {
     pub iterations: usize,
     /// (frame, camera) samples per iteration (the seed's 8).
     pub batch_size: usize,
+    /// A checkpoint every this many iterations (and at the last).
     pub checkpoint_every: usize,
+    /// Complete checkpoints kept (the oldest are deleted).
     pub keep_checkpoints: usize,
     /// Seed of the sample order and the latent noise.
     pub seed: u64,
@@ -196,15 +224,21 @@ pub struct InverseRenderingConfig {
     pub depth_falloff_mm: f64,
     /// Images and cameras are downsampled by this integer factor (box filter) before rendering.
     pub image_scale: usize,
+    /// AdamW settings (`[inverse_rendering.optimizer]`); the step size of alignment is
+    /// `align.learning_rate`.
     pub optimizer: OptimizerConfig,
+    /// Photometric texture alignment (`[inverse_rendering.align]`).
     pub align: AlignConfig,
 }
 
 /// Everything a run needs, saved as `RUN/config.json`.
 #[derive(Config, Debug)]
 pub struct TrainingConfig {
+    /// The networks (`[model]`, parsed by `models`).
     pub model: ModelConfig,
+    /// Training of the two-layer networks and the temporal CNN (`[train]`).
     pub train: TrainConfig,
+    /// Inverse rendering and photometric texture alignment (`[inverse_rendering]`).
     pub inverse_rendering: InverseRenderingConfig,
 }
 
@@ -286,10 +320,13 @@ impl TrainingConfig {
         Ok(c)
     }
 
+    /// Reads, resolves and validates the config file at `path`.
     pub fn load(path: &Path) -> Result<TrainingConfig, ConfigLoadError> {
         Self::from_toml_str(&read_config_file(path)?, path)
     }
 
+    /// Checks every value's range (optimiser settings, loss weights, counts ≥ 1, the window against
+    /// the temporal CNN's maximum); the error names the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let t = &self.train;
         let opt = |k: &str, o: &OptimizerConfig| -> Result<(), ConfigError> {

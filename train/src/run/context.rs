@@ -15,6 +15,8 @@ use models::layer_geometry::LayerGeometry;
 use models::masks::ConditioningMasks;
 use models::single_layer::SingleLayerAvatar;
 
+/// A dataset that does not fit the run's config (layers, map sizes, pose or face length), or
+/// constants that cannot be built from it.
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 pub struct ContextError(pub String);
@@ -22,10 +24,14 @@ pub struct ContextError(pub String);
 /// UV raster size the conditioning masks are computed at.
 pub const MASK_RASTER: usize = 128;
 
+/// The per-run constants the networks need from a UV dataset: per-layer geometry, conditioning
+/// masks, tensor sizes and texture statistics.
 pub struct AvatarContext {
     /// Body, clothing (or the single layer).
     pub geometry: Vec<LayerGeometry>,
+    /// The spatially localised pose and face conditioning masks, from the body's skinning weights.
     pub masks: ConditioningMasks,
+    /// The dataset's tensor sizes.
     pub shapes: Shapes,
     /// Per layer: mean unposed vertices (mm), host copy.
     pub means: Vec<Vec<Vec3>>,

@@ -8,6 +8,9 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// The two-layer training's metrics columns: the total, Eq. 1's body terms, Eq. 2's clothing terms
+/// with its KL, the body KL (0 without a body encoder), the held-out loss and the iteration's
+/// seconds.
 pub const COLUMNS: [&str; 12] = [
     "iteration",
     "total",
@@ -23,6 +26,7 @@ pub const COLUMNS: [&str; 12] = [
     "seconds",
 ];
 
+/// Appends rows to `RUN/metrics.csv`.
 pub struct MetricsWriter {
     path: PathBuf,
     file: std::fs::File,
@@ -66,6 +70,7 @@ impl MetricsWriter {
         self.file.flush()
     }
 
+    /// `RUN/metrics.csv`.
     pub fn path(&self) -> &Path {
         &self.path
     }

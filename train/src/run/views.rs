@@ -50,7 +50,9 @@ pub fn view_rays(raster: &UvRaster, faces: &[[u32; 3]], posed: &[Vec3], root_t: 
 /// One frame decoded for a batch of views: the decoder outputs (final textures per view) and both
 /// layers' posed vertices `[B, V, 3]` (mm).
 pub struct DecodedViews {
+    /// Both layers' decoder outputs, batched over the views (each view's final texture).
     pub output: AvatarOutput,
+    /// Posed vertices `[B, V, 3]` (mm) of the body and the clothing.
     pub posed: [Tensor<3>; 2],
     /// Milliseconds of [`AvatarViews::decode`]'s steps: the geometry decode with LBS, the view
     /// rays and AO of the posed layers, the view-dependent decode.
@@ -70,13 +72,16 @@ pub struct AvatarViews {
     occluders: std::sync::Mutex<Vec<TriangleBvh>>,
     /// Rays per vertex of the ambient occlusion (the dataset builder's default unless set).
     pub ao_rays: usize,
+    /// Per layer, the template mesh to draw.
     pub meshes: Vec<RenderMesh>,
     /// The texels inside each UV layout, `[1, 1, T, T]`.
     pub uv_masks: Vec<Tensor<4>>,
+    /// The renderer that draws the layers.
     pub renderer: Renderer,
 }
 
 impl AvatarViews {
+    /// The dataset's layers' constants on `device`, drawn with `renderer`.
     pub fn new(ds: &UvDataset, renderer: &RendererConfig, device: &Device) -> Result<AvatarViews, TrainError> {
         let m = &ds.manifest;
         let names = m.layer_names();

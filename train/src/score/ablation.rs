@@ -33,7 +33,9 @@ pub struct AblationOptions {
 /// `ablate-window`'s record of what it trained (`ablation.json`), from which its tables are made.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Ablation {
+    /// Window lengths L trained.
     pub windows: Vec<usize>,
+    /// Seeds per window.
     pub seeds: usize,
     /// The shard trained (none: every pair).
     pub shard: Option<Shard>,

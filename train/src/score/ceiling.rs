@@ -11,6 +11,8 @@ use data::synth::appearance::TrueAppearance;
 use geometry::camera::Camera;
 use models::render::{LayerScene, RenderMesh, Rendered, Renderer, RendererConfig};
 
+/// The ground truth of a synthetic capture drawn by the avatar's renderer: both layers' true
+/// geometry with their true per-camera textures at `size`² texels.
 pub struct Ceiling {
     truth: TrueAppearance,
     meshes: [RenderMesh; 2],

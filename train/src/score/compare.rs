@@ -46,6 +46,7 @@ use std::sync::Arc;
 /// One run's scores on the held-out frames.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct RunScores {
+    /// The run folder.
     pub run: PathBuf,
     /// "two-layer" or "single-layer".
     pub kind: String,
@@ -56,25 +57,35 @@ pub struct RunScores {
     /// Inner layer (two-layer) or the clothed surface itself (single layer) under the clothing →
     /// the true body surface (mm).
     pub body_under_clothing_mm: Stat,
+    /// Jitter of the posed clothing region: mean ‖x_{t+1} − 2x_t + x_{t−1}‖ over consecutive
+    /// held-out frames (mm).
     pub jitter_mm: f64,
+    /// The same, unposed (relative to the body) (mm).
     pub unposed_jitter_mm: f64,
     /// Renders against the photos in the subject mask, mean over (frame, camera) views.
     pub psnr_db: f64,
+    /// Renders against the photos in the subject mask: mean SSIM over (frame, camera) views.
     pub ssim: f64,
+    /// (frame, camera) views rendered and scored.
     pub views: usize,
 }
 
+/// `OUT/compare.json`: the two-layer avatar against the single-layer baseline on held-out frames,
+/// both driven by pose only.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Comparison {
     /// The held-out capture frames.
     pub frames: Vec<usize>,
+    /// Each run's scores.
     pub runs: Vec<RunScores>,
     /// The true garment's jitter over the same frames, posed and unposed.
     pub ground_truth_jitter_mm: f64,
+    /// The true garment's unposed jitter over the same frames (mm).
     pub ground_truth_unposed_jitter_mm: f64,
     /// The shard scored (none: every run) and the runs of the whole command.
     #[serde(default)]
     pub shard: Option<Shard>,
+    /// Runs of the whole command, over every shard.
     #[serde(default)]
     pub total_runs: usize,
 }

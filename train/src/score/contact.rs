@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 /// One column: which render folder, which strip of it, which panel of the strip.
 #[derive(Clone, Debug)]
 pub struct Column {
+    /// The render folder (a `twolayer render` output) the strip is read from.
     pub dir: PathBuf,
     /// `false`: the avatar's strip; `true`: the baseline's (`_baseline`).
     pub baseline: bool,
@@ -17,6 +18,7 @@ pub struct Column {
 }
 
 impl Column {
+    /// The column of `panel` in `dir`'s strips (the baseline's with `baseline`).
     pub fn new(dir: &Path, baseline: bool, panel: usize) -> Column {
         Column { dir: dir.to_path_buf(), baseline, panel }
     }

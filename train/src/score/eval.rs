@@ -27,15 +27,23 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
+/// One layer's held-out scores.
 #[derive(Clone, Debug, Serialize)]
 pub struct LayerReport {
+    /// Distance of each posed predicted vertex to the registered one, over the held-out frames
+    /// (mm).
     pub geometry_error_mm: Stat,
+    /// Mean absolute error of the final texture against the sample camera's unwrapped texture over
+    /// its visible texels and channels (0–255 units).
     pub texture_error: f64,
 }
 
+/// `RUN/eval/report.json`: the trained avatar on the held-out frames.
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalReport {
+    /// The held-out (validation) dataset frames scored.
     pub frames: Vec<usize>,
+    /// (frame, camera) samples of the held-out frames.
     pub samples: usize,
     /// Encoder-driven clothing (reconstruction).
     pub layers: BTreeMap<String, LayerReport>,

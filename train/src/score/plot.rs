@@ -7,7 +7,9 @@ use ab_glyph::{Font, FontRef, PxScale, ScaleFont, point};
 use data::image::Image8;
 use std::path::Path;
 
+/// Width of every plot (pixels).
 pub const WIDTH: usize = 800;
+/// Height of every plot (pixels).
 pub const HEIGHT: usize = 480;
 /// The plot area: left, top, right, bottom margins in pixels.
 pub const MARGINS: (usize, usize, usize, usize) = (84, 44, 24, 56);

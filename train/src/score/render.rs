@@ -67,15 +67,19 @@ impl std::str::FromStr for LatentSource {
     }
 }
 
+/// How `twolayer render` runs: which frames and cameras, the clothing's driver, the renderer and
+/// the outputs.
 #[derive(Clone, Debug)]
 pub struct RenderOptions {
     /// Dataset frames (default: every held-out frame and as many training frames, evenly spaced).
     pub frames: Option<FrameRange>,
     /// Capture camera names (default: all).
     pub cameras: Option<Vec<String>>,
+    /// What drives the clothing layer: its encoder or the temporal CNN.
     pub driver: LatentSource,
     /// Temporal CNN window (default: the run config's `train.tcn.window`).
     pub window: Option<usize>,
+    /// The renderer's settings (Eq. 4's depth falloff, antialiasing, supersampling).
     pub renderer: RendererConfig,
     /// Write the per-view PNG strips (the report is always written).
     pub images: bool,
@@ -90,9 +94,12 @@ pub struct RenderOptions {
 /// Means over `views` views (NaN, written `null`, over none).
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct Scores {
+    /// Views scored.
     pub views: usize,
+    /// Mean PSNR over the views in the subject mask (dB, peak 255).
     #[serde(deserialize_with = "null_as_nan")]
     pub psnr_db: f64,
+    /// Mean SSIM over the views in the subject mask.
     #[serde(deserialize_with = "null_as_nan")]
     pub ssim: f64,
     /// Intersection over union of the rendered coverage (> ½) and the subject mask.
@@ -105,16 +112,23 @@ fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> 
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
+/// The scores of one split of the frames (training or held-out), overall and per camera.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SplitReport {
+    /// The dataset frames of the split rendered.
     pub frames: Vec<usize>,
+    /// The avatar's renders.
     pub avatar: Scores,
+    /// The baseline's renders: the registered geometry with the frame's mean-view unwrapped
+    /// texture.
     pub baseline: Scores,
     /// The true geometry and true textures drawn by the same renderer (synthetic captures only).
     pub ceiling: Option<Scores>,
     /// Per camera name.
     pub avatar_per_camera: BTreeMap<String, Scores>,
+    /// The baseline's, per camera name.
     pub baseline_per_camera: BTreeMap<String, Scores>,
+    /// The ceiling's, per camera name (empty without a ground truth).
     pub ceiling_per_camera: BTreeMap<String, Scores>,
 }
 
@@ -124,22 +138,33 @@ pub struct SplitReport {
 pub struct ViewScores {
     /// Dataset frame.
     pub frame: usize,
+    /// Whether the frame is held out (a validation frame).
     pub held_out: bool,
+    /// The capture camera's name.
     pub camera: String,
+    /// `[PSNR (dB), SSIM, mask IoU]` of the avatar, the baseline and (with a ground truth) the
+    /// ceiling, in that order.
     pub scores: Vec<[f64; 3]>,
 }
 
+/// `DIR/report.json` of `twolayer render`: the avatar's and the baseline's image scores against the
+/// photos.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RenderReport {
+    /// What drove the clothing layer.
     pub driver: LatentSource,
+    /// The capture cameras rendered into.
     pub cameras: Vec<String>,
     /// The cameras whose unwrapped textures the networks were trained on (the others are novel
     /// views).
     pub trained_cameras: Vec<String>,
+    /// Eq. 4's depth falloff c of the renderer (mm).
     pub depth_falloff_mm: f64,
     /// Texels per side of the ceiling's textures (none without a ground truth).
     pub ceiling_size: Option<usize>,
+    /// Scores on the training frames.
     pub training: SplitReport,
+    /// Scores on the held-out frames.
     pub held_out: SplitReport,
     /// The shard rendered (none: every view).
     pub shard: Option<Shard>,
@@ -147,6 +172,7 @@ pub struct RenderReport {
     pub total_views: usize,
     /// Every view rendered, in frame-major order.
     pub views: Vec<ViewScores>,
+    /// Wall-clock seconds of the render (the shards' sum when merged).
     pub seconds: f64,
 }
 

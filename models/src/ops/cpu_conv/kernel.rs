@@ -16,14 +16,23 @@ use std::cell::RefCell;
 /// Sizes of one convolution.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ConvShape {
+    /// Samples `B`.
     pub batch: usize,
+    /// Input channels `C` (total over all groups).
     pub channels: usize,
+    /// Input height `H`.
     pub height: usize,
+    /// Input width `W`.
     pub width: usize,
+    /// Output channels `Co` (total over all groups).
     pub out_channels: usize,
+    /// Kernel size `k` (square).
     pub kernel: usize,
+    /// Stride.
     pub stride: usize,
+    /// Zero padding on every side.
     pub padding: usize,
+    /// Channel groups.
     pub groups: usize,
 }
 
@@ -44,10 +53,12 @@ impl ConvShape {
         ConvShape { batch, channels, height, width, out_channels, kernel, stride, padding, groups }
     }
 
+    /// Output height `Ho`.
     pub fn out_height(&self) -> usize {
         (self.height + 2 * self.padding - self.kernel) / self.stride + 1
     }
 
+    /// Output width `Wo`.
     pub fn out_width(&self) -> usize {
         (self.width + 2 * self.padding - self.kernel) / self.stride + 1
     }
@@ -77,6 +88,7 @@ impl ConvShape {
         self.kernel == 1 && self.stride == 1 && self.padding == 0
     }
 
+    /// `[B, Co, Ho, Wo]`.
     pub fn output_dims(&self) -> [usize; 4] {
         [self.batch, self.out_channels, self.out_height(), self.out_width()]
     }
@@ -367,8 +379,11 @@ pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) ->
 /// Gradients of [`forward`]'s inputs (`None` where not asked for).
 #[derive(Debug, Default)]
 pub struct ConvGrads {
+    /// Gradient of the input `x`, `[B, C, H, W]`.
     pub x: Option<Vec<f32>>,
+    /// Gradient of the weight `W`, `[Co, C / groups, k, k]`.
     pub weight: Option<Vec<f32>>,
+    /// Gradient of the untied bias, `[Co, Ho, Wo]`.
     pub bias: Option<Vec<f32>>,
 }
 

@@ -9,9 +9,12 @@ use std::collections::HashMap;
 /// Marks an edge with no neighbouring triangle (a boundary: hem, cuff, collar).
 pub const NO_NEIGHBOUR: u32 = u32::MAX;
 
+/// A layer's triangles, corner UVs and edge neighbours, as the renderer needs them.
 #[derive(Clone, Debug)]
 pub struct RenderMesh {
+    /// Vertices `V` of the layer.
     pub num_vertices: usize,
+    /// Triangles as vertex indices.
     pub faces: Vec<[u32; 3]>,
     /// Per face, the UV of corners 0, 1, 2 (u right, v up; [`geometry::uv`]'s convention).
     pub corner_uvs: Vec<[Vec2; 3]>,

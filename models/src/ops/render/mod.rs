@@ -60,6 +60,7 @@ use geometry::camera::Camera;
 pub use mesh::RenderMesh;
 use visibility::{Visibility, visibility};
 
+/// Configuration of a [`Renderer`].
 #[derive(Config, Debug, PartialEq)]
 pub struct RendererConfig {
     /// Eq. 4's depth falloff `c` (mm; seed §2.1: 10).
@@ -79,22 +80,30 @@ pub struct RendererConfig {
 }
 
 impl RendererConfig {
+    /// The renderer of this configuration.
     pub fn init(&self) -> Renderer {
         Renderer { config: self.clone() }
     }
 }
 
+/// The differentiable two-layer mesh renderer: host visibility, then shading, antialiasing and
+/// Eq. 4's compositing in Burn.
 #[derive(Clone, Debug)]
 pub struct Renderer {
+    /// Its configuration.
     pub config: RendererConfig,
 }
 
 /// One layer to draw: its topology, posed vertices `[B, V, 3]` (world, mm), texture
 /// `[B, C, T, T]` and optionally which texels are valid, `[B or 1, 1, T, T]` (1 valid, 0 not).
 pub struct LayerScene<'a> {
+    /// The layer's topology.
     pub mesh: &'a RenderMesh,
+    /// Posed vertices `[B, V, 3]`, world mm.
     pub vertices: Tensor<3>,
+    /// Texture `[B, C, T, T]` in the textures' units.
     pub texture: Tensor<4>,
+    /// Valid texels `[B or 1, 1, T, T]` (1 valid, 0 not); `None`: all valid.
     pub texel_mask: Option<Tensor<4>>,
 }
 
@@ -109,6 +118,7 @@ pub struct LayerImage {
     pub depth: Tensor<4>,
 }
 
+/// The composite of the layers over the background.
 #[derive(Clone, Debug)]
 pub struct Rendered {
     /// `[B, C, H, W]` the composite over the background.

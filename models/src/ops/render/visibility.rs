@@ -23,14 +23,21 @@ use geometry::raster::{NO_HIT, rasterize};
 /// samples. Pixel indices are global: `b · H · W + y · W + x`; vertex indices `b · V + v`.
 #[derive(Clone, Debug, Default)]
 pub struct Visibility {
+    /// Samples `B` (one camera each).
     pub batch: usize,
+    /// Image width `W`, pixels.
     pub width: usize,
+    /// Image height `H`, pixels.
     pub height: usize,
     /// Per fragment: its sample, global pixel, triangle, and pixel centre `(x + 0.5, y + 0.5)`.
     pub sample: Vec<i64>,
+    /// Per fragment: its global pixel `b · H · W + y · W + x`.
     pub pixel: Vec<i64>,
+    /// Per fragment: the triangle it shows.
     pub face: Vec<u32>,
+    /// Per fragment: its pixel centre `(x + 0.5, y + 0.5)`.
     pub centre: Vec<[f32; 2]>,
+    /// The antialiasing pairs.
     pub pairs: EdgePairs,
 }
 
@@ -40,20 +47,29 @@ pub struct Visibility {
 /// lies nearer `q` (`t > ½`), else `dst = p`, `sign = −1`.
 #[derive(Clone, Debug, Default)]
 pub struct EdgePairs {
+    /// Per pair: the global pixel whose values are shared.
     pub src: Vec<i64>,
+    /// Per pair: the global pixel that takes the share.
     pub dst: Vec<i64>,
+    /// Per pair: the crossed edge's first vertex, global `b · V + v`.
     pub edge_a: Vec<i64>,
+    /// Per pair: the crossed edge's second vertex, global `b · V + v`.
     pub edge_b: Vec<i64>,
+    /// Per pair: the front pixel's centre.
     pub centre_p: Vec<[f32; 2]>,
+    /// Per pair: the other pixel's centre.
     pub centre_q: Vec<[f32; 2]>,
+    /// Per pair: +1 when `dst = q`, −1 when `dst = p`.
     pub sign: Vec<f32>,
 }
 
 impl EdgePairs {
+    /// Number of pairs.
     pub fn len(&self) -> usize {
         self.src.len()
     }
 
+    /// Whether there are no pairs.
     pub fn is_empty(&self) -> bool {
         self.src.is_empty()
     }
