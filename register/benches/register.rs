@@ -2,12 +2,15 @@
 //! default synthetic capture (24 cameras, 256²), with the 13,380-vertex MakeHuman body as the
 //! template, with its longest-edge bisection (~26k) and with its midpoint subdivision (~53k vertices). Both use the tracked
 //! personalised shape as the inner layer's whole-body template (the shape space is defined on
-//! the original topology). Prints a Markdown table. `cargo bench -p twolayer-register --bench register [FRAMES]`.
+//! the original topology). Prints a Markdown table per inner-layer linear solver named
+//! (`cholesky`, `conjugate_gradient`; default: the config's), each run on the same capture.
+//! `cargo bench -p twolayer-register --bench register [FRAMES] [SOLVER…]`.
 
 use data::AssetPaths;
 use data::capture::Capture;
 use data::synth::config::SynthConfig;
 use data::synth::synthesize;
+use register::inner::LinearSolver;
 use register::{RegisterConfig, WholeBody, register};
 use std::time::Instant;
 
@@ -20,18 +23,42 @@ fn main() {
     let assets = AssetPaths::default();
     synthesize(&c, &assets, &cap, &|_, _| {}).expect("synthetic capture");
     let capture = Capture::open(&cap).expect("capture");
-    let cfg = RegisterConfig { whole_body: WholeBody::Tracked, ..RegisterConfig::default() };
+    let base = RegisterConfig { whole_body: WholeBody::Tracked, ..RegisterConfig::default() };
+    let mut solvers: Vec<LinearSolver> = std::env::args()
+        .skip(1)
+        .filter_map(|a| match a.as_str() {
+            "cholesky" => Some(LinearSolver::Cholesky),
+            "conjugate_gradient" => Some(LinearSolver::ConjugateGradient),
+            _ => None,
+        })
+        .collect();
+    if solvers.is_empty() {
+        solvers.push(base.inner.linear_solver);
+    }
     let body = assets.body().expect("body");
     let bodies = [("13k", body.clone()), ("26k (bisected)", body.bisected()), ("53k (subdivided)", body.subdivided())];
+    for solver in solvers {
+        let mut cfg = base.clone();
+        cfg.inner.linear_solver = solver;
+        table(&capture, &bodies, &cfg, frames);
+    }
+}
+
+/// One registration of `frames` frames per body with `cfg`; prints its table.
+fn table(capture: &Capture, bodies: &[(&str, geometry::body::BodyModel); 3], cfg: &RegisterConfig, frames: usize) {
     let ids: Vec<usize> = (0..frames).collect();
     let mut columns = Vec::new();
-    for (name, b) in &bodies {
+    for (name, b) in bodies {
         let t = Instant::now();
-        let reg = register(&capture, b, None, &cfg, &ids, None, &|_, _, _| {}).expect("registration");
+        let reg = register(capture, b, None, cfg, &ids, None, &|_, _, _| {}).expect("registration");
         let total = t.elapsed().as_secs_f64();
         columns.push((format!("{name}: {} vertices", b.mesh.num_vertices()), reg.seconds, total));
     }
-    println!("{frames} frames, {} cameras; seconds per frame\n", capture.cameras.len());
+    println!(
+        "\n{frames} frames, {} cameras, inner-layer solver {:?}; seconds per frame\n",
+        capture.cameras.len(),
+        cfg.inner.linear_solver
+    );
     // Each body's time as a multiple of the 13k body's, beside n log n's multiple.
     let n: Vec<f64> = bodies.iter().map(|(_, b)| b.mesh.num_vertices() as f64).collect();
     let nlogn = |k: usize| n[k] * n[k].ln() / (n[0] * n[0].ln());

@@ -137,6 +137,7 @@ impl RegisterConfig {
         }
         let positive = [
             ("inner.epsilon_mm", self.inner.epsilon_mm),
+            ("inner.cg_tolerance", self.inner.cg_tolerance),
             ("clothing.max_match_distance_mm", self.clothing.max_match_distance_mm),
             ("tracking.pose_max_distance_mm", self.tracking.pose_max_distance_mm),
             ("tracking.offset_max_distance_mm", self.tracking.offset_max_distance_mm),

@@ -14,7 +14,8 @@ use geometry::retarget::{JointMap, Retarget};
 use geometry::skeleton::Pose;
 use geometry::spatial::TriangleBvh;
 use register::inner::{
-    FrameSolver, InnerConfig, LaplacianTarget, fuse_rest_surfaces, inner_template, keep_clear, penetrating_vertices,
+    FrameSolver, InnerConfig, LaplacianTarget, LinearSolver, fuse_rest_surfaces, inner_template, keep_clear,
+    penetrating_vertices,
 };
 use std::time::Instant;
 
@@ -641,4 +642,61 @@ fn body_template_from_30_fused_frames() {
     let x = report("V = fused (clothed), paper weights", &clothed_v, &InnerConfig::default());
     let under = mean(errors(&x, &b.mesh.positions, &clothing, true).into_iter());
     assert!(under > 15.0, "expected V^t to stay on the garment, {under} mm from the body");
+}
+
+/// The conjugate-gradient solver (`inner.linear_solver = "conjugate_gradient"`) against the
+/// sparse Cholesky factorisation on the real body with the registration's settings
+/// (configs/register.toml: E_out enforced, the anchor): the same per-frame inner layer under a
+/// 12 mm garment in a bent pose from a template 5 mm too thick (so E_out pushes it in), and the
+/// same template from a fused garment, each to a hundredth of a millimetre.
+#[test]
+fn conjugate_gradients_reach_the_factorisations_inner_layer() {
+    let b = body();
+    let clothing = torso(&b);
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/register.toml");
+    let chol = register::RegisterConfig::load(&path).unwrap().inner;
+    assert_eq!(chol.linear_solver, LinearSolver::Cholesky);
+    let cg = InnerConfig { linear_solver: LinearSolver::ConjugateGradient, ..chol.clone() };
+    let max_diff = |a: &[Vec3], c: &[Vec3]| a.iter().zip(c).map(|(p, q)| (*p - *q).length()).fold(0.0f32, f32::max);
+    let normals = b.mesh.vertex_normals();
+    let thick = TriMesh::new(
+        b.mesh
+            .positions
+            .iter()
+            .zip(&normals)
+            .zip(&clothing)
+            .map(|((p, n), &c)| if c { *p + *n * 3.0 } else { *p })
+            .collect(),
+        b.mesh.faces.clone(),
+    );
+    let pose = bent_pose(&b);
+    let tracked = clothed(&b, &b.mesh.positions, &pose, &clothing, 12.0);
+    let solve = |cfg: &InnerConfig| {
+        FrameSolver::new(&thick, cfg).solve(&b.rig, &b.weights, &pose, &tracked, &clothing, None, None)
+    };
+    let ((ya, ra), (yb, rb)) = (solve(&chol), solve(&cg));
+    let d = max_diff(&ya, &yb);
+    println!(
+        "frame: Cholesky {} iterations, conjugate gradients {} iterations ({} CG steps, {} fallbacks); largest difference {d:.5} mm",
+        ra.iterations, rb.iterations, rb.linear_iterations, rb.linear_fallbacks
+    );
+    assert!(ra.linear_iterations == 0 && rb.linear_iterations > 0 && rb.linear_fallbacks == 0, "{ra:?} {rb:?}");
+    assert!(d < 0.01, "per-frame inner layers differ by {d} mm");
+    let fused: Vec<Vec3> = b
+        .mesh
+        .positions
+        .iter()
+        .zip(&normals)
+        .zip(&clothing)
+        .map(|((p, n), &c)| if c { *p + *n * 20.0 } else { *p })
+        .collect();
+    let (ta, sa) = inner_template(&b.mesh, &fused, &clothing, &chol);
+    let (tb, sb) = inner_template(&b.mesh, &fused, &clothing, &cg);
+    let d = max_diff(&ta, &tb);
+    println!(
+        "template: {} / {} iterations ({} CG steps); largest difference {d:.5} mm",
+        sa.iterations, sb.iterations, sb.linear_iterations
+    );
+    assert!(sb.linear_iterations > 0 && sb.linear_fallbacks == 0, "{sb:?}");
+    assert!(d < 0.01, "templates differ by {d} mm");
 }

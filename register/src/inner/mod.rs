@@ -46,9 +46,15 @@
 //! surface). The distance terms couple x, y and z through `n`, so the **full 3N × 3N** normal
 //! equations are assembled (3 × 3 blocks on the coupling's sparsity pattern — the 2-ring of
 //! `Lᵀ L` for the template, the 1-ring for the edge coupling, which contain every face's vertex
-//! pairs) and solved by a sparse Cholesky factorisation (faer). The pattern and its symbolic
-//! factorisation (AMD ordering) are computed once per template or once per sequence and reused
-//! by every iteration and frame. Iterations stop when no vertex moves more than
+//! pairs) and solved by a sparse Cholesky factorisation (faer) or by conjugate gradients
+//! ([`InnerConfig::linear_solver`]). The pattern and its symbolic factorisation (AMD ordering)
+//! are computed once per template or once per sequence and reused by every iteration and frame.
+//! The factor's fill-in makes the factorisation's work grow faster than the vertex count on a
+//! surface mesh; conjugate gradients preconditioned by the vertices' 3 × 3 diagonal blocks and
+//! started from the current iterate cost one sparse product per iteration, and their iteration
+//! count is set by the system's conditioning — the coupling against the anchor, the damping and
+//! the data terms — not by its size (a step that does not converge to
+//! [`InnerConfig::cg_tolerance`] falls back to the factorisation). Iterations stop when no vertex moves more than
 //! [`InnerConfig::tolerance_mm`].
 //!
 //! The hinges (E_out) are handled as an active set: a hinge is on where the current `d`
@@ -174,6 +180,20 @@ pub enum LaplacianTarget {
     Shape,
 }
 
+/// How each Gauss–Newton step's sparse linear system (3N × 3N) is solved.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum LinearSolver {
+    /// Sparse Cholesky factorisation (faer; the symbolic part once per pattern): work that grows
+    /// faster than the vertex count (the factor's fill-in on a surface mesh).
+    #[default]
+    Cholesky,
+    /// Conjugate gradients preconditioned by the vertices' 3 × 3 diagonal blocks, started from
+    /// the current iterate: work linear in the vertex count per iteration, the iterations bound by
+    /// the system's conditioning (the coupling against the anchor and damping), not its size.
+    ConjugateGradient,
+}
+
 /// Configuration of inner-layer estimation (the `register.inner` section).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
@@ -223,6 +243,12 @@ pub struct InnerConfig {
     /// the single-layer surface meets the skin, so E_out there would push visible skin in by ε.
     /// 0 (the paper): the boundary pushes like the rest.
     pub boundary_rings: usize,
+    /// How each Gauss–Newton step's linear system is solved.
+    pub linear_solver: LinearSolver,
+    /// Conjugate gradients stop when the residual is under this × ‖right-hand side‖.
+    pub cg_tolerance: f32,
+    /// Conjugate-gradient iterations per step before the step falls back to the factorisation.
+    pub cg_max_iterations: usize,
 }
 
 impl Default for InnerConfig {
@@ -244,6 +270,9 @@ impl Default for InnerConfig {
             unobserved_mm: 0.0,
             clear_observed: false,
             boundary_rings: 0,
+            linear_solver: LinearSolver::Cholesky,
+            cg_tolerance: 1e-10,
+            cg_max_iterations: 2000,
         }
     }
 }
@@ -265,6 +294,16 @@ pub struct SolveReport {
     pub out_weight: f32,
     /// Mean |d| over the non-clothing (visible) target vertices at the result, mm.
     pub visible_mean_mm: f32,
+    /// Conjugate-gradient iterations over all steps (0 with the Cholesky solver).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub linear_iterations: usize,
+    /// Steps whose conjugate gradients did not converge and were solved by the factorisation.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub linear_fallbacks: usize,
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }
 
 /// Fuses rest-pose tracked surfaces (same topology) into `V^Fu`: the per-vertex mean of the

@@ -1,7 +1,7 @@
 //! The Gauss–Newton solver of the inner-layer energies (Eq. 1 and Eq. 5–8 of the parent
 //! module): the block sparsity pattern, the linearised distance terms and the iteration.
 
-use super::{InnerConfig, SolveReport};
+use super::{InnerConfig, LinearSolver, SolveReport};
 use faer::Side;
 use faer::prelude::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
@@ -12,7 +12,8 @@ use glam::{DMat3, DVec3, Vec3};
 use rayon::prelude::*;
 
 /// Symmetric block sparsity of the 3N × 3N normal equations (3 × 3 blocks), the lower-triangle
-/// CSC layout faer factorises, and its symbolic Cholesky factorisation.
+/// CSC layout faer factorises, and its symbolic Cholesky factorisation (made on the first
+/// Cholesky solve: the conjugate-gradient path never needs it).
 pub(super) struct Pattern {
     n: usize,
     /// Block row a holds blocks `row_start[a]..row_start[a + 1]`, columns `cols` ascending.
@@ -24,7 +25,7 @@ pub(super) struct Pattern {
     row_idx: Vec<usize>,
     /// Scalar lower entry → `block * 9 + 3 q + p` (the block of (column vertex, row vertex)).
     src: Vec<usize>,
-    symbolic: SymbolicLlt<usize>,
+    symbolic: std::sync::OnceLock<SymbolicLlt<usize>>,
 }
 
 impl Pattern {
@@ -75,9 +76,31 @@ impl Pattern {
                 col_ptr.push(row_idx.len());
             }
         }
-        let sym = SymbolicSparseColMatRef::new_checked(3 * n, 3 * n, &col_ptr, None, &row_idx);
-        let symbolic = SymbolicLlt::try_new(sym, Side::Lower).expect("symbolic Cholesky of the inner-layer system");
-        Pattern { n, row_start, cols, diag, col_ptr, row_idx, src, symbolic }
+        Pattern { n, row_start, cols, diag, col_ptr, row_idx, src, symbolic: std::sync::OnceLock::new() }
+    }
+
+    fn symbolic(&self) -> &SymbolicLlt<usize> {
+        self.symbolic.get_or_init(|| {
+            let n3 = 3 * self.n;
+            let sym = SymbolicSparseColMatRef::new_checked(n3, n3, &self.col_ptr, None, &self.row_idx);
+            SymbolicLlt::try_new(sym, Side::Lower).expect("symbolic Cholesky of the inner-layer system")
+        })
+    }
+
+    /// `H x` for the block matrix `blocks` on the pattern (block k of row a: `H[3a + p, 3 cols[k] + q]`
+    /// at `3 p + q`), into `out`; rows in parallel, each summed in a fixed order.
+    fn block_mul(&self, blocks: &[[f64; 9]], x: &[f64], out: &mut [f64]) {
+        out.par_chunks_mut(3).enumerate().for_each(|(a, o)| {
+            let mut acc = [0.0f64; 3];
+            for k in self.row_start[a]..self.row_start[a + 1] {
+                let (b, blk) = (self.cols[k] as usize, &blocks[k]);
+                let xb = &x[3 * b..3 * b + 3];
+                for p in 0..3 {
+                    acc[p] += blk[3 * p] * xb[0] + blk[3 * p + 1] * xb[1] + blk[3 * p + 2] * xb[2];
+                }
+            }
+            o.copy_from_slice(&acc);
+        });
     }
 
     pub(super) fn block(&self, a: usize, b: usize) -> usize {
@@ -360,12 +383,7 @@ pub(super) fn solve(
         }
         let (mut extra, active) =
             normal_equations(pattern, reg, terms, &lin, &held, &outlier, &y, lambda, hinge, &mut blocks, &mut rhs);
-        values.par_iter_mut().zip(&pattern.src).for_each(|(v, &s)| *v = blocks[s / 9][s % 9]);
-        let sym = SymbolicSparseColMatRef::new_checked(3 * n, 3 * n, &pattern.col_ptr, None, &pattern.row_idx);
-        let llt = Llt::try_new_with_symbolic(pattern.symbolic.clone(), SparseColMatRef::new(sym, &values), Side::Lower)
-            .expect("inner-layer normal equations are positive definite");
-        let mut x = rhs.clone();
-        llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(&mut x, 3 * n, 1));
+        let x = linear_solve(pattern, &blocks, &mut values, &rhs, &y, cfg, &mut report);
         let mut step = 0.0f64;
         for (a, p) in y.iter_mut().enumerate() {
             let new = DVec3::new(x[3 * a], x[3 * a + 1], x[3 * a + 2]);
@@ -388,6 +406,100 @@ pub(super) fn solve(
         bvh.refit(&mesh.positions);
     }
     (y, report)
+}
+
+/// The solution of one step's normal equations `H x = rhs` (`blocks` on `pattern`): by the sparse
+/// Cholesky factorisation, or by conjugate gradients preconditioned with the inverse 3 × 3
+/// diagonal blocks and started from the current iterate `y` (the step's solution is near it),
+/// until the residual is under `cfg.cg_tolerance` × ‖rhs‖; a run that does not get there within
+/// `cfg.cg_max_iterations` falls back to the factorisation (counted in the report). Every sum
+/// is taken in a fixed order, so a solve does not depend on the number of threads.
+fn linear_solve(
+    pattern: &Pattern,
+    blocks: &[[f64; 9]],
+    values: &mut [f64],
+    rhs: &[f64],
+    y: &[DVec3],
+    cfg: &InnerConfig,
+    report: &mut SolveReport,
+) -> Vec<f64> {
+    let n3 = 3 * pattern.n;
+    if cfg.linear_solver == LinearSolver::ConjugateGradient {
+        let x0: Vec<f64> = y.iter().flat_map(|p| p.to_array()).collect();
+        let (x, iterations) =
+            conjugate_gradient(pattern, blocks, rhs, x0, cfg.cg_tolerance as f64, cfg.cg_max_iterations);
+        report.linear_iterations += iterations;
+        match x {
+            Some(x) => return x,
+            None => report.linear_fallbacks += 1,
+        }
+    }
+    values.par_iter_mut().zip(&pattern.src).for_each(|(v, &s)| *v = blocks[s / 9][s % 9]);
+    let sym = SymbolicSparseColMatRef::new_checked(n3, n3, &pattern.col_ptr, None, &pattern.row_idx);
+    let llt = Llt::try_new_with_symbolic(pattern.symbolic().clone(), SparseColMatRef::new(sym, values), Side::Lower)
+        .expect("inner-layer normal equations are positive definite");
+    let mut x = rhs.to_vec();
+    llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(&mut x, n3, 1));
+    x
+}
+
+/// `Σ a_i b_i` over fixed chunks summed in order (the same value on any number of threads).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let parts: Vec<f64> =
+        a.par_chunks(4096).zip(b.par_chunks(4096)).map(|(a, b)| a.iter().zip(b).map(|(x, y)| x * y).sum()).collect();
+    parts.iter().sum()
+}
+
+/// Preconditioned conjugate gradients on `H x = rhs` from `x` (see [`linear_solve`]): the
+/// solution when the residual reached `tolerance` × ‖rhs‖ within `max_iterations`, and the
+/// iterations run.
+fn conjugate_gradient(
+    pattern: &Pattern,
+    blocks: &[[f64; 9]],
+    rhs: &[f64],
+    mut x: Vec<f64>,
+    tolerance: f64,
+    max_iterations: usize,
+) -> (Option<Vec<f64>>, usize) {
+    let n3 = rhs.len();
+    // Block-Jacobi preconditioner: the inverse of each vertex's 3 × 3 diagonal block.
+    let inv: Vec<DMat3> =
+        pattern.diag.par_iter().map(|&k| DMat3::from_cols_array(&blocks[k]).transpose().inverse()).collect();
+    let precondition = |r: &[f64], z: &mut [f64]| {
+        z.par_chunks_mut(3).zip(r.par_chunks(3)).zip(&inv).for_each(|((z, r), m)| {
+            z.copy_from_slice(&(*m * DVec3::from_slice(r)).to_array());
+        });
+    };
+    let mut r = vec![0.0; n3];
+    pattern.block_mul(blocks, &x, &mut r);
+    r.par_iter_mut().zip(rhs).for_each(|(r, b)| *r = b - *r);
+    let goal = tolerance * dot(rhs, rhs).sqrt();
+    let mut z = vec![0.0; n3];
+    precondition(&r, &mut z);
+    let mut p = z.clone();
+    let mut rz = dot(&r, &z);
+    let mut hp = vec![0.0; n3];
+    for it in 0..=max_iterations {
+        if dot(&r, &r).sqrt() <= goal {
+            return (Some(x), it);
+        }
+        if it == max_iterations {
+            break;
+        }
+        pattern.block_mul(blocks, &p, &mut hp);
+        let alpha = rz / dot(&p, &hp);
+        if !alpha.is_finite() {
+            break;
+        }
+        x.par_iter_mut().zip(&p).for_each(|(x, p)| *x += alpha * p);
+        r.par_iter_mut().zip(&hp).for_each(|(r, h)| *r -= alpha * h);
+        precondition(&r, &mut z);
+        let rz_next = dot(&r, &z);
+        let beta = rz_next / rz;
+        rz = rz_next;
+        p.par_iter_mut().zip(&z).for_each(|(p, z)| *p = z + beta * *p);
+    }
+    (None, max_iterations)
 }
 
 /// Records E_out's state at the current iterate in `report` (the worst violation, the violating
