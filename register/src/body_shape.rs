@@ -7,9 +7,7 @@
 //! distribution of vertices along the body; tracking matches the surface along its normals, so
 //! the vertices lie tens of millimetres along the surface from the subject's same points, and
 //! the inner layer under the clothing, which has only those vertices to go on, inherits it
-//! (measured on a subject 34 cm taller than the template, 12 frames: the inner layer under the
-//! clothing 33.1 mm from the truth with the template carried, 11.0 with the subject's own
-//! template, 10.9 for the default subject in the same conditions).
+//! (BENCHMARKS.md, "measurements behind the design").
 //!
 //! The MakeHuman shape targets move the joints as well as the surface (a rig joint is the mean
 //! of some source vertices, so it is linear in the target weights): weight 1 of target `k` moves

@@ -4,9 +4,7 @@
 //!
 //! A generic rig on a subject with other proportions (wider shoulders, longer limbs) cannot
 //! put its joints on the keypoints in any pose, so the pose fit trades the error into the
-//! rotations of the whole chain (measured on the default synthetic subject, whose clavicles are
-//! 9.3 mm longer than the template's: a 7.6 mm per-vertex error under the clothing with the
-//! tracked pose, against 2.9 mm from the ground-truth pose with the same rig).
+//! rotations of the whole chain (BENCHMARKS.md, "measurements behind the design").
 //!
 //! **Estimator.** For a bone from joint p to joint c, with keypoint noise `n` per frame the
 //! observed vector is `b_t = a_t + n_t` and `E|b_t|² = L² + 3σ²` (σ² the per-coordinate
@@ -20,8 +18,7 @@
 //! have no direction to scale). A measured length replaces the template's only when it differs
 //! by more than [`SkeletonConfig::significance`] standard errors (`max(sd(|b_t|), σ) / √frames`): on a
 //! short clip every bone re-measured adds its noise, and the errors add up along the chains
-//! (measured on four frames of the default capture: rest joints 4.7 mm from the ground truth
-//! with every bone re-measured, against 3.9 mm for the template rig).
+//! (BENCHMARKS.md, "measurements behind the design").
 //!
 //! **Rig.** Parents first, each joint's rest position is its parent's new position plus its
 //! template offset scaled to the measured length; unmeasured bones keep their offset (their

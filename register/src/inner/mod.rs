@@ -16,8 +16,7 @@
 //! penalises large Laplacian values of the change, so the template keeps the detail of `V` (face,
 //! fingers) and only its deformation is smooth. [`LaplacianTarget::Shape`] is the literal reading
 //! "large Laplacian values of `V^t`", `w_lpl ‖L X‖²`, which with `w_lpl = 10000` against
-//! `w_cpl = 500` also smooths `V`'s own detail (measured on the MakeHuman body with `V^Fu = V`:
-//! vertices move 2.7 mm on average, up to 26 mm at the extremities). `L` is the uniform ("umbrella") Laplacian of the topology,
+//! `w_cpl = 500` also smooths `V`'s own detail (BENCHMARKS.md, "measurements behind the design"). `L` is the uniform ("umbrella") Laplacian of the topology,
 //! `(L x)_i = mean_{N(i)} x − x_i`, dimensionless, so the paper's mm weights apply as they are.
 //!
 //! Per frame (Eq. 5–8), unknown `Y = V_i^In` (rest pose), posed by LBS `W(Y, θ_i)`:
@@ -71,11 +70,10 @@
 //! and far from the region's boundary (where the Laplacian of a uniform shift vanishes), the
 //! template moves toward it by `δ = w_fit g / (w_fit + w_cpl)` — 0.0012 mm for `g = 20`; a
 //! clothing vertex `g` mm *inside* pushes it inward by only `δ = (w_out + w_fit) g /
-//! (w_out + w_fit + w_cpl)`, 0.2 % of the violation (both measured on a sphere to 2 %). Per
-//! frame, a uniform inward offset `δ` of a region of curvature radius `R` stretches each edge
-//! vector by about `δ h / R` (edge length `h`), so edge coupling 500 against `w_out = 1` also
-//! leaves nearly all of an ε violation (on the body, a template 3 mm too thick under a 22 mm
-//! garment moved in by ~0.2 mm and all 1305 clothing vertices stayed within ε). Hence with the
+//! (w_out + w_fit + w_cpl)`, 0.2 % of the violation (both held on a sphere by
+//! `register/tests/inner.rs`). Per frame, a uniform inward offset `δ` of a region of curvature
+//! radius `R` stretches each edge vector by about `δ h / R` (edge length `h`), so edge coupling
+//! 500 against `w_out = 1` also leaves nearly all of an ε violation (BENCHMARKS.md, "measurements behind the design"). Hence with the
 //! paper's weights literally applied the inner layer stays where `V` / `V^t` put it, and E_out
 //! only nudges it. Note also that when `V` is the clothed single-layer surface, nothing in
 //! Eq. 1–4 pulls `V^t` under the garment at any weight (E_out and E_fit are both satisfied on
@@ -85,18 +83,14 @@
 //! not its place, so a push by E_out on a patch of the torso spreads over the whole region under
 //! the clothing, anchored only where E_vis holds the visible skin. [`FrameWeights::anchor`]
 //! adds `w_anc Σ_a ‖y_a − t_a‖²` (rest pose), which confines a push to a neighbourhood of about
-//! `sqrt(w_cpl / w_anc)` edges. Measured on the default capture (three frames, clothing
-//! registered, ε held by `enforce_out`): without it the inner layer under the clothing ends
-//! 3–4 mm farther from the ground truth than `V^t` posed; with `w_anc = 500` 0.5–0.7 mm, with
-//! 1–3 clothing vertices per frame left inside ε. The paper's value is 0 (the default here; the
-//! registration config sets 500).
+//! `sqrt(w_cpl / w_anc)` edges (what it does on the default capture: BENCHMARKS.md, "measurements behind the design"). The
+//! paper's value is 0 (the default here; the registration config sets 500).
 //!
 //! **Unobserved clothing (not in the paper).** Where no scan point lies near the registered
 //! clothing layer (armpits, the inside of sleeves and elbows) its vertices were placed by the
 //! non-rigid ICP's regulariser from the single-layer surface, whose skinning folds into the body
-//! there; on the default capture they lie 6–13 mm from the true garment (observed ones ≈ 1 mm)
-//! and most of them inside the true body's ε shell. Pushed by E_out they crushed the inner arms
-//! and flanks by 5–10 mm. With [`InnerConfig::unobserved_mm`] they take no part in the solve;
+//! there, so they lie far from the true garment and mostly inside the true body's ε shell; pushed
+//! by E_out they crushed the inner arms and flanks (BENCHMARKS.md, "measurements behind the design"). With [`InnerConfig::unobserved_mm`] they take no part in the solve;
 //! [`keep_clear`] moves them out to ε afterwards (the clothing gives way where nothing
 //! observed it), and with [`InnerConfig::clear_observed`] also the observed ones the solve left
 //! closer than ε. [`InnerConfig::boundary_rings`] treats the clothing's boundary rings the same

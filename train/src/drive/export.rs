@@ -7,10 +7,8 @@
 //! decoder's final texture (mean-view texture + view residual, × shadow) averaged over
 //! [`VIEWS`] cameras evenly around the subject. The decoder's view-independent output alone is
 //! not the mean-view texture — training constrains only the sum, and the view branch carries
-//! much of the colour: on the demo's avatar (a clip frame against the dataset's first frame, on
-//! the texels its cameras saw) its body texture is 61.6 from the dataset's mean-view texture
-//! (0–255 L1), the 8-view mean 37.9 (averaging only the views a texel faces: 37.6, not worth its
-//! cost). glTF has one texture per material, so the GLB holds the mean over the clip's frames;
+//! much of the colour (BENCHMARKS.md, "measurements behind the design"; averaging only the views a texel faces is not worth its
+//! cost there). glTF has one texture per material, so the GLB holds the mean over the clip's frames;
 //! the OBJ frames hold their own.
 //! Texels outside the UV layout are filled from their nearest inside neighbours, so bilinear
 //! lookups at chart borders do not bleed the background into the seams. Units: the OBJs are in
