@@ -63,7 +63,7 @@ impl StageBars {
 use std::path::{Path, PathBuf};
 
 /// The default configs, carried by the binary so that `configs/NAME.toml` works from any folder.
-const BUNDLED_CONFIGS: [(&str, &str); 9] = [
+const BUNDLED_CONFIGS: [(&str, &str); 10] = [
     ("configs/tiny.toml", include_str!("../../configs/tiny.toml")),
     ("configs/small.toml", include_str!("../../configs/small.toml")),
     ("configs/quality.toml", include_str!("../../configs/quality.toml")),
@@ -73,6 +73,7 @@ const BUNDLED_CONFIGS: [(&str, &str); 9] = [
     ("configs/synth.toml", include_str!("../../configs/synth.toml")),
     ("configs/register.toml", include_str!("../../configs/register.toml")),
     ("configs/register-array.toml", include_str!("../../configs/register-array.toml")),
+    ("configs/demo.toml", include_str!("../../configs/demo.toml")),
 ];
 
 /// A config file's text: the file when it exists, otherwise — for one of the default names
@@ -207,6 +208,9 @@ mod tests {
             let path = file(name);
             let loaded = match path.file_name().unwrap().to_str().unwrap() {
                 "synth.toml" => data::synth::config::SynthConfig::load(&path).map(drop).map_err(|e| e.to_string()),
+                "demo.toml" => demo::config::DemoConfig::from_toml(&std::fs::read_to_string(&path).unwrap(), &path)
+                    .map(drop)
+                    .map_err(|e| e.to_string()),
                 f if f.starts_with("register") => {
                     ::register::config::RegisterConfig::load(&path).map(drop).map_err(|e| e.to_string())
                 }

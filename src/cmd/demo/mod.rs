@@ -9,7 +9,10 @@
 //! rendering, trains the temporal CNN of the fine-tuned avatar and renders held-out frames driven
 //! by the encoder and by pose alone (`quality.md`).
 
+pub mod config;
+
 use super::{dataset, fit, synth};
+use config::{DemoConfig, DemoPreset};
 use std::path::{Path, PathBuf};
 use train::score::render::RenderReport;
 
@@ -18,13 +21,16 @@ pub struct DemoArgs {
     /// Folder for every stage's output.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-    /// Frames of the 30 fps clip to capture.
-    #[arg(long, default_value = "1..151")]
-    pub frames: String,
-    /// Training iterations (default: configs/small.toml's).
+    /// The demo's settings: frames, stages' configs, dataset sizes, presets, renders.
+    #[arg(long, default_value = "configs/demo.toml")]
+    pub config: PathBuf,
+    /// Frames of the 30 fps clip to capture (default: the demo config's `frames`).
+    #[arg(long)]
+    pub frames: Option<String>,
+    /// Training iterations (default: the preset's training config's).
     #[arg(long)]
     pub iterations: Option<usize>,
-    /// Temporal CNN iterations (default: configs/small.toml's).
+    /// Temporal CNN iterations (default: the preset's training config's).
     #[arg(long)]
     pub tcn_iterations: Option<usize>,
     /// Train on the capture's ground truth instead of registering the capture first
@@ -44,19 +50,10 @@ pub struct DemoArgs {
     pub force: bool,
 }
 
-/// What the plain and the quality demo train: the config and its dataset's texture size.
-struct Preset {
-    config: &'static str,
-    texture_size: usize,
-}
-
-const PLAIN: Preset = Preset { config: "configs/small.toml", texture_size: 64 };
-const QUALITY: Preset = Preset { config: "configs/quality.toml", texture_size: 256 };
-
-/// The dataset settings of the demo (64² geometry, the preset's textures, every 3rd camera, the
-/// last 20 % held out).
+/// The dataset settings of the demo (the config's `[dataset]`, the preset's texture size).
 fn dataset_args(
-    preset: &Preset,
+    cfg: &DemoConfig,
+    preset: &DemoPreset,
     capture: &Path,
     registered: Option<PathBuf>,
     out: &Path,
@@ -67,21 +64,21 @@ fn dataset_args(
         out: out.to_path_buf(),
         from_gt: registered.is_none(),
         registered,
-        geometry_size: 64,
+        geometry_size: cfg.dataset.geometry_size,
         texture_size: preset.texture_size,
-        ao_size: 32,
+        ao_size: cfg.dataset.ao_size,
         cameras: None,
-        camera_stride: 3,
+        camera_stride: cfg.dataset.camera_stride,
         single_layer: false,
-        validation_fraction: 0.2,
+        validation_fraction: cfg.dataset.validation_fraction,
         validation_frames: None,
         force,
     }
 }
 
-fn train_args(preset: &Preset, ds: &Path, run: &Path, iterations: Option<usize>) -> fit::TrainArgs {
+fn train_args(preset: &DemoPreset, ds: &Path, run: &Path, iterations: Option<usize>) -> fit::TrainArgs {
     fit::TrainArgs {
-        config: preset.config.into(),
+        config: preset.config.clone(),
         data: ds.to_path_buf(),
         run: run.to_path_buf(),
         iterations,
@@ -91,13 +88,21 @@ fn train_args(preset: &Preset, ds: &Path, run: &Path, iterations: Option<usize>)
     }
 }
 
-/// Renders every 5th held-out frame of `ds` into every capture camera, the clothing driven by the
-/// encoder.
-fn render_held_out(run: &Path, capture: &Path, ds: &Path, out: &Path, force: bool) -> anyhow::Result<RenderReport> {
-    render_driven(run, capture, ds, out, train::score::render::LatentSource::Encoder, force)
+/// Renders every `render.frame_step`-th held-out frame of `ds` into every capture camera, the
+/// clothing driven by the encoder.
+fn render_held_out(
+    cfg: &DemoConfig,
+    run: &Path,
+    capture: &Path,
+    ds: &Path,
+    out: &Path,
+    force: bool,
+) -> anyhow::Result<RenderReport> {
+    render_driven(cfg, run, capture, ds, out, train::score::render::LatentSource::Encoder, force)
 }
 
 fn render_driven(
+    cfg: &DemoConfig,
     run: &Path,
     capture: &Path,
     ds: &Path,
@@ -110,11 +115,11 @@ fn render_driven(
     super::render::run(super::render::RenderArgs {
         run: run.to_path_buf(),
         capture: capture.to_path_buf(),
-        frames: Some(data::frames::FrameRange { start: first, end: Some(last + 1), step: 5 }),
+        frames: Some(data::frames::FrameRange { start: first, end: Some(last + 1), step: cfg.render.frame_step }),
         cameras: "all".into(),
         driver,
         window: None,
-        depth_falloff_mm: 10.0,
+        depth_falloff_mm: cfg.render.depth_falloff_mm,
         supersample: 1,
         no_antialias: false,
         no_images: false,
@@ -129,6 +134,7 @@ fn render_driven(
 /// The demo's stages in order, each one call and a progress line (~105 lines).
 pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let start = std::time::Instant::now();
+    let cfg = DemoConfig::from_toml(&super::config_text(&a.config)?, &a.config)?;
     let (capture, ds, run, anim) =
         (a.out.join("capture"), a.out.join("dataset"), a.out.join("run"), a.out.join("animation"));
     let registered = a.out.join("registered");
@@ -138,36 +144,36 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     super::output::hold_reports(true);
     step("synth: synthetic multi-view capture");
     synth::run(synth::SynthArgs {
-        config: "configs/synth.toml".into(),
+        config: cfg.synth.clone(),
         out: capture.clone(),
         bvh: None,
-        frames: Some(a.frames.parse().map_err(anyhow::Error::msg)?),
+        frames: Some(a.frames.as_deref().unwrap_or(&cfg.frames).parse().map_err(anyhow::Error::msg)?),
         cameras: None,
         resolution: None,
         force: a.force,
     })?;
     let register = !a.from_gt;
     if register {
-        step("register: two-layer registration of the capture (configs/register.toml)");
+        step(&format!("register: two-layer registration of the capture ({})", cfg.register.display()));
         super::register::run(super::register::RegisterArgs {
             capture: capture.clone(),
             out: registered.clone(),
             frames: None,
-            config: "configs/register.toml".into(),
+            config: cfg.register.clone(),
             templates: None,
             shard: None,
             body: super::BodyArgs::default(),
             force: a.force,
         })?;
     }
-    let preset = if a.quality { &QUALITY } else { &PLAIN };
+    let preset = if a.quality { &cfg.quality } else { &cfg.plain };
     step(if register {
         "dataset: two-layer UV dataset from the registration"
     } else {
         "dataset: two-layer UV dataset from the ground truth"
     });
-    dataset::run(dataset_args(preset, &capture, register.then(|| registered.clone()), &ds, a.force))?;
-    step(&format!("train: body network + clothing VAE ({})", preset.config));
+    dataset::run(dataset_args(&cfg, preset, &capture, register.then(|| registered.clone()), &ds, a.force))?;
+    step(&format!("train: body network + clothing VAE ({})", preset.config.display()));
     if run.exists() {
         std::fs::remove_dir_all(&run)?;
     }
@@ -187,7 +193,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     step("animate: pose-driven avatar on CMU 01_01");
     super::avatar::animate(super::avatar::AnimateArgs {
         run: avatar.clone(),
-        clip: super::ClipArgs::frames("300..360")?,
+        clip: super::ClipArgs::frames(&cfg.animate.clip)?,
         out: anim.clone(),
         force: a.force,
     })?;
@@ -195,7 +201,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let glb = a.out.join("avatar.glb");
     super::export::export(super::export::ExportArgs {
         run: avatar.clone(),
-        clip: super::ClipArgs::frames("300..360")?,
+        clip: super::ClipArgs::frames(&cfg.animate.clip)?,
         driver: train::score::render::LatentSource::Tcn,
         out: glb.clone(),
         obj: None,
@@ -204,10 +210,13 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     super::export::view(super::export::ViewArgs { glb: glb.clone(), out: None, serve: None, force: a.force })?;
     step("render: textured renders of held-out frames into every capture camera");
     let renders = a.out.join("renders");
-    let rendered = render_held_out(&avatar, &capture, &ds, &renders, a.force)?;
-    let quality =
-        if a.quality { Some(quality_table(&a.out, &run, &capture, &ds, &rendered, a.force, &step)?) } else { None };
-    let full = if a.full { Some(full(&a, &capture, &ds, &run, &rendered, &step)?) } else { None };
+    let rendered = render_held_out(&cfg, &avatar, &capture, &ds, &renders, a.force)?;
+    let quality = if a.quality {
+        Some(quality_table(&cfg, &a.out, &run, &capture, &ds, &rendered, a.force, &step)?)
+    } else {
+        None
+    };
+    let full = if a.full { Some(full(&cfg, &a, &capture, &ds, &run, &rendered, &step)?) } else { None };
     step("done");
     crate::say!("\noutputs:");
     for (what, p) in [
@@ -276,7 +285,9 @@ fn inverse_render(run: &Path, capture: &Path, step: &dyn Fn(&str)) -> anyhow::Re
 /// `--quality`'s table (Markdown): held-out PSNR / SSIM in the subject mask of the trained
 /// avatar, the fine-tuned one driven by the encoder and by pose alone, the baseline and the
 /// ceiling at the same texture size.
+#[allow(clippy::too_many_arguments)]
 fn quality_table(
+    cfg: &DemoConfig,
     out: &Path,
     run: &Path,
     capture: &Path,
@@ -286,9 +297,10 @@ fn quality_table(
     step: &dyn Fn(&str),
 ) -> anyhow::Result<String> {
     step("render: the trained avatar before inverse rendering, and the fine-tuned one driven by pose");
-    let trained = render_held_out(run, capture, ds, &out.join("renders_trained"), force)?;
+    let trained = render_held_out(cfg, run, capture, ds, &out.join("renders_trained"), force)?;
     let inverse = train::fit::inverse::inverse_dir(run);
     let pose = render_driven(
+        cfg,
         &inverse,
         capture,
         ds,
@@ -310,7 +322,7 @@ fn quality_table(
         "held-out frames {:?}, {} views each, texture size {}², Eq. 4's c = {} mm\n\n| what | PSNR (dB) | SSIM |\n|---|---|---|\n",
         h.frames,
         h.avatar.views / h.frames.len().max(1),
-        fine_tuned.ceiling_size.unwrap_or(QUALITY.texture_size),
+        fine_tuned.ceiling_size.unwrap_or(cfg.quality.texture_size),
         fine_tuned.depth_falloff_mm
     );
     for (name, s) in rows {
@@ -352,6 +364,7 @@ fn quality_table(
 /// dataset from the aligned registration and the avatar retrained on it; returns the before /
 /// after table (Markdown).
 fn full(
+    cfg: &DemoConfig,
     a: &DemoArgs,
     capture: &Path,
     ds: &Path,
@@ -360,7 +373,7 @@ fn full(
     step: &dyn Fn(&str),
 ) -> anyhow::Result<String> {
     let inverse = inverse_render(run, capture, step)?;
-    let inverse_render = render_held_out(&inverse, capture, ds, &a.out.join("renders_inverse"), a.force)?;
+    let inverse_render = render_held_out(cfg, &inverse, capture, ds, &a.out.join("renders_inverse"), a.force)?;
     step("align: photometric texture alignment per chunk, anchored on the inverse-rendered avatar");
     let aligned = a.out.join("aligned");
     let _ = std::fs::remove_dir_all(a.out.join("aligned.work"));
@@ -378,7 +391,7 @@ fn full(
     step("slide: the sliding correction of the aligned clothing (the slid registration)");
     let slid = a.out.join("slid");
     // After `align` a smoother flow slides further (BENCHMARKS.md, "slide after align").
-    let slide_cfg = data::slide::SlideConfig { smoothness: 0.3, ..Default::default() };
+    let slide_cfg = data::slide::SlideConfig { smoothness: cfg.full.slide_smoothness, ..Default::default() };
     let slide =
         data::slide::slide_sequence(&aligned, capture, data::staging::OutputPath::new(&slid, a.force), &slide_cfg)?;
     crate::say!("slid in {:.1} s → {}", slide.report.seconds, slid.display());
@@ -393,13 +406,13 @@ fn full(
     ] {
         step(&format!("dataset, train, render: the avatar retrained on the {tag} registration"));
         let ds = a.out.join(format!("dataset_{tag}"));
-        dataset::run(dataset_args(&PLAIN, capture, Some(registered.clone()), &ds, a.force))?;
+        dataset::run(dataset_args(cfg, &cfg.plain, capture, Some(registered.clone()), &ds, a.force))?;
         let run = a.out.join(format!("run_{tag}"));
         if run.exists() {
             std::fs::remove_dir_all(&run)?;
         }
-        fit::run(train_args(&PLAIN, &ds, &run, a.iterations))?;
-        let rendered = render_held_out(&run, capture, &ds, &a.out.join(format!("renders_{tag}")), a.force)?;
+        fit::run(train_args(&cfg.plain, &ds, &run, a.iterations))?;
+        let rendered = render_held_out(cfg, &run, capture, &ds, &a.out.join(format!("renders_{tag}")), a.force)?;
         rows.push((name, drift, rendered));
     }
     let mut t = String::from(
