@@ -3,7 +3,8 @@
 //! template, with its longest-edge bisection (~26k) and with its midpoint subdivision (~53k vertices). Both use the tracked
 //! personalised shape as the inner layer's whole-body template (the shape space is defined on
 //! the original topology). Prints a Markdown table per inner-layer linear solver named
-//! (`cholesky`, `conjugate_gradient`; default: the config's), each run on the same capture.
+//! (`cholesky`, `conjugate_gradient`; default: the config's), all on the same capture; the
+//! solvers take turns on each body, so that a drift of the machine's speed hits them alike.
 //! `cargo bench -p twolayer-register --bench register [FRAMES] [SOLVER…]`.
 
 use data::AssetPaths;
@@ -37,23 +38,40 @@ fn main() {
     }
     let body = assets.body().expect("body");
     let bodies = [("13k", body.clone()), ("26k (bisected)", body.bisected()), ("53k (subdivided)", body.subdivided())];
-    for solver in solvers {
-        let mut cfg = base.clone();
-        cfg.inner.linear_solver = solver;
-        table(&capture, &bodies, &cfg, frames);
+    let cfgs: Vec<RegisterConfig> = solvers
+        .iter()
+        .map(|&solver| {
+            let mut cfg = base.clone();
+            cfg.inner.linear_solver = solver;
+            cfg
+        })
+        .collect();
+    let ids: Vec<usize> = (0..frames).collect();
+    // columns[solver][body]: the body's name, the stage times and the total (seconds).
+    let mut columns: Vec<Vec<Column>> = vec![Vec::new(); cfgs.len()];
+    for (name, b) in &bodies {
+        for (cfg, col) in cfgs.iter().zip(&mut columns) {
+            let t = Instant::now();
+            let reg = register(&capture, b, None, cfg, &ids, None, &|_, _, _| {}).expect("registration");
+            let total = t.elapsed().as_secs_f64();
+            col.push((format!("{name}: {} vertices", b.mesh.num_vertices()), reg.seconds, total));
+        }
+    }
+    for (cfg, col) in cfgs.iter().zip(&columns) {
+        table(&capture, &bodies, cfg, col, frames);
     }
 }
 
-/// One registration of `frames` frames per body with `cfg`; prints its table.
-fn table(capture: &Capture, bodies: &[(&str, geometry::body::BodyModel); 3], cfg: &RegisterConfig, frames: usize) {
-    let ids: Vec<usize> = (0..frames).collect();
-    let mut columns = Vec::new();
-    for (name, b) in bodies {
-        let t = Instant::now();
-        let reg = register(capture, b, None, cfg, &ids, None, &|_, _, _| {}).expect("registration");
-        let total = t.elapsed().as_secs_f64();
-        columns.push((format!("{name}: {} vertices", b.mesh.num_vertices()), reg.seconds, total));
-    }
+type Column = (String, Vec<(String, f64)>, f64);
+
+/// Prints one solver's table: seconds per frame of each stage per body, and the growth.
+fn table(
+    capture: &Capture,
+    bodies: &[(&str, geometry::body::BodyModel); 3],
+    cfg: &RegisterConfig,
+    columns: &[Column],
+    frames: usize,
+) {
     println!(
         "\n{frames} frames, {} cameras, inner-layer solver {:?}; seconds per frame\n",
         capture.cameras.len(),
