@@ -144,9 +144,7 @@ impl RegisterConfig {
             ("body_shape.min_stderr_mm", self.body_shape.min_stderr_mm),
         ];
         for (k, v) in positive {
-            if !(v > 0.0 && v.is_finite()) {
-                return Err(ConfigError::invalid(k, format!("must be > 0, got {v}")));
-            }
+            geometry::config::positive(k, v)?;
         }
         let weights = [
             ("inner.template.out", self.inner.template.out),
@@ -165,9 +163,7 @@ impl RegisterConfig {
             ("body_shape.ridge", self.body_shape.ridge),
         ];
         for (k, v) in weights {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(ConfigError::invalid(k, format!("must be ≥ 0, got {v}")));
-            }
+            geometry::config::non_negative(k, v)?;
         }
         Ok(())
     }

@@ -290,20 +290,7 @@ impl SynthConfig {
 
     /// Every value checked, with the key named.
     pub fn validate(&self) -> std::result::Result<(), ConfigError> {
-        let pos = |k: &str, v: f32| {
-            if v > 0.0 && v.is_finite() {
-                Ok(())
-            } else {
-                Err(ConfigError::invalid(k, format!("must be > 0, got {v}")))
-            }
-        };
-        let nonneg = |k: &str, v: f32| {
-            if v >= 0.0 && v.is_finite() {
-                Ok(())
-            } else {
-                Err(ConfigError::invalid(k, format!("must be ≥ 0, got {v}")))
-            }
-        };
+        use geometry::config::{non_negative as nonneg, positive as pos};
         let prob = |k: &str, v: f32| {
             if (0.0..=1.0).contains(&v) {
                 Ok(())

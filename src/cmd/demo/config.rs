@@ -3,7 +3,7 @@
 //! renders, the animated clip and `--full`'s sliding correction. A preset: every key is required.
 
 use data::frames::FrameRange;
-use geometry::config::ConfigError;
+use geometry::config::{ConfigError, non_negative, positive};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -105,15 +105,8 @@ impl DemoConfig {
         if !(f > 0.0 && f < 1.0) {
             return Err(ConfigError::invalid("dataset.validation_fraction", format!("must be in (0, 1), got {f}")));
         }
-        let c = self.render.depth_falloff_mm;
-        if !(c > 0.0 && c.is_finite()) {
-            return Err(ConfigError::invalid("render.depth_falloff_mm", format!("must be > 0, got {c}")));
-        }
-        let s = self.full.slide_smoothness;
-        if !(s >= 0.0 && s.is_finite()) {
-            return Err(ConfigError::invalid("full.slide_smoothness", format!("must be ≥ 0, got {s}")));
-        }
-        Ok(())
+        positive("render.depth_falloff_mm", self.render.depth_falloff_mm)?;
+        non_negative("full.slide_smoothness", self.full.slide_smoothness)
     }
 }
 

@@ -3,7 +3,7 @@
 //! `RUN/config.json`.
 
 use burn::config::Config;
-use geometry::config::ConfigError;
+use geometry::config::{ConfigError, non_negative, positive};
 use models::config::ModelConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -330,12 +330,7 @@ impl TrainingConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let t = &self.train;
         let opt = |k: &str, o: &OptimizerConfig| -> Result<(), ConfigError> {
-            if !(o.learning_rate > 0.0 && o.learning_rate.is_finite()) {
-                return Err(ConfigError::invalid(
-                    format!("{k}.learning_rate"),
-                    format!("must be > 0, got {}", o.learning_rate),
-                ));
-            }
+            positive(format!("{k}.learning_rate"), o.learning_rate)?;
             for (name, b) in [("beta_1", o.beta_1), ("beta_2", o.beta_2)] {
                 if !(0.0..1.0).contains(&b) {
                     return Err(ConfigError::invalid(format!("{k}.{name}"), format!("must be in [0, 1), got {b}")));
@@ -356,12 +351,7 @@ impl TrainingConfig {
         opt("train.tcn.optimizer", &t.tcn.optimizer)?;
         let ir = &self.inverse_rendering;
         opt("inverse_rendering.optimizer", &ir.optimizer)?;
-        if !(ir.align.learning_rate > 0.0 && ir.align.learning_rate.is_finite()) {
-            return Err(ConfigError::invalid(
-                "inverse_rendering.align.learning_rate",
-                format!("must be > 0, got {}", ir.align.learning_rate),
-            ));
-        }
+        positive("inverse_rendering.align.learning_rate", ir.align.learning_rate)?;
         for (k, v) in [
             ("lambda_image", ir.lambda_image),
             ("lambda_mask", ir.lambda_mask),
@@ -369,9 +359,7 @@ impl TrainingConfig {
             ("lambda_laplacian", ir.lambda_laplacian),
             ("lambda_kl", ir.lambda_kl),
         ] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(ConfigError::invalid(format!("inverse_rendering.{k}"), format!("must be ≥ 0, got {v}")));
-            }
+            non_negative(format!("inverse_rendering.{k}"), v)?;
         }
         if !(ir.depth_falloff_mm > 0.0) {
             return Err(ConfigError::invalid(
