@@ -134,6 +134,14 @@ pub fn print_scores(r: &RenderReport) {
             )),
             s.avatar.views
         );
+        if let Some(f) = &s.forced {
+            crate::say!(
+                "{name:>9} forced chain (each view's training target through the avatar's last step, dataset cameras): {:.2} dB, {:.4} ({} views)",
+                f.psnr_db,
+                f.ssim,
+                f.views
+            );
+        }
     }
 }
 

@@ -88,6 +88,40 @@ fn the_ceiling_drawn_like_the_capture_reproduces_its_photos() {
 }
 
 #[test]
+fn the_forced_chain_scores_the_views_training_targets() {
+    // The avatar's last step driven by each view's own training target on the capture's true
+    // geometry (the tiny dataset is built from it), in the dataset's cameras only: its renders
+    // are the photos unwrapped and drawn back, so at least as close to the photos as the
+    // mean-view baseline (equal where a texel is seen by one camera only, as at 16²) and far
+    // from the untrained avatar; a de-normalisation that differed from training's would put
+    // every colour off.
+    let s = shared();
+    let o = RenderOptions { images: true, ..options(LatentSource::Encoder) };
+    let out = s.dir.path().join("forced");
+    let r = render_run(&s.run, &s.capture, &out, &o, &Device::flex()).unwrap();
+    let ds = UvDataset::open(&s.dataset).unwrap();
+    for split in [&r.training, &r.held_out] {
+        let forced = split.forced.as_ref().expect("the dataset's cameras were rendered");
+        assert_eq!(forced.views, split.frames.len() * ds.manifest.cameras.len());
+        assert_eq!(split.forced_per_camera.keys().collect::<Vec<_>>(), ds.manifest.cameras.iter().collect::<Vec<_>>());
+        println!(
+            "forced {:.2} dB / {:.4}, baseline {:.2}, ceiling {:.2}, avatar {:.2}",
+            forced.psnr_db,
+            forced.ssim,
+            split.baseline.psnr_db,
+            split.ceiling.as_ref().unwrap().psnr_db,
+            split.avatar.psnr_db
+        );
+        assert!(forced.psnr_db > split.baseline.psnr_db - 0.05, "{forced:?} {:?}", split.baseline);
+        assert!(forced.psnr_db > split.avatar.psnr_db + 2.0, "{forced:?} {:?}", split.avatar);
+        assert!(forced.mask_iou > 0.99, "{forced:?}");
+    }
+    assert!(out.join("000005_cam00_forced.png").is_file());
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("Forced chain") && md.contains("| forced PSNR |"), "{md}");
+}
+
+#[test]
 fn renders_line_up_with_the_capture_and_are_scored() {
     let s = shared();
     let out = s.dir.path().join("render_encoder");
@@ -226,7 +260,7 @@ fn render_shards_merge_into_the_unsplit_render() {
         v
     };
     let (a, b) = (pngs(&d.join("r_merged")), pngs(&d.join("r_whole")));
-    assert_eq!(a.len(), 18 * 3);
+    assert_eq!(a.len(), 18 * 4);
     assert!(a == b, "the merged strips differ from the unsplit render's");
     // A shard short, or one twice: the views do not add up, nothing is written.
     for (bad, set) in [("r_bad1", &parts[1..]), ("r_bad2", &[parts.clone(), vec![parts[0].clone()]].concat()[..])] {

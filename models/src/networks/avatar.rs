@@ -216,8 +216,9 @@ impl TwoLayerAvatarConfig {
     }
 }
 
-/// A layer's output from its decoded maps: the final texture `denorm(texture + residual) × shadow`.
-pub(crate) fn finish(
+/// A layer's output from its decoded maps: the final texture `denorm(texture + residual) × shadow`
+/// (the chain's last step; `twolayer render`'s forced row drives it with a dataset's targets).
+pub fn finish(
     decoded: DecoderOutput,
     shadow: Tensor<4>,
     code: Option<LatentCode>,

@@ -7,7 +7,14 @@
 //! camera gets its own view-dependent texture and shadow, and [`models::render`] draws both
 //! layers (Eq. 4, depth falloff `c`) into the camera ([`crate::run::views`]). The **baseline** renders
 //! the frame's registered geometry with its mean-view unwrapped texture, so the numbers have
-//! a reference.
+//! a reference. The **forced** row (issue #38's "the avatar's chain with its inputs forced to the
+//! truth"), in the dataset's cameras only: the avatar's own last step ([`models::avatar::finish`],
+//! `denorm(texture + residual) × shadow` with the run's texture statistics) driven by the view's
+//! training target — the texture unwrapped from that camera (z-scored by the batcher, the
+//! mean-view texture on the texels that camera did not see), zero residual, shadow 1 (the photos'
+//! shading is in the unwrapped texture) — on the registered geometry. It is what a network that
+//! reproduced its training targets exactly would score; a render-time path that differed from
+//! training (statistics, shadow order) would show as colours off here.
 //!
 //! Writes, per frame and camera, `DIR/<frame>_<camera>.png`: captured | rendered | |error| heat
 //! map (mean over channels, black 0 → red → yellow → white ≥ 64 of 255), and the same strip of
@@ -124,12 +131,19 @@ pub struct SplitReport {
     pub baseline: Scores,
     /// The true geometry and true textures drawn by the same renderer (synthetic captures only).
     pub ceiling: Option<Scores>,
+    /// The avatar's chain forced to the dataset's targets (module doc), over the views in the
+    /// dataset's cameras (none when no such view was rendered).
+    #[serde(default)]
+    pub forced: Option<Scores>,
     /// Per camera name.
     pub avatar_per_camera: BTreeMap<String, Scores>,
     /// The baseline's, per camera name.
     pub baseline_per_camera: BTreeMap<String, Scores>,
     /// The ceiling's, per camera name (empty without a ground truth).
     pub ceiling_per_camera: BTreeMap<String, Scores>,
+    /// The forced chain's, per dataset camera name.
+    #[serde(default)]
+    pub forced_per_camera: BTreeMap<String, Scores>,
 }
 
 /// One view's scores: `[PSNR, SSIM, mask IoU]` of the avatar, the baseline and (with a ground
@@ -145,6 +159,9 @@ pub struct ViewScores {
     /// `[PSNR (dB), SSIM, mask IoU]` of the avatar, the baseline and (with a ground truth) the
     /// ceiling, in that order.
     pub scores: Vec<[f64; 3]>,
+    /// The forced chain's `[PSNR, SSIM, mask IoU]` (a view in one of the dataset's cameras).
+    #[serde(default)]
+    pub forced: Option<[f64; 3]>,
 }
 
 /// `DIR/report.json` of `twolayer render`: the avatar's and the baseline's image scores against the
@@ -207,15 +224,16 @@ fn iou(coverage: &[f32], mask: &[bool]) -> f64 {
 /// The training and held-out summaries of `views` (in their order: the running means are
 /// summed in it), with the ceiling's when `ceiling`.
 pub fn summarise(views: &[ViewScores], ceiling: bool) -> [SplitReport; 2] {
-    let mut all: [[Acc; 3]; 2] = Default::default();
-    let mut per_camera: [[BTreeMap<String, Acc>; 3]; 2] = Default::default();
+    // Avatar, baseline, ceiling, forced.
+    let mut all: [[Acc; 4]; 2] = Default::default();
+    let mut per_camera: [[BTreeMap<String, Acc>; 4]; 2] = Default::default();
     let mut frames: [Vec<usize>; 2] = Default::default();
     for v in views {
         let s = v.held_out as usize;
         if frames[s].last() != Some(&v.frame) {
             frames[s].push(v.frame);
         }
-        for (method, score) in v.scores.iter().enumerate() {
+        for (method, score) in v.scores.iter().enumerate().chain(v.forced.iter().map(|f| (3, f))) {
             all[s][method].add(*score);
             per_camera[s][method].entry(v.camera.clone()).or_default().add(*score);
         }
@@ -231,6 +249,8 @@ pub fn summarise(views: &[ViewScores], ceiling: bool) -> [SplitReport; 2] {
         avatar_per_camera: cams(s, 0),
         baseline_per_camera: cams(s, 1),
         ceiling_per_camera: cams(s, 2),
+        forced: (all[s][3].n > 0).then(|| all[s][3].scores()),
+        forced_per_camera: cams(s, 3),
     })
 }
 
@@ -346,8 +366,9 @@ pub fn render_run(
     let m = &ds.manifest;
     let set = AvatarDataset::new(ds.clone(), Split::All);
     let batcher = AvatarBatcher { shapes: ctx.shapes.clone() };
-    let item_of = |f: usize| -> Result<_, TrainError> {
-        let i = set.items().iter().position(|&(ff, c)| ff == f && c == 0).expect("every dataset frame has camera 0");
+    // The sample of dataset frame `f` in the manifest's camera `c`.
+    let item_of = |f: usize, c: usize| -> Result<_, TrainError> {
+        let i = set.items().iter().position(|&s| s == (f, c)).expect("every dataset frame has every dataset camera");
         set.get(i).map_err(TrainError::sample)
     };
     // Pose vectors of every dataset frame, for the temporal CNN's windows.
@@ -379,7 +400,7 @@ pub fn render_run(
         let cams: Vec<usize> = here.iter().map(|&k| cams[k]).collect();
         let cameras: Vec<Camera> = here.iter().map(|&k| cameras[k].clone()).collect();
         let cf = reg.capture_frames.get(f).copied().unwrap_or(f);
-        let item = item_of(f)?;
+        let item = item_of(f, 0)?;
         // The dataset's sample, once per camera (the baseline draws its registered geometry).
         let batch = batcher.batch(vec![item; cameras.len()], device);
         let pose = geometry::skeleton::forward_kinematics(&reg.rig, &reg.poses[f]);
@@ -425,9 +446,34 @@ pub fn render_run(
             .flatten()
             .map(|r| (all_u8(r.image.clone()), host(r.coverage.clone())))
             .collect();
-        let scored = score_views(&capture, &cams, &cameras, (f, cf), &images, opts.images, staging)?;
-        for (cam, scores) in cameras.iter().zip(scored) {
-            rows.push(ViewScores { frame: f, held_out, camera: cam.name.clone(), scores });
+        const NAMES: [&str; 3] = ["", "_baseline", "_ceiling"];
+        let scored = score_views(&capture, &cams, &cameras, (f, cf), &images, &NAMES, opts.images, staging)?;
+        // The forced chain in the views of the dataset's cameras.
+        let trained: Vec<(usize, usize)> = cameras
+            .iter()
+            .enumerate()
+            .filter_map(|(k, cam)| m.cameras.iter().position(|n| *n == cam.name).map(|d| (k, d)))
+            .collect();
+        let mut forced = vec![None; cameras.len()];
+        if !trained.is_empty() {
+            let items = trained.iter().map(|&(_, d)| item_of(f, d)).collect::<Result<Vec<_>, _>>()?;
+            let sub: Vec<Camera> = trained.iter().map(|&(k, _)| cameras[k].clone()).collect();
+            let sub_cams: Vec<usize> = trained.iter().map(|&(k, _)| cams[k]).collect();
+            let r = render_forced(
+                &views,
+                &ctx,
+                [model.body_texture, model.clothing_texture],
+                &sub,
+                &batcher.batch(items, device),
+            );
+            let images = [(all_u8(r.image), host(r.coverage))];
+            let s = score_views(&capture, &sub_cams, &sub, (f, cf), &images, &["_forced"], opts.images, staging)?;
+            for (&(k, _), s) in trained.iter().zip(s) {
+                forced[k] = Some(s[0]);
+            }
+        }
+        for ((cam, scores), forced) in cameras.iter().zip(scored).zip(forced) {
+            rows.push(ViewScores { frame: f, held_out, camera: cam.name.clone(), scores, forced });
         }
     }
     let [training, held_out] = summarise(&rows, ceiling.is_some());
@@ -515,16 +561,48 @@ fn pose_driver(
     })
 }
 
-/// PSNR, SSIM and mask IoU of the avatar's, the baseline's and the ceiling's renders (`images`:
-/// per method the cameras' RGB and coverage) against frame `cf`'s photos in every camera, in the
-/// subject mask; with `write_images`, the strips (photo | render | error) of dataset frame `f`
-/// into `staging`.
+/// The forced row (module doc): a batch of one frame's samples in the dataset's cameras drawn
+/// into those `cameras` by the avatar's last step ([`models::avatar::finish`] with the run's
+/// texture `statistics`) from the samples' own targets, on the registered geometry.
+fn render_forced(
+    views: &AvatarViews,
+    ctx: &AvatarContext,
+    statistics: [models::avatar::TextureNormalisation; 2],
+    cameras: &[Camera],
+    batch: &crate::run::batcher::AvatarBatch,
+) -> Rendered {
+    let targets = ctx.targets(batch);
+    let layer = |li: usize| {
+        let l = &batch.layers[li];
+        let [b, _, t, _] = l.texture.dims();
+        let seen = l.visibility.clone();
+        // The view's own unwrapped texture where it saw the texel, the mean-view one elsewhere
+        // (Eq. 4 lets the body show through the clothing).
+        let texture = l.texture.clone() * seen.clone() + l.texture_mean.clone() * (seen.clone().neg() + 1.0);
+        let residual = texture.zeros_like();
+        let decoded = models::decoder_trunk::DecoderOutput { geometry: l.geometry.clone(), texture, residual };
+        let shadow = Tensor::<4>::ones([b, 1, t, t], &seen.device());
+        let out = models::avatar::finish(decoded, shadow, None, statistics[li]);
+        let mean_seen = ctx.textures[li].denormalise(l.texture_mean.clone()).sum_dim(1).greater_elem(0.5).float();
+        let mask = (mean_seen + seen).greater_elem(0.5).float() * views.uv_masks[li].clone();
+        let posed = ctx.geometry[li].lbs.forward(targets[li].vertices.clone(), batch.joint_transforms.clone());
+        views.scene(li, posed, out.final_texture, Some(mask))
+    };
+    views.renderer.render(cameras, &layer(0), Some(&layer(1)))
+}
+
+/// PSNR, SSIM and mask IoU of renders (`images`: per method the cameras' RGB and coverage; the
+/// avatar's, the baseline's, the ceiling's — or the forced row's) against frame `cf`'s photos in
+/// every camera, in the subject mask; with `write_images`, the strips (photo | render | error) of
+/// dataset frame `f` into `staging`, named `<frame>_<camera><names[method]>.png`.
+#[allow(clippy::too_many_arguments)]
 fn score_views(
     capture: &Capture,
     cams: &[usize],
     cameras: &[Camera],
     (f, cf): (usize, usize),
     images: &[(Vec<u8>, Vec<f32>)],
+    names: &[&str],
     write_images: bool,
     staging: &Path,
 ) -> Result<Vec<Vec<[f64; 3]>>, TrainError> {
@@ -547,7 +625,7 @@ fn score_views(
                 let (rgb, cov) = (&rgb[k * 3 * w * h..(k + 1) * 3 * w * h], &cov[k * w * h..(k + 1) * w * h]);
                 v[method] = [psnr(&photo.data, rgb, &mask), ssim(&photo.data, rgb, w, h, &mask), iou(cov, &mask)];
                 if write_images {
-                    let name = format!("{f:06}_{}{}.png", cam.name, ["", "_baseline", "_ceiling"][method]);
+                    let name = format!("{f:06}_{}{}.png", cam.name, names[method]);
                     strip(&photo, rgb).write(&staging.join(name))?;
                 }
             }
@@ -584,18 +662,41 @@ fn report_md(r: &RenderReport) -> String {
                 .map_or(String::new(), |c| format!(" {:.2} | {:.4} | {:.4} |", c.psnr_db, c.ssim, c.mask_iou))
         ));
     }
+    if [&r.training, &r.held_out].iter().any(|s| s.forced.is_some()) {
+        md.push_str("\nForced chain: the avatar's last step, `denorm(texture + residual) × shadow`, driven by each view's training target (its unwrapped texture, zero residual, shadow 1) on the registered geometry, in the dataset's cameras; the avatar and the baseline in the same views beside it.\n\n| frames | views | forced PSNR | forced SSIM | avatar PSNR | baseline PSNR |\n|---|---|---|---|---|---|\n");
+        for (name, s) in [("training", &r.training), ("held-out", &r.held_out)] {
+            let Some(fc) = &s.forced else { continue };
+            let within = |per: &BTreeMap<String, Scores>| {
+                let (n, sum) = s
+                    .forced_per_camera
+                    .keys()
+                    .filter_map(|c| per.get(c))
+                    .fold((0, 0.0), |(n, sum), x| (n + x.views, sum + x.psnr_db * x.views as f64));
+                sum / n as f64
+            };
+            md.push_str(&format!(
+                "| {name} | {} | {:.2} | {:.4} | {:.2} | {:.2} |\n",
+                fc.views,
+                fc.psnr_db,
+                fc.ssim,
+                within(&s.avatar_per_camera),
+                within(&s.baseline_per_camera)
+            ));
+        }
+    }
     for (name, s) in [("training", &r.training), ("held-out", &r.held_out)] {
         if s.avatar.views == 0 {
             continue;
         }
         md.push_str(&format!(
-            "\n## Per camera ({name} frames)\n\n| camera | trained on | avatar PSNR | avatar SSIM | baseline PSNR | baseline SSIM |\n|---|---|---|---|---|---|\n"
+            "\n## Per camera ({name} frames)\n\n| camera | trained on | avatar PSNR | avatar SSIM | baseline PSNR | baseline SSIM | forced PSNR |\n|---|---|---|---|---|---|---|\n"
         ));
         for (cam, a) in &s.avatar_per_camera {
             let b = &s.baseline_per_camera[cam];
             let trained = if r.trained_cameras.contains(cam) { "yes" } else { "no (novel view)" };
+            let forced = s.forced_per_camera.get(cam).map_or("—".into(), |f| format!("{:.2}", f.psnr_db));
             md.push_str(&format!(
-                "| {cam} | {trained} | {:.2} | {:.4} | {:.2} | {:.4} |\n",
+                "| {cam} | {trained} | {:.2} | {:.4} | {:.2} | {:.4} | {forced} |\n",
                 a.psnr_db, a.ssim, b.psnr_db, b.ssim
             ));
         }
