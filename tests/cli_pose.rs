@@ -90,12 +90,23 @@ fn bad_input_exits_non_zero_with_the_file_named() {
 fn register_names_a_bad_config_or_capture() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("register.toml");
-    std::fs::write(&cfg, "[segmentation]\nmin_views = 0\n").unwrap();
+    // `extends = "register.toml"` in a file of that name is the bundled config, not the file.
+    std::fs::write(&cfg, "extends = \"register.toml\"\n[segmentation]\nmin_views = 0\n").unwrap();
     let out = dir.path().join("out");
     let (c, o) = (cfg.to_str().unwrap(), out.to_str().unwrap());
     let r = twolayer(&["register", "--config", c, "--capture", "nowhere", "--out", o]);
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success() && err.contains("register.toml") && err.contains("segmentation.min_views"), "{err}");
+    // Without a base, every key must be written: the first missing one is named, with the way out.
+    std::fs::write(&cfg, "[segmentation]\nmin_views = 2\n").unwrap();
+    let r = twolayer(&["register", "--config", c, "--capture", "nowhere", "--out", o]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        !r.status.success()
+            && err.contains("config key `body_shape`: missing, and ")
+            && err.contains("extends = \"register.toml\""),
+        "{err}"
+    );
     let r = twolayer(&["register", "--capture", dir.path().to_str().unwrap(), "--out", o]);
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success() && err.contains("capture.json") && !err.contains("panicked"), "{err}");

@@ -91,7 +91,7 @@ fn the_pipeline_runs_as_slurm_array_jobs_and_merges_into_the_unsplit_outputs() {
     let synth = d.join("synth.toml");
     std::fs::write(&synth, testkit::CapturePreset::Preview.toml("1..9")).unwrap();
     let reg_cfg = d.join("register.toml");
-    std::fs::write(&reg_cfg, "[tracking]\nchain_frames = 4\n").unwrap();
+    std::fs::write(&reg_cfg, "extends = \"register.toml\"\n[tracking]\nchain_frames = 4\n").unwrap();
     let (cap, work) = (d.join("cap"), d.join("work"));
     ok(bin().args(["synth", "--config", &s(&synth), "--out", &s(&cap), "--quiet"]));
     let dataset_args = format!("{} --validation-fraction 0.25 --camera-stride 4", SMALL_MAPS.join(" "));

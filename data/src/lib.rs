@@ -3,6 +3,7 @@
 
 pub mod assets;
 pub mod capture;
+pub mod config_file;
 pub mod dataset;
 pub mod drift;
 pub mod error;

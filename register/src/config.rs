@@ -15,7 +15,7 @@ use geometry::config::ConfigError;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// Every stage's settings; absent keys take the defaults.
+/// Every stage's settings (a file holds every key, written or inherited by `extends`).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct RegisterConfig {
@@ -109,15 +109,21 @@ impl Default for RegisterConfig {
 }
 
 impl RegisterConfig {
+    /// The bundled `configs/register.toml` (every key: the defaults), the base a registration
+    /// config names with `extends = "register.toml"`.
+    pub const BUNDLED: data::config_file::Bundled =
+        data::config_file::Bundled { name: "register.toml", text: include_str!("../../configs/register.toml") };
+
     pub fn load(path: &Path) -> Result<RegisterConfig> {
         let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
         Self::from_toml(&text, path)
     }
 
-    /// Parses and validates; a key that no stage knows is an error naming it and its line (every
-    /// section denies unknown fields: a typo would otherwise silently fall back to the default).
+    /// Parses and validates under the config policy (`data::config_file`: every key written or
+    /// inherited by `extends`); a key that no stage knows is an error naming it and its line
+    /// (every section denies unknown fields).
     pub fn from_toml(text: &str, path: &Path) -> Result<RegisterConfig> {
-        let cfg: RegisterConfig = toml::from_str(text).map_err(|e| DataError::invalid(path, e.to_string()))?;
+        let cfg = data::config_file::read(text, path, &Self::BUNDLED, &RegisterConfig::default(), &[])?;
         cfg.validate().map_err(|m| DataError::invalid(path, m.to_string()))?;
         Ok(cfg)
     }
@@ -196,14 +202,16 @@ mod tests {
             let err = RegisterConfig::from_toml(text, p).unwrap_err().to_string();
             assert!(err.contains("unknown field") && err.contains("register.toml"), "{text}: {err}");
         }
-        let err = RegisterConfig::from_toml("inner_template_frames = 0\n", p).unwrap_err().to_string();
+        // Values are checked in a file that extends the bundled one (every key written or inherited).
+        let ext = |t: &str| format!("extends = \"register.toml\"\n{t}");
+        let err = RegisterConfig::from_toml(&ext("inner_template_frames = 0\n"), p).unwrap_err().to_string();
         assert!(
             err.contains("config key `inner_template_frames`: must be ≥ 1") && err.contains("register.toml"),
             "{err}"
         );
-        let err = RegisterConfig::from_toml("[inner]\nepsilon_mm = -1.0\n", p).unwrap_err().to_string();
+        let err = RegisterConfig::from_toml(&ext("[inner]\nepsilon_mm = -1.0\n"), p).unwrap_err().to_string();
         assert!(err.contains("config key `inner.epsilon_mm`: must be > 0"), "{err}");
-        let err = RegisterConfig::from_toml("template_lag_quantile = 1.5\n", p).unwrap_err().to_string();
+        let err = RegisterConfig::from_toml(&ext("template_lag_quantile = 1.5\n"), p).unwrap_err().to_string();
         assert!(
             err.contains("config key `template_lag_quantile`: must be in [0, 1]") && err.contains("register.toml"),
             "{err}"

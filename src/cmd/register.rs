@@ -30,7 +30,7 @@ pub struct RegisterArgs {
     /// skipped.
     #[arg(long)]
     pub shard: Option<Shard>,
-    /// Registration settings (TOML); absent keys take the defaults.
+    /// Registration settings (TOML; every key written or inherited, e.g. `extends = "register.toml"`)
     #[arg(long, default_value = "configs/register.toml")]
     pub config: PathBuf,
     #[command(flatten)]

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct SynthArgs {
-    /// Synthetic capture settings (TOML); absent keys take the defaults.
+    /// Synthetic capture settings (TOML; every key written or inherited, e.g. `extends = "synth.toml"`)
     #[arg(long, default_value = "configs/synth.toml")]
     pub config: PathBuf,
     /// The capture folder to write.

@@ -46,7 +46,7 @@ impl CapturePreset {
     pub fn toml(self, frames: &str) -> String {
         let (per_ring, side, texture, rays) = self.sizes();
         format!(
-            "[motion]\nframes = \"{frames}\"\n[cameras]\nper_ring = {per_ring}\nwidth = {side}\nheight = {side}\n\
+            "extends = \"synth.toml\"\n[motion]\nframes = \"{frames}\"\n[cameras]\nper_ring = {per_ring}\nwidth = {side}\nheight = {side}\n\
              [render]\ntexture_size = {texture}\nao_rays = {rays}\n"
         )
     }

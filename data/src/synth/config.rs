@@ -1,6 +1,7 @@
 //! `configs/synth.toml`: every knob of the synthetic capture, with the defaults used when a key
 //! is absent. Lengths in millimetres, times in seconds.
 
+use crate::config_file::Bundled;
 use crate::error::{DataError, Result};
 use geometry::config::ConfigError;
 use serde::{Deserialize, Serialize};
@@ -277,8 +278,14 @@ impl Default for DetectorConfig {
 }
 
 impl SynthConfig {
+    /// The bundled `configs/synth.toml` (every key: the defaults), the base a synth config names
+    /// with `extends = "synth.toml"`.
+    pub const BUNDLED: Bundled = Bundled { name: "synth.toml", text: include_str!("../../../configs/synth.toml") };
+
+    /// Parses and validates the file at `path` of `text`: `extends` resolved, every key written
+    /// or inherited (`data::config_file`), each value checked naming its key.
     pub fn from_toml(text: &str, path: &Path) -> Result<SynthConfig> {
-        let c: SynthConfig = toml::from_str(text).map_err(|e| DataError::invalid(path, format!("{e}")))?;
+        let c = crate::config_file::read(text, path, &Self::BUNDLED, &SynthConfig::default(), &["subject.shape"])?;
         c.validate().map_err(|m| DataError::invalid(path, m.to_string()))?;
         Ok(c)
     }
@@ -400,7 +407,8 @@ mod tests {
     use super::*;
 
     fn parse(text: &str) -> std::result::Result<SynthConfig, String> {
-        SynthConfig::from_toml(text, Path::new("synth.toml")).map_err(|e| e.to_string())
+        let text = format!("extends = \"synth.toml\"\n{text}");
+        SynthConfig::from_toml(&text, Path::new("my.toml")).map_err(|e| e.to_string())
     }
 
     #[test]
@@ -413,6 +421,13 @@ mod tests {
 
     #[test]
     fn specular_keys_are_range_checked_and_unknown_keys_rejected() {
+        // Every key written or inherited: a file without `extends` that leaves one out is refused
+        // naming it (the keys are compared with the defaults').
+        let e = SynthConfig::from_toml("seed = 1\n", Path::new("my.toml")).unwrap_err().to_string();
+        assert!(
+            e.contains("my.toml: config key `cameras`: missing, and ") && e.contains("extends = \"synth.toml\""),
+            "{e}"
+        );
         let c = parse("[render]\nspecular = 0.0\nshininess = 5.5\n").unwrap();
         assert_eq!((c.render.specular, c.render.shininess), (0.0, 5.5));
         assert_eq!(parse("[render]\nspecular = 1.0\n").unwrap().render.specular, 1.0);
@@ -430,7 +445,7 @@ mod tests {
             ),
         ] {
             let e = parse(text).unwrap_err();
-            assert!(e.contains("synth.toml") && e.contains(want), "{text:?}: {e}");
+            assert!(e.contains("my.toml") && e.contains(want), "{text:?}: {e}");
         }
     }
 }

@@ -242,49 +242,14 @@ pub struct TrainingConfig {
     pub inverse_rendering: InverseRenderingConfig,
 }
 
-/// A config's TOML with `extends = "BASE.toml"` resolved (the project's, so that a preset holds
-/// only what it changes): the base's tables (its own `extends` resolved first) with this file's
-/// keys laid over them, table by table; the base's path is relative to this file's folder, and
-/// `read` reads a config's text (the binary's also finds the configs it carries). A text without
-/// `extends` comes back unchanged.
+/// A config's TOML with `extends = "BASE.toml"` resolved ([`geometry::config::resolve_extends`];
+/// the binary's `read` also finds the configs it carries).
 pub fn resolve_extends(
     text: &str,
     path: &Path,
     read: &dyn Fn(&Path) -> Result<String, ConfigLoadError>,
 ) -> Result<String, ConfigLoadError> {
-    /// The table of `text` with its `extends` resolved, and whether it had one.
-    fn resolve(
-        text: &str,
-        path: &Path,
-        read: &dyn Fn(&Path) -> Result<String, ConfigLoadError>,
-        depth: usize,
-    ) -> Result<(toml::Table, bool), ConfigLoadError> {
-        let mut doc: toml::Table = text.parse().map_err(|e: toml::de::Error| invalid(path, e.to_string()))?;
-        let Some(base) = doc.remove("extends") else { return Ok((doc, false)) };
-        let base = base.as_str().ok_or_else(|| invalid(path, "extends: expected the path of a config"))?;
-        if depth >= 8 {
-            return Err(invalid(path, format!("extends = \"{base}\": more than 8 configs deep (a cycle?)")));
-        }
-        let base_path = path.parent().unwrap_or(Path::new("")).join(base);
-        let (mut merged, _) = resolve(&read(&base_path)?, &base_path, read, depth + 1)?;
-        overlay(&mut merged, doc);
-        Ok((merged, true))
-    }
-    /// `over`'s keys into `base`, tables merged key by key.
-    fn overlay(base: &mut toml::Table, over: toml::Table) {
-        for (k, v) in over {
-            match (base.get_mut(&k), v) {
-                (Some(toml::Value::Table(b)), toml::Value::Table(o)) => overlay(b, o),
-                (_, v) => {
-                    base.insert(k, v);
-                }
-            }
-        }
-    }
-    match resolve(text, path, read, 0)? {
-        (_, false) => Ok(text.to_string()),
-        (t, true) => toml::to_string(&t).map_err(|e| invalid(path, e.to_string())),
-    }
+    geometry::config::resolve_extends(text, path, read, &|p, m| invalid(p, m))
 }
 
 /// Reads a config file (for [`resolve_extends`]).
@@ -467,32 +432,6 @@ mod tests {
         assert_eq!(align.train, expected.train);
         assert_eq!(align.model, expected.model);
         assert_eq!(align.inverse_rendering, expected.inverse_rendering);
-    }
-
-    #[test]
-    fn extends_lays_a_configs_keys_over_its_base_table_by_table() {
-        let dir = tempfile::tempdir().unwrap();
-        let w = |name: &str, text: &str| std::fs::write(dir.path().join(name), text).unwrap();
-        w("base.toml", "top = 1\n[a]\nx = 1\ny = 2\n[a.b]\nz = 3\n");
-        w("mid.toml", "extends = \"base.toml\"\n[a]\ny = 20\n");
-        let text = "extends = \"mid.toml\"\n[a.b]\nw = 4\n";
-        let out = resolve_extends(text, &dir.path().join("top.toml"), &read_config_file).unwrap();
-        let t: toml::Table = out.parse().unwrap();
-        assert_eq!(t["top"].as_integer(), Some(1));
-        assert_eq!((t["a"]["x"].as_integer(), t["a"]["y"].as_integer()), (Some(1), Some(20)));
-        assert_eq!((t["a"]["b"]["z"].as_integer(), t["a"]["b"]["w"].as_integer()), (Some(3), Some(4)));
-        assert!(!t.contains_key("extends"));
-        // Without `extends` the text is unchanged; a missing base and a cycle are named.
-        assert_eq!(resolve_extends("a = 1 # x\n", Path::new("c.toml"), &read_config_file).unwrap(), "a = 1 # x\n");
-        let e = resolve_extends("extends = \"nope.toml\"\n", &dir.path().join("c.toml"), &read_config_file)
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("nope.toml"), "{e}");
-        w("loop.toml", "extends = \"loop.toml\"\n");
-        let e = resolve_extends("extends = \"loop.toml\"\n", &dir.path().join("c.toml"), &read_config_file)
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("a cycle"), "{e}");
     }
 
     #[test]
