@@ -7,8 +7,8 @@
 //! camera gets its own view-dependent texture and shadow, and [`models::render`] draws both
 //! layers (Eq. 4, depth falloff `c`) into the camera ([`crate::run::views`]). The **baseline** renders
 //! the frame's registered geometry with its mean-view unwrapped texture, so the numbers have
-//! a reference. The **forced** row (issue #38's "the avatar's chain with its inputs forced to the
-//! truth"), in the dataset's cameras only: the avatar's own last step ([`models::avatar::finish`],
+//! a reference. The **forced** row — the avatar's chain with its inputs forced to the truth — in
+//! the dataset's cameras only: the avatar's own last step ([`models::avatar::finish`],
 //! `denorm(texture + residual) × shadow` with the run's texture statistics) driven by the view's
 //! training target — the texture unwrapped from that camera (z-scored by the batcher, the
 //! mean-view texture on the texels that camera did not see), zero residual, shadow 1 (the photos'
@@ -18,11 +18,11 @@
 //!
 //! Writes, per frame and camera, `DIR/<frame>_<camera>.png`: captured | rendered | |error| heat
 //! map (mean over channels, black 0 → red → yellow → white ≥ 64 of 255), and the same strip of
-//! the baseline, `DIR/<frame>_<camera>_baseline.png`; and `DIR/report.{json,md}`:
-//! PSNR and SSIM ([`crate::score::image_metrics`]) inside the subject mask (the capture's segmentation,
-//! any label but background), per camera and overall, for training and held-out frames, for the
-//! avatar and for the baseline; the report keeps every view's scores, from which the summaries
-//! are made ([`summarise`]).
+//! the baseline, the ceiling and the forced row (`_baseline`, `_ceiling`, `_forced.png`); and
+//! `DIR/report.{json,md}`: PSNR and SSIM ([`crate::score::image_metrics`]) inside the subject
+//! mask (the capture's segmentation, any label but background), per camera and overall, for
+//! training and held-out frames, for each row; the report keeps every view's scores, from which
+//! the summaries are made ([`summarise`]).
 //!
 //! Shard I of N (`twolayer render --shard`, docs/scale.md) renders a contiguous block
 //! ([`Shard::block`]) of the (frame, camera) views in frame-major order; [`merge`] joins the
@@ -342,7 +342,8 @@ fn strip(captured: &Image8, rendered: &[u8]) -> Image8 {
 
 /// Renders the run's avatar (and the baseline) into the capture's cameras; see the module doc.
 ///
-/// ~110 lines: per frame, the decode, the avatar's and the baseline's renders and their scores.
+/// ~140 lines: per frame, the decode, the avatar's, the baseline's (the ceiling's) and the forced
+/// row's renders and their scores.
 pub fn render_run(
     run: &Path,
     capture_dir: &Path,
