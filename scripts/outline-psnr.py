@@ -1,0 +1,58 @@
+#!/usr/bin/env python3
+"""PSNR of a `twolayer render` folder's strips split at the subject's outline.
+
+    python3 scripts/outline-psnr.py RENDER_DIR CAPTURE_DIR [SUFFIX] [BAND_PX]
+
+For every strip `<frame>_<camera>{SUFFIX}.png` (default `_forced`; "" the avatar's: photo | render | error) it
+reads the capture's segmentation of that view (capture frame = the dataset frame: a registration
+of every capture frame), erodes the subject mask (any label but background) by BAND_PX pixels
+(default 3, 4-neighbour steps), and prints the mean PSNR over the views in the whole mask, in the
+eroded interior and in the band between them, and the band's share of the mask. Needs numpy and
+Pillow.
+"""
+import glob
+import os
+import sys
+
+import numpy as np
+from PIL import Image
+
+
+def erode(m, k):
+    for _ in range(k):
+        o = m.copy()
+        o[1:, :] &= m[:-1, :]
+        o[:-1, :] &= m[1:, :]
+        o[:, 1:] &= m[:, :-1]
+        o[:, :-1] &= m[:, 1:]
+        m = o
+    return m
+
+
+def main():
+    render, capture = sys.argv[1], sys.argv[2]
+    suffix = sys.argv[3] if len(sys.argv) > 3 else "_forced"
+    band_px = int(sys.argv[4]) if len(sys.argv) > 4 else 3
+    scores = {"mask": [], "interior": [], "band": []}
+    share = []
+    for path in sorted(glob.glob(os.path.join(render, f"*{suffix}.png"))):
+        frame, camera = os.path.basename(path)[: len(os.path.basename(path)) - len(suffix) - 4].split("_", 1)
+        if "_" in camera:  # another row's strip (suffix "" is the avatar's)
+            continue
+        strip = np.asarray(Image.open(path)).astype(float)
+        w = strip.shape[1] // 3
+        photo, rendered = strip[:, :w], strip[:, w : 2 * w]
+        seg = np.asarray(Image.open(os.path.join(capture, "segmentation", camera, f"{frame}.png")))
+        mask = (seg[..., 0] if seg.ndim == 3 else seg) != 0
+        interior = erode(mask, band_px)
+        for name, m in [("mask", mask), ("interior", interior), ("band", mask & ~interior)]:
+            mse = ((photo - rendered)[m] ** 2).mean()
+            scores[name].append(10 * np.log10(255**2 / mse))
+        share.append((mask & ~interior).sum() / mask.sum())
+    for name, v in scores.items():
+        print(f"{name}: {np.mean(v):.2f} dB over {len(v)} views")
+    print(f"band of {band_px} px: {np.mean(share):.3f} of the mask")
+
+
+if __name__ == "__main__":
+    main()
