@@ -29,21 +29,23 @@ pub fn read<T: Serialize + DeserializeOwned>(
     complete: &T,
     values: &[&str],
 ) -> Result<T> {
-    let parse = |text: &str| toml::from_str::<T>(text).map_err(|e| DataError::invalid(path, e.to_string()));
-    parse(&without_extends(text))?;
+    let invalid = |e: &dyn std::fmt::Display| DataError::invalid(path, e.to_string());
+    toml::from_str::<T>(&without_extends(text)).map_err(|e| invalid(&e))?;
     let read = |p: &Path| {
         let named = p.file_name().is_some_and(|n| n == bundled.name);
+        if named && p == path {
+            return Ok(bundled.text.to_string());
+        }
         match std::fs::read_to_string(p) {
-            _ if named && p == path => Ok(bundled.text.to_string()),
             Err(e) if named && e.kind() == std::io::ErrorKind::NotFound => Ok(bundled.text.to_string()),
             r => r.map_err(|e| DataError::io(p, e)),
         }
     };
     let text = geometry::config::resolve_extends(text, path, &read, &|p, m| DataError::invalid(p, m))?;
-    let complete = toml::Table::try_from(complete).map_err(|e| DataError::invalid(path, e.to_string()))?;
-    geometry::config::require_every_key(&text, &complete, values, bundled.name)
-        .map_err(|e| DataError::invalid(path, e.to_string()))?;
-    parse(&text)
+    let given: toml::Table = text.parse().map_err(|e| invalid(&e))?;
+    let complete = toml::Table::try_from(complete).map_err(|e| invalid(&e))?;
+    geometry::config::require_every_key(&given, &complete, values, bundled.name).map_err(|e| invalid(&e))?;
+    given.try_into().map_err(|e| invalid(&e))
 }
 
 /// `text` with its root-level `extends = …` line blanked (the other lines keep their numbers).

@@ -117,11 +117,15 @@ pub fn missing_keys(given: &toml::Table, complete: &toml::Table, values: &[&str]
     out
 }
 
-/// Checks the policy ([`missing_keys`] of `text` against `complete`): the first missing key's
+/// Checks the policy ([`missing_keys`] of `given` against `complete`): the first missing key's
 /// error says how to set it or inherit it from `base`, the bundled file of the kind.
-pub fn require_every_key(text: &str, complete: &toml::Table, values: &[&str], base: &str) -> Result<(), ConfigError> {
-    let given: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string()))?;
-    let missing = missing_keys(&given, complete, values);
+pub fn require_every_key(
+    given: &toml::Table,
+    complete: &toml::Table,
+    values: &[&str],
+    base: &str,
+) -> Result<(), ConfigError> {
+    let missing = missing_keys(given, complete, values);
     match missing.first() {
         None => Ok(()),
         Some(k) => Err(ConfigError::invalid(
@@ -146,7 +150,7 @@ mod tests {
         // Without `m` named as one value, its keys are compared too.
         assert_eq!(missing_keys(&given, &complete, &[]), vec!["b.c", "b.e", "m.x"]);
         assert!(missing_keys(&complete, &complete, &[]).is_empty());
-        let e = require_every_key("a = 1\n", &complete, &["m"], "x.toml").unwrap_err();
+        let e = require_every_key(&"a = 1\n".parse().unwrap(), &complete, &["m"], "x.toml").unwrap_err();
         assert_eq!(e.key(), Some("b"));
         assert!(e.to_string().contains("missing, and 1 more") && e.to_string().contains("extends = \"x.toml\""), "{e}");
     }

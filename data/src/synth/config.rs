@@ -1,5 +1,6 @@
-//! `configs/synth.toml`: every knob of the synthetic capture, with the defaults used when a key
-//! is absent. Lengths in millimetres, times in seconds.
+//! `configs/synth.toml`: every knob of the synthetic capture; the file holds every key, and a
+//! config of one's own inherits the keys it does not set (`extends = "synth.toml"`,
+//! `data::config_file`). Lengths in millimetres, times in seconds.
 
 use crate::config_file::Bundled;
 use crate::error::{DataError, Result};

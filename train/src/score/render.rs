@@ -437,7 +437,7 @@ pub fn render_run(
             let l = &batch.layers[li];
             let posed = ctx.geometry[li].lbs.forward(targets[li].vertices.clone(), batch.joint_transforms.clone());
             let texture = ctx.textures[li].denormalise(l.texture_mean.clone());
-            let seen = texture.clone().sum_dim(1).greater_elem(0.5).float() * views.uv_masks[li].clone();
+            let seen = seen_by_some_camera(&texture) * views.uv_masks[li].clone();
             views.scene(li, posed, texture, Some(seen))
         };
         let baseline: Rendered = views.renderer.render(&cameras, &layer(0), Some(&layer(1)));
@@ -584,12 +584,18 @@ fn render_forced(
         let decoded = models::decoder_trunk::DecoderOutput { geometry: l.geometry.clone(), texture, residual };
         let shadow = Tensor::<4>::ones([b, 1, t, t], &seen.device());
         let out = models::avatar::finish(decoded, shadow, None, statistics[li]);
-        let mean_seen = ctx.textures[li].denormalise(l.texture_mean.clone()).sum_dim(1).greater_elem(0.5).float();
+        let mean_seen = seen_by_some_camera(&ctx.textures[li].denormalise(l.texture_mean.clone()));
         let mask = (mean_seen + seen).greater_elem(0.5).float() * views.uv_masks[li].clone();
         let posed = ctx.geometry[li].lbs.forward(targets[li].vertices.clone(), batch.joint_transforms.clone());
         views.scene(li, posed, out.final_texture, Some(mask))
     };
     views.renderer.render(cameras, &layer(0), Some(&layer(1)))
+}
+
+/// The texels of a frame's de-normalised mean-view texture `[B, 3, T, T]` (0–255) that some camera
+/// saw, `[B, 1, T, T]` 0/1: the unwrapped mean is black on the others.
+fn seen_by_some_camera(mean_view: &Tensor<4>) -> Tensor<4> {
+    mean_view.clone().sum_dim(1).greater_elem(0.5).float()
 }
 
 /// PSNR, SSIM and mask IoU of renders (`images`: per method the cameras' RGB and coverage; the
