@@ -1,6 +1,6 @@
-//! `twolayer`: the command line. Each subcommand is a thin wrapper over the library crates.
+//! `twolayer`: the command line, the table of its subcommands; each one is a function of the `commands` crate.
 
-mod cmd;
+use commands as cmd;
 mod malloc;
 
 use clap::{CommandFactory, Parser, Subcommand};

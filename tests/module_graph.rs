@@ -188,7 +188,7 @@ fn cycles(src: &Path) -> Vec<Vec<String>> {
 #[test]
 fn no_crate_has_an_import_circle() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let crates = ["geometry", "data", "register", "models", "train", "readers", "fuzz", "."];
+    let crates = ["geometry", "data", "register", "models", "train", "readers", "commands", "fuzz", "."];
     let mut report = Vec::new();
     for c in crates {
         let src = root.join(c).join("src");

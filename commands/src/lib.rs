@@ -1,3 +1,12 @@
+//! twolayer's subcommands as library functions, one file per group: each command's arguments
+//! (a `clap::Args` struct, so the binary parses them), its `run`, and what it prints for people
+//! ([`say!`], progress displays, `--json` summaries: [`output`], [`progress`]). The work itself
+//! is the library crates' (`data`, `register`, `train`, …); a command reads its config, calls
+//! them and prints their summary. The binary (`src/main.rs`) is the table of subcommands.
+//!
+//! [`demo::run`] is the main job as one call: every stage of the pipeline on the embedded
+//! defaults, driven by `configs/demo.toml`.
+
 pub mod avatar;
 pub mod bench;
 pub mod dataset;
@@ -178,7 +187,7 @@ mod tests {
     /// Every file in `configs/` is carried by the binary, byte for byte.
     #[test]
     fn every_config_is_bundled() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
         let mut files: Vec<String> = std::fs::read_dir(&dir)
             .unwrap()
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())

@@ -13,7 +13,7 @@ pub struct RenderArgs {
     /// The capture the run's dataset was built from.
     #[arg(long)]
     pub capture: PathBuf,
-    /// Dataset frames A..B[:step] (default: every held-out frame and as many training frames).
+    /// Dataset frames `A..B[:STEP]` (default: every held-out frame and as many training frames).
     #[arg(long)]
     pub frames: Option<FrameRange>,
     /// Camera names, comma-separated, or `all`.

@@ -21,7 +21,7 @@ pub struct FuzzArgs {
     /// Where inputs that found a problem are saved (`<dir>/<reader>/`).
     #[arg(long, default_value = "fuzz-found")]
     pub found: PathBuf,
-    /// Run each saved input under DIR/<reader>/ once instead of fuzzing.
+    /// Run each saved input under `DIR/<reader>/` once instead of fuzzing.
     #[arg(long)]
     pub replay: Option<PathBuf>,
     /// A case running longer is a hang: a finding (one that never returns stops the run there,
@@ -35,7 +35,7 @@ pub struct FuzzArgs {
     #[arg(long, default_value_t = 4096)]
     pub max_rss_mb: u64,
     /// Fuzz shard I of N: a contiguous block of the chosen readers (their findings go to
-    /// --found/<reader>/ as without it, so the shards may share one --found). Without it, a
+    /// `--found/<reader>/` as without it, so the shards may share one --found). Without it, a
     /// Slurm, Kubernetes or AWS Batch array task takes the shard of its index (docs/scale.md).
     #[arg(long)]
     pub shard: Option<data::shard::Shard>,

@@ -61,6 +61,6 @@ pub fn report(summary: &impl serde::Serialize) -> anyhow::Result<()> {
 #[macro_export]
 macro_rules! say {
     ($($arg:tt)*) => {
-        if $crate::cmd::output::json() { eprintln!($($arg)*) } else { println!($($arg)*) }
+        if $crate::output::json() { eprintln!($($arg)*) } else { println!($($arg)*) }
     };
 }

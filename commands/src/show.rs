@@ -10,7 +10,7 @@ pub struct ShowArgs {
     /// Dataset frame number.
     #[arg(long, default_value_t = 0)]
     pub frame: usize,
-    /// Where the PNGs go (default: DATASET/show/<frame>).
+    /// Where the PNGs go (default: `DATASET/show/<frame>`).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Write into --out even when it holds files that are not an earlier output of this command.
