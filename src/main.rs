@@ -175,6 +175,6 @@ mod tests {
         assert_eq!(values(sub("render"), "driver"), ["encoder", "tcn"]);
         assert_eq!(values(sub("export"), "driver"), ["encoder", "tcn"]);
         assert_eq!(values(sub("train-tcn"), "loss"), ["latent", "geometry"]);
-        assert_eq!(values(sub("bench-step"), "conv"), ["fused", "im2col", "native"]);
+        assert_eq!(values(sub("bench-step"), "conv"), ["fused", "fused-gemm", "im2col", "native"]);
     }
 }

@@ -17,8 +17,9 @@ pub struct BenchStepArgs {
     /// Untimed steps before the timed ones.
     #[arg(long, default_value_t = 2)]
     pub warmup: usize,
-    /// How Flex computes the convolutions: fused (default), im2col or native (Burn's ops; for comparison).
-    #[arg(long, default_value = "fused", value_parser = ["fused", "im2col", "native"])]
+    /// How Flex computes the convolutions: fused (default), fused-gemm (fused, the thin layers
+    /// by GEMM instead of the direct convolution), im2col or native (Burn's ops; for comparison).
+    #[arg(long, default_value = "fused", value_parser = ["fused", "fused-gemm", "im2col", "native"])]
     pub conv: String,
     /// Write the step's networks, gather tables and sizes into this folder before timing, for
     /// the PyTorch port's step of the same networks (`python -m twolayer.bench DIR`).
@@ -36,6 +37,7 @@ pub fn run(a: BenchStepArgs) -> anyhow::Result<()> {
         "native" => ConvMethod::Native,
         _ => ConvMethod::Fused,
     };
+    models::cpu_conv::set_direct(a.conv != "fused-gemm");
     let opts = StepBenchOptions {
         batch: a.batch,
         iterations: a.iterations,

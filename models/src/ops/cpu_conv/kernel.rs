@@ -7,8 +7,11 @@
 //! columns' rows (`gemm_nt`); the input gradient, for stride 1 a forward convolution of the
 //! output gradient with the flipped kernel, else a GEMM and a col2im. 1×1 stride-1 layers use the
 //! input itself as the columns. Stride-1 layers copy only the horizontal taps (`im2row`) and run
-//! one GEMM per vertical tap on row offsets of that buffer: a `k`-th of im2col's copies.
+//! one GEMM per vertical tap on row offsets of that buffer: a `k`-th of im2col's copies. Thin
+//! stride-1 layers on wide rows (at most 32 input channels per group) are a direct convolution
+//! instead where the CPU has AVX-512 ([`super::direct`]): no copies, no GEMM.
 
+use super::direct;
 use super::gemm::{gemm_nt, matmul};
 use rayon::prelude::*;
 use std::cell::RefCell;
@@ -337,6 +340,10 @@ pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) ->
     assert_eq!(w.len(), s.out_channels * rows, "cpu_conv: weight size");
     assert_eq!(bias.len(), s.out_channels * n, "cpu_conv: bias size");
     count_macs(s.macs());
+    if direct::applies(s) {
+        let wt: Vec<Vec<f32>> = (0..g).map(|gi| direct::by_tap(s, &w[gi * cog * rows..][..cog * rows])).collect();
+        return direct::forward(s, x, &wt, bias, slope);
+    }
     let wd = row_taps(s).then(|| by_vertical_tap(s, w));
     let bias_of = |t: usize| &bias[(t % g) * cog * n..][..cog * n];
     par_from(s.batch * s.out_channels * n, cog * n, bias_of, |t, dst| {
@@ -573,7 +580,7 @@ pub(crate) mod tests {
     }
 
     /// The convolution as its definition: a sum over channels of the group and kernel taps.
-    fn direct(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) -> Vec<f32> {
+    pub(crate) fn definition(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) -> Vec<f32> {
         let (ho, wo, k, cig, cog) = (s.out_height(), s.out_width(), s.kernel, s.cig(), s.cog());
         let mut out = vec![0.0; s.batch * s.out_channels * ho * wo];
         for b in 0..s.batch {
@@ -630,7 +637,7 @@ pub(crate) mod tests {
             let w = vals(wd.iter().product(), 11 + i as u32);
             let bias = vals(s.out_channels * s.n(), 21 + i as u32);
             for slope in [1.0, 0.2] {
-                let (a, b) = (forward(&s, &x, &w, &bias, slope), direct(&s, &x, &w, &bias, slope));
+                let (a, b) = (forward(&s, &x, &w, &bias, slope), definition(&s, &x, &w, &bias, slope));
                 let e = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
                 assert!(e <= 1e-5, "case {i} slope {slope}: {e}");
             }
@@ -662,11 +669,17 @@ pub(crate) mod tests {
         use proptest::prelude::*;
 
         /// A convolution shape the kernels accept: groups, strides, paddings, 1×1 to 5×5, odd
-        /// and even sizes.
+        /// and even sizes, narrow and wide rows.
         fn shapes() -> impl Strategy<Value = ConvShape> {
             (1usize..=2, 1usize..=3, 1usize..=3, 1usize..=3, prop_oneof![Just(1usize), Just(3), Just(5)], 1usize..=2)
                 .prop_flat_map(|(batch, groups, cig, cog, k, stride)| {
-                    (Just((batch, groups, cig, cog, k, stride)), 0..=k / 2 + 1, 1usize..=11, 1usize..=11)
+                    // Rows of 32 pixels and more take the direct path at stride 1 (AVX-512).
+                    (
+                        Just((batch, groups, cig, cog, k, stride)),
+                        0..=k / 2 + 1,
+                        1usize..=11,
+                        prop_oneof![1usize..=11, 32usize..=70],
+                    )
                 })
                 .prop_filter_map("too small for the kernel", |((b, g, cig, cog, k, st), p, h, w)| {
                     (h + 2 * p >= k && w + 2 * p >= k)
@@ -706,7 +719,7 @@ pub(crate) mod tests {
                 let w = vals(s.out_channels * s.cig() * s.kernel * s.kernel, seed + 1);
                 let bias = vals(s.out_channels * s.n(), seed + 2);
                 let slope = if leaky { 0.2 } else { 1.0 };
-                let (a, b) = (forward(&s, &x, &w, &bias, slope), direct(&s, &x, &w, &bias, slope));
+                let (a, b) = (forward(&s, &x, &w, &bias, slope), definition(&s, &x, &w, &bias, slope));
                 let e = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
                 prop_assert!(e <= 1e-5 * (s.cig() * s.kernel * s.kernel) as f32, "{s:?}: {e}");
             }

@@ -8,9 +8,11 @@
 //! (wgpu) never reach this module: [`available`] says where it applies, and `WnConv2d` falls back
 //! to Burn's ops elsewhere.
 
+mod direct;
 mod gemm;
 pub mod kernel;
 
+pub use direct::set_enabled as set_direct;
 pub use gemm::sgemm_peak_gflops;
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
