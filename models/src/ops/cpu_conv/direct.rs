@@ -63,23 +63,24 @@ pub(super) fn by_tap(s: &ConvShape, wg: &[f32]) -> Vec<f32> {
     out
 }
 
-/// `act(conv(x, W) + bias)` of the whole layer, `[B, Co, Ho, Wo]`, one (sample, group) per
-/// rayon task, with `wt[g]` group g's weight by [`by_tap`]. Each output value is written once,
-/// with its bias and activation, by the register block that sums it. Only where [`applies`] says.
-pub(super) fn forward(s: &ConvShape, x: &[f32], wt: &[Vec<f32>], bias: &[f32], slope: f32) -> Vec<f32> {
+/// `act(conv(x, W) + bias)` of the whole layer, `[B, Co, Ho, Wo]` (no bias: `None`), one
+/// (sample, group) per rayon task, with `wt[g]` group g's weight by [`by_tap`]. Each output value
+/// is written once, with its bias and activation, by the register block that sums it. Only
+/// where [`applies`] says.
+pub(super) fn forward(s: &ConvShape, x: &[f32], wt: &[Vec<f32>], bias: Option<&[f32]>, slope: f32) -> Vec<f32> {
     use rayon::prelude::*;
     let (g, cog, cig) = (s.groups, s.out_channels / s.groups, s.channels / s.groups);
     let (hw, n) = (s.height * s.width, s.out_height() * s.out_width());
     assert!(applies(s), "cpu_conv::direct: {s:?} is not a direct layer on this CPU");
     assert_eq!(x.len(), s.batch * s.channels * hw, "cpu_conv::direct: input size");
     assert!(wt.len() == g && wt.iter().all(|w| w.len() == cog * cig * s.kernel * s.kernel), "cpu_conv::direct: weight");
-    assert_eq!(bias.len(), s.out_channels * n, "cpu_conv::direct: bias size");
+    assert!(bias.is_none_or(|b| b.len() == s.out_channels * n), "cpu_conv::direct: bias size");
     let total = s.batch * s.out_channels * n;
     let mut out: Vec<f32> = Vec::with_capacity(total);
     out.spare_capacity_mut()[..total].par_chunks_mut(cog * n).enumerate().for_each(|(t, dst)| {
         let (b, gi) = (t / g, t % g);
         let xg = &x[(b * s.channels + gi * cig) * hw..][..cig * hw];
-        let bg = &bias[gi * cog * n..][..cog * n];
+        let bg = bias.map(|b| &b[gi * cog * n..][..cog * n]);
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `applies` checked the CPU's AVX-512 and the shape; the sizes are asserted above
         // and `dst` holds this task's `Co/g · Ho · Wo` outputs.
@@ -120,7 +121,7 @@ const SLACK: usize = 16 * NX;
 /// rows would evict each other from the caches' sets.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn rows_avx512(s: &ConvShape, xg: &[f32], wt: &[f32], bias: &[f32], slope: f32, dst: *mut f32) {
+unsafe fn rows_avx512(s: &ConvShape, xg: &[f32], wt: &[f32], bias: Option<&[f32]>, slope: f32, dst: *mut f32) {
     let (h, w, ho, wo, k, p) = (s.height, s.width, s.out_height(), s.out_width(), s.kernel, s.padding);
     let (cig, cog) = (s.channels / s.groups, s.out_channels / s.groups);
     // Ring slot `(iy + p) mod k` holds input row iy of every channel: `[k, C/g, wp]`, the row's
@@ -180,7 +181,7 @@ unsafe fn block<const C: usize>(
     ring: &[f32],
     slots: &[usize],
     wt: &[f32],
-    bias: &[f32],
+    bias: Option<&[f32]>,
     slope: f32,
     dst: *mut f32,
     at: &Block,
@@ -211,11 +212,14 @@ unsafe fn block<const C: usize>(
     let leaky = _mm512_set1_ps(slope);
     for o in 0..C {
         let at_px = (at.o0 + o) * n + at.oy * wo + at.ox0;
-        let bias = bias[at_px..].as_ptr();
+        let bias = bias.map(|b| b[at_px..].as_ptr());
         for j in 0..NX {
             // SAFETY: the output mask's lanes are pixels of this output row, in `bias` and `dst`.
             unsafe {
-                let sum = _mm512_add_ps(_mm512_maskz_loadu_ps(out_mask[j], bias.add(16 * j)), acc[o][j]);
+                let sum = match bias {
+                    Some(b) => _mm512_add_ps(_mm512_maskz_loadu_ps(out_mask[j], b.add(16 * j)), acc[o][j]),
+                    None => acc[o][j],
+                };
                 let negative = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(sum, _mm512_setzero_ps());
                 let act = if slope == 1.0 { sum } else { _mm512_mask_mul_ps(sum, negative, sum, leaky) };
                 _mm512_mask_storeu_ps(dst.add(at_px + 16 * j), out_mask[j], act);
@@ -256,7 +260,7 @@ mod tests {
             let per = ws.len() / g;
             let wt: Vec<Vec<f32>> = (0..g).map(|gi| by_tap(&s, &ws[gi * per..][..per])).collect();
             for slope in [1.0, 0.2] {
-                let (got, want) = (forward(&s, &xs, &wt, &bias, slope), definition(&s, &xs, &ws, &bias, slope));
+                let (got, want) = (forward(&s, &xs, &wt, Some(&bias), slope), definition(&s, &xs, &ws, &bias, slope));
                 let e = got.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
                 assert!(e <= 1e-5 * (wd[1] * wd[2] * wd[3]) as f32, "case {i} slope {slope}: {e}");
             }

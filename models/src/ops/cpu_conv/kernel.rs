@@ -334,16 +334,29 @@ fn bands(s: &ConvShape) -> impl Iterator<Item = [usize; 2]> {
 /// `act(conv(x, w) + bias)`: `x [B, C, H, W]`, `w [Co, C/g, k, k]`, `bias [Co, Ho, Wo]` →
 /// `[B, Co, Ho, Wo]`.
 pub fn forward(s: &ConvShape, x: &[f32], w: &[f32], bias: &[f32], slope: f32) -> Vec<f32> {
+    forward_with(s, x, w, Some(bias), slope)
+}
+
+/// [`forward`], the bias optional (`None`: zero).
+fn forward_with(s: &ConvShape, x: &[f32], w: &[f32], bias: Option<&[f32]>, slope: f32) -> Vec<f32> {
     let (n, cog, rows, cig) = (s.n(), s.cog(), s.rows(), s.cig());
     let (g, hw, wo) = (s.groups, s.height * s.width, s.out_width());
     assert_eq!(x.len(), s.batch * s.channels * hw, "cpu_conv: input size");
     assert_eq!(w.len(), s.out_channels * rows, "cpu_conv: weight size");
-    assert_eq!(bias.len(), s.out_channels * n, "cpu_conv: bias size");
+    assert!(bias.is_none_or(|b| b.len() == s.out_channels * n), "cpu_conv: bias size");
     count_macs(s.macs());
     if direct::applies(s) {
         let wt: Vec<Vec<f32>> = (0..g).map(|gi| direct::by_tap(s, &w[gi * cog * rows..][..cog * rows])).collect();
         return direct::forward(s, x, &wt, bias, slope);
     }
+    let zeros;
+    let bias = match bias {
+        Some(b) => b,
+        None => {
+            zeros = vec![0.0f32; s.out_channels * n];
+            &zeros
+        }
+    };
     let wd = row_taps(s).then(|| by_vertical_tap(s, w));
     let bias_of = |t: usize| &bias[(t % g) * cog * n..][..cog * n];
     par_from(s.batch * s.out_channels * n, cog * n, bias_of, |t, dst| {
@@ -464,7 +477,7 @@ pub fn backward(
             s.kernel - 1 - s.padding,
             g,
         );
-        gx = Some(forward(&st, &gp, &wt, &vec![0.0; s.channels * hw], 1.0));
+        gx = Some(forward_with(&st, &gp, &wt, None, 1.0));
     }
     let need_x = need_x && !as_conv;
     let gp = &gp;
