@@ -228,6 +228,148 @@ unsafe fn block<const C: usize>(
     }
 }
 
+/// Whether [`weight_gradient`] runs `s`: a direct layer ([`applies`]) of 3×3 kernels.
+pub(super) fn weight_applies(s: &ConvShape) -> bool {
+    applies(s) && s.kernel == 3
+}
+
+/// Output rows per band of the weight gradient: the band's input rows (copied, padded) and its
+/// output-gradient rows stay in the L2 cache while every register block passes over them.
+const WEIGHT_BAND: usize = 8;
+
+/// `gw [Co/g, C/g, 3, 3] += Σ_{oy, ox} gp[o, oy, ox] · x[c, oy + dy − 1, ox + dx − 1]` of one
+/// (sample, group): `xg [C/g, H, W]`, the pre-activation output gradient `gpg [Co/g, Ho, Wo]`.
+/// Sixteen pixels per register; a block of 4 output × 2 input channels × 3 horizontal taps of
+/// one vertical tap keeps 24 sums in registers over a band of rows (10 loads per 24
+/// multiply-adds), adding them to per-lane partial sums; the lanes are summed once at the end.
+/// Only where [`weight_applies`] says.
+pub(super) fn weight_gradient(s: &ConvShape, xg: &[f32], gpg: &[f32], gw: &mut [f32]) {
+    let (cog, cig) = (s.out_channels / s.groups, s.channels / s.groups);
+    assert!(weight_applies(s), "cpu_conv::direct: {s:?} is not a direct 3×3 layer on this CPU");
+    assert_eq!(xg.len(), cig * s.height * s.width, "cpu_conv::direct: input size");
+    assert_eq!(gpg.len(), cog * s.out_height() * s.out_width(), "cpu_conv::direct: output gradient size");
+    assert_eq!(gw.len(), cog * cig * 9, "cpu_conv::direct: weight gradient size");
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: `weight_applies` checked the CPU's AVX-512 and the shape; the sizes are asserted above.
+    unsafe {
+        weight_avx512(s, xg, gpg, gw)
+    }
+}
+
+/// Output channels × input channels per weight-gradient register block.
+const WO: usize = 4;
+const WC: usize = 2;
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn weight_avx512(s: &ConvShape, xg: &[f32], gpg: &[f32], gw: &mut [f32]) {
+    let (h, w, ho, wo, p) = (s.height, s.width, s.out_height(), s.out_width(), s.padding);
+    let (cig, cog) = (s.channels / s.groups, s.out_channels / s.groups);
+    let wp = w + 2 * p + SLACK;
+    let vectors = wo.div_ceil(16);
+    let masks: Vec<u16> = (0..vectors).map(|v| ((1u32 << (wo - 16 * v).min(16)) - 1) as u16).collect();
+    // Per (o, c, dy, dx), sixteen lanes of partial sums.
+    let mut lanes = vec![0.0f32; cog * cig * 9 * 16];
+    // The band's input rows `oy0 − 1 .. oy1 + 1`, every channel: `[rows, C/g, wp]`, padded.
+    let mut band = vec![0.0f32; (WEIGHT_BAND + 2) * cig * wp];
+    for oy0 in (0..ho).step_by(WEIGHT_BAND) {
+        let rows = (ho - oy0).min(WEIGHT_BAND);
+        for r in 0..rows + 2 {
+            let iy = (oy0 + r) as isize - p as isize;
+            for c in 0..cig {
+                let row = &mut band[(r * cig + c) * wp..][..wp];
+                match iy >= 0 && (iy as usize) < h {
+                    true => row[p..p + w].copy_from_slice(&xg[(c * h + iy as usize) * w..][..w]),
+                    false => row[p..p + w].fill(0.0),
+                }
+            }
+        }
+        let at = WeightBand { oy0, rows, wp, vectors, masks: &masks };
+        for o0 in (0..cog).step_by(WO) {
+            for c0 in (0..cig).step_by(WC) {
+                for dy in 0..3 {
+                    let blk = [o0, c0, dy];
+                    // SAFETY: loads within the band (SLACK) and the gradient's rows (masks).
+                    unsafe {
+                        match ((cog - o0).min(WO), (cig - c0).min(WC)) {
+                            (4, 2) => wblock::<4, 2>(s, &band, gpg, &mut lanes, &at, blk),
+                            (4, 1) => wblock::<4, 1>(s, &band, gpg, &mut lanes, &at, blk),
+                            (3, 2) => wblock::<3, 2>(s, &band, gpg, &mut lanes, &at, blk),
+                            (3, 1) => wblock::<3, 1>(s, &band, gpg, &mut lanes, &at, blk),
+                            (2, 2) => wblock::<2, 2>(s, &band, gpg, &mut lanes, &at, blk),
+                            (2, 1) => wblock::<2, 1>(s, &band, gpg, &mut lanes, &at, blk),
+                            (1, 2) => wblock::<1, 2>(s, &band, gpg, &mut lanes, &at, blk),
+                            (1, 1) => wblock::<1, 1>(s, &band, gpg, &mut lanes, &at, blk),
+                            _ => unreachable!(),
+                        }
+                    }
+                }
+            }
+        }
+    }
+    for (g, l) in gw.iter_mut().zip(lanes.chunks_exact(16)) {
+        *g += l.iter().map(|&v| v as f64).sum::<f64>() as f32;
+    }
+}
+
+/// One band of the weight gradient: first output row, rows, the band buffer's row length,
+/// sixteen-pixel vectors per row and their masks.
+#[cfg(target_arch = "x86_64")]
+struct WeightBand<'a> {
+    oy0: usize,
+    rows: usize,
+    wp: usize,
+    vectors: usize,
+    masks: &'a [u16],
+}
+
+/// `O` output × `C` input channels × the 3 horizontal taps of vertical tap `dy`, over one band:
+/// the products of output-gradient and input vectors summed in registers, then added to the
+/// partial sums `lanes[(o, c, dy, dx)]`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn wblock<const O: usize, const C: usize>(
+    s: &ConvShape,
+    band: &[f32],
+    gpg: &[f32],
+    lanes: &mut [f32],
+    at: &WeightBand,
+    [o0, c0, dy]: [usize; 3],
+) {
+    use std::arch::x86_64::*;
+    let (cig, wo, n) = (s.channels / s.groups, s.out_width(), s.out_height() * s.out_width());
+    let mut acc = [[[_mm512_setzero_ps(); 3]; C]; O];
+    for r in 0..at.rows {
+        let oy = at.oy0 + r;
+        let g: [*const f32; O] = std::array::from_fn(|o| gpg[(o0 + o) * n + oy * wo..][..wo].as_ptr());
+        let x: [*const f32; C] =
+            std::array::from_fn(|c| band[((r + dy) * cig + c0 + c) * at.wp..][..16 * at.vectors + 2].as_ptr());
+        for v in 0..at.vectors {
+            let m = at.masks[v];
+            // SAFETY: the mask keeps the gradient's loads in its row; the band rows hold
+            // 16 · vectors + 2 values.
+            let gv: [__m512; O] = std::array::from_fn(|o| unsafe { _mm512_maskz_loadu_ps(m, g[o].add(16 * v)) });
+            for c in 0..C {
+                for dx in 0..3 {
+                    let xv = unsafe { _mm512_loadu_ps(x[c].add(16 * v + dx)) };
+                    for o in 0..O {
+                        acc[o][c][dx] = _mm512_fmadd_ps(gv[o], xv, acc[o][c][dx]);
+                    }
+                }
+            }
+        }
+    }
+    for o in 0..O {
+        for c in 0..C {
+            for dx in 0..3 {
+                let l = lanes[((((o0 + o) * cig + c0 + c) * 3 + dy) * 3 + dx) * 16..][..16].as_mut_ptr();
+                // SAFETY: `l` holds sixteen values.
+                unsafe { _mm512_storeu_ps(l, _mm512_add_ps(_mm512_loadu_ps(l), acc[o][c][dx])) };
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::kernel::tests::{definition, vals};
@@ -263,6 +405,47 @@ mod tests {
                 let (got, want) = (forward(&s, &xs, &wt, Some(&bias), slope), definition(&s, &xs, &ws, &bias, slope));
                 let e = got.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
                 assert!(e <= 1e-5 * (wd[1] * wd[2] * wd[3]) as f32, "case {i} slope {slope}: {e}");
+            }
+        }
+    }
+
+    /// The direct weight gradient against the definition (an f64 sum per weight), over widths
+    /// that are not multiples of 16, band edges (heights not multiples of the band) and channel
+    /// counts off the register blocks.
+    #[test]
+    fn direct_weight_gradient_equals_the_definition() {
+        if !avx512() {
+            return;
+        }
+        for (i, (x, co)) in
+            [([16, 11, 64], 16), ([3, 9, 37], 5), ([5, 17, 33], 7), ([2, 1, 40], 3)].into_iter().enumerate()
+        {
+            let [cig, h, w] = x;
+            let s = ConvShape::new([1, cig, h, w], [co, cig, 3, 3], 1, 1, 1);
+            assert!(weight_applies(&s), "{s:?}");
+            let xs = vals(cig * h * w, 13 + i as u32);
+            let gp = vals(co * h * w, 17 + i as u32);
+            let start = vals(co * cig * 9, 19 + i as u32);
+            let mut got = start.clone();
+            weight_gradient(&s, &xs, &gp, &mut got);
+            for o in 0..co {
+                for c in 0..cig {
+                    for t in 0..9 {
+                        let (dy, dx) = (t / 3, t % 3);
+                        let mut want = start[(o * cig + c) * 9 + t] as f64;
+                        for oy in 0..h {
+                            for ox in 0..w {
+                                let (iy, ix) = (oy as isize + dy as isize - 1, ox as isize + dx as isize - 1);
+                                if iy >= 0 && ix >= 0 && iy < h as isize && ix < w as isize {
+                                    want += (gp[(o * h + oy) * w + ox] * xs[(c * h + iy as usize) * w + ix as usize])
+                                        as f64;
+                                }
+                            }
+                        }
+                        let e = (got[(o * cig + c) * 9 + t] as f64 - want).abs();
+                        assert!(e <= 1e-4 * ((h * w) as f64).sqrt(), "case {i} ({o}, {c}, {t}): {e}");
+                    }
+                }
             }
         }
     }

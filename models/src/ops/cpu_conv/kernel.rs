@@ -499,6 +499,10 @@ pub fn backward(
             }
             return gw;
         }
+        if let (false, Some(gw)) = (need_x, gw.as_mut().filter(|_| direct::weight_applies(s))) {
+            direct::weight_gradient(s, xg, gpg, gw);
+            return Some(std::mem::take(gw));
+        }
         if let (false, Some(gw)) = (need_x, gw.as_mut().filter(|_| row_taps(s))) {
             // Stride 1, the weight gradient only: per vertical tap dy, [Co/g, px] × the row-tap
             // buffer's rows from dy·Wo (transposed), into `[k, Co/g, C/g·k]`.
