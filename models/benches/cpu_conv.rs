@@ -37,7 +37,7 @@ fn main() {
     ]
     .into_iter()
     .flat_map(|l| [("", l), (" (GEMM path)", l)])
-    .filter(|(path, l)| path.is_empty() || (l.4 == 1 && l.2 >= 32))
+    .filter(|(path, l)| path.is_empty() || (l.4 == 1 && l.2 >= 128))
     {
         direct(path.is_empty());
         let b = 4;

@@ -32,9 +32,9 @@ fn fused_conv_matches_burn_forward_and_gradients() {
         (6, 4, 1, 2, 2, 8, 1),
         (8, 8, 3, 1, 4, 6, 2),
         (3, 16, 3, 2, 1, 16, 2),
-        // Rows of 32 pixels and more at stride 1: the direct convolution (on AVX-512 CPUs).
-        (8, 8, 3, 1, 1, 48, 2),
-        (16, 4, 3, 1, 2, 40, 1),
+        // Rows of 128 pixels and more at stride 1: the direct convolution (on AVX-512 CPUs).
+        (8, 8, 3, 1, 1, 128, 2),
+        (16, 4, 3, 1, 2, 130, 1),
     ] {
         for slope in [None, Some(0.2)] {
             let mut c = WnConv2dConfig::new([ci, co], k, size / s).with_stride(s).with_groups(g).with_seed(3).init(&d);

@@ -25,9 +25,14 @@ pub fn set_enabled(enabled: bool) {
     ENABLED.store(enabled, Ordering::Relaxed);
 }
 
-/// Whether [`accumulate`] runs `s` on this CPU: AVX-512, stride 1, an odd kernel with "same"
-/// padding, at most `MAX_CHANNELS` input channels per group and rows of at least 32 pixels
-/// (and the path is enabled).
+/// Output rows narrower than this take the GEMM path: at 64² and below the two paths are equal
+/// within the bench's spread and the weight gradient's register blocks pass over too few pixels
+/// (BENCHMARKS.md, "the direct convolution of the thin layers").
+pub(super) const MIN_WIDTH: usize = 128;
+
+/// Whether [`forward`] runs `s` on this CPU: AVX-512, stride 1, an odd kernel with "same"
+/// padding, at most `MAX_CHANNELS` input channels per group and rows of at least [`MIN_WIDTH`]
+/// pixels (and the path is enabled).
 pub(super) fn applies(s: &ConvShape) -> bool {
     /// Above it the GEMM's cache blocking wins (each input vector would be reloaded per block
     /// of eight output channels from farther away).
@@ -36,7 +41,7 @@ pub(super) fn applies(s: &ConvShape) -> bool {
         && s.kernel % 2 == 1
         && 2 * s.padding + 1 == s.kernel
         && s.channels / s.groups <= MAX_CHANNELS
-        && s.out_width() >= 32
+        && s.out_width() >= MIN_WIDTH
         && avx512()
         && ENABLED.load(Ordering::Relaxed)
 }
@@ -385,11 +390,11 @@ mod tests {
             return;
         }
         for (i, (x, wd, g)) in [
-            ([1, 16, 9, 64], [16, 16, 3, 3], 1),
-            ([2, 3, 5, 37], [11, 3, 3, 3], 1),
-            ([1, 8, 4, 33], [10, 4, 5, 5], 2),
-            ([1, 5, 3, 40], [7, 5, 1, 1], 1),
-            ([1, 2, 1, 50], [3, 2, 3, 3], 1),
+            ([1, 16, 9, 128], [16, 16, 3, 3], 1),
+            ([2, 3, 5, 133], [11, 3, 3, 3], 1),
+            ([1, 8, 4, 129], [10, 4, 5, 5], 2),
+            ([1, 5, 3, 140], [7, 5, 1, 1], 1),
+            ([1, 2, 1, 150], [3, 2, 3, 3], 1),
         ]
         .into_iter()
         .enumerate()
@@ -418,7 +423,7 @@ mod tests {
             return;
         }
         for (i, (x, co)) in
-            [([16, 11, 64], 16), ([3, 9, 37], 5), ([5, 17, 33], 7), ([2, 1, 40], 3)].into_iter().enumerate()
+            [([16, 11, 128], 16), ([3, 9, 137], 5), ([5, 17, 129], 7), ([2, 1, 160], 3)].into_iter().enumerate()
         {
             let [cig, h, w] = x;
             let s = ConvShape::new([1, cig, h, w], [co, cig, 3, 3], 1, 1, 1);

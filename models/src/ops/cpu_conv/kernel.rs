@@ -8,7 +8,7 @@
 //! output gradient with the flipped kernel, else a GEMM and a col2im. 1×1 stride-1 layers use the
 //! input itself as the columns. Stride-1 layers copy only the horizontal taps (`im2row`) and run
 //! one GEMM per vertical tap on row offsets of that buffer: a `k`-th of im2col's copies. Thin
-//! stride-1 layers on wide rows (at most 32 input channels per group) are a direct convolution
+//! stride-1 layers on wide rows (at most 32 input channels per group, rows of 128 pixels or more) are a direct convolution
 //! instead where the CPU has AVX-512 ([`super::direct`]): no copies, no GEMM.
 
 use super::direct;
@@ -690,12 +690,12 @@ pub(crate) mod tests {
         fn shapes() -> impl Strategy<Value = ConvShape> {
             (1usize..=2, 1usize..=3, 1usize..=3, 1usize..=3, prop_oneof![Just(1usize), Just(3), Just(5)], 1usize..=2)
                 .prop_flat_map(|(batch, groups, cig, cog, k, stride)| {
-                    // Rows of 32 pixels and more take the direct path at stride 1 (AVX-512).
+                    // Rows of 128 pixels and more take the direct path at stride 1 (AVX-512).
                     (
                         Just((batch, groups, cig, cog, k, stride)),
                         0..=k / 2 + 1,
                         1usize..=11,
-                        prop_oneof![1usize..=11, 32usize..=70],
+                        prop_oneof![1usize..=11, 128usize..=150],
                     )
                 })
                 .prop_filter_map("too small for the kernel", |((b, g, cig, cog, k, st), p, h, w)| {
