@@ -8,8 +8,9 @@
 //! output gradient with the flipped kernel, else a GEMM and a col2im. 1×1 stride-1 layers use the
 //! input itself as the columns. Stride-1 layers copy only the horizontal taps (`im2row`) and run
 //! one GEMM per vertical tap on row offsets of that buffer: a `k`-th of im2col's copies. Thin
-//! stride-1 layers on wide rows (at most 32 input channels per group, rows of 128 pixels or more) are a direct convolution
-//! instead where the CPU has AVX-512 ([`super::direct`]): no copies, no GEMM.
+//! stride-1 layers on wide rows (at most 32 input channels per group, rows of 128 pixels or
+//! more) are a direct convolution instead where the CPU has AVX-512 (`cpu_conv/direct.rs`): no
+//! column buffer, no GEMM.
 
 use super::direct;
 use super::gemm::{gemm_nt, matmul};
