@@ -8,7 +8,7 @@
 //! At 8–16 channels the im2row path copies each input value three times per layer and packs
 //! the GEMM's operands for products only 8–16 rows tall; here the work is the multiply-adds.
 
-use super::kernel::ConvShape;
+use super::shape::ConvShape;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Output channels per register block.
@@ -40,7 +40,7 @@ pub(super) fn applies(s: &ConvShape) -> bool {
     s.stride == 1
         && s.kernel % 2 == 1
         && 2 * s.padding + 1 == s.kernel
-        && s.channels / s.groups <= MAX_CHANNELS
+        && s.cig() <= MAX_CHANNELS
         && s.out_width() >= MIN_WIDTH
         && avx512()
         && ENABLED.load(Ordering::Relaxed)
@@ -56,7 +56,7 @@ fn avx512() -> bool {
 /// The weight of one group `[Co/g, C/g, k, k]` as `[C/g, k, k, Co/g]`: a block's broadcast
 /// weights of one (channel, tap) side by side.
 pub(super) fn by_tap(s: &ConvShape, wg: &[f32]) -> Vec<f32> {
-    let (cog, cig, k2) = (s.out_channels / s.groups, s.channels / s.groups, s.kernel * s.kernel);
+    let (cog, cig, k2) = (s.cog(), s.cig(), s.kernel * s.kernel);
     let mut out = vec![0.0f32; wg.len()];
     for o in 0..cog {
         for c in 0..cig {
@@ -74,7 +74,7 @@ pub(super) fn by_tap(s: &ConvShape, wg: &[f32]) -> Vec<f32> {
 /// where [`applies`] says.
 pub(super) fn forward(s: &ConvShape, x: &[f32], wt: &[Vec<f32>], bias: Option<&[f32]>, slope: f32) -> Vec<f32> {
     use rayon::prelude::*;
-    let (g, cog, cig) = (s.groups, s.out_channels / s.groups, s.channels / s.groups);
+    let (g, cog, cig) = (s.groups, s.cog(), s.cig());
     let (hw, n) = (s.height * s.width, s.out_height() * s.out_width());
     assert!(applies(s), "cpu_conv::direct: {s:?} is not a direct layer on this CPU");
     assert_eq!(x.len(), s.batch * s.channels * hw, "cpu_conv::direct: input size");
@@ -128,7 +128,7 @@ const SLACK: usize = 16 * NX;
 #[target_feature(enable = "avx512f")]
 unsafe fn rows_avx512(s: &ConvShape, xg: &[f32], wt: &[f32], bias: Option<&[f32]>, slope: f32, dst: *mut f32) {
     let (h, w, ho, wo, k, p) = (s.height, s.width, s.out_height(), s.out_width(), s.kernel, s.padding);
-    let (cig, cog) = (s.channels / s.groups, s.out_channels / s.groups);
+    let (cig, cog) = (s.cig(), s.cog());
     // Ring slot `(iy + p) mod k` holds input row iy of every channel: `[k, C/g, wp]`, the row's
     // pixel ix at `p + ix`, zeros around it.
     let wp = w + 2 * p + SLACK;
@@ -194,7 +194,7 @@ unsafe fn block<const C: usize>(
 ) {
     use std::arch::x86_64::*;
     let k = s.kernel;
-    let (cig, cog) = (s.channels / s.groups, s.out_channels / s.groups);
+    let (cig, cog) = (s.cig(), s.cog());
     let (wo, n) = (s.out_width(), s.out_height() * s.out_width());
     let mut acc = [[_mm512_setzero_ps(); NX]; C];
     for c in 0..cig {
@@ -249,7 +249,7 @@ const WEIGHT_BAND: usize = 8;
 /// multiply-adds), adding them to per-lane partial sums; the lanes are summed once at the end.
 /// Only where [`weight_applies`] says.
 pub(super) fn weight_gradient(s: &ConvShape, xg: &[f32], gpg: &[f32], gw: &mut [f32]) {
-    let (cog, cig) = (s.out_channels / s.groups, s.channels / s.groups);
+    let (cog, cig) = (s.cog(), s.cig());
     assert!(weight_applies(s), "cpu_conv::direct: {s:?} is not a direct 3×3 layer on this CPU");
     assert_eq!(xg.len(), cig * s.height * s.width, "cpu_conv::direct: input size");
     assert_eq!(gpg.len(), cog * s.out_height() * s.out_width(), "cpu_conv::direct: output gradient size");
@@ -269,7 +269,7 @@ const WC: usize = 2;
 #[target_feature(enable = "avx512f")]
 unsafe fn weight_avx512(s: &ConvShape, xg: &[f32], gpg: &[f32], gw: &mut [f32]) {
     let (h, w, ho, wo, p) = (s.height, s.width, s.out_height(), s.out_width(), s.padding);
-    let (cig, cog) = (s.channels / s.groups, s.out_channels / s.groups);
+    let (cig, cog) = (s.cig(), s.cog());
     let wp = w + 2 * p + SLACK;
     let vectors = wo.div_ceil(16);
     let masks: Vec<u16> = (0..vectors).map(|v| ((1u32 << (wo - 16 * v).min(16)) - 1) as u16).collect();
@@ -342,7 +342,7 @@ unsafe fn wblock<const O: usize, const C: usize>(
     [o0, c0, dy]: [usize; 3],
 ) {
     use std::arch::x86_64::*;
-    let (cig, wo, n) = (s.channels / s.groups, s.out_width(), s.out_height() * s.out_width());
+    let (cig, wo, n) = (s.cig(), s.out_width(), s.out_height() * s.out_width());
     let mut acc = [[[_mm512_setzero_ps(); 3]; C]; O];
     for r in 0..at.rows {
         let oy = at.oy0 + r;

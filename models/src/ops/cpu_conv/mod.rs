@@ -11,6 +11,7 @@
 mod direct;
 mod gemm;
 pub mod kernel;
+mod shape;
 
 pub use direct::set_enabled as set_direct;
 pub use gemm::sgemm_peak_gflops;
