@@ -119,6 +119,20 @@ macro_rules! by_width {
 /// Lanes a register block may read past the last output pixel (their sums are never stored).
 const SLACK: usize = 16 * NX;
 
+/// Input row `iy` of every channel of `xg [C/g, H, W]` into `dst [C/g, wp]`, each at offset
+/// `p` (zeros when `iy` is outside the image; the padding and slack around it stay as they were,
+/// zero).
+fn padded_rows(s: &ConvShape, xg: &[f32], iy: isize, dst: &mut [f32]) {
+    let (h, w, p) = (s.height, s.width, s.padding);
+    let wp = dst.len() / s.cig();
+    for (c, row) in dst.chunks_exact_mut(wp).enumerate() {
+        match iy >= 0 && (iy as usize) < h {
+            true => row[p..p + w].copy_from_slice(&xg[(c * h + iy as usize) * w..][..w]),
+            false => row[p..p + w].fill(0.0),
+        }
+    }
+}
+
 /// Every output row, each row's segments of `NX · 16` pixels, each segment's blocks of output
 /// channels. The `k` input rows of an output row, of every channel, are copied once into a
 /// ring of zero-padded rows side by side (one new row per output row): read straight from the
@@ -127,7 +141,7 @@ const SLACK: usize = 16 * NX;
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn rows_avx512(s: &ConvShape, xg: &[f32], wt: &[f32], bias: Option<&[f32]>, slope: f32, dst: *mut f32) {
-    let (h, w, ho, wo, k, p) = (s.height, s.width, s.out_height(), s.out_width(), s.kernel, s.padding);
+    let (w, ho, wo, k, p) = (s.width, s.out_height(), s.out_width(), s.kernel, s.padding);
     let (cig, cog) = (s.cig(), s.cog());
     // Ring slot `(iy + p) mod k` holds input row iy of every channel: `[k, C/g, wp]`, the row's
     // pixel ix at `p + ix`, zeros around it.
@@ -135,13 +149,7 @@ unsafe fn rows_avx512(s: &ConvShape, xg: &[f32], wt: &[f32], bias: Option<&[f32]
     let mut ring = vec![0.0f32; k * cig * wp];
     let fill = |ring: &mut [f32], iy: isize| {
         let slot = (iy + p as isize).rem_euclid(k as isize) as usize;
-        for c in 0..cig {
-            let row = &mut ring[(slot * cig + c) * wp..][..wp];
-            match iy >= 0 && (iy as usize) < h {
-                true => row[p..p + w].copy_from_slice(&xg[(c * h + iy as usize) * w..][..w]),
-                false => row[p..p + w].fill(0.0),
-            }
-        }
+        padded_rows(s, xg, iy, &mut ring[slot * cig * wp..][..cig * wp]);
     };
     for iy in -(p as isize)..(k - 1 - p) as isize {
         fill(&mut ring, iy);
@@ -268,7 +276,7 @@ const WC: usize = 2;
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn weight_avx512(s: &ConvShape, xg: &[f32], gpg: &[f32], gw: &mut [f32]) {
-    let (h, w, ho, wo, p) = (s.height, s.width, s.out_height(), s.out_width(), s.padding);
+    let (w, ho, wo, p) = (s.width, s.out_height(), s.out_width(), s.padding);
     let (cig, cog) = (s.cig(), s.cog());
     let wp = w + 2 * p + SLACK;
     let vectors = wo.div_ceil(16);
@@ -281,13 +289,7 @@ unsafe fn weight_avx512(s: &ConvShape, xg: &[f32], gpg: &[f32], gw: &mut [f32]) 
         let rows = (ho - oy0).min(WEIGHT_BAND);
         for r in 0..rows + 2 {
             let iy = (oy0 + r) as isize - p as isize;
-            for c in 0..cig {
-                let row = &mut band[(r * cig + c) * wp..][..wp];
-                match iy >= 0 && (iy as usize) < h {
-                    true => row[p..p + w].copy_from_slice(&xg[(c * h + iy as usize) * w..][..w]),
-                    false => row[p..p + w].fill(0.0),
-                }
-            }
+            padded_rows(s, xg, iy, &mut band[r * cig * wp..][..cig * wp]);
         }
         let at = WeightBand { oy0, rows, wp, vectors, masks: &masks };
         for o0 in (0..cog).step_by(WO) {
