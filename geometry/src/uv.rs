@@ -44,6 +44,24 @@ pub struct UvLayout {
     pub face_uvs: Vec<[u32; 3]>,
 }
 
+impl UvLayout {
+    /// The layout stretched, each axis on its own, so that the bounding box of the UVs its faces
+    /// use becomes `[margin, 1 − margin]²`: a chart that fills part of a shared atlas (the
+    /// clothing cut from the body's UVs) then gets every texel of its own map. An affine map of
+    /// each axis, so the triangles, their barycentrics and the seams are unchanged; texels become
+    /// rectangles on the surface where the two axes' factors differ. A layout whose used UVs are
+    /// degenerate along an axis (or that no face uses) is returned unchanged along it.
+    pub fn filled(&self, margin: f32) -> UvLayout {
+        let used = self.face_uvs.iter().flatten().filter_map(|&i| self.uvs.get(i as usize)).filter(|p| p.is_finite());
+        let (lo, hi) = used
+            .fold((Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY)), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+        let span = 1.0 - 2.0 * margin;
+        let axis = |x: f32, lo: f32, hi: f32| if hi > lo { margin + (x - lo) / (hi - lo) * span } else { x };
+        let uvs = self.uvs.iter().map(|p| Vec2::new(axis(p.x, lo.x, hi.x), axis(p.y, lo.y, hi.y))).collect();
+        UvLayout { uvs, face_uvs: self.face_uvs.clone() }
+    }
+}
+
 /// Marks an uncovered texel in [`UvRaster::texel_face`].
 pub const NO_FACE: u32 = u32::MAX;
 

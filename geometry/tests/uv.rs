@@ -467,3 +467,38 @@ fn a_map_reads_only_the_vertices_it_lists() {
         assert_ne!(to_uv(&mapping, &moved, 1).data, full.data, "vertex {v}");
     }
 }
+
+#[test]
+fn a_filled_layout_maps_its_charts_box_onto_the_margins_and_keeps_the_triangles() {
+    // Two triangles on [0.2, 0.6] × [0.5, 0.7] (0.08 of the square) and a uv no face uses.
+    let layout = UvLayout {
+        uvs: vec![
+            Vec2::new(0.2, 0.5),
+            Vec2::new(0.6, 0.5),
+            Vec2::new(0.6, 0.7),
+            Vec2::new(0.2, 0.7),
+            Vec2::new(0.9, 0.9),
+        ],
+        face_uvs: vec![[0, 1, 2], [0, 2, 3]],
+    };
+    let filled = layout.filled(0.05);
+    let expect =
+        [(0.05, 0.05), (0.95, 0.05), (0.95, 0.95), (0.05, 0.95), (0.05 + 0.7 / 0.4 * 0.9, 0.05 + 0.4 / 0.2 * 0.9)];
+    for (p, (u, v)) in filled.uvs.iter().zip(expect) {
+        assert!((p.x - u).abs() < 1e-6 && (p.y - v).abs() < 1e-6, "{p} vs ({u}, {v})");
+    }
+    assert_eq!(filled.face_uvs, layout.face_uvs);
+    // The chart's texels at 64²: 0.08 → 0.81 of the map (the exact counts of the centres inside).
+    let covered = |l: &UvLayout| rasterize(l, 64, 64).coverage().iter().filter(|&&c| c).count();
+    assert_eq!(covered(&layout), 25 * 13);
+    assert_eq!(covered(&filled), 58 * 58);
+    // Filling twice is filling once; an axis the faces do not span is left as it is.
+    let again = filled.filled(0.05);
+    assert!(again.uvs.iter().zip(&filled.uvs).take(4).all(|(a, b)| (*a - *b).length() < 1e-6));
+    let flat = UvLayout {
+        uvs: vec![Vec2::new(0.1, 0.3), Vec2::new(0.5, 0.3), Vec2::new(0.3, 0.3)],
+        face_uvs: vec![[0, 1, 2]],
+    };
+    let f = flat.filled(0.1);
+    assert!(f.uvs.iter().all(|p| p.y == 0.3) && (f.uvs[0].x - 0.1).abs() < 1e-6 && (f.uvs[1].x - 0.9).abs() < 1e-6);
+}
