@@ -3,7 +3,7 @@
 
 use data::AssetPaths;
 use data::capture::Capture;
-use data::dataset::{DatasetOptions, UvDataset, build_dataset};
+use data::dataset::{ClothingUv, DatasetLayers, DatasetOptions, FILL_MARGIN_TEXELS, UvDataset, build_dataset};
 use data::registered::RegisteredSequence;
 use data::synth::config::SynthConfig;
 use data::synth::dynamics::GarmentDynamics;
@@ -434,6 +434,82 @@ fn unwrapped_texels_equal_the_rendered_colour_and_ao_is_plausible() {
     let (left, right) = (armpit("Left"), armpit("Right"));
     println!("clothing AO: chest {chest:.3}, left armpit {left:.3}, right armpit {right:.3}");
     assert!(left < chest - 0.1 && right < chest - 0.1);
+}
+
+#[test]
+fn a_filled_clothing_layout_unwraps_the_same_photos_onto_more_texels() {
+    let s = shared();
+    let cap = Capture::open(&s.capture).unwrap();
+    let seq = RegisteredSequence::open(&s.capture.join("gt")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let opts =
+        DatasetOptions { geometry_size: 32, texture_size: 64, ao_size: 16, ao_rays: 4, ..DatasetOptions::default() };
+    let fill = DatasetOptions { clothing_uv: ClothingUv::Fill, ..opts.clone() };
+    let (a, b) = (dir.path().join("template"), dir.path().join("fill"));
+    build_dataset(&cap, &seq, "ground truth", &opts, &a, &|_, _| {}).unwrap();
+    build_dataset(&cap, &seq, "ground truth", &fill, &b, &|_, _| {}).unwrap();
+    let (ta, tb) = (UvDataset::open(&a).unwrap(), UvDataset::open(&b).unwrap());
+    assert_eq!((ta.manifest.clothing_uv, tb.manifest.clothing_uv), (ClothingUv::Template, ClothingUv::Fill));
+    // The dataset's copy of the registration carries the layout: its box is the map less 2 texels.
+    let layout = &tb.registration.garment.uv;
+    let m = FILL_MARGIN_TEXELS / 32.0;
+    let used: Vec<Vec2> = layout.face_uvs.iter().flatten().map(|&i| layout.uvs[i as usize]).collect();
+    let (lo, hi) = used.iter().fold((Vec2::splat(9.0), Vec2::splat(-9.0)), |(l, h), p| (l.min(*p), h.max(*p)));
+    assert!((lo - Vec2::splat(m)).abs().max_element() < 1e-5 && (hi - Vec2::splat(1.0 - m)).abs().max_element() < 1e-5);
+    assert_eq!(ta.registration.garment.uv.uvs, seq.garment.uv.uvs, "the template layout is the registration's");
+    // Every visible texel of the filled clothing texture is the photo's colour where its surface
+    // point projects (the layout read back from the dataset's own copy).
+    let f = 2;
+    let frame = tb.read_frame(f).unwrap();
+    let (_, garment) = gt_meshes(&seq, f);
+    let raster = geometry::uv::rasterize(layout, 64, 64);
+    let (tex, vis) = (frame["clothing.texture"].to_f32(), frame["clothing.visibility"].to_f32());
+    let mut diffs = Vec::new();
+    for ci in 0..tb.manifest.cameras.len() {
+        let im = cap.read_image(ci, f).unwrap();
+        for i in (0..64 * 64).filter(|&i| vis[ci * 64 * 64 + i] != 0.0) {
+            let fv = seq.garment.mesh.faces[raster.texel_face[i] as usize];
+            let p: Vec3 = (0..3).map(|k| garment.positions[fv[k] as usize] * raster.texel_bary[i][k]).sum();
+            let (px, _) = cap.cameras[ci].project(p).unwrap();
+            // Bilinear between the four pixel centres around the point (centres at +0.5).
+            let (x, y) = (px.x - 0.5, px.y - 0.5);
+            let (x0, y0, fx, fy) = (x.floor() as usize, y.floor() as usize, x - x.floor(), y - y.floor());
+            let at = |x: usize, y: usize, k: usize| im.pixel(x.min(im.width - 1), y.min(im.height - 1))[k] as f32;
+            diffs.extend((0..3).map(|k| {
+                let top = at(x0, y0, k) * (1.0 - fx) + at(x0 + 1, y0, k) * fx;
+                let bottom = at(x0, y0 + 1, k) * (1.0 - fx) + at(x0 + 1, y0 + 1, k) * fx;
+                (tex[(ci * 3 + k) * 64 * 64 + i] - (top * (1.0 - fy) + bottom * fy)).abs()
+            }));
+        }
+    }
+    let (med, p90) = (percentile(diffs.clone(), 0.5), percentile(diffs.clone(), 0.9));
+    println!("filled layout: unwrapped texel vs the photo at its projection: median {med:.2}, p90 {p90:.2}");
+    assert!(diffs.len() > 3_000 && med <= 1.0 && p90 <= 3.0, "{} values, median {med}, p90 {p90}", diffs.len());
+    // The seen texels grow like the chart's box (the template's box against the map less its
+    // margins), and the geometry map holds the garment closer.
+    let box_of = |l: &geometry::uv::UvLayout| {
+        let used: Vec<Vec2> = l.face_uvs.iter().flatten().map(|&i| l.uvs[i as usize]).collect();
+        let (lo, hi) = used.iter().fold((Vec2::splat(9.0), Vec2::splat(-9.0)), |(l, h), p| (l.min(*p), h.max(*p)));
+        (hi - lo).x * (hi - lo).y
+    };
+    let expected = box_of(layout) / box_of(&seq.garment.uv);
+    let seen = |ds: &UvDataset| {
+        let v = ds.read_frame(f).unwrap()["clothing.visibility"].to_f32();
+        (0..64 * 64).filter(|&i| (0..ds.manifest.cameras.len()).any(|c| v[c * 64 * 64 + i] != 0.0)).count() as f32
+    };
+    let ratio = seen(&tb) / seen(&ta);
+    let floor = |ds: &UvDataset| ds.manifest.layers["clothing"].geometry_floor_mm.unwrap().mean;
+    println!(
+        "filled / template: {ratio:.2}× the seen texels (the boxes: {expected:.2}×), geometry floor {} → {} mm",
+        floor(&ta),
+        floor(&tb)
+    );
+    assert!(expected > 2.0 && (ratio / expected - 1.0).abs() < 0.1, "ratio {ratio}, expected {expected}");
+    assert!(floor(&tb) < floor(&ta), "floors {} {}", floor(&ta), floor(&tb));
+    // The single-layer dataset has no clothing layer to lay out.
+    let single = DatasetOptions { layers: DatasetLayers::Single, ..fill };
+    let e = build_dataset(&cap, &seq, "ground truth", &single, &dir.path().join("single"), &|_, _| {}).unwrap_err();
+    assert!(e.to_string().contains("single-layer") && !dir.path().join("single").exists(), "{e}");
 }
 
 #[test]

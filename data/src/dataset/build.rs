@@ -20,6 +20,7 @@ use geometry::spatial::{TriangleBvh, ambient_occlusion};
 use geometry::uv::{UvMap, UvMapping, from_uv_vec3, to_uv, to_uv_vec3};
 use geometry::{Mat3, Vec3};
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -41,6 +42,8 @@ pub struct DatasetOptions {
     /// motion segment in the middle of a long capture; the frames on both sides train).
     pub validation_frames: Option<FrameRange>,
     pub layers: DatasetLayers,
+    /// The clothing layer's texture layout (two-layer datasets).
+    pub clothing_uv: ClothingUv,
 }
 
 /// Which meshes of a registered sequence the dataset holds.
@@ -52,6 +55,38 @@ pub enum DatasetLayers {
     /// The tracked single-layer surface (`single`, body topology): the baseline's one mesh.
     Single,
 }
+
+/// The clothing layer's UV layout in the dataset. The clothing template is cut from the body, so
+/// its UVs are the body atlas's restricted to the garment: one chart on about a fifth of the
+/// square (MakeHuman's atlas). Every map of the clothing layer (geometry, texture, AO, the
+/// decoders' outputs) has the square's size, so the rest of its texels are never used.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClothingUv {
+    /// The registration's clothing template UVs as they are.
+    #[default]
+    Template,
+    /// Stretched, each axis on its own, so that the chart's box fills the map but for a margin of
+    /// [`FILL_MARGIN_TEXELS`] geometry-map texels ([`geometry::uv::UvLayout::filled`]). The
+    /// dataset's copy of the registration carries the new UVs, so training, rendering, animation
+    /// and export read the same layout.
+    Fill,
+}
+
+impl std::str::FromStr for ClothingUv {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "template" => Ok(ClothingUv::Template),
+            "fill" => Ok(ClothingUv::Fill),
+            _ => Err(format!("clothing UV layout '{s}' is not one of: template, fill")),
+        }
+    }
+}
+
+/// The margin a [`ClothingUv::Fill`] layout keeps at the map's edges, in texels of the geometry
+/// map (the bilinear reads of a vertex on the chart's edge stay inside the map).
+pub const FILL_MARGIN_TEXELS: f32 = 2.0;
 
 impl Default for DatasetOptions {
     fn default() -> Self {
@@ -66,6 +101,7 @@ impl Default for DatasetOptions {
             validation_fraction: 0.2,
             validation_frames: None,
             layers: DatasetLayers::Two,
+            clothing_uv: ClothingUv::Template,
         }
     }
 }
@@ -171,6 +207,16 @@ fn build_into(
 ) -> Result<Manifest> {
     let n = seq.num_frames();
     check_inputs(capture, seq, opts, out)?;
+    let filled;
+    let seq = match opts.clothing_uv {
+        ClothingUv::Template => seq,
+        ClothingUv::Fill => {
+            let mut s = seq.clone();
+            s.garment.uv = s.garment.uv.filled(FILL_MARGIN_TEXELS / opts.geometry_size as f32);
+            filled = s;
+            &filled
+        }
+    };
     let cams = camera_indices(capture, opts)?;
     let (train_frames, validation_frames) = split_frames(n, opts).map_err(|e| DataError::invalid(out, e))?;
     let layer = |name, template, weights, read| LayerData::new(name, template, weights, read, opts);
@@ -241,6 +287,7 @@ fn build_into(
         face_dim: unposed.face_keypoints.len() * 3,
         num_joints: seq.rig.len(),
         layers: layer_info,
+        clothing_uv: opts.clothing_uv,
         hashes: input_hashes(capture, seq)?,
         tensors: tensor_descriptions(&layers),
     };
@@ -263,6 +310,12 @@ fn check_inputs(capture: &Capture, seq: &RegisteredSequence, opts: &DatasetOptio
     }
     if seq.num_frames() == 0 {
         return Err(DataError::invalid(&seq.root, "no registered frames"));
+    }
+    if opts.layers == DatasetLayers::Single && opts.clothing_uv != ClothingUv::Template {
+        return Err(DataError::invalid(
+            out,
+            "a single-layer dataset has no clothing layer to lay out (clothing UV 'fill')",
+        ));
     }
     for (k, s) in [("geometry", opts.geometry_size), ("texture", opts.texture_size), ("ao", opts.ao_size)] {
         if !s.is_power_of_two() || s < 8 {
@@ -563,6 +616,16 @@ mod tests {
     use super::*;
     use geometry::Vec2;
     use geometry::uv::UvLayout;
+
+    #[test]
+    fn clothing_uv_layouts_parse_by_name() {
+        assert_eq!("fill".parse::<ClothingUv>(), Ok(ClothingUv::Fill));
+        assert_eq!("template".parse::<ClothingUv>(), Ok(ClothingUv::Template));
+        assert_eq!(
+            "filled".parse::<ClothingUv>().unwrap_err(),
+            "clothing UV layout 'filled' is not one of: template, fill"
+        );
+    }
 
     #[test]
     fn held_out_frames_are_the_last_fraction_or_the_named_range() {

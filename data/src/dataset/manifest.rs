@@ -56,6 +56,9 @@ pub struct Manifest {
     pub face_dim: usize,
     pub num_joints: usize,
     pub layers: BTreeMap<String, LayerInfo>,
+    /// The clothing layer's UV layout (`template` in datasets built before it was recorded).
+    #[serde(default)]
+    pub clothing_uv: super::build::ClothingUv,
     /// sha256 of the inputs the dataset depends on (templates, registration, capture metadata).
     pub hashes: BTreeMap<String, String>,
     /// How each per-frame tensor is laid out (name → description).

@@ -14,7 +14,7 @@
 pub mod build;
 pub mod manifest;
 
-pub use build::{DatasetLayers, DatasetOptions, build_dataset};
+pub use build::{ClothingUv, DatasetLayers, DatasetOptions, FILL_MARGIN_TEXELS, build_dataset};
 pub use manifest::{LAYERS, Manifest, SINGLE_LAYER};
 
 use crate::capture::frame_name;
