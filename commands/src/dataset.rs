@@ -39,6 +39,11 @@ pub struct DatasetArgs {
     /// surfaces (`--registered DIR/tracked/`), for `configs/single-layer.toml`.
     #[arg(long, conflicts_with = "from_gt")]
     pub single_layer: bool,
+    /// The clothing layer's UV layout: `template` (the registration's clothing UVs, a chart cut
+    /// from the body's atlas on about a fifth of the map) or `fill` (that chart stretched to fill
+    /// the map, each axis on its own: about three times the texels for the same map sizes).
+    #[arg(long, default_value = "template")]
+    pub clothing_uv: data::dataset::ClothingUv,
     /// Fraction of frames (the last ones) held out for validation.
     #[arg(long, default_value_t = 0.2)]
     pub validation_fraction: f32,
@@ -77,6 +82,7 @@ pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
         validation_fraction: a.validation_fraction,
         validation_frames: a.validation_frames,
         layers: if a.single_layer { DatasetLayers::Single } else { DatasetLayers::Two },
+        clothing_uv: a.clothing_uv,
         ..DatasetOptions::default()
     };
     let start = std::time::Instant::now();

@@ -37,12 +37,15 @@ pub struct DemoDataset {
     pub validation_fraction: f32,
 }
 
-/// `[plain]`, `[quality]`: a training config and the texture size its dataset is unwrapped at.
+/// `[plain]`, `[quality]`: a training config, and the texture size and clothing UV layout its
+/// dataset is unwrapped with.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct DemoPreset {
     pub config: PathBuf,
     pub texture_size: usize,
+    /// The clothing layer's UV layout in the dataset (`dataset --clothing-uv`).
+    pub clothing_uv: data::dataset::ClothingUv,
 }
 
 /// `[render]`: the renders of the held-out frames into every capture camera.
@@ -127,6 +130,9 @@ mod tests {
         assert!(e.to_string().contains("`quality.texture_size`: must be a power of two"), "{e}");
         let e = DemoConfig::from_toml(&BUNDLED.replace("clip = \"300..360\"", "clip = \"360..300\""), p).unwrap_err();
         assert!(e.to_string().contains("`animate.clip`"), "{e}");
+        let e =
+            DemoConfig::from_toml(&BUNDLED.replacen("clothing_uv = \"", "clothing_uv = \"filled", 1), p).unwrap_err();
+        assert!(e.to_string().contains("demo.toml") && e.to_string().contains("`template` or `fill`"), "{e}");
         let e = DemoConfig::from_toml(&BUNDLED.replace("frame_step = 5", ""), p).unwrap_err();
         assert!(e.to_string().contains("frame_step"), "{e}");
         let e = DemoConfig::from_toml(&BUNDLED.replace("frame_step = 5", "frame_step = 5\nframe_stepp = 2"), p)

@@ -70,6 +70,7 @@ fn dataset_args(
         cameras: None,
         camera_stride: cfg.dataset.camera_stride,
         single_layer: false,
+        clothing_uv: preset.clothing_uv,
         validation_fraction: cfg.dataset.validation_fraction,
         validation_frames: None,
         force,
