@@ -2,7 +2,7 @@
 //! single-layer baseline, from the registration's tracked single-layer surfaces alone
 //! ([`DatasetLayers::Single`]: one layer, body topology, body UVs and skinning).
 
-use super::manifest::{FORMAT, GeometryFloor, LAYERS, LayerInfo, Manifest, SINGLE_LAYER, tensor_docs};
+use super::manifest::{ClothingUv, FORMAT, GeometryFloor, LAYERS, LayerInfo, Manifest, SINGLE_LAYER, tensor_docs};
 use crate::capture::{Capture, frame_name};
 use crate::error::{DataError, Result};
 use crate::frames::FrameRange;
@@ -20,7 +20,6 @@ use geometry::spatial::{TriangleBvh, ambient_occlusion};
 use geometry::uv::{UvMap, UvMapping, from_uv_vec3, to_uv, to_uv_vec3};
 use geometry::{Mat3, Vec3};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -54,34 +53,6 @@ pub enum DatasetLayers {
     Two,
     /// The tracked single-layer surface (`single`, body topology): the baseline's one mesh.
     Single,
-}
-
-/// The clothing layer's UV layout in the dataset. The clothing template is cut from the body, so
-/// its UVs are the body atlas's restricted to the garment: one chart on about a fifth of the
-/// square (MakeHuman's atlas). Every map of the clothing layer (geometry, texture, AO, the
-/// decoders' outputs) has the square's size, so the rest of its texels are never used.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ClothingUv {
-    /// The registration's clothing template UVs as they are.
-    #[default]
-    Template,
-    /// Stretched, each axis on its own, so that the chart's box fills the map but for a margin of
-    /// [`FILL_MARGIN_TEXELS`] geometry-map texels ([`geometry::uv::UvLayout::filled`]). The
-    /// dataset's copy of the registration carries the new UVs, so training, rendering, animation
-    /// and export read the same layout.
-    Fill,
-}
-
-impl std::str::FromStr for ClothingUv {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
-        match s {
-            "template" => Ok(ClothingUv::Template),
-            "fill" => Ok(ClothingUv::Fill),
-            _ => Err(format!("clothing UV layout '{s}' is not one of: template, fill")),
-        }
-    }
 }
 
 /// The margin a [`ClothingUv::Fill`] layout keeps at the map's edges, in texels of the geometry
@@ -616,16 +587,6 @@ mod tests {
     use super::*;
     use geometry::Vec2;
     use geometry::uv::UvLayout;
-
-    #[test]
-    fn clothing_uv_layouts_parse_by_name() {
-        assert_eq!("fill".parse::<ClothingUv>(), Ok(ClothingUv::Fill));
-        assert_eq!("template".parse::<ClothingUv>(), Ok(ClothingUv::Template));
-        assert_eq!(
-            "filled".parse::<ClothingUv>().unwrap_err(),
-            "clothing UV layout 'filled' is not one of: template, fill"
-        );
-    }
 
     #[test]
     fn held_out_frames_are_the_last_fraction_or_the_named_range() {

@@ -58,7 +58,7 @@ pub struct Manifest {
     pub layers: BTreeMap<String, LayerInfo>,
     /// The clothing layer's UV layout (`template` in datasets built before it was recorded).
     #[serde(default)]
-    pub clothing_uv: super::build::ClothingUv,
+    pub clothing_uv: ClothingUv,
     /// sha256 of the inputs the dataset depends on (templates, registration, capture metadata).
     pub hashes: BTreeMap<String, String>,
     /// How each per-frame tensor is laid out (name → description).
@@ -97,4 +97,47 @@ pub fn tensor_docs(l: &str) -> Vec<(String, String)> {
         ),
         (format!("{l}.ao"), "[1, A, A] f32: ambient occlusion in [0, 1] from every layer (ray cast), 1 = open".into()),
     ]
+}
+
+/// The clothing layer's UV layout in the dataset. The clothing template is cut from the body, so
+/// its UVs are the body atlas's restricted to the garment: one chart on about a fifth of the
+/// square (MakeHuman's atlas). Every map of the clothing layer (geometry, texture, AO, the
+/// decoders' outputs) has the square's size, so the rest of its texels are never used.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClothingUv {
+    /// The registration's clothing template UVs as they are.
+    #[default]
+    Template,
+    /// Stretched, each axis on its own, so that the chart's box fills the map but for a margin of
+    /// [`FILL_MARGIN_TEXELS`](crate::dataset::FILL_MARGIN_TEXELS) geometry-map texels
+    /// ([`geometry::uv::UvLayout::filled`]). The dataset's copy of the registration carries the
+    /// new UVs, so training, rendering, animation and export read the same layout.
+    Fill,
+}
+
+impl std::str::FromStr for ClothingUv {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "template" => Ok(ClothingUv::Template),
+            "fill" => Ok(ClothingUv::Fill),
+            _ => Err(format!("clothing UV layout '{s}' is not one of: template, fill")),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clothing_uv_layouts_parse_by_name() {
+        assert_eq!("fill".parse::<ClothingUv>(), Ok(ClothingUv::Fill));
+        assert_eq!("template".parse::<ClothingUv>(), Ok(ClothingUv::Template));
+        assert_eq!(
+            "filled".parse::<ClothingUv>().unwrap_err(),
+            "clothing UV layout 'filled' is not one of: template, fill"
+        );
+    }
 }

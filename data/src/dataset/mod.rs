@@ -14,8 +14,8 @@
 pub mod build;
 pub mod manifest;
 
-pub use build::{ClothingUv, DatasetLayers, DatasetOptions, FILL_MARGIN_TEXELS, build_dataset};
-pub use manifest::{LAYERS, Manifest, SINGLE_LAYER};
+pub use build::{DatasetLayers, DatasetOptions, FILL_MARGIN_TEXELS, build_dataset};
+pub use manifest::{ClothingUv, LAYERS, Manifest, SINGLE_LAYER};
 
 use crate::capture::frame_name;
 use crate::error::{DataError, Result};
