@@ -7,9 +7,13 @@ For every strip `<frame>_<camera>{SUFFIX}.png` (default `_forced`; "" the avatar
 reads the capture's segmentation of that view (capture frame = the dataset frame: a registration
 of every capture frame), erodes the subject mask (any label but background) by BAND_PX pixels
 (default 3, 4-neighbour steps), and prints the mean PSNR over the views in the whole mask, in the
-eroded interior and in the band between them, and the band's share of the mask. Needs numpy and
-Pillow.
+eroded interior and in the band between them, and the band's share of the mask. Then the same
+split per segmentation label (capture.json's "labels"): each label's region eroded by BAND_PX
+within itself, its PSNR inside and in its band (pooled over the views), and the share of the whole mask's squared error
+that each part holds (so a region's outline against another label counts as band, not only the
+subject's outline against the background). Needs numpy and Pillow.
 """
+import json
 import glob
 import os
 import sys
@@ -33,8 +37,12 @@ def main():
     render, capture = sys.argv[1], sys.argv[2]
     suffix = sys.argv[3] if len(sys.argv) > 3 else "_forced"
     band_px = int(sys.argv[4]) if len(sys.argv) > 4 else 3
+    labels = {int(k): v for k, v in json.load(open(os.path.join(capture, "capture.json")))["labels"].items()}
     scores = {"mask": [], "interior": [], "band": []}
     share = []
+    # label → part → [squared error, pixels] summed over the views; the mask's total error
+    parts = {}
+    total = 0.0
     for path in sorted(glob.glob(os.path.join(render, f"*{suffix}.png"))):
         frame, camera = os.path.basename(path)[: len(os.path.basename(path)) - len(suffix) - 4].split("_", 1)
         if "_" in camera:  # another row's strip (suffix "" is the avatar's)
@@ -49,9 +57,29 @@ def main():
             mse = ((photo - rendered)[m] ** 2).mean()
             scores[name].append(10 * np.log10(255**2 / mse))
         share.append((mask & ~interior).sum() / mask.sum())
+        sq = ((photo - rendered) ** 2).sum(axis=-1) / photo.shape[-1]
+        total += sq[mask].sum()
+        labelled = seg[..., 0] if seg.ndim == 3 else seg
+        for lab in labels:
+            region = labelled == lab
+            if lab == 0 or not region.any():
+                continue
+            inner = erode(region, band_px)
+            for part, m in [("interior", inner), ("band", region & ~inner)]:
+                acc = parts.setdefault(labels[lab], {}).setdefault(part, [0.0, 0])
+                acc[0] += sq[m].sum()
+                acc[1] += int(m.sum())
     for name, v in scores.items():
         print(f"{name}: {np.mean(v):.2f} dB over {len(v)} views")
     print(f"band of {band_px} px: {np.mean(share):.3f} of the mask")
+    print("label: interior dB (share of the error) | band dB (share of the error)")
+    for name, p in parts.items():
+        cells = []
+        for part in ["interior", "band"]:
+            err, n = p.get(part, [0.0, 0])
+            db = 10 * np.log10(255**2 * n / err) if err > 0 else float("inf")
+            cells.append(f"{db:.2f} ({err / total:.0%})")
+        print(f"{name}: " + " | ".join(cells))
 
 
 if __name__ == "__main__":
