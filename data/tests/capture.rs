@@ -451,10 +451,13 @@ fn a_filled_clothing_layout_unwraps_the_same_photos_onto_more_texels() {
     let (ta, tb) = (UvDataset::open(&a).unwrap(), UvDataset::open(&b).unwrap());
     assert_eq!((ta.manifest.clothing_uv, tb.manifest.clothing_uv), (ClothingUv::Template, ClothingUv::Fill));
     // The dataset's copy of the registration carries the layout: its box is the map less 2 texels.
+    let box_of = |l: &geometry::uv::UvLayout| {
+        let used = l.face_uvs.iter().flatten().map(|&i| l.uvs[i as usize]);
+        used.fold((Vec2::splat(9.0), Vec2::splat(-9.0)), |(lo, hi), p| (lo.min(p), hi.max(p)))
+    };
     let layout = &tb.registration.garment.uv;
     let m = FILL_MARGIN_TEXELS / 32.0;
-    let used: Vec<Vec2> = layout.face_uvs.iter().flatten().map(|&i| layout.uvs[i as usize]).collect();
-    let (lo, hi) = used.iter().fold((Vec2::splat(9.0), Vec2::splat(-9.0)), |(l, h), p| (l.min(*p), h.max(*p)));
+    let (lo, hi) = box_of(layout);
     assert!((lo - Vec2::splat(m)).abs().max_element() < 1e-5 && (hi - Vec2::splat(1.0 - m)).abs().max_element() < 1e-5);
     assert_eq!(ta.registration.garment.uv.uvs, seq.garment.uv.uvs, "the template layout is the registration's");
     // Every visible texel of the filled clothing texture is the photo's colour where its surface
@@ -487,12 +490,11 @@ fn a_filled_clothing_layout_unwraps_the_same_photos_onto_more_texels() {
     assert!(diffs.len() > 3_000 && med <= 1.0 && p90 <= 3.0, "{} values, median {med}, p90 {p90}", diffs.len());
     // The seen texels grow like the chart's box (the template's box against the map less its
     // margins), and the geometry map holds the garment closer.
-    let box_of = |l: &geometry::uv::UvLayout| {
-        let used: Vec<Vec2> = l.face_uvs.iter().flatten().map(|&i| l.uvs[i as usize]).collect();
-        let (lo, hi) = used.iter().fold((Vec2::splat(9.0), Vec2::splat(-9.0)), |(l, h), p| (l.min(*p), h.max(*p)));
+    let area = |l| {
+        let (lo, hi) = box_of(l);
         (hi - lo).x * (hi - lo).y
     };
-    let expected = box_of(layout) / box_of(&seq.garment.uv);
+    let expected = area(layout) / area(&seq.garment.uv);
     let seen = |ds: &UvDataset| {
         let v = ds.read_frame(f).unwrap()["clothing.visibility"].to_f32();
         (0..64 * 64).filter(|&i| (0..ds.manifest.cameras.len()).any(|c| v[c * 64 * 64 + i] != 0.0)).count() as f32
