@@ -41,7 +41,7 @@ pub struct DatasetArgs {
     pub single_layer: bool,
     /// The clothing layer's UV layout: `template` (the registration's clothing UVs, a chart cut
     /// from the body's atlas on about a fifth of the map) or `fill` (that chart stretched to fill
-    /// the map, each axis on its own: about three times the texels for the same map sizes).
+    /// the map, each axis on its own: about 2.5 times the texels for the same map sizes).
     #[arg(long, default_value = "template")]
     pub clothing_uv: data::dataset::ClothingUv,
     /// Fraction of frames (the last ones) held out for validation.
