@@ -145,6 +145,7 @@ impl RegisterConfig {
             ("inner.epsilon_mm", self.inner.epsilon_mm),
             ("inner.cg_tolerance", self.inner.cg_tolerance),
             ("clothing.max_match_distance_mm", self.clothing.max_match_distance_mm),
+            ("clothing.extend_step_mm", self.clothing.extend_step_mm),
             ("tracking.pose_max_distance_mm", self.tracking.pose_max_distance_mm),
             ("tracking.offset_max_distance_mm", self.tracking.offset_max_distance_mm),
             ("body_shape.min_stderr_mm", self.body_shape.min_stderr_mm),
@@ -166,6 +167,7 @@ impl RegisterConfig {
             ("clothing.icp_weight", self.clothing.icp_weight),
             ("clothing.laplacian_weight", self.clothing.laplacian_weight),
             ("clothing.boundary_weight", self.clothing.boundary_weight),
+            ("clothing.extend_max_mm", self.clothing.extend_max_mm),
             ("body_shape.ridge", self.body_shape.ridge),
         ];
         for (k, v) in weights {

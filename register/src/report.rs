@@ -37,6 +37,10 @@ pub struct Accuracy {
     pub segmentation_accuracy: SegmentationAccuracy,
     /// Registered clothing vertices → ground-truth garment surface.
     pub clothing_surface_error_mm: Stat,
+    /// The ground-truth garment's boundary vertices (hem, cuffs, collar) → the registered clothing
+    /// surface: how much of the garment's rim the layer leaves out.
+    #[serde(default)]
+    pub garment_rim_gap_mm: Stat,
     /// Registered clothing vertices → the ground-truth position of the same body-topology point
     /// (the garment vertex made from the same body vertex): the surface error plus the tangential
     /// drift that no surface distance sees (what texture alignment corrects). Over the registered
@@ -89,6 +93,10 @@ pub struct RegistrationReport {
     /// registration's region (`clothing.rim_rings`).
     #[serde(default)]
     pub per_frame_rim_trimmed: Vec<usize>,
+    /// Per frame: the clothing layer's boundary's mean outward move after the ICP (mm,
+    /// `clothing.extend_max_mm`).
+    #[serde(default)]
+    pub per_frame_rim_extension_mm: Vec<f32>,
     /// Stage 0: shape-target weights fitted to the measured bone lengths (empty: not run).
     #[serde(default)]
     pub body_shape: Vec<(String, f32)>,
@@ -138,6 +146,7 @@ impl RegistrationReport {
                 .zip(&reg.regions)
                 .map(|(l, r)| l.iter().zip(r).filter(|(l, r)| **l && !**r).count())
                 .collect(),
+            per_frame_rim_extension_mm: reg.rim_extension_mm.clone(),
             body_shape: reg.body_shape.clone(),
             bones: reg.bones.clone(),
             shape_weights: reg
@@ -179,6 +188,7 @@ impl RegistrationReport {
             };
             s += &row("single-layer surface → outer surface", &a.single_layer_error_mm, "");
             s += &row("clothing layer → garment surface", &a.clothing_surface_error_mm, "mean ≤ 3");
+            s += &row("garment's rim (hem, cuffs, collar) → clothing layer", &a.garment_rim_gap_mm, "");
             s += &row(
                 "clothing layer → same garment point (correspondence, with tangential drift)",
                 &a.clothing_correspondence_error_mm,
@@ -217,6 +227,13 @@ impl RegistrationReport {
                 "\nRim trim: {:.1} vertices labelled clothing per frame left out of the clothing region (at most {}).\n",
                 t.iter().sum::<usize>() as f64 / t.len() as f64,
                 t.iter().max().unwrap_or(&0)
+            );
+        }
+        if !self.per_frame_rim_extension_mm.is_empty() {
+            let e = &self.per_frame_rim_extension_mm;
+            s += &format!(
+                "\nRim extension: the clothing boundary moved outward {:.1} mm per frame on average after the ICP.\n",
+                e.iter().sum::<f32>() / e.len() as f32
             );
         }
         if !self.body_shape.is_empty() {
@@ -287,6 +304,7 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
     let covered: Vec<bool> = subject.body_clothing_labels.iter().map(|&l| l != 0).collect();
     // The visible body: faces with no covered vertex.
     let visible_faces: Vec<bool> = body.mesh.faces.iter().map(|f| f.iter().all(|&v| !covered[v as usize])).collect();
+    let gt_rim: Vec<u32> = gt.garment.mesh.boundary_loops().concat();
     let per_frame: Vec<Result<FrameScores>> = (0..reg.frames.len())
         .into_par_iter()
         .map(|i| {
@@ -294,6 +312,8 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
             let gt_body = TriMesh::new(gt.body_vertices(f)?, gt.body.mesh.faces.clone());
             let gt_garment = TriMesh::new(gt.garment_vertices(f)?, gt.garment.mesh.faces.clone());
             let garment_bvh = TriangleBvh::new(&gt_garment);
+            let clothing_bvh =
+                TriangleBvh::new(&TriMesh::new(reg.clothing[i].clone(), reg.clothing_template.mesh.faces.clone()));
             let visible = gt_body.submesh_by_faces(&visible_faces).mesh;
             let mut outer = gt_garment.clone();
             let off = outer.positions.len() as u32;
@@ -317,6 +337,10 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
             Ok(FrameScores {
                 single: dist(&outer_bvh, &reg.tracking.tracked[i]),
                 clothing: dist(&garment_bvh, &reg.clothing[i]),
+                rim_gap: dist(
+                    &clothing_bvh,
+                    &gt_rim.iter().map(|&v| gt_garment.positions[v as usize]).collect::<Vec<_>>(),
+                ),
                 under,
                 elsewhere,
                 baseline,
@@ -351,6 +375,7 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
             undetermined: scores.iter().map(|s| s.undetermined).sum::<f64>() / n,
         },
         clothing_surface_error_mm: cat(|s| &s.clothing),
+        garment_rim_gap_mm: cat(|s| &s.rim_gap),
         clothing_correspondence_error_mm: drift.correspondence_error_mm,
         clothing_texture_drift_texels: drift.texture_drift_texels,
         inner_under_clothing_error_mm: cat(|s| &s.under),
@@ -367,6 +392,7 @@ fn accuracy(capture: &Capture, gt: &RegisteredSequence, body: &BodyModel, reg: &
 struct FrameScores {
     single: Vec<f32>,
     clothing: Vec<f32>,
+    rim_gap: Vec<f32>,
     under: Vec<f32>,
     elsewhere: Vec<f32>,
     baseline: Vec<f32>,

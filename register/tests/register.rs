@@ -141,6 +141,38 @@ fn a_loose_garments_rim_is_registered_on_the_garment() {
     assert_eq!(report.penetrating_vertices, 0, "{:?}", report.per_frame_penetrating_vertices);
 }
 
+/// A loose garment's last centimetres hang free of the body past where the clothing region
+/// ends (the trimmed rim), and the ICP pulls the layer's boundary onto that end: each frame's
+/// boundary is extended to where the views still see the garment (`clothing.extend_max_mm`;
+/// `register::clothing::extend_rims`). Registered with and without the extension: the true
+/// garment's hem, cuffs and collar come nearer the clothing layer, its vertices stay on the
+/// garment.
+#[test]
+#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
+fn a_loose_garments_free_rim_is_reached_by_the_extension() {
+    let mut c = CapturePreset::Preview.config("1..5");
+    c.garment.looseness_mm = 30.0;
+    let frames = [0, 1, 2, 3];
+    let (_dir, capture, body, cfg, _, report) = synth_and_register(&c, &frames);
+    assert!(cfg.clothing.extend_max_mm > 0.0);
+    let mut off = cfg.clone();
+    off.clothing.extend_max_mm = 0.0;
+    let assets = AssetPaths::default();
+    let cap = Capture::open(&capture).unwrap();
+    let space = shape_space(&body, &assets.targets_dir, &assets.rig, &off).unwrap();
+    let unextended = register(&cap, &body, Some(&space), &off, &frames, None, &|_, _, _| {}).unwrap();
+    let report0 = RegistrationReport::new(&cap, &body, &unextended, &off).unwrap();
+    assert!(report0.per_frame_rim_extension_mm.iter().all(|&e| e == 0.0));
+    assert!(report.per_frame_rim_extension_mm.iter().all(|&e| e > 2.0), "{:?}", report.per_frame_rim_extension_mm);
+    let (a, a0) = (report.accuracy.as_ref().unwrap(), report0.accuracy.as_ref().unwrap());
+    let (gap, gap0) = (a.garment_rim_gap_mm.mean, a0.garment_rim_gap_mm.mean);
+    let (cloth, cloth0) = (a.clothing_surface_error_mm.mean, a0.clothing_surface_error_mm.mean);
+    println!("garment's rim → layer {gap0:.2} → {gap:.2} mm, clothing → garment {cloth0:.2} → {cloth:.2} mm");
+    assert!(gap <= gap0 - 2.0, "the extension left the garment's rim {gap:.2} mm from the layer ({gap0:.2} without)");
+    assert!(cloth <= cloth0 + 0.3, "clothing {cloth:.2} mm with the extension, {cloth0:.2} without");
+    assert_eq!(report.penetrating_vertices, 0, "{:?}", report.per_frame_penetrating_vertices);
+}
+
 #[test]
 fn registration_is_scored_against_the_ground_truth() {
     let s = shared();
@@ -199,6 +231,7 @@ fn registered_sequence_is_written_and_builds_a_dataset() {
         serde_json::from_str(&std::fs::read_to_string(s.out.join("report.json")).unwrap()).unwrap();
     for key in [
         "clothing_surface_error_mm",
+        "garment_rim_gap_mm",
         "clothing_correspondence_error_mm",
         "clothing_texture_drift_texels",
         "inner_under_clothing_error_mm",

@@ -41,17 +41,21 @@
 //!
 //! Before the template is cut and each frame's target chosen, the clothing region is trimmed at
 //! the garment's rim where the single-layer surface ramps down under it (`rim.rs`, the
-//! project's addition).
+//! project's addition); after the ICP, each frame's registered boundary is extended to where the
+//! views see the garment end (`extend.rs`, the project's too).
 //!
 //! Files: this one (config, template, target region), `biharmonic.rs` (the initialisation),
-//! `loops.rs` (the boundary loops' matching), `nicp.rs` (the ICP), `rim.rs` (the rim trim).
+//! `loops.rs` (the boundary loops' matching), `nicp.rs` (the ICP), `rim.rs` (the rim trim),
+//! `extend.rs` (each frame's registered rim extended to where the views see the garment end).
 
 mod biharmonic;
+mod extend;
 mod loops;
 mod nicp;
 mod rim;
 
 pub use biharmonic::{biharmonic_deform, biharmonic_init};
+pub use extend::{RimExtension, extend_rims};
 pub use nicp::boundary_aware_nicp;
 pub use rim::{RimDepths, SurfaceEvidence, peel_rims, rim_depths, scan_depth_map, surface_evidence, trim_rims};
 
@@ -100,6 +104,16 @@ pub struct ClothingConfig {
     /// A view counts for the rim only where the cosine between the vertex normal and the
     /// direction to the camera is at least this.
     pub rim_min_view_cos: f32,
+    /// Farthest (mm) a boundary vertex of a frame's registered layer moves outward to where the
+    /// views still see the garment (`extend.rs`). 0: the boundary stays where the ICP put it.
+    pub extend_max_mm: f32,
+    /// Length (mm) of the steps the extension probes the garment in.
+    pub extend_step_mm: f32,
+    /// Boundary vertices along a loop whose reaches are median-filtered (odd; 1: none).
+    pub extend_median_window: usize,
+    /// Vertices this many edges or more from the boundary stay where the ICP put them; the rings
+    /// between are blended (graph-harmonic).
+    pub extend_rings: usize,
 }
 
 impl Default for ClothingConfig {
@@ -118,6 +132,10 @@ impl Default for ClothingConfig {
             rim_tolerance_mm: 8.0,
             rim_splat_mm: 6.0,
             rim_min_view_cos: 0.5,
+            extend_max_mm: 30.0,
+            extend_step_mm: 2.0,
+            extend_median_window: 5,
+            extend_rings: 3,
         }
     }
 }

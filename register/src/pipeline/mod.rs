@@ -90,6 +90,9 @@ pub struct Registration {
     pub clothing_template: ClothingTemplate,
     /// Posed clothing layer per frame (template topology).
     pub clothing: Vec<Vec<Vec3>>,
+    /// Per frame: how far the clothing layer's boundary moved outward on average after the ICP
+    /// (mm; `clothing.extend_max_mm`).
+    pub rim_extension_mm: Vec<f32>,
     /// Per frame: how the clothing layer was kept ε from the inner layer.
     pub clearance: Vec<ClearanceCounts>,
     /// The shape-space fit of the whole-body template (with `WholeBody::ShapeSpace`).
@@ -176,7 +179,6 @@ pub fn register(
     let (regions, rim_depths) =
         stage_clothing::garment_regions(&inputs, &seg_cfg, &tracked.tracking, &observed, &seg.labels, shared_rims)?;
     lap("rim", &mut seconds);
-    drop(observed);
     let (rig, tracking) = (&tracked.rig, &tracked.tracking);
     let transforms: Vec<_> =
         tracking.poses.iter().map(|p| skinning_transforms(rig, &forward_kinematics(rig, p))).collect();
@@ -198,7 +200,11 @@ pub fn register(
     };
     lap("clothing template", &mut seconds);
 
-    let clothing = stage_clothing::register_clothing(&inputs, rig, &template, tracking, &regions);
+    let (clothing, rim_extension_mm): (Vec<_>, Vec<_>) =
+        stage_clothing::register_clothing(&inputs, &seg_cfg, rig, &template, tracking, &observed, &regions)?
+            .into_iter()
+            .unzip();
+    drop(observed);
     lap("clothing registration", &mut seconds);
 
     // Stage 6: inner-layer template from the fused rest-pose surfaces of evenly spaced frames,
@@ -234,6 +240,7 @@ pub fn register(
         templates_from: shared.map(|t| t.source.clone()),
         clothing_template: template,
         clothing: frames_out.clothing,
+        rim_extension_mm,
         clearance: frames_out.clearance,
         shape_fit,
         inner_template,

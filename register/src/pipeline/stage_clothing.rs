@@ -3,8 +3,8 @@
 
 use super::{Inputs, Observations, per_frame};
 use crate::clothing::{
-    ClothingTemplate, RimDepths, SurfaceEvidence, biharmonic_init, boundary_aware_nicp, clothing_template, peel_rims,
-    rim_depths, surface_evidence, target_region,
+    ClothingTemplate, RimDepths, SurfaceEvidence, biharmonic_init, boundary_aware_nicp, clothing_template, extend_rims,
+    peel_rims, rim_depths, surface_evidence, target_region,
 };
 use crate::segmentation::{LabelView, SegmentationConfig, VoteResult, segment};
 use crate::tracking::TrackingResult;
@@ -111,27 +111,48 @@ pub fn cut_clothing_template(
 }
 
 /// Stages 4–5 per frame: the clothing template posed, biharmonic initialisation onto the frame's
-/// clothing region (`regions`, see [`garment_regions`]), then boundary-aware non-rigid ICP
-/// (template topology, posed, mm).
+/// clothing region (`regions`, see [`garment_regions`]), boundary-aware non-rigid ICP, then the
+/// boundary extended to where the views see the garment end (`crate::clothing::extend_rims`,
+/// against the frame's scan and label images). Per frame: the layer (template topology, posed,
+/// mm) and its boundary's mean outward move (mm).
 pub fn register_clothing(
     inputs: &Inputs,
+    seg_cfg: &SegmentationConfig,
     rig: &Rig,
     template: &ClothingTemplate,
     tracking: &TrackingResult,
+    observed: &Observations,
     regions: &[Vec<bool>],
-) -> Vec<Vec<Vec3>> {
-    let Inputs { body, cfg, progress, .. } = *inputs;
+) -> Result<Vec<(Vec<Vec3>, f32)>> {
+    let Inputs { capture, body, cfg, frames, progress, .. } = *inputs;
     per_frame("clothing", regions.len(), progress, |i| {
         let tracked = TriMesh::new(tracking.tracked[i].clone(), body.mesh.faces.clone());
         let (target, loops) = target_region(&tracked, &regions[i]);
         let init = pose_vertices(rig, &template.weights, &template.mesh.positions, &tracking.poses[i]);
         if target.mesh.faces.is_empty() {
-            init
-        } else {
-            let init = biharmonic_init(&init, template, &target.mesh, &loops);
-            boundary_aware_nicp(&init, template, &target.mesh, &loops, &cfg.clothing)
+            return Ok((init, 0.0));
         }
+        let init = biharmonic_init(&init, template, &target.mesh, &loops);
+        let fitted = boundary_aware_nicp(&init, template, &target.mesh, &loops, &cfg.clothing);
+        if cfg.clothing.extend_max_mm <= 0.0 {
+            return Ok((fitted, 0.0));
+        }
+        let images = read_label_images(capture, frames[i])?;
+        let views = label_views(capture, &images);
+        let ext = extend_rims(
+            &fitted,
+            &template.mesh.faces,
+            &template.boundary_loops,
+            &views,
+            &observed.scans[i].positions,
+            seg_cfg,
+            &cfg.clothing,
+        );
+        let reach = ext.mean_reach_mm();
+        Ok((ext.positions, reach))
     })
+    .into_iter()
+    .collect()
 }
 
 /// Every camera's part-label image of capture frame `f`, checked against the camera's size.
