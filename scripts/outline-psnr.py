@@ -11,7 +11,11 @@ eroded interior and in the band between them, and the band's share of the mask. 
 split per segmentation label (capture.json's "labels"): each label's region eroded by BAND_PX
 within itself, its PSNR inside and in its band (pooled over the views), and the share of the whole mask's squared error
 that each part holds (so a region's outline against another label counts as band, not only the
-subject's outline against the background). Needs numpy and Pillow.
+subject's outline against the background). Then each label's band split by the label across it
+(the nearest other label within BAND_PX + 1 pixels, background included): a garment's outline
+against the background (its silhouette) apart from its seams with the skin or another garment.
+Last, the pixels of the photo's mask the render leaves uncovered (a rendered pixel darker than
+12 of 765 summed) and those it covers outside the mask. Needs numpy and Pillow.
 """
 import json
 import glob
@@ -33,6 +37,15 @@ def erode(m, k):
     return m
 
 
+def dilate(m):
+    o = m.copy()
+    o[1:, :] |= m[:-1, :]
+    o[:-1, :] |= m[1:, :]
+    o[:, 1:] |= m[:, :-1]
+    o[:, :-1] |= m[:, 1:]
+    return o
+
+
 def main():
     render, capture = sys.argv[1], sys.argv[2]
     suffix = sys.argv[3] if len(sys.argv) > 3 else "_forced"
@@ -42,6 +55,9 @@ def main():
     share = []
     # label → part → [squared error, pixels] summed over the views; the mask's total error
     parts = {}
+    # (label, label across its band) → [squared error, pixels]; the mask's uncovered / outside pixels
+    across = {}
+    coverage = {"uncovered": [0.0, 0], "outside": [0.0, 0]}
     total = 0.0
     for path in sorted(glob.glob(os.path.join(render, f"*{suffix}.png"))):
         frame, camera = os.path.basename(path)[: len(os.path.basename(path)) - len(suffix) - 4].split("_", 1)
@@ -69,6 +85,21 @@ def main():
                 acc = parts.setdefault(labels[lab], {}).setdefault(part, [0.0, 0])
                 acc[0] += sq[m].sum()
                 acc[1] += int(m.sum())
+            # The band's pixels by the nearest other label, one dilation step at a time.
+            left = region & ~inner
+            grown = {o: labelled == o for o in labels if o != lab}
+            for _ in range(band_px + 1):
+                grown = {o: dilate(g) for o, g in grown.items()}
+                for o, g in grown.items():
+                    hit = left & g
+                    acc = across.setdefault((labels[lab], labels[o]), [0.0, 0])
+                    acc[0] += sq[hit].sum()
+                    acc[1] += int(hit.sum())
+                    left &= ~hit
+        drawn = rendered.sum(axis=-1) > 12
+        for name, m in [("uncovered", mask & ~drawn), ("outside", drawn & ~mask)]:
+            coverage[name][0] += sq[m].sum()
+            coverage[name][1] += int(m.sum())
     for name, v in scores.items():
         print(f"{name}: {np.mean(v):.2f} dB over {len(v)} views")
     print(f"band of {band_px} px: {np.mean(share):.3f} of the mask")
@@ -80,6 +111,13 @@ def main():
             db = 10 * np.log10(255**2 * n / err) if err > 0 else float("inf")
             cells.append(f"{db:.2f} ({err / total:.0%})")
         print(f"{name}: " + " | ".join(cells))
+    print("band by the label across it (≥ 0.5 % of the error): dB, share of the error, pixels")
+    for (lab, other), (err, n) in sorted(across.items(), key=lambda kv: -kv[1][0]):
+        if n and err / total >= 0.005:
+            print(f"{lab} | {other}: {10 * np.log10(255**2 * n / err):.2f} dB, {err / total:.1%}, {n} px")
+    for name, (err, n) in coverage.items():
+        db = 10 * np.log10(255**2 * n / err) if err > 0 else float("inf")
+        print(f"{name} by the render: {n} px, {db:.2f} dB, {err / total:.1%} of the error")
 
 
 if __name__ == "__main__":
