@@ -5,7 +5,8 @@
 # and the cameras (24 and 12). Each capture is synthesised, registered with configs/register.toml
 # and scored against its ground truth; one Markdown table is printed (lengths in mm).
 #
-# Usage: scripts/bench-register-suite.sh [--quick] [--release] [OUT]   (default OUT: out/register-suite)
+# Usage: scripts/bench-register-suite.sh [--quick] [--release] [--config FILE] [OUT]
+#   (default OUT: out/register-suite; --config: register's settings instead of configs/register.toml)
 #   --quick: every row with 12 frames (enough for the skeleton and body-shape stages) in 12
 #   cameras at 160² (minutes).
 #   --release: the release build (the full suite, 520 frames in 24 cameras, in about an hour).
@@ -15,6 +16,8 @@ quick=0
 profile=debug
 if [ "${1:-}" = "--quick" ]; then quick=1; shift; fi
 if [ "${1:-}" = "--release" ]; then profile=release; shift; fi
+config=configs/register.toml
+if [ "${1:-}" = "--config" ]; then config=$(realpath "$2"); shift 2; fi
 out="${1:-out/register-suite}"
 mkdir -p "$out"
 if [ $profile = release ]; then cargo build --locked --quiet --release; else cargo build --locked --quiet; fi
@@ -49,8 +52,10 @@ rows=(
 
 echo "CPU: $(lscpu | sed -n 's/^Model name: *//p'), commit $(git rev-parse --short HEAD)$([ $quick = 1 ] && echo ', --quick: 12 frames, 12 cameras at 160² per row')"
 echo
-echo "| capture | frames | clothing (mm) | inner under the clothing (mm) | inner elsewhere (mm) | clothing within ε | s / frame |"
-echo "|---|---|---|---|---|---|---|"
+echo "register config: $config"
+echo
+echo "| capture | frames | clothing (mm) | garment's rim → layer (mm) | inner under the clothing (mm) | inner elsewhere (mm) | clothing within ε | texture drift | s / frame |"
+echo "|---|---|---|---|---|---|---|---|---|"
 i=0
 for row in "${rows[@]}"; do
   IFS='|' read -r name frames extra <<<"$row"
@@ -63,15 +68,21 @@ for row in "${rows[@]}"; do
     extra="${extra/\[cameras\]\\nper_ring = 4\\n/}"
     extra="$extra\n[cameras]\nper_ring = 4\nwidth = 160\nheight = 160\n[render]\ntexture_size = 128\nao_rays = 8\n"
   fi
-  printf "[motion]\nframes = \"%s\"\n$extra" "$frames" >"$dir/synth.toml"
-  "$bin" synth --config "$dir/synth.toml" --out "$dir/capture" --quiet >/dev/null
-  "$bin" register --capture "$dir/capture" --out "$dir/registered" --quiet >/dev/null
+  printf "[motion]\nframes = \"%s\"\n$extra" "$frames" >"$dir/synth.next.toml"
+  # A capture synthesised by an earlier run from the same settings is registered again as it is.
+  if ! { [ -f "$dir/capture/capture.json" ] && cmp -s "$dir/synth.next.toml" "$dir/synth.toml"; }; then
+    mv "$dir/synth.next.toml" "$dir/synth.toml"
+    "$bin" synth --config "$dir/synth.toml" --out "$dir/capture" --quiet >/dev/null
+  fi
+  rm -f "$dir/synth.next.toml"
+  "$bin" register --capture "$dir/capture" --config "$config" --out "$dir/registered" --quiet >/dev/null
   python3 - "$dir/registered/report.json" "$name" <<'EOF'
 import json, sys
 r = json.load(open(sys.argv[1]))
 print(f"| {sys.argv[2]} | {r['frames']} | {r['clothing_surface_error_mm']['mean']:.2f} | "
+      f"{r['garment_rim_gap_mm']['mean']:.2f} | "
       f"{r['inner_under_clothing_error_mm']['mean']:.2f} | {r['inner_visible_error_mm']['mean']:.2f} | "
-      f"{r['penetrating_vertices']} | {r['seconds_per_frame']:.2f} |")
+      f"{r['penetrating_vertices']} | {r['clothing_texture_drift_texels']['mean']:.2f} | {r['seconds_per_frame']:.2f} |")
 EOF
 done
 echo

@@ -104,7 +104,10 @@ fn rim_distance(reg: &Registration, gt: &RegisteredSequence) -> f32 {
 /// single-layer surface ramps down under it and is labelled clothing there too: the clothing
 /// registration's region is trimmed at the rim (`clothing.rim_rings`), so the clothing layer's
 /// boundary comes off the body under the rim onto the garment (on a 40-frame capture 26 mm from
-/// the garment without the trim, BENCHMARKS.md). Registered with and without the trim.
+/// the garment without the trim, BENCHMARKS.md). Its last centimetres hang free of the body past
+/// where the trimmed region ends, and each frame's boundary is then extended to where the views
+/// still see the garment (`clothing.extend_max_mm`). Registered with the defaults, without the
+/// trim, and without the extension.
 #[test]
 #[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
 fn a_loose_garments_rim_is_registered_on_the_garment() {
@@ -139,38 +142,21 @@ fn a_loose_garments_rim_is_registered_on_the_garment() {
     );
     assert!(cloth <= cloth0 - 0.3, "clothing {cloth:.2} mm with the trim, {cloth0:.2} without");
     assert_eq!(report.penetrating_vertices, 0, "{:?}", report.per_frame_penetrating_vertices);
-}
 
-/// A loose garment's last centimetres hang free of the body past where the clothing region
-/// ends (the trimmed rim), and the ICP pulls the layer's boundary onto that end: each frame's
-/// boundary is extended to where the views still see the garment (`clothing.extend_max_mm`;
-/// `register::clothing::extend_rims`). Registered with and without the extension: the true
-/// garment's hem, cuffs and collar come nearer the clothing layer, its vertices stay on the
-/// garment.
-#[test]
-#[ignore = "slow tier (30 s or more): cargo test --workspace -- --ignored"]
-fn a_loose_garments_free_rim_is_reached_by_the_extension() {
-    let mut c = CapturePreset::Preview.config("1..5");
-    c.garment.looseness_mm = 30.0;
-    let frames = [0, 1, 2, 3];
-    let (_dir, capture, body, cfg, _, report) = synth_and_register(&c, &frames);
+    // Without the extension: the true garment's hem, cuffs and collar farther from the layer,
+    // its vertices as near the garment.
     assert!(cfg.clothing.extend_max_mm > 0.0);
-    let mut off = cfg.clone();
-    off.clothing.extend_max_mm = 0.0;
-    let assets = AssetPaths::default();
-    let cap = Capture::open(&capture).unwrap();
-    let space = shape_space(&body, &assets.targets_dir, &assets.rig, &off).unwrap();
-    let unextended = register(&cap, &body, Some(&space), &off, &frames, None, &|_, _, _| {}).unwrap();
-    let report0 = RegistrationReport::new(&cap, &body, &unextended, &off).unwrap();
-    assert!(report0.per_frame_rim_extension_mm.iter().all(|&e| e == 0.0));
+    let mut short = cfg.clone();
+    short.clothing.extend_max_mm = 0.0;
+    let unextended = register(&cap, &body, Some(&space), &short, &frames, None, &|_, _, _| {}).unwrap();
+    let short_report = RegistrationReport::new(&cap, &body, &unextended, &short).unwrap();
+    assert!(short_report.per_frame_rim_extension_mm.iter().all(|&e| e == 0.0));
     assert!(report.per_frame_rim_extension_mm.iter().all(|&e| e > 2.0), "{:?}", report.per_frame_rim_extension_mm);
-    let (a, a0) = (report.accuracy.as_ref().unwrap(), report0.accuracy.as_ref().unwrap());
-    let (gap, gap0) = (a.garment_rim_gap_mm.mean, a0.garment_rim_gap_mm.mean);
-    let (cloth, cloth0) = (a.clothing_surface_error_mm.mean, a0.clothing_surface_error_mm.mean);
-    println!("garment's rim → layer {gap0:.2} → {gap:.2} mm, clothing → garment {cloth0:.2} → {cloth:.2} mm");
-    assert!(gap <= gap0 - 2.0, "the extension left the garment's rim {gap:.2} mm from the layer ({gap0:.2} without)");
-    assert!(cloth <= cloth0 + 0.3, "clothing {cloth:.2} mm with the extension, {cloth0:.2} without");
-    assert_eq!(report.penetrating_vertices, 0, "{:?}", report.per_frame_penetrating_vertices);
+    let gap = |r: &RegistrationReport| r.accuracy.as_ref().unwrap().garment_rim_gap_mm.mean;
+    let (gap, gap1, cloth1) = (gap(&report), gap(&short_report), surface(&short_report));
+    println!("garment's rim → layer {gap1:.2} → {gap:.2} mm, clothing → garment {cloth1:.2} → {cloth:.2} mm");
+    assert!(gap <= gap1 - 2.0, "the extension left the garment's rim {gap:.2} mm from the layer ({gap1:.2} without)");
+    assert!(cloth <= cloth1 + 0.3, "clothing {cloth:.2} mm with the extension, {cloth1:.2} without");
 }
 
 #[test]
