@@ -82,6 +82,22 @@ pub struct LabelView<'a> {
     pub labels: &'a [u8],
 }
 
+impl LabelView<'_> {
+    /// Panics, naming `caller` and the camera, when the label image's size is not the camera's.
+    pub fn assert_sized(&self, caller: &str) {
+        let cam = self.camera;
+        assert_eq!(
+            self.labels.len(),
+            cam.width as usize * cam.height as usize,
+            "{caller}: camera '{}' is {} × {} but its label image has {} pixels",
+            cam.name,
+            cam.width,
+            cam.height,
+            self.labels.len()
+        );
+    }
+}
+
 /// The per-vertex outcome of the multi-view vote.
 #[derive(Clone, Debug, PartialEq)]
 pub struct VoteResult {
@@ -123,17 +139,7 @@ impl VoteResult {
 /// Panics when a label image's size does not match its camera or a camera is invalid.
 pub fn vote(mesh: &TriMesh, views: &[LabelView], cfg: &SegmentationConfig) -> VoteResult {
     let n = mesh.num_vertices();
-    for v in views {
-        assert_eq!(
-            v.labels.len(),
-            v.camera.width as usize * v.camera.height as usize,
-            "segmentation::vote: camera '{}' is {} × {} but its label image has {} pixels",
-            v.camera.name,
-            v.camera.width,
-            v.camera.height,
-            v.labels.len()
-        );
-    }
+    views.iter().for_each(|v| v.assert_sized("segmentation::vote"));
     let normals = mesh.vertex_normals();
     let (outer_votes, counted) = views
         .par_iter()

@@ -75,17 +75,8 @@ pub fn extend_rims(
     let depths: Vec<Vec<f32>> = views
         .par_iter()
         .map(|view| {
-            let cam = view.camera;
-            assert_eq!(
-                view.labels.len(),
-                cam.width as usize * cam.height as usize,
-                "extend_rims: camera '{}' is {} × {} but its label image has {} pixels",
-                cam.name,
-                cam.width,
-                cam.height,
-                view.labels.len()
-            );
-            scan_depth_map(cam, scan, cfg.rim_splat_mm)
+            view.assert_sized("extend_rims");
+            scan_depth_map(view.camera, scan, cfg.rim_splat_mm)
         })
         .collect();
 

@@ -94,16 +94,8 @@ pub fn surface_evidence(
     views
         .par_iter()
         .map(|view| {
+            view.assert_sized("surface_evidence");
             let cam = view.camera;
-            assert_eq!(
-                view.labels.len(),
-                cam.width as usize * cam.height as usize,
-                "surface_evidence: camera '{}' is {} × {} but its label image has {} pixels",
-                cam.name,
-                cam.width,
-                cam.height,
-                view.labels.len()
-            );
             let frags = rasterize(cam, &[mesh], false);
             // The mesh's own z-buffer decides which vertices this camera sees (as the vote does).
             let visible = vertex_visibility(cam, &frags, &mesh.positions, &normals, cfg.rim_tolerance_mm);
