@@ -68,7 +68,7 @@ for row in "${rows[@]}"; do
     extra="${extra/\[cameras\]\\nper_ring = 4\\n/}"
     extra="$extra\n[cameras]\nper_ring = 4\nwidth = 160\nheight = 160\n[render]\ntexture_size = 128\nao_rays = 8\n"
   fi
-  printf "[motion]\nframes = \"%s\"\n$extra" "$frames" >"$dir/synth.next.toml"
+  printf "extends = \"synth.toml\"\n[motion]\nframes = \"%s\"\n$extra" "$frames" >"$dir/synth.next.toml"
   # A capture synthesised by an earlier run from the same settings is registered again as it is.
   if ! { [ -f "$dir/capture/capture.json" ] && cmp -s "$dir/synth.next.toml" "$dir/synth.toml"; }; then
     mv "$dir/synth.next.toml" "$dir/synth.toml"
