@@ -200,6 +200,25 @@ impl TriMesh {
     }
 }
 
+/// Per vertex of the graph `neighbours` (one-rings, e.g. [`TriMesh::neighbours`]): the fewest
+/// edges to one of `sources` (0 on them; `usize::MAX` where none is reachable).
+pub fn edge_distance(neighbours: &[Vec<u32>], sources: &[u32]) -> Vec<usize> {
+    let mut ring = vec![usize::MAX; neighbours.len()];
+    let mut queue: std::collections::VecDeque<u32> = sources.iter().copied().collect();
+    for &s in sources {
+        ring[s as usize] = 0;
+    }
+    while let Some(v) = queue.pop_front() {
+        for &u in &neighbours[v as usize] {
+            if ring[u as usize] == usize::MAX {
+                ring[u as usize] = ring[v as usize] + 1;
+                queue.push_back(u);
+            }
+        }
+    }
+    ring
+}
+
 fn cot(u: DVec3, v: DVec3) -> f64 {
     let s = u.cross(v).length();
     if s < 1e-12 { 0.0 } else { u.dot(v) / s }
@@ -208,6 +227,15 @@ fn cot(u: DVec3, v: DVec3) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn edge_distance_counts_the_fewest_edges_and_marks_the_unreachable() {
+        // A path 0–1–2–3 and a lone vertex 4.
+        let nb = vec![vec![1], vec![0, 2], vec![1, 3], vec![2], vec![]];
+        assert_eq!(edge_distance(&nb, &[0]), vec![0, 1, 2, 3, usize::MAX]);
+        assert_eq!(edge_distance(&nb, &[0, 3]), vec![0, 1, 1, 0, usize::MAX]);
+        assert_eq!(edge_distance(&nb, &[]), vec![usize::MAX; 5]);
+    }
 
     /// An n×n grid of unit squares in z = 0, each split along the same diagonal, optionally jittered.
     pub fn grid(n: usize, jitter: f32) -> TriMesh {

@@ -25,10 +25,9 @@
 use super::ClothingConfig;
 use super::rim::scan_depth_map;
 use crate::segmentation::{LabelView, SegmentationConfig};
-use geometry::mesh::TriMesh;
+use geometry::mesh::{TriMesh, edge_distance};
 use glam::Vec3;
 use rayon::prelude::*;
-use std::collections::VecDeque;
 
 /// What [`extend_rims`] did to one frame's layer.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -71,7 +70,7 @@ pub fn extend_rims(
     let mesh = TriMesh::new(positions.to_vec(), faces.to_vec());
     let normals = mesh.vertex_normals();
     let neighbours = mesh.neighbours();
-    let rings = rings_from(&neighbours, &boundary);
+    let rings = edge_distance(&neighbours, &boundary);
     let depths: Vec<Vec<f32>> = views
         .par_iter()
         .map(|view| {
@@ -142,24 +141,6 @@ fn harmonic_blend(neighbours: &[Vec<u32>], rings: &[usize], fixed: usize, moved:
             break;
         }
     }
-}
-
-/// Per vertex: edges to the nearest of `sources` (`usize::MAX` where unreachable).
-fn rings_from(neighbours: &[Vec<u32>], sources: &[u32]) -> Vec<usize> {
-    let mut ring = vec![usize::MAX; neighbours.len()];
-    let mut queue: VecDeque<u32> = sources.iter().copied().collect();
-    for &s in sources {
-        ring[s as usize] = 0;
-    }
-    while let Some(v) = queue.pop_front() {
-        for &u in &neighbours[v as usize] {
-            if ring[u as usize] == usize::MAX {
-                ring[u as usize] = ring[v as usize] + 1;
-                queue.push_back(u);
-            }
-        }
-    }
-    ring
 }
 
 /// Unit direction at boundary vertex `b` (of `[prev, b, next]` along its loop) in its tangent

@@ -141,18 +141,6 @@ pub fn inner_frames(
 
 /// Per clothing-template vertex: fewer than `rings` edges from the template's boundary loops.
 fn boundary_rings(template: &ClothingTemplate, rings: usize) -> Vec<bool> {
-    let n = template.mesh.num_vertices();
-    let neighbours = template.mesh.neighbours();
-    let mut ring = vec![usize::MAX; n];
-    let mut front: Vec<usize> = template.boundary_loops.iter().flatten().map(|&v| v as usize).collect();
-    front.iter().for_each(|&v| ring[v] = 0);
-    for r in 1..rings {
-        front = front
-            .iter()
-            .flat_map(|&v| neighbours[v].iter().map(|&u| u as usize))
-            .filter(|&u| ring[u] == usize::MAX)
-            .collect();
-        front.iter().for_each(|&u| ring[u] = r);
-    }
-    ring.iter().map(|&r| r < rings).collect()
+    let boundary: Vec<u32> = template.boundary_loops.concat();
+    geometry::mesh::edge_distance(&template.mesh.neighbours(), &boundary).iter().map(|&r| r < rings).collect()
 }
