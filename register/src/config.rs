@@ -146,6 +146,7 @@ impl RegisterConfig {
             ("inner.cg_tolerance", self.inner.cg_tolerance),
             ("clothing.max_match_distance_mm", self.clothing.max_match_distance_mm),
             ("clothing.extend_step_mm", self.clothing.extend_step_mm),
+            ("clothing.silhouette_search_px", self.clothing.silhouette_search_px),
             ("tracking.pose_max_distance_mm", self.tracking.pose_max_distance_mm),
             ("tracking.offset_max_distance_mm", self.tracking.offset_max_distance_mm),
             ("body_shape.min_stderr_mm", self.body_shape.min_stderr_mm),
@@ -168,6 +169,9 @@ impl RegisterConfig {
             ("clothing.laplacian_weight", self.clothing.laplacian_weight),
             ("clothing.boundary_weight", self.clothing.boundary_weight),
             ("clothing.extend_max_mm", self.clothing.extend_max_mm),
+            ("clothing.silhouette_max_cos", self.clothing.silhouette_max_cos),
+            ("clothing.silhouette_max_mm", self.clothing.silhouette_max_mm),
+            ("clothing.silhouette_decay", self.clothing.silhouette_decay),
             ("body_shape.ridge", self.body_shape.ridge),
         ];
         for (k, v) in weights {

@@ -97,6 +97,10 @@ pub struct RegistrationReport {
     /// `clothing.extend_max_mm`).
     #[serde(default)]
     pub per_frame_rim_extension_mm: Vec<f32>,
+    /// Per frame: the clothing layer's mean residual against the views' outlines before the
+    /// silhouette fit (mm, positive: inside; `clothing.silhouette_passes`).
+    #[serde(default)]
+    pub per_frame_silhouette_residual_mm: Vec<f32>,
     /// Stage 0: shape-target weights fitted to the measured bone lengths (empty: not run).
     #[serde(default)]
     pub body_shape: Vec<(String, f32)>,
@@ -147,6 +151,7 @@ impl RegistrationReport {
                 .map(|(l, r)| l.iter().zip(r).filter(|(l, r)| **l && !**r).count())
                 .collect(),
             per_frame_rim_extension_mm: reg.rim_extension_mm.clone(),
+            per_frame_silhouette_residual_mm: reg.silhouette_residual_mm.clone(),
             body_shape: reg.body_shape.clone(),
             bones: reg.bones.clone(),
             shape_weights: reg
@@ -233,6 +238,13 @@ impl RegistrationReport {
             let e = &self.per_frame_rim_extension_mm;
             s += &format!(
                 "\nRim extension: the clothing boundary moved outward {:.1} mm per frame on average after the ICP.\n",
+                e.iter().sum::<f32>() / e.len() as f32
+            );
+        }
+        if !self.per_frame_silhouette_residual_mm.is_empty() {
+            let e = &self.per_frame_silhouette_residual_mm;
+            s += &format!(
+                "\nSilhouette fit: the clothing layer lay {:.1} mm inside the views' outlines per frame on average before it (negative: outside).\n",
                 e.iter().sum::<f32>() / e.len() as f32
             );
         }

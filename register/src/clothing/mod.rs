@@ -42,22 +42,26 @@
 //! Before the template is cut and each frame's target chosen, the clothing region is trimmed at
 //! the garment's rim where the single-layer surface ramps down under it (`rim.rs`, the
 //! project's addition); after the ICP, each frame's registered boundary is extended to where the
-//! views see the garment end (`extend.rs`, the project's too).
+//! views see the garment end (`extend.rs`, the project's too), and the layer's outline is fitted
+//! to the label images' (`silhouette.rs`, the project's too).
 //!
 //! Files: this one (config, template, target region), `biharmonic.rs` (the initialisation),
 //! `loops.rs` (the boundary loops' matching), `nicp.rs` (the ICP), `rim.rs` (the rim trim),
-//! `extend.rs` (each frame's registered rim extended to where the views see the garment end).
+//! `extend.rs` (each frame's registered rim extended to where the views see the garment end),
+//! `silhouette.rs` (each frame's layer fitted to the views' outlines of the garment).
 
 mod biharmonic;
 mod extend;
 mod loops;
 mod nicp;
 mod rim;
+mod silhouette;
 
 pub use biharmonic::{biharmonic_deform, biharmonic_init};
 pub use extend::{RimExtension, extend_rims};
 pub use nicp::boundary_aware_nicp;
 pub use rim::{RimDepths, SurfaceEvidence, peel_rims, rim_depths, scan_depth_map, surface_evidence, trim_rims};
+pub use silhouette::{SilhouetteFit, fit_silhouettes};
 
 use geometry::mesh::{SubMesh, TriMesh};
 use geometry::rig::SkinWeights;
@@ -114,6 +118,21 @@ pub struct ClothingConfig {
     /// Vertices this many edges or more from the boundary stay where the ICP put them; the rings
     /// between are blended (graph-harmonic).
     pub extend_rings: usize,
+    /// Rounds of the outline fit to the views' silhouettes after the extension
+    /// (`silhouette.rs`). 0: off (the default: it trades the layer's millimetres for the
+    /// images' pixels, BENCHMARKS.md "registration"; 2 is the measured setting).
+    pub silhouette_passes: usize,
+    /// A view measures a vertex's outline only where |cos| between its normal and the direction
+    /// to the camera is at most this (grazing).
+    pub silhouette_max_cos: f32,
+    /// How far (pixels) the walk across the outline goes to each side of the vertex.
+    pub silhouette_search_px: f32,
+    /// Largest move (mm) of one vertex in one round.
+    pub silhouette_max_mm: f32,
+    /// Rounds of averaging each measured vertex's residual with its measured neighbours'.
+    pub silhouette_smoothing: usize,
+    /// Weight μ pulling a vertex without a residual to no move (against 1 per neighbour).
+    pub silhouette_decay: f32,
 }
 
 impl Default for ClothingConfig {
@@ -136,6 +155,12 @@ impl Default for ClothingConfig {
             extend_step_mm: 2.0,
             extend_median_window: 5,
             extend_rings: 3,
+            silhouette_passes: 0,
+            silhouette_max_cos: 0.3,
+            silhouette_search_px: 3.0,
+            silhouette_max_mm: 15.0,
+            silhouette_smoothing: 3,
+            silhouette_decay: 4.0,
         }
     }
 }

@@ -93,6 +93,9 @@ pub struct Registration {
     /// Per frame: how far the clothing layer's boundary moved outward on average after the ICP
     /// (mm; `clothing.extend_max_mm`).
     pub rim_extension_mm: Vec<f32>,
+    /// Per frame: the clothing layer's mean residual against the views' outlines before the
+    /// silhouette fit moved it (mm, positive: inside; `clothing.silhouette_passes`).
+    pub silhouette_residual_mm: Vec<f32>,
     /// Per frame: how the clothing layer was kept ε from the inner layer.
     pub clearance: Vec<ClearanceCounts>,
     /// The shape-space fit of the whole-body template (with `WholeBody::ShapeSpace`).
@@ -200,10 +203,15 @@ pub fn register(
     };
     lap("clothing template", &mut seconds);
 
-    let (clothing, rim_extension_mm): (Vec<_>, Vec<_>) =
-        stage_clothing::register_clothing(&inputs, &seg_cfg, rig, &template, tracking, &observed, &regions)?
-            .into_iter()
-            .unzip();
+    let registered =
+        stage_clothing::register_clothing(&inputs, &seg_cfg, rig, &template, tracking, &observed, &regions)?;
+    let rim_extension_mm = registered.iter().map(|c| c.rim_extension_mm).collect();
+    let silhouette_residual_mm = if cfg.clothing.silhouette_passes > 0 {
+        registered.iter().map(|c| c.silhouette_residual_mm).collect()
+    } else {
+        Vec::new()
+    };
+    let clothing = registered.into_iter().map(|c| c.positions).collect();
     drop(observed);
     lap("clothing registration", &mut seconds);
 
@@ -241,6 +249,7 @@ pub fn register(
         clothing_template: template,
         clothing: frames_out.clothing,
         rim_extension_mm,
+        silhouette_residual_mm,
         clearance: frames_out.clearance,
         shape_fit,
         inner_template,

@@ -4,7 +4,7 @@
 use super::{Inputs, Observations, per_frame};
 use crate::clothing::{
     ClothingTemplate, RimDepths, SurfaceEvidence, biharmonic_init, boundary_aware_nicp, clothing_template, extend_rims,
-    peel_rims, rim_depths, surface_evidence, target_region,
+    fit_silhouettes, peel_rims, rim_depths, surface_evidence, target_region,
 };
 use crate::segmentation::{LabelView, SegmentationConfig, VoteResult, segment};
 use crate::tracking::TrackingResult;
@@ -110,11 +110,23 @@ pub fn cut_clothing_template(
     Ok((template, template_frame))
 }
 
+/// One frame's registered clothing layer.
+#[derive(Default)]
+pub struct ClothingFrame {
+    /// Template topology, posed (mm).
+    pub positions: Vec<Vec3>,
+    /// The boundary's mean outward move after the ICP (mm).
+    pub rim_extension_mm: f32,
+    /// The silhouette fit's mean residual before its first move (mm, positive: the layer inside
+    /// the views' outlines).
+    pub silhouette_residual_mm: f32,
+}
+
 /// Stages 4–5 per frame: the clothing template posed, biharmonic initialisation onto the frame's
 /// clothing region (`regions`, see [`garment_regions`]), boundary-aware non-rigid ICP, then the
 /// boundary extended to where the views see the garment end (`crate::clothing::extend_rims`,
-/// against the frame's scan and label images). Per frame: the layer (template topology, posed,
-/// mm) and its boundary's mean outward move (mm).
+/// against the frame's scan and label images) and the outline fitted to the label images'
+/// (`crate::clothing::fit_silhouettes`).
 pub fn register_clothing(
     inputs: &Inputs,
     seg_cfg: &SegmentationConfig,
@@ -123,19 +135,19 @@ pub fn register_clothing(
     tracking: &TrackingResult,
     observed: &Observations,
     regions: &[Vec<bool>],
-) -> Result<Vec<(Vec<Vec3>, f32)>> {
+) -> Result<Vec<ClothingFrame>> {
     let Inputs { capture, body, cfg, frames, progress, .. } = *inputs;
     per_frame("clothing", regions.len(), progress, |i| {
         let tracked = TriMesh::new(tracking.tracked[i].clone(), body.mesh.faces.clone());
         let (target, loops) = target_region(&tracked, &regions[i]);
         let init = pose_vertices(rig, &template.weights, &template.mesh.positions, &tracking.poses[i]);
         if target.mesh.faces.is_empty() {
-            return Ok((init, 0.0));
+            return Ok(ClothingFrame { positions: init, ..Default::default() });
         }
         let init = biharmonic_init(&init, template, &target.mesh, &loops);
         let fitted = boundary_aware_nicp(&init, template, &target.mesh, &loops, &cfg.clothing);
-        if cfg.clothing.extend_max_mm <= 0.0 {
-            return Ok((fitted, 0.0));
+        if cfg.clothing.extend_max_mm <= 0.0 && cfg.clothing.silhouette_passes == 0 {
+            return Ok(ClothingFrame { positions: fitted, ..Default::default() });
         }
         let images = read_label_images(capture, frames[i])?;
         let views = label_views(capture, &images);
@@ -148,11 +160,26 @@ pub fn register_clothing(
             seg_cfg,
             &cfg.clothing,
         );
-        let reach = ext.mean_reach_mm();
-        Ok((ext.positions, reach))
+        let rim_extension_mm = ext.mean_reach_mm();
+        let fit = fit_silhouettes(
+            &ext.positions,
+            &template.mesh.faces,
+            &off_region(&tracked, &regions[i]),
+            &views,
+            seg_cfg,
+            &cfg.clothing,
+        );
+        Ok(ClothingFrame { positions: fit.positions, rim_extension_mm, silhouette_residual_mm: fit.first_residual_mm })
     })
     .into_iter()
     .collect()
+}
+
+/// The faces of the tracked surface with no vertex in the clothing `region`: the rest of the
+/// subject, as the silhouette fit draws it beside the layer.
+fn off_region(tracked: &TriMesh, region: &[bool]) -> TriMesh {
+    let faces = tracked.faces.iter().filter(|f| f.iter().all(|&v| !region[v as usize])).copied().collect();
+    TriMesh::new(tracked.positions.clone(), faces)
 }
 
 /// Every camera's part-label image of capture frame `f`, checked against the camera's size.
