@@ -7,29 +7,33 @@
 //! photo's garment pixels uncovered along the outline — most of what the avatar's images miss
 //! (BENCHMARKS.md, "registration"). The part labels see that outline directly.
 //!
-//! [`fit_silhouettes`] compares, per view, the layer's drawn outline with the label image's: every
-//! vertex the view sees (not behind what is drawn by more than `rim_tolerance_mm`) at a grazing
-//! angle (|cos| between its normal and the direction to the camera at most
-//! `silhouette_max_cos`) is followed across the image along its normal's projection, from
-//! `silhouette_search_px` pixels inside to as far outside, in the label image (garment, another
-//! part, background) and in the drawing (the layer, the rest of the subject — the tracked surface
-//! off the clothing region —, nothing) alike. Where both leave the garment for the background,
-//! each walk's crossing is read from its length on the garment (counted, so that a detector's
-//! labels flipped on either side of the outline cancel: the first background sample would end
-//! the walk early at every flip inside, and on the truth's own outline gave −1.9 mm), and
-//! the difference of the two crossings (pixels; the pixel grid is the same in both, so its
-//! quantisation cancels on average) divided by how many pixels a millimetre along the normal's
-//! projection moves the vertex is that view's residual (mm), when the drawn crossing lies within
-//! a pixel of the vertex (it is on the drawn outline), and the vertex is not on the layer's
-//! boundary (where the walk can leave the drawn layer past its end: the extension's). Each vertex takes the mean of its views'
-//! residuals, each clamped to `silhouette_max_mm` (a mean, not a median: one view's residual is
-//! a whole number of pixels or nearly, and only the mean over views and neighbours, whose pixel
-//! phases differ, resolves the sub-pixel offsets that matter); the measured vertices' residuals
-//! are averaged with their measured neighbours' `silhouette_smoothing` times, the other vertices
-//! filled in by the harmonic interpolation with a decay (`s = Σ s_neighbours / (degree + μ)`,
-//! `μ = silhouette_decay`: the moves fade within a few rings of what the outlines measured),
-//! and every vertex moves by `s` along its normal. `silhouette_passes` rounds of drawing and
-//! moving.
+//! [`fit_silhouettes`] compares, per view, the layer's drawn outline with the label image's:
+//! - **Which vertices**: those the view sees (not behind what is drawn by more than
+//!   `rim_tolerance_mm`) at a grazing angle (|cos| between the normal and the direction to the
+//!   camera at most `silhouette_max_cos`), off the layer's boundary (where a walk can leave the
+//!   drawn layer past its end: the extension's part).
+//! - **The walk**: along the normal's projection, from `silhouette_search_px` pixels inside to as
+//!   far outside, in the label image (garment, another part, background) and in the drawing (the
+//!   layer, the rest of the subject — the tracked surface off the clothing region —, nothing)
+//!   alike. Where both leave the garment for the background, each crossing is read from the
+//!   walk's length on the garment — counted, so that a detector's labels flipped on either side
+//!   of the outline cancel (the first background sample ends the walk early at every flip inside:
+//!   −1.9 mm on the true garment's own outline).
+//! - **The residual**: the difference of the two crossings (the pixel grid is the same in both,
+//!   so its quantisation cancels on average) over how many pixels a millimetre along the normal
+//!   moves the vertex (mm), where the drawn crossing lies within a pixel of the vertex (it is on
+//!   the drawn outline). Each vertex takes the mean of its views' residuals, each clamped to
+//!   `silhouette_max_mm` — a mean, not a median: one view's residual is a whole number of pixels
+//!   or nearly, and only the mean over views and neighbours, whose pixel phases differ, resolves
+//!   the sub-pixel offsets that matter.
+//! - **The move**: the measured vertices' residuals averaged with their measured neighbours'
+//!   `silhouette_smoothing` times, the other vertices filled in by the harmonic interpolation
+//!   with a decay (`s = Σ s_neighbours / (degree + μ)`, `μ = silhouette_decay`: the moves fade
+//!   within a few rings of what the outlines measured); every vertex moves by `s` along its
+//!   normal. `silhouette_passes` rounds of drawing and moving.
+//!
+//! Off by default (`silhouette_passes = 0`): it brings the images what the layer loses in
+//! millimetres, and at coarse pixels it is mostly noise (BENCHMARKS.md, "registration").
 
 use super::ClothingConfig;
 use crate::segmentation::{LabelView, SegmentationConfig};
