@@ -233,29 +233,7 @@ mod tests {
     /// A sleeve along +x: rings of 24 vertices at x = 0, 20, …, `20·(k − 1)` on a cylinder of
     /// radius 60 mm, faces oriented outward.
     fn sleeve(k: u32) -> TriMesh {
-        let m = 24u32;
-        let v = |r: u32, a: u32| r * m + a % m;
-        let positions = (0..k)
-            .flat_map(|r| {
-                (0..m).map(move |a| {
-                    let t = a as f32 / m as f32 * std::f32::consts::TAU;
-                    Vec3::new(20.0 * r as f32, RADIUS * t.cos(), RADIUS * t.sin())
-                })
-            })
-            .collect();
-        let faces = (0..k - 1)
-            .flat_map(|r| {
-                (0..m).flat_map(move |a| {
-                    [[v(r, a), v(r, a + 1), v(r + 1, a)], [v(r, a + 1), v(r + 1, a + 1), v(r + 1, a)]]
-                })
-            })
-            .collect();
-        let mut mesh = TriMesh::new(positions, faces);
-        let p = mesh.positions[(m + 1) as usize];
-        if mesh.vertex_normals()[(m + 1) as usize].dot(Vec3::new(0.0, p.y, p.z)) < 0.0 {
-            mesh.faces.iter_mut().for_each(|f| f.swap(1, 2));
-        }
-        mesh
+        crate::clothing::tube::tube(RADIUS, 0.0, 20.0, k, 24)
     }
 
     /// Points every 3 mm on the cylinder of `radius` about the x axis over `x0..x1`, with `label`.

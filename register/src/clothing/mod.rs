@@ -56,6 +56,8 @@ mod loops;
 mod nicp;
 mod rim;
 mod silhouette;
+#[cfg(test)]
+mod tube;
 
 pub use biharmonic::{biharmonic_deform, biharmonic_init};
 pub use extend::{RimExtension, extend_rims};

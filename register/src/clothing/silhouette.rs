@@ -279,32 +279,9 @@ mod tests {
     use super::*;
     use geometry::camera::Camera;
 
-    /// A tube about the x axis: `rings` rings of 48 vertices, 10 mm apart from x = `x0`, faces
-    /// oriented outward.
+    /// A tube about the x axis: `rings` rings of 48 vertices, 10 mm apart from x = `x0`.
     fn tube(radius: f32, x0: f32, rings: u32) -> TriMesh {
-        let m = 48u32;
-        let v = |r: u32, a: u32| r * m + a % m;
-        let positions = (0..rings)
-            .flat_map(|r| {
-                (0..m).map(move |a| {
-                    let t = a as f32 / m as f32 * std::f32::consts::TAU;
-                    Vec3::new(x0 + 10.0 * r as f32, radius * t.cos(), radius * t.sin())
-                })
-            })
-            .collect();
-        let faces = (0..rings - 1)
-            .flat_map(|r| {
-                (0..m).flat_map(move |a| {
-                    [[v(r, a), v(r, a + 1), v(r + 1, a)], [v(r, a + 1), v(r + 1, a + 1), v(r + 1, a)]]
-                })
-            })
-            .collect();
-        let mut mesh = TriMesh::new(positions, faces);
-        let p = mesh.positions[(m + 1) as usize];
-        if mesh.vertex_normals()[(m + 1) as usize].dot(Vec3::new(0.0, p.y, p.z)) < 0.0 {
-            mesh.faces.iter_mut().for_each(|f| f.swap(1, 2));
-        }
-        mesh
+        crate::clothing::tube::tube(radius, x0, 10.0, rings, 48)
     }
 
     /// 24 cameras around the x axis, as the capture's ring (every vertex seen grazing by one or
