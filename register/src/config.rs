@@ -172,6 +172,7 @@ impl RegisterConfig {
             ("clothing.silhouette_max_cos", self.clothing.silhouette_max_cos),
             ("clothing.silhouette_max_mm", self.clothing.silhouette_max_mm),
             ("clothing.silhouette_decay", self.clothing.silhouette_decay),
+            ("clothing.silhouette_min_z", self.clothing.silhouette_min_z),
             ("body_shape.ridge", self.body_shape.ridge),
         ];
         for (k, v) in weights {

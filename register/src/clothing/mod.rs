@@ -135,6 +135,9 @@ pub struct ClothingConfig {
     pub silhouette_smoothing: usize,
     /// Weight μ pulling a vertex without a residual to no move (against 1 per neighbour).
     pub silhouette_decay: f32,
+    /// A smoothed residual under this many standard errors of its noise (the views' spread, at
+    /// least the pixels' quantisation) is shrunk towards no move; 0: none.
+    pub silhouette_min_z: f32,
 }
 
 impl Default for ClothingConfig {
@@ -163,6 +166,7 @@ impl Default for ClothingConfig {
             silhouette_max_mm: 15.0,
             silhouette_smoothing: 3,
             silhouette_decay: 4.0,
+            silhouette_min_z: 0.0,
         }
     }
 }

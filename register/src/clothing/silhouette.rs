@@ -95,8 +95,8 @@ pub fn fit_silhouettes(
     for pass in 0..cfg.silhouette_passes {
         let mesh = TriMesh::new(fit.positions.clone(), faces.to_vec());
         let normals = mesh.vertex_normals();
-        // Per view: each vertex's residual (mm) where it has one.
-        let per_view: Vec<Vec<Option<f32>>> = views
+        // Per view: each vertex's residual (mm) and the view's pixel there (mm), where it has one.
+        let per_view: Vec<Vec<Option<(f32, f32)>>> = views
             .par_iter()
             .map(|view| {
                 let frags = rasterize(view.camera, &[&mesh, others], false);
@@ -113,17 +113,25 @@ pub fn fit_silhouettes(
             .collect();
         let n = mesh.positions.len();
         let mut residual = vec![0.0f32; n];
+        let mut variance = vec![0.0f32; n];
         let mut has = vec![false; n];
         for v in 0..n {
-            let r: Vec<f32> = per_view
+            let views: Vec<(f32, f32)> = per_view
                 .iter()
                 .filter_map(|view| view[v])
-                .map(|r| r.clamp(-cfg.silhouette_max_mm, cfg.silhouette_max_mm))
+                .map(|(r, px)| (r.clamp(-cfg.silhouette_max_mm, cfg.silhouette_max_mm), px))
                 .collect();
-            if !r.is_empty() {
-                residual[v] = r.iter().sum::<f32>() / r.len() as f32;
-                has[v] = true;
+            if views.is_empty() {
+                continue;
             }
+            let k = views.len() as f32;
+            let mean = views.iter().map(|x| x.0).sum::<f32>() / k;
+            // The mean's variance: the views' spread, at least the quantisation's (each crossing
+            // uniform over a pixel: a difference of two has px²/6).
+            let spread =
+                if views.len() > 1 { views.iter().map(|x| (x.0 - mean).powi(2)).sum::<f32>() / (k - 1.0) } else { 0.0 };
+            let quantisation = views.iter().map(|x| x.1 * x.1 / 6.0).sum::<f32>() / k;
+            (residual[v], variance[v], has[v]) = (mean, spread.max(quantisation) / k, true);
         }
         let fitted = has.iter().filter(|&&h| h).count();
         fit.fitted_vertices = fitted;
@@ -138,7 +146,15 @@ pub fn fit_silhouettes(
         if fitted == 0 {
             break;
         }
-        let moves = smooth_field(&mesh.neighbours(), &residual, &has, cfg.silhouette_smoothing, cfg.silhouette_decay);
+        let moves = smooth_field(
+            &mesh.neighbours(),
+            &residual,
+            &variance,
+            &has,
+            cfg.silhouette_smoothing,
+            cfg.silhouette_min_z,
+            cfg.silhouette_decay,
+        );
         for ((p, n), s) in fit.positions.iter_mut().zip(&normals).zip(&moves) {
             *p += *n * *s;
         }
@@ -146,8 +162,8 @@ pub fn fit_silhouettes(
     fit
 }
 
-/// One view's residual (mm, along the vertex's normal) for the vertex at `p` (normal `n`), or
-/// `None` where the view does not see it at a grazing angle on both outlines (module doc).
+/// One view's residual (mm, along the vertex's normal) for the vertex at `p` (normal `n`) and
+/// the length of a pixel there (mm along the normal), or `None` where the view does not see it at a grazing angle on both outlines (module doc).
 fn view_residual(
     view: &LabelView,
     frags: &Fragments,
@@ -155,7 +171,7 @@ fn view_residual(
     n: Vec3,
     labels: &SegmentationConfig,
     cfg: &ClothingConfig,
-) -> Option<f32> {
+) -> Option<(f32, f32)> {
     let cam = view.camera;
     let to_camera = (cam.centre() - p).normalize_or_zero();
     let cos = n.dot(to_camera);
@@ -180,7 +196,8 @@ fn view_residual(
     // The normal's projection can shrink the move's image length by `1/rate`; along the normal
     // itself the vertex moves `residual / (rate · |across · n|)` — `across · n = sin` of the
     // grazing angle, near 1.
-    Some((photo_edge - drawn_edge) / (rate * across.dot(n).max(0.5)))
+    let px_mm = 1.0 / (rate * across.dot(n).max(0.5));
+    Some(((photo_edge - drawn_edge) * px_mm, px_mm))
 }
 
 /// Where (pixels from `at` along `dir`) the walk from `search` pixels inside to `search` outside
@@ -244,19 +261,37 @@ fn drawn_class(mesh: u32) -> Class {
 }
 
 /// The residual field smoothed over the mesh (module doc): `rounds` sweeps of averaging each
-/// measured vertex with its measured neighbours, then the unmeasured vertices filled in by the
-/// decaying harmonic interpolation (Gauss–Seidel until no value changes by 0.001 mm, at most 500
-/// sweeps).
-fn smooth_field(neighbours: &[Vec<u32>], residual: &[f32], has: &[bool], rounds: usize, decay: f32) -> Vec<f32> {
+/// measured vertex with its measured neighbours (the variance of each residual's mean,
+/// `variance`, divided by the first sweep's count and averaged alike), each measured vertex's
+/// value shrunk by `max(0, 1 − z²·variance / value²)` (a move under `z` standard errors of its
+/// noise fades; 0: none), then the unmeasured vertices filled in by the decaying harmonic
+/// interpolation (Gauss–Seidel until no value changes by 0.001 mm, at most 500 sweeps).
+#[allow(clippy::too_many_arguments)]
+fn smooth_field(
+    neighbours: &[Vec<u32>],
+    residual: &[f32],
+    variance: &[f32],
+    has: &[bool],
+    rounds: usize,
+    z: f32,
+    decay: f32,
+) -> Vec<f32> {
     let mut s: Vec<f32> = residual.iter().zip(has).map(|(&r, &h)| if h { r } else { 0.0 }).collect();
-    for _ in 0..rounds {
-        let prev = s.clone();
+    let mut e: Vec<f32> = variance.to_vec();
+    for round in 0..rounds {
+        let (prev, prev_e) = (s.clone(), e.clone());
         for v in (0..s.len()).filter(|&v| has[v]) {
-            let (sum, count) = neighbours[v]
-                .iter()
-                .filter(|&&u| has[u as usize])
-                .fold((prev[v], 1.0f32), |(sum, count), &u| (sum + prev[u as usize], count + 1.0));
-            s[v] = sum / count;
+            let set: Vec<usize> =
+                std::iter::once(v).chain(neighbours[v].iter().map(|&u| u as usize).filter(|&u| has[u])).collect();
+            let count = set.len() as f32;
+            s[v] = set.iter().map(|&u| prev[u]).sum::<f32>() / count;
+            let mean_e = set.iter().map(|&u| prev_e[u]).sum::<f32>() / count;
+            e[v] = if round == 0 { mean_e / count } else { mean_e };
+        }
+    }
+    for v in (0..s.len()).filter(|&v| has[v]) {
+        if s[v] != 0.0 {
+            s[v] *= (1.0 - z * z * e[v] / (s[v] * s[v])).max(0.0);
         }
     }
     for _ in 0..500 {
@@ -381,10 +416,17 @@ mod tests {
             (0..30u32).map(|v| [v.checked_sub(1), (v < 29).then_some(v + 1)].into_iter().flatten().collect()).collect();
         let residual: Vec<f32> = (0..30).map(|v| if v < 10 { 4.0 } else { 0.0 }).collect();
         let has: Vec<bool> = (0..30).map(|v| v < 10).collect();
-        let s = smooth_field(&neighbours, &residual, &has, 3, 1.0);
+        let s = smooth_field(&neighbours, &residual, &[0.0; 30], &has, 3, 0.0, 1.0);
         assert!(s[..8].iter().all(|&x| (x - 4.0).abs() < 0.3), "{s:?}");
         assert!(s[10] < 4.0 && s[10] > 0.5, "{s:?}");
         assert!(s[20..].iter().all(|&x| x.abs() < 0.01), "{s:?}");
         assert!(s.windows(2).skip(9).all(|w| w[1] <= w[0]), "{s:?}");
+
+        // Shrunk by their noise: 4 mm at a standard error of 1 mm (after the first round's
+        // count of 2–3) survives z = 2 nearly whole; 4 mm at 6 mm per vertex does not.
+        let quiet = smooth_field(&neighbours, &residual, &[2.5; 30], &has, 3, 2.0, 1.0);
+        assert!(quiet[..8].iter().all(|&x| x > 2.5 && x < 4.0), "{quiet:?}");
+        let noisy = smooth_field(&neighbours, &residual, &[36.0; 30], &has, 3, 2.0, 1.0);
+        assert!(noisy.iter().all(|&x| x == 0.0), "{noisy:?}");
     }
 }
