@@ -56,8 +56,6 @@ pub struct SilhouetteFit {
     /// Mean residual (mm, signed: positive where the layer lies inside the outlines) of the
     /// vertices with one, first pass (before any move).
     pub first_residual_mm: f32,
-    /// The same in the last pass, before its move.
-    pub last_residual_mm: f32,
     /// Vertices with a residual, last pass.
     pub fitted_vertices: usize,
 }
@@ -70,14 +68,15 @@ enum Class {
     Background,
 }
 
-/// The fit of the module doc of one frame's registered layer `positions` (triangles `faces`)
-/// against that frame's part-label `views`, the rest of the subject `others` (drawn, never
+/// The fit of the module doc of one frame's registered layer `positions` (triangles `faces`,
+/// boundary loops `loops`: the template's) against that frame's part-label `views`, the rest of the subject `others` (drawn, never
 /// moved; mm). With `silhouette_passes` 0 the positions come back as they are.
 ///
 /// Panics when a face indexes past `positions` or a label image does not match its camera.
 pub fn fit_silhouettes(
     positions: &[Vec3],
     faces: &[[u32; 3]],
+    loops: &[Vec<u32>],
     others: &TriMesh,
     views: &[LabelView],
     labels: &SegmentationConfig,
@@ -89,7 +88,7 @@ pub fn fit_silhouettes(
     }
     views.iter().for_each(|v| v.assert_sized("fit_silhouettes"));
     let mut on_boundary = vec![false; positions.len()];
-    for &v in TriMesh::new(positions.to_vec(), faces.to_vec()).boundary_loops().iter().flatten() {
+    for &v in loops.iter().flatten() {
         on_boundary[v as usize] = true;
     }
     for pass in 0..cfg.silhouette_passes {
@@ -116,32 +115,30 @@ pub fn fit_silhouettes(
         let mut variance = vec![0.0f32; n];
         let mut has = vec![false; n];
         for v in 0..n {
-            let views: Vec<(f32, f32)> = per_view
+            let measured: Vec<(f32, f32)> = per_view
                 .iter()
                 .filter_map(|view| view[v])
                 .map(|(r, px)| (r.clamp(-cfg.silhouette_max_mm, cfg.silhouette_max_mm), px))
                 .collect();
-            if views.is_empty() {
+            if measured.is_empty() {
                 continue;
             }
-            let k = views.len() as f32;
-            let mean = views.iter().map(|x| x.0).sum::<f32>() / k;
+            let k = measured.len() as f32;
+            let mean = measured.iter().map(|x| x.0).sum::<f32>() / k;
             // The mean's variance: the views' spread, at least the quantisation's (each crossing
             // uniform over a pixel: a difference of two has px²/6).
-            let spread =
-                if views.len() > 1 { views.iter().map(|x| (x.0 - mean).powi(2)).sum::<f32>() / (k - 1.0) } else { 0.0 };
-            let quantisation = views.iter().map(|x| x.1 * x.1 / 6.0).sum::<f32>() / k;
+            let spread = if measured.len() > 1 {
+                measured.iter().map(|x| (x.0 - mean).powi(2)).sum::<f32>() / (k - 1.0)
+            } else {
+                0.0
+            };
+            let quantisation = measured.iter().map(|x| x.1 * x.1 / 6.0).sum::<f32>() / k;
             (residual[v], variance[v], has[v]) = (mean, spread.max(quantisation) / k, true);
         }
         let fitted = has.iter().filter(|&&h| h).count();
         fit.fitted_vertices = fitted;
-        fit.last_residual_mm = if fitted == 0 {
-            0.0
-        } else {
-            (0..n).filter(|&v| has[v]).map(|v| residual[v]).sum::<f32>() / fitted as f32
-        };
-        if pass == 0 {
-            fit.first_residual_mm = fit.last_residual_mm;
+        if pass == 0 && fitted > 0 {
+            fit.first_residual_mm = (0..n).filter(|&v| has[v]).map(|v| residual[v]).sum::<f32>() / fitted as f32;
         }
         if fitted == 0 {
             break;
@@ -163,7 +160,8 @@ pub fn fit_silhouettes(
 }
 
 /// One view's residual (mm, along the vertex's normal) for the vertex at `p` (normal `n`) and
-/// the length of a pixel there (mm along the normal), or `None` where the view does not see it at a grazing angle on both outlines (module doc).
+/// the length of a pixel there (mm along the normal), or `None` where the view does not see it
+/// at a grazing angle on both outlines (module doc).
 fn view_residual(
     view: &LabelView,
     frags: &Fragments,
@@ -357,7 +355,8 @@ mod tests {
         let nothing = TriMesh::new(Vec::new(), Vec::new());
         for start in [60.0, 72.0] {
             let layer = tube(start, 0.0, 21);
-            let fit = fit_silhouettes(&layer.positions, &layer.faces, &nothing, &views, &seg, &cfg);
+            let fit =
+                fit_silhouettes(&layer.positions, &layer.faces, &layer.boundary_loops(), &nothing, &views, &seg, &cfg);
             // 6 mm (1.3 pixels) off: every ring off the boundary within 1 mm of the garment after
             // the fit, the whole layer within 0.6 mm; the boundary rings (not measured: the
             // walk can leave the layer past its end) follow part of the way.
@@ -382,11 +381,13 @@ mod tests {
         }
         // On the garment already: stays within half a millimetre; off: as it was.
         let layer = tube(66.0, 0.0, 21);
-        let fit = fit_silhouettes(&layer.positions, &layer.faces, &nothing, &views, &seg, &cfg);
+        let fit =
+            fit_silhouettes(&layer.positions, &layer.faces, &layer.boundary_loops(), &nothing, &views, &seg, &cfg);
         assert!((mean_radius(&fit.positions, 0..21) - 66.0).abs() < 0.5);
         let off = ClothingConfig { silhouette_passes: 0, ..cfg.clone() };
         assert_eq!(
-            fit_silhouettes(&layer.positions, &layer.faces, &nothing, &views, &seg, &off).positions,
+            fit_silhouettes(&layer.positions, &layer.faces, &layer.boundary_loops(), &nothing, &views, &seg, &off)
+                .positions,
             layer.positions
         );
     }
@@ -403,8 +404,15 @@ mod tests {
         let seg = SegmentationConfig { outer_label: 1, background_label: 0, ..SegmentationConfig::default() };
         let layer = tube(60.0, 0.0, 21);
         let cfg = ClothingConfig { silhouette_passes: 2, ..ClothingConfig::default() };
-        let fit =
-            fit_silhouettes(&layer.positions, &layer.faces, &TriMesh::new(Vec::new(), Vec::new()), &views, &seg, &cfg);
+        let fit = fit_silhouettes(
+            &layer.positions,
+            &layer.faces,
+            &layer.boundary_loops(),
+            &TriMesh::new(Vec::new(), Vec::new()),
+            &views,
+            &seg,
+            &cfg,
+        );
         assert_eq!(fit.fitted_vertices, 0);
         assert_eq!(fit.positions, layer.positions);
     }

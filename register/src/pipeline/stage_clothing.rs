@@ -161,9 +161,13 @@ pub fn register_clothing(
             &cfg.clothing,
         );
         let rim_extension_mm = ext.mean_reach_mm();
+        if cfg.clothing.silhouette_passes == 0 {
+            return Ok(ClothingFrame { positions: ext.positions, rim_extension_mm, ..Default::default() });
+        }
         let fit = fit_silhouettes(
             &ext.positions,
             &template.mesh.faces,
+            &template.boundary_loops,
             &off_region(&tracked, &regions[i]),
             &views,
             seg_cfg,
